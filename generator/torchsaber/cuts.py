@@ -135,7 +135,8 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
 
     ``colour``/``dot`` (M,); ``head`` (J, C, F, 3); ``times`` (J, F) float64. Returns (J, C, M) fields.
     ``lean``: skip what only the outcome tables use (alpha, cut_hilt, cut_tip and distance come back
-    as zeros) — the verdicts, frames, speeds and centres the map score needs are the same.
+    as zeros; speed and dir_dev are only kept where ``right``, dir_dev = 180 elsewhere) — the verdicts,
+    frames, good-cut speeds and centres the map score needs are the same.
     """
     J, C, F = hilt.shape[:3]
     M = len(tr)
@@ -152,6 +153,8 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
     per_note = W1 * C * 2 * (K + 1) * 3
     step = max(1, int(cfg.chunk_elements // max(per_note, 1)))
     sk = torch.linspace(cfg.blade_start, cfg.blade_end, K, device=dev)
+    if step >= M:                            # one chunk (a reward window): no slicing, no concatenation
+        return _contacts_chunk(tr, colour, dot, idx_all, valid_all, hilt, tip, head, times, sk, cfg, lean)
     outs = []
     for m0 in range(0, M, step):
         sl = slice(m0, min(M, m0 + step))
@@ -204,8 +207,9 @@ def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg
     hit_w, s_w = hit_ss[J:], s_ss[J:]
     # the right saber's tip motion → direction verdict per sweep
     tip_r = hr + sk[-1] * br                                              # (J, M, W1, C, 3)
+    tip_step = tip_r[:, :, 1:] - tip_r[:, :, :-1]                         # (J, M, W, C, 3) world
     if cfg.direction_frame == "full":
-        tip_mv = torch.matmul((tip_r[:, :, 1:] - tip_r[:, :, :-1]).unsqueeze(-2), mt[:, :, 1:]).squeeze(-2)
+        tip_mv = torch.matmul(tip_step.unsqueeze(-2), mt[:, :, 1:]).squeeze(-2)
     else:                                                                # rolled frame, no look-at
         rel_tip = tip_r - centre
         tip_mv = to_note_frame(rel_tip[:, :, 1:] - rel_tip[:, :, :-1], (cth, sth))
@@ -229,6 +233,22 @@ def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg
     colour_m = colour.long().view(1, M, 1)
     saber = torch.where(right, colour_m, 1 - colour_m)
 
+    def jcm(x):  # (J, M, C, ...) → (J, C, M, ...)
+        return x.transpose(1, 2)
+
+    frame = torch.gather(idx.unsqueeze(-1).expand(J, M, W1, C), 2, (w + 1).unsqueeze(2)).squeeze(2)
+    if lean:
+        # a good cut needs the right saber, so only its tip's speed and direction at the contact sweep are
+        # kept (the same arithmetic as below: tip = hilt + blade, |Δtip| / Δt); elsewhere dir_dev = 180
+        wg = w.unsqueeze(2)
+        dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
+        speed = torch.gather(tip_step.norm(dim=-1) / dt, 2, wg).squeeze(2)
+        dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
+        cb = torch.gather(centre, 2, (w + 1).view(J, M, 1, C, 1).expand(J, M, 1, C, 3)).squeeze(2)
+        z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
+        return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
+                        jcm(z3), jcm(z3), jcm(z), jcm(cb))
+
     def at(x, off):  # x (J, M, W1 or W, C, ...) at sweep index w + off → (J, M, C, ...)
         g = (w.unsqueeze(2) + off).view(J, M, 1, C, *([1] * (x.dim() - 4))).expand(J, M, 1, C, *x.shape[4:])
         return torch.gather(x, 2, g).squeeze(2)
@@ -244,15 +264,6 @@ def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg
     dir_dev = torch.where(right, at(dev_deg, 0), torch.full_like(at(dev_deg, 0), 180.0))
     move = tb - ta
     speed = move.norm(dim=-1) / (t_b - t_a).clamp(min=1e-4).float()
-    frame = torch.gather(idx.unsqueeze(-1).expand(J, M, W1, C), 2, (w + 1).unsqueeze(2)).squeeze(2)
-
-    def jcm(x):  # (J, M, C, ...) → (J, C, M, ...)
-        return x.transpose(1, 2)
-
-    if lean:
-        z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
-        return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
-                        jcm(z3), jcm(z3), jcm(z), jcm(cb))
     # where the tip crosses the note's cut plane (normal: the arrow; dots: the tip's motion) → α
     arrow = torch.stack([torch.sin(tr.roll), -torch.cos(tr.roll), torch.zeros_like(tr.roll)], -1).view(1, M, 1, 3)
     mhat = move / move.norm(dim=-1, keepdim=True).clamp(min=1e-9)

@@ -52,6 +52,7 @@ Validated note by note against the game's recorded ratings in real BSOR replays
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -66,14 +67,35 @@ _MAX_CHUNK_ELEMS = 1 << 22    # bound on B·K·W gathered per chunk (memory stay
 _DEG = 180.0 / math.pi        # radians → degrees
 _FIRST_WALK = 16              # frames walked first; cuts whose walk goes on are walked over the full window
 _FIRST_CROSS = 4              # frames searched first for the note-plane crossing (usually found at 0–2)
+_STAGED_MIN_ELEMS = 1 << 16   # below this many (cut × frame) terms one pass over the full window is cheaper
+                              # than two staged passes (the per-call overhead dominates: a reward window)
 
 
 def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Angle in degrees between vectors (..., 3); 0 when either is zero (as Unity's Vector3.Angle).
 
     atan2(|a×b|, a·b) instead of acos(dot) keeps small angles exact in float32."""
-    cr = torch.linalg.vector_norm(torch.cross(a, b, dim=-1), dim=-1)
-    return torch.atan2(cr, (a * b).sum(-1)) * _DEG   # (× 180/π: torch.rad2deg is slow on CPU)
+    return _angle(a.movedim(-1, 0), b.movedim(-1, 0))
+
+
+def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a × b of vectors stored components first, (3, ...) (broadcasting).
+
+    The walks keep vectors components first: each component is then a contiguous array, and torch's
+    CPU kernels are many times faster on those than on the (..., 3) layout's strided components and
+    size-3 reductions."""
+    return torch.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a · b of (3, ...) vectors."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """:func:`angle_deg` of (3, ...) vectors."""
+    c = _cross(a, b)
+    return torch.atan2(_dot(c, c).sqrt(), _dot(a, b)) * _DEG   # (× 180/π: torch.rad2deg is slow on CPU)
 
 
 def blade_segments(hilt: torch.Tensor, tip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,13 +103,19 @@ def blade_segments(hilt: torch.Tensor, tip: torch.Tensor) -> tuple[torch.Tensor,
 
     Frame 0 has no predecessor: angle 0 and a zero normal (which compares as 0° to anything, as in the
     game). Normals are left unnormalised; only their directions are ever used."""
+    seg, nrm = _blade_segments(hilt.movedim(-1, 0), tip.movedim(-1, 0))
+    return seg, nrm.movedim(0, -1)
+
+
+def _blade_segments(hilt: torch.Tensor, tip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`blade_segments` of (3, ..., F) blades: angle (..., F), normal (3, ..., F)."""
     d = tip - hilt
-    seg = torch.zeros(hilt.shape[:-1], dtype=hilt.dtype, device=hilt.device)
+    seg = torch.zeros(hilt.shape[1:], dtype=hilt.dtype, device=hilt.device)
     nrm = torch.zeros_like(hilt)
-    if hilt.shape[-2] > 1:
-        seg[..., 1:] = angle_deg(d[..., :-1, :], d[..., 1:, :])
-        mid_prev = 0.5 * (tip[..., :-1, :] + hilt[..., :-1, :])
-        nrm[..., 1:, :] = torch.cross(d[..., 1:, :], mid_prev - hilt[..., 1:, :], dim=-1)
+    if hilt.shape[-1] > 1:
+        seg[..., 1:] = _angle(d[..., :-1], d[..., 1:])
+        mid_prev = 0.5 * (tip[..., :-1] + hilt[..., :-1])
+        nrm[..., 1:] = _cross(d[..., 1:], mid_prev - hilt[..., 1:])
     return seg, nrm
 
 
@@ -106,29 +134,67 @@ def swing_window(times: torch.Tensor, duration: float = MAX_SWING_DURATION) -> i
     return w + 2
 
 
-def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """x (B, F) or (B, F, 3), idx (B, ...) long in range → x at idx, shape idx.shape (+ (3,))."""
-    flat = idx.reshape(idx.shape[0], -1)
-    if x.dim() == 2:
-        return torch.gather(x, 1, flat).reshape(idx.shape)
-    # whole rows of a flat (B·F, 3) view: index_select copies rows, faster than gather's expanded index
-    B, F = x.shape[:2]
-    lin = (flat + torch.arange(0, B * F, F, device=idx.device).view(B, 1)).reshape(-1)
-    return x.reshape(B * F, x.shape[-1]).index_select(0, lin).view(*idx.shape, x.shape[-1])
+# rows of a FrameTable: every per-frame value the walks read (components first)
+_HILT, _DIR, _TIP, _NRM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
+_SEG, _NB, _NA = 12, 13, 14
+_WALKED = slice(9, 13)            # what the walks read at every frame they visit: normal and angle
 
 
-def _bt(times: torch.Tensor, b: int, like: torch.Tensor) -> torch.Tensor:
-    t = torch.as_tensor(times, device=like.device)
-    if not torch.is_floating_point(t):
-        t = t.double()
-    return t.expand(b, t.shape[-1]) if t.dim() == 1 else t
+@dataclass(frozen=True)
+class FrameTable:
+    """Per-frame data of B blade trajectories of F frames, one column per (trajectory, frame).
+
+    Rows: hilt, blade direction, tip, segment normal (:func:`blade_segments`), segment angle, and the
+    two 0.4 s limits as frame counts — ``nb``: how many frames back from frame k stay < 0.4 s older
+    than k, ``na``: how many frames after k stay ≤ 0.4 s later. The walks gather columns (one
+    index_select per set of frames) and compare frame offsets with the limits instead of gathering times."""
+
+    x: torch.Tensor    # (15, B·F)
+    B: int
+    F: int
+
+    def at(self, frames: torch.Tensor, rows: slice = slice(None)) -> torch.Tensor:
+        """``rows`` of the table at ``frames`` (B, ...) long, frame indices in [0, F) of each trajectory:
+        (n_rows, B, ...)."""
+        base = torch.arange(0, self.B * self.F, self.F, device=frames.device).view(-1, *([1] * (frames.dim() - 1)))
+        x = self.x[rows]
+        return x.index_select(1, (frames + base).reshape(-1)).view(x.shape[0], *frames.shape)
+
+    def subset(self, rows: torch.Tensor) -> "FrameTable":
+        """The table of trajectories ``rows`` (long indices)."""
+        x = self.x.view(-1, self.B, self.F).index_select(1, rows)
+        return FrameTable(x.reshape(x.shape[0], -1), int(rows.numel()), self.F)
+
+
+def frame_table(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *,
+                components_first: bool = False) -> FrameTable:
+    """The :class:`FrameTable` of blades ``hilt``/``tip`` (B, F, 3), or (3, B, F) with ``components_first``,
+    at ``times`` (F,) or (B, F).
+
+    The 0.4 s limits are found once per distinct time row (times shared by every trajectory are
+    searched once): frame f is within the before-walk of k when t_f > t_k − 0.4 s, within the
+    after-walk when t_f ≤ t_k + 0.4 s (the game's float32 0.4f, see ``_TIME_EPS``)."""
+    h, p = (hilt, tip) if components_first else (hilt.movedim(-1, 0), tip.movedim(-1, 0))
+    _, B, F = h.shape
+    t = torch.as_tensor(times, device=h.device)
+    t = t.double() if not torch.is_floating_point(t) else t
+    if t.shape != (F,) and t.shape != (B, F):
+        raise ValueError(f"times must be (F,) or (B, F) with F={F}, got {tuple(t.shape)}")
+    tr = t.reshape(-1, F).contiguous()
+    lim = MAX_SWING_DURATION + _TIME_EPS
+    ar = torch.arange(F, device=t.device)
+    nb = ar - torch.searchsorted(tr, tr - lim, right=True)                  # frames k-1, k-2, ... allowed
+    na = torch.searchsorted(tr, tr + lim, right=True) - 1 - ar              # frames k+1, k+2, ... allowed
+    lims = torch.stack([nb, na]).to(h.dtype).expand(2, B, F)
+    seg, nrm = _blade_segments(h, p)
+    x = torch.cat([h, p - h, p, nrm, seg.unsqueeze(0), lims])
+    return FrameTable(x.reshape(x.shape[0], B * F), B, F)
 
 
 def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cut_frame: torch.Tensor,
                   cut_hilt: torch.Tensor, cut_tip: torch.Tensor, *, normal_frame: torch.Tensor | None = None,
                   crossed: torch.Tensor | None = None, clamp: bool = True,
-                  window: int | None = None, segments: tuple[torch.Tensor, torch.Tensor] | None = None,
-                  _stage: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+                  window: int | None = None, frames: FrameTable | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Before-cut and after-cut ratings (B, K) of K cuts per trajectory, the game's rules.
 
     Args:
@@ -147,7 +213,7 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
             Default: all True.
         clamp: clamp to [0, 1] as the game scores (False: the unclamped sums, see the module notes).
         window: frames to walk each way; default from ``times`` (all frames within 0.4 s, + 2).
-        segments: :func:`blade_segments` of (hilt, tip) when the caller already has them.
+        frames: :func:`frame_table` of (hilt, tip, times) when the caller already has it.
 
     Returns:
         (pre, post): (B, K) float in [0, 1] (or ≥ 0 unclamped); 0 where cut_frame < 0.
@@ -155,84 +221,86 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
     if hilt.shape != tip.shape or hilt.dim() != 3 or hilt.shape[-1] != 3:
         raise ValueError(f"hilt/tip must both be (B, F, 3), got {tuple(hilt.shape)} / {tuple(tip.shape)}")
     B, F, _ = hilt.shape
-    cut_frame = torch.as_tensor(cut_frame, device=hilt.device).long()
+    dev, dt = hilt.device, hilt.dtype
+    cut_frame = torch.as_tensor(cut_frame, device=dev).long()
     if cut_frame.dim() != 2 or cut_frame.shape[0] != B:
         raise ValueError(f"cut_frame must be (B, K) with B={B}, got {tuple(cut_frame.shape)}")
     K = cut_frame.shape[1]
-    cut_hilt = torch.as_tensor(cut_hilt, device=hilt.device, dtype=hilt.dtype)
-    cut_tip = torch.as_tensor(cut_tip, device=hilt.device, dtype=hilt.dtype)
+    cut_hilt = torch.as_tensor(cut_hilt, device=dev, dtype=dt)
+    cut_tip = torch.as_tensor(cut_tip, device=dev, dtype=dt)
     if cut_hilt.shape != (B, K, 3) or cut_tip.shape != (B, K, 3):
         raise ValueError(f"cut_hilt/cut_tip must be (B, K, 3) = {(B, K, 3)}")
+    tab = frames if frames is not None else frame_table(hilt, tip, times)
+    W = int(window) if window is not None else swing_window(torch.as_tensor(times))
+    return rate_on(tab, cut_frame, cut_hilt.movedim(-1, 0), cut_tip.movedim(-1, 0), W, normal_frame=normal_frame,
+                   crossed=crossed, clamp=clamp)
+
+
+def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cut_tip: torch.Tensor, window: int, *,
+            normal_frame: torch.Tensor | None = None, crossed: torch.Tensor | None = None, clamp: bool = True,
+            _stage: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`swing_ratings` on a :class:`FrameTable`, the cut blades components first (3, B, K)."""
+    B, F = tab.B, tab.F
+    dev, dt = tab.x.device, tab.x.dtype
+    K = cut_frame.shape[1]
     valid = (cut_frame >= 1) & (cut_frame < F)
     k = cut_frame.clamp(1, max(F - 1, 1))
-    c = k if normal_frame is None else torch.as_tensor(normal_frame, device=hilt.device).long().clamp(0, F - 1)
-    crossed = (torch.ones_like(valid) if crossed is None
-               else torch.as_tensor(crossed, device=hilt.device).bool())
-    t = _bt(times, B, hilt)
-    if t.shape != (B, F):
-        raise ValueError(f"times must be (F,) or (B, F) with F={F}, got {tuple(torch.as_tensor(times).shape)}")
-    W_full = int(window) if window is not None else swing_window(t)
-    seg, nrm = segments if segments is not None else blade_segments(hilt, tip)
-    d = tip - hilt
-    # two stages: walk a short window first; only the cuts whose walks are still running at its end
-    # are walked again over the full window (same terms, so the same sums)
-    W = min(W_full, _FIRST_WALK) if _stage else W_full
-    open_ = torch.zeros(B, K, dtype=torch.bool, device=hilt.device)
+    c = k if normal_frame is None else torch.as_tensor(normal_frame, device=dev).long().clamp(0, F - 1)
+    crossed = torch.ones_like(valid) if crossed is None else torch.as_tensor(crossed, device=dev).bool()
+    W_full = int(window)
+    # two stages on big inputs: walk a short window first; only the cuts whose walks are still running
+    # at its end are walked again over the full window (same terms, so the same sums)
+    W = min(W_full, _FIRST_WALK) if _stage and B * K * W_full >= _STAGED_MIN_ELEMS else W_full
+    open_ = torch.zeros(B, K, dtype=torch.bool, device=dev)
 
-    pre = torch.zeros(B, K, dtype=hilt.dtype, device=hilt.device)
+    pre = torch.zeros(B, K, dtype=dt, device=dev)
     post = torch.zeros_like(pre)
     step = max(1, _MAX_CHUNK_ELEMS // max(1, B * W))
-    offs = torch.arange(W, device=hilt.device)
+    offs = torch.arange(W, device=dev)
     for s in range(0, K, step):           # chunks over cuts only bound memory; each chunk is one batch
         sl = slice(s, s + step)
         kk, cc, cr = k[:, sl], c[:, sl], crossed[:, sl]
-        cut_d = cut_tip[:, sl] - cut_hilt[:, sl]
-        d_prev, d_k = _gather(d, kk - 1), _gather(d, kk)
-        t_k = _gather(t, kk)
-        n_k, n_c = _gather(nrm, kk), _gather(nrm, cc)
-        seg_k = _gather(seg, kk)
+        cut_d = cut_tip[:, :, sl] - cut_hilt[:, :, sl]                           # (3, B, k)
+        at_k = tab.at(kk)
+        d_prev, d_k, n_k, seg_k = tab.at(kk - 1, _DIR), at_k[_DIR], at_k[_NRM], at_k[_SEG]
+        n_c = tab.at(cc, _NRM)
 
-        # before: partial segment k-1 → cut, then segments ending at k-1, k-2, ... (game order)
-        first_b = torch.where(cr, angle_deg(cut_d, d_prev), seg_k)
-        g = kk.unsqueeze(-1) - 1 - offs                          # (B, k, W) frames k-1-j
-        gi = g.clamp(0, F - 1)
-        nd = angle_deg(_gather(nrm, gi), n_k.unsqueeze(-2))
-        # term j is visited while the last included frame (k-j) is < 0.4 s older than k
-        t_last = _gather(t, (kk.unsqueeze(-1) - offs).clamp(0, F - 1))
-        ok = (nd <= NORMAL_MAX_DEG) & (g >= 1) & ((t_k.unsqueeze(-1) - t_last) < MAX_SWING_DURATION + _TIME_EPS)
-        run = torch.cumprod(ok.to(hilt.dtype), dim=-1)
-        pre_c = (first_b + (run * _gather(seg, gi) * _normal_weight(nd)).sum(-1)) / BEFORE_CUT_FULL_DEG
-
-        # after: partial segment cut → k (or the whole segment c-1 → c when not crossed), then k+1, ...
-        first_a = torch.where(cr, angle_deg(cut_d, d_k), seg_k)
-        f = kk.unsqueeze(-1) + 1 + offs
-        fi = f.clamp(0, F - 1)
-        nd_a = angle_deg(_gather(nrm, fi), n_c.unsqueeze(-2))
-        ok_a = (nd_a <= NORMAL_MAX_DEG) & (f < F) & ((_gather(t, fi) - t_k.unsqueeze(-1)) <= MAX_SWING_DURATION + _TIME_EPS)
-        run_a = torch.cumprod(ok_a.to(hilt.dtype), dim=-1)
-        terms = run_a * _gather(seg, fi) * _normal_weight(nd_a)
-        # once a crossed cut's rating reaches 1 the counter finishes on the next frame
-        before_i = first_a.unsqueeze(-1) + torch.cumsum(terms, -1) - terms
+        # both walks at once, on axis -2: [0] before — the partial segment k-1 → cut, then the segments
+        # ending at k-1, k-2, ... (game order), compared with the normal at k; [1] after — the partial
+        # segment cut → k (the whole segment c-1 → c when not crossed), then k+1, ..., compared with the
+        # cut normal (at c)
+        first = torch.where(cr.unsqueeze(-1), _angle(cut_d.unsqueeze(-1), torch.stack([d_prev, d_k], -1)),
+                            seg_k.unsqueeze(-1))                                  # (B, k, 2)
+        ko = kk.unsqueeze(-1)
+        walk = tab.at(torch.stack([ko - 1 - offs, ko + 1 + offs], -2).clamp(0, F - 1), _WALKED)  # (4, B, k, 2, W)
+        nd = _angle(walk[:3], torch.stack([n_k, n_c], -1).unsqueeze(-1))
+        # before-term j (frame k-1-j ≥ 1) is visited while the last included frame (k-j) is < 0.4 s older
+        # than k; after-term i (frame k+1+i) while it is ≤ 0.4 s later than k (so also < F)
+        last = torch.stack([torch.minimum(at_k[_NB], (kk - 2).to(dt)), at_k[_NA] - 1], -1).unsqueeze(-1)
+        run = torch.cumprod(((nd <= NORMAL_MAX_DEG) & (offs <= last)).to(dt), dim=-1)
+        terms = run * walk[3] * _normal_weight(nd)
+        first_a, terms_a = first[..., 1], terms[..., 1, :]
+        pre_c = (first[..., 0] + terms[..., 0, :].sum(-1)) / BEFORE_CUT_FULL_DEG
+        # once a crossed cut's after-rating reaches 1 the counter finishes on the next frame
+        before_i = first_a.unsqueeze(-1) + torch.cumsum(terms_a, -1) - terms_a
         live = (~cr).unsqueeze(-1) | (before_i < AFTER_CUT_FULL_DEG)
-        post_c = (first_a + (terms * live).sum(-1)) / AFTER_CUT_FULL_DEG
+        post_c = (first_a + (terms_a * live).sum(-1)) / AFTER_CUT_FULL_DEG
 
         pre[:, sl], post[:, sl] = pre_c, post_c
         if W < W_full:
             # still walking after the last term: before's run not broken, or after's run not broken and
             # (not crossed, or its rating not yet at 1 after the last term)
             # (a margin: a sum within rounding of 60° is walked again rather than guessed)
-            live_next = (~cr) | (first_a + terms.sum(-1) < AFTER_CUT_FULL_DEG + 1e-3)
-            open_[:, sl] = (run[..., -1] > 0) | ((run_a[..., -1] > 0) & live_next)
+            live_next = (~cr) | (first_a + terms_a.sum(-1) < AFTER_CUT_FULL_DEG + 1e-3)
+            open_[:, sl] = (run[..., 0, -1] > 0) | ((run[..., 1, -1] > 0) & live_next)
     if W < W_full:
         open_ &= valid
         if bool(open_.any()):
             rb = torch.nonzero(open_.any(1)).flatten()
             kc = torch.nonzero(open_.any(0)).flatten()
             sub = (rb.view(-1, 1), kc.view(1, -1))
-            p2, q2 = swing_ratings(
-                hilt[rb], tip[rb], t[rb], cut_frame[sub], cut_hilt[sub], cut_tip[sub],
-                normal_frame=c[sub], crossed=crossed[sub], clamp=False, window=W_full,
-                segments=(seg[rb], nrm[rb]), _stage=False)
+            p2, q2 = rate_on(tab.subset(rb), cut_frame[sub], cut_hilt[:, rb][:, :, kc], cut_tip[:, rb][:, :, kc],
+                             W_full, normal_frame=c[sub], crossed=crossed[sub], clamp=False, _stage=False)
             o = open_[sub]
             pre[sub] = torch.where(o, p2, pre[sub])
             post[sub] = torch.where(o, q2, post[sub])
@@ -273,7 +341,7 @@ def note_forward_towards_head(note_center: torch.Tensor, head: torch.Tensor, *, 
 
 def note_plane_crossing(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, collision_frame: torch.Tensor,
                         note_center: torch.Tensor, note_forward: torch.Tensor, *,
-                        window: int | None = None, segments: tuple[torch.Tensor, torch.Tensor] | None = None
+                        window: int | None = None, frames: FrameTable | None = None
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Where the game interpolates the blade at a good cut: the first frame after the tip crossed the note plane.
 
@@ -282,54 +350,65 @@ def note_plane_crossing(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tens
         collision_frame: (B, K) long, frame c on which the cut was registered (≥ 1).
         note_center: (B, K, 3) the note centre at the cut; note_forward: (B, K, 3) its forward axis
             (:func:`note_forward_towards_head`, or +z).
+        frames: :func:`frame_table` of (hilt, tip, times) when the caller already has it.
     Returns:
         cut_frame (B, K) long, cut_hilt (B, K, 3), cut_tip (B, K, 3), crossed (B, K) bool — exactly the
         inputs :func:`swing_ratings` takes (with ``normal_frame=collision_frame``). Where the tip never
         crosses before the counter stops, cut_frame = c, the cut blade = the blade at c, crossed = False.
     """
     B, F, _ = hilt.shape
-    c = torch.as_tensor(collision_frame, device=hilt.device).long().clamp(1, max(F - 1, 1))
+    c = torch.as_tensor(collision_frame, device=hilt.device).long()
     if c.dim() != 2 or c.shape[0] != B or note_center.shape != (*c.shape, 3) or note_forward.shape != note_center.shape:
         raise ValueError(f"collision_frame (B, K) and note_center / note_forward (B, K, 3) expected with B={B}")
-    t = _bt(times, B, hilt)
-    W = int(window) if window is not None else swing_window(t)
-    _, nrm = segments if segments is not None else blade_segments(hilt, tip)
-    center = note_center.to(hilt.dtype)
-    pn = torch.cross(_gather(nrm, c), note_forward.to(hilt.dtype), dim=-1)   # note plane normal
+    tab = frames if frames is not None else frame_table(hilt, tip, times)
+    W = int(window) if window is not None else swing_window(torch.as_tensor(times))
+    k, ch, ct, crossed = crossing_on(tab, c, note_center.to(hilt.dtype).movedim(-1, 0),
+                                     note_forward.to(hilt.dtype).movedim(-1, 0), W)
+    return k, ch.movedim(0, -1), ct.movedim(0, -1), crossed
+
+
+def crossing_on(tab: FrameTable, collision_frame: torch.Tensor, center: torch.Tensor, forward: torch.Tensor,
+                window: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`note_plane_crossing` on a :class:`FrameTable`, vectors components first (3, B, K) in and out."""
+    B, F, W = tab.B, tab.F, int(window)
+    c = collision_frame.clamp(1, max(F - 1, 1))
     K = c.shape[1]
-    # flat (pair = row × cut) search: a few frames first (the crossing is usually 0–2 frames after c),
-    # then the whole window only for the pairs still searching — the same tests frame by frame
+    at_c = tab.at(c)
+    pn = _cross(at_c[_NRM], forward)                                      # note plane normal (3, B, K)
+    # flat (pair = row × cut) search; on big inputs a few frames first (the crossing is usually 0–2
+    # frames after c), then the whole window only for the pairs still searching — the same tests
     P = B * K
-    rows = torch.arange(B, device=hilt.device).repeat_interleave(K)
+    base = torch.arange(0, B * F, F, device=c.device).repeat_interleave(K)
     cf = c.reshape(P)
-    cen_f, pn_f = center.reshape(P, 3), pn.reshape(P, 3)
-    tip_f, nrm_f, t_f = tip.reshape(B * F, 3), nrm.reshape(B * F, 3), t.reshape(B * F)
-    k_f, crossed_f, open_f = _crossing_search(tip_f, nrm_f, t_f, rows, cf, cen_f, pn_f, F, min(W, _FIRST_CROSS))
-    if W > _FIRST_CROSS and bool(open_f.any()):
+    cen_f, pn_f, n_c, na_c = center.reshape(3, P), pn.reshape(3, P), at_c[_NRM].reshape(3, P), at_c[_NA].reshape(P)
+    first = min(W, _FIRST_CROSS) if P * W >= _STAGED_MIN_ELEMS else W
+    k_f, crossed_f, open_f = _crossing_search(tab, base, cf, cen_f, pn_f, n_c, na_c, first)
+    if W > first and bool(open_f.any()):
         sel = open_f.nonzero().squeeze(1)
-        k2, x2, _ = _crossing_search(tip_f, nrm_f, t_f, rows[sel], cf[sel], cen_f[sel], pn_f[sel], F, W)
+        k2, x2, _ = _crossing_search(tab, base[sel], cf[sel], cen_f[:, sel], pn_f[:, sel], n_c[:, sel], na_c[sel], W)
         k_f = k_f.index_copy(0, sel, k2)
         crossed_f = crossed_f.index_copy(0, sel, x2)
     k, crossed = k_f.view(B, K), crossed_f.view(B, K)
-    h0, h1 = _gather(hilt, k - 1), _gather(hilt, k)
-    p0, p1 = _gather(tip, k - 1), _gather(tip, k)
-    d0 = ((p0 - center) * pn).sum(-1)
-    d1 = ((p1 - center) * pn).sum(-1)
+    r0, r1 = tab.at(k - 1, slice(0, _TIP.stop)), tab.at(k, slice(0, _TIP.stop))
+    h0, h1, p0, p1 = r0[_HILT], r1[_HILT], r0[_TIP], r1[_TIP]
+    d0 = _dot(p0 - center, pn)
+    d1 = _dot(p1 - center, pn)
     denom = d0 - d1
     ok = denom.abs() > 1e-12
-    s = torch.where(ok, d0 / torch.where(ok, denom, torch.ones_like(denom)), torch.zeros_like(denom)).unsqueeze(-1)
-    cut_tip = torch.where(crossed.unsqueeze(-1), p0 + s * (p1 - p0), p1)
-    cut_hilt = torch.where(crossed.unsqueeze(-1), 0.5 * (h0 + h1), h1)
+    s = torch.where(ok, d0 / torch.where(ok, denom, torch.ones_like(denom)), torch.zeros_like(denom))
+    cut_tip = torch.where(crossed, p0 + s * (p1 - p0), p1)
+    cut_hilt = torch.where(crossed, 0.5 * (h0 + h1), h1)
     return k, cut_hilt, cut_tip, crossed
 
 
-def _crossing_search(tip_f, nrm_f, t_f, rows, cf, cen, pn, F: int, W: int):
+def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
     """The crossing walk of :func:`note_plane_crossing` over W frames for a flat list of pairs.
 
-    ``tip_f``/``nrm_f`` (B·F, 3) and ``t_f`` (B·F,) flattened trajectories; ``rows``, ``cf`` (P,) each
-    pair's row and collision frame c; ``cen``/``pn`` (P, 3) note centre and note-plane normal.
-    Returns (k (P,), crossed (P,), still (P,) bool: searching on past the W frames)."""
-    P = cf.shape[0]
+    ``base`` (P,) each pair's first column in ``tab`` (trajectory × F), ``cf`` (P,) its collision frame c;
+    ``cen``/``pn``/``n_c`` (3, P) note centre, note-plane normal and cut-plane normal (the segment normal
+    at c); ``na_c`` (P,) frames after c within 0.4 s. Returns (k (P,), crossed (P,), still (P,) bool:
+    searching on past the W frames)."""
+    P, F = cf.shape[0], tab.F
     k = cf.clone()
     crossed = torch.zeros(P, dtype=torch.bool, device=cf.device)
     still = torch.zeros_like(crossed)
@@ -337,21 +416,17 @@ def _crossing_search(tip_f, nrm_f, t_f, rows, cf, cen, pn, F: int, W: int):
     step = max(1, _MAX_CHUNK_ELEMS // max(1, W))
     for s0 in range(0, P, step):                  # chunks bound memory only
         sl = slice(s0, s0 + step)
-        cc, base = cf[sl], (rows[sl] * F).unsqueeze(-1)
+        cc = cf[sl]
         n = cc.shape[0]
-        fr = cc.unsqueeze(-1) - 1 + ar            # frames c−1, c, …, c+W−1
-        frc = fr.clamp(0, F - 1)
-        # the tip's side of the plane, once per frame: frame w's previous is entry w (past the last
-        # frame this differs from clamping each frame's predecessor, but t_ok masks those frames)
-        tips = tip_f.index_select(0, (base + frc).reshape(-1)).view(n, W + 1, 3)
-        dist = ((tips - cen[sl].unsqueeze(1)) * pn[sl].unsqueeze(1)).sum(-1)
+        # frames c−1, c, …, c+W−1 (past the last frame the clamped columns repeat, but t_ok masks them)
+        fr = (cc.unsqueeze(-1) - 1 + ar).clamp(0, F - 1)
+        cols = tab.x[_TIP.start:_NRM.stop].index_select(1, (base[sl].unsqueeze(-1) + fr).reshape(-1)).view(6, n, W + 1)
+        # the tip's side of the plane, once per frame: frame w's previous is entry w
+        dist = _dot(cols[:3] - cen[:, sl].unsqueeze(-1), pn[:, sl].unsqueeze(-1))
         cross = (dist[:, 1:] > 0) != (dist[:, :-1] > 0)      # Plane.SameSide is a strict > 0 test
-        f, fi = fr[:, 1:], base + frc[:, 1:]
-        t_c = t_f.index_select(0, base.squeeze(-1) + cc)
-        t_ok = (f < F) & ((t_f[fi] - t_c.unsqueeze(-1)) <= MAX_SWING_DURATION + _TIME_EPS)
-        n_c = nrm_f.index_select(0, base.squeeze(-1) + cc).unsqueeze(1)      # cut plane normal
+        t_ok = ar[:-1] <= na_c[sl].unsqueeze(-1)             # frame c + w within 0.4 s of c (and < F)
         # angle ≤ 90° ⟺ dot ≥ 0 (zero normals compare as 0°, as in angle_deg): no angle needed here
-        n_ok = ((nrm_f.index_select(0, fi.reshape(-1)).view(n, W, 3) * n_c).sum(-1) >= 0) | (ar[:-1] == 0)
+        n_ok = (_dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | (ar[:-1] == 0)
         # frame w is examined if every earlier frame was within time, kept its normal and did not cross
         keep = (t_ok & n_ok & ~cross).to(torch.int32)
         alive = torch.cumprod(torch.cat([torch.ones_like(keep[:, :1]), keep[:, :-1]], -1), -1).bool() & t_ok

@@ -20,9 +20,12 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def saber_segment(pose: torch.Tensor, length: float = BLADE_LENGTH) -> tuple[torch.Tensor, torch.Tensor]:
-    """Hilt and tip (..., 3) of sabers whose controller poses are ``pose`` (..., 7) = xyz + quat xyzw."""
+    """Hilt and tip (..., 3) of sabers whose controller poses are ``pose`` (..., 7) = xyz + quat xyzw.
+
+    The tip direction is the quaternion's rotation of local +z written out, (2(xz + wy), 2(yz − wx),
+    1 − 2(x² + y²)) — the same algebra as :func:`quat_rotate` of (0, 0, 1), in a few passes instead of two
+    cross products."""
     hilt = pose[..., :3]
-    forward = torch.zeros_like(hilt)
-    forward[..., 2] = 1.0
-    tip = hilt + length * quat_rotate(pose[..., 3:7], forward)
-    return hilt, tip
+    x, y, z, w = pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6]
+    fwd = torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)], -1)
+    return hilt, hilt + length * fwd

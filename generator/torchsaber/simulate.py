@@ -139,17 +139,17 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     pads = [torch.cat([x, x.new_zeros(K - x.numel())]) for x in sels]                # (K,) each
     frame = torch.cat([contacts.frame[..., p].clamp(min=1).reshape(B, K) for p in pads])          # (2B, K)
     centre = torch.cat([contacts.centre[..., p, :].reshape(B, K, 3) for p in pads])               # (2B, K, 3)
-    hs = torch.cat([hilt[..., s, :].reshape(B, F, 3) for s in (0, 1)])                             # (2B, F, 3)
-    ts = torch.cat([tip[..., s, :].reshape(B, F, 3) for s in (0, 1)])
+    # the walks' per-frame table, components first: rows (saber, job, candidate)
+    hs = hilt.permute(4, 3, 0, 1, 2).reshape(3, 2 * B, F)
+    ts = tip.permute(4, 3, 0, 1, 2).reshape(3, 2 * B, F)
     hd = head.reshape(B, F, 3).repeat(2, 1, 1)
     hd = torch.gather(hd, 1, frame.unsqueeze(-1).expand(-1, -1, 3))
     t_rows = times[0] if J == 1 else times.repeat_interleave(C, dim=0).repeat(2, 1)  # (F,) or (2B, F)
     window = rating.swing_window(times)                                  # frames a 0.4 s walk visits
-    fwd = rating.note_forward_towards_head(centre, hd)
-    segs = rating.blade_segments(hs, ts)                                 # shared by both steps
-    k, ch, ct, crossed = rating.note_plane_crossing(hs, ts, t_rows, frame, centre, fwd, window=window, segments=segs)
-    p_, q_ = rating.swing_ratings(hs, ts, t_rows, k, ch, ct, normal_frame=frame, crossed=crossed, window=window,
-                                  segments=segs)
+    fwd = rating.note_forward_towards_head(centre, hd).movedim(-1, 0)
+    tab = rating.frame_table(hs, ts, t_rows, components_first=True)     # shared by both steps
+    k, ch, ct, crossed = rating.crossing_on(tab, frame, centre.movedim(-1, 0), fwd, window)
+    p_, q_ = rating.rate_on(tab, k, ch, ct, window, normal_frame=frame, crossed=crossed)
     zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
     for s, sel in enumerate(sels):
         n = int(sel.numel())
