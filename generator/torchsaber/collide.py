@@ -33,12 +33,13 @@ def segment_box(p0: torch.Tensor, p1: torch.Tensor, lo: torch.Tensor, hi: torch.
     return hit, torch.where(hit, s_in, _BIG)
 
 
-def segment_boxes(p0: torch.Tensor, p1: torch.Tensor, boxes: list[tuple[torch.Tensor, torch.Tensor]]
+def segment_boxes(p0: torch.Tensor, p1: torch.Tensor, boxes: list[tuple[torch.Tensor, torch.Tensor]], dim: int = -1
                   ) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """:func:`segment_box` of the same segments against several boxes (shares the division).
 
     Written with each box's centre c and half size h: the slab entry/exit parameters along an axis are
-    (c − p0)/d ∓ h/|d|, which needs fewer passes over the (..., 3) arrays than min/max of the two faces."""
+    (c − p0)/d ∓ h/|d|, which needs fewer passes over the (..., 3) arrays than min/max of the two faces.
+    ``dim``: the xyz axis (0: components first, (3, ...), much faster on CPU for big batches)."""
     d = p1 - p0
     d = torch.where(d.abs() < _EPS, _EPS, d)
     inv = d.reciprocal()
@@ -47,8 +48,8 @@ def segment_boxes(p0: torch.Tensor, p1: torch.Tensor, boxes: list[tuple[torch.Te
     for lo, hi in boxes:
         q = ((lo + hi) * 0.5 - p0) * inv
         r = ((hi - lo) * 0.5) * ainv
-        s_in = (q - r).amax(dim=-1).clamp(min=0.0)
-        s_out = (q + r).amin(dim=-1).clamp(max=1.0)
+        s_in = (q - r).amax(dim=dim).clamp(min=0.0)
+        s_out = (q + r).amin(dim=dim).clamp(max=1.0)
         hit = s_in <= s_out
         out.append((hit, torch.where(hit, s_in, _BIG)))
     return out

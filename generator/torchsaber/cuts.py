@@ -31,6 +31,7 @@ Rules (GAME-FACTS.md, checked against the replays' verdicts):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -103,12 +104,12 @@ def _gather_frames(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 
 
 def _first(hit: torch.Tensor, s: torch.Tensor, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """First index along ``dim`` where ``hit``; ``_NONE`` when never. Also s at that index."""
-    W = hit.shape[dim]
-    ar = torch.arange(W, device=hit.device).view([-1] + [1] * (hit.dim() - dim - 1))
-    key = torch.where(hit, ar.expand_as(hit), torch.full_like(hit, _NONE, dtype=torch.long))
-    w = key.amin(dim=dim)
-    ws = w.clamp(max=W - 1).unsqueeze(dim)
+    """First index along ``dim`` where ``hit``; ``_NONE`` when never. Also s at that index.
+
+    (max along ``dim`` returns the first maximal index, so the first True of the 0/1 values.)"""
+    any_, w = hit.to(torch.uint8).max(dim)
+    w = torch.where(any_.bool(), w, _NONE)
+    ws = w.clamp(max=hit.shape[dim] - 1).unsqueeze(dim)
     return w, torch.gather(s, dim, ws).squeeze(dim)
 
 
@@ -153,68 +154,104 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
     per_note = W1 * C * 2 * (K + 1) * 3
     step = max(1, int(cfg.chunk_elements // max(per_note, 1)))
     sk = torch.linspace(cfg.blade_start, cfg.blade_end, K, device=dev)
+    # components first, candidates innermost: (xyz, hilt | blade, saber, J·F, C) and (xyz, J·F, C). A band
+    # is then one index_select of whole candidate rows, and every per-component step below runs on
+    # contiguous arrays (torch's CPU kernels are many times slower on the strided xyz of (..., 3) arrays)
+    blades = torch.stack([hilt, tip - hilt]).permute(5, 0, 4, 1, 3, 2).reshape(3, 2, 2 * J * F, C)
+    heads = head.permute(3, 0, 2, 1).reshape(3, J * F, C)
     if step >= M:                            # one chunk (a reward window): no slicing, no concatenation
-        return _contacts_chunk(tr, colour, dot, idx_all, valid_all, hilt, tip, head, times, sk, cfg, lean)
+        return _contacts_chunk(tr, colour, dot, idx_all, valid_all, blades, heads, times, sk, cfg, lean)
     outs = []
     for m0 in range(0, M, step):
         sl = slice(m0, min(M, m0 + step))
         outs.append(_contacts_chunk(tr.take(torch.arange(sl.start, sl.stop, device=dev)), colour[sl], dot[sl],
-                                    idx_all[:, sl], valid_all[:, sl], hilt, tip, head, times, sk, cfg, lean))
+                                    idx_all[:, sl], valid_all[:, sl], blades, heads, times, sk, cfg, lean))
     return Contacts(*[torch.cat([getattr(o, f) for o in outs], dim=2) for f in Contacts.__dataclass_fields__])
 
 
-def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg, lean=False) -> Contacts:
-    J, C = hilt.shape[:2]
-    K = sk.shape[0]
-    M, W1 = idx.shape[1], idx.shape[2]
+@functools.lru_cache(maxsize=32)
+def _box_constants(cfg: CutConfig, dev: torch.device) -> dict:
+    """The note-frame boxes of ``cfg`` as (3, 1) bounds, and their prefilter spheres' radii (corner
+    radius + 1 cm): made once per configuration and device, not on every call."""
+    k = {}
+    for name, size in (("good", cfg.good_box), ("dot", cfg.dot_box)):
+        half = torch.tensor(size, dtype=torch.float64) / 2
+        centre = torch.tensor([0.0, 0.0, cfg.good_box_z], dtype=torch.float64)
+        k[f"{name}_lo"] = (centre - half).float().view(3, 1).to(dev)
+        k[f"{name}_hi"] = (centre + half).float().view(3, 1).to(dev)
+        k[f"{name}_r"] = float(torch.linalg.vector_norm(2 * half.float()) / 2 + 0.01)
+    k["big_c"] = float(cfg.good_box_z)
+    hb = cfg.bad_box / 2
+    k["small_lo"], k["small_hi"] = torch.full((3, 1), -hb, device=dev), torch.full((3, 1), hb, device=dev)
+    k["small_r"] = torch.full((1, 1), math.sqrt(3.0) * hb + 0.01, device=dev)
+    return k
+
+
+def _norm(v: torch.Tensor) -> torch.Tensor:
+    """Length of (3, ...) vectors."""
+    return (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+
+
+def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _to_local(v: torch.Tensor, mt: torch.Tensor) -> torch.Tensor:
+    """World vectors (3, ...) into the note frame: v @ mt with ``mt`` (3, n, ...) the matrix axes first
+    (n ≤ 3: only the first n local components), (n, ...)."""
+    return (v.unsqueeze(1) * mt).sum(0)
+
+
+def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, lean=False) -> Contacts:
+    C = blades.shape[-1]
+    J, M, W1 = idx.shape
+    F = times.shape[1]
     W = W1 - 1
-    dev = hilt.device
+    dev = blades.device
     jj = torch.arange(J, device=dev).view(J, 1, 1)
     t = times[jj, idx]                                        # (J, M, W1) float64
-    hd = _gather_frames(head, idx)                            # (J, M, W1, C, 3)
-    h = _gather_frames(hilt, idx)                             # (J, M, W1, C, 2, 3)
-    b = _gather_frames(tip, idx) - h
+    band = idx + jj * F                                       # (J, M, W1) into J·F
+    hd = heads.index_select(1, band.reshape(-1)).view(3, J, M, W1, C)
+    # the right-colour saber first (good box, small box), then the other one (small box only): rows
+    # (3, 2J, M, W1, C) gathered at once from the (saber, J·F) columns
+    right_saber = colour.long().view(1, 1, M, 1)
+    sabers = torch.stack([right_saber, 1 - right_saber]).view(2, 1, M, 1)
+    g = blades.index_select(2, (sabers * (J * F) + band).reshape(-1)).view(3, 2, 2 * J, M, W1, C)
+    hh, bb = g[:, 0], g[:, 1]
     # note centre and orientation at every band frame, per candidate (they follow the head)
     trm = _view_tracks(tr, M)
     tt = t.unsqueeze(-1)                                      # (J, M, W1, 1)
-    centre = positions(trm, tt, hd[..., 2])                   # (J, M, W1, C, 3)
-    yaw, pitch = look_angles(trm, tt, centre, hd)             # (J, M, W1, C)
+    centre = positions(trm, tt, hd[2], dim=0)                 # (3, J, M, W1, C)
+    yaw, pitch = look_angles(trm, tt, centre, hd, dim=0)      # (J, M, W1, C)
     cth, sth = torch.cos(tr.roll).view(1, M, 1, 1), torch.sin(tr.roll).view(1, M, 1, 1)
-    mt = note_frame_matrix((cth, sth), yaw, pitch, transposed=True)     # (J, M, W1, C, 3, 3): v @ mt = local
-    # the right-colour saber (good box, small box) and the other one (small box only)
-    sab = colour.long().view(1, M, 1, 1, 1, 1).expand(J, M, W1, C, 1, 3)
-    hr, br = torch.gather(h, 4, sab).squeeze(4), torch.gather(b, 4, sab).squeeze(4)       # (J, M, W1, C, 3)
-    hw, bw = torch.gather(h, 4, 1 - sab).squeeze(4), torch.gather(b, 4, 1 - sab).squeeze(4)
+    mt = note_frame_matrix((cth, sth), yaw, pitch, transposed=True, leading=True)   # (3, 3, J, M, W1, C)
     ok = (valid[..., :-1] & valid[..., 1:]).view(J, M, W, 1)
-    # boxes in the note frame
-    half = torch.tensor([cfg.good_box, cfg.dot_box], device=dev)[dot.long()] / 2      # (M, 3)
-    off = torch.tensor([0.0, 0.0, cfg.good_box_z], device=dev)
-    lo_g, hi_g = off - half, off + half                                   # (M, 3)
-    hb = cfg.bad_box / 2
-    small_lo, small_hi = torch.full((1, 3), -hb, device=dev), torch.full((1, 3), hb, device=dev)
+    # boxes in the note frame, components first: (3, M) good-cut boxes, (3, 1) the small cube
+    k = _box_constants(cfg, dev)
+    lo_g = torch.where(dot.view(1, M), k["dot_lo"], k["good_lo"])                    # (3, M)
+    hi_g = torch.where(dot.view(1, M), k["dot_hi"], k["good_hi"])
     # prefilter spheres around each box (rows: right saber, then wrong saber): the big box's centre
     # and corner radius (right saber only), the small cube's
-    big_c, big_r = (lo_g[:, 2] + hi_g[:, 2]) / 2, (hi_g - lo_g).norm(dim=-1) / 2 + 0.01   # (M,) z, (M,)
-    small_r = math.sqrt(3.0) * hb + 0.01
+    big_c = lo_g.new_full((M,), k["big_c"])
+    big_r = torch.where(dot, k["dot_r"], k["good_r"]).view(1, M)
     rows_right = (torch.arange(2 * J, device=dev) < J).view(2 * J, 1)
-    spheres = [(big_c, torch.where(rows_right, big_r.view(1, M), torch.full_like(big_r.view(1, M), -1.0))),
-               (None, torch.full((1, M), small_r, device=dev))]
+    spheres = [(big_c, torch.where(rows_right, big_r, -1.0)), (None, k["small_r"].expand(1, M))]
     # both sabers in one compacted pass (the wrong saber's big-box result is dropped)
-    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(
-        torch.cat([hr, hw]), torch.cat([br, bw]), centre, mt, ok, sk, cfg, spheres,
-        [(lambda m: lo_g[m], lambda m: hi_g[m]), (lambda m: small_lo, lambda m: small_hi)])
+    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres,
+                                                  [(lo_g, hi_g), (k["small_lo"], k["small_hi"])])
     hit_g, s_g, hit_s, s_s = hit_gg[:J], s_gg[:J], hit_ss[:J], s_ss[:J]
     hit_w, s_w = hit_ss[J:], s_ss[J:]
     # the right saber's tip motion → direction verdict per sweep
-    tip_r = hr + sk[-1] * br                                              # (J, M, W1, C, 3)
-    tip_step = tip_r[:, :, 1:] - tip_r[:, :, :-1]                         # (J, M, W, C, 3) world
+    tip_r = hh[:, :J] + sk[-1] * bb[:, :J]                                # (3, J, M, W1, C)
+    tip_step = tip_r[:, :, :, 1:] - tip_r[:, :, :, :-1]                   # (3, J, M, W, C) world
     if cfg.direction_frame == "full":
-        tip_mv = torch.matmul(tip_step.unsqueeze(-2), mt[:, :, 1:]).squeeze(-2)
+        lx, ly = _to_local(tip_step, mt[:, :2, :, :, 1:])
     else:                                                                # rolled frame, no look-at
-        rel_tip = tip_r - centre
-        tip_mv = to_note_frame(rel_tip[:, :, 1:] - rel_tip[:, :, :-1], (cth, sth))
-    nxy = tip_mv[..., :2].norm(dim=-1).clamp(min=1e-9)
-    dev_deg = torch.acos((-tip_mv[..., 1] / nxy).clamp(-1.0, 1.0)) * (180.0 / math.pi)
+        rel = tip_r - centre
+        dr = rel[:, :, :, 1:] - rel[:, :, :, :-1]
+        lx, ly = cth * dr[0] + sth * dr[1], -sth * dr[0] + cth * dr[1]
+    nxy = (lx * lx + ly * ly).sqrt().clamp(min=1e-9)
+    dev_deg = torch.acos((-ly / nxy).clamp(-1.0, 1.0)) * (180.0 / math.pi)
     dev_deg = torch.where(dot.view(1, M, 1, 1), torch.zeros_like(dev_deg), dev_deg)
     along = dev_deg <= cfg.direction_tolerance
 
@@ -236,32 +273,30 @@ def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg
     def jcm(x):  # (J, M, C, ...) → (J, C, M, ...)
         return x.transpose(1, 2)
 
-    frame = torch.gather(idx.unsqueeze(-1).expand(J, M, W1, C), 2, (w + 1).unsqueeze(2)).squeeze(2)
+    frame = torch.gather(idx, 2, w + 1)                       # (J, M, C)
+    # flat columns of (J, M, W1, C) at sweep w's two frames, of the contact's saber group in (2J, ...)
+    cols = ((jj * M + torch.arange(M, device=dev).view(1, M, 1)) * W1 + w) * C + torch.arange(C, device=dev)
+    group = (~right).long() * (J * M * W1 * C)
+
+    def at(x, col):  # (3, ..., W1, C) at flat columns (J, M, C) → (J, M, C, 3)
+        return x.reshape(3, -1).index_select(1, col.reshape(-1)).view(3, J, M, C).movedim(0, -1)
+
+    cb = at(centre, cols + C)
     if lean:
         # a good cut needs the right saber, so only its tip's speed and direction at the contact sweep are
         # kept (the same arithmetic as below: tip = hilt + blade, |Δtip| / Δt); elsewhere dir_dev = 180
         wg = w.unsqueeze(2)
         dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-        speed = torch.gather(tip_step.norm(dim=-1) / dt, 2, wg).squeeze(2)
+        speed = torch.gather(_norm(tip_step) / dt, 2, wg).squeeze(2)
         dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
-        cb = torch.gather(centre, 2, (w + 1).view(J, M, 1, C, 1).expand(J, M, 1, C, 3)).squeeze(2)
         z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
         return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
                         jcm(z3), jcm(z3), jcm(z), jcm(cb))
-
-    def at(x, off):  # x (J, M, W1 or W, C, ...) at sweep index w + off → (J, M, C, ...)
-        g = (w.unsqueeze(2) + off).view(J, M, 1, C, *([1] * (x.dim() - 4))).expand(J, M, 1, C, *x.shape[4:])
-        return torch.gather(x, 2, g).squeeze(2)
-
-    s_idx = saber.view(J, M, C, 1, 1).expand(J, M, C, 1, 3)
-    ha = torch.gather(at(h, 0), 3, s_idx).squeeze(3)          # (J, M, C, 3) world
-    hb_ = torch.gather(at(h, 1), 3, s_idx).squeeze(3)
-    ta = ha + torch.gather(at(b, 0), 3, s_idx).squeeze(3)
-    tb = hb_ + torch.gather(at(b, 1), 3, s_idx).squeeze(3)
-    ca, cb = at(centre, 0), at(centre, 1)
-    tw = t.unsqueeze(-1).expand(J, M, W1, C)
-    t_a, t_b = at(tw, 0), at(tw, 1)                           # float64
-    dir_dev = torch.where(right, at(dev_deg, 0), torch.full_like(at(dev_deg, 0), 180.0))
+    ha, hb_ = at(hh, group + cols), at(hh, group + cols + C)              # (J, M, C, 3) world
+    ta, tb = ha + at(bb, group + cols), hb_ + at(bb, group + cols + C)
+    ca = at(centre, cols)
+    t_a, t_b = torch.gather(t, 2, w), torch.gather(t, 2, w + 1)           # float64
+    dir_dev = torch.where(right, torch.gather(dev_deg, 2, w.unsqueeze(2)).squeeze(2), 180.0)
     move = tb - ta
     speed = move.norm(dim=-1) / (t_b - t_a).clamp(min=1e-4).float()
     # where the tip crosses the note's cut plane (normal: the arrow; dots: the tip's motion) → α
@@ -286,22 +321,22 @@ def _contacts_chunk(tr, colour, dot, idx, valid, hilt, tip, head, times, sk, cfg
 
 
 def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
-    """Sweep tests of one saber per (J, M, W, C) against ``boxes``, only where some prefilter sphere
+    """Sweep tests of one saber per (R, M, W, C) against ``boxes``, only where some prefilter sphere
     (a box's centre and corner radius) comes within its radius of the bounds of the blade's volume
     between the two frames — elsewhere no blade point can touch the boxes. The compacted work is then
     a flat list of (row, note, sweep, candidate).
 
-    ``hh``/``bb`` (R, M, W1, C, 3) hilt and hilt→tip, R = G·J rows (G sabers' groups of the J rows);
-    ``centre`` (J, M, W1, C, 3), ``mt`` (J, M, W1, C, 3, 3) world→note (v @ mt) and ``ok`` (J, M, W, 1) are
-    shared by the groups; ``spheres``: [(centre offset (M,) along the note's z axis or None, radius (R or 1, M);
-    negative: off)]; ``boxes``: (lo(m), hi(m)) callables giving bounds for note indices m.
+    Components first: ``hh``/``bb`` (3, R, M, W1, C) hilt and hilt→tip, R = G·J rows (G sabers' groups of
+    the J rows); ``centre`` (3, J, M, W1, C), ``mt`` (3, 3, J, M, W1, C) world→note (v @ mt) and ``ok``
+    (J, M, W, 1) are shared by the groups; ``spheres``: [(centre offset (M,) along the note's z axis or
+    None, radius (R or 1, M); negative: off)]; ``boxes``: [(lo, hi)] bounds (3, M) per note, or (3, 1).
     Returns [(hit (R, M, W, C) bool, s (R, M, W, C) float entry parameter, 1 where no hit)] per box.
     """
-    J, M, W1, C = hh.shape[:4]                # J here counts all R rows
-    Js = centre.shape[0]
-    G = J // Js
+    R, M, W1, C = hh.shape[1:]
+    Js = centre.shape[1]
+    G = R // Js
     W = W1 - 1
-    c1 = centre[:, :, 1:]
+    c1 = centre[:, :, :, 1:]
     # the sweep stays inside the axis-aligned bounds of the blade at both frames (keypoints are
     # convex combinations of hilt and tip): skip notes farther than ``reach`` from those bounds
     aa = hh + sk[0] * bb                                                 # first and last keypoints
@@ -310,88 +345,100 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
     if game:
         # ThreePointsToBox(top, bottom, previous mid): the blade now, widened perpendicular to itself
         # by the distance to the previous blade's midpoint (zero thickness)
-        rel = hh[:, :, :-1] + 0.5 * bb[:, :, :-1] - hh[:, :, 1:]
-        dn = bb[:, :, 1:] / bb[:, :, 1:].norm(dim=-1, keepdim=True).clamp(min=1e-9)
-        wid = rel - (rel * dn).sum(-1, keepdim=True) * dn                    # (J, M, W, C, 3)
-        a1, t1 = aa[:, :, 1:], tt[:, :, 1:]
+        rel = hh[:, :, :, :-1] + 0.5 * bb[:, :, :, :-1] - hh[:, :, :, 1:]
+        b_now = bb[:, :, :, 1:]
+        dn = b_now / _norm(b_now).clamp(min=1e-9)
+        wid = rel - _dot(rel, dn) * dn                                   # (3, R, M, W, C)
+        a1, t1 = aa[:, :, :, 1:], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a1, a1 + wid), torch.minimum(t1, t1 + wid))
         hi = torch.maximum(torch.maximum(a1, a1 + wid), torch.maximum(t1, t1 + wid))
     else:
-        lo = torch.minimum(torch.minimum(aa[:, :, :-1], aa[:, :, 1:]), torch.minimum(tt[:, :, :-1], tt[:, :, 1:]))
-        hi = torch.maximum(torch.maximum(aa[:, :, :-1], aa[:, :, 1:]), torch.maximum(tt[:, :, :-1], tt[:, :, 1:]))
-    moved = (c1 - centre[:, :, :-1]).norm(dim=-1, keepdim=True) if cfg.note_motion == "relative" else 0.0
-    lo6, hi6 = lo.view(G, Js, M, W, C, 3), hi.view(G, Js, M, W, C, 3)
+        a0, a1, t0, t1 = aa[:, :, :, :-1], aa[:, :, :, 1:], tt[:, :, :, :-1], tt[:, :, :, 1:]
+        lo = torch.minimum(torch.minimum(a0, a1), torch.minimum(t0, t1))
+        hi = torch.maximum(torch.maximum(a0, a1), torch.maximum(t0, t1))
+    moved = _norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
+    lo6, hi6 = lo.view(3, G, Js, M, W, C), hi.view(3, G, Js, M, W, C)
     active = None
     for off, rad in spheres:
         # mt's columns are the note axes in world coordinates: the offset runs along column z
-        sc = c1 if off is None else c1 + off.view(1, M, 1, 1, 1) * mt[:, :, 1:, :, :, 2]
-        r = rad.view(-1, Js if rad.shape[0] == J else 1, M, 1, 1, 1) + moved
-        near = ((sc >= lo6 - r) & (sc <= hi6 + r)).all(-1)                # (G, Js, M, W, C)
+        sc = c1 if off is None else c1 + off.view(1, 1, M, 1, 1) * mt[:, 2, :, :, 1:]
+        r = rad.view(-1, Js if rad.shape[0] == R else 1, M, 1, 1) + moved
+        sc = sc.unsqueeze(1)
+        inside = (sc >= lo6 - r) & (sc <= hi6 + r)                         # (3, G, Js, M, W, C)
+        near = inside[0] & inside[1] & inside[2]
         active = near if active is None else active | near
-    active = (active & ok).reshape(J, M, W, C)
-    # flat indices: lin into (J, M, W, C) (sweep w, ends at frame w + 1); into (J, M, W1, C) for frames
+    active = (active & ok).reshape(R, M, W, C)
+    # flat indices: lin into (R, M, W, C) (sweep w, ends at frame w + 1); into (R, M, W1, C) for frames
     lin = active.reshape(-1).nonzero().squeeze(1)
-    out = [(torch.zeros(J * M * W * C, dtype=torch.bool, device=hh.device),
-            torch.ones(J * M * W * C, dtype=hh.dtype, device=hh.device)) for _ in boxes]
+    out = [(torch.zeros(R * M * W * C, dtype=torch.bool, device=hh.device),
+            torch.ones(R * M * W * C, dtype=hh.dtype, device=hh.device)) for _ in boxes]
     if lin.numel() == 0:
-        return [(h.view(J, M, W, C), s_.view(J, M, W, C)) for h, s_ in out]
-    jm = torch.div(lin, W * C, rounding_mode="floor")
-    l0 = lin + jm * C                                                    # frame w in (J, M, W1, C)
+        return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+    jm = torch.div(lin, W * C, rounding_mode="floor")                    # (row, note) index into (R, M)
+    l0 = lin + jm * C                                                    # frame w in (R, M, W1, C)
     l1 = l0 + C                                                          # frame w + 1
-    shared = Js * M * W1 * C                                             # centre / mt rows: group-free
+    shared = Js * M * W1 * C                                             # centre / mt columns: group-free
     l0s, l1s = torch.remainder(l0, shared), torch.remainder(l1, shared)
     mv = torch.remainder(jm, M)
 
-    def take(x, li, tail):
-        return x.reshape(-1, *tail).index_select(0, li)
+    def take(x, li):  # (n, ...) at flat columns li → (n, P)
+        return x.reshape(x.shape[0], -1).index_select(1, li)
 
-    m1 = take(mt, l1s, (3, 3))                                           # (P, 3, 3)
-    cc1 = take(centre, l1s, (3,)).unsqueeze(1)
-    # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — two (P, 1, 3) products, not (P, K, 3)
-    h1 = torch.matmul(take(hh, l1, (3,)).unsqueeze(1) - cc1, m1)
-    b1 = torch.matmul(take(bb, l1, (3,)).unsqueeze(1), m1)
+    m1 = take(mt.reshape(9, *mt.shape[2:]), l1s).view(3, 3, -1)         # (3, 3, P)
+    cc1 = take(centre, l1s)
+    # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — two (3, P) products, not (3, K, P)
+    h1 = _to_local(take(hh, l1) - cc1, m1)
+    b1 = _to_local(take(bb, l1), m1)
+    bounds = [(lo_b if lo_b.shape[1] == 1 else lo_b.index_select(1, mv),
+               hi_b if hi_b.shape[1] == 1 else hi_b.index_select(1, mv)) for lo_b, hi_b in boxes]
     if game:
-        wl = torch.matmul(take(wid, lin, (3,)).unsqueeze(1), m1)       # (P, 1, 3) widening, note frame
+        wl = _to_local(take(wid, lin), m1)                               # (3, P) widening, note frame
         # exact second cull in the note frame: every tested segment lies in the game's rectangle, whose
         # corners are the blade's ends now and those ends widened; pairs whose rectangle bounds miss
         # every box in use on their row (by more than a margin far above float rounding) cannot hit
         e0, e1 = h1 + sk[0] * b1, h1 + sk[-1] * b1
-        rlo = (torch.minimum(e0, e1) + wl.clamp(max=0.0)).squeeze(1)   # (P, 3)
-        rhi = (torch.maximum(e0, e1) + wl.clamp(min=0.0)).squeeze(1)
-        row = torch.div(jm, M, rounding_mode="floor")
+        rlo = torch.minimum(e0, e1) + wl.clamp(max=0.0)                  # (3, P)
+        rhi = torch.maximum(e0, e1) + wl.clamp(min=0.0)
         keep = None
-        for (lo_f, hi_f), (_, rad) in zip(boxes, spheres):
-            near = ((rlo <= hi_f(mv) + _CULL_MARGIN) & (rhi >= lo_f(mv) - _CULL_MARGIN)).all(-1)
+        for (lo_m, hi_m), (_, rad) in zip(bounds, spheres):
+            overlap = (rlo <= hi_m + _CULL_MARGIN) & (rhi >= lo_m - _CULL_MARGIN)
+            near = overlap[0] & overlap[1] & overlap[2]
             if bool((rad < 0).any()):
-                near = near & (rad[row if rad.shape[0] > 1 else torch.zeros_like(row), mv] >= 0)
+                near = near & (rad.expand(R, M).reshape(-1).index_select(0, jm) >= 0)
             keep = near if keep is None else keep | near
         sub = keep.nonzero().squeeze(1)
         if sub.numel() == 0:
-            return [(h.view(J, M, W, C), s_.view(J, M, W, C)) for h, s_ in out]
-        lin, mv, h1, b1, wl = lin[sub], mv[sub], h1[sub], b1[sub], wl[sub]
-    loc1 = h1 + sk.view(-1, 1) * b1                                      # (P, K, 3)
+            return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+        lin = lin.index_select(0, sub)
+        h1, b1, wl = h1.index_select(1, sub), b1.index_select(1, sub), wl.index_select(1, sub)
+        bounds = [(lo_m if lo_m.shape[1] == 1 else lo_m.index_select(1, sub),
+                   hi_m if hi_m.shape[1] == 1 else hi_m.index_select(1, sub)) for lo_m, hi_m in bounds]
+    skv = sk.view(1, -1, 1)
+    loc1 = h1.unsqueeze(1) + skv * b1.unsqueeze(1)                       # (3, K, P)
     if not cfg.sweep:                        # ablation: the blade at each frame only, no sweep between
         start = loc1
     elif game:                               # segments across the game's rectangle, from its far edge
-        start = loc1 + wl
+        start = loc1 + wl.unsqueeze(1)
     else:
-        kp0 = take(hh, l0, (3,)).unsqueeze(1) + sk.view(-1, 1) * take(bb, l0, (3,)).unsqueeze(1)
+        kp0 = take(hh, l0).unsqueeze(1) + skv * take(bb, l0).unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
-            start = torch.matmul(kp0 - take(centre, l0s, (3,)).unsqueeze(1), take(mt, l0s, (3, 3)))
+            m0 = take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
+            start = _to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
         else:                                # the note stands where it is at the later frame
-            start = torch.matmul(kp0 - cc1, m1)
+            start = _to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
     if game:                                 # K segments across + blade at the later frame + far edge
         p0 = torch.cat([start, loc1[:, :1], start[:, :1]], dim=1)
         p1 = torch.cat([loc1, loc1[:, -1:], start[:, -1:]], dim=1)
     else:                                    # K sweeps + blade at the later frame
         p0 = torch.cat([start, loc1[:, :1]], dim=1)
-        p1 = torch.cat([loc1, loc1[:, -1:]], dim=1)                      # (P, K+1, 3)
-    res = segment_boxes(p0, p1, [(lo(mv).unsqueeze(1), hi(mv).unsqueeze(1)) for lo, hi in boxes])
-    for (hit_d, s_d), (hit, s) in zip(out, res):
-        any_ = hit.any(-1)
+        p1 = torch.cat([loc1, loc1[:, -1:]], dim=1)                      # (3, K+1, P)
+    res = segment_boxes(p0, p1, [(lo_m.unsqueeze(1), hi_m.unsqueeze(1)) for lo_m, hi_m in bounds], dim=0)
+    for (hit_d, s_d), (_, s) in zip(out, res):
+        first = s.amin(0)                                                # entry of the first hit, _BIG if none
+        any_ = first <= 1.0
         hit_d[lin] = any_
-        s_d[lin] = torch.where(any_, s.amin(-1), torch.ones_like(s[..., 0]))
-    return [(h.view(J, M, W, C), s_.view(J, M, W, C)) for h, s_ in out]
+        s_d[lin] = torch.where(any_, first, torch.ones_like(first))
+    return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
 
 
 def _view_tracks(tr: Tracks, M: int) -> Tracks:

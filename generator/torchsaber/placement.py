@@ -140,33 +140,35 @@ def head_pull(dt: torch.Tensor, hjd: float) -> torch.Tensor:
     return u * (1.5 - 0.5 * u)
 
 
-def positions(tr: Tracks, t: torch.Tensor, head_z: torch.Tensor) -> torch.Tensor:
+def positions(tr: Tracks, t: torch.Tensor, head_z: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Centre (..., 3) of objects ``tr`` (fields broadcastable to ``t``) at song times ``t`` (float64)
-    for a head at depth ``head_z`` (same shape as ``t``)."""
+    for a head at depth ``head_z`` (same shape as ``t``); ``dim=0``: components first, (3, ...)."""
     dt64 = t - tr.time
     dt = dt64.to(torch.float32)
     z = Z_ARRIVE - tr.njs * dt + HEAD_PULL * head_z * head_pull(dt, tr.hjd)
     before = torch.clamp(dt, max=0.0).clamp(min=-tr.hjd)
     y = tr.y_end - 0.5 * tr.gravity * before * before
     x, y, z = torch.broadcast_tensors(tr.x, y, z)
-    return torch.stack([x, y, z], dim=-1)
+    return torch.stack([x, y, z], dim=dim)
 
 
 LOOK_HEAD_Y_PULL = 0.8   # head height pulled this far toward the note's before the look-at
 
 
-def look_angles(tr: Tracks, t: torch.Tensor, centre: torch.Tensor, head: torch.Tensor
+def look_angles(tr: Tracks, t: torch.Tensor, centre: torch.Tensor, head: torch.Tensor, dim: int = -1
                 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Yaw ψ and pitch φ (radians, ...) that turn the note toward the head, already blended by the gain.
 
-    ``centre`` and ``head`` (..., 3) at song times ``t`` (float64, broadcastable to centre[..., 0]).
+    ``centre`` and ``head`` (..., 3) at song times ``t`` (float64, broadcastable to centre[..., 0]);
+    ``dim=0``: both components first, (3, ...).
     """
     dt = torch.clamp((t - tr.time).to(torch.float32), max=0.0)   # frozen once the note has arrived
     gain = torch.clamp(1.0 + dt / tr.hjd, 0.0, 1.0)
-    dx = centre[..., 0] - head[..., 0]
-    dy = (centre[..., 1] - head[..., 1]) * (1.0 - LOOK_HEAD_Y_PULL)
+    (cx, cy, _), (hx, hy, hz) = centre.unbind(dim), head.unbind(dim)
+    dx = cx - hx
+    dy = (cy - hy) * (1.0 - LOOK_HEAD_Y_PULL)
     # depth from the head, at the frozen time
-    dz = (Z_ARRIVE - tr.njs * dt + head[..., 2] * (HEAD_PULL * head_pull(dt, tr.hjd) - 1.0)).clamp(min=0.05)
+    dz = (Z_ARRIVE - tr.njs * dt + hz * (HEAD_PULL * head_pull(dt, tr.hjd) - 1.0)).clamp(min=0.05)
     yaw = torch.atan2(dx, dz)
     pitch = -torch.atan2(dy, torch.sqrt(dx * dx + dz * dz))
     return gain * yaw, gain * pitch
@@ -189,10 +191,11 @@ def to_note_frame(v: torch.Tensor, roll_cs: tuple[torch.Tensor, torch.Tensor],
 
 
 def note_frame_matrix(roll_cs: tuple[torch.Tensor, torch.Tensor], yaw: torch.Tensor, pitch: torch.Tensor,
-                      transposed: bool = False) -> torch.Tensor:
+                      transposed: bool = False, leading: bool = False) -> torch.Tensor:
     """The world → note rotation of :func:`to_note_frame` as matrices (..., 3, 3): local = M @ v.
 
-    ``transposed``: return Mᵀ, built contiguous (local = v @ Mᵀ; its columns are the note axes in world)."""
+    ``transposed``: return Mᵀ, built contiguous (local = v @ Mᵀ; its columns are the note axes in world).
+    ``leading``: the matrix axes first, (3, 3, ...)."""
     c, s = roll_cs
     cy, sy = torch.cos(yaw), torch.sin(yaw)
     cp, sp = torch.cos(pitch), torch.sin(pitch)
@@ -205,6 +208,9 @@ def note_frame_matrix(roll_cs: tuple[torch.Tensor, torch.Tensor], yaw: torch.Ten
          cp * sy, -sp, cp * cy]
     if transposed:
         m = [m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]
+    if leading:
+        e = torch.stack(torch.broadcast_tensors(*m), 0)
+        return e.view(3, 3, *e.shape[1:])
     e = torch.stack(torch.broadcast_tensors(*m), -1)
     return e.view(*e.shape[:-1], 3, 3)
 

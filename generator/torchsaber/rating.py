@@ -98,6 +98,16 @@ def _angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.atan2(_dot(c, c).sqrt(), _dot(a, b)) * _DEG   # (× 180/π: torch.rad2deg is slow on CPU)
 
 
+def _normal_angle(a: torch.Tensor, a2: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """:func:`_angle` of segment normals (3, ...) with their squared lengths ``a2`` known, by
+    |a×b|² = |a|²|b|² − (a·b)². That loses precision for small angles, but a normal angle only counts
+    through the 90° stop and the 75°–90° fade, where it is exact to float rounding; zero normals still
+    give 0°."""
+    d = (a * b).sum(0)
+    sin2 = (a2 * (b * b).sum(0) - d * d).clamp(min=0.0)
+    return torch.atan2(sin2.sqrt(), d) * _DEG
+
+
 def blade_segments(hilt: torch.Tensor, tip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The game's per-frame movement data: segment angle (B, F) in degrees and segment normal (B, F, 3).
 
@@ -136,20 +146,20 @@ def swing_window(times: torch.Tensor, duration: float = MAX_SWING_DURATION) -> i
 
 # rows of a FrameTable: every per-frame value the walks read (components first)
 _HILT, _DIR, _TIP, _NRM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
-_SEG, _NB, _NA = 12, 13, 14
-_WALKED = slice(9, 13)            # what the walks read at every frame they visit: normal and angle
+_SEG, _NN, _NB, _NA = 12, 13, 14, 15
+_WALKED = slice(9, 14)            # what the walks read at every frame they visit: normal, angle, |normal|²
 
 
 @dataclass(frozen=True)
 class FrameTable:
     """Per-frame data of B blade trajectories of F frames, one column per (trajectory, frame).
 
-    Rows: hilt, blade direction, tip, segment normal (:func:`blade_segments`), segment angle, and the
-    two 0.4 s limits as frame counts — ``nb``: how many frames back from frame k stay < 0.4 s older
+    Rows: hilt, blade direction, tip, segment normal (:func:`blade_segments`), segment angle, the
+    normal's squared length, and the two 0.4 s limits as frame counts — ``nb``: how many frames back from frame k stay < 0.4 s older
     than k, ``na``: how many frames after k stay ≤ 0.4 s later. The walks gather columns (one
     index_select per set of frames) and compare frame offsets with the limits instead of gathering times."""
 
-    x: torch.Tensor    # (15, B·F)
+    x: torch.Tensor    # (16, B·F)
     B: int
     F: int
 
@@ -187,7 +197,7 @@ def frame_table(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *,
     na = torch.searchsorted(tr, tr + lim, right=True) - 1 - ar              # frames k+1, k+2, ... allowed
     lims = torch.stack([nb, na]).to(h.dtype).expand(2, B, F)
     seg, nrm = _blade_segments(h, p)
-    x = torch.cat([h, p - h, p, nrm, seg.unsqueeze(0), lims])
+    x = torch.cat([h, p - h, p, nrm, seg.unsqueeze(0), (nrm * nrm).sum(0, keepdim=True), lims])
     return FrameTable(x.reshape(x.shape[0], B * F), B, F)
 
 
@@ -272,13 +282,14 @@ def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cu
         first = torch.where(cr.unsqueeze(-1), _angle(cut_d.unsqueeze(-1), torch.stack([d_prev, d_k], -1)),
                             seg_k.unsqueeze(-1))                                  # (B, k, 2)
         ko = kk.unsqueeze(-1)
-        walk = tab.at(torch.stack([ko - 1 - offs, ko + 1 + offs], -2).clamp(0, F - 1), _WALKED)  # (4, B, k, 2, W)
-        nd = _angle(walk[:3], torch.stack([n_k, n_c], -1).unsqueeze(-1))
+        walk = tab.at(torch.stack([ko - 1 - offs, ko + 1 + offs], -2).clamp(0, F - 1), _WALKED)  # (5, B, k, 2, W)
+        ref = torch.stack([n_k, n_c], -1).unsqueeze(-1)                          # (3, B, k, 2, 1)
+        nd = _normal_angle(walk[:3], walk[4], ref)
         # before-term j (frame k-1-j ≥ 1) is visited while the last included frame (k-j) is < 0.4 s older
         # than k; after-term i (frame k+1+i) while it is ≤ 0.4 s later than k (so also < F)
         last = torch.stack([torch.minimum(at_k[_NB], (kk - 2).to(dt)), at_k[_NA] - 1], -1).unsqueeze(-1)
         run = torch.cumprod(((nd <= NORMAL_MAX_DEG) & (offs <= last)).to(dt), dim=-1)
-        terms = run * walk[3] * _normal_weight(nd)
+        terms = run * walk[3] * _normal_weight(nd)                               # walk[3]: segment angles
         first_a, terms_a = first[..., 1], terms[..., 1, :]
         pre_c = (first[..., 0] + terms[..., 0, :].sum(-1)) / BEFORE_CUT_FULL_DEG
         # once a crossed cut's after-rating reaches 1 the counter finishes on the next frame
