@@ -131,15 +131,20 @@ class Contacts:
 
 
 def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: torch.Tensor, tip: torch.Tensor,
-                  head: torch.Tensor, times: torch.Tensor, cfg: CutConfig, lean: bool = False) -> Contacts:
+                  head: torch.Tensor, times: torch.Tensor, cfg: CutConfig, lean: bool = False,
+                  components_first: bool = False) -> Contacts:
     """First contacts of notes ``tr`` (fields (M,)) with sabers ``hilt``/``tip`` (J, C, F, 2, 3).
 
     ``colour``/``dot`` (M,); ``head`` (J, C, F, 3); ``times`` (J, F) float64. Returns (J, C, M) fields.
+    ``components_first``: hilt/tip come as (3, 2, J, C, F) and head as (3, J, C, F)
+    (:func:`generator.torchsaber.saber.saber_blades`).
     ``lean``: skip what only the outcome tables use (alpha, cut_hilt, cut_tip and distance come back
     as zeros; speed and dir_dev are only kept where ``right``, dir_dev = 180 elsewhere) — the verdicts,
     frames, good-cut speeds and centres the map score needs are the same.
     """
-    J, C, F = hilt.shape[:3]
+    if not components_first:
+        hilt, tip, head = hilt.permute(4, 3, 0, 1, 2), tip.permute(4, 3, 0, 1, 2), head.permute(3, 0, 1, 2)
+    J, C, F = hilt.shape[2:]
     M = len(tr)
     dev = hilt.device
     if M == 0:
@@ -157,8 +162,8 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
     # components first, candidates innermost: (xyz, hilt | blade, saber, J·F, C) and (xyz, J·F, C). A band
     # is then one index_select of whole candidate rows, and every per-component step below runs on
     # contiguous arrays (torch's CPU kernels are many times slower on the strided xyz of (..., 3) arrays)
-    blades = torch.stack([hilt, tip - hilt]).permute(5, 0, 4, 1, 3, 2).reshape(3, 2, 2 * J * F, C)
-    heads = head.permute(3, 0, 2, 1).reshape(3, J * F, C)
+    blades = torch.stack([hilt, tip - hilt], 1).transpose(-1, -2).reshape(3, 2, 2 * J * F, C)
+    heads = head.transpose(-1, -2).reshape(3, J * F, C)
     if step >= M:                            # one chunk (a reward window): no slicing, no concatenation
         return _contacts_chunk(tr, colour, dot, idx_all, valid_all, blades, heads, times, sk, cfg, lean)
     outs = []

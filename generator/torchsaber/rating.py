@@ -65,7 +65,7 @@ NORMAL_MAX_DEG = 90.0         # kMaxNormalAngleDiff: the walk stops above
 _TIME_EPS = 6e-9              # the game compares float32 0.4f = 0.4000000059604645
 _MAX_CHUNK_ELEMS = 1 << 22    # bound on B·K·W gathered per chunk (memory stays ~100 MB)
 _DEG = 180.0 / math.pi        # radians → degrees
-_FIRST_WALK = 16              # frames walked first; cuts whose walk goes on are walked over the full window
+_FIRST_WALK = 10              # frames walked first; cuts whose walk could go on are walked over the full window
 _FIRST_CROSS = 4              # frames searched first for the note-plane crossing (usually found at 0–2)
 _STAGED_MIN_ELEMS = 1 << 16   # below this many (cut × frame) terms one pass over the full window is cheaper
                               # than two staged passes (the per-call overhead dominates: a reward window)
@@ -249,76 +249,90 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
 def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cut_tip: torch.Tensor, window: int, *,
             normal_frame: torch.Tensor | None = None, crossed: torch.Tensor | None = None, clamp: bool = True,
             _stage: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`swing_ratings` on a :class:`FrameTable`, the cut blades components first (3, B, K)."""
+    """:func:`swing_ratings` on a :class:`FrameTable`, the cut blades components first (3, B, K).
+
+    Two stages: every cut is walked ``_FIRST_WALK`` frames each way first; only the cuts whose walks
+    could still change their rating after that are walked again over the whole window. A walk is
+    finished when its run broke (a normal past 90° or the 0.4 s limit), when a crossed cut's
+    after-rating reached 1 (the counter stops), or — for clamped ratings — when its sum already reached
+    the full 100° / 60° (the terms are ≥ 0, so more cannot change the clamped value)."""
     B, F = tab.B, tab.F
-    dev, dt = tab.x.device, tab.x.dtype
+    dev = tab.x.device
     K = cut_frame.shape[1]
     valid = (cut_frame >= 1) & (cut_frame < F)
     k = cut_frame.clamp(1, max(F - 1, 1))
     c = k if normal_frame is None else torch.as_tensor(normal_frame, device=dev).long().clamp(0, F - 1)
     crossed = torch.ones_like(valid) if crossed is None else torch.as_tensor(crossed, device=dev).bool()
+    # a flat list of (trajectory, cut) pairs: column base of the trajectory, cut and collision frames
+    P = B * K
+    base = torch.arange(0, B * F, F, device=dev).repeat_interleave(K)
+    kf, cf, crf, vf = k.reshape(P), c.reshape(P), crossed.reshape(P), valid.reshape(P)
+    cut_d = (cut_tip - cut_hilt).reshape(3, P)
     W_full = int(window)
-    # two stages on big inputs: walk a short window first; only the cuts whose walks are still running
-    # at its end are walked again over the full window (same terms, so the same sums)
-    W = min(W_full, _FIRST_WALK) if _stage and B * K * W_full >= _STAGED_MIN_ELEMS else W_full
-    open_ = torch.zeros(B, K, dtype=torch.bool, device=dev)
+    W = min(W_full, _FIRST_WALK) if _stage else W_full
+    pre, post, open_ = _walks(tab, base, kf, cf, crf, cut_d, W, clamp)
+    if W < W_full:
+        sel = (open_ & vf).nonzero().squeeze(1)
+        if sel.numel():
+            p2, q2, _ = _walks(tab, base[sel], kf[sel], cf[sel], crf[sel], cut_d[:, sel], W_full, clamp)
+            pre, post = pre.index_copy(0, sel, p2), post.index_copy(0, sel, q2)
+    pre, post = pre.view(B, K), post.view(B, K)
+    if clamp:
+        pre, post = pre.clamp(0.0, 1.0), post.clamp(0.0, 1.0)
+    zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
+    return torch.where(valid, pre, zero), torch.where(valid, post, zero)
 
-    pre = torch.zeros(B, K, dtype=dt, device=dev)
-    post = torch.zeros_like(pre)
-    step = max(1, _MAX_CHUNK_ELEMS // max(1, B * W))
-    offs = torch.arange(W, device=dev)
-    for s in range(0, K, step):           # chunks over cuts only bound memory; each chunk is one batch
+
+def _walks(tab: FrameTable, base, k, c, crossed, cut_d, W: int, clamp: bool):
+    """Both rating walks of flat cuts (P,) over W frames each way: (pre, post, open) with open = the
+    walk could still change the (clamped, with ``clamp``) rating past these W frames.
+
+    ``base`` (P,) the trajectory's first column in ``tab``, ``k``/``c`` (P,) cut and collision frames,
+    ``crossed`` (P,), ``cut_d`` (3, P) the blade at the crossing."""
+    F, dt = tab.F, tab.x.dtype
+    P = k.shape[0]
+    pre = torch.zeros(P, dtype=dt, device=k.device)
+    post, open_ = torch.zeros_like(pre), torch.zeros(P, dtype=torch.bool, device=k.device)
+    offs = torch.arange(W, device=k.device)
+    step = max(1, _MAX_CHUNK_ELEMS // max(1, 2 * W))
+    for s in range(0, P, step):           # chunks bound memory only; each chunk is one batch
         sl = slice(s, s + step)
-        kk, cc, cr = k[:, sl], c[:, sl], crossed[:, sl]
-        cut_d = cut_tip[:, :, sl] - cut_hilt[:, :, sl]                           # (3, B, k)
-        at_k = tab.at(kk)
-        d_prev, d_k, n_k, seg_k = tab.at(kk - 1, _DIR), at_k[_DIR], at_k[_NRM], at_k[_SEG]
-        n_c = tab.at(cc, _NRM)
-
-        # both walks at once, on axis -2: [0] before — the partial segment k-1 → cut, then the segments
+        bs, kk, cr = base[sl], k[sl], crossed[sl]
+        at_k = tab.x.index_select(1, bs + kk)                                    # (16, p)
+        d_prev = tab.x[_DIR].index_select(1, bs + kk - 1)
+        n_c = tab.x[_NRM].index_select(1, bs + c[sl])
+        # both walks at once, on axis 1: [0] before — the partial segment k-1 → cut, then the segments
         # ending at k-1, k-2, ... (game order), compared with the normal at k; [1] after — the partial
         # segment cut → k (the whole segment c-1 → c when not crossed), then k+1, ..., compared with the
         # cut normal (at c)
-        first = torch.where(cr.unsqueeze(-1), _angle(cut_d.unsqueeze(-1), torch.stack([d_prev, d_k], -1)),
-                            seg_k.unsqueeze(-1))                                  # (B, k, 2)
+        first = torch.where(cr.unsqueeze(-1), _angle(cut_d[:, sl].unsqueeze(-1), torch.stack([d_prev, at_k[_DIR]], -1)),
+                            at_k[_SEG].unsqueeze(-1))                            # (p, 2)
         ko = kk.unsqueeze(-1)
-        walk = tab.at(torch.stack([ko - 1 - offs, ko + 1 + offs], -2).clamp(0, F - 1), _WALKED)  # (5, B, k, 2, W)
-        ref = torch.stack([n_k, n_c], -1).unsqueeze(-1)                          # (3, B, k, 2, 1)
+        fr = torch.stack([ko - 1 - offs, ko + 1 + offs], 1).clamp(0, F - 1)      # (p, 2, W)
+        walk = tab.x[_WALKED].index_select(1, (fr + bs.view(-1, 1, 1)).reshape(-1)).view(5, -1, 2, W)
+        ref = torch.stack([at_k[_NRM], n_c], -1).unsqueeze(-1)                   # (3, p, 2, 1)
         nd = _normal_angle(walk[:3], walk[4], ref)
         # before-term j (frame k-1-j ≥ 1) is visited while the last included frame (k-j) is < 0.4 s older
         # than k; after-term i (frame k+1+i) while it is ≤ 0.4 s later than k (so also < F)
         last = torch.stack([torch.minimum(at_k[_NB], (kk - 2).to(dt)), at_k[_NA] - 1], -1).unsqueeze(-1)
         run = torch.cumprod(((nd <= NORMAL_MAX_DEG) & (offs <= last)).to(dt), dim=-1)
         terms = run * walk[3] * _normal_weight(nd)                               # walk[3]: segment angles
-        first_a, terms_a = first[..., 1], terms[..., 1, :]
-        pre_c = (first[..., 0] + terms[..., 0, :].sum(-1)) / BEFORE_CUT_FULL_DEG
+        first_a, terms_a = first[:, 1], terms[:, 1]
+        sum_b = first[:, 0] + terms[:, 0].sum(-1)
         # once a crossed cut's after-rating reaches 1 the counter finishes on the next frame
         before_i = first_a.unsqueeze(-1) + torch.cumsum(terms_a, -1) - terms_a
         live = (~cr).unsqueeze(-1) | (before_i < AFTER_CUT_FULL_DEG)
-        post_c = (first_a + (terms_a * live).sum(-1)) / AFTER_CUT_FULL_DEG
-
-        pre[:, sl], post[:, sl] = pre_c, post_c
-        if W < W_full:
-            # still walking after the last term: before's run not broken, or after's run not broken and
-            # (not crossed, or its rating not yet at 1 after the last term)
-            # (a margin: a sum within rounding of 60° is walked again rather than guessed)
-            live_next = (~cr) | (first_a + terms_a.sum(-1) < AFTER_CUT_FULL_DEG + 1e-3)
-            open_[:, sl] = (run[..., 0, -1] > 0) | ((run[..., 1, -1] > 0) & live_next)
-    if W < W_full:
-        open_ &= valid
-        if bool(open_.any()):
-            rb = torch.nonzero(open_.any(1)).flatten()
-            kc = torch.nonzero(open_.any(0)).flatten()
-            sub = (rb.view(-1, 1), kc.view(1, -1))
-            p2, q2 = rate_on(tab.subset(rb), cut_frame[sub], cut_hilt[:, rb][:, :, kc], cut_tip[:, rb][:, :, kc],
-                             W_full, normal_frame=c[sub], crossed=crossed[sub], clamp=False, _stage=False)
-            o = open_[sub]
-            pre[sub] = torch.where(o, p2, pre[sub])
-            post[sub] = torch.where(o, q2, post[sub])
-    if clamp:
-        pre, post = pre.clamp(0.0, 1.0), post.clamp(0.0, 1.0)
-    zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
-    return torch.where(valid, pre, zero), torch.where(valid, post, zero)
+        pre[sl] = sum_b / BEFORE_CUT_FULL_DEG
+        post[sl] = (first_a + (terms_a * live).sum(-1)) / AFTER_CUT_FULL_DEG
+        # still walking after the last term: the run not broken and (after-walk) the counter not stopped;
+        # with clamping also the sum short of full (a margin: a sum within rounding of it is walked again)
+        sum_a = first_a + terms_a.sum(-1)
+        more_a = sum_a < AFTER_CUT_FULL_DEG + 1e-3
+        more_b = (sum_b < BEFORE_CUT_FULL_DEG + 1e-3) if clamp else torch.ones_like(more_a)
+        if not clamp:
+            more_a = more_a | ~cr
+        open_[sl] = ((run[:, 0, -1] > 0) & more_b) | ((run[:, 1, -1] > 0) & more_a)
+    return pre, post, open_
 
 
 def note_forward_towards_head(note_center: torch.Tensor, head: torch.Tensor, *, lead_time=None,

@@ -16,13 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 
-from generator.beatmap.types import KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK
 from generator.torchsaber.cuts import bomb_contacts, note_contacts
 from generator.torchsaber.placement import Tracks, WallBoxes
-from generator.torchsaber.saber import saber_segment
-from generator.torchsaber.simulate import Scene, SimConfig, _check_poses, _rate
+from generator.torchsaber.saber import aos, saber_blades
+from generator.torchsaber.simulate import Scene, SimConfig, _check_poses, _rate, note_swing
 from generator.torchsaber.walls import wall_contacts
 
 
@@ -40,25 +40,26 @@ def window_reward(scene: Scene, poses: torch.Tensor, frame_times: torch.Tensor, 
     dev = scene.device
     poses = torch.as_tensor(poses, device=dev, dtype=torch.float32)
     times = torch.as_tensor(frame_times, device=dev, dtype=torch.float64)
-    groups = _window_groups(times)
+    t_host = times.detach().cpu().numpy()
+    groups = _window_groups(t_host)
     if len(groups) == 1:
-        return _group_reward(scene, poses, times, lam, config)
+        return _group_reward(scene, poses, times, t_host, lam, config)
     out = None
     for rows in groups:
         ix = torch.as_tensor(rows, device=dev)
-        r = _group_reward(scene, poses[ix], times[ix], lam, config)
+        r = _group_reward(scene, poses[ix], times[ix], t_host[rows], lam, config)
         out = r.new_empty(poses.shape[:2]) if out is None else out
         out[ix] = r
     return out
 
 
-def _window_groups(times: torch.Tensor) -> list[list[int]]:
+def _window_groups(times: np.ndarray) -> list[list[int]]:
     """Rows whose windows lie close together in song time, in groups scored together.
 
     A group simulates every object due in the union of its rows' windows on each row, so rows far apart
     (jobs at different song positions) are split: a row joins a group while the group's span stays
     within twice the longest window (sorted by start, greedily)."""
-    t = times.detach().cpu().numpy()
+    t = np.asarray(times.detach().cpu().numpy() if isinstance(times, torch.Tensor) else times)
     lo, hi = t[:, 0], t[:, -1]
     limit = 2.0 * float((hi - lo).max()) + 1e-9
     groups: list[list[int]] = []
@@ -73,10 +74,11 @@ def _window_groups(times: torch.Tensor) -> list[list[int]]:
     return groups
 
 
-def _group_reward(scene: Scene, poses: torch.Tensor, times: torch.Tensor, lam: Lambdas,
+def _group_reward(scene: Scene, poses: torch.Tensor, times: torch.Tensor, t_host: np.ndarray, lam: Lambdas,
                   config: SimConfig | None) -> torch.Tensor:
-    """window_reward of rows whose windows lie close together (one simulation over their objects)."""
-    window = _window_scene(scene, times)
+    """window_reward of rows whose windows lie close together (one simulation over their objects);
+    ``t_host``: ``times`` on the host."""
+    window = _window_scene(scene, float(t_host[:, 0].min()), float(t_host[:, -1].max()))
     t0, t1 = times[:, :1], times[:, -1:]
     nt = window.notes.time.view(1, -1)
     mask = (nt >= t0) & (nt <= t1)
@@ -95,52 +97,52 @@ def _score_parts(scene: Scene, poses: torch.Tensor, times: torch.Tensor, cfg: Si
     checks they agree) without the outcome tables a reward never reads: cut times, distances and
     blade-at-cut positions, bomb and wall hit times."""
     _check_poses(poses, times)
-    hilt, tip = saber_segment(poses[..., 1:3, :])             # (J, C, F, 2, 3)
-    head = poses[..., 0, :3].contiguous()
-    c = note_contacts(scene.notes, scene.colour, scene.dot, hilt, tip, head, times, cfg.cut, lean=True)
+    hs, ts, hd = saber_blades(poses)                          # (3, 2, J, C, F), head (3, J, C, F)
+    c = note_contacts(scene.notes, scene.colour, scene.dot, hs, ts, hd, times, cfg.cut, lean=True,
+                      components_first=True)
     good = c.right & (c.dir_dev <= cfg.cut.direction_tolerance) & (c.speed >= cfg.cut.min_speed)
-    pre, post = _rate(hilt, tip, head, times, c, scene.colour, good)
-    kind = torch.as_tensor(scene.kind, device=scene.device).view(1, 1, -1)
-    swing = torch.where(kind == KIND_CHAIN_HEAD, pre,
-                        torch.where(kind == KIND_ARC_HEAD, 0.7 * pre + 0.3, 0.7 * pre + 0.3 * post))
-    swing = torch.where(kind == KIND_CHAIN_LINK, torch.ones_like(swing), swing)
-    swing = torch.where(good, swing, torch.zeros_like(swing))
+    pre, post = _rate(hs, ts, hd, times, c, scene.colour, good)
+    swing = note_swing(scene.kind, pre, post, good)
     J, C = poses.shape[:2]
     counted = scene.scoring_note.view(1, 1, -1) & note_mask.view(J, 1, -1)
     n = counted.sum(-1)
     score = torch.where(n > 0, (swing * counted).sum(-1) / n.clamp(min=1), torch.zeros(J, C, device=scene.device))
-    b_hit, _ = bomb_contacts(scene.bombs, hilt, tip, head, times, cfg.cut)
+    head = aos(hd)
+    b_hit, _ = bomb_contacts(scene.bombs, hs.permute(2, 3, 4, 1, 0), ts.permute(2, 3, 4, 1, 0), head, times, cfg.cut)
     wc = wall_contacts(scene.walls, head, times, cfg.wall_margin)
     return score, b_hit, wc.bonus
 
 
-def _span(t_sorted: torch.Tensor, lo: float, hi: float) -> slice:
+def _host(t: torch.Tensor) -> np.ndarray:
+    return t.detach().cpu().numpy()
+
+
+def _span(t_sorted: np.ndarray, lo: float, hi: float) -> slice:
     """Indices of the sorted times in [lo, hi] as a slice (views, no gather)."""
-    t_sorted = t_sorted.contiguous()
-    a = int(torch.searchsorted(t_sorted, torch.tensor([lo], dtype=t_sorted.dtype, device=t_sorted.device)))
-    b = int(torch.searchsorted(t_sorted, torch.tensor([hi], dtype=t_sorted.dtype, device=t_sorted.device), right=True))
-    return slice(a, max(a, b))
+    a = int(np.searchsorted(t_sorted, lo, side="left"))
+    return slice(a, max(a, int(np.searchsorted(t_sorted, hi, side="right"))))
 
 
-def _window_scene(scene: Scene, times: torch.Tensor) -> Scene:
-    """The scene restricted to the objects that can count in some row's window.
+def _window_scene(scene: Scene, lo: float, hi: float) -> Scene:
+    """The scene restricted to the objects that can count in some row's window ([lo, hi] song seconds).
 
     Only notes and bombs due inside [earliest window start, latest window end] can count (the reward
     masks the rest per row, and every note is judged on its own), so the others are dropped: this
     changes no reward and keeps the simulated work to the window's objects. Objects are time-sorted
-    (Beatmap), so the selection is a slice."""
-    lo = float(times[:, 0].min())
-    hi = float(times[:, -1].max())
+    (Beatmap), so the selection is a slice (found on the host: no device round trips per field)."""
+    n, b, w = scene.notes, scene.bombs, scene.walls
     if scene.time_sorted:
-        ns, bs = _span(scene.notes.time, lo, hi), _span(scene.bombs.time, lo, hi)
+        ns, bs = _span(_host(n.time), lo, hi), _span(_host(b.time), lo, hi)
     else:
-        ns = torch.nonzero((scene.notes.time >= lo) & (scene.notes.time <= hi)).flatten()
-        bs = torch.nonzero((scene.bombs.time >= lo) & (scene.bombs.time <= hi)).flatten()
-    w = scene.walls
-    wsel = torch.nonzero((w.time <= hi + 1.0) & (w.time + w.duration >= lo - 1.0)).flatten()
-    walls = WallBoxes(w.time[wsel], w.duration[wsel], w.x0[wsel], w.x1[wsel], w.y0[wsel], w.y1[wsel], w.njs)
-    n, b = scene.notes, scene.bombs
+        nt, bt = _host(n.time), _host(b.time)
+        ns = torch.as_tensor(np.flatnonzero((nt >= lo) & (nt <= hi)), device=scene.device)
+        bs = torch.as_tensor(np.flatnonzero((bt >= lo) & (bt <= hi)), device=scene.device)
+    wt, wd = _host(w.time), _host(w.duration)
+    wsel = np.flatnonzero((wt <= hi + 1.0) & (wt + wd >= lo - 1.0))
+    if wsel.size != len(w):
+        ix = torch.as_tensor(wsel, device=scene.device)
+        w = WallBoxes(w.time[ix], w.duration[ix], w.x0[ix], w.x1[ix], w.y0[ix], w.y1[ix], w.njs)
     kind = scene.kind[ns] if isinstance(ns, slice) else scene.kind[ns.cpu().numpy()]
     return replace(scene, notes=Tracks(n.time[ns], n.x[ns], n.y_end[ns], n.gravity[ns], n.roll[ns], n.njs, n.hjd),
                    colour=scene.colour[ns], dot=scene.dot[ns], kind=kind, scoring_note=scene.scoring_note[ns],
-                   bombs=Tracks(b.time[bs], b.x[bs], b.y_end[bs], b.gravity[bs], b.roll[bs], b.njs, b.hjd), walls=walls)
+                   bombs=Tracks(b.time[bs], b.x[bs], b.y_end[bs], b.gravity[bs], b.roll[bs], b.njs, b.hjd), walls=w)

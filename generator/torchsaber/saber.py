@@ -29,3 +29,22 @@ def saber_segment(pose: torch.Tensor, length: float = BLADE_LENGTH) -> tuple[tor
     x, y, z, w = pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6]
     fwd = torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)], -1)
     return hilt, hilt + length * fwd
+
+
+def saber_blades(poses: torch.Tensor, length: float = BLADE_LENGTH
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Hilt and tip (3, 2, ..., F) of both sabers and the head (3, ..., F) of 3-point poses (..., F, 3, 7),
+    components first (one transposing copy; every component is then a contiguous array).
+
+    The same arithmetic as :func:`saber_segment`; the simulator's contact and rating steps work on this
+    layout."""
+    p = poses.movedim((-1, -2), (0, 1)).contiguous()          # (7, 3, ..., F)
+    hilt = p[:3, 1:3]
+    x, y, z, w = p[3, 1:3], p[4, 1:3], p[5, 1:3], p[6, 1:3]
+    fwd = torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+    return hilt, hilt + length * fwd, p[:3, 0]
+
+
+def aos(v: torch.Tensor) -> torch.Tensor:
+    """A components-first array (3, ...) as a (..., 3) view (no copy)."""
+    return v.movedim(0, -1)

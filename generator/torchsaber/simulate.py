@@ -25,7 +25,7 @@ from generator.replay.types import Recording
 from generator.torchsaber import rating, scoring
 from generator.torchsaber.cuts import CutConfig, bomb_contacts, note_contacts
 from generator.torchsaber.placement import (WallBoxes, Tracks, bomb_tracks, note_tracks, wall_boxes)
-from generator.torchsaber.saber import saber_segment
+from generator.torchsaber.saber import aos, saber_blades
 from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS, SimResult
 from generator.torchsaber.walls import wall_contacts
 
@@ -125,9 +125,10 @@ def _check_poses(poses: torch.Tensor, times: torch.Tensor) -> None:
 def _rate(hilt, tip, head, times, contacts, colour, good):
     """Before/after-cut ratings (J, C, N) of the good cuts with the game's rules (rating.py).
 
-    Both sabers go through one call: rows (saber, job, candidate), columns the notes of that saber's
-    colour (padded to the longer list and masked)."""
-    J, C, F = hilt.shape[:3]
+    ``hilt``/``tip`` (3, 2, J, C, F) and ``head`` (3, J, C, F) components first (saber_blades). Both
+    sabers go through one call: rows (saber, job, candidate), columns the notes of that saber's colour
+    (padded to the longer list and masked)."""
+    J, C, F = hilt.shape[2:]
     N = colour.shape[0]
     pre = torch.zeros(J, C, N, dtype=hilt.dtype, device=hilt.device)
     post = torch.zeros_like(pre)
@@ -139,15 +140,13 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     pads = [torch.cat([x, x.new_zeros(K - x.numel())]) for x in sels]                # (K,) each
     frame = torch.cat([contacts.frame[..., p].clamp(min=1).reshape(B, K) for p in pads])          # (2B, K)
     centre = torch.cat([contacts.centre[..., p, :].reshape(B, K, 3) for p in pads])               # (2B, K, 3)
-    # the walks' per-frame table, components first: rows (saber, job, candidate)
-    hs = hilt.permute(4, 3, 0, 1, 2).reshape(3, 2 * B, F)
-    ts = tip.permute(4, 3, 0, 1, 2).reshape(3, 2 * B, F)
-    hd = head.reshape(B, F, 3).repeat(2, 1, 1)
-    hd = torch.gather(hd, 1, frame.unsqueeze(-1).expand(-1, -1, 3))
+    # head at the cut frames, rows (saber, job, candidate)
+    hd = head.reshape(3, 1, B, F).expand(3, 2, B, F).reshape(3, 2 * B, F)
+    hd = torch.gather(hd, 2, frame.unsqueeze(0).expand(3, -1, -1))
     t_rows = times[0] if J == 1 else times.repeat_interleave(C, dim=0).repeat(2, 1)  # (F,) or (2B, F)
     window = rating.swing_window(times)                                  # frames a 0.4 s walk visits
-    fwd = rating.note_forward_towards_head(centre, hd).movedim(-1, 0)
-    tab = rating.frame_table(hs, ts, t_rows, components_first=True)     # shared by both steps
+    fwd = rating.note_forward_towards_head(centre, hd.movedim(0, -1)).movedim(-1, 0)
+    tab = rating.frame_table(hilt.reshape(3, 2 * B, F), tip.reshape(3, 2 * B, F), t_rows, components_first=True)
     k, ch, ct, crossed = rating.crossing_on(tab, frame, centre.movedim(-1, 0), fwd, window)
     p_, q_ = rating.rate_on(tab, k, ch, ct, window, normal_frame=frame, crossed=crossed)
     zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
@@ -159,6 +158,17 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
         pre[..., sel] = torch.where(g, p_[s * B:(s + 1) * B, :n].reshape(J, C, n).to(pre.dtype), zero)
         post[..., sel] = torch.where(g, q_[s * B:(s + 1) * B, :n].reshape(J, C, n).to(pre.dtype), zero)
     return pre, post
+
+
+def note_swing(kind: np.ndarray, pre: torch.Tensor, post: torch.Tensor, good: torch.Tensor) -> torch.Tensor:
+    """Each note's share (J, C, N) of the swing points its kind can earn (module notes): 0.7·pre + 0.3·post,
+    arc heads 0.7·pre + 0.3, chain heads pre, chain links 1; 0 unless ``good``."""
+    k = np.asarray(kind)
+    coef = np.stack([np.where(k == KIND_CHAIN_LINK, 0.0, np.where(k == KIND_CHAIN_HEAD, 1.0, 0.7)),
+                     np.where((k == KIND_CHAIN_LINK) | (k == KIND_CHAIN_HEAD) | (k == KIND_ARC_HEAD), 0.0, 0.3),
+                     np.where(k == KIND_CHAIN_LINK, 1.0, np.where(k == KIND_ARC_HEAD, 0.3, 0.0))])
+    a, b, c = torch.as_tensor(coef, dtype=pre.dtype, device=pre.device)
+    return torch.where(good, a * pre + b * post + c, 0.0)
 
 
 @torch.inference_mode()
@@ -175,18 +185,14 @@ def run_scene(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: Si
     times = torch.as_tensor(times, device=dev, dtype=torch.float64)
     _check_poses(poses, times)
     J, C, F = poses.shape[:3]
-    hilt, tip = saber_segment(poses[..., 1:3, :])             # (J, C, F, 2, 3)
-    head = poses[..., 0, :3].contiguous()
-    c = note_contacts(scene.notes, scene.colour, scene.dot, hilt, tip, head, times, cfg.cut)
+    hs, ts, hd = saber_blades(poses)                          # (3, 2, J, C, F), head (3, J, C, F)
+    hilt, tip, head = hs.permute(2, 3, 4, 1, 0), ts.permute(2, 3, 4, 1, 0), aos(hd)   # (J, C, F, 2, 3) views
+    c = note_contacts(scene.notes, scene.colour, scene.dot, hs, ts, hd, times, cfg.cut, components_first=True)
     good = c.right & (c.dir_dev <= cfg.cut.direction_tolerance) & (c.speed >= cfg.cut.min_speed)
     outcome = torch.where(~c.cut, torch.full_like(c.frame, OUTCOME_MISS),
                           torch.where(good, torch.full_like(c.frame, OUTCOME_GOOD), torch.full_like(c.frame, OUTCOME_BAD)))
-    pre, post = _rate(hilt, tip, head, times, c, scene.colour, good)
-    kind = torch.as_tensor(scene.kind, device=dev).view(1, 1, -1)
-    swing = torch.where(kind == KIND_CHAIN_HEAD, pre,
-                        torch.where(kind == KIND_ARC_HEAD, 0.7 * pre + 0.3, 0.7 * pre + 0.3 * post))
-    swing = torch.where(kind == KIND_CHAIN_LINK, torch.ones_like(swing), swing)
-    swing = torch.where(good, swing, torch.zeros_like(swing))
+    pre, post = _rate(hs, ts, hd, times, c, scene.colour, good)
+    swing = note_swing(scene.kind, pre, post, good)
     jj = torch.arange(J, device=dev).view(J, 1, 1)
     fr = c.frame.clamp(max=F - 1)
     t_prev = times[jj, (fr - 1).clamp(min=0)]
