@@ -188,7 +188,10 @@ def _box_constants(cfg: CutConfig, dev: torch.device) -> dict:
     k["big_c"] = float(cfg.good_box_z)
     hb = cfg.bad_box / 2
     k["small_lo"], k["small_hi"] = torch.full((3, 1), -hb, device=dev), torch.full((3, 1), hb, device=dev)
-    k["small_r"] = torch.full((1, 1), math.sqrt(3.0) * hb + 0.01, device=dev)
+    k["small_r"] = math.sqrt(3.0) * hb + 0.01
+    # the small cube's sphere inside the big box's (|offset| + r_small ≤ r_big): then on the right saber's
+    # rows the big sphere alone bounds both boxes and the prefilter is one sphere test per row
+    k["nested"] = abs(k["big_c"]) + k["small_r"] <= min(k["good_r"], k["dot_r"])
     return k
 
 
@@ -237,13 +240,16 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     hi_g = torch.where(dot.view(1, M), k["dot_hi"], k["good_hi"])
     # prefilter spheres around each box (rows: right saber, then wrong saber): the big box's centre
     # and corner radius (right saber only), the small cube's
-    big_c = lo_g.new_full((M,), k["big_c"])
     big_r = torch.where(dot, k["dot_r"], k["good_r"]).view(1, M)
     rows_right = (torch.arange(2 * J, device=dev) < J).view(2 * J, 1)
-    spheres = [(big_c, torch.where(rows_right, big_r, -1.0)), (None, k["small_r"].expand(1, M))]
-    # both sabers in one compacted pass (the wrong saber's big-box result is dropped)
+    small_r = big_r.new_full((1, M), k["small_r"])
+    if k["nested"]:
+        spheres = [(torch.where(rows_right, k["big_c"], 0.0).expand(2 * J, M), torch.where(rows_right, big_r, small_r))]
+    else:
+        spheres = [(big_r.new_full((1, M), k["big_c"]), torch.where(rows_right, big_r, -1.0)), (None, small_r)]
+    # both sabers in one compacted pass (the big box only on the right saber's rows)
     (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres,
-                                                  [(lo_g, hi_g), (k["small_lo"], k["small_hi"])])
+                                                  [(lo_g, hi_g, rows_right), (k["small_lo"], k["small_hi"], None)])
     hit_g, s_g, hit_s, s_s = hit_gg[:J], s_gg[:J], hit_ss[:J], s_ss[:J]
     hit_w, s_w = hit_ss[J:], s_ss[J:]
     # the right saber's tip motion → direction verdict per sweep
@@ -333,8 +339,10 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
 
     Components first: ``hh``/``bb`` (3, R, M, W1, C) hilt and hilt→tip, R = G·J rows (G sabers' groups of
     the J rows); ``centre`` (3, J, M, W1, C), ``mt`` (3, 3, J, M, W1, C) world→note (v @ mt) and ``ok``
-    (J, M, W, 1) are shared by the groups; ``spheres``: [(centre offset (M,) along the note's z axis or
-    None, radius (R or 1, M); negative: off)]; ``boxes``: [(lo, hi)] bounds (3, M) per note, or (3, 1).
+    (J, M, W, 1) are shared by the groups; ``spheres``: [(centre offset (R or 1, M) along the note's z
+    axis or None, radius (R or 1, M); negative: off)], a pair is tested when it is near any of them;
+    ``boxes``: [(lo, hi, on)] bounds (3, M) per note or (3, 1), and the rows (R, 1) bool it is tested on
+    (None: all; a box's result elsewhere is meaningless).
     Returns [(hit (R, M, W, C) bool, s (R, M, W, C) float entry parameter, 1 where no hit)] per box.
     """
     R, M, W1, C = hh.shape[1:]
@@ -366,9 +374,10 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
     active = None
     for off, rad in spheres:
         # mt's columns are the note axes in world coordinates: the offset runs along column z
-        sc = c1 if off is None else c1 + off.view(1, 1, M, 1, 1) * mt[:, 2, :, :, 1:]
+        sc = c1.unsqueeze(1)
+        if off is not None:
+            sc = sc + off.view(-1, Js if off.shape[0] == R else 1, M, 1, 1) * mt[:, 2, :, :, 1:].unsqueeze(1)
         r = rad.view(-1, Js if rad.shape[0] == R else 1, M, 1, 1) + moved
-        sc = sc.unsqueeze(1)
         inside = (sc >= lo6 - r) & (sc <= hi6 + r)                         # (3, G, Js, M, W, C)
         near = inside[0] & inside[1] & inside[2]
         active = near if active is None else active | near
@@ -395,7 +404,7 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
     h1 = _to_local(take(hh, l1) - cc1, m1)
     b1 = _to_local(take(bb, l1), m1)
     bounds = [(lo_b if lo_b.shape[1] == 1 else lo_b.index_select(1, mv),
-               hi_b if hi_b.shape[1] == 1 else hi_b.index_select(1, mv)) for lo_b, hi_b in boxes]
+               hi_b if hi_b.shape[1] == 1 else hi_b.index_select(1, mv)) for lo_b, hi_b, _ in boxes]
     if game:
         wl = _to_local(take(wid, lin), m1)                               # (3, P) widening, note frame
         # exact second cull in the note frame: every tested segment lies in the game's rectangle, whose
@@ -405,11 +414,12 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
         rlo = torch.minimum(e0, e1) + wl.clamp(max=0.0)                  # (3, P)
         rhi = torch.maximum(e0, e1) + wl.clamp(min=0.0)
         keep = None
-        for (lo_m, hi_m), (_, rad) in zip(bounds, spheres):
+        row = torch.div(jm, M, rounding_mode="floor")
+        for (lo_m, hi_m), (_, _, on) in zip(bounds, boxes):
             overlap = (rlo <= hi_m + _CULL_MARGIN) & (rhi >= lo_m - _CULL_MARGIN)
             near = overlap[0] & overlap[1] & overlap[2]
-            if bool((rad < 0).any()):
-                near = near & (rad.expand(R, M).reshape(-1).index_select(0, jm) >= 0)
+            if on is not None:
+                near = near & on.reshape(-1).index_select(0, row)
             keep = near if keep is None else keep | near
         sub = keep.nonzero().squeeze(1)
         if sub.numel() == 0:

@@ -170,6 +170,10 @@ class FrameTable:
         x = self.x[rows]
         return x.index_select(1, (frames + base).reshape(-1)).view(x.shape[0], *frames.shape)
 
+    def window(self) -> int:
+        """Frames a walk can visit each way: the longest 0.4 s reach back or ahead of any frame, + 2."""
+        return int(self.x[_NB:_NA + 1].max()) + 2
+
     def subset(self, rows: torch.Tensor) -> "FrameTable":
         """The table of trajectories ``rows`` (long indices)."""
         x = self.x.view(-1, self.B, self.F).index_select(1, rows)

@@ -144,9 +144,9 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     hd = head.reshape(3, 1, B, F).expand(3, 2, B, F).reshape(3, 2 * B, F)
     hd = torch.gather(hd, 2, frame.unsqueeze(0).expand(3, -1, -1))
     t_rows = times[0] if J == 1 else times.repeat_interleave(C, dim=0).repeat(2, 1)  # (F,) or (2B, F)
-    window = rating.swing_window(times)                                  # frames a 0.4 s walk visits
     fwd = rating.note_forward_towards_head(centre, hd.movedim(0, -1)).movedim(-1, 0)
     tab = rating.frame_table(hilt.reshape(3, 2 * B, F), tip.reshape(3, 2 * B, F), t_rows, components_first=True)
+    window = tab.window()                                                # frames a 0.4 s walk visits
     k, ch, ct, crossed = rating.crossing_on(tab, frame, centre.movedim(-1, 0), fwd, window)
     p_, q_ = rating.rate_on(tab, k, ch, ct, window, normal_frame=frame, crossed=crossed)
     zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
