@@ -248,7 +248,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     else:
         spheres = [(big_r.new_full((1, M), k["big_c"]), torch.where(rows_right, big_r, -1.0)), (None, small_r)]
     # both sabers in one compacted pass (the big box only on the right saber's rows)
-    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres,
+    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(g, centre, mt, ok, sk, cfg, spheres,
                                                   [(lo_g, hi_g, rows_right), (k["small_lo"], k["small_hi"], None)])
     hit_g, s_g, hit_s, s_s = hit_gg[:J], s_gg[:J], hit_ss[:J], s_ss[:J]
     hit_w, s_w = hit_ss[J:], s_ss[J:]
@@ -331,20 +331,21 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
                     jcm(cut_hilt), jcm(cut_tip), jcm(distance), jcm(cb))
 
 
-def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
+def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     """Sweep tests of one saber per (R, M, W, C) against ``boxes``, only where some prefilter sphere
     (a box's centre and corner radius) comes within its radius of the bounds of the blade's volume
     between the two frames — elsewhere no blade point can touch the boxes. The compacted work is then
     a flat list of (row, note, sweep, candidate).
 
-    Components first: ``hh``/``bb`` (3, R, M, W1, C) hilt and hilt→tip, R = G·J rows (G sabers' groups of
-    the J rows); ``centre`` (3, J, M, W1, C), ``mt`` (3, 3, J, M, W1, C) world→note (v @ mt) and ``ok``
+    Components first: ``blades`` (3, 2, R, M, W1, C) hilt and hilt→tip, R = G·J rows (G sabers' groups
+    of the J rows); ``centre`` (3, J, M, W1, C), ``mt`` (3, 3, J, M, W1, C) world→note (v @ mt) and ``ok``
     (J, M, W, 1) are shared by the groups; ``spheres``: [(centre offset (R or 1, M) along the note's z
     axis or None, radius (R or 1, M); negative: off)], a pair is tested when it is near any of them;
     ``boxes``: [(lo, hi, on)] bounds (3, M) per note or (3, 1), and the rows (R, 1) bool it is tested on
     (None: all; a box's result elsewhere is meaningless).
     Returns [(hit (R, M, W, C) bool, s (R, M, W, C) float entry parameter, 1 where no hit)] per box.
     """
+    hh, bb = blades[:, 0], blades[:, 1]
     R, M, W1, C = hh.shape[1:]
     Js = centre.shape[1]
     G = R // Js
@@ -384,8 +385,8 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
     active = (active & ok).reshape(R, M, W, C)
     # flat indices: lin into (R, M, W, C) (sweep w, ends at frame w + 1); into (R, M, W1, C) for frames
     lin = active.reshape(-1).nonzero().squeeze(1)
-    out = [(torch.zeros(R * M * W * C, dtype=torch.bool, device=hh.device),
-            torch.ones(R * M * W * C, dtype=hh.dtype, device=hh.device)) for _ in boxes]
+    out = [(torch.zeros(R * M * W * C, dtype=torch.bool, device=blades.device),
+            torch.ones(R * M * W * C, dtype=blades.dtype, device=blades.device)) for _ in boxes]
     if lin.numel() == 0:
         return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
     jm = torch.div(lin, W * C, rounding_mode="floor")                    # (row, note) index into (R, M)
@@ -400,13 +401,16 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
 
     m1 = take(mt.reshape(9, *mt.shape[2:]), l1s).view(3, 3, -1)         # (3, 3, P)
     cc1 = take(centre, l1s)
-    # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — two (3, P) products, not (3, K, P)
-    h1 = _to_local(take(hh, l1) - cc1, m1)
-    b1 = _to_local(take(bb, l1), m1)
+    hb1 = blades.reshape(3, 2, -1).index_select(2, l1)                   # (3, hilt | blade, P)
+    # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — (3, P) products, not (3, K, P);
+    # hilt, blade and (game) widening turned in one pass
+    vs = [hb1[:, 0] - cc1, hb1[:, 1]] + ([take(wid, lin)] if game else [])
+    loc = (torch.stack(vs, 1).unsqueeze(1) * m1.unsqueeze(2)).sum(0)     # (3, 2 or 3, P)
+    h1, b1 = loc[:, 0], loc[:, 1]
     bounds = [(lo_b if lo_b.shape[1] == 1 else lo_b.index_select(1, mv),
                hi_b if hi_b.shape[1] == 1 else hi_b.index_select(1, mv)) for lo_b, hi_b, _ in boxes]
     if game:
-        wl = _to_local(take(wid, lin), m1)                               # (3, P) widening, note frame
+        wl = loc[:, 2]                                                   # (3, P) widening, note frame
         # exact second cull in the note frame: every tested segment lies in the game's rectangle, whose
         # corners are the blade's ends now and those ends widened; pairs whose rectangle bounds miss
         # every box in use on their row (by more than a margin far above float rounding) cannot hit
@@ -435,7 +439,8 @@ def _sparse_hits(hh, bb, centre, mt, ok, sk, cfg, spheres, boxes):
     elif game:                               # segments across the game's rectangle, from its far edge
         start = loc1 + wl.unsqueeze(1)
     else:
-        kp0 = take(hh, l0).unsqueeze(1) + skv * take(bb, l0).unsqueeze(1)
+        hb0 = blades.reshape(3, 2, -1).index_select(2, l0)
+        kp0 = hb0[:, 0].unsqueeze(1) + skv * hb0[:, 1].unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
             m0 = take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
             start = _to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)

@@ -102,7 +102,7 @@ def _score_parts(scene: Scene, poses: torch.Tensor, times: torch.Tensor, cfg: Si
                       components_first=True)
     good = c.right & (c.dir_dev <= cfg.cut.direction_tolerance) & (c.speed >= cfg.cut.min_speed)
     pre, post = _rate(hs, ts, hd, times, c, scene.colour, good)
-    swing = note_swing(scene.kind, pre, post, good)
+    swing = note_swing(scene.swing_coef, pre, post, good)
     J, C = poses.shape[:2]
     counted = scene.scoring_note.view(1, 1, -1) & note_mask.view(J, 1, -1)
     n = counted.sum(-1)
@@ -145,4 +145,5 @@ def _window_scene(scene: Scene, lo: float, hi: float) -> Scene:
     kind = scene.kind[ns] if isinstance(ns, slice) else scene.kind[ns.cpu().numpy()]
     return replace(scene, notes=Tracks(n.time[ns], n.x[ns], n.y_end[ns], n.gravity[ns], n.roll[ns], n.njs, n.hjd),
                    colour=scene.colour[ns], dot=scene.dot[ns], kind=kind, scoring_note=scene.scoring_note[ns],
+                   swing_coef=scene.swing_coef[:, ns],
                    bombs=Tracks(b.time[bs], b.x[bs], b.y_end[bs], b.gravity[bs], b.roll[bs], b.njs, b.hjd), walls=w)

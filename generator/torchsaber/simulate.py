@@ -57,6 +57,7 @@ class Scene:
     bombs: Tracks
     walls: WallBoxes
     device: torch.device
+    swing_coef: torch.Tensor  # (3, N) a, b, c: a note's swing share is a·pre + b·post + c (note_swing)
     time_sorted: bool = True  # notes and bombs in time order (the Beatmap contract; windows slice them)
 
 
@@ -80,6 +81,7 @@ def prepare_scene(beatmap: Beatmap, height: float, jump_distance: float | None =
         bombs=bomb_tracks(beatmap, height, jump_distance, dev),
         walls=wall_boxes(beatmap, height, dev),
         device=dev,
+        swing_coef=torch.as_tensor(swing_coefficients(kind), dtype=torch.float32, device=dev),
         time_sorted=bool(np.all(np.diff(np.asarray(n.time, np.float64)) >= 0)
                          and np.all(np.diff(np.asarray(beatmap.bombs.time, np.float64)) >= 0)))
 
@@ -160,14 +162,20 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     return pre, post
 
 
-def note_swing(kind: np.ndarray, pre: torch.Tensor, post: torch.Tensor, good: torch.Tensor) -> torch.Tensor:
-    """Each note's share (J, C, N) of the swing points its kind can earn (module notes): 0.7·pre + 0.3·post,
-    arc heads 0.7·pre + 0.3, chain heads pre, chain links 1; 0 unless ``good``."""
+def swing_coefficients(kind: np.ndarray) -> np.ndarray:
+    """(3, N) a, b, c with each note's share of its kind's swing points = a·pre + b·post + c (module
+    notes): normal notes 0.7, 0.3, 0; arc heads 0.7, 0, 0.3; chain heads 1, 0, 0; chain links 0, 0, 1."""
     k = np.asarray(kind)
-    coef = np.stack([np.where(k == KIND_CHAIN_LINK, 0.0, np.where(k == KIND_CHAIN_HEAD, 1.0, 0.7)),
-                     np.where((k == KIND_CHAIN_LINK) | (k == KIND_CHAIN_HEAD) | (k == KIND_ARC_HEAD), 0.0, 0.3),
-                     np.where(k == KIND_CHAIN_LINK, 1.0, np.where(k == KIND_ARC_HEAD, 0.3, 0.0))])
-    a, b, c = torch.as_tensor(coef, dtype=pre.dtype, device=pre.device)
+    link, head, arc = k == KIND_CHAIN_LINK, k == KIND_CHAIN_HEAD, k == KIND_ARC_HEAD
+    return np.stack([np.where(link, 0.0, np.where(head, 1.0, 0.7)),
+                     np.where(link | head | arc, 0.0, 0.3),
+                     np.where(link, 1.0, np.where(arc, 0.3, 0.0))])
+
+
+def note_swing(coef: torch.Tensor, pre: torch.Tensor, post: torch.Tensor, good: torch.Tensor) -> torch.Tensor:
+    """Each note's share (J, C, N) of the swing points its kind can earn, 0 unless ``good``;
+    ``coef`` = Scene.swing_coef."""
+    a, b, c = coef.to(pre.dtype)
     return torch.where(good, a * pre + b * post + c, 0.0)
 
 
@@ -192,7 +200,7 @@ def run_scene(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: Si
     outcome = torch.where(~c.cut, torch.full_like(c.frame, OUTCOME_MISS),
                           torch.where(good, torch.full_like(c.frame, OUTCOME_GOOD), torch.full_like(c.frame, OUTCOME_BAD)))
     pre, post = _rate(hs, ts, hd, times, c, scene.colour, good)
-    swing = note_swing(scene.kind, pre, post, good)
+    swing = note_swing(scene.swing_coef, pre, post, good)
     jj = torch.arange(J, device=dev).view(J, 1, 1)
     fr = c.frame.clamp(max=F - 1)
     t_prev = times[jj, (fr - 1).clamp(min=0)]
