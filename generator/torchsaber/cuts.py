@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import torch
 
 from generator.torchsaber.collide import segment_boxes, segment_sphere
-from generator.torchsaber.placement import Tracks, look_angles, note_frame_matrix, positions, to_note_frame
+from generator.torchsaber.placement import Tracks, look_angles, note_frame_matrix, positions
+from generator.torchsaber.vec import dot, norm, to_local
 
 _NONE = 1 << 30
 _CULL_MARGIN = 1e-3   # m: rectangle bounds this close to a box still get the exact test
@@ -195,21 +196,6 @@ def _box_constants(cfg: CutConfig, dev: torch.device) -> dict:
     return k
 
 
-def _norm(v: torch.Tensor) -> torch.Tensor:
-    """Length of (3, ...) vectors."""
-    return (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-
-
-def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _to_local(v: torch.Tensor, mt: torch.Tensor) -> torch.Tensor:
-    """World vectors (3, ...) into the note frame: v @ mt with ``mt`` (3, n, ...) the matrix axes first
-    (n ≤ 3: only the first n local components), (n, ...)."""
-    return (v.unsqueeze(1) * mt).sum(0)
-
-
 def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, lean=False) -> Contacts:
     C = blades.shape[-1]
     J, M, W1 = idx.shape
@@ -256,7 +242,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     tip_r = hh[:, :J] + sk[-1] * bb[:, :J]                                # (3, J, M, W1, C)
     tip_step = tip_r[:, :, :, 1:] - tip_r[:, :, :, :-1]                   # (3, J, M, W, C) world
     if cfg.direction_frame == "full":
-        lx, ly = _to_local(tip_step, mt[:, :2, :, :, 1:])
+        lx, ly = to_local(tip_step, mt[:, :2, :, :, 1:])
     else:                                                                # rolled frame, no look-at
         rel = tip_r - centre
         dr = rel[:, :, :, 1:] - rel[:, :, :, :-1]
@@ -298,7 +284,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
         # kept (the same arithmetic as below: tip = hilt + blade, |Δtip| / Δt); elsewhere dir_dev = 180
         wg = w.unsqueeze(2)
         dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-        speed = torch.gather(_norm(tip_step) / dt, 2, wg).squeeze(2)
+        speed = torch.gather(norm(tip_step) / dt, 2, wg).squeeze(2)
         dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
         z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
         return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
@@ -361,8 +347,8 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         # by the distance to the previous blade's midpoint (zero thickness)
         rel = hh[:, :, :, :-1] + 0.5 * bb[:, :, :, :-1] - hh[:, :, :, 1:]
         b_now = bb[:, :, :, 1:]
-        dn = b_now / _norm(b_now).clamp(min=1e-9)
-        wid = rel - _dot(rel, dn) * dn                                   # (3, R, M, W, C)
+        dn = b_now / norm(b_now).clamp(min=1e-9)
+        wid = rel - dot(rel, dn) * dn                                   # (3, R, M, W, C)
         a1, t1 = aa[:, :, :, 1:], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a1, a1 + wid), torch.minimum(t1, t1 + wid))
         hi = torch.maximum(torch.maximum(a1, a1 + wid), torch.maximum(t1, t1 + wid))
@@ -370,7 +356,7 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         a0, a1, t0, t1 = aa[:, :, :, :-1], aa[:, :, :, 1:], tt[:, :, :, :-1], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a0, a1), torch.minimum(t0, t1))
         hi = torch.maximum(torch.maximum(a0, a1), torch.maximum(t0, t1))
-    moved = _norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
+    moved = norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
     lo6, hi6 = lo.view(3, G, Js, M, W, C), hi.view(3, G, Js, M, W, C)
     active = None
     for off, rad in spheres:
@@ -443,9 +429,9 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         kp0 = hb0[:, 0].unsqueeze(1) + skv * hb0[:, 1].unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
             m0 = take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
-            start = _to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
+            start = to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
         else:                                # the note stands where it is at the later frame
-            start = _to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
+            start = to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
     if game:                                 # K segments across + blade at the later frame + far edge
         p0 = torch.cat([start, loc1[:, :1], start[:, :1]], dim=1)
         p1 = torch.cat([loc1, loc1[:, -1:], start[:, -1:]], dim=1)

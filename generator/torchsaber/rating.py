@@ -57,6 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from generator.torchsaber.vec import angle, cross, dot
+
 BEFORE_CUT_FULL_DEG = 100.0   # kBeforeCutAngleFor1Rating
 AFTER_CUT_FULL_DEG = 60.0     # kAfterCutAngleFor1Rating
 MAX_SWING_DURATION = 0.4      # kMaxBeforeCutSwingDuration = kMaxAfterCutSwingDuration (s)
@@ -75,36 +77,16 @@ def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Angle in degrees between vectors (..., 3); 0 when either is zero (as Unity's Vector3.Angle).
 
     atan2(|a×b|, a·b) instead of acos(dot) keeps small angles exact in float32."""
-    return _angle(a.movedim(-1, 0), b.movedim(-1, 0))
-
-
-def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a × b of vectors stored components first, (3, ...) (broadcasting).
-
-    The walks keep vectors components first: each component is then a contiguous array, and torch's
-    CPU kernels are many times faster on those than on the (..., 3) layout's strided components and
-    size-3 reductions."""
-    return torch.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a · b of (3, ...) vectors."""
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """:func:`angle_deg` of (3, ...) vectors."""
-    c = _cross(a, b)
-    return torch.atan2(_dot(c, c).sqrt(), _dot(a, b)) * _DEG   # (× 180/π: torch.rad2deg is slow on CPU)
+    return angle(a.movedim(-1, 0), b.movedim(-1, 0))
 
 
 def _normal_angle(a: torch.Tensor, a2: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """:func:`_angle` of segment normals (3, ...) with their squared lengths ``a2`` known, by
-    |a×b|² = |a|²|b|² − (a·b)². That loses precision for small angles, but a normal angle only counts
-    through the 90° stop and the 75°–90° fade, where it is exact to float rounding; zero normals still
-    give 0°."""
-    d = (a * b).sum(0)
-    sin2 = (a2 * (b * b).sum(0) - d * d).clamp(min=0.0)
+    """:func:`generator.torchsaber.vec.angle` of segment normals (3, ...), their squared lengths ``a2``
+    known, by |a×b|² = |a|²|b|² − (a·b)². That loses precision for small angles, but a normal angle only
+    counts through the 90° stop and the 75°–90° fade, where it is exact to float rounding; zero
+    normals still give 0°."""
+    d = dot(a, b)
+    sin2 = (a2 * dot(b, b) - d * d).clamp(min=0.0)
     return torch.atan2(sin2.sqrt(), d) * _DEG
 
 
@@ -123,9 +105,9 @@ def _blade_segments(hilt: torch.Tensor, tip: torch.Tensor) -> tuple[torch.Tensor
     seg = torch.zeros(hilt.shape[1:], dtype=hilt.dtype, device=hilt.device)
     nrm = torch.zeros_like(hilt)
     if hilt.shape[-1] > 1:
-        seg[..., 1:] = _angle(d[..., :-1], d[..., 1:])
+        seg[..., 1:] = angle(d[..., :-1], d[..., 1:])
         mid_prev = 0.5 * (tip[..., :-1] + hilt[..., :-1])
-        nrm[..., 1:] = _cross(d[..., 1:], mid_prev - hilt[..., 1:])
+        nrm[..., 1:] = cross(d[..., 1:], mid_prev - hilt[..., 1:])
     return seg, nrm
 
 
@@ -309,7 +291,7 @@ def _walks(tab: FrameTable, base, k, c, crossed, cut_d, W: int, clamp: bool):
         # ending at k-1, k-2, ... (game order), compared with the normal at k; [1] after — the partial
         # segment cut → k (the whole segment c-1 → c when not crossed), then k+1, ..., compared with the
         # cut normal (at c)
-        first = torch.where(cr.unsqueeze(-1), _angle(cut_d[:, sl].unsqueeze(-1), torch.stack([d_prev, at_k[_DIR]], -1)),
+        first = torch.where(cr.unsqueeze(-1), angle(cut_d[:, sl].unsqueeze(-1), torch.stack([d_prev, at_k[_DIR]], -1)),
                             at_k[_SEG].unsqueeze(-1))                            # (p, 2)
         ko = kk.unsqueeze(-1)
         fr = torch.stack([ko - 1 - offs, ko + 1 + offs], 1).clamp(0, F - 1)      # (p, 2, W)
@@ -403,7 +385,7 @@ def crossing_on(tab: FrameTable, collision_frame: torch.Tensor, center: torch.Te
     c = collision_frame.clamp(1, max(F - 1, 1))
     K = c.shape[1]
     at_c = tab.at(c)
-    pn = _cross(at_c[_NRM], forward)                                      # note plane normal (3, B, K)
+    pn = cross(at_c[_NRM], forward)                                      # note plane normal (3, B, K)
     # flat (pair = row × cut) search; on big inputs a few frames first (the crossing is usually 0–2
     # frames after c), then the whole window only for the pairs still searching — the same tests
     P = B * K
@@ -420,8 +402,8 @@ def crossing_on(tab: FrameTable, collision_frame: torch.Tensor, center: torch.Te
     k, crossed = k_f.view(B, K), crossed_f.view(B, K)
     r0, r1 = tab.at(k - 1, slice(0, _TIP.stop)), tab.at(k, slice(0, _TIP.stop))
     h0, h1, p0, p1 = r0[_HILT], r1[_HILT], r0[_TIP], r1[_TIP]
-    d0 = _dot(p0 - center, pn)
-    d1 = _dot(p1 - center, pn)
+    d0 = dot(p0 - center, pn)
+    d1 = dot(p1 - center, pn)
     denom = d0 - d1
     ok = denom.abs() > 1e-12
     s = torch.where(ok, d0 / torch.where(ok, denom, torch.ones_like(denom)), torch.zeros_like(denom))
@@ -451,11 +433,11 @@ def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
         fr = (cc.unsqueeze(-1) - 1 + ar).clamp(0, F - 1)
         cols = tab.x[_TIP.start:_NRM.stop].index_select(1, (base[sl].unsqueeze(-1) + fr).reshape(-1)).view(6, n, W + 1)
         # the tip's side of the plane, once per frame: frame w's previous is entry w
-        dist = _dot(cols[:3] - cen[:, sl].unsqueeze(-1), pn[:, sl].unsqueeze(-1))
+        dist = dot(cols[:3] - cen[:, sl].unsqueeze(-1), pn[:, sl].unsqueeze(-1))
         cross = (dist[:, 1:] > 0) != (dist[:, :-1] > 0)      # Plane.SameSide is a strict > 0 test
         t_ok = ar[:-1] <= na_c[sl].unsqueeze(-1)             # frame c + w within 0.4 s of c (and < F)
         # angle ≤ 90° ⟺ dot ≥ 0 (zero normals compare as 0°, as in angle_deg): no angle needed here
-        n_ok = (_dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | (ar[:-1] == 0)
+        n_ok = (dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | (ar[:-1] == 0)
         # frame w is examined if every earlier frame was within time, kept its normal and did not cross
         keep = (t_ok & n_ok & ~cross).to(torch.int32)
         alive = torch.cumprod(torch.cat([torch.ones_like(keep[:, :1]), keep[:, :-1]], -1), -1).bool() & t_ok
