@@ -333,3 +333,45 @@ def test_cut_short_swing_rates_lower(rated):
                 d_pre.append(res["pre"][j] - mod["pre"][jj])
     assert np.mean(d_post) > 0.3 and min(d_post) >= -1e-9, d_post
     assert np.mean(d_pre) > 0.2 and min(d_pre) >= -1e-9, d_pre
+
+
+def test_frame_table_limits_follow_the_game_time_rule():
+    """The walks' 0.4 s limits as frame counts (nb: frames back < 0.4 s older, na: frames ahead ≤ 0.4 s
+    later) equal the direct time comparisons, on uneven frame times with repeats and a 60 Hz grid (where
+    24 frames are 0.4 s: the game's float32 0.4f = 0.40000000596 keeps that frame both ways)."""
+    g = np.random.default_rng(3)
+    uneven = np.cumsum(g.choice([0.0, 1 / 90, 1 / 72, 0.02, 0.05], size=300))
+    for t in (uneven, np.arange(200) / 60.0):
+        F = t.shape[0]
+        h = torch.zeros(1, F, 3)
+        tab = R.frame_table(h, h + torch.tensor([0.0, 1.0, 0.0]), torch.tensor(t))
+        nb, na = tab.x[R._NB].long().numpy(), tab.x[R._NA].long().numpy()
+        lim = R.MAX_SWING_DURATION + R._TIME_EPS
+        for k in range(F):
+            assert nb[k] == sum(1 for f in range(k) if t[k] - t[f] < lim), k
+            assert na[k] == sum(1 for f in range(k + 1, F) if t[f] - t[k] <= lim), k
+        if F == 200:
+            assert na[50] == 24 and nb[50] == 24      # 24 frames = 0.4 s < 0.4f: inside both walks
+        assert tab.window() >= max(nb.max(), na.max()) + 1
+
+
+def test_components_first_vector_helpers_match_the_plain_formulas():
+    from generator.torchsaber import vec
+    g = torch.Generator().manual_seed(0)
+    for n in (5, 5000):                                   # both cross products: the kernel and per component
+        a, b = torch.randn(3, n, generator=g), torch.randn(3, n, generator=g)
+        torch.testing.assert_close(vec.cross(a, b), torch.linalg.cross(a.T, b.T).T)
+        torch.testing.assert_close(vec.dot(a, b), (a * b).sum(0))
+        torch.testing.assert_close(vec.norm(a), torch.linalg.vector_norm(a, dim=0))
+        ang = torch.rad2deg(torch.acos(((a * b).sum(0) / (a.norm(dim=0) * b.norm(dim=0))).clamp(-1, 1)))
+        torch.testing.assert_close(vec.angle(a, b), ang, atol=1e-3, rtol=0)
+    assert float(vec.angle(torch.zeros(3, 1), torch.ones(3, 1))) == 0.0         # zero vectors: 0°, like Unity
+    m = torch.randn(3, 3, 7, generator=g)
+    v = torch.randn(3, 7, generator=g)
+    torch.testing.assert_close(vec.to_local(v, m), torch.einsum("ip,ijp->jp", v, m))
+    # the normal angle by Lagrange's identity: exact where it matters (75°–90°), 0° for zero normals
+    for deg in (10.0, 75.0, 80.0, 89.5, 95.0):
+        r = math.radians(deg)
+        x, y = torch.tensor([[1.0], [0.0], [0.0]]), torch.tensor([[math.cos(r)], [math.sin(r)], [0.0]]) * 2.0
+        assert float(R._normal_angle(x, (x * x).sum(0), y)) == pytest.approx(deg, abs=1e-3 if deg >= 75 else 0.05)
+    assert float(R._normal_angle(torch.zeros(3, 1), torch.zeros(1), torch.ones(3, 1))) == 0.0

@@ -53,17 +53,25 @@ def test_window_reward_matches_frozen_reference(king):
 
 
 def test_two_stage_walks_equal_full_walks(king, monkeypatch):
-    """The short first walk + full re-walk of open cuts gives the full walk's ratings (same inputs)."""
+    """The short first walk + full re-walk of open cuts gives the full walk's ratings (same inputs), and so
+    does the staged crossing search (which small inputs skip)."""
     scene, cases = king
     p, t = cases[3]
-    short = window_reward(scene, torch.from_numpy(p)[None], torch.from_numpy(t)[None]).numpy()
+
+    def reward():
+        return window_reward(scene, torch.from_numpy(p)[None], torch.from_numpy(t)[None]).numpy()
+
+    short = reward()
     monkeypatch.setattr(rating, "_FIRST_WALK", 10_000)
-    full = window_reward(scene, torch.from_numpy(p)[None], torch.from_numpy(t)[None]).numpy()
+    full = reward()
     np.testing.assert_allclose(short, full, rtol=0, atol=1e-5)
-    # and a first walk of 1 frame forces almost every cut through the second stage
+    # a first walk of 1 frame forces almost every cut through the second stage
     monkeypatch.setattr(rating, "_FIRST_WALK", 1)
-    tiny = window_reward(scene, torch.from_numpy(p)[None], torch.from_numpy(t)[None]).numpy()
-    np.testing.assert_allclose(tiny, full, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(reward(), full, rtol=0, atol=1e-5)
+    # the crossing searched 1 frame first, then the whole window for the pairs still searching
+    monkeypatch.setattr(rating, "_STAGED_MIN_ELEMS", 0)
+    monkeypatch.setattr(rating, "_FIRST_CROSS", 1)
+    np.testing.assert_allclose(reward(), full, rtol=0, atol=1e-5)
 
 
 def test_rows_far_apart_are_scored_in_groups_with_the_same_rewards(king, monkeypatch):
