@@ -3,7 +3,9 @@
 Shapes: ``J`` time rows (jobs with their own frame times), ``C`` candidates sharing those times,
 ``M`` objects, ``W`` frames of each object's band (the frames while it is within reach), ``K``
 points along each blade. Each note is only tested on its own band of frames (a windowed gather), so
-the work is O(notes × band) instead of O(notes × frames).
+the work is O(notes × band) instead of O(notes × frames). Inside, vectors are stored components first
+with candidates innermost — (3, J, M, W, C) — so each band gather copies whole candidate rows and every
+per-component step runs on contiguous arrays (:mod:`generator.torchsaber.vec`).
 
 Rules (GAME-FACTS.md, checked against the replays' verdicts):
 

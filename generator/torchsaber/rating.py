@@ -41,7 +41,8 @@ How the simulator calls this (per saber, all good cuts at once)::
     pre, post = out["pre"], out["post"]          # (B, K) in [0, 1], the game's 70/30 ratings
 
 or, with the crossing found elsewhere, :func:`swing_ratings` (pass ``normal_frame`` = collision frame
-and ``crossed``). Rate on the frames the game saw (a replay's native frames): on the shared replays,
+and ``crossed``). The simulator itself builds one :class:`FrameTable` of both sabers' blades (components
+first) and calls :func:`crossing_on` and :func:`rate_on` on it. Rate on the frames the game saw (a replay's native frames): on the shared replays,
 native frames give MAE 0.00–0.005 points and r = 0.9999 (king-for-a-day), while the same recordings
 resampled to 60 Hz give MAE 0.05–0.5 and r 0.65–0.88.
 
