@@ -14,6 +14,7 @@ exactly ``njs × duration`` deep, and the post-swing walks over every frame of t
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -74,10 +75,36 @@ def _window_groups(times: np.ndarray) -> list[list[int]]:
     return groups
 
 
+_SMALL_WORK = 1 << 16   # frames × candidates of a group below which it runs on one CPU thread
+
+
+@contextmanager
+def _cpu_threads(limit: int, active: bool):
+    """At most ``limit`` intra-op threads while active. A reward window's tensors are small: waking torch's
+    thread pool for each of its ~800 operations costs more than it saves (on 2 cores, 32 candidates × 64
+    frames took 6.8 ms with 2 threads and 4 ms with 1; benchmarks/RESULTS.md)."""
+    old = torch.get_num_threads()
+    lower = active and old > limit
+    if lower:
+        torch.set_num_threads(limit)
+    try:
+        yield
+    finally:
+        if lower:
+            torch.set_num_threads(old)
+
+
 def _group_reward(scene: Scene, poses: torch.Tensor, times: torch.Tensor, t_host: np.ndarray, lam: Lambdas,
                   config: SimConfig | None) -> torch.Tensor:
     """window_reward of rows whose windows lie close together (one simulation over their objects);
     ``t_host``: ``times`` on the host."""
+    small = scene.device.type == "cpu" and poses.shape[0] * poses.shape[1] * poses.shape[2] <= _SMALL_WORK
+    with _cpu_threads(1, small):
+        return _simulate_group(scene, poses, times, t_host, lam, config)
+
+
+def _simulate_group(scene: Scene, poses: torch.Tensor, times: torch.Tensor, t_host: np.ndarray, lam: Lambdas,
+                    config: SimConfig | None) -> torch.Tensor:
     window = _window_scene(scene, float(t_host[:, 0].min()), float(t_host[:, -1].max()))
     t0, t1 = times[:, :1], times[:, -1:]
     nt = window.notes.time.view(1, -1)
