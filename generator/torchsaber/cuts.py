@@ -41,7 +41,7 @@ import torch
 
 from generator.torchsaber.collide import segment_boxes, segment_sphere
 from generator.torchsaber.placement import Tracks, look_angles, note_frame_matrix, positions
-from generator.torchsaber.vec import dot, norm, to_local
+from generator.torchsaber import vec
 
 _NONE = 1 << 30
 _CULL_MARGIN = 1e-3   # m: rectangle bounds this close to a box still get the exact test
@@ -244,7 +244,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     tip_r = hh[:, :J] + sk[-1] * bb[:, :J]                                # (3, J, M, W1, C)
     tip_step = tip_r[:, :, :, 1:] - tip_r[:, :, :, :-1]                   # (3, J, M, W, C) world
     if cfg.direction_frame == "full":
-        lx, ly = to_local(tip_step, mt[:, :2, :, :, 1:])
+        lx, ly = vec.to_local(tip_step, mt[:, :2, :, :, 1:])
     else:                                                                # rolled frame, no look-at
         rel = tip_r - centre
         dr = rel[:, :, :, 1:] - rel[:, :, :, :-1]
@@ -286,7 +286,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
         # kept (the same arithmetic as below: tip = hilt + blade, |Δtip| / Δt); elsewhere dir_dev = 180
         wg = w.unsqueeze(2)
         dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-        speed = torch.gather(norm(tip_step) / dt, 2, wg).squeeze(2)
+        speed = torch.gather(vec.norm(tip_step) / dt, 2, wg).squeeze(2)
         dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
         z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
         return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
@@ -349,8 +349,8 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         # by the distance to the previous blade's midpoint (zero thickness)
         rel = hh[:, :, :, :-1] + 0.5 * bb[:, :, :, :-1] - hh[:, :, :, 1:]
         b_now = bb[:, :, :, 1:]
-        dn = b_now / norm(b_now).clamp(min=1e-9)
-        wid = rel - dot(rel, dn) * dn                                   # (3, R, M, W, C)
+        dn = b_now / vec.norm(b_now).clamp(min=1e-9)
+        wid = rel - vec.dot(rel, dn) * dn                               # (3, R, M, W, C)
         a1, t1 = aa[:, :, :, 1:], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a1, a1 + wid), torch.minimum(t1, t1 + wid))
         hi = torch.maximum(torch.maximum(a1, a1 + wid), torch.maximum(t1, t1 + wid))
@@ -358,7 +358,7 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         a0, a1, t0, t1 = aa[:, :, :, :-1], aa[:, :, :, 1:], tt[:, :, :, :-1], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a0, a1), torch.minimum(t0, t1))
         hi = torch.maximum(torch.maximum(a0, a1), torch.maximum(t0, t1))
-    moved = norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
+    moved = vec.norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
     lo6, hi6 = lo.view(3, G, Js, M, W, C), hi.view(3, G, Js, M, W, C)
     active = None
     for off, rad in spheres:
@@ -431,9 +431,9 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         kp0 = hb0[:, 0].unsqueeze(1) + skv * hb0[:, 1].unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
             m0 = take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
-            start = to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
+            start = vec.to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
         else:                                # the note stands where it is at the later frame
-            start = to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
+            start = vec.to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
     if game:                                 # K segments across + blade at the later frame + far edge
         p0 = torch.cat([start, loc1[:, :1], start[:, :1]], dim=1)
         p1 = torch.cat([loc1, loc1[:, -1:], start[:, -1:]], dim=1)

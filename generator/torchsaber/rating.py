@@ -70,8 +70,8 @@ _MAX_CHUNK_ELEMS = 1 << 22    # bound on B·K·W gathered per chunk (memory stay
 _DEG = 180.0 / math.pi        # radians → degrees
 _FIRST_WALK = 10              # frames walked first; cuts whose walk could go on are walked over the full window
 _FIRST_CROSS = 4              # frames searched first for the note-plane crossing (usually found at 0–2)
-_STAGED_MIN_ELEMS = 1 << 16   # below this many (cut × frame) terms one pass over the full window is cheaper
-                              # than two staged passes (the per-call overhead dominates: a reward window)
+_STAGED_MIN_ELEMS = 1 << 16   # crossing search: below this many (cut × frame) tests one pass over the full
+                              # window is cheaper than two staged passes (a reward window's few cuts)
 
 
 def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

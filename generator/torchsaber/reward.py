@@ -22,7 +22,7 @@ import torch
 
 from generator.torchsaber.cuts import bomb_contacts, note_contacts
 from generator.torchsaber.placement import Tracks, WallBoxes
-from generator.torchsaber.saber import aos, saber_blades
+from generator.torchsaber.saber import aos, blades_aos, saber_blades
 from generator.torchsaber.simulate import Scene, SimConfig, _check_poses, _rate, note_swing
 from generator.torchsaber.walls import wall_contacts
 
@@ -135,7 +135,7 @@ def _score_parts(scene: Scene, poses: torch.Tensor, times: torch.Tensor, cfg: Si
     n = counted.sum(-1)
     score = torch.where(n > 0, (swing * counted).sum(-1) / n.clamp(min=1), torch.zeros(J, C, device=scene.device))
     head = aos(hd)
-    b_hit, _ = bomb_contacts(scene.bombs, hs.permute(2, 3, 4, 1, 0), ts.permute(2, 3, 4, 1, 0), head, times, cfg.cut)
+    b_hit, _ = bomb_contacts(scene.bombs, blades_aos(hs), blades_aos(ts), head, times, cfg.cut)
     wc = wall_contacts(scene.walls, head, times, cfg.wall_margin)
     return score, b_hit, wc.bonus
 

@@ -26,9 +26,7 @@ def saber_segment(pose: torch.Tensor, length: float = BLADE_LENGTH) -> tuple[tor
     1 − 2(x² + y²)) — the same algebra as :func:`quat_rotate` of (0, 0, 1), in a few passes instead of two
     cross products."""
     hilt = pose[..., :3]
-    x, y, z, w = pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6]
-    fwd = torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)], -1)
-    return hilt, hilt + length * fwd
+    return hilt, hilt + length * _forward(pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6], -1)
 
 
 def saber_blades(poses: torch.Tensor, length: float = BLADE_LENGTH
@@ -40,11 +38,20 @@ def saber_blades(poses: torch.Tensor, length: float = BLADE_LENGTH
     layout."""
     p = poses.movedim((-1, -2), (0, 1)).contiguous()          # (7, 3, ..., F)
     hilt = p[:3, 1:3]
-    x, y, z, w = p[3, 1:3], p[4, 1:3], p[5, 1:3], p[6, 1:3]
-    fwd = torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
-    return hilt, hilt + length * fwd, p[:3, 0]
+    return hilt, hilt + length * _forward(p[3, 1:3], p[4, 1:3], p[5, 1:3], p[6, 1:3], 0), p[:3, 0]
+
+
+def _forward(x, y, z, w, dim: int) -> torch.Tensor:
+    """Local +z turned by the quaternion (x, y, z, w), stacked on ``dim``."""
+    return torch.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)], dim)
 
 
 def aos(v: torch.Tensor) -> torch.Tensor:
     """A components-first array (3, ...) as a (..., 3) view (no copy)."""
     return v.movedim(0, -1)
+
+
+def blades_aos(v: torch.Tensor) -> torch.Tensor:
+    """Components-first blades (3, 2, ..., F) as (..., F, 2, 3) views (no copy), for the per-object steps
+    (bombs, walls) written for that layout."""
+    return v.movedim(0, -1).movedim(0, -2)

@@ -25,7 +25,7 @@ from generator.replay.types import Recording
 from generator.torchsaber import rating, scoring
 from generator.torchsaber.cuts import CutConfig, bomb_contacts, note_contacts
 from generator.torchsaber.placement import (WallBoxes, Tracks, bomb_tracks, note_tracks, wall_boxes)
-from generator.torchsaber.saber import aos, saber_blades
+from generator.torchsaber.saber import aos, blades_aos, saber_blades
 from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS, SimResult
 from generator.torchsaber.walls import wall_contacts
 
@@ -194,7 +194,7 @@ def run_scene(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: Si
     _check_poses(poses, times)
     J, C, F = poses.shape[:3]
     hs, ts, hd = saber_blades(poses)                          # (3, 2, J, C, F), head (3, J, C, F)
-    hilt, tip, head = hs.permute(2, 3, 4, 1, 0), ts.permute(2, 3, 4, 1, 0), aos(hd)   # (J, C, F, 2, 3) views
+    hilt, tip, head = blades_aos(hs), blades_aos(ts), aos(hd)   # (J, C, F, 2, 3) views
     c = note_contacts(scene.notes, scene.colour, scene.dot, hs, ts, hd, times, cfg.cut, components_first=True)
     good = c.right & (c.dir_dev <= cfg.cut.direction_tolerance) & (c.speed >= cfg.cut.min_speed)
     outcome = torch.where(~c.cut, torch.full_like(c.frame, OUTCOME_MISS),
