@@ -138,9 +138,10 @@ class FrameTable:
     """Per-frame data of B blade trajectories of F frames, one column per (trajectory, frame).
 
     Rows: hilt, blade direction, tip, segment normal (:func:`blade_segments`), segment angle, the
-    normal's squared length, and the two 0.4 s limits as frame counts — ``nb``: how many frames back from frame k stay < 0.4 s older
-    than k, ``na``: how many frames after k stay ≤ 0.4 s later. The walks gather columns (one
-    index_select per set of frames) and compare frame offsets with the limits instead of gathering times."""
+    normal's squared length, and the two 0.4 s limits as frame counts — ``nb``: how many frames back from
+    frame k stay < 0.4 s older than k, ``na``: how many frames after k stay ≤ 0.4 s later. The walks
+    gather columns (one index_select per set of frames) and compare frame offsets with the limits instead
+    of gathering times."""
 
     x: torch.Tensor    # (16, B·F)
     B: int
@@ -156,11 +157,6 @@ class FrameTable:
     def window(self) -> int:
         """Frames a walk can visit each way: the longest 0.4 s reach back or ahead of any frame, + 2."""
         return int(self.x[_NB:_NA + 1].max()) + 2
-
-    def subset(self, rows: torch.Tensor) -> "FrameTable":
-        """The table of trajectories ``rows`` (long indices)."""
-        x = self.x.view(-1, self.B, self.F).index_select(1, rows)
-        return FrameTable(x.reshape(x.shape[0], -1), int(rows.numel()), self.F)
 
 
 def frame_table(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *,
