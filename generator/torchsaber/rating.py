@@ -417,12 +417,11 @@ def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
     at c); ``na_c`` (P,) frames after c within 0.4 s. Returns (k (P,), crossed (P,), still (P,) bool:
     searching on past the W frames)."""
     P, F = cf.shape[0], tab.F
-    k = cf.clone()
-    crossed = torch.zeros(P, dtype=torch.bool, device=cf.device)
-    still = torch.zeros_like(crossed)
     ar = torch.arange(W + 1, device=cf.device)
+    first_frame = ar[:-1] == 0
     step = max(1, _MAX_CHUNK_ELEMS // max(1, W))
-    for s0 in range(0, P, step):                  # chunks bound memory only
+    parts = []
+    for s0 in range(0, max(P, 1), step):          # chunks bound memory only
         sl = slice(s0, s0 + step)
         cc = cf[sl]
         n = cc.shape[0]
@@ -434,16 +433,17 @@ def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
         cross = (dist[:, 1:] > 0) != (dist[:, :-1] > 0)      # Plane.SameSide is a strict > 0 test
         t_ok = ar[:-1] <= na_c[sl].unsqueeze(-1)             # frame c + w within 0.4 s of c (and < F)
         # angle ≤ 90° ⟺ dot ≥ 0 (zero normals compare as 0°, as in angle_deg): no angle needed here
-        n_ok = (dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | (ar[:-1] == 0)
-        # frame w is examined if every earlier frame was within time, kept its normal and did not cross
-        keep = (t_ok & n_ok & ~cross).to(torch.int32)
-        alive = torch.cumprod(torch.cat([torch.ones_like(keep[:, :1]), keep[:, :-1]], -1), -1).bool() & t_ok
-        hit = alive & cross
-        x = hit.any(-1)
-        crossed[sl] = x
-        k[sl] = torch.where(x, cc + torch.argmax(hit.to(torch.int32), dim=-1), cc)
-        still[sl] = ~x & alive[:, -1] & keep[:, -1].bool()
-    return k, crossed, still
+        n_ok = (dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | first_frame
+        # the walk goes on while a frame is within time, keeps its normal and does not cross; it ends at
+        # the first frame that breaks one of these (max: the first maximal index), a cut if that frame
+        # crossed within time
+        stop, w = (~(t_ok & n_ok & ~cross)).to(torch.uint8).max(-1)
+        stop = stop.bool()
+        x = stop & torch.gather(cross & t_ok, 1, w.unsqueeze(-1)).squeeze(-1)
+        parts.append((torch.where(x, cc + w, cc), x, ~stop))
+    if len(parts) == 1:
+        return parts[0]
+    return tuple(torch.cat(p) for p in zip(*parts))
 
 
 def rate_cuts(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, collision_frame: torch.Tensor,

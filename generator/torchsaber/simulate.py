@@ -132,16 +132,19 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     (padded to the longer list and masked)."""
     J, C, F = hilt.shape[2:]
     N = colour.shape[0]
-    pre = torch.zeros(J, C, N, dtype=hilt.dtype, device=hilt.device)
-    post = torch.zeros_like(pre)
     if N == 0 or not bool(good.any()):
-        return pre, post
+        pre = torch.zeros(J, C, N, dtype=hilt.dtype, device=hilt.device)
+        return pre, torch.zeros_like(pre)
     B = J * C
-    sels = [torch.nonzero(colour == s).flatten() for s in (0, 1)]
-    K = max(int(x.numel()) for x in sels)
-    pads = [torch.cat([x, x.new_zeros(K - x.numel())]) for x in sels]                # (K,) each
-    frame = torch.cat([contacts.frame[..., p].clamp(min=1).reshape(B, K) for p in pads])          # (2B, K)
-    centre = torch.cat([contacts.centre[..., p, :].reshape(B, K, 3) for p in pads])               # (2B, K, 3)
+    order, back, K = _saber_columns(colour.cpu().numpy())
+    order, back = torch.as_tensor(order, device=hilt.device), torch.as_tensor(back, device=hilt.device)
+
+    def by_saber(x):  # (J, C, N, ...) → (2B, K, ...): each saber's notes on its rows
+        x = x.reshape(B, N, *x.shape[3:]).index_select(1, order)
+        return x.view(B, 2, K, *x.shape[2:]).transpose(0, 1).reshape(2 * B, K, *x.shape[2:])
+
+    frame = by_saber(contacts.frame).clamp(min=1)                         # (2B, K)
+    centre = by_saber(contacts.centre)                                    # (2B, K, 3)
     # head at the cut frames, rows (saber, job, candidate)
     hd = head.reshape(3, 1, B, F).expand(3, 2, B, F).reshape(3, 2 * B, F)
     hd = torch.gather(hd, 2, frame.unsqueeze(0).expand(3, -1, -1))
@@ -151,15 +154,25 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
     window = tab.window()                                                # frames a 0.4 s walk visits
     k, ch, ct, crossed = rating.crossing_on(tab, frame, centre.movedim(-1, 0), fwd, window)
     p_, q_ = rating.rate_on(tab, k, ch, ct, window, normal_frame=frame, crossed=crossed)
-    zero = torch.zeros((), dtype=pre.dtype, device=pre.device)
-    for s, sel in enumerate(sels):
-        n = int(sel.numel())
-        if n == 0:
-            continue
-        g = good[..., sel]
-        pre[..., sel] = torch.where(g, p_[s * B:(s + 1) * B, :n].reshape(J, C, n).to(pre.dtype), zero)
-        post[..., sel] = torch.where(g, q_[s * B:(s + 1) * B, :n].reshape(J, C, n).to(pre.dtype), zero)
-    return pre, post
+
+    def by_note(x):  # (2B, K) → (J, C, N), 0 unless good
+        x = x.view(2, B, K).transpose(0, 1).reshape(B, 2 * K).index_select(1, back).view(J, C, N)
+        return torch.where(good, x.to(hilt.dtype), 0.0)
+
+    return by_note(p_), by_note(q_)
+
+
+def _saber_columns(colour: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Where each note goes in the per-saber layout: ``order`` (2K,) the notes of colour 0 then of colour 1,
+    each list padded to K with note 0 (rated, then dropped), and ``back`` (N,) each note's column in it."""
+    sel = [np.flatnonzero(colour == s) for s in (0, 1)]
+    K = max(len(sel[0]), len(sel[1]))
+    order = np.zeros(2 * K, np.int64)
+    back = np.empty(len(colour), np.int64)
+    for s, idx in enumerate(sel):
+        order[s * K:s * K + len(idx)] = idx
+        back[idx] = s * K + np.arange(len(idx))
+    return order, back, K
 
 
 def swing_coefficients(kind: np.ndarray) -> np.ndarray:
