@@ -41,7 +41,7 @@ def window_reward(scene: Scene, poses: torch.Tensor, frame_times: torch.Tensor, 
     dev = scene.device
     poses = torch.as_tensor(poses, device=dev, dtype=torch.float32)
     times = torch.as_tensor(frame_times, device=dev, dtype=torch.float64)
-    t_host = times.detach().cpu().numpy()
+    t_host = _host(times)
     groups = _window_groups(t_host)
     if len(groups) == 1:
         return _group_reward(scene, poses, times, t_host, lam, config)
@@ -141,7 +141,8 @@ def _score_parts(scene: Scene, poses: torch.Tensor, times: torch.Tensor, cfg: Si
 
 
 def _host(t: torch.Tensor) -> np.ndarray:
-    return t.detach().cpu().numpy()
+    """``t`` as a numpy array (a view on CPU, a copy from a GPU)."""
+    return t.detach().numpy() if t.device.type == "cpu" else t.detach().cpu().numpy()
 
 
 def _span(t_sorted: np.ndarray, lo: float, hi: float) -> slice:
