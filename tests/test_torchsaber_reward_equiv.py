@@ -3,9 +3,10 @@
 tests/data/window_reward_ref.npz holds the rewards the earlier implementation (git HEAD before the
 speed-up) gave for the inputs of tests/_window_reward_cases.py: six 64-frame windows of king-for-a-day
 ExpertPlus × 32 candidates (the replay plus drifted, shifted, turned and head-jittered copies), one call
-per window and all six as one batched (J = 6) call with other lambdas. The speed-up only skips work that
-cannot change a result (walks that already stopped), so the rewards must agree to float32 rounding
-(1e-5; a changed verdict or a walk cut short would move a reward by ≥ 1e-3)."""
+per window and all six as one batched (J = 6) call with other lambdas. The speed-ups since only skip work
+that cannot change a result (walks that already stopped, or whose clamped rating is already full) or
+reorder float operations (the 2026-12-14 components-first layout), so the rewards must agree to float32
+rounding (1e-5; a changed verdict or a walk cut short would move a reward by ≥ 1e-3)."""
 
 from __future__ import annotations
 
