@@ -230,8 +230,8 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
 
 
 def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cut_tip: torch.Tensor, window: int, *,
-            normal_frame: torch.Tensor | None = None, crossed: torch.Tensor | None = None, clamp: bool = True,
-            _stage: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+            normal_frame: torch.Tensor | None = None, crossed: torch.Tensor | None = None, clamp: bool = True
+            ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`swing_ratings` on a :class:`FrameTable`, the cut blades components first (3, B, K).
 
     Two stages: every cut is walked ``_FIRST_WALK`` frames each way first; only the cuts whose walks
@@ -252,7 +252,7 @@ def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cu
     kf, cf, crf, vf = k.reshape(P), c.reshape(P), crossed.reshape(P), valid.reshape(P)
     cut_d = (cut_tip - cut_hilt).reshape(3, P)
     W_full = int(window)
-    W = min(W_full, _FIRST_WALK) if _stage else W_full
+    W = min(W_full, _FIRST_WALK)
     pre, post, open_ = _walks(tab, base, kf, cf, crf, cut_d, W, clamp)
     if W < W_full:
         sel = (open_ & vf).nonzero().squeeze(1)
