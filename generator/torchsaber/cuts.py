@@ -278,7 +278,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     group = (~right).long() * (J * M * W1 * C)
 
     def at(x, col):  # (3, ..., W1, C) at flat columns (J, M, C) → (J, M, C, 3)
-        return x.reshape(3, -1).index_select(1, col.reshape(-1)).view(3, J, M, C).movedim(0, -1)
+        return _take(x, col.reshape(-1)).view(3, J, M, C).movedim(0, -1)
 
     cb = at(centre, cols + C)
     if lean:
@@ -317,6 +317,11 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     distance = ((c_cut - cut_hilt) * pn).sum(-1).abs()
     return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(alpha), jcm(saber), jcm(dir_dev), jcm(speed),
                     jcm(cut_hilt), jcm(cut_tip), jcm(distance), jcm(cb))
+
+
+def _take(x: torch.Tensor, columns: torch.Tensor) -> torch.Tensor:
+    """A components-first array (n, ...) at flat indices ``columns`` (P,) into its trailing axes: (n, P)."""
+    return x.reshape(x.shape[0], -1).index_select(1, columns)
 
 
 def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
@@ -384,15 +389,12 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     l0s, l1s = torch.remainder(l0, shared), torch.remainder(l1, shared)
     mv = torch.remainder(jm, M)
 
-    def take(x, li):  # (n, ...) at flat columns li → (n, P)
-        return x.reshape(x.shape[0], -1).index_select(1, li)
-
-    m1 = take(mt.reshape(9, *mt.shape[2:]), l1s).view(3, 3, -1)         # (3, 3, P)
-    cc1 = take(centre, l1s)
+    m1 = _take(mt.reshape(9, *mt.shape[2:]), l1s).view(3, 3, -1)         # (3, 3, P)
+    cc1 = _take(centre, l1s)
     hb1 = blades.reshape(3, 2, -1).index_select(2, l1)                   # (3, hilt | blade, P)
     # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — (3, P) products, not (3, K, P);
     # hilt, blade and (game) widening turned in one pass
-    vs = [hb1[:, 0] - cc1, hb1[:, 1]] + ([take(wid, lin)] if game else [])
+    vs = [hb1[:, 0] - cc1, hb1[:, 1]] + ([_take(wid, lin)] if game else [])
     loc = (torch.stack(vs, 1).unsqueeze(1) * m1.unsqueeze(2)).sum(0)     # (3, 2 or 3, P)
     h1, b1 = loc[:, 0], loc[:, 1]
     bounds = [(lo_b if lo_b.shape[1] == 1 else lo_b.index_select(1, mv),
@@ -430,8 +432,8 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         hb0 = blades.reshape(3, 2, -1).index_select(2, l0)
         kp0 = hb0[:, 0].unsqueeze(1) + skv * hb0[:, 1].unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
-            m0 = take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
-            start = vec.to_local(kp0 - take(centre, l0s).unsqueeze(1), m0)
+            m0 = _take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
+            start = vec.to_local(kp0 - _take(centre, l0s).unsqueeze(1), m0)
         else:                                # the note stands where it is at the later frame
             start = vec.to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
     if game:                                 # K segments across + blade at the later frame + far edge

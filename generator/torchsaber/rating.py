@@ -42,7 +42,8 @@ How the simulator calls this (per saber, all good cuts at once)::
 
 or, with the crossing found elsewhere, :func:`swing_ratings` (pass ``normal_frame`` = collision frame
 and ``crossed``). The simulator itself builds one :class:`FrameTable` of both sabers' blades (components
-first) and calls :func:`crossing_on` and :func:`rate_on` on it. Rate on the frames the game saw (a replay's native frames): on the shared replays,
+first) and calls :func:`crossing_on` and :func:`rate_on` on it. Rate on the frames the game saw (a
+replay's native frames): on the shared replays,
 native frames give MAE 0.00–0.005 points and r = 0.9999 (king-for-a-day), while the same recordings
 resampled to 60 Hz give MAE 0.05–0.5 and r 0.65–0.88.
 
@@ -117,16 +118,6 @@ def _normal_weight(nd: torch.Tensor) -> torch.Tensor:
     return 1.0 - ((nd - NORMAL_TOLERANCE_DEG) / (NORMAL_MAX_DEG - NORMAL_TOLERANCE_DEG)).clamp(0.0, 1.0)
 
 
-def swing_window(times: torch.Tensor, duration: float = MAX_SWING_DURATION) -> int:
-    """Frames a 0.4 s walk can visit at this frame rate (the largest count of frames in any 0.4 s span + 2)."""
-    t = times.reshape(-1, times.shape[-1]).double().cpu().numpy()
-    w = 1
-    for row in t:
-        lo = np.searchsorted(row, row - duration - 1e-6, side="left")
-        w = max(w, int((np.arange(row.shape[0]) - lo).max(initial=0)))
-    return w + 2
-
-
 # rows of a FrameTable: every per-frame value the walks read (components first)
 _HILT, _DIR, _TIP, _NRM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _SEG, _NN, _NB, _NA = 12, 13, 14, 15
@@ -153,6 +144,10 @@ class FrameTable:
         base = torch.arange(0, self.B * self.F, self.F, device=frames.device).view(-1, *([1] * (frames.dim() - 1)))
         x = self.x[rows]
         return x.index_select(1, (frames + base).reshape(-1)).view(x.shape[0], *frames.shape)
+
+    def pair_base(self, K: int) -> torch.Tensor:
+        """(B·K,) first column of each trajectory, for a flat list of K cuts per trajectory."""
+        return torch.arange(0, self.B * self.F, self.F, device=self.x.device).repeat_interleave(K)
 
     def window(self) -> int:
         """Frames a walk can visit each way: the longest 0.4 s reach back or ahead of any frame, + 2."""
@@ -205,7 +200,7 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
             cut_frame = normal_frame = c; cut_hilt/cut_tip are ignored; the game's fallback applies).
             Default: all True.
         clamp: clamp to [0, 1] as the game scores (False: the unclamped sums, see the module notes).
-        window: frames to walk each way; default from ``times`` (all frames within 0.4 s, + 2).
+        window: frames to walk each way; default: all frames within 0.4 s, + 2 (FrameTable.window).
         frames: :func:`frame_table` of (hilt, tip, times) when the caller already has it.
 
     Returns:
@@ -224,7 +219,7 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
     if cut_hilt.shape != (B, K, 3) or cut_tip.shape != (B, K, 3):
         raise ValueError(f"cut_hilt/cut_tip must be (B, K, 3) = {(B, K, 3)}")
     tab = frames if frames is not None else frame_table(hilt, tip, times)
-    W = int(window) if window is not None else swing_window(torch.as_tensor(times))
+    W = int(window) if window is not None else tab.window()
     return rate_on(tab, cut_frame, cut_hilt.movedim(-1, 0), cut_tip.movedim(-1, 0), W, normal_frame=normal_frame,
                    crossed=crossed, clamp=clamp)
 
@@ -248,7 +243,7 @@ def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cu
     crossed = torch.ones_like(valid) if crossed is None else torch.as_tensor(crossed, device=dev).bool()
     # a flat list of (trajectory, cut) pairs: column base of the trajectory, cut and collision frames
     P = B * K
-    base = torch.arange(0, B * F, F, device=dev).repeat_interleave(K)
+    base = tab.pair_base(K)
     kf, cf, crf, vf = k.reshape(P), c.reshape(P), crossed.reshape(P), valid.reshape(P)
     cut_d = (cut_tip - cut_hilt).reshape(3, P)
     W_full = int(window)
@@ -369,7 +364,7 @@ def note_plane_crossing(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tens
     if c.dim() != 2 or c.shape[0] != B or note_center.shape != (*c.shape, 3) or note_forward.shape != note_center.shape:
         raise ValueError(f"collision_frame (B, K) and note_center / note_forward (B, K, 3) expected with B={B}")
     tab = frames if frames is not None else frame_table(hilt, tip, times)
-    W = int(window) if window is not None else swing_window(torch.as_tensor(times))
+    W = int(window) if window is not None else tab.window()
     k, ch, ct, crossed = crossing_on(tab, c, note_center.to(hilt.dtype).movedim(-1, 0),
                                      note_forward.to(hilt.dtype).movedim(-1, 0), W)
     return k, ch.movedim(0, -1), ct.movedim(0, -1), crossed
@@ -386,7 +381,7 @@ def crossing_on(tab: FrameTable, collision_frame: torch.Tensor, center: torch.Te
     # flat (pair = row × cut) search; on big inputs a few frames first (the crossing is usually 0–2
     # frames after c), then the whole window only for the pairs still searching — the same tests
     P = B * K
-    base = torch.arange(0, B * F, F, device=c.device).repeat_interleave(K)
+    base = tab.pair_base(K)
     cf = c.reshape(P)
     cen_f, pn_f, n_c, na_c = center.reshape(3, P), pn.reshape(3, P), at_c[_NRM].reshape(3, P), at_c[_NA].reshape(P)
     first = min(W, _FIRST_CROSS) if P * W >= _STAGED_MIN_ELEMS else W
