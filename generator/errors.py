@@ -48,3 +48,7 @@ class TableError(PspError):
 
 class WorkspaceError(PspError):
     """A workspace lacks files a command needs, or holds inconsistent ones."""
+
+
+class ModelError(PspError):
+    """Bad player-model or training parameters, or a checkpoint that does not fit this code or workspace."""

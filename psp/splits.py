@@ -165,6 +165,22 @@ def check_r(split: Split) -> Split:
     return split
 
 
+def split_fingerprint(split: Split) -> str:
+    """A short hash of what a split holds out (held-out players and maps, dropped maps, main rows).
+
+    A player model trained on one split must not be used with another: its training rows could be the other
+    split's test rows. The hash changes whenever any of those sets does.
+    """
+    import hashlib
+    h = hashlib.sha256()
+    for part in (split.name, split.holdout_players, split.holdout_maps, split.dropped_maps):
+        h.update(json.dumps(list(part) if isinstance(part, tuple) else part).encode())
+    if split.main is not None:
+        pairs = split.main[PAIR].astype(str).sort_values(PAIR)
+        h.update(pd.util.hash_pandas_object(pairs, index=False).to_numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def write_split(split: Split, directory: str | Path) -> Path:
     """Write ``train.csv`` (R), ``test.csv`` (N), ``main.csv`` and ``split.json`` under ``directory`` atomically."""
     directory = Path(directory)

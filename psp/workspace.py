@@ -10,6 +10,8 @@ Layout::
     WS/scores/human.csv         player_id,map_id,score,source
     WS/synthetic/K.csv, P.csv   Robo-Saber scores (kinematic, physics-tracked)
     WS/splits/                  split protocol outputs
+    WS/generator/               the Robo-Saber player model: checkpoint.pt, config.json, curve.csv,
+                                validation.json, cache.npz (keyframes of the plays it reads; derived, rebuildable)
     WS/fit/                     metrics.json, predictions.csv, models
     WS/report/                  report.html, report.pdf
 """
@@ -65,6 +67,23 @@ class Workspace:
     @property
     def splits_dir(self) -> Path:
         return self.root / "splits"
+
+    @property
+    def generator_dir(self) -> Path:
+        return self.root / "generator"
+
+    def generator_paths(self):
+        """Where ``psp train-generator`` writes (a generator.model.train.TrainPaths)."""
+        from generator.model.train import TrainPaths
+        g = self.generator_dir
+        return TrainPaths(checkpoint=g / "checkpoint.pt", config=g / "config.json", curve=g / "curve.csv",
+                          validation=g / "validation.json", cache=g / "cache.npz")
+
+    def world_paths(self):
+        """The world's files (a generator.world.WorldPaths)."""
+        from generator.world import WorldPaths
+        return WorldPaths(maps_dir=self.maps_dir, plays_dir=self.plays_dir, players_csv=self.players_csv,
+                          maps_csv=self.maps_csv, human_csv=self.human_csv, manifest=self.manifest)
 
     @property
     def fit_dir(self) -> Path:

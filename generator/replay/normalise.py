@@ -38,17 +38,26 @@ def normalise(rec: Recording, target_height: float = TARGET_HEIGHT) -> Recording
         raise ReplayError(f"target height must be positive, got {target_height}", field="target_height")
     if rec.n_frames == 0:
         raise ReplayError("cannot normalise an empty recording", file=rec.source or None, field="frames")
-    poses = np.array(rec.poses, np.float64, copy=True)
-    scale = float(target_height) / h
-    cx, cz = (float(v) for v in np.median(poses[:, 0, [0, 2]], axis=0))
-    poses[:, :, 0] -= cx
-    poses[:, :, 2] -= cz
-    poses[:, :, 1] *= scale
+    poses, params = normalise_poses(rec.poses, h, target_height)
     meta = dict(rec.metadata)
-    meta["normalisation"] = {"target_height": float(target_height), "source_height": h, "y_scale": scale,
-                             "x_offset": cx, "z_offset": cz, "centre": "head median x/z",
-                             "formula": "x' = x - x_offset; y' = y * y_scale; z' = z - z_offset"}
+    meta["normalisation"] = params
     return dataclasses.replace(rec, poses=poses, height=float(target_height), metadata=meta)
+
+
+def normalise_poses(poses: np.ndarray, height: float, target_height: float = TARGET_HEIGHT) -> tuple[np.ndarray, dict]:
+    """The rule above on raw poses (..., F, 3, 7) of one player of ``height``: new float64 poses and the
+    transform (the head median is taken over F for each leading index; the dict holds the first one's)."""
+    poses = np.array(poses, np.float64, copy=True)
+    scale = float(target_height) / float(height)
+    centre = np.median(poses[..., :, 0, :][..., [0, 2]], axis=-2)       # (..., 2)
+    poses[..., 0] -= centre[..., None, None, 0]
+    poses[..., 2] -= centre[..., None, None, 1]
+    poses[..., 1] *= scale
+    cx, cz = (float(v) for v in centre.reshape(-1, 2)[0])
+    params = {"target_height": float(target_height), "source_height": float(height), "y_scale": scale,
+              "x_offset": cx, "z_offset": cz, "centre": "head median x/z",
+              "formula": "x' = x - x_offset; y' = y * y_scale; z' = z - z_offset"}
+    return poses, params
 
 
 def denormalise(rec: Recording) -> Recording:

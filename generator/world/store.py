@@ -91,6 +91,7 @@ class WorldReader:
         self.maps = read_table(self.maps_csv)
         self._map_index = {m: i for i, m in enumerate(self.maps["map_id"])}
         self._player_index = {p: i for i, p in enumerate(self.players["player_id"])}
+        self._last_chunk: tuple[int, dict] | None = None   # consecutive reads of one chunk's maps load it once
 
     @classmethod
     def open(cls, paths) -> "WorldReader":
@@ -121,22 +122,46 @@ class WorldReader:
         return table[key]
 
     def chunk(self, k: int) -> dict:
-        return read_chunk(chunk_path(self.plays_dir, k))
+        if self._last_chunk is None or self._last_chunk[0] != k:
+            self._last_chunk = (k, read_chunk(chunk_path(self.plays_dir, k)))
+        return self._last_chunk[1]
+
+    def play_table(self) -> pd.DataFrame:
+        """Every stored play: player_id, map_id, score (chunk order)."""
+        parts = []
+        n_chunks = (len(self.maps) + self.maps_per_chunk - 1) // self.maps_per_chunk
+        for k in range(n_chunks):
+            ch = self.chunk(k)
+            parts.append(pd.DataFrame({"player_id": self.players["player_id"].to_numpy()[ch["player_index"]],
+                                       "map_id": self.maps["map_id"].to_numpy()[ch["map_index"]],
+                                       "score": ch["score"]}))
+        return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["player_id", "map_id", "score"])
+
+    def map_trajectories(self, map_id: str, player_ids, beatmap=None):
+        """The stored plays of ``player_ids`` on ``map_id``, regenerated in one batch.
+
+        Returns poses (C, F, 3, 7) float64, times (F,) and heights (C,) in the order of ``player_ids``.
+        """
+        mi = self._index(self._map_index, map_id, "map_id")
+        pis = np.array([self._index(self._player_index, p, "player_id") for p in player_ids], dtype=np.int64)
+        ch = self.chunk(mi // self.maps_per_chunk)
+        rows = np.nonzero(ch["map_index"] == mi)[0]
+        by_player = {int(ch["player_index"][j]): int(j) for j in rows}
+        missing = [p for p, i in zip(player_ids, pis) if int(i) not in by_player]
+        if missing:
+            raise WorldError(f"player {missing[0]} did not play {map_id}", field="player_id")
+        js = [by_player[int(i)] for i in pis]
+        bm = beatmap if beatmap is not None else self.beatmap(map_id)
+        geom = motion.map_geometry(bm)
+        nd = np.stack([ch["note_draws"][ch["note_off"][j]:ch["note_off"][j + 1]] for j in js])
+        wd = np.stack([ch["wall_draws"][ch["wall_off"][j]:ch["wall_off"][j + 1]] for j in js])
+        traits = player_arrays(self.players, pis)
+        poses, times, _ = play_motion(geom, traits, nd, ch["play_draws"][js], wd)
+        return poses, times, traits["height"]
 
     def recording(self, player_id: str, map_id: str):
         """The stored play of ``player_id`` on ``map_id``, regenerated as a 60 Hz Recording."""
         from .scoring import make_recording
-        mi = self._index(self._map_index, map_id, "map_id")
-        pi = self._index(self._player_index, player_id, "player_id")
-        ch = self.chunk(mi // self.maps_per_chunk)
-        hit = np.nonzero((ch["map_index"] == mi) & (ch["player_index"] == pi))[0]
-        if not len(hit):
-            raise WorldError(f"player {player_id} did not play {map_id}", field="player_id")
-        j = int(hit[0])
         bm = self.beatmap(map_id)
-        geom = motion.map_geometry(bm)
-        nd = ch["note_draws"][ch["note_off"][j]:ch["note_off"][j + 1]][None]
-        wd = ch["wall_draws"][ch["wall_off"][j]:ch["wall_off"][j + 1]][None]
-        traits = player_arrays(self.players, np.array([pi]))
-        poses, times, _ = play_motion(geom, traits, nd, ch["play_draws"][j:j + 1], wd)
-        return make_recording(poses[0], times, float(traits["height"][0]), player_id, map_id, bm)
+        poses, times, heights = self.map_trajectories(map_id, [player_id], bm)
+        return make_recording(poses[0], times, float(heights[0]), player_id, map_id, bm)

@@ -42,15 +42,14 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from generator.errors import WorldError
-    from generator.world import WorldPaths, build_world, preset
+    from generator.world import build_world, preset
     from psp import __version__
     from psp.workspace import Workspace
 
     if args.workers < 1:
         raise WorldError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     ws = Workspace.at(args.out)
-    paths = WorldPaths(maps_dir=ws.maps_dir, plays_dir=ws.plays_dir, players_csv=ws.players_csv,
-                       maps_csv=ws.maps_csv, human_csv=ws.human_csv, manifest=ws.manifest)
+    paths = ws.world_paths()
     import numpy
     import torch
     versions = {"psp": __version__, "numpy": numpy.__version__, "torch": torch.__version__.split("+")[0]}

@@ -1,0 +1,398 @@
+"""Categorical Codebook Matching player model (Starke et al. 2024, as adapted by Robo-Saber).
+
+Four networks:
+
+* a motion VAE *encoder* maps (history, true chunk) to C categorical channels of D logits;
+* a *decoder* maps one code per channel (one-hot, C × D) and the history back to the chunk;
+* a *style encoder* turns each exemplar (history, chunk, objects) into one token;
+* a *game encoder* maps (history, objects ahead, the item's style tokens) to C × D logits.
+
+Training reconstructs the chunk from a straight-through Gumbel sample of the encoder's logits and pulls the
+encoder's and game encoder's distributions together with a per-channel Jensen–Shannon divergence (both sides
+get gradients, as in the released code). Sampling draws codes from the game encoder alone and decodes them.
+
+Motion enters every network as raw keyframe features; the model normalises them with statistics it keeps in
+buffers (``feat_mean``, ``feat_std``). Token layout and fixes over the released code: history keyframes and
+chunk keyframes take distinct learned positions (0…H-1 and H…H+T-1), every token gets a learned token-type
+embedding added before the Transformer, and exemplar style tokens form an unordered set.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from generator.model.batch import BOMB_DIM, NOTE_DIM, WALL_DIM, Batch, GameState
+from generator.model.config import FEATURE_DIM, N_DEVICES, ModelConfig
+
+# token types (one learned embedding each, per network)
+READOUT, HISTORY, CHUNK, NOTE, BOMB, WALL, STYLE = range(7)
+N_TYPES = 7
+_EPS = 1e-6          # Gumbel uniforms are kept in [_EPS, 1 - _EPS]
+_LN2 = math.log(2.0)
+_MIN_STD = 1e-4
+
+
+# ----------------------------------------------------------------------------------------------------------
+# categorical helpers
+
+def jsd_from_logits(p_logits: Tensor, q_logits: Tensor) -> Tensor:
+    """Jensen–Shannon divergence (nats) per channel between softmax(p) and softmax(q) over the last axis.
+
+    (..., C, D) × 2 -> (..., C), computed from log-softmax so extreme logits stay finite; clamped to
+    [0, ln 2], the bounds rounding can cross.
+    """
+    lp = F.log_softmax(p_logits, dim=-1)                                   # (..., C, D)
+    lq = F.log_softmax(q_logits, dim=-1)                                   # (..., C, D)
+    lm = torch.logsumexp(torch.stack([lp, lq]), dim=0) - _LN2             # (..., C, D) log of the mixture
+    kl_p = (lp.exp() * (lp - lm)).sum(-1)                                  # (..., C)
+    kl_q = (lq.exp() * (lq - lm)).sum(-1)                                  # (..., C)
+    return (0.5 * (kl_p + kl_q)).clamp(0.0, _LN2)                          # (..., C)
+
+
+def gumbel_noise(like: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    """Standard Gumbel noise shaped like ``like``, drawn only from ``generator`` (on the generator's device)."""
+    device = generator.device if generator is not None else like.device
+    u = torch.rand(like.shape, generator=generator, device=device, dtype=torch.float32)
+    u = u.clamp(_EPS, 1.0 - _EPS).to(device=like.device, dtype=like.dtype)
+    return -torch.log(-torch.log(u))                                       # like.shape
+
+
+def _one_hot_argmax(x: Tensor) -> Tensor:
+    return F.one_hot(x.argmax(-1), x.shape[-1]).to(x.dtype)               # x.shape
+
+
+def straight_through(logits: Tensor, tau: float = 1.0, generator: torch.Generator | None = None) -> Tensor:
+    """Straight-through Gumbel-softmax over the last axis.
+
+    The value is exactly the one-hot argmax of (logits + g) / tau; the gradient is that of
+    softmax((logits + g) / tau). Written ``hard + (soft - soft.detach())`` so the forward value carries no
+    rounding from adding and subtracting ``soft``.
+    """
+    y = (logits + gumbel_noise(logits, generator)) / tau                   # (..., D)
+    soft = y.softmax(-1)                                                   # (..., D)
+    return _one_hot_argmax(y) + (soft - soft.detach())                     # (..., D)
+
+
+def gumbel_max(logits: Tensor, generator: torch.Generator | None = None, argmax: bool = False) -> Tensor:
+    """One-hot sample over the last axis (Gumbel-max, i.e. a draw from softmax(logits)); ``argmax``: the mode."""
+    if argmax:
+        return _one_hot_argmax(logits)                                     # (..., D)
+    return _one_hot_argmax(logits + gumbel_noise(logits, generator))       # (..., D)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# building blocks
+
+def _mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.GELU(), nn.Linear(d_hidden, d_out))
+
+
+class Segment(NamedTuple):
+    """A run of tokens of one type: tokens (N, L, d) and, where some may be absent, mask (N, L) True = present."""
+
+    tokens: Tensor
+    kind: int
+    mask: Tensor | None = None
+
+
+class Stack(nn.Module):
+    """Typed token segments -> concatenation + type embeddings -> pre-norm Transformer -> final LayerNorm.
+
+    Pre-norm layers train stably at the larger learning rates a short CPU run needs (the released code is
+    post-norm). The stack is built with ``enable_nested_tensor=False``: nested tensors with padding masks
+    can change results.
+    """
+
+    def __init__(self, d: int, layers: int, cfg: ModelConfig):
+        super().__init__()
+        self.types = nn.Embedding(N_TYPES, d)
+        layer = nn.TransformerEncoderLayer(d, cfg.n_heads, cfg.ff_mult * d, dropout=0.0, activation="gelu",
+                                           batch_first=True, norm_first=True)
+        self.blocks = nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
+
+    def forward(self, segments: list[Segment]) -> Tensor:
+        x = torch.cat([s.tokens + self.types.weight[s.kind] for s in segments], 1)   # (N, L, d)
+        present = [s.mask if s.mask is not None
+                   else s.tokens.new_ones(s.tokens.shape[:2], dtype=torch.bool) for s in segments]
+        pad = ~torch.cat(present, 1)                                                  # (N, L) True = padding
+        return self.blocks(x, src_key_padding_mask=pad)                               # (N, L, d)
+
+
+class MotionTokens(nn.Module):
+    """Normalised keyframes (N, L, 27) -> tokens (N, L·k, d) with learned keyframe positions.
+
+    k = 1 (one 27-D token per keyframe) or, with ``cfg.device_tokens``, k = 3 tokens of 9 features (head, left,
+    right) plus a learned device embedding. Keyframe ``i`` of a run starting at position ``start`` gets
+    position ``start + i``; history runs start at 0 and chunk runs at H.
+    """
+
+    def __init__(self, cfg: ModelConfig, d: int):
+        super().__init__()
+        self.per = N_DEVICES if cfg.device_tokens else 1
+        self.width = FEATURE_DIM // self.per
+        self.mlp = _mlp(self.width, d, d)
+        self.pos = nn.Embedding(cfg.history + cfg.chunk, d)
+        self.device_emb = nn.Embedding(self.per, d) if self.per > 1 else None
+
+    def slots(self, start: int, n: int) -> Tensor:
+        """Position (+ device) embeddings of keyframes start … start+n-1: (n·k, d)."""
+        idx = torch.arange(start, start + n, device=self.pos.weight.device).repeat_interleave(self.per)  # (n·k,)
+        emb = self.pos(idx)                                                              # (n·k, d)
+        if self.device_emb is not None:
+            emb = emb + self.device_emb.weight.repeat(n, 1)                              # (n·k, d)
+        return emb
+
+    def forward(self, x: Tensor, start: int) -> Tensor:
+        N, L, _ = x.shape
+        tok = self.mlp(x.reshape(N, L * self.per, self.width))                           # (N, L·k, d)
+        return tok + self.slots(start, L)                                                # (N, L·k, d)
+
+
+class ObjectTokens(nn.Module):
+    """Notes, bombs and walls -> one segment each, embedded by their own MLPs; absent slots are zeroed first
+    so that whatever the padding holds (even NaN) cannot reach present tokens."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.note = _mlp(NOTE_DIM, d, d)
+        self.bomb = _mlp(BOMB_DIM, d, d)
+        self.wall = _mlp(WALL_DIM, d, d)
+
+    @staticmethod
+    def _embed(net: nn.Module, x: Tensor, mask: Tensor, kind: int) -> Segment:
+        x = torch.where(mask[..., None], x, torch.zeros((), dtype=x.dtype, device=x.device))  # (N, n, DIM)
+        return Segment(net(x), kind, mask)                                                      # (N, n, d)
+
+    def forward(self, game: GameState) -> list[Segment]:
+        return [self._embed(self.note, game.notes, game.notes_mask, NOTE),
+                self._embed(self.bomb, game.bombs, game.bombs_mask, BOMB),
+                self._embed(self.wall, game.walls, game.walls_mask, WALL)]
+
+
+def scatter_style(tokens: Tensor, ex_item: Tensor, n_ref: Tensor, B: int, slots: int) -> tuple[Tensor, Tensor]:
+    """Flat exemplar tokens (E, d) -> per-item slots (B, slots, d) and their mask (B, slots), True = present.
+
+    Exemplars of an item are contiguous (``ex_item`` non-decreasing); an exemplar's slot is its rank within
+    its item. A slot is present if it was filled and its rank is below ``n_ref``; exemplars beyond ``slots``
+    are dropped.
+    """
+    E, d = tokens.shape
+    items = torch.arange(B, device=ex_item.device)                                   # (B,)
+    first = torch.searchsorted(ex_item.contiguous(), items)                          # (B,) first exemplar
+    rank = torch.arange(E, device=ex_item.device) - first[ex_item]                    # (E,)
+    keep = rank < slots                                                              # (E,)
+    idx = (ex_item[keep], rank[keep])
+    out = tokens.new_zeros(B, slots, d).index_put(idx, tokens[keep])                # (B, slots, d)
+    filled = torch.zeros(B, slots, dtype=torch.bool, device=tokens.device)
+    filled = filled.index_put(idx, torch.ones((), dtype=torch.bool, device=tokens.device))       # (B, slots)
+    within = torch.arange(slots, device=tokens.device)[None] < n_ref.to(tokens.device)[:, None]  # (B, slots)
+    return out, filled & within
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the four networks (inputs already normalised)
+
+class MotionEncoder(nn.Module):
+    """[history (H), chunk (T)] -> Transformer -> the chunk's outputs flattened -> MLP -> logits (B, C, D)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d, cd = cfg.d_model, cfg.codes * cfg.code_dim
+        self.tokens = MotionTokens(cfg, d)
+        self.stack = Stack(d, cfg.vae_layers, cfg)
+        self.head = _mlp(cfg.chunk * self.tokens.per * d, cd, cd)
+
+    def forward(self, history: Tensor, chunk: Tensor) -> Tensor:
+        B, H, _ = history.shape
+        hist = self.tokens(history, 0)                                                 # (B, H·k, d)
+        tgt = self.tokens(chunk, H)                                                    # (B, T·k, d)
+        y = self.stack([Segment(hist, HISTORY), Segment(tgt, CHUNK)])                  # (B, (H+T)·k, d)
+        y = y[:, hist.shape[1]:].flatten(1)                                            # (B, T·k·d)
+        return self.head(y).view(B, self.cfg.codes, self.cfg.code_dim)                 # (B, C, D)
+
+
+class MotionDecoder(nn.Module):
+    """Codes (B, C, D) + history -> normalised chunk (B, T, 27), predicted as a change from the last
+    history keyframe (the chunk starts where the player is, which a short CPU run learns fast)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d, cd = cfg.d_model, cfg.codes * cfg.code_dim
+        self.tokens = MotionTokens(cfg, d)
+        self.n_out = cfg.chunk * self.tokens.per
+        self.expand = _mlp(cd, cd, self.n_out * d)
+        self.stack = Stack(d, cfg.vae_layers, cfg)
+        self.out = nn.Linear(d, self.tokens.width)
+
+    def forward(self, codes: Tensor, history: Tensor) -> Tensor:
+        B, H, _ = history.shape
+        T = self.cfg.chunk
+        hist = self.tokens(history, 0)                                                 # (B, H·k, d)
+        chunk = self.expand(codes.flatten(1)).view(B, self.n_out, -1)                  # (B, T·k, d)
+        chunk = chunk + self.tokens.slots(H, T)                                        # (B, T·k, d)
+        y = self.stack([Segment(hist, HISTORY), Segment(chunk, CHUNK)])                # (B, (H+T)·k, d)
+        delta = self.out(y[:, hist.shape[1]:]).reshape(B, T, FEATURE_DIM)              # (B, T, 27)
+        return history[:, -1:] + delta                                                 # (B, T, 27)
+
+
+class StyleEncoder(nn.Module):
+    """Each exemplar [read-out, history (H), chunk (T), notes, bombs, walls] -> one token (E, d_game)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.tokens = MotionTokens(cfg, d)
+        self.objects = ObjectTokens(d)
+        self.stack = Stack(d, cfg.style_layers, cfg)
+        self.out = nn.Linear(d, cfg.d_game)
+
+    def forward(self, ex_history: Tensor, ex_chunk: Tensor, ex_game: GameState) -> Tensor:
+        E, H, _ = ex_history.shape
+        if E == 0:
+            return ex_history.new_zeros(0, self.cfg.d_game)                            # (0, d_game)
+        readout = ex_history.new_zeros(E, 1, self.cfg.d_model)                         # (E, 1, d)
+        segs = [Segment(readout, READOUT), Segment(self.tokens(ex_history, 0), HISTORY),
+                Segment(self.tokens(ex_chunk, H), CHUNK), *self.objects(ex_game)]
+        y = self.stack(segs)[:, 0]                                                     # (E, d)
+        return self.out(y)                                                             # (E, d_game)
+
+
+class GameEncoder(nn.Module):
+    """[read-out, history (H), notes, bombs, walls, style slots (max_ref)] -> read-out -> MLP -> (B, C, D)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_game
+        self.tokens = MotionTokens(cfg, d)
+        self.objects = ObjectTokens(d)
+        self.stack = Stack(d, cfg.game_layers, cfg)
+        self.head = _mlp(d, d, cfg.codes * cfg.code_dim)
+
+    def forward(self, history: Tensor, game: GameState, style_tokens: Tensor, ex_item: Tensor,
+                n_ref: Tensor) -> Tensor:
+        B = history.shape[0]
+        slots, present = scatter_style(style_tokens, ex_item, n_ref, B, self.cfg.max_ref)  # (B, R, d), (B, R)
+        readout = history.new_zeros(B, 1, self.cfg.d_game)                                # (B, 1, d)
+        segs = [Segment(readout, READOUT), Segment(self.tokens(history, 0), HISTORY),
+                *self.objects(game), Segment(slots, STYLE, present)]
+        y = self.stack(segs)[:, 0]                                                        # (B, d)
+        return self.head(y).view(B, self.cfg.codes, self.cfg.code_dim)                    # (B, C, D)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the model
+
+class PlayerModel(nn.Module):
+    """The four networks, the feature normalisation and the training loss; see the module docstring."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg.validate()
+        self.register_buffer("feat_mean", torch.zeros(FEATURE_DIM))
+        self.register_buffer("feat_std", torch.ones(FEATURE_DIM))
+        self.encoder = MotionEncoder(cfg)
+        self.decoder = MotionDecoder(cfg)
+        self.style_encoder = StyleEncoder(cfg)
+        self.game_encoder = GameEncoder(cfg)
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        """Normal(0, 0.02) for every weight matrix and embedding, zero biases, unit LayerNorms; the decoder's
+        output layer starts near zero so an untrained model predicts "stay where you are"."""
+        for m in self.modules():
+            if isinstance(m, (nn.Linear, nn.Embedding)):
+                nn.init.normal_(m.weight, std=0.02)
+            if isinstance(m, nn.Linear) and m.bias is not None:
+                nn.init.zeros_(m.bias)
+            if isinstance(m, nn.MultiheadAttention):
+                nn.init.normal_(m.in_proj_weight, std=0.02)
+                nn.init.zeros_(m.in_proj_bias)
+            if isinstance(m, nn.LayerNorm):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+        nn.init.normal_(self.decoder.out.weight, std=1e-3)
+
+    # normalisation ---------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def set_normalisation(self, mean, std) -> None:
+        """Copy feature statistics (27,) into the buffers; std is floored at 1e-4."""
+        self.feat_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.feat_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(_MIN_STD))
+
+    def normalise(self, x: Tensor) -> Tensor:
+        clip = self.cfg.clip_norm
+        return ((x - self.feat_mean) / self.feat_std).clamp(-clip, clip)              # (..., 27)
+
+    def denormalise(self, x: Tensor) -> Tensor:
+        return x * self.feat_std + self.feat_mean                                      # (..., 27)
+
+    # the networks on raw features -------------------------------------------------------------------------
+    def encode(self, history: Tensor, target: Tensor) -> Tensor:
+        """Raw history (B, H, 27) and true chunk (B, T, 27) -> encoder logits (B, C, D)."""
+        return self.encoder(self.normalise(history), self.normalise(target))
+
+    def _decode_norm(self, codes: Tensor, history: Tensor) -> Tensor:
+        return self.decoder(codes, self.normalise(history))                            # (B, T, 27) normalised
+
+    def decode(self, codes: Tensor, history: Tensor) -> Tensor:
+        """Codes (B, C, D) (one-hot or soft) and raw history -> raw chunk features (B, T, 27)."""
+        return self.denormalise(self._decode_norm(codes, history))
+
+    def style(self, ex_history: Tensor, ex_chunk: Tensor, ex_game: GameState) -> Tensor:
+        """Raw exemplars -> one style token each (E, d_game); E may be 0."""
+        return self.style_encoder(self.normalise(ex_history), self.normalise(ex_chunk), ex_game)
+
+    def game_logits(self, history: Tensor, game: GameState, style_tokens: Tensor, ex_item: Tensor,
+                    n_ref: Tensor) -> Tensor:
+        """Raw history, objects ahead and each item's style tokens -> code logits (B, C, D)."""
+        return self.game_encoder(self.normalise(history), game, style_tokens, ex_item, n_ref)
+
+    # training and sampling ---------------------------------------------------------------------------------
+    def forward(self, batch: Batch, generator: torch.Generator | None = None) -> tuple[dict, dict]:
+        """Reconstruct ``batch.target`` through a straight-through code sample; match the game encoder to the
+        encoder. Returns ({recon, enc_logits, game_logits}, {mse, jsd, loss})."""
+        if batch.target is None:
+            raise ValueError("forward needs batch.target; use sample() for batches without targets")
+        enc = self.encode(batch.history, batch.target)                                 # (B, C, D)
+        codes = straight_through(enc, self.cfg.tau, generator)                         # (B, C, D)
+        pred = self._decode_norm(codes, batch.history)                                 # (B, T, 27) normalised
+        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
+        game = self.game_logits(batch.history, batch.game, tokens, batch.ex_item, batch.n_ref)  # (B, C, D)
+        mse = F.mse_loss(pred, self.normalise(batch.target))
+        jsd = jsd_from_logits(enc, game).mean()
+        out = {"recon": self.denormalise(pred), "enc_logits": enc, "game_logits": game}
+        return out, {"mse": mse, "jsd": jsd, "loss": mse + self.cfg.jsd_weight * jsd}
+
+    @torch.no_grad()
+    def sample(self, batch: Batch, n: int, generator: torch.Generator | None = None,
+               argmax: bool = False) -> Tensor:
+        """n candidate chunks per item from the game encoder's codes: raw features (B, n, T, 27).
+
+        Style tokens and logits are computed once per item; each candidate is an independent Gumbel-max
+        draw per channel, and all B·n are decoded in one call. ``argmax``: the mode, repeated n times.
+        """
+        B, T = batch.size, self.cfg.chunk
+        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
+        logits = self.game_logits(batch.history, batch.game, tokens, batch.ex_item, batch.n_ref)  # (B, C, D)
+        if argmax:
+            chunk = self.decode(gumbel_max(logits, argmax=True), batch.history)         # (B, T, 27)
+            return chunk[:, None].repeat(1, n, 1, 1)                                   # (B, n, T, 27)
+        codes = gumbel_max(logits[:, None].expand(B, n, *logits.shape[1:]), generator)  # (B, n, C, D)
+        history = batch.history.repeat_interleave(n, dim=0)                            # (B·n, H, 27)
+        chunk = self.decode(codes.flatten(0, 1), history)                              # (B·n, T, 27)
+        return chunk.view(B, n, T, FEATURE_DIM)                                        # (B, n, T, 27)
+
+    def networks(self) -> dict[str, list[nn.Parameter]]:
+        """Parameters per network for per-network gradient clipping: disjoint, covering all of them."""
+        return {"vae": [*self.encoder.parameters(), *self.decoder.parameters()],
+                "game": list(self.game_encoder.parameters()),
+                "style": list(self.style_encoder.parameters())}

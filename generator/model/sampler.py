@@ -1,0 +1,122 @@
+"""Training and validation items from the cache: (history, game state, exemplars, target chunk) as a Batch.
+
+An item is a play and the keyframe index ``s`` of its chunk's first keyframe; its history is keyframes
+``s−H … s−1`` (clamped at the play's first keyframe, as a rollout's first chunk sees it) and its target
+``s … s+T−1``. Exemplars are segments of the **same player's plays on other maps**, each from a distinct
+play (one segment repeated is not several exemplars), drawn from the roles the sampler is told to use
+(``train`` plays for training items; a held-out player's ``ref`` plays for validation). ``n_ref`` is drawn
+uniformly from 0 … max_ref per item so one model serves every exemplar count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .batch import Batch, GameState
+from .cache import ROLES, RATE, PlayCache
+from .config import ModelConfig
+from .gamestate import gather
+
+
+@dataclass(frozen=True)
+class Items:
+    """B items as cache indices: play (B,) and chunk start keyframe (B,)."""
+
+    play: np.ndarray
+    start: np.ndarray
+
+
+class ItemSampler:
+    """Draws items of ``target_role`` plays and exemplars from ``ref_role`` plays of the same player."""
+
+    def __init__(self, cache: PlayCache, cfg: ModelConfig, target_role: str = "train", ref_role: str = "train"):
+        self.cache, self.cfg = cache, cfg
+        self.targets = cache.plays_of(target_role)
+        n_kf = cache.n_keyframes()
+        self.n_starts = np.maximum(n_kf - cfg.chunk + 1, 0)          # chunk starts per play (0 … K−T)
+        self.targets = self.targets[self.n_starts[self.targets] > 0]
+        if not len(self.targets):
+            raise ValueError(f"no {target_role} play is long enough for a {cfg.chunk}-keyframe chunk")
+        w = self.n_starts[self.targets].astype(np.float64)
+        self.target_cdf = np.cumsum(w) / w.sum()
+        refs = cache.plays_of(ref_role)
+        refs = refs[self.n_starts[refs] > 0]
+        order = np.argsort(cache.player[refs], kind="stable")
+        self.refs = refs[order]
+        self.ref_off = np.searchsorted(cache.player[self.refs], np.arange(len(cache.player_ids) + 1))
+
+    # --- choosing items -------------------------------------------------------------------------------
+    def draw_items(self, rng: np.random.Generator, n: int) -> Items:
+        """``n`` items uniform over (play, chunk start) pairs of the target plays."""
+        play = self.targets[np.searchsorted(self.target_cdf, rng.random(n), side="right").clip(0, len(self.targets) - 1)]
+        start = (rng.random(n) * self.n_starts[play]).astype(np.int64)
+        return Items(play, start)
+
+    def exemplar_pool(self, play: int) -> np.ndarray:
+        """Plays that may serve as exemplars for an item of ``play``: same player, other map, ref role."""
+        p = self.cache.player[play]
+        pool = self.refs[self.ref_off[p]:self.ref_off[p + 1]]
+        return pool[self.cache.map[pool] != self.cache.map[play]]
+
+    def draw_exemplars(self, rng: np.random.Generator, items: Items, n_ref=None, donors: np.ndarray | None = None
+                       ) -> tuple[Items, np.ndarray, np.ndarray]:
+        """Exemplar segments for each item: (segments, item of each, n_ref per item).
+
+        ``n_ref`` None draws 0 … max_ref per item; an int fixes it (capped by the pool). ``donors`` (B,) plays
+        whose *player* lends the exemplars instead (shuffled-exemplar controls); the target map is still excluded.
+        """
+        B = len(items.play)
+        want = rng.integers(0, self.cfg.max_ref + 1, B) if n_ref is None else np.full(B, int(n_ref))
+        ex_play, ex_item = [], []
+        got = np.zeros(B, np.int64)
+        for b in range(B):
+            pool = self.exemplar_pool(int(items.play[b] if donors is None else donors[b]))
+            pool = pool[self.cache.map[pool] != self.cache.map[items.play[b]]]
+            k = int(min(want[b], len(pool)))
+            if k:
+                ex_play.append(rng.choice(pool, size=k, replace=False))
+                ex_item.append(np.full(k, b))
+                got[b] = k
+        ex_play = np.concatenate(ex_play).astype(np.int64) if ex_play else np.zeros(0, np.int64)
+        ex_item = np.concatenate(ex_item).astype(np.int64) if ex_item else np.zeros(0, np.int64)
+        start = (rng.random(len(ex_play)) * self.n_starts[ex_play]).astype(np.int64)
+        return Items(ex_play, start), ex_item, got
+
+    # --- assembling tensors ---------------------------------------------------------------------------
+    def motion(self, items: Items) -> tuple[np.ndarray, np.ndarray]:
+        """History (B, H, 27) and chunk (B, T, 27) float32 of the items."""
+        H, T = self.cfg.history, self.cfg.chunk
+        base = self.cache.kf_off[items.play]
+        rel = items.start[:, None] + np.arange(-H, T)[None, :]           # (B, H+T), history clamped at 0
+        kf = self.cache.keyframes[base[:, None] + np.maximum(rel, 0)].astype(np.float32)
+        return kf[:, :H], kf[:, H:]
+
+    def chunk_times(self, items: Items) -> np.ndarray:
+        """Song time (B,) of each item's first chunk keyframe."""
+        return self.cache.t0[items.play] + items.start * self.cache.stride / RATE
+
+    def game(self, items: Items) -> GameState:
+        g = gather(self.cache.objects, self.cache.map[items.play], self.chunk_times(items), self.cfg)
+        return GameState(*(torch.from_numpy(g[k]) for k in
+                           ("notes", "notes_mask", "bombs", "bombs_mask", "walls", "walls_mask")))
+
+    def batch(self, items: Items, exemplars: Items, ex_item: np.ndarray, n_ref: np.ndarray) -> Batch:
+        hist, target = self.motion(items)
+        ex_hist, ex_chunk = self.motion(exemplars)
+        return Batch(history=torch.from_numpy(hist), game=self.game(items), ex_history=torch.from_numpy(ex_hist),
+                     ex_chunk=torch.from_numpy(ex_chunk), ex_game=self.game(exemplars),
+                     ex_item=torch.from_numpy(ex_item), n_ref=torch.from_numpy(n_ref.astype(np.int64)),
+                     target=torch.from_numpy(target))
+
+    def sample(self, rng: np.random.Generator, n: int) -> Batch:
+        """A training batch of ``n`` random items with 0 … max_ref exemplars each."""
+        items = self.draw_items(rng, n)
+        ex, ex_item, n_ref = self.draw_exemplars(rng, items)
+        return self.batch(items, ex, ex_item, n_ref)
+
+
+def role_index(name: str) -> int:
+    return ROLES.index(name)

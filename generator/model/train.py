@@ -1,0 +1,217 @@
+"""Training the player model: AdamW with warm-up and cosine decay, per-network clipping, EMA weights,
+a wall-clock budget, atomic checkpoints and exact resumption.
+
+Determinism: the model is initialised under ``torch.manual_seed(seed)``; the items of step ``k`` come from
+``default_rng([seed, 7, k])`` and its Gumbel noise from a torch generator seeded with (seed, k), so a run that
+is killed and resumed from its last checkpoint replays the same steps and ends with the same weights (on CPU;
+CUDA kernels may differ in the last bits). With a time budget the number of steps is fixed once, from the
+speed of the first steps, and stored in the checkpoint, so a resumed run keeps the same schedule.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from generator.errors import ModelError
+from generator.io import write_bytes_atomic, write_json_atomic
+
+from .cache import PlayCache
+from .ccm import PlayerModel
+from .checkpoint import check_compatible, load_checkpoint, save_checkpoint
+from .config import ModelConfig, TrainConfig
+from .sampler import ItemSampler
+
+CURVE_FIELDS = ("step", "samples", "seconds", "lr", "loss", "mse", "jsd", "samples_per_s")
+CALIBRATION_STEPS = 20
+
+
+@dataclass(frozen=True)
+class TrainPaths:
+    """Where a training run writes (the CLI fills this from psp.workspace; the library never guesses)."""
+
+    checkpoint: Path
+    config: Path
+    curve: Path
+    validation: Path
+    cache: Path
+
+
+def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+    """Linear warm-up to ``cfg.lr``, then cosine decay to ``cfg.lr × min_lr_ratio`` at ``total``."""
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    frac = min(1.0, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps))
+    return cfg.lr * (cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+def step_generator(seed: int, step: int, device) -> torch.Generator:
+    g = torch.Generator(device=device)
+    g.manual_seed(int(np.random.SeedSequence([int(seed), 8, int(step)]).generate_state(1)[0]))
+    return g
+
+
+class Trainer:
+    """One training run's state: model, EMA copy, optimiser, step counters and curve."""
+
+    def __init__(self, cache: PlayCache, mcfg: ModelConfig, tcfg: TrainConfig, seed: int, device="cpu"):
+        self.cache, self.mcfg, self.tcfg, self.seed = cache, mcfg, tcfg, int(seed)
+        self.device = torch.device(device)
+        torch.manual_seed(self.seed)
+        self.model = PlayerModel(mcfg)
+        self.model.set_normalisation(torch.as_tensor(cache.mean, dtype=torch.float32),
+                                     torch.as_tensor(cache.std, dtype=torch.float32))
+        self.model.to(self.device)
+        self.ema = copy.deepcopy(self.model).eval()
+        for p in self.ema.parameters():
+            p.requires_grad_(False)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        self.sampler = ItemSampler(cache, mcfg, "train", "train")
+        self.step = 0
+        self.samples = 0
+        self.elapsed = 0.0
+        self.total_steps: int | None = None
+        self.curve: list[dict] = []
+
+    # --- one step ---------------------------------------------------------------------------------------
+    def train_step(self) -> dict:
+        rng = np.random.default_rng([self.seed, 7, self.step])
+        batch = self.sampler.sample(rng, self.tcfg.batch).to(self.device)
+        lr = lr_at(self.step, self.total_steps or self.step + 1, self.tcfg)
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        self.model.train()
+        _, losses = self.model(batch, generator=step_generator(self.seed, self.step, self.device))
+        self.opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        for params in self.model.networks().values():
+            torch.nn.utils.clip_grad_norm_(params, self.tcfg.grad_clip)
+        self.opt.step()
+        self._update_ema(batch.size)
+        self.step += 1
+        self.samples += batch.size
+        return {"lr": lr, **{k: float(v.detach()) for k, v in losses.items()}}
+
+    @torch.no_grad()
+    def _update_ema(self, n: int) -> None:
+        decay = 0.5 ** (n / self.tcfg.ema_half_life)
+        for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
+            pe.mul_(decay).add_(pm.detach(), alpha=1 - decay)
+        for be, bm in zip(self.ema.buffers(), self.model.buffers()):
+            be.copy_(bm)
+
+    # --- state ------------------------------------------------------------------------------------------
+    def state(self, identity: dict) -> dict:
+        return {"identity": identity, "model_config": self.mcfg.to_dict(), "train_config": self.tcfg.to_dict(),
+                "seed": self.seed, "step": self.step, "samples": self.samples, "elapsed": self.elapsed,
+                "total_steps": self.total_steps, "curve": self.curve,
+                "model": {k: v.cpu() for k, v in self.model.state_dict().items()},
+                "ema": {k: v.cpu() for k, v in self.ema.state_dict().items()},
+                "optimizer": self.opt.state_dict()}
+
+    def load_state(self, ck: dict) -> None:
+        self.model.load_state_dict(ck["model"])
+        self.ema.load_state_dict(ck["ema"])
+        self.opt.load_state_dict(ck["optimizer"])
+        self.step, self.samples, self.elapsed = int(ck["step"]), int(ck["samples"]), float(ck["elapsed"])
+        self.total_steps = None if ck["total_steps"] is None else int(ck["total_steps"])
+        self.curve = list(ck["curve"])
+
+
+def write_curve(path: Path, curve: list[dict]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CURVE_FIELDS, lineterminator="\n")
+    w.writeheader()
+    for row in curve:
+        w.writerow({k: row[k] for k in CURVE_FIELDS})
+    write_bytes_atomic(path, buf.getvalue().encode())
+
+
+def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig, paths: TrainPaths, *, seed: int = 0,
+          minutes: float | None = None, steps: int | None = None, device: str = "cpu", progress: bool = True,
+          log_every: int = 10) -> Trainer:
+    """Train (or continue training) into ``paths``; returns the trainer with the final weights.
+
+    Exactly one of ``minutes`` (a wall-clock budget for the training steps) or ``steps`` fixes the run length;
+    an existing checkpoint in ``paths`` must match ``identity`` and the configs, and the run continues from it.
+    """
+    from tqdm.auto import tqdm
+
+    if (minutes is None) == (steps is None):
+        raise ModelError("give exactly one of a time budget (minutes) or a step count", field="minutes")
+    if steps is not None and (isinstance(steps, bool) or int(steps) < 1):
+        raise ModelError(f"expected steps >= 1, got {steps!r}", field="steps")
+    if minutes is not None and not (minutes > 0 and math.isfinite(minutes)):
+        raise ModelError(f"expected a positive number of minutes, got {minutes!r}", field="minutes")
+    tr = Trainer(cache, mcfg, tcfg, seed, device)
+    if paths.checkpoint.exists():
+        ck = load_checkpoint(paths.checkpoint)
+        check_compatible(ck, paths.checkpoint, identity=identity, preset=mcfg.preset, model_cfg=mcfg)
+        if int(ck["seed"]) != int(seed):
+            raise ModelError(f"checkpoint was trained with seed {ck['seed']}, not {seed}", file=paths.checkpoint,
+                             field="seed", hint="use the same --seed to continue, or train into another workspace")
+        tr.load_state(ck)
+    if steps is not None:
+        tr.total_steps = int(steps) if tr.total_steps is None else tr.total_steps
+    budget = None if minutes is None else 60.0 * float(minutes)
+    write_json_atomic(paths.config, {"model": mcfg.to_dict(), "train": tcfg.to_dict(), "seed": int(seed),
+                                     "identity": identity})
+    bar = tqdm(total=tr.total_steps, initial=tr.step, desc="train", unit="step", disable=not progress)
+    last_ck = time.perf_counter()
+    window, t_win = [], time.perf_counter()
+    while tr.total_steps is None or tr.step < tr.total_steps:
+        t0 = time.perf_counter()
+        row = tr.train_step()
+        tr.elapsed += time.perf_counter() - t0
+        window.append(row)
+        if tr.total_steps is None and tr.step >= CALIBRATION_STEPS:
+            per_step = tr.elapsed / tr.step
+            tr.total_steps = max(tr.step, int(budget / per_step))
+            bar.total = tr.total_steps
+        if tr.step % log_every == 0 or tr.step == tr.total_steps:
+            now = time.perf_counter()
+            rate = len(window) * tcfg.batch / max(now - t_win, 1e-9)
+            mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd")}
+            tr.curve.append({"step": tr.step, "samples": tr.samples, "seconds": round(tr.elapsed, 3),
+                             "lr": row["lr"], **mean, "samples_per_s": round(rate, 1)})
+            bar.set_postfix(mse=f"{mean['mse']:.4f}", jsd=f"{mean['jsd']:.3f}", sps=f"{rate:.0f}")
+            window, t_win = [], now
+        bar.update(1)
+        out_of_time = budget is not None and tr.elapsed >= budget
+        if time.perf_counter() - last_ck >= tcfg.checkpoint_seconds or out_of_time:
+            _save(tr, identity, paths)
+            last_ck = time.perf_counter()
+        if out_of_time:
+            tr.total_steps = tr.step      # the budget ends the run here; the schedule's end moves with it
+            break
+    bar.close()
+    _save(tr, identity, paths)
+    return tr
+
+
+def _save(tr: Trainer, identity: dict, paths: TrainPaths) -> None:
+    save_checkpoint(paths.checkpoint, tr.state(identity))
+    write_curve(paths.curve, tr.curve)
+
+
+def load_model(path: str | Path, identity: dict | None = None, preset: str | None = None, device="cpu",
+               ema: bool = True) -> tuple[PlayerModel, dict]:
+    """The trained model of a checkpoint (EMA weights by default), checked against ``identity``/``preset``."""
+    ck = load_checkpoint(path)
+    check_compatible(ck, path, identity=identity, preset=preset)
+    model = PlayerModel(ModelConfig.from_dict(ck["model_config"]))
+    try:
+        model.load_state_dict(ck["ema" if ema else "model"])
+    except RuntimeError as exc:
+        raise ModelError(f"checkpoint weights do not fit the model ({str(exc).splitlines()[0][:200]})", file=path,
+                         field="model") from None
+    return model.to(device).eval(), ck

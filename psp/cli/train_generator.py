@@ -1,0 +1,70 @@
+"""``psp train-generator``: train the Robo-Saber player model on a workspace's plays and validate it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EPILOG = """examples:
+  psp train-generator --workspace WS                     cpu preset, 10 minutes of training (about 13 min in all
+                                                         on 2 cores: keyframe cache, training, validation)
+  psp train-generator --workspace WS --minutes 3 --seed 1
+  psp train-generator --workspace WS --steps 500         a fixed number of steps (deterministic for the seed on CPU)
+  psp train-generator --workspace WS --preset paper --device cuda --minutes 600
+
+Trains only on the main rows of the paper split in WS/splits/paper (made with `psp fit`'s defaults when
+absent): no held-out pair and no N or R map is ever seen. Rerunning continues a killed or finished run from
+WS/generator/checkpoint.pt (same preset and seed); --restart starts over.
+outputs (WS/generator/):
+  checkpoint.pt     model, EMA weights, optimiser, curve (torch.save of plain dicts; loads with weights_only=True)
+  config.json       model and training configs, seed, what it was trained on
+  curve.csv         step,samples,seconds,lr,loss,mse,jsd,samples_per_s
+  validation.json   reconstruction, sampled chunks vs baselines for N_ref 0/1/5 and shuffled exemplars,
+                    paired Wilcoxon tests, style-token probe R² per latent trait
+  cache.npz         keyframes of every play it reads (derived; deleted safely, rebuilt when stale)
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train-generator", help="train the Robo-Saber player model (CCM) and validate it",
+                              description="Train the reference-conditioned player model on the workspace's plays "
+                                          "and validate it on held-out players x held-out maps.",
+                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workspace", type=Path, required=True, help="workspace with a built world")
+    p.add_argument("--preset", choices=("micro", "cpu", "paper"), default="cpu",
+                   help="model and training sizes (cpu: 2 CPU cores; paper: the released sizes, for a GPU; micro: tests)")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--minutes", type=float, default=None,
+                        help="wall-clock budget for the training steps (default: 10 for cpu, 600 for paper)")
+    length.add_argument("--steps", type=int, default=None, help="train exactly this many steps instead")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the one-off keyframe cache (default 2)")
+    p.add_argument("--batch", type=int, default=None, help="items per step (default: the preset's)")
+    p.add_argument("--checkpoint-every", type=float, default=None, dest="checkpoint_seconds",
+                   help="seconds between checkpoints (default: the preset's, 60 for cpu)")
+    p.add_argument("--restart", action="store_true", help="discard an existing checkpoint and train from scratch")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from generator.errors import ModelError
+    from psp.playermodel import TrainRequest, summary_lines, train_player_model
+    from psp.workspace import Workspace
+
+    if args.workers < 1:
+        raise ModelError(f"expected --workers >= 1, got {args.workers}", field="--workers")
+    req = TrainRequest(preset=args.preset, minutes=args.minutes, steps=args.steps, seed=args.seed,
+                       device=args.device, workers=args.workers, restart=args.restart,
+                       checkpoint_seconds=args.checkpoint_seconds, batch=args.batch)
+    res = train_player_model(Workspace.at(args.workspace), req, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print("\n".join(summary_lines(res)))
+    print(f"wrote {Path(res['outputs']['checkpoint']).parent}", file=sys.stderr)
+    return 0

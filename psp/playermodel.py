@@ -1,0 +1,152 @@
+"""Training the Robo-Saber player model on a workspace: the split, the cache, the run, the validation.
+
+The model learns only from the ``main`` rows of the paper split that ``psp fit`` evaluates on (the split in
+``WS/splits/paper/``; made with ``psp fit``'s defaults when absent), so no held-out player's held-out pair
+and no N or R map is ever trained on. Held-out players' exemplars come from their plays on maps that are
+neither held out nor dropped. The checkpoint records the split's fingerprint; a model is never reused with
+another split or world.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+from generator.errors import ModelError, WorkspaceError
+from generator.io import write_json_atomic
+from psp.splits import paper_split, read_split, split_fingerprint, write_split
+from psp.tables import load_scores
+from psp.workspace import Workspace
+
+DEFAULT_MINUTES = {"micro": 1.0, "cpu": 10.0, "paper": 600.0}
+
+
+@dataclass(frozen=True)
+class TrainRequest:
+    preset: str = "cpu"
+    minutes: float | None = None      # training budget; None with steps None → DEFAULT_MINUTES[preset]
+    steps: int | None = None
+    seed: int = 0
+    device: str = "cpu"
+    workers: int = 1                  # processes for the one-off cache build
+    restart: bool = False             # discard an existing checkpoint and start over
+    checkpoint_seconds: float | None = None
+    batch: int | None = None
+
+
+def workspace_split(ws: Workspace):
+    """The paper split of ``ws`` (read from WS/splits/paper, or made with `psp fit`'s defaults and written)."""
+    d = ws.splits_dir / "paper"
+    if (d / "split.json").exists():
+        try:
+            split = read_split(d)
+        except (OSError, ValueError, KeyError) as exc:
+            raise WorkspaceError(f"unreadable split ({exc})", file=d / "split.json",
+                                 hint="delete WS/splits/paper and rerun (it is remade with the defaults)") from None
+        if split.name != "paper" or split.main is None:
+            raise WorkspaceError(f"split is {split.name!r} without main rows, not the paper split",
+                                 file=d / "split.json", field="name")
+        return split, False
+    human = load_scores(ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")).human
+    split = paper_split(human, seed=0)
+    write_split(split, d)
+    return split, True
+
+
+def open_source(ws: Workspace):
+    """The workspace's plays as a PlaySource (today: the synthetic world)."""
+    from generator.model.plays import WorldPlays
+    from generator.world import WorldReader
+    from generator.world.builder import WORLD_VERSION
+
+    if not ws.root.is_dir():
+        raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world --out WS`")
+    reader = WorldReader.open(ws.world_paths())
+    if not list(ws.plays_dir.glob("chunk-*.npz")):
+        raise WorkspaceError("the workspace holds no plays", file=ws.plays_dir, hint="build the world: psp world --out WS")
+    return WorldPlays(reader, WORLD_VERSION), reader
+
+
+def load_or_build_cache(ws: Workspace, source, split, identity: dict, stride: int, workers: int, progress: bool):
+    from generator.model.cache import build_cache, load_cache, play_roles, save_cache
+
+    path = ws.generator_paths().cache
+    if path.exists():
+        cache = load_cache(path)
+        stale = {k: v for k, v in cache.identity.items() if k not in ("cache_version", "stride")} != identity
+        if not stale and cache.stride == stride:
+            return cache, False
+    roles = play_roles(source.plays(), split.main, split.holdout_players, split.holdout_maps, split.dropped_maps)
+    cache = build_cache(source, roles, identity, stride=stride, workers=workers, progress=progress)
+    save_cache(cache, path)
+    return cache, True
+
+
+def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) -> dict:
+    """Train (or continue) the player model of ``ws`` and validate it; returns the run's summary."""
+    import torch
+
+    from generator.model.config import preset
+    from generator.model.sampler import ItemSampler
+    from generator.model.train import train
+    from generator.model.validate import validate
+
+    overrides = {k: v for k, v in (("checkpoint_seconds", req.checkpoint_seconds), ("batch", req.batch)) if v is not None}
+    mcfg, tcfg = preset(req.preset, **overrides)
+    if req.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ModelError("--device cuda, but no CUDA device is available", field="--device")
+    t_start = time.perf_counter()
+    source, reader = open_source(ws)
+    split, made = workspace_split(ws)
+    identity = {**source.identity(), "split": split_fingerprint(split)}
+    paths = ws.generator_paths()
+    if req.restart:
+        for p in (paths.checkpoint, paths.curve, paths.validation):
+            p.unlink(missing_ok=True)
+    cache, built = load_or_build_cache(ws, source, split, identity, mcfg.stride, req.workers, progress)
+    t_cache = time.perf_counter() - t_start
+    minutes = req.minutes if (req.minutes is not None or req.steps is not None) else DEFAULT_MINUTES[req.preset]
+    t0 = time.perf_counter()
+    trainer = train(cache, identity, mcfg, tcfg, paths, seed=req.seed, minutes=minutes, steps=req.steps,
+                    device=req.device, progress=progress)
+    t_train = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    val = validate(trainer.ema, ItemSampler(cache, mcfg, "val", "ref"), trainer.sampler, mcfg, tcfg, req.seed,
+                   traits=reader.players, device=req.device)
+    t_val = time.perf_counter() - t0
+    val["run"] = {"step": trainer.step, "samples": trainer.samples, "train_seconds": round(trainer.elapsed, 1),
+                  "preset": mcfg.preset, "seed": req.seed, "identity": identity}
+    write_json_atomic(paths.validation, val)
+    return {"split_made": made, "cache_built": built, "cache_plays": int(cache.n_plays), "steps": trainer.step,
+            "samples": trainer.samples, "seconds": {"cache": round(t_cache, 1), "train": round(t_train, 1),
+                                                    "validate": round(t_val, 1),
+                                                    "total": round(time.perf_counter() - t_start, 1)},
+            "validation": val, "outputs": {k: str(getattr(paths, k)) for k in ("checkpoint", "config", "curve",
+                                                                              "validation")}}
+
+
+def summary_lines(res: dict) -> list[str]:
+    """A short human-readable summary of ``train_player_model``'s result."""
+    v = res["validation"]
+    s = res["seconds"]
+    n = v["candidates"]
+    lines = [f"trained {res['steps']} steps, {res['samples']} samples in {s['train']} s "
+             f"(cache {s['cache']} s, validation {s['validate']} s, total {s['total']} s)",
+             f"validation on {v['items']} held-out chunks of {v['players']} held-out players (position error, cm):",
+             f"  VAE reconstruction {v['vae_reconstruction']['pos_cm']:.2f}",
+             f"  hold last keyframe {v['baselines']['hold_last']['pos_cm']:.2f}   "
+             f"mean motion given history {v['baselines']['mean_motion']['pos_cm']:.2f}"]
+    for name, m in v["sampled"].items():
+        lines.append(f"  {name:<12} best of {n} {m[f'best_of_{n}']['pos_cm']:.2f}   mean {m['mean_over_candidates']['pos_cm']:.2f}"
+                     f"   candidate average {m['candidate_average']['pos_cm']:.2f}")
+    for name, t in v["tests"].items():
+        lines.append(f"  {name:<36} mean diff {t['mean_diff']:+.3f} cm  p = {t['p_value']:.2g}")
+    if "style_probe" in v and v["style_probe"].get("r2"):
+        r2 = v["style_probe"]["r2"]
+        lines.append("  style probe R²: " + ", ".join(f"{k} {x:.2f}" for k, x in r2.items()))
+    return lines
+
+
+def dumps(res: dict) -> str:
+    return json.dumps(res, indent=2)
