@@ -139,9 +139,9 @@ def summary_lines(res: dict) -> list[str]:
              f"mean motion given history {v['baselines']['mean_motion']['pos_cm']:.2f}"]
     for name, m in v["sampled"].items():
         lines.append(f"  {name:<12} best of {n} {m[f'best_of_{n}']['pos_cm']:.2f}   mean {m['mean_over_candidates']['pos_cm']:.2f}"
-                     f"   candidate average {m['candidate_average']['pos_cm']:.2f}")
+                     f"   candidate average {m['candidate_average']['pos_cm']:.2f}   code NLL {m['code_nll']:.4f}")
     for name, t in v["tests"].items():
-        lines.append(f"  {name:<36} mean diff {t['mean_diff']:+.3f} cm  p = {t['p_value']:.2g}")
+        lines.append(f"  {name:<36} mean diff {t['mean_diff']:+.4f}  p = {t['p_value']:.2g}")
     if "style_probe" in v and v["style_probe"].get("r2"):
         r2 = v["style_probe"]["r2"]
         lines.append("  style probe R²: " + ", ".join(f"{k} {x:.2f}" for k, x in r2.items()))

@@ -21,3 +21,24 @@ def real_data() -> Path:
     if not (root / "README.md").exists():
         pytest.skip(f"real data not found at {root} (set PSP_REAL_DATA)")
     return root
+
+
+@pytest.fixture(scope="session")
+def mini_world(tmp_path_factory) -> Path:
+    """A world just big enough for a non-empty paper split (30 songs, 60 players, ≈ 500 plays; ≈ 3 s).
+
+    Session-scoped and read-only: tests that write into a workspace copy it first (``copy_world``).
+    """
+    from generator.world import build_world, preset
+    from psp.workspace import Workspace
+
+    root = tmp_path_factory.mktemp("mini") / "ws"
+    cfg = preset("micro", n_songs=30, n_players=60, plays_per_player_median=8.0, max_plays_per_player=20)
+    build_world(cfg, 0, Workspace.at(root).world_paths(), workers=1, progress=False)
+    return root
+
+
+def copy_world(src: Path, dst: Path) -> Path:
+    import shutil
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("generator", "splits"))
+    return dst

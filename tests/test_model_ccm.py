@@ -146,13 +146,14 @@ def _check_all(m: PlayerModel, b: Batch):
     enc = m.encode(b.history, b.target)
     assert enc.shape == (B, C, D)
     assert m.decode(straight_through(enc, generator=_gen(0)), b.history).shape == (B, T, FEATURE_DIM)
+    assert m.decode(straight_through(enc, generator=_gen(0)), b.history, m.context(b)).shape == (B, T, FEATURE_DIM)
     tokens = m.style(b.ex_history, b.ex_chunk, b.ex_game)
     assert tokens.shape == (b.ex_history.shape[0], cfg.d_game)
     assert m.game_logits(b.history, b.game, tokens, b.ex_item, b.n_ref).shape == (B, C, D)
     out, losses = m(b, _gen(0))
     assert out["recon"].shape == (B, T, FEATURE_DIM)
     assert out["enc_logits"].shape == out["game_logits"].shape == (B, C, D)
-    assert set(losses) == {"mse", "jsd", "loss"}
+    assert set(losses) == {"mse", "jsd", "loss", "objective"}
     losses["loss"].backward()
     sample = m.sample(b, 3, _gen(0))
     assert sample.shape == (B, 3, T, FEATURE_DIM)
@@ -303,7 +304,7 @@ def test_sample_candidate_decodes_its_own_history(model):
     s = model.sample(b, 2, _gen(0), argmax=True)
     logits = logits_of(model, b)
     with torch.no_grad():
-        direct = model.decode(gumbel_max(logits, argmax=True), b.history)
+        direct = model.decode(gumbel_max(logits, argmax=True), b.history, model.context(b))
     torch.testing.assert_close(s[:, 0], direct, atol=1e-5, rtol=1e-5)
 
 
@@ -335,3 +336,30 @@ def test_runs_on_cuda():
     _, losses = m(b, torch.Generator("cuda").manual_seed(0))
     losses["loss"].backward()
     assert m.sample(b, 3, torch.Generator().manual_seed(0)).shape == (3, 3, MICRO.chunk, FEATURE_DIM)
+
+
+def test_objective_weights_the_jsd_by_lambda_for_the_encoder_only():
+    """The encoder gets ∇mse + λ∇JSD (the released loss); the game and style encoders get ∇JSD at unit weight."""
+    m = build()
+    b = make_batch(MICRO, [2, 0, 3, 1], seed=11)
+
+    def grads(loss_of):
+        m.zero_grad()
+        _, losses = m(b, generator=_gen(5))
+        loss_of(losses).backward()
+        return {n: (p.grad.clone() if p.grad is not None else torch.zeros_like(p)) for n, p in m.named_parameters()}
+
+    obj = grads(lambda l: l["objective"])
+    released = grads(lambda l: l["loss"])
+    jsd = grads(lambda l: l["jsd"])
+    mse = grads(lambda l: l["mse"])
+    lam = MICRO.jsd_weight
+    for name, g in obj.items():
+        if name.startswith(("encoder.", "decoder.")):
+            torch.testing.assert_close(g, released[name], rtol=1e-4, atol=1e-10)
+        elif name.startswith("game_encoder."):
+            torch.testing.assert_close(g, jsd[name], rtol=1e-4, atol=1e-10)
+            assert torch.allclose(released[name], lam * jsd[name], rtol=1e-3, atol=1e-12)
+        else:                               # the style encoder feeds the decoder (mse) and the game encoder (jsd)
+            assert name.startswith("style_encoder.")
+            torch.testing.assert_close(g, mse[name] + jsd[name], rtol=1e-4, atol=1e-9)

@@ -3,13 +3,15 @@
 Four networks:
 
 * a motion VAE *encoder* maps (history, true chunk) to C categorical channels of D logits;
-* a *decoder* maps one code per channel (one-hot, C × D) and the history back to the chunk;
+* a *decoder* maps one code per channel (one-hot, C × D), the history and the item's style tokens back to
+  the chunk;
 * a *style encoder* turns each exemplar (history, chunk, objects) into one token;
 * a *game encoder* maps (history, objects ahead, the item's style tokens) to C × D logits.
 
 Training reconstructs the chunk from a straight-through Gumbel sample of the encoder's logits and pulls the
 encoder's and game encoder's distributions together with a per-channel Jensen–Shannon divergence (both sides
-get gradients, as in the released code). Sampling draws codes from the game encoder alone and decodes them.
+get gradients, as in the released code: the encoder's weighted by λ, the game side's at unit weight — see
+``forward``). Sampling draws codes from the game encoder alone and decodes them.
 
 Motion enters every network as raw keyframe features; the model normalises them with statistics it keeps in
 buffers (``feat_mean``, ``feat_std``). Token layout and fixes over the released code: history keyframes and
@@ -218,8 +220,11 @@ class MotionEncoder(nn.Module):
 
 
 class MotionDecoder(nn.Module):
-    """Codes (B, C, D) + history -> normalised chunk (B, T, 27), predicted as a change from the last
-    history keyframe (the chunk starts where the player is, which a short CPU run learns fast)."""
+    """Codes (B, C, D) + history (+ the item's style slots) -> normalised chunk (B, T, 27), predicted as a
+    change from the last history keyframe (the chunk starts where the player is, which a short CPU run learns
+    fast). The style slots let the player's signature (swing amplitudes, posture) come from the exemplars
+    rather than from the codes: a small codebook trained for minutes cannot resolve it, and reconstruction
+    then trains the style encoder directly."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -228,17 +233,21 @@ class MotionDecoder(nn.Module):
         self.tokens = MotionTokens(cfg, d)
         self.n_out = cfg.chunk * self.tokens.per
         self.expand = _mlp(cd, cd, self.n_out * d)
+        self.style_in = nn.Linear(cfg.d_game, d)
         self.stack = Stack(d, cfg.vae_layers, cfg)
         self.out = nn.Linear(d, self.tokens.width)
 
-    def forward(self, codes: Tensor, history: Tensor) -> Tensor:
+    def forward(self, codes: Tensor, history: Tensor, style: tuple[Tensor, Tensor] | None = None) -> Tensor:
         B, H, _ = history.shape
         T = self.cfg.chunk
         hist = self.tokens(history, 0)                                                 # (B, H·k, d)
         chunk = self.expand(codes.flatten(1)).view(B, self.n_out, -1)                  # (B, T·k, d)
         chunk = chunk + self.tokens.slots(H, T)                                        # (B, T·k, d)
-        y = self.stack([Segment(hist, HISTORY), Segment(chunk, CHUNK)])                # (B, (H+T)·k, d)
-        delta = self.out(y[:, hist.shape[1]:]).reshape(B, T, FEATURE_DIM)              # (B, T, 27)
+        segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK)]
+        if style is not None:
+            segs.append(Segment(self.style_in(style[0]), STYLE, style[1]))            # (B, R, d)
+        y = self.stack(segs)                                                           # (B, L, d)
+        delta = self.out(y[:, hist.shape[1]:hist.shape[1] + self.n_out]).reshape(B, T, FEATURE_DIM)  # (B, T, 27)
         return history[:, -1:] + delta                                                 # (B, T, 27)
 
 
@@ -266,7 +275,9 @@ class StyleEncoder(nn.Module):
 
 
 class GameEncoder(nn.Module):
-    """[read-out, history (H), notes, bombs, walls, style slots (max_ref)] -> read-out -> MLP -> (B, C, D)."""
+    """[read-out, history (H), notes, bombs, walls, style slots (max_ref)] -> read-out -> MLP -> (B, C, D).
+
+    The read-out token starts as the mean of the item's present style tokens."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -277,11 +288,13 @@ class GameEncoder(nn.Module):
         self.stack = Stack(d, cfg.game_layers, cfg)
         self.head = _mlp(d, d, cfg.codes * cfg.code_dim)
 
-    def forward(self, history: Tensor, game: GameState, style_tokens: Tensor, ex_item: Tensor,
-                n_ref: Tensor) -> Tensor:
+    def forward(self, history: Tensor, game: GameState, style: tuple[Tensor, Tensor]) -> Tensor:
         B = history.shape[0]
-        slots, present = scatter_style(style_tokens, ex_item, n_ref, B, self.cfg.max_ref)  # (B, R, d), (B, R)
-        readout = history.new_zeros(B, 1, self.cfg.d_game)                                # (B, 1, d)
+        slots, present = style                                                            # (B, R, d), (B, R)
+        # the read-out starts as the mean of the item's style tokens (zero without exemplars): a direct path
+        # from the exemplars to the logits, besides attention to the style slots
+        w = present.to(slots.dtype)[..., None]                                            # (B, R, 1)
+        readout = ((slots * w).sum(1) / w.sum(1).clamp_min(1.0))[:, None]                  # (B, 1, d)
         segs = [Segment(readout, READOUT), Segment(self.tokens(history, 0), HISTORY),
                 *self.objects(game), Segment(slots, STYLE, present)]
         y = self.stack(segs)[:, 0]                                                        # (B, d)
@@ -340,21 +353,32 @@ class PlayerModel(nn.Module):
         """Raw history (B, H, 27) and true chunk (B, T, 27) -> encoder logits (B, C, D)."""
         return self.encoder(self.normalise(history), self.normalise(target))
 
-    def _decode_norm(self, codes: Tensor, history: Tensor) -> Tensor:
-        return self.decoder(codes, self.normalise(history))                            # (B, T, 27) normalised
+    def _decode_norm(self, codes: Tensor, history: Tensor, style=None) -> Tensor:
+        return self.decoder(codes, self.normalise(history), style)                     # (B, T, 27) normalised
 
-    def decode(self, codes: Tensor, history: Tensor) -> Tensor:
-        """Codes (B, C, D) (one-hot or soft) and raw history -> raw chunk features (B, T, 27)."""
-        return self.denormalise(self._decode_norm(codes, history))
+    def decode(self, codes: Tensor, history: Tensor, style: tuple[Tensor, Tensor] | None = None) -> Tensor:
+        """Codes (B, C, D) (one-hot or soft), raw history and the items' style slots (``context``; None: no
+        exemplars) -> raw chunk features (B, T, 27)."""
+        return self.denormalise(self._decode_norm(codes, history, style))
 
     def style(self, ex_history: Tensor, ex_chunk: Tensor, ex_game: GameState) -> Tensor:
         """Raw exemplars -> one style token each (E, d_game); E may be 0."""
         return self.style_encoder(self.normalise(ex_history), self.normalise(ex_chunk), ex_game)
 
+    def style_slots(self, style_tokens: Tensor, ex_item: Tensor, n_ref: Tensor, B: int) -> tuple[Tensor, Tensor]:
+        """Flat style tokens (E, d_game) -> each item's slots (B, max_ref, d_game) and their mask (B, max_ref)."""
+        return scatter_style(style_tokens, ex_item, n_ref, B, self.cfg.max_ref)
+
+    def context(self, batch: Batch) -> tuple[Tensor, Tensor]:
+        """The style slots of a batch's items, from their exemplars."""
+        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
+        return self.style_slots(tokens, batch.ex_item, batch.n_ref, batch.size)
+
     def game_logits(self, history: Tensor, game: GameState, style_tokens: Tensor, ex_item: Tensor,
                     n_ref: Tensor) -> Tensor:
         """Raw history, objects ahead and each item's style tokens -> code logits (B, C, D)."""
-        return self.game_encoder(self.normalise(history), game, style_tokens, ex_item, n_ref)
+        style = self.style_slots(style_tokens, ex_item, n_ref, history.shape[0])
+        return self.game_encoder(self.normalise(history), game, style)
 
     # training and sampling ---------------------------------------------------------------------------------
     def forward(self, batch: Batch, generator: torch.Generator | None = None) -> tuple[dict, dict]:
@@ -364,13 +388,19 @@ class PlayerModel(nn.Module):
             raise ValueError("forward needs batch.target; use sample() for batches without targets")
         enc = self.encode(batch.history, batch.target)                                 # (B, C, D)
         codes = straight_through(enc, self.cfg.tau, generator)                         # (B, C, D)
-        pred = self._decode_norm(codes, batch.history)                                 # (B, T, 27) normalised
-        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
-        game = self.game_logits(batch.history, batch.game, tokens, batch.ex_item, batch.n_ref)  # (B, C, D)
+        style = self.context(batch)                                                    # (B, R, d_game), (B, R)
+        pred = self._decode_norm(codes, batch.history, style)                          # (B, T, 27) normalised
+        game = self.game_encoder(self.normalise(batch.history), batch.game, style)     # (B, C, D)
         mse = F.mse_loss(pred, self.normalise(batch.target))
         jsd = jsd_from_logits(enc, game).mean()
+        # λ weighs the JSD's pull on the VAE encoder against reconstruction (the released balance). The game
+        # and style encoders have no other objective, so they take the JSD at unit weight: scaled by λ = 1e-4
+        # their gradients (the style encoder's, two networks deep, ~1e-9) sink under AdamW's ε and they barely
+        # train. Gradients to the encoder are unchanged; values are the same as the released loss's.
+        objective = (mse + self.cfg.jsd_weight * jsd_from_logits(enc, game.detach()).mean()
+                     + jsd_from_logits(enc.detach(), game).mean())
         out = {"recon": self.denormalise(pred), "enc_logits": enc, "game_logits": game}
-        return out, {"mse": mse, "jsd": jsd, "loss": mse + self.cfg.jsd_weight * jsd}
+        return out, {"mse": mse, "jsd": jsd, "loss": mse + self.cfg.jsd_weight * jsd, "objective": objective}
 
     @torch.no_grad()
     def sample(self, batch: Batch, n: int, generator: torch.Generator | None = None,
@@ -381,14 +411,15 @@ class PlayerModel(nn.Module):
         draw per channel, and all B·n are decoded in one call. ``argmax``: the mode, repeated n times.
         """
         B, T = batch.size, self.cfg.chunk
-        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
-        logits = self.game_logits(batch.history, batch.game, tokens, batch.ex_item, batch.n_ref)  # (B, C, D)
+        style = self.context(batch)                                                    # (B, R, d_game), (B, R)
+        logits = self.game_encoder(self.normalise(batch.history), batch.game, style)   # (B, C, D)
         if argmax:
-            chunk = self.decode(gumbel_max(logits, argmax=True), batch.history)         # (B, T, 27)
+            chunk = self.decode(gumbel_max(logits, argmax=True), batch.history, style)  # (B, T, 27)
             return chunk[:, None].repeat(1, n, 1, 1)                                   # (B, n, T, 27)
         codes = gumbel_max(logits[:, None].expand(B, n, *logits.shape[1:]), generator)  # (B, n, C, D)
         history = batch.history.repeat_interleave(n, dim=0)                            # (B·n, H, 27)
-        chunk = self.decode(codes.flatten(0, 1), history)                              # (B·n, T, 27)
+        style_n = tuple(x.repeat_interleave(n, dim=0) for x in style)                  # (B·n, R, d), (B·n, R)
+        chunk = self.decode(codes.flatten(0, 1), history, style_n)                     # (B·n, T, 27)
         return chunk.view(B, n, T, FEATURE_DIM)                                        # (B, n, T, 27)
 
     def networks(self) -> dict[str, list[nn.Parameter]]:

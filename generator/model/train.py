@@ -92,14 +92,14 @@ class Trainer:
         self.model.train()
         _, losses = self.model(batch, generator=step_generator(self.seed, self.step, self.device))
         self.opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
+        losses["objective"].backward()
         for params in self.model.networks().values():
             torch.nn.utils.clip_grad_norm_(params, self.tcfg.grad_clip)
         self.opt.step()
         self._update_ema(batch.size)
         self.step += 1
         self.samples += batch.size
-        return {"lr": lr, **{k: float(v.detach()) for k, v in losses.items()}}
+        return {"lr": lr, **{k: float(losses[k].detach()) for k in ("loss", "mse", "jsd")}}
 
     @torch.no_grad()
     def _update_ema(self, n: int) -> None:

@@ -2,12 +2,15 @@
 
 For a fixed set of held-out chunks (same items in every condition, so comparisons are paired):
 
-* the VAE's reconstruction error (encode the true chunk, decode its most likely codes);
+* the VAE's reconstruction error (encode the true chunk, decode its most likely codes with the style of 5
+  exemplars);
 * chunks sampled from the game encoder: the best of ``n`` candidates, the mean over candidates, and the
   candidates' average as one prediction — for N_ref = 0, 1, 5 exemplars of the player's own other plays and
   for 5 **shuffled** exemplars (another held-out player's);
 * two baselines: hold the last keyframe; the training set's mean motion given the history (a ridge
   regression from the two history keyframes to the chunk's change, fitted on training items);
+* how well the game encoder predicts the true chunk's codes (NLL of the encoder's most likely code per channel,
+  and the JSD between the two distributions) — the training objective, measured on held-out plays;
 * Wilcoxon signed-rank tests over items (one-sided) for the comparisons the issue asks for;
 * a linear probe from each held-out player's mean style token to the world's latent traits (5-fold
   cross-validated R² per trait). The traits are analysis only: they never reach the model.
@@ -98,7 +101,7 @@ def _condition(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: in
                device, chunk: int = 32) -> dict[str, np.ndarray]:
     """Per-item errors of sampled chunks under one exemplar condition."""
     rng = np.random.default_rng([seed, 10, n_ref, donors is not None])
-    out = {k: [] for k in ("best_pos", "best_rot", "mean_pos", "mean_rot", "avg_pos", "avg_rot")}
+    out = {k: [] for k in ("best_pos", "best_rot", "mean_pos", "mean_rot", "avg_pos", "avg_rot", "code_nll", "jsd")}
     for s in range(0, len(items.play), chunk):
         it = Items(items.play[s:s + chunk], items.start[s:s + chunk])
         ex, ex_item, got = sampler.draw_exemplars(rng, it, n_ref, None if donors is None else donors[s:s + chunk])
@@ -106,6 +109,9 @@ def _condition(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: in
         g = torch.Generator(device=device)
         g.manual_seed(int(np.random.SeedSequence([seed, 11, n_ref, s]).generate_state(1)[0]))
         cand = model.sample(batch, n, generator=g).cpu().numpy()                  # (b, n, T, 27)
+        nll, jsd = _code_fit(model, batch)
+        out["code_nll"].append(nll)
+        out["jsd"].append(jsd)
         true = batch.target.cpu().numpy()[:, None]
         pos, rot = _errors(cand, true)                                             # (b, n)
         best = np.argmin(pos, axis=1)
@@ -120,15 +126,30 @@ def _condition(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: in
 
 
 @torch.no_grad()
-def _reconstruction(model: PlayerModel, sampler: ItemSampler, items: Items, device, chunk: int = 64):
+def _code_fit(model: PlayerModel, batch) -> tuple[np.ndarray, np.ndarray]:
+    """Per item: NLL (nats per channel) of the true chunk's codes (the encoder's most likely) under the game
+    encoder, and the JSD between the two distributions — the training objective on held-out data."""
+    from .ccm import jsd_from_logits
+    game = model.game_encoder(model.normalise(batch.history), batch.game, model.context(batch))  # (b, C, D)
+    enc = model.encode(batch.history, batch.target)                                           # (b, C, D)
+    logp = torch.log_softmax(game, -1).gather(-1, enc.argmax(-1, keepdim=True))[..., 0]       # (b, C)
+    return (-logp.mean(-1)).cpu().numpy(), jsd_from_logits(enc, game).mean(-1).cpu().numpy()
+
+
+@torch.no_grad()
+def _reconstruction(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: int, seed: int, device,
+                    chunk: int = 64):
+    """Per-item error of the VAE: the true chunk's most likely codes decoded (with n_ref exemplars' style)."""
+    rng = np.random.default_rng([seed, 14])
     pos, rot = [], []
     for s in range(0, len(items.play), chunk):
         it = Items(items.play[s:s + chunk], items.start[s:s + chunk])
-        hist, target = (torch.from_numpy(a).to(device) for a in sampler.motion(it))
-        logits = model.encode(hist, target)
+        ex, ex_item, got = sampler.draw_exemplars(rng, it, n_ref)
+        batch = sampler.batch(it, ex, ex_item, got).to(device)
+        logits = model.encode(batch.history, batch.target)
         codes = torch.nn.functional.one_hot(logits.argmax(-1), logits.shape[-1]).to(logits.dtype)
-        rec = model.decode(codes, hist).cpu().numpy()
-        p, r = _errors(rec, target.cpu().numpy())
+        rec = model.decode(codes, batch.history, model.context(batch)).cpu().numpy()
+        p, r = _errors(rec, batch.target.cpu().numpy())
         pos.append(p)
         rot.append(r)
     return np.concatenate(pos), np.concatenate(rot)
@@ -188,7 +209,7 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
     n = tcfg.val_candidates
     res: dict = {"items": int(len(items.play)), "plays": int(len(np.unique(items.play))),
                  "players": int(len(np.unique(sampler_val.cache.player[items.play]))), "candidates": n}
-    rp, rr = _reconstruction(model, sampler_val, items, device)
+    rp, rr = _reconstruction(model, sampler_val, items, need, seed, device)
     res["vae_reconstruction"] = _summary(rp, rr)
     hold_p, hold_r = _errors(np.repeat(hist[:, -1:], mcfg.chunk, axis=1), target)
     W = _ridge(sampler_train, np.random.default_rng([seed, 13]), RIDGE_ITEMS)
@@ -199,7 +220,9 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
     per = {name: _condition(model, sampler_val, items, k, d, n, seed, device) for name, (k, d) in conds.items()}
     res["sampled"] = {name: {f"best_of_{n}": _summary(e["best_pos"], e["best_rot"]),
                              "mean_over_candidates": _summary(e["mean_pos"], e["mean_rot"]),
-                             "candidate_average": _summary(e["avg_pos"], e["avg_rot"])} for name, e in per.items()}
+                             "candidate_average": _summary(e["avg_pos"], e["avg_rot"]),
+                             "code_nll": float(e["code_nll"].mean()), "jsd": float(e["jsd"].mean())}
+                      for name, e in per.items()}
     full, zero, shuf = per[f"n_ref_{need}"], per["n_ref_0"], per[f"shuffled_{need}"]
     res["tests"] = {
         f"best_of_{n}_vs_hold_last": _paired(full["best_pos"], hold_p),
@@ -209,9 +232,13 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
         f"n_ref_{need}_vs_0_mean": _paired(full["mean_pos"], zero["mean_pos"]),
         f"n_ref_{need}_vs_shuffled_best": _paired(full["best_pos"], shuf["best_pos"]),
         f"n_ref_{need}_vs_shuffled_mean": _paired(full["mean_pos"], shuf["mean_pos"]),
+        f"n_ref_{need}_vs_0_code_nll": _paired(full["code_nll"], zero["code_nll"]),
+        f"n_ref_{need}_vs_shuffled_code_nll": _paired(full["code_nll"], shuf["code_nll"]),
+        f"n_ref_{need}_vs_0_mean_rot": _paired(full["mean_rot"], zero["mean_rot"]),
+        f"n_ref_{need}_vs_shuffled_mean_rot": _paired(full["mean_rot"], shuf["mean_rot"]),
     }
     res["tests_note"] = ("one-sided Wilcoxon signed-rank over the same items: p small means the first is lower "
-                         "(position error, cm)")
+                         "(position error in cm unless named: _rot degrees, _code_nll nats per channel)")
     if traits is not None:
         res["style_probe"] = style_probe(model, sampler_val, traits, seed, device)
     return res

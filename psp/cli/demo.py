@@ -1,8 +1,9 @@
-"""``psp demo``: the main job on the embedded default — build a synthetic world, fit, report.
+"""``psp demo``: the main job on the embedded default — build a synthetic world, fit, train the player model, report.
 
 It chains the other commands exactly as a user would type them, so the demo exercises the real code paths:
-``psp world`` → ``psp fit`` → ``psp report``. Each stage is resumable: re-running skips finished work.
-Synthetic Robo-Saber tables (WS/synthetic/K.csv, P.csv) are used when present.
+``psp world`` → ``psp fit`` (which writes the paper split) → ``psp train-generator`` (on that split's main
+rows) → ``psp report``. Each stage is resumable: re-running skips finished work. Synthetic Robo-Saber tables
+(WS/synthetic/K.csv, P.csv) are used when present.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace, then fit and report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
+  psp demo --train-minutes 0               skip the player model (about 3 minutes instead of about 14)
 """
 
 
@@ -27,6 +29,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
+    p.add_argument("--train-minutes", type=float, default=10.0,
+                   help="training budget of the player model (default 10; 0 skips `psp train-generator`)")
     p.set_defaults(func=run)
 
 
@@ -35,6 +39,8 @@ def stages(args) -> list[list[str]]:
     return [
         ["world", "--scale", args.scale, "--seed", str(args.seed), "--out", ws],
         ["fit", "--workspace", ws, "--seed", str(args.seed), "--seeds", str(args.seeds)],
+        *([["train-generator", "--workspace", ws, "--seed", str(args.seed), "--minutes", str(args.train_minutes)]]
+          if args.train_minutes > 0 else []),
         ["report", "--workspace", ws, "--format", args.format],
     ]
 
