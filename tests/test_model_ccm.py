@@ -153,7 +153,7 @@ def _check_all(m: PlayerModel, b: Batch):
     out, losses = m(b, _gen(0))
     assert out["recon"].shape == (B, T, FEATURE_DIM)
     assert out["enc_logits"].shape == out["game_logits"].shape == (B, C, D)
-    assert set(losses) == {"mse", "jsd", "loss", "objective"}
+    assert set(losses) == {"mse", "jsd", "loss", "style", "objective"}
     losses["loss"].backward()
     sample = m.sample(b, 3, _gen(0))
     assert sample.shape == (B, 3, T, FEATURE_DIM)

@@ -51,6 +51,7 @@ class Batch:
     ex_item: torch.Tensor        # (E,) int64 item of each exemplar, non-decreasing
     n_ref: torch.Tensor          # (B,) int64 exemplars per item
     target: torch.Tensor | None = None   # (B, T, 27) the true chunk (None when sampling)
+    ex_player: torch.Tensor | None = None   # (E,) int64 player of each exemplar (training: the style contrast)
 
     @property
     def size(self) -> int:
@@ -66,4 +67,4 @@ class Batch:
     def with_exemplars(self, other: "Batch") -> "Batch":
         """This batch's items and targets with ``other``'s exemplars (same item count)."""
         return replace(self, ex_history=other.ex_history, ex_chunk=other.ex_chunk, ex_game=other.ex_game,
-                       ex_item=other.ex_item, n_ref=other.n_ref)
+                       ex_item=other.ex_item, n_ref=other.n_ref, ex_player=other.ex_player)

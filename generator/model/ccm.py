@@ -87,6 +87,29 @@ def gumbel_max(logits: Tensor, generator: torch.Generator | None = None, argmax:
     return _one_hot_argmax(logits + gumbel_noise(logits, generator))       # (..., D)
 
 
+def style_contrast(tokens: Tensor, players: Tensor | None, temperature: float) -> Tensor:
+    """Supervised contrastive loss over exemplar tokens (E, d): exemplars of one player are positives.
+
+    For each exemplar with at least one positive: −log Σ_pos exp(s/τ) + log Σ_others exp(s/τ), s the cosine
+    similarity; averaged. Without it the style tokens stay nearly constant across players in a short run (their
+    spread was 0.1 % of their norm after 400 steps), so neither the decoder nor the game encoder can use them.
+    Returns 0 when no exemplar has a positive (or ``players`` is None).
+    """
+    if players is None or tokens.shape[0] < 2:
+        return tokens.new_zeros(())
+    z = F.normalize(tokens, dim=-1)                                        # (E, d)
+    sim = z @ z.T / temperature                                            # (E, E)
+    eye = torch.eye(len(z), dtype=torch.bool, device=z.device)
+    pos = (players[:, None] == players[None, :]) & ~eye                    # (E, E)
+    has = pos.any(1)
+    if not has.any():
+        return tokens.new_zeros(())
+    neg_inf = torch.finfo(sim.dtype).min
+    all_ = torch.logsumexp(sim.masked_fill(eye, neg_inf), 1)               # (E,)
+    good = torch.logsumexp(sim.masked_fill(~pos, neg_inf), 1)              # (E,)
+    return (all_ - good)[has].mean()
+
+
 # ----------------------------------------------------------------------------------------------------------
 # building blocks
 
@@ -222,7 +245,8 @@ class MotionEncoder(nn.Module):
 class MotionDecoder(nn.Module):
     """Codes (B, C, D) + history (+ the item's style slots) -> normalised chunk (B, T, 27), predicted as a
     change from the last history keyframe (the chunk starts where the player is, which a short CPU run learns
-    fast). The style slots let the player's signature (swing amplitudes, posture) come from the exemplars
+    fast). The mean style token is added to every chunk token, and the style slots are tokens too: they let
+    the player's signature (swing amplitudes, posture) come from the exemplars
     rather than from the codes: a small codebook trained for minutes cannot resolve it, and reconstruction
     then trains the style encoder directly."""
 
@@ -245,7 +269,10 @@ class MotionDecoder(nn.Module):
         chunk = chunk + self.tokens.slots(H, T)                                        # (B, T·k, d)
         segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK)]
         if style is not None:
-            segs.append(Segment(self.style_in(style[0]), STYLE, style[1]))            # (B, R, d)
+            slots = self.style_in(style[0])                                            # (B, R, d)
+            w = style[1].to(slots.dtype)[..., None]                                    # (B, R, 1)
+            chunk = chunk + (slots * w).sum(1, keepdim=True) / w.sum(1, keepdim=True).clamp_min(1.0)  # (B, T·k, d)
+            segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK), Segment(slots, STYLE, style[1])]
         y = self.stack(segs)                                                           # (B, L, d)
         delta = self.out(y[:, hist.shape[1]:hist.shape[1] + self.n_out]).reshape(B, T, FEATURE_DIM)  # (B, T, 27)
         return history[:, -1:] + delta                                                 # (B, T, 27)
@@ -388,7 +415,8 @@ class PlayerModel(nn.Module):
             raise ValueError("forward needs batch.target; use sample() for batches without targets")
         enc = self.encode(batch.history, batch.target)                                 # (B, C, D)
         codes = straight_through(enc, self.cfg.tau, generator)                         # (B, C, D)
-        style = self.context(batch)                                                    # (B, R, d_game), (B, R)
+        tokens = self.style(batch.ex_history, batch.ex_chunk, batch.ex_game)           # (E, d_game)
+        style = self.style_slots(tokens, batch.ex_item, batch.n_ref, batch.size)       # (B, R, d_game), (B, R)
         pred = self._decode_norm(codes, batch.history, style)                          # (B, T, 27) normalised
         game = self.game_encoder(self.normalise(batch.history), batch.game, style)     # (B, C, D)
         mse = F.mse_loss(pred, self.normalise(batch.target))
@@ -399,8 +427,11 @@ class PlayerModel(nn.Module):
         # train. Gradients to the encoder are unchanged; values are the same as the released loss's.
         objective = (mse + self.cfg.jsd_weight * jsd_from_logits(enc, game.detach()).mean()
                      + jsd_from_logits(enc.detach(), game).mean())
+        contrast = style_contrast(tokens, batch.ex_player, self.cfg.style_temperature)
+        objective = objective + self.cfg.style_weight * contrast
         out = {"recon": self.denormalise(pred), "enc_logits": enc, "game_logits": game}
-        return out, {"mse": mse, "jsd": jsd, "loss": mse + self.cfg.jsd_weight * jsd, "objective": objective}
+        return out, {"mse": mse, "jsd": jsd, "loss": mse + self.cfg.jsd_weight * jsd, "style": contrast,
+                     "objective": objective}
 
     @torch.no_grad()
     def sample(self, batch: Batch, n: int, generator: torch.Generator | None = None,

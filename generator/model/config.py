@@ -45,6 +45,8 @@ class ModelConfig:
     # loss
     jsd_weight: float = 1e-4        # λ of the JSD between encoder and game-encoder distributions (released code)
     tau: float = 1.0                # Gumbel-softmax temperature (released code: fixed 1)
+    style_weight: float = 0.5       # weight of the style contrast (same-player exemplars together; 0 = off)
+    style_temperature: float = 0.1  # its softmax temperature over cosine similarities
     clip_norm: float = 5.0          # normalised features are clipped to ±clip_norm (released code)
 
     @property

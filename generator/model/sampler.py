@@ -109,7 +109,8 @@ class ItemSampler:
         return Batch(history=torch.from_numpy(hist), game=self.game(items), ex_history=torch.from_numpy(ex_hist),
                      ex_chunk=torch.from_numpy(ex_chunk), ex_game=self.game(exemplars),
                      ex_item=torch.from_numpy(ex_item), n_ref=torch.from_numpy(n_ref.astype(np.int64)),
-                     target=torch.from_numpy(target))
+                     target=torch.from_numpy(target),
+                     ex_player=torch.from_numpy(self.cache.player[exemplars.play].astype(np.int64)))
 
     def sample(self, rng: np.random.Generator, n: int) -> Batch:
         """A training batch of ``n`` random items with 0 … max_ref exemplars each."""

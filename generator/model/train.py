@@ -31,7 +31,7 @@ from .checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from .config import ModelConfig, TrainConfig
 from .sampler import ItemSampler
 
-CURVE_FIELDS = ("step", "samples", "seconds", "lr", "loss", "mse", "jsd", "samples_per_s")
+CURVE_FIELDS = ("step", "samples", "seconds", "lr", "loss", "mse", "jsd", "style", "samples_per_s")
 CALIBRATION_STEPS = 20
 
 
@@ -99,7 +99,7 @@ class Trainer:
         self._update_ema(batch.size)
         self.step += 1
         self.samples += batch.size
-        return {"lr": lr, **{k: float(losses[k].detach()) for k in ("loss", "mse", "jsd")}}
+        return {"lr": lr, **{k: float(losses[k].detach()) for k in ("loss", "mse", "jsd", "style")}}
 
     @torch.no_grad()
     def _update_ema(self, n: int) -> None:
@@ -180,10 +180,11 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
         if tr.step % log_every == 0 or tr.step == tr.total_steps:
             now = time.perf_counter()
             rate = len(window) * tcfg.batch / max(now - t_win, 1e-9)
-            mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd")}
+            mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd", "style")}
             tr.curve.append({"step": tr.step, "samples": tr.samples, "seconds": round(tr.elapsed, 3),
                              "lr": row["lr"], **mean, "samples_per_s": round(rate, 1)})
-            bar.set_postfix(mse=f"{mean['mse']:.4f}", jsd=f"{mean['jsd']:.3f}", sps=f"{rate:.0f}")
+            bar.set_postfix(mse=f"{mean['mse']:.4f}", jsd=f"{mean['jsd']:.3f}", style=f"{mean['style']:.2f}",
+                            sps=f"{rate:.0f}")
             window, t_win = [], now
         bar.update(1)
         out_of_time = budget is not None and tr.elapsed >= budget

@@ -20,7 +20,7 @@ WS/generator/checkpoint.pt (same preset and seed); --restart starts over.
 outputs (WS/generator/):
   checkpoint.pt     model, EMA weights, optimiser, curve (torch.save of plain dicts; loads with weights_only=True)
   config.json       model and training configs, seed, what it was trained on
-  curve.csv         step,samples,seconds,lr,loss,mse,jsd,samples_per_s
+  curve.csv         step,samples,seconds,lr,loss,mse,jsd,style,samples_per_s
   validation.json   reconstruction, sampled chunks vs baselines for N_ref 0/1/5 and shuffled exemplars,
                     paired Wilcoxon tests, style-token probe R² per latent trait
   cache.npz         keyframes of every play it reads (derived; deleted safely, rebuilt when stale)
