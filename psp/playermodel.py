@@ -142,9 +142,11 @@ def summary_lines(res: dict) -> list[str]:
                      f"   candidate average {m['candidate_average']['pos_cm']:.2f}   code NLL {m['code_nll']:.4f}")
     for name, t in v["tests"].items():
         lines.append(f"  {name:<36} mean diff {t['mean_diff']:+.4f}  p = {t['p_value']:.2g}")
-    if "style_probe" in v and v["style_probe"].get("r2"):
-        r2 = v["style_probe"]["r2"]
-        lines.append("  style probe R²: " + ", ".join(f"{k} {x:.2f}" for k, x in r2.items()))
+    probe = v.get("style_probe", {})
+    for key, label in (("r2", "style tokens"), ("r2_untrained", "untrained net"),
+                       ("r2_motion_statistics", "motion stats")):
+        if probe.get(key):
+            lines.append(f"  probe R² ({label}): " + ", ".join(f"{k} {x:.2f}" for k, x in probe[key].items()))
     return lines
 
 

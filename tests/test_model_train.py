@@ -182,3 +182,12 @@ def test_help_has_examples(capsys):
     assert e.value.code == 0
     out = capsys.readouterr().out
     assert "examples:" in out and "validation.json" in out
+
+
+def test_time_budget_ends_the_run(mini_world, tmp_path):
+    ws = copy_world(mini_world, tmp_path / "ws")
+    assert main(["train-generator", "--workspace", str(ws), "--minutes", "0.02", *MICRO]) == 0
+    ck = load_checkpoint(ws / "generator" / "checkpoint.pt")
+    assert ck["step"] == ck["total_steps"] >= 1
+    assert ck["elapsed"] >= 1.2 or ck["step"] >= 20          # it ran until the budget or its estimated end
+    assert ck["elapsed"] < 1.2 + 5.0                          # and stopped soon after the 1.2 s budget

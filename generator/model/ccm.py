@@ -219,6 +219,12 @@ def scatter_style(tokens: Tensor, ex_item: Tensor, n_ref: Tensor, B: int, slots:
     return out, filled & within
 
 
+def masked_mean(slots: Tensor, present: Tensor) -> Tensor:
+    """Mean of the present slots (B, R, d) → (B, d); zeros for an item with none."""
+    w = present.to(slots.dtype)[..., None]                                           # (B, R, 1)
+    return (slots * w).sum(1) / w.sum(1).clamp_min(1.0)                              # (B, d)
+
+
 # ----------------------------------------------------------------------------------------------------------
 # the four networks (inputs already normalised)
 
@@ -270,8 +276,7 @@ class MotionDecoder(nn.Module):
         segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK)]
         if style is not None:
             slots = self.style_in(style[0])                                            # (B, R, d)
-            w = style[1].to(slots.dtype)[..., None]                                    # (B, R, 1)
-            chunk = chunk + (slots * w).sum(1, keepdim=True) / w.sum(1, keepdim=True).clamp_min(1.0)  # (B, T·k, d)
+            chunk = chunk + masked_mean(slots, style[1])[:, None]                      # (B, T·k, d)
             segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK), Segment(slots, STYLE, style[1])]
         y = self.stack(segs)                                                           # (B, L, d)
         delta = self.out(y[:, hist.shape[1]:hist.shape[1] + self.n_out]).reshape(B, T, FEATURE_DIM)  # (B, T, 27)
@@ -320,8 +325,7 @@ class GameEncoder(nn.Module):
         slots, present = style                                                            # (B, R, d), (B, R)
         # the read-out starts as the mean of the item's style tokens (zero without exemplars): a direct path
         # from the exemplars to the logits, besides attention to the style slots
-        w = present.to(slots.dtype)[..., None]                                            # (B, R, 1)
-        readout = ((slots * w).sum(1) / w.sum(1).clamp_min(1.0))[:, None]                  # (B, 1, d)
+        readout = masked_mean(slots, present)[:, None]                                    # (B, 1, d)
         segs = [Segment(readout, READOUT), Segment(self.tokens(history, 0), HISTORY),
                 *self.objects(game), Segment(slots, STYLE, present)]
         y = self.stack(segs)[:, 0]                                                        # (B, d)

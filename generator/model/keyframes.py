@@ -3,9 +3,9 @@
 Per keyframe and device: xyz and the first two columns of the rotation matrix (6-D, continuous; see
 ``generator.replay.features``). The head is in the normalised play frame (height 1.5044 m, centred on the
 head's median x/z: ``generator.replay.normalise``). Each hand's position is its offset from the head in that
-frame, and its rotation is the rotation *relative to the head's*, ``R_head⁻¹ · R_hand`` — so turning the head
-alone leaves the hand features of a still hand's offset unchanged only in position, and the inverse below
-recovers world rotations exactly (``R_hand = R_head · R_rel``).
+frame, and its rotation is the rotation *relative to the head's*, ``R_head⁻¹ · R_hand`` (a proper relative
+rotation, not a difference of 6-D vectors), so a body turning as a whole leaves the hands' rotation features
+unchanged, and ``features_to_world`` recovers world rotations exactly (``R_hand = R_head · R_rel``).
 """
 
 from __future__ import annotations

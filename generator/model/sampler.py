@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .batch import Batch, GameState
-from .cache import ROLES, RATE, PlayCache
+from .cache import RATE, PlayCache
 from .config import ModelConfig
 from .gamestate import gather
 
@@ -55,11 +55,12 @@ class ItemSampler:
         start = (rng.random(n) * self.n_starts[play]).astype(np.int64)
         return Items(play, start)
 
-    def exemplar_pool(self, play: int) -> np.ndarray:
-        """Plays that may serve as exemplars for an item of ``play``: same player, other map, ref role."""
+    def exemplar_pool(self, play: int, target_map: int | None = None) -> np.ndarray:
+        """Plays that may lend exemplars to an item of ``play``: the same player's ref-role plays on maps other
+        than ``target_map`` (default: the map of ``play``)."""
         p = self.cache.player[play]
         pool = self.refs[self.ref_off[p]:self.ref_off[p + 1]]
-        return pool[self.cache.map[pool] != self.cache.map[play]]
+        return pool[self.cache.map[pool] != (self.cache.map[play] if target_map is None else target_map)]
 
     def draw_exemplars(self, rng: np.random.Generator, items: Items, n_ref=None, donors: np.ndarray | None = None
                        ) -> tuple[Items, np.ndarray, np.ndarray]:
@@ -73,8 +74,8 @@ class ItemSampler:
         ex_play, ex_item = [], []
         got = np.zeros(B, np.int64)
         for b in range(B):
-            pool = self.exemplar_pool(int(items.play[b] if donors is None else donors[b]))
-            pool = pool[self.cache.map[pool] != self.cache.map[items.play[b]]]
+            lender = int(items.play[b] if donors is None else donors[b])
+            pool = self.exemplar_pool(lender, int(self.cache.map[items.play[b]]))
             k = int(min(want[b], len(pool)))
             if k:
                 ex_play.append(rng.choice(pool, size=k, replace=False))
@@ -118,6 +119,3 @@ class ItemSampler:
         ex, ex_item, n_ref = self.draw_exemplars(rng, items)
         return self.batch(items, ex, ex_item, n_ref)
 
-
-def role_index(name: str) -> int:
-    return ROLES.index(name)

@@ -4,8 +4,9 @@ a wall-clock budget, atomic checkpoints and exact resumption.
 Determinism: the model is initialised under ``torch.manual_seed(seed)``; the items of step ``k`` come from
 ``default_rng([seed, 7, k])`` and its Gumbel noise from a torch generator seeded with (seed, k), so a run that
 is killed and resumed from its last checkpoint replays the same steps and ends with the same weights (on CPU;
-CUDA kernels may differ in the last bits). With a time budget the number of steps is fixed once, from the
-speed of the first steps, and stored in the checkpoint, so a resumed run keeps the same schedule.
+CUDA kernels may differ in the last bits). With a time budget the schedule's end is estimated from the speed
+so far (first after 20 steps, then every 50) and stored in the checkpoint; such runs are not bit-reproducible,
+since their length depends on the machine's speed — use ``steps`` for that.
 """
 
 from __future__ import annotations
@@ -173,9 +174,10 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
         row = tr.train_step()
         tr.elapsed += time.perf_counter() - t0
         window.append(row)
-        if tr.total_steps is None and tr.step >= CALIBRATION_STEPS:
+        if budget is not None and tr.step >= CALIBRATION_STEPS and (tr.total_steps is None or tr.step % 50 == 0):
+            # the schedule's end follows the measured speed (the machine's speed drifts over minutes)
             per_step = tr.elapsed / tr.step
-            tr.total_steps = max(tr.step, int(budget / per_step))
+            tr.total_steps = max(tr.step + 1, int(tr.step + (budget - tr.elapsed) / per_step))
             bar.total = tr.total_steps
         if tr.step % log_every == 0 or tr.step == tr.total_steps:
             now = time.perf_counter()

@@ -155,46 +155,77 @@ def _reconstruction(model: PlayerModel, sampler: ItemSampler, items: Items, n_re
     return np.concatenate(pos), np.concatenate(rot)
 
 
+def _player_segments(sampler: ItemSampler, seed: int) -> tuple[np.ndarray, list[Items]]:
+    """Held-out players with at least 2 exemplar plays, and PROBE_SEGMENTS random segments of each."""
+    cache, refs = sampler.cache, sampler.refs
+    rng = np.random.default_rng([seed, 12])
+    counts = np.bincount(cache.player[refs], minlength=len(cache.player_ids))
+    players = np.flatnonzero(counts >= 2)
+    segments = []
+    for p in players:
+        pool = refs[cache.player[refs] == p]
+        play = rng.choice(pool, size=PROBE_SEGMENTS, replace=len(pool) < PROBE_SEGMENTS)
+        segments.append(Items(play, (rng.random(PROBE_SEGMENTS) * sampler.n_starts[play]).astype(np.int64)))
+    return players, segments
+
+
 @torch.no_grad()
-def style_probe(model: PlayerModel, sampler: ItemSampler, traits: pd.DataFrame, seed: int, device) -> dict:
-    """Cross-validated R² of a ridge probe from players' mean style tokens to their latent traits."""
+def _token_features(model: PlayerModel, sampler: ItemSampler, segments: list[Items], device) -> np.ndarray:
+    """Each player's mean style token over their segments: (P, d_game)."""
+    out = []
+    for it in segments:
+        hist, chunk = sampler.motion(it)
+        tok = model.style(torch.from_numpy(hist).to(device), torch.from_numpy(chunk).to(device),
+                          sampler.game(it).to(device))
+        out.append(tok.mean(0).cpu().numpy())
+    return np.stack(out)
+
+
+def _raw_features(sampler: ItemSampler, segments: list[Items]) -> np.ndarray:
+    """A hand-made control: mean and std of each keyframe feature over the player's segments, (P, 54)."""
+    out = []
+    for it in segments:
+        _, chunk = sampler.motion(it)
+        flat = chunk.reshape(-1, chunk.shape[-1])
+        out.append(np.concatenate([flat.mean(0), flat.std(0)]))
+    return np.stack(out)
+
+
+def _probe_r2(X: np.ndarray, table: pd.DataFrame, seed: int) -> dict[str, float]:
+    """5-fold cross-validated R² of a standardised ridge (alpha by inner CV) per trait."""
     from sklearn.linear_model import RidgeCV
     from sklearn.model_selection import KFold, cross_val_predict
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
-    cache = sampler.cache
-    rng = np.random.default_rng([seed, 12])
-    refs = sampler.refs
-    players = np.unique(cache.player[refs])
-    players = np.array([p for p in players if np.sum(cache.player[refs] == p) >= 2])
-    if len(players) < 10:
-        return {"n_players": int(len(players)), "r2": {}, "note": "fewer than 10 held-out players with exemplars"}
-    tokens = []
-    for p in players:
-        pool = refs[cache.player[refs] == p]
-        play = rng.choice(pool, size=PROBE_SEGMENTS, replace=len(pool) < PROBE_SEGMENTS)
-        start = (rng.random(PROBE_SEGMENTS) * sampler.n_starts[play]).astype(np.int64)
-        it = Items(play, start)
-        hist, chunk = sampler.motion(it)
-        game = sampler.game(it).to(device)
-        tok = model.style(torch.from_numpy(hist).to(device), torch.from_numpy(chunk).to(device), game)
-        tokens.append(tok.mean(0).cpu().numpy())
-    X = np.stack(tokens)
-    ids = cache.player_ids[players]
-    table = traits.set_index("player_id").loc[ids]
     folds = KFold(5, shuffle=True, random_state=int(seed) % (2 ** 31))
     probe = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-2, 4, 13)))
     r2 = {}
     for name in PROBE_TRAITS:
-        if name not in table.columns:
+        if name not in table.columns or np.std(table[name].to_numpy(np.float64)) == 0:
             continue
         y = table[name].to_numpy(np.float64)
-        if np.std(y) == 0:
-            continue
         pred = cross_val_predict(probe, X, y, cv=folds)
         r2[name] = float(1.0 - np.sum((y - pred) ** 2) / np.sum((y - y.mean()) ** 2))
-    return {"n_players": int(len(players)), "segments_per_player": PROBE_SEGMENTS, "folds": 5, "r2": r2}
+    return r2
+
+
+def style_probe(model: PlayerModel, sampler: ItemSampler, traits: pd.DataFrame, seed: int, device) -> dict:
+    """Cross-validated R² of a linear probe from held-out players' mean style tokens to their latent traits,
+    beside two controls on the same segments: the same network untrained (its initialisation for this seed)
+    and hand-made motion statistics (mean and std of the keyframe features)."""
+    players, segments = _player_segments(sampler, seed)
+    if len(players) < 10:
+        return {"n_players": int(len(players)), "r2": {}, "note": "fewer than 10 held-out players with exemplars"}
+    table = traits.set_index("player_id").loc[sampler.cache.player_ids[players]]
+    torch.manual_seed(seed)
+    untrained = PlayerModel(model.cfg)
+    untrained.load_state_dict({k: v for k, v in model.state_dict().items() if k.startswith("feat_")}, strict=False)
+    untrained.to(next(model.parameters()).device).eval()
+    return {"n_players": int(len(players)), "segments_per_player": PROBE_SEGMENTS, "folds": 5,
+            "r2": _probe_r2(_token_features(model, sampler, segments, device), table, seed),
+            "r2_untrained": _probe_r2(_token_features(untrained, sampler, segments, device), table, seed),
+            "r2_motion_statistics": _probe_r2(_raw_features(sampler, segments), table, seed)}
 
 
 def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSampler, mcfg: ModelConfig,
