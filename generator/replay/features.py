@@ -26,6 +26,30 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     ], -2)
 
 
+def matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) xyzw with w ≥ 0.
+
+    Shepperd's method: of the four algebraically equal forms, each element uses the one with the largest
+    divisor (the largest of 1 + trace and the diagonal entries), which keeps it accurate near 180°.
+    """
+    m = np.asarray(m, np.float64)
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    s = 2.0 * np.sqrt(np.maximum(np.stack([1 + tr, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
+                                           1 - m00 - m11 + m22]), 1e-12))          # (4, ...)
+    d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
+    a01, a02, a12 = m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    forms = np.stack([
+        np.stack([d21 / s[0], d02 / s[0], d10 / s[0], 0.25 * s[0]], -1),
+        np.stack([0.25 * s[1], a01 / s[1], a02 / s[1], d21 / s[1]], -1),
+        np.stack([a01 / s[2], 0.25 * s[2], a12 / s[2], d02 / s[2]], -1),
+        np.stack([a02 / s[3], a12 / s[3], 0.25 * s[3], d10 / s[3]], -1)])            # (4, ..., 4)
+    which = np.argmax(np.stack([tr, m00, m11, m22]), axis=0)
+    q = np.take_along_axis(forms, which[None, ..., None], axis=0)[0]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:] < 0, -q, q)
+
+
 def matrix_from_6d(six: np.ndarray) -> np.ndarray:
     """(..., 6) = (c0, c1) → rotation matrices (..., 3, 3) by Gram-Schmidt (Zhou et al. 2019)."""
     six = np.asarray(six, np.float64)

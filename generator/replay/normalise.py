@@ -66,9 +66,15 @@ def denormalise(rec: Recording) -> Recording:
     if not isinstance(n, dict):
         raise ReplayError("recording carries no normalisation to undo", file=rec.source or None,
                           field="metadata.normalisation")
-    poses = np.array(rec.poses, np.float64, copy=True)
-    poses[:, :, 1] /= n["y_scale"]
-    poses[:, :, 0] += n["x_offset"]
-    poses[:, :, 2] += n["z_offset"]
+    poses = denormalise_poses(rec.poses, n)
     meta = {k: v for k, v in rec.metadata.items() if k != "normalisation"}
     return dataclasses.replace(rec, poses=poses, height=float(n["source_height"]), metadata=meta)
+
+
+def denormalise_poses(poses: np.ndarray, params: dict) -> np.ndarray:
+    """Undo ``normalise_poses`` with its transform ``params`` (or one built for a player of another height)."""
+    poses = np.array(poses, np.float64, copy=True)
+    poses[..., 1] /= float(params["y_scale"])
+    poses[..., 0] += float(params["x_offset"])
+    poses[..., 2] += float(params["z_offset"])
+    return poses
