@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -116,34 +116,50 @@ def _first(hit: torch.Tensor, s: torch.Tensor, dim: int) -> tuple[torch.Tensor, 
     return w, torch.gather(s, dim, ws).squeeze(dim)
 
 
-@dataclass
+@dataclass(frozen=True)
+class CutPoints:
+    """Where each (J, C, M) cut happens, for the outcome tables (meaningful where ``Contacts.cut``)."""
+
+    alpha: torch.Tensor      # float: where in the sweep (frame−1 → frame) the cut is, in [0, 1]
+    hilt: torch.Tensor       # (…, 3) the contact saber's blade at the cut
+    tip: torch.Tensor
+    distance: torch.Tensor   # float m: note centre to the saber's cut plane
+
+
+@dataclass(frozen=True)
 class Contacts:
-    """First contacts of each (J, C, M) note: which saber, at which sweep, how."""
+    """First contacts of each (J, C, M) note: which saber, at which sweep, and what the verdict reads.
+
+    ``dir_dev`` and ``speed`` describe the note's-colour saber (the only one that can cut well): its tip
+    (the last keypoint) over the contact sweep, so they are meaningful where ``right``."""
 
     cut: torch.Tensor        # bool: touched by a saber in its band
     right: torch.Tensor      # bool: by the saber of its colour (through the good-cut box)
     frame: torch.Tensor      # long: index (into the J row's frames) of the frame after the contact
-    alpha: torch.Tensor      # float: where in the sweep (frame−1 → frame) the cut is, in [0, 1]
     saber: torch.Tensor      # long: 0 left, 1 right
-    dir_dev: torch.Tensor    # float degrees: tip motion vs arrow (0 for dots)
+    dir_dev: torch.Tensor    # float degrees: tip motion vs arrow (0 for dots, 180 unless ``right``)
     speed: torch.Tensor      # float m/s of the tip
-    cut_hilt: torch.Tensor   # (…, 3) blade at the cut
-    cut_tip: torch.Tensor
-    distance: torch.Tensor   # float m: note centre to the saber's cut plane
     centre: torch.Tensor     # (…, 3) note centre at ``frame``
+    points: CutPoints | None = None   # where the cuts are; only from note_contacts(..., cut_points=True)
+
+
+def good_cuts(c: Contacts, cfg: CutConfig) -> torch.Tensor:
+    """Which contacts (J, C, M) are good cuts: by the note's-colour saber, its tip within
+    ``direction_tolerance`` of the arrow and faster than ``min_speed``."""
+    return c.right & (c.dir_dev <= cfg.direction_tolerance) & (c.speed >= cfg.min_speed)
 
 
 def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: torch.Tensor, tip: torch.Tensor,
-                  head: torch.Tensor, times: torch.Tensor, cfg: CutConfig, lean: bool = False,
+                  head: torch.Tensor, times: torch.Tensor, cfg: CutConfig, cut_points: bool = False,
                   components_first: bool = False) -> Contacts:
     """First contacts of notes ``tr`` (fields (M,)) with sabers ``hilt``/``tip`` (J, C, F, 2, 3).
 
     ``colour``/``dot`` (M,); ``head`` (J, C, F, 3); ``times`` (J, F) float64. Returns (J, C, M) fields.
     ``components_first``: hilt/tip come as (3, 2, J, C, F) and head as (3, J, C, F)
     (:func:`generator.torchsaber.saber.saber_blades`).
-    ``lean``: skip what only the outcome tables use (alpha, cut_hilt, cut_tip and distance come back
-    as zeros; speed and dir_dev are only kept where ``right``, dir_dev = 180 elsewhere) — the verdicts,
-    frames, good-cut speeds and centres the map score needs are the same.
+    ``cut_points``: also find where each cut is (:class:`CutPoints`: cut time within the sweep, blade,
+    distance), which only the outcome tables read; the verdicts and ratings do not need it, and a
+    reward window is about 8 % faster without it.
     """
     if not components_first:
         hilt, tip, head = hilt.permute(4, 3, 0, 1, 2), tip.permute(4, 3, 0, 1, 2), head.permute(3, 0, 1, 2)
@@ -151,10 +167,7 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
     M = len(tr)
     dev = hilt.device
     if M == 0:
-        z = torch.zeros(J, C, 0, device=dev)
-        zl = z.long()
-        z3 = torch.zeros(J, C, 0, 3, device=dev)
-        return Contacts(z.bool(), z.bool(), zl, z, zl, z, z, z3, z3, z, z3)
+        return _no_contacts(J, C, dev, cut_points)
     before = cfg.reach / tr.njs
     idx_all, valid_all = frame_band(tr.time, times, before, cfg.after)
     W1 = idx_all.shape[-1]
@@ -168,13 +181,30 @@ def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: tor
     blades = torch.stack([hilt, tip - hilt], 1).transpose(-1, -2).reshape(3, 2, 2 * J * F, C)
     heads = head.transpose(-1, -2).reshape(3, J * F, C)
     if step >= M:                            # one chunk (a reward window): no slicing, no concatenation
-        return _contacts_chunk(tr, colour, dot, idx_all, valid_all, blades, heads, times, sk, cfg, lean)
+        return _contacts_chunk(tr, colour, dot, idx_all, valid_all, blades, heads, times, sk, cfg, cut_points)
     outs = []
     for m0 in range(0, M, step):
         sl = slice(m0, min(M, m0 + step))
         outs.append(_contacts_chunk(tr.take(torch.arange(sl.start, sl.stop, device=dev)), colour[sl], dot[sl],
-                                    idx_all[:, sl], valid_all[:, sl], blades, heads, times, sk, cfg, lean))
-    return Contacts(*[torch.cat([getattr(o, f) for o in outs], dim=2) for f in Contacts.__dataclass_fields__])
+                                    idx_all[:, sl], valid_all[:, sl], blades, heads, times, sk, cfg, cut_points))
+    return _cat_contacts(outs)
+
+
+def _no_contacts(J: int, C: int, dev: torch.device, cut_points: bool) -> Contacts:
+    """The contacts of zero notes: (J, C, 0) fields."""
+    z = torch.zeros(J, C, 0, device=dev)
+    zl, z3 = z.long(), torch.zeros(J, C, 0, 3, device=dev)
+    points = CutPoints(z, z3, z3, z) if cut_points else None
+    return Contacts(z.bool(), z.bool(), zl, zl, z, z, z3, points)
+
+
+def _cat_contacts(parts: list[Contacts]) -> Contacts:
+    """Chunks of notes' contacts joined along the note axis."""
+    def cat(objs, cls):
+        return cls(**{f: torch.cat([getattr(o, f) for o in objs], dim=2) for f in cls.__dataclass_fields__
+                      if f != "points"})
+    points = cat([p.points for p in parts], CutPoints) if parts[0].points is not None else None
+    return replace(cat(parts, Contacts), points=points)
 
 
 @functools.lru_cache(maxsize=32)
@@ -198,7 +228,7 @@ def _box_constants(cfg: CutConfig, dev: torch.device) -> dict:
     return k
 
 
-def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, lean=False) -> Contacts:
+def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, cut_points) -> Contacts:
     C = blades.shape[-1]
     J, M, W1 = idx.shape
     F = times.shape[1]
@@ -281,23 +311,30 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
         return _take(x, col.reshape(-1)).view(3, J, M, C).movedim(0, -1)
 
     cb = at(centre, cols + C)
-    if lean:
-        # a good cut needs the right saber, so only its tip's speed and direction at the contact sweep are
-        # kept (the same arithmetic as below: tip = hilt + blade, |Δtip| / Δt); elsewhere dir_dev = 180
-        wg = w.unsqueeze(2)
-        dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-        speed = torch.gather(vec.norm(tip_step) / dt, 2, wg).squeeze(2)
-        dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
-        z, z3 = speed.new_zeros(()).expand_as(speed), speed.new_zeros(()).expand_as(cb)
-        return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(z), jcm(saber), jcm(dir_dev), jcm(speed),
-                        jcm(z3), jcm(z3), jcm(z), jcm(cb))
-    ha, hb_ = at(hh, group + cols), at(hh, group + cols + C)              # (J, M, C, 3) world
-    ta, tb = ha + at(bb, group + cols), hb_ + at(bb, group + cols + C)
-    ca = at(centre, cols)
-    t_a, t_b = torch.gather(t, 2, w), torch.gather(t, 2, w + 1)           # float64
-    dir_dev = torch.where(right, torch.gather(dev_deg, 2, w.unsqueeze(2)).squeeze(2), 180.0)
+    # the verdict reads the note's-colour saber's tip at the contact sweep: |Δtip| / Δt and the arrow deviation
+    wg = w.unsqueeze(2)
+    dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
+    speed = torch.gather(vec.norm(tip_step) / dt, 2, wg).squeeze(2)                # (J, M, C)
+    dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
+    points = None
+    if cut_points:
+        sweep = (at(hh, group + cols), at(hh, group + cols + C), at(bb, group + cols), at(bb, group + cols + C))
+        points = CutPoints(*[jcm(x) for x in _cut_points(tr, dot, sweep, (at(centre, cols), cb), s_contact)])
+    return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(saber), jcm(dir_dev), jcm(speed), jcm(cb), points)
+
+
+def _cut_points(tr: Tracks, dot: torch.Tensor, sweep, centres, s_contact: torch.Tensor):
+    """Where each contact's cut is: α in the sweep, the blade there and the note's distance to its cut plane,
+    (J, M, C) and (J, M, C, 3).
+
+    ``sweep``: the contact saber's hilt at both frames of its sweep and its hilt→tip at both, (J, M, C, 3)
+    world; ``centres``: the note centre at both frames; ``s_contact``: where in the sweep the blade first
+    touched (α when the tip does not cross the cut plane in that sweep)."""
+    ha, hb, ba, bb = sweep
+    ca, cb = centres
+    M = dot.shape[0]
+    ta, tb = ha + ba, hb + bb
     move = tb - ta
-    speed = move.norm(dim=-1) / (t_b - t_a).clamp(min=1e-4).float()
     # where the tip crosses the note's cut plane (normal: the arrow; dots: the tip's motion) → α
     arrow = torch.stack([torch.sin(tr.roll), -torch.cos(tr.roll), torch.zeros_like(tr.roll)], -1).view(1, M, 1, 3)
     mhat = move / move.norm(dim=-1, keepdim=True).clamp(min=1e-9)
@@ -309,14 +346,13 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     crossing = (da <= 0) & (db > 0)
     alpha = torch.where(crossing, frac.clamp(0.0, 1.0), s_contact.clamp(0.0, 1.0))
     al = alpha.unsqueeze(-1)
-    cut_hilt = ha + al * (hb_ - ha)
+    cut_hilt = ha + al * (hb - ha)
     cut_tip = ta + al * (tb - ta)
     c_cut = ca + al * (cb - ca)
     pn = torch.cross(cut_tip - cut_hilt, move, dim=-1)
     pn = pn / pn.norm(dim=-1, keepdim=True).clamp(min=1e-9)
     distance = ((c_cut - cut_hilt) * pn).sum(-1).abs()
-    return Contacts(jcm(cut), jcm(right & cut), jcm(frame), jcm(alpha), jcm(saber), jcm(dir_dev), jcm(speed),
-                    jcm(cut_hilt), jcm(cut_tip), jcm(distance), jcm(cb))
+    return alpha, cut_hilt, cut_tip, distance
 
 
 def _take(x: torch.Tensor, columns: torch.Tensor) -> torch.Tensor:
@@ -495,4 +531,4 @@ def bomb_contacts(tr: Tracks, hilt: torch.Tensor, tip: torch.Tensor, head: torch
     return torch.cat(hits, 2), torch.cat(frames, 2)
 
 
-__all__ = ["CutConfig", "Contacts", "note_contacts", "bomb_contacts", "frame_band"]
+__all__ = ["CutConfig", "Contacts", "CutPoints", "good_cuts", "note_contacts", "bomb_contacts", "frame_band"]

@@ -230,6 +230,11 @@ class WallBoxes:
     def __len__(self) -> int:
         return int(self.time.shape[0])
 
+    def take(self, index) -> "WallBoxes":
+        """The walls at ``index`` (indices or a slice)."""
+        return WallBoxes(self.time[index], self.duration[index], self.x0[index], self.x1[index], self.y0[index],
+                         self.y1[index], self.njs)
+
 
 def wall_boxes(beatmap: Beatmap, height: float, device=None) -> WallBoxes:
     w = beatmap.walls
