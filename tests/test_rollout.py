@@ -1,0 +1,74 @@
+"""One rollout job: emitted frames are the scored frames, keyframes land on their frames, seeds decide."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import copy_world
+from generator.model.cache import load_cache
+from generator.model.sampler import ItemSampler
+from generator.model.train import load_model
+from generator.rollout.interpolate import keyframe_poses
+from generator.rollout.rollout import Exemplars, RolloutConfig, _frame, rollout
+from generator.world import WorldReader
+from psp.cli import main
+from psp.workspace import Workspace
+
+
+@pytest.fixture(scope="module")
+def job(mini_world, tmp_path_factory):
+    ws = copy_world(mini_world, tmp_path_factory.mktemp("rollout") / "ws")
+    assert main(["train-generator", "--workspace", str(ws), "--steps", "20", "--preset", "micro", "--quiet",
+                 "--workers", "1"]) == 0
+    model, _ = load_model(ws / "generator" / "checkpoint.pt")
+    cache = load_cache(ws / "generator" / "cache.npz")
+    sampler = ItemSampler(cache, model.cfg, "val", "ref")
+    play = int(sampler.targets[0])
+    rng = np.random.default_rng(0)
+    items = sampler.draw_items(rng, 1)
+    items = type(items)(np.array([play]), items.start)
+    ex, ex_item, got = sampler.draw_exemplars(rng, items, n_ref=3)
+    batch = sampler.batch(items, ex, ex_item, got)
+    reader = WorldReader.open(Workspace.at(ws).world_paths())
+    map_id = cache.map_ids[cache.map[play]]
+    height = float(reader.players.set_index("player_id").loc[cache.player_ids[cache.player[play]], "height"])
+    return model, reader.beatmap(map_id), height, Exemplars(batch.ex_history, batch.ex_chunk, batch.ex_game)
+
+
+def test_emitted_frames_are_the_scored_frames(job):
+    model, bm, height, ex = job
+    cfg = RolloutConfig(n_traj=4)
+    r = rollout(model, bm, height, ex, cfg, seed=0)
+    T, S, k = model.cfg.chunk, model.cfg.stride, cfg.context_frames
+    n = len(r.rewards)
+    assert r.poses.shape == (n * T * S - (S - 1), 3, 7) and r.times[-1] >= bm.song_duration
+    new = r.scored[:, k:]                                        # each window's chunk frames, 64c−3 … 64c+60
+    emitted = np.concatenate(new)[S - 1:]                        # from frame 0 on
+    assert np.array_equal(emitted, r.poses)                      # bitwise
+    for c in range(1, n):                                        # each window's context is what was emitted
+        assert np.array_equal(r.scored[c, :k], np.concatenate(new[:c])[-k:])
+    for c in range(n):
+        for kk in (0, 5, T - 1):
+            f = T * S * c + S * kk
+            want = _frame(keyframe_poses(r.keyframes[T * c + kk][None])[0], height)
+            np.testing.assert_allclose(r.poses[f, :, :3], want[:, :3], atol=1e-9)
+    assert 0.0 <= r.score <= 1.0
+
+
+def test_same_seed_same_rollout(job):
+    model, bm, height, ex = job
+    cfg = RolloutConfig(n_traj=4)
+    a, b = rollout(model, bm, height, ex, cfg, seed=3), rollout(model, bm, height, ex, cfg, seed=3)
+    assert np.array_equal(a.poses, b.poses) and a.score == b.score
+    c = rollout(model, bm, height, ex, cfg, seed=4)
+    assert not np.array_equal(a.poses, c.poses)
+
+
+def test_more_candidates_more_reward(job):
+    """Best of 16 beats best of 1 on the mean chosen reward (same model, same map, a few seeds)."""
+    model, bm, height, ex = job
+    one = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=1), seed=s).rewards.mean() for s in range(3)])
+    many = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=16), seed=s).rewards.mean() for s in range(3)])
+    assert many >= one
