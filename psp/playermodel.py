@@ -9,7 +9,6 @@ another split or world.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 
@@ -69,13 +68,12 @@ def open_source(ws: Workspace):
 
 
 def load_or_build_cache(ws: Workspace, source, split, identity: dict, stride: int, workers: int, progress: bool):
-    from generator.model.cache import build_cache, load_cache, play_roles, save_cache
+    from generator.model.cache import build_cache, cache_identity, load_cache, play_roles, save_cache
 
     path = ws.generator_paths().cache
     if path.exists():
         cache = load_cache(path)
-        stale = {k: v for k, v in cache.identity.items() if k not in ("cache_version", "stride")} != identity
-        if not stale and cache.stride == stride:
+        if cache.identity == cache_identity(identity, stride):
             return cache, False
     roles = play_roles(source.plays(), split.main, split.holdout_players, split.holdout_maps, split.dropped_maps)
     cache = build_cache(source, roles, identity, stride=stride, workers=workers, progress=progress)
@@ -149,6 +147,3 @@ def summary_lines(res: dict) -> list[str]:
             lines.append(f"  probe R² ({label}): " + ", ".join(f"{k} {x:.2f}" for k, x in probe[key].items()))
     return lines
 
-
-def dumps(res: dict) -> str:
-    return json.dumps(res, indent=2)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from generator.model.keyframes import keyframe_features
 from generator.replay.features import matrix_to_quat, quat_to_matrix

@@ -9,7 +9,7 @@ has ``n_ref[b]`` of them (0 … max_ref), so absent exemplars cost nothing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import torch
 
@@ -38,6 +38,11 @@ class GameState:
     def index(self, idx: torch.Tensor) -> "GameState":
         return GameState(*(getattr(self, f.name)[idx] for f in fields(self)))
 
+    @staticmethod
+    def from_arrays(arrays: dict) -> "GameState":
+        """From ``gamestate.gather``'s numpy arrays (same field names)."""
+        return GameState(*(torch.from_numpy(arrays[f.name]) for f in fields(GameState)))
+
 
 @dataclass(frozen=True)
 class Batch:
@@ -63,8 +68,3 @@ class Batch:
             v = getattr(self, f.name)
             moved[f.name] = None if v is None else v.to(device)
         return Batch(**moved)
-
-    def with_exemplars(self, other: "Batch") -> "Batch":
-        """This batch's items and targets with ``other``'s exemplars (same item count)."""
-        return replace(self, ex_history=other.ex_history, ex_chunk=other.ex_chunk, ex_game=other.ex_game,
-                       ex_item=other.ex_item, n_ref=other.n_ref, ex_player=other.ex_player)

@@ -84,6 +84,11 @@ class PlayCache:
         return np.flatnonzero(self.role == ROLES.index(role))
 
 
+def cache_identity(identity: dict, stride: int) -> dict:
+    """What a cache built from a source of ``identity`` at ``stride`` records (a different one is stale)."""
+    return dict(identity, cache_version=CACHE_VERSION, stride=int(stride))
+
+
 def _map_unit(source: PlaySource, map_ids: list[str], players: list[list[str]], stride: int):
     """Keyframes of the listed plays of a few maps (a worker's job) and each map's beatmap."""
     out, bms = [], []
@@ -141,8 +146,9 @@ def build_cache(source: PlaySource, roles: pd.DataFrame, identity: dict, stride:
                      player=np.searchsorted(player_ids, roles["player_id"].to_numpy(str)).astype(np.int32),
                      map=np.searchsorted(map_ids, roles["map_id"].to_numpy(str)).astype(np.int32), role=role,
                      score=roles["score"].to_numpy(np.float64), player_ids=player_ids, map_ids=map_ids,
-                     objects=object_table(beatmaps), mean=sample.mean(0), std=np.maximum(sample.std(0), STD_FLOOR), stride=int(stride),
-                     identity=dict(identity, cache_version=CACHE_VERSION, stride=int(stride)))
+                     objects=object_table(beatmaps), mean=sample.mean(0),
+                     std=np.maximum(sample.std(0), STD_FLOOR), stride=int(stride),
+                     identity=cache_identity(identity, stride))
 
 
 def _one_thread():

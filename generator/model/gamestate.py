@@ -20,7 +20,7 @@ import numpy as np
 from generator.beatmap._raw import direction_vectors
 from generator.beatmap.types import Beatmap
 
-from .batch import BOMB_DIM, NOTE_DIM, TIME_DIM, TIME_PERIODS, WALL_DIM
+from .batch import BOMB_DIM, NOTE_DIM, TIME_PERIODS, WALL_DIM
 from .config import ModelConfig
 
 N_KINDS = 4      # KIND_NORMAL, CHAIN_HEAD, CHAIN_LINK, ARC_HEAD

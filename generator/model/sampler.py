@@ -100,9 +100,8 @@ class ItemSampler:
         return self.cache.t0[items.play] + items.start * self.cache.stride / RATE
 
     def game(self, items: Items) -> GameState:
-        g = gather(self.cache.objects, self.cache.map[items.play], self.chunk_times(items), self.cfg)
-        return GameState(*(torch.from_numpy(g[k]) for k in
-                           ("notes", "notes_mask", "bombs", "bombs_mask", "walls", "walls_mask")))
+        return GameState.from_arrays(gather(self.cache.objects, self.cache.map[items.play], self.chunk_times(items),
+                                            self.cfg))
 
     def batch(self, items: Items, exemplars: Items, ex_item: np.ndarray, n_ref: np.ndarray) -> Batch:
         hist, target = self.motion(items)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import copy
 import csv
 import io
-import json
 import math
 import time
 from dataclasses import dataclass

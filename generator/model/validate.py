@@ -45,22 +45,25 @@ def _errors(pred: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return pos.mean((-1, -2)), rot.mean((-1, -2))
 
 
-def _eligible_items(sampler: ItemSampler, rng: np.random.Generator, n: int, need: int) -> Items:
-    """``n`` validation items whose player has at least ``need`` exemplar plays on other maps."""
-    ok_play = np.array([len(sampler.exemplar_pool(int(p))) >= need for p in sampler.targets])
-    if not ok_play.any():
+def _eligible_plays(sampler: ItemSampler, need: int) -> np.ndarray:
+    """Validation plays whose player has at least ``need`` exemplar plays on other maps."""
+    ok = np.array([len(sampler.exemplar_pool(int(p))) >= need for p in sampler.targets])
+    if not ok.any():
         raise ValueError(f"no held-out play has {need} exemplar plays of its player")
-    plays = sampler.targets[ok_play]
+    return sampler.targets[ok]
+
+
+def _eligible_items(plays: np.ndarray, sampler: ItemSampler, rng: np.random.Generator, n: int) -> Items:
+    """``n`` random items (play, chunk start) of the eligible ``plays``, sorted."""
     play = rng.choice(plays, size=n, replace=True)
     start = (rng.random(n) * sampler.n_starts[play]).astype(np.int64)
     order = np.lexsort((start, play))
     return Items(play[order], start[order])
 
 
-def _donors(sampler: ItemSampler, rng: np.random.Generator, items: Items, need: int) -> np.ndarray:
-    """For each item, a play of another held-out player with ``need`` exemplar plays (shuffled exemplars)."""
-    cache = sampler.cache
-    cands = np.array([p for p in sampler.targets if len(sampler.exemplar_pool(int(p))) >= need])
+def _donors(plays: np.ndarray, sampler: ItemSampler, rng: np.random.Generator, items: Items) -> np.ndarray:
+    """For each item, one of the eligible ``plays`` of another held-out player (shuffled exemplars)."""
+    cache, cands = sampler.cache, plays
     out = np.empty(len(items.play), np.int64)
     for b, p in enumerate(items.play):
         other = cands[cache.player[cands] != cache.player[p]]
@@ -234,8 +237,9 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
     model.eval()
     rng = np.random.default_rng([seed, 9])
     need = mcfg.max_ref
-    items = _eligible_items(sampler_val, rng, tcfg.val_items, need)
-    donors = _donors(sampler_val, rng, items, need)
+    eligible = _eligible_plays(sampler_val, need)
+    items = _eligible_items(eligible, sampler_val, rng, tcfg.val_items)
+    donors = _donors(eligible, sampler_val, rng, items)
     hist, target = sampler_val.motion(items)
     n = tcfg.val_candidates
     res: dict = {"items": int(len(items.play)), "plays": int(len(np.unique(items.play))),

@@ -90,9 +90,7 @@ def rollout(model: PlayerModel, beatmap: Beatmap, height: float, exemplars: Exem
     chosen_kf, rewards, scored = [], [], []
     for c in range(n_chunks):
         t0 = c * T * S / RATE
-        gs = gather(table, np.zeros(1, np.int64), np.array([t0]), mc)
-        game = GameState(*(torch.from_numpy(gs[n]) for n in
-                           ("notes", "notes_mask", "bombs", "bombs_mask", "walls", "walls_mask")))
+        game = GameState.from_arrays(gather(table, np.zeros(1, np.int64), np.array([t0]), mc))
         batch = Batch(history=torch.from_numpy(hist[None].astype(np.float32)), game=game,
                       ex_history=exemplars.history, ex_chunk=exemplars.chunk, ex_game=exemplars.game,
                       ex_item=torch.zeros(E, dtype=torch.int64), n_ref=torch.tensor([E])).to(device)
