@@ -1,7 +1,8 @@
 """Experiments: synthetic-data configurations × embedding sizes × seeds, plus baselines, on one split.
 
 Paper protocol (``run_paper``): config ``none`` trains the FM on R (human rows) only; ``K``, ``P``, ``KP`` add
-the synthetic rows of those sources for the holdout pairs (N̂ + R̂), flagged by source. Every model is
+the synthetic rows of those sources for the holdout pairs (N̂ + R̂), flagged by source; ``oracle`` (a diagnostic
+upper bound, never combined with other sources) adds the world-only oracle rows the same way. Every model is
 evaluated on the human scores of N. Pairs protocol (``run_pairs``): one FM (``fm``) on the train rows (plus any
 synthetic rows the table has), evaluated on the held-out human pairs — the same pairs for every model.
 
@@ -39,9 +40,9 @@ from psp.baselines import BiasesBaseline, MeanBaseline, PlayerSim
 from psp.fm import FMRegressor
 from psp.fm_bayes import BayesianFMRegressor
 from psp.splits import PAIR, Split, check_r
-from psp.tables import HUMAN
+from psp.tables import HUMAN, ORACLE, SYNTHETIC_SOURCES
 
-CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P")}
+CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P"), ORACLE: (ORACLE,)}
 SWEEP = (1, 2, 4, 8, 16, 32, 64)
 PRED_COLUMNS = ["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]
 PAPER_FM = dict(embed_dim=16, batch_size=512, dropout=0.5, lr=3e-4, weight_decay=0.1)
@@ -222,7 +223,9 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
 
 def run_paper(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
               configs: Iterable[str] = ("none", "K", "P", "KP"), **kw) -> dict:
-    """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and Player Sim baselines."""
+    """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and a Player Sim baseline per
+    synthetic source present (K, P, oracle). ``synthetic`` holds the already selected rows
+    (:func:`psp.tables.load_synthetic`)."""
     check_r(split)
     configs = list(dict.fromkeys(configs))
     for c in configs:
@@ -232,7 +235,7 @@ def run_paper(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
     r = split.train.assign(source=HUMAN)
     baselines = {"mean": (MeanBaseline(), r), "biases": (BiasesBaseline(unknown="ignore"), r)}
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
-    for src in ("K", "P"):
+    for src in SYNTHETIC_SOURCES:
         if src in have:
             baselines[f"player_sim:{src}"] = (PlayerSim(src), synthetic)
     meta = dict(kw.pop("meta", {}) or {}, split=split.name, split_seed=split.seed, split_params=split.params)

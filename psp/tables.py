@@ -4,6 +4,11 @@ A :class:`ScoreTable` is the one validated form of score rows that the rest of `
 errors are :class:`~generator.errors.TableError` values naming the file, the column and the first bad row
 (1-based data-row number plus the line in a CSV file), so a user can fix their own table. Repeated attempts
 of the same (player, map, source) are averaged with a warning, as the paper averages repeated attempts.
+
+Synthetic tables (``WS/synthetic/<source>.csv``) may hold several generator variants side by side (columns
+``n_ref, n_traj, selection, exemplars``). :func:`select_synthetic` is the one rule for which of them are the
+source's prediction rows; :func:`load_synthetic` selects first and validates after, so variants are never
+averaged together.
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ from generator.errors import TableError
 REQUIRED = ("player_id", "map_id", "score", "source")
 HUMAN = "human"
 SOURCES = (HUMAN, "K", "P")  # human play, Robo-Saber kinematic (K), Robo-Saber physics-tracked (P)
+ORACLE = "oracle"  # diagnostic: the world's own motion model replaying the true player (an upper bound)
+DIAGNOSTIC_SOURCES = (ORACLE,)  # synthetic sources that are never a prediction; not allowed in human tables
+SYNTHETIC_SOURCES = ("K", "P", ORACLE)  # what WS/synthetic/<source>.csv may hold
+DEFAULT_N_REF = 5  # style exemplars of the rows that count as K's predictions
 KEY = ["player_id", "map_id", "source"]
 
 
@@ -145,28 +154,110 @@ def _average_repeats(df: pd.DataFrame, file) -> pd.DataFrame:
     return out[list(REQUIRED) + extra].reset_index(drop=True)
 
 
-def load_scores(path: str | Path, sources: Iterable[str] = SOURCES,
-                default_source: str | None = None) -> ScoreTable:
-    """Read a CSV or Parquet score table and validate it (errors name the file, row and column)."""
-    path = Path(path)
+def _read_frame(path: Path) -> pd.DataFrame:
+    """The raw rows of a CSV or Parquet table (IDs and source read as strings)."""
     if not path.exists():
         raise TableError("file not found", file=path)
-    dtypes = {"player_id": str, "map_id": str, "source": str}
+    dtypes = {"player_id": str, "map_id": str, "source": str, "selection": str, "exemplars": str}
     suffix = path.suffix.lower()
     try:
         if suffix in (".parquet", ".pq"):
             try:
-                frame = pd.read_parquet(path)
+                return pd.read_parquet(path)
             except ImportError:
                 raise TableError("reading Parquet needs pyarrow", file=path,
                                  hint="pip install pyarrow, or save the table as CSV") from None
-        else:
-            frame = pd.read_csv(path, dtype=dtypes, keep_default_na=True)
+        return pd.read_csv(path, dtype=dtypes, keep_default_na=True)
     except TableError:
         raise
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError, ValueError) as exc:
         raise TableError(f"cannot read table: {exc}", file=path) from None
-    return ScoreTable.from_frame(frame, file=path, sources=sources, default_source=default_source)
+
+
+def load_scores(path: str | Path, sources: Iterable[str] = SOURCES,
+                default_source: str | None = None) -> ScoreTable:
+    """Read a CSV or Parquet score table and validate it (errors name the file, row and column)."""
+    path = Path(path)
+    return ScoreTable.from_frame(_read_frame(path), file=path, sources=sources, default_source=default_source)
+
+
+def _values(values) -> str:
+    return ", ".join(str(v) for v in sorted(set(values), key=str)) or "none"
+
+
+def _variant_column(df: pd.DataFrame, col: str, file, numeric: bool) -> pd.Series:
+    """``df[col]`` checked (no empty values; integers where ``numeric``), as int or stripped str."""
+    raw = df[col]
+    empty = raw.isna() | (raw.astype(str).str.strip() == "")
+    if empty.any():
+        i = int(np.flatnonzero(empty.to_numpy())[0])
+        raise TableError(f"{_where(i, file)}: empty value", file=file, field=col)
+    if not numeric:
+        return raw.astype(str).str.strip()
+    num = pd.to_numeric(raw, errors="coerce")
+    bad = num.isna() | (num != np.round(num))
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        raise TableError(f"{_where(i, file)}: expected a whole number, got {raw.iloc[i]!r}", file=file, field=col)
+    return num.astype(np.int64)
+
+
+def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str | Path | None = None) -> pd.DataFrame:
+    """The rows of a synthetic table that count as its source's predictions (one variant per pair).
+
+    Keeps ``exemplars == "own"`` (``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
+    ``n_ref == n_ref`` and then the largest ``n_traj`` present. Each rule applies only where the table has that
+    column, so an old table (``player_id, map_id, score, source``) passes through unchanged. Raises TableError
+    (naming ``file`` and the field) when a rule leaves no rows of a non-empty table — for ``n_ref`` listing the
+    values present — or a variant column holds an empty or malformed value. Call it before :func:`validate`,
+    which would otherwise average the variants of a pair together.
+    """
+    df = frame.reset_index(drop=True)
+    if not len(df) or not any(c in df.columns for c in ("exemplars", "selection", "n_ref", "n_traj")):
+        return df
+    keep = np.ones(len(df), bool)
+    for col, want, hint in (("exemplars", "own", "'elite' rows are a diagnostic, never a player's prediction"),
+                            ("selection", "best", "'argmax' rows are a diagnostic; predictions keep the best of "
+                                                  "n_traj candidates")):
+        if col in df.columns:
+            vals = _variant_column(df, col, file, numeric=False)
+            if not (keep & (vals == want).to_numpy()).any():
+                raise TableError(f"no rows with {col} {want!r}; values present: {_values(vals[keep])}",
+                                 file=file, field=col, hint=hint)
+            keep &= (vals == want).to_numpy()
+    if "n_ref" in df.columns:
+        vals = _variant_column(df, "n_ref", file, numeric=True)
+        hit = keep & (vals == int(n_ref)).to_numpy()
+        if not hit.any():
+            raise TableError(f"no rows with n_ref {int(n_ref)}; n_ref values present: {_values(vals[keep])}",
+                             file=file, field="n_ref",
+                             hint="choose one of those with --n-ref, or generate rows with that many exemplars")
+        keep = hit
+    if "n_traj" in df.columns:
+        vals = _variant_column(df, "n_traj", file, numeric=True)
+        keep &= (vals == int(vals[keep].max())).to_numpy()
+    return df[keep].reset_index(drop=True)
+
+
+def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF) -> ScoreTable:
+    """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first, then validate (every row's source must
+    be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
+    if source not in SYNTHETIC_SOURCES:
+        raise TableError(f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
+                         file=path, field="source")
+    path = Path(path)
+    frame = select_synthetic(_read_frame(path), n_ref=n_ref, file=path)
+    return ScoreTable.from_frame(frame, file=path, sources=(source,))
+
+
+def synthetic_meta(table: ScoreTable | pd.DataFrame) -> dict:
+    """What a selected synthetic table holds: ``{"rows", "n_ref", "n_traj"}`` (None where it has no such column)."""
+    frame = table.frame if isinstance(table, ScoreTable) else table
+    out = {"rows": int(len(frame))}
+    for col in ("n_ref", "n_traj"):
+        vals = sorted({int(v) for v in frame[col].dropna()}) if col in frame.columns else []
+        out[col] = vals[0] if len(vals) == 1 else (vals or None)
+    return out
 
 
 def load_map_features(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:

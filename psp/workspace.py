@@ -8,7 +8,9 @@ Layout::
     WS/world/players.csv        latent player parameters (analysis only, never model input)
     WS/world/maps.csv           map statistics (analysis only)
     WS/scores/human.csv         player_id,map_id,score,source
-    WS/synthetic/K.csv, P.csv   Robo-Saber scores (kinematic, physics-tracked)
+    WS/synthetic/K.csv, P.csv   Robo-Saber scores (kinematic, physics-tracked); K.json says what made K.csv
+    WS/synthetic/K.runs/<plan>/ psp generate's shards, jobs.csv, plan.json (resumable runs)
+    WS/synthetic/oracle.csv     world only: the world's motion model replaying each pair (a diagnostic)
     WS/splits/                  split protocol outputs
     WS/generator/               the Robo-Saber player model: checkpoint.pt, config.json, curve.csv,
                                 validation.json, cache.npz (keyframes of the plays it reads; derived, rebuildable)
@@ -63,6 +65,14 @@ class Workspace:
 
     def synthetic_csv(self, source: str) -> Path:
         return self.root / "synthetic" / f"{source}.csv"
+
+    def synthetic_meta(self, source: str) -> Path:
+        """What made ``synthetic_csv(source)``: the model, the runs merged into it."""
+        return self.root / "synthetic" / f"{source}.json"
+
+    def synthetic_runs(self, source: str) -> Path:
+        """Run folders of ``psp generate`` (one per plan: shards, jobs.csv, plan.json)."""
+        return self.root / "synthetic" / f"{source}.runs"
 
     @property
     def splits_dir(self) -> Path:

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import copy_world
 from generator.model.cache import load_cache
 from generator.model.sampler import ItemSampler
 from generator.model.train import load_model
 from generator.rollout.interpolate import keyframe_poses
-from generator.rollout.rollout import Exemplars, RolloutConfig, _frame, rollout
+from generator.rollout.rollout import Exemplars, Job, RolloutConfig, _frame, rollout, rollout_many
 from generator.world import WorldReader
 from psp.cli import main
 from psp.workspace import Workspace
@@ -71,3 +72,24 @@ def test_more_candidates_more_reward(job):
     one = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=1), seed=s).rewards.mean() for s in range(3)])
     many = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=16), seed=s).rewards.mean() for s in range(3)])
     assert many >= one
+
+
+def test_a_job_alone_equals_the_job_in_a_batch(job):
+    """Stepping jobs together changes nothing for any of them: same frames and score as each alone."""
+    model, bm, height, ex = job
+    cfg = RolloutConfig(n_traj=4)
+    none = Exemplars(ex.history[:0], ex.chunk[:0], ex.game.index(torch.zeros(0, dtype=torch.int64)))
+    jobs = [Job(bm, height, ex, 1), Job(bm, height + 0.1, none, 2), Job(bm, height, ex, 5)]
+    together = rollout_many(model, jobs, cfg)
+    for j, t in zip(jobs, together):
+        alone = rollout(model, j.beatmap, j.height, j.exemplars, cfg, seed=j.seed)
+        np.testing.assert_allclose(t.poses, alone.poses, atol=1e-6)
+        assert abs(t.score - alone.score) < 1e-9
+    assert not np.array_equal(together[0].poses, together[2].poses)   # seeds differ
+
+
+def test_argmax_is_one_deterministic_candidate(job):
+    model, bm, height, ex = job
+    a = rollout(model, bm, height, ex, RolloutConfig(n_traj=8, argmax=True), seed=0)
+    b = rollout(model, bm, height, ex, RolloutConfig(n_traj=1, argmax=True), seed=9)
+    assert np.array_equal(a.poses, b.poses)                            # no draw depends on the seed

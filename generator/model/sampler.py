@@ -32,7 +32,8 @@ class Items:
 class ItemSampler:
     """Draws items of ``target_role`` plays and exemplars from ``ref_role`` plays of the same player."""
 
-    def __init__(self, cache: PlayCache, cfg: ModelConfig, target_role: str = "train", ref_role: str = "train"):
+    def __init__(self, cache: PlayCache, cfg: ModelConfig, target_role: str = "train",
+                 ref_role: str | tuple[str, ...] = "train"):
         self.cache, self.cfg = cache, cfg
         self.targets = cache.plays_of(target_role)
         n_kf = cache.n_keyframes()
@@ -42,7 +43,8 @@ class ItemSampler:
             raise ValueError(f"no {target_role} play is long enough for a {cfg.chunk}-keyframe chunk")
         w = self.n_starts[self.targets].astype(np.float64)
         self.target_cdf = np.cumsum(w) / w.sum()
-        refs = cache.plays_of(ref_role)
+        roles = (ref_role,) if isinstance(ref_role, str) else tuple(ref_role)
+        refs = np.concatenate([cache.plays_of(r) for r in roles])
         refs = refs[self.n_starts[refs] > 0]
         order = np.argsort(cache.player[refs], kind="stable")
         self.refs = refs[order]
@@ -58,9 +60,13 @@ class ItemSampler:
     def exemplar_pool(self, play: int, target_map: int | None = None) -> np.ndarray:
         """Plays that may lend exemplars to an item of ``play``: the same player's ref-role plays on maps other
         than ``target_map`` (default: the map of ``play``)."""
-        p = self.cache.player[play]
-        pool = self.refs[self.ref_off[p]:self.ref_off[p + 1]]
-        return pool[self.cache.map[pool] != (self.cache.map[play] if target_map is None else target_map)]
+        return self.player_pool(int(self.cache.player[play]),
+                                int(self.cache.map[play] if target_map is None else target_map))
+
+    def player_pool(self, player: int, exclude_map: int) -> np.ndarray:
+        """Player ``player``'s ref-role plays on maps other than ``exclude_map`` (cache indices)."""
+        pool = self.refs[self.ref_off[player]:self.ref_off[player + 1]]
+        return pool[self.cache.map[pool] != exclude_map]
 
     def draw_exemplars(self, rng: np.random.Generator, items: Items, n_ref=None, donors: np.ndarray | None = None
                        ) -> tuple[Items, np.ndarray, np.ndarray]:

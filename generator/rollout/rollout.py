@@ -1,22 +1,28 @@
-"""Autoregressive rollout of the player model over a whole map, TorchSaber picking the best candidate per chunk.
+"""Autoregressive rollouts of the player model over whole maps, TorchSaber picking the best candidate per chunk.
 
-One job (one player on one map) at a time. Each step samples ``n_traj`` candidate chunks from the game encoder's
-codes, turns them into 60 Hz frames with ``interpolate.chunk_frames`` (the path the output uses too), scores
-each window with ``torchsaber.window_reward`` — r_TS − λ_bomb·r_bomb + λ_obs·r_obs, λ = 10 as the paper — with
-the last ``context_frames`` committed frames in front (the before-cut rating walks up to 0.4 s back), keeps
-the best and continues from it. Stepping many jobs together is the next step of the rollout issue.
+Many jobs (a player on a map each) step together: at chunk c every unfinished job's game state is gathered
+in one call, the game encoder runs once over all of them, ``n_traj`` candidate chunks per job are drawn from
+its code logits (Gumbel-max, each job from its own generator so a job's draws do not depend on its batch) and
+decoded in one call. Candidates become 60 Hz frames with ``interpolate.chunk_frames`` (the path the output uses
+too) and are scored with ``torchsaber.window_reward`` — r_TS − λ_bomb·r_bomb + λ_obs·r_obs, λ = 10 as the
+paper — with the last ``context_frames`` committed frames in front (the before-cut rating walks up to 0.4 s
+back); jobs sharing a map and a player height share one reward call. Each job keeps its best candidate and
+continues from it. The chosen trajectory is rescored by ``simulate_batch`` for the job's score.
+
+A job's style tokens are computed once, from its exemplars alone, before the first chunk.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
 
 from generator.beatmap.types import Beatmap
-from generator.model.batch import Batch, GameState
-from generator.model.ccm import PlayerModel
+from generator.model.batch import GameState
+from generator.model.ccm import PlayerModel, gumbel_max, gumbel_noise, scatter_style
 from generator.model.gamestate import gather, object_table
 from generator.replay.normalise import TARGET_HEIGHT, denormalise_poses
 from generator.torchsaber import Lambdas, prepare_scene, simulate_batch, window_reward
@@ -24,14 +30,19 @@ from generator.torchsaber import Lambdas, prepare_scene, simulate_batch, window_
 from .interpolate import chunk_frames, keyframe_poses
 
 RATE = 60.0
+SEED_STREAM = 15     # the rollout's stream in a job's SeedSequence (other streams: exemplar draws)
 
 
 @dataclass(frozen=True)
 class RolloutConfig:
     n_traj: int = 32                 # candidates per chunk (paper: 32)
-    argmax: bool = False             # the most likely code per channel instead of sampling
+    argmax: bool = False             # the most likely code per channel instead of sampling (one candidate)
     context_frames: int = 24         # committed frames before each scored window (0.4 s)
     lambdas: Lambdas = field(default_factory=lambda: Lambdas(bomb=10.0, obstacle=10.0))
+
+    @property
+    def candidates(self) -> int:
+        return 1 if self.argmax else int(self.n_traj)
 
 
 @dataclass(frozen=True)
@@ -48,13 +59,24 @@ class Exemplars:
 
 
 @dataclass(frozen=True)
+class Job:
+    """One rollout: ``beatmap`` played by a player of ``height`` (m) in the style of ``exemplars``."""
+
+    beatmap: Beatmap
+    height: float
+    exemplars: Exemplars
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class Rollout:
     times: np.ndarray          # (F,) song seconds, frames 0, 1/60, …
     poses: np.ndarray          # (F, 3, 7) in the game's frame for the player's height
     keyframes: np.ndarray      # (K, 27) chosen keyframe features (normalised frame)
+    start: np.ndarray          # (27,) the pose held before the song (keyframe −1); keyframes → poses from it
     rewards: np.ndarray        # (n_chunks,) window reward of the chosen candidate
     score: float               # TorchSaber's score of the whole trajectory (simulate)
-    scored: np.ndarray         # (n_chunks, k + T·stride, 3, 7) the windows as scored (context + chosen chunk)
+    scored: np.ndarray | None  # (n_chunks, k + T·stride, 3, 7) the windows as scored (keep_windows only)
 
 
 def _frame(poses_norm: np.ndarray, height: float) -> np.ndarray:
@@ -62,58 +84,156 @@ def _frame(poses_norm: np.ndarray, height: float) -> np.ndarray:
     return denormalise_poses(poses_norm, {"y_scale": TARGET_HEIGHT / float(height), "x_offset": 0.0, "z_offset": 0.0})
 
 
-def _start_features(model: PlayerModel, ex: Exemplars) -> torch.Tensor:
+def _start_features(model: PlayerModel, ex: Exemplars) -> np.ndarray:
     """(27,) the pose the player holds before the song: the exemplars' first keyframe, averaged (else the
     training mean)."""
     if ex.count:
-        return ex.history[:, 0].mean(0)
-    return model.feat_mean.detach().cpu()
+        return ex.history[:, 0].mean(0).numpy()
+    return model.feat_mean.detach().cpu().numpy()
+
+
+def n_chunks(model: PlayerModel, beatmap: Beatmap) -> int:
+    """Chunks a rollout of ``beatmap`` takes: until half a second after the song ends."""
+    return int(np.ceil((beatmap.song_duration + 0.5) * RATE / (model.cfg.chunk * model.cfg.stride)))
+
+
+def job_generator(seed: int, device) -> torch.Generator:
+    g = torch.Generator(device=device)
+    g.manual_seed(int(np.random.SeedSequence([int(seed), SEED_STREAM]).generate_state(1)[0]))
+    return g
+
+
+class _State:
+    """One job's committed motion while it rolls out."""
+
+    def __init__(self, model: PlayerModel, job: Job, context: int):
+        H = model.cfg.history
+        self.start = _start_features(model, job.exemplars)
+        self.hist = np.repeat(self.start[None], H, 0)                     # (H, 27)
+        self.prev = keyframe_poses(self.start[None])[0]                   # (3, 7) at frame −stride
+        self.lead = max(context, 1)
+        self.committed = [np.repeat(self.prev[None], self.lead, 0)]       # frames up to −stride
+        self.tail = self.committed[0]                                     # the last ≥ k committed frames
+        self.keyframes, self.rewards, self.windows = [], [], []
+        self.n_chunks = n_chunks(model, job.beatmap)
+
+    def commit(self, feats: np.ndarray, cand: np.ndarray, new: np.ndarray, window: np.ndarray | None,
+               reward: float, H: int) -> None:
+        self.committed.append(new)
+        self.tail = np.concatenate([self.tail, new])[-max(len(new), self.lead):]
+        self.hist, self.prev = feats[-H:], cand[-1]
+        self.keyframes.append(feats)
+        self.rewards.append(reward)
+        if window is not None:
+            self.windows.append(window)
+
+
+def _style_slots(model: PlayerModel, jobs: list[Job], device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each job's style slots (J, max_ref, d) and mask (J, max_ref), each job's exemplars encoded alone."""
+    slots, masks = [], []
+    for job in jobs:
+        ex = job.exemplars
+        tokens = model.style(ex.history.to(device), ex.chunk.to(device), ex.game.to(device))
+        s, m = scatter_style(tokens, torch.zeros(ex.count, dtype=torch.int64, device=device),
+                             torch.tensor([ex.count], device=device), 1, model.cfg.max_ref)
+        slots.append(s)
+        masks.append(m)
+    return torch.cat(slots), torch.cat(masks)
+
+
+def _candidates(model: PlayerModel, logits: torch.Tensor, history: torch.Tensor, style, gens: list,
+                cfg: RolloutConfig) -> torch.Tensor:
+    """Decoded candidate chunks (A, n, T, 27) of A jobs; job a's Gumbel draws come from ``gens[a]`` only."""
+    A, n = logits.shape[0], cfg.candidates
+    if cfg.argmax:
+        codes = gumbel_max(logits, argmax=True)[:, None]                                 # (A, 1, C, D)
+    else:
+        noise = torch.stack([gumbel_noise(logits[a].expand(n, *logits.shape[1:]), gens[a]) for a in range(A)])
+        codes = gumbel_max(logits[:, None] + noise, argmax=True)                         # (A, n, C, D)
+    hist_n = history.repeat_interleave(n, dim=0)
+    style_n = tuple(x.repeat_interleave(n, dim=0) for x in style)
+    chunk = model.decode(codes.flatten(0, 1), hist_n, style_n)                            # (A·n, T, 27)
+    return chunk.view(A, n, *chunk.shape[1:])
 
 
 @torch.no_grad()
-def rollout(model: PlayerModel, beatmap: Beatmap, height: float, exemplars: Exemplars,
-            cfg: RolloutConfig = RolloutConfig(), seed: int = 0, device="cpu") -> Rollout:
-    """Play ``beatmap`` as the exemplars' player (see the module docstring)."""
+def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = RolloutConfig(), device="cpu",
+                 keep_windows: bool = False, on_step: Callable[[int, int], None] | None = None) -> list[Rollout]:
+    """Roll out every job together (see the module docstring); results in job order.
+
+    ``on_step(chunk, active_jobs)`` is called after each chunk step (progress). ``keep_windows`` keeps every
+    scored window (context + chosen chunk) in the result, for tests of the scoring path.
+    """
+    if not jobs:
+        return []
     mc = model.cfg
     T, S, H, k = mc.chunk, mc.stride, mc.history, int(cfg.context_frames)
-    table = object_table([beatmap])
-    scene = prepare_scene(beatmap, float(height), device=device)
-    n_chunks = int(np.ceil((beatmap.song_duration + 0.5) * RATE / (T * S)))
-    g = torch.Generator(device=device)
-    g.manual_seed(int(np.random.SeedSequence([int(seed), 15]).generate_state(1)[0]))
-    start = _start_features(model, exemplars).numpy()
-    hist = np.repeat(start[None], H, 0)                                  # (H, 27)
-    prev = keyframe_poses(start[None])[0]                                # (3, 7) at frame −stride
-    lead = max(k, 1)
-    committed = np.repeat(prev[None], lead, 0)                           # (lead, 3, 7) frames up to −stride
-    E = exemplars.count
-    chosen_kf, rewards, scored = [], [], []
-    for c in range(n_chunks):
+    maps = {id(j.beatmap): i for i, j in enumerate(jobs)}
+    beatmaps = {i: jobs[i].beatmap for i in maps.values()}
+    order = sorted(beatmaps)
+    table = object_table([beatmaps[i] for i in order])
+    map_row = np.array([order.index(maps[id(j.beatmap)]) for j in jobs])
+    scenes: dict[tuple[int, float], object] = {}
+    states = [_State(model, j, k) for j in jobs]
+    gens = [job_generator(j.seed, device) for j in jobs]
+    style_all = _style_slots(model, jobs, device)
+    for c in range(max(s.n_chunks for s in states)):
+        act = np.array([i for i, s in enumerate(states) if s.n_chunks > c])
         t0 = c * T * S / RATE
-        game = GameState.from_arrays(gather(table, np.zeros(1, np.int64), np.array([t0]), mc))
-        batch = Batch(history=torch.from_numpy(hist[None].astype(np.float32)), game=game,
-                      ex_history=exemplars.history, ex_chunk=exemplars.chunk, ex_game=exemplars.game,
-                      ex_item=torch.zeros(E, dtype=torch.int64), n_ref=torch.tensor([E])).to(device)
-        feats = model.sample(batch, cfg.n_traj, generator=g, argmax=cfg.argmax)[0].cpu().numpy()  # (n, T, 27)
-        cand = keyframe_poses(feats)                                     # (n, T, 3, 7)
-        new = chunk_frames(prev, cand, S)                                # (n, T·S, 3, 7) frames 64c−3 … 64c+60
-        ctx = np.broadcast_to(committed[-k:] if k else committed[:0], (cfg.n_traj, k, 3, 7))
-        window = _frame(np.concatenate([ctx, new], 1), height)           # (n, k + T·S, 3, 7)
+        game = GameState.from_arrays(gather(table, map_row[act], np.full(len(act), t0), mc)).to(device)
+        history = torch.from_numpy(np.stack([states[i].hist for i in act]).astype(np.float32)).to(device)
+        ix = torch.from_numpy(act).to(device)
+        style = (style_all[0][ix], style_all[1][ix])
+        logits = model.game_encoder(model.normalise(history), game, style)               # (A, C, D)
+        feats = _candidates(model, logits, history, style, [gens[i] for i in act], cfg).cpu().numpy()
+        cand = keyframe_poses(feats)                                                    # (A, n, T, 3, 7)
+        prev = np.stack([states[i].prev for i in act])[:, None, None]                   # (A, 1, 1, 3, 7)
+        new = chunk_frames(prev, cand, S)                                               # (A, n, T·S, 3, 7)
         first = c * T * S - (S - 1) - k
-        times = (first + np.arange(k + T * S)) / RATE                    # (k + T·S,)
-        r = window_reward(scene, torch.from_numpy(window[None]), torch.from_numpy(times[None]), cfg.lambdas,
-                          context_frames=k)[0].cpu().numpy()             # (n,)
-        best = int(np.argmax(r))
-        scored.append(window[best])
-        committed = np.concatenate([committed, new[best]])
-        hist = feats[best, -H:]
-        prev = cand[best, -1]
-        chosen_kf.append(feats[best])
-        rewards.append(float(r[best]))
-    frames = committed[lead + S - 1:]                                    # from frame 0 on
-    poses = _frame(frames, height)
-    times = np.arange(len(poses)) / RATE
-    res = simulate_batch(beatmap, poses[None], times, float(height), jump_distance=float(beatmap.jump_distance),
-                         device=device)[0]
-    return Rollout(times=times, poses=poses, keyframes=np.concatenate(chosen_kf), rewards=np.array(rewards),
-                   score=float(res.score), scored=np.stack(scored))
+        times = (first + np.arange(k + T * S)) / RATE                                   # (k + T·S,)
+        groups: dict[tuple[int, float], list[int]] = {}
+        for a, i in enumerate(act):
+            groups.setdefault((int(map_row[i]), float(jobs[i].height)), []).append(a)
+        for (m, h), rows in groups.items():
+            scene = scenes.get((m, h))
+            if scene is None:
+                scene = scenes[(m, h)] = prepare_scene(jobs[act[rows[0]]].beatmap, h, device=device)
+            ctx = np.stack([states[act[a]].tail[len(states[act[a]].tail) - k:] for a in rows])  # (G, k, 3, 7)
+            ctx = np.broadcast_to(ctx[:, None], (len(rows), new.shape[1], k, 3, 7))
+            window = _frame(np.concatenate([ctx, new[rows]], 2), h)                      # (G, n, k + T·S, 3, 7)
+            r = window_reward(scene, torch.from_numpy(window), torch.from_numpy(np.tile(times, (len(rows), 1))),
+                              cfg.lambdas, context_frames=k).cpu().numpy()              # (G, n)
+            for g_, a in enumerate(rows):
+                best = int(np.argmax(r[g_]))
+                states[act[a]].commit(feats[a, best], cand[a, best], new[a, best],
+                                      window[g_, best] if keep_windows else None, float(r[g_, best]), H)
+        if on_step is not None:
+            on_step(c, len(act))
+    return _finish(model, jobs, states, device)
+
+
+def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -> list[Rollout]:
+    """Emitted trajectories (from frame 0) and their TorchSaber scores, jobs of one map and height together."""
+    S = model.cfg.stride
+    poses = [_frame(np.concatenate(s.committed)[s.lead + S - 1:], j.height) for j, s in zip(jobs, states)]
+    scores = np.zeros(len(jobs))
+    groups: dict[tuple[int, float], list[int]] = {}
+    for i, j in enumerate(jobs):
+        groups.setdefault((id(j.beatmap), float(j.height)), []).append(i)
+    for (_, h), rows in groups.items():
+        bm = jobs[rows[0]].beatmap
+        times = np.arange(len(poses[rows[0]])) / RATE
+        res = simulate_batch(bm, np.stack([poses[i] for i in rows]), times, h,
+                             jump_distance=float(bm.jump_distance), device=device)
+        for i, r in zip(rows, res):
+            scores[i] = float(r.score)
+    return [Rollout(times=np.arange(len(p)) / RATE, poses=p, keyframes=np.concatenate(s.keyframes), start=s.start,
+                    rewards=np.array(s.rewards), score=float(sc),
+                    scored=np.stack(s.windows) if s.windows else None)
+            for p, s, sc in zip(poses, states, scores)]
+
+
+def rollout(model: PlayerModel, beatmap: Beatmap, height: float, exemplars: Exemplars,
+            cfg: RolloutConfig = RolloutConfig(), seed: int = 0, device="cpu", keep_windows: bool = True) -> Rollout:
+    """One job alone (see :func:`rollout_many`); keeps its scored windows by default."""
+    return rollout_many(model, [Job(beatmap, float(height), exemplars, int(seed))], cfg, device, keep_windows)[0]

@@ -6,6 +6,7 @@ Public API::
     manifest = build_world(cfg, seed, WorldPaths(...), workers=2)
     reader = WorldReader(maps_dir, plays_dir, players_csv, maps_csv, cfg.maps_per_chunk, seed)
     rec = reader.recording("p00012", "m00042-Expert")   # the stored play, as a 60 Hz Recording
+    oracle = oracle_scores(reader, pairs, seed=0)      # fresh plays of pairs by their true players
 
 Lower levels: ``mapgen.generate_song`` + ``mapfiles.write_song`` (maps), ``players.sample_players``,
 ``motion.map_geometry`` + ``motion.generate`` (trajectories), ``playmatrix.sample_plays``,
@@ -14,6 +15,8 @@ Lower levels: ``mapgen.generate_song`` + ``mapfiles.write_song`` (maps), ``playe
 
 from .builder import WorldPaths, build_world
 from .config import SCALES, WorldConfig, preset
+from .oracle import ORACLE_STREAM, oracle_scores
 from .store import WorldReader
 
-__all__ = ["SCALES", "WorldConfig", "WorldPaths", "WorldReader", "build_world", "preset"]
+__all__ = ["ORACLE_STREAM", "SCALES", "WorldConfig", "WorldPaths", "WorldReader", "build_world", "oracle_scores",
+           "preset"]

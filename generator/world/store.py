@@ -30,9 +30,14 @@ from .players import player_arrays
 DRAW_STREAM = 5
 
 
-def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_walls: int):
-    """The random draws of one play, float16-quantised: (N, 6), (4,), (W,). Depends only on its keys."""
-    rng = np.random.default_rng([int(seed), DRAW_STREAM, int(map_index), int(player_index)])
+def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_walls: int,
+                 stream: int = DRAW_STREAM):
+    """The random draws of one play, float16-quantised: (N, 6), (4,), (W,). Depends only on its keys.
+
+    ``stream`` is DRAW_STREAM for the world's stored plays; other streams give fresh plays of the same
+    pair (``oracle.ORACLE_STREAM``).
+    """
+    rng = np.random.default_rng([int(seed), int(stream), int(map_index), int(player_index)])
     nd = rng.standard_normal((n_notes, motion.N_NOTE_DRAWS))
     nd[:, 4] = rng.random(n_notes)
     pd_ = rng.random(motion.N_PLAY_DRAWS)

@@ -15,14 +15,15 @@ import traceback
 from generator.errors import PspError
 
 # Sub-command modules, each exposing ``register(subparsers)`` which adds its parser and sets ``func``.
-COMMANDS = ("simulate", "world", "train_generator", "fit", "recommend", "report", "demo")
+COMMANDS = ("simulate", "world", "train_generator", "generate", "fit", "recommend", "report", "demo")
 
 EPILOG = """examples:
   psp demo --out demo-workspace          build a tiny world, fit, report
   psp simulate --map MAPDIR --replay R.bsor --json
   psp world --scale tiny --seed 0 --out WS
   psp train-generator --workspace WS          the Robo-Saber player model (about 13 min on 2 cores)
-  psp fit --workspace WS --synthetic K,KP
+  psp generate --workspace WS --synthetic K  Robo-Saber scores for the grid (N ∪ R)
+  psp fit --workspace WS --synthetic K
   psp recommend --workspace WS --player p0001 --band 0.6,0.8
   psp report --workspace WS --format html,pdf
 """

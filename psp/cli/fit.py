@@ -17,11 +17,15 @@ from psp.experiment import BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_pap
 from psp.fm import default_device
 from psp.recommend import fit_recommender
 from psp.splits import check_r, paper_split, pairs_split, write_split
-from psp.tables import HUMAN, ScoreTable, load_map_features, load_scores
+from psp.tables import (DEFAULT_N_REF, DIAGNOSTIC_SOURCES, HUMAN, ORACLE, SYNTHETIC_SOURCES, ScoreTable,
+                        load_map_features, load_scores, load_synthetic, synthetic_meta)
 from psp.workspace import Workspace
 
 EPILOG = """examples:
-  psp fit --workspace WS --synthetic K,KP              paper protocol; configs none, K, KP; 5 seeds
+  psp fit --workspace WS --synthetic K                paper protocol; configs none, K; 5 seeds
+  psp fit --workspace WS --synthetic K,oracle         also the oracle diagnostic (fm:oracle, player_sim:oracle)
+  psp fit --workspace WS --synthetic K --n-ref 1      K rows generated with 1 style exemplar instead of 5
+  psp fit --workspace WS --synthetic K,KP             configs none, K, KP
   psp fit --workspace WS --sweep --seeds 5            embedding sweep 1 2 4 8 16 32 64
   psp fit --scores my_scores.csv --split pairs --out fit-out
                                                       your own table: random 10 % of pairs held out
@@ -33,8 +37,16 @@ models (--model):
          equal or lower fit time, and on the planted paper protocol lower than the SGD FM; on a tiny 1.3 k-row
          sample table the SGD FM was better (benchmarks/RESULTS.md). Runs on the CPU (NumPy).
   sgd    mini-batch FM with lazy AdamW and early stopping (psp.fm); --preset paper|tuned, --epochs.
+synthetic tables (WS/synthetic/SOURCE.csv):
+  K.csv, P.csv  player_id,map_id,score,source[,n_ref,n_traj,selection,exemplars,seed]. Where a table has
+                several generator variants, the prediction rows are exemplars=own, selection=best, the largest
+                n_traj present and n_ref = --n-ref (default 5); the other variants are diagnostics and are left
+                out, never averaged in. Repeats of the chosen variant (seeds) are averaged.
+  oracle.csv    the world's own motion model replaying the true player: a diagnostic upper bound, fitted only
+                when named in --synthetic, never combined with other sources, never in the recommender.
 outputs (DIR = --out, default WS/fit):
-  DIR/metrics.json      {"configs": {name: {"mse", "mse_se", "r", "n", "fit_seconds", ...}}, "sweep": ...}
+  DIR/metrics.json      {"configs": {name: {"mse", "mse_se", "r", "n", "fit_seconds", ...}}, "sweep": ...,
+                         "meta": {..., "synthetic": {source: {"rows", "n_ref", "n_traj"}}}}
   DIR/predictions.csv   player_id,map_id,y_true,y_pred,model,seed,embed for every test pair and model
   DIR/runs/, models/    saved FM runs (re-running skips finished ones) and baselines
   DIR/recommender/      FM ensemble on all rows, used by `psp recommend`
@@ -48,11 +60,15 @@ def register(subparsers) -> None:
                                           "baselines, and evaluate them on the same held-out pairs. Inputs are "
                                           "validated before anything is written.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_argument_group("inputs")
-    src.add_argument("--workspace", type=Path, help="workspace with scores/human.csv and synthetic/{K,P}.csv")
+    src.add_argument("--workspace", type=Path,
+                     help="workspace with scores/human.csv and synthetic/{K,P,oracle}.csv")
     src.add_argument("--scores", type=Path, help="your own score table (CSV/Parquet: player_id,map_id,score[,source])")
     src.add_argument("--synthetic", default=None,
-                     help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP "
-                          "(default: every one whose sources exist)")
+                     help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,oracle "
+                          "(default: each of K,P,KP whose sources exist; the oracle diagnostic only when named)")
+    src.add_argument("--n-ref", type=int, default=DEFAULT_N_REF,
+                     help=f"which K/P rows to use: those generated with this many style exemplars (default "
+                          f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
     src.add_argument("--map-features", default=None,
                      help="comma-separated numeric columns of WS/world/maps.csv to add as FM features")
     sp = p.add_argument_group("split")
@@ -87,53 +103,68 @@ def register(subparsers) -> None:
 
 
 def _configs(arg: str | None, available: set[str]) -> list[str]:
-    if arg is None:
+    if arg is None:  # the oracle diagnostic only when asked for
         wanted = [c for c in ("K", "P", "KP") if set(CONFIGS[c]) <= available and available]
     else:
         wanted = [c.strip() for c in arg.split(",") if c.strip()]
         for c in wanted:
+            if c not in CONFIGS and ORACLE in c:
+                raise TableError(f"configuration {c!r} combines oracle with other sources; oracle is a "
+                                 f"diagnostic upper bound and is fitted alone", field="--synthetic",
+                                 hint="list it as its own configuration, e.g. --synthetic K,oracle")
             if c not in CONFIGS:
-                raise TableError(f"unknown configuration {c!r}; expected some of K,P,KP", field="--synthetic")
-    return ["none"] + [c for c in wanted if c != "none"]
+                raise TableError(f"unknown configuration {c!r}; expected some of K,P,KP,oracle",
+                                 field="--synthetic")
+    return ["none"] + [c for c in dict.fromkeys(wanted) if c != "none"]
 
 
-def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame, pd.DataFrame | None, Path, Path | None]:
-    """(human, synthetic rows, map features, out dir, splits dir) — all validated, nothing written."""
+def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | None, Path, Path | None, dict]:
+    """(human, synthetic rows, map features, out dir, splits dir, synthetic meta) — all validated, nothing
+    written. Synthetic rows are the selected prediction rows of each table (psp.tables.select_synthetic)."""
     if (args.workspace is None) == (args.scores is None):
         raise WorkspaceError("give exactly one of --workspace WS or --scores FILE", field="--workspace")
+    if args.n_ref < 0:
+        raise TableError(f"expected --n-ref >= 0, got {args.n_ref}", field="--n-ref")
     features = None
     if args.scores is not None:
         if args.out is None:
             raise WorkspaceError("--scores needs --out DIR", field="--out")
         table = load_scores(args.scores, default_source=HUMAN)
         human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
-        return human, synthetic, features, args.out, None
+        meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
+        return human, synthetic, features, args.out, None, meta
     ws = Workspace.at(args.workspace)
     if not ws.root.is_dir():
         raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world`")
     ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")
     human = load_scores(ws.human_csv).human
-    wanted = None if args.synthetic is None else _configs(args.synthetic, {"K", "P"})
+    wanted = None if args.synthetic is None else _configs(args.synthetic, set(SYNTHETIC_SOURCES))
     need = {s for c in (wanted or []) for s in CONFIGS[c]}
-    frames = []
-    for s in ("K", "P"):
+    frames, meta = [], {}
+    for s in SYNTHETIC_SOURCES:
         path = ws.synthetic_csv(s)
         if s in need:
-            ws.require(path, f"synthetic table {s}", hint="generate synthetic scores first (Robo-Saber generator)")
-        if path.exists() and (s in need or wanted is None):
-            t = load_scores(path).frame
-            frames.append(t[t["source"] != HUMAN])
+            hint = ("write the oracle diagnostic first (the generator's oracle replay)" if s == ORACLE
+                    else "generate synthetic scores first (Robo-Saber generator)")
+            ws.require(path, f"synthetic table {s}", hint=hint)
+        if path.exists() and (s in need or (wanted is None and s not in DIAGNOSTIC_SOURCES)):
+            t = load_synthetic(path, s, n_ref=args.n_ref)
+            frames.append(t.frame)
+            meta[s] = synthetic_meta(t)
     synthetic = pd.concat(frames, ignore_index=True) if frames else None
     if args.map_features:
         cols = [c.strip() for c in args.map_features.split(",") if c.strip()]
         features = load_map_features(ws.require(ws.maps_csv, "map statistics"), cols)
-    return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir
+    return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir, meta
 
 
 def run(args) -> int:
     default_device(args.device)  # a bad --device fails before anything is read or written
-    human, synthetic, features, out, splits_dir = _load_inputs(args)
+    human, synthetic, features, out, splits_dir, synthetic_info = _load_inputs(args)
     split_name = args.split or ("paper" if args.workspace is not None else "pairs")
+    if split_name == "pairs" and args.synthetic is not None and ORACLE in _configs(args.synthetic, set()):
+        raise TableError("the oracle diagnostic is compared only in the paper protocol", field="--synthetic",
+                         hint="drop oracle from --synthetic, or use --split paper")
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
     if split_name == "paper":
         split = paper_split(human, seed=args.seed, drop_top=args.drop_top, holdout_maps=args.holdout_maps,
@@ -160,7 +191,7 @@ def run(args) -> int:
             fm_params["max_epochs"] = args.epochs
     kw = dict(embeds=SWEEP if args.sweep else (args.embed,), main_embed=args.embed, seeds=range(args.seeds),
               fm_params=fm_params, features=features, device=args.device, progress=not args.quiet,
-              meta=dict(preset=args.preset), model=args.model)
+              meta=dict(preset=args.preset, synthetic=synthetic_info), model=args.model)
     # everything validated: start writing
     write_split(split, (splits_dir / split_name) if splits_dir else (out / "split"))
     if split_name == "paper":
@@ -169,8 +200,9 @@ def run(args) -> int:
         metrics = run_pairs(split, synthetic, out, **kw)
     if args.recommender_seeds > 0:
         rows = human.frame[["player_id", "map_id", "score", "source"]]
-        if synthetic is not None and len(synthetic):
-            rows = pd.concat([rows, synthetic[["player_id", "map_id", "score", "source"]]], ignore_index=True)
+        if synthetic is not None and len(synthetic):  # predictions only: the oracle diagnostic stays out
+            syn = synthetic[~synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
+            rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
         fit_recommender(rows, seeds=range(args.recommender_seeds), fm_params=dict(fm_params, embed_dim=args.embed),
                         features=features, device=args.device, progress=not args.quiet,
                         model=args.model).save(out / "recommender")

@@ -17,7 +17,7 @@ import pandas as pd
 from generator.errors import TableError, WorkspaceError
 from psp.fm import default_device
 from psp.recommend import Ensemble, fold_in, map_status, recommend
-from psp.tables import load_scores
+from psp.tables import DEFAULT_N_REF, load_synthetic
 from psp.workspace import Workspace
 
 EPILOG = """examples:
@@ -60,7 +60,9 @@ def _band(text: str | None):
 def _synthetic_rows(ws: Workspace | None) -> pd.DataFrame | None:
     if ws is None:
         return None
-    frames = [load_scores(ws.synthetic_csv(s)).frame for s in ("K", "P") if ws.synthetic_csv(s).exists()]
+    """The K/P prediction rows (``psp fit``'s selection at n_ref 5; the oracle diagnostic is never used)."""
+    frames = [load_synthetic(ws.synthetic_csv(s), s, n_ref=DEFAULT_N_REF).frame for s in ("K", "P")
+              if ws.synthetic_csv(s).exists()]
     return pd.concat(frames, ignore_index=True) if frames else None
 
 

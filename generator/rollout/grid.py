@@ -1,0 +1,238 @@
+"""The synthetic grid: many rollout jobs, planned as a table, run in shards that survive being killed.
+
+A **variant** says how a row was made (exemplar count, candidates per chunk, selection rule, whose exemplars);
+a **plan** is the job table — one row per (player, map, variant) with the job's own seed — in a fixed order
+(map by map, so a shard's jobs share maps and reward calls). ``run_plan`` rolls out consecutive blocks of
+jobs (shards) and writes each finished shard atomically to ``shard-NNNNN.npz`` (scores, and optionally the
+chosen keyframes from which ``interpolate`` remakes the emitted 60 Hz frames bit for bit). A killed run loses
+at most the shard in flight; a rerun skips finished shards, so no row is lost or written twice. A job's result
+depends only on the model, its map, height, exemplars and seed — not on its shard — so the rows do not depend
+on the shard size either.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import time
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+import pandas as pd
+import torch
+
+from generator.errors import ModelError
+from generator.io import write_bytes_atomic
+from generator.model.batch import GameState
+from generator.model.cache import PlayCache
+from generator.model.ccm import PlayerModel
+from generator.model.sampler import ItemSampler, Items
+
+from .rollout import Exemplars, Job, RolloutConfig, rollout_many
+
+SELECTIONS = ("best", "argmax")
+EXEMPLAR_KINDS = ("own", "elite")
+JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
+ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
+EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """How rows are made: ``n_ref`` exemplars, ``n_traj`` candidates per chunk (1 under argmax), the selection
+    rule (best of the candidates by TorchSaber reward, or the codes' argmax) and whose exemplars (the player's
+    own, or an elite player's — then the row's player is that elite player)."""
+
+    n_ref: int = 5
+    n_traj: int = 32
+    selection: str = "best"
+    exemplars: str = "own"
+
+    def __post_init__(self):
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, not {self.selection!r}")
+        if self.exemplars not in EXEMPLAR_KINDS:
+            raise ValueError(f"exemplars must be one of {EXEMPLAR_KINDS}, not {self.exemplars!r}")
+        if self.n_ref < 0 or self.n_traj < 1:
+            raise ValueError("n_ref must be ≥ 0 and n_traj ≥ 1")
+        if self.selection == "argmax" and self.n_traj != 1:
+            raise ValueError("an argmax variant has n_traj 1")
+
+    def config(self, base: RolloutConfig = RolloutConfig()) -> RolloutConfig:
+        return RolloutConfig(n_traj=self.n_traj, argmax=self.selection == "argmax",
+                             context_frames=base.context_frames, lambdas=base.lambdas)
+
+
+def job_seed(seed: int, player_id: str, map_id: str, variant: Variant) -> int:
+    """A job's seed from the run's seed and its key alone (stable across processes and plans)."""
+    key = f"{player_id}|{map_id}|{variant.n_ref}|{variant.n_traj}|{variant.selection}|{variant.exemplars}"
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(key.encode())]).generate_state(1)[0])
+
+
+def plan(pairs: pd.DataFrame, variants: Iterable[Variant], seed: int) -> pd.DataFrame:
+    """The job table of every pair (player_id, map_id) under every variant, map by map; unique keys."""
+    frames = []
+    for v in variants:
+        f = pairs[["player_id", "map_id"]].astype(str).assign(n_ref=v.n_ref, n_traj=v.n_traj,
+                                                             selection=v.selection, exemplars=v.exemplars)
+        frames.append(f)
+    jobs = pd.concat(frames, ignore_index=True).drop_duplicates()
+    jobs = jobs.sort_values(["map_id", "exemplars", "selection", "n_traj", "n_ref", "player_id"], kind="stable")
+    jobs["seed"] = int(seed)
+    jobs["job_seed"] = [job_seed(seed, r.player_id, r.map_id, Variant(r.n_ref, r.n_traj, r.selection, r.exemplars))
+                        for r in jobs.itertuples()]
+    return jobs.reset_index(drop=True)
+
+
+def plan_digest(jobs: pd.DataFrame, extra: dict) -> str:
+    """12 hex digits naming a plan and what it runs with (the model, the rollout settings)."""
+    h = hashlib.sha256(jobs[JOB_COLUMNS].to_csv(index=False).encode())
+    h.update(repr(sorted(extra.items())).encode())
+    return h.hexdigest()[:12]
+
+
+def elite_players(cache: PlayCache, share: float = 0.05, min_plays: int = 6) -> np.ndarray:
+    """Player indices of the top ``share`` by mean score over their train plays (those with ≥ ``min_plays``)."""
+    train = cache.plays_of("train")
+    counts = np.bincount(cache.player[train], minlength=len(cache.player_ids))
+    sums = np.bincount(cache.player[train], weights=cache.score[train], minlength=len(cache.player_ids))
+    eligible = np.flatnonzero(counts >= min_plays)
+    if not len(eligible):
+        return eligible
+    mean = sums[eligible] / counts[eligible]
+    k = max(1, int(round(share * len(eligible))))
+    return eligible[np.argsort(-mean, kind="stable")[:k]]
+
+
+class JobMaker:
+    """Turns job rows into rollout Jobs: the map, the player's height, exemplars drawn for the job's seed.
+
+    Exemplars are segments of distinct plays of the row's player on maps other than the target map, from the
+    cache's train and ref plays (a held-out player has only ref plays there, a training player train plays).
+    """
+
+    def __init__(self, cache: PlayCache, model: PlayerModel, beatmap: Callable[[str], object],
+                 heights: dict[str, float]):
+        self.cache, self.heights, self._load = cache, heights, beatmap
+        self.sampler = ItemSampler(cache, model.cfg, "train", ("train", "ref"))
+        self.player_index = {p: i for i, p in enumerate(cache.player_ids)}
+        self.map_index = {m: i for i, m in enumerate(cache.map_ids)}
+        self._maps: dict[str, object] = {}
+
+    def beatmap(self, map_id: str):
+        if map_id not in self._maps:
+            self._maps[map_id] = self._load(map_id)
+        return self._maps[map_id]
+
+    def exemplars(self, player_id: str, map_id: str, n_ref: int, rng: np.random.Generator) -> tuple[Exemplars, np.ndarray]:
+        """Up to ``n_ref`` exemplars (and the plays they come from) for ``player_id`` on target ``map_id``."""
+        p = self.player_index.get(player_id)
+        pool = (self.sampler.player_pool(p, self.map_index.get(map_id, -1)) if p is not None
+                else np.zeros(0, np.int64))
+        k = int(min(n_ref, len(pool)))
+        plays = np.sort(rng.choice(pool, size=k, replace=False)) if k else np.zeros(0, np.int64)
+        start = (rng.random(k) * self.sampler.n_starts[plays]).astype(np.int64)
+        items = Items(plays.astype(np.int64), start)
+        hist, chunk = self.sampler.motion(items)
+        game = (self.sampler.game(items) if k else
+                GameState.from_arrays(_empty_game(self.sampler)))
+        return Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), game), plays
+
+    def job(self, row) -> tuple[Job, int]:
+        """(Job, exemplars used) of a plan row."""
+        if row.player_id not in self.heights:
+            raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
+        rng = np.random.default_rng([int(row.job_seed) % (2 ** 63), EXEMPLAR_STREAM])
+        ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng)
+        return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed)), len(plays)
+
+
+def _empty_game(sampler: ItemSampler) -> dict:
+    from generator.model.gamestate import gather
+    return gather(sampler.cache.objects, np.zeros(0, np.int64), np.zeros(0), sampler.cfg)
+
+
+def shard_path(out_dir: Path, k: int) -> Path:
+    return Path(out_dir) / f"shard-{k:05d}.npz"
+
+
+def _write_shard(path: Path, rows: dict, rollouts: list, keep_trajectories: bool) -> None:
+    arrays = {key: np.asarray(v) for key, v in rows.items()}
+    if keep_trajectories:
+        kf = [r.keyframes.astype(np.float32) for r in rollouts]
+        arrays["kf_off"] = np.concatenate([[0], np.cumsum([len(x) for x in kf])]).astype(np.int64)
+        arrays["keyframes"] = np.concatenate(kf) if kf else np.zeros((0, 27), np.float32)
+        arrays["start"] = np.stack([r.start.astype(np.float32) for r in rollouts])
+        arrays["reward"] = np.concatenate([r.rewards for r in rollouts]).astype(np.float32)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    write_bytes_atomic(path, buf.getvalue())
+
+
+def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: str | Path, *,
+             base: RolloutConfig = RolloutConfig(), shard_size: int = 48, device="cpu",
+             keep_trajectories: bool = True, progress: Callable[[int, int, float], None] | None = None) -> pd.DataFrame:
+    """Roll out every job of ``jobs`` (a :func:`plan`) into shards under ``out_dir``; returns all rows.
+
+    Shards already on disk are kept (resume). ``progress(done_jobs, total_jobs, seconds_this_run)`` after each
+    shard. Jobs of one shard with different variants run as separate batches (their settings differ).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n_shards = (len(jobs) + shard_size - 1) // shard_size
+    t_start, done = time.perf_counter(), 0
+    for k in range(n_shards):
+        part = jobs.iloc[k * shard_size:(k + 1) * shard_size]
+        path = shard_path(out_dir, k)
+        if not path.exists():
+            _run_shard(model, part, maker, path, base, device, keep_trajectories)
+        done += len(part)
+        if progress is not None:
+            progress(done, len(jobs), time.perf_counter() - t_start)
+    return read_rows(out_dir, jobs, shard_size)
+
+
+def _run_shard(model, part: pd.DataFrame, maker: JobMaker, path: Path, base: RolloutConfig, device,
+               keep_trajectories: bool) -> None:
+    made = [maker.job(r) for r in part.itertuples()]
+    scores = np.zeros(len(part))
+    results: list = [None] * len(part)
+    keys = part[["n_ref", "n_traj", "selection", "exemplars"]].itertuples(index=False)
+    groups: dict[Variant, list[int]] = {}
+    for i, key in enumerate(keys):
+        groups.setdefault(Variant(int(key[0]), int(key[1]), key[2], key[3]), []).append(i)
+    for variant, idx in groups.items():
+        out = rollout_many(model, [made[i][0] for i in idx], variant.config(base), device=device)
+        for i, r in zip(idx, out):
+            scores[i], results[i] = r.score, r
+    rows = {"job": part.index.to_numpy(np.int64), "score": scores,
+            "n_exemplars": np.array([m[1] for m in made], np.int64)}
+    _write_shard(path, rows, results, keep_trajectories)
+
+
+def read_rows(out_dir: str | Path, jobs: pd.DataFrame, shard_size: int) -> pd.DataFrame:
+    """The finished rows (ROW_COLUMNS + n_exemplars) of the shards present, in plan order."""
+    got = []
+    for k in range((len(jobs) + shard_size - 1) // shard_size):
+        path = shard_path(Path(out_dir), k)
+        if path.exists():
+            with np.load(path) as z:
+                got.append(pd.DataFrame({"job": z["job"], "score": z["score"], "n_exemplars": z["n_exemplars"]}))
+    if not got:
+        return pd.DataFrame(columns=ROW_COLUMNS + ["n_exemplars"])
+    res = pd.concat(got, ignore_index=True)
+    rows = jobs.loc[res["job"].to_numpy(), JOB_COLUMNS].reset_index(drop=True)
+    rows["score"] = res["score"].to_numpy()
+    rows["n_exemplars"] = res["n_exemplars"].to_numpy()
+    rows["source"] = "K"
+    return rows[ROW_COLUMNS + ["n_exemplars"]]
+
+
+def plan_record(jobs: pd.DataFrame, base: RolloutConfig, shard_size: int, model_identity: dict) -> dict:
+    """What a run directory records about itself (checked on resume)."""
+    extra = {"model": model_identity, "context_frames": base.context_frames, "lambdas": asdict(base.lambdas),
+             "shard_size": int(shard_size)}
+    return {"digest": plan_digest(jobs, {k: repr(v) for k, v in extra.items()}), "jobs": int(len(jobs)), **extra}

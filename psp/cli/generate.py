@@ -1,0 +1,86 @@
+"""``psp generate``: synthetic scores for the grid — Robo-Saber rollouts (K) or the world's oracle."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EPILOG = """examples:
+  psp generate --workspace WS --synthetic K                      N ∪ R, 5 exemplars, best of 32 (the FM's rows)
+  psp generate --workspace WS --synthetic K --n-ref 0,1,5        rows for three exemplar counts side by side
+  psp generate --workspace WS --synthetic K --grid N --n-traj 1,4,16,32 --argmax --no-trajectories
+                                                                 the selection study (the paper's Q2)
+  psp generate --workspace WS --synthetic K --grid N --elite     one elite-exemplar job per N map (Q1)
+  psp generate --workspace WS --synthetic oracle                 world only: a perfect player model (diagnostic)
+
+Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper).
+Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
+with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
+(player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair and variant is
+replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, best-of-32, own-exemplar rows.
+"""
+
+
+def _ints(text: str, flag: str) -> tuple[int, ...]:
+    from generator.errors import TableError
+    try:
+        vals = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise TableError(f"expected comma-separated integers, got {text!r}", field=flag) from None
+    if not vals:
+        raise TableError("expected at least one value", field=flag)
+    return vals
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("generate", help="synthetic scores for the grid: Robo-Saber rollouts (K) or the oracle",
+                              description="Roll out the trained player model for every pair of the grid (held-out "
+                                          "players x held-out maps) and score the motion with TorchSaber.",
+                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workspace", type=Path, required=True, help="workspace with a world, a split and a trained model")
+    p.add_argument("--synthetic", default="K", choices=("K", "oracle"),
+                   help="K: Robo-Saber rollouts; oracle: the world's own motion model (diagnostic). Default K")
+    p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
+    p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
+    p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
+    p.add_argument("--argmax", action="store_true", help="also roll out the argmax variant (no sampling)")
+    p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    p.add_argument("--shard-size", type=int, default=48, help="jobs per shard, stepped together (default 48)")
+    p.add_argument("--no-trajectories", dest="trajectories", action="store_false",
+                   help="do not keep the chosen keyframes in the shards (scores only)")
+    p.add_argument("--preset", choices=("micro", "cpu", "paper"), default=None,
+                   help="refuse a checkpoint of another preset")
+    p.add_argument("--max-jobs", type=int, default=None, help="stop after this many jobs (resume later)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from generator.errors import TableError
+    from psp.generate import GenerateRequest, generate
+    from psp.workspace import Workspace
+
+    if args.shard_size < 1:
+        raise TableError(f"expected --shard-size >= 1, got {args.shard_size}", field="--shard-size")
+    req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
+                          n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
+                          argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
+                          shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
+                          max_jobs=args.max_jobs)
+    res = generate(Workspace.at(args.workspace), req, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
+        if res.get("remade"):
+            print("  (the checkpoint changed: rows of the earlier model were dropped)")
+        for s in res["summary"]:
+            label = ", ".join(f"{k} {s[k]}" for k in ("exemplars", "selection", "n_traj", "n_ref") if k in s)
+            print(f"  {label + ': ' if label else ''}{s['count']} rows, mean score {s['mean']:.3f}")
+    print(f"wrote {res['output']}", file=sys.stderr)
+    return 0

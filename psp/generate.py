@@ -1,0 +1,233 @@
+"""Synthetic scores for a workspace's grid: Robo-Saber (K) rollouts of the trained player model, or the
+world's oracle.
+
+K: every pair of the requested grids (N = the paper split's test pairs, R = its train pairs) under every
+requested variant is a rollout job. Jobs run in resumable shards under ``WS/synthetic/K.runs/<plan>/``; the
+rows of finished runs are merged into ``WS/synthetic/K.csv`` (a row's key is its pair and variant, so rows of
+several N_ref values sit side by side and a rerun replaces, never duplicates). The model must have been trained
+on this world and this split (the checkpoint's recorded identity is checked), and K.csv is remade from scratch
+when the checkpoint changes.
+
+oracle (world only): each pair replayed by the world's own motion model with the true player's traits and
+fresh draws — what a perfect player model would give; a diagnostic, never a result.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from generator.errors import ModelError, TableError, WorkspaceError
+from generator.io import write_csv_atomic, write_json_atomic
+from psp.splits import read_split, split_fingerprint
+from psp.workspace import Workspace
+
+GRIDS = ("N", "R")
+ORACLE_COLUMNS = ["player_id", "map_id", "score", "source", "seed"]
+
+
+@dataclass(frozen=True)
+class GenerateRequest:
+    source: str = "K"                       # "K" or "oracle"
+    grid: tuple[str, ...] = GRIDS
+    n_ref: tuple[int, ...] = (5,)
+    n_traj: tuple[int, ...] = (32,)
+    argmax: bool = False                    # also the argmax variant (per n_ref)
+    elite: bool = False                     # also one elite-exemplar job per N map (the paper's Q1)
+    seed: int = 0
+    device: str = "cpu"
+    shard_size: int = 48
+    trajectories: bool = True               # keep the chosen keyframes of every job in its shard
+    preset: str | None = None               # the checkpoint's preset must be this one, when given
+    max_jobs: int | None = None             # stop after this many jobs of the plan (a partial run; resumable)
+
+
+def grid_split(ws: Workspace):
+    """The paper split the grid is made of; it must exist (it is what the model was trained against)."""
+    d = ws.splits_dir / "paper"
+    if not (d / "split.json").exists():
+        raise WorkspaceError("no paper split: the grid's pairs (N, R) are not defined", file=d / "split.json",
+                             hint="run `psp fit --workspace WS` (or `psp train-generator`) first")
+    try:
+        split = read_split(d)
+    except (OSError, ValueError, KeyError, TableError) as exc:
+        raise WorkspaceError(f"unreadable split ({exc})", file=d / "split.json") from None
+    if split.name != "paper" or split.main is None:
+        raise WorkspaceError(f"split is {split.name!r} without main rows, not the paper split", file=d / "split.json",
+                             field="name")
+    return split
+
+
+def grid_pairs(split, grid: tuple[str, ...]) -> pd.DataFrame:
+    parts = {"N": split.test, "R": split.train}
+    bad = [g for g in grid if g not in parts]
+    if bad or not grid:
+        raise TableError(f"unknown grid {','.join(bad) or '(empty)'}; expected N, R or N,R", field="--grid")
+    pairs = pd.concat([parts[g][["player_id", "map_id"]].assign(grid=g) for g in grid], ignore_index=True)
+    return pairs.drop_duplicates(["player_id", "map_id"]).reset_index(drop=True)
+
+
+def file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:12]
+
+
+def _load_model(ws: Workspace, split, req: GenerateRequest):
+    from generator.model.train import load_model
+    from psp.playermodel import load_or_build_cache, open_source
+
+    ck = ws.generator_paths().checkpoint
+    if not ck.exists():
+        raise ModelError("no trained player model", file=ck, hint="train one: psp train-generator --workspace WS")
+    source, reader = open_source(ws)
+    identity = {**source.identity(), "split": split_fingerprint(split)}
+    model, state = load_model(ck, identity=identity, preset=req.preset, device=req.device)
+    cache, _ = load_or_build_cache(ws, source, split, identity, model.cfg.stride, 1, False)
+    return model, state, cache, reader
+
+
+def _variants(req: GenerateRequest):
+    from generator.rollout.grid import Variant
+
+    if any(n < 0 for n in req.n_ref):
+        raise TableError("--n-ref values must be ≥ 0", field="--n-ref")
+    if any(n < 1 for n in req.n_traj):
+        raise TableError("--n-traj values must be ≥ 1", field="--n-traj")
+    out = [Variant(r, t) for r in req.n_ref for t in req.n_traj]
+    if req.argmax:
+        out += [Variant(r, 1, "argmax") for r in req.n_ref]
+    return out
+
+
+def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
+    """One (elite player, N map) pair per N map: an elite player (top 5 % by mean train score) per map."""
+    from generator.rollout.grid import Variant, elite_players, plan
+
+    elite = elite_players(cache)
+    if not len(elite):
+        raise ModelError("no elite players: no player has 6 or more training plays", field="--elite")
+    maps = sorted(split.test["map_id"].astype(str).unique())
+    rng = np.random.default_rng([int(seed), 17])
+    pairs = pd.DataFrame({"player_id": cache.player_ids[rng.choice(elite, len(maps))], "map_id": maps})
+    return plan(pairs, [Variant(max(req.n_ref), max(req.n_traj), "best", "elite")], seed)
+
+
+def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame:
+    from generator.rollout.grid import plan
+
+    jobs = plan(grid_pairs(split, req.grid), _variants(req), req.seed)
+    if req.elite:
+        jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
+    return jobs
+
+
+def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str) -> tuple[pd.DataFrame, bool]:
+    """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs."""
+    from generator.rollout.grid import JOB_COLUMNS, ROW_COLUMNS
+
+    import json
+
+    path, meta_path = ws.synthetic_csv("K"), ws.synthetic_meta("K")
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    old = None
+    if path.exists() and meta.get("model") == model_digest:
+        old = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str})
+    remade = path.exists() and old is None
+    new = rows[ROW_COLUMNS].copy()
+    merged = new if old is None else pd.concat([old[ROW_COLUMNS], new], ignore_index=True)
+    merged = merged.drop_duplicates(JOB_COLUMNS, keep="last")
+    merged = merged.sort_values(["exemplars", "selection", "n_traj", "n_ref", "map_id", "player_id"],
+                                kind="stable").reset_index(drop=True)
+    runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
+    write_csv_atomic(path, merged)
+    write_json_atomic(meta_path, {"model": model_digest, "runs": runs, "rows": int(len(merged))})
+    return merged, remade
+
+
+def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:
+    """Roll out the requested grid and variants; merge the rows into WS/synthetic/K.csv. Resumable."""
+    import torch
+    from tqdm.auto import tqdm
+
+    from generator.io import write_csv_atomic as _wcsv
+    from generator.rollout.grid import JobMaker, plan_record, run_plan
+
+    if req.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ModelError("--device cuda, but no CUDA device is available", field="--device")
+    t0 = time.perf_counter()
+    split = grid_split(ws)
+    model, state, cache, reader = _load_model(ws, split, req)
+    jobs = plan_jobs(ws, req, split, cache)
+    if req.max_jobs is not None:
+        jobs = jobs.iloc[:max(0, int(req.max_jobs))]
+    model_digest = file_digest(ws.generator_paths().checkpoint)
+    record = plan_record(jobs, _base(), req.shard_size, {"checkpoint": model_digest, "preset": model.cfg.preset})
+    run_dir = ws.synthetic_runs("K") / record["digest"]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "plan.json").exists():
+        _wcsv(run_dir / "jobs.csv", jobs)
+        write_json_atomic(run_dir / "plan.json", record)
+    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
+    maker = JobMaker(cache, model, reader.beatmap, heights)
+    bar = tqdm(total=len(jobs), desc="rollouts", unit="job", disable=not progress)
+
+    def tick(done, total, seconds):
+        bar.update(done - bar.n)
+
+    rows = run_plan(model, jobs, maker, run_dir, base=_base(), shard_size=req.shard_size, device=req.device,
+                    keep_trajectories=req.trajectories, progress=tick)
+    bar.close()
+    merged, remade = _merge(ws, rows, model_digest, record["digest"])
+    return {"source": "K", "jobs": int(len(jobs)), "rows": int(len(merged)), "run": str(run_dir),
+            "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),
+            "summary": _summary(rows)}
+
+
+def _base():
+    from generator.rollout.rollout import RolloutConfig
+    return RolloutConfig()
+
+
+def _summary(rows: pd.DataFrame) -> list[dict]:
+    keys = ["exemplars", "selection", "n_traj", "n_ref"]
+    g = rows.groupby(keys)["score"].agg(["count", "mean"]).reset_index()
+    return [{k: (v.item() if hasattr(v, "item") else v) for k, v in r.items()} for r in g.to_dict("records")]
+
+
+def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:
+    """The world's own motion model replaying every grid pair with fresh draws → WS/synthetic/oracle.csv."""
+    from tqdm.auto import tqdm
+
+    from generator.world import WorldReader, oracle_scores
+
+    t0 = time.perf_counter()
+    split = grid_split(ws)
+    pairs = grid_pairs(split, req.grid)
+    if not ws.plays_dir.is_dir():
+        raise WorkspaceError("the oracle needs the synthetic world", file=ws.world, hint="psp world --out WS")
+    reader = WorldReader.open(ws.world_paths())
+    with tqdm(total=len(pairs), desc="oracle", unit="pair", disable=not progress) as bar:
+        rows = oracle_scores(reader, pairs, req.seed, device=req.device, progress=bar.update)
+    write_csv_atomic(ws.synthetic_csv("oracle"), rows[ORACLE_COLUMNS])
+    return {"source": "oracle", "jobs": int(len(pairs)), "rows": int(len(rows)), "remade": False,
+            "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("oracle")),
+            "summary": [{"count": int(len(rows)), "mean": float(rows["score"].mean())}]}
+
+
+def generate(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:
+    if not ws.root.is_dir():
+        raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world --out WS`")
+    if req.source == "K":
+        return generate_k(ws, req, progress)
+    if req.source == "oracle":
+        return generate_oracle(ws, req, progress)
+    raise TableError(f"unknown synthetic source {req.source!r}; expected K or oracle", field="--synthetic",
+                     hint="P (physics-tracked) scores come with the physics issue")
