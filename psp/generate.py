@@ -129,17 +129,37 @@ def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame
     return jobs
 
 
-def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str) -> tuple[pd.DataFrame, bool]:
-    """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs."""
-    from generator.rollout.grid import JOB_COLUMNS, ROW_COLUMNS
-
+def _read_k(ws: Workspace, model_digest: str) -> pd.DataFrame | None:
+    """K.csv's rows if they were made by the model of ``model_digest`` (else None: they are stale)."""
     import json
 
     path, meta_path = ws.synthetic_csv("K"), ws.synthetic_meta("K")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    old = None
-    if path.exists() and meta.get("model") == model_digest:
-        old = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str})
+    if not path.exists() or meta.get("model") != model_digest:
+        return None
+    return pd.read_csv(path, dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str})
+
+
+def _not_yet_made(ws: Workspace, jobs: pd.DataFrame, model_digest: str) -> pd.DataFrame:
+    """The jobs whose rows K.csv (of this model) does not hold yet."""
+    from generator.rollout.grid import JOB_COLUMNS
+
+    old = _read_k(ws, model_digest)
+    if old is None or not len(old):
+        return jobs
+    have = pd.MultiIndex.from_frame(old[JOB_COLUMNS])
+    return jobs[~pd.MultiIndex.from_frame(jobs[JOB_COLUMNS]).isin(have)].reset_index(drop=True)
+
+
+def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str) -> tuple[pd.DataFrame, bool]:
+    """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs."""
+    import json
+
+    from generator.rollout.grid import JOB_COLUMNS, ROW_COLUMNS
+
+    path, meta_path = ws.synthetic_csv("K"), ws.synthetic_meta("K")
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    old = _read_k(ws, model_digest)
     remade = path.exists() and old is None
     new = rows[ROW_COLUMNS].copy()
     merged = new if old is None else pd.concat([old[ROW_COLUMNS], new], ignore_index=True)
@@ -157,7 +177,6 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     import torch
     from tqdm.auto import tqdm
 
-    from generator.io import write_csv_atomic as _wcsv
     from generator.rollout.grid import JobMaker, plan_record, run_plan
 
     if req.device.startswith("cuda") and not torch.cuda.is_available():
@@ -165,15 +184,21 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     t0 = time.perf_counter()
     split = grid_split(ws)
     model, state, cache, reader = _load_model(ws, split, req)
-    jobs = plan_jobs(ws, req, split, cache)
+    model_digest = file_digest(ws.generator_paths().checkpoint)
+    planned = plan_jobs(ws, req, split, cache)
+    jobs = _not_yet_made(ws, planned, model_digest)
     if req.max_jobs is not None:
         jobs = jobs.iloc[:max(0, int(req.max_jobs))]
-    model_digest = file_digest(ws.generator_paths().checkpoint)
+    if not len(jobs):
+        rows = _read_k(ws, model_digest)
+        return {"source": "K", "jobs": 0, "already_made": int(len(planned)), "rows": int(len(rows)), "run": None,
+                "remade": False, "seconds": round(time.perf_counter() - t0, 1),
+                "output": str(ws.synthetic_csv("K")), "summary": []}
     record = plan_record(jobs, _base(), req.shard_size, {"checkpoint": model_digest, "preset": model.cfg.preset})
     run_dir = ws.synthetic_runs("K") / record["digest"]
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "plan.json").exists():
-        _wcsv(run_dir / "jobs.csv", jobs)
+        write_csv_atomic(run_dir / "jobs.csv", jobs)
         write_json_atomic(run_dir / "plan.json", record)
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
     maker = JobMaker(cache, model, reader.beatmap, heights)
@@ -186,7 +211,8 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
                     keep_trajectories=req.trajectories, progress=tick)
     bar.close()
     merged, remade = _merge(ws, rows, model_digest, record["digest"])
-    return {"source": "K", "jobs": int(len(jobs)), "rows": int(len(merged)), "run": str(run_dir),
+    return {"source": "K", "jobs": int(len(jobs)), "already_made": int(len(planned) - len(jobs)),
+            "rows": int(len(merged)), "run": str(run_dir),
             "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),
             "summary": _summary(rows)}
 

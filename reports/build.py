@@ -9,7 +9,7 @@ import datetime as _dt
 from pathlib import Path
 
 from generator.errors import WorkspaceError
-from generator.io import atomic_path
+from generator.io import atomic_path, write_json_atomic
 from reports.describe import describe
 from reports.inputs import ReportInputs, load_inputs
 from reports.render import render_html, render_pdf
@@ -17,6 +17,7 @@ from reports.structure import structure
 from reports.tree import Report
 
 FORMATS = ("html", "pdf")
+QUESTIONS_JSON = "questions.json"
 
 
 def parse_formats(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -54,11 +55,24 @@ def write_tree(report: Report, paths: dict[str, Path]) -> dict[str, Path]:
 def write_report(workspace: str | Path, run_dir: str | Path | None = None, formats=FORMATS,
                  out: str | Path | None = None, n_boot: int = 500, seed: int = 0,
                  band: tuple[float, float] | None = None, now: _dt.datetime | None = None) -> dict[str, Path]:
-    """Build the evaluation report for ``workspace`` and write it; returns format -> path."""
+    """Build the evaluation report for ``workspace`` and write it; returns format -> path, plus "questions" ->
+    the ``questions.json`` written beside the first format's file (Q1–Q4 numbers for scripts)."""
     inp = load_inputs(workspace, run_dir)
     st = describe(inp, n_boot=n_boot, seed=seed, band=band)
     report = structure(st, inp, seed=seed, now=now)
-    return write_tree(report, output_paths(inp.workspace / "report", parse_formats(formats), out))
+    paths = write_tree(report, output_paths(inp.workspace / "report", parse_formats(formats), out))
+    paths["questions"] = write_questions(st, inp, next(iter(paths.values())).parent)
+    return paths
+
+
+def write_questions(st, inp: ReportInputs, folder: Path) -> Path:
+    """``questions.json`` beside the report: the answers to Q1–Q4 (``reports.questions``), NaN as null."""
+    path = Path(folder) / QUESTIONS_JSON
+    doc = st.questions.to_json() if st.questions is not None else {}
+    doc["workspace"] = str(inp.workspace)
+    doc["run"] = str(inp.run_dir)
+    write_json_atomic(path, doc)
+    return path
 
 
 def write_player_report(workspace: str | Path, player_id: str, run_dir: str | Path | None = None,

@@ -1,4 +1,5 @@
-"""Stage 1 of a report: numbers only. ``describe(inputs) -> Stats`` (no figures, no markup).
+"""Stage 1 of a report: numbers only. ``describe(inputs) -> Stats`` (no figures, no markup); the paper's
+four questions are answered by ``reports.questions`` into ``Stats.questions``.
 
 Conventions (stated again in the report's captions):
 
@@ -8,7 +9,8 @@ Conventions (stated again in the report's captions):
 * r is averaged over seeds like MSE; ``r_pooled`` with its Fisher and bootstrap CIs, Spearman and the
   Wilcoxon test use one prediction per pair (the mean over seeds), so each pair counts once.
 * Figures pool every seed's rows of a configuration (their MSE is the mean over seeds).
-* The reference is the best Player Sim model; without synthetic data, the best baseline (mean, biases).
+* The reference is the best Player Sim model (oracle models, diagnostics, never); without synthetic data,
+  the best baseline (mean, biases).
   p-values are Wilcoxon signed-rank on paired squared errors, Benjamini–Hochberg adjusted over every
   configuration compared (the whole sweep).
 * The summary lists each model at its best embedding size, chosen on the same test pairs (optimistic
@@ -25,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from reports import metrics as M
+from reports import questions as Q
 from reports import stats as S
 from generator.errors import TableError
 from reports.inputs import ReportInputs
@@ -46,9 +49,7 @@ class Stats:
     residuals: dict[str, np.ndarray] = field(default_factory=dict)
     density: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     score_groups: dict[str, np.ndarray] = field(default_factory=dict)
-    percentiles: pd.DataFrame | None = None
-    selection: pd.DataFrame | None = None
-    calibration: pd.DataFrame | None = None
+    questions: "Answers | None" = None  # the paper's four questions (reports.questions)
     data_counts: pd.DataFrame | None = None
     fit_metrics: pd.DataFrame | None = None
     seeds: list[int] = field(default_factory=list)
@@ -114,12 +115,15 @@ def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: 
                              n_maps=avg["map_id"].nunique(), n_seeds=n_seeds))
     cfg = pd.DataFrame(rows)
     # reference model: best Player Sim, else best plain baseline
-    psim = cfg[cfg["model"].str.startswith("player_sim")]
+    diag = cfg["model"].map(Q.is_diagnostic)  # oracle models are diagnostics, never the reference
+    psim = cfg[cfg["model"].str.startswith("player_sim") & ~diag]
     base = cfg[cfg["model"].isin(BASELINES)]
     ref_pool, st.reference_kind = (psim, "Player Sim") if len(psim) else (base, "best baseline")
     ref_pool = ref_pool[ref_pool["mse"].notna()]
     if not len(ref_pool):
-        ref_pool, st.reference_kind = cfg[cfg["mse"].notna()], "best configuration"
+        ref_pool, st.reference_kind = cfg[cfg["mse"].notna() & ~diag], "best configuration"
+    if not len(ref_pool):
+        ref_pool = cfg[cfg["mse"].notna()]
     if not len(ref_pool):
         raise TableError("no model has a finite prediction for any test pair", field="y_pred")
     ref_row = ref_pool.loc[ref_pool["mse"].idxmin()]
@@ -182,20 +186,29 @@ def _sel(row) -> dict:
 
 
 def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
-    """Synthetic tables split into variants: source, and N_ref when the table has that column."""
+    """Synthetic tables as the score-distribution groups: K's main rows per N_ref (own exemplars, best of
+    N_traj 32), K's elite rows, other sources whole, and the oracle labelled as a diagnostic."""
     out = []
     for src, frame in inp.synthetic.items():
-        col = "n_ref" if "n_ref" in frame.columns else None
-        if col:
-            for n, g in frame.groupby(col, sort=True):
-                out.append((f"Robo-Saber {src} N_ref={n}", g))
+        if "n_ref" in frame.columns:
+            for n in sorted(pd.to_numeric(frame["n_ref"], errors="coerce").dropna().unique()):
+                g = Q.variant_rows(frame, n_ref=n)
+                if len(g):
+                    out.append((f"Robo-Saber {src} N_ref={n:g}", g))
         else:
-            out.append((f"Robo-Saber {src}", frame))
+            g = Q.main_rows(frame)
+            if len(g):
+                out.append((f"Robo-Saber {src}", g))
+        elite = Q.elite_rows(frame)
+        if len(elite):
+            out.append((f"Robo-Saber {src} elite", elite))
+    if inp.oracle is not None:
+        out.append(("oracle (diagnostic)", inp.oracle))
     return out
 
 
 def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
-             band: tuple[float, float] | None = None) -> Stats:
+             band: tuple[float, float] | None = None, calibration_boot: int = Q.CALIBRATION_BOOT) -> Stats:
     """All numbers the report shows, from whatever the inputs hold."""
     if inp.predictions is not None and len(inp.predictions):
         st = describe_predictions(inp.predictions, inp.maps, n_boot=n_boot, seed=seed, band=band)
@@ -203,34 +216,21 @@ def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
         st = Stats()
     if inp.human is not None:
         st.score_groups["humans"] = inp.human["score"].to_numpy(float)
-    variants = _variant_frames(inp)
-    for name, g in variants:
+    for name, g in _variant_frames(inp):
         st.score_groups[name] = g["score"].to_numpy(float)
-    if inp.human is not None and variants:
-        if inp.maps is not None and "difficulty" in inp.maps.columns:
-            parts = []
-            for name, g in variants:
-                pc = M.percentile_vs_humans(g, inp.human)
-                parts.append(pd.DataFrame({"map_id": g["map_id"].to_numpy(), "variant": name,
-                                           "percentile": pc.to_numpy()}))
-            perc = pd.concat(parts, ignore_index=True).merge(inp.maps[["map_id", "difficulty"]], on="map_id")
-            st.percentiles = perc.dropna(subset=["percentile"]) if perc["percentile"].notna().any() else None
-        cal = [M.player_calibration(g, inp.human).assign(source=name) for name, g in variants]
-        cal = pd.concat(cal, ignore_index=True)
-        st.calibration = cal if len(cal) else None
-    sel = [(name, g) for name, g in inp.synthetic.items() if {"n_traj"} <= set(g.columns) or "selection" in g]
-    if sel:
-        st.selection = pd.concat([g.assign(source=name) for name, g in sel], ignore_index=True)
     counts = []
     if inp.human is not None:
         counts.append(_count("human scores", inp.human))
     for name, g in inp.synthetic.items():
         counts.append(_count(f"synthetic {name}", g))
+    if inp.oracle is not None:
+        counts.append(_count("oracle (diagnostic)", inp.oracle))
     st.data_counts = pd.DataFrame(counts) if counts else None
     if inp.metrics and isinstance(inp.metrics.get("configs"), dict):
         rows = [{"config": k, **{kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}}
                 for k, v in inp.metrics["configs"].items() if isinstance(v, dict)]
         st.fit_metrics = pd.DataFrame(rows) if rows else None
+    st.questions = Q.answer(inp, st if st.summary is not None else None, n_boot=calibration_boot, seed=seed)
     return st
 
 

@@ -15,10 +15,13 @@ from pathlib import Path
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
+from psp.splits import Split, read_split
 from psp.workspace import Workspace
 
 PRED_COLUMNS = ("player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed")
 SCORE_COLUMNS = ("player_id", "map_id", "score")
+ORACLE_STEM = "oracle"
+PAPER_SPLIT = "paper"
 
 
 @dataclass
@@ -31,7 +34,9 @@ class ReportInputs:
     predictions: pd.DataFrame | None = None
     metrics: dict | None = None
     human: pd.DataFrame | None = None
-    synthetic: dict[str, pd.DataFrame] = field(default_factory=dict)
+    synthetic: dict[str, pd.DataFrame] = field(default_factory=dict)  # Robo-Saber sources (K, P), not the oracle
+    oracle: pd.DataFrame | None = None  # synthetic/oracle.csv: a world-only diagnostic upper bound, never a result
+    split: Split | None = None  # the paper split (splits/paper/): test = N, train = R
     maps: pd.DataFrame | None = None
     players: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
@@ -100,10 +105,41 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     syn_dir = ws.synthetic_csv("K").parent
     for path in sorted(syn_dir.glob("*.csv")) if syn_dir.is_dir() else []:
         inp.files[str(path)] = _sha(path)
-        inp.synthetic[path.stem] = _read_csv(path, SCORE_COLUMNS, "synthetic scores")
+        frame = read_synthetic(path)
+        if path.stem == ORACLE_STEM:
+            inp.oracle = frame
+        else:
+            inp.synthetic[path.stem] = frame
     if not inp.synthetic:
         inp.notes.append("No Robo-Saber synthetic scores (synthetic/*.csv).")
+    split_dir = ws.splits_dir / PAPER_SPLIT
+    if (split_dir / "split.json").exists():
+        for name in ("split.json", "test.csv", "train.csv"):
+            if (split_dir / name).exists():
+                inp.files[str(split_dir / name)] = _sha(split_dir / name)
+        try:
+            inp.split = read_split(split_dir)
+        except (OSError, KeyError, ValueError, pd.errors.ParserError) as exc:
+            raise TableError(f"cannot read the paper split: {exc}", file=split_dir / "split.json") from None
+    else:
+        inp.notes.append(f"No paper split ({split_dir.relative_to(ws.root)}/split.json): N and R unknown.")
     return inp
+
+
+def read_synthetic(path: str | Path) -> pd.DataFrame:
+    """A synthetic score table; variant columns (n_ref, n_traj numeric; selection, exemplars text) if present."""
+    path = Path(path)
+    frame = _read_csv(path, SCORE_COLUMNS, "synthetic scores")
+    frame["score"] = pd.to_numeric(frame["score"], errors="coerce")
+    if frame["score"].isna().any():
+        raise TableError("score has missing or non-numeric values", file=path, field="score")
+    for col in ("n_ref", "n_traj"):
+        if col in frame.columns:
+            frame[col] = pd.to_numeric(frame[col], errors="coerce")
+    for col in ("selection", "exemplars"):
+        if col in frame.columns:
+            frame[col] = frame[col].astype(str).str.strip().str.lower()
+    return frame
 
 
 def _read_json(path: Path) -> dict:

@@ -329,3 +329,61 @@ def player_calibration(synthetic: pd.DataFrame, human: pd.DataFrame, player_col:
     return both.groupby(player_col, as_index=False).agg(
         synthetic=(f"{score_col}_synthetic", "mean"), human=(f"{score_col}_human", "mean"),
         n_maps=(map_col, "size"))
+
+
+# --------------------------------------------------------------------------- within-map calibration
+
+
+def demean_within(values, groups) -> np.ndarray:
+    """``values`` minus the mean of their group (NaN stays NaN and is left out of the means)."""
+    v = pd.Series(np.asarray(values, dtype=float).ravel())
+    g = np.asarray(groups).ravel()
+    if g.size != v.size:
+        raise ValueError(f"expected values and groups of equal length, got {v.size} and {g.size}")
+    return (v - v.groupby(g).transform("mean")).to_numpy()
+
+
+@dataclass(frozen=True)
+class WithinR:
+    """Pearson r of group-demeaned values: the part of the agreement not explained by group means."""
+
+    value: float
+    n: int  # pairs in groups of at least ``min_group`` pairs
+    n_groups: int
+
+
+def within_pearson_r(y_true, y_pred, groups, min_group: int = 2) -> WithinR:
+    """Pearson r after subtracting each group's mean of both values (groups with >= ``min_group`` pairs).
+
+    With groups = maps this is the *within-map* correlation: map difficulty moves every player's score on
+    a map together, so the pooled r is mostly difficulty; the within-map r is what is left for the player.
+    """
+    t = np.asarray(y_true, dtype=float).ravel()
+    p = np.asarray(y_pred, dtype=float).ravel()
+    g = pd.Series(np.asarray(groups).ravel())
+    if not (t.size == p.size == g.size):
+        raise ValueError(f"expected y_true, y_pred and groups of equal length, got {t.size}, {p.size}, {g.size}")
+    keep = np.isfinite(t) & np.isfinite(p)
+    t, p, g = t[keep], p[keep], g[keep].reset_index(drop=True)
+    size = g.map(g.value_counts()).to_numpy() if len(g) else np.zeros(0, int)
+    big = size >= min_group
+    t, p, g = t[big], p[big], g[big].to_numpy()
+    n_groups = int(pd.unique(g).size)
+    if n_groups == 0:
+        return WithinR(_degenerate(f"within-group r needs a group of at least {min_group} pairs"), 0, 0)
+    return WithinR(pearson_r(demean_within(t, g), demean_within(p, g)), int(t.size), n_groups)
+
+
+def gain_share(mse_without: float, mse_with: float, mse_oracle: float) -> float:
+    """Share of the oracle's MSE gain that a side source captures: (without − with) / (without − oracle).
+
+    1 means the source gains as much as the oracle, 0 nothing, < 0 that it hurts. NaN (with a warning) when
+    any value is missing or the oracle gains nothing (denominator <= 0): there is no gain to share.
+    """
+    vals = [float(x) if x is not None else math.nan for x in (mse_without, mse_with, mse_oracle)]
+    if not all(math.isfinite(v) for v in vals):
+        return _degenerate("gain share needs three finite MSEs")
+    den = vals[0] - vals[2]
+    if den <= 0:
+        return _degenerate("gain share undefined: the oracle does not lower the MSE")
+    return (vals[0] - vals[1]) / den

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import PspError, WorkspaceError
+from reports import questions as Q
 from reports.describe import describe_predictions
 from reports.figures import density
 from reports.figures.style import PALETTE, SCORE_UNIT, ensure_ax, styled
@@ -140,9 +141,7 @@ def player_report(inp: ReportInputs, player_id: str, band=None, top: int = 10, r
         real = inp.human[inp.human["player_id"] == player_id].groupby("map_id")["score"].mean().rename("human")
         parts = [real]
         for src, g in inp.synthetic.items():
-            mine = g[g["player_id"] == player_id]
-            if "n_ref" in mine:
-                mine = mine[mine["n_ref"] == mine["n_ref"].max()]
+            mine = Q.main_rows(g[g["player_id"] == player_id])  # own exemplars, N_ref 5, best of 32
             parts.append(mine.groupby("map_id")["score"].mean().rename(f"Robo-Saber {src}"))
         both = pd.concat(parts, axis=1).dropna(subset=["human"]).reset_index()
         syn_cols = [c for c in both.columns if c.startswith("Robo-Saber")]
@@ -155,7 +154,8 @@ def player_report(inp: ReportInputs, player_id: str, band=None, top: int = 10, r
             sec.blocks.append(Paragraph("Mean agent − real score: " + "; ".join(
                 f"{c}: {d:+.3f}" for c, d in diffs.items() if math.isfinite(d)) + f" over {len(both)} maps."))
             sec.blocks.append(FigureBlock(f"{player_id}: real score against the agent's score on the same maps "
-                                          "(dashed: y = x; Robo-Saber with the most reference plays).",
+                                          "(dashed: y = x; Robo-Saber's main rows: own exemplars, N_ref 5, "
+                                          "best of 32 candidates).",
                                           _agent_vs_real(both), key="agent_vs_real"))
             sec.blocks.append(Table("Map by map.", both, {c: ".3f" for c in ["human", *syn_cols]}, key="agent_table"))
         else:

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import scipy.sparse as sp
 from scipy import stats as _st
 
-from reports.metrics import DegenerateWarning
+from reports.metrics import DegenerateWarning, demean_within, within_pearson_r
 
 EXACT_MAX_N = 25  # exact null distribution up to this many non-zero differences (no ties)
 
@@ -121,3 +122,93 @@ def paired_frame(pred: pd.DataFrame, a: dict, b: dict, keys=("player_id", "map_i
     both = left.merge(right, on=list(keys), suffixes=("_a", "_b"))
     return pd.DataFrame({**{k: both[k] for k in keys}, "y_true": both["y_true_a"],
                          "pred_a": both["y_pred_a"], "pred_b": both["y_pred_b"]})
+
+
+@dataclass(frozen=True)
+class BootstrapDiff:
+    """A paired bootstrap of ``stat(A) - stat(B)`` over the same resampled pairs."""
+
+    a: float
+    b: float
+    diff: float
+    se: float
+    lo: float
+    hi: float
+    p_one_sided: float  # H1: A > B; (1 + #{replicates <= 0}) / (1 + replicates)
+    n: int  # pairs (in groups of at least min_group pairs)
+    n_groups: int
+    n_boot: int
+    seed: int
+
+
+def _within_r_reps(counts: np.ndarray, codes: np.ndarray, n_groups: int, x: np.ndarray,
+                   ys: list[np.ndarray]) -> list[np.ndarray]:
+    """Within-group r of x with each y for each row of ``counts`` (pair weights), by per-group moment sums."""
+    ind = sp.csr_matrix((np.ones(codes.size), (np.arange(codes.size), codes)), shape=(codes.size, n_groups))
+
+    def sums(col):  # (reps, groups): weighted per-group sums of col
+        return np.asarray((ind.multiply(col[:, None]).T @ counts.T).T)
+    s1, sx, sxx = sums(np.ones_like(x)), sums(x), sums(x * x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(s1 > 0, 1.0 / np.where(s1 > 0, s1, 1.0), 0.0)
+        cxx = (sxx - sx * sx * inv).sum(axis=1)
+        out = []
+        for y in ys:
+            sy, syy, sxy = sums(y), sums(y * y), sums(x * y)
+            cyy = (syy - sy * sy * inv).sum(axis=1)
+            cxy = (sxy - sx * sy * inv).sum(axis=1)
+            ok = (cxx > 1e-12 * max(float(x @ x), 1e-300)) & (cyy > 1e-12 * max(float(y @ y), 1e-300))
+            out.append(np.where(ok, np.clip(cxy / np.sqrt(np.where(ok, cxx * cyy, 1.0)), -1, 1), np.nan))
+    return out
+
+
+def paired_bootstrap_within_r(y_true, pred_a, pred_b, groups, n_boot: int = 2000, seed: int = 0,
+                              level: float = 0.95, min_group: int = 2, chunk: int = 256) -> BootstrapDiff:
+    """Within-group Pearson r of A minus that of B, with a paired bootstrap over pairs.
+
+    Pairs in groups (maps) of fewer than ``min_group`` pairs are dropped first. Each replicate draws as many
+    pairs as there are, with replacement (``default_rng(seed).integers`` row by row, the same pairs for A and
+    B), and recomputes both within-group r's on the drawn pairs (group means re-estimated on the draw). The
+    CI is the replicates' percentile interval; the one-sided p tests A > B.
+    """
+    t = np.asarray(y_true, dtype=float).ravel()
+    a = np.asarray(pred_a, dtype=float).ravel()
+    b = np.asarray(pred_b, dtype=float).ravel()
+    g = np.asarray(groups).ravel()
+    if not (t.size == a.size == b.size == g.size):
+        raise ValueError(f"expected equal lengths, got y_true={t.size}, a={a.size}, b={b.size}, groups={g.size}")
+    keep = np.isfinite(t) & np.isfinite(a) & np.isfinite(b)
+    t, a, b, g = t[keep], a[keep], b[keep], g[keep]
+    codes, uniq = pd.factorize(pd.Series(g))
+    size = np.bincount(codes, minlength=len(uniq)) if codes.size else np.zeros(0, int)
+    big = size[codes] >= min_group if codes.size else np.zeros(0, bool)
+    t, a, b, g = t[big], a[big], b[big], g[big]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DegenerateWarning)
+        ra, rb = within_pearson_r(t, a, g).value, within_pearson_r(t, b, g).value
+    n = int(t.size)
+    codes, uniq = pd.factorize(pd.Series(g))
+    nan = math.nan
+    if n < 3 or not (math.isfinite(ra) and math.isfinite(rb)):
+        warnings.warn("paired bootstrap of within-group r: too few pairs or a constant input", DegenerateWarning,
+                      stacklevel=2)
+        return BootstrapDiff(ra, rb, ra - rb, nan, nan, nan, nan, n, len(uniq), n_boot, seed)
+    # centre within groups once: the replicate moments are then sums of small numbers
+    t, a, b = demean_within(t, g), demean_within(a, g), demean_within(b, g)
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for start in range(0, n_boot, chunk):
+        m = min(chunk, n_boot - start)
+        draws = rng.integers(0, n, size=(m, n))
+        counts = np.bincount((np.arange(m)[:, None] * n + draws).ravel(), minlength=m * n).reshape(m, n)
+        rep_a, rep_b = _within_r_reps(counts.astype(float), codes, len(uniq), t, [a, b])
+        diffs.append(rep_a - rep_b)
+    d = np.concatenate(diffs)
+    d = d[np.isfinite(d)]
+    if d.size < 2:
+        return BootstrapDiff(ra, rb, ra - rb, nan, nan, nan, nan, n, len(uniq), n_boot, seed)
+    q = (1 - level) / 2
+    lo, hi = np.quantile(d, [q, 1 - q])
+    p = (1 + int((d <= 0).sum())) / (1 + d.size)
+    return BootstrapDiff(float(ra), float(rb), float(ra - rb), float(d.std(ddof=1)), float(lo), float(hi),
+                         float(p), n, len(uniq), n_boot, seed)

@@ -156,41 +156,160 @@ def _ranking_section(st: Stats) -> Section:
 
 
 def _synthetic_section(st: Stats, inp: ReportInputs, seed: int) -> Section:
-    sec = Section("How does Robo-Saber compare with humans?", key="synthetic")
+    sec = Section("How do Robo-Saber's scores compare with humans?", key="synthetic")
     if st.score_groups:
         sec.blocks.append(FigureBlock(
-            "Score distributions: humans and each Robo-Saber variant (half-violin, points, quartile box).",
+            "Score distributions: humans and each Robo-Saber variant (K: own exemplars, best of 32 candidates, "
+            "per N_ref; elite: the elite player's exemplars on N maps) and the oracle, a world-only diagnostic "
+            "upper bound (half-violin, points, quartile box).",
             raincloud.raincloud(st.score_groups, xlabel=SCORE_UNIT, seed=seed, ylabel="source"), key="scores"))
     else:
         sec.blocks.append(Note("Score distributions omitted: no human or synthetic score tables."))
     if not inp.synthetic:
         sec.blocks.append(Note("Robo-Saber figures omitted: no synthetic scores in this workspace "
                                "(percentiles, selection vs argmax, skill calibration)."))
-        return sec
-    if st.percentiles is not None and len(st.percentiles):
-        sec.blocks.append(FigureBlock(
-            "Robo-Saber's percentile among the human scores on the same map, by map difficulty (50 % dashed).",
-            synthetic.percentile_by_difficulty(st.percentiles), key="percentiles"))
-    else:
-        sec.blocks.append(Note("Percentile figure omitted: needs human scores and a map table with difficulty."))
-    if st.selection is not None and "n_traj" in st.selection:
-        sec.blocks.append(FigureBlock("Mean Robo-Saber score against the number of candidate trajectories, "
-                                      "per selection rule (± SE).", synthetic.selection_vs_argmax(st.selection),
-                                      key="selection"))
-    elif st.selection is not None and "selection" in st.selection:
-        sec.blocks.append(FigureBlock("Mean Robo-Saber score per trajectory selection rule (± SE), per source.",
-                                      synthetic.selection_vs_argmax(st.selection, x="selection", hue="source"),
-                                      key="selection"))
-    else:
-        sec.blocks.append(Note("Selection-vs-argmax figure omitted: synthetic tables have no n_traj or "
-                               "selection column."))
-    if st.calibration is not None and len(st.calibration):
-        sec.blocks.append(FigureBlock("Skill calibration: each player's mean Robo-Saber score against their "
-                                      "mean human score on the same maps (dashed: y = x).",
-                                      synthetic.calibration_scatter(st.calibration), key="calibration"))
-    else:
-        sec.blocks.append(Note("Skill calibration omitted: no player has both human and synthetic scores."))
     return sec
+
+
+MAX_TABLE_ROWS = 40  # per-map tables longer than this show their first rows (all rows are in questions.json)
+ORACLE_WORDS = ("The oracle is the world's own motion model replaying the true player with fresh draws: a "
+                "world-only diagnostic upper bound, not a result.")
+
+
+def _notes(ans) -> list:
+    return [Note(n) for n in ans.notes]
+
+
+def _q1_section(ans, seed: int) -> Section:
+    sec = Section("Q1: Does elite Robo-Saber play like a strong human?", key="q1")
+    sec.blocks += _notes(ans)
+    if not ans.available:
+        return sec
+    if ans.headline:
+        sec.blocks.append(Paragraph(ans.headline))
+    sec.blocks.append(FigureBlock(
+        "Elite Robo-Saber (conditioned on an elite player's exemplars, one row per N map): its percentile among "
+        "all human scores on the same map, by map difficulty; each dot is a map, boxes are quartiles (50 % "
+        "dashed: the median human). Mid-rank percentile (ties count half).",
+        synthetic.percentile_by_difficulty(ans.plot["percentiles"], points=True, seed=seed), key="percentiles"))
+    sec.blocks.append(Table("Median percentile of elite Robo-Saber per difficulty (maps = N maps with human "
+                            "scores; q25/q75: quartiles over maps; share above the median human).",
+                            ans.tables["by_difficulty"],
+                            {"median_percentile": ".1f", "q25": ".1f", "q75": ".1f",
+                             "share_above_median_human": ".2f"}, key="q1_by_difficulty"))
+    pm = ans.tables["per_map"]
+    more = f" First {MAX_TABLE_ROWS} of {len(pm)} maps; all are in questions.json." if len(pm) > MAX_TABLE_ROWS else ""
+    sec.blocks.append(Table("Per map: elite player, elite Robo-Saber score, median human score, humans on the "
+                            "map and the percentile." + more, pm.head(MAX_TABLE_ROWS),
+                            {"score": ".3f", "human_median": ".3f", "percentile": ".1f"}, key="q1_per_map"))
+    return sec
+
+
+def _q2_section(ans) -> Section:
+    sec = Section("Q2: Does choosing among candidate trajectories help?", key="q2")
+    sec.blocks += _notes(ans)
+    if not ans.available:
+        return sec
+    if ans.headline:
+        sec.blocks.append(Paragraph(ans.headline))
+    tbl = ans.tables["variants"]
+    n = ans.numbers["n_pairs"]
+    sec.blocks.append(FigureBlock(
+        f"Mean TorchSaber score of the rollout when each chunk keeps the best of N_traj candidates, against "
+        f"argmax (the network's most likely chunk, one candidate), on the same {n} pairs (N, N_ref 5, own "
+        "exemplars); bars and band: ± SE over pairs.", synthetic.ntraj_vs_argmax(tbl), key="selection"))
+    sec.blocks.append(Table(
+        "Per variant: mean ± SE over the same pairs; difference from argmax (paired mean); two-sided Wilcoxon "
+        "signed-rank of the per-pair score differences against argmax (W, p; p_adj: Benjamini–Hochberg over "
+        "the N_traj comparisons); matched-pairs rank-biserial effect (> 0: the variant scores higher).", tbl,
+        {"mean": ".4f", "se": ".2g", "diff_vs_argmax": "+.4f", "W": ".0f", "p": ".2g", "p_adj": ".2g",
+         "effect_rb": "+.2f"}, key="q2_variants"))
+    return sec
+
+
+def _q3_section(ans, seed: int) -> Section:
+    sec = Section("Q3: Do simulated scores track each player's skill?", key="q3")
+    sec.blocks += _notes(ans)
+    if not ans.available:
+        return sec
+    if ans.headline:
+        sec.blocks.append(Paragraph(ans.headline))
+    why = ("Pooled r is mostly map difficulty (a hard map lowers every player's score, human and simulated "
+           "alike); within-map r subtracts each map's mean of both scores (maps with ≥ 2 pairs) and is the "
+           "personal part: does the agent rank the players of one map as they rank themselves?")
+    sec.blocks.append(FigureBlock(
+        "Simulated against human score per pair (N ∪ R): pooled (left) and within maps (right). " + why + " "
+        + ORACLE_WORDS, synthetic.calibration_pairs(ans.plot["calibration"], seed=seed), key="calibration"))
+    sec.blocks.append(Table(
+        "Pearson r between simulated and human score per pair, pooled (95 % Fisher CI) and within maps, for K "
+        "with N_ref 0, 1, 5 exemplars (own, best of 32) and the oracle. " + why + " " + ORACLE_WORDS,
+        ans.tables["variants"], {c: ".3f" for c in ("pooled_r", "pooled_lo", "pooled_hi", "within_r")},
+        key="q3_variants"))
+    bd = ans.numbers.get("bootstrap_nref5_vs_nref0")
+    if bd:
+        frame = pd.DataFrame([{"comparison": f"{bd['a']} − {bd['b']}", "within r A": bd["within_r_a"],
+                               "within r B": bd["within_r_b"], "difference": bd["diff"], "SE": bd["se"],
+                               "95% CI": (f"[{bd['lo']:.3f}, {bd['hi']:.3f}]" if math.isfinite(bd["lo"])
+                                          else "–"),
+                               "p (one-sided, A > B)": bd["p_one_sided"], "pairs": bd["pairs"], "maps": bd["maps"]}])
+        sec.blocks.append(Table(
+            f"Paired bootstrap over pairs ({bd['n_boot']} replicates, seed {bd['seed']}) of the within-map r with "
+            "N_ref 5 minus that with N_ref 0, on the pairs both have: each replicate redraws the pairs with "
+            "replacement and re-estimates the map means; CI: percentile; p = (1 + #replicates ≤ 0) / "
+            "(1 + replicates).", frame,
+            {"within r A": ".3f", "within r B": ".3f", "difference": "+.3f", "SE": ".3f",
+             "p (one-sided, A > B)": ".2g"}, key="q3_bootstrap"))
+    return sec
+
+
+def _q4_section(ans, seed: int) -> Section:
+    sec = Section("Q4: Do synthetic scores improve predictions on unplayed maps?", key="q4")
+    sec.blocks += _notes(ans)
+    if not ans.available:
+        return sec
+    if ans.headline:
+        sec.blocks.append(Paragraph(ans.headline))
+    share = ans.numbers.get("gain_share")
+    if share is not None and math.isfinite(share):
+        m = ans.numbers["mse"]
+        sec.blocks.append(Paragraph(
+            f"Share of the oracle's MSE gain that K captures: (MSE fm:none − MSE fm:K) / (MSE fm:none − MSE "
+            f"fm:oracle) = ({m['fm:none']:.4g} − {m['fm:K']:.4g}) / ({m['fm:none']:.4g} − {m['fm:oracle']:.4g}) "
+            f"= {share:.2f}. {ORACLE_WORDS}"))
+    sec.blocks.append(Table(
+        "Test pairs N: each model at its best embedding size (chosen on N, optimistic for FM alike). MSE in score "
+        "fraction², ± SE over seeds (over pairs with one seed; se_over); r: Pearson, mean over seeds. W, p: "
+        "two-sided Wilcoxon signed-rank on per-pair squared errors of fm:K against the model (seed-averaged "
+        "predictions), p_adj: Benjamini–Hochberg over these comparisons; effect: matched-pairs rank-biserial, "
+        "< 0 means fm:K's errors are smaller. Player Sim predicts the synthetic score itself. "
+        + ORACLE_WORDS, ans.tables["models"],
+        {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "W": ".0f", "p": ".2g", "p_adj": ".2g", "effect_rb": "+.2f"},
+        key="q4_models"))
+    if ans.plot.get("density"):
+        sec.blocks.append(FigureBlock(
+            "Predicted against true score on N per model (best embedding, all seeds pooled; dashed: y = x); "
+            "models marked diagnostic use the oracle.", density.density_grid(ans.plot["density"]), key="q4_density"))
+    if ans.plot.get("abs_errors"):
+        sec.blocks.append(FigureBlock(
+            "Absolute error |predicted − true| per pair and model on N: half-violin density, jittered pairs "
+            "(≤ 400 shown), box = quartiles.",
+            raincloud.raincloud(ans.plot["abs_errors"], xlabel="|predicted − true| (fraction of max)", seed=seed,
+                                ylabel="model"), key="q4_errors"))
+    return sec
+
+
+def _question_sections(st: Stats, seed: int) -> list[Section]:
+    q = st.questions
+    if q is None:
+        return []
+    return [_q1_section(q.q1, seed), _q2_section(q.q2), _q3_section(q.q3, seed), _q4_section(q.q4, seed)]
+
+
+def _headline_blocks(st: Stats) -> list:
+    if st.questions is None:
+        return []
+    lines = [a.headline for a in st.questions if a.headline]
+    return [Paragraph(h) for h in lines]
 
 
 def _data_section(st: Stats, inp: ReportInputs) -> Section:
@@ -207,7 +326,7 @@ def _data_section(st: Stats, inp: ReportInputs) -> Section:
 
 
 def structure(st: Stats, inp: ReportInputs, seed: int = 0, now=None) -> Report:
-    sections = [_accuracy_section(st, seed), _sweep_section(st), _ranking_section(st),
-                _synthetic_section(st, inp, seed), _data_section(st, inp)]
-    return Report("psp evaluation report", f"workspace {inp.workspace.name}", _summary_blocks(st), sections,
-                  provenance(inp, st, now))
+    sections = [*_question_sections(st, seed), _accuracy_section(st, seed), _sweep_section(st),
+                _ranking_section(st), _synthetic_section(st, inp, seed), _data_section(st, inp)]
+    return Report("psp evaluation report", f"workspace {inp.workspace.name}",
+                  _summary_blocks(st) + _headline_blocks(st), sections, provenance(inp, st, now))

@@ -48,8 +48,9 @@ def test_html_is_self_contained_and_complete(full):
     keys = {b.key for b in _figures(tree)}
     assert {"density", "residuals", "sweep", "scores", "percentiles", "selection", "calibration"} <= keys
     first_section = html.index('id="accuracy"')
-    assert html.index('id="summary"') < first_section and "player_sim:P" in html[:first_section]
-    assert re.search(r"(slightly|clearly|much) worse than player_sim:P", html) and f"<td>{__version__}</td>" in html
+    assert html.index('id="summary"') < first_section and "player_sim:K" in html[:first_section]
+    assert re.search(r"(slightly|clearly|much) worse than player_sim:K", html) and f"<td>{__version__}</td>" in html
+    assert tree.summary[1].key == "summary" and "player_sim:oracle" not in tree.summary[1].frame["verdict"].str.cat()
     assert "reports.sample" in html  # manifest recorded
 
 
@@ -85,7 +86,7 @@ def test_pdf_has_pages_and_text(full):
     reader = PdfReader(str(paths["pdf"]))
     assert len(reader.pages) >= 2 + len(tree.sections)  # title page, a page per section, provenance
     first = reader.pages[0].extract_text()
-    assert "psp evaluation report" in first and "Summary" in first and "player_sim:P" in first
+    assert "psp evaluation report" in first and "Summary" in first and "player_sim:K" in first
     text = "\n".join(p.extract_text() for p in reader.pages)
     for s in tree.sections:
         assert s.title.split("?")[0][:30] in text
@@ -149,14 +150,16 @@ def test_failed_render_leaves_previous_file(tmp_path, monkeypatch):
 
 def test_player_report(tmp_path):
     root = write_sample_workspace(tmp_path / "ws", **SMALL)
+    who = pd.read_csv(root / "splits" / "paper" / "test.csv", dtype=str)["player_id"].iloc[0]  # has K rows
     recs = pd.DataFrame({"map_id": ["m0001", "m0002"], "y_pred": [0.71, 0.64], "y_std": [0.03, 0.05],
                          "p_band": [0.8, 0.6]})
-    paths = build.write_player_report(root, "p0003", band=(0.6, 0.8), recommendations=recs)
-    assert paths["html"].name == "player-p0003.html"
+    paths = build.write_player_report(root, who, band=(0.6, 0.8), recommendations=recs)
+    assert paths["html"].name == f"player-{who}.html"
     html = paths["html"].read_text()
     assert "m0002" in html and "0.640" in html and "Requested band" in html
     assert "Mean agent − real score" in html and html.count("<img ") == 2
-    fallback = build.write_player_report(root, "p0003", formats="html", out=tmp_path / "fb.html")
+    assert "oracle" not in html.split('id="agent"')[1].split("</section>")[0]  # the diagnostic is no agent
+    fallback = build.write_player_report(root, who, formats="html", out=tmp_path / "fb.html")
     assert "held-out" in fallback["html"].read_text()
     with pytest.raises(WorkspaceError, match="unknown player"):
         build.write_player_report(root, "nobody")
@@ -187,13 +190,12 @@ def test_tiny_and_selection_only_inputs(tmp_path):
     pred = pd.read_csv(root / "fit" / "predictions.csv", dtype={"player_id": str, "map_id": str})
     keep = pred[["player_id", "map_id"]].drop_duplicates().head(2)
     pred.merge(keep).to_csv(root / "fit" / "predictions.csv", index=False)  # 2 test pairs per model
-    for src in ("K", "P"):
-        syn = pd.read_csv(root / "synthetic" / f"{src}.csv").drop(columns=["n_traj"])
-        syn.to_csv(root / "synthetic" / f"{src}.csv", index=False)
+    syn = pd.read_csv(root / "synthetic" / "K.csv").drop(columns=["n_traj"])
+    syn.to_csv(root / "synthetic" / "K.csv", index=False)
     html = build.write_report(root, n_boot=20)["html"].read_text()
     assert "Only 2 test pairs" in html
     assert not re.search(r">\s*\[?nan", html)  # degenerate numbers show as dashes, never 'nan'
-    assert 'data-key="selection"' in html  # categorical selection-rule figure without n_traj
+    assert 'data-key="selection"' in html  # best (read as of 32) against argmax without an n_traj column
 
 
 def test_missing_predictions_for_some_pairs(tmp_path):
@@ -201,12 +203,12 @@ def test_missing_predictions_for_some_pairs(tmp_path):
     root = write_sample_workspace(tmp_path / "ws", **SMALL)
     path = root / "fit" / "predictions.csv"
     pred = pd.read_csv(path, dtype={"player_id": str, "map_id": str})
-    sim = pred["model"] == "player_sim:K"
+    sim = pred["model"] == "player_sim:oracle"  # not the reference (player_sim:K is): tested on fewer pairs
     pred.loc[sim & (pred.index % 3 == 0), "y_pred"] = float("nan")
     pred.loc[pred["model"] == "biases", "y_pred"] = float("nan")  # a model with no predictions at all
     pred.to_csv(path, index=False)
     st = describe(load_inputs(root), n_boot=20)
-    row = st.configs.set_index("config").loc["player_sim:K"]
+    row = st.configs.set_index("config").loc["player_sim:oracle"]
     assert 0 < row["n_tested"] < (~pred.loc[sim, "y_pred"].isna()).sum() + 1
     assert "biases" not in set(st.summary["config"])
     html = build.write_report(root, n_boot=20, formats="html")["html"].read_text()

@@ -174,11 +174,13 @@ def _write_shard(path: Path, rows: dict, rollouts: list, keep_trajectories: bool
 
 def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: str | Path, *,
              base: RolloutConfig = RolloutConfig(), shard_size: int = 48, device="cpu",
-             keep_trajectories: bool = True, progress: Callable[[int, int, float], None] | None = None) -> pd.DataFrame:
+             keep_trajectories: bool = True, progress: Callable[[int, int, float], None] | None = None,
+             timings: dict | None = None) -> pd.DataFrame:
     """Roll out every job of ``jobs`` (a :func:`plan`) into shards under ``out_dir``; returns all rows.
 
     Shards already on disk are kept (resume). ``progress(done_jobs, total_jobs, seconds_this_run)`` after each
     shard. Jobs of one shard with different variants run as separate batches (their settings differ).
+    ``timings``: see ``rollout_many`` (summed over the shards run now).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -188,7 +190,7 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
         part = jobs.iloc[k * shard_size:(k + 1) * shard_size]
         path = shard_path(out_dir, k)
         if not path.exists():
-            _run_shard(model, part, maker, path, base, device, keep_trajectories)
+            _run_shard(model, part, maker, path, base, device, keep_trajectories, timings)
         done += len(part)
         if progress is not None:
             progress(done, len(jobs), time.perf_counter() - t_start)
@@ -196,7 +198,7 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
 
 
 def _run_shard(model, part: pd.DataFrame, maker: JobMaker, path: Path, base: RolloutConfig, device,
-               keep_trajectories: bool) -> None:
+               keep_trajectories: bool, timings: dict | None = None) -> None:
     made = [maker.job(r) for r in part.itertuples()]
     scores = np.zeros(len(part))
     results: list = [None] * len(part)
@@ -205,7 +207,7 @@ def _run_shard(model, part: pd.DataFrame, maker: JobMaker, path: Path, base: Rol
     for i, key in enumerate(keys):
         groups.setdefault(Variant(int(key[0]), int(key[1]), key[2], key[3]), []).append(i)
     for variant, idx in groups.items():
-        out = rollout_many(model, [made[i][0] for i in idx], variant.config(base), device=device)
+        out = rollout_many(model, [made[i][0] for i in idx], variant.config(base), device=device, timings=timings)
         for i, r in zip(idx, out):
             scores[i], results[i] = r.score, r
     rows = {"job": part.index.to_numpy(np.int64), "score": scores,

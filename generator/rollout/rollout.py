@@ -14,6 +14,8 @@ A job's style tokens are computed once, from its exemplars alone, before the fir
 
 from __future__ import annotations
 
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -158,11 +160,14 @@ def _candidates(model: PlayerModel, logits: torch.Tensor, history: torch.Tensor,
 
 @torch.no_grad()
 def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = RolloutConfig(), device="cpu",
-                 keep_windows: bool = False, on_step: Callable[[int, int], None] | None = None) -> list[Rollout]:
+                 keep_windows: bool = False, on_step: Callable[[int, int], None] | None = None,
+                 timings: dict | None = None) -> list[Rollout]:
     """Roll out every job together (see the module docstring); results in job order.
 
     ``on_step(chunk, active_jobs)`` is called after each chunk step (progress). ``keep_windows`` keeps every
-    scored window (context + chosen chunk) in the result, for tests of the scoring path.
+    scored window (context + chosen chunk) in the result, for tests of the scoring path. ``timings``, when
+    given, accumulates seconds under "model" (style, game encoder, decode), "torchsaber" (window rewards and
+    the final simulate), "steps" (chunk steps × jobs) and "candidates" (candidate chunks scored).
     """
     if not jobs:
         return []
@@ -176,7 +181,9 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
     scenes: dict[tuple[int, float], object] = {}
     states = [_State(model, j, k) for j in jobs]
     gens = [job_generator(j.seed, device) for j in jobs]
-    style_all = _style_slots(model, jobs, device)
+    clock = _Clock(timings)
+    with clock("model"):
+        style_all = _style_slots(model, jobs, device)
     for c in range(max(s.n_chunks for s in states)):
         act = np.array([i for i, s in enumerate(states) if s.n_chunks > c])
         t0 = c * T * S / RATE
@@ -184,8 +191,9 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
         history = torch.from_numpy(np.stack([states[i].hist for i in act]).astype(np.float32)).to(device)
         ix = torch.from_numpy(act).to(device)
         style = (style_all[0][ix], style_all[1][ix])
-        logits = model.game_encoder(model.normalise(history), game, style)               # (A, C, D)
-        feats = _candidates(model, logits, history, style, [gens[i] for i in act], cfg).cpu().numpy()
+        with clock("model"):
+            logits = model.game_encoder(model.normalise(history), game, style)           # (A, C, D)
+            feats = _candidates(model, logits, history, style, [gens[i] for i in act], cfg).cpu().numpy()
         cand = keyframe_poses(feats)                                                    # (A, n, T, 3, 7)
         prev = np.stack([states[i].prev for i in act])[:, None, None]                   # (A, 1, 1, 3, 7)
         new = chunk_frames(prev, cand, S)                                               # (A, n, T·S, 3, 7)
@@ -201,15 +209,39 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
             ctx = np.stack([states[act[a]].tail[len(states[act[a]].tail) - k:] for a in rows])  # (G, k, 3, 7)
             ctx = np.broadcast_to(ctx[:, None], (len(rows), new.shape[1], k, 3, 7))
             window = _frame(np.concatenate([ctx, new[rows]], 2), h)                      # (G, n, k + T·S, 3, 7)
-            r = window_reward(scene, torch.from_numpy(window), torch.from_numpy(np.tile(times, (len(rows), 1))),
-                              cfg.lambdas, context_frames=k).cpu().numpy()              # (G, n)
+            with clock("torchsaber"):
+                r = window_reward(scene, torch.from_numpy(window), torch.from_numpy(np.tile(times, (len(rows), 1))),
+                                  cfg.lambdas, context_frames=k).cpu().numpy()          # (G, n)
             for g_, a in enumerate(rows):
                 best = int(np.argmax(r[g_]))
                 states[act[a]].commit(feats[a, best], cand[a, best], new[a, best],
                                       window[g_, best] if keep_windows else None, float(r[g_, best]), H)
+        clock.count(len(act), len(act) * cfg.candidates)
         if on_step is not None:
             on_step(c, len(act))
-    return _finish(model, jobs, states, device)
+    with clock("torchsaber"):
+        return _finish(model, jobs, states, device)
+
+
+class _Clock:
+    """Seconds per part of a rollout, added into a caller's dict (nothing when it is None)."""
+
+    def __init__(self, into: dict | None):
+        self.into = into
+
+    @contextmanager
+    def __call__(self, part: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            if self.into is not None:
+                self.into[part] = self.into.get(part, 0.0) + time.perf_counter() - t0
+
+    def count(self, steps: int, candidates: int) -> None:
+        if self.into is not None:
+            self.into["steps"] = self.into.get("steps", 0) + steps
+            self.into["candidates"] = self.into.get("candidates", 0) + candidates
 
 
 def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -> list[Rollout]:
@@ -231,6 +263,18 @@ def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -
                     rewards=np.array(s.rewards), score=float(sc),
                     scored=np.stack(s.windows) if s.windows else None)
             for p, s, sc in zip(poses, states, scores)]
+
+
+def emitted_poses(start: np.ndarray, keyframes: np.ndarray, chunk: int, stride: int, height: float) -> np.ndarray:
+    """The 60 Hz trajectory (F, 3, 7) a rollout emitted, remade from its start pose (27,) and chosen keyframes
+    (K, 27) by the same interpolation path (what ``psp generate`` keeps in its shards)."""
+    prev = keyframe_poses(np.asarray(start, np.float64)[None])[0]
+    parts = []
+    for c in range(len(keyframes) // chunk):
+        cand = keyframe_poses(np.asarray(keyframes[c * chunk:(c + 1) * chunk]))
+        parts.append(chunk_frames(prev, cand, stride))
+        prev = cand[-1]
+    return _frame(np.concatenate(parts)[stride - 1:], height)
 
 
 def rollout(model: PlayerModel, beatmap: Beatmap, height: float, exemplars: Exemplars,

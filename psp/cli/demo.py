@@ -1,9 +1,10 @@
-"""``psp demo``: the main job on the embedded default — build a synthetic world, fit, train the player model, report.
+"""``psp demo``: the main job on the embedded default, from an empty folder to a report and a recommendation.
 
 It chains the other commands exactly as a user would type them, so the demo exercises the real code paths:
-``psp world`` → ``psp fit`` (which writes the paper split) → ``psp train-generator`` (on that split's main
-rows) → ``psp report``. Each stage is resumable: re-running skips finished work. Synthetic Robo-Saber tables
-(WS/synthetic/K.csv, P.csv) are used when present.
+``psp world`` → ``psp fit`` (which writes the paper split) → ``psp train-generator`` (the cpu preset, on that
+split's main rows) → ``psp generate`` (Robo-Saber K rows for N ∪ R with 0, 1 and 5 exemplars; the selection
+study and elite exemplars on N; the world's oracle) → ``psp fit --synthetic K,oracle`` → ``psp report`` →
+``psp recommend`` for one held-out player. Each stage is resumable: re-running skips finished work.
 """
 
 from __future__ import annotations
@@ -14,10 +15,10 @@ import time
 from pathlib import Path
 
 EPILOG = """examples:
-  psp demo                                 tiny world in ./demo-workspace, then fit and report
+  psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               skip the player model (about 3 minutes instead of about 14)
+  psp demo --train-minutes 0               no player model and no K rows (about 3 minutes instead of about 22)
 """
 
 
@@ -36,13 +37,34 @@ def register(subparsers) -> None:
 
 def stages(args) -> list[list[str]]:
     ws = str(args.out)
+    seed = ["--seed", str(args.seed)]
+    fit = ["fit", "--workspace", ws, *seed, "--seeds", str(args.seeds)]
+    if args.train_minutes <= 0:
+        return [["world", "--scale", args.scale, *seed, "--out", ws], fit,
+                ["report", "--workspace", ws, "--format", args.format]]
+    gen = ["generate", "--workspace", ws, *seed, "--quiet"]
     return [
-        ["world", "--scale", args.scale, "--seed", str(args.seed), "--out", ws],
-        ["fit", "--workspace", ws, "--seed", str(args.seed), "--seeds", str(args.seeds)],
-        *([["train-generator", "--workspace", ws, "--seed", str(args.seed), "--minutes", str(args.train_minutes)]]
-          if args.train_minutes > 0 else []),
+        ["world", "--scale", args.scale, *seed, "--out", ws],
+        fit,
+        ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
+        [*gen, "--synthetic", "K", "--n-ref", "0,1,5"],
+        [*gen, "--synthetic", "K", "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite",
+         "--no-trajectories"],
+        [*gen, "--synthetic", "oracle"],
+        [*fit, "--synthetic", "K,oracle"],
         ["report", "--workspace", ws, "--format", args.format],
+        ["recommend", "--workspace", ws, "--player", "{held-out player}", "--top", "5", "--band", "0.6,0.8"],
     ]
+
+
+def _resolve(argv: list[str], ws: Path) -> list[str]:
+    """Fill a placeholder known only once earlier stages ran: the first N player of the paper split."""
+    if "{held-out player}" not in argv:
+        return argv
+    from psp.generate import grid_split
+    from psp.workspace import Workspace
+    player = str(grid_split(Workspace.at(ws)).test["player_id"].iloc[0])
+    return [player if a == "{held-out player}" else a for a in argv]
 
 
 def run(args) -> int:
@@ -50,6 +72,7 @@ def run(args) -> int:
 
     parser = build_parser()
     for argv in stages(args):
+        argv = _resolve(argv, args.out)
         print(f"\n== psp {' '.join(argv)}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         stage = parser.parse_args(argv)

@@ -77,6 +77,8 @@ def run(args) -> int:
         print(json.dumps(res, indent=2))
     else:
         print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
+        if res.get("already_made"):
+            print(f"  ({res['already_made']} jobs of the plan were already in K.csv, made by this model)")
         if res.get("remade"):
             print("  (the checkpoint changed: rows of the earlier model were dropped)")
         for s in res["summary"]:

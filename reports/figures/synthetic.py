@@ -1,4 +1,5 @@
-"""Robo-Saber against humans: percentile by difficulty, selection vs argmax, skill calibration.
+"""Robo-Saber against humans: percentile by difficulty, selection vs argmax, skill calibration, and the
+paper's questions (``ntraj_vs_argmax`` for Q2, ``calibration_pairs`` for Q3).
 
 Inputs are tidy frames computed by ``reports.metrics`` (this module only draws).
 """
@@ -19,8 +20,12 @@ def _order_difficulty(values) -> list:
 
 
 @styled
-def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "variant"):
-    """Box per (difficulty, variant) of Robo-Saber's percentile among humans on the same map."""
+def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "variant", points: bool = False,
+                             seed: int = 0):
+    """Box per (difficulty, variant) of Robo-Saber's percentile among humans on the same map.
+
+    ``points`` also draws each row (one map) as a jittered dot over its box.
+    """
     ax = ensure_ax(ax, 8.0, 3.8)
     diffs = _order_difficulty(frame["difficulty"])
     variants = list(dict.fromkeys(frame[variant]))
@@ -35,7 +40,12 @@ def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "varia
         bp = ax.boxplot([x for _, x in keep], positions=[p for p, _ in keep], widths=width * 0.85,
                         patch_artist=True, showfliers=False, medianprops=dict(color="black"))
         for patch in bp["boxes"]:
-            patch.set(facecolor=PALETTE[j % len(PALETTE)], alpha=0.75)
+            patch.set(facecolor=PALETTE[j % len(PALETTE)], alpha=0.75 if not points else 0.35)
+        if points:
+            rng = np.random.default_rng(seed)
+            for p, x in keep:
+                ax.scatter(p + rng.uniform(-0.3, 0.3, x.size) * width, x, s=10, color=PALETTE[j % len(PALETTE)],
+                           edgecolor="black", linewidth=0.3, zorder=3)
         ax.plot([], [], color=PALETTE[j % len(PALETTE)], lw=6, alpha=0.75, label=str(v))
     ax.axhline(50, color="#777777", ls="--", lw=0.8)
     ax.set_xticks(range(len(diffs)), [str(d) for d in diffs])
@@ -96,3 +106,68 @@ def calibration_scatter(frame: pd.DataFrame, ax=None, hue: str = "source"):
     ax.set_ylabel(f"player's mean Robo-Saber {SCORE_UNIT}")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0))
     return ax.figure
+
+
+@styled
+def ntraj_vs_argmax(table: pd.DataFrame, ax=None):
+    """Q2: mean score (± SE) of best-of-N_traj against N_traj, argmax as a dashed line with its SE band.
+
+    ``table`` has columns selection ("best" / "argmax"), n_traj, mean, se, pairs (``questions.q2_selection``).
+    """
+    ax = ensure_ax(ax, 6.0, 3.8)
+    best = table[table["selection"] == "best"].sort_values("n_traj")
+    arg = table[table["selection"] == "argmax"]
+    if len(best):
+        ax.errorbar(best["n_traj"], best["mean"], yerr=best["se"].fillna(0), marker="o", ms=4, capsize=2.5,
+                    color=PALETTE[0], label="best of N_traj (TorchSaber)")
+    if len(arg):
+        m, se = float(arg["mean"].iloc[0]), float(np.nan_to_num(arg["se"].iloc[0]))
+        ax.axhline(m, color=PALETTE[3], ls="--", lw=1.2, label="argmax (most likely chunk)")
+        ax.axhspan(m - se, m + se, color=PALETTE[3], alpha=0.15, lw=0)
+    xs = best["n_traj"].to_numpy(float) if len(best) else np.array([1.0])
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(xs, [f"{t:g}" for t in xs])
+    ax.minorticks_off()
+    ax.set_xlabel("candidate trajectories per chunk N_traj (count)")
+    ax.set_ylabel(f"mean {SCORE_UNIT}")
+    ax.legend(loc="lower right")
+    return ax.figure
+
+
+MAX_SCATTER = 1500  # points drawn per variant and panel (seeded subsample)
+
+
+@styled
+def calibration_pairs(frames: dict[str, pd.DataFrame], seed: int = 0):
+    """Q3: simulated against human score per pair, one column per variant: pooled (top row) and within maps
+    (bottom row, each map's means removed); r in each panel.
+
+    Each frame has columns human, sim, human_w, sim_w (``questions.q3_calibration``).
+    """
+    from reports.figures.style import new_figure
+    names = list(frames)
+    ncols = max(1, len(names))
+    fig, axes = new_figure(2.7 * ncols + 0.6, 5.6, 2, ncols)
+    axes = np.asarray(axes).reshape(2, ncols)
+    rng = np.random.default_rng(seed)
+    for row, (xc, yc, what) in enumerate((("human", "sim", "pooled"), ("human_w", "sim_w", "within maps"))):
+        vals = np.concatenate([frames[n][[xc, yc]].to_numpy(float).ravel() for n in names]) if names else \
+            np.array([0.0, 1.0])
+        vals = vals[np.isfinite(vals)]
+        lo, hi = (float(vals.min()), float(vals.max())) if vals.size else (0.0, 1.0)
+        pad = 0.03 * (hi - lo or 1)
+        for i, name in enumerate(names):
+            ax = axes[row, i]
+            g = frames[name][[xc, yc]].dropna()
+            r = pearson_r(g[xc], g[yc]) if len(g) >= 3 else float("nan")
+            pts = g if len(g) <= MAX_SCATTER else g.iloc[rng.choice(len(g), MAX_SCATTER, replace=False)]
+            ax.scatter(pts[xc], pts[yc], s=7, alpha=0.5, lw=0, color=PALETTE[i % len(PALETTE)])
+            ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], ls="--", color="#777777", lw=1)
+            ax.set_xlim(lo - pad, hi + pad)
+            ax.set_ylim(lo - pad, hi + pad)
+            ax.set_aspect("equal")
+            ax.set_title(f"{name}\n{what}: r = {r:.2f}, {len(g)} pairs", fontsize=8)
+            unit = "score" if row == 0 else "score − map mean"
+            ax.set_xlabel(f"human {unit}")
+            ax.set_ylabel(f"simulated {unit}")
+    return fig
