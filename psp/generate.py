@@ -14,16 +14,14 @@ fresh draws — what a perfect player model would give; a diagnostic, never a re
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from generator.errors import ModelError, TableError, WorkspaceError
-from generator.io import write_csv_atomic, write_json_atomic
+from generator.io import file_digest, write_csv_atomic, write_json_atomic
 from psp.splits import read_split, split_fingerprint
 from psp.workspace import Workspace
 
@@ -70,14 +68,6 @@ def grid_pairs(split, grid: tuple[str, ...]) -> pd.DataFrame:
         raise TableError(f"unknown grid {','.join(bad) or '(empty)'}; expected N, R or N,R", field="--grid")
     pairs = pd.concat([parts[g][["player_id", "map_id"]].assign(grid=g) for g in grid], ignore_index=True)
     return pairs.drop_duplicates(["player_id", "map_id"]).reset_index(drop=True)
-
-
-def file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:12]
 
 
 def _load_model(ws: Workspace, split, req: GenerateRequest):
@@ -151,7 +141,22 @@ def _not_yet_made(ws: Workspace, jobs: pd.DataFrame, model_digest: str) -> pd.Da
     return jobs[~pd.MultiIndex.from_frame(jobs[JOB_COLUMNS]).isin(have)].reset_index(drop=True)
 
 
-def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str) -> tuple[pd.DataFrame, bool]:
+def check_k_split(ws: Workspace, split) -> None:
+    """Refuse K rows generated for another paper split than ``split`` (their N and R are other pairs, and
+    the model behind them may have trained on this split's test maps)."""
+    import json
+
+    meta_path = ws.synthetic_meta("K")
+    if not meta_path.exists():
+        return
+    made_for = json.loads(meta_path.read_text()).get("split")
+    if made_for is not None and made_for != split_fingerprint(split):
+        raise TableError(f"K.csv was generated for another paper split (fingerprint {made_for}, this split "
+                         f"{split_fingerprint(split)})", file=ws.synthetic_csv("K"), field="split",
+                         hint="fit with the split's original arguments, or retrain and regenerate for this split")
+
+
+def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split: str) -> tuple[pd.DataFrame, bool]:
     """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs."""
     import json
 
@@ -168,7 +173,7 @@ def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str) -> tu
                                 kind="stable").reset_index(drop=True)
     runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
     write_csv_atomic(path, merged)
-    write_json_atomic(meta_path, {"model": model_digest, "runs": runs, "rows": int(len(merged))})
+    write_json_atomic(meta_path, {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged))})
     return merged, remade
 
 
@@ -210,7 +215,7 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     rows = run_plan(model, jobs, maker, run_dir, base=_base(), shard_size=req.shard_size, device=req.device,
                     keep_trajectories=req.trajectories, progress=tick)
     bar.close()
-    merged, remade = _merge(ws, rows, model_digest, record["digest"])
+    merged, remade = _merge(ws, rows, model_digest, record["digest"], split_fingerprint(split))
     return {"source": "K", "jobs": int(len(jobs)), "already_made": int(len(planned) - len(jobs)),
             "rows": int(len(merged)), "run": str(run_dir),
             "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),

@@ -7,7 +7,6 @@ file and the column.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
+from generator.io import file_digest
 from psp.splits import Split, read_split
 from psp.workspace import Workspace
 
@@ -44,11 +44,7 @@ class ReportInputs:
 
 
 def _sha(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:12]
+    return file_digest(path)
 
 
 def _read_csv(path: Path, required: tuple[str, ...], what: str) -> pd.DataFrame:

@@ -12,6 +12,7 @@ import platform
 import numpy as np
 import pandas as pd
 
+from reports import questions as Q
 from reports.describe import Stats
 from reports.figures import density, raincloud, sweep, synthetic
 from reports.figures.style import SCORE_UNIT
@@ -53,7 +54,7 @@ def _summary_blocks(st: Stats) -> list:
                      "The sections below show what this workspace already holds.")]
     s = st.summary
     tbl = pd.DataFrame({
-        "configuration": s["config"],
+        "configuration": [f"{c} (diagnostic)" if Q.is_diagnostic(c) else c for c in s["config"]],
         "MSE": s["mse"], "± SE": s["mse_se"],
         "MSE 95% CI (maps)": [f"[{lo:.4g}, {hi:.4g}]" if math.isfinite(lo) and math.isfinite(hi) else "–"
                               for lo, hi in zip(s["mse_lo"], s["mse_hi"])],
@@ -61,9 +62,13 @@ def _summary_blocks(st: Stats) -> list:
         f"p vs {st.reference} (BH)": s["p_adj"], "effect (rank-biserial)": s["effect_rb"],
         "verdict": s["verdict"], "pairs": s["n_pairs"], "seeds": s["n_seeds"],
     })
-    best = s.iloc[0]
+    results = s[~s["config"].map(Q.is_diagnostic)]
+    best = (results if len(results) else s).iloc[0]
     words = (f"Lowest test MSE: {best['config']} ({format_value(best['mse'], '.4g')} ± "
              f"{format_value(best['mse_se'], '.2g')}); reference for the tests is {st.reference} ({st.reference_kind}).")
+    if len(results) < len(s):
+        words += (" Oracle rows are a world-only diagnostic (the world's own motion model replaying the true "
+                  "player: what a perfect player model would give), listed for scale, never a result.")
     caption = ("Each model at its best embedding size (chosen on these test pairs, so optimistic for FM). "
                "MSE in score fraction²: mean over seeds, ± SE over seeds (or over pairs with one seed); CI: cluster "
                "bootstrap resampling maps. r: Pearson, mean over seeds (CIs in the accuracy section). "
@@ -180,13 +185,19 @@ def _notes(ans) -> list:
     return [Note(n) for n in ans.notes]
 
 
-def _q1_section(ans, seed: int) -> Section:
-    sec = Section("Q1: Does elite Robo-Saber play like a strong human?", key="q1")
+def _question_section(title: str, key: str, ans) -> Section:
+    """A question's section opened with its notes and, when answered, its headline."""
+    sec = Section(title, key=key)
     sec.blocks += _notes(ans)
+    if ans.available and ans.headline:
+        sec.blocks.append(Paragraph(ans.headline))
+    return sec
+
+
+def _q1_section(ans, seed: int) -> Section:
+    sec = _question_section("Q1: Does elite Robo-Saber play like a strong human?", "q1", ans)
     if not ans.available:
         return sec
-    if ans.headline:
-        sec.blocks.append(Paragraph(ans.headline))
     sec.blocks.append(FigureBlock(
         "Elite Robo-Saber (conditioned on an elite player's exemplars, one row per N map): its percentile among "
         "all human scores on the same map, by map difficulty; each dot is a map, boxes are quartiles (50 % "
@@ -206,12 +217,9 @@ def _q1_section(ans, seed: int) -> Section:
 
 
 def _q2_section(ans) -> Section:
-    sec = Section("Q2: Does choosing among candidate trajectories help?", key="q2")
-    sec.blocks += _notes(ans)
+    sec = _question_section("Q2: Does choosing among candidate trajectories help?", "q2", ans)
     if not ans.available:
         return sec
-    if ans.headline:
-        sec.blocks.append(Paragraph(ans.headline))
     tbl = ans.tables["variants"]
     n = ans.numbers["n_pairs"]
     sec.blocks.append(FigureBlock(
@@ -228,12 +236,9 @@ def _q2_section(ans) -> Section:
 
 
 def _q3_section(ans, seed: int) -> Section:
-    sec = Section("Q3: Do simulated scores track each player's skill?", key="q3")
-    sec.blocks += _notes(ans)
+    sec = _question_section("Q3: Do simulated scores track each player's skill?", "q3", ans)
     if not ans.available:
         return sec
-    if ans.headline:
-        sec.blocks.append(Paragraph(ans.headline))
     why = ("Pooled r is mostly map difficulty (a hard map lowers every player's score, human and simulated "
            "alike); within-map r subtracts each map's mean of both scores (maps with ≥ 2 pairs) and is the "
            "personal part: does the agent rank the players of one map as they rank themselves?")
@@ -263,12 +268,9 @@ def _q3_section(ans, seed: int) -> Section:
 
 
 def _q4_section(ans, seed: int) -> Section:
-    sec = Section("Q4: Do synthetic scores improve predictions on unplayed maps?", key="q4")
-    sec.blocks += _notes(ans)
+    sec = _question_section("Q4: Do synthetic scores improve predictions on unplayed maps?", "q4", ans)
     if not ans.available:
         return sec
-    if ans.headline:
-        sec.blocks.append(Paragraph(ans.headline))
     share = ans.numbers.get("gain_share")
     if share is not None and math.isfinite(share):
         m = ans.numbers["mse"]

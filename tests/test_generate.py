@@ -151,3 +151,14 @@ def test_bad_input_fails_cleanly(trained, mini_world, tmp_path, capsys):
     assert main(["generate", "--workspace", str(trained), "--n-ref", "a", "--quiet"]) == 1
     assert main(["generate", "--workspace", str(trained), "--grid", "X", "--quiet"]) == 1
     assert not (trained / "synthetic").exists()
+
+
+def test_fit_refuses_k_rows_of_another_split(trained, tmp_path, capsys):
+    ws = _copy(trained, tmp_path / "ws")
+    assert main(["generate", "--workspace", str(ws), "--n-traj", "2", "--quiet"]) == 0
+    meta = json.loads(Workspace.at(ws).synthetic_meta("K").read_text())
+    assert meta["split"] and meta["rows"] == len(_k(ws))
+    assert main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet"]) == 0
+    assert main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet",
+                 "--holdout-maps", "0.2"]) == 1
+    assert "another paper split" in capsys.readouterr().err

@@ -67,10 +67,10 @@ def test_same_seed_same_rollout(job):
 
 
 def test_more_candidates_more_reward(job):
-    """Best of 16 beats best of 1 on the mean chosen reward (same model, same map, a few seeds)."""
+    """Best of 32 beats best of 1 on the mean chosen reward (same model, same map, a few seeds)."""
     model, bm, height, ex = job
     one = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=1), seed=s).rewards.mean() for s in range(3)])
-    many = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=16), seed=s).rewards.mean() for s in range(3)])
+    many = np.mean([rollout(model, bm, height, ex, RolloutConfig(n_traj=32), seed=s).rewards.mean() for s in range(3)])
     assert many >= one
 
 

@@ -42,7 +42,7 @@ def stages(args) -> list[list[str]]:
     if args.train_minutes <= 0:
         return [["world", "--scale", args.scale, *seed, "--out", ws], fit,
                 ["report", "--workspace", ws, "--format", args.format]]
-    gen = ["generate", "--workspace", ws, *seed, "--quiet"]
+    gen = ["generate", "--workspace", ws, *seed]
     return [
         ["world", "--scale", args.scale, *seed, "--out", ws],
         fit,

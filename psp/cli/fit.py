@@ -15,6 +15,7 @@ import pandas as pd
 from generator.errors import TableError, WorkspaceError
 from psp.experiment import BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_paper
 from psp.fm import default_device
+from psp.generate import check_k_split
 from psp.recommend import fit_recommender
 from psp.splits import check_r, paper_split, pairs_split, write_split
 from psp.tables import (DEFAULT_N_REF, DIAGNOSTIC_SOURCES, HUMAN, ORACLE, SYNTHETIC_SOURCES, ScoreTable,
@@ -171,6 +172,8 @@ def run(args) -> int:
                             holdout_players=args.holdout_players, n_size=args.n_size, max_n_share=args.max_n_share)
         check_r(split)
         configs = _configs(args.synthetic, have)
+        if args.workspace is not None and any("K" in CONFIGS[c] for c in configs):
+            check_k_split(Workspace.at(args.workspace), split)
         missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
         if missing:
             raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
