@@ -80,6 +80,10 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     run = Path(run_dir) if run_dir is not None else ws.fit_dir
     if run_dir is not None and not run.is_dir():
         raise WorkspaceError("run folder does not exist", file=run, hint="pass the folder `psp fit` wrote")
+    marks = (ws.manifest, ws.human_csv, ws.synthetic_csv("K").parent, ws.splits_dir, run / "predictions.csv")
+    if not any(p.exists() for p in marks):
+        raise WorkspaceError("not a psp workspace: no manifest.json, scores/human.csv, synthetic/, splits/ or fit "
+                             "results", file=ws.root, hint="build one with `psp world --out WS` or `psp demo`")
     inp = ReportInputs(workspace=ws.root, run_dir=run, manifest=ws.read_manifest())
     if ws.manifest.exists():
         inp.files[str(ws.manifest)] = _sha(ws.manifest)

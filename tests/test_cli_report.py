@@ -60,3 +60,12 @@ def test_help_has_examples(capsys):
     with pytest.raises(SystemExit):
         main(["report", "--help"])
     assert "examples:" in capsys.readouterr().out
+
+
+def test_report_on_a_folder_that_is_not_a_workspace_is_an_error(tmp_path, capsys):
+    from psp.cli import main
+    (tmp_path / "photos").mkdir()
+    (tmp_path / "photos" / "a.jpg").write_bytes(b"x")
+    assert main(["report", "--workspace", str(tmp_path / "photos"), "--format", "html"]) == 1
+    assert "not a psp workspace" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "photos").iterdir()) == ["a.jpg"]

@@ -238,8 +238,8 @@ def test_report_with_human_scores_only(tmp_path):
     assert not any(doc[q]["available"] for q in ("q1", "q2", "q3", "q4"))
     assert all(doc[q]["notes"] for q in ("q1", "q2", "q3", "q4"))
     assert "no Robo-Saber K scores" in html and "No paper split" in html and "no fit predictions" in html
-    (tmp_path / "empty").mkdir()  # nothing at all: still a report and a questions.json
-    paths = build.write_report(tmp_path / "empty", formats="html")
+    (tmp_path / "bare" / "splits").mkdir(parents=True)  # a workspace holding nothing usable: still answered
+    paths = build.write_report(tmp_path / "bare", formats="html")
     assert _strict_json(paths["questions"])["q1"]["available"] is False
 
 

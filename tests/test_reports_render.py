@@ -116,12 +116,16 @@ def test_partial_workspace_reports_what_exists(tmp_path):
 
 def test_empty_workspace_and_missing_workspace(tmp_path):
     (tmp_path / "empty").mkdir()
-    html = build.write_report(tmp_path / "empty", formats="html")["html"].read_text()
+    with pytest.raises(WorkspaceError, match="not a psp workspace"):
+        build.write_report(tmp_path / "empty", formats="html")
+    assert not any((tmp_path / "empty").iterdir())                    # nothing written
+    (tmp_path / "bare" / "splits").mkdir(parents=True)                # a workspace holding little
+    html = build.write_report(tmp_path / "bare", formats="html")["html"].read_text()
     assert "No manifest.json" in html and "<img " not in html
     with pytest.raises(WorkspaceError, match="does not exist"):
         build.write_report(tmp_path / "missing")
     with pytest.raises(WorkspaceError, match="formats"):
-        build.write_report(tmp_path / "empty", formats="docx")
+        build.write_report(tmp_path / "bare", formats="docx")
 
 
 def test_malformed_predictions_name_the_column(tmp_path):

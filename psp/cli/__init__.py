@@ -24,7 +24,7 @@ EPILOG = """examples:
   psp train-generator --workspace WS          the Robo-Saber player model (about 13 min on 2 cores)
   psp generate --workspace WS --synthetic K  Robo-Saber scores for the grid (N ∪ R)
   psp fit --workspace WS --synthetic K
-  psp recommend --workspace WS --player p0001 --band 0.6,0.8
+  psp recommend --workspace WS --player p00001 --band 0.6,0.8
   psp report --workspace WS --format html,pdf
 """
 

@@ -21,9 +21,9 @@ from psp.tables import DEFAULT_N_REF, load_synthetic
 from psp.workspace import Workspace
 
 EPILOG = """examples:
-  psp recommend --workspace WS --player p0001
-  psp recommend --workspace WS --player p0001 --top 5 --band 0.6,0.8 --json
-  psp recommend --workspace WS --player p0001 --maps new-maps/
+  psp recommend --workspace WS --player p00001
+  psp recommend --workspace WS --player p00001 --top 5 --band 0.6,0.8 --json
+  psp recommend --workspace WS --player p00001 --maps new-maps/
                  rank brand-new map folders (folder name = map_id); maps without synthetic rows are reported
                  as needing simulation, maps with rows are folded in (their embedding learned, rest frozen)
 """

@@ -10,8 +10,8 @@ EPILOG = """examples:
   psp report --workspace WS                          WS/report/report.html and report.pdf
   psp report --workspace WS --format html --out r.html
   psp report --workspace WS --run WS/fit-sweep       use another fit run's predictions
-  psp report --workspace WS --player p0001 --band 0.6,0.8
-                                                     WS/report/player-p0001.html/.pdf
+  psp report --workspace WS --player p00001 --band 0.6,0.8
+                                                     WS/report/player-p00001.html/.pdf
 """
 
 
