@@ -18,7 +18,7 @@ from generator.errors import PspError
 COMMANDS = ("simulate", "world", "train_generator", "generate", "fit", "recommend", "report", "demo")
 
 EPILOG = """examples:
-  psp demo --out demo-workspace          build a tiny world, fit, report
+  psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~22 min)
   psp simulate --map MAPDIR --replay R.bsor --json
   psp world --scale tiny --seed 0 --out WS
   psp train-generator --workspace WS          the Robo-Saber player model (about 13 min on 2 cores)

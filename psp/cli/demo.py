@@ -23,7 +23,7 @@ EPILOG = """examples:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="build a tiny synthetic world, fit FMs and baselines, write a report",
+    p = subparsers.add_parser("demo", help="the main job: world, player model, Robo-Saber rows, fits, report, recommendation",
                               description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("demo-workspace"), help="workspace folder (default ./demo-workspace)")
     p.add_argument("--scale", default="tiny", help="world scale (default tiny)")
