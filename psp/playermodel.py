@@ -54,13 +54,18 @@ def workspace_split(ws: Workspace):
 
 
 def open_source(ws: Workspace):
-    """The workspace's plays as a PlaySource (today: the synthetic world)."""
+    """The workspace's plays as a PlaySource and the reader of its maps and players (``.beatmap``, ``.players``):
+    the synthetic world, or psp ingest's play store when the manifest's kind is psp-replays."""
     from generator.model.plays import WorldPlays
     from generator.world import WorldReader
     from generator.world.builder import WORLD_VERSION
 
     if not ws.root.is_dir():
         raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world --out WS`")
+    from generator.ingest.store import STORE_KIND, ReplayPlays
+    if ws.read_manifest().get("kind") == STORE_KIND:   # made by psp ingest: real replays
+        plays = ReplayPlays(ws.replay_index, ws.replay_plays_dir, ws.replay_maps_dir, ws.maps_csv, ws.players_csv)
+        return plays, plays
     reader = WorldReader.open(ws.world_paths())
     if not list(ws.plays_dir.glob("chunk-*.npz")):
         raise WorkspaceError("the workspace holds no plays", file=ws.plays_dir, hint="build the world: psp world --out WS")

@@ -5,8 +5,10 @@ Layout::
     WS/manifest.json            what built the workspace (seed, scale, versions, counts)
     WS/world/maps/<map_id>/     procedural map folders (Info.dat + difficulty files)
     WS/world/plays/             simulated human trajectories, chunked
-    WS/world/players.csv        latent player parameters (analysis only, never model input)
-    WS/world/maps.csv           map statistics (analysis only)
+    WS/world/players.csv        latent player parameters (analysis only, never model input); ingest: ids, plays, height
+    WS/world/maps.csv           map statistics (analysis only); ingest: map_id → folder, difficulty, characteristic
+    WS/replays/                 psp ingest's play store: plays.csv (index), plays/<file_hash>.npz (60 Hz poses,
+                                per-note outcomes), maps/<folder>/ (the matched maps' files), skipped.csv
     WS/scores/human.csv         player_id,map_id,score,source
     WS/synthetic/K.csv, P.csv   Robo-Saber scores (kinematic, physics-tracked); K.json says what made K.csv
     WS/synthetic/K.runs/<plan>/ psp generate's shards, jobs.csv, plan.json (resumable runs)
@@ -58,6 +60,27 @@ class Workspace:
     @property
     def maps_csv(self) -> Path:
         return self.world / "maps.csv"
+
+    @property
+    def replays_dir(self) -> Path:
+        """psp ingest's play store (generator.ingest.store)."""
+        return self.root / "replays"
+
+    @property
+    def replay_index(self) -> Path:
+        return self.replays_dir / "plays.csv"
+
+    @property
+    def replay_plays_dir(self) -> Path:
+        return self.replays_dir / "plays"
+
+    @property
+    def replay_maps_dir(self) -> Path:
+        return self.replays_dir / "maps"
+
+    @property
+    def replay_skipped(self) -> Path:
+        return self.replays_dir / "skipped.csv"
 
     @property
     def human_csv(self) -> Path:

@@ -15,12 +15,13 @@ import traceback
 from generator.errors import PspError
 
 # Sub-command modules, each exposing ``register(subparsers)`` which adds its parser and sets ``func``.
-COMMANDS = ("simulate", "world", "train_generator", "generate", "fit", "recommend", "report", "demo")
+COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "report", "demo")
 
 EPILOG = """examples:
   psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~22 min)
   psp simulate --map MAPDIR --replay R.bsor --json
   psp world --scale tiny --seed 0 --out WS
+  psp ingest --replays REPLAYS/ --maps CustomLevels/ --out WS   a workspace from your own replays
   psp train-generator --workspace WS          the Robo-Saber player model (about 13 min on 2 cores)
   psp generate --workspace WS --synthetic K  Robo-Saber scores for the grid (N ∪ R)
   psp fit --workspace WS --synthetic K
