@@ -153,7 +153,6 @@ def extract_zip(zpath: Path, dest: Path) -> Path:
             if root != out and root not in out.parents:   # belt and braces after the path check
                 raise MapError(f"unsafe zip: member path {m.filename!r} escapes the folder", file=zpath,
                                field=m.filename)
-            out.parent.mkdir(parents=True, exist_ok=True)
             try:
                 with zf.open(m) as src:
                     data = src.read(MAX_ZIP_BYTES + 1)
@@ -162,7 +161,12 @@ def extract_zip(zpath: Path, dest: Path) -> Path:
                 raise MapError(f"zip member {m.filename!r} cannot be read ({exc})", file=zpath) from None
             if len(data) > m.file_size:
                 raise MapError(f"zip member {m.filename!r} is larger than its header says", file=zpath)
-            out.write_bytes(data)
+            try:   # a name too long for the file system; a member that is a folder, or whose folder is a file
+                out.parent.mkdir(parents=True, exist_ok=True)
+                out.write_bytes(data)
+            except OSError as exc:
+                raise MapError(f"zip member {m.filename!r} cannot be extracted ({exc.strerror or exc})",
+                               file=zpath, field=m.filename) from None
     for d in [dest] + sorted(p for p in dest.rglob("*") if p.is_dir()):
         if _has_info(d):
             return d
