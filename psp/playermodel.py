@@ -18,7 +18,7 @@ from psp.splits import paper_split, read_split, split_fingerprint, write_split
 from psp.tables import load_scores
 from psp.workspace import Workspace
 
-DEFAULT_MINUTES = {"micro": 1.0, "cpu": 10.0, "paper": 600.0}
+DEFAULT_MINUTES = {"micro": 1.0, "cpu": 20.0, "paper": 600.0}
 
 
 @dataclass(frozen=True)

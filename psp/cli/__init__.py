@@ -18,11 +18,11 @@ from generator.errors import PspError
 COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "report", "demo")
 
 EPILOG = """examples:
-  psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~22 min)
+  psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~32 min)
   psp simulate --map MAPDIR --replay R.bsor --json
   psp world --scale tiny --seed 0 --out WS
   psp ingest --replays REPLAYS/ --maps CustomLevels/ --out WS   a workspace from your own replays
-  psp train-generator --workspace WS          the Robo-Saber player model (about 13 min on 2 cores)
+  psp train-generator --workspace WS          the Robo-Saber player model (about 22 min on 2 cores)
   psp generate --workspace WS --synthetic K  Robo-Saber scores for the grid (N ∪ R)
   psp fit --workspace WS --synthetic K
   psp recommend --workspace WS --player p00001 --band 0.6,0.8

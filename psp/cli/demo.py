@@ -18,7 +18,7 @@ EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               no player model and no K rows (about 3 minutes instead of about 22)
+  psp demo --train-minutes 0               no player model and no K rows (about 3 minutes instead of about 32)
 """
 
 
@@ -30,8 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
-    p.add_argument("--train-minutes", type=float, default=10.0,
-                   help="training budget of the player model (default 10; 0 skips `psp train-generator`)")
+    p.add_argument("--train-minutes", type=float, default=20.0,
+                   help="training budget of the player model in minutes (default 20: K rows carry a personal signal from about that much training on 2 cores, not from 10; 0 skips the player model)")
     p.set_defaults(func=run)
 
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 EPILOG = """examples:
-  psp train-generator --workspace WS                     cpu preset, 10 minutes of training (about 13 min in all
+  psp train-generator --workspace WS                     cpu preset, 20 minutes of training (about 22 min in all
                                                          on 2 cores: keyframe cache, training, validation)
   psp train-generator --workspace WS --minutes 3 --seed 1
   psp train-generator --workspace WS --steps 500         a fixed number of steps (deterministic for the seed on CPU)
@@ -37,7 +37,7 @@ def register(subparsers) -> None:
                    help="model and training sizes (cpu: 2 CPU cores; paper: the released sizes, for a GPU; micro: tests)")
     length = p.add_mutually_exclusive_group()
     length.add_argument("--minutes", type=float, default=None,
-                        help="wall-clock budget for the training steps (default: 10 for cpu, 600 for paper)")
+                        help="wall-clock budget for the training steps (default: 20 for cpu, 600 for paper)")
     length.add_argument("--steps", type=int, default=None, help="train exactly this many steps instead")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
