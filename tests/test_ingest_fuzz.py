@@ -34,6 +34,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from generator.errors import PspError  # noqa: E402
+from bson_fixtures import encode_bson, plain  # noqa: E402
 from generator.ingest.maps import FoundMap, extract_zip, read_map  # noqa: E402
 
 SMALL = "naughty-little-demon-easy.bsor"          # 21 notes: quick to score; its map is shared
@@ -65,46 +66,6 @@ def _psp_only(fn, *args, **kw):
 
 # ---------------------------------------------------------------- the real inputs, prepared once
 
-def _bson(doc: dict) -> bytes:
-    """A small BSON encoder (the library only decodes), for re-encoding edited XROR documents."""
-    def elem(k: str, v) -> bytes:
-        key = k.encode("utf-8", "surrogatepass") + b"\x00"
-        if isinstance(v, bool):
-            return b"\x08" + key + (b"\x01" if v else b"\x00")
-        if isinstance(v, int):
-            if -2 ** 31 <= v < 2 ** 31:
-                return b"\x10" + key + struct.pack("<i", v)
-            if -2 ** 63 <= v < 2 ** 63:
-                return b"\x12" + key + struct.pack("<q", v)
-            return b"\x01" + key + struct.pack("<d", float(v) if abs(v) < 10 ** 308 else (math.inf if v > 0 else
-                                                                                              -math.inf))
-        if isinstance(v, float):
-            return b"\x01" + key + struct.pack("<d", v)
-        if isinstance(v, str):
-            s = v.encode("utf-8", "surrogatepass") + b"\x00"
-            return b"\x02" + key + struct.pack("<i", len(s)) + s
-        if isinstance(v, (bytes, bytearray)):
-            return b"\x05" + key + struct.pack("<i", len(v)) + b"\x00" + bytes(v)
-        if isinstance(v, dict):
-            return b"\x03" + key + _bson(v)
-        if isinstance(v, list):
-            return b"\x04" + key + _bson({str(i): x for i, x in enumerate(v)})
-        if v is None:
-            return b"\x0a" + key
-        raise TypeError(type(v))
-    body = b"".join(elem(str(k), v) for k, v in doc.items())
-    return struct.pack("<i", len(body) + 5) + body + b"\x00"
-
-
-def _plain(v):
-    import datetime as dt
-    if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_plain(x) for x in v]
-    if isinstance(v, dt.datetime):
-        return int(v.timestamp())
-    return v
 
 
 def _small_xror(path: Path, song_hash: str, n_frames: int = 900, n_events: int = 40) -> dict:
@@ -113,7 +74,7 @@ def _small_xror(path: Path, song_hash: str, n_frames: int = 900, n_events: int =
     import fpzip
 
     from generator.replay.bson_lite import decode_bson
-    doc = _plain(decode_bson(path.read_bytes()))
+    doc = plain(decode_bson(path.read_bytes()))
     fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
     doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))
     for ev in doc["events"]:
@@ -172,7 +133,7 @@ class Inputs:
                 self.bsor_spans.append((f"{sec}.marker", int(offs[sec]), 1, "u8"))
                 self.bsor_spans.append((f"{sec}.count", int(offs[sec]) + 1, 4, "i32"))
         self.xror_doc = _small_xror(real / "replays" / "jungle-fury-expertplus.xror", self.song_hash)
-        self.xror = _bson(self.xror_doc)
+        self.xror = encode_bson(self.xror_doc)
         # template map folders (copies, so examples can hard-link the files they leave alone)
         self.maps: dict[str, Path] = {}
         self.json: dict[tuple[str, str], object] = {}
@@ -571,7 +532,7 @@ def _xror_doc(inputs, data):
     doc = data.draw(tree_mutations(inputs.xror_doc))
     if not isinstance(doc, dict):
         doc = {"x": doc}
-    check_replay(inputs, _bson(doc), ".xror")
+    check_replay(inputs, encode_bson(doc), ".xror")
 
 
 def _map_json(inputs, data):
@@ -607,7 +568,7 @@ def _full_ingest(inputs, data):
             b = data.draw(bsor_header_edits(inputs.bsor, inputs.bsor_spans))
         elif kind == "xror_doc":
             doc = data.draw(tree_mutations(inputs.xror_doc))
-            b = _bson(doc if isinstance(doc, dict) else {"x": doc})
+            b = encode_bson(doc if isinstance(doc, dict) else {"x": doc})
         else:
             b = inputs.bsor if data.draw(st.booleans()) else inputs.xror
         replays.append(inputs.write(b, ".xror" if kind == "xror_doc" else ".bsor"))

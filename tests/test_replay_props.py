@@ -20,6 +20,7 @@ from generator.replay import normalise, pose_features, read_bsor, resample  # no
 from generator.replay.bson_lite import decode_bson  # noqa: E402
 from generator.replay.bsor_reader import parse_bsor  # noqa: E402
 from generator.replay.load import sniff  # noqa: E402
+from bson_fixtures import encode_bson, plain  # noqa: E402
 from generator.replay.xror_reader import parse_xror  # noqa: E402
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -40,46 +41,11 @@ def small_bsor(path, n_frames=60, n_notes=6) -> bytes:
             + b"\x02" + struct.pack("<i", n_notes) + notes + data[off["walls"]:])
 
 
-def _bson(doc: dict) -> bytes:
-    """Tiny BSON encoder for test fixtures (the library only decodes)."""
-    def elem(k: str, v) -> bytes:
-        key = k.encode() + b"\x00"
-        if isinstance(v, bool):
-            return b"\x08" + key + (b"\x01" if v else b"\x00")
-        if isinstance(v, int):
-            return b"\x10" + key + struct.pack("<i", v)
-        if isinstance(v, float):
-            return b"\x01" + key + struct.pack("<d", v)
-        if isinstance(v, str):
-            s = v.encode() + b"\x00"
-            return b"\x02" + key + struct.pack("<i", len(s)) + s
-        if isinstance(v, bytes):
-            return b"\x05" + key + struct.pack("<i", len(v)) + b"\x00" + v
-        if isinstance(v, dict):
-            return b"\x03" + key + _bson(v)
-        if isinstance(v, list):
-            return b"\x04" + key + _bson({str(i): x for i, x in enumerate(v)})
-        if v is None:
-            return b"\x0a" + key
-        raise TypeError(type(v))
-    body = b"".join(elem(k, v) for k, v in doc.items())
-    return struct.pack("<i", len(body) + 5) + body + b"\x00"
-
-
-def _plain(v):
-    import datetime as dt
-    if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_plain(x) for x in v]
-    if isinstance(v, dt.datetime):
-        return int(v.timestamp())
-    return v
 
 
 def small_xror(path, n_frames=120, n_events=4) -> bytes:
     import fpzip
-    doc = _plain(decode_bson(path.read_bytes()))
+    doc = plain(decode_bson(path.read_bytes()))
     fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
     doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))
     for ev in doc["events"]:
@@ -88,7 +54,7 @@ def small_xror(path, n_frames=120, n_events=4) -> bytes:
             ev["floatData"] = fpzip.compress(np.ascontiguousarray(a, np.float32))
             if "otherData" in ev:
                 ev["otherData"] = ev["otherData"][:n_events]
-    return _bson(doc)
+    return encode_bson(doc)
 
 
 @pytest.fixture(scope="module")
