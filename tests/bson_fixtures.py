@@ -46,3 +46,22 @@ def plain(v):
     if isinstance(v, dt.datetime):
         return int(v.timestamp())
     return v
+
+
+def trimmed_xror_doc(path, n_frames: int, n_events: int) -> dict:
+    """An XROR recording's document cut to its first ``n_frames`` frames and ``n_events`` events per event
+    stream (a small, valid fixture made from a real file)."""
+    import fpzip
+    import numpy as np
+
+    from generator.replay.bson_lite import decode_bson
+    doc = plain(decode_bson(open(path, "rb").read()))
+    fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
+    doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))
+    for ev in doc["events"]:
+        if "floatData" in ev:
+            a = fpzip.decompress(ev["floatData"])[0, 0, :n_events]
+            ev["floatData"] = fpzip.compress(np.ascontiguousarray(a, np.float32))
+            if "otherData" in ev:
+                ev["otherData"] = ev["otherData"][:n_events]
+    return doc

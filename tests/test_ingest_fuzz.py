@@ -34,7 +34,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from generator.errors import PspError  # noqa: E402
-from bson_fixtures import encode_bson, plain  # noqa: E402
+from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from generator.ingest.maps import FoundMap, extract_zip, read_map  # noqa: E402
 
 SMALL = "naughty-little-demon-easy.bsor"          # 21 notes: quick to score; its map is shared
@@ -71,18 +71,7 @@ def _psp_only(fn, *args, **kw):
 def _small_xror(path: Path, song_hash: str, n_frames: int = 900, n_events: int = 40) -> dict:
     """The shared jungle-fury XROR cut to its first frames and events, retargeted at the small replay's map
     (song hash, Easy) so that mutated copies get past matching into scoring."""
-    import fpzip
-
-    from generator.replay.bson_lite import decode_bson
-    doc = plain(decode_bson(path.read_bytes()))
-    fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
-    doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))
-    for ev in doc["events"]:
-        if "floatData" in ev:
-            a = fpzip.decompress(ev["floatData"])[0, 0, :n_events]
-            ev["floatData"] = fpzip.compress(np.ascontiguousarray(a, np.float32))
-            if "otherData" in ev:
-                ev["otherData"] = ev["otherData"][:n_events]
+    doc = trimmed_xror_doc(path, n_frames, n_events)
     act = doc["info"]["software"]["activity"]
     act.update(songHash=song_hash, difficulty="Easy", mode="Standard")
     return doc

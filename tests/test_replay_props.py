@@ -17,10 +17,9 @@ from hypothesis import strategies as st  # noqa: E402
 
 from generator.errors import ReplayError  # noqa: E402
 from generator.replay import normalise, pose_features, read_bsor, resample  # noqa: E402
-from generator.replay.bson_lite import decode_bson  # noqa: E402
 from generator.replay.bsor_reader import parse_bsor  # noqa: E402
 from generator.replay.load import sniff  # noqa: E402
-from bson_fixtures import encode_bson, plain  # noqa: E402
+from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from generator.replay.xror_reader import parse_xror  # noqa: E402
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -44,16 +43,7 @@ def small_bsor(path, n_frames=60, n_notes=6) -> bytes:
 
 
 def small_xror(path, n_frames=120, n_events=4) -> bytes:
-    import fpzip
-    doc = plain(decode_bson(path.read_bytes()))
-    fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
-    doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))
-    for ev in doc["events"]:
-        if "floatData" in ev:
-            a = fpzip.decompress(ev["floatData"])[0, 0, :n_events]
-            ev["floatData"] = fpzip.compress(np.ascontiguousarray(a, np.float32))
-            if "otherData" in ev:
-                ev["otherData"] = ev["otherData"][:n_events]
+    doc = trimmed_xror_doc(path, n_frames, n_events)
     return encode_bson(doc)
 
 
