@@ -29,9 +29,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from generator.rollout.grid import JobMaker, Variant, plan, run_plan  # noqa: E402
+from generator.rollout.grid import Variant, plan, run_plan  # noqa: E402
 from generator.rollout.rollout import rollout_many  # noqa: E402
-from psp.generate import GenerateRequest, _load_model, grid_pairs, grid_split  # noqa: E402
+from psp.generate import GenerateRequest, _load_model, grid_pairs, grid_split, job_maker  # noqa: E402
 from psp.workspace import Workspace  # noqa: E402
 
 
@@ -66,8 +66,7 @@ def main() -> None:
     ws = Workspace.at(args.workspace)
     split = grid_split(ws)
     model, _, cache, reader = _load_model(ws, split, GenerateRequest(device=args.device))
-    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
-    maker = JobMaker(cache, model, reader.beatmap, heights)
+    maker = job_maker(cache, model, reader)
     variant = Variant(5, args.n_traj)
     cfg = variant.config()
     print(f"{args.device}, {args.threads} threads, model preset {model.cfg.preset}, n_traj {args.n_traj}")

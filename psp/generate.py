@@ -84,6 +84,14 @@ def _load_model(ws: Workspace, split, req: GenerateRequest):
     return model, state, cache, reader
 
 
+def job_maker(cache, model, reader):
+    """The JobMaker of a workspace's cache and model, with maps and player heights from its reader."""
+    from generator.rollout.grid import JobMaker
+
+    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
+    return JobMaker(cache, model, reader.beatmap, heights)
+
+
 def _variants(req: GenerateRequest):
     from generator.rollout.grid import Variant
 
@@ -182,21 +190,22 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     import torch
     from tqdm.auto import tqdm
 
-    from generator.rollout.grid import JobMaker, plan_record, run_plan
+    from generator.rollout.grid import plan_record, run_plan
 
     if req.device.startswith("cuda") and not torch.cuda.is_available():
         raise ModelError("--device cuda, but no CUDA device is available", field="--device")
     t0 = time.perf_counter()
     split = grid_split(ws)
-    model, state, cache, reader = _load_model(ws, split, req)
+    model, _, cache, reader = _load_model(ws, split, req)
     model_digest = file_digest(ws.generator_paths().checkpoint)
     planned = plan_jobs(ws, req, split, cache)
     jobs = _not_yet_made(ws, planned, model_digest)
     if req.max_jobs is not None:
         jobs = jobs.iloc[:max(0, int(req.max_jobs))]
     if not len(jobs):
-        rows = _read_k(ws, model_digest)
-        return {"source": "K", "jobs": 0, "already_made": int(len(planned)), "rows": int(len(rows)), "run": None,
+        held = _read_k(ws, model_digest)
+        return {"source": "K", "jobs": 0, "already_made": int(len(planned)),
+                "rows": 0 if held is None else int(len(held)), "run": None,
                 "remade": False, "seconds": round(time.perf_counter() - t0, 1),
                 "output": str(ws.synthetic_csv("K")), "summary": []}
     record = plan_record(jobs, _base(), req.shard_size, {"checkpoint": model_digest, "preset": model.cfg.preset})
@@ -205,8 +214,7 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     if not (run_dir / "plan.json").exists():
         write_csv_atomic(run_dir / "jobs.csv", jobs)
         write_json_atomic(run_dir / "plan.json", record)
-    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
-    maker = JobMaker(cache, model, reader.beatmap, heights)
+    maker = job_maker(cache, model, reader)
     bar = tqdm(total=len(jobs), desc="rollouts", unit="job", disable=not progress)
 
     def tick(done, total, seconds):

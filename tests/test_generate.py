@@ -19,11 +19,11 @@ import pytest
 from conftest import copy_world
 from generator.model.cache import load_cache
 from generator.model.train import load_model
-from generator.rollout.grid import JobMaker, Variant, plan, read_rows, shard_path
+from generator.rollout.grid import Variant, plan
 from generator.rollout.rollout import emitted_poses, rollout_many
 from generator.world import WorldReader
 from psp.cli import main
-from psp.generate import grid_pairs, grid_split
+from psp.generate import grid_pairs, grid_split, job_maker
 from psp.workspace import Workspace
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,8 +103,7 @@ def test_exemplars_never_from_the_target_map_and_shards_keep_the_trajectory(trai
     model, _ = load_model(ws.generator_paths().checkpoint)
     cache = load_cache(ws.generator_paths().cache)
     reader = WorldReader.open(ws.world_paths())
-    heights = dict(zip(reader.players["player_id"], reader.players["height"].astype(float)))
-    maker = JobMaker(cache, model, reader.beatmap, heights)
+    maker = job_maker(cache, model, reader)
     pairs = grid_pairs(grid_split(ws), ("N", "R"))
     jobs = plan(pairs, [Variant(5, 2)], seed=0)
     rng = np.random.default_rng(0)

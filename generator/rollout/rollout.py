@@ -173,11 +173,11 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
         return []
     mc = model.cfg
     T, S, H, k = mc.chunk, mc.stride, mc.history, int(cfg.context_frames)
-    maps = {id(j.beatmap): i for i, j in enumerate(jobs)}
-    beatmaps = {i: jobs[i].beatmap for i in maps.values()}
-    order = sorted(beatmaps)
-    table = object_table([beatmaps[i] for i in order])
-    map_row = np.array([order.index(maps[id(j.beatmap)]) for j in jobs])
+    table_row: dict[int, int] = {}                                       # beatmap object → table row
+    for j in jobs:
+        table_row.setdefault(id(j.beatmap), len(table_row))
+    table = object_table(list({id(j.beatmap): j.beatmap for j in jobs}.values()))
+    map_row = np.array([table_row[id(j.beatmap)] for j in jobs])
     scenes: dict[tuple[int, float], object] = {}
     states = [_State(model, j, k) for j in jobs]
     gens = [job_generator(j.seed, device) for j in jobs]
