@@ -58,3 +58,14 @@ def file_digest(path: str | Path, length: int = 12) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()[:length]
+
+
+def write_npz_atomic(path: str | Path, arrays: dict) -> None:
+    """Write numpy arrays as a compressed .npz atomically (built in memory, then renamed into place)."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    write_bytes_atomic(path, buf.getvalue())

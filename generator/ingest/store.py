@@ -18,7 +18,6 @@ them, so an interrupted run leaves only whole files and an index that names only
 from __future__ import annotations
 
 import hashlib
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import pandas as pd
 
 from generator.beatmap.types import Beatmap
 from generator.errors import WorkspaceError
-from generator.io import write_bytes_atomic
+from generator.io import write_npz_atomic
 from generator.model.plays import Trajectory
 
 STORE_KIND = "psp-replays"
@@ -43,9 +42,7 @@ def play_path(plays_dir: Path, file_hash: str) -> Path:
 
 
 def write_play(path: Path, arrays: dict) -> None:
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    write_bytes_atomic(path, buf.getvalue())
+    write_npz_atomic(path, arrays)
 
 
 def read_play(path: Path) -> dict:

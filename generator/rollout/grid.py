@@ -13,7 +13,6 @@ on the shard size either.
 from __future__ import annotations
 
 import hashlib
-import io
 import time
 import zlib
 from dataclasses import asdict, dataclass
@@ -25,7 +24,7 @@ import pandas as pd
 import torch
 
 from generator.errors import ModelError
-from generator.io import write_bytes_atomic
+from generator.io import write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
 from generator.model.ccm import PlayerModel
@@ -167,9 +166,7 @@ def _write_shard(path: Path, rows: dict, rollouts: list, keep_trajectories: bool
         arrays["keyframes"] = np.concatenate(kf) if kf else np.zeros((0, 27), np.float32)
         arrays["start"] = np.stack([r.start.astype(np.float32) for r in rollouts])
         arrays["reward"] = np.concatenate([r.rewards for r in rollouts]).astype(np.float32)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    write_bytes_atomic(path, buf.getvalue())
+    write_npz_atomic(path, arrays)
 
 
 def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: str | Path, *,

@@ -14,7 +14,6 @@ Chunk file ``plays/chunk-00012.npz`` (one per ``maps_per_chunk`` map difficultie
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import WorldError
-from generator.io import write_bytes_atomic
+from generator.io import write_npz_atomic
 
 from . import motion
 from .players import player_arrays
@@ -63,9 +62,7 @@ def chunk_path(plays_dir: str | Path, k: int) -> Path:
 
 
 def write_chunk(path: Path, arrays: dict) -> None:
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    write_bytes_atomic(path, buf.getvalue())
+    write_npz_atomic(path, arrays)
 
 
 def read_chunk(path: Path) -> dict:
