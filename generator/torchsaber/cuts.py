@@ -26,9 +26,15 @@ Rules (GAME-FACTS.md, checked against the replays' verdicts):
   touches the 0.4 m bad-cut cube at the centre whichever way it moves; the other saber only through
   the bad-cut cube. The earlier contact wins. (Without this gate a back-swing through the big box
   makes false bad cuts: 10 on bang-normal, where the game has none.)
-* A cut by the right saber is good when the tip moves within ``direction_tolerance`` of the arrow
-  (any direction for dots) at more than ``min_speed``; otherwise, or by the wrong saber, it is bad.
-  No contact within the band → miss.
+* A cut by the right saber is good when the tip moves less than ``direction_tolerance`` off the arrow
+  (any direction for dots; with ``z_dominance``, a tip moving along the note's depth has none) at more
+  than ``min_speed``; otherwise, or by the wrong saber, it is bad. The good-cut box only takes cuts in
+  the arrow's direction (with ``gate_speed`` also fast enough: the game's big box takes good cuts only).
+  No contact within the band → miss. ``game_rules()`` turns on the two game rules that are off by
+  default (they change no shared replay's verdict but ~2 % of the synthetic world's). The game's speed
+  is the tip's speed smoothed over frames (``calibration.game_blade_speed``); here it is the contact
+  sweep's own, which agrees with the game's verdict on every shared replay (none recorded a speed under
+  13 m/s). Where each constant comes from: ``docs/TORCHSABER-RULES.md``.
 """
 
 from __future__ import annotations
@@ -44,38 +50,58 @@ from generator.torchsaber.placement import Tracks, look_angles, note_frame_matri
 from generator.torchsaber import vec
 
 _NONE = 1 << 30
+GAME_Z_DOMINANCE = 10.0   # GetBasicCutInfo: a tip step this many times longer along the note's z than along
+                          # its x and its y has no cut direction (decompiled game; docs/TORCHSABER-RULES.md)
 _CULL_MARGIN = 1e-3   # m: rectangle bounds this close to a box still get the exact test
 
 
 @dataclass(frozen=True)
 class CutConfig:
-    """Geometry and thresholds of cutting (defaults: the game's, as verified on the replays)."""
+    """Geometry and thresholds of cutting (defaults: the game's, except ``blade_start`` and the two rules
+    :func:`game_rules` turns on; docs/TORCHSABER-RULES.md gives each one's source)."""
 
     keypoints: int = 5                    # points along each blade (≥ 5), plus the blade segment itself
-    blade_start: float = 0.2              # first keypoint, as a fraction of the hilt → tip segment: the
-                                          # handle does not cut (fewer false cuts on king-for-a-day)
+    blade_start: float = 0.2              # first keypoint, as a fraction of the hilt → tip segment.
+                                          # FITTED on king-for-a-day alone: the game's box spans the
+                                          # whole blade (0, SimSaber), which costs king 2 of its 13
+                                          # failures (docs/TORCHSABER-RULES.md)
     blade_end: float = 1.0                # last keypoint (fraction; > 1 lengthens the blade)
-    direction_tolerance: float = 60.0     # degrees either side of the arrow
-    min_speed: float = 2.0                # m/s of the tip at the cut
-    reach: float = 2.4                    # m: a note is tested from this far before its arrival depth ...
-    after: float = 0.15                   # s: ... until this long after its time (the game's miss)
+    direction_tolerance: float = 60.0     # degrees either side of the arrow (kCutAngleTolerance)
+    min_speed: float = 2.0                # m/s of the tip at the cut (speedOK = bladeSpeed > 2)
+    reach: float = 2.4                    # m: a note is tested from this far before its arrival depth
+                                          # (a bound: the shared replays cut notes at most 1.21 m before)
+    after: float = 0.15                   # s: ... until this long after its time (NoteJump.kMissedTimeOffset)
     good_box: tuple[float, float, float] = (0.8, 0.5, 1.0)
     dot_box: tuple[float, float, float] = (0.8, 0.8, 1.0)
     good_box_z: float = -0.25             # box centre, toward the player
     bad_box: float = 0.4
     note_motion: str = "end"              # "end": each sweep meets the note where it stands at the
                                           # later frame (the game's per-frame test; best on the replays);
-                                          # "relative": the note moves along during the sweep
+                                          # "relative": the note moves along during the sweep; "start":
+                                          # the note one frame stale (ablation: far worse on king and
+                                          # jungle-fury)
     sweep: bool = True                    # sweep the keypoints between frames (False: ablation)
     swept: str = "game"                   # the volume a blade covers between frames: "quad" (each
                                           # keypoint's straight path) or "game" (the game's NoteCutter box:
                                           # the rectangle spanned by the blade now and the perpendicular
                                           # to the previous blade's midpoint, GeometryTools.ThreePointsToBox)
     gate_good_box: bool = True            # the good-cut box only takes cuts in the right direction
+    gate_speed: bool = False              # ... and faster than min_speed: the game's rule (its big box
+                                          # takes good cuts only). Off by default until the world is
+                                          # rebuilt: it changes ~2 % of world verdicts, no replay's
+    z_dominance: float = math.inf         # a tip step this many times longer along the note's z than
+                                          # across it has no direction (90° off): the game's is
+                                          # GAME_Z_DOMINANCE; off (inf) by default for the same reason
     direction_frame: str = "full"         # judge the swing direction in the note's frame with its
                                           # look-at turn ("full", agrees best) or only rolled ("roll")
     bomb_radius: float = 0.18
     chunk_elements: int = 3_000_000       # bound on a chunk's largest tensor (elements)
+
+
+def game_rules(cfg: "CutConfig | None" = None) -> "CutConfig":
+    """``cfg`` (default: the defaults) with every game rule on, including the two that are off by default
+    because they change the world's plays (``gate_speed``, ``z_dominance``; docs/TORCHSABER-RULES.md)."""
+    return replace(cfg or CutConfig(), gate_speed=True, z_dominance=GAME_Z_DOMINANCE)
 
 
 def frame_band(obj_time: torch.Tensor, times: torch.Tensor, before: float, after: float
@@ -144,9 +170,10 @@ class Contacts:
 
 
 def good_cuts(c: Contacts, cfg: CutConfig) -> torch.Tensor:
-    """Which contacts (J, C, M) are good cuts: by the note's-colour saber, its tip within
-    ``direction_tolerance`` of the arrow and faster than ``min_speed``."""
-    return c.right & (c.dir_dev <= cfg.direction_tolerance) & (c.speed >= cfg.min_speed)
+    """Which contacts (J, C, M) are good cuts: by the note's-colour saber, its tip less than
+    ``direction_tolerance`` off the arrow and faster than ``min_speed`` (both strict, as the game's
+    ``NoteBasicCutInfoHelper.GetBasicCutInfo``)."""
+    return c.right & (c.dir_dev < cfg.direction_tolerance) & (c.speed > cfg.min_speed)
 
 
 def note_contacts(tr: Tracks, colour: torch.Tensor, dot: torch.Tensor, hilt: torch.Tensor, tip: torch.Tensor,
@@ -273,19 +300,32 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     # the right saber's tip motion → direction verdict per sweep
     tip_r = hh[:, :J] + sk[-1] * bb[:, :J]                                # (3, J, M, W1, C)
     tip_step = tip_r[:, :, :, 1:] - tip_r[:, :, :, :-1]                   # (3, J, M, W, C) world
+    z_rule = math.isfinite(cfg.z_dominance)
     if cfg.direction_frame == "full":
-        lx, ly = vec.to_local(tip_step, mt[:, :2, :, :, 1:])
+        mtd = mt[:, :, :, :, :-1] if cfg.note_motion == "start" else mt[:, :, :, :, 1:]
+        lx, ly, *lz = vec.to_local(tip_step, mtd[:, :3 if z_rule else 2])
     else:                                                                # rolled frame, no look-at
         rel = tip_r - centre
         dr = rel[:, :, :, 1:] - rel[:, :, :, :-1]
-        lx, ly = cth * dr[0] + sth * dr[1], -sth * dr[0] + cth * dr[1]
+        lx, ly, lz = cth * dr[0] + sth * dr[1], -sth * dr[0] + cth * dr[1], [dr[2]]
     nxy = (lx * lx + ly * ly).sqrt().clamp(min=1e-9)
     dev_deg = torch.acos((-ly / nxy).clamp(-1.0, 1.0)) * (180.0 / math.pi)
-    dev_deg = torch.where(dot.view(1, M, 1, 1), torch.zeros_like(dev_deg), dev_deg)
-    along = dev_deg <= cfg.direction_tolerance
+    if z_rule:
+        # the game's GetBasicCutInfo: a tip moving along the note's depth (|z| > 10·|x| and > 10·|y|) has
+        # no cut direction and is reported 90° off
+        az = lz[0].abs()
+        along_z = (az > cfg.z_dominance * lx.abs()) & (az > cfg.z_dominance * ly.abs())
+        dev_deg = torch.where(along_z, torch.full_like(dev_deg, 90.0), dev_deg)
+    dev_deg = torch.where(dot.view(1, M, 1, 1), torch.zeros_like(dev_deg), dev_deg)     # dots: any direction
+    dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
+    tip_speed = vec.norm(tip_step) / dt                                            # (J, M, W, C)
+    along = dev_deg < cfg.direction_tolerance
+    if cfg.gate_speed:
+        along = along & (tip_speed > cfg.min_speed)
 
     if cfg.gate_good_box:
-        # the big box only takes right-direction swings; anything else must reach the small box
+        # the big box only takes good cuts (right saber, direction and speed: GameNoteController's
+        # HandleBigWasCutBySaber passes allowBadCut = false); anything else must reach the small box
         hit_r = (hit_g & along) | hit_s
         s_r = torch.where(hit_g & along, s_g, s_s)
     else:
@@ -313,8 +353,7 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     cb = at(centre, cols + C)
     # the verdict reads the note's-colour saber's tip at the contact sweep: |Δtip| / Δt and the arrow deviation
     wg = w.unsqueeze(2)
-    dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-    speed = torch.gather(vec.norm(tip_step) / dt, 2, wg).squeeze(2)                # (J, M, C)
+    speed = torch.gather(tip_speed, 2, wg).squeeze(2)                              # (J, M, C)
     dir_dev = torch.where(right, torch.gather(dev_deg, 2, wg).squeeze(2), 180.0)
     points = None
     if cut_points:
@@ -379,7 +418,7 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     Js = centre.shape[1]
     G = R // Js
     W = W1 - 1
-    c1 = centre[:, :, :, 1:]
+    c1 = centre[:, :, :, :-1] if cfg.note_motion == "start" else centre[:, :, :, 1:]   # where the note is tested
     # the sweep stays inside the axis-aligned bounds of the blade at both frames (keypoints are
     # convex combinations of hilt and tip): skip notes farther than ``reach`` from those bounds
     aa = hh + sk[0] * bb                                                 # first and last keypoints
@@ -425,8 +464,9 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     l0s, l1s = torch.remainder(l0, shared), torch.remainder(l1, shared)
     mv = torch.remainder(jm, M)
 
-    m1 = _take(mt.reshape(9, *mt.shape[2:]), l1s).view(3, 3, -1)         # (3, 3, P)
-    cc1 = _take(centre, l1s)
+    ln = l0s if cfg.note_motion == "start" else l1s                    # the note's frame of the test
+    m1 = _take(mt.reshape(9, *mt.shape[2:]), ln).view(3, 3, -1)         # (3, 3, P)
+    cc1 = _take(centre, ln)
     hb1 = blades.reshape(3, 2, -1).index_select(2, l1)                   # (3, hilt | blade, P)
     # keypoints in the note frame: (hilt − centre)·M + s·(blade·M) — (3, P) products, not (3, K, P);
     # hilt, blade and (game) widening turned in one pass
@@ -531,4 +571,5 @@ def bomb_contacts(tr: Tracks, hilt: torch.Tensor, tip: torch.Tensor, head: torch
     return torch.cat(hits, 2), torch.cat(frames, 2)
 
 
-__all__ = ["CutConfig", "Contacts", "CutPoints", "good_cuts", "note_contacts", "bomb_contacts", "frame_band"]
+__all__ = ["CutConfig", "Contacts", "CutPoints", "good_cuts", "note_contacts", "bomb_contacts", "frame_band",
+           "game_rules"]

@@ -256,18 +256,18 @@ def _add_recorded(df: pd.DataFrame, beatmap: Beatmap, recording: Recording) -> N
 
 def _reason(r) -> str:
     """One sentence: what decided the verdict (and, when it differs, what the game said)."""
-    tol = "any direction" if math.isnan(r.tolerance) else f"≤ {r.tolerance:.0f}°"
-    how = f"tip {r.angle:.0f}° off the arrow ({tol}) at {r.speed:.1f} m/s (≥ {r.min_speed:.1f})"
+    tol = "any direction" if math.isnan(r.tolerance) else f"< {r.tolerance:.0f}°"
+    how = f"tip {r.angle:.0f}° off the arrow ({tol}) at {r.speed:.1f} m/s (> {r.min_speed:.1f})"
     if r.verdict == "good":
         why = f"{r.saber} saber through the good-cut box, {how}"
     elif r.verdict == "bad" and r.saber != _own_saber(r.color):
         why = f"the {r.saber} (wrong) saber reached the bad-cut cube first"
     elif r.verdict == "bad":
         fails = []
-        if not math.isnan(r.tolerance) and r.angle > r.tolerance:
-            fails.append(f"tip {r.angle:.0f}° off the arrow (> {r.tolerance:.0f}°)")
-        if r.speed < r.min_speed:
-            fails.append(f"tip {r.speed:.1f} m/s (< {r.min_speed:.1f})")
+        if not math.isnan(r.tolerance) and r.angle >= r.tolerance:
+            fails.append(f"tip {r.angle:.0f}° off the arrow (≥ {r.tolerance:.0f}°)")
+        if r.speed <= r.min_speed:
+            fails.append(f"tip {r.speed:.1f} m/s (≤ {r.min_speed:.1f})")
         why = f"{r.saber} saber through the {r.box} box, " + (" and ".join(fails) or how)
     else:
         why = f"no blade touched a box in the note's window; {_near(r)}"

@@ -36,13 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from generator.beatmap.jump import effective_njs
 from generator.beatmap.types import Beatmap
 
-LANE_WIDTH = 0.6
-LAYER_END_Y = (0.85, 1.40, 1.90)     # for a 1.8 m player
+# Sources of every constant: docs/TORCHSABER-RULES.md (game rules, note-motion recordings, replays).
+LANE_WIDTH = 0.6                     # lane spacing (m): note-motion x = (lane − 1.5)·0.6 on both sets
+LAYER_END_Y = (0.85, 1.40, 1.90)     # for a 1.8 m player: GAME-FACTS, note-motion (bang, h 2.02 m)
 HEIGHT_REF = 1.8
 HEIGHT_GAIN = 0.5
-OFFSET_MIN, OFFSET_MAX = -0.2, 0.6
+OFFSET_MIN, OFFSET_MAX = -0.2, 0.6   # grid shift clamp((h − 1.8)·0.5, −0.2, 0.6): GAME-FACTS; bang's 0.111
 JUMP_START_Y = 0.25                  # fitted: 0.2500 m on both note-motion sets
 Z_ARRIVE = 0.900                     # fitted: note z at its song time, before the head pull (m)
 HEAD_PULL = 1.0                      # head-z gain of the pull
@@ -95,7 +97,7 @@ class Tracks:
 
 def jump_timing(beatmap: Beatmap, jump_distance: float | None = None) -> tuple[float, float]:
     """(njs, half jump seconds); a recorded jump distance (BSOR ``info.jumpDistance``) wins over the map's."""
-    njs = float(beatmap.njs) if beatmap.njs > 0 else 10.0
+    njs = effective_njs(beatmap.njs, beatmap.difficulty)
     jd = jump_distance if (jump_distance is not None and math.isfinite(jump_distance) and jump_distance > 0) \
         else beatmap.jump_distance
     if jd and jd > 0:
@@ -239,7 +241,7 @@ class WallBoxes:
 def wall_boxes(beatmap: Beatmap, height: float, device=None) -> WallBoxes:
     w = beatmap.walls
     off = height_offset(height)
-    njs = float(beatmap.njs) if beatmap.njs > 0 else 10.0
+    njs = effective_njs(beatmap.njs, beatmap.difficulty)
     f32 = dict(dtype=torch.float32, device=device)
     x0 = (np.asarray(w.x, dtype=np.float64) - 2.0) * LANE_WIDTH
     y0 = WALL_BASE_Y + WALL_LAYER_H * np.asarray(w.y, dtype=np.float64) + off

@@ -493,6 +493,13 @@ def recorded_note_centers(events) -> np.ndarray:
     return out
 
 
+def recorded_cut_frames(times: np.ndarray, event_times: np.ndarray) -> np.ndarray:
+    """The frames (into ``times``) on which the game registered events at ``event_times``: the first frame
+    at or after each event time (BSOR stores both from the same game frame), at least 1."""
+    t = np.asarray(times, np.float64)
+    return np.clip(np.searchsorted(t, np.asarray(event_times, np.float64) - 1e-7), 1, t.shape[0] - 1)
+
+
 def note_speed_from_cuts(events) -> tuple[float, float]:
     """(z at the note's time, note speed m/s) fitted to the recorded note centres' z against the cut's lead.
 
@@ -508,7 +515,8 @@ def note_speed_from_cuts(events) -> tuple[float, float]:
 
 
 def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.device = "cpu",
-                         dtype: torch.dtype = torch.float64, njs: float | None = None) -> dict[str, np.ndarray]:
+                         dtype: torch.dtype = torch.float64, njs: float | None = None,
+                         bottom: float = 0.0) -> dict[str, np.ndarray]:
     """Rate every recorded good cut of a BSOR ``Recording`` on its native frames, for validation.
 
     The collision frame is the first frame at or after the event's time (BSOR stores both from the same
@@ -516,7 +524,9 @@ def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.d
     :func:`note_forward_towards_head` with the recording's jump distance and the note speed ``njs``
     (fitted by :func:`note_speed_from_cuts` when not given). Returns arrays over the good cuts:
     ``index`` (into recording.events), ``pre``, ``post`` (ours), ``rec_pre``, ``rec_post`` (the game's,
-    clamped to [0, 1] when ``clamp``), ``crossed``, ``lag`` (cut frame − collision frame)."""
+    clamped to [0, 1] when ``clamp``), ``crossed``, ``lag`` (cut frame − collision frame).
+    ``bottom``: where the blade's bottom sits, as a fraction of the hilt → tip segment (0: at the controller,
+    as the game's; other values only to check that, docs/TORCHSABER-RULES.md)."""
     ev = recording.events
     good = np.flatnonzero((ev.event_type == 0) & np.asarray(ev.extra["has_cut"], bool))
     times = np.asarray(recording.times, np.float64)
@@ -534,11 +544,11 @@ def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.d
             continue
         pose = torch.as_tensor(np.asarray(recording.poses[:, 1 + s], np.float64), device=device, dtype=dtype)
         hilt, tip = saber_segment(pose)
-        hilt, tip = hilt[None], tip[None]
-        cf = np.clip(np.searchsorted(times, ev.event_time[sel] - 1e-7), 1, len(times) - 1)
+        hilt, tip = (hilt + bottom * (tip - hilt))[None], tip[None]
+        cf = recorded_cut_frames(times, ev.event_time[sel])
         lead = ev.spawn_time[sel] - ev.event_time[sel]
         # the note's rotation froze at its own time: for late cuts use the note and head back then
-        ff = np.where(lead < 0, np.clip(np.searchsorted(times, ev.spawn_time[sel] - 1e-7), 1, len(times) - 1), cf)
+        ff = np.where(lead < 0, recorded_cut_frames(times, ev.spawn_time[sel]), cf)
         c_then = centers[sel].copy()
         if hjd is not None:
             c_then[:, 2] += njs * np.maximum(-lead, 0.0)

@@ -37,13 +37,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from generator.beatmap.types import Beatmap
+from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y
 
 RATE = 60.0
 N_NOTE_DRAWS = 6     # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
 N_PLAY_DRAWS = 4     # per play: 2 sway phases, bomb-reset awareness, 1 spare
-LANE_WIDTH = 0.6
-LAYER_Y = (0.85, 1.40, 1.90)
-NOTE_Z_AT_TIME = 0.869     # note depth at its song time before the pull toward the head (placement.py)
+LAYER_Y = LAYER_END_Y      # the layers' heights and the lane width are placement's (one home)
+# The depth the world's players aim at: note z at its song time before the pull toward the head. 0.869 was the
+# first (linear-pull) fit to the note-motion recordings; placement's Z_ARRIVE = 0.900 is the sourced value
+# (docs/TORCHSABER-RULES.md). Moving the world to it changes the plays a seed makes (a WORLD_VERSION bump).
+NOTE_Z_AT_TIME = 0.869
 HEAD_Z = -0.32
 # the hand lags the blade: at the cut the hilt is still this far back along the cut direction (the wrist
 # has turned ahead of the arm). Without it TorchSaber's first contact with the note's box comes early in
