@@ -1,0 +1,264 @@
+"""``psp generate --synthetic P``'s library half: physics-tracked plays → WS/synthetic/P.csv.
+
+Two plans over the paper split's grid (N ∪ R by default):
+
+* ``paper`` (the paper's P rows): 3 reference players drawn (seeded) from the experts — the top 5 % of
+  players by mean score on the split's main rows, with at least 6 such plays — each playing every grid map;
+* ``pairs``: every grid pair is tracked as played by its own player.
+
+``--from human`` takes the world's plays: a pair's stored play (pairs, R only: an N pair's stored play is the
+held-out answer's own motion), or a fresh play of the reference player by the world's motion model (paper:
+they have not played most maps). ``--from K`` (pairs) takes the K rollouts' trajectories that the K runs kept. Each play is tracked by the
+MuJoCo body (``generator.physics``) and rescored by TorchSaber. Jobs run in shards of ``shard_size`` under
+``WS/synthetic/P.runs/<plan>/`` (one process per shard, ``workers`` at a time; a finished shard is kept, so a
+rerun resumes), then all rows are written to P.csv at once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from generator.errors import TableError, WorkspaceError
+from generator.io import write_csv_atomic, write_json_atomic, write_npz_atomic
+from psp.workspace import Workspace
+
+MODES = ("paper", "pairs")
+ORIGINS = ("human", "K")
+K_VARIANT = ["n_ref", "n_traj", "selection", "exemplars"]
+REFERENCE_PLAYERS = 3          # the paper's P rows: 3 randomly chosen expert reference players
+EXPERT_SHARE, EXPERT_MIN_PLAYS = 0.05, 6    # the same expert rule as the rollouts' elite players
+P_COLUMNS = ["player_id", "map_id", "score", "source", "seed", "origin", "mode", "hand_cm", "head_cm",
+             "blade_deg", "saturated", "effort", "energy"]
+SUMMARY = ("hand_cm", "head_cm", "blade_deg", "saturated", "effort", "energy")
+
+
+@dataclass(frozen=True)
+class PhysicsRequest:
+    origin: str = "human"          # whose motion is tracked: the world's plays, or the K rollouts' trajectories
+    mode: str = "paper"
+    grid: tuple[str, ...] = ("N", "R")
+    seed: int = 0
+    shard_size: int = 48
+    workers: int = 2
+    max_jobs: int | None = None
+    n_ref: int = 5                 # --from K: the K rows psp fit would use (select_synthetic's rule)
+
+
+def expert_players(main: pd.DataFrame) -> np.ndarray:
+    """Players in the top EXPERT_SHARE by mean score among those with ≥ EXPERT_MIN_PLAYS main rows."""
+    g = main.groupby("player_id")["score"].agg(["mean", "count"])
+    g = g[g["count"] >= EXPERT_MIN_PLAYS]
+    if not len(g):
+        raise TableError(f"no player has {EXPERT_MIN_PLAYS} or more plays in the split's main rows",
+                         field="player_id")
+    cut = g["mean"].quantile(1.0 - EXPERT_SHARE)
+    return np.sort(g.index[g["mean"] >= cut].astype(str).to_numpy())
+
+
+def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
+    """The job table: player_id, map_id, fresh (a fresh world play rather than the stored one) and, --from K,
+    the K run, its job index and the K variant."""
+    from psp.generate import grid_pairs
+
+    if req.mode not in MODES:
+        raise TableError(f"unknown physics plan {req.mode!r}; expected one of {', '.join(MODES)}", field="--physics")
+    if req.origin not in ORIGINS:
+        raise TableError(f"unknown --from {req.origin!r}; expected human or K", field="--from")
+    pairs = grid_pairs(split, req.grid)
+    if req.origin == "K":
+        if req.mode != "pairs":
+            raise TableError("--from K tracks the grid pairs' own rollouts: use --physics pairs", field="--physics",
+                             hint="the paper's reference-player plan needs --from human")
+        jobs = _k_jobs(ws, pairs, req)
+    elif req.mode == "pairs":
+        if "N" in req.grid:
+            raise TableError("--from human --physics pairs would track the N pairs' own plays, whose scores are "
+                             "the held-out answers: the P rows would leak them", field="--from",
+                             hint="use --from K --physics pairs, --physics paper, or --grid R")
+        jobs = pairs[["player_id", "map_id"]].assign(fresh=False)
+    else:
+        experts = expert_players(split.main)
+        rng = np.random.default_rng([int(req.seed), 12])
+        refs = rng.choice(experts, min(REFERENCE_PLAYERS, len(experts)), replace=False)
+        maps = sorted(pairs["map_id"].astype(str).unique())
+        jobs = pd.DataFrame([(p, m) for m in maps for p in sorted(refs)], columns=["player_id", "map_id"])
+        jobs["fresh"] = True
+    jobs = jobs.sort_values(["map_id", "player_id"], kind="stable").reset_index(drop=True)
+    return jobs if req.max_jobs is None else jobs.iloc[:int(req.max_jobs)]
+
+
+def _k_jobs(ws: Workspace, pairs: pd.DataFrame, req: PhysicsRequest) -> pd.DataFrame:
+    """The grid pairs' K rollouts that psp fit would use, found in the K runs that kept their trajectories
+    (the runs WS/synthetic/K.json lists; later runs win)."""
+    from psp.tables import select_synthetic
+
+    meta = ws.synthetic_meta("K")
+    if not meta.exists():
+        raise WorkspaceError("no K rows to track", file=meta, hint="psp generate --workspace WS --synthetic K")
+    found = []
+    for run in json.loads(meta.read_text()).get("runs", []):
+        d = ws.synthetic_runs("K") / run
+        if not (d / "jobs.csv").exists() or not _keeps_trajectories(d):
+            continue
+        jobs = pd.read_csv(d / "jobs.csv", dtype={"player_id": str, "map_id": str})
+        jobs = jobs.assign(k_run=run, k_job=np.arange(len(jobs)), fresh=False)
+        found.append(jobs.assign(score=0.0, source="K"))
+    if not found:
+        raise WorkspaceError("no K run kept its trajectories", file=ws.synthetic_runs("K"),
+                             hint="rerun psp generate --synthetic K without --no-trajectories")
+    rows = select_synthetic(pd.concat(found, ignore_index=True), n_ref=req.n_ref, file=meta)
+    rows = rows.drop_duplicates(["player_id", "map_id"], keep="last")
+    rows = rows.merge(pairs[["player_id", "map_id"]], on=["player_id", "map_id"])
+    return rows[["player_id", "map_id", "fresh", "k_run", "k_job", "seed"] + K_VARIANT].reset_index(drop=True)
+
+
+def _keeps_trajectories(run_dir: Path) -> bool:
+    first = sorted(run_dir.glob("shard-*.npz"))[:1]
+    if not first:
+        return False
+    with np.load(first[0]) as z:
+        return "keyframes" in z.files
+
+
+def _plan_dir(ws: Workspace, jobs: pd.DataFrame, req: PhysicsRequest, world: dict) -> Path:
+    """The run folder of a plan: named by the jobs, seed, shard size, world, and the body and controller
+    (their MJCF and settings), so shards of another body are never resumed."""
+    from generator.physics.body import body_xml
+    from generator.physics.track import TrackConfig
+
+    key = json.dumps({"jobs": jobs.to_csv(index=False), "seed": req.seed, "origin": req.origin,
+                      "shard_size": req.shard_size, "world": world, "body": body_xml(),
+                      "controller": repr(TrackConfig())}, sort_keys=True)
+    return ws.synthetic_runs("P") / hashlib.sha1(key.encode()).hexdigest()[:12]
+
+
+def _run_shard(args) -> None:
+    """One shard in its own process (single-threaded torch), written atomically."""
+    ws_root, part, seed, path = args
+    import torch
+
+    from generator.physics.play import track_and_score
+    from generator.world.store import WorldReader
+    torch.set_num_threads(1)
+    ws = Workspace.at(ws_root)
+    reader = WorldReader.open(ws.world_paths())
+    out = {k: np.zeros(len(part)) for k in ("score",) + SUMMARY}
+    bodies: dict = {}
+    plays = _k_plays(ws, reader) if "k_run" in part.columns else _world_plays(reader, seed)
+    for (map_id, fresh), idx in part.groupby(["map_id", "fresh"], sort=False).groups.items():
+        rows = part.loc[idx]
+        for pos, (poses, times, heights, bm) in zip(part.index.get_indexer(idx), plays(map_id, rows)):
+            got = track_and_score(bm, poses, times, heights, rows["player_id"].astype(str).tolist(), map_id, bodies)
+            for k in out:
+                out[k][pos:pos + len(got)] = [g[k] for g in got]
+    write_npz_atomic(path, {"job": part["job"].to_numpy(np.int64), **out})
+
+
+def _world_plays(reader, seed: int):
+    """rows of one map → one batch of the rows' world plays (stored, or fresh for ``fresh`` rows)."""
+    from generator.physics.play import world_plays
+
+    def plays(map_id: str, rows: pd.DataFrame):
+        fresh = bool(rows["fresh"].iloc[0])
+        yield world_plays(reader, map_id, rows["player_id"].astype(str).tolist(), seed if fresh else None)
+    return plays
+
+
+def _k_plays(ws: Workspace, reader):
+    """rows of one map → each row's K trajectory alone, remade from the keyframes its K shard kept."""
+    from generator.rollout.grid import shard_path
+    from generator.rollout.rollout import emitted_poses
+
+    cfg = json.loads(ws.generator_paths().config.read_text())["model"]
+    chunk, stride = int(cfg["chunk"]), int(cfg["stride"])
+    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
+
+    def plays(map_id: str, rows: pd.DataFrame):
+        bm = reader.beatmap(map_id)
+        for r in rows.itertuples():
+            d = ws.synthetic_runs("K") / r.k_run
+            size = int(json.loads((d / "plan.json").read_text())["shard_size"])
+            with np.load(shard_path(d, int(r.k_job) // size)) as z:
+                i = int(np.nonzero(z["job"] == int(r.k_job))[0][0])
+                kf, start = z["keyframes"][z["kf_off"][i]:z["kf_off"][i + 1]], z["start"][i]
+            h = heights[str(r.player_id)]
+            poses = emitted_poses(start, kf, chunk, stride, h)
+            yield poses[None], np.arange(len(poses)) / 60.0, np.array([h]), bm
+    return plays
+
+
+def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dict:
+    """Track the plan's plays (resuming finished shards) and write WS/synthetic/P.csv."""
+    from generator.rollout.grid import shard_path
+    from generator.world.store import WorldReader
+    from psp.generate import grid_split
+
+    t0 = time.perf_counter()
+    if not ws.plays_dir.is_dir():
+        raise WorkspaceError("P needs the synthetic world (its maps, players and plays)", file=ws.world,
+                             hint="psp world --out WS")
+    split = grid_split(ws)
+    reader = WorldReader.open(ws.world_paths())
+    jobs = plan_physics(ws, split, req).assign(job=lambda d: np.arange(len(d)))
+    out_dir = _plan_dir(ws, jobs, req, {"seed": int(reader.seed), "maps": len(reader.maps)})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n_shards = (len(jobs) + req.shard_size - 1) // req.shard_size
+    todo = [(str(ws.root), jobs.iloc[k * req.shard_size:(k + 1) * req.shard_size], req.seed, shard_path(out_dir, k))
+            for k in range(n_shards) if not shard_path(out_dir, k).exists()]
+    with ProcessPoolExecutor(max(1, int(req.workers))) as pool:
+        for i, _ in enumerate(pool.map(_run_shard, todo), 1):
+            if progress:
+                print(f"P: shard {i}/{len(todo)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    rows = _read_rows(out_dir, jobs, n_shards, req)
+    write_csv_atomic(ws.synthetic_csv("P"), rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])])
+    write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,
+                                               "seed": req.seed, "rows": int(len(rows)),
+                                               "players": sorted(rows["player_id"].unique().tolist())
+                                               if req.mode == "paper" else None})
+    return {"source": "P", "jobs": int(len(jobs)), "rows": int(len(rows)), "shards_run": len(todo),
+            "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("P")),
+            "summary": [{"count": int(len(rows)), "mean": float(rows["score"].mean()) if len(rows) else None,
+                         "hand_cm": float(rows["hand_cm"].mean()) if len(rows) else None}]}
+
+
+def _read_rows(out_dir: Path, jobs: pd.DataFrame, n_shards: int, req: PhysicsRequest) -> pd.DataFrame:
+    from generator.rollout.grid import shard_path
+
+    parts = []
+    for k in range(n_shards):
+        with np.load(shard_path(out_dir, k)) as z:
+            parts.append(pd.DataFrame({key: z[key] for key in ("job", "score") + SUMMARY}))
+    res = pd.concat(parts, ignore_index=True)
+    keep = ["player_id", "map_id"] + (["seed"] + K_VARIANT if req.origin == "K" else [])
+    rows = jobs.set_index("job").loc[res["job"], keep].reset_index(drop=True)
+    for key in ("score",) + SUMMARY:
+        rows[key] = res[key].to_numpy()
+    rows = rows.assign(source="P", origin=req.origin, mode=req.mode)
+    return rows if req.origin == "K" else rows.assign(seed=int(req.seed))
+
+
+EFFORT_FEATURES = {"p_effort": "effort", "p_energy": "energy"}   # FM feature name → P.csv column
+
+
+def map_effort(path: str | Path) -> pd.DataFrame:
+    """Per map, the mean effort (mean squared actuator force) and energy of its P rows, indexed by map_id: FM
+    side features (``psp fit --effort-features``; the paper suggests effort and fatigue as the next signal)."""
+    path = Path(path)
+    if not path.exists():
+        raise WorkspaceError("no P rows to take effort from", file=path,
+                             hint="psp generate --workspace WS --synthetic P")
+    rows = pd.read_csv(path, dtype={"map_id": str})
+    missing = [c for c in EFFORT_FEATURES.values() if c not in rows.columns]
+    if missing:
+        raise TableError(f"missing column {missing[0]} (made before effort was recorded)", file=path,
+                         field=missing[0], hint="regenerate P")
+    means = rows.groupby("map_id")[list(EFFORT_FEATURES.values())].mean()
+    return means.rename(columns={v: k for k, v in EFFORT_FEATURES.items()}).astype(float)

@@ -1,0 +1,77 @@
+"""psp generate --synthetic P: physics-tracked world plays → P.csv, sharded and resumable."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from conftest import copy_world
+from psp.cli import main
+from psp.physics_generate import REFERENCE_PLAYERS, PhysicsRequest, expert_players, plan_physics
+from psp.playermodel import workspace_split
+from psp.workspace import Workspace
+
+ARGS = ["--synthetic", "P", "--shard-size", "3", "--workers", "1", "--quiet"]
+PAIRS = ["--physics", "pairs", "--grid", "R"]
+
+
+@pytest.fixture(scope="module")
+def split_ws(mini_world, tmp_path_factory):
+    ws = copy_world(mini_world, tmp_path_factory.mktemp("phys") / "ws")
+    workspace_split(Workspace.at(ws))
+    return ws
+
+
+def _p(ws) -> pd.DataFrame:
+    return pd.read_csv(Workspace.at(ws).synthetic_csv("P"), dtype={"player_id": str, "map_id": str})
+
+
+def test_paper_plan_is_three_seeded_experts_on_every_grid_map(split_ws):
+    ws = Workspace.at(split_ws)
+    split, _ = workspace_split(ws)
+    jobs = plan_physics(ws, split, PhysicsRequest(seed=3))
+    maps = set(split.test["map_id"]) | set(split.train["map_id"])
+    assert set(jobs["map_id"]) == maps and len(jobs) == REFERENCE_PLAYERS * len(maps)
+    assert set(jobs["player_id"]) <= set(expert_players(split.main)) and jobs["player_id"].nunique() == 3
+    assert jobs.equals(plan_physics(ws, split, PhysicsRequest(seed=3)))
+
+
+def test_pairs_rows_resume_and_score(split_ws):
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, *PAIRS, "--max-jobs", "4"]) == 0
+    rows = _p(split_ws)
+    ws = Workspace.at(split_ws)
+    want = plan_physics(ws, workspace_split(ws)[0], PhysicsRequest(mode="pairs", grid=("R",), max_jobs=4))
+    assert len(want) >= 2 and rows[["player_id", "map_id"]].equals(want[["player_id", "map_id"]])
+    assert (rows["source"] == "P").all() and rows["score"].between(0, 1).all()
+    assert (rows["hand_cm"] > 0).all() and rows["saturated"].between(0, 1).all()
+    runs = list(Workspace.at(split_ws).synthetic_runs("P").glob("*/shard-*.npz"))
+    stamps = {p: p.stat().st_mtime_ns for p in runs}
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, *PAIRS, "--max-jobs", "4"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in runs} == stamps          # finished shards are kept, not rerun
+    pd.testing.assert_frame_equal(_p(split_ws), rows)
+
+
+def test_human_pairs_on_n_would_leak_and_are_refused(split_ws, capsys):
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, "--physics", "pairs"]) == 1
+    assert "leak" in capsys.readouterr().err
+
+
+def test_from_k_without_k_rows_is_a_clear_error(split_ws, capsys):
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, "--from", "K", "--physics", "pairs"]) == 1
+    assert "K.json" in capsys.readouterr().err
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, "--from", "K"]) == 1
+    assert "--physics pairs" in capsys.readouterr().err
+
+
+def test_map_effort_features_are_per_map_means(tmp_path):
+    from generator.errors import TableError
+    from psp.physics_generate import map_effort
+
+    path = tmp_path / "P.csv"
+    pd.DataFrame({"player_id": ["a", "b", "a"], "map_id": ["m1", "m1", "m2"], "score": [0.5, 0.6, 0.7],
+                  "effort": [1.0, 3.0, 5.0], "energy": [10.0, 30.0, 50.0]}).to_csv(path, index=False)
+    eff = map_effort(path)
+    assert eff.loc["m1", "p_effort"] == 2.0 and eff.loc["m2", "p_energy"] == 50.0
+    pd.DataFrame({"map_id": ["m1"], "score": [0.5]}).to_csv(path, index=False)
+    with pytest.raises(TableError, match="effort"):
+        map_effort(path)
