@@ -30,17 +30,23 @@ class Items:
 
 
 class ItemSampler:
-    """Draws items of ``target_role`` plays and exemplars from ``ref_role`` plays of the same player."""
+    """Draws items of ``target_role`` plays and exemplars from ``ref_role`` plays of the same player.
+
+    ``shard = (rank, world)`` keeps the target plays of players ``player % world == rank`` (data-parallel
+    training: each rank draws its own players; their exemplars are the same players' plays, so in-shard too).
+    """
 
     def __init__(self, cache: PlayCache, cfg: ModelConfig, target_role: str = "train",
-                 ref_role: str | tuple[str, ...] = "train"):
+                 ref_role: str | tuple[str, ...] = "train", shard: tuple[int, int] = (0, 1)):
         self.cache, self.cfg = cache, cfg
         self.targets = cache.plays_of(target_role)
         n_kf = cache.n_keyframes()
         self.n_starts = np.maximum(n_kf - cfg.chunk + 1, 0)          # chunk starts per play (0 … K−T)
-        self.targets = self.targets[self.n_starts[self.targets] > 0]
+        rank, world = shard
+        self.targets = self.targets[(self.n_starts[self.targets] > 0) & (cache.player[self.targets] % world == rank)]
         if not len(self.targets):
-            raise ValueError(f"no {target_role} play is long enough for a {cfg.chunk}-keyframe chunk")
+            raise ValueError(f"no {target_role} play{f' of shard {rank}/{world}' if world > 1 else ''} is long "
+                             f"enough for a {cfg.chunk}-keyframe chunk")
         w = self.n_starts[self.targets].astype(np.float64)
         self.target_cdf = np.cumsum(w) / w.sum()
         roles = (ref_role,) if isinstance(ref_role, str) else tuple(ref_role)

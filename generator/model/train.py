@@ -7,6 +7,11 @@ is killed and resumed from its last checkpoint replays the same steps and ends w
 CUDA kernels may differ in the last bits). With a time budget the schedule's end is estimated from the speed
 so far (first after 20 steps, then every 50) and stored in the checkpoint; such runs are not bit-reproducible,
 since their length depends on the machine's speed — use ``steps`` for that.
+
+Data-parallel (``dist`` from ``torchrun``): each rank draws ``batch / world`` items of its own players
+(streams keyed by its rank as well), DDP averages the gradients, so every rank holds the same weights, EMA
+and optimiser state; rank 0 decides the schedule and stopping and writes the checkpoints; all ranks resume
+from it. The curve logs the loss averaged over ranks (the global batch's).
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from .cache import PlayCache
 from .ccm import PlayerModel
 from .checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from .config import ModelConfig, TrainConfig
+from .distributed import Dist
 from .sampler import ItemSampler
 
 CURVE_FIELDS = ("step", "samples", "seconds", "lr", "loss", "mse", "jsd", "style", "samples_per_s")
@@ -54,17 +60,25 @@ def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
     return cfg.lr * (cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac)))
 
 
-def step_generator(seed: int, step: int, device) -> torch.Generator:
+def step_keys(seed: int, stream: int, step: int, dist: Dist) -> list[int]:
+    """The random-stream key of a step: (seed, stream, step), plus the rank when several ranks train."""
+    return [int(seed), stream, int(step)] + ([dist.rank] if dist.active else [])
+
+
+def step_generator(seed: int, step: int, device, dist: Dist = Dist()) -> torch.Generator:
     g = torch.Generator(device=device)
-    g.manual_seed(int(np.random.SeedSequence([int(seed), 8, int(step)]).generate_state(1)[0]))
+    g.manual_seed(int(np.random.SeedSequence(step_keys(seed, 8, step, dist)).generate_state(1)[0]))
     return g
 
 
 class Trainer:
     """One training run's state: model, EMA copy, optimiser, step counters and curve."""
 
-    def __init__(self, cache: PlayCache, mcfg: ModelConfig, tcfg: TrainConfig, seed: int, device="cpu"):
-        self.cache, self.mcfg, self.tcfg, self.seed = cache, mcfg, tcfg, int(seed)
+    def __init__(self, cache: PlayCache, mcfg: ModelConfig, tcfg: TrainConfig, seed: int, device="cpu",
+                 dist: Dist = Dist()):
+        if tcfg.batch % dist.world:
+            raise ModelError(f"the batch ({tcfg.batch}) must divide evenly over {dist.world} ranks", field="batch")
+        self.cache, self.mcfg, self.tcfg, self.seed, self.dist = cache, mcfg, tcfg, int(seed), dist
         self.device = torch.device(device)
         torch.manual_seed(self.seed)
         self.model = PlayerModel(mcfg)
@@ -75,7 +89,13 @@ class Trainer:
         for p in self.ema.parameters():
             p.requires_grad_(False)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
-        self.sampler = ItemSampler(cache, mcfg, "train", "train")
+        self.sampler = ItemSampler(cache, mcfg, "train", "train", shard=(dist.rank, dist.world))
+        self.forward = self.model
+        if dist.active:    # same initial weights on every rank (seeded above; DDP also broadcasts rank 0's)
+            from torch.nn.parallel import DistributedDataParallel
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            # some networks get no gradient in a step (e.g. the style encoder when no item has exemplars)
+            self.forward = DistributedDataParallel(self.model, device_ids=ids, find_unused_parameters=True)
         self.step = 0
         self.samples = 0
         self.elapsed = 0.0
@@ -84,22 +104,24 @@ class Trainer:
 
     # --- one step ---------------------------------------------------------------------------------------
     def train_step(self) -> dict:
-        rng = np.random.default_rng([self.seed, 7, self.step])
-        batch = self.sampler.sample(rng, self.tcfg.batch).to(self.device)
+        rng = np.random.default_rng(step_keys(self.seed, 7, self.step, self.dist))
+        batch = self.sampler.sample(rng, self.tcfg.batch // self.dist.world).to(self.device)
         lr = lr_at(self.step, self.total_steps or self.step + 1, self.tcfg)
         for g in self.opt.param_groups:
             g["lr"] = lr
         self.model.train()
-        _, losses = self.model(batch, generator=step_generator(self.seed, self.step, self.device))
+        _, losses = self.forward(batch, generator=step_generator(self.seed, self.step, self.device, self.dist))
         self.opt.zero_grad(set_to_none=True)
         losses["objective"].backward()
         for params in self.model.networks().values():
             torch.nn.utils.clip_grad_norm_(params, self.tcfg.grad_clip)
         self.opt.step()
-        self._update_ema(batch.size)
+        n = batch.size * self.dist.world          # the global batch: EMA decays as in one process
+        self._update_ema(n)
         self.step += 1
-        self.samples += batch.size
-        return {"lr": lr, **{k: float(losses[k].detach()) for k in ("loss", "mse", "jsd", "style")}}
+        self.samples += n
+        keys = ("loss", "mse", "jsd", "style")
+        return {"lr": lr, **dict(zip(keys, self.dist.mean([float(losses[k].detach()) for k in keys])))}
 
     @torch.no_grad()
     def _update_ema(self, n: int) -> None:
@@ -138,11 +160,12 @@ def write_curve(path: Path, curve: list[dict]) -> None:
 
 def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig, paths: TrainPaths, *, seed: int = 0,
           minutes: float | None = None, steps: int | None = None, device: str = "cpu", progress: bool = True,
-          log_every: int = 10) -> Trainer:
+          log_every: int = 10, dist: Dist = Dist()) -> Trainer:
     """Train (or continue training) into ``paths``; returns the trainer with the final weights.
 
     Exactly one of ``minutes`` (a wall-clock budget for the training steps) or ``steps`` fixes the run length;
-    an existing checkpoint in ``paths`` must match ``identity`` and the configs, and the run continues from it.
+    an existing checkpoint in ``paths`` must match ``identity`` and the configs, and the run continues from it
+    (on every rank of a data-parallel run; only rank 0 writes).
     """
     from tqdm.auto import tqdm
 
@@ -152,7 +175,7 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
         raise ModelError(f"expected steps >= 1, got {steps!r}", field="steps")
     if minutes is not None and not (minutes > 0 and math.isfinite(minutes)):
         raise ModelError(f"expected a positive number of minutes, got {minutes!r}", field="minutes")
-    tr = Trainer(cache, mcfg, tcfg, seed, device)
+    tr = Trainer(cache, mcfg, tcfg, seed, device, dist)
     if paths.checkpoint.exists():
         ck = load_checkpoint(paths.checkpoint)
         check_compatible(ck, paths.checkpoint, identity=identity, preset=mcfg.preset, model_cfg=mcfg)
@@ -163,9 +186,11 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
     if steps is not None:
         tr.total_steps = int(steps) if tr.total_steps is None else tr.total_steps
     budget = None if minutes is None else 60.0 * float(minutes)
-    write_json_atomic(paths.config, {"model": mcfg.to_dict(), "train": tcfg.to_dict(), "seed": int(seed),
-                                     "identity": identity})
-    bar = tqdm(total=tr.total_steps, initial=tr.step, desc="train", unit="step", disable=not progress)
+    if dist.is_writer:
+        write_json_atomic(paths.config, {"model": mcfg.to_dict(), "train": tcfg.to_dict(), "seed": int(seed),
+                                         "identity": identity})
+    bar = tqdm(total=tr.total_steps, initial=tr.step, desc="train", unit="step",
+               disable=not progress or not dist.is_writer)
     last_ck = time.perf_counter()
     window, t_win = [], time.perf_counter()
     while tr.total_steps is None or tr.step < tr.total_steps:
@@ -177,7 +202,12 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
             # the schedule's end follows the measured speed (the machine's speed drifts over minutes)
             per_step = tr.elapsed / tr.step
             tr.total_steps = max(tr.step + 1, int(tr.step + (budget - tr.elapsed) / per_step))
-            bar.total = tr.total_steps
+        save_now = time.perf_counter() - last_ck >= tcfg.checkpoint_seconds
+        out_of_time = budget is not None and tr.elapsed >= budget
+        total, save_now, out_of_time = dist.from_rank0([-1 if tr.total_steps is None else tr.total_steps,
+                                                        save_now, out_of_time])   # rank 0's clock decides
+        tr.total_steps = None if total < 0 else total
+        bar.total = tr.total_steps
         if tr.step % log_every == 0 or tr.step == tr.total_steps:
             now = time.perf_counter()
             rate = len(window) * tcfg.batch / max(now - t_win, 1e-9)
@@ -188,21 +218,29 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
                             sps=f"{rate:.0f}")
             window, t_win = [], now
         bar.update(1)
-        out_of_time = budget is not None and tr.elapsed >= budget
-        if time.perf_counter() - last_ck >= tcfg.checkpoint_seconds or out_of_time:
+        if out_of_time:
+            tr.total_steps = tr.step      # the budget ends the run here; the schedule's end moves with it
+        if save_now or out_of_time:
             _save(tr, identity, paths)
             last_ck = time.perf_counter()
         if out_of_time:
-            tr.total_steps = tr.step      # the budget ends the run here; the schedule's end moves with it
             break
     bar.close()
     _save(tr, identity, paths)
+    dist.barrier()                        # no rank returns before the final checkpoint exists
     return tr
 
 
 def _save(tr: Trainer, identity: dict, paths: TrainPaths) -> None:
-    save_checkpoint(paths.checkpoint, tr.state(identity))
-    write_curve(paths.curve, tr.curve)
+    if tr.dist.active:
+        with torch.no_grad():
+            checksum = float(sum(p.double().sum() for p in tr.model.parameters()))
+        if not tr.dist.agree(checksum):
+            raise ModelError(f"rank {tr.dist.rank}'s weights differ from the other ranks' (checksum "
+                             f"{checksum!r}): the data-parallel ranks fell out of step", field="--distributed")
+    if tr.dist.is_writer:
+        save_checkpoint(paths.checkpoint, tr.state(identity))
+        write_curve(paths.curve, tr.curve)
 
 
 def load_model(path: str | Path, identity: dict | None = None, preset: str | None = None, device="cpu",

@@ -8,7 +8,8 @@ Stages (each deterministic for the seed, each resumable):
 4. plays, one chunk per ``maps_per_chunk`` map difficulties: each map is read back through the
    project's map parser, its plays' draws sampled (keyed by seed, map and player, so chunking and
    worker count never change them), trajectories generated and scored by TorchSaber; a chunk file
-   is written atomically and skipped on rerun, so a killed build continues where it stopped;
+   is written atomically and skipped on rerun, so a killed build continues where it stopped; chunks
+   are jobs of ``generator.executor`` (in process, forked workers or Ray tasks: the same files);
 5. ``human.csv`` and the manifest, from the chunks.
 
 Random streams: ``default_rng([seed, stream, ...keys])`` — songs (1, song), players (2), popularity
@@ -26,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import WorldError
+from generator.executor import Backend, run_jobs
 from generator.io import write_csv_atomic, write_json_atomic
 
 from . import motion
@@ -90,24 +92,30 @@ def build_maps(cfg: WorldConfig, seed: int, maps_dir: Path, progress: bool = Tru
     return pd.DataFrame(rows).sort_values("map_id", kind="stable").reset_index(drop=True)
 
 
-# --- chunk simulation (module-level context so forked workers share it without pickling) ---
-_CTX: dict = {}
+@dataclass(frozen=True)
+class ChunkContext:
+    """What every chunk job reads: the world's tables and where its files go (one copy per worker)."""
+
+    maps: pd.DataFrame
+    plays: dict            # map index → player indices, sorted
+    players: pd.DataFrame
+    traits: dict           # player_arrays(players)
+    seed: int
+    maps_dir: str
+    plays_dir: str
+    per_chunk: int
+    device: str
+    batch: int
 
 
-def _init_worker():
-    import torch
-    torch.set_num_threads(1)
-
-
-def simulate_chunk(k: int) -> int:
+def simulate_chunk(c: ChunkContext, k: int) -> int:
     """Simulate and write chunk ``k`` (its maps' plays) unless it exists; returns plays written."""
-    c = _CTX
-    path = chunk_path(c["plays_dir"], k)
+    path = chunk_path(c.plays_dir, k)
     if path.exists():
         return 0
     from generator.beatmap import load_beatmap
-    maps, plays, players, traits_all = c["maps"], c["plays"], c["players"], c["traits"]
-    lo, hi = k * c["per_chunk"], min((k + 1) * c["per_chunk"], len(maps))
+    maps, plays, players, traits_all = c.maps, c.plays, c.players, c.traits
+    lo, hi = k * c.per_chunk, min((k + 1) * c.per_chunk, len(maps))
     out = {key: [] for key in ("map_index", "player_index", "note_draws", "play_draws", "wall_draws", "score",
                                "n_good", "n_bad", "n_miss", "bomb_hits", "wall_hits", "game_score",
                                "n_notes", "n_walls")}
@@ -116,20 +124,20 @@ def simulate_chunk(k: int) -> int:
         if pidx is None or not len(pidx):
             continue
         row = maps.iloc[mi]
-        bm = load_beatmap(Path(c["maps_dir"]) / row["folder"], row["difficulty"])
+        bm = load_beatmap(Path(c.maps_dir) / row["folder"], row["difficulty"])
         geom = motion.map_geometry(bm)
         N, W = len(bm.notes), len(bm.walls)
-        draws = [sample_draws(c["seed"], mi, int(p), N, W) for p in pidx]
+        draws = [sample_draws(c.seed, mi, int(p), N, W) for p in pidx]
         nd = np.stack([d[0] for d in draws])
         pdr = np.stack([d[1] for d in draws])
         wd = np.stack([d[2] for d in draws])
         traits = {key: v[pidx] for key, v in traits_all.items()}
-        for s in range(0, len(pidx), c["batch"]):   # bound memory on very popular maps
-            sl = slice(s, s + c["batch"])
+        for s in range(0, len(pidx), c.batch):   # bound memory on very popular maps
+            sl = slice(s, s + c.batch)
             t_sub = {key: v[sl] for key, v in traits.items()}
             poses, times, _ = play_motion(geom, t_sub, nd[sl], pdr[sl], wd[sl])
             res = score_plays(bm, poses, times, t_sub["height"], players["player_id"].to_numpy()[pidx[sl]],
-                              row["map_id"], device=c["device"])
+                              row["map_id"], device=c.device)
             for r in res:
                 out["score"].append(float(r.score)); out["n_good"].append(r.n_good); out["n_bad"].append(r.n_bad)
                 out["n_miss"].append(r.n_miss); out["bomb_hits"].append(r.bomb_hits)
@@ -138,6 +146,13 @@ def simulate_chunk(k: int) -> int:
         out["note_draws"].extend(d[0] for d in draws); out["play_draws"].extend(d[1] for d in draws)
         out["wall_draws"].extend(d[2] for d in draws)
         out["n_notes"].extend([N] * len(pidx)); out["n_walls"].extend([W] * len(pidx))
+    arrays = _chunk_arrays(out)
+    write_chunk(path, arrays)
+    return len(arrays["score"])
+
+
+def _chunk_arrays(out: dict) -> dict:
+    """A chunk file's arrays from the per-play lists ``simulate_chunk`` collected."""
     n_notes = np.asarray(out["n_notes"], dtype=np.int64)
     n_walls = np.asarray(out["n_walls"], dtype=np.int64)
     arrays = {
@@ -155,17 +170,17 @@ def simulate_chunk(k: int) -> int:
     }
     for key in ("n_good", "n_bad", "n_miss", "bomb_hits", "wall_hits"):
         arrays[key] = np.asarray(out[key], dtype=np.int32)
-    write_chunk(path, arrays)
-    return len(arrays["score"])
+    return arrays
 
 
 def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int = 1, progress: bool = True,
                 device: str = "cpu", versions: dict | None = None, max_chunks: int | None = None,
-                batch: int = 64) -> dict:
+                batch: int = 64, backend: Backend | None = None) -> dict:
     """Build (or continue building) the world; returns the manifest.
 
-    ``max_chunks`` stops after that many new chunks (for tests of resumption: the result of a stopped
-    build followed by a full one is identical to one full build).
+    The chunks run on ``backend`` (default: ``workers`` local processes); every backend writes the
+    same files. ``max_chunks`` stops after that many new chunks (for tests of resumption: the result
+    of a stopped build followed by a full one is identical to one full build).
     """
     from tqdm.auto import tqdm
 
@@ -173,6 +188,7 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
     cfg = cfg.validate()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise WorldError(f"expected workers >= 1, got {workers!r}", field="workers")
+    backend = (backend or Backend(workers=workers)).preflight()
     t0 = time.time()
     state = {"world_version": WORLD_VERSION, "seed": seed, "config": json.loads(json.dumps(cfg.to_dict()))}
     if paths.build_state.exists():
@@ -191,36 +207,19 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
     write_csv_atomic(paths.players_csv, players)
     players = read_table(paths.players_csv)
     plays = sample_plays(maps, players, cfg, np.random.default_rng([seed, 4]))
-    map_idx = pd.Series(np.arange(len(maps)), index=maps["map_id"])[plays["map_id"]].to_numpy()
-    pl_idx = pd.Series(np.arange(len(players)), index=players["player_id"])[plays["player_id"]].to_numpy()
-    by_map: dict[int, np.ndarray] = {}
-    order = np.lexsort((pl_idx, map_idx))
-    mi_sorted, pi_sorted = map_idx[order], pl_idx[order]
-    bounds = np.flatnonzero(np.diff(mi_sorted)) + 1
-    for grp_m, grp_p in zip(np.split(mi_sorted, bounds), np.split(pi_sorted, bounds)):
-        if len(grp_m):
-            by_map[int(grp_m[0])] = grp_p.astype(np.int64)
-
+    by_map = _plays_by_map(plays, maps, players)
     n_chunks = (len(maps) + cfg.maps_per_chunk - 1) // cfg.maps_per_chunk
     Path(paths.plays_dir).mkdir(parents=True, exist_ok=True)
     todo = [k for k in range(n_chunks) if not chunk_path(paths.plays_dir, k).exists()]
     if max_chunks is not None:
         todo = todo[:max_chunks]
-    _CTX.clear()
-    _CTX.update(maps=maps, plays=by_map, players=players, traits=player_arrays(players), seed=seed,
-                maps_dir=str(paths.maps_dir), plays_dir=str(paths.plays_dir), per_chunk=cfg.maps_per_chunk,
-                device=device, batch=int(batch))
+    ctx = ChunkContext(maps=maps, plays=by_map, players=players, traits=player_arrays(players), seed=seed,
+                       maps_dir=str(paths.maps_dir), plays_dir=str(paths.plays_dir), per_chunk=cfg.maps_per_chunk,
+                       device=device, batch=int(batch))
     bar = tqdm(total=len(todo), desc="plays", unit="chunk", disable=not progress)
-    if workers == 1 or len(todo) <= 1:
-        for k in todo:
-            simulate_chunk(k)
-            bar.update(1)
-    else:
-        import multiprocessing as mp
-        with mp.get_context("fork").Pool(workers, initializer=_init_worker) as pool:
-            for _ in pool.imap_unordered(simulate_chunk, todo):
-                bar.update(1)
+    run_jobs(simulate_chunk, ctx, todo, backend, on_done=lambda i, n: bar.update(1))
     bar.close()
+    _remove_leftovers(paths)      # no writer is live now: temp files are those of workers that died
     done = [k for k in range(n_chunks) if chunk_path(paths.plays_dir, k).exists()]
     if len(done) < n_chunks:
         return {"complete": False, "chunks_done": len(done), "chunks": n_chunks}
@@ -240,6 +239,20 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
     write_json_atomic(paths.manifest, manifest)
     manifest["build_seconds"] = time.time() - t0       # reported, not written: files stay deterministic
     return manifest
+
+
+def _plays_by_map(plays: pd.DataFrame, maps: pd.DataFrame, players: pd.DataFrame) -> dict[int, np.ndarray]:
+    """Map index → the sorted indices of the players who play it (maps nobody plays are absent)."""
+    map_idx = pd.Series(np.arange(len(maps)), index=maps["map_id"])[plays["map_id"]].to_numpy()
+    pl_idx = pd.Series(np.arange(len(players)), index=players["player_id"])[plays["player_id"]].to_numpy()
+    by_map: dict[int, np.ndarray] = {}
+    order = np.lexsort((pl_idx, map_idx))
+    mi_sorted, pi_sorted = map_idx[order], pl_idx[order]
+    bounds = np.flatnonzero(np.diff(mi_sorted)) + 1
+    for grp_m, grp_p in zip(np.split(mi_sorted, bounds), np.split(pi_sorted, bounds)):
+        if len(grp_m):
+            by_map[int(grp_m[0])] = grp_p.astype(np.int64)
+    return by_map
 
 
 def _remove_leftovers(paths: WorldPaths) -> None:

@@ -13,6 +13,8 @@ EPILOG = """examples:
   psp train-generator --workspace WS --minutes 3 --seed 1
   psp train-generator --workspace WS --steps 500         a fixed number of steps (deterministic for the seed on CPU)
   psp train-generator --workspace WS --preset paper --device cuda --minutes 600
+  torchrun --nproc-per-node 4 $(which psp) train-generator --workspace WS --preset paper --device cuda --distributed
+                                                         data-parallel on 4 GPUs (NCCL; Gloo on CPU): docs/SCALE.md
 
 Trains only on the main rows of the paper split in WS/splits/paper (made with `psp fit`'s defaults when
 absent): no held-out pair and no N or R map is ever seen. Rerunning continues a killed or finished run from
@@ -46,6 +48,8 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint-every", type=float, default=None, dest="checkpoint_seconds",
                    help="seconds between checkpoints (default: the preset's, 60 for cpu)")
     p.add_argument("--restart", action="store_true", help="discard an existing checkpoint and train from scratch")
+    p.add_argument("--distributed", action="store_true",
+                   help="one rank of a data-parallel run launched by torchrun (--batch is the global batch)")
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -60,8 +64,10 @@ def run(args) -> int:
         raise ModelError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     req = TrainRequest(preset=args.preset, minutes=args.minutes, steps=args.steps, seed=args.seed,
                        device=args.device, workers=args.workers, restart=args.restart,
-                       checkpoint_seconds=args.checkpoint_seconds, batch=args.batch)
+                       checkpoint_seconds=args.checkpoint_seconds, batch=args.batch, distributed=args.distributed)
     res = train_player_model(Workspace.at(args.workspace), req, progress=not args.quiet)
+    if res["validation"].get("skipped", "").startswith("rank "):
+        return 0                               # rank 0 prints the run's summary
     if args.json:
         print(json.dumps(res, indent=2))
     else:

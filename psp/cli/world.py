@@ -15,6 +15,8 @@ EPILOG = """examples:
                                                      (≈ 2.5 min on 2 CPU cores)
   psp world --scale small --seed 1 --out WS --workers 8
   psp world --scale paper --seed 0 --out WS --workers 16 --device cuda
+  psp world --scale paper --seed 0 --out WS --backend ray --address HEAD:6379   on a Ray cluster
+                                                     (docs/SCALE.md; needs pip install 'psp[ray]')
 
 writes WS/world/maps/<song>/ (Info.dat + one file per difficulty; map_id = <song>-<difficulty>),
 WS/world/plays/chunk-*.npz, WS/world/players.csv, WS/world/maps.csv, WS/scores/human.csv and
@@ -35,19 +37,27 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="workspace folder")
     p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                    help=f"worker processes for the plays (default: this machine's cores, at most 8: {DEFAULT_WORKERS})")
-    p.add_argument("--device", default="cpu", help="TorchSaber device (cpu, cuda)")
+    p.add_argument("--device", default="cpu", help="TorchSaber device (cpu, cuda; with ray, one GPU per task)")
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="where the chunks run: local processes (default) or Ray tasks (same files either way)")
+    p.add_argument("--address", default=None,
+                   help="a running Ray cluster (host:port, ray://host:port or auto); without it --backend ray "
+                        "starts a local Ray instance with --workers CPUs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from generator.errors import WorldError
+    from generator.executor import Backend
     from generator.world import build_world, preset
     from psp import __version__
     from psp.workspace import Workspace
 
     if args.workers < 1:
         raise WorldError(f"expected --workers >= 1, got {args.workers}", field="--workers")
+    backend = Backend(args.backend, workers=args.workers, address=args.address,
+                      gpus_per_job=1.0 if args.device.startswith("cuda") else 0.0).validate()
     ws = Workspace.at(args.out)
     paths = ws.world_paths()
     import numpy
@@ -55,7 +65,8 @@ def run(args) -> int:
     versions = {"psp": __version__, "numpy": numpy.__version__, "torch": torch.__version__.split("+")[0]}
     t0 = time.time()
     manifest = build_world(preset(args.scale), args.seed, paths, workers=args.workers,
-                           progress=not args.quiet, device=args.device, versions=versions)
+                           progress=not args.quiet, device=args.device, versions=versions,
+                           backend=backend)
     c = manifest.get("counts", {})
     print(f"world {args.scale} seed {args.seed}: {c.get('maps')} maps ({c.get('songs')} songs), "
           f"{c.get('players')} players, {c.get('plays')} plays in {time.time() - t0:.1f} s → {ws.root}",

@@ -1,0 +1,152 @@
+"""Scale-out throughput: ``psp world`` on the local pool vs Ray (1 and 2 workers), and player-model training
+with torchrun (1 and 2 processes, Gloo on CPU).
+
+World: the same world (micro preset with more songs and players, ``--songs/--players``) built from scratch by
+each backend into its own folder (after an untimed warm-up build); the files are checked equal; plays/s is
+plays ÷ the build's wall time, which includes the driver's serial stages (maps, play matrix, human.csv).
+Ray's instance is started before the clock starts (its start-up, ≈ 6–9 s here, is printed apart): a cluster
+is started once and serves many builds.
+
+Training: ``psp train-generator --preset P --steps S`` under ``torchrun --standalone --nproc-per-node N``,
+one thread per process; steps/s from the run's own training seconds (curve.csv), so start-up and the
+keyframe cache are left out. ``same global batch``: the preset's batch split over the ranks (strong
+scaling); ``batch × N``: each rank keeps the preset's batch (weak scaling: samples/s is the figure).
+
+    .venv/bin/python benchmarks/scale.py [--songs 48 --players 400 --preset micro --steps 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def paths_in(root: Path):
+    from generator.world import WorldPaths
+    return WorldPaths(root / "world" / "maps", root / "world" / "plays", root / "world" / "players.csv",
+                      root / "world" / "maps.csv", root / "scores" / "human.csv", root / "manifest.json")
+
+
+def tree_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def build(cfg, root: Path, backend) -> tuple[float, int]:
+    from generator.world import build_world
+    t0 = time.perf_counter()
+    man = build_world(cfg, 0, paths_in(root), progress=False, backend=backend)
+    return time.perf_counter() - t0, int(man["counts"]["plays"])
+
+
+def world_rows(args, tmp: Path) -> list[tuple]:
+    import ray
+    import torch
+
+    from generator.executor import Backend
+    from generator.world import preset
+    cfg = preset("micro", n_songs=args.songs, n_players=args.players, maps_per_chunk=args.maps_per_chunk)
+    build(preset("micro"), tmp / "warm-up", Backend())     # one-off imports and first-call costs, untimed
+    rows, ref = [], None
+    default_threads = torch.get_num_threads()
+    for kind, workers, threads in (("local", 1, default_threads), ("local", 1, 1), ("local", 2, 1), ("ray", 1, 1),
+                                   ("ray", 2, 1)):
+        root = tmp / f"world-{kind}-{workers}"
+        torch.set_num_threads(threads)      # the in-process build's torch threads (workers always use 1)
+        started = 0.0
+        if kind == "ray":
+            t0 = time.perf_counter()
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            started = time.perf_counter() - t0
+        try:
+            secs, plays = build(cfg, root, Backend(kind, workers=workers))
+        finally:
+            if kind == "ray":
+                ray.shutdown()
+        files = tree_bytes(root)
+        ref = ref or files
+        rows.append((kind, workers, threads, secs, plays, plays / secs, started, files == ref))
+        shutil.rmtree(root)
+    torch.set_num_threads(default_threads)
+    return rows
+
+
+def train_rate(ws: Path, ranks: int, batch: int, args) -> tuple[float, float]:
+    """(steps/s, samples/s) of a fresh run of ``args.steps`` steps on ``ranks`` processes."""
+    shutil.rmtree(ws / "generator", ignore_errors=True)
+    psp = ["-m", "psp", "train-generator", "--workspace", str(ws), "--preset", args.preset,
+           "--steps", str(args.steps), "--batch", str(batch), "--quiet"]
+    cmd = ([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(ranks)]
+           + psp + ["--distributed"])
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    if res.returncode:
+        raise SystemExit(res.stderr[-2000:])
+    with open(ws / "generator" / "curve.csv") as f:
+        last = list(csv.DictReader(f))[-1]
+    secs = float(last["seconds"])
+    return int(last["step"]) / secs, int(last["samples"]) / secs
+
+
+def train_rows(args, tmp: Path) -> list[tuple]:
+    from generator.model.config import preset
+    from psp.cli import main
+    ws = tmp / "train-ws"
+    assert main(["world", "--scale", "micro", "--out", str(ws), "--quiet", "--workers", "2"]) == 0
+    batch = preset(args.preset)[1].batch
+    rows = []
+    for label, ranks, b in (("1 process", 1, batch), ("2 ranks, same global batch", 2, batch),
+                            ("2 ranks, batch × 2", 2, 2 * batch)):
+        rows.append((label, ranks, b, *train_rate(ws, ranks, b, args)))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--songs", type=int, default=48)
+    ap.add_argument("--players", type=int, default=400)
+    ap.add_argument("--maps-per-chunk", type=int, default=2)
+    ap.add_argument("--preset", default="micro", choices=("micro", "cpu"))
+    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--skip-world", action="store_true")
+    ap.add_argument("--skip-train", action="store_true")
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory(prefix="psp-scale-") as d:
+        tmp = Path(d)
+        if not args.skip_world:
+            rows = world_rows(args, tmp)
+            base = rows[1][5]
+            print(f"\npsp world, micro preset with {args.songs} songs, {args.players} players, "
+                  f"{args.maps_per_chunk} maps per chunk")
+            print("| backend | workers | torch threads each | build s | plays | plays/s | vs local 1 (1 thread) "
+                  "| Ray start-up s | files equal |")
+            print("|---|---|---|---|---|---|---|---|---|")
+            for kind, w, th, secs, plays, rate, started, same in rows:
+                print(f"| {kind} | {w} | {th} | {secs:.2f} | {plays} | {rate:.1f} | {rate / base:.2f} | "
+                      f"{started:.1f} | {same} |")
+            print(f"ray 2 workers / ray 1 worker: {rows[4][5] / rows[3][5]:.2f}×; "
+                  f"local 2 / local 1 (1 thread): {rows[2][5] / rows[1][5]:.2f}×")
+        if not args.skip_train:
+            rows = train_rows(args, tmp)
+            base = rows[0][3]
+            print(f"\npsp train-generator --preset {args.preset} --steps {args.steps} under torchrun (Gloo, CPU)")
+            print("| run | ranks | global batch | steps/s | samples/s | steps/s vs 1 | samples/s vs 1 |")
+            print("|---|---|---|---|---|---|---|")
+            for label, ranks, b, sps, smp in rows:
+                print(f"| {label} | {ranks} | {b} | {sps:.2f} | {smp:.1f} | {sps / base:.2f} | "
+                      f"{smp / rows[0][4]:.2f} |")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()

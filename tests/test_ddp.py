@@ -1,0 +1,96 @@
+"""Data-parallel training: ``torchrun --nproc-per-node 2`` (Gloo, CPU) on a micro world learns like one process
+with the same global batch, and a killed run resumes from rank 0's checkpoint to the same weights.
+
+Tolerance of the loss comparison: on this micro world a 40-step micro-preset run's loss hardly falls (≈ 1.2-1.4),
+so the curve is compared by its mean over the 4 logged rows. Single-process runs with seeds 0-3 gave means
+1.247, 1.318, 1.246, 1.270 (range 0.072, sd 0.033) and 2-rank runs 1.310, 1.270, 1.214, 1.248; ``LOSS_TOL`` is
+about twice that seed-to-seed range (4.5 sd). A broken all-reduce is caught elsewhere: every checkpoint checks
+that the ranks' weights agree, and resumption must reproduce the uninterrupted run's weights exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from psp.cli import main
+
+pytestmark = pytest.mark.slow            # ≈ 1 min: four training runs, two of them with 2 ranks
+
+STEPS = 40
+LOSS_TOL = 0.15
+REPO = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}     # 2 ranks on 2 cores: one thread each, as one process gets
+
+
+def train_cmd(ws: Path, ranks: int | None, *extra: str) -> list[str]:
+    psp = [sys.executable, "-m", "psp", "train-generator", "--workspace", str(ws), "--preset", "micro",
+           "--steps", str(STEPS), "--quiet", *extra]
+    if ranks is None:
+        return psp
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(ranks),
+            "-m", *psp[2:], "--distributed"]
+
+
+def run(cmd: list[str]) -> None:
+    res = subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+
+
+def curve(ws: Path) -> list[dict]:
+    with open(ws / "generator" / "curve.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def weights(ws: Path) -> dict:
+    return torch.load(ws / "generator" / "checkpoint.pt", weights_only=True)
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("ddp") / "ws"
+    assert main(["world", "--scale", "micro", "--out", str(root), "--quiet", "--workers", "2"]) == 0
+    return root
+
+
+def copy_of(world: Path, dest: Path) -> Path:
+    import shutil
+    shutil.copytree(world, dest)
+    return dest
+
+
+def test_two_ranks_learn_like_one_process_and_resume_exactly(world, tmp_path):
+    one, two = copy_of(world, tmp_path / "one"), copy_of(world, tmp_path / "two")
+    run(train_cmd(one, None, "--checkpoint-every", "0"))
+    run(train_cmd(two, 2, "--checkpoint-every", "0"))
+    a, b = curve(one), curve(two)
+    assert [r["samples"] for r in a] == [r["samples"] for r in b]          # the same global batch per step
+    mean_a = sum(float(r["loss"]) for r in a) / len(a)
+    mean_b = sum(float(r["loss"]) for r in b) / len(b)
+    assert abs(mean_a - mean_b) < LOSS_TOL, (mean_a, mean_b)
+
+    killed = copy_of(world, tmp_path / "killed")
+    proc = subprocess.Popen(train_cmd(killed, 2, "--checkpoint-every", "0"), cwd=REPO, env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ck = killed / "generator" / "checkpoint.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and not ck.exists() and proc.poll() is None:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    stopped_at = int(weights(killed)["step"])
+    assert 0 < stopped_at < STEPS, f"the run was not stopped mid-way (checkpoint at step {stopped_at})"
+    run(train_cmd(killed, 2, "--checkpoint-every", "0"))
+    done, ref = weights(killed), weights(two)
+    assert int(done["step"]) == STEPS and int(done["samples"]) == int(ref["samples"])
+    for part in ("model", "ema"):
+        diff = [k for k in ref[part] if not torch.equal(done[part][k], ref[part][k])]
+        assert diff == [], f"{part} weights differ after resuming from step {stopped_at}: {diff[:5]}"
