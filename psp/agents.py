@@ -1,0 +1,126 @@
+"""Population agents: a fixed panel of players spanning the population's skill, played on every grid map.
+
+The paper simulates only each pair's own player: one synthetic row per new map. A **panel** of A agents gives
+a new map rows from players across the whole skill range, so its embedding no longer hangs on one simulated
+play — and a new map can be predicted for every player without simulating that player at all (the
+**agents-only** configuration of ``psp fit``).
+
+The panel is drawn from the paper split's ``main`` players (the population the player model trained on; never
+a held-out player, so an agent is never a test pair's own player) with at least ``MIN_PLAYS`` plays there:
+sorted by their mean human score on ``main``, cut into A strata of equal size, one player drawn per stratum
+with ``default_rng([seed, AGENT_STREAM])``. Deterministic for (split, A, seed); recorded in the generate
+run's JSON (``WS/synthetic/<source>.json``, key ``agents``).
+
+Agent rows are synthetic rows flagged ``exemplars = "agent"`` (the agent plays with its own exemplars), so
+:func:`psp.tables.select_synthetic` keeps the paper's rows unchanged and agent rows are read with
+``exemplars="agent"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from generator.errors import TableError
+
+AGENT = "agent"            # the exemplars flag of agent rows
+AGENT_STREAM = 31          # random stream of the panel draw (grid's exemplars use 16, the oracle 20)
+MIN_PLAYS = 6              # a player's skill is a mean over at least this many plays (as grid.elite_players)
+
+
+def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
+    """The panel of ``n_agents`` main players (``player_id, skill, stratum``), weakest stratum first.
+
+    Raises TableError when fewer eligible players exist than agents were asked for.
+    """
+    n_agents = int(n_agents)
+    if n_agents < 0:
+        raise TableError(f"expected --agents-per-map >= 0, got {n_agents}", field="--agents-per-map")
+    if n_agents == 0:
+        return pd.DataFrame({"player_id": pd.Series(dtype=str), "skill": pd.Series(dtype=float),
+                             "stratum": pd.Series(dtype=int)})
+    main = split.main if split.main is not None else split.train
+    stats = main.groupby(main["player_id"].astype(str))["score"].agg(["count", "mean"])
+    stats = stats[stats["count"] >= MIN_PLAYS].sort_values(["mean"], kind="stable")
+    if len(stats) < n_agents:
+        raise TableError(f"{n_agents} agents asked for, but only {len(stats)} players have {MIN_PLAYS} or more "
+                         f"plays in the split's main rows", field="--agents-per-map")
+    rng = np.random.default_rng([int(seed), AGENT_STREAM])
+    picks = []
+    for k, stratum in enumerate(np.array_split(np.arange(len(stats)), n_agents)):
+        i = int(stratum[rng.integers(len(stratum))])
+        picks.append((str(stats.index[i]), float(stats["mean"].iloc[i]), k))
+    return pd.DataFrame(picks, columns=["player_id", "skill", "stratum"])
+
+
+def agent_pairs(panel: pd.DataFrame, maps) -> pd.DataFrame:
+    """Every agent of ``panel`` on every map of ``maps`` (``player_id, map_id``), map by map."""
+    maps = sorted({str(m) for m in maps})
+    return pd.DataFrame({"map_id": np.repeat(maps, len(panel)),
+                         "player_id": np.tile(panel["player_id"].astype(str).to_numpy(), len(maps))}
+                        )[["player_id", "map_id"]]
+
+
+def grid_maps(split, grid: tuple[str, ...]) -> list[str]:
+    """The maps of the grid's parts (N: the test maps, R: the train maps), sorted."""
+    parts = {"N": split.test, "R": split.train}
+    return sorted({str(m) for g in grid if g in parts for m in parts[g]["map_id"]})
+
+
+def panel_record(panel: pd.DataFrame, seed: int) -> dict:
+    """What a run's JSON keeps about its panel."""
+    return {"n": int(len(panel)), "seed": int(seed), "min_plays": MIN_PLAYS,
+            "players": panel["player_id"].astype(str).tolist(),
+            "skill": [round(float(s), 6) for s in panel["skill"]]}
+
+
+def agent_training_rows(split, agents: pd.DataFrame | None, sources: tuple[str, ...]) -> pd.DataFrame:
+    """The agents' rows of ``sources`` on the maps of N ∪ R, never on a test pair itself (an agent is not the
+    pair's own player). ``agents``: selected agent rows (player_id, map_id, score, source)."""
+    cols = ["player_id", "map_id", "score", "source"]
+    if agents is None or not len(agents):
+        return pd.DataFrame(columns=cols)
+    rows = agents[agents["source"].isin(sources)]
+    maps = set(split.test["map_id"].astype(str)) | set(split.train["map_id"].astype(str))
+    rows = rows[rows["map_id"].astype(str).isin(maps)]
+    test = pd.MultiIndex.from_frame(split.test[["player_id", "map_id"]].astype(str))
+    own = pd.MultiIndex.from_frame(rows[["player_id", "map_id"]].astype(str)).isin(test)
+    return rows[~own][cols].reset_index(drop=True)
+
+
+def panel_players(meta_path) -> list[str] | None:
+    """The players of the panel recorded in a synthetic table's JSON (None when none is recorded)."""
+    import json
+    from pathlib import Path
+
+    meta_path = Path(meta_path)
+    if not meta_path.exists():
+        return None
+    try:
+        rec = json.loads(meta_path.read_text()).get("agents")
+    except json.JSONDecodeError as exc:
+        raise TableError(f"not valid JSON ({exc.msg})", file=meta_path) from None
+    return None if rec is None else [str(p) for p in rec.get("players", [])]
+
+
+def load_agent_rows(path, source: str, n_ref: int, meta_path=None) -> pd.DataFrame | None:
+    """The selected agent rows of ``WS/synthetic/<source>.csv`` (the panel recorded in ``meta_path``, when
+    given), or None when the table has none."""
+    from pathlib import Path
+
+    from psp.tables import load_synthetic
+
+    path = Path(path)
+    if not path.exists():
+        return None
+    head = pd.read_csv(path, nrows=0).columns
+    if "exemplars" not in head:
+        return None
+    flags = pd.read_csv(path, usecols=["exemplars"], dtype=str)["exemplars"]
+    if not (flags == AGENT).any():
+        return None
+    rows = load_synthetic(path, source, n_ref=n_ref, exemplars=AGENT).frame
+    players = panel_players(meta_path) if meta_path is not None else None
+    if players is not None:
+        rows = rows[rows["player_id"].astype(str).isin(players)]
+    return rows.reset_index(drop=True)
