@@ -1,14 +1,23 @@
-"""Our FMs vs Mean, Biases, Surprise SVD and myFM on the same ``pairs`` split: MSE, r and fit time side by side.
+"""Our FMs vs Mean, Biases, Surprise SVD and myFM on tables of several shapes: MSE, r and fit time side by side.
 
-Ours: the SGD FM (``psp.fm.FMRegressor``, paper and tuned presets) and the Bayesian FM by Gibbs sampling
-(``psp.fm_bayes.BayesianFMRegressor``, the ``psp fit`` default). After the fixed list, myFM is re-run with
-``n_iter`` chosen so that its fit time matches each of our FMs (from its measured time per iteration), for an
-equal-time comparison.
+Ours: the SGD FM (``psp.fm.FMRegressor``, tuned preset; ``--models "fm (paper"`` adds the paper preset) and the
+Bayesian FM by Gibbs sampling (``psp.fm_bayes.BayesianFMRegressor``, the ``psp fit`` default, ``BAYES_FM``).
+"bayes fm (before 2026-12-16)" is the previous default (libFM's unit-scale precision hyper-priors, embeddings
+started at sd 0.1), kept so that every run measures what the change did.
+
+Tables (each on ``--seeds`` pairs splits, 10 % test pairs):
+  planted public-style         600 players × 400 maps, density 0.15, rank 4, noise 0.05 (psp.tables.planted_tables)
+  leaderboard (near ceiling)   top 10 of 200 maps, ~320 players, half with ≤ 2 plays, sd 0.034 (leaderboard_table)
+  leaderboard (interactions)   the same shape with strong player × map structure (interaction 0.5)
+  with --workspace WS          the world's human table, and its top 10 per map (psp.tables.top_per_map)
+  with --csv T ...             any score tables
+For every split, myFM rank 16 is re-run with ``n_iter`` set from its measured time per iteration so that its
+fit time equals our default's: the equal-time comparison.
 
 Usage:
-    .venv/bin/python benchmarks/fm_peers.py                       # planted public-style table only
-    .venv/bin/python benchmarks/fm_peers.py --workspace WS        # + the world's human table
-    .venv/bin/python benchmarks/fm_peers.py --csv scores.csv ...  # + any score tables
+    .venv/bin/python benchmarks/fm_peers.py                         # planted tables, 3 splits each
+    .venv/bin/python benchmarks/fm_peers.py --workspace WS --seeds 5
+    .venv/bin/python benchmarks/fm_peers.py --models "bayes,myFM" --tables leaderboard
 
 Surprise and myFM are optional (``.venv/bin/pip install myfm scikit-surprise``); missing ones are reported
 and skipped. Timings are wall-clock on the current machine; under shared load they vary between runs.
@@ -17,6 +26,8 @@ and skipped. Timings are wall-clock on the current machine; under shared load th
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import sys
 import time
@@ -28,13 +39,17 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import psp.fm_bayes as fm_bayes  # noqa: E402
 from psp.baselines import BiasesBaseline, MeanBaseline  # noqa: E402
-from psp.experiment import PRESETS  # noqa: E402
+from psp.experiment import BAYES_FM, PRESETS  # noqa: E402
 from psp.fm import FMRegressor  # noqa: E402
 from psp.fm_bayes import BayesianFMRegressor  # noqa: E402
 from psp.splits import pairs_split  # noqa: E402
-from psp.tables import load_scores, planted_tables  # noqa: E402
+from psp.tables import leaderboard_table, load_scores, planted_tables, top_per_map  # noqa: E402
 from psp.workspace import Workspace  # noqa: E402
+
+DEFAULT = "bayes fm (default)"
+MATCH_RANK = 16
 
 
 def surprise_svd(train, test, seed, scale=1.0):
@@ -69,8 +84,6 @@ def myfm_predict(train, test, seed, rank=16, n_iter=200):
     enc = OneHotEncoder(handle_unknown="ignore")
     Xtr = enc.fit_transform(train[["player_id", "map_id"]])
     model = myfm.MyFMRegressor(rank=rank, random_seed=seed)
-    import contextlib
-    import io
     with contextlib.redirect_stderr(io.StringIO()):  # myFM prints a progress bar per iteration
         model.fit(Xtr, train["score"].to_numpy(), n_iter=n_iter, n_kept_samples=n_iter - n_iter // 5)
     return np.clip(model.predict(enc.transform(test[["player_id", "map_id"]])), 0, 1)
@@ -88,6 +101,16 @@ def ours_bayes(**params):
     return run
 
 
+def bayes_before(train, test, seed):
+    """The default until 2026-12-16: unit precision hyper-prior rates (libFM's βλ = 1) and init sd 0.1."""
+    unit = fm_bayes._precision_rates
+    fm_bayes._precision_rates = lambda y, k: np.full(k + 1, fm_bayes.BL)
+    try:
+        return ours_bayes(**dict(BAYES_FM, init_std=0.1))(train, test, seed)
+    finally:
+        fm_bayes._precision_rates = unit
+
+
 def baseline(cls):
     def run(train, test, seed):
         return cls(unknown="ignore").fit(train).predict(test) if cls is BiasesBaseline else cls().fit(train).predict(test)
@@ -97,20 +120,18 @@ def baseline(cls):
 MODELS = {
     "mean": baseline(MeanBaseline),
     "biases": baseline(BiasesBaseline),
-    "fm (paper preset)": ours(PRESETS["paper"]),
     "fm (tuned preset)": ours(PRESETS["tuned"]),
-    "bayes fm (k16, 100 it)": ours_bayes(embed_dim=16, n_iter=100),
-    "bayes fm (k16, 200 it)": ours_bayes(embed_dim=16, n_iter=200),
-    "bayes fm (k8, 100 it)": ours_bayes(embed_dim=8, n_iter=100),
-    "surprise SVD": surprise_svd,
+    "fm (paper preset)": ours(PRESETS["paper"]),
+    DEFAULT: ours_bayes(**BAYES_FM),
+    "bayes fm (before 2026-12-16)": bayes_before,
+    "bayes fm (k8, 100 it)": ours_bayes(**dict(BAYES_FM, embed_dim=8)),
     "surprise SVD (x5 scale)": lambda tr, te, seed: surprise_svd(tr, te, seed, scale=5.0),
     "myFM (rank 16, 200 it)": myfm_predict,
-    "myFM (rank 16, 60 it)": lambda tr, te, seed: myfm_predict(tr, te, seed, n_iter=60),
+    "myFM (rank 10, 200 it)": lambda tr, te, seed: myfm_predict(tr, te, seed, rank=10),
     "myFM (rank 8, 100 it)": lambda tr, te, seed: myfm_predict(tr, te, seed, rank=8, n_iter=100),
 }
-# (our model, the myFM run whose time per iteration sets the equal-time n_iter, its rank)
-EQUAL_TIME = [("fm (tuned preset)", "myFM (rank 16, 200 it)", 16), ("bayes fm (k16, 100 it)", "myFM (rank 16, 200 it)", 16),
-              ("bayes fm (k8, 100 it)", "myFM (rank 8, 100 it)", 8)]
+SKIPPED_BY_DEFAULT = ("fm (paper preset)",)     # slow on the world's table; --models "fm (paper" adds it
+MATCHED = f"myFM r{MATCH_RANK} equal time"
 
 
 def _score(pred, y):
@@ -120,66 +141,109 @@ def _score(pred, y):
     return mse, r
 
 
-def bench(name: str, table: pd.DataFrame, seed: int, models: dict) -> list[dict]:
-    split = pairs_split(table, test_fraction=0.1, seed=seed)
-    train, test = split.train, split.test
-    print(f"\n## {name}: {table.player_id.nunique()} players, {table.map_id.nunique()} maps, "
-          f"{len(train)} train / {len(test)} test pairs (pairs split, seed {seed})")
-    if "truth" in table.columns:
-        t = test.merge(table[["player_id", "map_id", "truth"]], on=["player_id", "map_id"])
-        print(f"noise floor (mean (score - truth)^2 on test): {((t.score - t.truth) ** 2).mean():.5f}")
-    print(f"{'model':<24} {'MSE':>9} {'r':>7} {'fit s':>8}   (fit s = fit + predict, wall clock)")
+def _timed(fn, train, test, seed):
+    t0 = time.perf_counter()
+    pred = fn(train, test, seed)
+    return pred, time.perf_counter() - t0
+
+
+def _matched_myfm(train, test, seed, budget_s: float) -> tuple[np.ndarray, float, int]:
+    """myFM rank 16 with n_iter set so that its time equals ``budget_s`` (from a 20-iteration probe)."""
+    _, probe_s = _timed(lambda tr, te, s: myfm_predict(tr, te, s, rank=MATCH_RANK, n_iter=20), train, test, seed)
+    n_it = max(5, int(round(budget_s / (probe_s / 20))))
+    pred, secs = _timed(lambda tr, te, s: myfm_predict(tr, te, s, rank=MATCH_RANK, n_iter=n_it), train, test, seed)
+    return pred, secs, n_it
+
+
+def _describe(name: str, table: pd.DataFrame) -> None:
+    plays = table.player_id.value_counts()
+    print(f"\n## {name}: {len(table)} rows, {table.player_id.nunique()} players "
+          f"({(plays <= 2).mean():.0%} with <= 2 plays), {table.map_id.nunique()} maps, "
+          f"scores {table.score.min():.3f}-{table.score.max():.3f}, sd {table.score.std():.3f}")
+
+
+def bench(name: str, table: pd.DataFrame, seeds: list[int], models: dict) -> list[dict]:
+    """Every model on each seed's pairs split; prints per-model mean MSE, worst/best seed, r and time."""
+    _describe(name, table)
     out = []
-    for mname, fn in models.items():
-        try:
-            t0 = time.perf_counter()
-            pred = fn(train, test, seed)
-            secs = time.perf_counter() - t0
-        except ImportError as exc:
-            print(f"{mname:<24} skipped ({exc.name} not installed)")
-            continue
-        mse, r = _score(pred, test.score.to_numpy())
-        print(f"{mname:<24} {mse:>9.5f} {r:>7.3f} {secs:>8.2f}")
-        out.append(dict(data=name, model=mname, mse=mse, r=r, fit_seconds=secs))
-    done = {o["model"]: o for o in out}
-    for mine, ref, rank in EQUAL_TIME:
-        if mine not in done or ref not in done:
-            continue
-        per_it = done[ref]["fit_seconds"] / int(ref.split(", ")[1].split()[0])
-        n_it = max(5, int(round(done[mine]["fit_seconds"] / per_it)))
-        t0 = time.perf_counter()
-        pred = myfm_predict(train, test, seed, rank=rank, n_iter=n_it)
-        secs = time.perf_counter() - t0
-        mse, r = _score(pred, test.score.to_numpy())
-        label = f"myFM r{rank} {n_it} it"
-        print(f"{label:<24} {mse:>9.5f} {r:>7.3f} {secs:>8.2f}   <- time-matched to {mine} "
-              f"({done[mine]['mse']:.5f} in {done[mine]['fit_seconds']:.2f} s)")
-        out.append(dict(data=name, model=label, mse=mse, r=r, fit_seconds=secs, matched_to=mine))
+    for seed in seeds:
+        split = pairs_split(table, test_fraction=0.1, seed=seed)
+        train, test = split.train, split.test
+        y = test.score.to_numpy()
+        if "truth" in table.columns:
+            t = test.merge(table[["player_id", "map_id", "truth"]], on=["player_id", "map_id"])
+            out.append(dict(data=name, model="noise floor", seed=seed, mse=float(((t.score - t.truth) ** 2).mean()),
+                            r=float("nan"), fit_seconds=0.0))
+        for mname, fn in models.items():
+            try:
+                pred, secs = _timed(fn, train, test, seed)
+            except ImportError as exc:
+                print(f"{mname}: skipped ({exc.name} not installed)")
+                continue
+            out.append(dict(data=name, model=mname, seed=seed, **dict(zip(("mse", "r"), _score(pred, y))),
+                            fit_seconds=secs))
+        mine = [o for o in out if o["model"] == DEFAULT and o["seed"] == seed]
+        if mine:
+            try:
+                pred, secs, n_it = _matched_myfm(train, test, seed, mine[0]["fit_seconds"])
+                out.append(dict(data=name, model=MATCHED, seed=seed, **dict(zip(("mse", "r"), _score(pred, y))),
+                                fit_seconds=secs, n_iter=n_it))
+            except ImportError:
+                pass
+    _print(out)
+    return out
+
+
+def _print(rows: list[dict]) -> None:
+    df = pd.DataFrame(rows)
+    print(f"{'model':<30} {'MSE mean':>10} {'worst/best':>10} {'r':>7} {'fit s':>7}   per-seed MSE")
+    for mname, g in df.groupby("model", sort=False):
+        extra = f"  ({', '.join(str(int(n)) for n in g.n_iter)} it)" if "n_iter" in g and g.n_iter.notna().all() else ""
+        ratio = g.mse.max() / g.mse.min() if g.mse.min() > 0 else float("nan")
+        print(f"{mname:<30} {g.mse.mean():>10.3e} {ratio:>10.2f} {g.r.mean():>7.3f} {g.fit_seconds.mean():>7.2f}   "
+              + " ".join(f"{m:.2e}" for m in g.mse) + extra)
+    if DEFAULT in set(df.model) and MATCHED in set(df.model):
+        a = df[df.model == DEFAULT].mse.to_numpy()
+        b = df[df.model == MATCHED].mse.to_numpy()
+        print(f"default vs equal-time myFM: {a.mean():.3e} vs {b.mean():.3e} "
+              f"({'at or below' if a.mean() <= b.mean() else 'ABOVE'}; lower on {int((a <= b).sum())}/{len(a)} splits)")
+
+
+def tables(args) -> list[tuple[str, pd.DataFrame]]:
+    out = [("planted public-style", planted_tables(n_players=600, n_maps=400, density=0.15, noise=0.05,
+                                                   seed=args.table_seed)[0].frame),
+           ("leaderboard (near ceiling)", leaderboard_table(seed=args.table_seed).frame),
+           ("leaderboard (interactions)", leaderboard_table(interaction=0.5, base=0.68, seed=args.table_seed).frame)]
+    if args.workspace:
+        world = load_scores(Workspace.at(args.workspace).human_csv).human
+        out += [("world human table", world.frame), ("world top 10 per map", top_per_map(world, 10).frame)]
+    out += [(path.name, load_scores(path, default_source="human").human.frame) for path in args.csv]
+    if args.tables:
+        out = [(n, t) for n, t in out if any(n.startswith(p) for p in args.tables.split(","))]
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--workspace", type=Path, help="also benchmark WS/scores/human.csv")
+    ap.add_argument("--workspace", type=Path, help="also benchmark WS/scores/human.csv and its top 10 per map")
     ap.add_argument("--csv", type=Path, nargs="*", default=[], help="more score tables")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=3, help="pairs splits per table (default 3)")
+    ap.add_argument("--table-seed", type=int, default=0, help="seed of the planted tables")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default=None, help="comma-separated subset of model names (prefix match)")
+    ap.add_argument("--tables", default=None, help="comma-separated subset of table names (prefix match)")
+    ap.add_argument("--out", type=Path, help="write every row (table, model, seed, MSE, r, time) to this CSV")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    models = MODELS if not args.models else {k: v for k, v in MODELS.items()
-                                             if any(k.startswith(p) for p in args.models.split(","))}
-    print(f"machine: {os.cpu_count()} CPU cores; torch threads {args.threads} (our FM fits with n_threads=1); "
+    models = ({k: v for k, v in MODELS.items() if k not in SKIPPED_BY_DEFAULT} if not args.models else
+              {k: v for k, v in MODELS.items() if any(k.startswith(p) for p in args.models.split(","))})
+    print(f"machine: {os.cpu_count()} CPU cores; torch threads {args.threads} (our FMs fit on one thread); "
           f"load average {os.getloadavg()[0]:.2f}; timings under shared load")
-    human, _ = planted_tables(n_players=600, n_maps=400, density=0.15, noise=0.05, seed=args.seed)
-    tables = [("planted public-style", human.frame)]
-    if args.workspace:
-        tables.append((f"workspace {args.workspace} human table",
-                       load_scores(Workspace.at(args.workspace).human_csv).human.frame))
-    for path in args.csv:
-        tables.append((path.name, load_scores(path, default_source="human").human.frame))
-    for name, frame in tables:
-        bench(name, frame, args.seed, models)
+    rows = []
+    for name, frame in tables(args):
+        rows += bench(name, frame, list(range(args.seeds)), models)
+    if args.out:
+        pd.DataFrame(rows).to_csv(args.out, index=False)
     return 0
 
 

@@ -26,6 +26,21 @@ def _human(X: pd.DataFrame, y=None) -> tuple[pd.DataFrame, np.ndarray]:
     return X, y
 
 
+def ridge_biases(players: np.ndarray, maps: np.ndarray, y: np.ndarray, reg: float = 5.0,
+                 n_iter: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Player and map biases of centred targets ``y`` by alternating ridge updates: each update is the exact
+    minimiser of Σ(y − b_p − b_m)² + reg·(Σb_p² + Σb_m²) in one block given the other, so the loss falls
+    monotonically. ``players``/``maps`` are integer levels (0 … n−1) of each row."""
+    n_p, n_m = int(players.max()) + 1, int(maps.max()) + 1
+    bp, bm = np.zeros(n_p), np.zeros(n_m)
+    cnt_p = np.bincount(players, minlength=n_p) + reg
+    cnt_m = np.bincount(maps, minlength=n_m) + reg
+    for _ in range(int(n_iter)):
+        bp = np.bincount(players, y - bm[maps], minlength=n_p) / cnt_p
+        bm = np.bincount(maps, y - bp[players], minlength=n_m) / cnt_m
+    return bp, bm
+
+
 class _Base(BaseEstimator, RegressorMixin):
     def is_fitted(self) -> bool:
         return hasattr(self, "mean_")
@@ -49,11 +64,8 @@ class MeanBaseline(_Base):
 
 
 class BiasesBaseline(_Base):
-    """ŷ = μ + b_player + b_map, fitted by alternating ridge updates (ALS) with penalty ``reg``.
-
-    Each update is the exact minimiser of Σ(y − μ − b_p − b_m)² + reg·(Σb_p² + Σb_m²) in one block given the
-    other, so the loss falls monotonically; ``n_iter`` sweeps suffice on score tables (converges fast).
-    """
+    """ŷ = μ + b_player + b_map, fitted by alternating ridge updates (:func:`ridge_biases`) with penalty ``reg``;
+    ``n_iter`` sweeps suffice on score tables (converges fast)."""
 
     def __init__(self, reg: float = 5.0, n_iter: int = 20, unknown: str = "nan"):
         self.reg = reg
@@ -65,12 +77,7 @@ class BiasesBaseline(_Base):
         pc, pi = np.unique(X["player_id"].astype(str).to_numpy(), return_inverse=True)
         mc, mi = np.unique(X["map_id"].astype(str).to_numpy(), return_inverse=True)
         mu = float(np.mean(y))
-        bp, bm = np.zeros(len(pc)), np.zeros(len(mc))
-        n_p = np.bincount(pi, minlength=len(pc)) + self.reg
-        n_m = np.bincount(mi, minlength=len(mc)) + self.reg
-        for _ in range(int(self.n_iter)):
-            bp = np.bincount(pi, y - mu - bm[mi], minlength=len(pc)) / n_p
-            bm = np.bincount(mi, y - mu - bp[pi], minlength=len(mc)) / n_m
+        bp, bm = ridge_biases(pi, mi, y - mu, self.reg, self.n_iter)
         self.mean_, self.players_, self.maps_ = mu, pc, mc
         self.player_bias_, self.map_bias_ = bp, bm
         return self

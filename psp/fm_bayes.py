@@ -7,13 +7,16 @@ optional standardised numeric map features):
 
 Priors (Freudenthaler, Schmidt-Thieme & Rendle 2011; Rendle 2012, "Factorization Machines with libFM", §4.3):
 α ~ Gamma(1/2, var(y)/2); w0 ~ N(0, 1/λ0) (λ0 tiny); per *group* g the linear weights w_j ~ N(μ_g, 1/λ_g) and, for
-each embedding dimension f, v_{j,f} ~ N(μ_{g,f}, 1/λ_{g,f}), with hyper-priors μ ~ N(0, 1/(γ0 λ)), λ ~ Gamma(1, 1)
-(γ0 = 1), all sampled too, so the regularisation of each group and dimension is learnt from the data instead
-of being one hand-set L2 weight. The targets are centred (their mean added back to predictions), and the
-noise prior's rate is libFM's β0 = 1 times the targets' variance: libFM's
-constants are meant for 1–5 star ratings, and on [0, 1] scores β0 = 1 alone claims a noise variance ~1, which
-on the paper protocol's small R tables swamped Σe² (a 39-row R gave a posterior noise variance of 0.13 and
-predictions off by ~0.3). Standardising the targets, the fix used until 2026-12-14, made the chain mix
+each embedding dimension f, v_{j,f} ~ N(μ_{g,f}, 1/λ_{g,f}), with hyper-priors μ ~ N(0, 1/(γ0 λ)),
+λ ~ Gamma(αλ = 1, βλ) (γ0 = 1), all sampled too, so the regularisation of each group and dimension is learnt
+from the data instead of being one hand-set L2 weight. The targets are centred (their mean added back to
+predictions). libFM's constants are meant for unit-scale targets (1–5 star ratings), so the priors are put on
+the targets' scale: the noise prior's rate is β0 = 1 times var(y) (β0 = 1 alone claims a noise variance ~1,
+which on the paper protocol's small R tables swamped Σe²: a 39-row R gave a posterior noise variance of 0.13
+and predictions off by ~0.3), and βλ is 1 times sd(y) for embedding entries and var(y) for linear weights
+(:func:`_precision_rates`: the rates libFM's prior implies for standardised targets). The embeddings start at a
+scale set from the variance that player + map biases leave (:func:`_auto_init_std`) unless ``init_std`` is
+given. Standardising the targets, the fix used until 2026-12-14, made the chain mix
 slowly on the world's 100 k-row human table. Groups: flag, numeric features, and players + maps. By default
 (``shared_prior=True``) players and maps share one group, as myFM does when given no groups; one group
 per field (``shared_prior=False``, libFM's per-field grouping) measured worse on the planted peers table
@@ -58,6 +61,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 
 from generator.errors import TableError
 from generator.io import atomic_path
+from psp.baselines import ridge_biases
 from psp.fm import FMRegressor, NotFittedError, saved_state  # noqa: F401  (NotFittedError re-exported)
 
 # libFM's hyper-prior constants: α ~ Gamma(A0/2, B0/2), λ ~ Gamma((AL + n + 1)/2, ...), μ ~ N(M0, 1/(G0 λ))
@@ -66,9 +70,43 @@ REFRESH = 10                                          # sweeps between exact rec
 GROUPS = ("player", "map", "source", "features")     # hyper-parameter groups; idx columns are player, map, source
 
 
+INIT_SHARE = 1 / 16     # the share of the biases' residual variance the initial interactions carry (auto init_std)
+BIAS_REG = 5.0          # ridge pseudo-count of the biases fit behind the auto init (BiasesBaseline's default)
+
+
 def _noise_rate(y: np.ndarray) -> float:
     """The noise prior's rate β0 on the targets' scale: libFM's β0 = 1 times var(y) (floored)."""
     return B0 * max(float(y.var()) if len(y) > 1 else 1.0, 1e-6)
+
+
+def _precision_rates(y: np.ndarray, k: int) -> np.ndarray:
+    """The rates of the Gamma hyper-priors on the weights' precisions λ, per column of a parameter table
+    (k embedding dimensions, then the linear weight), on the targets' scale.
+
+    libFM's rate βλ = 1 is meant for unit-scale targets. Dividing the targets by their sd s divides the linear
+    weights by s and the embedding entries by √s (an interaction is a product of two entries), so
+    λ ~ Gamma(αλ, βλ) on the standardised model is λ ~ Gamma(αλ, βλ·s) for an embedding entry and
+    Gamma(αλ, βλ·s²) for a linear weight here. The targets themselves stay centred, not standardised (that
+    made the chain mix slowly on the world's human table: benchmarks/RESULTS.md). With βλ = 1 on [0, 1] scores
+    the posterior mean precision is at most (levels + 2) / βλ, which kept the embeddings' prior sd above
+    ~0.05 on a leaderboard table of sd 0.035, so 16 free dimensions per one-play player fitted noise."""
+    s2 = max(float(y.var()) if len(y) > 1 else 1.0, 1e-12)
+    rates = np.full(k + 1, BL * math.sqrt(s2))
+    rates[k] = BL * s2
+    return rates
+
+
+def _auto_init_std(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int) -> float:
+    """The embeddings' initial sd, set so that the initial interactions' variance (k·σ⁴ for two independent
+    N(0, σ²) vectors) is ``INIT_SHARE`` of the variance that ridge player + map biases leave unexplained.
+
+    A fixed σ = 0.1 gave interactions of sd 0.04 at k = 16, as large as a near-ceiling leaderboard's whole
+    spread (sd 0.035), and the chain needed ~1 000 sweeps to shrink them; starting them small everywhere
+    instead (σ ∝ √sd(y)) made the world's table, whose interactions are real, grow them too slowly. Scaling to
+    the biases' residual serves both (benchmarks/fm_peers.py, RESULTS.md)."""
+    bp, bm = ridge_biases(players, maps, y, BIAS_REG)
+    r2 = max(float(np.mean((y - bp[players] - bm[maps]) ** 2)), 1e-12)
+    return (INIT_SHARE * r2 / k) ** 0.25
 
 
 class _Field:
@@ -120,7 +158,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     """
 
     def __init__(self, embed_dim: int = 16, n_iter: int = 100, burn_in: int | None = None, max_samples: int = 40,
-                 init_std: float = 0.1, shared_prior: bool = True, features: tuple | None = None,
+                 init_std: float | None = None, shared_prior: bool = True, features: tuple | None = None,
                  unknown: str = "nan", seed: int = 0,
                  device: str | None = None, verbose: bool = False):
         self.embed_dim = embed_dim
@@ -147,6 +185,8 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     def _check_params(self):
         if int(self.embed_dim) < 1:
             raise ValueError(f"embed_dim: expected >= 1, got {self.embed_dim}")
+        if self.init_std is not None and not float(self.init_std) > 0:
+            raise ValueError(f"init_std: expected > 0 or None (auto), got {self.init_std}")
         if int(self.n_iter) < 1 or int(self.max_samples) < 1:
             raise ValueError(f"n_iter and max_samples: expected >= 1, got {self.n_iter}, {self.max_samples}")
         if self.burn_in is not None and not (0 <= int(self.burn_in) < int(self.n_iter)):
@@ -180,6 +220,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         self.y_mean_, self.y_scale_ = float(y.mean()), 1.0
         y = y - self.y_mean_
         noise_b0 = _noise_rate(y)
+        rates = _precision_rates(y, int(self.embed_dim))
         order = np.argsort(idx[:, 0], kind="stable")         # rows sorted by player: contiguous segments
         idx, num, y = idx[order], np.ascontiguousarray(num[order]), y[order]
         numT = np.ascontiguousarray(num.T, dtype=np.float32)  # (D, n): one contiguous row per feature
@@ -187,10 +228,12 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         rng = np.random.default_rng(int(self.seed))
         slices = self._field_slices()
         R = slices[1].stop
+        self.init_std_ = (float(self.init_std) if self.init_std is not None
+                          else _auto_init_std(y, idx[:, 0], idx[:, 1], k))
         E = np.zeros((R, k + 1))
-        E[1:, :k] = rng.normal(0, self.init_std, (R - 1, k))
+        E[1:, :k] = rng.normal(0, self.init_std_, (R - 1, k))
         Nf = np.zeros((D, k + 1))
-        Nf[:, :k] = rng.normal(0, self.init_std, (D, k))
+        Nf[:, :k] = rng.normal(0, self.init_std_, (D, k))
         # per field: local level of each row, counts; fields with one observed level stay at zero
         fields = [_Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0)) for c, s in enumerate(slices)]
         active = [int((fd.counts > 0).sum()) > 1 for fd in fields]
@@ -237,7 +280,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
                     continue
                 ng = len(T)
                 lam[g] = rng.gamma((AL + ng + 1) / 2,
-                                   2.0 / (BL + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2))
+                                   2.0 / (rates + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2))
                 mu[g] = rng.normal((T.sum(0) + G0 * M0) / (ng + G0), 1.0 / np.sqrt((ng + G0) * lam[g]))
             # global bias (h = 1)
             prec = alpha * n + LAMBDA_W0

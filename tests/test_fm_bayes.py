@@ -14,7 +14,7 @@ from generator.errors import PspError
 from psp.baselines import BiasesBaseline
 from psp.fm_bayes import BayesianFMRegressor, NotFittedError
 from psp.splits import pairs_split
-from psp.tables import planted_tables
+from psp.tables import leaderboard_table, planted_tables, top_per_map
 
 FAST = dict(embed_dim=8, n_iter=60)
 
@@ -97,6 +97,49 @@ def test_small_table_is_not_swamped_by_the_noise_prior(monkeypatch):
     monkeypatch.setattr(fb, "_noise_rate", lambda y: fb.B0)
     plain = BayesianFMRegressor(n_iter=60).fit(f)
     assert plain.residual_var_ > 0.05
+
+
+def test_leaderboard_table_shape():
+    """The planted leaderboard looks like the real one it stands for: near-ceiling scores, few plays per player."""
+    t = leaderboard_table(seed=0).frame
+    plays = t.player_id.value_counts()
+    assert len(t) == 2000 and t.map_id.nunique() == 200 and (t.groupby("map_id").size() == 10).all()
+    assert 200 < t.player_id.nunique() < 500 and 0.4 < (plays <= 2).mean() < 0.8
+    assert t.score.min() > 0.7 and 0.02 < t.score.std() < 0.05
+    cut = top_per_map(pd.concat([t, t.assign(score=t.score - 1.0, player_id=t.player_id + "x")]), 10).frame
+    assert len(cut) == 2000 and not cut.player_id.str.endswith("x").any()
+
+
+def test_default_holds_on_a_near_ceiling_leaderboard():
+    """On a sparse top-10 leaderboard (sd 0.034, half the players with <= 2 plays) the default FM beats player +
+    map biases on MSE and r. With libFM's unit-scale precision priors and a fixed init sd of 0.1, 16 free
+    dimensions per one-play player fitted noise: 1.5x the biases' MSE and a lower r (benchmarks/fm_peers.py)."""
+    t = leaderboard_table(seed=1).frame
+    split = pairs_split(t, test_fraction=0.1, seed=0)
+    y = split.test.score.to_numpy()
+    fm = BayesianFMRegressor(seed=0, unknown="ignore").fit(split.train)
+    bias = BiasesBaseline(unknown="ignore").fit(split.train).predict(split.test)
+    pred = fm.predict(split.test)
+    assert float(np.mean((pred - y) ** 2)) < 0.6 * float(np.mean((bias - y) ** 2))
+    assert np.corrcoef(pred, y)[0, 1] > np.corrcoef(bias, y)[0, 1]
+
+
+def test_priors_and_init_follow_the_targets_scale():
+    """Scaling the targets by c scales the precision hyper-prior rates by c (embeddings) and c² (linear weights),
+    and the automatic initial embedding sd by √c: the sampler starts from the same state in standardised units."""
+    import psp.fm_bayes as fb
+    rng = np.random.default_rng(0)
+    y = rng.normal(0, 0.2, 500)
+    players, maps = rng.integers(1, 40, 500), rng.integers(50, 90, 500)
+    r1, r2 = fb._precision_rates(y, 4), fb._precision_rates(0.25 * y, 4)
+    assert np.allclose(r2[:4] / r1[:4], 0.25) and np.isclose(r2[4] / r1[4], 0.0625)
+    i1, i2 = fb._auto_init_std(y, players, maps, 4), fb._auto_init_std(0.25 * y, players, maps, 4)
+    assert np.isclose(i2 / i1, 0.5)
+    f = planted_tables(n_players=30, n_maps=20, density=0.5, seed=0)[0].frame
+    assert BayesianFMRegressor(embed_dim=2, n_iter=5).fit(f).init_std_ > 0
+    assert BayesianFMRegressor(embed_dim=2, n_iter=5, init_std=0.3).fit(f).init_std_ == 0.3
+    with pytest.raises(ValueError, match="init_std"):
+        BayesianFMRegressor(init_std=0.0).fit(f)
 
 
 def test_predictions_clipped_and_unknown_ids(fitted):
