@@ -52,3 +52,11 @@ class WorkspaceError(PspError):
 
 class ModelError(PspError):
     """Bad player-model or training parameters, or a checkpoint that does not fit this code or workspace."""
+
+
+class ExecutorError(PspError):
+    """A job backend cannot run: its extra is not installed, its cluster cannot be reached, or a worker died."""
+
+
+class PhysicsError(SimulationError):
+    """Physics tracking was given motion it cannot follow (NaN poses, no frames, not 60 Hz)."""

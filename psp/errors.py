@@ -13,3 +13,7 @@ from generator.errors import (  # noqa: F401  (re-exported)
 
 class NotFittedError(PspError):
     """An estimator was used before ``fit``."""
+
+
+class TooFewToSplit(TableError):
+    """A table too small for the paper split: no held-out player played a held-out map, so N would be empty."""

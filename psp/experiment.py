@@ -42,7 +42,11 @@ from psp.fm_bayes import BayesianFMRegressor
 from psp.splits import PAIR, Split, check_r
 from psp.tables import HUMAN, ORACLE, SYNTHETIC_SOURCES
 
-CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P"), ORACLE: (ORACLE,)}
+CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P"), ORACLE: (ORACLE,),
+           "K-agents": ("K",), f"{ORACLE}-agents": (ORACLE,)}
+# agents-only configurations: R + the population agents' rows on the maps of N ∪ R (psp.agents), no row of a
+# pair's own player
+AGENT_CONFIGS = ("K-agents", f"{ORACLE}-agents")
 SWEEP = (1, 2, 4, 8, 16, 32, 64)
 PRED_COLUMNS = ["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]
 PAPER_FM = dict(embed_dim=16, batch_size=512, dropout=0.5, lr=3e-4, weight_decay=0.1)
@@ -71,10 +75,18 @@ class Run:
         return f"{self.model.replace(':', '_')}/e{self.embed}/s{self.seed}"
 
 
-def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str) -> pd.DataFrame:
-    """R (human, flagged human) + the synthetic rows of ``config``'s sources for the pairs in N ∪ R."""
+def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str,
+                  agents: pd.DataFrame | None = None) -> pd.DataFrame:
+    """R (human, flagged human) + the synthetic rows of ``config``'s sources for the pairs in N ∪ R; for an
+    agents-only configuration R + the ``agents`` rows of its source (:func:`psp.agents.agent_training_rows`).
+
+    Rows of other players are not used here: P rows of the physics "paper" plan track the world's own motion
+    model playing reference players on N maps (--from human), which is the oracle's information, a diagnostic."""
     r = split.train[PAIR + ["score"]].assign(source=HUMAN)
     sources = CONFIGS[config]
+    if config in AGENT_CONFIGS:
+        from psp.agents import agent_training_rows
+        return pd.concat([r, agent_training_rows(split, agents, sources)], ignore_index=True)
     if not sources or synthetic is None or len(synthetic) == 0:
         return r.reset_index(drop=True)
     syn = synthetic[synthetic["source"].isin(sources)]
@@ -222,16 +234,16 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
 
 
 def run_paper(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
-              configs: Iterable[str] = ("none", "K", "P", "KP"), **kw) -> dict:
+              configs: Iterable[str] = ("none", "K", "P", "KP"), agents: pd.DataFrame | None = None, **kw) -> dict:
     """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and a Player Sim baseline per
     synthetic source present (K, P, oracle). ``synthetic`` holds the already selected rows
-    (:func:`psp.tables.load_synthetic`)."""
+    (:func:`psp.tables.load_synthetic`), ``agents`` the agents' rows of the agents-only configurations."""
     check_r(split)
     configs = list(dict.fromkeys(configs))
     for c in configs:
         if c not in CONFIGS:
             raise ValueError(f"unknown configuration {c!r}; expected one of {', '.join(CONFIGS)}")
-    train_sets = {f"fm:{c}": training_rows(split, synthetic, c) for c in configs}
+    train_sets = {f"fm:{c}": training_rows(split, synthetic, c, agents) for c in configs}
     r = split.train.assign(source=HUMAN)
     baselines = {"mean": (MeanBaseline(), r), "biases": (BiasesBaseline(unknown="ignore"), r)}
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()

@@ -43,6 +43,16 @@ class GenerateRequest:
     trajectories: bool = True               # keep the chosen keyframes of every job in its shard
     preset: str | None = None               # the checkpoint's preset must be this one, when given
     max_jobs: int | None = None             # stop after this many jobs of the plan (a partial run; resumable)
+    agents_per_map: int = 0                 # also a panel of this many population agents on every grid map
+    backend: str = "local"                  # generator.executor: local processes or a Ray cluster
+    workers: int = 1                        # local processes (1 = this one), or the local Ray instance's CPUs
+    address: str | None = None              # a running Ray cluster (host:port, ray://host:port or auto)
+
+    def executor(self):
+        """The executor Backend (one GPU per Ray task when the rollouts run on CUDA)."""
+        from generator.executor import Backend
+        gpus = 1.0 if self.backend == "ray" and self.device.startswith("cuda") else 0.0
+        return Backend(self.backend, workers=self.workers, address=self.address, gpus_per_job=gpus)
 
 
 def grid_split(ws: Workspace):
@@ -82,6 +92,14 @@ def _load_model(ws: Workspace, split, req: GenerateRequest):
     model, state = load_model(ck, identity=identity, preset=req.preset, device=req.device)
     cache, _ = load_or_build_cache(ws, source, split, identity, model.cfg.stride, 1, False)
     return model, state, cache, reader
+
+
+def load_generator(ws: Workspace, req: GenerateRequest = GenerateRequest()):
+    """(split, model, cache, reader, checkpoint digest) of a workspace's trained player model, checked against
+    its world and paper split — for rollouts outside the grid (psp.coldstart)."""
+    split = grid_split(ws)
+    model, _, cache, reader = _load_model(ws, split, req)
+    return split, model, cache, reader, file_digest(ws.generator_paths().checkpoint)
 
 
 def job_maker(cache, model, reader):
@@ -124,7 +142,19 @@ def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame
     jobs = plan(grid_pairs(split, req.grid), _variants(req), req.seed)
     if req.elite:
         jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
+    if req.agents_per_map:
+        jobs = pd.concat([jobs, _agent_jobs(split, req)], ignore_index=True)
     return jobs
+
+
+def _agent_jobs(split, req: GenerateRequest) -> pd.DataFrame:
+    """The panel's jobs on every grid map, with the largest requested n_ref and n_traj (psp.agents)."""
+    from generator.rollout.grid import Variant, plan
+    from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
+
+    panel = agent_panel(split, req.agents_per_map, req.seed)
+    variant = Variant(max(req.n_ref), max(req.n_traj), "best", AGENT)
+    return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
 
 
 def _read_k(ws: Workspace, model_digest: str) -> pd.DataFrame | None:
@@ -181,7 +211,9 @@ def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split
                                 kind="stable").reset_index(drop=True)
     runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
     write_csv_atomic(path, merged)
-    write_json_atomic(meta_path, {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged))})
+    kept = {"agents": meta["agents"]} if old is not None and "agents" in meta else {}   # the panel of kept rows
+    write_json_atomic(meta_path, {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged)),
+                                  **kept})
     return merged, remade
 
 
@@ -194,6 +226,7 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
 
     if req.device.startswith("cuda") and not torch.cuda.is_available():
         raise ModelError("--device cuda, but no CUDA device is available", field="--device")
+    req.executor().preflight()          # a backend that cannot run fails before anything is written
     t0 = time.perf_counter()
     split = grid_split(ws)
     model, _, cache, reader = _load_model(ws, split, req)
@@ -221,9 +254,10 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
         bar.update(done - bar.n)
 
     rows = run_plan(model, jobs, maker, run_dir, base=_base(), shard_size=req.shard_size, device=req.device,
-                    keep_trajectories=req.trajectories, progress=tick)
+                    keep_trajectories=req.trajectories, progress=tick, backend=req.executor())
     bar.close()
     merged, remade = _merge(ws, rows, model_digest, record["digest"], split_fingerprint(split))
+    _record_agents(ws, "K", split, req)
     return {"source": "K", "jobs": int(len(jobs)), "already_made": int(len(planned) - len(jobs)),
             "rows": int(len(merged)), "run": str(run_dir),
             "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),
@@ -253,12 +287,39 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True) 
     if not ws.plays_dir.is_dir():
         raise WorkspaceError("the oracle needs the synthetic world", file=ws.world, hint="psp world --out WS")
     reader = WorldReader.open(ws.world_paths())
+    columns = ORACLE_COLUMNS
+    if req.agents_per_map:
+        from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
+
+        agents = agent_pairs(agent_panel(split, req.agents_per_map, req.seed), grid_maps(split, req.grid))
+        pairs = pd.concat([pairs.assign(exemplars="own"), agents.assign(exemplars=AGENT)], ignore_index=True)
+        columns = ORACLE_COLUMNS + ["exemplars"]
     with tqdm(total=len(pairs), desc="oracle", unit="pair", disable=not progress) as bar:
         rows = oracle_scores(reader, pairs, req.seed, device=req.device, progress=bar.update)
-    write_csv_atomic(ws.synthetic_csv("oracle"), rows[ORACLE_COLUMNS])
+    if "exemplars" in pairs.columns:
+        rows["exemplars"] = pairs["exemplars"].to_numpy()
+    write_csv_atomic(ws.synthetic_csv("oracle"), rows[columns])
+    _record_agents(ws, "oracle", split, req)
     return {"source": "oracle", "jobs": int(len(pairs)), "rows": int(len(rows)), "remade": False,
             "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("oracle")),
             "summary": [{"count": int(len(rows)), "mean": float(rows["score"].mean())}]}
+
+
+def _record_agents(ws: Workspace, source: str, split, req: GenerateRequest) -> None:
+    """Keep the panel of a run with agents in WS/synthetic/<source>.json under ``agents`` (the latest panel:
+    psp fit and psp recommend --maps use its players' rows)."""
+    import json
+
+    from psp.agents import agent_panel, panel_record
+
+    meta_path = ws.synthetic_meta(source)
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    if not req.agents_per_map:
+        if source == "oracle" and meta.pop("agents", None) is not None:   # oracle.csv was rewritten without
+            write_json_atomic(meta_path, meta)
+        return
+    meta["agents"] = panel_record(agent_panel(split, req.agents_per_map, req.seed), req.seed)
+    write_json_atomic(meta_path, meta)
 
 
 def generate(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 from generator.errors import ModelError, WorkspaceError
 from generator.io import write_json_atomic
-from psp.splits import paper_split, read_split, split_fingerprint, write_split
+from psp.errors import TooFewToSplit
+from psp.splits import Split, paper_split, read_split, split_fingerprint, write_split
 from psp.tables import load_scores
 from psp.workspace import Workspace
 
@@ -32,10 +33,12 @@ class TrainRequest:
     restart: bool = False             # discard an existing checkpoint and start over
     checkpoint_seconds: float | None = None
     batch: int | None = None
+    distributed: bool = False         # one rank of a torchrun data-parallel run (generator/model/distributed.py)
 
 
 def workspace_split(ws: Workspace):
-    """The paper split of ``ws`` (read from WS/splits/paper, or made with `psp fit`'s defaults and written)."""
+    """The paper split of ``ws`` (read from WS/splits/paper, or made with `psp fit`'s defaults and written);
+    an unwritten :func:`all_plays_split` when the table is too small for one."""
     d = ws.splits_dir / "paper"
     if (d / "split.json").exists():
         try:
@@ -48,9 +51,21 @@ def workspace_split(ws: Workspace):
                                  file=d / "split.json", field="name")
         return split, False
     human = load_scores(ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")).human
-    split = paper_split(human, seed=0)
+    try:
+        split = paper_split(human, seed=0)
+    except TooFewToSplit as exc:
+        return all_plays_split(human, reason=str(exc)), False
     write_split(split, d)
     return split, True
+
+
+def all_plays_split(human, reason: str) -> Split:
+    """A workspace too small for the paper split (a few ingested replays) still trains a model: every play is
+    a training play, nothing is held out, and no held-out validation is possible. The split is not written to
+    WS/splits (``psp fit`` and ``psp generate`` still need a real one); ``reason`` says why it was used."""
+    rows = human.frame if hasattr(human, "frame") else human
+    rows = rows[["player_id", "map_id", "score"]].sort_values(["player_id", "map_id"]).reset_index(drop=True)
+    return Split("all-plays", train=rows, test=rows.iloc[:0], seed=0, params={"reason": reason}, main=rows)
 
 
 def open_source(ws: Workspace):
@@ -91,6 +106,7 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     import torch
 
     from generator.model.config import preset
+    from generator.model.distributed import Dist, init_distributed, shutdown
     from generator.model.sampler import ItemSampler
     from generator.model.train import train
     from generator.model.validate import validate
@@ -100,27 +116,42 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     if req.device.startswith("cuda") and not torch.cuda.is_available():
         raise ModelError("--device cuda, but no CUDA device is available", field="--device")
     t_start = time.perf_counter()
+    dist = init_distributed(req.device) if req.distributed else Dist()
+    device = dist.device(req.device)
+    if not dist.is_writer:
+        dist.barrier()       # rank 0 makes the split and the cache (and restarts) first; the others read them
     source, reader = open_source(ws)
     split, made = workspace_split(ws)
     identity = {**source.identity(), "split": split_fingerprint(split)}
     paths = ws.generator_paths()
-    if req.restart:
+    if req.restart and dist.is_writer:
         for p in (paths.checkpoint, paths.curve, paths.validation):
             p.unlink(missing_ok=True)
     cache, built = load_or_build_cache(ws, source, split, identity, mcfg.stride, req.workers, progress)
+    if dist.is_writer:
+        dist.barrier()
     t_cache = time.perf_counter() - t_start
     minutes = req.minutes if (req.minutes is not None or req.steps is not None) else DEFAULT_MINUTES[req.preset]
     t0 = time.perf_counter()
     trainer = train(cache, identity, mcfg, tcfg, paths, seed=req.seed, minutes=minutes, steps=req.steps,
-                    device=req.device, progress=progress)
+                    device=device, progress=progress and dist.is_writer, dist=dist)
     t_train = time.perf_counter() - t0
+    shutdown(dist)
     t0 = time.perf_counter()
-    val = validate(trainer.ema, ItemSampler(cache, mcfg, "val", "ref"), trainer.sampler, mcfg, tcfg, req.seed,
-                   traits=reader.players, device=req.device)
+    if not dist.is_writer:
+        val = {"skipped": f"rank {dist.rank} of {dist.world}: rank 0 validates and writes"}
+    elif split.name == "all-plays":
+        val = {"skipped": f"no held-out validation: {split.params['reason']}; trained on all "
+                          f"{len(split.main)} plays"}
+    else:
+        train_items = ItemSampler(cache, mcfg, "train", "train") if dist.active else trainer.sampler   # all players
+        val = validate(trainer.ema, ItemSampler(cache, mcfg, "val", "ref"), train_items, mcfg, tcfg,
+                       req.seed, traits=reader.players, device=device)
     t_val = time.perf_counter() - t0
     val["run"] = {"step": trainer.step, "samples": trainer.samples, "train_seconds": round(trainer.elapsed, 1),
-                  "preset": mcfg.preset, "seed": req.seed, "identity": identity}
-    write_json_atomic(paths.validation, val)
+                  "preset": mcfg.preset, "seed": req.seed, "identity": identity, "ranks": dist.world}
+    if dist.is_writer:
+        write_json_atomic(paths.validation, val)
     return {"split_made": made, "cache_built": built, "cache_plays": int(cache.n_plays), "steps": trainer.step,
             "samples": trainer.samples, "seconds": {"cache": round(t_cache, 1), "train": round(t_train, 1),
                                                     "validate": round(t_val, 1),
@@ -133,9 +164,12 @@ def summary_lines(res: dict) -> list[str]:
     """A short human-readable summary of ``train_player_model``'s result."""
     v = res["validation"]
     s = res["seconds"]
+    head = (f"trained {res['steps']} steps, {res['samples']} samples in {s['train']} s "
+            f"(cache {s['cache']} s, validation {s['validate']} s, total {s['total']} s)")
+    if "skipped" in v:
+        return [head, v["skipped"]]
     n = v["candidates"]
-    lines = [f"trained {res['steps']} steps, {res['samples']} samples in {s['train']} s "
-             f"(cache {s['cache']} s, validation {s['validate']} s, total {s['total']} s)",
+    lines = [head,
              f"validation on {v['items']} held-out chunks of {v['players']} held-out players (position error, cm):",
              f"  VAE reconstruction {v['vae_reconstruction']['pos_cm']:.2f}",
              f"  hold last keyframe {v['baselines']['hold_last']['pos_cm']:.2f}   "

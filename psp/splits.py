@@ -26,6 +26,7 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from generator.errors import TableError
 from generator.io import write_csv_atomic, write_json_atomic
+from psp.errors import TooFewToSplit
 from psp.tables import HUMAN, ScoreTable
 
 PAIR = ["player_id", "map_id"]
@@ -131,8 +132,11 @@ def paper_split(table: ScoreTable | pd.DataFrame, seed: int = 0, drop_top: float
     n = block.merge(matched, on=PAIR, how="inner").sort_values(PAIR).reset_index(drop=True)
     r = block[~block["map_id"].isin(n["map_id"])].sort_values(PAIR).reset_index(drop=True)
     if len(n) == 0:
-        raise TableError("the held-out block has no human rows, so N is empty", field="player_id",
-                         hint="use a larger table or larger --holdout-maps/--holdout-players fractions")
+        raise TooFewToSplit(f"{len(human)} human plays ({len(players)} players, {len(maps)} maps) are too few to "
+                         f"split: the {n_hp} held-out player(s) have no plays on the {n_hm} held-out map(s), so N "
+                         f"(the pairs to predict) is empty", field="player_id",
+                         hint="add more plays (the paper protocol needs held-out players who played held-out "
+                              "maps), raise --holdout-maps/--holdout-players, or use --split pairs")
     main = human[~in_hm & ~in_hp & ~human["map_id"].isin(dropped)].sort_values(PAIR).reset_index(drop=True)
     params = dict(drop_top=drop_top, holdout_maps=holdout_maps, holdout_players=holdout_players,
                   n_size=int(n_size), max_n_share=float(max_n_share), n_matched=len(matched))
@@ -159,9 +163,9 @@ def check_r(split: Split) -> Split:
     """Raise a clear TableError when a paper split leaves R empty (nothing human to learn from)."""
     if split.name == "paper" and len(split.train) == 0:
         raise TableError(f"R is empty: the {len(split.test)} held-out map(s) with human rows all went to N, so "
-                         f"no human row is left to learn from", field="player_id",
-                         hint="use a larger table, larger --holdout-maps/--holdout-players, or a smaller "
-                              "--n-size / --max-n-share")
+                         f"no human row is left to learn from (too few plays to split this way)", field="player_id",
+                         hint="use a larger table, larger --holdout-maps/--holdout-players, a smaller "
+                              "--n-size / --max-n-share, or --split pairs")
     return split
 
 

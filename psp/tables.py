@@ -202,10 +202,12 @@ def _variant_column(df: pd.DataFrame, col: str, file, numeric: bool) -> pd.Serie
     return num.astype(np.int64)
 
 
-def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str | Path | None = None) -> pd.DataFrame:
+def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str | Path | None = None,
+                     exemplars: str = "own") -> pd.DataFrame:
     """The rows of a synthetic table that count as its source's predictions (one variant per pair).
 
-    Keeps ``exemplars == "own"`` (``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
+    Keeps ``exemplars == exemplars`` (default ``own``: the pairs' own players; ``agent``: the population agents'
+    rows, psp.agents; ``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
     ``n_ref == n_ref`` and then the largest ``n_traj`` present. Each rule applies only where the table has that
     column, so an old table (``player_id, map_id, score, source``) passes through unchanged. Raises TableError
     (naming ``file`` and the field) when a rule leaves no rows of a non-empty table — for ``n_ref`` listing the
@@ -213,10 +215,14 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     which would otherwise average the variants of a pair together.
     """
     df = frame.reset_index(drop=True)
+    if exemplars != "own" and len(df) and "exemplars" not in df.columns:
+        raise TableError(f"no rows with exemplars {exemplars!r}: the table has no exemplars column", file=file,
+                         field="exemplars", hint="agent rows come with psp generate --agents-per-map")
     if not len(df) or not any(c in df.columns for c in ("exemplars", "selection", "n_ref", "n_traj")):
         return df
     keep = np.ones(len(df), bool)
-    for col, want, hint in (("exemplars", "own", "'elite' rows are a diagnostic, never a player's prediction"),
+    for col, want, hint in (("exemplars", exemplars, "'elite' rows are a diagnostic, never a player's prediction; "
+                                                     "'agent' rows come with psp generate --agents-per-map"),
                             ("selection", "best", "'argmax' rows are a diagnostic; predictions keep the best of "
                                                   "n_traj candidates")):
         if col in df.columns:
@@ -239,14 +245,14 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     return df[keep].reset_index(drop=True)
 
 
-def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF) -> ScoreTable:
-    """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first, then validate (every row's source must
-    be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
+def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own") -> ScoreTable:
+    """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first (``exemplars``: whose rows), then
+    validate (every row's source must be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
     if source not in SYNTHETIC_SOURCES:
         raise TableError(f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
                          file=path, field="source")
     path = Path(path)
-    frame = select_synthetic(_read_frame(path), n_ref=n_ref, file=path)
+    frame = select_synthetic(_read_frame(path), n_ref=n_ref, file=path, exemplars=exemplars)
     return ScoreTable.from_frame(frame, file=path, sources=(source,))
 
 
@@ -307,3 +313,41 @@ def planted_tables(n_players: int = 200, n_maps: int = 100, rank: int = 4, densi
                              source=src, truth=truth)) for src, off in offsets.items()]
     synthetic = pd.concat(syn, ignore_index=True) if syn else human.iloc[:0]
     return ScoreTable(human), ScoreTable(synthetic)
+
+
+def leaderboard_table(n_maps: int = 200, top: int = 10, population: int = 4000, activity: float = 0.04,
+                      base: float = 0.78, player_sd: float = 0.05, map_sd: float = 0.03, interaction: float = 0.03,
+                      rank: int = 4, noise: float = 0.005, seed: int = 0) -> ScoreTable:
+    """A planted leaderboard: the ``top`` scores of each map among a population that plays unevenly.
+
+    Shaped after a real table kept out of the repo (the top 10 of 200 ranked maps: 2 000 rows, 333 players, half
+    of them with ≤ 2 plays, scores 0.70–0.995, sd 0.04). Each of ``population`` players plays each map with a
+    chance drawn from a Pareto tail (mean ``activity``), so a few players top many boards and most appear once
+    or twice; truth = base + b_player + b_map + interaction·<u_player, v_map> (clipped to [0, 1]); a play scores
+    truth + N(0, noise²); each map keeps its ``top`` plays. The defaults give 2 000 rows, ~320 players (~55 %
+    with ≤ 2 plays), scores 0.78–0.99 with sd 0.034. ``interaction = 0.5`` gives a board with strong
+    player × map structure. A ``truth`` column gives the noise floor."""
+    rng = np.random.default_rng(seed)
+    u = rng.normal(0, 0.3, (population, rank)) / np.sqrt(rank / 4)
+    v = rng.normal(0, 0.3, (n_maps, rank)) / np.sqrt(rank / 4)
+    bp, bm = rng.normal(0, player_sd, population), rng.normal(0, map_sd, n_maps)
+    chance = rng.pareto(1.2, population) + 0.05
+    chance = np.minimum(chance / chance.mean() * activity, 1.0)
+    names = np.array([f"p{i:05d}" for i in range(population)])
+    boards = []
+    for j in range(n_maps):
+        who = np.flatnonzero(rng.random(population) < chance)
+        truth = np.clip(base + bp[who] + bm[j] + interaction * (u[who] * v[j]).sum(1), 0, 1)
+        score = np.clip(truth + rng.normal(0, noise, len(who)), 0, 1)
+        best = np.argsort(-score, kind="stable")[:top]
+        boards.append(pd.DataFrame(dict(player_id=names[who[best]], map_id=f"m{j:04d}", score=score[best],
+                                        source=HUMAN, truth=truth[best])))
+    return ScoreTable(pd.concat(boards, ignore_index=True))
+
+
+def top_per_map(table: ScoreTable | pd.DataFrame, top: int = 10) -> ScoreTable:
+    """The ``top`` best human rows of each map: a leaderboard cut from a full table (e.g. the world's)."""
+    frame = table.frame if isinstance(table, ScoreTable) else table
+    frame = frame[frame.source == HUMAN] if "source" in frame.columns else frame.assign(source=HUMAN)
+    best = frame.sort_values(["map_id", "score"], ascending=[True, False], kind="stable").groupby("map_id").head(top)
+    return ScoreTable(best.reset_index(drop=True))

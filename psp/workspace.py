@@ -13,6 +13,7 @@ Layout::
     WS/synthetic/K.csv, P.csv   Robo-Saber scores (kinematic, physics-tracked); K.json says what made K.csv
     WS/synthetic/K.runs/<plan>/ psp generate's shards, jobs.csv, plan.json (resumable runs)
     WS/synthetic/oracle.csv     world only: the world's motion model replaying each pair (a diagnostic)
+    WS/synthetic/new-maps/      rollouts of brand-new maps by BeatSaver hash + difficulty (psp recommend --maps)
     WS/splits/                  split protocol outputs
     WS/generator/               the Robo-Saber player model: checkpoint.pt, config.json, curve.csv,
                                 validation.json, cache.npz (keyframes of the plays it reads; derived, rebuildable)
@@ -96,6 +97,11 @@ class Workspace:
     def synthetic_runs(self, source: str) -> Path:
         """Run folders of ``psp generate`` (one per plan: shards, jobs.csv, plan.json)."""
         return self.root / "synthetic" / f"{source}.runs"
+
+    @property
+    def coldstart_dir(self) -> Path:
+        """Rollouts of brand-new maps (psp recommend --maps, psp playtest), one CSV per map hash + difficulty."""
+        return self.root / "synthetic" / "new-maps"
 
     @property
     def splits_dir(self) -> Path:

@@ -16,12 +16,11 @@ def ws(tmp_path_factory):
     root = make_workspace(tmp_path_factory.mktemp("ws") / "WS")
     h = pd.read_csv(root / "scores" / "human.csv")
     k = pd.read_csv(root / "synthetic" / "K.csv")
-    # m0099 becomes a brand-new map: no human rows, synthetic rows only after the fit
+    # m0099 becomes a map nobody has played: no human rows, no synthetic rows
     h[h.map_id != "m0099"].to_csv(root / "scores" / "human.csv", index=False)
     k[k.map_id != "m0099"].to_csv(root / "synthetic" / "K.csv", index=False)
     (root / "synthetic" / "P.csv").unlink()
     assert main(["fit", "--workspace", str(root), "--seeds", "1", "--recommender-seeds", "2", *FAST]) == 0
-    k.to_csv(root / "synthetic" / "K.csv", index=False)  # the generator has now simulated agents on m0099
     return root
 
 
@@ -53,18 +52,15 @@ def test_bad_band(ws, capsys):
     assert "--band: expected LO,HI" in capsys.readouterr().err
 
 
-def test_cold_start_maps(ws, tmp_path, capsys):
+def test_maps_without_a_map_folder_is_a_clear_error(ws, tmp_path, capsys):
+    """--maps simulates brand-new map folders (tests/test_agents.py); folders without Info.dat are no maps."""
     maps = tmp_path / "maps"
     for name in ("m0099", "never-simulated"):
         (maps / name).mkdir(parents=True)
     capsys.readouterr()
-    assert main(["recommend", "--workspace", str(ws), "--player", "p0002", "--maps", str(maps), "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert [r["map_id"] for r in doc["recommendations"]] == ["m0099"]
-    assert doc["needs_simulation"] == ["never-simulated"]
-    (maps / "m0099").rmdir()
     assert main(["recommend", "--workspace", str(ws), "--player", "p0002", "--maps", str(maps)]) == 1
-    assert "need simulation" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no map folder (with Info.dat) or .zip here" in err and str(maps) in err
 
 
 def test_no_model_yet(tmp_path, capsys):

@@ -174,16 +174,6 @@ def test_human_table_with_oracle_rows_exits_1(tmp_path, capsys):
     assert not (root / "fit").exists()
 
 
-def test_recommend_uses_the_same_selection(ws):
-    from psp.cli.recommend import _synthetic_rows
-    from psp.workspace import Workspace
-    root, k, _ = ws
-    rows = _synthetic_rows(Workspace.at(root))
-    assert len(rows) == len(k) and set(rows["source"]) == {"K"}
-    got = rows.merge(k, on=["player_id", "map_id"], suffixes=("", "_k"))
-    np.testing.assert_allclose(got["score"], got["score_k"], atol=1e-12)
-
-
 def test_help_examples(capsys):
     with pytest.raises(SystemExit):
         main(["fit", "--help"])

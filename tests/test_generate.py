@@ -161,3 +161,28 @@ def test_fit_refuses_k_rows_of_another_split(trained, tmp_path, capsys):
     assert main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet",
                  "--holdout-maps", "0.2"]) == 1
     assert "another paper split" in capsys.readouterr().err
+
+
+def test_local_workers_and_ray_write_the_same_rows(trained, tmp_path):
+    """The executor seam: shards run by 2 forked workers, or as Ray tasks on a local 2-CPU instance, give the
+    rows of the one-process run (a job's rows depend on its seed only)."""
+    args = ["--n-ref", "5", "--max-jobs", "6", "--n-traj", "4", "--shard-size", "3", "--quiet"]
+    one, two, rayed = (_copy(trained, tmp_path / n) for n in ("one", "two", "ray"))
+    assert main(["generate", "--workspace", str(one), *args]) == 0
+    assert main(["generate", "--workspace", str(two), *args, "--workers", "2"]) == 0
+    pd.testing.assert_frame_equal(_k(one), _k(two))
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        assert main(["generate", "--workspace", str(rayed), *args, "--backend", "ray"]) == 0
+    finally:
+        ray.shutdown()
+    pd.testing.assert_frame_equal(_k(one), _k(rayed))
+    assert len(_k(one)) >= 5                     # 6 jobs (two pairs may share a row key only if equal)
+    shards = {w: sorted(Workspace.at(w).synthetic_runs("K").rglob("shard-*.npz")) for w in (one, two, rayed)}
+    assert len(shards[one]) == 2
+    for a, b, c in zip(shards[one], shards[two], shards[rayed]):     # the kept keyframes too, not just scores
+        with np.load(a) as za, np.load(b) as zb, np.load(c) as zc:
+            assert set(za.files) == set(zb.files) == set(zc.files)
+            for key in za.files:
+                assert np.array_equal(za[key], zb[key]) and np.array_equal(za[key], zc[key]), key

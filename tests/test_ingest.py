@@ -111,6 +111,22 @@ def test_play_store_files_and_play_source(shared_ws):
     assert cache.keyframes.shape[1] == 27 and len(cache.kf_off) == 5
 
 
+def test_train_generator_and_fit_on_four_plays(shared_ws, tmp_path, capsys):
+    """Four plays are too few for the paper split: psp fit says so (exit != 0); psp train-generator still trains
+    on all of them, says that no held-out validation was possible, and writes no split for fit to reuse."""
+    ws_dir = tmp_path / "ws"
+    shutil.copytree(shared_ws[1], ws_dir)
+    assert main(["fit", "--workspace", str(ws_dir), "--quiet"]) != 0
+    assert "4 human plays (2 players, 4 maps) are too few to split" in capsys.readouterr().err
+    rc = main(["train-generator", "--workspace", str(ws_dir), "--preset", "micro", "--steps", "2", "--quiet",
+               "--json"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["steps"] == 2 and res["cache_plays"] == 4
+    assert "too few to split" in res["validation"]["skipped"]
+    ws = Workspace.at(ws_dir)
+    assert ws.generator_paths().checkpoint.exists() and not (ws.splits_dir / "paper").exists()
+
+
 def test_rerun_adds_nothing(shared_ws, real_data):
     res0, out = shared_ws
     ws = Workspace.at(out)

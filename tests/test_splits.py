@@ -93,3 +93,18 @@ def test_empty_r_is_a_clear_error():
     assert len(split.test) == 1 and len(split.train) == 0
     with pytest.raises(TableError, match="R is empty"):
         check_r(split)
+
+
+def test_too_few_plays_to_split_says_so():
+    """A workspace of a few ingested replays (4 plays by 2 players) cannot make N: the error says why and what
+    to do instead, and the pairs split still works on it."""
+    rows = pd.DataFrame({"player_id": ["a", "a", "a", "c"], "map_id": ["m1", "m2", "m3", "m4"],
+                         "score": [1.0, 0.99, 1.0, 0.98], "source": "human"})
+    said = set()
+    for seed in range(8):               # whichever player and map are held out, the paper split refuses
+        with pytest.raises(TableError, match="too few") as err:
+            check_r(paper_split(rows, seed=seed))
+        assert "--split pairs" in err.value.hint
+        said.add("N" if "4 human plays (2 players, 4 maps) are too few to split" in str(err.value) else "R")
+    assert "N" in said
+    assert len(pairs_split(rows, seed=0).test) == 1

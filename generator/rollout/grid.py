@@ -24,6 +24,7 @@ import pandas as pd
 import torch
 
 from generator.errors import ModelError
+from generator.executor import Backend, run_jobs
 from generator.io import write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
@@ -33,7 +34,7 @@ from generator.model.sampler import ItemSampler, Items
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
 
 SELECTIONS = ("best", "argmax")
-EXEMPLAR_KINDS = ("own", "elite")
+EXEMPLAR_KINDS = ("own", "elite", "agent")   # agent: a population agent playing with its own exemplars
 JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
@@ -43,7 +44,8 @@ EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws
 class Variant:
     """How rows are made: ``n_ref`` exemplars, ``n_traj`` candidates per chunk (1 under argmax), the selection
     rule (best of the candidates by TorchSaber reward, or the codes' argmax) and whose exemplars (the player's
-    own, or an elite player's — then the row's player is that elite player)."""
+    own, an elite player's — then the row's player is that elite player — or a population agent's own, whose
+    rows are flagged apart from the pairs' own rows: psp.agents)."""
 
     n_ref: int = 5
     n_traj: int = 32
@@ -169,28 +171,64 @@ def _write_shard(path: Path, rows: dict, rollouts: list, keep_trajectories: bool
     write_npz_atomic(path, arrays)
 
 
+@dataclass(frozen=True)
+class ShardContext:
+    """What every shard of a plan reads: the model, the job maker and the rollout settings (the executor's
+    context: forked to local workers, put once in Ray's object store)."""
+
+    model: PlayerModel
+    maker: JobMaker
+    out_dir: Path
+    base: RolloutConfig
+    device: str
+    keep_trajectories: bool
+
+
+def shard_job(ctx: ShardContext, job: tuple[int, pd.DataFrame]) -> int:
+    """Roll out shard ``k`` of the plan (its job rows ``part``) unless its file exists; returns its job count."""
+    k, part = job
+    path = shard_path(ctx.out_dir, k)
+    if not path.exists():
+        _run_shard(ctx.model, part, ctx.maker, path, ctx.base, ctx.device, ctx.keep_trajectories)
+    return len(part)
+
+
 def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: str | Path, *,
              base: RolloutConfig = RolloutConfig(), shard_size: int = 48, device="cpu",
              keep_trajectories: bool = True, progress: Callable[[int, int, float], None] | None = None,
-             timings: dict | None = None) -> pd.DataFrame:
+             timings: dict | None = None, backend: Backend = Backend()) -> pd.DataFrame:
     """Roll out every job of ``jobs`` (a :func:`plan`) into shards under ``out_dir``; returns all rows.
 
     Shards already on disk are kept (resume). ``progress(done_jobs, total_jobs, seconds_this_run)`` after each
     shard. Jobs of one shard with different variants run as separate batches (their settings differ).
-    ``timings``: see ``rollout_many`` (summed over the shards run now).
+    ``backend`` (generator.executor): one process by default; local workers or Ray run one shard a job, and
+    write the same shards (a job's rows depend on its seed only). ``timings``: see ``rollout_many`` (summed
+    over the shards run now, in this process only).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     n_shards = (len(jobs) + shard_size - 1) // shard_size
-    t_start, done = time.perf_counter(), 0
-    for k in range(n_shards):
-        part = jobs.iloc[k * shard_size:(k + 1) * shard_size]
-        path = shard_path(out_dir, k)
-        if not path.exists():
-            _run_shard(model, part, maker, path, base, device, keep_trajectories, timings)
-        done += len(part)
-        if progress is not None:
-            progress(done, len(jobs), time.perf_counter() - t_start)
+    parts = [(k, jobs.iloc[k * shard_size:(k + 1) * shard_size]) for k in range(n_shards)]
+    t_start = time.perf_counter()
+    done = sum(len(part) for k, part in parts if shard_path(out_dir, k).exists())
+    todo = [(k, part) for k, part in parts if not shard_path(out_dir, k).exists()]
+    if progress is not None and done:
+        progress(done, len(jobs), 0.0)
+    if backend.kind == "local" and backend.workers == 1:
+        for k, part in todo:
+            _run_shard(model, part, maker, shard_path(out_dir, k), base, device, keep_trajectories, timings)
+            done += len(part)
+            if progress is not None:
+                progress(done, len(jobs), time.perf_counter() - t_start)
+    else:
+        ctx = ShardContext(model, maker, out_dir, base, str(device), keep_trajectories)
+
+        def finished(i: int, n: int) -> None:
+            nonlocal done
+            done += n
+            if progress is not None:
+                progress(done, len(jobs), time.perf_counter() - t_start)
+        run_jobs(shard_job, ctx, todo, backend, on_done=finished)
     return read_rows(out_dir, jobs, shard_size)
 
 

@@ -15,7 +15,8 @@ import traceback
 from generator.errors import PspError
 
 # Sub-command modules, each exposing ``register(subparsers)`` which adds its parser and sets ``func``.
-COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "report", "demo")
+COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "playtest", "report",
+            "demo")
 
 EPILOG = """examples:
   psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~32 min)
@@ -27,6 +28,7 @@ EPILOG = """examples:
   psp fit --workspace WS --synthetic K
   psp recommend --workspace WS --player p00001 --band 0.6,0.8
   psp report --workspace WS --format html,pdf
+  psp playtest --workspace WS --map MAPDIR --difficulty Expert   a designer's report for a brand-new map
 """
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
-from psp.experiment import BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_paper
+from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_paper
 from psp.fm import default_device
 from psp.generate import check_k_split
 from psp.recommend import fit_recommender
@@ -27,6 +27,9 @@ EPILOG = """examples:
   psp fit --workspace WS --synthetic K,oracle         also the oracle diagnostic (fm:oracle, player_sim:oracle)
   psp fit --workspace WS --synthetic K --n-ref 1      K rows generated with 1 style exemplar instead of 5
   psp fit --workspace WS --synthetic K,KP             configs none, K, KP
+  psp fit --workspace WS --synthetic K,K-agents       also agents-only: N from the population agents' rows
+                                                      (psp generate --agents-per-map A), no own-player row
+  psp fit --workspace WS --synthetic oracle,oracle-agents   the same two with the oracle diagnostic
   psp fit --workspace WS --sweep --seeds 5            embedding sweep 1 2 4 8 16 32 64
   psp fit --scores my_scores.csv --split pairs --out fit-out
                                                       your own table: random 10 % of pairs held out
@@ -72,6 +75,8 @@ def register(subparsers) -> None:
                           f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
     src.add_argument("--map-features", default=None,
                      help="comma-separated numeric columns of WS/world/maps.csv to add as FM features")
+    src.add_argument("--effort-features", action="store_true",
+                     help="also the maps' mean physics effort and energy from WS/synthetic/P.csv as FM features")
     sp = p.add_argument_group("split")
     sp.add_argument("--split", choices=("paper", "pairs"), default=None,
                     help="protocol (default: paper for --workspace, pairs for --scores)")
@@ -114,7 +119,8 @@ def _configs(arg: str | None, available: set[str]) -> list[str]:
                                  f"diagnostic upper bound and is fitted alone", field="--synthetic",
                                  hint="list it as its own configuration, e.g. --synthetic K,oracle")
             if c not in CONFIGS:
-                raise TableError(f"unknown configuration {c!r}; expected some of K,P,KP,oracle",
+                raise TableError(f"unknown configuration {c!r}; expected some of K,P,KP,oracle,K-agents,"
+                                 f"oracle-agents",
                                  field="--synthetic")
     return ["none"] + [c for c in dict.fromkeys(wanted) if c != "none"]
 
@@ -130,6 +136,9 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
     if args.scores is not None:
         if args.out is None:
             raise WorkspaceError("--scores needs --out DIR", field="--out")
+        if args.effort_features:
+            raise WorkspaceError("--effort-features reads WS/synthetic/P.csv: it needs --workspace",
+                                 field="--effort-features")
         table = load_scores(args.scores, default_source=HUMAN)
         human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
         meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
@@ -156,6 +165,10 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
     if args.map_features:
         cols = [c.strip() for c in args.map_features.split(",") if c.strip()]
         features = load_map_features(ws.require(ws.maps_csv, "map statistics"), cols)
+    if args.effort_features:
+        from psp.physics_generate import map_effort
+        effort = map_effort(ws.synthetic_csv("P"))
+        features = effort if features is None else features.join(effort, how="left")
     return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir, meta
 
 
@@ -172,6 +185,7 @@ def run(args) -> int:
                             holdout_players=args.holdout_players, n_size=args.n_size, max_n_share=args.max_n_share)
         check_r(split)
         configs = _configs(args.synthetic, have)
+        agents, configs = _agents(args, configs)
         if args.workspace is not None and any("K" in CONFIGS[c] for c in configs):
             check_k_split(Workspace.at(args.workspace), split)
         missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
@@ -179,7 +193,7 @@ def run(args) -> int:
             raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
                              hint="drop those configurations or generate the synthetic table")
     else:
-        split = pairs_split(human, test_fraction=args.test_fraction, seed=args.seed)
+        split, agents = pairs_split(human, test_fraction=args.test_fraction, seed=args.seed), None
     if args.seeds < 1 or args.embed < 1:
         raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
     if args.iters is not None and args.iters < 2:
@@ -198,7 +212,7 @@ def run(args) -> int:
     # everything validated: start writing
     write_split(split, (splits_dir / split_name) if splits_dir else (out / "split"))
     if split_name == "paper":
-        metrics = run_paper(split, synthetic, out, configs=configs, **kw)
+        metrics = run_paper(split, synthetic, out, configs=configs, agents=agents, **kw)
     else:
         metrics = run_pairs(split, synthetic, out, **kw)
     if args.recommender_seeds > 0:
@@ -206,11 +220,38 @@ def run(args) -> int:
         if synthetic is not None and len(synthetic):  # predictions only: the oracle diagnostic stays out
             syn = synthetic[~synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
             rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
+        if agents is not None and len(agents):  # the panel, so that new maps fold in from its rows
+            ag = agents[~agents["source"].isin(DIAGNOSTIC_SOURCES)]
+            rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
         fit_recommender(rows, seeds=range(args.recommender_seeds), fm_params=dict(fm_params, embed_dim=args.embed),
                         features=features, device=args.device, progress=not args.quiet,
                         model=args.model).save(out / "recommender")
     _print_summary(metrics, split_name, len(split.train), len(split.test), out)
     return 0
+
+
+def _agents(args, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:
+    """The population agents' rows of the sources the agents-only configurations need, and the configurations
+    (by default K-agents joins when K.csv holds agent rows). Raises TableError when a named one has none."""
+    from psp.agents import load_agent_rows
+
+    if args.workspace is None:
+        return None, configs
+    ws = Workspace.at(args.workspace)
+    frames = {}
+    for s in ("K", ORACLE):
+        rows = load_agent_rows(ws.synthetic_csv(s), s, args.n_ref, ws.synthetic_meta(s))
+        if rows is not None and len(rows):
+            frames[s] = rows
+    if args.synthetic is None and "K" in frames and "K" in configs:
+        configs = configs + ["K-agents"]
+    for c in configs:
+        if c in AGENT_CONFIGS and CONFIGS[c][0] not in frames:
+            raise TableError(f"configuration {c} needs agent rows, but {ws.synthetic_csv(CONFIGS[c][0])} has none",
+                             file=ws.synthetic_csv(CONFIGS[c][0]), field="exemplars",
+                             hint="psp generate --synthetic SOURCE --agents-per-map A")
+    agents = pd.concat(list(frames.values()), ignore_index=True) if frames else None
+    return agents, configs
 
 
 def _print_summary(metrics: dict, split_name: str, n_train: int, n_test: int, out: Path) -> None:

@@ -14,6 +14,10 @@ EPILOG = """examples:
                                                                  the selection study (the paper's Q2)
   psp generate --workspace WS --synthetic K --grid N --elite     one elite-exemplar job per N map (Q1)
   psp generate --workspace WS --synthetic oracle                 world only: a perfect player model (diagnostic)
+  psp generate --workspace WS --synthetic K --agents-per-map 8   also 8 population agents on every grid map
+                                                                 (psp fit's agents-only configuration K-agents)
+  psp generate --workspace WS --synthetic K --backend ray --address HEAD:6379
+                                                                 shards as Ray tasks on a cluster (psp[ray])
 
 Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper).
 Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
@@ -40,8 +44,23 @@ def register(subparsers) -> None:
                                           "players x held-out maps) and score the motion with TorchSaber.",
                               epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workspace", type=Path, required=True, help="workspace with a world, a split and a trained model")
-    p.add_argument("--synthetic", default="K", choices=("K", "oracle"),
-                   help="K: Robo-Saber rollouts; oracle: the world's own motion model (diagnostic). Default K")
+    p.add_argument("--synthetic", default="K", choices=("K", "P", "oracle"),
+                   help="K: Robo-Saber rollouts; P: physics-tracked plays (MuJoCo body, rescored); oracle: the "
+                        "world's own motion model (diagnostic). Default K")
+    p.add_argument("--from", dest="origin", default="human", choices=("human", "K"),
+                   help="P only: whose motion the body tracks: the world's plays (human, default) or the K "
+                        "rollouts' trajectories kept in WS/synthetic/K.runs (with --physics pairs)")
+    p.add_argument("--physics", default="paper", choices=("paper", "pairs"),
+                   help="P only: paper = 3 seeded expert reference players on every grid map (default); "
+                        "pairs = every grid pair by its own player")
+    p.add_argument("--workers", type=int, default=None,
+                   help="shards run at once, one process each (default: 1 for K, 2 for P); with --backend ray and "
+                        "no --address, the CPUs of the local Ray instance")
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="K: where shards run: local processes (default) or Ray (pip install 'psp[ray]')")
+    p.add_argument("--address", default=None,
+                   help="K with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
+                        "without it a local Ray instance is started")
     p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
     p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
     p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
@@ -55,6 +74,9 @@ def register(subparsers) -> None:
     p.add_argument("--preset", choices=("micro", "cpu", "paper"), default=None,
                    help="refuse a checkpoint of another preset")
     p.add_argument("--max-jobs", type=int, default=None, help="stop after this many jobs (resume later)")
+    p.add_argument("--agents-per-map", type=int, default=0, metavar="A",
+                   help="also play a fixed panel of A population agents (main players, one per skill stratum, "
+                        "drawn for --seed) on every grid map; rows flagged exemplars=agent (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -67,11 +89,21 @@ def run(args) -> int:
 
     if args.shard_size < 1:
         raise TableError(f"expected --shard-size >= 1, got {args.shard_size}", field="--shard-size")
+    if args.workers is not None and args.workers < 1:
+        raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
+    if args.synthetic == "P":
+        if args.backend != "local":
+            raise TableError("--synthetic P runs on local processes only (--workers)", field="--backend")
+        return _run_p(args)
+    if args.synthetic != "K" and (args.backend != "local" or args.workers not in (None, 1)):
+        raise TableError(f"--synthetic {args.synthetic} runs in this process: --backend and --workers are for K",
+                         field="--backend")
     req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
                           n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
                           shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
-                          max_jobs=args.max_jobs)
+                          max_jobs=args.max_jobs, agents_per_map=args.agents_per_map, backend=args.backend,
+                          workers=args.workers or 1, address=args.address)
     res = generate(Workspace.at(args.workspace), req, progress=not args.quiet)
     if args.json:
         print(json.dumps(res, indent=2))
@@ -84,5 +116,23 @@ def run(args) -> int:
         for s in res["summary"]:
             label = ", ".join(f"{k} {s[k]}" for k in ("exemplars", "selection", "n_traj", "n_ref") if k in s)
             print(f"  {label + ': ' if label else ''}{s['count']} rows, mean score {s['mean']:.3f}")
+    print(f"wrote {res['output']}", file=sys.stderr)
+    return 0
+
+
+def _run_p(args) -> int:
+    from psp.physics_generate import PhysicsRequest, generate_p
+    from psp.workspace import Workspace
+
+    req = PhysicsRequest(origin=args.origin, mode=args.physics, seed=args.seed, shard_size=args.shard_size,
+                         grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()), workers=args.workers or 2,
+                         max_jobs=args.max_jobs, n_ref=_ints(args.n_ref, "--n-ref")[0])
+    res = generate_p(Workspace.at(args.workspace), req, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        s = res["summary"][0]
+        print(f"P: {res['jobs']} jobs ({res['shards_run']} shards run now) in {res['seconds']} s; {res['output']} "
+              f"holds {res['rows']} rows, mean score {s['mean']:.3f}, mean hand error {s['hand_cm']:.1f} cm")
     print(f"wrote {res['output']}", file=sys.stderr)
     return 0

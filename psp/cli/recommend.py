@@ -1,7 +1,7 @@
 """``psp recommend``: rank unplayed maps for a player with uncertainty and an optional score band.
 
-Thin: loads the recommender ensemble written by ``psp fit``, folds in new maps that have synthetic rows,
-calls :func:`psp.recommend.recommend` and prints a table or JSON.
+Thin: loads the recommender ensemble written by ``psp fit`` and calls :func:`psp.recommend.recommend`, or for
+brand-new map folders (``--maps``) :func:`psp.coldstart.recommend_new_maps`; prints a table or JSON.
 """
 
 from __future__ import annotations
@@ -12,20 +12,26 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
 from psp.fm import default_device
-from psp.recommend import Ensemble, fold_in, map_status, recommend
-from psp.tables import DEFAULT_N_REF, load_synthetic
+from psp.recommend import Ensemble, recommend
 from psp.workspace import Workspace
 
 EPILOG = """examples:
   psp recommend --workspace WS --player p00001
   psp recommend --workspace WS --player p00001 --top 5 --band 0.6,0.8 --json
-  psp recommend --workspace WS --player p00001 --maps new-maps/
-                 rank brand-new map folders (folder name = map_id); maps without synthetic rows are reported
-                 as needing simulation, maps with rows are folded in (their embedding learned, rest frozen)
+  psp recommend --workspace WS --player p00001 --maps new-maps/ [--band 0.6,0.8] [--json]
+                 rank brand-new maps (map folders or BeatSaver zips; every Standard difficulty, or --difficulty)
+
+brand-new maps (--maps): the player model plays each map as the player and as every agent of the panel that
+`psp generate --agents-per-map A` drew (5 exemplars, best of 32 candidates per chunk); the scores are cached in
+WS/synthetic/new-maps/ by BeatSaver hash and difficulty, so a second call simulates nothing. Each map's
+embedding is then learnt from those rows (fold-in: the rest of the recommender frozen), and the maps are ranked
+by P(score in band): the chance that the player's score lands in the band, under a Gaussian with the predicted
+score as mean and the ensemble spread plus the models' residual variance as variance. Without --band the band
+is the middle half (25th-75th percentile) of the player's human scores, widened to at least 0.10: maps where
+the player should score as they usually do. The table shows the predicted score ± its uncertainty.
 """
 
 
@@ -39,7 +45,11 @@ def register(subparsers) -> None:
     p.add_argument("--player", required=True, help="player_id to recommend for")
     p.add_argument("--top", type=int, default=10, help="number of maps (default 10)")
     p.add_argument("--band", default=None, help="LO,HI: also give the probability the score lands in [LO, HI]")
-    p.add_argument("--maps", type=Path, default=None, help="folder of map folders to rank (cold start)")
+    p.add_argument("--maps", type=Path, default=None,
+                   help="brand-new map folders or BeatSaver zips to simulate and rank by P(score in band)")
+    p.add_argument("--difficulty", default=None, help="with --maps: only this difficulty of each map")
+    p.add_argument("--seed", type=int, default=0, help="with --maps: rollout seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.set_defaults(func=run)
@@ -57,15 +67,6 @@ def _band(text: str | None):
     return lo, hi
 
 
-def _synthetic_rows(ws: Workspace | None) -> pd.DataFrame | None:
-    if ws is None:
-        return None
-    """The K/P prediction rows (``psp fit``'s selection at n_ref 5; the oracle diagnostic is never used)."""
-    frames = [load_synthetic(ws.synthetic_csv(s), s, n_ref=DEFAULT_N_REF).frame for s in ("K", "P")
-              if ws.synthetic_csv(s).exists()]
-    return pd.concat(frames, ignore_index=True) if frames else None
-
-
 def run(args) -> int:
     default_device(args.device)
     band = _band(args.band)
@@ -76,42 +77,15 @@ def run(args) -> int:
         raise WorkspaceError("give --workspace WS or --model DIR", field="--workspace")
     model_dir = args.model or ws.fit_dir / "recommender"
     ens = Ensemble.load(model_dir, device=args.device)
-    maps, notes = None, []
     if args.maps is not None:
-        if not args.maps.is_dir():
-            raise WorkspaceError("not a folder of map folders", file=args.maps)
-        folders = sorted(d.name for d in args.maps.iterdir() if d.is_dir())
-        if not folders:
-            raise WorkspaceError("no map folders inside", file=args.maps)
-        synthetic = _synthetic_rows(ws)
-        status = map_status(ens, folders, synthetic)
-        new = status.loc[status["status"] == "fold_in", "map_id"].tolist()
-        if new:
-            fold_in(ens, synthetic[synthetic["map_id"].isin(new)])
-            notes.append(f"folded in {len(new)} new map(s) from their synthetic rows: {', '.join(new)}")
-        need = status.loc[status["status"] == "needs_simulation", "map_id"].tolist()
-        for m in need:
-            notes.append(f"map {m} has no score rows yet: it needs simulation (run the Robo-Saber generator "
-                         f"on it) before it can be predicted")
-        maps = status.loc[status["status"] != "needs_simulation", "map_id"].tolist()
-        if not maps:
-            raise WorkspaceError(f"none of the {len(folders)} map(s) can be predicted yet: they need simulation",
-                                 file=args.maps, hint="simulate agents on them so that WS/synthetic/ has rows")
-    table = recommend(ens, args.player, top=args.top, band=band, maps=maps)
-    if maps is not None:
-        played = set(ens.played.loc[ens.played["player_id"] == str(args.player), "map_id"])
-        done = [m for m in maps if m in played]
-        if done:
-            notes.append(f"left out {len(done)} map(s) the player has already played: {', '.join(done)}")
+        return _new_maps(args, ws, ens, band)
+    table = recommend(ens, args.player, top=args.top, band=band)
     if args.json:
         recs = [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in row.items()}
                 for row in table.to_dict(orient="records")]
-        print(json.dumps(dict(player_id=args.player, band=list(band) if band else None, recommendations=recs,
-                              notes=notes, needs_simulation=[n.split()[1] for n in notes if "needs simulation" in n]),
+        print(json.dumps(dict(player_id=args.player, band=list(band) if band else None, recommendations=recs),
                          indent=2))
     else:
-        for n in notes:
-            print(f"note: {n}", file=sys.stderr)
         head = f"{'rank':>4}  {'map_id':<20} {'predicted':>9} {'± std':>7}"
         if band:
             head += f"  {'P(in ' + args.band + ')':>14}"
@@ -124,4 +98,39 @@ def run(args) -> int:
             print(line)
         if table.empty:
             print("(no unplayed maps to recommend)")
+    return 0
+
+
+def _new_maps(args, ws: Workspace | None, ens, band) -> int:
+    """Cold start: simulate, fold in and rank the brand-new maps of --maps (psp.coldstart)."""
+    from tqdm.auto import tqdm
+
+    from psp.coldstart import recommend_new_maps
+
+    if ws is None:
+        raise WorkspaceError("--maps needs --workspace WS (its player model simulates the maps)", field="--workspace")
+    bars = []   # made at the first rollout: a call that simulates nothing (or fails first) draws no bar
+
+    def tick(done, total):
+        if not bars:
+            bars.append(tqdm(desc="simulating", unit="job", disable=args.quiet or args.json, total=total))
+        bars[0].update(done - bars[0].n)
+
+    res = recommend_new_maps(ws, args.player, args.maps, band=band, difficulty=args.difficulty, seed=args.seed,
+                             progress=tick, ensemble=ens)
+    for b in bars:
+        b.close()
+    res["recommendations"] = res["recommendations"][:args.top]
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return 0
+    for n in res["notes"]:
+        print(f"note: {n}", file=sys.stderr)
+    lo, hi = res["band"]
+    print(f"new maps for {res['player_id']}, ranked by P(score in [{lo:.2f}, {hi:.2f}])"
+          f"{'' if band else ' (default band: the middle half of their scores)'}; {res['agents']} agents, "
+          f"{res['simulated']} rollouts now")
+    print(f"{'rank':>4}  {'map_id':<36} {'predicted':>9} {'± std':>7}  {'P(in band)':>10}")
+    for i, r in enumerate(res["recommendations"], 1):
+        print(f"{i:>4}  {r['map_id']:<36} {r['y_pred']:>9.3f} {r['y_std']:>7.3f}  {r['p_band']:>10.2f}")
     return 0
