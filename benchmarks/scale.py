@@ -13,6 +13,7 @@ keyframe cache are left out. ``same global batch``: the preset's batch split ove
 scaling); ``batch × N``: each rank keeps the preset's batch (weak scaling: samples/s is the figure).
 
     .venv/bin/python benchmarks/scale.py [--songs 48 --players 400 --preset micro --steps 60]
+    .venv/bin/python benchmarks/scale.py --skip-world --skip-train --generate WS [--jobs 48 --shard-size 12]
 """
 
 from __future__ import annotations
@@ -110,6 +111,43 @@ def train_rows(args, tmp: Path) -> list[tuple]:
     return rows
 
 
+def generate_rows(args, tmp: Path) -> list[tuple]:
+    """``psp generate --synthetic K`` on a trained workspace (``--generate WS``): the same first ``--jobs``
+    jobs of the N grid by each backend, into fresh synthetic/ folders beside links to WS's read-only parts."""
+    import pandas as pd
+
+    from psp.cli import main as psp
+    src = Path(args.generate)
+    args_k = ["--grid", "N", "--max-jobs", str(args.jobs), "--shard-size", str(args.shard_size), "--no-trajectories",
+              "--quiet"]
+    rows, ref = [], None
+    runs = (("local", 1), ("local", 2), ("ray", 1), ("ray", 2))
+    for kind, workers in runs:
+        ws = tmp / f"gen-{kind}-{workers}"
+        ws.mkdir()
+        for part in ("manifest.json", "world", "scores", "splits", "generator"):
+            (ws / part).symlink_to((src / part).resolve())
+        started = 0.0
+        if kind == "ray":
+            import ray
+            t0 = time.perf_counter()
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            started = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            assert psp(["generate", "--workspace", str(ws), *args_k, "--backend", kind, "--workers",
+                        str(workers)]) == 0
+        finally:
+            secs = time.perf_counter() - t0
+            if kind == "ray":
+                ray.shutdown()
+        k = pd.read_csv(ws / "synthetic" / "K.csv").sort_values(["player_id", "map_id"]).reset_index(drop=True)
+        ref = k if ref is None else ref
+        same = bool(len(k) == len(ref) and (k["score"].to_numpy() == ref["score"].to_numpy()).all())
+        rows.append((kind, workers, secs, len(k), len(k) / secs, started, same))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--songs", type=int, default=48)
@@ -119,6 +157,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--skip-world", action="store_true")
     ap.add_argument("--skip-train", action="store_true")
+    ap.add_argument("--generate", type=Path, default=None,
+                    help="also time psp generate --synthetic K on this trained workspace (its files are only read)")
+    ap.add_argument("--jobs", type=int, default=48, help="with --generate: jobs of the N grid per backend")
+    ap.add_argument("--shard-size", type=int, default=12, help="with --generate: jobs per shard (one task each)")
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory(prefix="psp-scale-") as d:
@@ -145,6 +187,16 @@ def main() -> None:
             for label, ranks, b, sps, smp in rows:
                 print(f"| {label} | {ranks} | {b} | {sps:.2f} | {smp:.1f} | {sps / base:.2f} | "
                       f"{smp / rows[0][4]:.2f} |")
+        if args.generate:
+            rows = generate_rows(args, tmp)
+            print(f"\npsp generate --synthetic K, {args.jobs} N jobs in shards of {args.shard_size}, "
+                  f"model of {args.generate}")
+            print("| backend | workers | s | rows | rows/s | vs local 1 | Ray start-up s | rows equal |")
+            print("|---|---|---|---|---|---|---|---|")
+            for kind, w, secs, n, rate, started, same in rows:
+                print(f"| {kind} | {w} | {secs:.1f} | {n} | {rate:.2f} | {rate / rows[0][4]:.2f} | {started:.1f} | "
+                      f"{same} |")
+            print(f"ray 2 / ray 1: {rows[3][4] / rows[2][4]:.2f}×; local 2 / local 1: {rows[1][4] / rows[0][4]:.2f}×")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -233,11 +233,12 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     model_digest = file_digest(ws.generator_paths().checkpoint)
     planned = plan_jobs(ws, req, split, cache)
     jobs = _not_yet_made(ws, planned, model_digest)
+    already_made = len(planned) - len(jobs)
     if req.max_jobs is not None:
         jobs = jobs.iloc[:max(0, int(req.max_jobs))]
     if not len(jobs):
         held = _read_k(ws, model_digest)
-        return {"source": "K", "jobs": 0, "already_made": int(len(planned)),
+        return {"source": "K", "jobs": 0, "already_made": int(already_made),
                 "rows": 0 if held is None else int(len(held)), "run": None,
                 "remade": False, "seconds": round(time.perf_counter() - t0, 1),
                 "output": str(ws.synthetic_csv("K")), "summary": []}
@@ -258,7 +259,7 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     bar.close()
     merged, remade = _merge(ws, rows, model_digest, record["digest"], split_fingerprint(split))
     _record_agents(ws, "K", split, req)
-    return {"source": "K", "jobs": int(len(jobs)), "already_made": int(len(planned) - len(jobs)),
+    return {"source": "K", "jobs": int(len(jobs)), "already_made": int(already_made),
             "rows": int(len(merged)), "run": str(run_dir),
             "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),
             "summary": _summary(rows)}

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -42,3 +45,18 @@ def copy_world(src: Path, dst: Path) -> Path:
     import shutil
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns("generator", "splits"))
     return dst
+
+
+def kill_one_ray_job(killed: list, stop: threading.Event) -> None:
+    """SIGKILL the first Ray worker seen running a job (its process title is ``ray::_ray_job``)."""
+    while not stop.is_set():
+        for pid in os.listdir("/proc"):
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except (OSError, ValueError):
+                continue
+            if cmd.startswith(b"ray::_ray_job"):
+                os.kill(int(pid), signal.SIGKILL)
+                killed.append(int(pid))
+                return
+        time.sleep(0.005)

@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import copy_world
+from conftest import copy_world, kill_one_ray_job
 from generator.model.cache import load_cache
 from generator.model.train import load_model
 from generator.rollout.grid import Variant, plan
@@ -164,8 +165,9 @@ def test_fit_refuses_k_rows_of_another_split(trained, tmp_path, capsys):
 
 
 def test_local_workers_and_ray_write_the_same_rows(trained, tmp_path):
-    """The executor seam: shards run by 2 forked workers, or as Ray tasks on a local 2-CPU instance, give the
-    rows of the one-process run (a job's rows depend on its seed only)."""
+    """The executor seam: shards run by 2 forked workers, or as Ray tasks on a local 2-CPU instance with one
+    worker killed mid-shard, give the rows and keyframes of the one-process run (a job's rows depend on its seed
+    only; a killed task is retried and leaves no half-written shard)."""
     args = ["--n-ref", "5", "--max-jobs", "6", "--n-traj", "4", "--shard-size", "3", "--quiet"]
     one, two, rayed = (_copy(trained, tmp_path / n) for n in ("one", "two", "ray"))
     assert main(["generate", "--workspace", str(one), *args]) == 0
@@ -173,10 +175,17 @@ def test_local_workers_and_ray_write_the_same_rows(trained, tmp_path):
     pd.testing.assert_frame_equal(_k(one), _k(two))
     ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    killed, stop = [], threading.Event()           # a worker SIGKILLed mid-shard: Ray retries its task
+    killer = threading.Thread(target=kill_one_ray_job, args=(killed, stop), daemon=True)
+    killer.start()
     try:
         assert main(["generate", "--workspace", str(rayed), *args, "--backend", "ray"]) == 0
     finally:
+        stop.set()
+        killer.join(timeout=5)
         ray.shutdown()
+    assert killed, "no Ray worker was seen running a shard, so none was killed"
+    assert not list(Workspace.at(rayed).synthetic_runs("K").rglob(".*")), "a dead worker's temp file was left"
     pd.testing.assert_frame_equal(_k(one), _k(rayed))
     assert len(_k(one)) >= 5                     # 6 jobs (two pairs may share a row key only if equal)
     shards = {w: sorted(Workspace.at(w).synthetic_runs("K").rglob("shard-*.npz")) for w in (one, two, rayed)}

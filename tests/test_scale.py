@@ -16,6 +16,7 @@ import pytest
 from generator.errors import ExecutorError
 from generator.executor import Backend, check_reachable, run_jobs
 from generator.world import WorldPaths, build_world, preset
+from conftest import kill_one_ray_job
 from psp.cli import main
 
 KILL_CFG = dict(n_songs=24, n_players=40, maps_per_chunk=1)    # 74 one-map chunks: time to kill one mid-run
@@ -147,21 +148,6 @@ def test_psp_world_on_ray_writes_the_local_files(local_micro, ray_instance, tmp_
     assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
 
 
-def _kill_one_ray_job(killed: list, stop: threading.Event) -> None:
-    """SIGKILL the first Ray worker seen running a job (its process title is ``ray::_ray_job``)."""
-    while not stop.is_set():
-        for pid in os.listdir("/proc"):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-            except (OSError, ValueError):
-                continue
-            if cmd.startswith(b"ray::_ray_job"):
-                os.kill(int(pid), signal.SIGKILL)
-                killed.append(int(pid))
-                return
-        time.sleep(0.005)
-
-
 def test_the_local_pool_refuses_to_fork_a_ray_connected_process(ray_instance):
     with pytest.raises(ExecutorError, match="cannot fork"):
         run_jobs(_square, {"k": 1}, range(3), Backend(workers=2))
@@ -170,7 +156,7 @@ def test_the_local_pool_refuses_to_fork_a_ray_connected_process(ray_instance):
 def test_a_killed_ray_worker_is_retried_to_the_same_world(local_kill_world, ray_instance, tmp_path):
     root = tmp_path / "killed"
     killed, stop = [], threading.Event()
-    killer = threading.Thread(target=_kill_one_ray_job, args=(killed, stop), daemon=True)
+    killer = threading.Thread(target=kill_one_ray_job, args=(killed, stop), daemon=True)
     killer.start()
     try:
         man = build_world(preset("micro", **KILL_CFG), 0, paths_in(root), progress=False,

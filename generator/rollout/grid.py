@@ -229,6 +229,8 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
             if progress is not None:
                 progress(done, len(jobs), time.perf_counter() - t_start)
         run_jobs(shard_job, ctx, todo, backend, on_done=finished)
+        for tmp in out_dir.glob(".shard-*.tmp"):   # no writer is live now: these are a killed worker's
+            tmp.unlink(missing_ok=True)
     return read_rows(out_dir, jobs, shard_size)
 
 
