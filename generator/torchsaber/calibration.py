@@ -21,19 +21,12 @@ import torch
 
 from generator.beatmap.types import (KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL, Beatmap, Bombs,
                                      ColorNotes, TempoMap, Walls)
+from generator.replay.features import quat_to_matrix
 from generator.replay.types import EVENT_BOMB, EVENT_GOOD, Recording
 from generator.torchsaber.events import match_notes
 from generator.torchsaber.placement import look_angles, note_tracks, positions, to_note_frame
 from generator.torchsaber.rating import recorded_cut_frames, recorded_note_centers
 from generator.torchsaber.saber import saber_segment
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 def read_note_motion(folder: str | Path) -> list[tuple[float, int, np.ndarray]]:
@@ -75,7 +68,7 @@ def placement_residuals(beatmap: Beatmap, recording: Recording, folder: str | Pa
         yaw, pitch = look_angles(sub, tt, c, hd)
         pos_err.append(np.linalg.norm(c.numpy() - rows[:, 1:4], axis=1))
         # orientation: our world→note map applied to the recorded axes should give the identity
-        m = _quat_matrix(rows[:, 4:8])                                   # (R, 3, 3) columns = note axes
+        m = quat_to_matrix(rows[:, 4:8])                                   # (R, 3, 3) columns = note axes
         axes = torch.as_tensor(np.transpose(m, (0, 2, 1)), dtype=torch.float32)  # rows = note axes (world)
         roll = (torch.cos(sub.roll).unsqueeze(-1), torch.sin(sub.roll).unsqueeze(-1))
         local = to_note_frame(axes, roll, yaw.unsqueeze(-1), pitch.unsqueeze(-1)).numpy()  # ≈ identity
