@@ -37,8 +37,7 @@ from tqdm.auto import tqdm
 from generator.io import write_csv_atomic, write_json_atomic, write_bytes_atomic
 from psp import __version__
 from psp.baselines import BiasesBaseline, MeanBaseline, PlayerSim
-from psp.fm import FMRegressor
-from psp.fm_bayes import BayesianFMRegressor
+from psp.fm_kinds import FM_KINDS, fm_class
 from psp.splits import PAIR, Split, check_r
 from psp.tables import HUMAN, ORACLE, SYNTHETIC_SOURCES
 
@@ -60,8 +59,8 @@ PRESETS = {"paper": PAPER_FM, "tuned": TUNED_FM}
 # The Bayesian FM (Gibbs sampling, psp.fm_bayes): no learning rate or regulariser to tune; 100 sweeps (the first
 # 20 burn-in) beat the tuned SGD FM and myFM at equal fit time on the planted peers table (benchmarks/RESULTS.md).
 BAYES_FM = dict(embed_dim=16, n_iter=100)
-# FM kinds: name -> (estimator class, default hyper-parameters)
-MODELS = {"sgd": (FMRegressor, PAPER_FM), "bayes": (BayesianFMRegressor, BAYES_FM)}
+# FM kinds (psp.fm_kinds): name -> (estimator class, default hyper-parameters)
+MODELS = {kind: (cls, {"sgd": PAPER_FM, "bayes": BAYES_FM}[kind]) for kind, cls in FM_KINDS.items()}
 
 
 @dataclass(frozen=True)
@@ -188,8 +187,7 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
     ``sgd`` = :class:`FMRegressor`, ``bayes`` = :class:`BayesianFMRegressor`); ``fm_params`` default to its
     defaults."""
     out_dir = Path(out_dir)
-    if model not in MODELS:
-        raise ValueError(f"unknown FM model {model!r}; expected one of {', '.join(MODELS)}")
+    fm_class(model)                                       # a clear error for an unknown kind
     fm_params = dict(MODELS[model][1] if fm_params is None else fm_params)
     fm_params.pop("embed_dim", None)
     fm_params.pop("seed", None)

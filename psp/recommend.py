@@ -32,8 +32,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from generator.errors import TableError, WorkspaceError
-from psp.fm import FMRegressor
-from psp.fm_bayes import BayesianFMRegressor
+from psp.fm_kinds import fm_class, kind_of
 from psp.tables import HUMAN
 
 __all__ = ["Ensemble", "fit_recommender", "recommend", "fold_in", "map_status", "band_probability"]
@@ -79,7 +78,7 @@ class Ensemble:
             self.played.to_csv(tmp / "played.csv", index=False)
             if self.features is not None:
                 self.features.to_csv(tmp / "features.csv")
-            kind = "bayes" if isinstance(self.models[0], BayesianFMRegressor) else "sgd"
+            kind = kind_of(self.models[0])
             (tmp / "ensemble.json").write_text(json.dumps(dict(n_models=len(self.models), model=kind,
                                                                seeds=[int(m.seed) for m in self.models])) + "\n")
             old = directory.with_name(f".{directory.name}.old")
@@ -101,7 +100,7 @@ class Ensemble:
             raise WorkspaceError("no recommender model here", file=directory,
                                  hint="run `psp fit --workspace WS` first (it fits WS/fit/recommender/)")
         meta = json.loads(info.read_text())
-        fm_cls = BayesianFMRegressor if meta.get("model", "sgd") == "bayes" else FMRegressor
+        fm_cls = fm_class(meta.get("model", "sgd"))
         models = [fm_cls.load(directory / f"model_{i}.pt", device=device) for i in range(meta["n_models"])]
         played = pd.read_csv(directory / "played.csv", dtype={"player_id": str, "map_id": str})
         feats = directory / "features.csv"
@@ -114,9 +113,7 @@ def fit_recommender(rows: pd.DataFrame, seeds: Iterable[int] = (0, 1, 2), fm_par
                     progress: bool = False, model: str = "sgd") -> Ensemble:
     """Fit one FM per seed on all ``rows`` (human + synthetic, flagged by ``source``); ``model`` is ``sgd``
     (:class:`FMRegressor`) or ``bayes`` (:class:`BayesianFMRegressor`)."""
-    if model not in ("sgd", "bayes"):
-        raise ValueError(f"unknown FM model {model!r}; expected sgd or bayes")
-    cls = BayesianFMRegressor if model == "bayes" else FMRegressor
+    cls = fm_class(model)
     params = dict(fm_params or {})
     params.pop("seed", None)
     device = params.pop("device", None) if device is None else device

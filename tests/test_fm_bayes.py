@@ -244,7 +244,7 @@ def test_experiment_with_bayes_model(planted, tmp_path):
     assert m["meta"]["fm_model"] == "bayes" and m["configs"]["fm"]["mse"] < m["configs"]["biases"]["mse"]
     back = BayesianFMRegressor.load(tmp_path / "runs" / "fm" / "e16" / "s0" / "model.pt")
     assert back.get_params()["n_iter"] == 30
-    with pytest.raises(ValueError, match="unknown FM model"):
+    with pytest.raises(PspError, match="unknown FM model 'als'; expected one of sgd, bayes"):
         run_pairs(split, None, tmp_path / "x", seeds=[0], model="als", progress=False)
 
 

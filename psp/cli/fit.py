@@ -15,6 +15,7 @@ import pandas as pd
 from generator.errors import TableError, WorkspaceError
 from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_paper
 from psp.fm import default_device
+from psp.fm_kinds import FM_KINDS
 from psp.generate import check_k_split
 from psp.recommend import fit_recommender
 from psp.splits import check_r, paper_split, pairs_split, write_split
@@ -89,7 +90,7 @@ def register(subparsers) -> None:
     sp.add_argument("--max-n-share", type=float, default=0.7,
                     help="paper: N takes at most this share of the matched maps so R is not empty (1 = paper)")
     fm = p.add_argument_group("model")
-    fm.add_argument("--model", choices=("bayes", "sgd"), default="bayes",
+    fm.add_argument("--model", choices=tuple(sorted(FM_KINDS)), default="bayes",
                     help="FM kind: 'bayes' (default: Gibbs-sampled Bayesian FM) or 'sgd' (see below)")
     fm.add_argument("--iters", type=int, default=None,
                     help=f"bayes: Gibbs sweeps, the first fifth burn-in (default {BAYES_FM['n_iter']})")
