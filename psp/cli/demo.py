@@ -43,13 +43,13 @@ def stages(args) -> list[list[str]]:
         return [["world", "--scale", args.scale, *seed, "--out", ws], fit,
                 ["report", "--workspace", ws, "--format", args.format]]
     gen = ["generate", "--workspace", ws, *seed]
+    k_gen = [*gen, "--synthetic", "K", "--workers", "2"]    # 2 processes: 2.8x one (benchmarks/RESULTS.md)
     return [
         ["world", "--scale", args.scale, *seed, "--out", ws],
         fit,
         ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
-        [*gen, "--synthetic", "K", "--n-ref", "0,1,5"],
-        [*gen, "--synthetic", "K", "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite",
-         "--no-trajectories"],
+        [*k_gen, "--n-ref", "0,1,5"],
+        [*k_gen, "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite", "--no-trajectories"],
         [*gen, "--synthetic", "oracle"],
         [*fit, "--synthetic", "K,oracle"],
         ["report", "--workspace", ws, "--format", args.format],
