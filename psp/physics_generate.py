@@ -19,7 +19,6 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
+from generator.executor import run_jobs
 from generator.io import write_csv_atomic, write_json_atomic, write_npz_atomic
 from psp.workspace import Workspace
 
@@ -50,6 +50,12 @@ class PhysicsRequest:
     workers: int = 2
     max_jobs: int | None = None
     n_ref: int = 5                 # --from K: the K rows psp fit would use (select_synthetic's rule)
+    backend: str = "local"         # generator.executor: local processes or a Ray cluster (shards as tasks)
+    address: str | None = None     # a running Ray cluster; without it --backend ray starts a local instance
+
+    def executor(self):
+        from generator.executor import Backend
+        return Backend(self.backend, workers=max(1, int(self.workers)), address=self.address)
 
 
 def expert_players(main: pd.DataFrame) -> np.ndarray:
@@ -140,8 +146,9 @@ def _plan_dir(ws: Workspace, jobs: pd.DataFrame, req: PhysicsRequest, world: dic
     return ws.synthetic_runs("P") / hashlib.sha1(key.encode()).hexdigest()[:12]
 
 
-def _run_shard(args) -> None:
-    """One shard in its own process (single-threaded torch), written atomically."""
+def _run_shard(_context, args) -> None:
+    """One shard (an executor job: single-threaded torch), written atomically. Each job opens the workspace
+    itself, so the context is empty and Ray workers need only the shared file system."""
     ws_root, part, seed, path = args
     import torch
 
@@ -202,6 +209,7 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     from psp.generate import grid_split
 
     t0 = time.perf_counter()
+    req.executor().preflight()          # a backend that cannot run fails before anything is written
     if not ws.plays_dir.is_dir():
         raise WorkspaceError("P needs the synthetic world (its maps, players and plays)", file=ws.world,
                              hint="psp world --out WS")
@@ -213,10 +221,14 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     n_shards = (len(jobs) + req.shard_size - 1) // req.shard_size
     todo = [(str(ws.root), jobs.iloc[k * req.shard_size:(k + 1) * req.shard_size], req.seed, shard_path(out_dir, k))
             for k in range(n_shards) if not shard_path(out_dir, k).exists()]
-    with ProcessPoolExecutor(max(1, int(req.workers))) as pool:
-        for i, _ in enumerate(pool.map(_run_shard, todo), 1):
-            if progress:
-                print(f"P: shard {i}/{len(todo)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    finished = iter(range(1, len(todo) + 1))
+
+    def report(_i, _result) -> None:
+        if progress:
+            print(f"P: shard {next(finished)}/{len(todo)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    run_jobs(_run_shard, None, todo, req.executor(), on_done=report)
+    for tmp in out_dir.glob(".shard-*.tmp"):      # no writer is live now: these are a killed worker's
+        tmp.unlink(missing_ok=True)
     rows = _read_rows(out_dir, jobs, n_shards, req)
     write_csv_atomic(ws.synthetic_csv("P"), rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])])
     write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,

@@ -23,8 +23,7 @@ import torch
 
 from psp.cli import main
 
-pytestmark = pytest.mark.slow            # ≈ 1 min: four training runs, two of them with 2 ranks
-
+# ≈ 1 min (four training runs, two of them with 2 ranks): in the default run, as issue 14 asks of make test
 STEPS = 40
 LOSS_TOL = 0.15
 REPO = Path(__file__).resolve().parents[1]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import pandas as pd
 import pytest
 
@@ -75,3 +77,24 @@ def test_map_effort_features_are_per_map_means(tmp_path):
     pd.DataFrame({"map_id": ["m1"], "score": [0.5]}).to_csv(path, index=False)
     with pytest.raises(TableError, match="effort"):
         map_effort(path)
+
+
+def test_two_workers_and_ray_track_to_the_same_rows(split_ws, tmp_path):
+    """P's shards through the executor: 2 forked workers and a local Ray instance write the one-process rows."""
+    runs = {}
+    for name, extra in (("one", ["--workers", "1"]), ("two", ["--workers", "2"]), ("ray", ["--backend", "ray"])):
+        ws = shutil.copytree(split_ws, tmp_path / name)                 # the split comes along
+        args = ["generate", "--workspace", str(ws), "--synthetic", "P", "--shard-size", "2", "--quiet", *PAIRS,
+                "--max-jobs", "4", *extra]
+        if name == "ray":
+            ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            try:
+                assert main(args) == 0
+            finally:
+                ray.shutdown()
+        else:
+            assert main(args) == 0
+        runs[name] = _p(ws)
+    pd.testing.assert_frame_equal(runs["one"], runs["two"])
+    pd.testing.assert_frame_equal(runs["one"], runs["ray"])

@@ -57,9 +57,9 @@ def register(subparsers) -> None:
                    help="shards run at once, one process each (default: 1 for K, 2 for P); with --backend ray and "
                         "no --address, the CPUs of the local Ray instance")
     p.add_argument("--backend", default="local", choices=("local", "ray"),
-                   help="K: where shards run: local processes (default) or Ray (pip install 'psp[ray]')")
+                   help="K and P: where shards run: local processes (default) or Ray (pip install 'psp[ray]')")
     p.add_argument("--address", default=None,
-                   help="K with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
+                   help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
                         "without it a local Ray instance is started")
     p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
     p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
@@ -92,12 +92,10 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     if args.synthetic == "P":
-        if args.backend != "local":
-            raise TableError("--synthetic P runs on local processes only (--workers)", field="--backend")
         return _run_p(args)
     if args.synthetic != "K" and (args.backend != "local" or args.workers not in (None, 1)):
-        raise TableError(f"--synthetic {args.synthetic} runs in this process: --backend and --workers are for K",
-                         field="--backend")
+        raise TableError(f"--synthetic {args.synthetic} runs in this process: --backend and --workers are for "
+                         "K and P", field="--backend")
     req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
                           n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
@@ -126,7 +124,8 @@ def _run_p(args) -> int:
 
     req = PhysicsRequest(origin=args.origin, mode=args.physics, seed=args.seed, shard_size=args.shard_size,
                          grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()), workers=args.workers or 2,
-                         max_jobs=args.max_jobs, n_ref=_ints(args.n_ref, "--n-ref")[0])
+                         max_jobs=args.max_jobs, n_ref=_ints(args.n_ref, "--n-ref")[0], backend=args.backend,
+                         address=args.address)
     res = generate_p(Workspace.at(args.workspace), req, progress=not args.quiet)
     if args.json:
         print(json.dumps(res, indent=2))
