@@ -69,3 +69,17 @@ def write_npz_atomic(path: str | Path, arrays: dict) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     write_bytes_atomic(path, buf.getvalue())
+
+
+def remove_leftovers(folder: str | Path) -> None:
+    """Delete what writers killed mid-write left in ``folder``: the hidden temporaries (".<name>.*") that
+    :func:`atomic_path` and folder writers make. Call it only when no writer of ``folder`` is live."""
+    import shutil
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for p in folder.glob(".*"):
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)

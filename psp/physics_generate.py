@@ -27,7 +27,7 @@ import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
 from generator.executor import run_jobs
-from generator.io import write_csv_atomic, write_json_atomic, write_npz_atomic
+from generator.io import remove_leftovers, write_csv_atomic, write_json_atomic, write_npz_atomic
 from psp.workspace import Workspace
 
 MODES = ("paper", "pairs")
@@ -227,8 +227,7 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
         if progress:
             print(f"P: shard {next(finished)}/{len(todo)} ({time.perf_counter() - t0:.0f} s)", flush=True)
     run_jobs(_run_shard, None, todo, req.executor(), on_done=report)
-    for tmp in out_dir.glob(".shard-*.tmp"):      # no writer is live now: these are a killed worker's
-        tmp.unlink(missing_ok=True)
+    remove_leftovers(out_dir)             # no writer is live now: temporaries are a killed worker's
     rows = _read_rows(out_dir, jobs, n_shards, req)
     write_csv_atomic(ws.synthetic_csv("P"), rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])])
     write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,

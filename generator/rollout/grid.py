@@ -25,7 +25,7 @@ import torch
 
 from generator.errors import ModelError
 from generator.executor import Backend, run_jobs
-from generator.io import write_npz_atomic
+from generator.io import remove_leftovers, write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
 from generator.model.ccm import PlayerModel
@@ -229,8 +229,7 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
             if progress is not None:
                 progress(done, len(jobs), time.perf_counter() - t_start)
         run_jobs(shard_job, ctx, todo, backend, on_done=finished)
-        for tmp in out_dir.glob(".shard-*.tmp"):   # no writer is live now: these are a killed worker's
-            tmp.unlink(missing_ok=True)
+        remove_leftovers(out_dir)                  # no writer is live now: temporaries are a killed worker's
     return read_rows(out_dir, jobs, shard_size)
 
 

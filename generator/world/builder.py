@@ -28,7 +28,7 @@ import pandas as pd
 
 from generator.errors import WorldError
 from generator.executor import Backend, run_jobs
-from generator.io import write_csv_atomic, write_json_atomic
+from generator.io import remove_leftovers, write_csv_atomic, write_json_atomic
 
 from . import motion
 from .config import WorldConfig
@@ -256,15 +256,9 @@ def _plays_by_map(plays: pd.DataFrame, maps: pd.DataFrame, players: pd.DataFrame
 
 
 def _remove_leftovers(paths: WorldPaths) -> None:
-    """Delete temporary files and folders a killed build left behind (our writers name them ".*")."""
-    import shutil
-    for folder in (Path(paths.maps_dir), Path(paths.plays_dir)):
-        if folder.is_dir():
-            for p in folder.glob(".*"):
-                if p.is_dir():
-                    shutil.rmtree(p, ignore_errors=True)
-                else:
-                    p.unlink(missing_ok=True)
+    """Delete temporary files and folders a killed build left behind."""
+    for folder in (paths.maps_dir, paths.plays_dir):
+        remove_leftovers(folder)
 
 
 def assemble_scores(plays_dir: Path, n_chunks: int, maps: pd.DataFrame, players: pd.DataFrame) -> pd.DataFrame:
