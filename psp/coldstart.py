@@ -219,19 +219,16 @@ def default_band(ws: Workspace, player_id: str) -> tuple[float, float]:
 
 def recommend_new_maps(ws: Workspace, player_id: str, maps_dir, band: tuple[float, float] | None = None,
                        difficulty: str | None = None, seed: int = 0, progress=None, ensemble=None,
-                       n_traj: int = N_TRAJ) -> dict:
+                       n_traj: int = N_TRAJ, by: str = "band") -> dict:
     """Rank brand-new maps for ``player_id`` by the probability of scoring in ``band`` (default
-    :func:`default_band`): simulate the player and the agent panel (cached), fold the maps into the
+    :func:`default_band`; ``by="score"``: by predicted score): simulate the player and the agent panel (cached), fold the maps into the
     recommender (WS/fit/recommender) from those rows, predict. Returns {"band", "recommendations", "notes",
     "simulated"}."""
     from psp.agents import AGENT
-    from psp.recommend import Ensemble, fold_in, recommend
+    from psp.recommend import Ensemble, check_player, fold_in, recommend
 
     ens = ensemble or Ensemble.load(ws.fit_dir / "recommender")
-    player_id = str(player_id)
-    if player_id not in set(ens.players):
-        raise TableError(f"unknown player {player_id!r}: the recommender has no rows for this player",
-                         field="--player", hint=f"known players look like {', '.join(ens.players[:3])}")
+    player_id = check_player(ens, player_id, field="--player")
     band = band if band is not None else default_band(ws, player_id)
     maps = read_new_maps(maps_dir, difficulty)
     panel = [p for p in panel_of(ws) if p in set(ens.players)]
@@ -240,8 +237,7 @@ def recommend_new_maps(ws: Workspace, player_id: str, maps_dir, band: tuple[floa
     notes = [] if panel else ["no agent panel in the recommender: new maps are folded in from the player's own "
                               "rollout only (psp generate --agents-per-map A, then psp fit)"]
     fold_in(ens, rows.assign(source="K")[["player_id", "map_id", "score", "source"]])
-    table = recommend(ens, player_id, top=None, band=band, maps=[m.map_id for m in maps], include_played=True)
-    table = table.sort_values(["p_band", "map_id"], ascending=[False, True], kind="stable").reset_index(drop=True)
+    table = recommend(ens, player_id, top=None, band=band, maps=[m.map_id for m in maps], include_played=True, by=by)
     info = {m.map_id: m for m in maps}
     own = rows[rows["player_id"] == player_id].set_index("map_id")["score"]
     recs = [dict(map_id=r.map_id, folder=str(info[r.map_id].origin), difficulty=info[r.map_id].difficulty,

@@ -1,4 +1,5 @@
-"""Recommend maps: rank the maps a player has not played by predicted score, with uncertainty and bands.
+"""Recommend maps: rank the maps a player has not played by the chance of scoring in a band (or by predicted
+score), with uncertainty.
 
 A recommender is an ensemble of FMs fitted on all rows (human + synthetic) with different seeds
 (:func:`fit_recommender` writes it to a folder), either SGD FMs (``model="sgd"``) or Bayesian FMs
@@ -35,7 +36,7 @@ from generator.errors import TableError, WorkspaceError
 from psp.fm_kinds import fm_class, kind_of
 from psp.tables import HUMAN
 
-__all__ = ["Ensemble", "fit_recommender", "recommend", "fold_in", "map_status", "band_probability"]
+__all__ = ["Ensemble", "fit_recommender", "recommend", "check_player", "fold_in", "map_status", "band_probability"]
 
 
 @dataclass
@@ -144,23 +145,37 @@ def _check_band(band) -> tuple[float, float] | None:
     return lo, hi
 
 
-def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[float, float] | None = None,
-              maps: Iterable[str] | None = None, include_played: bool = False) -> pd.DataFrame:
-    """Rank maps for ``player_id`` by predicted score.
+def check_player(ens: Ensemble, player_id, field: str = "player_id") -> str:
+    """``player_id`` as a string; a TableError with examples of known ids when the ensemble has no rows for it."""
+    player_id = str(player_id)
+    if player_id not in set(ens.players):
+        examples = ", ".join(list(ens.players[:3]))
+        raise TableError(f"unknown player {player_id!r}: the model has no rows for this player", field=field,
+                         hint=f"known players look like {examples} ({len(ens.players)} in all)")
+    return player_id
 
+
+def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[float, float] | None = None,
+              maps: Iterable[str] | None = None, include_played: bool = False, by: str | None = None) -> pd.DataFrame:
+    """Rank maps for ``player_id``: by ``p_band`` (the probability of scoring in ``band``) when a band is given,
+    else by predicted score.
+
+    Ranking by predicted score alone puts the easiest maps first; a band is the target that makes a ranking
+    personal (maps where this player should land in it), so with a band the predicted score only breaks ties.
     ``model_or_dir``: an :class:`Ensemble` or a folder written by :meth:`Ensemble.save` (e.g. ``WS/fit/recommender``).
     ``maps``: candidate map IDs (default: every map the models know); maps the player has played are left out
-    unless ``include_played``. Returns a DataFrame sorted by ``y_pred`` (descending) with columns
-    ``map_id, y_pred, y_std, p_band`` (``p_band`` is NaN without ``band``), at most ``top`` rows.
+    unless ``include_played``. ``by``: ``"band"`` or ``"score"`` overrides the order (default: band when a band is
+    given). Returns a DataFrame with columns ``map_id, y_pred, y_std, p_band`` (``p_band`` is
+    NaN without ``band``), sorted best first, at most ``top`` rows.
     Raises TableError for an unknown player or map (fold unknown maps in first, see :func:`fold_in`).
     """
     ens = model_or_dir if isinstance(model_or_dir, Ensemble) else Ensemble.load(model_or_dir)
     band = _check_band(band)
-    player_id = str(player_id)
-    if player_id not in set(ens.players):
-        examples = ", ".join(list(ens.players[:3]))
-        raise TableError(f"unknown player {player_id!r}: the model has no rows for this player", field="player_id",
-                         hint=f"known players look like {examples} ({len(ens.players)} in all)")
+    by = by or ("band" if band is not None else "score")
+    if by not in ("band", "score") or (by == "band" and band is None):
+        raise TableError(f"cannot rank by {by!r}{' without a band' if by == 'band' else ''}", field="by",
+                         hint="by='score', or by='band' with band=(lo, hi)")
+    player_id = check_player(ens, player_id)
     cands = np.array(ens.maps if maps is None else [str(m) for m in maps])
     unknown = cands[~np.isin(cands, ens.maps)]
     if len(unknown):
@@ -174,7 +189,8 @@ def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[fl
     out = pd.DataFrame({"map_id": cands, "y_pred": mean, "y_std": std, "p_band": np.nan})
     if band is not None and len(out):
         out["p_band"] = band_probability(mean, std ** 2 + (0 if np.isnan(resid) else resid), *band)
-    out = out.sort_values(["y_pred", "map_id"], ascending=[False, True], kind="stable").reset_index(drop=True)
+    keys = ["p_band", "y_pred", "map_id"] if by == "band" else ["y_pred", "map_id"]
+    out = out.sort_values(keys, ascending=[False] * (len(keys) - 1) + [True], kind="stable").reset_index(drop=True)
     return out if top is None else out.head(int(top))
 
 

@@ -29,7 +29,8 @@ def test_table_output(ws, capsys):
     assert main(["recommend", "--workspace", str(ws), "--player", "p0001", "--top", "3", "--band", "0.5,0.7"]) == 0
     out = capsys.readouterr().out
     lines = out.strip().splitlines()
-    assert lines[0] == "recommendations for p0001" and "P(in 0.5,0.7)" in lines[1] and len(lines) == 5
+    assert lines[0] == "recommendations for p0001, ranked by P(score in [0.50, 0.70])"
+    assert "P(in band)" in lines[1] and len(lines) == 5
 
 
 def test_json_output(ws, capsys):
@@ -38,7 +39,35 @@ def test_json_output(ws, capsys):
     doc = json.loads(capsys.readouterr().out)
     recs = doc["recommendations"]
     assert len(recs) == 10 and set(recs[0]) == {"map_id", "y_pred", "y_std", "p_band"}
-    assert recs[0]["y_pred"] >= recs[-1]["y_pred"] and 0 <= recs[0]["p_band"] <= 1
+    assert doc["ranked_by"] == "band" and doc["band"] == [0.5, 0.7]
+    p = [r["p_band"] for r in recs]
+    assert p == sorted(p, reverse=True) and 0 <= p[-1] <= p[0] <= 1
+
+
+def test_default_band_is_the_players_middle_half(ws, capsys):
+    """Without --band the ranking target is the middle half of the player's own human scores (psp.coldstart)."""
+    from psp.coldstart import default_band
+    from psp.workspace import Workspace
+
+    lo, hi = default_band(Workspace.at(ws), "p0001")
+    capsys.readouterr()
+    assert main(["recommend", "--workspace", str(ws), "--player", "p0001", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["band"] == [lo, hi] and hi - lo >= 0.1
+    p = [r["p_band"] for r in doc["recommendations"]]
+    assert p == sorted(p, reverse=True)
+    assert main(["recommend", "--workspace", str(ws), "--player", "p0001"]) == 0
+    assert "(default band: the middle half of their scores)" in capsys.readouterr().out
+
+
+def test_by_score_ranks_by_predicted_score(ws, capsys):
+    capsys.readouterr()
+    assert main(["recommend", "--workspace", str(ws), "--player", "p0001", "--json", "--by", "score"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    y = [r["y_pred"] for r in doc["recommendations"]]
+    assert doc["band"] is None and doc["ranked_by"] == "score" and y == sorted(y, reverse=True)
+    assert main(["recommend", "--workspace", str(ws), "--player", "p0001", "--by", "score"]) == 0
+    assert "ranked by predicted score" in capsys.readouterr().out.splitlines()[0]
 
 
 def test_unknown_player(ws, capsys):

@@ -51,9 +51,32 @@ def test_band_probability_matches_gaussian():
 def test_band_column_and_validation(setup):
     ens = setup[0]
     recs = recommend(ens, PLAYER, top=10, band=(0.6, 0.8))
-    assert recs.p_band.between(0, 1).all()
+    assert recs.p_band.between(0, 1).all() and recs.p_band.is_monotonic_decreasing
+    by_score = recommend(ens, PLAYER, top=None, band=(0.6, 0.8), by="score")
+    assert by_score.y_pred.is_monotonic_decreasing and by_score.p_band.notna().all()
     with pytest.raises(TableError, match="band"):
         recommend(ens, PLAYER, band=(0.8, 0.6))
+    with pytest.raises(TableError, match="without a band"):
+        recommend(ens, PLAYER, by="band")
+
+
+def test_band_ranking_lands_in_the_band_more_often_than_score_ranking():
+    """Over many players, the map ranked first by P(score in band) has its true (held-out) score in the band
+    more often than the map ranked first by predicted score, which is the easiest map."""
+    human, _ = planted_tables(n_players=120, n_maps=80, density=0.5, seed=7)
+    h = human.frame
+    hidden = h.sample(frac=1 / 3, random_state=0)
+    ens = fit_recommender(h.drop(hidden.index), seeds=[0], fm_params=FAST)
+    lo, hi = np.quantile(h.score, [0.4, 0.6])
+    truth = hidden.set_index(["player_id", "map_id"])["score"]
+    hits = {"band": 0, "score": 0}
+    players = sorted(hidden.player_id.unique())[:60]
+    for p in players:
+        cands = hidden.loc[hidden.player_id == p, "map_id"]
+        for by in hits:
+            top = recommend(ens, p, top=1, band=(lo, hi), maps=cands, by=by).map_id.iloc[0]
+            hits[by] += lo <= truth[(p, top)] <= hi
+    assert hits["band"] > hits["score"] + 0.1 * len(players), hits
 
 
 def test_unknown_player_and_map(setup):
