@@ -2,8 +2,10 @@
 
 Ours: the SGD FM (``psp.fm.FMRegressor``, tuned preset; ``--models "fm (paper"`` adds the paper preset) and the
 Bayesian FM by Gibbs sampling (``psp.fm_bayes.BayesianFMRegressor``, the ``psp fit`` default, ``BAYES_FM``).
-"bayes fm (before 2026-12-16)" is the previous default (libFM's unit-scale precision hyper-priors, embeddings
-started at sd 0.1), kept so that every run measures what the change did.
+"bayes fm (before 2026-12-16)" (libFM's unit-scale precision hyper-priors, embeddings started at sd 0.1) and
+"bayes fm (before 2026-12-19)" (a fixed 100 sweeps, linear weights started at zero) are earlier defaults, and
+"bayes fm (fixed 100 sweeps)" is today's start without the pilot chain that chooses the number of sweeps; they
+are kept so that every run measures what each change did.
 
 Tables (each on ``--seeds`` pairs splits, 10 % test pairs):
   planted public-style         600 players × 400 maps, density 0.15, rank 4, noise 0.05 (psp.tables.planted_tables)
@@ -96,19 +98,43 @@ def ours(params):
 
 
 def ours_bayes(**params):
+    """Our Bayesian FM; ``run.sweeps`` collects the number of sweeps each fit ran (the pilot chain chooses it)."""
     def run(train, test, seed):
-        return BayesianFMRegressor(**params, seed=seed, unknown="ignore").fit(train.assign(source="human")).predict(test)
+        fm = BayesianFMRegressor(**params, seed=seed, unknown="ignore").fit(train.assign(source="human"))
+        run.sweeps.append(fm.n_epochs_)
+        return fm.predict(test)
+    run.sweeps = []
     return run
 
 
 def bayes_before(train, test, seed):
     """The default until 2026-12-16: unit precision hyper-prior rates (libFM's βλ = 1) and init sd 0.1."""
-    unit = fm_bayes._precision_rates
+    unit, start = fm_bayes._precision_rates, fm_bayes._initial_state
     fm_bayes._precision_rates = lambda y, k: np.full(k + 1, fm_bayes.BL)
+    fm_bayes._initial_state = lambda *args: (np.zeros(args[-1]), 0.1)
     try:
-        return ours_bayes(**dict(BAYES_FM, init_std=0.1))(train, test, seed)
+        return ours_bayes(**dict(BAYES_FM, init_std=0.1, tune_fraction=None))(train, test, seed)
     finally:
-        fm_bayes._precision_rates = unit
+        fm_bayes._precision_rates, fm_bayes._initial_state = unit, start
+
+
+def bayes_fixed(train, test, seed):
+    """Today's default without the pilot chain: always ``n_iter`` sweeps, linear weights started at the biases."""
+    return ours_bayes(**dict(BAYES_FM, tune_fraction=None))(train, test, seed)
+
+
+def bayes_before_tuning(train, test, seed):
+    """The default until 2026-12-19: a fixed ``n_iter`` sweeps and the linear weights started at zero."""
+    start = fm_bayes._initial_state
+
+    def zero_biases(*args):
+        biases, std = start(*args)
+        return np.zeros_like(biases), std
+    fm_bayes._initial_state = zero_biases
+    try:
+        return bayes_fixed(train, test, seed)
+    finally:
+        fm_bayes._initial_state = start
 
 
 def baseline(cls):
@@ -124,6 +150,8 @@ MODELS = {
     "fm (paper preset)": ours(PRESETS["paper"]),
     DEFAULT: ours_bayes(**BAYES_FM),
     "bayes fm (before 2026-12-16)": bayes_before,
+    "bayes fm (before 2026-12-19)": bayes_before_tuning,
+    "bayes fm (fixed 100 sweeps)": bayes_fixed,
     "bayes fm (k8, 100 it)": ours_bayes(**dict(BAYES_FM, embed_dim=8)),
     "surprise SVD (x5 scale)": lambda tr, te, seed: surprise_svd(tr, te, seed, scale=5.0),
     "myFM (rank 16, 200 it)": myfm_predict,
@@ -181,7 +209,7 @@ def bench(name: str, table: pd.DataFrame, seeds: list[int], models: dict) -> lis
                 print(f"{mname}: skipped ({exc.name} not installed)")
                 continue
             out.append(dict(data=name, model=mname, seed=seed, **dict(zip(("mse", "r"), _score(pred, y))),
-                            fit_seconds=secs))
+                            fit_seconds=secs, **({"n_iter": fn.sweeps[-1]} if getattr(fn, "sweeps", None) else {})))
         mine = [o for o in out if o["model"] == DEFAULT and o["seed"] == seed]
         if mine:
             try:

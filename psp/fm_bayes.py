@@ -14,9 +14,10 @@ predictions). libFM's constants are meant for unit-scale targets (1–5 star rat
 the targets' scale: the noise prior's rate is β0 = 1 times var(y) (β0 = 1 alone claims a noise variance ~1,
 which on the paper protocol's small R tables swamped Σe²: a 39-row R gave a posterior noise variance of 0.13
 and predictions off by ~0.3), and βλ is 1 times sd(y) for embedding entries and var(y) for linear weights
-(:func:`_precision_rates`: the rates libFM's prior implies for standardised targets). The embeddings start at a
-scale set from the variance that player + map biases leave (:func:`_auto_init_std`) unless ``init_std`` is
-given. Standardising the targets, the fix used until 2026-12-14, made the chain mix
+(:func:`_precision_rates`: the rates libFM's prior implies for standardised targets). The chain starts with the
+linear weights at ridge player + map biases and the embeddings at a scale set from the variance those biases
+leave (:func:`_initial_state`, :func:`_auto_init_std`) unless ``init_std`` is given. Standardising the targets,
+the fix used until 2026-12-14, made the chain mix
 slowly on the world's 100 k-row human table. Groups: flag, numeric features, and players + maps. By default
 (``shared_prior=True``) players and maps share one group, as myFM does when given no groups; one group
 per field (``shared_prior=False``, libFM's per-field grouping) measured worse on the planted peers table
@@ -35,6 +36,15 @@ rows). A sweep costs O(n · k · fields). e and q live in float32 (half the memo
 loaded 2-core machine) and are recomputed exactly in float64 every ``REFRESH`` sweeps so rounding cannot
 drift. A field whose training rows all share one level (e.g. the flag when every row is human) is redundant
 with w0 and the other fields' linear weights and is left at zero.
+
+Number of sweeps: ``n_iter`` is a cap. Unless ``tune_fraction`` is None, a pilot chain on the other rows
+holds out that share of the human rows and records, after every sweep t, the held-out MSE of the posterior mean
+over sweeps [t/5, t); the final chain on all rows runs the best t (:meth:`BayesianFMRegressor._tune_sweeps`;
+about 1.9x the time of one chain). The reason is that on tables with ~10 rows per player and map the posterior
+itself overfits (libFM and myFM do the same): on the world's top 10 per map the posterior noise sd falls from
+0.07 to 0.02 over 600 sweeps and the test MSE rises with it, while on the world's full table and the planted
+peers table the test MSE still falls at 100 sweeps. Tables too small to hold out ``MIN_TUNE_ROWS`` rows run
+``n_iter`` sweeps.
 
 Prediction is the posterior predictive mean: the average of ŷ over the samples after ``burn_in`` (thinned to
 at most ``max_samples`` stored draws, float32; default 40: on the planted peers table 40 instead of 80 stored
@@ -63,6 +73,7 @@ from generator.errors import TableError
 from generator.io import atomic_path
 from psp.baselines import ridge_biases
 from psp.fm import FMRegressor, NotFittedError, saved_state  # noqa: F401  (NotFittedError re-exported)
+from psp.tables import HUMAN
 
 # libFM's hyper-prior constants: α ~ Gamma(A0/2, B0/2), λ ~ Gamma((AL + n + 1)/2, ...), μ ~ N(M0, 1/(G0 λ))
 A0, B0, AL, BL, M0, G0, LAMBDA_W0 = 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1e-6
@@ -72,6 +83,10 @@ GROUPS = ("player", "map", "source", "features")     # hyper-parameter groups; i
 
 INIT_SHARE = 1 / 16     # the share of the biases' residual variance the initial interactions carry (auto init_std)
 BIAS_REG = 5.0          # ridge pseudo-count of the biases fit behind the auto init (BiasesBaseline's default)
+# the fewest held-out rows for which the pilot chain chooses the number of sweeps: below it the held-out MSE's own
+# sampling sd (~√(2/n) of it: 10 % at 200 rows) exceeds the gains measured from choosing (2–5 %), and on the
+# 2 000-row leaderboards (~180 held out) choosing measured 2 % worse than 100 fixed sweeps (RESULTS.md, 2026-12-19)
+MIN_TUNE_ROWS = 200
 
 
 def _noise_rate(y: np.ndarray) -> float:
@@ -104,9 +119,25 @@ def _auto_init_std(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int)
     spread (sd 0.035), and the chain needed ~1 000 sweeps to shrink them; starting them small everywhere
     instead (σ ∝ √sd(y)) made the world's table, whose interactions are real, grow them too slowly. Scaling to
     the biases' residual serves both (benchmarks/fm_peers.py, RESULTS.md)."""
+    return _initial_state(y, players, maps, k, int(max(players.max(), maps.max())) + 1)[1]
+
+
+def _initial_state(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int, rows: int
+                   ) -> tuple[np.ndarray, float]:
+    """The chain's start: the linear weights of each table row (``rows`` long; players and maps are row
+    numbers) at the ridge player + map biases of the centred targets, and the embeddings' initial sd
+    (:func:`_auto_init_std`).
+
+    Why start the biases there rather than at zero, as libFM does: with the weights at zero the first draw of
+    their prior precision is huge (about levels / (βλ + Σw²) with Σw² = 0 and βλ = var(y)), which pins them
+    near zero, and the chain needed 40–80 sweeps to escape: on the world's top 10 per map the posterior mean
+    after 20 sweeps still had the MSE of the plain mean (2.1e-2), against 8.2e-3 from the biases' start."""
     bp, bm = ridge_biases(players, maps, y, BIAS_REG)
+    b = np.zeros(rows)
+    b[:len(bp)] += bp                      # bp is zero off the player rows, bm off the map rows
+    b[:len(bm)] += bm
     r2 = max(float(np.mean((y - bp[players] - bm[maps]) ** 2)), 1e-12)
-    return (INIT_SHARE * r2 / k) ** 0.25
+    return b, (INIT_SHARE * r2 / k) ** 0.25
 
 
 class _Field:
@@ -146,7 +177,9 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     ``fit(X, y=None)``: X a DataFrame with ``player_id``, ``map_id``, optional ``source`` (default human) and
     the ``features`` columns; y defaults to ``X["score"]``. ``predict(X)`` uses X's ``source`` if present,
     else human; unknown player/map IDs give NaN (``unknown="ignore"``: they contribute nothing).
-    ``n_iter`` Gibbs sweeps, the first ``burn_in`` (default ``n_iter // 5``) discarded.
+    At most ``n_iter`` Gibbs sweeps (``n_epochs_`` says how many ran: a pilot chain on ``1 - tune_fraction`` of
+    the human rows chooses, ``pilot_mse_`` its held-out MSE per sweep count, ``val_mse_`` the chosen one's), the
+    first ``burn_in`` (default a fifth) discarded.
 
     >>> import pandas as pd
     >>> X = pd.DataFrame({"player_id": ["a", "a", "b"], "map_id": ["m", "n", "m"], "score": [.9, .5, .8]})
@@ -159,7 +192,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
 
     def __init__(self, embed_dim: int = 16, n_iter: int = 100, burn_in: int | None = None, max_samples: int = 40,
                  init_std: float | None = None, shared_prior: bool = True, features: tuple | None = None,
-                 unknown: str = "nan", seed: int = 0,
+                 tune_fraction: float | None = 0.1, unknown: str = "nan", seed: int = 0,
                  device: str | None = None, verbose: bool = False):
         self.embed_dim = embed_dim
         self.n_iter = n_iter
@@ -168,6 +201,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         self.init_std = init_std
         self.shared_prior = shared_prior
         self.features = features
+        self.tune_fraction = tune_fraction
         self.unknown = unknown
         self.seed = seed
         self.device = device
@@ -191,6 +225,8 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             raise ValueError(f"n_iter and max_samples: expected >= 1, got {self.n_iter}, {self.max_samples}")
         if self.burn_in is not None and not (0 <= int(self.burn_in) < int(self.n_iter)):
             raise ValueError(f"burn_in: expected in [0, n_iter), got {self.burn_in}")
+        if self.tune_fraction is not None and not 0 < float(self.tune_fraction) < 1:
+            raise ValueError(f"tune_fraction: expected in (0, 1) or None, got {self.tune_fraction}")
         if self.unknown not in ("nan", "ignore"):
             raise ValueError(f"unknown: expected 'nan' or 'ignore', got {self.unknown!r}")
 
@@ -201,7 +237,9 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
 
     # ----- training -----
     def fit(self, X: pd.DataFrame, y=None) -> "BayesianFMRegressor":
-        """Run the Gibbs sampler on rows X (see class docstring) and keep the post-burn-in samples. Returns self."""
+        """Run the Gibbs sampler on rows X (see class docstring) and keep the post-burn-in samples; first, unless
+        ``tune_fraction`` is None or the table is too small, a pilot chain chooses the number of sweeps
+        (:meth:`_tune_sweeps`). Returns self."""
         self._check_params()
         t0 = time.perf_counter()
         y = np.asarray(X["score"] if y is None else y, dtype=np.float64)
@@ -211,29 +249,85 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             raise TableError("targets must be finite", field="score")
         self.device_ = "cpu"
         idx, num = self._encode(X, fit=True)
-        # centred targets, and the noise prior on the targets' scale: libFM's β0 = 1 alone claims a noise variance
-        # ~1, which on [0, 1] scores swamps Σe² on small tables (measured: a 39-row R gave a posterior noise
-        # variance of 0.13 and predictions off by ~0.3), so β0 is multiplied by var(y). Standardising the
-        # targets instead (until 2026-12-14) also fixed that, but it made every prior relatively stronger and
-        # the chain mixed slowly on the world's 100 k-row human table (0.01287 vs 0.00999 MSE at 100 sweeps;
-        # benchmarks/RESULTS.md).
+        # centred targets, and the priors on the targets' scale (_noise_rate, _precision_rates). Standardising
+        # the targets instead (until 2026-12-14) made every prior relatively stronger and the chain mixed slowly
+        # on the world's 100 k-row human table (0.01287 vs 0.00999 MSE at 100 sweeps; benchmarks/RESULTS.md).
         self.y_mean_, self.y_scale_ = float(y.mean()), 1.0
         y = y - self.y_mean_
+        n_iter, self.pilot_mse_ = self._tune_sweeps(idx, num, y)
+        burn = n_iter // 5 if self.burn_in is None else int(self.burn_in)
+        rng = np.random.default_rng(int(self.seed))
+        keep, e, _, active, init_std = self._sample(idx, num, y, n_iter, burn, rng)
+        self.init_std_ = init_std
+        self.samples_ = {key: np.stack(v) for key, v in keep.items()}
+        self.active_ = np.array(active)
+        self.n_epochs_ = n_iter                   # sweeps (the experiment records n_epochs_ for every FM)
+        self.n_samples_ = len(keep["E"])
+        self.val_mse_ = float("nan") if self.pilot_mse_ is None else float(self.pilot_mse_[n_iter])
+        self.residual_var_ = float(np.mean(1.0 / self.samples_["alpha"])) * self.y_scale_ ** 2
+        self.train_rmse_ = float(math.sqrt(e @ e / len(e))) * self.y_scale_
+        self.fit_seconds_ = time.perf_counter() - t0
+        return self
+
+    def _tune_sweeps(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray):
+        """The number of sweeps, chosen on a pilot chain: ``tune_fraction`` of the human rows (drawn with the
+        seed) are held out, the sampler runs ``n_iter`` sweeps on the rest, and after every sweep t the held-out
+        MSE of the posterior mean over sweeps [burn(t), t) is recorded; the t ≤ ``n_iter`` with the lowest MSE
+        wins. Returns (t, the MSE per t with inf below the first candidate), or (``n_iter``, None) when tuning
+        is off or fewer than ``MIN_TUNE_ROWS`` held-out rows have a player and map seen by the pilot.
+
+        Why: on tables with ~10 rows per player and map the posterior itself overfits. On the world's top 10
+        per map the posterior noise sd falls from 0.07 to 0.02 over 600 sweeps while the test MSE of the
+        posterior mean rises from 8.1e-3 (40 sweeps) to 9.2e-3; myFM does the same (8.3e-3 at 40, 8.8e-3 at
+        600), so the best fixed sweep count depends on the table (benchmarks/RESULTS.md, 2026-12-19)."""
+        n_iter = int(self.n_iter)
+        if self.tune_fraction is None:
+            return n_iter, None
+        rng = np.random.default_rng([int(self.seed), 1])
+        human = np.flatnonzero(idx[:, 2] == int(self.rows_of("source", [HUMAN])[0]))
+        held = human[rng.random(len(human)) < float(self.tune_fraction)]
+        rest = np.setdiff1d(np.arange(len(y)), held)
+        seen = np.isin(idx[held, 0], idx[rest, 0]) & np.isin(idx[held, 1], idx[rest, 1])
+        held = held[seen]
+        if len(held) < MIN_TUNE_ROWS:
+            return n_iter, None
+        vi, vn, vy = idx[held], num[held], y[held] + self.y_mean_
+        preds = []
+
+        def record(E, Nf, w0):
+            preds.append(self._predict_state(E, Nf, w0, vi, vn))
+
+        burn0 = 0 if self.burn_in is None else int(self.burn_in)
+        self._sample(idx[rest], num[rest], y[rest], n_iter, n_iter, rng, monitor=record)
+        cs = np.cumsum(np.stack(preds), 0)
+        mse = np.full(n_iter + 1, np.inf)
+        first = max(burn0 + 1, n_iter // 5)
+        for t in range(first, n_iter + 1):
+            b = t // 5 if self.burn_in is None else burn0
+            mean = (cs[t - 1] - (cs[b - 1] if b else 0.0)) / (t - b)
+            mse[t] = float(np.mean((np.clip(mean + self.y_mean_, 0.0, 1.0) - vy) ** 2))
+        return int(np.argmin(mse)), mse
+
+    def _sample(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray, n_iter: int, burn: int,
+                rng: np.random.Generator, monitor=None):
+        """Gibbs-sample the model on rows (idx, num, centred y) for ``n_iter`` sweeps; keep (thinned) the states
+        after ``burn`` and call ``monitor(E, Nf, w0)`` after every sweep if given. Returns (kept states, final
+        residuals, last α, which fields are active, the initial embedding sd)."""
         noise_b0 = _noise_rate(y)
         rates = _precision_rates(y, int(self.embed_dim))
         order = np.argsort(idx[:, 0], kind="stable")         # rows sorted by player: contiguous segments
         idx, num, y = idx[order], np.ascontiguousarray(num[order]), y[order]
         numT = np.ascontiguousarray(num.T, dtype=np.float32)  # (D, n): one contiguous row per feature
         k, n, D = int(self.embed_dim), len(y), num.shape[1]
-        rng = np.random.default_rng(int(self.seed))
         slices = self._field_slices()
         R = slices[1].stop
-        self.init_std_ = (float(self.init_std) if self.init_std is not None
-                          else _auto_init_std(y, idx[:, 0], idx[:, 1], k))
+        biases, auto_std = _initial_state(y, idx[:, 0], idx[:, 1], k, R)
+        init_std = float(self.init_std) if self.init_std is not None else auto_std
         E = np.zeros((R, k + 1))
-        E[1:, :k] = rng.normal(0, self.init_std_, (R - 1, k))
+        E[1:, :k] = rng.normal(0, init_std, (R - 1, k))
+        E[:, k] = biases
         Nf = np.zeros((D, k + 1))
-        Nf[:, :k] = rng.normal(0, self.init_std_, (D, k))
+        Nf[:, :k] = rng.normal(0, init_std, (D, k))
         # per field: local level of each row, counts; fields with one observed level stay at zero
         fields = [_Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0)) for c, s in enumerate(slices)]
         active = [int((fd.counts > 0).sum()) > 1 for fd in fields]
@@ -252,8 +346,6 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             return e64.astype(np.float32), np.ascontiguousarray(q64.T, dtype=np.float32)
 
         e, q = exact()
-        n_iter = int(self.n_iter)
-        burn = n_iter // 5 if self.burn_in is None else int(self.burn_in)
         stride = max(1, math.ceil((n_iter - burn) / int(self.max_samples)))
         keep = {key: [] for key in ("E", "N", "w0", "alpha", "mu", "lam")}
         xx = (numT * numT).sum(1) if D else None
@@ -321,21 +413,15 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
                     if f < k:
                         q[f] += np.float32(new - old) * x
                     Nf[d, f] = new
-            if it >= burn and (it - burn) % stride == 0:
+            if monitor is None and it >= burn and (it - burn) % stride == 0:
                 for key, val in (("E", E), ("N", Nf), ("w0", w0), ("alpha", alpha), ("mu", mu), ("lam", lam)):
                     keep[key].append(np.array(val, dtype=np.float32 if key in ("E", "N") else np.float64))
+            if monitor is not None:
+                monitor(E, Nf, w0)
             if self.verbose and (it + 1) % 10 == 0:
                 print(f"sweep {it + 1}: train rmse {math.sqrt(e @ e / n) * self.y_scale_:.5f}, "
                       f"noise sd {self.y_scale_ / math.sqrt(alpha):.5f}")
-        self.samples_ = {key: np.stack(v) for key, v in keep.items()}
-        self.active_ = np.array(active)
-        self.n_epochs_ = n_iter                   # sweeps (the experiment records n_epochs_ for every FM)
-        self.n_samples_ = len(keep["E"])
-        self.val_mse_ = float("nan")              # no validation slice: the posterior averages instead
-        self.residual_var_ = float(np.mean(1.0 / self.samples_["alpha"])) * self.y_scale_ ** 2
-        self.train_rmse_ = float(math.sqrt(e @ e / n)) * self.y_scale_
-        self.fit_seconds_ = time.perf_counter() - t0
-        return self
+        return keep, e, alpha, active, init_std
 
     @staticmethod
     def _predict_state(E, Nf, w0, idx, num, active=(True, True, True)) -> np.ndarray:

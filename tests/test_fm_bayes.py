@@ -142,6 +142,56 @@ def test_priors_and_init_follow_the_targets_scale():
         BayesianFMRegressor(init_std=0.0).fit(f)
 
 
+def test_chain_starts_at_the_biases(planted, monkeypatch):
+    """The linear weights start at the ridge biases, so two sweeps already predict as well as biases do; started
+    at zero (libFM), their first prior precision draw is huge and pins them there (1.7x the biases' MSE here)."""
+    import psp.fm_bayes as fb
+    _, _, split, test = planted
+    y = test.score.to_numpy()
+    bias = float(np.mean((BiasesBaseline().fit(split.train).predict(test) - y) ** 2))
+    kw = dict(FAST, n_iter=2, tune_fraction=None)
+    assert float(np.mean((BayesianFMRegressor(**kw).fit(split.train).predict(test) - y) ** 2)) < 1.05 * bias
+    start = fb._initial_state
+    monkeypatch.setattr(fb, "_initial_state", lambda *a: (np.zeros_like(start(*a)[0]), start(*a)[1]))
+    assert float(np.mean((BayesianFMRegressor(**kw).fit(split.train).predict(test) - y) ** 2)) > 1.5 * bias
+
+
+def _additive_heavy_tailed(seed=0):
+    """400 players x 300 maps, ~3 400 pairs: score = 0.6 + player + map biases + t(3) noise, no interactions."""
+    rng = np.random.default_rng(seed)
+    bp, bm = rng.normal(0, 0.1, 400), rng.normal(0, 0.1, 300)
+    f = pd.DataFrame({"p": rng.integers(0, 400, 4000), "m": rng.integers(0, 300, 4000)}).drop_duplicates()
+    return pd.DataFrame({"player_id": "p" + f.p.astype(str), "map_id": "m" + f.m.astype(str),
+                         "score": np.clip(0.6 + bp[f.p] + bm[f.m] + 0.05 * rng.standard_t(3, len(f)), 0, 1)})
+
+
+def test_pilot_chain_chooses_fewer_sweeps_where_the_posterior_overfits():
+    """With no interactions to find and heavy-tailed noise, the posterior's 16 dimensions slowly fit noise (its
+    noise sd falls from 0.058 at 40 sweeps to 0.033 at 150; the true sd is 0.087), so more sweeps are worse.
+    The pilot chain stops earlier and predicts better than a fixed 150 sweeps."""
+    t = _additive_heavy_tailed()
+    split = pairs_split(t, test_fraction=0.15, seed=0)
+    y = split.test.score.to_numpy()
+    fixed = BayesianFMRegressor(n_iter=150, tune_fraction=None, unknown="ignore").fit(split.train)
+    tuned = BayesianFMRegressor(n_iter=150, unknown="ignore").fit(split.train)
+    assert fixed.n_epochs_ == 150 and fixed.pilot_mse_ is None and np.isnan(fixed.val_mse_)
+    assert tuned.n_epochs_ < 150
+    assert float(np.mean((tuned.predict(split.test) - y) ** 2)) < float(np.mean((fixed.predict(split.test) - y) ** 2))
+    # the choice is the argmin of the pilot's held-out MSE per sweep count; counts below n_iter // 5 are not tried
+    assert len(tuned.pilot_mse_) == 151 and np.isinf(tuned.pilot_mse_[:30]).all()
+    assert tuned.n_epochs_ == int(np.argmin(tuned.pilot_mse_)) and tuned.val_mse_ == tuned.pilot_mse_.min()
+
+
+def test_pilot_needs_enough_held_out_rows():
+    """Below MIN_TUNE_ROWS held-out rows (here a 1 200-row table, 120 held out) the given n_iter is used."""
+    import psp.fm_bayes as fb
+    f = planted_tables(n_players=60, n_maps=40, density=0.5, seed=0)[0].frame
+    fm = BayesianFMRegressor(embed_dim=2, n_iter=30).fit(f)
+    assert 0.1 * len(f) < fb.MIN_TUNE_ROWS and fm.n_epochs_ == 30 and fm.pilot_mse_ is None
+    with pytest.raises(ValueError, match="tune_fraction"):
+        BayesianFMRegressor(tune_fraction=1.0).fit(f)
+
+
 def test_predictions_clipped_and_unknown_ids(fitted):
     X = pd.DataFrame({"player_id": ["p0000", "nobody", "p0001"], "map_id": ["m0000", "m0001", "nomap"]})
     y = fitted.predict(X)
@@ -174,7 +224,8 @@ def test_save_load_round_trip(tmp_path, fitted, planted):
 
 
 def test_thinning_caps_stored_samples(planted):
-    fm = BayesianFMRegressor(embed_dim=2, n_iter=50, burn_in=10, max_samples=7).fit(planted[2].train)
+    fm = BayesianFMRegressor(embed_dim=2, n_iter=50, burn_in=10, max_samples=7, tune_fraction=None)
+    fm.fit(planted[2].train)
     assert fm.n_samples_ == 7 and fm.samples_["E"].shape[0] == 7   # 40 kept sweeps, every 6th stored
     with pytest.raises(ValueError, match="burn_in"):
         BayesianFMRegressor(n_iter=5, burn_in=5).fit(planted[2].train)
