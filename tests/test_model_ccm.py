@@ -363,3 +363,65 @@ def test_objective_weights_the_jsd_by_lambda_for_the_encoder_only():
         else:                               # the style encoder feeds the decoder (mse) and the game encoder (jsd)
             assert name.startswith("style_encoder.")
             torch.testing.assert_close(g, mse[name] + jsd[name], rtol=1e-4, atol=1e-9)
+
+
+# -------------------------------------------------------------------------------------------------- training path
+def _module_path(self, segments, keep=slice(None)):
+    """Stack.forward as torch's own TransformerEncoder computes it, every token through every layer."""
+    x = torch.cat([s.tokens + self.types.weight[s.kind] for s in segments], 1)
+    present = [s.mask if s.mask is not None else s.tokens.new_ones(s.tokens.shape[:2], dtype=torch.bool)
+               for s in segments]
+    return self.blocks(x, src_key_padding_mask=~torch.cat(present, 1))[:, keep]
+
+
+@pytest.mark.parametrize("cfg", [MICRO, preset("cpu")[0]], ids=["micro", "cpu"])
+def test_training_path_equals_the_torch_module_path(cfg, monkeypatch):
+    """The train step's stack (last-layer queries at read positions only, padding groups) gives the losses and
+    gradients of nn.TransformerEncoder on every token, to float rounding; padding garbage (NaN) stays out."""
+    from generator.model.ccm import Stack
+
+    torch.manual_seed(0)
+    m = PlayerModel(cfg).train()
+    n_ref = [0, 1, 5, 3, 2, 0, 4, 1, 5, 2, 3]
+    b = make_batch(cfg, n_ref, notes=cfg.max_notes, bombs=3, walls=2, seed=21)
+    g = _gen(22)
+    b = replace(b, game=pad_objects(b.game, 2, g, float("nan")), ex_game=pad_objects(b.ex_game, 2, g, float("nan")))
+
+    def run():
+        m.zero_grad(set_to_none=True)
+        out, losses = m(b, generator=_gen(23))
+        losses["objective"].backward()
+        return out, losses, {n: p.grad.clone() for n, p in m.named_parameters() if p.grad is not None}
+
+    out, losses, grads = run()
+    monkeypatch.setattr(Stack, "forward", _module_path)
+    ref_out, ref_losses, ref_grads = run()
+    for k in ref_losses:
+        torch.testing.assert_close(losses[k], ref_losses[k], rtol=1e-5, atol=1e-7)
+    for k in ref_out:
+        torch.testing.assert_close(out[k], ref_out[k], rtol=1e-5, atol=1e-6)
+    assert set(grads) == set(ref_grads)
+    for n, ref in ref_grads.items():
+        assert torch.isfinite(grads[n]).all(), n
+        torch.testing.assert_close(grads[n], ref, rtol=1e-4, atol=1e-4 * float(ref.abs().max()) + 1e-12, msg=n)
+
+
+def test_padding_groups_partition_rows_and_drop_only_common_padding():
+    from generator.model.ccm import Segment, padding_groups
+
+    g = _gen(24)
+    N = 10
+    lead = Segment(torch.zeros(N, 2, 1), 0)
+    masks = [torch.arange(6)[None] < torch.randint(0, 7, (N, 1), generator=g),
+             torch.arange(3)[None] < torch.randint(0, 4, (N, 1), generator=g)]
+    segs = [lead, Segment(torch.zeros(N, 6, 1), 3, masks[0]), Segment(torch.zeros(N, 3, 1), 4, masks[1])]
+    present = torch.cat([torch.ones(N, 2, dtype=torch.bool), *masks], 1)
+    groups = padding_groups(segs, slice(0, 1), 3)
+    rows = torch.cat([r for r, _ in groups])
+    assert sorted(rows.tolist()) == list(range(N)) and len(groups) == 3
+    for r, cols in groups:
+        dropped = torch.ones(present.shape[1], dtype=torch.bool)
+        dropped[cols] = False
+        assert not present[r][:, dropped].any()                 # only columns absent in every row of the group
+        assert cols[:2].tolist() == [0, 1]                      # the read-out and unmasked tokens stay
+    assert padding_groups(segs, slice(0, None), 3)[0][1] is None  # kept positions over a masked segment: no trim

@@ -37,6 +37,8 @@ N_TYPES = 7
 _EPS = 1e-6          # Gumbel uniforms are kept in [_EPS, 1 - _EPS]
 _LN2 = math.log(2.0)
 _MIN_STD = 1e-4
+TRAIN_GROUPS = 3     # row groups of a training step's padding trim (padding_groups): 2, 3, 4 groups cut the
+                     # padded tokens of a mini-world batch by 17, 23, 25 % (benchmarks/RESULTS.md)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -131,6 +133,13 @@ class Stack(nn.Module):
     Pre-norm layers train stably at the larger learning rates a short CPU run needs (the released code is
     post-norm). The stack is built with ``enable_nested_tensor=False``: nested tensors with padding masks
     can change results.
+
+    ``keep`` (a slice of token positions) says which outputs the caller reads. A training step (module in
+    training mode, gradients on) runs :func:`train_layers`, the same maths as ``nn.TransformerEncoder``'s
+    own training path on the same parameters, and evaluates the last layer's queries only at the kept
+    positions (keys and values still see every token), in row groups trimmed of common padding
+    (:func:`padding_groups`). Elsewhere (sampling, validation) the torch module runs unchanged and the kept
+    positions are sliced from its output.
     """
 
     def __init__(self, d: int, layers: int, cfg: ModelConfig):
@@ -140,12 +149,91 @@ class Stack(nn.Module):
                                            batch_first=True, norm_first=True)
         self.blocks = nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
 
-    def forward(self, segments: list[Segment]) -> Tensor:
+    def forward(self, segments: list[Segment], keep: slice = slice(None)) -> Tensor:
         x = torch.cat([s.tokens + self.types.weight[s.kind] for s in segments], 1)   # (N, L, d)
         present = [s.mask if s.mask is not None
                    else s.tokens.new_ones(s.tokens.shape[:2], dtype=torch.bool) for s in segments]
         pad = ~torch.cat(present, 1)                                                  # (N, L) True = padding
-        return self.blocks(x, src_key_padding_mask=pad)                               # (N, L, d)
+        if not (self.training and torch.is_grad_enabled()):
+            return self.blocks(x, src_key_padding_mask=pad)[:, keep]                  # (N, kept, d)
+        groups = padding_groups(segments, keep, TRAIN_GROUPS if x.shape[0] >= 2 * TRAIN_GROUPS else 1)
+        if len(groups) == 1 and groups[0][1] is None:
+            return train_layers(self.blocks, x, pad, keep)                            # (N, kept, d)
+        ys, order = [], []
+        for rows, cols in groups:
+            xg, pg = x.index_select(0, rows), pad.index_select(0, rows)
+            if cols is not None:
+                xg, pg = xg.index_select(1, cols), pg.index_select(1, cols)
+            ys.append(train_layers(self.blocks, xg, pg, keep))                        # (n_g, kept, d)
+            order.append(rows)
+        return torch.cat(ys).index_select(0, torch.argsort(torch.cat(order)))        # (N, kept, d)
+
+
+def padding_groups(segments: list[Segment], keep: slice, n_groups: int) -> list[tuple[Tensor, Tensor | None]]:
+    """Rows of a batch in ``n_groups`` groups of similar object counts, each with the token columns it needs.
+
+    A masked segment's columns past the last present token of every row of a group are padding for all of
+    them: masked keys whose outputs nobody reads. Dropping them leaves every kept output unchanged, so a
+    training step sorts the rows by how far their masked segments reach, splits them into groups of equal
+    size and runs each group on its own columns. Kept positions must lie before the first masked segment.
+    Returns (rows (n_g,), columns (L_g,) or None for all).
+    """
+    N = segments[0].tokens.shape[0]
+    device = segments[0].tokens.device
+    starts, reach, at = [], [], 0
+    for s in segments:
+        n = s.tokens.shape[1]
+        if s.mask is not None:
+            if keep.stop is None or keep.stop > at:
+                return [(torch.arange(N, device=device), None)]
+            pos = torch.arange(1, n + 1, device=device)
+            reach.append((s.mask * pos).amax(1) if n else torch.zeros(N, dtype=torch.long, device=device))
+        starts.append(at)
+        at += n
+    if not reach:
+        return [(torch.arange(N, device=device), None)]
+    reach = torch.stack(reach, 1)                                                    # (N, masked segments)
+    order = torch.argsort(reach.sum(1), stable=True)
+    out = []
+    for rows in order.tensor_split(n_groups):
+        widths = iter(reach.index_select(0, rows).amax(0).tolist())
+        cols = [torch.arange(a, a + (next(widths) if s.mask is not None else s.tokens.shape[1]), device=device)
+                for a, s in zip(starts, segments)]
+        out.append((rows, torch.cat(cols)))
+    return out
+
+
+def _self_attention(attn: nn.MultiheadAttention, xq: Tensor, xkv: Tensor, bias: Tensor) -> Tensor:
+    """Multi-head attention of queries ``xq`` (N, Lq, d) over ``xkv`` (N, L, d) with an additive key bias
+    (N, 1, 1, L): ``F.multi_head_attention_forward``'s arithmetic (packed input projection, scaled dot-product
+    attention, output projection) in the batch-first layout, without its layout copies."""
+    N, Lq, d = xq.shape
+    h = attn.num_heads
+    w, b = attn.in_proj_weight, attn.in_proj_bias
+    if xq is xkv:
+        q, k, v = F.linear(xkv, w, b).view(N, -1, 3, h, d // h).permute(2, 0, 3, 1, 4)    # 3 × (N, h, L, dh)
+    else:
+        q = F.linear(xq, w[:d], b[:d]).view(N, Lq, h, d // h).transpose(1, 2)             # (N, h, Lq, dh)
+        k, v = F.linear(xkv, w[d:], b[d:]).view(N, -1, 2, h, d // h).permute(2, 0, 3, 1, 4)  # 2 × (N, h, L, dh)
+    o = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)                            # (N, h, Lq, dh)
+    return attn.out_proj(o.transpose(1, 2).reshape(N, Lq, d))                              # (N, Lq, d)
+
+
+def train_layers(blocks: nn.TransformerEncoder, x: Tensor, pad: Tensor, keep: slice) -> Tensor:
+    """Pre-norm encoder layers + final norm on (N, L, d) tokens with padding ``pad`` (N, L), returning only the
+    ``keep`` positions' outputs (N, kept, d). Tokens outside ``keep`` only feed keys and values of the last
+    layer, so its queries, feed-forward and the final norm run at the kept positions alone; the outputs there
+    equal the full stack's. Dropout is 0 in every layer (``Stack`` builds them so)."""
+    bias = torch.zeros(pad.shape, dtype=x.dtype, device=x.device).masked_fill(pad, float("-inf"))[:, None, None]
+    layers = blocks.layers
+    for i, layer in enumerate(layers):
+        y = layer.norm1(x)                                                                 # (N, L, d)
+        if i == len(layers) - 1 and keep != slice(None):
+            x = x[:, keep] + _self_attention(layer.self_attn, y[:, keep], y, bias)         # (N, kept, d)
+        else:
+            x = x + _self_attention(layer.self_attn, y, y, bias)                           # (N, L, d)
+        x = x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+    return blocks.norm(x)
 
 
 class MotionTokens(nn.Module):
@@ -243,8 +331,9 @@ class MotionEncoder(nn.Module):
         B, H, _ = history.shape
         hist = self.tokens(history, 0)                                                 # (B, H·k, d)
         tgt = self.tokens(chunk, H)                                                    # (B, T·k, d)
-        y = self.stack([Segment(hist, HISTORY), Segment(tgt, CHUNK)])                  # (B, (H+T)·k, d)
-        y = y[:, hist.shape[1]:].flatten(1)                                            # (B, T·k·d)
+        y = self.stack([Segment(hist, HISTORY), Segment(tgt, CHUNK)],
+                       keep=slice(hist.shape[1], None))                                # (B, T·k, d)
+        y = y.flatten(1)                                                               # (B, T·k·d)
         return self.head(y).view(B, self.cfg.codes, self.cfg.code_dim)                 # (B, C, D)
 
 
@@ -278,8 +367,8 @@ class MotionDecoder(nn.Module):
             slots = self.style_in(style[0])                                            # (B, R, d)
             chunk = chunk + masked_mean(slots, style[1])[:, None]                      # (B, T·k, d)
             segs = [Segment(hist, HISTORY), Segment(chunk, CHUNK), Segment(slots, STYLE, style[1])]
-        y = self.stack(segs)                                                           # (B, L, d)
-        delta = self.out(y[:, hist.shape[1]:hist.shape[1] + self.n_out]).reshape(B, T, FEATURE_DIM)  # (B, T, 27)
+        y = self.stack(segs, keep=slice(hist.shape[1], hist.shape[1] + self.n_out))    # (B, T·k, d)
+        delta = self.out(y).reshape(B, T, FEATURE_DIM)                                 # (B, T, 27)
         return history[:, -1:] + delta                                                 # (B, T, 27)
 
 
@@ -302,7 +391,7 @@ class StyleEncoder(nn.Module):
         readout = ex_history.new_zeros(E, 1, self.cfg.d_model)                         # (E, 1, d)
         segs = [Segment(readout, READOUT), Segment(self.tokens(ex_history, 0), HISTORY),
                 Segment(self.tokens(ex_chunk, H), CHUNK), *self.objects(ex_game)]
-        y = self.stack(segs)[:, 0]                                                     # (E, d)
+        y = self.stack(segs, keep=slice(0, 1))[:, 0]                                   # (E, d)
         return self.out(y)                                                             # (E, d_game)
 
 
@@ -328,7 +417,7 @@ class GameEncoder(nn.Module):
         readout = masked_mean(slots, present)[:, None]                                    # (B, 1, d)
         segs = [Segment(readout, READOUT), Segment(self.tokens(history, 0), HISTORY),
                 *self.objects(game), Segment(slots, STYLE, present)]
-        y = self.stack(segs)[:, 0]                                                        # (B, d)
+        y = self.stack(segs, keep=slice(0, 1))[:, 0]                                      # (B, d)
         return self.head(y).view(B, self.cfg.codes, self.cfg.code_dim)                    # (B, C, D)
 
 

@@ -88,7 +88,9 @@ class Trainer:
         self.ema = copy.deepcopy(self.model).eval()
         for p in self.ema.parameters():
             p.requires_grad_(False)
-        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+        # foreach: the same per-tensor arithmetic as the default loop on CPU (bit for bit), in fewer calls
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay,
+                                     foreach=True)
         self.sampler = ItemSampler(cache, mcfg, "train", "train", shard=(dist.rank, dist.world))
         self.forward = self.model
         if dist.active:    # same initial weights on every rank (seeded above; DDP also broadcasts rank 0's)
@@ -126,8 +128,9 @@ class Trainer:
     @torch.no_grad()
     def _update_ema(self, n: int) -> None:
         decay = 0.5 ** (n / self.tcfg.ema_half_life)
-        for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
-            pe.mul_(decay).add_(pm.detach(), alpha=1 - decay)
+        ema, live = list(self.ema.parameters()), [p.detach() for p in self.model.parameters()]
+        torch._foreach_mul_(ema, decay)                  # per tensor: ema·decay + live·(1 − decay), as mul_/add_
+        torch._foreach_add_(ema, live, alpha=1 - decay)
         for be, bm in zip(self.ema.buffers(), self.model.buffers()):
             be.copy_(bm)
 

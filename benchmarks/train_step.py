@@ -1,0 +1,134 @@
+"""Player-model train-step speed, this tree against a baseline copy of the ``generator`` package, alternating.
+
+The machine is shared, so absolute times drift by tens of per cent between minutes; this script runs the two
+code paths in turns (fresh subprocesses, same cache, same seed, same steps) and reports the ratio per turn,
+of wall time and of the process's CPU time (with one thread the steadier of the two under load; with two,
+CPU time also counts threads spinning at barriers).
+Each run also prints a digest of the weights after its steps, so it shows whether the two paths learn the
+same numbers (equal digests: bit-identical training).
+
+    git archive HEAD generator | tar -x -C /tmp/base     # or any revision's generator/ package
+    .venv/bin/python benchmarks/train_step.py --baseline /tmp/base [--workspace WS] [--steps 20] [--reps 3]
+
+Without ``--workspace`` it builds the mini world of ``benchmarks/generator.py`` once (cached in a temporary
+folder). ``--threads`` sets torch's intra-op threads of both paths (default: torch's own choice).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | None) -> None:
+    """Time ``steps`` train steps after ``warmup`` (run in a subprocess whose sys.path picks the code path)."""
+    # this folder holds benchmarks/generator.py, which would shadow the package
+    sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+    import torch
+
+    from generator.model.cache import load_cache
+    from generator.model.config import preset
+    from generator.model.train import Trainer
+
+    if threads:
+        torch.set_num_threads(threads)
+    cache = load_cache(cache_path)
+    mcfg, tcfg = preset(name)
+    tr = Trainer(cache, mcfg, tcfg, seed=0)
+    tr.total_steps = warmup + steps
+    for _ in range(warmup):
+        tr.train_step()
+    times = []
+    cpu0 = time.process_time()
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        tr.train_step()
+        times.append(time.perf_counter() - t0)
+    cpu = time.process_time() - cpu0
+    h = hashlib.sha256()
+    for k, v in sorted(tr.model.state_dict().items()):
+        h.update(k.encode() + v.detach().contiguous().numpy().tobytes())
+    for k, v in sorted(tr.ema.state_dict().items()):
+        h.update(k.encode() + v.detach().contiguous().numpy().tobytes())
+    print(json.dumps({"seconds": sum(times), "cpu_seconds": cpu, "median_step": statistics.median(times),
+                      "steps": steps, "batch": tcfg.batch, "threads": torch.get_num_threads(),
+                      "digest": h.hexdigest()[:16],
+                      "code": str(Path(sys.modules["generator"].__file__).parent)}))
+
+
+def _build_cache(path: Path) -> None:
+    """The mini world of ``benchmarks/generator.py`` and its training cache, written to ``path``."""
+    import importlib.util
+
+    sys.path.insert(0, str(ROOT))
+    from generator.model.cache import save_cache
+
+    spec = importlib.util.spec_from_file_location("bench_generator", ROOT / "benchmarks" / "generator.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    save_cache(mod._cache(None), path)
+
+
+def run_one(code_root: Path, cache: Path, args) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(code_root))
+    cmd = [sys.executable, __file__, "--worker", str(cache), "--preset", args.preset, "--steps", str(args.steps),
+           "--warmup", str(args.warmup)] + (["--threads", str(args.threads)] if args.threads else [])
+    out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", help="folder holding the baseline `generator` package")
+    ap.add_argument("--workspace", default=None, help="use WS/generator/cache.npz (the real item mix)")
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        worker(args.worker, args.preset, args.steps, args.warmup, args.threads)
+        return
+    if not args.baseline:
+        ap.error("--baseline is required")
+    if args.workspace:
+        cache = Path(args.workspace) / "generator" / "cache.npz"
+    else:
+        cache = Path(tempfile.gettempdir()) / "psp-bench-train-step-cache.npz"
+        if not cache.exists():
+            _build_cache(cache)
+    paths = {"baseline": Path(args.baseline).resolve(), "this tree": ROOT}
+    ratios, cpu_ratios = [], []
+    for rep in range(args.reps):
+        res = {}
+        for label in (("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline")):
+            r = res[label] = run_one(paths[label], cache, args)
+            print(f"rep {rep}  {label:<9}  {r['steps'] / r['seconds']:6.3f} steps/s  "
+                  f"{r['steps'] * r['batch'] / r['seconds']:7.1f} samples/s  median {1e3 * r['median_step']:7.1f} ms  "
+                  f"cpu {1e3 * r['cpu_seconds'] / r['steps']:7.1f} ms/step  threads {r['threads']}  "
+                  f"digest {r['digest']}  ({r['code']})", flush=True)
+        ratios.append(res["baseline"]["seconds"] / res["this tree"]["seconds"])
+        cpu_ratios.append(res["baseline"]["cpu_seconds"] / res["this tree"]["cpu_seconds"])
+        print(f"rep {rep}  speed-up {ratios[-1]:.3f}x (CPU time {cpu_ratios[-1]:.3f}x)  same weights: "
+              f"{res['baseline']['digest'] == res['this tree']['digest']}", flush=True)
+    spread = f"min {min(ratios):.3f}, max {max(ratios):.3f}"
+    print(f"speed-up (baseline time / this tree's time) over {len(ratios)} reps: "
+          f"median {statistics.median(ratios):.3f}x ({spread}); CPU-time ratio median "
+          f"{statistics.median(cpu_ratios):.3f}x (min {min(cpu_ratios):.3f}, max {max(cpu_ratios):.3f}); "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+
+
+if __name__ == "__main__":
+    main()
