@@ -13,6 +13,7 @@ its job (seeds keyed by the job), never on which worker ran it or in what order.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import pickle
 import queue
@@ -98,8 +99,9 @@ def run_jobs(fn: Callable[[Any, Any], Any], context: Any, jobs: Sequence, backen
     if backend.kind == "ray":
         _run_ray(fn, context, jobs, backend, done)
     elif backend.workers == 1 or len(jobs) == 1:
-        for i, job in enumerate(jobs):
-            done(i, fn(context, job))
+        with one_torch_thread():
+            for i, job in enumerate(jobs):
+                done(i, fn(context, job))
     else:
         _run_pool(fn, context, jobs, backend.workers, done)
     return results
@@ -109,6 +111,21 @@ def _one_thread() -> None:
     """Worker processes run one torch thread each: the parallelism is across jobs, not inside them."""
     import torch
     torch.set_num_threads(1)
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """Run jobs in this process with one torch thread, as a worker does (the old count is restored after).
+    A float reduction split over 2 threads can differ in its last bits from one thread: a K rollout's
+    keyframes and score did (0.01868563 against 0.01868564), so without this the one-process rows were not
+    those of the workers."""
+    import torch
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 # --------------------------------------------------------------------------- local process pool

@@ -9,12 +9,13 @@ synthetic rows the table has), evaluated on the held-out human pairs — the sam
 The FM kind is ``model``: ``sgd`` (:class:`psp.fm.FMRegressor`) or ``bayes`` (:class:`psp.fm_bayes.BayesianFMRegressor`,
 Gibbs sampling); both have the same inputs, save/load and ``predict``.
 
-Each FM run (model, embed, seed) is written to ``out/runs/<model>/e<embed>/s<seed>/`` (predictions, run.json,
+Each FM run (model, embed, seed) is a job on the executor seam (``generator.executor``: this process, forked
+local workers or Ray tasks). It is written to ``out/runs/<model>/e<embed>/s<seed>/`` (predictions, run.json,
 model.pt) by renaming a finished temp folder, so an interrupted experiment resumes by skipping runs whose
-folder exists with the same fingerprint (training data + parameters). The combined ``metrics.json`` and
-``predictions.csv`` are written atomically at the end (``predictions.csv`` first, ``metrics.json`` last, so a
-``metrics.json`` always describes a complete set of predictions). In ``predictions.csv`` the baselines have
-empty ``seed`` and ``embed``.
+folder exists with the same fingerprint (training data + parameters), whichever backend ran them. The driver
+reads the folders and writes the combined ``predictions.csv`` and ``metrics.json`` atomically at the end
+(``metrics.json`` last, so a ``metrics.json`` always describes a complete set of predictions). In
+``predictions.csv`` the baselines have empty ``seed`` and ``embed``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import pickle
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
 
@@ -34,7 +35,9 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from generator.io import write_csv_atomic, write_json_atomic, write_bytes_atomic
+from generator.errors import ExecutorError
+from generator.executor import Backend, run_jobs
+from generator.io import remove_leftovers, write_bytes_atomic, write_csv_atomic, write_json_atomic
 from psp import __version__
 from psp.baselines import BiasesBaseline, MeanBaseline, PlayerSim
 from psp.fm_kinds import FM_KINDS, fm_class
@@ -162,6 +165,38 @@ def _fit_run(run: Run, rows: pd.DataFrame, test: pd.DataFrame, fm_params: dict, 
     return meta
 
 
+@dataclass(frozen=True)
+class FitContext:
+    """What every FM run reads: the training sets (features joined), the test rows and the fit settings."""
+    train_sets: dict
+    test: pd.DataFrame
+    fm_params: dict
+    features: tuple
+    out_dir: Path
+    device: str | None
+    model: str
+
+
+def fit_job(ctx: FitContext, run: Run) -> dict:
+    """One FM run as an executor job: fit (or resume) it into its run folder; returns its run.json."""
+    return _fit_run(run, ctx.train_sets[run.model], ctx.test, ctx.fm_params, ctx.features, ctx.out_dir,
+                    ctx.device, ctx.model)
+
+
+def fit_backend(backend: Backend | None, device: str | None) -> Backend:
+    """``backend`` (default: this process), with one GPU per Ray task when the fits run on CUDA. Forked local
+    workers cannot use CUDA (a CUDA context does not survive a fork), so that combination is refused."""
+    from psp.fm import default_device
+
+    backend = (backend or Backend()).validate()
+    if default_device(device).type != "cuda":
+        return backend
+    if backend.kind == "local" and backend.workers > 1:
+        raise ExecutorError("CUDA fits cannot run in forked local workers", field="--workers",
+                            hint="use --workers 1, --device cpu, or --backend ray")
+    return replace(backend, gpus_per_job=1.0) if backend.kind == "ray" else backend
+
+
 def _aggregate(preds: list[pd.DataFrame], runs: list[dict]) -> dict:
     """Seed-aggregated metrics of one (model, embed): MSE over all (pair, seed) predictions; SE from the
     per-pair squared errors averaged over seeds; r averaged over seeds."""
@@ -180,12 +215,13 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
                    baselines: dict[str, tuple] | None = None, embeds: Iterable[int] = (16,), main_embed: int = 16,
                    seeds: Iterable[int] = range(5), fm_params: dict | None = None,
                    features: pd.DataFrame | None = None, device: str | None = None, progress: bool = True,
-                   meta: dict | None = None, model: str = "sgd") -> dict:
+                   meta: dict | None = None, model: str = "sgd", backend: Backend | None = None) -> dict:
     """Fit every FM model in ``train_sets`` (name → training rows) × ``embeds`` × ``seeds`` and every baseline
     (name → (estimator, rows)), evaluate on ``test`` (human rows), write ``metrics.json``, ``predictions.csv``
     and the models under ``out_dir``; return the metrics dict. ``model`` picks the FM kind (``MODELS``:
     ``sgd`` = :class:`FMRegressor`, ``bayes`` = :class:`BayesianFMRegressor`); ``fm_params`` default to its
-    defaults."""
+    defaults. The FM runs are executor jobs on ``backend`` (default: one after another in this process);
+    each writes its own run folder, and this process aggregates the folders."""
     out_dir = Path(out_dir)
     fm_class(model)                                       # a clear error for an unknown kind
     fm_params = dict(MODELS[model][1] if fm_params is None else fm_params)
@@ -206,12 +242,19 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
         all_preds.append(_predictions(test, y_pred, name, np.nan, np.nan))
         write_bytes_atomic(out_dir / "models" / f"{name.replace(':', '_')}.pkl", pickle.dumps(est))
     runs = [Run(name, e, s) for name in train_sets for e in embeds for s in seeds]
-    bar = tqdm(runs, desc="fitting", unit="run", disable=not progress)
+    context = FitContext({name: _with_features(rows, features) for name, rows in train_sets.items()}, test_f,
+                         fm_params, feat_cols, out_dir, device, model)
+    bar = tqdm(total=len(runs), desc="fitting", unit="run", disable=not progress)
+
+    def tick(i: int, _info) -> None:
+        bar.set_postfix_str(f"{runs[i].model} e{runs[i].embed} s{runs[i].seed}", refresh=False)
+        bar.update(1)
+    infos = run_jobs(fit_job, context, runs, fit_backend(backend, device), on_done=tick)
+    bar.close()
+    for folder in sorted({(out_dir / "runs" / r.folder).parent for r in runs}):
+        remove_leftovers(folder)          # no fit is live now: hidden temp folders are a killed worker's
     results: dict[tuple, list] = {}
-    for run in bar:
-        bar.set_postfix_str(f"{run.model} e{run.embed} s{run.seed}")
-        rows = _with_features(train_sets[run.model], features)
-        info = _fit_run(run, rows, test_f, fm_params, feat_cols, out_dir, device, model)
+    for run, info in zip(runs, infos):
         pred = pd.read_csv(out_dir / "runs" / run.folder / "predictions.csv", dtype={"player_id": str,
                                                                                     "map_id": str})
         results.setdefault((run.model, run.embed), []).append((pred, info))

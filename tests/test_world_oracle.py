@@ -88,3 +88,20 @@ def test_unknown_ids_raise(reader, stored):
         oracle_scores(reader, pd.DataFrame({"player_id": [pid]}), seed=0)
     with pytest.raises(WorldError, match="seed"):
         oracle_scores(reader, stored.iloc[:1], seed=-1)
+
+
+def test_whole_blocks_scored_apart_keep_the_one_call_bits(reader, stored):
+    """The executor's oracle shards are runs of whole blocks: scored in separate calls, in any order, they give
+    the bits of one call (batch 2 here, so that maps span several blocks)."""
+    from generator.world import oracle_blocks
+
+    sub = stored.iloc[:40].reset_index(drop=True)
+    plan = oracle_blocks(reader, sub, batch=2)
+    assert len(plan) == len(sub.drop_duplicates(["player_id", "map_id"]))
+    assert (plan.groupby("block")["map_id"].nunique() == 1).all() and plan.groupby("block").size().max() == 2
+    whole = oracle_scores(reader, plan, seed=0, batch=2)["score"].to_numpy()
+    cuts = np.r_[0, np.nonzero(np.diff(plan["block"].to_numpy()))[0] + 1, len(plan)]
+    runs = [(cuts[i], cuts[i + 2 if i + 2 < len(cuts) else -1]) for i in range(0, len(cuts) - 1, 2)]
+    parts = {a: oracle_scores(reader, plan.iloc[a:b], seed=0, batch=2)["score"].to_numpy() for a, b in runs[::-1]}
+    np.testing.assert_array_equal(np.concatenate([parts[a] for a, _ in runs]), whole)
+    assert len(oracle_blocks(reader, sub.iloc[:0])) == 0

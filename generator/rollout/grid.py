@@ -24,7 +24,7 @@ import pandas as pd
 import torch
 
 from generator.errors import ModelError
-from generator.executor import Backend, run_jobs
+from generator.executor import Backend, one_torch_thread, run_jobs
 from generator.io import remove_leftovers, write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
@@ -215,11 +215,12 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
     if progress is not None and done:
         progress(done, len(jobs), 0.0)
     if backend.kind == "local" and backend.workers == 1:
-        for k, part in todo:
-            _run_shard(model, part, maker, shard_path(out_dir, k), base, device, keep_trajectories, timings)
-            done += len(part)
-            if progress is not None:
-                progress(done, len(jobs), time.perf_counter() - t_start)
+        with one_torch_thread():          # as a worker runs a shard, so the rows are the workers' bits
+            for k, part in todo:
+                _run_shard(model, part, maker, shard_path(out_dir, k), base, device, keep_trajectories, timings)
+                done += len(part)
+                if progress is not None:
+                    progress(done, len(jobs), time.perf_counter() - t_start)
     else:
         ctx = ShardContext(model, maker, out_dir, base, str(device), keep_trajectories)
 

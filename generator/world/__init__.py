@@ -15,8 +15,8 @@ Lower levels: ``mapgen.generate_song`` + ``mapfiles.write_song`` (maps), ``playe
 
 from .builder import WorldPaths, build_world
 from .config import SCALES, WorldConfig, preset
-from .oracle import ORACLE_STREAM, oracle_scores
+from .oracle import ORACLE_STREAM, oracle_blocks, oracle_scores
 from .store import WorldReader
 
-__all__ = ["ORACLE_STREAM", "SCALES", "WorldConfig", "WorldPaths", "WorldReader", "build_world", "oracle_scores",
-           "preset"]
+__all__ = ["ORACLE_STREAM", "SCALES", "WorldConfig", "WorldPaths", "WorldReader", "build_world", "oracle_blocks",
+           "oracle_scores", "preset"]

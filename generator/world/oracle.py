@@ -7,8 +7,10 @@ same TorchSaber path (``scoring.score_plays``). No model can know a play's draws
 score is the best prediction of a fresh play a player model could hope to match; its gap to the stored
 human score is the world's play-to-play noise.
 
-A pair's score depends only on (world, seed, pair): draws are keyed by the pair, never by which other
-pairs share the call or the batch.
+A pair's draws depend only on (world, seed, pair), never on which other pairs share the call or the
+batch. TorchSaber scores a batch in float32, so the other plays of a batch can move a score in its last
+bits (measured <= 6e-8). :func:`oracle_blocks` names those batches: scoring whole blocks in separate calls
+(shards on the executor) gives the bits of one call over all pairs.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ from .store import DRAW_STREAM, WorldReader, play_motion, sample_draws
 # model 7-14)
 ORACLE_STREAM = 20
 assert ORACLE_STREAM != DRAW_STREAM
+# pairs of one map scored per motion + TorchSaber call (the world builder's batch too, build_world(batch=64));
+# memory per call grows with batch × the map's frames
+BATCH = 64
 
 
 def _indices(reader: WorldReader, pairs: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -50,8 +55,29 @@ def _indices(reader: WorldReader, pairs: pd.DataFrame) -> tuple[np.ndarray, np.n
     return out[0], out[1]
 
 
+def _unique_pairs(reader: WorldReader, pairs: pd.DataFrame):
+    """(map index, player index, inverse) of the unique pairs, sorted by map then player index."""
+    mi, pi = _indices(reader, pairs)
+    uniq, inverse = np.unique(mi * len(reader.players) + pi, return_inverse=True)
+    return uniq // len(reader.players), uniq % len(reader.players), inverse.reshape(-1)
+
+
+def oracle_blocks(reader: WorldReader, pairs: pd.DataFrame, batch: int = BATCH) -> pd.DataFrame:
+    """The unique pairs of ``pairs`` in the order :func:`oracle_scores` scores them (by map, then player),
+    with ``block``: the number of the batch each falls in. Any run of whole consecutive blocks scored in one
+    call gives exactly the scores (to the bit) that one call over all of ``pairs`` gives."""
+    u_mi, u_pi, _ = _unique_pairs(reader, pairs)
+    new_map = np.r_[True, u_mi[1:] != u_mi[:-1]][:len(u_mi)]
+    starts = np.nonzero(new_map)[0]
+    rank = np.arange(len(u_mi)) - np.repeat(starts, np.diff(np.r_[starts, len(u_mi)]))
+    first_of_block = new_map | (rank % int(batch) == 0)
+    return pd.DataFrame({"player_id": reader.players["player_id"].astype(str).to_numpy()[u_pi],
+                         "map_id": reader.maps["map_id"].astype(str).to_numpy()[u_mi],
+                         "block": np.cumsum(first_of_block) - 1})
+
+
 def oracle_scores(reader: WorldReader, pairs: pd.DataFrame, seed: int, *, device: str = "cpu",
-                  progress: Callable[[int], object] | None = None, batch: int = 64,
+                  progress: Callable[[int], object] | None = None, batch: int = BATCH,
                   stream: int = ORACLE_STREAM) -> pd.DataFrame:
     """Oracle scores of ``pairs`` (columns player_id, map_id; any pairs, played or not).
 
@@ -63,12 +89,9 @@ def oracle_scores(reader: WorldReader, pairs: pd.DataFrame, seed: int, *, device
     seed = _check_seed(seed)
     if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
         raise WorldError(f"expected batch >= 1, got {batch!r}", field="batch")
-    mi, pi = _indices(reader, pairs)
-    key = mi * len(reader.players) + pi
-    uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-    u_mi, u_pi = mi[first], pi[first]
-    u_score = np.full(len(uniq), np.nan)
-    rows_per_pair = np.bincount(inverse, minlength=len(uniq))
+    u_mi, u_pi, inverse = _unique_pairs(reader, pairs)
+    u_score = np.full(len(u_mi), np.nan)
+    rows_per_pair = np.bincount(inverse, minlength=len(u_mi))
     pid_all = reader.players["player_id"].to_numpy()
     for m in np.unique(u_mi):
         sel = np.nonzero(u_mi == m)[0]                     # this map's unique pairs, ascending player index
@@ -87,7 +110,7 @@ def oracle_scores(reader: WorldReader, pairs: pd.DataFrame, seed: int, *, device
             u_score[part] = [float(r.score) for r in res]
             if progress is not None:
                 progress(int(rows_per_pair[part].sum()))
-    scores = u_score[inverse.reshape(-1)]
+    scores = u_score[inverse]
     return pd.DataFrame({"player_id": pairs["player_id"].astype(str).to_numpy(),
                          "map_id": pairs["map_id"].astype(str).to_numpy(),
                          "score": scores, "source": "oracle", "seed": seed})

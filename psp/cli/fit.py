@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
-from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, run_pairs, run_paper
+from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, fit_backend, run_pairs, run_paper
 from psp.fm import default_device
 from psp.fm_kinds import FM_KINDS
 from psp.generate import check_k_split
@@ -35,12 +35,17 @@ EPILOG = """examples:
   psp fit --scores my_scores.csv --split pairs --out fit-out
                                                       your own table: random 10 % of pairs held out
   psp fit --workspace WS --model sgd --preset tuned   the mini-batch SGD FM instead of the Bayesian one
+  psp fit --workspace WS --seeds 5 --workers 2        the FM runs in 2 local processes (same files as 1)
+  psp fit --workspace WS --sweep --backend ray --address HEAD:6379
+                                                      the runs as Ray tasks on a cluster (psp[ray]; every node
+                                                      sees WS at the same path)
 models (--model):
   bayes  (default) Bayesian FM by Gibbs sampling (psp.fm_bayes): per-group priors learnt from the data,
-         posterior-mean predictions; --iters sweeps (default 100). Chosen as default by measurement: on the
-         planted peers table (benchmarks/fm_peers.py) it has lower MSE than the tuned SGD FM and than myFM at
-         equal or lower fit time, and on the planted paper protocol lower than the SGD FM; on a tiny 1.3 k-row
-         sample table the SGD FM was better (benchmarks/RESULTS.md). Runs on the CPU (NumPy).
+         posterior-mean predictions; at most --iters sweeps (default 100; a pilot chain chooses how many).
+         Chosen as default by measurement: on the planted peers table (benchmarks/fm_peers.py) it has lower
+         MSE than the tuned SGD FM and than myFM at equal or lower fit time, and on the planted paper protocol
+         lower than the SGD FM; on a tiny 1.3 k-row sample table the SGD FM was better (benchmarks/RESULTS.md).
+         Runs on the CPU (NumPy).
   sgd    mini-batch FM with lazy AdamW and early stopping (psp.fm); --preset paper|tuned, --epochs.
 synthetic tables (WS/synthetic/SOURCE.csv):
   K.csv, P.csv  player_id,map_id,score,source[,n_ref,n_traj,selection,exemplars,seed]. Where a table has
@@ -93,7 +98,8 @@ def register(subparsers) -> None:
     fm.add_argument("--model", choices=tuple(sorted(FM_KINDS)), default="bayes",
                     help="FM kind: 'bayes' (default: Gibbs-sampled Bayesian FM) or 'sgd' (see below)")
     fm.add_argument("--iters", type=int, default=None,
-                    help=f"bayes: Gibbs sweeps, the first fifth burn-in (default {BAYES_FM['n_iter']})")
+                    help=f"bayes: most Gibbs sweeps, the first fifth burn-in; when 10 %% of the human rows make "
+                         f">= 200, a pilot chain on the other 90 %% chooses how many (default {BAYES_FM['n_iter']})")
     fm.add_argument("--preset", choices=tuple(PRESETS), default="tuned",
                     help="sgd: FM hyper-parameters, 'paper' (dropout 0.5, lr 3e-4) or 'tuned' (default; see "
                          "benchmarks/RESULTS.md)")
@@ -104,6 +110,14 @@ def register(subparsers) -> None:
     fm.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     fm.add_argument("--recommender-seeds", type=int, default=3,
                     help="models in the recommender ensemble (0 skips it; default 3)")
+    ex = p.add_argument_group("executor (the FM runs of the experiment; the recommender fits in this process)")
+    ex.add_argument("--workers", type=int, default=1,
+                    help="FM runs at once, one process each with one torch thread (default 1: this process); "
+                         "with --backend ray and no --address, the CPUs of the local Ray instance")
+    ex.add_argument("--backend", default="local", choices=("local", "ray"),
+                    help="where the runs go: local processes (default) or Ray tasks (pip install 'psp[ray]')")
+    ex.add_argument("--address", default=None,
+                    help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default WS/fit)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -174,7 +188,13 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
 
 
 def run(args) -> int:
+    from generator.executor import Backend
+
     default_device(args.device)  # a bad --device fails before anything is read or written
+    if args.workers < 1:
+        raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
+    backend = fit_backend(Backend(args.backend, workers=args.workers, address=args.address).preflight(),
+                          args.device)
     human, synthetic, features, out, splits_dir, synthetic_info = _load_inputs(args)
     split_name = args.split or ("paper" if args.workspace is not None else "pairs")
     if split_name == "pairs" and args.synthetic is not None and ORACLE in _configs(args.synthetic, set()):
@@ -209,7 +229,7 @@ def run(args) -> int:
             fm_params["max_epochs"] = args.epochs
     kw = dict(embeds=SWEEP if args.sweep else (args.embed,), main_embed=args.embed, seeds=range(args.seeds),
               fm_params=fm_params, features=features, device=args.device, progress=not args.quiet,
-              meta=dict(preset=args.preset, synthetic=synthetic_info), model=args.model)
+              meta=dict(preset=args.preset, synthetic=synthetic_info), model=args.model, backend=backend)
     # everything validated: start writing
     write_split(split, (splits_dir / split_name) if splits_dir else (out / "split"))
     if split_name == "paper":

@@ -18,12 +18,16 @@ EPILOG = """examples:
                                                                  (psp fit's agents-only configuration K-agents)
   psp generate --workspace WS --synthetic K --backend ray --address HEAD:6379
                                                                  shards as Ray tasks on a cluster (psp[ray])
+  psp generate --workspace WS --synthetic oracle --workers 2     the oracle's shards in 2 local processes
+  psp generate --workspace WS --synthetic oracle --backend ray   ... or on a local Ray instance
 
 Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper).
 Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
 (player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair and variant is
 replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, best-of-32, own-exemplar rows.
+The oracle's shards go to WS/synthetic/oracle.runs/<plan>/ (resumed the same way); its rows are the same
+whatever --backend and --workers.
 """
 
 
@@ -54,10 +58,11 @@ def register(subparsers) -> None:
                    help="P only: paper = 3 seeded expert reference players on every grid map (default); "
                         "pairs = every grid pair by its own player")
     p.add_argument("--workers", type=int, default=None,
-                   help="shards run at once, one process each (default: 1 for K, 2 for P); with --backend ray and "
-                        "no --address, the CPUs of the local Ray instance")
+                   help="shards run at once, one process each (default: 1 for K and oracle, 2 for P); with "
+                        "--backend ray and no --address, the CPUs of the local Ray instance")
     p.add_argument("--backend", default="local", choices=("local", "ray"),
-                   help="K and P: where shards run: local processes (default) or Ray (pip install 'psp[ray]')")
+                   help="where shards run (K, P and oracle): local processes (default) or Ray "
+                        "(pip install 'psp[ray]')")
     p.add_argument("--address", default=None,
                    help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
                         "without it a local Ray instance is started")
@@ -68,7 +73,9 @@ def register(subparsers) -> None:
     p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    p.add_argument("--shard-size", type=int, default=48, help="jobs per shard, stepped together (default 48)")
+    p.add_argument("--shard-size", type=int, default=48,
+                   help="jobs per shard, stepped together (default 48); oracle: at least this many pairs, in "
+                        "whole batches of one map")
     p.add_argument("--no-trajectories", dest="trajectories", action="store_false",
                    help="do not keep the chosen keyframes in the shards (scores only)")
     p.add_argument("--preset", choices=("micro", "cpu", "paper"), default=None,
@@ -93,9 +100,6 @@ def run(args) -> int:
         raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     if args.synthetic == "P":
         return _run_p(args)
-    if args.synthetic != "K" and (args.backend != "local" or args.workers not in (None, 1)):
-        raise TableError(f"--synthetic {args.synthetic} runs in this process: --backend and --workers are for "
-                         "K and P", field="--backend")
     req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
                           n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
