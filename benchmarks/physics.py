@@ -7,11 +7,24 @@ alone (the one-core rate, robust to a shared CPU), and per wall-clock second. Th
 every grid map) and the per-pair jobs, times the mean play duration, over the measured throughput on 2 cores.
 
     .venv/bin/python benchmarks/physics.py --workspace WS [--plays 200] [--jobs 2] [--seed 0] [--real DIR]
-                                          [--k-to-p]
+                                          [--k-to-p] [--split N] [--geometry N] [--causal]
 
 ``--real DIR`` (the shared data folder) also tracks the real BSOR replays that come with their maps (resampled
 to 60 Hz): real motion is humanly possible by construction, so its tracking error is the body's and the
 controller's own.
+
+``--split N`` splits the hand error of N world plays per level (and of the real replays with ``--real``) into
+its parts: the dynamic tracker's error; the error of the kinematic IK alone (servos bypassed, the same 5
+iterations a frame, warm-started); the IK run to convergence (80 iterations, every 15th frame) with the
+orientation tracked and with position only; the share of wrist joints at a range limit there; frames whose
+target is beyond the arm from the simulated shoulder (share, and their error); the error after shifting the
+simulated motion by 1–3 frames (a constant lag would lower it).
+
+``--geometry N`` (no tracking) compares the targets' arm geometry in N world plays per level with the real
+replays': the distance from the shoulder to the controller over the player's height, and the angle between
+the blade and the shoulder → controller direction. The shoulder is placed from the headset target by the
+body's proportions (``generator.physics.body``: 0.118 H below the eyes, 0.1295 H to the side, 0.09 m behind
+the headset; head rotation ignored); the body's straight arm reaches 0.386 H.
 """
 
 from __future__ import annotations
@@ -32,14 +45,19 @@ LEVELS = ("Easy", "Normal", "Hard", "Expert", "ExpertPlus")
 
 
 def _worker(args):
-    ws_root, chunk = args
+    ws_root, chunk, causal = args
     import torch
     torch.set_num_threads(1)
     from generator.physics.play import track_and_score
+    from generator.physics.track import TrackConfig, Tracker
     from generator.world.store import WorldReader
     from psp.workspace import Workspace
     reader = WorldReader.open(Workspace.at(ws_root).world_paths())
-    bodies, rows = {}, []
+    rows = []
+    bodies = {}
+    if causal:      # track_play takes the body of a height from this cache: fill it with causal controllers
+        heights = reader.players.set_index("player_id").loc[chunk["player_id"], "height"]
+        bodies = {h: Tracker(TrackConfig(zero_phase=False), h) for h in {round(float(v), 2) for v in heights}}
     for map_id, plays in chunk.groupby("map_id", sort=False):
         bm = reader.beatmap(map_id)
         pids = plays["player_id"].tolist()
@@ -59,7 +77,19 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=Path, default=None, help="shared data folder: also track its BSOR replays")
     ap.add_argument("--k-to-p", action="store_true",
                     help="also the K → P score drop per level from WS's P.csv (psp generate --from K) and K.csv")
+    ap.add_argument("--causal", action="store_true",
+                    help="the baseline: the feed-forward's target rates filtered causally (TrackConfig.zero_phase)")
+    ap.add_argument("--split", type=int, default=0, metavar="N",
+                    help="split the hand error of N world plays per level into IK, reach, dynamics and lag")
+    ap.add_argument("--geometry", type=int, default=0, metavar="N",
+                    help="the targets' reach and blade-to-arm angle in N world plays per level vs the real replays")
     a = ap.parse_args(argv)
+    if a.geometry:
+        _geometry(a.workspace, a.geometry, a.seed, a.real)
+    if a.split:
+        _split_world(a.workspace, a.split, a.seed)
+        if a.real is not None:
+            _split_real(a.real)
     if a.real is not None:
         _real(a.real)
     if a.k_to_p:
@@ -77,7 +107,7 @@ def main(argv=None) -> int:
     chunks = np.array_split(np.arange(len(picked)), max(1, a.jobs * 8))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as pool:
-        rows = [r for part in pool.map(_worker, [(a.workspace, picked.iloc[c]) for c in chunks if len(c)])
+        rows = [r for part in pool.map(_worker, [(a.workspace, picked.iloc[c], a.causal) for c in chunks if len(c)])
                 for r in part]
     wall = time.perf_counter() - t0
     df = pd.DataFrame(rows).merge(picked[["player_id", "map_id", "difficulty"]], on=["player_id", "map_id"])
@@ -140,6 +170,157 @@ def _real(data: Path) -> None:
               f"{100 * s['out_of_reach']:.1f} | {s['head_cm']:.1f} | {s['blade_deg']:.1f} | {100 * s['saturated']:.1f} | "
               f"{simulate(bm, rec, device='cpu').score:.3f} | {simulate(bm, tracked, device='cpu').score:.3f} |",
               flush=True)
+
+
+SPLIT_HEADER = ("| plays | hand cm | IK only cm | IK converged cm | blade deg, IK converged | IK converged, "
+                "position only cm | wrist at a limit % | frames out of reach % | hand cm there | "
+                "hand cm, shifted 1 / 2 / 3 frames |")
+
+
+def _split_world(ws_root: str, n: int, seed: int) -> None:
+    """Print SPLIT_HEADER's columns per level for n world plays each (one process: a diagnostic)."""
+    from generator.physics.track import normalise_poses
+    from generator.world.store import WorldReader
+    from psp.workspace import Workspace
+    reader = WorldReader.open(Workspace.at(ws_root).world_paths())
+    plays = reader.play_table().merge(reader.maps[["map_id", "difficulty"]], on="map_id")
+    rng = np.random.default_rng(seed)
+    print("| level " + SPLIT_HEADER)
+    print("|---" * 11 + "|")
+    bodies: dict = {}
+    for lv in [x for x in LEVELS if x in set(plays["difficulty"])]:
+        g = plays[plays["difficulty"] == lv]
+        pick = g.iloc[np.sort(rng.choice(len(g), min(n, len(g)), replace=False))]
+        rows = []
+        for map_id, pl in pick.groupby("map_id", sort=False):
+            poses, times, heights = reader.map_trajectories(map_id, pl["player_id"].tolist(), reader.beatmap(map_id))
+            for i in range(len(pl)):
+                h = round(float(heights[i]), 2)
+                rows.append(_split_one(normalise_poses(poses[i], h, h)[0], times, h, bodies))
+        print(f"| {lv} | " + _split_cells(rows), flush=True)
+
+
+def _split_real(data: Path) -> None:
+    """SPLIT_HEADER's columns for each shared BSOR replay (its first 60 s at 60 Hz)."""
+    from world_motion import REAL
+
+    from generator.physics.track import normalise_poses
+    from generator.replay import resample
+    from generator.replay.bsor_reader import read_bsor
+    print("| real replay " + SPLIT_HEADER)
+    print("|---" * 11 + "|")
+    for name in REAL:
+        if (data / "replays" / name).exists():
+            rec = resample(read_bsor(data / "replays" / name), 60.0)
+            h = round(float(rec.height), 2)
+            f = min(rec.n_frames, 3600)
+            row = _split_one(normalise_poses(rec.poses[:f], h, h)[0], rec.times[:f], h, {})
+            print(f"| {name} | " + _split_cells([row]), flush=True)
+
+
+def _split_cells(rows: list[dict]) -> str:
+    d = pd.DataFrame(rows).mean()
+    return (f"{len(rows)} | {d.dyn:.1f} | {d.ik:.1f} | {d.conv:.1f} | {d.conv_blade:.1f} | {d.conv_pos:.1f} | "
+            f"{100 * d.wrist_limit:.0f} | {100 * d.out:.1f} | {d.out_err:.1f} | "
+            f"{d.lag1:.1f} / {d.lag2:.1f} / {d.lag3:.1f} |")
+
+
+def _geometry(ws_root: str, n: int, seed: int, data: Path | None) -> None:
+    """Print the targets' reach and blade-to-arm angle quantiles per level (and per real replay)."""
+    from generator.physics.track import normalise_poses
+    from generator.world.store import WorldReader
+    from psp.workspace import Workspace
+    print("| source | reach / H p50 / p90 / p99 | frames with reach > 0.386 H % | "
+          "blade-to-arm angle p10 / p50 / p90 deg |")
+    print("|---|---|---|---|")
+    if data is not None:
+        from world_motion import REAL
+
+        from generator.replay import resample
+        from generator.replay.bsor_reader import read_bsor
+        for name in REAL:
+            if (data / "replays" / name).exists():
+                rec = resample(read_bsor(data / "replays" / name), 60.0)
+                h = float(rec.height)
+                print(f"| {name} | " + _geometry_cells([_arm_geometry(normalise_poses(rec.poses, h, h)[0], h)]))
+    reader = WorldReader.open(Workspace.at(ws_root).world_paths())
+    plays = reader.play_table().merge(reader.maps[["map_id", "difficulty"]], on="map_id")
+    rng = np.random.default_rng(seed)
+    for lv in [x for x in LEVELS if x in set(plays["difficulty"])]:
+        g = plays[plays["difficulty"] == lv]
+        pick = g.iloc[np.sort(rng.choice(len(g), min(n, len(g)), replace=False))]
+        parts = []
+        for map_id, pl in pick.groupby("map_id", sort=False):
+            poses, _, heights = reader.map_trajectories(map_id, pl["player_id"].tolist(), reader.beatmap(map_id))
+            parts += [_arm_geometry(normalise_poses(poses[i], float(heights[i]), float(heights[i]))[0],
+                                    float(heights[i])) for i in range(len(pl))]
+        print(f"| world {lv} ({len(pick)} plays) | " + _geometry_cells(parts), flush=True)
+
+
+def _arm_geometry(centred: np.ndarray, height: float) -> np.ndarray:
+    """Per frame and hand: shoulder → controller distance / height and the blade-to-arm angle (deg), (2F, 2)."""
+    from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH
+    from generator.physics.track import quat_to_matrix
+    mat = quat_to_matrix(centred[:, :, 3:])
+    out = []
+    for j, side in ((1, -1.0), (2, 1.0)):
+        shoulder = centred[:, 0, :3] + np.array([side * SHOULDER_WIDTH / 2 * height, -(EYE - SHOULDER) * height,
+                                                 -HEADSET_FORWARD])
+        arm = centred[:, j, :3] - shoulder
+        dist = np.linalg.norm(arm, axis=-1)
+        cos = np.sum(mat[:, j, :, 2] * arm, -1) / np.maximum(dist, 1e-9)
+        out.append(np.stack([dist / height, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))], -1))
+    return np.concatenate(out)
+
+
+def _geometry_cells(parts: list[np.ndarray]) -> str:
+    from generator.physics.body import arm_length
+    x = np.concatenate(parts)
+    r, a = np.percentile(x[:, 0], [50, 90, 99]), np.percentile(x[:, 1], [10, 50, 90])
+    return (f"{r[0]:.3f} / {r[1]:.3f} / {r[2]:.3f} | {100 * np.mean(x[:, 0] > arm_length(1.0)):.1f} | "
+            f"{a[0]:.0f} / {a[1]:.0f} / {a[2]:.0f} |")
+
+
+def _split_one(centred: np.ndarray, times: np.ndarray, height: float, bodies: dict) -> dict:
+    """One play's error parts (centred poses of a player of ``height``; see the module docstring)."""
+    import dataclasses
+
+    from generator.physics.track import Tracker, quat_to_matrix
+    if height not in bodies:
+        base = Tracker(height=height)
+        bodies[height] = (base, Tracker(dataclasses.replace(base.config, rot_weight=0.0), height))
+    tr, pos_only = bodies[height]
+    res = tr.track(centred, times)
+    pos, mat = centred[:, :, :3], quat_to_matrix(centred[:, :, 3:])
+    sim = res.poses[:, 1:, :3]
+    out = res.reach > 1.0
+    row = {"dyn": res.pos_error[:, 1:].mean(), "out": out.mean(),
+           "out_err": res.pos_error[:, 1:][out].mean() if out.any() else np.nan,
+           "ik": _ik_errors(tr, pos, mat, range(len(pos)), tr.config.ik_iterations)[0]}
+    row.update({f"lag{k}": 100 * np.linalg.norm(sim[k:] - pos[:-k, 1:], axis=-1).mean() for k in (1, 2, 3)})
+    frames = range(0, len(pos), 15)
+    row["conv"], row["conv_blade"], row["wrist_limit"] = _ik_errors(tr, pos, mat, frames, 80)
+    row["conv_pos"] = _ik_errors(pos_only, pos, mat, frames, 80)[0]
+    return row
+
+
+def _ik_errors(tr, pos: np.ndarray, mat: np.ndarray, frames, iterations: int) -> tuple[float, float, float]:
+    """The kinematic IK alone (no dynamics), warm-started frame to frame: mean hand error cm, blade error deg,
+    and the share of wrist joints at a range limit."""
+    import mujoco
+    m, d = tr.model, mujoco.MjData(tr.model)
+    wrist = np.array(["wrist" in m.joint(j).name for j in range(m.njnt)])
+    q = tr._ik_solve(tr.ready.copy(), pos[0], mat[0], tr.config.init_iterations)   # noqa: SLF001 — a diagnostic
+    err, blade, limit = [], [], []
+    for k in frames:
+        q = tr._ik_solve(q, pos[k], mat[k], iterations) if k else q                  # noqa: SLF001
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        xmat = d.site_xmat[tr.sites].reshape(3, 3, 3)
+        err.append(100 * np.linalg.norm(d.site_xpos[tr.sites[1:]] - pos[k, 1:], axis=-1))
+        blade.append(np.degrees(np.arccos(np.clip(np.sum(xmat[1:, :, 2] * mat[k, 1:, :, 2], -1), -1, 1))))
+        limit.append(((q <= tr.q_lo + 1e-6) | (q >= tr.q_hi - 1e-6))[wrist])
+    return float(np.mean(err)), float(np.mean(blade)), float(np.mean(limit))
 
 
 def _grid_estimate(ws, reader, mean_play_s: float, plays_per_s: float) -> None:

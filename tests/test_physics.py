@@ -89,6 +89,24 @@ def test_fast_swing_lags_more_than_slow(tracker):
     assert not np.allclose(fast.poses[:, 2, :3], poses[:, 2, :3], atol=5e-3)    # recorded ≠ targets
 
 
+def test_zero_phase_rates_do_not_lag_and_track_closer(tracker):
+    """The feed-forward's filtered target rates: forwards and backwards the 3 Hz sine keeps its phase (the causal
+    filter's peak comes late), and the 2 Hz swing is followed closer than with the causal filter."""
+    import dataclasses
+
+    from generator.physics.track import _one_pole
+    t = np.arange(240) / 60.0
+    x = np.sin(2 * np.pi * 3.0 * t)
+    alpha = 1.0 - np.exp(-2 * np.pi * tracker.config.velocity_cutoff_hz / 60.0)
+    mid = slice(60, 180)
+    zero, causal = _one_pole(x, alpha, True)[mid], _one_pole(x, alpha, False)[mid]
+    assert np.argmax(np.correlate(zero, x[mid], "full")) == len(x[mid]) - 1        # no shift
+    assert np.argmax(np.correlate(causal, x[mid], "full")) > len(x[mid]) - 1       # late
+    late = Tracker(dataclasses.replace(tracker.config, zero_phase=False))
+    poses, times = _swing(tracker, 2.0)
+    assert tracker.track(poses, times).pos_error[:, 2].mean() < late.track(poses, times).pos_error[:, 2].mean()
+
+
 def test_same_input_same_output(tracker):
     poses, times = _swing(tracker, 2.0, 60)
     a, b = tracker.track(poses, times), tracker.track(poses, times)

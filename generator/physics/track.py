@@ -5,9 +5,14 @@ and both controller poses (position + orientation; the head weighted above the h
 a ready stance; the task error clamped per iteration so an unreachable target cannot make the solution
 diverge) into joint targets. The dynamic body then follows them for 8 substeps of 1/480 s (implicitfast):
 position servos with force limits, plus an inverse-dynamics feed-forward (``mj_inverse`` at the filtered
-target accelerations) clamped to the same limits. Nothing welds the hands to the targets: torque limits,
-joint ranges, gravity and inertia make fast swings lag and out-of-reach targets stay out of reach. What is
-recorded is the simulated body's headset and controller sites, never the targets.
+target accelerations) clamped to the same limits. The IK never sees the simulated state, so the whole target
+trajectory is solved first and its finite-difference velocities and accelerations are filtered forwards and
+backwards (zero phase): the play is known in advance, as a reference motion is to any tracking controller, and
+a causal filter would make the feed-forward late (hand error on the shared Easy/Normal replays 2.9–5.7 cm with
+it, 1.9–3.4 cm without; world Easy plays 9.4 → 8.2 cm; benchmarks/RESULTS.md, 2026-12-19). Nothing welds the
+hands to the targets: torque limits, joint ranges, gravity and inertia make fast swings lag and out-of-reach
+targets stay out of reach. What is recorded is the simulated body's headset and controller sites, never the
+targets.
 
 Constants from ../shared/design/PHYSICS.md (a prototype measured on this machine): dt 1/480 s, 8 substeps,
 rotation weight 0.3, head weight 2–3× the hands (2.5 here). Changed from it, measured on 6 world plays per
@@ -47,7 +52,9 @@ class TrackConfig:
     posture: float = 0.05           # pull towards READY, per joint; small against the task rows (weight ≥ 1)
     max_pos_step: float = 0.10      # m of task error per IK iteration (PHYSICS.md: unclamped, errors diverged)
     max_rot_step: float = 0.5       # rad of task error per IK iteration
-    velocity_cutoff_hz: float = 10.0  # one-pole filter on the IK's finite differences: 3 Hz passes with 17° lag
+    velocity_cutoff_hz: float = 10.0  # one-pole filter on the IK's finite differences (spiky at 60 Hz: PHYSICS.md)
+    zero_phase: bool = True         # run that filter forwards and backwards: 3 Hz keeps 0.92 of its amplitude and
+    #                                 no lag; causal (False), 0.96 and a 9° lag
     feedforward: bool = True        # the clamped mj_inverse term (PHYSICS.md: 2 Hz swings 4.3 cm with, 14.5 without)
     init_iterations: int = 200      # IK iterations that place the body on the first frame before it moves
 
@@ -137,26 +144,43 @@ class Tracker:
         """Follow poses (F, 3, 7) of a player of this body's height, centred on the head's median x/z, at 60 Hz
         ``times`` (F,)."""
         poses = check_motion(poses, times)
-        mj, m, d, c = self._mj, self.model, self.data, self.config
+        mj, m, d = self._mj, self.model, self.data
         pos, mat = poses[:, :, :3], quat_to_matrix(poses[:, :, 3:])
-        q_prev = self._ik_solve(self.ready.copy(), pos[0], mat[0], c.init_iterations)
+        q = self._targets(pos, mat)
+        vel, acc = self._rates(q)
         mj.mj_resetData(m, d)
-        d.qpos[:] = q_prev
+        d.qpos[:] = q[0]
         mj.mj_forward(m, d)
-        alpha = 1.0 - math.exp(-2 * math.pi * c.velocity_cutoff_hz / FRAME_RATE)
-        vel, acc = np.zeros(m.nv), np.zeros(m.nv)
         out = _Buffers(len(poses), m.nu)
         for k in range(len(poses)):
-            q = self._ik_solve(q_prev, pos[k], mat[k], c.ik_iterations) if k else q_prev
-            v_new = vel + alpha * ((q - q_prev) * FRAME_RATE - vel)
-            acc += alpha * ((v_new - vel) * FRAME_RATE - acc)
-            vel = v_new
-            self._frame(q_prev, q, vel, acc, out, k)
-            q_prev = q
+            self._frame(q[max(k - 1, 0)], q[k], vel[k], acc[k], out, k)
         if d.warning[mj.mjtWarning.mjWARN_BADQACC].number:      # MuJoCo reset the state mid-play
             raise PhysicsError(f"the simulation became unstable (NaN or huge accelerations) at "
                                f"degree of freedom {d.warning[mj.mjtWarning.mjWARN_BADQACC].lastinfo}", field="poses")
         return out.finish(pos, mat, self.arm_length)
+
+    def _targets(self, pos: np.ndarray, mat: np.ndarray) -> np.ndarray:
+        """Joint targets (F, nv): the first frame's IK run to rest, then a few iterations a frame from the last."""
+        c = self.config
+        q = np.empty((len(pos), self.model.nv))
+        q[0] = self._ik_solve(self.ready.copy(), pos[0], mat[0], c.init_iterations)
+        for k in range(1, len(pos)):
+            q[k] = self._ik_solve(q[k - 1], pos[k], mat[k], c.ik_iterations)
+        return q
+
+    def _rates(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Filtered target velocities and accelerations (F, nv) over each frame's interval (frame k − 1 → k; the
+        first frame holds still, so its raw differences are zero)."""
+        alpha = 1.0 - math.exp(-2 * math.pi * self.config.velocity_cutoff_hz / FRAME_RATE)
+        vel = np.zeros_like(q)
+        vel[1:] = np.diff(q, axis=0) * FRAME_RATE
+        vel = _one_pole(vel, alpha, self.config.zero_phase)
+        acc = np.zeros_like(q)
+        if self.config.zero_phase:
+            acc[1:-1] = (vel[2:] - vel[:-2]) * (FRAME_RATE / 2)       # central: at the middle of frame k's interval
+        else:
+            acc[1:] = np.diff(vel, axis=0) * FRAME_RATE
+        return vel, _one_pole(acc, alpha, self.config.zero_phase)
 
     def _frame(self, q0: np.ndarray, q1: np.ndarray, vel: np.ndarray, acc: np.ndarray, out: "_Buffers",
                k: int) -> None:
@@ -214,6 +238,18 @@ def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     sin = np.sqrt(np.maximum(1.0 - cos * cos, 0.0))
     scale = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
     return w * scale[..., None]
+
+
+def _one_pole(x: np.ndarray, alpha: float, zero_phase: bool) -> np.ndarray:
+    """The one-pole low-pass y_k = y_(k−1) + α (x_k − y_(k−1)) along axis 0, then (zero_phase) once more
+    backwards in time, which cancels its lag."""
+    y = np.array(x, np.float64, copy=True)
+    for k in range(1, len(y)):
+        y[k] += (1.0 - alpha) * (y[k - 1] - y[k])
+    if zero_phase:
+        for k in range(len(y) - 2, -1, -1):
+            y[k] += (1.0 - alpha) * (y[k + 1] - y[k])
+    return y
 
 
 def _clamp_norm(v: np.ndarray, limit: float) -> np.ndarray:
