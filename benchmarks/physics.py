@@ -128,16 +128,20 @@ def main(argv=None) -> int:
 
 
 def _k_to_p(ws_root: str) -> None:
-    """Per level: K's score of the grid pairs' rollouts and P's score of the same rollouts tracked."""
+    """Per level: K's score of the rollouts P tracked (the grid pairs' own, or the expert panel's: the paper's
+    plan) and P's score of the same rollouts tracked."""
     from psp.tables import select_synthetic
     from psp.workspace import Workspace
     ws = Workspace.at(ws_root)
-    p = pd.read_csv(ws.synthetic_csv("P"), dtype={"player_id": str, "map_id": str})
-    k = select_synthetic(pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str}))
-    m = p[p["origin"] == "K"].merge(k[["player_id", "map_id", "score"]], on=["player_id", "map_id"],
-                                    suffixes=("_P", "_K"))
+    p = pd.read_csv(ws.synthetic_csv("P"), dtype={"player_id": str, "map_id": str, "exemplars": str})
+    p = p[p["origin"] == "K"]
+    flag = str(p["exemplars"].iloc[0]) if "exemplars" in p.columns and len(p) else "own"
+    k = select_synthetic(pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str}),
+                         exemplars=flag)
+    m = p.merge(k[["player_id", "map_id", "score"]], on=["player_id", "map_id"], suffixes=("_P", "_K"))
     m["level"] = m["map_id"].str.rsplit("-", n=1).str[1]
-    print(f"# K → P on {len(m)} grid pairs (r(K, P) = {m['score_K'].corr(m['score_P']):.3f})")
+    what = "expert reference rollouts (the paper's plan)" if flag == "expert" else "grid pairs"
+    print(f"# K → P on {len(m)} {what} (r(K, P) = {m['score_K'].corr(m['score_P']):.3f})")
     print("| level | pairs | K | P | drop | hand cm | blade deg | saturated % |")
     print("|---|---|---|---|---|---|---|---|")
     for lv in [x for x in LEVELS if x in set(m["level"])]:

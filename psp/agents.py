@@ -14,6 +14,13 @@ run's JSON (``WS/synthetic/<source>.json``, key ``agents``).
 Agent rows are synthetic rows flagged ``exemplars = "agent"`` (the agent plays with its own exemplars), so
 :func:`psp.tables.select_synthetic` keeps the paper's rows unchanged and agent rows are read with
 ``exemplars="agent"``.
+
+The **expert panel** is the paper's plan for P rows: a few reference players drawn (seeded) from the experts —
+the top ``EXPERT_SHARE`` of main players by mean score among those with at least ``MIN_PLAYS`` plays — who
+play every map of N ∪ R (``psp generate --synthetic K --experts 3``; their rollouts are what
+``--synthetic P --from K`` tracks). Their rows are flagged ``exemplars = "expert"``. Agents and experts are
+both panels of main players on the grid's maps: :func:`agent_training_rows` is the one rule for how such rows
+enter a fit (on the maps of N ∪ R, never a test pair itself).
 """
 
 from __future__ import annotations
@@ -26,6 +33,10 @@ from generator.errors import TableError
 AGENT = "agent"            # the exemplars flag of agent rows
 AGENT_STREAM = 31          # random stream of the panel draw (grid's exemplars use 16, the oracle 20)
 MIN_PLAYS = 6              # a player's skill is a mean over at least this many plays (as grid.elite_players)
+EXPERT = "expert"          # the exemplars flag of expert reference players' rows (the paper's P plan)
+EXPERT_STREAM = 12         # random stream of the expert panel draw
+EXPERT_SHARE = 0.05        # experts: the top 5 % by mean main score, the rule of the rollouts' elite players
+REFERENCE_PLAYERS = 3      # the paper's P rows: 3 randomly chosen expert reference players
 
 
 def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
@@ -53,6 +64,35 @@ def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
     return pd.DataFrame(picks, columns=["player_id", "skill", "stratum"])
 
 
+def expert_players(main: pd.DataFrame) -> np.ndarray:
+    """Players in the top EXPERT_SHARE by mean score among those with ≥ MIN_PLAYS rows of ``main``, sorted."""
+    g = main.groupby(main["player_id"].astype(str))["score"].agg(["mean", "count"])
+    g = g[g["count"] >= MIN_PLAYS]
+    if not len(g):
+        raise TableError(f"no player has {MIN_PLAYS} or more plays in the split's main rows", field="player_id")
+    cut = g["mean"].quantile(1.0 - EXPERT_SHARE)
+    return np.sort(g.index[g["mean"] >= cut].astype(str).to_numpy())
+
+
+def expert_panel(split, n_experts: int, seed: int) -> pd.DataFrame:
+    """``n_experts`` expert reference players (``player_id, skill``: their mean main score), drawn without
+    replacement with ``default_rng([seed, EXPERT_STREAM])``, sorted by player_id. Deterministic for (split,
+    n, seed); main players only, so never a held-out player. Raises TableError when fewer experts exist."""
+    n_experts = int(n_experts)
+    if n_experts < 1:
+        raise TableError(f"expected --experts >= 1, got {n_experts}", field="--experts")
+    main = split.main if split.main is not None else split.train
+    experts = expert_players(main)
+    if len(experts) < n_experts:
+        raise TableError(f"{n_experts} expert reference players asked for, but only {len(experts)} players are "
+                         f"experts (top {EXPERT_SHARE:.0%} by mean score with {MIN_PLAYS}+ main plays)",
+                         field="--experts")
+    rng = np.random.default_rng([int(seed), EXPERT_STREAM])
+    picks = sorted(str(p) for p in rng.choice(experts, n_experts, replace=False))
+    skill = main.groupby(main["player_id"].astype(str))["score"].mean()
+    return pd.DataFrame({"player_id": picks, "skill": [float(skill[p]) for p in picks]})
+
+
 def agent_pairs(panel: pd.DataFrame, maps) -> pd.DataFrame:
     """Every agent of ``panel`` on every map of ``maps`` (``player_id, map_id``), map by map."""
     maps = sorted({str(m) for m in maps})
@@ -75,8 +115,9 @@ def panel_record(panel: pd.DataFrame, seed: int) -> dict:
 
 
 def agent_training_rows(split, agents: pd.DataFrame | None, sources: tuple[str, ...]) -> pd.DataFrame:
-    """The agents' rows of ``sources`` on the maps of N ∪ R, never on a test pair itself (an agent is not the
-    pair's own player). ``agents``: selected agent rows (player_id, map_id, score, source)."""
+    """A panel's rows of ``sources`` on the maps of N ∪ R, never on a test pair itself (a panel player is not
+    the pair's own player). ``agents``: selected rows of a panel — population agents, or the expert reference
+    players of the paper's P plan (player_id, map_id, score, source)."""
     cols = ["player_id", "map_id", "score", "source"]
     if agents is None or not len(agents):
         return pd.DataFrame(columns=cols)

@@ -1,7 +1,8 @@
 """Experiments: synthetic-data configurations × embedding sizes × seeds, plus baselines, on one split.
 
 Paper protocol (``run_paper``): config ``none`` trains the FM on R (human rows) only; ``K``, ``P``, ``KP`` add
-the synthetic rows of those sources for the holdout pairs (N̂ + R̂), flagged by source; ``oracle`` (a diagnostic
+the synthetic rows of those sources for the holdout pairs (N̂ + R̂), flagged by source — P's rows of the paper's
+plan are instead the expert reference players' rows on the maps of N ∪ R (:func:`training_rows`); ``oracle`` (a diagnostic
 upper bound, never combined with other sources) adds the world-only oracle rows the same way. Every model is
 evaluated on the human scores of N. Pairs protocol (``run_pairs``): one FM (``fm``) on the train rows (plus any
 synthetic rows the table has), evaluated on the held-out human pairs — the same pairs for every model.
@@ -78,22 +79,29 @@ class Run:
 
 
 def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str,
-                  agents: pd.DataFrame | None = None) -> pd.DataFrame:
-    """R (human, flagged human) + the synthetic rows of ``config``'s sources for the pairs in N ∪ R; for an
-    agents-only configuration R + the ``agents`` rows of its source (:func:`psp.agents.agent_training_rows`).
+                  agents: pd.DataFrame | None = None, references: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The training rows of ``config``: R (human, flagged human) + the ``synthetic`` rows of its sources for
+    the pairs in N ∪ R (each pair's own player) + the ``references`` rows of its sources — the paper's P plan:
+    the expert reference players' rows on the maps of N ∪ R, which enter by the panels' one rule
+    (:func:`psp.agents.agent_training_rows`: never a test pair itself). An agents-only configuration is R +
+    the ``agents`` rows of its source alone, with no own-player row.
 
-    Rows of other players are not used here: P rows of the physics "paper" plan track the world's own motion
-    model playing reference players on N maps (--from human), which is the oracle's information, a diagnostic."""
+    ``synthetic`` rows of other players are not used: P rows of the paper plan come as ``references``
+    (psp.physics_generate.load_p_rows), and only when tracked from the panel's K rollouts."""
+    from psp.agents import agent_training_rows
+
     r = split.train[PAIR + ["score"]].assign(source=HUMAN)
     sources = CONFIGS[config]
     if config in AGENT_CONFIGS:
-        from psp.agents import agent_training_rows
         return pd.concat([r, agent_training_rows(split, agents, sources)], ignore_index=True)
-    if not sources or synthetic is None or len(synthetic) == 0:
-        return r.reset_index(drop=True)
-    syn = synthetic[synthetic["source"].isin(sources)]
-    syn = syn.merge(split.holdout_pairs.drop_duplicates(), on=PAIR, how="inner")
-    return pd.concat([r, syn[PAIR + ["score", "source"]]], ignore_index=True)
+    parts = [r]
+    if sources and synthetic is not None and len(synthetic):
+        syn = synthetic[synthetic["source"].isin(sources)]
+        syn = syn.merge(split.holdout_pairs.drop_duplicates(), on=PAIR, how="inner")
+        parts.append(syn[PAIR + ["score", "source"]])
+    if sources and references is not None and len(references):
+        parts.append(agent_training_rows(split, references, sources))
+    return pd.concat(parts, ignore_index=True)
 
 
 def _with_features(rows: pd.DataFrame, features: pd.DataFrame | None) -> pd.DataFrame:
@@ -275,16 +283,18 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
 
 
 def run_paper(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
-              configs: Iterable[str] = ("none", "K", "P", "KP"), agents: pd.DataFrame | None = None, **kw) -> dict:
+              configs: Iterable[str] = ("none", "K", "P", "KP"), agents: pd.DataFrame | None = None,
+              references: pd.DataFrame | None = None, **kw) -> dict:
     """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and a Player Sim baseline per
-    synthetic source present (K, P, oracle). ``synthetic`` holds the already selected rows
-    (:func:`psp.tables.load_synthetic`), ``agents`` the agents' rows of the agents-only configurations."""
+    synthetic source with own-player rows (K, P, oracle). ``synthetic`` holds the already selected rows
+    (:func:`psp.tables.load_synthetic`), ``agents`` the agents' rows of the agents-only configurations,
+    ``references`` the expert reference players' rows of the paper's P plan (:func:`training_rows`)."""
     check_r(split)
     configs = list(dict.fromkeys(configs))
     for c in configs:
         if c not in CONFIGS:
             raise ValueError(f"unknown configuration {c!r}; expected one of {', '.join(CONFIGS)}")
-    train_sets = {f"fm:{c}": training_rows(split, synthetic, c, agents) for c in configs}
+    train_sets = {f"fm:{c}": training_rows(split, synthetic, c, agents, references) for c in configs}
     r = split.train.assign(source=HUMAN)
     baselines = {"mean": (MeanBaseline(), r), "biases": (BiasesBaseline(unknown="ignore"), r)}
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()

@@ -6,7 +6,9 @@ requested variant is a rollout job. Jobs run in resumable shards under ``WS/synt
 rows of finished runs are merged into ``WS/synthetic/K.csv`` (a row's key is its pair and variant, so rows of
 several N_ref values sit side by side and a rerun replaces, never duplicates). The model must have been trained
 on this world and this split (the checkpoint's recorded identity is checked), and K.csv is remade from scratch
-when the checkpoint changes.
+when the checkpoint changes. Panels of main players may join the grid on every map of it: population agents
+(``agents_per_map``, rows flagged ``exemplars = agent``) and the expert reference players of the paper's P plan
+(``experts``, flagged ``expert``; psp.agents), each recorded in ``WS/synthetic/K.json``.
 
 oracle (world only): each pair replayed by the world's own motion model with the true player's traits and
 fresh draws — what a perfect player model would give; a diagnostic, never a result. Its shards of whole
@@ -45,6 +47,8 @@ class GenerateRequest:
     preset: str | None = None               # the checkpoint's preset must be this one, when given
     max_jobs: int | None = None             # stop after this many jobs of the plan (a partial run; resumable)
     agents_per_map: int = 0                 # also a panel of this many population agents on every grid map
+    experts: int = 0                        # also this many expert reference players on every grid map (the
+                                            # paper's P plan: psp generate --synthetic P --from K tracks them)
     backend: str = "local"                  # generator.executor: local processes or a Ray cluster
     workers: int = 1                        # local processes (1 = this one), or the local Ray instance's CPUs
     address: str | None = None              # a running Ray cluster (host:port, ray://host:port or auto)
@@ -145,6 +149,8 @@ def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame
         jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
     if req.agents_per_map:
         jobs = pd.concat([jobs, _agent_jobs(split, req)], ignore_index=True)
+    if req.experts:
+        jobs = pd.concat([jobs, _expert_jobs(split, req)], ignore_index=True)
     return jobs
 
 
@@ -155,6 +161,17 @@ def _agent_jobs(split, req: GenerateRequest) -> pd.DataFrame:
 
     panel = agent_panel(split, req.agents_per_map, req.seed)
     variant = Variant(max(req.n_ref), max(req.n_traj), "best", AGENT)
+    return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
+
+
+def _expert_jobs(split, req: GenerateRequest) -> pd.DataFrame:
+    """The expert reference players' jobs on every grid map, with the largest requested n_ref and n_traj
+    (psp.agents.expert_panel; rows flagged exemplars = expert)."""
+    from generator.rollout.grid import Variant, plan
+    from psp.agents import EXPERT, agent_pairs, expert_panel, grid_maps
+
+    panel = expert_panel(split, req.experts, req.seed)
+    variant = Variant(max(req.n_ref), max(req.n_traj), "best", EXPERT)
     return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
 
 
@@ -180,18 +197,19 @@ def _not_yet_made(ws: Workspace, jobs: pd.DataFrame, model_digest: str) -> pd.Da
     return jobs[~pd.MultiIndex.from_frame(jobs[JOB_COLUMNS]).isin(have)].reset_index(drop=True)
 
 
-def check_k_split(ws: Workspace, split) -> None:
-    """Refuse K rows generated for another paper split than ``split`` (their N and R are other pairs, and
-    the model behind them may have trained on this split's test maps)."""
+def check_k_split(ws: Workspace, split, source: str = "K") -> None:
+    """Refuse K (or P) rows generated for another paper split than ``split`` (their N and R are other pairs,
+    their panels may hold this split's held-out players, and the model behind them may have trained on this
+    split's test maps)."""
     import json
 
-    meta_path = ws.synthetic_meta("K")
+    meta_path = ws.synthetic_meta(source)
     if not meta_path.exists():
         return
     made_for = json.loads(meta_path.read_text()).get("split")
     if made_for is not None and made_for != split_fingerprint(split):
-        raise TableError(f"K.csv was generated for another paper split (fingerprint {made_for}, this split "
-                         f"{split_fingerprint(split)})", file=ws.synthetic_csv("K"), field="split",
+        raise TableError(f"{source}.csv was generated for another paper split (fingerprint {made_for}, this split "
+                         f"{split_fingerprint(split)})", file=ws.synthetic_csv(source), field="split",
                          hint="fit with the split's original arguments, or retrain and regenerate for this split")
 
 
@@ -212,7 +230,7 @@ def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split
                                 kind="stable").reset_index(drop=True)
     runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
     write_csv_atomic(path, merged)
-    kept = {"agents": meta["agents"]} if old is not None and "agents" in meta else {}   # the panel of kept rows
+    kept = {k: meta[k] for k in ("agents", "experts") if old is not None and k in meta}   # panels of kept rows
     write_json_atomic(meta_path, {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged)),
                                   **kept})
     return merged, remade
@@ -239,6 +257,8 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
         jobs = jobs.iloc[:max(0, int(req.max_jobs))]
     if not len(jobs):
         held = _read_k(ws, model_digest)
+        if held is not None and already_made:
+            _record_agents(ws, "K", split, req)     # the rows exist already: their panels are this request's
         return {"source": "K", "jobs": 0, "already_made": int(already_made),
                 "rows": 0 if held is None else int(len(held)), "run": None,
                 "remade": False, "seconds": round(time.perf_counter() - t0, 1),
@@ -402,13 +422,18 @@ def _read_oracle_shards(run_dir, shards: list[tuple[int, int]]) -> np.ndarray:
 
 def _record_agents(ws: Workspace, source: str, split, req: GenerateRequest) -> None:
     """Keep the panel of a run with agents in WS/synthetic/<source>.json under ``agents`` (the latest panel:
-    psp fit and psp recommend --maps use its players' rows)."""
+    psp fit and psp recommend --maps use its players' rows), and a K run's expert panel under ``experts``
+    (what psp generate --synthetic P --from K tracks)."""
     import json
 
-    from psp.agents import agent_panel, panel_record
+    from psp.agents import EXPERT_SHARE, agent_panel, expert_panel, panel_record
 
     meta_path = ws.synthetic_meta(source)
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    if req.experts and source == "K":
+        meta["experts"] = {**panel_record(expert_panel(split, req.experts, req.seed), req.seed),
+                           "share": EXPERT_SHARE}
+        write_json_atomic(meta_path, meta)
     if not req.agents_per_map:
         if source == "oracle" and meta.pop("agents", None) is not None:   # oracle.csv was rewritten without
             write_json_atomic(meta_path, meta)
@@ -420,9 +445,12 @@ def _record_agents(ws: Workspace, source: str, split, req: GenerateRequest) -> N
 def generate(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:
     if not ws.root.is_dir():
         raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world --out WS`")
+    if req.experts and req.source != "K":
+        raise TableError(f"--experts plays the expert reference players' K rollouts, not {req.source} rows",
+                         field="--experts", hint="psp generate --synthetic K --experts 3, then --synthetic P --from K")
     if req.source == "K":
         return generate_k(ws, req, progress)
     if req.source == "oracle":
         return generate_oracle(ws, req, progress)
     raise TableError(f"unknown synthetic source {req.source!r}; expected K or oracle", field="--synthetic",
-                     hint="P (physics-tracked) scores come with the physics issue")
+                     hint="P (physics-tracked) rows: psp.physics_generate.generate_p")

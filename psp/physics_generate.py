@@ -2,16 +2,25 @@
 
 Two plans over the paper split's grid (N ∪ R by default):
 
-* ``paper`` (the paper's P rows): 3 reference players drawn (seeded) from the experts — the top 5 % of
-  players by mean score on the split's main rows, with at least 6 such plays — each playing every grid map;
+* ``paper`` (the paper's P rows): 3 expert reference players (``psp.agents.expert_panel``: drawn for a seed
+  from the top 5 % of main players by mean score, with at least 6 such plays), each playing every grid map;
 * ``pairs``: every grid pair is tracked as played by its own player.
 
-``--from human`` takes the world's plays: a pair's stored play (pairs, R only: an N pair's stored play is the
-held-out answer's own motion), or a fresh play of the reference player by the world's motion model (paper:
-they have not played most maps). ``--from K`` (pairs) takes the K rollouts' trajectories that the K runs kept. Each play is tracked by the
-MuJoCo body (``generator.physics``) and rescored by TorchSaber. Jobs run in shards of ``shard_size`` under
-``WS/synthetic/P.runs/<plan>/`` (one process per shard, ``workers`` at a time; a finished shard is kept, so a
-rerun resumes), then all rows are written to P.csv at once.
+Whose motion is tracked (``origin``):
+
+* ``K`` — the K rollouts' trajectories that the K runs kept: with ``paper`` the expert panel's rollouts
+  (``psp generate --synthetic K --experts 3``, rows flagged ``exemplars = expert``; the panel is the one
+  WS/synthetic/K.json records), with ``pairs`` each grid pair's own rollout. These are the P rows psp fit uses
+  (:func:`load_p_rows`).
+* ``human`` — the world's plays: a pair's stored play (pairs, R only: an N pair's stored play is the held-out
+  answer's own motion), or a fresh play of a reference player by the world's own motion model (paper: they
+  have not played most maps). The paper plan's rows then carry the world's true traits of the players on N's
+  maps, the oracle's information: a physics diagnostic that psp fit leaves out.
+
+Each play is tracked by the MuJoCo body (``generator.physics``) and rescored by TorchSaber. Jobs run in shards
+of ``shard_size`` under ``WS/synthetic/P.runs/<plan>/`` (one process per shard, ``workers`` at a time; a
+finished shard is kept, so a rerun resumes), then all rows are written to P.csv at once: P.csv holds the rows
+of the latest plan, and WS/synthetic/P.json says which.
 """
 
 from __future__ import annotations
@@ -28,13 +37,12 @@ import pandas as pd
 from generator.errors import TableError, WorkspaceError
 from generator.executor import run_jobs
 from generator.io import remove_leftovers, write_csv_atomic, write_json_atomic, write_npz_atomic
+from psp.agents import EXPERT, REFERENCE_PLAYERS, agent_pairs, expert_panel, grid_maps
 from psp.workspace import Workspace
 
 MODES = ("paper", "pairs")
 ORIGINS = ("human", "K")
 K_VARIANT = ["n_ref", "n_traj", "selection", "exemplars"]
-REFERENCE_PLAYERS = 3          # the paper's P rows: 3 randomly chosen expert reference players
-EXPERT_SHARE, EXPERT_MIN_PLAYS = 0.05, 6    # the same expert rule as the rollouts' elite players
 P_COLUMNS = ["player_id", "map_id", "score", "source", "seed", "origin", "mode", "hand_cm", "head_cm",
              "blade_deg", "saturated", "effort", "energy"]
 SUMMARY = ("hand_cm", "head_cm", "blade_deg", "saturated", "effort", "energy")
@@ -58,17 +66,6 @@ class PhysicsRequest:
         return Backend(self.backend, workers=max(1, int(self.workers)), address=self.address)
 
 
-def expert_players(main: pd.DataFrame) -> np.ndarray:
-    """Players in the top EXPERT_SHARE by mean score among those with ≥ EXPERT_MIN_PLAYS main rows."""
-    g = main.groupby("player_id")["score"].agg(["mean", "count"])
-    g = g[g["count"] >= EXPERT_MIN_PLAYS]
-    if not len(g):
-        raise TableError(f"no player has {EXPERT_MIN_PLAYS} or more plays in the split's main rows",
-                         field="player_id")
-    cut = g["mean"].quantile(1.0 - EXPERT_SHARE)
-    return np.sort(g.index[g["mean"] >= cut].astype(str).to_numpy())
-
-
 def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
     """The job table: player_id, map_id, fresh (a fresh world play rather than the stored one) and, --from K,
     the K run, its job index and the K variant."""
@@ -80,10 +77,7 @@ def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
         raise TableError(f"unknown --from {req.origin!r}; expected human or K", field="--from")
     pairs = grid_pairs(split, req.grid)
     if req.origin == "K":
-        if req.mode != "pairs":
-            raise TableError("--from K tracks the grid pairs' own rollouts: use --physics pairs", field="--physics",
-                             hint="the paper's reference-player plan needs --from human")
-        jobs = _k_jobs(ws, pairs, req)
+        jobs = _k_jobs(ws, split, pairs, req)
     elif req.mode == "pairs":
         if "N" in req.grid:
             raise TableError("--from human --physics pairs would track the N pairs' own plays, whose scores are "
@@ -91,39 +85,69 @@ def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
                              hint="use --from K --physics pairs, --physics paper, or --grid R")
         jobs = pairs[["player_id", "map_id"]].assign(fresh=False)
     else:
-        experts = expert_players(split.main)
-        rng = np.random.default_rng([int(req.seed), 12])
-        refs = rng.choice(experts, min(REFERENCE_PLAYERS, len(experts)), replace=False)
-        maps = sorted(pairs["map_id"].astype(str).unique())
-        jobs = pd.DataFrame([(p, m) for m in maps for p in sorted(refs)], columns=["player_id", "map_id"])
-        jobs["fresh"] = True
+        panel = expert_panel(split, REFERENCE_PLAYERS, req.seed)
+        jobs = agent_pairs(panel, grid_maps(split, req.grid)).assign(fresh=True)
     jobs = jobs.sort_values(["map_id", "player_id"], kind="stable").reset_index(drop=True)
     return jobs if req.max_jobs is None else jobs.iloc[:int(req.max_jobs)]
 
 
-def _k_jobs(ws: Workspace, pairs: pd.DataFrame, req: PhysicsRequest) -> pd.DataFrame:
-    """The grid pairs' K rollouts that psp fit would use, found in the K runs that kept their trajectories
-    (the runs WS/synthetic/K.json lists; later runs win)."""
+def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> pd.DataFrame:
+    """The K rollouts to track, found in the K runs that kept their trajectories (the runs WS/synthetic/K.json
+    lists, finished shards only; later runs win): with the pairs plan the grid pairs' own rollouts that psp fit
+    would use; with the paper plan the rollouts of K.json's expert panel on every grid map — all of them, or a
+    WorkspaceError naming what is missing."""
+    from psp.generate import check_k_split
     from psp.tables import select_synthetic
 
     meta = ws.synthetic_meta("K")
     if not meta.exists():
         raise WorkspaceError("no K rows to track", file=meta, hint="psp generate --workspace WS --synthetic K")
-    found = []
-    for run in json.loads(meta.read_text()).get("runs", []):
-        d = ws.synthetic_runs("K") / run
-        if not (d / "jobs.csv").exists() or not _keeps_trajectories(d):
-            continue
-        jobs = pd.read_csv(d / "jobs.csv", dtype={"player_id": str, "map_id": str})
-        jobs = jobs.assign(k_run=run, k_job=np.arange(len(jobs)), fresh=False)
-        found.append(jobs.assign(score=0.0, source="K"))
+    check_k_split(ws, split)
+    record = json.loads(meta.read_text())
+    want, exemplars, seed = pairs[["player_id", "map_id"]], "own", None
+    if req.mode == "paper":
+        panel = record.get("experts")
+        if not panel:
+            raise WorkspaceError("K has no expert reference players' rollouts to track (the paper's P plan)",
+                                 file=meta, field="experts",
+                                 hint="psp generate --workspace WS --synthetic K --experts 3")
+        players = pd.DataFrame({"player_id": [str(p) for p in panel["players"]]})
+        want, exemplars, seed = agent_pairs(players, grid_maps(split, req.grid)), EXPERT, int(panel["seed"])
+    found = [_kept_jobs(ws.synthetic_runs("K") / run, run) for run in record.get("runs", [])]
+    found = [f for f in found if f is not None and len(f)]
     if not found:
         raise WorkspaceError("no K run kept its trajectories", file=ws.synthetic_runs("K"),
                              hint="rerun psp generate --synthetic K without --no-trajectories")
-    rows = select_synthetic(pd.concat(found, ignore_index=True), n_ref=req.n_ref, file=meta)
+    rows = select_synthetic(pd.concat(found, ignore_index=True).assign(score=0.0, source="K"), n_ref=req.n_ref,
+                            file=meta, exemplars=exemplars)
+    if seed is not None:
+        rows = rows[rows["seed"] == seed]
     rows = rows.drop_duplicates(["player_id", "map_id"], keep="last")
-    rows = rows.merge(pairs[["player_id", "map_id"]], on=["player_id", "map_id"])
+    rows = rows.merge(want, on=["player_id", "map_id"])
+    if req.mode == "paper" and len(rows) < len(want):
+        have = pd.MultiIndex.from_frame(rows[["player_id", "map_id"]])
+        gap = want[~pd.MultiIndex.from_frame(want).isin(have)].iloc[0]
+        raise WorkspaceError(f"{len(want) - len(rows)} of the {len(want)} expert rollouts (K.json's panel × the "
+                             f"grid's maps, n_ref {req.n_ref}) have no kept trajectory, e.g. player "
+                             f"{gap.player_id} on {gap.map_id}", file=meta, field="experts",
+                             hint=f"psp generate --workspace WS --synthetic K --experts {len(players)} --seed {seed} "
+                                  f"--grid {','.join(req.grid)} (with trajectories)")
     return rows[["player_id", "map_id", "fresh", "k_run", "k_job", "seed"] + K_VARIANT].reset_index(drop=True)
+
+
+def _kept_jobs(run_dir: Path, run: str) -> pd.DataFrame | None:
+    """A K run's jobs whose finished shards kept their trajectories (k_run, k_job: where to find them), or
+    None when the run kept none."""
+    from generator.rollout.grid import shard_path
+
+    if not (run_dir / "jobs.csv").exists() or not (run_dir / "plan.json").exists() or not _keeps_trajectories(run_dir):
+        return None
+    jobs = pd.read_csv(run_dir / "jobs.csv", dtype={"player_id": str, "map_id": str, "selection": str,
+                                                    "exemplars": str})
+    size = int(json.loads((run_dir / "plan.json").read_text())["shard_size"])
+    done = np.array([shard_path(run_dir, k).exists() for k in range((len(jobs) + size - 1) // size)], bool)
+    jobs = jobs.assign(k_run=run, k_job=np.arange(len(jobs)), fresh=False)
+    return jobs[done[jobs["k_job"].to_numpy() // size]] if len(jobs) else jobs
 
 
 def _keeps_trajectories(run_dir: Path) -> bool:
@@ -207,6 +231,7 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     from generator.rollout.grid import shard_path
     from generator.world.store import WorldReader
     from psp.generate import grid_split
+    from psp.splits import split_fingerprint
 
     t0 = time.perf_counter()
     req.executor().preflight()          # a backend that cannot run fails before anything is written
@@ -233,11 +258,21 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,
                                                "seed": req.seed, "rows": int(len(rows)),
                                                "players": sorted(rows["player_id"].unique().tolist())
-                                               if req.mode == "paper" else None})
+                                               if req.mode == "paper" else None, "used_by_fit": _used(req),
+                                               "split": split_fingerprint(split)})
     return {"source": "P", "jobs": int(len(jobs)), "rows": int(len(rows)), "shards_run": len(todo),
             "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("P")),
             "summary": [{"count": int(len(rows)), "mean": float(rows["score"].mean()) if len(rows) else None,
                          "hand_cm": float(rows["hand_cm"].mean()) if len(rows) else None}]}
+
+
+def _used(req: PhysicsRequest) -> str:
+    """How psp fit uses a plan's rows (:func:`load_p_rows`), in words for P.json."""
+    if req.mode == "pairs":
+        return "as the grid pairs' own P rows (like K's)"
+    if req.origin == "K":
+        return "as reference rows: the expert panel on every map of N ∪ R (never a test pair itself)"
+    return "not at all: fresh world plays of the reference players carry the world's true traits (a diagnostic)"
 
 
 def _read_rows(out_dir: Path, jobs: pd.DataFrame, n_shards: int, req: PhysicsRequest) -> pd.DataFrame:
@@ -254,6 +289,60 @@ def _read_rows(out_dir: Path, jobs: pd.DataFrame, n_shards: int, req: PhysicsReq
         rows[key] = res[key].to_numpy()
     rows = rows.assign(source="P", origin=req.origin, mode=req.mode)
     return rows if req.origin == "K" else rows.assign(seed=int(req.seed))
+
+
+@dataclass(frozen=True)
+class PRows:
+    """P.csv's rows as psp fit uses them (the selected variant, validated, one row per player and map):
+
+    * ``pairs`` — rows of grid pairs by their own players (the pairs plan, or a table without a ``mode``
+      column); they join a configuration like K's rows, on the pairs of N ∪ R;
+    * ``references`` — the paper plan tracked from K: the expert reference players on every grid map; they
+      join through :func:`psp.agents.agent_training_rows` (the maps of N ∪ R, never a test pair itself);
+    * ``left_out`` — how many rows of the paper plan tracked fresh world plays (``--from human``) were left
+      out: the world's own motion model with the players' true traits, the oracle's information.
+    """
+    pairs: pd.DataFrame | None
+    references: pd.DataFrame | None
+    left_out: int
+
+    def info(self) -> dict:
+        """What metrics.json records about the P rows a fit used."""
+        from psp.tables import synthetic_meta
+
+        used = [f for f in (self.pairs, self.references) if f is not None]
+        out = synthetic_meta(pd.concat(used, ignore_index=True)) if used else {"rows": 0}
+        out["plan"] = "paper" if self.references is not None else "pairs" if self.pairs is not None else None
+        if self.references is not None:
+            out["players"] = sorted(self.references["player_id"].astype(str).unique().tolist())
+        if self.left_out:
+            out["left_out"] = int(self.left_out)
+        return out
+
+
+def load_p_rows(path: str | Path, n_ref: int) -> PRows:
+    """Read WS/synthetic/P.csv into the rows psp fit uses (:class:`PRows`); each plan's rows are selected
+    (psp.tables.select_synthetic: exemplars own for pairs, expert for the paper plan) and validated apart."""
+    from psp.tables import ScoreTable, read_table, select_synthetic
+
+    path = Path(path)
+    frame = read_table(path)
+    mode = frame["mode"].astype(str).str.strip() if "mode" in frame.columns else pd.Series("pairs", frame.index)
+    origin = frame["origin"].astype(str).str.strip() if "origin" in frame.columns else pd.Series("K", frame.index)
+    bad = ~mode.isin(MODES)
+    if bad.any():
+        raise TableError(f"row {int(np.flatnonzero(bad.to_numpy())[0]) + 1}: unknown plan {mode[bad].iloc[0]!r}; "
+                         f"expected one of {', '.join(MODES)}", file=path, field="mode")
+    paper = (mode == "paper").to_numpy()
+    from_k = (origin == "K").to_numpy()
+
+    def rows(mask, exemplars: str):
+        if not mask.any():
+            return None
+        picked = select_synthetic(frame[mask], n_ref=n_ref, file=path, exemplars=exemplars)
+        return ScoreTable.from_frame(picked, file=path, sources=("P",)).frame
+    return PRows(pairs=rows(~paper, "own"), references=rows(paper & from_k, EXPERT),
+                 left_out=int((paper & ~from_k).sum()))
 
 
 EFFORT_FEATURES = {"p_effort": "effort", "p_energy": "energy"}   # FM feature name → P.csv column

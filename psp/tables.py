@@ -154,8 +154,8 @@ def _average_repeats(df: pd.DataFrame, file) -> pd.DataFrame:
     return out[list(REQUIRED) + extra].reset_index(drop=True)
 
 
-def _read_frame(path: Path) -> pd.DataFrame:
-    """The raw rows of a CSV or Parquet table (IDs and source read as strings)."""
+def read_table(path: Path) -> pd.DataFrame:
+    """The raw rows of a CSV or Parquet table (IDs, source and variant flags read as strings), unvalidated."""
     if not path.exists():
         raise TableError("file not found", file=path)
     dtypes = {"player_id": str, "map_id": str, "source": str, "selection": str, "exemplars": str}
@@ -178,7 +178,7 @@ def load_scores(path: str | Path, sources: Iterable[str] = SOURCES,
                 default_source: str | None = None) -> ScoreTable:
     """Read a CSV or Parquet score table and validate it (errors name the file, row and column)."""
     path = Path(path)
-    return ScoreTable.from_frame(_read_frame(path), file=path, sources=sources, default_source=default_source)
+    return ScoreTable.from_frame(read_table(path), file=path, sources=sources, default_source=default_source)
 
 
 def _values(values) -> str:
@@ -207,7 +207,7 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     """The rows of a synthetic table that count as its source's predictions (one variant per pair).
 
     Keeps ``exemplars == exemplars`` (default ``own``: the pairs' own players; ``agent``: the population agents'
-    rows, psp.agents; ``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
+    rows, ``expert``: the expert reference players' rows, psp.agents; ``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
     ``n_ref == n_ref`` and then the largest ``n_traj`` present. Each rule applies only where the table has that
     column, so an old table (``player_id, map_id, score, source``) passes through unchanged. Raises TableError
     (naming ``file`` and the field) when a rule leaves no rows of a non-empty table — for ``n_ref`` listing the
@@ -217,12 +217,14 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     df = frame.reset_index(drop=True)
     if exemplars != "own" and len(df) and "exemplars" not in df.columns:
         raise TableError(f"no rows with exemplars {exemplars!r}: the table has no exemplars column", file=file,
-                         field="exemplars", hint="agent rows come with psp generate --agents-per-map")
+                         field="exemplars", hint="agent rows come with psp generate --agents-per-map, expert "
+                                                 "rows with psp generate --experts N")
     if not len(df) or not any(c in df.columns for c in ("exemplars", "selection", "n_ref", "n_traj")):
         return df
     keep = np.ones(len(df), bool)
     for col, want, hint in (("exemplars", exemplars, "'elite' rows are a diagnostic, never a player's prediction; "
-                                                     "'agent' rows come with psp generate --agents-per-map"),
+                                                     "'agent' rows come with psp generate --agents-per-map, "
+                                                     "'expert' rows with psp generate --experts N"),
                             ("selection", "best", "'argmax' rows are a diagnostic; predictions keep the best of "
                                                   "n_traj candidates")):
         if col in df.columns:
@@ -252,7 +254,7 @@ def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, ex
         raise TableError(f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
                          file=path, field="source")
     path = Path(path)
-    frame = select_synthetic(_read_frame(path), n_ref=n_ref, file=path, exemplars=exemplars)
+    frame = select_synthetic(read_table(path), n_ref=n_ref, file=path, exemplars=exemplars)
     return ScoreTable.from_frame(frame, file=path, sources=(source,))
 
 

@@ -187,7 +187,8 @@ def _sel(row) -> dict:
 
 def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
     """Synthetic tables as the score-distribution groups: K's main rows per N_ref (own exemplars, best of
-    N_traj 32), K's elite rows, other sources whole, and the oracle labelled as a diagnostic."""
+    N_traj 32), K's elite rows, the expert reference players' rows (the paper's P plan, and the K rollouts it
+    tracks), other sources whole, and the oracle labelled as a diagnostic."""
     out = []
     for src, frame in inp.synthetic.items():
         if "n_ref" in frame.columns:
@@ -202,6 +203,9 @@ def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
         elite = Q.elite_rows(frame)
         if len(elite):
             out.append((f"Robo-Saber {src} elite", elite))
+        experts = Q.variant_rows(frame, exemplars="expert", n_ref=None, n_traj=None)
+        if len(experts):
+            out.append((f"Robo-Saber {src} experts", experts))
     if inp.oracle is not None:
         out.append(("oracle (diagnostic)", inp.oracle))
     return out

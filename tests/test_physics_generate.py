@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pandas as pd
@@ -9,7 +10,8 @@ import pytest
 
 from conftest import copy_world
 from psp.cli import main
-from psp.physics_generate import REFERENCE_PLAYERS, PhysicsRequest, expert_players, plan_physics
+from psp.agents import EXPERT, REFERENCE_PLAYERS, expert_panel, expert_players
+from psp.physics_generate import PhysicsRequest, plan_physics
 from psp.playermodel import workspace_split
 from psp.workspace import Workspace
 
@@ -62,7 +64,43 @@ def test_from_k_without_k_rows_is_a_clear_error(split_ws, capsys):
     assert main(["generate", "--workspace", str(split_ws), *ARGS, "--from", "K", "--physics", "pairs"]) == 1
     assert "K.json" in capsys.readouterr().err
     assert main(["generate", "--workspace", str(split_ws), *ARGS, "--from", "K"]) == 1
-    assert "--physics pairs" in capsys.readouterr().err
+    assert "K.json" in capsys.readouterr().err
+
+
+def test_from_k_paper_plan_needs_the_expert_panel(split_ws, tmp_path, capsys):
+    from psp.splits import split_fingerprint
+
+    ws = shutil.copytree(split_ws, tmp_path / "ws")
+    split, _ = workspace_split(Workspace.at(ws))
+    meta = Workspace.at(ws).synthetic_meta("K")
+    meta.parent.mkdir(parents=True, exist_ok=True)
+    Workspace.at(ws).synthetic_csv("P").unlink(missing_ok=True)       # an earlier test's rows
+    meta.write_text(json.dumps({"runs": [], "split": split_fingerprint(split)}))
+    assert main(["generate", "--workspace", str(ws), *ARGS, "--from", "K"]) == 1
+    err = capsys.readouterr().err
+    assert "no expert reference players' rollouts" in err and "--experts 3" in err
+    meta.write_text(json.dumps({"runs": [], "split": "another"}))
+    assert main(["generate", "--workspace", str(ws), *ARGS, "--from", "K"]) == 1
+    assert "another paper split" in capsys.readouterr().err
+    assert main(["generate", "--workspace", str(ws), *ARGS, "--experts", "3"]) == 1
+    assert "--experts belongs to --synthetic K" in capsys.readouterr().err
+    assert not Workspace.at(ws).synthetic_csv("P").exists()
+
+
+def test_k_plan_adds_the_expert_panel_on_every_grid_map_and_keeps_the_grid_rows(split_ws):
+    from psp.generate import GenerateRequest, plan_jobs
+
+    ws = Workspace.at(split_ws)
+    split, _ = workspace_split(ws)
+    base = plan_jobs(ws, GenerateRequest(n_traj=(4,), seed=2), split, None)
+    jobs = plan_jobs(ws, GenerateRequest(n_traj=(4,), seed=2, experts=3), split, None)
+    experts = jobs[jobs["exemplars"] == EXPERT]
+    pd.testing.assert_frame_equal(jobs[jobs["exemplars"] == "own"].reset_index(drop=True), base)
+    maps = set(split.test["map_id"]) | set(split.train["map_id"])
+    panel = expert_panel(split, 3, 2)["player_id"]
+    assert set(experts["player_id"]) == set(panel) and set(experts["map_id"]) == maps
+    assert len(experts) == 3 * len(maps) and (experts["n_ref"] == 5).all() and (experts["n_traj"] == 4).all()
+    assert not set(panel) & set(split.holdout_players) and set(panel) <= set(expert_players(split.main))
 
 
 def test_map_effort_features_are_per_map_means(tmp_path):

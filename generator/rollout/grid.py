@@ -34,7 +34,7 @@ from generator.model.sampler import ItemSampler, Items
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
 
 SELECTIONS = ("best", "argmax")
-EXEMPLAR_KINDS = ("own", "elite", "agent")   # agent: a population agent playing with its own exemplars
+EXEMPLAR_KINDS = ("own", "elite", "agent", "expert")   # agent, expert: a panel player with its own exemplars
 JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
@@ -44,8 +44,8 @@ EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws
 class Variant:
     """How rows are made: ``n_ref`` exemplars, ``n_traj`` candidates per chunk (1 under argmax), the selection
     rule (best of the candidates by TorchSaber reward, or the codes' argmax) and whose exemplars (the player's
-    own, an elite player's — then the row's player is that elite player — or a population agent's own, whose
-    rows are flagged apart from the pairs' own rows: psp.agents)."""
+    own, an elite player's — then the row's player is that elite player — or, flagged apart from the pairs'
+    own rows, a population agent's or an expert reference player's own: psp.agents)."""
 
     n_ref: int = 5
     n_traj: int = 32

@@ -18,7 +18,7 @@ EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               no player model and no K rows (about 3 minutes instead of about 32)
+  psp demo --train-minutes 0               no player model and no K rows (about 3.5 minutes instead of about 25)
 """
 
 

@@ -28,6 +28,7 @@ EPILOG = """examples:
   psp fit --workspace WS --synthetic K,oracle         also the oracle diagnostic (fm:oracle, player_sim:oracle)
   psp fit --workspace WS --synthetic K --n-ref 1      K rows generated with 1 style exemplar instead of 5
   psp fit --workspace WS --synthetic K,KP             configs none, K, KP
+  psp fit --workspace WS --synthetic K,P,KP           all three; P's rows as P.csv's plan says (see below)
   psp fit --workspace WS --synthetic K,K-agents       also agents-only: N from the population agents' rows
                                                       (psp generate --agents-per-map A), no own-player row
   psp fit --workspace WS --synthetic oracle,oracle-agents   the same two with the oracle diagnostic
@@ -52,6 +53,15 @@ synthetic tables (WS/synthetic/SOURCE.csv):
                 several generator variants, the prediction rows are exemplars=own, selection=best, the largest
                 n_traj present and n_ref = --n-ref (default 5); the other variants are diagnostics and are left
                 out, never averaged in. Repeats of the chosen variant (seeds) are averaged.
+  P.csv         holds the rows of its latest plan (WS/synthetic/P.json: mode, origin). Configurations P and KP
+                use them by plan:
+                  --physics paper --from K   (the paper's P rows) the expert reference players' tracked K
+                                             rollouts (exemplars=expert) on every map of N ∪ R; never a row of
+                                             a test pair's own player on its test map (the rule of the
+                                             agents-only configurations)
+                  --physics pairs            each grid pair's own P row, joined like K's rows
+                  --physics paper --from human   not used: fresh world plays carry the world's true traits
+                                             of the players (the oracle's information; a physics diagnostic)
   oracle.csv    the world's own motion model replaying the true player: a diagnostic upper bound, fitted only
                 when named in --synthetic, never combined with other sources, never in the recommender.
 outputs (DIR = --out, default WS/fit):
@@ -140,9 +150,11 @@ def _configs(arg: str | None, available: set[str]) -> list[str]:
     return ["none"] + [c for c in dict.fromkeys(wanted) if c != "none"]
 
 
-def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | None, Path, Path | None, dict]:
-    """(human, synthetic rows, map features, out dir, splits dir, synthetic meta) — all validated, nothing
-    written. Synthetic rows are the selected prediction rows of each table (psp.tables.select_synthetic)."""
+def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | None, Path, Path | None, dict,
+                                pd.DataFrame | None]:
+    """(human, synthetic rows, map features, out dir, splits dir, synthetic meta, P's reference rows) — all
+    validated, nothing written. Synthetic rows are the selected prediction rows of each table
+    (psp.tables.select_synthetic); P.csv is read by psp.physics_generate.load_p_rows, which parts its plans."""
     if (args.workspace is None) == (args.scores is None):
         raise WorkspaceError("give exactly one of --workspace WS or --scores FILE", field="--workspace")
     if args.n_ref < 0:
@@ -157,7 +169,7 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
         table = load_scores(args.scores, default_source=HUMAN)
         human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
         meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
-        return human, synthetic, features, args.out, None, meta
+        return human, synthetic, features, args.out, None, meta, None
     ws = Workspace.at(args.workspace)
     if not ws.root.is_dir():
         raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world`")
@@ -165,17 +177,23 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
     human = load_scores(ws.human_csv).human
     wanted = None if args.synthetic is None else _configs(args.synthetic, set(SYNTHETIC_SOURCES))
     need = {s for c in (wanted or []) for s in CONFIGS[c]}
-    frames, meta = [], {}
+    frames, meta, references = [], {}, None
     for s in SYNTHETIC_SOURCES:
         path = ws.synthetic_csv(s)
         if s in need:
             hint = ("write the oracle diagnostic first (the generator's oracle replay)" if s == ORACLE
                     else "generate synthetic scores first (Robo-Saber generator)")
             ws.require(path, f"synthetic table {s}", hint=hint)
-        if path.exists() and (s in need or (wanted is None and s not in DIAGNOSTIC_SOURCES)):
-            t = load_synthetic(path, s, n_ref=args.n_ref)
-            frames.append(t.frame)
-            meta[s] = synthetic_meta(t)
+        if not (path.exists() and (s in need or (wanted is None and s not in DIAGNOSTIC_SOURCES))):
+            continue
+        if s == "P":
+            p = _p_rows(path, args.n_ref, named=s in need)
+            frames += [p.pairs] if p.pairs is not None else []
+            references, meta[s] = p.references, p.info()
+            continue
+        t = load_synthetic(path, s, n_ref=args.n_ref)
+        frames.append(t.frame)
+        meta[s] = synthetic_meta(t)
     synthetic = pd.concat(frames, ignore_index=True) if frames else None
     if args.map_features:
         cols = [c.strip() for c in args.map_features.split(",") if c.strip()]
@@ -184,7 +202,23 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
         from psp.physics_generate import map_effort
         effort = map_effort(ws.synthetic_csv("P"))
         features = effort if features is None else features.join(effort, how="left")
-    return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir, meta
+    return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir, meta, references
+
+
+def _p_rows(path: Path, n_ref: int, named: bool):
+    """P.csv's rows as fit uses them (psp.physics_generate.PRows). A table with only the paper plan's rows
+    tracked from fresh world plays is refused when P is named (and left out, with a note, when not)."""
+    from psp.physics_generate import load_p_rows
+
+    p = load_p_rows(path, n_ref)
+    if p.pairs is None and p.references is None and p.left_out:
+        why = (f"{path} holds only the paper plan tracked from fresh world plays (--from human): the world's own "
+               f"motion model with the reference players' true traits, the oracle's information, so no fit uses it")
+        if named:
+            raise TableError(why, file=path, field="origin",
+                             hint="psp generate --synthetic K --experts 3, then psp generate --synthetic P --from K")
+        print(f"note: {why}", file=sys.stderr)
+    return p
 
 
 def run(args) -> int:
@@ -195,25 +229,30 @@ def run(args) -> int:
         raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     backend = fit_backend(Backend(args.backend, workers=args.workers, address=args.address).preflight(),
                           args.device)
-    human, synthetic, features, out, splits_dir, synthetic_info = _load_inputs(args)
+    human, synthetic, features, out, splits_dir, synthetic_info, references = _load_inputs(args)
     split_name = args.split or ("paper" if args.workspace is not None else "pairs")
     if split_name == "pairs" and args.synthetic is not None and ORACLE in _configs(args.synthetic, set()):
         raise TableError("the oracle diagnostic is compared only in the paper protocol", field="--synthetic",
                          hint="drop oracle from --synthetic, or use --split paper")
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
+    have |= {"P"} if references is not None and len(references) else set()
     if split_name == "paper":
         split = paper_split(human, seed=args.seed, drop_top=args.drop_top, holdout_maps=args.holdout_maps,
                             holdout_players=args.holdout_players, n_size=args.n_size, max_n_share=args.max_n_share)
         check_r(split)
         configs = _configs(args.synthetic, have)
         agents, configs = _agents(args, configs)
-        if args.workspace is not None and any("K" in CONFIGS[c] for c in configs):
-            check_k_split(Workspace.at(args.workspace), split)
+        for source in ("K", "P"):
+            if args.workspace is not None and any(source in CONFIGS[c] for c in configs):
+                check_k_split(Workspace.at(args.workspace), split, source)
         missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
         if missing:
             raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
                              hint="drop those configurations or generate the synthetic table")
     else:
+        if references is not None and len(references):
+            print("note: P.csv's rows of the paper plan (expert reference players) are used by the paper "
+                  "protocol only", file=sys.stderr)
         split, agents = pairs_split(human, test_fraction=args.test_fraction, seed=args.seed), None
     if args.seeds < 1 or args.embed < 1:
         raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
@@ -233,7 +272,7 @@ def run(args) -> int:
     # everything validated: start writing
     write_split(split, (splits_dir / split_name) if splits_dir else (out / "split"))
     if split_name == "paper":
-        metrics = run_paper(split, synthetic, out, configs=configs, agents=agents, **kw)
+        metrics = run_paper(split, synthetic, out, configs=configs, agents=agents, references=references, **kw)
     else:
         metrics = run_pairs(split, synthetic, out, **kw)
     if args.recommender_seeds > 0:
@@ -241,14 +280,24 @@ def run(args) -> int:
         if synthetic is not None and len(synthetic):  # predictions only: the oracle diagnostic stays out
             syn = synthetic[~synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
             rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
-        if agents is not None and len(agents):  # the panel, so that new maps fold in from its rows
-            ag = agents[~agents["source"].isin(DIAGNOSTIC_SOURCES)]
-            rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
+        for panel in (agents, references):  # the panels, so that new maps fold in from their rows
+            if panel is not None and len(panel):
+                ag = panel[~panel["source"].isin(DIAGNOSTIC_SOURCES)]
+                rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
         fit_recommender(rows, seeds=range(args.recommender_seeds), fm_params=dict(fm_params, embed_dim=args.embed),
                         features=features, device=args.device, progress=not args.quiet,
                         model=args.model).save(out / "recommender")
     _print_summary(metrics, split_name, len(split.train), len(split.test), out)
+    if split_name == "paper" and "P" in synthetic_info and any("P" in CONFIGS[c] for c in configs):
+        print(f"P rows: {_p_words(synthetic_info['P'])}")
     return 0
+
+
+def _p_words(info: dict) -> str:
+    if info.get("plan") == "paper":
+        return (f"the paper's plan: {info['rows']} rows of {len(info['players'])} expert reference players "
+                f"({', '.join(info['players'])}) on the maps of N ∪ R, tracked from their K rollouts")
+    return f"{info['rows']} rows of the grid pairs' own players"
 
 
 def _agents(args, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:

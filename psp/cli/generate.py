@@ -16,6 +16,14 @@ EPILOG = """examples:
   psp generate --workspace WS --synthetic oracle                 world only: a perfect player model (diagnostic)
   psp generate --workspace WS --synthetic K --agents-per-map 8   also 8 population agents on every grid map
                                                                  (psp fit's agents-only configuration K-agents)
+  psp generate --workspace WS --synthetic K --experts 3          also 3 expert reference players (seeded) on
+                                                                 every grid map, trajectories kept: ...
+  psp generate --workspace WS --synthetic P --from K             ... tracked by the MuJoCo body: the paper's P
+                                                                 rows (psp fit --synthetic K,P,KP uses them)
+  psp generate --workspace WS --synthetic P --from K --physics pairs
+                                                                 each grid pair's own K rollout tracked instead
+  psp generate --workspace WS --synthetic P --from human         world plays of 3 experts: a physics diagnostic
+                                                                 (the world's true traits; no fit uses it)
   psp generate --workspace WS --synthetic K --backend ray --address HEAD:6379
                                                                  shards as Ray tasks on a cluster (psp[ray])
   psp generate --workspace WS --synthetic oracle --workers 2     the oracle's shards in 2 local processes
@@ -26,6 +34,7 @@ Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues whe
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
 (player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair and variant is
 replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, best-of-32, own-exemplar rows.
+P: WS/synthetic/P.runs/<plan>/ shards (one process each, kept on rerun) → P.csv, the latest plan's rows.
 The oracle's shards go to WS/synthetic/oracle.runs/<plan>/ (resumed the same way); its rows are the same
 whatever --backend and --workers.
 """
@@ -52,11 +61,12 @@ def register(subparsers) -> None:
                    help="K: Robo-Saber rollouts; P: physics-tracked plays (MuJoCo body, rescored); oracle: the "
                         "world's own motion model (diagnostic). Default K")
     p.add_argument("--from", dest="origin", default="human", choices=("human", "K"),
-                   help="P only: whose motion the body tracks: the world's plays (human, default) or the K "
-                        "rollouts' trajectories kept in WS/synthetic/K.runs (with --physics pairs)")
+                   help="P only: whose motion the body tracks: the world's plays (human, default; a diagnostic "
+                        "with --physics paper) or the K rollouts' trajectories kept in WS/synthetic/K.runs "
+                        "(--physics paper: the expert panel's, from --synthetic K --experts 3)")
     p.add_argument("--physics", default="paper", choices=("paper", "pairs"),
-                   help="P only: paper = 3 seeded expert reference players on every grid map (default); "
-                        "pairs = every grid pair by its own player")
+                   help="P only: paper = 3 seeded expert reference players on every grid map (default; --from "
+                        "K: the panel K.json records); pairs = every grid pair by its own player")
     p.add_argument("--workers", type=int, default=None,
                    help="shards run at once, one process each (default: 1 for K and oracle, 2 for P); with "
                         "--backend ray and no --address, the CPUs of the local Ray instance")
@@ -84,6 +94,10 @@ def register(subparsers) -> None:
     p.add_argument("--agents-per-map", type=int, default=0, metavar="A",
                    help="also play a fixed panel of A population agents (main players, one per skill stratum, "
                         "drawn for --seed) on every grid map; rows flagged exemplars=agent (default 0)")
+    p.add_argument("--experts", type=int, default=0, metavar="E",
+                   help="K only: also roll out E expert reference players (top 5 %% of main players by mean "
+                        "score, drawn for --seed; the paper's P plan uses 3) on every grid map, for --synthetic P "
+                        "--from K; rows flagged exemplars=expert (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -105,7 +119,7 @@ def run(args) -> int:
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
                           shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
                           max_jobs=args.max_jobs, agents_per_map=args.agents_per_map, backend=args.backend,
-                          workers=args.workers or 1, address=args.address)
+                          workers=args.workers or 1, address=args.address, experts=args.experts)
     res = generate(Workspace.at(args.workspace), req, progress=not args.quiet)
     if args.json:
         print(json.dumps(res, indent=2))
@@ -123,8 +137,14 @@ def run(args) -> int:
 
 
 def _run_p(args) -> int:
+    from generator.errors import TableError
     from psp.physics_generate import PhysicsRequest, generate_p
     from psp.workspace import Workspace
+
+    if args.experts:
+        raise TableError("--experts belongs to --synthetic K: P tracks the panel K.json records (--from K) or 3 "
+                         "experts (--from human)", field="--experts",
+                         hint="psp generate --synthetic K --experts 3, then --synthetic P --from K")
 
     req = PhysicsRequest(origin=args.origin, mode=args.physics, seed=args.seed, shard_size=args.shard_size,
                          grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()), workers=args.workers or 2,
