@@ -184,24 +184,30 @@ SPLIT_HEADER = ("| plays | hand cm | IK only cm | IK converged cm | blade deg, I
 def _split_world(ws_root: str, n: int, seed: int) -> None:
     """Print SPLIT_HEADER's columns per level for n world plays each (one process: a diagnostic)."""
     from generator.physics.track import normalise_poses
+    print("| level " + SPLIT_HEADER)
+    print("|---" * 11 + "|")
+    bodies: dict = {}
+    for lv, plays in _world_plays_by_level(ws_root, n, seed):
+        rows = [_split_one(normalise_poses(poses, round(h, 2), round(h, 2))[0], times, round(h, 2), bodies)
+                for poses, times, h in plays]
+        print(f"| {lv} | " + _split_cells(rows), flush=True)
+
+
+def _world_plays_by_level(ws_root: str, n: int, seed: int):
+    """Per difficulty level: (level, [(poses, times, height)] of up to n world plays drawn with ``seed``)."""
     from generator.world.store import WorldReader
     from psp.workspace import Workspace
     reader = WorldReader.open(Workspace.at(ws_root).world_paths())
     plays = reader.play_table().merge(reader.maps[["map_id", "difficulty"]], on="map_id")
     rng = np.random.default_rng(seed)
-    print("| level " + SPLIT_HEADER)
-    print("|---" * 11 + "|")
-    bodies: dict = {}
     for lv in [x for x in LEVELS if x in set(plays["difficulty"])]:
         g = plays[plays["difficulty"] == lv]
         pick = g.iloc[np.sort(rng.choice(len(g), min(n, len(g)), replace=False))]
-        rows = []
+        out = []
         for map_id, pl in pick.groupby("map_id", sort=False):
             poses, times, heights = reader.map_trajectories(map_id, pl["player_id"].tolist(), reader.beatmap(map_id))
-            for i in range(len(pl)):
-                h = round(float(heights[i]), 2)
-                rows.append(_split_one(normalise_poses(poses[i], h, h)[0], times, h, bodies))
-        print(f"| {lv} | " + _split_cells(rows), flush=True)
+            out += [(poses[i], times, float(heights[i])) for i in range(len(pl))]
+        yield lv, out
 
 
 def _split_real(data: Path) -> None:
@@ -232,8 +238,6 @@ def _split_cells(rows: list[dict]) -> str:
 def _geometry(ws_root: str, n: int, seed: int, data: Path | None) -> None:
     """Print the targets' reach and blade-to-arm angle quantiles per level (and per real replay)."""
     from generator.physics.track import normalise_poses
-    from generator.world.store import WorldReader
-    from psp.workspace import Workspace
     print("| source | reach / H p50 / p90 / p99 | frames with reach > 0.386 H % | "
           "blade-to-arm angle p10 / p50 / p90 deg |")
     print("|---|---|---|---|")
@@ -247,18 +251,9 @@ def _geometry(ws_root: str, n: int, seed: int, data: Path | None) -> None:
                 rec = resample(read_bsor(data / "replays" / name), 60.0)
                 h = float(rec.height)
                 print(f"| {name} | " + _geometry_cells([_arm_geometry(normalise_poses(rec.poses, h, h)[0], h)]))
-    reader = WorldReader.open(Workspace.at(ws_root).world_paths())
-    plays = reader.play_table().merge(reader.maps[["map_id", "difficulty"]], on="map_id")
-    rng = np.random.default_rng(seed)
-    for lv in [x for x in LEVELS if x in set(plays["difficulty"])]:
-        g = plays[plays["difficulty"] == lv]
-        pick = g.iloc[np.sort(rng.choice(len(g), min(n, len(g)), replace=False))]
-        parts = []
-        for map_id, pl in pick.groupby("map_id", sort=False):
-            poses, _, heights = reader.map_trajectories(map_id, pl["player_id"].tolist(), reader.beatmap(map_id))
-            parts += [_arm_geometry(normalise_poses(poses[i], float(heights[i]), float(heights[i]))[0],
-                                    float(heights[i])) for i in range(len(pl))]
-        print(f"| world {lv} ({len(pick)} plays) | " + _geometry_cells(parts), flush=True)
+    for lv, plays in _world_plays_by_level(ws_root, n, seed):
+        parts = [_arm_geometry(normalise_poses(poses, h, h)[0], h) for poses, _, h in plays]
+        print(f"| world {lv} ({len(plays)} plays) | " + _geometry_cells(parts), flush=True)
 
 
 def _arm_geometry(centred: np.ndarray, height: float) -> np.ndarray:

@@ -13,8 +13,9 @@ from psp.tables import planted_tables
 FAST = ["--epochs", "20", "--quiet"]
 
 
-def make_workspace(root, seed=0, sources=("K", "P")):
-    human, synthetic = planted_tables(n_players=150, n_maps=100, density=0.4, seed=seed)
+def make_workspace(root, seed=0, sources=("K", "P"), n_players=150, n_maps=100):
+    """A workspace of planted tables: scores/human.csv and synthetic/<source>.csv for each of ``sources``."""
+    human, synthetic = planted_tables(n_players=n_players, n_maps=n_maps, density=0.4, seed=seed)
     (root / "scores").mkdir(parents=True)
     (root / "synthetic").mkdir()
     human.frame.drop(columns="truth").to_csv(root / "scores" / "human.csv", index=False)

@@ -23,6 +23,7 @@ from psp.experiment import training_rows
 from psp.physics_generate import load_p_rows
 from psp.splits import Split, read_split
 from psp.tables import planted_tables, select_synthetic
+from test_cli_fit import make_workspace
 from psp.workspace import Workspace
 
 VARIANT = dict(n_ref=5, n_traj=32, selection="best")
@@ -104,13 +105,9 @@ def test_p_rows_are_parted_by_plan(tmp_path):
 
 
 def _planted_ws(root):
-    human, synthetic = planted_tables(n_players=150, n_maps=100, density=0.4, seed=0)
-    (root / "scores").mkdir(parents=True)
-    (root / "synthetic").mkdir()
-    human.frame.drop(columns="truth").to_csv(root / "scores" / "human.csv", index=False)
-    s = synthetic.frame.drop(columns="truth")
-    s[s.source == "K"].to_csv(root / "synthetic" / "K.csv", index=False)
-    p = s[s.source == "P"]
+    make_workspace(root, sources=("K",))
+    p = planted_tables(n_players=150, n_maps=100, density=0.4, seed=0)[1].frame.drop(columns="truth")
+    p = p[p.source == "P"]
     experts = p["player_id"].value_counts().index[:3]                  # three players with many maps
     refs = p[p["player_id"].isin(experts)].assign(seed=0, origin="K", mode="paper", **VARIANT, exemplars=EXPERT)
     refs.to_csv(root / "synthetic" / "P.csv", index=False)

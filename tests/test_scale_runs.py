@@ -19,7 +19,8 @@ from generator.world import WorldReader, oracle_scores
 from psp.cli import main
 from psp.generate import grid_pairs, grid_split
 from psp.splits import paper_split, write_split
-from psp.tables import load_scores, planted_tables
+from psp.tables import load_scores
+from test_cli_fit import make_workspace
 from psp.workspace import Workspace
 
 # 3 population agents on every grid map beside the 5 grid pairs of the mini world: ≈ 20 pairs in ≈ 5 shards
@@ -71,14 +72,7 @@ def oracle_local(oracle_ws, tmp_path_factory) -> dict[int, Path]:
 @pytest.fixture(scope="module")
 def fit_ws(tmp_path_factory) -> Path:
     """A planted workspace (human and K rows) small enough for a fit of a few seconds."""
-    root = tmp_path_factory.mktemp("fit") / "WS"
-    human, synthetic = planted_tables(n_players=80, n_maps=60, density=0.4, seed=0)
-    (root / "scores").mkdir(parents=True)
-    (root / "synthetic").mkdir()
-    human.frame.drop(columns="truth").to_csv(root / "scores" / "human.csv", index=False)
-    s = synthetic.frame.drop(columns="truth")
-    s[s.source == "K"].to_csv(root / "synthetic" / "K.csv", index=False)
-    return root
+    return make_workspace(tmp_path_factory.mktemp("fit") / "WS", sources=("K",), n_players=80, n_maps=60)
 
 
 @pytest.fixture(scope="module")
