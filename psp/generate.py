@@ -143,35 +143,27 @@ def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
 
 def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame:
     from generator.rollout.grid import plan
+    from psp.agents import AGENT, EXPERT, agent_panel, expert_panel
 
     jobs = plan(grid_pairs(split, req.grid), _variants(req), req.seed)
     if req.elite:
         jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
     if req.agents_per_map:
-        jobs = pd.concat([jobs, _agent_jobs(split, req)], ignore_index=True)
+        panel = agent_panel(split, req.agents_per_map, req.seed)
+        jobs = pd.concat([jobs, _panel_jobs(split, req, panel, AGENT)], ignore_index=True)
     if req.experts:
-        jobs = pd.concat([jobs, _expert_jobs(split, req)], ignore_index=True)
+        panel = expert_panel(split, req.experts, req.seed)
+        jobs = pd.concat([jobs, _panel_jobs(split, req, panel, EXPERT)], ignore_index=True)
     return jobs
 
 
-def _agent_jobs(split, req: GenerateRequest) -> pd.DataFrame:
-    """The panel's jobs on every grid map, with the largest requested n_ref and n_traj (psp.agents)."""
+def _panel_jobs(split, req: GenerateRequest, panel: pd.DataFrame, flag: str) -> pd.DataFrame:
+    """A panel's jobs on every grid map, with the largest requested n_ref and n_traj, flagged ``exemplars =
+    flag`` (psp.agents: population agents or the expert reference players)."""
     from generator.rollout.grid import Variant, plan
-    from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
+    from psp.agents import agent_pairs, grid_maps
 
-    panel = agent_panel(split, req.agents_per_map, req.seed)
-    variant = Variant(max(req.n_ref), max(req.n_traj), "best", AGENT)
-    return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
-
-
-def _expert_jobs(split, req: GenerateRequest) -> pd.DataFrame:
-    """The expert reference players' jobs on every grid map, with the largest requested n_ref and n_traj
-    (psp.agents.expert_panel; rows flagged exemplars = expert)."""
-    from generator.rollout.grid import Variant, plan
-    from psp.agents import EXPERT, agent_pairs, expert_panel, grid_maps
-
-    panel = expert_panel(split, req.experts, req.seed)
-    variant = Variant(max(req.n_ref), max(req.n_traj), "best", EXPERT)
+    variant = Variant(max(req.n_ref), max(req.n_traj), "best", flag)
     return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
 
 
