@@ -20,7 +20,7 @@ import queue
 import socket
 import sys
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Sequence
 
 from generator.errors import ExecutorError
@@ -66,6 +66,13 @@ class Backend:
                                 hint="add --backend ray, or drop --address")
         if not self.gpus_per_job >= 0 or not self.max_retries >= 0:
             raise ExecutorError("gpus_per_job and max_retries must be >= 0", field="backend")
+        return self
+
+    def on_device(self, cuda: bool) -> "Backend":
+        """This backend for jobs that run on CUDA when ``cuda``: one GPU per Ray task (a local backend is
+        returned as it is)."""
+        if cuda and self.kind == "ray":
+            return replace(self, gpus_per_job=1.0)
         return self
 
     def preflight(self) -> "Backend":

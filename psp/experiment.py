@@ -28,7 +28,7 @@ import pickle
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
@@ -202,7 +202,7 @@ def fit_backend(backend: Backend | None, device: str | None) -> Backend:
     if backend.kind == "local" and backend.workers > 1:
         raise ExecutorError("CUDA fits cannot run in forked local workers", field="--workers",
                             hint="use --workers 1, --device cpu, or --backend ray")
-    return replace(backend, gpus_per_job=1.0) if backend.kind == "ray" else backend
+    return backend.on_device(True)
 
 
 def _aggregate(preds: list[pd.DataFrame], runs: list[dict]) -> dict:

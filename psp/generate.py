@@ -56,8 +56,8 @@ class GenerateRequest:
     def executor(self):
         """The executor Backend (one GPU per Ray task when the rollouts run on CUDA)."""
         from generator.executor import Backend
-        gpus = 1.0 if self.backend == "ray" and self.device.startswith("cuda") else 0.0
-        return Backend(self.backend, workers=self.workers, address=self.address, gpus_per_job=gpus)
+        backend = Backend(self.backend, workers=self.workers, address=self.address)
+        return backend.on_device(self.device.startswith("cuda"))
 
 
 def grid_split(ws: Workspace):
