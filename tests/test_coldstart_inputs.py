@@ -15,6 +15,7 @@ from psp.agents import AGENT, agent_pairs, agent_panel
 from psp.cli import main
 from psp.coldstart import read_new_maps
 from psp.experiment import training_rows
+from conftest import panel_split
 from psp.splits import Split
 from psp.tables import select_synthetic
 from reports.playtest import band_table, cell_rates, failure_timeline, peak_second
@@ -22,14 +23,7 @@ from psp.playtest import band_labels
 
 
 def _split() -> Split:
-    rng = np.random.default_rng(0)
-    main_rows = pd.DataFrame({"player_id": np.repeat([f"p{i:02d}" for i in range(20)], 8),
-                              "map_id": [f"m{j:02d}" for j in range(8)] * 20})
-    main_rows["score"] = np.repeat(np.linspace(0.3, 0.9, 20), 8) + rng.normal(0, 0.01, len(main_rows))
-    test = pd.DataFrame({"player_id": ["h1", "h2"], "map_id": ["n1", "n2"], "score": [0.5, 0.6]})
-    train = pd.DataFrame({"player_id": ["h1", "h2", "h1"], "map_id": ["r1", "r1", "r2"], "score": [0.5, 0.6, 0.7]})
-    return Split("paper", train, test, 0, main=main_rows, holdout_players=("h1", "h2"),
-                 holdout_maps=("n1", "n2", "r1", "r2"))
+    return panel_split(20, noise=0.01)
 
 
 def test_panel_takes_one_main_player_per_skill_stratum():

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import copy_world
+from conftest import copy_world, panel_split
 from generator.errors import TableError
 from psp.agents import EXPERT, expert_panel, expert_players
 from psp.cli import main
@@ -32,13 +32,7 @@ VARIANT = dict(n_ref=5, n_traj=32, selection="best")
 def _split() -> Split:
     """80 main players p00..p79 of rising skill (no noise: the top 5 % are exactly p76..p79) on 8 maps;
     held-out players h1, h2; N = (h1, n1), (h2, n2); R on maps r1, r2."""
-    players = [f"p{i:02d}" for i in range(80)]
-    main_rows = pd.DataFrame({"player_id": np.repeat(players, 8), "map_id": [f"m{j:02d}" for j in range(8)] * 80,
-                              "score": np.repeat(np.linspace(0.3, 0.9, 80), 8)})
-    test = pd.DataFrame({"player_id": ["h1", "h2"], "map_id": ["n1", "n2"], "score": [0.5, 0.6]})
-    train = pd.DataFrame({"player_id": ["h1", "h2", "h1"], "map_id": ["r1", "r1", "r2"], "score": [0.5, 0.6, 0.7]})
-    return Split("paper", train, test, 0, main=main_rows, holdout_players=("h1", "h2"),
-                 holdout_maps=("n1", "n2", "r1", "r2"))
+    return panel_split(80)
 
 
 def test_expert_panel_is_three_seeded_experts_and_never_held_out():
