@@ -144,9 +144,10 @@ def panel_players(meta_path) -> list[str] | None:
     return None if rec is None else [str(p) for p in rec.get("players", [])]
 
 
-def load_agent_rows(path, source: str, n_ref: int, meta_path=None) -> pd.DataFrame | None:
+def load_agent_rows(path, source: str, n_ref: int, meta_path=None, selection: str | None = None
+                    ) -> pd.DataFrame | None:
     """The selected agent rows of ``WS/synthetic/<source>.csv`` (the panel recorded in ``meta_path``, when
-    given), or None when the table has none."""
+    given; ``selection`` as psp.tables.select_synthetic), or None when the table has none."""
     from pathlib import Path
 
     from psp.tables import load_synthetic
@@ -160,7 +161,7 @@ def load_agent_rows(path, source: str, n_ref: int, meta_path=None) -> pd.DataFra
     flags = pd.read_csv(path, usecols=["exemplars"], dtype=str)["exemplars"]
     if not (flags == AGENT).any():
         return None
-    rows = load_synthetic(path, source, n_ref=n_ref, exemplars=AGENT).frame
+    rows = load_synthetic(path, source, n_ref=n_ref, exemplars=AGENT, selection=selection).frame
     players = panel_players(meta_path) if meta_path is not None else None
     if players is not None:
         rows = rows[rows["player_id"].astype(str).isin(players)]

@@ -4,10 +4,12 @@ player and the population agents' panel, and keep the scores in the workspace by
 A new map is one Standard difficulty of a map folder (the player model plays the Standard characteristic; a
 map with only 360Degree/90Degree difficulties is refused by the loader). Its ``map_id`` is
 ``<folder slug>-<first 6 hex digits of the BeatSaver hash>-<difficulty>``, so two folders of the same name
-differ. Rollouts use the paper's prediction variant (5 exemplars, best of 32 candidates per chunk); a job's
-seed comes from the run's seed and its key (grid.job_seed), so a cached row equals a recomputed one. The cache,
-``WS/synthetic/new-maps/<hash>-<Characteristic>-<Difficulty>.csv``, keys its rows by player, role (own or
-agent), checkpoint digest and seed; rows of another checkpoint are never reused.
+differ. Rollouts use the prediction variant of the workspace's K rows (5 exemplars, 32 candidates per chunk,
+and K.csv's prediction selection — skill-matched where it has such rows, else best: the recommender was fitted on
+those rows); a job's seed comes from the run's seed and its key (grid.job_seed), so a cached row equals a
+recomputed one. The cache, ``WS/synthetic/new-maps/<hash>-<Characteristic>-<Difficulty>.csv``, keys its rows by
+player, role (own or agent), checkpoint digest, seed, candidates and selection; rows of another checkpoint are
+never reused.
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ from generator.io import write_csv_atomic
 from psp.workspace import Workspace
 
 STANDARD = "Standard"
-CACHE_COLUMNS = ["player_id", "map_id", "score", "role", "model", "seed", "n_traj"]
-N_REF, N_TRAJ = 5, 32   # the paper's prediction rows: psp.tables.DEFAULT_N_REF exemplars, generate's best of 32
+CACHE_COLUMNS = ["player_id", "map_id", "score", "role", "model", "seed", "n_traj", "selection"]
+CACHE_KEY = ["player_id", "role", "model", "seed", "n_traj", "selection"]
+N_REF, N_TRAJ = 5, 32   # the prediction rows: psp.tables.DEFAULT_N_REF exemplars, generate's 32 candidates
 BATCH = 48              # jobs stepped together, as psp generate's default shard: 666 at once held 16 GB
 
 
@@ -91,14 +94,31 @@ def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
             for d in wanted]
 
 
-def cached_rows(ws: Workspace, m: NewMap, model_digest: str | None, seed: int, n_traj: int = N_TRAJ) -> pd.DataFrame:
-    """The cached rollout scores of ``m`` made by the checkpoint ``model_digest`` (any, when None), ``seed`` and
-    ``n_traj`` candidates per chunk."""
+def workspace_selection(ws: Workspace) -> str:
+    """The selection of WS/synthetic/K.csv's prediction rows (psp.tables.select_synthetic's default): the one
+    new maps are rolled out with, so they match the rows the recommender was fitted on."""
+    from generator.rollout.selection import prediction_selection
+
+    path = ws.synthetic_csv("K")
+    if not path.exists() or "selection" not in pd.read_csv(path, nrows=0).columns:
+        return "best"
+    return prediction_selection(pd.read_csv(path, usecols=["selection"], dtype=str)["selection"].dropna()) or "best"
+
+
+def _read_cache(path: Path) -> pd.DataFrame:
+    rows = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "role": str, "model": str, "selection": str})
+    return rows if "selection" in rows.columns else rows.assign(selection="best")   # made before the column
+
+
+def cached_rows(ws: Workspace, m: NewMap, model_digest: str | None, seed: int, n_traj: int = N_TRAJ,
+                selection: str = "best") -> pd.DataFrame:
+    """The cached rollout scores of ``m`` made by the checkpoint ``model_digest`` (any, when None), ``seed``,
+    ``n_traj`` candidates per chunk and ``selection``."""
     path = ws.coldstart_dir / m.cache_name
     if not path.exists():
         return pd.DataFrame(columns=CACHE_COLUMNS)
-    rows = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "role": str, "model": str})
-    keep = (rows["seed"] == int(seed)) & (rows["n_traj"] == int(n_traj))
+    rows = _read_cache(path)
+    keep = (rows["seed"] == int(seed)) & (rows["n_traj"] == int(n_traj)) & (rows["selection"] == selection)
     if model_digest is not None:
         keep &= rows["model"] == model_digest
     return rows[keep].assign(map_id=m.map_id).reset_index(drop=True)
@@ -106,10 +126,9 @@ def cached_rows(ws: Workspace, m: NewMap, model_digest: str | None, seed: int, n
 
 def _store(ws: Workspace, m: NewMap, new: pd.DataFrame) -> None:
     path = ws.coldstart_dir / m.cache_name
-    old = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "role": str, "model": str}) \
-        if path.exists() else None
+    old = _read_cache(path) if path.exists() else None
     rows = new[CACHE_COLUMNS] if old is None else pd.concat([old[CACHE_COLUMNS], new[CACHE_COLUMNS]])
-    write_csv_atomic(path, rows.drop_duplicates(["player_id", "role", "model", "seed", "n_traj"], keep="last"))
+    write_csv_atomic(path, rows.drop_duplicates(CACHE_KEY, keep="last"))
 
 
 def panel_of(ws: Workspace) -> list[str]:
@@ -119,11 +138,11 @@ def panel_of(ws: Workspace) -> list[str]:
 
 
 def missing_jobs(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], model_digest: str | None,
-                 seed: int, n_traj: int = N_TRAJ) -> pd.DataFrame:
+                 seed: int, n_traj: int = N_TRAJ, selection: str = "best") -> pd.DataFrame:
     """(player_id, map_id, role) of ``wanted`` (player → role) not cached yet for each map."""
     out = []
     for m in maps:
-        have = set(cached_rows(ws, m, model_digest, seed, n_traj)["player_id"])
+        have = set(cached_rows(ws, m, model_digest, seed, n_traj, selection)["player_id"])
         out += [(p, m.map_id, role) for p, role in wanted.items() if p not in have]
     return pd.DataFrame(out, columns=["player_id", "map_id", "role"])
 
@@ -133,17 +152,18 @@ def roll_new_maps(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], see
     """Scores of every player in ``wanted`` (player → role ``own``/``agent``) on every map, from the cache or
     rolled out now (then cached). Returns (rows with ``CACHE_COLUMNS``, the rollouts made now by (player,
     map_id))."""
-    digest = _checkpoint_digest(ws)
-    todo = missing_jobs(ws, maps, wanted, digest, seed, n_traj)
+    digest, selection = _checkpoint_digest(ws), workspace_selection(ws)
+    todo = missing_jobs(ws, maps, wanted, digest, seed, n_traj, selection)
     rollouts = {}
     if len(todo):
-        rollouts, _ = roll_out(ws, maps, todo, seed, progress, n_traj)
+        rollouts, _ = roll_out(ws, maps, todo, seed, progress, n_traj, selection)
         by_map = {m.map_id: m for m in maps}
         scores = pd.DataFrame([(p, mid, r.score) for (p, mid), r in rollouts.items()],
                               columns=["player_id", "map_id", "score"]).merge(todo, on=["player_id", "map_id"])
         for mid, part in scores.groupby("map_id"):
-            _store(ws, by_map[mid], part.assign(model=digest, seed=int(seed), n_traj=int(n_traj)))
-    rows = pd.concat([cached_rows(ws, m, digest, seed, n_traj) for m in maps], ignore_index=True)
+            _store(ws, by_map[mid], part.assign(model=digest, seed=int(seed), n_traj=int(n_traj),
+                                                selection=selection))
+    rows = pd.concat([cached_rows(ws, m, digest, seed, n_traj, selection) for m in maps], ignore_index=True)
     rows = rows[rows["player_id"].isin(list(wanted))].reset_index(drop=True)
     return rows, rollouts
 
@@ -159,10 +179,11 @@ def _checkpoint_digest(ws: Workspace) -> str:
 
 
 def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 0, progress=None,
-             n_traj: int = N_TRAJ):
+             n_traj: int = N_TRAJ, selection: str | None = None):
     """Roll out ``todo`` (player_id, map_id, role; batches of one role, at most ``BATCH`` jobs) with the
-    workspace's model: ({(player, map_id): Rollout}, {player: height}). ``progress(done, total)`` as jobs
-    finish. A job's result does not depend on its batch (generator.rollout.rollout)."""
+    workspace's model and ``selection`` (default :func:`workspace_selection`): ({(player, map_id): Rollout},
+    {player: height}). ``progress(done, total)`` as jobs finish. A job's result does not depend on its batch
+    (generator.rollout.rollout)."""
     from generator.rollout.grid import JobMaker, Variant, plan
     from generator.rollout.rollout import RolloutConfig, rollout_many
     from psp.agents import AGENT
@@ -175,10 +196,11 @@ def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 
         raise TableError(f"unknown player {unknown[0]!r}: not in the workspace's play source", field="--player")
     beatmaps = {m.map_id: m.beatmap for m in maps}
     maker = JobMaker(cache, model, beatmaps.__getitem__, heights)
+    selection = selection or workspace_selection(ws)
     out, done = {}, 0
     batches = []
     for role in ("own", AGENT):
-        variant = Variant(N_REF, int(n_traj), "best", role)
+        variant = Variant(N_REF, int(n_traj), selection, role)
         jobs = plan(todo[todo["role"] == role], [variant], seed) if (todo["role"] == role).any() else todo.iloc[:0]
         batches += [(variant, jobs.iloc[s:s + BATCH]) for s in range(0, len(jobs), BATCH)]
     for variant, jobs in batches:

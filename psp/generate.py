@@ -38,6 +38,7 @@ class GenerateRequest:
     grid: tuple[str, ...] = GRIDS
     n_ref: tuple[int, ...] = (5,)
     n_traj: tuple[int, ...] = (32,)
+    selection: tuple[str, ...] = ("skill",) # how each chunk's candidate is kept (generator.rollout.selection)
     argmax: bool = False                    # also the argmax variant (per n_ref)
     elite: bool = False                     # also one elite-exemplar job per N map (the paper's Q1)
     seed: int = 0
@@ -122,7 +123,11 @@ def _variants(req: GenerateRequest):
         raise TableError("--n-ref values must be ≥ 0", field="--n-ref")
     if any(n < 1 for n in req.n_traj):
         raise TableError("--n-traj values must be ≥ 1", field="--n-traj")
-    out = [Variant(r, t) for r in req.n_ref for t in req.n_traj]
+    bad = [x for x in req.selection if x not in ("best", "skill")]
+    if bad or not req.selection:
+        raise TableError(f"unknown selection {','.join(bad) or '(empty)'}; expected best, skill or best,skill "
+                         "(argmax: --argmax)", field="--selection")
+    out = [Variant(r, t, sel) for sel in req.selection for r in req.n_ref for t in req.n_traj]
     if req.argmax:
         out += [Variant(r, 1, "argmax") for r in req.n_ref]
     return out
@@ -158,12 +163,14 @@ def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame
 
 
 def _panel_jobs(split, req: GenerateRequest, panel: pd.DataFrame, flag: str) -> pd.DataFrame:
-    """A panel's jobs on every grid map, with the largest requested n_ref and n_traj, flagged ``exemplars =
-    flag`` (psp.agents: population agents or the expert reference players)."""
+    """A panel's jobs on every grid map, with the largest requested n_ref and n_traj and the predictions'
+    selection among the requested ones, flagged ``exemplars = flag`` (psp.agents: population agents or the
+    expert reference players)."""
     from generator.rollout.grid import Variant, plan
+    from generator.rollout.selection import prediction_selection
     from psp.agents import agent_pairs, grid_maps
 
-    variant = Variant(max(req.n_ref), max(req.n_traj), "best", flag)
+    variant = Variant(max(req.n_ref), max(req.n_traj), prediction_selection(req.selection) or "best", flag)
     return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
 
 

@@ -6,7 +6,7 @@ Two plans over the paper split's grid (N ∪ R by default):
   from the top 5 % of main players by mean score, with at least 6 such plays), each playing every grid map;
 * ``pairs``: every grid pair is tracked as played by its own player.
 
-Whose motion is tracked (``origin``):
+Whose motion is tracked (``origin``; :func:`resolve_origin` gives the default, K when the workspace has K rows):
 
 * ``K`` — the K rollouts' trajectories that the K runs kept: with ``paper`` the expert panel's rollouts
   (``psp generate --synthetic K --experts 3``, rows flagged ``exemplars = expert``; the panel is the one
@@ -28,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +50,8 @@ SUMMARY = ("hand_cm", "head_cm", "blade_deg", "saturated", "effort", "energy")
 
 @dataclass(frozen=True)
 class PhysicsRequest:
-    origin: str = "human"          # whose motion is tracked: the world's plays, or the K rollouts' trajectories
+    origin: str | None = None      # whose motion is tracked: K (the rollouts' trajectories) or human (the world's
+    #                                plays); None: K when the workspace has K rows (resolve_origin)
     mode: str = "paper"
     grid: tuple[str, ...] = ("N", "R")
     seed: int = 0
@@ -66,11 +67,27 @@ class PhysicsRequest:
         return Backend(self.backend, workers=max(1, int(self.workers)), address=self.address)
 
 
+def resolve_origin(ws: Workspace, origin: str | None) -> str:
+    """``--from``'s default: K, the player model's rollouts (the paper tracks Robo-Saber's motion), when
+    WS/synthetic/K.json records K runs — :func:`plan_physics` then says what the plan still lacks — else an
+    error naming both ways on."""
+    if origin is not None:
+        return origin
+    meta = ws.synthetic_meta("K")
+    if meta.exists():
+        return "K"
+    raise WorkspaceError("P tracks the K rollouts by default (the paper's P rows) and this workspace has no K rows",
+                         file=meta, field="--from",
+                         hint="psp generate --workspace WS --synthetic K --experts 3, then --synthetic P; or "
+                              "--synthetic P --from human to track the world's own plays (a diagnostic)")
+
+
 def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
     """The job table: player_id, map_id, fresh (a fresh world play rather than the stored one) and, --from K,
     the K run, its job index and the K variant."""
     from psp.generate import grid_pairs
 
+    req = replace(req, origin=resolve_origin(ws, req.origin))
     if req.mode not in MODES:
         raise TableError(f"unknown physics plan {req.mode!r}; expected one of {', '.join(MODES)}", field="--physics")
     if req.origin not in ORIGINS:
@@ -234,6 +251,7 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     from psp.splits import split_fingerprint
 
     t0 = time.perf_counter()
+    req = replace(req, origin=resolve_origin(ws, req.origin))
     req.executor().preflight()          # a backend that cannot run fails before anything is written
     if not ws.plays_dir.is_dir():
         raise WorkspaceError("P needs the synthetic world (its maps, players and plays)", file=ws.world,

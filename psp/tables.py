@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import TableError
+from generator.rollout.selection import prediction_selection
 
 REQUIRED = ("player_id", "map_id", "score", "source")
 HUMAN = "human"
@@ -203,12 +204,14 @@ def _variant_column(df: pd.DataFrame, col: str, file, numeric: bool) -> pd.Serie
 
 
 def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str | Path | None = None,
-                     exemplars: str = "own") -> pd.DataFrame:
+                     exemplars: str = "own", selection: str | None = None) -> pd.DataFrame:
     """The rows of a synthetic table that count as its source's predictions (one variant per pair).
 
     Keeps ``exemplars == exemplars`` (default ``own``: the pairs' own players; ``agent``: the population agents'
-    rows, ``expert``: the expert reference players' rows, psp.agents; ``elite`` rows are a diagnostic), ``selection == "best"`` (not ``argmax``),
-    ``n_ref == n_ref`` and then the largest ``n_traj`` present. Each rule applies only where the table has that
+    rows, ``expert``: the expert reference players' rows, psp.agents; ``elite`` rows are a diagnostic), ``selection``
+    (default: skill-matched rows where the table has them, else best-of-n — ``generator.rollout.grid.
+    prediction_selection``; ``argmax`` rows are a diagnostic), ``n_ref == n_ref`` and then the largest ``n_traj``
+    present. Each rule applies only where the table has that
     column, so an old table (``player_id, map_id, score, source``) passes through unchanged. Raises TableError
     (naming ``file`` and the field) when a rule leaves no rows of a non-empty table — for ``n_ref`` listing the
     values present — or a variant column holds an empty or malformed value. Call it before :func:`validate`,
@@ -225,10 +228,12 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     for col, want, hint in (("exemplars", exemplars, "'elite' rows are a diagnostic, never a player's prediction; "
                                                      "'agent' rows come with psp generate --agents-per-map, "
                                                      "'expert' rows with psp generate --experts N"),
-                            ("selection", "best", "'argmax' rows are a diagnostic; predictions keep the best of "
-                                                  "n_traj candidates")):
+                            ("selection", selection, "'argmax' rows are a diagnostic; predictions keep the best or "
+                                                     "the skill-matched one of n_traj candidates")):
         if col in df.columns:
             vals = _variant_column(df, col, file, numeric=False)
+            if want is None:
+                want = prediction_selection(vals[keep]) or "best"
             if not (keep & (vals == want).to_numpy()).any():
                 raise TableError(f"no rows with {col} {want!r}; values present: {_values(vals[keep])}",
                                  file=file, field=col, hint=hint)
@@ -247,23 +252,25 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     return df[keep].reset_index(drop=True)
 
 
-def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own") -> ScoreTable:
+def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own",
+                   selection: str | None = None) -> ScoreTable:
     """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first (``exemplars``: whose rows), then
     validate (every row's source must be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
     if source not in SYNTHETIC_SOURCES:
         raise TableError(f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
                          file=path, field="source")
     path = Path(path)
-    frame = select_synthetic(read_table(path), n_ref=n_ref, file=path, exemplars=exemplars)
+    frame = select_synthetic(read_table(path), n_ref=n_ref, file=path, exemplars=exemplars, selection=selection)
     return ScoreTable.from_frame(frame, file=path, sources=(source,))
 
 
 def synthetic_meta(table: ScoreTable | pd.DataFrame) -> dict:
-    """What a selected synthetic table holds: ``{"rows", "n_ref", "n_traj"}`` (None where it has no such column)."""
+    """What a selected synthetic table holds: ``{"rows", "n_ref", "n_traj", "selection"}`` (None where it has no
+    such column)."""
     frame = table.frame if isinstance(table, ScoreTable) else table
     out = {"rows": int(len(frame))}
-    for col in ("n_ref", "n_traj"):
-        vals = sorted({int(v) for v in frame[col].dropna()}) if col in frame.columns else []
+    for col in ("n_ref", "n_traj", "selection"):
+        vals = sorted({v if col == "selection" else int(v) for v in frame[col].dropna()}) if col in frame.columns else []
         out[col] = vals[0] if len(vals) == 1 else (vals or None)
     return out
 

@@ -26,11 +26,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from generator.rollout.selection import prediction_selection
 from reports import metrics as M
 from reports import stats as S
 
 PAIR = ["player_id", "map_id"]
-MAIN = {"n_ref": 5, "n_traj": 32, "selection": "best", "exemplars": "own"}  # the main rows of K.csv
+# The main rows of K.csv; "selection": None stands for the table's prediction selection (skill-matched where
+# it has such rows, else best: generator.rollout.selection, the rule psp fit follows).
+MAIN = {"n_ref": 5, "n_traj": 32, "selection": None, "exemplars": "own"}
 N_TRAJ = (1, 4, 16, 32)
 N_REFS = (0, 1, 5)
 ORACLE = "oracle"
@@ -60,9 +63,10 @@ def label(name: str) -> str:
 def variant_rows(frame: pd.DataFrame, **want) -> pd.DataFrame:
     """Rows of a synthetic table for one variant (``MAIN`` updated by ``want``; a value of None: any).
 
-    A column the table lacks reads as its main value (a 4-column K.csv is all main rows).
+    A column the table lacks reads as its main value (a 4-column K.csv is all main rows). The main selection is
+    the table's prediction selection (:func:`main_selection`) unless ``want`` names one (or None: any).
     """
-    spec = {**MAIN, **want}
+    spec = {**MAIN, "selection": main_selection(frame), **want}
     keep = np.ones(len(frame), dtype=bool)
     for col, val in spec.items():
         if val is None:
@@ -72,9 +76,17 @@ def variant_rows(frame: pd.DataFrame, **want) -> pd.DataFrame:
                 keep &= pd.to_numeric(frame[col], errors="coerce").to_numpy() == float(val)
             else:
                 keep &= frame[col].astype(str).str.strip().str.lower().to_numpy() == str(val).lower()
-        elif val != MAIN[col]:
+        elif val != MAIN[col] and not (col == "selection" and val == "best"):
             keep[:] = False
     return frame[keep]
+
+
+def main_selection(frame: pd.DataFrame) -> str:
+    """The selection of a table's prediction rows: skill where it has skill rows, else best (a table without
+    the column is all best-of-n rows)."""
+    if "selection" not in frame.columns:
+        return "best"
+    return prediction_selection(frame["selection"].dropna().astype(str)) or "best"
 
 
 def main_rows(frame: pd.DataFrame) -> pd.DataFrame:
@@ -233,7 +245,7 @@ def q2_selection(inp) -> Answer:
     if k is None:
         a.notes.append("Omitted: no Robo-Saber K scores (synthetic/K.csv).")
         return a
-    variants = [(f"best of {n}", "best", n, variant_rows(k, n_traj=n)) for n in N_TRAJ]
+    variants = [(f"best of {n}", "best", n, variant_rows(k, n_traj=n, selection="best")) for n in N_TRAJ]
     variants.append(("argmax", "argmax", 1, variant_rows(k, selection="argmax", n_traj=None)))
     present = [(lab, sel, n, per_pair(g)) for lab, sel, n, g in variants if len(g)]
     if len(present) < 2:
@@ -313,6 +325,9 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
     sources = []
     if k is not None:
         sources += [(f"K N_ref={n}", n, variant_rows(k, n_ref=n)) for n in N_REFS]
+        if main_selection(k) != "best":      # the paper's rule beside the main rows, on the pairs it has
+            sources.append((f"K N_ref={N_REFS[-1]}, best of {MAIN['n_traj']}", N_REFS[-1],
+                            variant_rows(k, selection="best")))
     else:
         a.notes.append("No Robo-Saber K scores (synthetic/K.csv).")
     oracle = getattr(inp, "oracle", None)

@@ -114,6 +114,14 @@ def test_cold_start_ranks_new_maps_and_a_second_call_simulates_nothing(fitted, t
     warm = json.loads(capsys.readouterr().out)
     assert warm["simulated"] == 0
     assert [r["simulated_score"] for r in warm["recommendations"]] == [r["simulated_score"] for r in recs]
+    # new maps roll out with the selection of K.csv's prediction rows (skill here); a cache file from before
+    # the selection column holds best-of-n rows, which a skill workspace does not reuse
+    cached = sorted(Workspace.at(ws).coldstart_dir.glob("*.csv"))
+    assert all(set(pd.read_csv(c)["selection"]) == {"skill"} for c in cached)
+    pd.read_csv(cached[0]).drop(columns="selection").to_csv(cached[0], index=False)
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["simulated"] == 4
+    assert set(pd.read_csv(cached[0])["selection"]) == {"best", "skill"}
 
 
 def _info(root: Path, sets: list[tuple[str, str]]) -> Path:

@@ -75,7 +75,25 @@ def test_variants_are_not_averaged(tmp_path):
     with pytest.warns(UserWarning, match="averaged 4 repeated rows into 2"):
         table = load_synthetic(path, "K")
     assert table.frame.sort_values("player_id")["score"].round(6).tolist() == [0.6, 0.7]
-    assert synthetic_meta(table) == {"rows": 2, "n_ref": 5, "n_traj": 32}
+    assert synthetic_meta(table) == {"rows": 2, "n_ref": 5, "n_traj": 32, "selection": "best"}
+
+
+def test_skill_rows_are_the_predictions_where_present(tmp_path):
+    path = tmp_path / "K.csv"
+    frame = tiny()
+    best = frame[(frame.n_ref == 5) & (frame.n_traj == 32) & (frame.exemplars == "own") & (frame.selection == "best")]
+    skill = best.assign(selection="skill", score=[0.11, 0.22])
+    pd.concat([frame, skill]).to_csv(path, index=False)
+    table = load_synthetic(path, "K")
+    assert sorted(table.frame["score"].round(6)) == [0.11, 0.22]
+    assert synthetic_meta(table)["selection"] == "skill"
+    forced = load_synthetic(path, "K", selection="best")
+    assert sorted(forced.frame["score"].round(6)) == sorted(best["score"].round(6))
+    frame.to_csv(path, index=False)                       # no skill rows: best-of-n, or a clear error when named
+    assert synthetic_meta(load_synthetic(path, "K"))["selection"] == "best"
+    with pytest.raises(TableError) as exc:
+        load_synthetic(path, "K", selection="skill")
+    assert exc.value.field == "selection" and "no rows with selection 'skill'" in exc.value.message()
 
 
 def test_oracle_rejected_in_human_tables_and_other_sources_in_oracle_csv(tmp_path):
@@ -122,8 +140,9 @@ def test_fit_k_and_oracle_in_one_run(ws, fitted):
     metrics = json.loads((fitted / "fit" / "metrics.json").read_text())
     assert set(metrics["configs"]) == {"fm:none", "fm:K", "fm:oracle", "player_sim:K", "player_sim:oracle",
                                        "biases", "mean"}
-    assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 5, "n_traj": 32},
-                                            "oracle": {"rows": len(h), "n_ref": None, "n_traj": None}}
+    assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 5, "n_traj": 32, "selection": "best"},
+                                            "oracle": {"rows": len(h), "n_ref": None, "n_traj": None,
+                                                       "selection": None}}
     # Player Sim K predicts exactly the n_ref-5 / n_traj-32 / best / own scores (no other variant, no average)
     ps = _player_sim(fitted / "fit", "player_sim:K").merge(k, on=["player_id", "map_id"], how="left")
     assert len(ps) == metrics["configs"]["player_sim:K"]["n"] > 0
@@ -144,7 +163,7 @@ def test_n_ref_1_uses_those_rows(ws, tmp_path):
                  "--out", str(out), *FAST]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["configs"]) == {"fm:none", "fm:K", "player_sim:K", "biases", "mean"}
-    assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 1, "n_traj": 32}}
+    assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 1, "n_traj": 32, "selection": "best"}}
     ps = _player_sim(out, "player_sim:K").merge(k, on=["player_id", "map_id"], how="left")
     np.testing.assert_allclose(ps["y_pred"], np.clip(ps["score"] - 0.2, 0, 1), atol=1e-9)
 

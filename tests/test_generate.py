@@ -123,6 +123,48 @@ def test_exemplars_never_from_the_target_map_and_shards_keep_the_trajectory(trai
     assert np.array_equal(again, out.poses)
 
 
+def test_skill_rank_is_the_exemplars_percentile_on_their_maps(trained):
+    """A skill-matched job keeps the candidate at the mean percentile of its exemplar plays among the train and
+    ref plays of their maps (0.5 without exemplars); a best-of-n job keeps the best (rank 1)."""
+    ws = Workspace.at(trained)
+    model, _ = load_model(ws.generator_paths().checkpoint)
+    cache = load_cache(ws.generator_paths().cache)
+    maker = job_maker(cache, model, WorldReader.open(ws.world_paths()))
+    pool = maker.sampler.refs
+    jobs = plan(grid_pairs(grid_split(ws), ("N", "R")), [Variant(5, 2, "skill"), Variant(0, 2, "skill"),
+                                                         Variant(5, 2)], seed=0)
+    ranks = {}
+    for r in jobs.itertuples():
+        job, used = maker.job(r)
+        ranks.setdefault((r.n_ref, r.selection), []).append(job.rank)
+        if r.selection == "best":
+            assert job.rank == 1.0
+        elif r.n_ref == 0:
+            assert job.rank == 0.5 and used == 0
+        else:
+            _, plays = maker.exemplars(r.player_id, r.map_id, 5,
+                                       np.random.default_rng([int(r.job_seed) % (2 ** 63), 16]))
+            want = [np.mean(np.where(cache.score[pool[cache.map[pool] == cache.map[p]]] < cache.score[p], 1.0,
+                                     np.where(cache.score[pool[cache.map[pool] == cache.map[p]]] == cache.score[p],
+                                              0.5, 0.0)))
+                    for p in plays]
+            assert job.rank == pytest.approx(np.mean(want))
+    assert len(set(np.round(ranks[(5, "skill")], 6))) > 1            # players differ
+
+
+def test_selection_flag_writes_best_and_skill_rows_and_fit_prefers_skill(trained, tmp_path, capsys):
+    from psp.tables import select_synthetic
+    ws = _copy(trained, tmp_path / "ws")
+    assert main(["generate", "--workspace", str(ws), "--selection", "best,skill", *ARGS]) == 0
+    k = _k(ws)
+    assert set(k["selection"]) == {"best", "skill"}
+    assert (k.groupby("selection").size() == len(grid_pairs(grid_split(Workspace.at(ws)), ("N", "R")))).all()
+    assert set(select_synthetic(k)["selection"]) == {"skill"}
+    assert set(select_synthetic(k, selection="best")["selection"]) == {"best"}
+    assert main(["generate", "--workspace", str(ws), "--selection", "argmax", *ARGS]) != 0
+    assert "--selection: unknown selection argmax" in capsys.readouterr().err
+
+
 def test_bad_input_fails_cleanly(trained, mini_world, tmp_path, capsys):
     # no trained model
     bare = copy_world(mini_world, tmp_path / "bare")

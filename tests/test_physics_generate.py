@@ -16,7 +16,7 @@ from psp.playermodel import workspace_split
 from psp.workspace import Workspace
 
 ARGS = ["--synthetic", "P", "--shard-size", "3", "--workers", "1", "--quiet"]
-PAIRS = ["--physics", "pairs", "--grid", "R"]
+PAIRS = ["--from", "human", "--physics", "pairs", "--grid", "R"]
 
 
 @pytest.fixture(scope="module")
@@ -33,18 +33,19 @@ def _p(ws) -> pd.DataFrame:
 def test_paper_plan_is_three_seeded_experts_on_every_grid_map(split_ws):
     ws = Workspace.at(split_ws)
     split, _ = workspace_split(ws)
-    jobs = plan_physics(ws, split, PhysicsRequest(seed=3))
+    jobs = plan_physics(ws, split, PhysicsRequest(origin="human", seed=3))
     maps = set(split.test["map_id"]) | set(split.train["map_id"])
     assert set(jobs["map_id"]) == maps and len(jobs) == REFERENCE_PLAYERS * len(maps)
     assert set(jobs["player_id"]) <= set(expert_players(split.main)) and jobs["player_id"].nunique() == 3
-    assert jobs.equals(plan_physics(ws, split, PhysicsRequest(seed=3)))
+    assert jobs.equals(plan_physics(ws, split, PhysicsRequest(origin="human", seed=3)))
 
 
 def test_pairs_rows_resume_and_score(split_ws):
     assert main(["generate", "--workspace", str(split_ws), *ARGS, *PAIRS, "--max-jobs", "4"]) == 0
     rows = _p(split_ws)
     ws = Workspace.at(split_ws)
-    want = plan_physics(ws, workspace_split(ws)[0], PhysicsRequest(mode="pairs", grid=("R",), max_jobs=4))
+    want = plan_physics(ws, workspace_split(ws)[0],
+                        PhysicsRequest(origin="human", mode="pairs", grid=("R",), max_jobs=4))
     assert len(want) >= 2 and rows[["player_id", "map_id"]].equals(want[["player_id", "map_id"]])
     assert (rows["source"] == "P").all() and rows["score"].between(0, 1).all()
     assert (rows["hand_cm"] > 0).all() and rows["saturated"].between(0, 1).all()
@@ -56,8 +57,23 @@ def test_pairs_rows_resume_and_score(split_ws):
 
 
 def test_human_pairs_on_n_would_leak_and_are_refused(split_ws, capsys):
-    assert main(["generate", "--workspace", str(split_ws), *ARGS, "--physics", "pairs"]) == 1
+    assert main(["generate", "--workspace", str(split_ws), *ARGS, "--from", "human", "--physics", "pairs"]) == 1
     assert "leak" in capsys.readouterr().err
+
+
+def test_from_defaults_to_k_and_says_what_to_run_without_k_rows(split_ws, tmp_path, capsys):
+    from psp.physics_generate import resolve_origin
+
+    ws = Workspace.at(split_ws)
+    assert not ws.synthetic_meta("K").exists()
+    assert main(["generate", "--workspace", str(split_ws), *ARGS]) == 1
+    err = capsys.readouterr().err
+    assert "no K rows" in err and "--synthetic K --experts 3" in err and "--from human" in err
+    assert resolve_origin(ws, "human") == "human"
+    other = Workspace.at(tmp_path / "ws")
+    other.synthetic_meta("K").parent.mkdir(parents=True)
+    other.synthetic_meta("K").write_text("{}")
+    assert resolve_origin(other, None) == "K"
 
 
 def test_from_k_without_k_rows_is_a_clear_error(split_ws, capsys):

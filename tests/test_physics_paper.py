@@ -82,7 +82,7 @@ def test_p_rows_are_parted_by_plan(tmp_path):
     paper = _rows(experts, exemplars=EXPERT, mode="paper", origin="K", seed=0)
     got = load_p_rows(_p_csv(tmp_path / "a.csv", paper), n_ref=5)
     assert got.pairs is None and got.left_out == 0 and len(got.references) == 4
-    assert got.info() == {"rows": 4, "n_ref": 5, "n_traj": 32, "plan": "paper", "players": ["p77", "p78"]}
+    assert got.info() == {"rows": 4, "n_ref": 5, "n_traj": 32, "selection": "best", "plan": "paper", "players": ["p77", "p78"]}
     with pytest.raises(TableError, match="n_ref 1"):
         load_p_rows(tmp_path / "a.csv", n_ref=1)
     own = _rows([("h1", "n1"), ("h2", "r1")], mode="pairs", origin="K", seed=0)

@@ -11,7 +11,7 @@ from generator.model.cache import load_cache
 from generator.model.sampler import ItemSampler
 from generator.model.train import load_model
 from generator.rollout.interpolate import keyframe_poses
-from generator.rollout.rollout import Exemplars, Job, RolloutConfig, _frame, rollout, rollout_many
+from generator.rollout.rollout import Exemplars, Job, RolloutConfig, _frame, pick, rollout, rollout_many
 from generator.world import WorldReader
 from psp.cli import main
 from psp.workspace import Workspace
@@ -93,3 +93,31 @@ def test_argmax_is_one_deterministic_candidate(job):
     a = rollout(model, bm, height, ex, RolloutConfig(n_traj=8, argmax=True), seed=0)
     b = rollout(model, bm, height, ex, RolloutConfig(n_traj=1, argmax=True), seed=9)
     assert np.array_equal(a.poses, b.poses)                            # no draw depends on the seed
+
+
+def test_pick_keeps_the_best_or_the_candidate_at_its_quantile():
+    r = np.array([0.3, 0.9, 0.1, 0.9, 0.5])
+    assert pick(r, 1.0) == 1                           # the best, first of equals (np.argmax)
+    assert pick(r, 0.0) == 2                           # the worst
+    assert pick(r, 0.5) == 4                           # the median: order 2, 0, 4, 1, 3
+    assert pick(r, 0.9) == 3                           # round(0.9 · 4) = 4: the last of the equal best
+    assert pick(np.array([0.2]), 0.3) == 0
+
+
+def test_rank_orders_the_kept_rewards(job, monkeypatch):
+    """Same seed, so the first chunk's candidates are the same: rank 0 keeps the worst of them, 1 the best; a
+    job's default rank is the paper's best-of-n. The micro model hits no note (every TorchSaber reward ties at
+    0), so a stand-in reward — the right hand's mean height over the new frames — orders the candidates."""
+    import generator.rollout.rollout as ro
+
+    model, bm, height, ex = job
+    k = RolloutConfig().context_frames
+    monkeypatch.setattr(ro, "window_reward", lambda scene, window, times, lambdas, context_frames:
+                        window[:, :, context_frames:, 2, 1].mean(-1))
+    low, mid, high, default = rollout_many(model, [Job(bm, height, ex, 3, rank=q) for q in (0.0, 0.5, 1.0)]
+                                           + [Job(bm, height, ex, 3)], RolloutConfig(n_traj=8))
+    assert low.rewards[0] < mid.rewards[0] < high.rewards[0]
+    assert low.rewards.mean() < high.rewards.mean()   # later chunks start from different states: not chunk-wise
+    assert np.array_equal(default.poses, high.poses) and k == 24
+    with pytest.raises(ValueError, match="rank"):
+        Job(bm, height, ex, 3, rank=1.5)

@@ -142,7 +142,12 @@ def test_disk_and_memory_trajectories_score_identically(micro):
     for row in human.iloc[[0, len(human) // 2, len(human) - 1]].itertuples():
         rec = reader.recording(row.player_id, row.map_id)
         assert rec.rate == 60.0 and rec.poses.shape[1:] == (3, 7)
-        assert simulate(reader.beatmap(row.map_id), rec, device="cpu").score == row.score
+        # the stored score came from TorchSaber's batch over the map's plays, float32: equal to its rounding
+        assert simulate(reader.beatmap(row.map_id), rec, device="cpu").score == pytest.approx(row.score, abs=1e-6)
+        # the motion itself regenerates bit for bit, alone or with the map's other plays
+        others = human.loc[human["map_id"] == row.map_id, "player_id"].tolist()
+        together, _, _ = reader.map_trajectories(row.map_id, others, reader.beatmap(row.map_id))
+        assert np.array_equal(together[others.index(row.player_id)], rec.poses)
 
 
 def test_same_seed_same_files_other_seed_other_scores(micro, tmp_path):
@@ -240,3 +245,54 @@ def test_play_matrix_is_heavy_tailed_and_skill_matched():
     assert per_player.max() > 4 * per_player.median()           # a few players play many maps
     d = plays.merge(maps, on="map_id").merge(players[["player_id", "skill"]], on="player_id")
     assert np.corrcoef(d["skill"], d["difficulty_value"])[0, 1] > 0.5
+
+
+def test_hands_stay_within_the_bodys_arm_and_wrist_range():
+    """within_body: controllers within the physics body's straight arm of a shoulder that moves with the head;
+    the blade at most BLADE_MAX from the arm; motion inside the knee untouched; the tip kept when only the
+    reach binds."""
+    from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
+
+    rng = np.random.default_rng(0)
+    C, F, h = 2, 400, np.array([1.6, 1.9])
+    head = np.zeros((C, F, 7))
+    head[..., 3:] = [0.0, 0.0, 0.0, 1.0]
+    head[..., 0] = 0.5 * np.sin(np.linspace(0, 6, F))                 # dodges
+    head[..., 1] = 0.935 * h[:, None] - 0.4 * (np.arange(F) > F // 2)  # a crouch
+    hands = np.zeros((C, F, 2, 7))
+    hands[..., :3] = head[:, :, None, :3] + rng.normal(0.0, 0.5, (C, F, 2, 3))
+    q = rng.normal(size=(C, F, 2, 4))
+    hands[..., 3:] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    out = motion.within_body(hands, head, h)
+    side = np.array([-1.0, 1.0])[None, None, :]
+    H = h[:, None, None]
+    offset = np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * H, -(EYE - SHOULDER) * H + 0 * side,
+                                          np.full((1, 1, 2), -HEADSET_FORWARD)), -1)      # (C, 1, 2, 3)
+    shoulder = head[:, :, None, :3] + offset
+    arm = out[..., :3] - shoulder
+    r = np.linalg.norm(arm, axis=-1)
+    assert (r <= arm_length(1.0) * H + 1e-9).all()
+    _, blade = motion._blade_of(out[..., 3:])
+    cos = (blade * arm).sum(-1) / r
+    assert (np.degrees(np.arccos(np.clip(cos, -1, 1))) <= np.degrees(motion.BLADE_MAX) + 1e-6).all()
+    np.testing.assert_allclose(np.linalg.norm(out[..., 3:], axis=-1), 1.0, atol=1e-9)
+    assert ((out[..., 3:][:, 1:] * out[..., 3:][:, :-1]).sum(-1) > 0).mean() > 0.5   # signs chained
+    # a hand well inside the arm with the blade along it keeps its place and blade
+    inside = hands.copy()
+    inside[..., :3] = shoulder + np.array([0.0, 0.0, 0.4 * arm_length(1.0)]) * H[..., None]
+    inside[..., 3:] = [0.0, 0.0, 0.0, 1.0]                            # blade along +z, the arm's direction
+    kept = motion.within_body(inside, head, h)
+    np.testing.assert_allclose(kept[..., :3], inside[..., :3], atol=1e-12)
+    np.testing.assert_allclose(motion._blade_of(kept[..., 3:])[1], np.broadcast_to([0.0, 0.0, 1.0], (C, F, 2, 3)),
+                               atol=1e-6)
+    # far out with the blade 60° from the arm (below BLADE_KNEE): pulled in to the arm, the blade turned to where
+    # the tip was
+    far = inside.copy()
+    far[..., :3] = shoulder + np.array([0.0, 0.0, 1.5 * arm_length(1.0)]) * H[..., None]
+    far[..., 3:] = [0.0, np.sin(np.pi / 6), 0.0, np.cos(np.pi / 6)]  # blade (sin 60°, 0, cos 60°)
+    moved = motion.within_body(far, head, h)
+    np.testing.assert_allclose(np.linalg.norm(moved[..., :3] - shoulder, axis=-1),
+                               np.broadcast_to(arm_length(1.0) * H, (C, F, 2)), rtol=0.01)
+    old_tip = far[..., :3] + motion.BLADE_LENGTH * np.array([np.sin(np.pi / 3), 0.0, np.cos(np.pi / 3)])
+    want = (old_tip - moved[..., :3]) / np.linalg.norm(old_tip - moved[..., :3], axis=-1, keepdims=True)
+    np.testing.assert_allclose(motion._blade_of(moved[..., 3:])[1], want, atol=1e-9)

@@ -32,8 +32,8 @@ from generator.model.ccm import PlayerModel
 from generator.model.sampler import ItemSampler, Items
 
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
+from .selection import SELECTIONS
 
-SELECTIONS = ("best", "argmax")
 EXEMPLAR_KINDS = ("own", "elite", "agent", "expert")   # agent, expert: a panel player with its own exemplars
 JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
@@ -43,7 +43,8 @@ EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws
 @dataclass(frozen=True)
 class Variant:
     """How rows are made: ``n_ref`` exemplars, ``n_traj`` candidates per chunk (1 under argmax), the selection
-    rule (best of the candidates by TorchSaber reward, or the codes' argmax) and whose exemplars (the player's
+    rule (best of the candidates by TorchSaber reward, the codes' argmax, or ``skill``: the candidate at the
+    exemplars' skill quantile, ``JobMaker.skill``) and whose exemplars (the player's
     own, an elite player's — then the row's player is that elite player — or, flagged apart from the pairs'
     own rows, a population agent's or an expert reference player's own: psp.agents)."""
 
@@ -113,6 +114,7 @@ class JobMaker:
 
     Exemplars are segments of distinct plays of the row's player on maps other than the target map, from the
     cache's train and ref plays (a held-out player has only ref plays there, a training player train plays).
+    Under skill-matched selection the exemplar plays also give the job its rank (``skill``).
     """
 
     def __init__(self, cache: PlayCache, model: PlayerModel, beatmap: Callable[[str], object],
@@ -122,6 +124,26 @@ class JobMaker:
         self.player_index = {p: i for i, p in enumerate(cache.player_ids)}
         self.map_index = {m: i for i, m in enumerate(cache.map_ids)}
         self._maps: dict[str, object] = {}
+        self._map_scores: dict[int, np.ndarray] = {}
+
+    def skill(self, plays: np.ndarray) -> float:
+        """The mean percentile (0–1, ties counted half) of the exemplar ``plays``' scores among all train and ref
+        plays of their maps: the rank a skill-matched rollout keeps among its candidates. It reads only the
+        exemplar plays, never the target map, so it knows of the player what the exemplars show; with none it
+        is the population's median, 0.5."""
+        if not len(plays):
+            return 0.5
+        out = []
+        for p in plays:
+            m = int(self.cache.map[p])
+            if m not in self._map_scores:
+                pool = self.sampler.refs[self.cache.map[self.sampler.refs] == m]      # train and ref plays
+                self._map_scores[m] = np.sort(self.cache.score[pool])
+            ranked = self._map_scores[m]
+            s = self.cache.score[p]
+            below, upto = np.searchsorted(ranked, s, "left"), np.searchsorted(ranked, s, "right")
+            out.append((below + 0.5 * (upto - below)) / len(ranked))
+        return float(np.mean(out))
 
     def beatmap(self, map_id: str):
         if map_id not in self._maps:
@@ -148,7 +170,8 @@ class JobMaker:
             raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
         rng = np.random.default_rng([int(row.job_seed) % (2 ** 63), EXEMPLAR_STREAM])
         ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng)
-        return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed)), len(plays)
+        rank = self.skill(plays) if row.selection == "skill" else 1.0
+        return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank), len(plays)
 
 
 def _empty_game(sampler: ItemSampler) -> dict:

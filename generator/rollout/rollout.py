@@ -6,8 +6,9 @@ its code logits (Gumbel-max, each job from its own generator so a job's draws do
 decoded in one call. Candidates become 60 Hz frames with ``interpolate.chunk_frames`` (the path the output uses
 too) and are scored with ``torchsaber.window_reward`` — r_TS − λ_bomb·r_bomb + λ_obs·r_obs, λ = 10 as the
 paper — with the last ``context_frames`` committed frames in front (the before-cut rating walks up to 0.4 s
-back); jobs sharing a map and a player height share one reward call. Each job keeps its best candidate and
-continues from it. The chosen trajectory is rescored by ``simulate_batch`` for the job's score.
+back); jobs sharing a map and a player height share one reward call. Each job keeps its best candidate (or,
+under skill-matched selection, the one at its rank among them: ``Job.rank``) and continues from it. The chosen
+trajectory is rescored by ``simulate_batch`` for the job's score.
 
 A job's style tokens are computed once, from its exemplars alone, before the first chunk.
 """
@@ -62,12 +63,21 @@ class Exemplars:
 
 @dataclass(frozen=True)
 class Job:
-    """One rollout: ``beatmap`` played by a player of ``height`` (m) in the style of ``exemplars``."""
+    """One rollout: ``beatmap`` played by a player of ``height`` (m) in the style of ``exemplars``.
+
+    ``rank`` is where among its candidates, ordered by window reward, the job keeps one each chunk: 1 the best
+    (the paper's TorchSaber selection), q < 1 the candidate at quantile q (skill-matched selection: see
+    ``generator.rollout.grid.JobMaker.skill``)."""
 
     beatmap: Beatmap
     height: float
     exemplars: Exemplars
     seed: int = 0
+    rank: float = 1.0
+
+    def __post_init__(self):
+        if not 0.0 <= self.rank <= 1.0:
+            raise ValueError(f"a job's rank must lie in [0, 1], not {self.rank!r}")
 
 
 @dataclass(frozen=True)
@@ -213,14 +223,23 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
                 r = window_reward(scene, torch.from_numpy(window), torch.from_numpy(np.tile(times, (len(rows), 1))),
                                   cfg.lambdas, context_frames=k).cpu().numpy()          # (G, n)
             for g_, a in enumerate(rows):
-                best = int(np.argmax(r[g_]))
-                states[act[a]].commit(feats[a, best], cand[a, best], new[a, best],
-                                      window[g_, best] if keep_windows else None, float(r[g_, best]), H)
+                keep = pick(r[g_], jobs[act[a]].rank)
+                states[act[a]].commit(feats[a, keep], cand[a, keep], new[a, keep],
+                                      window[g_, keep] if keep_windows else None, float(r[g_, keep]), H)
         clock.count(len(act), len(act) * cfg.candidates)
         if on_step is not None:
             on_step(c, len(act))
     with clock("torchsaber"):
         return _finish(model, jobs, states, device)
+
+
+def pick(rewards: np.ndarray, rank: float) -> int:
+    """The candidate kept: the best (first of equals) at rank 1, else the one at quantile ``rank`` of the
+    candidates ordered by reward (stable, so equal rewards keep their draw order)."""
+    if rank >= 1.0:
+        return int(np.argmax(rewards))
+    order = np.argsort(rewards, kind="stable")
+    return int(order[int(round(rank * (len(rewards) - 1)))])
 
 
 class _Clock:

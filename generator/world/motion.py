@@ -21,6 +21,11 @@ it does not); long gaps pass through an idle rest pose. The player's traits shap
   belongs to a pattern family (stream, jump, angled "tech") the player has not practised, the swing
   "whiffs" (passes beside the note) with a probability from a logistic capacity model;
 * reach: notes beyond arm + blade from the shoulder are often missed (short players, outer top notes);
+  this is the player's trait (``reach``), a miss probability;
+* the body: whatever the plan asks, each frame's controller stays within the physics body's straight arm
+  from a shoulder that moves with the head, and the blade within the wrist's range of the arm
+  (:func:`within_body`; the arm, shoulder, grip and wrist range are ``generator.physics.body``'s: Winter
+  2009, AAOS);
 * bomb resets: players who notice the bomb after a note stop the follow-through short;
 * the head sways, follows the hands a little, steps aside from dodge walls and crouches under
   crouch walls (late or not at all when wall awareness fails).
@@ -37,21 +42,42 @@ from dataclasses import dataclass
 import numpy as np
 
 from generator.beatmap.types import Beatmap
-from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y
+from generator.physics.body import EYE, GRIP, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, WRIST, arm_length
+from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE
+from generator.torchsaber.saber import BLADE_LENGTH
 
 RATE = 60.0
 N_NOTE_DRAWS = 6     # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
 N_PLAY_DRAWS = 4     # per play: 2 sway phases, bomb-reset awareness, 1 spare
 LAYER_Y = LAYER_END_Y      # the layers' heights and the lane width are placement's (one home)
-# The depth the world's players aim at: note z at its song time before the pull toward the head. 0.869 was the
-# first (linear-pull) fit to the note-motion recordings; placement's Z_ARRIVE = 0.900 is the sourced value
-# (docs/TORCHSABER-RULES.md). Moving the world to it changes the plays a seed makes (a WORLD_VERSION bump).
-NOTE_Z_AT_TIME = 0.869
+# The depth the world's players aim at: placement's note z at its song time, before the pull toward the head
+# (Z_ARRIVE = 0.900, fitted on the note-motion recordings: docs/TORCHSABER-RULES.md).
+NOTE_Z_AT_TIME = Z_ARRIVE
 HEAD_Z = -0.32
 # the hand lags the blade: at the cut the hilt is still this far back along the cut direction (the wrist
 # has turned ahead of the arm). Without it TorchSaber's first contact with the note's box comes early in
 # the swing and the measured back-swing is ~50° short of real play (benchmarks/world_motion.py).
 HILT_LAG = 0.25     # m
+# The arm the hands stay within: the physics body's (generator/physics/body.py: Winter 2009 segment fractions,
+# shoulder 0.118 H below the eyes, 0.1295 H to the side, HEADSET_FORWARD behind the headset; the straight arm
+# reaches arm_length(H) = 0.386 H). Real replays keep reach p50 at 0.25–0.32 H (0.65–0.83 of the arm) and p90 at
+# 0.35–0.38 H (benchmarks/physics.py --geometry): the pull toward the shoulder starts at REACH_KNEE of the arm, so
+# the bulk of the motion is untouched, and approaches the straight arm smoothly.
+REACH_KNEE = 0.85
+# The wrist's range: the blade sits |GRIP[1]| = 50° from the hand's long axis (the grip fitted on real replays,
+# body.py) and the wrist flexes at most 80° (AAOS, body.WRIST["flex"]): with the hand along the arm no body puts
+# the blade more than WRIST_REACH = 130° from the shoulder → controller direction. Real players stay well inside
+# it: the blade-to-arm angle's p90 is 72–108° in the 4 BSOR replays (benchmarks/physics.py --geometry), so the
+# blade turns toward the arm from BLADE_KNEE (their lowest p90) and stays below BLADE_MAX (inside their p90
+# range; a cap at the body's 130° left world Easy tracked 0.6 cm worse on 10 plays, benchmarks/RESULTS.md).
+WRIST_REACH = np.deg2rad(abs(GRIP[1]) + max(WRIST["flex"].range))
+BLADE_KNEE, BLADE_MAX = np.deg2rad(70.0), np.deg2rad(100.0)
+assert BLADE_MAX <= WRIST_REACH
+# how much the hand's x axis decides which side of the arm a capped blade goes to: nothing below BLADE_KNEE,
+# rising to twice the blade's own side's weight at a blade pointing straight back along the arm (where that side
+# is undefined and, left alone, whips the capped blade round the arm). Judgement, checked on recordings: with it
+# the controllers' rotation rate p99.9 on world Easy is 3 394 °/s (real replays 2 056–2 446; without it 9 677)
+SIDE_BLEND = 2.0
 DOWN = {1, 6, 7}
 UP = {0, 4, 5}
 _DIR = np.array([[0, 1], [0, -1], [-1, 0], [1, 0], [-1, 1], [1, 1], [-1, -1], [1, -1], [0, -1]], dtype=np.float64)
@@ -456,4 +482,67 @@ def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndar
         hx.append(pose[..., 0])
         info[h] = kf
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
+    out[:, :, 1:] = within_body(out[:, :, 1:], out[:, :, 0], np.asarray(P["height"], dtype=np.float64))
     return out, times, info
+
+
+def _soft_cap(x: np.ndarray, knee: float | np.ndarray, cap: float | np.ndarray) -> np.ndarray:
+    """x below ``knee`` unchanged; above it, a tanh approach to ``cap`` (continuous in value and slope)."""
+    w = np.maximum(cap - knee, 1e-9)
+    return np.where(x > knee, knee + w * np.tanh((x - knee) / w), x)
+
+
+def _blade_of(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The controller frame's x axis and blade (+z) of quaternions (..., 4) xyzw."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    ax = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
+    az = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+    return ax, az
+
+
+def within_body(hands: np.ndarray, head: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """Controller poses (C, F, 2, 7) kept where the physics body's arm and wrist can put them.
+
+    The shoulders move with the headset (``head`` (C, F, 7); the body's proportions at each play's ``height``
+    (C,), head rotation ignored as benchmarks/physics.py --geometry does). Per frame and hand: the controller is
+    pulled toward its shoulder so it stays within the straight arm (soft from ``REACH_KNEE``), the blade turns
+    about the moved hilt to point where the motion's tip was (the note the swing was aimed at stays in reach
+    of the blade, so a reach miss stays the player's trait; whether it is hit is TorchSaber's verdict), then
+    toward the arm to at most ``BLADE_MAX`` from it (soft from ``BLADE_KNEE``); the hand's roll turns with
+    the blade. Vectorised over all frames.
+    """
+    H = np.broadcast_to(height[:, None, None], (len(height), 1, 2))   # (C, 1, 2): per play, both hands
+    side = np.array([-1.0, 1.0])
+    shoulder = head[:, :, None, :3] + np.stack([side * SHOULDER_WIDTH / 2 * H, -(EYE - SHOULDER) * H,
+                                                np.full_like(H, -HEADSET_FORWARD)], -1)     # (C, F, 2, 3)
+    pos, q = hands[..., :3], hands[..., 3:]
+    x_old, u = _blade_of(q)
+    u_old = u
+    tip = pos + BLADE_LENGTH * u
+    arm = pos - shoulder
+    r = np.linalg.norm(arm, axis=-1, keepdims=True)
+    reach = arm_length(1.0) * H[..., None]                           # (C, 1, 2, 1)
+    r_new = _soft_cap(r, REACH_KNEE * reach, reach)
+    pos = shoulder + arm * (r_new / np.maximum(r, 1e-9))
+    u = _unit(tip - pos)
+    d = _unit(pos - shoulder)                                          # the arm's direction
+    cos = np.clip((u * d).sum(-1, keepdims=True), -1.0, 1.0)
+    ang = np.arccos(cos)
+    # the blade's side of the arm; a blade pointing back along the arm has no side, so the hand's x axis (the
+    # swing axis, continuous in time) takes over as the blade nears it (nothing changes below the knee):
+    # without it the capped blade whips round the arm
+    side_x = x_old - (x_old * d).sum(-1, keepdims=True) * d
+    blend = SIDE_BLEND * np.clip((ang - BLADE_KNEE) / (np.pi - BLADE_KNEE), 0.0, 1.0)
+    away = _unit(u - cos * d + blend * side_x)
+    ang = _soft_cap(ang, BLADE_KNEE, BLADE_MAX)
+    u = np.cos(ang) * d + np.sin(ang) * away
+    # the hand keeps the motion's roll about the blade: its x axis turns with the blade (the least rotation)
+    k = np.cross(u_old, u)
+    turn = np.arctan2(np.linalg.norm(k, axis=-1), (u_old * u).sum(-1))
+    x_new = _rodrigues(x_old, _unit(k + 1e-12 * x_old), turn)
+    x_new = _unit(x_new - (x_new * u).sum(-1, keepdims=True) * u)
+    quat = _mat_to_quat(x_new, np.cross(u, x_new), u)
+    # one sign per trajectory's chain of frames (the branch choice of _mat_to_quat may flip it)
+    flip = np.where((quat[:, 1:] * quat[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    quat = quat * np.concatenate([np.ones_like(flip[:, :1]), np.cumprod(flip, axis=1)], 1)
+    return np.concatenate([pos, quat], -1)

@@ -30,8 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
-    p.add_argument("--train-minutes", type=float, default=15.0,
-                   help="training budget of the player model in minutes (default 15: on 2 cores that buys more than the 270 k samples from which K rows carry a personal signal (124 k samples carry none); 0 skips the player model)")
+    p.add_argument("--train-minutes", type=float, default=14.0,
+                   help="training budget of the player model in minutes (default 14: on 2 cores that buys about 340 k samples, more than the 270 k from which K rows carry a personal signal (124 k samples carry none); 0 skips the player model)")
     p.set_defaults(func=run)
 
 
@@ -49,7 +49,8 @@ def stages(args) -> list[list[str]]:
         fit,
         ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
         [*k_gen, "--n-ref", "0,1,5"],
-        [*k_gen, "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite", "--no-trajectories"],
+        [*k_gen, "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite", "--selection", "best",
+         "--no-trajectories"],
         [*gen, "--synthetic", "oracle"],
         [*fit, "--synthetic", "K,oracle"],
         ["report", "--workspace", ws, "--format", args.format],

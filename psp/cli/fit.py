@@ -89,6 +89,9 @@ def register(subparsers) -> None:
     src.add_argument("--n-ref", type=int, default=DEFAULT_N_REF,
                      help=f"which K/P rows to use: those generated with this many style exemplars (default "
                           f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
+    src.add_argument("--selection", choices=("best", "skill"), default=None,
+                     help="which K rows to use: skill-matched (the candidate at the player's skill quantile) or "
+                          "best-of-n (the paper's rule); default skill where K.csv has such rows, else best")
     src.add_argument("--map-features", default=None,
                      help="comma-separated numeric columns of WS/world/maps.csv to add as FM features")
     src.add_argument("--effort-features", action="store_true",
@@ -191,7 +194,7 @@ def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | 
             frames += [p.pairs] if p.pairs is not None else []
             references, meta[s] = p.references, p.info()
             continue
-        t = load_synthetic(path, s, n_ref=args.n_ref)
+        t = load_synthetic(path, s, n_ref=args.n_ref, selection=args.selection)
         frames.append(t.frame)
         meta[s] = synthetic_meta(t)
     synthetic = pd.concat(frames, ignore_index=True) if frames else None
@@ -308,9 +311,18 @@ def _agents(args, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:
     if args.workspace is None:
         return None, configs
     ws = Workspace.at(args.workspace)
+    named = {CONFIGS[c][0] for c in configs if c in AGENT_CONFIGS}
     frames = {}
     for s in ("K", ORACLE):
-        rows = load_agent_rows(ws.synthetic_csv(s), s, args.n_ref, ws.synthetic_meta(s))
+        if s not in named and not (args.synthetic is None and s == "K"):
+            continue
+        try:
+            rows = load_agent_rows(ws.synthetic_csv(s), s, args.n_ref, ws.synthetic_meta(s),
+                                   selection=args.selection)
+        except TableError as exc:
+            if s in named or exc.field != "selection":
+                raise
+            rows = None                # by default the agents join only where they have the selection asked for
         if rows is not None and len(rows):
             frames[s] = rows
     if args.synthetic is None and "K" in frames and "K" in configs:

@@ -8,9 +8,11 @@ import sys
 from pathlib import Path
 
 EPILOG = """examples:
-  psp generate --workspace WS --synthetic K                      N ∪ R, 5 exemplars, best of 32 (the FM's rows)
+  psp generate --workspace WS --synthetic K                      N ∪ R, 5 exemplars, 32 candidates a chunk,
+                                                                 skill-matched selection (the FM's rows)
+  psp generate --workspace WS --synthetic K --selection best     ... the paper's rule: the best candidate
   psp generate --workspace WS --synthetic K --n-ref 0,1,5        rows for three exemplar counts side by side
-  psp generate --workspace WS --synthetic K --grid N --n-traj 1,4,16,32 --argmax --no-trajectories
+  psp generate --workspace WS --synthetic K --grid N --n-traj 1,4,16,32 --argmax --selection best --no-trajectories
                                                                  the selection study (the paper's Q2)
   psp generate --workspace WS --synthetic K --grid N --elite     one elite-exemplar job per N map (Q1)
   psp generate --workspace WS --synthetic oracle                 world only: a perfect player model (diagnostic)
@@ -33,7 +35,8 @@ Needs a player model trained on this workspace (psp train-generator) and its pap
 Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
 (player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair and variant is
-replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, best-of-32, own-exemplar rows.
+replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, 32-candidate, own-exemplar rows, the
+skill-matched ones where there are any, else the best-of-32 ones (psp fit --selection chooses).
 P: WS/synthetic/P.runs/<plan>/ shards (one process each, kept on rerun) → P.csv, the latest plan's rows.
 The oracle's shards go to WS/synthetic/oracle.runs/<plan>/ (resumed the same way); its rows are the same
 whatever --backend and --workers.
@@ -60,10 +63,11 @@ def register(subparsers) -> None:
     p.add_argument("--synthetic", default="K", choices=("K", "P", "oracle"),
                    help="K: Robo-Saber rollouts; P: physics-tracked plays (MuJoCo body, rescored); oracle: the "
                         "world's own motion model (diagnostic). Default K")
-    p.add_argument("--from", dest="origin", default="human", choices=("human", "K"),
-                   help="P only: whose motion the body tracks: the world's plays (human, default; a diagnostic "
-                        "with --physics paper) or the K rollouts' trajectories kept in WS/synthetic/K.runs "
-                        "(--physics paper: the expert panel's, from --synthetic K --experts 3)")
+    p.add_argument("--from", dest="origin", default=None, choices=("human", "K"),
+                   help="P only: whose motion the body tracks: the K rollouts' trajectories kept in "
+                        "WS/synthetic/K.runs (default when WS has K rows; --physics paper: the expert panel's, "
+                        "from --synthetic K --experts 3) or the world's plays (human; a diagnostic with "
+                        "--physics paper)")
     p.add_argument("--physics", default="paper", choices=("paper", "pairs"),
                    help="P only: paper = 3 seeded expert reference players on every grid map (default; --from "
                         "K: the panel K.json records); pairs = every grid pair by its own player")
@@ -79,6 +83,11 @@ def register(subparsers) -> None:
     p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
     p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
     p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
+    p.add_argument("--selection", default="skill",
+                   help="which candidate each chunk keeps, comma-separated: skill = the one at the player's skill "
+                        "quantile among the candidates ordered by TorchSaber reward (the quantile: the exemplar "
+                        "plays' mean percentile on their maps; default, the FM's rows), best = the highest "
+                        "reward (the paper's rule)")
     p.add_argument("--argmax", action="store_true", help="also roll out the argmax variant (no sampling)")
     p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -116,6 +125,7 @@ def run(args) -> int:
         return _run_p(args)
     req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
                           n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
+                          selection=tuple(x.strip() for x in args.selection.split(",") if x.strip()),
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
                           shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
                           max_jobs=args.max_jobs, agents_per_map=args.agents_per_map, backend=args.backend,
