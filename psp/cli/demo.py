@@ -18,7 +18,7 @@ EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               no player model and no K rows (about 3.5 minutes instead of about 25)
+  psp demo --train-minutes 0               no player model and no K rows (about 7 minutes instead of 25-36)
 """
 
 
@@ -31,7 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
     p.add_argument("--train-minutes", type=float, default=14.0,
-                   help="training budget of the player model in minutes (default 14: on 2 cores that buys about 340 k samples, more than the 270 k from which K rows carry a personal signal (124 k samples carry none); 0 skips the player model)")
+                   help="training budget of the player model in minutes (default 14; on 2 cores that bought 149 k samples on "
+                        "a slow host and about 340 k on a 1.6x faster one; K rows carry a personal signal from "
+                        "about 260 k with best-of-32 selection, none at 124 k; 0 skips the player model)")
     p.set_defaults(func=run)
 
 
