@@ -114,7 +114,7 @@ def band_check(ws_dir: Path, maps_dir: Path, limit: int | None = None) -> None:
         lo, hi = default_band(ws, p)
         t = recommend(ens, p, top=None, band=(lo, hi), maps=[m.map_id for m in maps], include_played=True)
         top = t.sort_values(["p_band", "map_id"], ascending=[False, True]).iloc[0]["map_id"]
-        easiest = t.iloc[0]["map_id"]                 # recommend sorts by predicted score
+        easiest = t.sort_values(["y_pred", "map_id"], ascending=[False, True]).iloc[0]["map_id"]
         hits["same"] += top == easiest
         for key, mid in (("top", top), ("easiest", easiest)):
             hits[key] += bool(lo <= truth[(p, mid)] <= hi)
