@@ -49,10 +49,9 @@ def partial_r(y, x, z) -> float:
 def ranks(ws, rows: pd.DataFrame) -> pd.Series:
     """Each skill row's rank as its job had it (psp.generate's job maker, the job's own seed)."""
     from generator.rollout.grid import Variant, plan
-    from psp.generate import GenerateRequest, _load_model, grid_split, job_maker
+    from psp.generate import job_maker, load_generator
 
-    split = grid_split(ws)
-    model, _, cache, reader = _load_model(ws, split, GenerateRequest())
+    _, model, cache, reader, _ = load_generator(ws)
     maker = job_maker(cache, model, reader)
     seeds = sorted(rows["seed"].unique())
     jobs = pd.concat([plan(rows[PAIR].drop_duplicates(), [Variant(5, 32, "skill")], int(s)) for s in seeds])

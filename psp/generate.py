@@ -123,7 +123,9 @@ def _variants(req: GenerateRequest):
         raise TableError("--n-ref values must be ≥ 0", field="--n-ref")
     if any(n < 1 for n in req.n_traj):
         raise TableError("--n-traj values must be ≥ 1", field="--n-traj")
-    bad = [x for x in req.selection if x not in ("best", "skill")]
+    from generator.rollout.selection import PREDICTION_SELECTIONS
+
+    bad = [x for x in req.selection if x not in PREDICTION_SELECTIONS]
     if bad or not req.selection:
         raise TableError(f"unknown selection {','.join(bad) or '(empty)'}; expected best, skill or best,skill "
                          "(argmax: --argmax)", field="--selection")

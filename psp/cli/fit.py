@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
+from generator.rollout.selection import PREDICTION_SELECTIONS
 from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, fit_backend, run_pairs, run_paper
 from psp.fm import default_device
 from psp.fm_kinds import FM_KINDS
@@ -89,7 +90,7 @@ def register(subparsers) -> None:
     src.add_argument("--n-ref", type=int, default=DEFAULT_N_REF,
                      help=f"which K/P rows to use: those generated with this many style exemplars (default "
                           f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
-    src.add_argument("--selection", choices=("best", "skill"), default=None,
+    src.add_argument("--selection", choices=PREDICTION_SELECTIONS, default=None,
                      help="which K rows to use: skill-matched (the candidate at the player's skill quantile) or "
                           "best-of-n (the paper's rule); default skill where K.csv has such rows, else best")
     src.add_argument("--map-features", default=None,
