@@ -196,6 +196,25 @@ def test_keyframes_match_the_stored_play(cache, world):
     np.testing.assert_allclose(got, ref, atol=2e-3)
 
 
+def test_keyframe_frames_alone_give_the_full_plays_keyframes(world):
+    """``every=4`` (the cache's path) computes the body limits at the keyframe frames only: the same keyframes
+    bit for bit, the head complete, and every other frame's hands NaN so nothing reads them unawares."""
+    _, source, _ = world
+    plays = source.plays()
+    map_id = plays["map_id"].value_counts().index[0]
+    pids = plays.loc[plays["map_id"] == map_id, "player_id"].tolist()[:6]
+    full = source.trajectories(map_id, pids)
+    sparse = source.trajectories(map_id, pids, every=4)
+    from generator.replay.normalise import normalise_poses
+    for a, b in zip(full, sparse):
+        np.testing.assert_array_equal(a.poses[:, 0], b.poses[:, 0])
+        np.testing.assert_array_equal(a.poses[::4, 1:, :3], b.poses[::4, 1:, :3])
+        assert np.isnan(b.poses[1::4, 1:]).all() and np.isnan(b.poses[3::4, 1:]).all()
+        ka = keyframe_features(normalise_poses(a.poses, a.height)[0], 4)
+        kb = keyframe_features(normalise_poses(b.poses, b.height)[0], 4)
+        assert ka.tobytes() == kb.tobytes()
+
+
 def test_exemplars_come_from_the_same_player_on_other_maps(cache):
     cfg = preset("micro")[0]
     s = ItemSampler(cache, cfg, "train", "train")

@@ -105,7 +105,9 @@ class ReplayPlays:
         row = self._maps.loc[map_id]
         return load_beatmap(Path(self.maps_dir) / row["folder"], row["difficulty"], row["characteristic"])
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None) -> list[Trajectory]:
+    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
+                     every: int = 1) -> list[Trajectory]:
+        """Recorded plays: every frame is read, whatever ``every`` says (``PlaySource.trajectories``)."""
         from generator.torchsaber.simulate import mirror_poses
         out = []
         for p in player_ids:

@@ -95,7 +95,7 @@ def _map_unit(source: PlaySource, map_ids: list[str], players: list[list[str]], 
     for map_id, pids in zip(map_ids, players):
         bm = source.beatmap(map_id)
         bms.append(bm)
-        for tr in source.trajectories(map_id, pids, bm):
+        for tr in source.trajectories(map_id, pids, bm, every=stride):
             poses, _ = normalise_poses(tr.poses, tr.height)
             out.append((float(tr.times[0]), keyframe_features(poses, stride).astype(np.float16)))
     return out, bms

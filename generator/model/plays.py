@@ -30,8 +30,13 @@ class PlaySource(Protocol):
     def beatmap(self, map_id: str) -> Beatmap:
         """The map difficulty ``map_id``."""
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None) -> list[Trajectory]:
-        """The plays of ``player_ids`` on ``map_id``, in that order (``beatmap``: the map, if already loaded)."""
+    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
+                     every: int = 1) -> list[Trajectory]:
+        """The plays of ``player_ids`` on ``map_id``, in that order (``beatmap``: the map, if already loaded).
+
+        ``every`` > 1: the caller reads the hands only at frames 0, every, 2·every, …; a source that computes
+        its plays may leave the other frames' hands NaN (the head stays complete). Recordings ignore it.
+        """
 
     def identity(self) -> dict:
         """JSON-able facts that change whenever the plays would (kind, version, seed, counts)."""
@@ -50,8 +55,9 @@ class WorldPlays:
     def beatmap(self, map_id: str) -> Beatmap:
         return self.reader.beatmap(map_id)
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None) -> list[Trajectory]:
-        poses, times, heights = self.reader.map_trajectories(map_id, list(player_ids), beatmap)
+    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
+                     every: int = 1) -> list[Trajectory]:
+        poses, times, heights = self.reader.map_trajectories(map_id, list(player_ids), beatmap, every=every)
         return [Trajectory(times, poses[i], float(heights[i])) for i in range(len(player_ids))]
 
     def identity(self) -> dict:

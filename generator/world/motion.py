@@ -465,10 +465,14 @@ def frame_times(geom: MapGeom) -> np.ndarray:
 
 
 def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndarray,
-             wall_draws: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+             wall_draws: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray, dict]:
     """Poses (C, F, 3, 7) and times (F,) for C plays of one map, plus per-hand plan diagnostics.
 
     ``note_draws`` (C, N, 6) in the map's note order, ``play_draws`` (C, 4), ``wall_draws`` (C, W).
+    ``every`` > 1 is for callers that read the hands only at frames 0, every, 2·every, … (the training cache's
+    keyframes): the body limits, most of the cost, run there alone and the hands of the other frames are NaN,
+    so nothing can read them by mistake; the head is complete at every frame. The frames computed are the
+    same numbers as with ``every`` = 1 (the body limits are per frame).
     """
     times = frame_times(geom)
     C = note_draws.shape[0]
@@ -482,7 +486,13 @@ def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndar
         hx.append(pose[..., 0])
         info[h] = kf
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
-    out[:, :, 1:] = within_body(out[:, :, 1:], out[:, :, 0], np.asarray(P["height"], dtype=np.float64))
+    height = np.asarray(P["height"], dtype=np.float64)
+    if every == 1:
+        out[:, :, 1:] = within_body(out[:, :, 1:], out[:, :, 0], height)
+    else:
+        kept = out[:, ::every, 1:].copy()
+        out[:, :, 1:] = np.nan
+        out[:, ::every, 1:] = within_body(kept, out[:, ::every, 0], height)
     return out, times, info
 
 

@@ -45,11 +45,12 @@ def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_w
     return f16(nd), f16(pd_), f16(wd)
 
 
-def play_motion(geom: motion.MapGeom, traits: dict, note_draws, play_draws, wall_draws):
-    """Poses (C, F, 3, 7), times (F,), plan info for C plays from float16 draws (stacked)."""
+def play_motion(geom: motion.MapGeom, traits: dict, note_draws, play_draws, wall_draws, every: int = 1):
+    """Poses (C, F, 3, 7), times (F,), plan info for C plays from float16 draws (stacked); ``every``: see
+    ``motion.generate``."""
     nd = np.asarray(note_draws, dtype=np.float64)
     return motion.generate(geom, traits, nd, np.asarray(play_draws, dtype=np.float64),
-                           np.asarray(wall_draws, dtype=np.float64))
+                           np.asarray(wall_draws, dtype=np.float64), every=every)
 
 
 def read_table(path: str | Path) -> pd.DataFrame:
@@ -139,10 +140,11 @@ class WorldReader:
                                        "score": ch["score"]}))
         return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["player_id", "map_id", "score"])
 
-    def map_trajectories(self, map_id: str, player_ids, beatmap=None):
+    def map_trajectories(self, map_id: str, player_ids, beatmap=None, every: int = 1):
         """The stored plays of ``player_ids`` on ``map_id``, regenerated in one batch.
 
-        Returns poses (C, F, 3, 7) float64, times (F,) and heights (C,) in the order of ``player_ids``.
+        Returns poses (C, F, 3, 7) float64, times (F,) and heights (C,) in the order of ``player_ids``;
+        ``every`` > 1 leaves the hands NaN off frames 0, every, … (``motion.generate``).
         """
         mi = self._index(self._map_index, map_id, "map_id")
         pis = np.array([self._index(self._player_index, p, "player_id") for p in player_ids], dtype=np.int64)
@@ -158,7 +160,7 @@ class WorldReader:
         nd = np.stack([ch["note_draws"][ch["note_off"][j]:ch["note_off"][j + 1]] for j in js])
         wd = np.stack([ch["wall_draws"][ch["wall_off"][j]:ch["wall_off"][j + 1]] for j in js])
         traits = player_arrays(self.players, pis)
-        poses, times, _ = play_motion(geom, traits, nd, ch["play_draws"][js], wd)
+        poses, times, _ = play_motion(geom, traits, nd, ch["play_draws"][js], wd, every=every)
         return poses, times, traits["height"]
 
     def recording(self, player_id: str, map_id: str):
