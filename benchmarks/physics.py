@@ -7,7 +7,7 @@ alone (the one-core rate, robust to a shared CPU), and per wall-clock second. Th
 every grid map) and the per-pair jobs, times the mean play duration, over the measured throughput on 2 cores.
 
     .venv/bin/python benchmarks/physics.py --workspace WS [--plays 200] [--jobs 2] [--seed 0] [--real DIR]
-                                          [--k-to-p] [--split N] [--geometry N] [--causal]
+                                          [--k-to-p] [--split N] [--geometry N] [--limits N] [--causal]
 
 ``--real DIR`` (the shared data folder) also tracks the real BSOR replays that come with their maps (resampled
 to 60 Hz): real motion is humanly possible by construction, so its tracking error is the body's and the
@@ -25,6 +25,13 @@ replays': the distance from the shoulder to the controller over the player's hei
 the blade and the shoulder → controller direction. The shoulder is placed from the headset target by the
 body's proportions (``generator.physics.body``: 0.118 H below the eyes, 0.1295 H to the side, 0.09 m behind
 the headset; head rotation ignored); the body's straight arm reaches 0.386 H.
+
+``--limits N`` asks which of the arm's joints the targets of N world plays per level (and the real replays'
+first 60 s, with ``--real``) drive to a range limit: the tracker's own kinematic IK (as "IK only" above) on
+every frame; per joint (wrist pronation, flexion, deviation; shoulder rotation, abduction; elbow) the share of
+hand-frames at either end of its range and the mean hand error in them; and the IK-only error with the
+controller's roll about its blade ignored (``TrackConfig.roll_weight = 0``), which TorchSaber does not read:
+how much any choice of the targets' roll could gain.
 """
 
 from __future__ import annotations
@@ -83,7 +90,11 @@ def main(argv=None) -> int:
                     help="split the hand error of N world plays per level into IK, reach, dynamics and lag")
     ap.add_argument("--geometry", type=int, default=0, metavar="N",
                     help="the targets' reach and blade-to-arm angle in N world plays per level vs the real replays")
+    ap.add_argument("--limits", type=int, default=0, metavar="N",
+                    help="which arm joints the targets of N world plays per level drive to a range limit")
     a = ap.parse_args(argv)
+    if a.limits:
+        _limits(a.workspace, a.limits, a.seed, a.real)
     if a.geometry:
         _geometry(a.workspace, a.geometry, a.seed, a.real)
     if a.split:
@@ -320,6 +331,78 @@ def _ik_errors(tr, pos: np.ndarray, mat: np.ndarray, frames, iterations: int) ->
         blade.append(np.degrees(np.arccos(np.clip(np.sum(xmat[1:, :, 2] * mat[k, 1:, :, 2], -1), -1, 1))))
         limit.append(((q <= tr.q_lo + 1e-6) | (q >= tr.q_hi - 1e-6))[wrist])
     return float(np.mean(err)), float(np.mean(blade)), float(np.mean(limit))
+
+
+LIMIT_JOINTS = ("wrist_pro", "wrist_flex", "wrist_dev", "shoulder_rot", "shoulder_abd", "elbow")
+
+
+def _limits(ws_root: str, n: int, seed: int, data: Path | None) -> None:
+    """Print, per level (and per real replay), the IK-only hand error, the same with the roll ignored, and per
+    arm joint the share of hand-frames at a range limit with their mean hand error (``share % / cm``)."""
+    from generator.physics.track import normalise_poses
+    print("| source | plays | IK only cm | IK only, roll ignored cm | no wrist joint at a limit % / cm | "
+          + " | ".join(LIMIT_JOINTS) + " |")
+    print("|---" * (5 + len(LIMIT_JOINTS)) + "|")
+    bodies: dict = {}
+    if data is not None:
+        from world_motion import REAL
+
+        from generator.replay import resample
+        from generator.replay.bsor_reader import read_bsor
+        for name in REAL:
+            if (data / "replays" / name).exists():
+                rec = resample(read_bsor(data / "replays" / name), 60.0)
+                h, f = round(float(rec.height), 2), min(rec.n_frames, 3600)
+                row = _limits_one(normalise_poses(rec.poses[:f], h, h)[0], h, bodies)
+                print(f"| real {name} | 1 | " + _limits_cells([row]), flush=True)
+    for lv, plays in _world_plays_by_level(ws_root, n, seed):
+        rows = [_limits_one(normalise_poses(poses, round(h, 2), round(h, 2))[0], round(h, 2), bodies)
+                for poses, _, h in plays]
+        print(f"| world {lv} | {len(rows)} | " + _limits_cells(rows), flush=True)
+
+
+def _limits_one(centred: np.ndarray, height: float, bodies: dict) -> dict:
+    """One play's per hand-frame IK-only errors (cm; default and roll ignored) and joints at a limit (2F, J)."""
+    import dataclasses
+
+    from generator.physics.track import Tracker, quat_to_matrix
+    if height not in bodies:
+        base = Tracker(height=height)
+        bodies[height] = (base, Tracker(dataclasses.replace(base.config, roll_weight=0.0), height))
+    tr, free_roll = bodies[height]
+    pos, mat = centred[:, :, :3], quat_to_matrix(centred[:, :, 3:])
+    err, q = _ik_frames(tr, pos, mat)
+    names = [tr.model.joint(j).name for j in range(tr.model.njnt)]
+    at = (q <= tr.q_lo + 1e-3) | (q >= tr.q_hi - 1e-3)                       # (F, njnt)
+    lim = np.concatenate([np.stack([at[:, names.index(f"{side}_{j}")] for j in LIMIT_JOINTS], -1)
+                          for side in ("left", "right")])                   # (2F, J): left frames, then right
+    return {"err": np.concatenate([err[:, 0], err[:, 1]]), "free": _ik_frames(free_roll, pos, mat)[0].mean(),
+            "limit": lim}
+
+
+def _ik_frames(tr, pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's kinematic IK alone, warm-started, every frame: hand errors (F, 2) cm and joint angles."""
+    import mujoco
+    m, d = tr.model, mujoco.MjData(tr.model)
+    q = tr._ik_solve(tr.ready.copy(), pos[0], mat[0], tr.config.init_iterations)   # noqa: SLF001 — a diagnostic
+    err, qs = [], []
+    for k in range(len(pos)):
+        q = tr._ik_solve(q, pos[k], mat[k], tr.config.ik_iterations) if k else q    # noqa: SLF001
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        err.append(100 * np.linalg.norm(d.site_xpos[tr.sites[1:]] - pos[k, 1:], axis=-1))
+        qs.append(q.copy())
+    return np.array(err), np.array(qs)
+
+
+def _limits_cells(rows: list[dict]) -> str:
+    err = np.concatenate([r["err"] for r in rows])
+    lim = np.concatenate([r["limit"] for r in rows])
+    free = lim[:, :3].sum(1) == 0
+    cells = [f"{100 * lim[:, j].mean():.0f} / {err[lim[:, j]].mean() if lim[:, j].any() else float('nan'):.1f}"
+             for j in range(len(LIMIT_JOINTS))]
+    return (f"{err.mean():.2f} | {np.mean([r['free'] for r in rows]):.2f} | "
+            f"{100 * free.mean():.0f} / {err[free].mean():.1f} | " + " | ".join(cells) + " |")
 
 
 def _grid_estimate(ws, reader, mean_play_s: float, plays_per_s: float) -> None:

@@ -7,6 +7,8 @@ own exemplars: the mean K score, Pearson r with the human score pooled over pair
 removed, maps with two or more pairs). Then the control: each skill job's rank (the mean percentile of its
 exemplar plays on their maps, remade by the job maker from the job's seed) used as the prediction by itself, and
 the partial within-map r of the skill rows given that rank — what the rollouts add beyond the player's percentile.
+With rows of several seeds (``psp generate --seed S`` again) each seed is printed alone, then their mean per
+pair (what ``psp fit`` reads: repeats of a variant are averaged).
 The FM side is ``psp fit --selection best`` against ``--selection skill`` (benchmarks/agents.py compares fits).
 
     .venv/bin/python benchmarks/selection.py --workspace WS
@@ -59,6 +61,14 @@ def ranks(ws, rows: pd.DataFrame) -> pd.Series:
     return jobs.groupby(PAIR)["rank"].mean()
 
 
+def _line(label: str, both: pd.DataFrame) -> pd.DataFrame:
+    """Print the mean, pooled and within-map r of ``both`` (PAIR, k, score); return it."""
+    w = within(both, ["k", "score"])
+    print(f"{label:<28} {len(both):>6} {both['k'].mean():>7.3f} {r(both['k'], both['score']):>9.3f} "
+          f"{r(w['k'], w['score']):>9.3f}")
+    return both
+
+
 def main(argv: list[str] | None = None) -> int:
     from psp.workspace import Workspace
 
@@ -74,15 +84,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'human, all plays':<28} {len(human):>6} {human['score'].mean():>7.3f}")
     got = {}
     for sel in ("best", "skill"):
-        part = k[k["selection"] == sel].groupby(PAIR, as_index=False)["score"].mean()
-        if not len(part):
+        rows = k[k["selection"] == sel]
+        if not len(rows):
             print(f"{sel:<28} (no rows: psp generate --selection {sel})")
             continue
-        both = part.rename(columns={"score": "k"}).merge(human, on=PAIR)
-        w = within(both, ["k", "score"])
-        got[sel] = both
-        print(f"{sel:<28} {len(both):>6} {both['k'].mean():>7.3f} {r(both['k'], both['score']):>9.3f} "
-              f"{r(w['k'], w['score']):>9.3f}")
+        seeds = sorted(rows["seed"].unique())
+        for seed in seeds if len(seeds) > 1 else []:
+            one = rows[rows["seed"] == seed].groupby(PAIR, as_index=False)["score"].mean()
+            _line(f"{sel}, seed {seed}", one.rename(columns={"score": "k"}).merge(human, on=PAIR))
+        part = rows.groupby(PAIR, as_index=False)["score"].mean()
+        got[sel] = _line(sel if len(seeds) == 1 else f"{sel}, mean of {len(seeds)} seeds",
+                         part.rename(columns={"score": "k"}).merge(human, on=PAIR))
     if "skill" in got:
         both = got["skill"].merge(ranks(ws, k[k["selection"] == "skill"]).rename("q").reset_index(), on=PAIR)
         w = within(both, ["k", "score", "q"])
