@@ -353,6 +353,8 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
             rows.append({"variant": label(name), "name": name, "source": ORACLE if n_ref is None else "K",
                          "n_ref": n_ref if n_ref is not None else math.nan, "diagnostic": is_diagnostic(name),
                          "pairs": int(len(f)), "maps": int(f["map_id"].nunique()),
+                         "rollouts": float(g.groupby(PAIR).size().reindex(pd.MultiIndex.from_frame(f[PAIR]))
+                                           .mean()),
                          "pooled_r": pooled.value, "pooled_lo": pooled.lo, "pooled_hi": pooled.hi,
                          "within_r": within.value, "within_pairs": within.n, "within_maps": within.n_groups})
     if not rows:

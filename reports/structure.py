@@ -247,8 +247,10 @@ def _q3_section(ans, seed: int) -> Section:
         + ORACLE_WORDS, synthetic.calibration_pairs(ans.plot["calibration"], seed=seed), key="calibration"))
     sec.blocks.append(Table(
         "Pearson r between simulated and human score per pair, pooled (95 % Fisher CI) and within maps, for K "
-        "with N_ref 0, 1, 5 exemplars (own, best of 32) and the oracle. " + why + " " + ORACLE_WORDS,
-        ans.tables["variants"], {c: ".3f" for c in ("pooled_r", "pooled_lo", "pooled_hi", "within_r")},
+        "with N_ref 0, 1, 5 exemplars (own, best of 32) and the oracle; rollouts: rows per pair, averaged (one "
+        "per seed of psp generate). " + why + " " + ORACLE_WORDS,
+        ans.tables["variants"], {**{c: ".3f" for c in ("pooled_r", "pooled_lo", "pooled_hi", "within_r")},
+                                 "rollouts": ".1f"},
         key="q3_variants"))
     bd = ans.numbers.get("bootstrap_nref5_vs_nref0")
     if bd:

@@ -2,9 +2,10 @@
 
 It chains the other commands exactly as a user would type them, so the demo exercises the real code paths:
 ``psp world`` → ``psp fit`` (which writes the paper split) → ``psp train-generator`` (the cpu preset, on that
-split's main rows) → ``psp generate`` (Robo-Saber K rows for N ∪ R with 0, 1 and 5 exemplars; the selection
-study and elite exemplars on N; the world's oracle) → ``psp fit --synthetic K,oracle`` → ``psp report`` →
-``psp recommend`` for one held-out player. Each stage is resumable: re-running skips finished work.
+split's main rows) → ``psp generate`` (Robo-Saber K rows for N ∪ R with 0, 1 and 5 exemplars, then a second
+seed's rollout of the 5-exemplar rows, which psp fit averages with the first; the selection study and elite
+exemplars on N; the world's oracle) → ``psp fit --synthetic K,oracle`` → ``psp report`` → ``psp recommend``
+for one held-out player. Each stage is resumable: re-running skips finished work.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               no player model and no K rows (about 7 minutes instead of 25-36)
+  psp demo --train-minutes 0               no player model and no K rows (world, fit and report only)
 """
 
 
@@ -30,10 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
-    p.add_argument("--train-minutes", type=float, default=14.0,
-                   help="training budget of the player model in minutes (default 14; on 2 cores that bought 149 k samples on "
-                        "a slow host and about 340 k on a 1.6x faster one; K rows carry a personal signal from "
-                        "about 260 k with best-of-32 selection, none at 124 k; 0 skips the player model)")
+    p.add_argument("--train-minutes", type=float, default=13.0,
+                   help="training budget of the player model in minutes (default 13; on 2 idle cores 14 minutes "
+                        "bought 314 k samples, and 149 k when another job shared them; 0 skips the player model)")
     p.set_defaults(func=run)
 
 
@@ -51,6 +51,7 @@ def stages(args) -> list[list[str]]:
         fit,
         ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
         [*k_gen, "--n-ref", "0,1,5"],
+        [*gen[:-1], str(args.seed + 1), "--synthetic", "K", "--workers", "2", "--no-trajectories"],
         [*k_gen, "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite", "--selection", "best",
          "--no-trajectories"],
         [*gen, "--synthetic", "oracle"],

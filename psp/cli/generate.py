@@ -34,8 +34,9 @@ EPILOG = """examples:
 Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper).
 Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
-(player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair and variant is
-replaced, never duplicated. `psp fit --synthetic K` uses the n_ref 5, 32-candidate, own-exemplar rows, the
+(player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair, variant and seed
+is replaced, never duplicated. Rows of another --seed stand beside them, and psp fit and psp report average a
+pair's rows: each seed adds a rollout with fresh exemplars and draws (the demo averages two). `psp fit --synthetic K` uses the n_ref 5, 32-candidate, own-exemplar rows, the
 skill-matched ones where there are any, else the best-of-32 ones (psp fit --selection chooses).
 P: WS/synthetic/P.runs/<plan>/ shards (one process each, kept on rerun) → P.csv, the latest plan's rows.
 The oracle's shards go to WS/synthetic/oracle.runs/<plan>/ (resumed the same way); its rows are the same
