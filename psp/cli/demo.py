@@ -33,7 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
     p.add_argument("--train-minutes", type=float, default=13.0,
                    help="training budget of the player model in minutes (default 13; on 2 idle cores 14 minutes "
-                        "bought 314 k samples, and 149 k when another job shared them; 0 skips the player model)")
+                        "bought 314 k samples, and 13 bought 222 k in a slower hour; 0 skips the player model)")
     p.set_defaults(func=run)
 
 
