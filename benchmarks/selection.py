@@ -38,7 +38,9 @@ def within(frame: pd.DataFrame, cols: list[str]) -> pd.DataFrame:
 
 
 def r(a, b) -> float:
-    return float(np.corrcoef(np.asarray(a, float), np.asarray(b, float))[0, 1])
+    """Pearson r; NaN with fewer than 3 values (the N grid has one pair a map: no within-map r)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.corrcoef(a, b)[0, 1]) if len(a) >= 3 else float("nan")
 
 
 def partial_r(y, x, z) -> float:
