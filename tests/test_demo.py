@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from psp.cli import build_parser
-from psp.cli.demo import stages
+from psp.cli.demo import _label, stages, summary
 
 
 def _args(**kw):
@@ -26,3 +26,12 @@ def test_every_stage_parses_and_the_second_k_seed_follows_the_first():
 
 def test_no_player_model_means_no_generate_stage():
     assert "generate" not in [argv[0] for argv in stages(_args(train_minutes=0))]
+
+
+def test_the_summary_lists_each_stage_and_the_total():
+    text = summary([(_label(["world", "--scale", "tiny", "--out", "WS"]), 60.0),
+                    (_label(["fit", "--workspace", "WS", "--seed", "0"]), 30.5)])
+    lines = text.splitlines()
+    assert lines[1].split() == ["60.0", "s", "psp", "world", "--scale", "tiny"]
+    assert lines[2].split() == ["30.5", "s", "psp", "fit", "--seed", "0"]
+    assert lines[3].split()[:2] == ["90.5", "s"] and "(1.5 min)" in lines[3]

@@ -71,10 +71,28 @@ def _resolve(argv: list[str], ws: Path) -> list[str]:
     return [player if a == "{held-out player}" else a for a in argv]
 
 
+def _label(argv: list[str]) -> str:
+    """A stage's command line without the workspace folder (the same in every stage)."""
+    out, skip = [], False
+    for a in argv:
+        if not skip and a not in ("--workspace", "--out"):
+            out.append(a)
+        skip = a in ("--workspace", "--out")
+    return "psp " + " ".join(out)
+
+
+def summary(times: list[tuple[str, float]]) -> str:
+    """The stages' wall times and their total, one line each (``times``: (label, seconds))."""
+    total = sum(sec for _, sec in times)
+    return "\n".join(["stage times:", *(f"  {sec:7.1f} s  {name}" for name, sec in times),
+                      f"  {total:7.1f} s  in all ({total / 60:.1f} min)"])
+
+
 def run(args) -> int:
     from psp.cli import build_parser
 
     parser = build_parser()
+    times = []
     for argv in stages(args):
         argv = _resolve(argv, args.out)
         print(f"\n== psp {' '.join(argv)}", file=sys.stderr, flush=True)
@@ -84,6 +102,8 @@ def run(args) -> int:
         code = int(stage.func(stage) or 0)
         if code:
             return code
-        print(f"== done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        times.append((_label(argv), time.perf_counter() - t0))
+        print(f"== done in {times[-1][1]:.1f} s", file=sys.stderr, flush=True)
+    print("\n" + summary(times), file=sys.stderr)
     print(f"\ndemo finished: open {args.out / 'report' / 'report.html'}", file=sys.stderr)
     return 0
