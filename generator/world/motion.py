@@ -486,13 +486,11 @@ def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndar
         hx.append(pose[..., 0])
         info[h] = kf
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
-    height = np.asarray(P["height"], dtype=np.float64)
-    if every == 1:
-        out[:, :, 1:] = within_body(out[:, :, 1:], out[:, :, 0], height)
-    else:
-        kept = out[:, ::every, 1:].copy()
+    kept = slice(None, None, every)
+    hands = within_body(out[:, kept, 1:], out[:, kept, 0], np.asarray(P["height"], dtype=np.float64))
+    if every > 1:
         out[:, :, 1:] = np.nan
-        out[:, ::every, 1:] = within_body(kept, out[:, ::every, 0], height)
+    out[:, kept, 1:] = hands
     return out, times, info
 
 
