@@ -144,3 +144,49 @@ def test_bad_height_is_a_clear_error(tracker):
     poses, times = _hold(_pose_of(tracker), 10)
     with pytest.raises(PhysicsError, match="height"):
         track_play(poses, times, float("nan"))
+
+
+# ---------------------------------------------------------------- the arm in closed form (generator.physics.arm)
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_arm_forward_kinematics_is_the_bodys(side):
+    """arm.forward matches MuJoCo's kinematics of body.py's arm for joint angles across their ranges."""
+    from generator.physics import arm
+    height, sigma = 1.7, (-1.0 if side == "left" else 1.0)
+    m = build_model(height)
+    d = mujoco.MjData(m)
+    names = [f"{side}_shoulder_flex", f"{side}_shoulder_abd", f"{side}_shoulder_rot", f"{side}_elbow",
+             f"{side}_wrist_pro", f"{side}_wrist_flex", f"{side}_wrist_dev"]
+    np.testing.assert_allclose(arm.LOWER, [m.jnt_range[m.joint(n).id][0] for n in names], atol=1e-9)
+    np.testing.assert_allclose(arm.UPPER, [m.jnt_range[m.joint(n).id][1] for n in names], atol=1e-9)
+    qs = np.random.default_rng(0).uniform(arm.LOWER, arm.UPPER, (40, 7))
+    for q in qs:
+        d.qpos[:] = 0.0
+        for n, v in zip(names, q):
+            d.qpos[m.jnt_qposadr[m.joint(n).id]] = v
+        mujoco.mj_kinematics(m, d)
+        site = m.site(f"{side}_controller").id
+        pos, mat = arm.forward(q, sigma, height, d.xpos[m.body(f"{side}_upper_arm").id].copy())
+        np.testing.assert_allclose(pos, d.site_xpos[site], atol=1e-5)      # the MJCF prints 5 decimals
+        np.testing.assert_allclose(mat, d.site_xmat[site].reshape(3, 3), atol=1e-9)
+
+
+@pytest.mark.parametrize("sigma", [-1.0, 1.0])
+def test_arm_solve_reaches_poses_the_arm_can_take_and_stays_in_range(sigma):
+    """Targets made by the arm itself (postures around a guard stance) are found again to 1 cm and 2° by the
+    closed-form guess and the clipped least-squares steps; a target far out of reach leaves every joint in range
+    and the hand within the straight arm."""
+    from generator.physics import arm
+    rng = np.random.default_rng(1)
+    q = np.clip(np.radians([30, 10, 0, 80, 0, 0, -5]) + np.radians(rng.uniform(-25, 25, (300, 7))),
+                arm.LOWER, arm.UPPER)
+    pos, mat = arm.forward(q, sigma, 1.7, np.zeros(3))
+    got = arm.solve(pos, mat[..., :, 2], sigma, 1.7)
+    assert ((got >= arm.LOWER) & (got <= arm.UPPER)).all()
+    p2, m2 = arm.forward(got, sigma, 1.7, np.zeros(3))
+    pos_cm = 100 * np.linalg.norm(p2 - pos, axis=-1)
+    blade_deg = np.degrees(np.arccos(np.clip((m2[..., :, 2] * mat[..., :, 2]).sum(-1), -1, 1)))
+    assert np.mean((pos_cm < 1.0) & (blade_deg < 2.0)) > 0.95, (np.percentile(pos_cm, 90), np.percentile(blade_deg, 90))
+    far = arm.solve(np.broadcast_to([0.3, -0.2, 1.5], (4, 3)), np.broadcast_to([0.0, 0.0, 1.0], (4, 3)), sigma, 1.7)
+    assert ((far >= arm.LOWER) & (far <= arm.UPPER)).all()
+    assert (np.linalg.norm(arm.forward(far, sigma, 1.7, np.zeros(3))[0], axis=-1) <= arm_length(1.7) + 1e-9).all()

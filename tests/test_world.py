@@ -87,8 +87,8 @@ def test_a_perfect_player_cuts_everything_and_poses_are_valid(tmp_path):
     bm = _one_map(tmp_path)
     P = {k: v.copy() for k, v in player_arrays(sample_players(3, np.random.default_rng(0))).items()}
     for k, v in dict(timing_sd=1e-4, spatial_sd=1e-4, dir_sd=1e-3, weakness=0.0, fatigue_rate=0.0,
-                     reaction_need=0.1, cross_skill=1.0, hand_speed=50.0, swing_rate=3000.0, anticipation=0.0,
-                     backswing=120.0, followthrough=80.0, height=1.8).items():
+                     reaction_need=0.1, cross_skill=1.0, hand_speed=50.0, swing_rate=3000.0, anticipation=-0.033,
+                     backswing=120.0, followthrough=80.0, height=1.8, tech_cap=1e3, stream_cap=50.0).items():
         P[k][:] = v
     g = motion.map_geometry(bm)
     nd = np.zeros((3, len(bm.notes), 6))
@@ -99,7 +99,9 @@ def test_a_perfect_player_cuts_everything_and_poses_are_valid(tmp_path):
     np.testing.assert_allclose(np.diff(times), 1 / 60)
     res = simulate_batch(bm, poses[:1], times, 1.8, device="cpu")[0]
     assert res.n_good >= 0.98 * len(bm.notes)
-    assert res.score > 0.97
+    # the arm's joint ranges bound the swings' extremes (world 5: back-swings measured shorter than world 4's,
+    # benchmarks/RESULTS.md), so a perfect player keeps ~0.96 of the points rather than 0.97+
+    assert res.score > 0.95
 
 
 def _mean_score(bm, P, n=12):
@@ -118,7 +120,7 @@ def test_players_differ_in_which_maps_are_hard(tmp_path):
     dense_slow = _one_map(tmp_path / "a", level=4, seed=11, njs=12.0)
     sparse_fast = _one_map(tmp_path / "b", level=1, seed=12, njs=22.0)
     base = {k: np.repeat(v, 12) for k, v in player_arrays(sample_players(1, np.random.default_rng(0))).items()}
-    for k, v in dict(weakness=0.0, fatigue_rate=0.0, cross_skill=0.7, anticipation=0.0, height=1.8,
+    for k, v in dict(weakness=0.0, fatigue_rate=0.0, cross_skill=0.7, anticipation=-0.033, height=1.8,
                      backswing=150.0, followthrough=130.0, reaction_need=0.45, tech_cap=250.0).items():
         base[k] = np.full(12, v)
     fast = dict(base, swing_rate=np.full(12, 3000.0), hand_speed=np.full(12, 9.0), stream_cap=np.full(12, 8.0),
@@ -247,52 +249,28 @@ def test_play_matrix_is_heavy_tailed_and_skill_matched():
     assert np.corrcoef(d["skill"], d["difficulty_value"])[0, 1] > 0.5
 
 
-def test_hands_stay_within_the_bodys_arm_and_wrist_range():
-    """within_body: controllers within the physics body's straight arm of a shoulder that moves with the head;
-    the blade at most BLADE_MAX from the arm; motion inside the knee untouched; the tip kept when only the
-    reach binds."""
+def test_hands_are_the_bodys_arm_within_its_joint_ranges(tmp_path):
+    """Every frame's controller is the physics arm's forward kinematics at joint angles inside their AAOS ranges,
+    from a shoulder placed by the body's proportions under the headset (which sways and dodges), so it is never
+    beyond the straight arm; the quaternion's blade is the arm's."""
+    from generator.physics import arm
     from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
-
+    from generator.replay.features import quat_to_matrix
+    bm = _one_map(tmp_path, level=3, seed=5)
     rng = np.random.default_rng(0)
-    C, F, h = 2, 400, np.array([1.6, 1.9])
-    head = np.zeros((C, F, 7))
-    head[..., 3:] = [0.0, 0.0, 0.0, 1.0]
-    head[..., 0] = 0.5 * np.sin(np.linspace(0, 6, F))                 # dodges
-    head[..., 1] = 0.935 * h[:, None] - 0.4 * (np.arange(F) > F // 2)  # a crouch
-    hands = np.zeros((C, F, 2, 7))
-    hands[..., :3] = head[:, :, None, :3] + rng.normal(0.0, 0.5, (C, F, 2, 3))
-    q = rng.normal(size=(C, F, 2, 4))
-    hands[..., 3:] = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    out = motion.within_body(hands, head, h)
-    side = np.array([-1.0, 1.0])[None, None, :]
-    H = h[:, None, None]
-    offset = np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * H, -(EYE - SHOULDER) * H + 0 * side,
-                                          np.full((1, 1, 2), -HEADSET_FORWARD)), -1)      # (C, 1, 2, 3)
-    shoulder = head[:, :, None, :3] + offset
-    arm = out[..., :3] - shoulder
-    r = np.linalg.norm(arm, axis=-1)
-    assert (r <= arm_length(1.0) * H + 1e-9).all()
-    _, blade = motion._blade_of(out[..., 3:])
-    cos = (blade * arm).sum(-1) / r
-    assert (np.degrees(np.arccos(np.clip(cos, -1, 1))) <= np.degrees(motion.BLADE_MAX) + 1e-6).all()
-    np.testing.assert_allclose(np.linalg.norm(out[..., 3:], axis=-1), 1.0, atol=1e-9)
-    assert ((out[..., 3:][:, 1:] * out[..., 3:][:, :-1]).sum(-1) > 0).mean() > 0.5   # signs chained
-    # a hand well inside the arm with the blade along it keeps its place and blade
-    inside = hands.copy()
-    inside[..., :3] = shoulder + np.array([0.0, 0.0, 0.4 * arm_length(1.0)]) * H[..., None]
-    inside[..., 3:] = [0.0, 0.0, 0.0, 1.0]                            # blade along +z, the arm's direction
-    kept = motion.within_body(inside, head, h)
-    np.testing.assert_allclose(kept[..., :3], inside[..., :3], atol=1e-12)
-    np.testing.assert_allclose(motion._blade_of(kept[..., 3:])[1], np.broadcast_to([0.0, 0.0, 1.0], (C, F, 2, 3)),
-                               atol=1e-6)
-    # far out with the blade 60° from the arm (below BLADE_KNEE): pulled in to the arm, the blade turned to where
-    # the tip was
-    far = inside.copy()
-    far[..., :3] = shoulder + np.array([0.0, 0.0, 1.5 * arm_length(1.0)]) * H[..., None]
-    far[..., 3:] = [0.0, np.sin(np.pi / 6), 0.0, np.cos(np.pi / 6)]  # blade (sin 60°, 0, cos 60°)
-    moved = motion.within_body(far, head, h)
-    np.testing.assert_allclose(np.linalg.norm(moved[..., :3] - shoulder, axis=-1),
-                               np.broadcast_to(arm_length(1.0) * H, (C, F, 2)), rtol=0.01)
-    old_tip = far[..., :3] + motion.BLADE_LENGTH * np.array([np.sin(np.pi / 3), 0.0, np.cos(np.pi / 3)])
-    want = (old_tip - moved[..., :3]) / np.linalg.norm(old_tip - moved[..., :3], axis=-1, keepdims=True)
-    np.testing.assert_allclose(motion._blade_of(moved[..., 3:])[1], want, atol=1e-9)
+    P = player_arrays(sample_players(4, rng))
+    nd = rng.standard_normal((4, len(bm.notes), 6))
+    nd[..., 4] = rng.random((4, len(bm.notes)))
+    poses, times, info = motion.generate(motion.map_geometry(bm), P, nd, rng.random((4, 4)),
+                                         rng.random((4, len(bm.walls))))
+    h = P["height"][:, None]
+    for hand, sigma in enumerate((-1.0, 1.0)):
+        q = motion.eval_hand(info[hand], times)
+        assert ((q >= arm.LOWER) & (q <= arm.UPPER)).all()
+        rel, mat = arm.forward(q, sigma, h, np.zeros(3))
+        shoulder = poses[:, :, 0, :3] + np.stack(np.broadcast_arrays(
+            sigma * SHOULDER_WIDTH / 2 * h, -(EYE - SHOULDER) * h, -HEADSET_FORWARD + 0 * h), -1)
+        np.testing.assert_allclose(poses[:, :, 1 + hand, :3], shoulder + rel, atol=1e-12)
+        np.testing.assert_allclose(quat_to_matrix(poses[:, :, 1 + hand, 3:]), mat, atol=1e-9)
+        assert (np.linalg.norm(rel, axis=-1) <= arm_length(1.0) * h + 1e-9).all()
+    assert np.ptp(poses[:, :, 0, 0]) > 0.05                              # the head (and the shoulders) moved

@@ -1,19 +1,22 @@
 """The human motion model: (players, map, random draws) → 60 Hz 3-point trajectories.
 
 Per hand, every colour note becomes one planned swing: the blade turns about a fixed axis from the
-back-swing (``−θb``) through the note (``0``, blade pointing at the note when it arrives) to the
-follow-through (``+θf``) along the note's cut direction, on one minimum-jerk profile, while the hand
-moves along the cut direction in proportion. Between swings a minimum-jerk recovery turns the blade
-from one follow-through into the next back-swing (a parity reversal when the map flows, a reset when
-it does not); long gaps pass through an idle rest pose. The player's traits shape everything:
+back-swing (``−θb``) through the cut (``0``, blade pointing at the note where it is then) to the
+follow-through (``+θf``) along the note's cut direction, while the hand turns with it about the shoulder by
+a share of that angle (the arm carries the turn, the wrist the rest). Between swings a recovery leads from
+one follow-through into the next back-swing (a parity reversal when the map flows, a reset when it does
+not); long gaps pass through an idle rest pose. Every keyframe and every cut is then solved to the joint
+angles of the physics body's arm, within their ranges (``generator.physics.arm``), and each frame is that
+arm's forward kinematics at angles interpolated on one minimum-jerk profile per segment, passing through the
+cut's: so each frame is a pose the body can take, from a shoulder that moves with the head. The player's
+traits shape everything:
 
-* timing errors (``timing_sd``, worse for the weak hand, with fatigue, and when the map's reaction
-  time is shorter than the player needs) shift each swing in time; the note then sits elsewhere
-  along its jump (NJS × error), which is what makes imprecise players miss on fast maps;
+* timing: players cut a little before the note's time (``anticipation``; real cuts come 21–41 ms early,
+  benchmarks/world_arm.py) and timing errors (``timing_sd``, worse for the weak hand, with fatigue,
+  and when the map's reaction time is shorter than the player needs) shift each swing; the note then sits
+  elsewhere along its jump (NJS × error), which is what makes imprecise players miss on fast maps;
 * aim errors (``spatial_sd``) and direction errors (``dir_sd``, larger on angled cuts);
-* the wrist leads the arm: at the cut the hilt is still ``HILT_LAG`` back along the cut direction, so
-  TorchSaber's first contact comes late enough in the swing that measured back-swings look like real
-  play (benchmarks/world_motion.py);
+* the hand at the cut: where real players' hands are at theirs, relative to the shoulder (``CUT_HAND``);
 * amplitude: the preferred back-swing/follow-through shrink when the gap is too short for the
   player's swing rate (``swing_rate``): slow swingers lose swing points on streams;
 * capacity misses: when the hand travel needed between two notes of a hand exceeds what the
@@ -22,10 +25,6 @@ it does not); long gaps pass through an idle rest pose. The player's traits shap
   "whiffs" (passes beside the note) with a probability from a logistic capacity model;
 * reach: notes beyond arm + blade from the shoulder are often missed (short players, outer top notes);
   this is the player's trait (``reach``), a miss probability;
-* the body: whatever the plan asks, each frame's controller stays within the physics body's straight arm
-  from a shoulder that moves with the head, and the blade within the wrist's range of the arm
-  (:func:`within_body`; the arm, shoulder, grip and wrist range are ``generator.physics.body``'s: Winter
-  2009, AAOS);
 * bomb resets: players who notice the bomb after a note stop the follow-through short;
 * the head sways, follows the hands a little, steps aside from dodge walls and crouches under
   crouch walls (late or not at all when wall awareness fails).
@@ -42,42 +41,37 @@ from dataclasses import dataclass
 import numpy as np
 
 from generator.beatmap.types import Beatmap
-from generator.physics.body import EYE, GRIP, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, WRIST, arm_length
+from generator.physics import arm
+from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
+from generator.replay.features import matrix_to_quat
 from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE
-from generator.torchsaber.saber import BLADE_LENGTH
 
 RATE = 60.0
 N_NOTE_DRAWS = 6     # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
 N_PLAY_DRAWS = 4     # per play: 2 sway phases, bomb-reset awareness, 1 spare
 LAYER_Y = LAYER_END_Y      # the layers' heights and the lane width are placement's (one home)
-# The depth the world's players aim at: placement's note z at its song time, before the pull toward the head
-# (Z_ARRIVE = 0.900, fitted on the note-motion recordings: docs/TORCHSABER-RULES.md).
+# The note's depth at its song time, before the pull toward the head (placement's Z_ARRIVE = 0.900, fitted on the
+# note-motion recordings: docs/TORCHSABER-RULES.md); the players aim where it is at their cut, NJS × the lead farther.
 NOTE_Z_AT_TIME = Z_ARRIVE
 HEAD_Z = -0.32
-# the hand lags the blade: at the cut the hilt is still this far back along the cut direction (the wrist
-# has turned ahead of the arm). Without it TorchSaber's first contact with the note's box comes early in
-# the swing and the measured back-swing is ~50° short of real play (benchmarks/world_motion.py).
-HILT_LAG = 0.25     # m
-# The arm the hands stay within: the physics body's (generator/physics/body.py: Winter 2009 segment fractions,
-# shoulder 0.118 H below the eyes, 0.1295 H to the side, HEADSET_FORWARD behind the headset; the straight arm
-# reaches arm_length(H) = 0.386 H). Real replays keep reach p50 at 0.25–0.32 H (0.65–0.83 of the arm) and p90 at
-# 0.35–0.38 H (benchmarks/physics.py --geometry): the pull toward the shoulder starts at REACH_KNEE of the arm, so
-# the bulk of the motion is untouched, and approaches the straight arm smoothly.
-REACH_KNEE = 0.85
-# The wrist's range: the blade sits |GRIP[1]| = 50° from the hand's long axis (the grip fitted on real replays,
-# body.py) and the wrist flexes at most 80° (AAOS, body.WRIST["flex"]): with the hand along the arm no body puts
-# the blade more than WRIST_REACH = 130° from the shoulder → controller direction. Real players stay well inside
-# it: the blade-to-arm angle's p90 is 72–108° in the 4 BSOR replays (benchmarks/physics.py --geometry), so the
-# blade turns toward the arm from BLADE_KNEE (their lowest p90) and stays below BLADE_MAX (inside their p90
-# range; a cap at the body's 130° left world Easy tracked 0.6 cm worse on 10 plays, benchmarks/RESULTS.md).
-WRIST_REACH = np.deg2rad(abs(GRIP[1]) + max(WRIST["flex"].range))
-BLADE_KNEE, BLADE_MAX = np.deg2rad(70.0), np.deg2rad(100.0)
-assert BLADE_MAX <= WRIST_REACH
-# how much the hand's x axis decides which side of the arm a capped blade goes to: nothing below BLADE_KNEE,
-# rising to twice the blade's own side's weight at a blade pointing straight back along the arm (where that side
-# is undefined and, left alone, whips the capped blade round the arm). Judgement, checked on recordings: with it
-# the controllers' rotation rate p99.9 on world Easy is 3 394 °/s (real replays 2 056–2 446; without it 9 677)
-SIDE_BLEND = 2.0
+EYE_Y = 0.935        # the headset's height over the player's (eval_head)
+# The hand's place at the cut relative to the body's shoulder, in player heights H (note x, y in m): a linear fit
+# on the 4 BSOR replays' good cuts (benchmarks/world_arm.py: R² 0.86–0.88 across, 0.78–0.84 up; the
+# cut direction moves the hand ≤ 0.024 H, so there is no lag along it), the two hands averaged and mirrored.
+CUT_HAND = {"inward": 0.086, "x_per_x": 0.168, "y": -0.341, "y_per_y": 0.163, "z": 0.235}
+# The share of the blade's turn that the hand's turn about the shoulder carries, at the mean arm_gain trait: in
+# real Easy/Normal swings the shoulder → hand direction turns 0.54–0.64 as fast as the blade (0.34–0.37 in the
+# ExpertPlus replay; benchmarks/world_arm.py); the world's Easy/Normal plays come out at 0.57–0.59 with this.
+ARM_SHARE = 0.55
+# How firmly a swing's extremes keep the cut's posture (per rad, against the task's metres; arm.solve). Judgement,
+# checked on joint speeds (benchmarks/world_arm.py, the tracker's IK on both): the right arm's p99 on world
+# Easy/Normal plays 364–716 °/s, on the real Easy/Normal replays 306–884; with no pull the angles the world
+# interpolates reached 500–1 300.
+SWING_PULL = 0.3
+# The hilt at the cut stays within the straight arm (body.arm_length, 0.386 H from the shoulder): pulled in softly
+# from REACH_KNEE of it toward REACH_MAX. Real replays keep reach p50 at 0.25–0.32 H and p90 at 0.35–0.38 H
+# (benchmarks/physics.py --geometry), so the bulk of real-like motion is untouched.
+REACH_KNEE, REACH_MAX = 0.85, 0.97
 DOWN = {1, 6, 7}
 UP = {0, 4, 5}
 _DIR = np.array([[0, 1], [0, -1], [-1, 0], [1, 0], [-1, 1], [1, 1], [-1, -1], [1, -1], [0, -1]], dtype=np.float64)
@@ -101,30 +95,6 @@ def _rodrigues(v, axis, ang):
     """Rotate vectors v (..., 3) about unit axes (..., 3) by angles (...)."""
     c, s = np.cos(ang)[..., None], np.sin(ang)[..., None]
     return v * c + np.cross(axis, v) * s + axis * (axis * v).sum(-1, keepdims=True) * (1.0 - c)
-
-
-def _mat_to_quat(x, y, z):
-    """Quaternions (..., 4) xyzw of rotation matrices with columns x, y, z (..., 3)."""
-    m00, m11, m22 = x[..., 0], y[..., 1], z[..., 2]
-    tr = m00 + m11 + m22
-    q = np.empty(x.shape[:-1] + (4,))
-    # four branches (Shepperd), chosen per element for stability
-    s0 = np.sqrt(np.maximum(1.0 + tr, 1e-12)) * 2
-    s1 = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-12)) * 2
-    s2 = np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 1e-12)) * 2
-    s3 = np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 1e-12)) * 2
-    m21, m12 = y[..., 2], z[..., 1]     # m_ij = row i of column j
-    m02, m20 = z[..., 0], x[..., 2]
-    m10, m01 = x[..., 1], y[..., 0]
-    cands = np.stack([
-        np.stack([(m21 - m12) / s0, (m02 - m20) / s0, (m10 - m01) / s0, 0.25 * s0], -1),
-        np.stack([0.25 * s1, (m01 + m10) / s1, (m02 + m20) / s1, (m21 - m12) / s1], -1),
-        np.stack([(m01 + m10) / s2, 0.25 * s2, (m12 + m21) / s2, (m02 - m20) / s2], -1),
-        np.stack([(m02 + m20) / s3, (m12 + m21) / s3, 0.25 * s3, (m10 - m01) / s3], -1),
-    ], 0)
-    which = np.argmax(np.stack([tr, m00, m11, m22], 0), axis=0)
-    q = np.take_along_axis(cands, which[None, ..., None], axis=0)[0]
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def height_offset(height: np.ndarray) -> np.ndarray:
@@ -207,12 +177,18 @@ def map_geometry(beatmap: Beatmap) -> MapGeom:
     return MapGeom(beatmap, (hands[0], hands[1]), float(beatmap.jump_duration) / 2.0, end, int(len(t_all)))
 
 
+def _soft_cap(x: np.ndarray, knee, cap) -> np.ndarray:
+    """x below ``knee`` unchanged; above it, a tanh approach to ``cap`` (continuous in value and slope)."""
+    w = np.maximum(cap - knee, 1e-9)
+    return np.where(x > knee, knee + w * np.tanh((x - knee) / w), x)
+
+
 def _sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
 
 def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: float,
-              bomb_draw: np.ndarray | None = None) -> dict:
+              bomb_draw: np.ndarray | None = None, njs: float = 0.0) -> dict:
     """Keyframes of one hand for C plays: times (C,K), positions, blade directions, swing axes and
     segment rotations. ``P`` player traits (C,), ``nd`` note draws for this hand's notes (C, n, 6),
     ``bomb_draw`` (C,) uniforms: the play notices bomb resets when below its bomb awareness."""
@@ -248,7 +224,7 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     miss = nd[..., 4] < p_miss                                 # (C, n)
     # -- timing and aim
     t_sd = col("timing_sd") * k * (1.0 + 2.0 * short_rt) * (1.0 + np.maximum(0.0, ratio - 0.8))
-    t_cut = g.time[None, :] + col("anticipation") + t_sd * nd[..., 0]    # (C, n)
+    t_cut = g.time[None, :] + col("anticipation") + t_sd * nd[..., 0]
     # errors never reorder a hand's swings: keep cuts ≥ 50 ms apart (vectorised running max)
     step = 0.05 * np.arange(n)
     t_cut = np.maximum.accumulate(t_cut - step, axis=1) + step
@@ -262,13 +238,19 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     cc, ss = np.cos(ang), np.sin(ang)
     cut = np.stack([cc * g.cut[None, :, 0] - ss * g.cut[None, :, 1],
                     ss * g.cut[None, :, 0] + cc * g.cut[None, :, 1], np.zeros((C, n))], -1)  # (C, n, 3)
-    # hilt at the cut: between shoulder and note, at the body's depth
+    # hilt at the cut: where real players' hands are at theirs, relative to the body's shoulder in player heights
     h = P["height"][:, None]
-    hilt = np.stack([0.58 * note[..., 0] + col("lean_x") + 0.04 * side,
-                     0.28 * h + 0.62 * note[..., 1] + col("posture_y"),
-                     np.broadcast_to(0.0, (C, n))], -1) + err            # (C, n, 3)
-    hilt = hilt - cut * HILT_LAG                                        # the hand lags the wrist
+    c = CUT_HAND
+    hilt = np.stack([col("lean_x") + side * (SHOULDER_WIDTH / 2 - c["inward"]) * h + c["x_per_x"] * h * note[..., 0],
+                     (EYE_Y - (EYE - SHOULDER) + c["y"]) * h + c["y_per_y"] * h * note[..., 1] + col("posture_y"),
+                     np.broadcast_to(HEAD_Z - HEADSET_FORWARD, (C, n)) + c["z"] * h], -1) + err     # (C, n, 3)
+    # within the arm's reach (soft from REACH_KNEE of the straight arm): the blade then aims from there
+    pivot = rest_shoulder(P, side)[:, None, :]                          # (C, 1, 3)
+    reach = np.linalg.norm(hilt - pivot, axis=-1, keepdims=True)
+    arm_len = arm_length(1.0) * h[..., None]
+    hilt = pivot + (hilt - pivot) * _soft_cap(reach, REACH_KNEE * arm_len, REACH_MAX * arm_len) / reach
     aim = note + err
+    aim[..., 2] += njs * (g.time[None, :] - t_cut)                      # where the note is at the cut
     u0 = _unit(aim - hilt)                                              # (C, n, 3) blade at the cut
     a = _unit(np.cross(u0, cut))
     ref = np.array([1.0, 0.35, 0.05])
@@ -309,16 +291,12 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     total = tb + tf
     t_back = t_cut - tau_c * D
     t_follow = t_back + D
-    gain = col("arm_gain")
-    p_back = hilt - cut * (gain * tb)[..., None]
-    p_follow = hilt + cut * (gain * tf)[..., None]
+    # the arm carries a share of the blade's turn: the hand turns about the shoulder with it (ARM_SHARE)
+    share = ARM_SHARE * col("arm_gain") / 0.10
+    p_back = pivot + _rodrigues(hilt - pivot, a, -dirn * share * tb)
+    p_follow = pivot + _rodrigues(hilt - pivot, a, dirn * share * tf)
     u_back = _rodrigues(u0, a, -dirn * tb)
     u_follow = _rodrigues(u0, a, dirn * tf)
-    wc = tb / total
-    bulge = np.zeros((C, n, 3))
-    bulge[..., 2] = 0.18 / np.maximum(4.0 * wc * (1.0 - wc), 0.3)        # hand reaches forward at the cut
-    p_back[..., 2] -= 0.18
-    p_follow[..., 2] -= 0.18
     # -- rest pose for idle gaps and the start/end
     rest_p = np.stack([P["lean_x"] + side * 0.24, 0.55 * P["height"] + P["posture_y"],
                        np.full(C, -0.28)], -1)                          # (C, 3)
@@ -326,7 +304,6 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     # -- assemble keyframes: [rest0] + per note [back, follow, (restA, restB if long gap)] + [rest_end]
     slots = 4
     KT = np.empty((C, n, slots)); KP = np.empty((C, n, slots, 3)); KU = np.empty((C, n, slots, 3))
-    KX = np.empty((C, n, slots, 3))
     KT[..., 0], KT[..., 1] = t_back, t_follow
     KT[..., 2] = t_follow + 0.4
     nxt_back = np.concatenate([t_back[:, 1:], np.full((C, 1), np.inf)], 1)
@@ -335,89 +312,68 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     KP[..., 2, :] = KP[..., 3, :] = rest_p[:, None, :]
     KU[..., 0, :], KU[..., 1, :] = u_back, u_follow
     KU[..., 2, :] = KU[..., 3, :] = rest_u
-    KX[..., 0, :] = KX[..., 1, :] = a
-    KX[..., 2, :] = KX[..., 3, :] = np.array([1.0, 0.0, 0.0])
     keep = np.ones((n, slots), bool)
     keep[:, 2:] = g.long_gap[:, None]
     keep = keep.reshape(-1)
     swing_seg = np.zeros((n, slots), bool)
     swing_seg[:, 0] = True                                              # back → follow is a swing
     swing_seg = swing_seg.reshape(-1)[keep]
-    end_t = 1e6
-    T = np.concatenate([np.full((C, 1), -1e3), KT.reshape(C, -1)[:, keep], np.full((C, 1), end_t)], 1)
+    T = np.concatenate([np.full((C, 1), -1e3), KT.reshape(C, -1)[:, keep], np.full((C, 1), 1e6)], 1)
     Pk = np.concatenate([rest_p[:, None], KP.reshape(C, -1, 3)[:, keep], rest_p[:, None]], 1)
     U = np.concatenate([np.broadcast_to(rest_u, (C, 1, 3)), KU.reshape(C, -1, 3)[:, keep],
                         np.broadcast_to(rest_u, (C, 1, 3))], 1)
-    X = np.concatenate([np.broadcast_to([1.0, 0, 0], (C, 1, 3)), KX.reshape(C, -1, 3)[:, keep],
-                        np.broadcast_to([1.0, 0, 0], (C, 1, 3))], 1)
-    is_swing = np.concatenate([[False], swing_seg, [False]])[:-1]       # (K-1,) segment k: keyframe k → k+1
     if n:
         T[:, 0] = T[:, 1] - 0.8                                         # leave the rest pose 0.8 s ahead
     T = np.maximum.accumulate(T, axis=1)                                # timing errors never reorder keyframes
-    # keyframe orientations: hand frame x = swing axis (or rest x), z = blade
-    X = _unit(X - (X * U).sum(-1, keepdims=True) * U)
-    Q = _mat_to_quat(X, np.cross(U, X), U)                              # (C, K, 4)
+    # -- the arm: every keyframe and every cut as joint angles within their ranges (the blade's roll is the arm's)
+    sigma, h = side, P["height"][:, None]
+    shoulder = rest_shoulder(P, side)[:, None, :]                       # (C, 1, 3)
+    # each swing's extremes start from its cut's posture and stay near it: a swing moves the joints it needs
+    q_cut = arm.solve(hilt - shoulder, u0, sigma, h)                    # (C, n, 7)
     K = T.shape[1]
-    axis = np.zeros((C, K - 1, 3))
-    rot = np.zeros((C, K - 1))
-    sw = np.nonzero(is_swing)[0]                                        # one swing segment per note, in order
-    sw_axis = a * dirn[..., None]                                       # (C, n, 3)
-    axis[:, sw] = sw_axis
-    rot[:, sw] = total
-    # a swing ends exactly where its rotation takes it (amplitudes may exceed 180°)
-    Q[:, sw + 1] = _qmul(_qaxis(sw_axis, total), Q[:, sw])
-    # other segments: the shortest rotation between their keyframes; signs chained so frames stay continuous
-    r = _qmul(Q[:, 1:], _qconj(Q[:, :-1]))                              # (C, K-1, 4)
-    d = np.where(r[..., 3] < 0, -1.0, 1.0)
-    d[:, sw] = 1.0
-    r = r * d[..., None]
-    rv = np.linalg.norm(r[..., :3], axis=-1)
-    other = np.ones(K - 1, bool)
-    other[sw] = False
-    axis[:, other] = np.where((rv > 1e-9)[..., None], r[..., :3] / np.maximum(rv, 1e-12)[..., None],
-                              np.array([1.0, 0.0, 0.0]))[:, other]
-    rot[:, other] = (2.0 * np.arctan2(rv, r[..., 3]))[:, other]
-    sign = np.concatenate([np.ones((C, 1)), np.cumprod(d, axis=1)], 1)
-    Q = Q * sign[..., None]
-    bul = np.zeros((C, K - 1, 3))
-    bul[:, sw] = bulge
-    seg = np.concatenate([T[:, :-1, None], np.maximum(T[:, 1:] - T[:, :-1], 1e-6)[..., None],
-                          Pk[:, :-1], Pk[:, 1:] - Pk[:, :-1], bul, Q[:, :-1], axis, rot[..., None]], -1)
-    return {"T": T, "seg": seg, "miss": miss, "scale": scale, "cut_time": t_cut}
+    sw = np.nonzero(np.concatenate([[False], swing_seg, [False]])[:-1])[0]   # one swing segment per note
+    QK = np.empty((C, K, 7))
+    rest = np.setdiff1d(np.arange(K), np.concatenate([sw, sw + 1]))
+    QK[:, rest] = arm.solve(Pk[:, rest] - shoulder, U[:, rest], sigma, h)
+    for ends, target_p, target_u in ((sw, p_back, u_back), (sw + 1, p_follow, u_follow)):
+        QK[:, ends] = arm.solve(target_p - shoulder, target_u, sigma, h, start=q_cut, pull=SWING_PULL)
+    # a swing passes through its cut: the joint-space chord bends (4w(1 − w), as the profile w runs 0 → 1) so that
+    # it is at q_cut where the blade's profile reaches the cut
+    wc = (tb / total)[..., None]
+    via = np.zeros((C, K - 1, 7))
+    via[:, sw] = (q_cut - QK[:, sw] - wc * (QK[:, sw + 1] - QK[:, sw])) / np.maximum(4.0 * wc * (1.0 - wc), 0.3)
+    seg = np.concatenate([QK[:, :-1], QK[:, 1:] - QK[:, :-1], via], -1)
+    x = shoulder[..., 0] + arm.forward(QK, sigma, h, np.zeros(3))[0][..., 0]     # (C, K)
+    return {"T": T, "seg": seg, "x": np.stack([x[:, :-1], x[:, 1:]], -1), "miss": miss, "scale": scale,
+            "cut_time": t_cut}
 
 
-def _qmul(a, b):
-    """Hamilton product of quaternions (..., 4) xyzw."""
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], -1)
-
-
-def _qconj(q):
-    return q * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def _qaxis(axis, ang):
-    h = 0.5 * np.asarray(ang)[..., None]
-    return np.concatenate([axis * np.sin(h), np.cos(h)], -1)
-
-
-def eval_hand(kf: dict, times: np.ndarray) -> np.ndarray:
-    """Poses (C, F, 7) of one hand at ``times`` (F,) from its keyframe segments (one gather)."""
+def _segments(kf: dict, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each play's keyframe segment (C, F) at ``times`` (F,) and its minimum-jerk weight w (C, F, 1)."""
     T = kf["T"]
     C, K = T.shape
     off = np.arange(C)[:, None] * 4e6                                   # per-row searchsorted, rows kept apart
     seg = np.searchsorted((T + off).ravel(), (times[None, :] + off).ravel(), side="right").reshape(C, -1)
     seg = np.clip(seg - np.arange(C)[:, None] * K - 1, 0, K - 2)        # (C, F)
-    S = kf["seg"][np.arange(C)[:, None], seg]                           # (C, F, 20)
-    tau = np.clip((times[None, :] - S[..., 0]) / S[..., 1], 0.0, 1.0)
-    w = minjerk(tau)                                                    # (C, F)
-    p = S[..., 2:5] + w[..., None] * S[..., 5:8] + (4.0 * w * (1.0 - w))[..., None] * S[..., 8:11]
-    q = _qmul(_qaxis(S[..., 15:18], w * S[..., 18]), S[..., 11:15])
-    return np.concatenate([p, q], -1)
+    start = T[np.arange(C)[:, None], seg]
+    length = np.maximum(T[np.arange(C)[:, None], seg + 1] - start, 1e-6)
+    return seg, minjerk(np.clip((times[None, :] - start) / length, 0.0, 1.0))[..., None]
+
+
+def eval_hand(kf: dict, times: np.ndarray) -> np.ndarray:
+    """Joint angles (C, F, 7) of one arm at ``times`` (F,) from its keyframe segments (one gather), each
+    within its range."""
+    seg, w = _segments(kf, times)
+    S = kf["seg"][np.arange(seg.shape[0])[:, None], seg]                # (C, F, 21)
+    q = S[..., 0:7] + w * S[..., 7:14] + 4.0 * w * (1.0 - w) * S[..., 14:21]
+    return np.clip(q, arm.LOWER, arm.UPPER)
+
+
+def hand_x(kf: dict, times: np.ndarray) -> np.ndarray:
+    """The hand's x (C, F) between its keyframes' (the head's cue; cheaper than the arm at every frame)."""
+    seg, w = _segments(kf, times)
+    x = kf["x"][np.arange(seg.shape[0])[:, None], seg]                  # (C, F, 2): start, end
+    return x[..., 0] + w[..., 0] * (x[..., 1] - x[..., 0])
 
 
 def _smooth_box(t, start, end, ramp):
@@ -464,93 +420,49 @@ def frame_times(geom: MapGeom) -> np.ndarray:
     return np.arange(int(np.ceil(geom.duration * RATE)) + 1, dtype=np.float64) / RATE
 
 
+def rest_shoulder(P: dict, side: float) -> np.ndarray:
+    """Each play's shoulder (C, 3) on ``side`` (−1 left, +1 right) with the head at rest: the physics body's
+    proportions (``generator/physics/body.py``: EYE − SHOULDER below the eyes, half SHOULDER_WIDTH to the side,
+    HEADSET_FORWARD behind the headset) from eval_head's resting headset."""
+    h = np.asarray(P["height"], np.float64)
+    return np.stack([P["lean_x"] + side * SHOULDER_WIDTH / 2 * h, (EYE_Y - (EYE - SHOULDER)) * h,
+                     np.full(len(h), HEAD_Z - HEADSET_FORWARD)], -1)
+
+
 def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndarray,
              wall_draws: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray, dict]:
     """Poses (C, F, 3, 7) and times (F,) for C plays of one map, plus per-hand plan diagnostics.
 
     ``note_draws`` (C, N, 6) in the map's note order, ``play_draws`` (C, 4), ``wall_draws`` (C, W).
-    ``every`` > 1 is for callers that read the hands only at frames 0, every, 2·every, … (the training cache's
-    keyframes): the body limits, most of the cost, run there alone and the hands of the other frames are NaN,
-    so nothing can read them by mistake; the head is complete at every frame. The frames computed are the
-    same numbers as with ``every`` = 1 (the body limits are per frame).
+    Each hand is its arm's forward kinematics (``generator.physics.arm``) at the joint angles the plan
+    interpolates, from a shoulder that moves with the headset (head rotation ignored, as
+    benchmarks/physics.py --geometry does). ``every`` > 1 is for callers that read the hands only at frames 0,
+    every, 2·every, … (the training cache's keyframes): the arm runs there alone and the hands of the other frames
+    are NaN, so nothing can read them by mistake; the frames computed are the same numbers as with ``every`` = 1.
+    The head is complete at every frame.
     """
     times = frame_times(geom)
-    C = note_draws.shape[0]
-    out = np.empty((C, len(times), 3, 7))
-    info = {}
-    hx = []
-    for h, g in enumerate(geom.hands):
-        kf = plan_hand(g, h, P, note_draws[:, g.index], geom.reaction_time, play_draws[:, 2])
-        pose = eval_hand(kf, times)
-        out[:, :, 1 + h] = pose
-        hx.append(pose[..., 0])
-        info[h] = kf
+    C, F = note_draws.shape[0], len(times)
+    kept = np.arange(0, F, every)
+    info, rel, hx = {}, [], []
+    h = np.asarray(P["height"], np.float64)[:, None]
+    for hand, g in enumerate(geom.hands):
+        side = (-1.0, 1.0)[hand]
+        kf = plan_hand(g, hand, P, note_draws[:, g.index], geom.reaction_time, play_draws[:, 2],
+                       float(geom.beatmap.njs))
+        rel.append(arm.forward(eval_hand(kf, times[kept]), side, h, np.zeros(3)))
+        hx.append(hand_x(kf, times))
+        info[hand] = kf
+    out = np.full((C, F, 3, 7), np.nan)
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
-    kept = slice(None, None, every)
-    hands = within_body(out[:, kept, 1:], out[:, kept, 0], np.asarray(P["height"], dtype=np.float64))
-    if every > 1:
-        out[:, :, 1:] = np.nan
-    out[:, kept, 1:] = hands
+    head = out[:, kept, 0, :3]
+    for hand, (pos, mat) in enumerate(rel):
+        side = (-1.0, 1.0)[hand]
+        shoulder = head + np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * h, -(EYE - SHOULDER) * h,
+                                                       np.full_like(h, -HEADSET_FORWARD)), -1)
+        quat = matrix_to_quat(mat)
+        # one sign per trajectory's chain of frames (matrix_to_quat returns w ≥ 0)
+        flip = np.where((quat[:, 1:] * quat[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        quat = quat * np.concatenate([np.ones_like(flip[:, :1]), np.cumprod(flip, axis=1)], 1)
+        out[:, kept, 1 + hand] = np.concatenate([shoulder + pos, quat], -1)
     return out, times, info
-
-
-def _soft_cap(x: np.ndarray, knee: float | np.ndarray, cap: float | np.ndarray) -> np.ndarray:
-    """x below ``knee`` unchanged; above it, a tanh approach to ``cap`` (continuous in value and slope)."""
-    w = np.maximum(cap - knee, 1e-9)
-    return np.where(x > knee, knee + w * np.tanh((x - knee) / w), x)
-
-
-def _blade_of(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The controller frame's x axis and blade (+z) of quaternions (..., 4) xyzw."""
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    ax = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
-    az = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
-    return ax, az
-
-
-def within_body(hands: np.ndarray, head: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """Controller poses (C, F, 2, 7) kept where the physics body's arm and wrist can put them.
-
-    The shoulders move with the headset (``head`` (C, F, 7); the body's proportions at each play's ``height``
-    (C,), head rotation ignored as benchmarks/physics.py --geometry does). Per frame and hand: the controller is
-    pulled toward its shoulder so it stays within the straight arm (soft from ``REACH_KNEE``), the blade turns
-    about the moved hilt to point where the motion's tip was (the note the swing was aimed at stays in reach
-    of the blade, so a reach miss stays the player's trait; whether it is hit is TorchSaber's verdict), then
-    toward the arm to at most ``BLADE_MAX`` from it (soft from ``BLADE_KNEE``); the hand's roll turns with
-    the blade. Vectorised over all frames.
-    """
-    H = np.broadcast_to(height[:, None, None], (len(height), 1, 2))   # (C, 1, 2): per play, both hands
-    side = np.array([-1.0, 1.0])
-    shoulder = head[:, :, None, :3] + np.stack([side * SHOULDER_WIDTH / 2 * H, -(EYE - SHOULDER) * H,
-                                                np.full_like(H, -HEADSET_FORWARD)], -1)     # (C, F, 2, 3)
-    pos, q = hands[..., :3], hands[..., 3:]
-    x_old, u = _blade_of(q)
-    u_old = u
-    tip = pos + BLADE_LENGTH * u
-    arm = pos - shoulder
-    r = np.linalg.norm(arm, axis=-1, keepdims=True)
-    reach = arm_length(1.0) * H[..., None]                           # (C, 1, 2, 1)
-    r_new = _soft_cap(r, REACH_KNEE * reach, reach)
-    pos = shoulder + arm * (r_new / np.maximum(r, 1e-9))
-    u = _unit(tip - pos)
-    d = _unit(pos - shoulder)                                          # the arm's direction
-    cos = np.clip((u * d).sum(-1, keepdims=True), -1.0, 1.0)
-    ang = np.arccos(cos)
-    # the blade's side of the arm; a blade pointing back along the arm has no side, so the hand's x axis (the
-    # swing axis, continuous in time) takes over as the blade nears it (nothing changes below the knee):
-    # without it the capped blade whips round the arm
-    side_x = x_old - (x_old * d).sum(-1, keepdims=True) * d
-    blend = SIDE_BLEND * np.clip((ang - BLADE_KNEE) / (np.pi - BLADE_KNEE), 0.0, 1.0)
-    away = _unit(u - cos * d + blend * side_x)
-    ang = _soft_cap(ang, BLADE_KNEE, BLADE_MAX)
-    u = np.cos(ang) * d + np.sin(ang) * away
-    # the hand keeps the motion's roll about the blade: its x axis turns with the blade (the least rotation)
-    k = np.cross(u_old, u)
-    turn = np.arctan2(np.linalg.norm(k, axis=-1), (u_old * u).sum(-1))
-    x_new = _rodrigues(x_old, _unit(k + 1e-12 * x_old), turn)
-    x_new = _unit(x_new - (x_new * u).sum(-1, keepdims=True) * u)
-    quat = _mat_to_quat(x_new, np.cross(u, x_new), u)
-    # one sign per trajectory's chain of frames (the branch choice of _mat_to_quat may flip it)
-    flip = np.where((quat[:, 1:] * quat[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
-    quat = quat * np.concatenate([np.ones_like(flip[:, :1]), np.cumprod(flip, axis=1)], 1)
-    return np.concatenate([pos, quat], -1)

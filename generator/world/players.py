@@ -56,7 +56,7 @@ def sample_players(n: int, rng: np.random.Generator) -> pd.DataFrame:
         "hand_speed": 5.5 * np.exp(0.25 * g + 0.55 * style + 0.15 * w[:, 1]),  # m/s, hand travel between notes (jumps)
         "backswing": np.clip(rng.normal(170.0, 25.0, n), 90.0, 240.0),  # deg before the planned cut (measured ≈ 40° less: TorchSaber's contact comes early)
         "followthrough": np.clip(rng.normal(140.0, 22.0, n), 75.0, 205.0),  # deg after the cut (real: ~135 measured)
-        "arm_gain": np.clip(rng.normal(0.10, 0.018, n), 0.055, 0.155),  # m of hand travel per rad of swing
+        "arm_gain": np.clip(rng.normal(0.10, 0.018, n), 0.055, 0.155),  # the arm's share of the swing: motion.ARM_SHARE × this / 0.10
         "weak_hand": (u[:, 0] >= 0.85).astype(np.int64),  # 0 left (right-handed), 1 right
         "weakness": 0.45 * u[:, 1] ** 1.5,
         "reach": np.clip(0.43 * height * np.exp(0.05 * z[:, 6]), 0.6, 0.95),  # m, shoulder to comfortable hilt
@@ -68,7 +68,7 @@ def sample_players(n: int, rng: np.random.Generator) -> pd.DataFrame:
         "reaction_need": 0.5 * np.exp(-0.25 * reaction),           # s of reaction time wanted
         "bomb_awareness": np.clip(0.6 + 0.2 * g + 0.2 * z[:, 8], 0.0, 1.0),
         "wall_awareness": np.clip(0.7 + 0.15 * g + 0.2 * z[:, 9], 0.0, 1.0),
-        "anticipation": np.clip(rng.normal(0.0, 0.012, n), -0.03, 0.03),  # s, mean timing bias (− = early)
+        "anticipation": np.clip(rng.normal(-0.033, 0.010, n), -0.07, 0.0),  # s, mean lead of the cut (− = early): real 21–41 ms
         "fatigue_rate": 0.08 * u[:, 2] * np.exp(-0.3 * g),
         "sway_amp": 0.01 + 0.03 * u[:, 3],                          # m
         "sway_freq": 0.15 + 0.35 * u[:, 4],                         # Hz
