@@ -26,7 +26,7 @@ class WorldConfig:
     max_plays_per_player: int = 200
     popularity_sigma: float = 0.5   # song popularity, lognormal (× a per-difficulty factor): heavy tail
     skill_width: float = 1.3        # how far from their skill players stray (in difficulty levels)
-    # short songs keep tiny's TorchSaber bill small (≈ 2.5 min on 2 cores); 24 plays a player over 4 000 players give the paper split
+    # short songs keep tiny's bill small (≈ 6 min on 2 cores, world 5); 24 plays a player over 4 000 players give the paper split
     # of tiny |N| ≈ 220 and |R| ≈ 360 (psp fit defaults; benchmarks/RESULTS.md)
     song_seconds: tuple[float, float] = (7.0, 10.0)
     maps_per_chunk: int = 48        # map difficulties per plays chunk (unit of resumption)

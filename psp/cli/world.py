@@ -12,7 +12,7 @@ DEFAULT_WORKERS = max(1, min(8, os.cpu_count() or 1))
 
 EPILOG = """examples:
   psp world --scale tiny --seed 0 --out WS            4.2 k map difficulties, 4 k players, 113 k plays
-                                                     (≈ 2.5 min on 2 CPU cores)
+                                                     (≈ 6 min on 2 CPU cores)
   psp world --scale small --seed 1 --out WS --workers 8
   psp world --scale paper --seed 0 --out WS --workers 16 --device cuda
   psp world --scale paper --seed 0 --out WS --backend ray --address HEAD:6379   on a Ray cluster
