@@ -27,17 +27,16 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH  # noqa: E402
 from generator.replay.features import quat_to_matrix  # noqa: E402
 from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y  # noqa: E402
-from generator.world.motion import _DIR  # noqa: E402
+from generator.world.motion import _DIR, shoulder_offset  # noqa: E402
 
 HANDS = ((0, 1, -1.0), (1, 2, 1.0))     # (colour, device index, σ)
 FIT_TERMS = ("const", "note x", "note y", "cut x", "cut y")
 
 
 def _shoulder(head: np.ndarray, height: float, sigma: float) -> np.ndarray:
-    return head + np.array([sigma * SHOULDER_WIDTH / 2 * height, -(EYE - SHOULDER) * height, -HEADSET_FORWARD])
+    return head + shoulder_offset(np.array([float(height)]), sigma)[0]
 
 
 def _real_replays(data: Path):

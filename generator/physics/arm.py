@@ -44,7 +44,6 @@ BLADE_WEIGHT = 1.0      # m per rad: a blade turned by θ moves its 1 m tip by �
 MAX_STEP = 0.5          # rad per joint per iteration
 
 
-
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
@@ -61,6 +60,9 @@ def axis_rotation(axis, angle) -> np.ndarray:
 def grip_matrix(grip: tuple[float, float] = GRIP) -> np.ndarray:
     """The controller's rotation in the hand's frame: MJCF euler (tilt, lean, 0), intrinsic x then y."""
     return axis_rotation((1.0, 0.0, 0.0), np.radians(grip[0])) @ axis_rotation((0.0, 1.0, 0.0), np.radians(grip[1]))
+
+
+_GRIP = grip_matrix()       # the body's grip (body.GRIP), computed once
 
 
 def _axes(sigma: float) -> tuple[tuple[int, float], ...]:
@@ -93,9 +95,9 @@ def _chain(q: np.ndarray, sigma: float, height, joints: bool = True) -> dict:
         a, b = (i + 1) % 3, (i + 2) % 3
         cols[a], cols[b] = c * cols[a] + s_ * cols[b], c * cols[b] - s_ * cols[a]
     pos = origin - HAND_COM * HAND * h * cols[1]
-    g = grip_matrix()
+    g = _GRIP
     mat = np.stack([cols[0] * g[0, k] + cols[1] * g[1, k] + cols[2] * g[2, k] for k in range(3)], -1)
-    out = {"pos": pos, "mat": mat, "blade": mat[..., :, 2], "wrist": origin}
+    out = {"pos": pos, "mat": mat, "blade": mat[..., :, 2]}
     if joints:
         out.update(axes=np.stack(axes, -2), origins=np.stack(origins, -2))
     return out
@@ -160,7 +162,7 @@ def _least_wrist_turn(r_fa: np.ndarray, mat: np.ndarray) -> np.ndarray:
     """The roll ρ (...) about the blade (R → R·Rz(ρ)) that leaves the wrist the least rotation in the forearm frame
     ``r_fa``: trace(r_faᵀ R Rz(ρ) Gᵀ) = A cos ρ + B sin ρ + const is largest at ρ = atan2(B, A)."""
     m = np.swapaxes(r_fa, -1, -2) @ mat
-    g = grip_matrix()
+    g = _GRIP
     a = (m[..., :, 0] * g[:, 0] + m[..., :, 1] * g[:, 1]).sum(-1)
     b = (m[..., :, 1] * g[:, 0] - m[..., :, 0] * g[:, 1]).sum(-1)
     return np.arctan2(b, a)
@@ -178,7 +180,7 @@ def guess(pos: np.ndarray, blade: np.ndarray, sigma: float, height) -> np.ndarra
     ``blade`` (unit): the swivel rule, the least wrist turn, each angle clipped to its range."""
     h = np.asarray(height, np.float64)[..., None]
     hold = HAND_COM * HAND * h
-    g = grip_matrix()
+    g = _GRIP
     mat = _frame_of(blade)
     centre = pos - hold * float(g[:, 2] @ _DOWN) * blade         # the wrist's place for any roll, on average
     _, _, r_fa = _arm_frames(centre, blade, sigma, h)

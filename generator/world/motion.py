@@ -326,8 +326,7 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
         T[:, 0] = T[:, 1] - 0.8                                         # leave the rest pose 0.8 s ahead
     T = np.maximum.accumulate(T, axis=1)                                # timing errors never reorder keyframes
     # -- the arm: every keyframe and every cut as joint angles within their ranges (the blade's roll is the arm's)
-    sigma, h = side, P["height"][:, None]
-    shoulder = rest_shoulder(P, side)[:, None, :]                       # (C, 1, 3)
+    sigma, h, shoulder = side, P["height"][:, None], pivot               # the shoulder (C, 1, 3) at rest
     # each swing's extremes start from its cut's posture and stay near it: a swing moves the joints it needs
     q_cut = arm.solve(hilt - shoulder, u0, sigma, h)                    # (C, n, 7)
     K = T.shape[1]
@@ -360,18 +359,18 @@ def _segments(kf: dict, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return seg, minjerk(np.clip((times[None, :] - start) / length, 0.0, 1.0))[..., None]
 
 
-def eval_hand(kf: dict, times: np.ndarray) -> np.ndarray:
+def eval_hand(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.ndarray:
     """Joint angles (C, F, 7) of one arm at ``times`` (F,) from its keyframe segments (one gather), each
-    within its range."""
-    seg, w = _segments(kf, times)
+    within its range. ``segments``: :func:`_segments` of these times, when the caller has them."""
+    seg, w = _segments(kf, times) if segments is None else segments
     S = kf["seg"][np.arange(seg.shape[0])[:, None], seg]                # (C, F, 21)
     q = S[..., 0:7] + w * S[..., 7:14] + 4.0 * w * (1.0 - w) * S[..., 14:21]
     return np.clip(q, arm.LOWER, arm.UPPER)
 
 
-def hand_x(kf: dict, times: np.ndarray) -> np.ndarray:
+def hand_x(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.ndarray:
     """The hand's x (C, F) between its keyframes' (the head's cue; cheaper than the arm at every frame)."""
-    seg, w = _segments(kf, times)
+    seg, w = _segments(kf, times) if segments is None else segments
     x = kf["x"][np.arange(seg.shape[0])[:, None], seg]                  # (C, F, 2): start, end
     return x[..., 0] + w[..., 0] * (x[..., 1] - x[..., 0])
 
@@ -420,6 +419,13 @@ def frame_times(geom: MapGeom) -> np.ndarray:
     return np.arange(int(np.ceil(geom.duration * RATE)) + 1, dtype=np.float64) / RATE
 
 
+def shoulder_offset(height: np.ndarray, side: float) -> np.ndarray:
+    """The shoulder (C, 1, 3) on ``side`` relative to the headset, for player heights (C, 1): the physics body's
+    proportions (``generator/physics/body.py``), head rotation ignored as benchmarks/physics.py --geometry does."""
+    return np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * height, -(EYE - SHOULDER) * height,
+                                        np.full_like(height, -HEADSET_FORWARD)), -1)
+
+
 def rest_shoulder(P: dict, side: float) -> np.ndarray:
     """Each play's shoulder (C, 3) on ``side`` (−1 left, +1 right) with the head at rest: the physics body's
     proportions (``generator/physics/body.py``: EYE − SHOULDER below the eyes, half SHOULDER_WIDTH to the side,
@@ -450,16 +456,16 @@ def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndar
         side = (-1.0, 1.0)[hand]
         kf = plan_hand(g, hand, P, note_draws[:, g.index], geom.reaction_time, play_draws[:, 2],
                        float(geom.beatmap.njs))
-        rel.append(arm.forward(eval_hand(kf, times[kept]), side, h, np.zeros(3)))
-        hx.append(hand_x(kf, times))
+        seg, w = _segments(kf, times)                                    # once for all frames
+        rel.append(arm.forward(eval_hand(kf, times[kept], (seg[:, kept], w[:, kept])), side, h, np.zeros(3)))
+        hx.append(hand_x(kf, times, (seg, w)))
         info[hand] = kf
     out = np.full((C, F, 3, 7), np.nan)
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
     head = out[:, kept, 0, :3]
     for hand, (pos, mat) in enumerate(rel):
         side = (-1.0, 1.0)[hand]
-        shoulder = head + np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * h, -(EYE - SHOULDER) * h,
-                                                       np.full_like(h, -HEADSET_FORWARD)), -1)
+        shoulder = head + shoulder_offset(h, side)
         quat = matrix_to_quat(mat)
         # one sign per trajectory's chain of frames (matrix_to_quat returns w ≥ 0)
         flip = np.where((quat[:, 1:] * quat[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
