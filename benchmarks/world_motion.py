@@ -6,7 +6,10 @@ For every good cut (TorchSaber's verdict and cut time, on both kinds of recordin
 * back-swing angle: degrees the blade turned before the cut, walking back while it keeps turning the
   same way (≤ 0.5 s) — uncapped, unlike the game's 100° rating;
 * follow-through angle: the same walk forward after the cut;
-* hand path: metres the controller travelled between consecutive cuts of the same hand.
+* hand path: metres the controller travelled between consecutive cuts of the same hand;
+* head acceleration: per frame, the headset's horizontal and vertical acceleration (m/s², second differences
+  of its position after a 5-frame box filter), at p50/p90/p99/p99.9 — what the tracker's virtual legs and
+  spine must produce.
 
 Real: the shared BSOR replays that come with their maps, resampled to 60 Hz. World: plays of a built
 world (``--workspace``), or a fresh micro world. Percentiles are printed side by side.
@@ -28,6 +31,7 @@ REAL = {"as-it-was-normal.bsor": ("as-it-was", "Normal"), "bang-normal.bsor": ("
         "naughty-little-demon-easy.bsor": ("naughty-little-demon", "Easy"),
         "king-for-a-day-expertplus.bsor": ("king-for-a-day", "ExpertPlus")}
 PCT = (10, 25, 50, 75, 90)
+HEAD_PCT = (50, 90, 99, 99.9)
 
 
 def _blade(poses: np.ndarray):
@@ -74,6 +78,16 @@ def swing_measures(recording, beatmap, sim) -> dict[str, np.ndarray]:
     return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
 
 
+def head_acceleration(recording) -> dict[str, np.ndarray]:
+    """Per frame: the headset's horizontal and vertical |acceleration| (m/s²), 5-frame box-filtered first."""
+    pos = np.asarray(recording.poses)[:, 0, :3]
+    dt = float(np.median(np.diff(recording.times)))
+    box = np.ones(5) / 5
+    smooth = np.stack([np.convolve(pos[:, i], box, mode="valid") for i in range(3)], 1)
+    a = np.diff(smooth, 2, axis=0) / dt ** 2
+    return {"head_acc_h": np.linalg.norm(a[:, [0, 2]], axis=1), "head_acc_v": np.abs(a[:, 1])}
+
+
 def real_measures(data: Path) -> dict[str, np.ndarray]:
     from generator.beatmap import load_beatmap
     from generator.replay import resample
@@ -86,7 +100,7 @@ def real_measures(data: Path) -> dict[str, np.ndarray]:
             continue
         rec = resample(read_bsor(f), 60.0)
         bm = load_beatmap(data / "maps" / folder, diff)
-        m = swing_measures(rec, bm, simulate(bm, rec, device="cpu"))
+        m = swing_measures(rec, bm, simulate(bm, rec, device="cpu")) | head_acceleration(rec)
         for k, v in m.items():
             acc.setdefault(k, []).append(v)
         print(f"  real {name}: {len(m['tip_speed'])} good cuts")
@@ -106,7 +120,7 @@ def world_measures(ws: Path, n_plays: int, seed: int = 0) -> dict[str, np.ndarra
     for row in pick.itertuples():
         rec = reader.recording(row.player_id, row.map_id)
         bm = reader.beatmap(row.map_id)
-        m = swing_measures(rec, bm, simulate(bm, rec, device="cpu"))
+        m = swing_measures(rec, bm, simulate(bm, rec, device="cpu")) | head_acceleration(rec)
         for k, v in m.items():
             acc.setdefault(k, []).append(v)
     print(f"  world: {len(pick)} plays")
@@ -130,6 +144,12 @@ def main(argv=None) -> int:
             x = x[np.isfinite(x)]
             q = np.percentile(x, PCT) if len(x) else [np.nan] * len(PCT)
             print(f"{k + ' (' + unit + ')':22s} {src:6s} {len(x):6d} " + " ".join(f"{v:6.2f}" for v in q))
+    print(f"\n{'head (m/s²)':22s} {'source':6s} {'frames':>7s} " + " ".join(f"p{p:<5g}" for p in HEAD_PCT))
+    for k in ("head_acc_h", "head_acc_v"):
+        for src, m in (("real", real), ("world", world)):
+            x = m.get(k, np.zeros(0))
+            q = np.percentile(x, HEAD_PCT) if len(x) else [np.nan] * len(HEAD_PCT)
+            print(f"{k:22s} {src:6s} {len(x):7d} " + " ".join(f"{v:6.2f}" for v in q))
     return 0
 
 

@@ -274,3 +274,28 @@ def test_hands_are_the_bodys_arm_within_its_joint_ranges(tmp_path):
         np.testing.assert_allclose(quat_to_matrix(poses[:, :, 1 + hand, 3:]), mat, atol=1e-9)
         assert (np.linalg.norm(rel, axis=-1) <= arm_length(1.0) * h + 1e-9).all()
     assert np.ptp(poses[:, :, 0, 0]) > 0.05                              # the head (and the shoulders) moved
+
+
+def test_dodges_and_crouches_accelerate_the_head_at_most_one_g():
+    """A full wall over the head's lanes and a crouch wall: the head moves aside and down at no more than
+    motion.DODGE_ACC (1 g) and reaches it (the move is the shortest such); an aware player is fully aside before
+    the wall arrives, a late one is still in its way when it does."""
+    from types import SimpleNamespace
+
+    from generator.beatmap.types import Walls
+    walls = Walls(time=np.array([2.0, 5.0]), beat=np.array([4.0, 10.0]), duration=np.array([1.0, 1.0]),
+                  x=np.array([1, 0]), y=np.array([0, 2]), w=np.array([2, 4]), h=np.array([5, 3]))
+    geom = SimpleNamespace(beatmap=SimpleNamespace(walls=walls))
+    P = {"sway_amp": np.zeros(2), "sway_freq": np.full(2, 0.3), "lean_x": np.zeros(2),
+         "height": np.full(2, 1.8), "wall_awareness": np.array([1.0, 0.0])}      # player 0 aware, 1 late
+    rate = 600.0
+    times = np.arange(0.0, 7.0, 1.0 / rate)
+    head = motion.eval_head(geom, P, np.zeros((2, 2)), np.full((2, 2), 0.5), np.zeros((2, len(times))), times)
+    acc = np.abs(np.diff(head[..., :2], 2, axis=1)) * rate ** 2
+    assert acc.max() <= 1.01 * motion.DODGE_ACC
+    assert acc[..., 0].max(1).min() >= 0.97 * motion.DODGE_ACC and acc[..., 1].max(1).min() >= 0.97 * motion.DODGE_ACC
+    at = {s: int(round(s * rate)) for s in (2.0 - motion.DODGE_READY, 2.0, 5.0 - motion.DODGE_READY, 5.0)}
+    rest_y = motion.EYE_Y * 1.8
+    assert abs(head[0, at[2.0 - motion.DODGE_READY], 0]) == pytest.approx(motion.DODGE_X, abs=1e-3)
+    assert head[0, at[5.0 - motion.DODGE_READY], 1] == pytest.approx(rest_y - motion.CROUCH_Y, abs=1e-3)
+    assert abs(head[1, at[2.0], 0]) < 0.05 and head[1, at[5.0], 1] > rest_y - 0.05

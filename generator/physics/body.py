@@ -33,7 +33,12 @@ from generator.torchsaber.saber import BLADE_LENGTH
 
 H = TARGET_HEIGHT
 BMI = 22.0                  # kg/m², inside the WHO adult normal range 18.5–24.9
-SABER_MASS = 0.15           # kg, PHYSICS.md (a light 1 m capsule)
+# What the hand holds: the controller, a 0.15 kg mass at the grip (PHYSICS.md's figure), and the blade, which
+# the game draws and nothing carries, so it has no mass. A 0.15 kg blade spread along its 1 m puts
+# 0.06 kg·m² on the wrist, about 100 times the controller's, and its wrists and elbows saturated on real
+# ExpertPlus play (benchmarks/RESULTS.md, "The blade weighs nothing").
+CONTROLLER_MASS = 0.15      # kg
+CONTROLLER_RADIUS = 0.03    # m, a sphere about the grip: a controller's handle is about 6 cm across
 
 # Winter (2009) Fig. 4.1: heights and lengths as fractions of H.
 EYE, SHOULDER, HIP = 0.936, 0.818, 0.530
@@ -137,8 +142,9 @@ def _arm(side: str, sigma: int, grip: tuple[float, float], h: float, dt: float) 
             {_joint(f"{side}_wrist_dev", "hinge", (-1, 0, 0), WRIST["dev"], dt)}
             <geom type="box" pos="0 {-hd / 2:.5f} 0" size="0.015 {hd / 2:.5f} 0.04" mass="{MASS['hand'] * mass:.5f}"/>
             <site name="{side}_controller" pos="0 {-hold:.5f} 0" euler="{tilt:g} {lean:g} 0"/>
+            <geom type="sphere" pos="0 {-hold:.5f} 0" size="{CONTROLLER_RADIUS:g}" mass="{CONTROLLER_MASS:g}"/>
             <geom type="capsule" fromto="0 {-hold:.5f} 0 {tip[0]:.5f} {tip[1] - hold:.5f} {tip[2]:.5f}" size="0.012"
-                  mass="{SABER_MASS:g}"/>
+                  mass="0"/>
           </body>
         </body>
       </body>"""

@@ -41,7 +41,7 @@ from .store import chunk_path, read_chunk, read_table, sample_draws, play_motion
 
 # Bump whenever map generation, players, the motion model or the draws change: stored plays are
 # regenerated from draws by the current code, so a world is only readable by the version that built it.
-WORLD_VERSION = 5
+WORLD_VERSION = 6
 
 
 @dataclass(frozen=True)

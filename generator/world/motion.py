@@ -72,6 +72,18 @@ SWING_PULL = 0.3
 # from REACH_KNEE of it toward REACH_MAX. Real replays keep reach p50 at 0.25–0.32 H and p90 at 0.35–0.38 H
 # (benchmarks/physics.py --geometry), so the bulk of real-like motion is untouched.
 REACH_KNEE, REACH_MAX = 0.85, 0.97
+# Dodging walls (eval_head): a full-height wall over the head's lanes moves the head DODGE_X aside, a wall over
+# the top layers makes it crouch CROUCH_Y (scaled by the player's height over 1.8 m). Judgement; the shared
+# replays' maps hold no wall over the head, so no recording times them. What times them is a bound: no body
+# drops faster than gravity (the virtual legs only push up) nor, standing, pushes sideways with much more than
+# its weight, so a dodge's peak acceleration is at most 1 g. A minimum-jerk move of d in T peaks at
+# MINJERK_PEAK · d / T², so a 0.55 m dodge takes ≥ 0.57 s and a 0.5 m crouch ≥ 0.54 s.
+DODGE_X, CROUCH_Y = 0.55, 0.5
+DODGE_ACC = 9.81                    # m/s², the 1 g above
+MINJERK_PEAK = 10.0 / np.sqrt(3.0)  # max |s''| of minjerk(τ) = 10τ³ − 15τ⁴ + 6τ⁵, at τ = 1/2 ± √3/6
+# An aware player is fully aside DODGE_READY s before the wall's time; a late one starts moving DODGE_LATE s
+# before it, too late to clear it.
+DODGE_READY, DODGE_LATE = 0.25, 0.1
 DOWN = {1, 6, 7}
 UP = {0, 4, 5}
 _DIR = np.array([[0, 1], [0, -1], [-1, 0], [1, 0], [-1, 1], [1, 1], [-1, -1], [1, -1], [0, -1]], dtype=np.float64)
@@ -375,6 +387,13 @@ def hand_x(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.nda
     return x[..., 0] + w[..., 0] * (x[..., 1] - x[..., 0])
 
 
+def dodge_time(distance: np.ndarray) -> np.ndarray:
+    """The shortest minimum-jerk move over ``distance`` m whose peak acceleration is DODGE_ACC (s; 0.2 s where
+    the distance is 0, so a box that moves nothing still has a ramp)."""
+    d = np.asarray(distance, np.float64)
+    return np.where(d > 0, np.sqrt(MINJERK_PEAK * d / DODGE_ACC), 0.2)
+
+
 def _smooth_box(t, start, end, ramp):
     """1 inside [start, end], minimum-jerk ramps of ``ramp`` s outside; broadcasting."""
     up = minjerk(np.clip((t - (start - ramp)) / ramp, 0.0, 1.0))
@@ -390,7 +409,7 @@ def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hand
     amp, fr = P["sway_amp"][:, None], P["sway_freq"][:, None]
     ph1, ph2 = 2 * np.pi * pdraw[:, 0:1], 2 * np.pi * pdraw[:, 1:2]
     x = P["lean_x"][:, None] + amp * np.sin(2 * np.pi * fr * t + ph1) + 0.12 * hands_x
-    y = (0.935 * P["height"])[:, None] + 0.3 * amp * np.sin(2 * np.pi * 1.7 * fr * t + ph2)
+    y = (EYE_Y * P["height"])[:, None] + 0.3 * amp * np.sin(2 * np.pi * 1.7 * fr * t + ph2)
     z = HEAD_Z + 0.5 * amp * np.sin(2 * np.pi * 0.7 * fr * t + ph2 + 1.0) + np.zeros_like(x)
     w = geom.beatmap.walls
     if len(w):
@@ -401,13 +420,15 @@ def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hand
         covers_head = (left_edge < 0.25) & (right_edge > -0.25)
         full = covers_head & (wy <= 1) & (wy + wh >= 3)
         crouch = (wy >= 2) & (left_edge < 0.25) & (right_edge > -0.25)
-        dodge_x = np.where(full, np.where((left_edge + right_edge) / 2 < 0, 0.55, -0.55), 0.0)  # (W,)
-        dodge_y = np.where(crouch, -0.5, 0.0)
+        dodge_x = np.where(full, np.where((left_edge + right_edge) / 2 < 0, DODGE_X, -DODGE_X), 0.0)  # (W,)
+        dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / 1.8)[:, None]   # (C, W)
+        ramp = dodge_time(np.maximum(np.abs(dodge_x)[None, :], np.abs(dodge_y)))             # (C, W)
         aware = wdraw < P["wall_awareness"][:, None]                    # (C, W) reacts in time
-        lead = np.where(aware, 0.25, -0.1)                              # late players get caught
-        box = _smooth_box(t[:, None, :], (wt[None, :] - lead)[..., None], (wt + wd)[None, :, None] + 0.05, 0.2)
-        x = x + (box * dodge_x[None, :, None]).sum(1)
-        y = y + (box * dodge_y[None, :, None] * (P["height"] / 1.8)[:, None, None]).sum(1)
+        aside = np.where(aware, wt[None, :] - DODGE_READY, wt[None, :] - DODGE_LATE + ramp)  # (C, W) fully aside
+        box = _smooth_box(t[:, None, :], aside[..., None], (wt + wd)[None, :, None] + 0.05, ramp[..., None])
+        side = box * dodge_x[None, :, None]                             # (C, W, F); overlapping walls: the
+        x = x + side.clip(min=0.0).max(1) + side.clip(max=0.0).min(1)   # farthest move each way, not their sum
+        y = y + (box * dodge_y[..., None]).min(1)
     yaw = 0.6 * (x - P["lean_x"][:, None])
     pitch = np.full_like(x, 0.12)
     cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
