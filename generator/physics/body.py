@@ -33,10 +33,10 @@ from generator.torchsaber.saber import BLADE_LENGTH
 
 H = TARGET_HEIGHT
 BMI = 22.0                  # kg/m², inside the WHO adult normal range 18.5–24.9
-# What the hand holds: the controller, a 0.15 kg mass at the grip (PHYSICS.md's figure), and the blade, which
-# the game draws and nothing carries, so it has no mass. A 0.15 kg blade spread along its 1 m puts
-# 0.06 kg·m² on the wrist, about 100 times the controller's, and its wrists and elbows saturated on real
-# ExpertPlus play (benchmarks/RESULTS.md, "The blade weighs nothing").
+# What the hand holds: the controller, a 0.15 kg mass at the grip (PHYSICS.md's saber mass, put where the
+# device is), and the blade, which the game draws and nothing carries, so it has no mass. A 0.15 kg blade along
+# its 1 m put 0.06 kg·m² on the wrist, about 100 times the controller's: the body then lost 0.34 of a real
+# ExpertPlus replay's 0.984, and loses 0.07 now (benchmarks/RESULTS.md, "World version 6 and a massless blade").
 CONTROLLER_MASS = 0.15      # kg
 CONTROLLER_RADIUS = 0.03    # m, a sphere about the grip: a controller's handle is about 6 cm across
 
