@@ -9,6 +9,11 @@ every grid map) and the per-pair jobs, times the mean play duration, over the me
     .venv/bin/python benchmarks/physics.py --workspace WS [--plays 200] [--jobs 2] [--seed 0] [--real DIR]
                                           [--k-to-p] [--split N] [--geometry N] [--limits N] [--causal]
 
+"good cuts kept %": of the notes the original motion cuts well (TorchSaber), the share the tracked motion cuts
+well too: the body's own losses. "other notes cut %": of the original's misses and bad cuts, the share the
+tracked motion cuts well. In world plays most of those are planned whiffs, which pass the note 0.6 m aside
+and which the body's lag can bring back onto it.
+
 ``--real DIR`` (the shared data folder) also tracks the real BSOR replays that come with their maps (resampled
 to 60 Hz): real motion is humanly possible by construction, so its tracking error is the body's and the
 controller's own.
@@ -57,6 +62,8 @@ def _worker(args):
     torch.set_num_threads(1)
     from generator.physics.play import track_and_score
     from generator.physics.track import TrackConfig, Tracker
+    from generator.torchsaber.types import OUTCOME_GOOD
+    from generator.world.scoring import score_plays
     from generator.world.store import WorldReader
     from psp.workspace import Workspace
     reader = WorldReader.open(Workspace.at(ws_root).world_paths())
@@ -70,8 +77,15 @@ def _worker(args):
         pids = plays["player_id"].tolist()
         poses, times, heights = reader.map_trajectories(map_id, pids, bm)
         got = track_and_score(bm, poses, times, heights, pids, map_id, bodies)
-        for pid, orig, g in zip(pids, plays["score"], got):
-            rows.append({"player_id": pid, "map_id": map_id, "orig": float(orig), "sim_s": len(times) / 60.0, **g})
+        t0 = time.perf_counter()
+        before = score_plays(bm, np.asarray(poses), times, np.asarray(heights, np.float64), pids, map_id)
+        rescore_s = (time.perf_counter() - t0) / len(pids)
+        for pid, orig, g, b in zip(pids, plays["score"], got, before):
+            was, now = np.asarray(b.outcome) == OUTCOME_GOOD, g.pop("outcome") == OUTCOME_GOOD
+            rows.append({"player_id": pid, "map_id": map_id, "orig": float(orig), "sim_s": len(times) / 60.0,
+                         "kept": int((was & now).sum()), "was_good": int(was.sum()),
+                         "gained": int((~was & now).sum()), "was_not": int((~was).sum()), "rescore_s": rescore_s,
+                         **g})
     return rows
 
 
@@ -120,18 +134,19 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = [r for part in pool.map(_worker, [(a.workspace, picked.iloc[c], a.causal) for c in chunks if len(c)])
                 for r in part]
-    wall = time.perf_counter() - t0
     df = pd.DataFrame(rows).merge(picked[["player_id", "map_id", "difficulty"]], on=["player_id", "map_id"])
+    wall = time.perf_counter() - t0 - df["rescore_s"].sum() / a.jobs      # the originals' rescoring left out
     print(f"# {len(df)} world plays tracked in {wall:.0f} s on {a.jobs} workers ({os.cpu_count()} cores)")
     print("| level | plays | hand cm | hand cm, in reach | frames out of reach % | head cm | blade deg | "
-          "saturated % | score orig | score P | drop |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "saturated % | score orig | score P | drop | good cuts kept % | other notes cut % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for lv in [x for x in LEVELS if x in set(df["difficulty"])]:
         g = df[df["difficulty"] == lv]
         print(f"| {lv} | {len(g)} | {g.hand_cm.mean():.1f} | {g.hand_cm_in_reach.mean():.1f} | "
               f"{100 * g.out_of_reach.mean():.1f} | {g.head_cm.mean():.1f} | {g.blade_deg.mean():.1f} | "
               f"{100 * g.saturated.mean():.1f} | {g.orig.mean():.3f} | {g.score.mean():.3f} | "
-              f"{(g.orig - g.score).mean():.3f} |")
+              f"{(g.orig - g.score).mean():.3f} | {100 * g.kept.sum() / max(g.was_good.sum(), 1):.1f} | "
+              f"{100 * g.gained.sum() / max(g.was_not.sum(), 1):.1f} |")
     print(f"speed: {df.sim_s.sum() / df.cpu_s.sum():.1f}× real time on one core (simulated s / tracking CPU s); "
           f"{df.sim_s.sum() / df.wall_s.sum():.1f}× per worker by wall clock (lower when the CPU is shared)")
     _grid_estimate(ws, reader, df.sim_s.mean(), len(df) / wall)
@@ -171,9 +186,10 @@ def _real(data: Path) -> None:
     from generator.replay import resample
     from generator.replay.bsor_reader import read_bsor
     from generator.torchsaber.simulate import simulate
+    from generator.torchsaber.types import OUTCOME_GOOD
     print("| real replay | s | hand cm | hand cm, in reach | frames out of reach % | head cm | blade deg | "
-          "saturated % | score orig | score P |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "saturated % | score orig | score P | good cuts kept % | other notes cut % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (folder, diff) in REAL.items():
         if not (data / "replays" / name).exists():
             continue
@@ -181,10 +197,12 @@ def _real(data: Path) -> None:
         bm = load_beatmap(data / "maps" / folder, diff)
         tracked, tr = track_recording(rec)
         s = tr.summary()
+        before, after = simulate(bm, rec, device="cpu"), simulate(bm, tracked, device="cpu")
+        was, now = before.outcome == OUTCOME_GOOD, after.outcome == OUTCOME_GOOD
         print(f"| {name} | {rec.n_frames / 60:.0f} | {s['hand_cm']:.1f} | {s['hand_cm_in_reach']:.1f} | "
               f"{100 * s['out_of_reach']:.1f} | {s['head_cm']:.1f} | {s['blade_deg']:.1f} | {100 * s['saturated']:.1f} | "
-              f"{simulate(bm, rec, device='cpu').score:.3f} | {simulate(bm, tracked, device='cpu').score:.3f} |",
-              flush=True)
+              f"{before.score:.3f} | {after.score:.3f} | {100 * (was & now).sum() / max(was.sum(), 1):.1f} | "
+              f"{100 * (~was & now).sum() / max((~was).sum(), 1):.1f} |", flush=True)
 
 
 SPLIT_HEADER = ("| plays | hand cm | IK only cm | IK converged cm | blade deg, IK converged | IK converged, "

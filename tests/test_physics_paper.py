@@ -181,9 +181,11 @@ def test_paper_plan_end_to_end(paper_plan):
     reader = WorldReader.open(ws.world_paths())
     h = float(reader.players.set_index(reader.players["player_id"].astype(str)).loc[row.player_id, "height"])
     poses = emitted_poses(start, kf, int(cfg["chunk"]), int(cfg["stride"]), h)
-    got = track_and_score(reader.beatmap(row.map_id), poses[None], np.arange(len(poses)) / 60.0, np.array([h]),
-                          [row.player_id], row.map_id)[0]
+    bm = reader.beatmap(row.map_id)
+    got = track_and_score(bm, poses[None], np.arange(len(poses)) / 60.0, np.array([h]), [row.player_id],
+                          row.map_id)[0]
     assert got["score"] == pytest.approx(row.score, abs=1e-6) and got["hand_cm"] == pytest.approx(row.hand_cm)
+    assert got["outcome"].shape == (len(bm.notes),) and set(got["outcome"].tolist()) <= {0, 1, 2}
     shards = {f: f.stat().st_mtime_ns for f in ws.synthetic_runs("P").glob("*/shard-*.npz")}
     assert main(["generate", "--workspace", str(paper_plan), "--synthetic", "P", "--from", "K", "--shard-size", "8",
                  "--workers", "2", "--quiet"]) == 0                       # a rerun resumes: nothing is tracked

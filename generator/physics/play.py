@@ -14,9 +14,10 @@ from generator.world.scoring import score_plays
 def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heights: np.ndarray,
                     player_ids, map_id: str, bodies: dict | None = None) -> list[dict]:
     """Track C plays (C, F, 3, 7) of ``beatmap`` at 60 Hz ``times`` by bodies of the players' ``heights`` and
-    score the tracked motion; per play: ``score`` (TorchSaber map score of the tracked motion), the
-    tracking summary (``Tracked.summary``), ``wall_s`` and ``cpu_s`` (wall-clock and this process's CPU seconds
-    the tracking took; on a shared machine the CPU time is the one-core cost)."""
+    score the tracked motion; per play: ``score`` (TorchSaber map score of the tracked motion), ``outcome``
+    (its per-note verdicts, (N,) OUTCOME_* codes), the tracking summary (``Tracked.summary``), ``wall_s`` and
+    ``cpu_s`` (wall-clock and this process's CPU seconds the tracking took; on a shared machine the CPU time is
+    the one-core cost)."""
     bodies = {} if bodies is None else bodies
     tracked, info = [], []
     for i in range(len(poses)):
@@ -26,7 +27,7 @@ def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heig
         info.append({**tr.summary(), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0})
     results = score_plays(beatmap, np.stack(tracked), times, np.asarray(heights, np.float64), list(player_ids),
                           map_id)
-    return [{"score": float(r.score), **row} for r, row in zip(results, info)]
+    return [{"score": float(r.score), "outcome": np.asarray(r.outcome), **row} for r, row in zip(results, info)]
 
 
 REFERENCE_STREAM = 30   # random stream of reference players' fresh world plays (builder 1–5, oracle 20)
