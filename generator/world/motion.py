@@ -419,7 +419,7 @@ def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hand
         right_edge = left_edge + ww * LANE_WIDTH
         covers_head = (left_edge < 0.25) & (right_edge > -0.25)
         full = covers_head & (wy <= 1) & (wy + wh >= 3)
-        crouch = (wy >= 2) & (left_edge < 0.25) & (right_edge > -0.25)
+        crouch = covers_head & (wy >= 2)
         dodge_x = np.where(full, np.where((left_edge + right_edge) / 2 < 0, DODGE_X, -DODGE_X), 0.0)  # (W,)
         dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / 1.8)[:, None]   # (C, W)
         ramp = dodge_time(np.maximum(np.abs(dodge_x)[None, :], np.abs(dodge_y)))             # (C, W)
