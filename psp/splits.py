@@ -9,6 +9,9 @@ non-held-out players × non-held-out maps (for training the generator).
 
 ``pairs``: a random fraction of the human (player, map) pairs goes to test — the usual CF evaluation.
 
+``maps``: a random fraction of the maps is held out whole (stratified by difficulty where known); every play on
+them is a test pair — a leaderboard's question, the maps nobody has scored.
+
 Every split is deterministic for a seed and is a frozen :class:`Split` value; :func:`write_split` /
 :func:`read_split` store it under ``WS/splits/<name>/``.
 """
@@ -30,6 +33,8 @@ from psp.errors import TooFewToSplit
 from psp.tables import HUMAN, ScoreTable
 
 PAIR = ["player_id", "map_id"]
+SPLIT_NOTES = {"paper": "paper protocol: train = R, test = N", "pairs": "random pairs",
+               "maps": "held-out maps: every play on a held-out map is a test pair"}
 
 
 @dataclass(frozen=True)
@@ -159,6 +164,69 @@ def pairs_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.1, se
                  params=dict(test_fraction=test_fraction))
 
 
+def _map_strata(table: ScoreTable | pd.DataFrame, strata) -> tuple[pd.Series | None, str | None]:
+    """map_id → stratum: ``strata`` as given (a mapping or Series), else the table's ``difficulty`` column."""
+    if strata is not None:
+        if isinstance(strata, pd.Series):
+            return strata.astype(str), str(strata.name) if strata.name else "given strata"
+        return pd.Series(dict(strata)).astype(str), "given strata"
+    frame = table.frame if isinstance(table, ScoreTable) else table
+    if "difficulty" in frame.columns:
+        return frame.groupby("map_id")["difficulty"].first().astype(str), "difficulty"
+    return None, None
+
+
+def _allocate(sizes: pd.Series, n_test: int) -> pd.Series:
+    """Test maps per stratum: proportional to its size, rounded by largest remainder (ties by stratum name) so
+    the counts add up to ``n_test``."""
+    want = sizes / sizes.sum() * n_test
+    base = np.floor(want).astype(int)
+    order = sorted(sizes.index, key=lambda k: (-(want[k] - base[k]), str(k)))
+    for k in order[:n_test - int(base.sum())]:
+        base[k] += 1
+    return base
+
+
+def maps_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.2, seed: int = 0,
+               strata=None) -> Split:
+    """Hold out whole maps: a seeded ``test_fraction`` of the maps (rounded, at least 1, never all), every human
+    play on them a test pair; the rest is train. The question a leaderboard asks: how well is a map nobody has
+    scored predicted?
+
+    Stratified when map strata are known — ``strata`` (map_id → label), else the table's ``difficulty`` column:
+    each stratum gives its proportional share of test maps (largest remainder), so held-out maps have the
+    difficulty mix of the table; ``params['stratified_by']`` says which (None: a plain random draw)."""
+    test_fraction = _fraction(test_fraction, "test_fraction")
+    if test_fraction <= 0:
+        raise TableError(f"expected a test fraction in (0, 1), got {test_fraction!r}", field="test_fraction")
+    human = _human_frame(table).sort_values(PAIR).reset_index(drop=True)
+    maps = np.array(sorted(human["map_id"].unique()))
+    if len(maps) < 2:
+        raise TooFewToSplit(f"need at least 2 maps with human rows to hold maps out, got {len(maps)}", field="map_id")
+    n_test = min(len(maps) - 1, max(1, int(round(test_fraction * len(maps)))))
+    rng = check_rng(seed)
+    by, how = _map_strata(table, strata)
+    if by is None:
+        held = rng.choice(maps, size=n_test, replace=False)
+        per = {}
+    else:
+        missing = [m for m in maps if m not in by.index]
+        if missing:
+            raise TableError(f"map {missing[0]!r} has no stratum ({how})", field="map_id")
+        label = by.reindex(maps)
+        counts = _allocate(label.value_counts().sort_index(), n_test)
+        held = np.concatenate([rng.choice(np.sort(label.index[label == k].to_numpy()), size=int(c), replace=False)
+                               for k, c in counts.items()])
+        per = {str(k): int(c) for k, c in counts.items()}
+    held = np.sort(held)
+    is_test = human["map_id"].isin(held).to_numpy()
+    train, test = human[~is_test].reset_index(drop=True), human[is_test].reset_index(drop=True)
+    params = dict(test_fraction=test_fraction, n_maps=int(len(maps)), n_test_maps=int(len(held)),
+                  stratified_by=how, test_maps_per_stratum=per,
+                  n_test_players_unseen=int(len(set(test["player_id"]) - set(train["player_id"]))))
+    return Split("maps", train=train, test=test, seed=int(seed), params=params, holdout_maps=tuple(held))
+
+
 def check_r(split: Split) -> Split:
     """Raise a clear TableError when a paper split leaves R empty (nothing human to learn from)."""
     if split.name == "paper" and len(split.train) == 0:
@@ -196,7 +264,7 @@ def write_split(split: Split, directory: str | Path) -> Path:
                 n_test=len(split.test), holdout_players=list(split.holdout_players),
                 holdout_maps=list(split.holdout_maps), dropped_maps=list(split.dropped_maps),
                 files=dict(train="train.csv", test="test.csv", main="main.csv" if split.main is not None else None),
-                note="paper protocol: train = R, test = N" if split.name == "paper" else "random pairs")
+                note=SPLIT_NOTES.get(split.name, split.name))
     write_json_atomic(directory / "split.json", meta)  # written last: its presence marks a complete split
     return directory
 

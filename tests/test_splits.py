@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from generator.errors import TableError
-from psp.splits import check_r, max_matching, pairs_split, paper_split, read_split, write_split
+from psp.splits import check_r, maps_split, max_matching, pairs_split, paper_split, read_split, write_split
 from psp.tables import planted_tables
 
 
@@ -108,3 +109,53 @@ def test_too_few_plays_to_split_says_so():
         said.add("N" if "4 human plays (2 players, 4 maps) are too few to split" in str(err.value) else "R")
     assert "N" in said
     assert len(pairs_split(rows, seed=0).test) == 1
+
+
+# ---------------------------------------------------------------- held-out maps (issue 24)
+
+def _board(n_maps=40, per_map=6, seed=0):
+    """A table of n_maps maps (difficulty cycling Easy..ExpertPlus), ``per_map`` plays each by random players."""
+    rng = np.random.default_rng(seed)
+    diffs = ["Easy", "Normal", "Hard", "Expert", "ExpertPlus"]
+    rows = [{"player_id": f"p{rng.integers(30):02d}", "map_id": f"m{j:03d}", "score": float(rng.random()),
+             "source": "human", "difficulty": diffs[j % 5]} for j in range(n_maps) for _ in range(per_map)]
+    return pd.DataFrame(rows).drop_duplicates(["player_id", "map_id"]).reset_index(drop=True)
+
+
+def test_maps_split_holds_out_whole_maps(tmp_path):
+    board = _board()
+    s = maps_split(board, test_fraction=0.2, seed=3)
+    held = set(s.holdout_maps)
+    assert len(held) == 8 and s.params["n_test_maps"] == 8 and s.params["stratified_by"] == "difficulty"
+    assert not held & set(s.train["map_id"])                 # no held-out map in train
+    assert set(s.test["map_id"]) == held                      # every held-out map is tested ...
+    assert len(s.test) == board["map_id"].isin(held).sum()    # ... with every play on it
+    assert len(s.train) + len(s.test) == len(board)
+    # stratified: 40 maps, 8 of each difficulty; 20 % is 1.6 a difficulty, 8 in all -> 1 or 2 each
+    per = s.params["test_maps_per_stratum"]
+    assert sum(per.values()) == 8 and all(c in (1, 2) for c in per.values())
+    got = read_split(write_split(s, tmp_path / "maps"))
+    assert got.name == "maps" and got.holdout_maps == s.holdout_maps
+    pd.testing.assert_frame_equal(got.test, s.test)
+
+
+def test_maps_split_is_seeded_and_fraction_respected():
+    board = _board(n_maps=50).drop(columns="difficulty")
+    a, b, c = (maps_split(board, 0.3, seed=k) for k in (1, 1, 2))
+    assert a.holdout_maps == b.holdout_maps and a.holdout_maps != c.holdout_maps
+    assert len(a.holdout_maps) == 15 and a.params["stratified_by"] is None
+    assert len(maps_split(board, 0.01, seed=0).holdout_maps) == 1     # at least one map
+    assert len(maps_split(board.head(12), 0.99, seed=0).holdout_maps) == board.head(12)["map_id"].nunique() - 1
+
+
+def test_maps_split_strata_given_and_errors():
+    board = _board(n_maps=10).drop(columns="difficulty")
+    strata = pd.Series({f"m{j:03d}": ("hard" if j < 8 else "easy") for j in range(10)}, name="difficulty")
+    s = maps_split(board, 0.5, seed=0, strata=strata)
+    assert s.params["test_maps_per_stratum"] == {"easy": 1, "hard": 4} and s.params["stratified_by"] == "difficulty"
+    with pytest.raises(TableError, match="no stratum"):
+        maps_split(board, 0.5, seed=0, strata=strata.drop("m009"))
+    with pytest.raises(TableError, match="fraction"):
+        maps_split(board, 0.0)
+    with pytest.raises(TableError, match="at least 2 maps"):
+        maps_split(board[board.map_id == "m000"], 0.5)
