@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import TableError
+from psp.tables import load_synthetic
 
 AGENT = "agent"            # the exemplars flag of agent rows
 AGENT_STREAM = 31          # random stream of the panel draw (grid's exemplars use 16, the oracle 20)
@@ -149,8 +150,6 @@ def load_agent_rows(path, source: str, n_ref: int, meta_path=None, selection: st
     """The selected agent rows of ``WS/synthetic/<source>.csv`` (the panel recorded in ``meta_path``, when
     given; ``selection`` as psp.tables.select_synthetic), or None when the table has none."""
     from pathlib import Path
-
-    from psp.tables import load_synthetic
 
     path = Path(path)
     if not path.exists():

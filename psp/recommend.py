@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import tempfile
-import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -94,7 +94,7 @@ class Ensemble:
         return directory
 
     @classmethod
-    def load(cls, directory: str | Path, device: str | None = None) -> "Ensemble":
+    def load(cls, directory: str | Path, device: str | None = None) -> Ensemble:
         directory = Path(directory)
         info = directory / "ensemble.json"
         if not info.exists():

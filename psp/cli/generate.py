@@ -7,6 +7,11 @@ import json
 import sys
 from pathlib import Path
 
+from generator.errors import TableError
+from psp.generate import GenerateRequest, generate
+from psp.physics_generate import PhysicsRequest, generate_p
+from psp.workspace import Workspace
+
 EPILOG = """examples:
   psp generate --workspace WS --synthetic K                      N ∪ R, 5 exemplars, 32 candidates a chunk,
                                                                  skill-matched selection (the FM's rows)
@@ -28,10 +33,18 @@ EPILOG = """examples:
                                                                  (the world's true traits; no fit uses it)
   psp generate --workspace WS --synthetic K --backend ray --address HEAD:6379
                                                                  shards as Ray tasks on a cluster (psp[ray])
+  psp generate --workspace LB --generator WORLD --agents-per-map 8
+                                                                 a leaderboard (no motion): WORLD's player model
+                                                                 and its 8-agent panel play every map of LB; the
+                                                                 link is kept in LB's manifest for recommend and
+                                                                 playtest (psp fit --split maps --synthetic K-agents)
   psp generate --workspace WS --synthetic oracle --workers 2     the oracle's shards in 2 local processes
   psp generate --workspace WS --synthetic oracle --backend ray   ... or on a local Ray instance
 
-Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper).
+Needs a player model trained on this workspace (psp train-generator) and its paper split (WS/splits/paper), or
+--generator DONOR_WS: the donor's model (checked against the donor's own world and split) and its agent panel
+(the donor's skill strata and exemplars) play every map here, rows player_id donor:<id>; this workspace's own
+players have no exemplars there, so no own-player rows are made.
 Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues where it stopped when rerun
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
 (player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair, variant and seed
@@ -45,7 +58,6 @@ whatever --backend and --workers.
 
 
 def _ints(text: str, flag: str) -> tuple[int, ...]:
-    from generator.errors import TableError
     try:
         vals = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
@@ -108,16 +120,16 @@ def register(subparsers) -> None:
                    help="K only: also roll out E expert reference players (top 5 %% of main players by mean "
                         "score, drawn for --seed; the paper's P plan uses 3) on every grid map, for --synthetic P "
                         "--from K; rows flagged exemplars=expert (default 0)")
+    p.add_argument("--generator", type=Path, default=None, metavar="DONOR_WS",
+                   help="K only: use the player model and agent panel of another workspace (a world) on this "
+                        "workspace's maps — for a leaderboard without motion; needs --agents-per-map; recorded in "
+                        "the manifest (default: the recorded donor, else this workspace's own model)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from generator.errors import TableError
-    from psp.generate import GenerateRequest, generate
-    from psp.workspace import Workspace
-
     if args.shard_size < 1:
         raise TableError(f"expected --shard-size >= 1, got {args.shard_size}", field="--shard-size")
     if args.workers is not None and args.workers < 1:
@@ -130,12 +142,17 @@ def run(args) -> int:
                           argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
                           shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
                           max_jobs=args.max_jobs, agents_per_map=args.agents_per_map, backend=args.backend,
-                          workers=args.workers or 1, address=args.address, experts=args.experts)
+                          workers=args.workers or 1, address=args.address, experts=args.experts,
+                          generator=None if args.generator is None else str(args.generator))
     res = generate(Workspace.at(args.workspace), req, progress=not args.quiet)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
         print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
+        if res.get("donor"):
+            print(f"  player model of {res['donor']['workspace']} (checkpoint {res['donor']['checkpoint']}): "
+                  f"{res['agents']} agents on {res['maps']} maps"
+                  + ("" if res.get("linked") else " (no manifest here: the link was not recorded)"))
         if res.get("already_made"):
             print(f"  ({res['already_made']} jobs of the plan were already in K.csv, made by this model)")
         if res.get("remade"):
@@ -148,10 +165,9 @@ def run(args) -> int:
 
 
 def _run_p(args) -> int:
-    from generator.errors import TableError
-    from psp.physics_generate import PhysicsRequest, generate_p
-    from psp.workspace import Workspace
-
+    if args.generator is not None:
+        raise TableError("--generator belongs to --synthetic K: P tracks this workspace's own K rollouts",
+                         field="--generator")
     if args.experts:
         raise TableError("--experts belongs to --synthetic K: P tracks the panel K.json records (--from K) or 3 "
                          "experts (--from human)", field="--experts",

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from generator.errors import TableError, WorkspaceError
+from psp.coldstart import default_band, recommend_new_maps
 from psp.fm import default_device
 from psp.recommend import Ensemble, check_player, recommend
 from psp.workspace import Workspace
@@ -24,6 +25,9 @@ EPILOG = """examples:
   psp recommend --workspace WS --player p00001 --by score      the highest predicted scores (easiest maps) first
   psp recommend --workspace WS --player p00001 --maps new-maps/ [--band 0.6,0.8] [--json]
                  rank brand-new maps (map folders or BeatSaver zips; every Standard difficulty, or --difficulty)
+  psp recommend --workspace LB --player alice --maps new-maps/ --generator WORLD
+                 a leaderboard workspace: WORLD's player model and agent panel simulate the new maps (the
+                 donor psp generate --generator recorded in LB's manifest is used without the flag)
 
 ranking: maps are ranked by P(score in band), the chance that the player's score lands in the band, under a
 Gaussian with the predicted score as mean and the ensemble spread plus the models' residual variance as
@@ -57,6 +61,9 @@ def register(subparsers) -> None:
                    help="brand-new map folders or BeatSaver zips to simulate and rank by P(score in band)")
     p.add_argument("--difficulty", default=None, help="with --maps: only this difficulty of each map")
     p.add_argument("--seed", type=int, default=0, help="with --maps: rollout seed (default 0)")
+    p.add_argument("--generator", type=Path, default=None, metavar="DONOR_WS",
+                   help="with --maps: simulate with this workspace's player model and agent panel (default: the "
+                        "donor recorded by psp generate --generator, else WS's own model)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
@@ -107,8 +114,6 @@ def _target(args, ws: Workspace | None, band):
     if ws is None:
         raise WorkspaceError("ranking by band needs --band LO,HI, or --workspace WS to take the player's usual "
                              "band from their scores", field="--band", hint="or rank by predicted score: --by score")
-    from psp.coldstart import default_band
-
     return default_band(ws, args.player), "default"
 
 
@@ -131,8 +136,6 @@ def _new_maps(args, ws: Workspace | None, ens, band) -> int:
     """Cold start: simulate, fold in and rank the brand-new maps of --maps (psp.coldstart)."""
     from tqdm.auto import tqdm
 
-    from psp.coldstart import recommend_new_maps
-
     if ws is None:
         raise WorkspaceError("--maps needs --workspace WS (its player model simulates the maps)", field="--workspace")
     bars = []   # made at the first rollout: a call that simulates nothing (or fails first) draws no bar
@@ -143,7 +146,7 @@ def _new_maps(args, ws: Workspace | None, ens, band) -> int:
         bars[0].update(done - bars[0].n)
 
     res = recommend_new_maps(ws, args.player, args.maps, band=band, difficulty=args.difficulty, seed=args.seed,
-                             progress=tick, ensemble=ens, by=args.by)
+                             progress=tick, ensemble=ens, by=args.by, generator=args.generator)
     for b in bars:
         b.close()
     res["recommendations"] = res["recommendations"][:args.top]

@@ -1,0 +1,343 @@
+"""Real leaderboards (issue 24): a world exported as a leaderboard, played by a player model from another world.
+
+Steps (each skipped when its output exists, so a killed run continues):
+
+1. two worlds of the same scale and different seeds: A (the "leaderboard") and B (the donor);
+2. ``psp train-generator`` on B (``--preset``, ``--minutes``);
+3. A exported as a leaderboard (psp.leaderboard.export: scores.csv + map folders + per-note outcomes, no motion)
+   and ingested (``psp ingest --scores --maps --notes``);
+4. ``psp generate --workspace LB --generator B --agents-per-map A``: B's panel on every map of LB;
+5. ``psp fit --workspace LB --split maps``: held-out maps; every model of the protocol;
+6. MSE ± SE, r and within-map r per model, and the Wilcoxon signed-rank test of per-pair squared errors of
+   fm:K-agents and fm:K-agents+map_features against map_features (player bias + a regressor on the map file)
+   and against player_bias.
+
+``--real`` plays B's panel on the real maps of ../shared/data whose replays give a score (4 maps, 4 plays of 2
+players): per map the panel's score per skill band beside the replay's TorchSaber score, and the per-note AUROC of
+the panel's failure share against the replay's own failures (psp.playtest.match_observed). ``--speed`` times the
+panel (8 and 32 agents) on King For A Day ExpertPlus (1 330 notes, 3 min 54 s) with B's model. ``--elite`` plays
+the panel's strongest stratum there with the skill rule and with best-of-N (32, 64) selection. ``--ceiling`` plays
+world B's own motion model (its truth, no learned model) with its strongest and median players by latent skill on
+real Expert and ExpertPlus maps: the most any panel drawn from that world can show.
+
+    .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench                       # small, minutes
+    .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench --real --speed --elite
+    .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-tiny --scale tiny --preset cpu --minutes 20 \\
+        --agents 8 --n-traj 32                                                           # the issue's scale
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))   # the package, not benchmarks/generator.py
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from reports.metrics import mse_se, pearson_r, within_pearson_r  # noqa: E402
+from reports.stats import wilcoxon_paired  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data"
+MODELS = ("mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents", "fm:K-agents+map_features")
+TESTED = ("fm:K-agents", "fm:K-agents+map_features")
+REFERENCES = ("map_features", "player_bias")
+# the real replays with their maps (shared/data/README.md): folder, difficulty, player, replay file
+REAL = (("as-it-was", "Normal", "player-a", "as-it-was-normal.bsor"),
+        ("bang", "Normal", "player-a", "bang-normal.bsor"),
+        ("naughty-little-demon", "Easy", "player-a", "naughty-little-demon-easy.bsor"),
+        ("king-for-a-day", "ExpertPlus", "player-c", "king-for-a-day-expertplus.bsor"))
+SPEED_MAP = ("king-for-a-day", "ExpertPlus")
+
+
+def psp(*args: str) -> None:
+    """One psp command in this process (its exit status checked), echoed as a shell line."""
+    from psp.cli import main
+
+    print("$ psp " + " ".join(args), flush=True)
+    t0 = time.perf_counter()
+    rc = main(list(args))
+    print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+    if rc != 0:
+        raise SystemExit(f"psp {args[0]} failed with {rc}")
+
+
+def worlds(out: Path, args) -> tuple[Path, Path]:
+    """World A (seed 0, the leaderboard) and world B (seed 1, the donor), of ``--scale`` (micro: ``--songs``,
+    ``--players``, ``--plays`` a player)."""
+    from generator.world import build_world, preset
+    from psp.workspace import Workspace
+
+    over = {} if args.scale != "micro" else dict(n_songs=args.songs, n_players=args.players,
+                                                 plays_per_player_median=float(args.plays),
+                                                 max_plays_per_player=3 * args.plays)
+    cfg = preset(args.scale, **over)
+    paths = []
+    for name, seed in (("world-a", 0), ("world-b", 1)):
+        ws = Workspace.at(out / name)
+        if not ws.manifest.exists() or not ws.read_manifest().get("complete"):
+            t0 = time.perf_counter()
+            build_world(cfg, seed, ws.world_paths(), workers=1, progress=False)
+            print(f"built {ws.root} ({args.scale}, seed {seed}) in {time.perf_counter() - t0:.0f} s", flush=True)
+        paths.append(ws.root)
+    return paths[0], paths[1]
+
+
+def donor(b: Path, args) -> None:
+    if not (b / "generator" / "checkpoint.pt").exists():
+        psp("train-generator", "--workspace", str(b), "--preset", args.preset, "--minutes", str(args.minutes),
+            "--workers", "1", "--quiet")
+
+
+def leaderboard(a: Path, out: Path) -> Path:
+    """World A exported as a leaderboard (scores, map folders, per-note outcomes) and ingested."""
+    from psp.leaderboard.export import export_leaderboard
+
+    lb = out / "lb"
+    if (lb / "manifest.json").exists():
+        return lb
+    exp = out / "export"
+    e = export_leaderboard(a, exp, seed=0) if not (exp / "scores.csv").exists() else None
+    notes = exp / "notes.csv"
+    print(f"exported {a} as a leaderboard: {e.n_plays if e else '?'} plays, {e.n_maps if e else '?'} maps, "
+          f"{e.n_notes if e else '?'} per-note rows", flush=True)
+    psp("ingest", "--scores", str(exp / "scores.csv"), "--maps", str(exp / "maps"), "--notes", str(notes),
+        "--out", str(lb), "--no-progress")
+    return lb
+
+
+def per_pair(pred: pd.DataFrame, model: str) -> pd.DataFrame:
+    """A model's prediction per test pair (mean over its seeds)."""
+    g = pred[pred["model"] == model].groupby(["player_id", "map_id"], as_index=False)
+    return g.agg(y_true=("y_true", "first"), y_pred=("y_pred", "mean"))
+
+
+def fit_table(fit: Path) -> dict:
+    """Per model MSE ± SE, r, within-map r; Wilcoxon of the agent models against the references (printed)."""
+    pred = pd.read_csv(fit / "predictions.csv", dtype={"player_id": str, "map_id": str})
+    out = {"models": {}, "tests": []}
+    print(f"\n{'model':<26} {'mse':>8} {'± se':>8} {'r':>7} {'within r':>9} {'n':>5}")
+    for name in MODELS:
+        a = per_pair(pred, name)
+        if not len(a):
+            continue
+        e = mse_se(a["y_true"], a["y_pred"])
+        with warnings.catch_warnings():          # the mean model is constant: its r is undefined (nan)
+            warnings.simplefilter("ignore")
+            r = pearson_r(a["y_true"], a["y_pred"])
+            w = within_pearson_r(a["y_true"], a["y_pred"], a["map_id"]).value
+        out["models"][name] = {"mse": e.value, "se": e.se, "r": r, "within_r": w, "n": int(len(a))}
+        print(f"{name:<26} {e.value:>8.5f} {e.se:>8.5f} {r:>7.3f} {w:>9.3f} {len(a):>5}")
+    for name in TESTED:
+        for ref in REFERENCES:
+            if name not in out["models"] or ref not in out["models"]:
+                continue
+            both = per_pair(pred, name).merge(per_pair(pred, ref), on=["player_id", "map_id"], suffixes=("", "_r"))
+            t = wilcoxon_paired(both["y_true"], both["y_pred"], both["y_pred_r"])
+            out["tests"].append({"model": name, "reference": ref, "p": t.p, "n": t.n, "effect": t.effect})
+            print(f"  {name} vs {ref}: Wilcoxon p = {t.p:.2g} (n {t.n}, rank-biserial {t.effect:+.2f}; negative: "
+                  f"{name} has the smaller squared errors)")
+    return out
+
+
+def held_out_maps(out: Path, args) -> dict:
+    a, b = worlds(out, args)
+    donor(b, args)
+    lb = leaderboard(a, out)
+    psp("generate", "--workspace", str(lb), "--generator", str(b), "--agents-per-map", str(args.agents),
+        "--n-traj", str(args.n_traj), "--no-trajectories", "--quiet")
+    k = pd.read_csv(lb / "synthetic" / "K.csv")
+    print(f"K-agents rows: {len(k)} on {k['map_id'].nunique()} maps, mean score {k['score'].mean():.3f} "
+          f"(sd across maps {k.groupby('map_id')['score'].mean().std():.3f})")
+    fit = lb / "fit"
+    if not (fit / "predictions.csv").exists():
+        psp("fit", "--workspace", str(lb), "--split", "maps", "--seeds", str(args.fit_seeds), "--quiet")
+    return {"k_rows": int(len(k)), "k_mean": float(k["score"].mean()), **fit_table(fit)}
+
+
+def cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def real_observed(folder: str, difficulty: str, player: str, replay: str) -> tuple[pd.DataFrame, float]:
+    """A real replay's per-note outcomes (map_id, player_id, t = the note's song time, good) and its TorchSaber
+    score on its map."""
+    from generator.beatmap import load_beatmap
+    from generator.replay.load import load_recording
+    from generator.replay.types import EVENT_BOMB, EVENT_GOOD
+    from generator.torchsaber.simulate import simulate
+
+    rec = load_recording(DATA / "replays" / replay)
+    ev = rec.events
+    keep = ev.event_type != EVENT_BOMB
+    obs = pd.DataFrame({"map_id": folder, "player_id": player, "t": ev.spawn_time[keep],
+                        "good": (ev.event_type[keep] == EVENT_GOOD).astype(int)})
+    score = float(simulate(load_beatmap(DATA / "maps" / folder, difficulty), rec).score)
+    return obs, score
+
+
+def real_maps(out: Path, args) -> list[dict]:
+    """B's panel on each real map with a replay: band scores beside the replay's score; observed AUROC."""
+    from psp.playtest import playtest, playtest_summary
+    from psp.workspace import Workspace
+
+    b = out / "world-b"
+    rows = []
+    for folder, diff, player, replay in REAL:
+        obs, real = real_observed(folder, diff, player, replay)
+        path = out / f"observed-{folder}.csv"
+        obs.to_csv(path, index=False)
+        t0, c0 = time.perf_counter(), cpu_seconds()
+        data = playtest(Workspace.at(out / "lb"), DATA / "maps" / folder, diff, args.agents, 0, generator=b,
+                        observed=path, n_traj=args.n_traj)
+        s = playtest_summary(data)
+        rows.append({"map": f"{folder} {diff}", "notes": int(len(data.note_times)), "real_score": real,
+                     "real_failures": int((obs["good"] == 0).sum()), "bands": [x["mean_score"] for x in s["bands"]],
+                     "observed_auroc": s["observed_auroc"], "by_band": data.observed["by_band"],
+                     "seconds": time.perf_counter() - t0, "cpu_seconds": cpu_seconds() - c0})
+        r = rows[-1]
+        print(f"{r['map']:<28} notes {r['notes']:>5}  real {real:.3f} ({r['real_failures']} failures)  bands "
+              + " ".join(f"{x:.3f}" for x in r["bands"])
+              + f"  AUROC {'n/a' if r['observed_auroc'] is None else round(r['observed_auroc'], 3)}"
+              + f"  {r['seconds']:.0f} s", flush=True)
+    return rows
+
+
+def speed(out: Path, args) -> list[dict]:
+    """Seconds (wall and this process's CPU) of the panel on King For A Day ExpertPlus, 8 and 32 agents."""
+    from psp.playtest import playtest
+    from psp.workspace import Workspace
+
+    res = []
+    for n in args.speed_agents:
+        t0, c0 = time.perf_counter(), cpu_seconds()
+        data = playtest(Workspace.at(out / "lb"), DATA / "maps" / SPEED_MAP[0], SPEED_MAP[1], n, 0,
+                        generator=out / "world-b")
+        res.append({"agents": n, "notes": int(len(data.note_times)), "seconds": time.perf_counter() - t0,
+                    "cpu_seconds": cpu_seconds() - c0})
+        print(f"speed: {n} agents on {SPEED_MAP[0]} {SPEED_MAP[1]} ({res[-1]['notes']} notes): "
+              f"{res[-1]['seconds']:.1f} s wall, {res[-1]['cpu_seconds']:.1f} s CPU", flush=True)
+    return res
+
+
+def elite(out: Path, args) -> list[dict]:
+    """The panel's strongest stratum on King For A Day ExpertPlus: its skill-matched rank, and best-of-N."""
+    from psp.agents import AGENT, agent_panel
+    from psp.coldstart import read_new_maps, roll_out
+    from psp.donor import model_home
+    from psp.generate import grid_split
+    from psp.workspace import Workspace
+
+    lb = Workspace.at(out / "lb")
+    home = model_home(lb, out / "world-b")
+    m = read_new_maps(DATA / "maps" / SPEED_MAP[0], SPEED_MAP[1])[0]
+    panel = agent_panel(grid_split(home.ws), args.agents, 0)
+    top = panel.tail(max(1, args.agents // 4))
+    todo = top.assign(map_id=m.map_id, role=AGENT)[["player_id", "map_id", "role"]]
+    res = []
+    for selection, n_traj in (("skill", 32), ("best", 32), ("best", 64)):
+        t0 = time.perf_counter()
+        ro, _ = roll_out(lb, [m], todo, 0, None, n_traj, selection, home=home)
+        scores = [float(r.score) for r in ro.values()]
+        res.append({"selection": selection, "n_traj": n_traj, "mean": float(np.mean(scores)), "scores": scores,
+                    "seconds": time.perf_counter() - t0})
+        print(f"elite: strongest {len(top)} agents, {selection} of {n_traj}: mean {np.mean(scores):.3f} "
+              f"({res[-1]['seconds']:.0f} s)", flush=True)
+    return res
+
+
+CEILING_STREAM = 41        # fresh-draw stream of the ceiling plays (the world's own streams: 16, 20, 31, 12, ...)
+CEILING_MAP_INDEX = 10 ** 6  # a map index no world map has: the draws of a real map are keyed apart
+
+
+def world_ceiling(out: Path, args) -> list[dict]:
+    """The donor world's own motion model (not a learned model: the world's truth) playing the real maps with its
+    strongest players by latent skill and its median ones: the most a panel drawn from this world can show."""
+    from generator.beatmap import load_beatmap
+    from generator.torchsaber.simulate import simulate_batch
+    from generator.world import WorldReader, motion
+    from generator.world.players import player_arrays, sample_players
+    from generator.world.store import play_motion, sample_draws
+    from psp.workspace import Workspace
+
+    players = WorldReader.open(Workspace.at(out / "world-b").world_paths()).players
+    if args.ceiling_population:       # a population of this size drawn as the world draws its players
+        players = sample_players(args.ceiling_population, np.random.default_rng([0, CEILING_STREAM]))
+    order = np.argsort(-players["skill"].to_numpy(float), kind="stable")
+    groups = {"strongest": order[:args.ceiling_players],
+              "median": order[len(order) // 2 - args.ceiling_players // 2:][:args.ceiling_players]}
+    rows = []
+    for folder, diff in (("king-for-a-day", "ExpertPlus"), ("king-for-a-day", "Expert"), ("bang", "ExpertPlus"),
+                         ("bang", "Expert")):
+        bm = load_beatmap(DATA / "maps" / folder, diff)
+        for name, pis in groups.items():
+            t0 = time.perf_counter()
+            draws = [sample_draws(0, CEILING_MAP_INDEX, int(p), len(bm.notes), len(bm.walls), stream=CEILING_STREAM)
+                     for p in pis]
+            traits = player_arrays(players, pis)
+            poses, times, _ = play_motion(motion.map_geometry(bm), traits, *(np.stack([d[i] for d in draws])
+                                                                            for i in range(3)))
+            scores = [float(simulate_batch(bm, poses[c:c + 1], times, float(traits["height"][c]))[0].score)
+                      for c in range(len(pis))]
+            rows.append({"map": f"{folder} {diff}", "group": name, "players": len(pis),
+                         "population": int(len(players)),
+                         "skill": [float(x) for x in players["skill"].to_numpy(float)[pis]],
+                         "mean": float(np.mean(scores)), "max": float(np.max(scores)),
+                         "seconds": time.perf_counter() - t0})
+            print(f"world ceiling ({len(players)}): {rows[-1]['map']:<26} {name:<9} {len(pis)} players: "
+                  f"mean {np.mean(scores):.3f}, best {np.max(scores):.3f} ({rows[-1]['seconds']:.0f} s)", flush=True)
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--scale", default="micro", help="world scale of A and B (default micro, sized below)")
+    p.add_argument("--songs", type=int, default=40)
+    p.add_argument("--players", type=int, default=80)
+    p.add_argument("--plays", type=int, default=10, help="median plays a player (micro)")
+    p.add_argument("--preset", default="micro", help="player-model preset trained on B (default micro)")
+    p.add_argument("--minutes", type=float, default=3.0, help="training minutes on B (default 3)")
+    p.add_argument("--agents", type=int, default=8, help="agents per map (default 8)")
+    p.add_argument("--n-traj", type=int, default=8, help="candidates per chunk of the panel's rows (default 8)")
+    p.add_argument("--fit-seeds", type=int, default=2)
+    p.add_argument("--real", action="store_true")
+    p.add_argument("--speed", action="store_true")
+    p.add_argument("--speed-agents", type=lambda s: [int(x) for x in s.split(",")], default=[8, 32])
+    p.add_argument("--elite", action="store_true")
+    p.add_argument("--ceiling", action="store_true", help="world B's own motion model on real maps (item 6)")
+    p.add_argument("--ceiling-players", type=int, default=5)
+    p.add_argument("--ceiling-population", type=int, default=0,
+                   help="draw this many players as the world does (4000 = the tiny world) instead of world B's")
+    p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "leaderboard-bench.json"
+    res = json.loads(path.read_text()) if path.exists() else {}      # the parts of earlier runs are kept
+    res.update({"args": {k: str(v) for k, v in vars(args).items()},
+                "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())})
+    if not args.skip_fit:
+        res["held_out_maps"] = held_out_maps(args.out, args)
+    if args.real:
+        res["real"] = real_maps(args.out, args)
+    if args.speed:
+        res["speed"] = speed(args.out, args)
+    if args.elite:
+        res["elite"] = elite(args.out, args)
+    if args.ceiling:
+        res["ceiling"] = world_ceiling(args.out, args)
+    path.write_text(json.dumps(res, indent=2, default=float))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
