@@ -1,4 +1,4 @@
-"""Stage 2 of a report: a tree of Section / Paragraph / Note / Table / FigureBlock nodes, no markup.
+"""Stage 2 of a report: a tree of Section / Paragraph / Link / Note / Table / FigureBlock nodes, no markup.
 
 Both renderers (HTML and PDF) walk the same tree, so the two formats hold the same content.
 """
@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 from matplotlib.figure import Figure
+
+from reports.figures.style import export_png
 
 
 @dataclass
@@ -44,12 +46,31 @@ class FigureBlock:
     def png(self, dpi: int = FIGURE_DPI) -> bytes:
         """The figure as PNG bytes, rendered once per dpi (HTML and PDF share it)."""
         if dpi not in self._png:
-            from reports.figures.style import export_png
             self._png[dpi] = export_png(self.figure, dpi=dpi)
         return self._png[dpi]
 
 
-Block = Paragraph | Note | Table | FigureBlock
+@dataclass
+class Link(Paragraph):
+    """A paragraph with links in it: each ``(label, href)`` of ``links`` makes the next occurrence of ``label`` in
+    ``text`` (in order) an anchor to ``href``, an address relative to the report (a file beside it, with an
+    optional ``#fragment``). The PDF prints ``text`` as it is, so the text itself should name the file."""
+
+    links: list[tuple[str, str]] = field(default_factory=list)
+
+    def parts(self) -> list[tuple[str, str | None]]:
+        """``text`` cut into (piece, href or None) in order; raises ValueError when a label is not found."""
+        out, pos = [], 0
+        for label, href in self.links:
+            i = self.text.find(label, pos) if label else -1
+            if i < 0:
+                raise ValueError(f"link label {label!r} is not in the paragraph's text after position {pos}")
+            out += [(self.text[pos:i], None), (label, href)]
+            pos = i + len(label)
+        return [p for p in out + [(self.text[pos:], None)] if p[0]]
+
+
+Block = Paragraph | Note | Table | FigureBlock | Link
 
 
 @dataclass

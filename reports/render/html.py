@@ -9,10 +9,11 @@ from __future__ import annotations
 import base64
 import json
 import math
+import urllib.parse
 
 import jinja2
 
-from reports.tree import FigureBlock, Note, Paragraph, Report, Table, format_value
+from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Table, format_value
 
 _ENV = None
 
@@ -46,6 +47,13 @@ def _table(t: Table) -> dict:
     return {"kind": "table", "caption": t.caption, "columns": cols, "rows": rows, "key": t.key}
 
 
+def _link(b: Link) -> dict:
+    """A Link's pieces for the template (which escapes each). An href is percent-quoted, so it stays a relative
+    address: a ``:`` cannot make it a ``javascript:`` URL."""
+    return {"kind": "link", "parts": [{"text": piece, "href": None if href is None else
+                                       urllib.parse.quote(href, safe="/#=&?,+")} for piece, href in b.parts()]}
+
+
 def _block(b) -> dict:
     if isinstance(b, Table):
         return _table(b)
@@ -54,6 +62,8 @@ def _block(b) -> dict:
                 "src": "data:image/png;base64," + base64.b64encode(b.png()).decode("ascii")}
     if isinstance(b, Note):
         return {"kind": "note", "text": b.text}
+    if isinstance(b, Link):
+        return _link(b)
     if isinstance(b, Paragraph):
         return {"kind": "paragraph", "text": b.text}
     raise TypeError(f"expected a report block, got {type(b).__name__}")

@@ -40,7 +40,7 @@ class _Flow:
         self.page_no += 1
         self.y = MARGIN
         self.fig.text(0.5, 0.25 / PAGE_H, f"{self.footer} — page {self.page_no}", ha="center", va="bottom",
-                      fontsize=7, color="#666666")
+                      fontsize=7, color="#666666", parse_math=False)
 
     def flush(self):
         if self.fig is not None:
@@ -68,7 +68,7 @@ class _Flow:
         if mono:
             kw["family"] = "DejaVu Sans Mono"
         self.fig.text(MARGIN / PAGE_W, self._fy(self.y), "\n".join(lines), fontsize=size, weight=weight,
-                      color=color, va="top", ha="left", linespacing=1.3, **kw)
+                      color=color, va="top", ha="left", linespacing=1.3, parse_math=False, **kw)
         self.y += h + 0.06
 
     def heading(self, s: str, size: float = 13):
@@ -93,6 +93,7 @@ class _Flow:
                 tab.set_fontsize(6.5)
                 tab.auto_set_column_width(list(range(len(cols))))
                 for (r, _), cell in tab.get_celld().items():
+                    cell.get_text().set_parse_math(False)  # user strings: `$...$` is text, not mathtext
                     cell.set_height(1 / (len(chunk) + 1))
                     cell.set_linewidth(0.3)
                     if r == 0:
