@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -62,10 +66,6 @@ def file_digest(path: str | Path, length: int = 12) -> str:
 
 def write_npz_atomic(path: str | Path, arrays: dict) -> None:
     """Write numpy arrays as a compressed .npz atomically (built in memory, then renamed into place)."""
-    import io
-
-    import numpy as np
-
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     write_bytes_atomic(path, buf.getvalue())
@@ -74,7 +74,6 @@ def write_npz_atomic(path: str | Path, arrays: dict) -> None:
 def remove_leftovers(folder: str | Path) -> None:
     """Delete what writers killed mid-write left in ``folder``: the hidden temporaries (".<name>.*") that
     :func:`atomic_path` and folder writers make. Call it only when no writer of ``folder`` is live."""
-    import shutil
     folder = Path(folder)
     if not folder.is_dir():
         return

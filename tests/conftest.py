@@ -13,6 +13,11 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_configure(config):
+    # fuzz tests also carry `slow`, so the default run (-m 'not slow') leaves them out; `make fuzz` runs -m fuzz
+    config.addinivalue_line("markers", "fuzz: long property-based fuzz, >= 10 000 cases per reader (-m fuzz)")
+
+
 def real_data_dir() -> Path:
     env = os.environ.get("PSP_REAL_DATA")
     return Path(env) if env else (REPO / ".." / "shared" / "data").resolve()

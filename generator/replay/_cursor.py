@@ -1,21 +1,39 @@
 """Bounds-checked little-endian reader over bytes: every read failure becomes a ReplayError.
 
 Counts read from a file are checked against the bytes that remain before anything is allocated,
-so a corrupted count can never ask for gigabytes.
+so a corrupted count can never ask for gigabytes; a file is read only when it is at most MAX_REPLAY_BYTES
+(256 MiB: the shared 5-minute 90 Hz BSOR is 2.7 MB, so the limit holds ≈ 8 hours of play at that rate).
 """
 
 from __future__ import annotations
 
+import os
 import struct
+from pathlib import Path
 
 import numpy as np
 
 from generator.errors import ReplayError
+from generator.replay.validate import read_replay_bytes
+
+MAX_REPLAY_BYTES = 256 << 20
 
 _I32 = struct.Struct("<i")
 _I64 = struct.Struct("<q")
 _F32 = struct.Struct("<f")
 _F64 = struct.Struct("<d")
+
+
+def read_bounded(path: str | Path) -> bytes:
+    """The replay file's bytes, refused (ReplayError) before reading when larger than MAX_REPLAY_BYTES."""
+    try:
+        size = os.stat(path).st_size
+    except (OSError, ValueError) as e:
+        raise ReplayError(f"cannot read replay: {getattr(e, 'strerror', None) or e}", file=path) from None
+    if size > MAX_REPLAY_BYTES:
+        raise ReplayError(f"file is {size / 2**20:.0f} MiB, more than any replay's ({MAX_REPLAY_BYTES >> 20} MiB)",
+                          file=path)
+    return read_replay_bytes(path)
 
 
 class Cursor:
@@ -77,11 +95,13 @@ class Cursor:
             return None
         return _I32.unpack_from(self.data, self.pos)[0]
 
-    def count(self, field: str, item_size: int) -> int:
-        """An int32 element count, checked to be ≥ 0 and to fit in the remaining bytes."""
+    def count(self, field: str, item_size: int, limit: int | None = None) -> int:
+        """An int32 element count, checked to be ≥ 0, at most ``limit`` and to fit in the remaining bytes."""
         n = self.i32(field)
         if n < 0:
             raise self.fail(f"negative count {n}", field)
+        if limit is not None and n > limit:
+            raise self.fail(f"count {n} is more than any replay holds ({limit}; corrupted file)", field)
         if item_size > 0 and n * item_size > self.remaining:
             raise self.fail(f"count {n} needs {n * item_size} bytes but only {self.remaining} remain "
                             "(truncated or corrupted file)", field)

@@ -3,6 +3,9 @@
 Supports the element types XROR writers use: double, string, document, array, binary, ObjectId,
 bool, UTC datetime, null, int32, timestamp, int64, decimal128 (kept as raw bytes). Any malformed
 byte → ReplayError naming the dotted path of the element (e.g. ``info.software.activity.score``).
+Every length is checked against the bytes of its enclosing document before it is used, and a document of more
+than MAX_ELEMENTS elements is refused while decoding (each becomes a Python object of ~100 bytes: the shared
+5-minute XROR holds 8 386, so the limit is ≈ 240 times that).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import struct
 from generator.errors import ReplayError
 
 MAX_DEPTH = 64
+MAX_ELEMENTS = 2_000_000
 _I32 = struct.Struct("<i")
 
 
@@ -20,6 +24,7 @@ class _Decoder:
     def __init__(self, data: bytes, file: str | None):
         self.b = memoryview(data)
         self.file = file
+        self.elements = 0
 
     def fail(self, problem: str, path: str) -> ReplayError:
         return ReplayError(problem, file=self.file, field=path or "bson")
@@ -47,6 +52,9 @@ class _Decoder:
         out: dict = {}
         p = pos + 4
         while p < dend:
+            self.elements += 1
+            if self.elements > MAX_ELEMENTS:
+                raise self.fail(f"more than {MAX_ELEMENTS} BSON elements: more than any replay holds", path)
             t = self.b[p]
             key, p = self.cstring(p + 1, dend, path)
             kp = f"{path}.{key}" if path else key

@@ -16,13 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from generator.replay._cursor import Cursor
+from generator.replay._cursor import Cursor, read_bounded
 from generator.replay.types import NoteEvents, Recording
-from generator.replay.validate import finish_poses, read_replay_bytes
+from generator.replay.validate import finish_poses
 
 _HASH = re.compile(r"(?:custom_level_)?([0-9A-Fa-f]{40})(?![0-9A-Fa-f])")
 BSOR_MAGIC = 0x442D3D69
 MAX_VERSION = 1
+# note events allocate ~190 bytes each before their records are read: a count is refused past this (the densest
+# maps run ≈ 20 notes/s, so 250 000 is ≈ 3.5 h of them; the shared replays hold ≤ 1 645)
+MAX_NOTES = 250_000
 
 FRAME_DTYPE = np.dtype([("time", "<f4"), ("fps", "<i4"), ("pose", "<f4", (3, 7))])  # 92 bytes
 NOTE_HEAD = struct.Struct("<iffi")     # noteID, eventTime, spawnTime, eventType
@@ -81,7 +84,7 @@ def _read_info(cur: Cursor) -> dict:
 
 def _read_notes(cur: Cursor) -> NoteEvents:
     _section(cur, 2, "notes")
-    n = cur.count("notes.count", NOTE_HEAD.size)
+    n = cur.count("notes.count", NOTE_HEAD.size, MAX_NOTES)
     data, pos = cur.data, cur.pos
     ids = np.empty(n, np.int64)
     ev_t = np.empty(n, np.float64)
@@ -239,5 +242,5 @@ def parse_bsor(data: bytes, file: str) -> Recording:
 def read_bsor(path: str | Path) -> Recording:
     """Read a ``.bsor`` file. Raises ReplayError (naming file and field) on any malformed input."""
     path = Path(path)
-    data = read_replay_bytes(path)
+    data = read_bounded(path)
     return parse_bsor(data, str(path))

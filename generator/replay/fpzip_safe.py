@@ -26,6 +26,7 @@ from generator.errors import ReplayError
 TIMEOUT_S = 30.0
 MIN_BUDGET = 256 << 20        # bytes of extra address space the child may allocate
 RATIO = 64                    # ... or RATIO × compressed size, whichever is larger
+MAX_BUDGET = 2 << 30          # ... but never more: a header claiming billions of floats fails in the child
 
 
 def _decode_all(streams: list[bytes], out) -> None:
@@ -111,7 +112,7 @@ def decompress_many(streams: list[bytes], file: str | None, fields: list[str]) -
     """Decompress each stream to its float array; any failure → ReplayError naming its field."""
     if not streams:
         return []
-    budget = max(MIN_BUDGET, RATIO * sum(len(s) for s in streams))
+    budget = min(MAX_BUDGET, max(MIN_BUDGET, RATIO * sum(len(s) for s in streams)))
     runner = _run_fork if hasattr(os, "fork") else _run_subprocess
     data, crash = runner(list(streams), budget)
     out, pos = [], 0

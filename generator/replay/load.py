@@ -6,9 +6,9 @@ import struct
 from pathlib import Path
 
 from generator.errors import ReplayError
+from generator.replay._cursor import read_bounded
 from generator.replay.bsor_reader import BSOR_MAGIC, parse_bsor
 from generator.replay.types import Recording
-from generator.replay.validate import read_replay_bytes
 from generator.replay.xror_reader import parse_xror
 
 _BSON_TYPES = frozenset((0x01, 0x02, 0x03, 0x04, 0x05, 0x07, 0x08, 0x09, 0x0A, 0x10, 0x11, 0x12, 0x13))  # first element
@@ -26,7 +26,7 @@ def sniff(data: bytes) -> str | None:
 def load_recording(path: str | Path) -> Recording:
     """Read a BSOR or XROR replay, whatever its extension."""
     path = Path(path)
-    data = read_replay_bytes(path)
+    data = read_bounded(path)
     kind = sniff(data)
     if kind is None:  # e.g. a truncated XROR fails the size check: let the extension pick whose error to give
         kind = {".bsor": "bsor", ".xror": "xror"}.get(path.suffix.lower())

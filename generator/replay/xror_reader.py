@@ -24,13 +24,13 @@ from generator.errors import ReplayError
 from generator.replay.bsor_reader import decode_note_ids, song_hash
 from generator.replay.bson_lite import decode_bson
 from generator.replay.fpzip_safe import decompress_many
+from generator.replay._cursor import read_bounded
 from generator.replay.types import EVENT_BAD, EVENT_BOMB, EVENT_GOOD, EVENT_MISS, NoteEvents, Recording
-from generator.replay.validate import finish_poses, read_replay_bytes
+from generator.replay.validate import finish_poses
 
 JOINTS = ("HEAD", "HAND_LEFT", "HAND_RIGHT")
 POSE_AXES = ("x", "y", "z", "i", "j", "k", "1")
 NOTE_TYPES = {"gc": EVENT_GOOD, "bc": EVENT_BAD, "m": EVENT_MISS, "b": EVENT_BOMB}
-MAX_ROWS = 50_000_000
 
 
 def _get(d, path: str, kind, file: str, default=None):
@@ -252,5 +252,5 @@ def parse_xror(data: bytes, file: str) -> Recording:
 def read_xror(path: str | Path) -> Recording:
     """Read a ``.xror`` file. Raises ReplayError (naming file and field) on any malformed input."""
     path = Path(path)
-    data = read_replay_bytes(path)
+    data = read_bounded(path)
     return parse_xror(data, str(path))
