@@ -139,7 +139,8 @@ def bayes_before_tuning(train, test, seed):
 
 def baseline(cls):
     def run(train, test, seed):
-        return cls(unknown="ignore").fit(train).predict(test) if cls is BiasesBaseline else cls().fit(train).predict(test)
+        model = cls(unknown="ignore") if cls is BiasesBaseline else cls()
+        return model.fit(train).predict(test)
     return run
 
 

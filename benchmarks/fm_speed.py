@@ -23,8 +23,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from psp.experiment import PRESETS  # noqa: E402
-from psp.experiment import BAYES_FM  # noqa: E402
+from psp.experiment import (
+    BAYES_FM,  # noqa: E402
+    PRESETS,  # noqa: E402
+)
 from psp.fm import FMRegressor  # noqa: E402
 from psp.fm_bayes import BayesianFMRegressor  # noqa: E402
 from psp.tables import planted_tables  # noqa: E402

@@ -2,8 +2,10 @@
 
 Paper protocol (``run_paper``): config ``none`` trains the FM on R (human rows) only; ``K``, ``P``, ``KP`` add
 the synthetic rows of those sources for the holdout pairs (N̂ + R̂), flagged by source — P's rows of the paper's
-plan are instead the expert reference players' rows on the maps of N ∪ R (:func:`training_rows`); ``oracle`` (a diagnostic
-upper bound, never combined with other sources) adds the world-only oracle rows the same way. Every model is
+plan are instead the expert reference players' rows on the maps of N ∪ R (:func:`training_rows`; KP also takes
+the same experts' K rows, KP-own does not); ``oracle`` (a diagnostic upper bound, never combined with other
+sources) adds the world-only oracle rows the same way. Held-out-maps protocol (``run_maps``): every play of the
+test maps is a test pair; baselines and FMs with map features and the agent panel's rows. Every model is
 evaluated on the human scores of N. Pairs protocol (``run_pairs``): one FM (``fm``) on the train rows (plus any
 synthetic rows the table has), evaluated on the held-out human pairs — the same pairs for every model.
 
@@ -28,9 +30,9 @@ import pickle
 import shutil
 import tempfile
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -40,16 +42,27 @@ from generator.errors import ExecutorError
 from generator.executor import Backend, run_jobs
 from generator.io import remove_leftovers, write_bytes_atomic, write_csv_atomic, write_json_atomic
 from psp import __version__
-from psp.baselines import BiasesBaseline, MeanBaseline, PlayerSim
+from psp.agents import agent_training_rows
+from psp.baselines import BiasesBaseline, MapFeaturesBaseline, MeanBaseline, PlayerBiasBaseline, PlayerSim
+from psp.evaluation import held_out_map_metrics, score
+from psp.fm import default_device
 from psp.fm_kinds import FM_KINDS, fm_class
 from psp.splits import PAIR, Split, check_r
 from psp.tables import HUMAN, ORACLE, SYNTHETIC_SOURCES
 
 CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P"), ORACLE: (ORACLE,),
-           "K-agents": ("K",), f"{ORACLE}-agents": (ORACLE,)}
+           "K-agents": ("K",), f"{ORACLE}-agents": (ORACLE,), "KP-own": ("K", "P")}
+# which sources of the reference rows (the paper's P plan: the expert reference players) a configuration takes.
+# KP as the paper builds it: the experts' P rows and the same experts' K rows (the rollouts P tracked), so KP
+# adds to K both the tracked motion and its untracked original; KP-own (psp's variant until 2026-12-25, a
+# labelled extra, fitted when named) takes the experts' P rows only. Every other configuration takes the P rows
+# of its sources.
+REFERENCE_SOURCES = {"KP": ("K", "P"), "KP-own": ("P",)}
 # agents-only configurations: R + the population agents' rows on the maps of N ∪ R (psp.agents), no row of a
 # pair's own player
 AGENT_CONFIGS = ("K-agents", f"{ORACLE}-agents")
+# the FM configurations of the held-out-maps protocol (run_maps)
+MAPS_CONFIGS = ("map_features", "K-agents", "K-agents+map_features")
 SWEEP = (1, 2, 4, 8, 16, 32, 64)
 PRED_COLUMNS = ["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]
 PAPER_FM = dict(embed_dim=16, batch_size=512, dropout=0.5, lr=3e-4, weight_decay=0.1)
@@ -83,13 +96,12 @@ def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str,
     """The training rows of ``config``: R (human, flagged human) + the ``synthetic`` rows of its sources for
     the pairs in N ∪ R (each pair's own player) + the ``references`` rows of its sources — the paper's P plan:
     the expert reference players' rows on the maps of N ∪ R, which enter by the panels' one rule
-    (:func:`psp.agents.agent_training_rows`: never a test pair itself). An agents-only configuration is R +
+    (:func:`psp.agents.agent_training_rows`: never a test pair itself) — the sources ``REFERENCE_SOURCES`` names
+    (KP: the experts' P and K rows; every other configuration: P's). An agents-only configuration is R +
     the ``agents`` rows of its source alone, with no own-player row.
 
     ``synthetic`` rows of other players are not used: P rows of the paper plan come as ``references``
     (psp.physics_generate.load_p_rows), and only when tracked from the panel's K rollouts."""
-    from psp.agents import agent_training_rows
-
     r = split.train[PAIR + ["score"]].assign(source=HUMAN)
     sources = CONFIGS[config]
     if config in AGENT_CONFIGS:
@@ -99,8 +111,9 @@ def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str,
         syn = synthetic[synthetic["source"].isin(sources)]
         syn = syn.merge(split.holdout_pairs.drop_duplicates(), on=PAIR, how="inner")
         parts.append(syn[PAIR + ["score", "source"]])
-    if sources and references is not None and len(references):
-        parts.append(agent_training_rows(split, references, sources))
+    refs = REFERENCE_SOURCES.get(config, tuple(s for s in sources if s == "P"))
+    if refs and references is not None and len(references):
+        parts.append(agent_training_rows(split, references, refs))
     return pd.concat(parts, ignore_index=True)
 
 
@@ -117,16 +130,7 @@ def _fingerprint(rows: pd.DataFrame, test: pd.DataFrame, params: dict) -> str:
     return h.hexdigest()[:16]
 
 
-def _score(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
-    ok = ~np.isnan(y_pred)
-    yt, yp = y_true[ok], y_pred[ok]
-    se = (yt - yp) ** 2
-    n = int(ok.sum())
-    varies = n > 2 and np.ptp(yp) > 1e-12 and np.ptp(yt) > 1e-12  # r of a constant prediction is undefined
-    r = float(np.corrcoef(yt, yp)[0, 1]) if varies else float("nan")
-    return dict(mse=float(se.mean()) if n else float("nan"),
-                mse_se=float(se.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
-                r=r, n=n, coverage=float(ok.mean()) if len(ok) else float("nan"))
+_score = score          # the one home of a model's MSE ± SE and r: psp.evaluation
 
 
 def _predictions(test: pd.DataFrame, y_pred: np.ndarray, model: str, seed, embed) -> pd.DataFrame:
@@ -177,9 +181,9 @@ def _fit_run(run: Run, rows: pd.DataFrame, test: pd.DataFrame, fm_params: dict, 
 class FitContext:
     """What every FM run reads: the training sets (features joined), the test rows and the fit settings."""
     train_sets: dict
-    test: pd.DataFrame
+    test: dict                # model name -> test rows with that model's features joined
     fm_params: dict
-    features: tuple
+    features: dict            # model name -> its feature columns
     out_dir: Path
     device: str | None
     model: str
@@ -187,15 +191,13 @@ class FitContext:
 
 def fit_job(ctx: FitContext, run: Run) -> dict:
     """One FM run as an executor job: fit (or resume) it into its run folder; returns its run.json."""
-    return _fit_run(run, ctx.train_sets[run.model], ctx.test, ctx.fm_params, ctx.features, ctx.out_dir,
-                    ctx.device, ctx.model)
+    return _fit_run(run, ctx.train_sets[run.model], ctx.test[run.model], ctx.fm_params, ctx.features[run.model],
+                    ctx.out_dir, ctx.device, ctx.model)
 
 
 def fit_backend(backend: Backend | None, device: str | None) -> Backend:
     """``backend`` (default: this process), with one GPU per Ray task when the fits run on CUDA. Forked local
     workers cannot use CUDA (a CUDA context does not survive a fork), so that combination is refused."""
-    from psp.fm import default_device
-
     backend = (backend or Backend()).validate()
     if default_device(device).type != "cuda":
         return backend
@@ -223,13 +225,17 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
                    baselines: dict[str, tuple] | None = None, embeds: Iterable[int] = (16,), main_embed: int = 16,
                    seeds: Iterable[int] = range(5), fm_params: dict | None = None,
                    features: pd.DataFrame | None = None, device: str | None = None, progress: bool = True,
-                   meta: dict | None = None, model: str = "sgd", backend: Backend | None = None) -> dict:
+                   meta: dict | None = None, model: str = "sgd", backend: Backend | None = None,
+                   model_features: dict | None = None, evaluate=None) -> dict:
     """Fit every FM model in ``train_sets`` (name → training rows) × ``embeds`` × ``seeds`` and every baseline
     (name → (estimator, rows)), evaluate on ``test`` (human rows), write ``metrics.json``, ``predictions.csv``
     and the models under ``out_dir``; return the metrics dict. ``model`` picks the FM kind (``MODELS``:
     ``sgd`` = :class:`FMRegressor`, ``bayes`` = :class:`BayesianFMRegressor`); ``fm_params`` default to its
     defaults. The FM runs are executor jobs on ``backend`` (default: one after another in this process);
-    each writes its own run folder, and this process aggregates the folders."""
+    each writes its own run folder, and this process aggregates the folders. ``model_features`` (name → frame
+    or None) gives a model side features other than ``features`` (the held-out-maps protocol fits FMs with
+    and without map features on one test set); ``evaluate(predictions) -> dict`` adds entries to the metrics
+    from every model's combined predictions before they are written."""
     out_dir = Path(out_dir)
     fm_class(model)                                       # a clear error for an unknown kind
     fm_params = dict(MODELS[model][1] if fm_params is None else fm_params)
@@ -240,6 +246,8 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
     embeds, seeds = sorted(set(int(e) for e in embeds) | {int(main_embed)}), [int(s) for s in seeds]
     feat_cols = tuple(features.columns) if features is not None else ()
     test_f = _with_features(test.reset_index(drop=True), features)
+    feats = {name: (model_features or {}).get(name, features) for name in train_sets}
+    cols = {name: tuple(f.columns) if f is not None else () for name, f in feats.items()}
     all_preds, configs, sweep = [], {}, {}
     for name, (est, rows) in (baselines or {}).items():
         t0 = time.perf_counter()
@@ -250,8 +258,10 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
         all_preds.append(_predictions(test, y_pred, name, np.nan, np.nan))
         write_bytes_atomic(out_dir / "models" / f"{name.replace(':', '_')}.pkl", pickle.dumps(est))
     runs = [Run(name, e, s) for name in train_sets for e in embeds for s in seeds]
-    context = FitContext({name: _with_features(rows, features) for name, rows in train_sets.items()}, test_f,
-                         fm_params, feat_cols, out_dir, device, model)
+    context = FitContext({name: _with_features(rows, feats[name]) for name, rows in train_sets.items()},
+                         {name: test_f if feats[name] is features else
+                          _with_features(test.reset_index(drop=True), feats[name]) for name in train_sets},
+                         fm_params, cols, out_dir, device, model)
     bar = tqdm(total=len(runs), desc="fitting", unit="run", disable=not progress)
 
     def tick(i: int, _info) -> None:
@@ -277,7 +287,12 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
                              main_embed=int(main_embed),
                              embeds=embeds, seeds=seeds, n_test=len(test), features=list(feat_cols),
                              created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
-    write_csv_atomic(out_dir / "predictions.csv", pd.concat(all_preds, ignore_index=True)[PRED_COLUMNS])
+    if model_features:
+        metrics["meta"]["model_features"] = {name: list(c) for name, c in cols.items()}
+    predictions = pd.concat(all_preds, ignore_index=True)[PRED_COLUMNS]
+    if evaluate is not None:
+        metrics.update(evaluate(predictions))
+    write_csv_atomic(out_dir / "predictions.csv", predictions)
     write_json_atomic(out_dir / "metrics.json", _jsonable(metrics))  # last: marks a finished experiment
     return metrics
 
@@ -314,6 +329,39 @@ def run_pairs(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
     baselines = {"mean": (MeanBaseline(), train), "biases": (BiasesBaseline(unknown="ignore"), train)}
     meta = dict(kw.pop("meta", {}) or {}, split=split.name, split_seed=split.seed, split_params=split.params)
     return run_experiment({"fm": rows}, split.test, out_dir, baselines=baselines, meta=meta, **kw)
+
+
+def run_maps(split: Split, out_dir: str | Path, map_features: pd.DataFrame | None = None,
+             agents: pd.DataFrame | None = None, configs: Iterable[str] = (),
+             difficulty: pd.Series | None = None, **kw) -> dict:
+    """The held-out-maps experiment (a ``maps`` split: every play of the test maps is a test pair) with the
+    baselines a user would try first and the FMs, on the same test pairs: ``mean``, ``player_bias`` (a new map
+    has no bias) and, given ``map_features`` (map_id → numeric columns, psp.mapfeatures), ``map_features``
+    (player bias + a regressor on what the map file says). FM ``configs``: ``map_features`` (R with the map
+    features as side features), ``K-agents`` (R + the panel's ``agents`` rows on every map, held-out ones
+    included: :func:`training_rows`) and ``K-agents+map_features`` (both); with none, a plain ``fm`` on R.
+    ``metrics.json`` also gets the within-map r and per-difficulty rows (``difficulty``: map_id → level) of
+    every model (:func:`psp.evaluation.held_out_map_metrics`)."""
+    train = split.train.assign(source=HUMAN)
+    rows = train[PAIR + ["score", "source"]]
+    baselines = {"mean": (MeanBaseline(), train), "player_bias": (PlayerBiasBaseline(), train)}
+    if map_features is not None:
+        baselines["map_features"] = (MapFeaturesBaseline(features=map_features), train)
+    train_sets, model_features = {}, {}
+    for c in configs:
+        if c not in MAPS_CONFIGS:
+            raise ValueError(f"unknown held-out-maps configuration {c!r}; expected one of {', '.join(MAPS_CONFIGS)}")
+        if c.endswith("map_features") and map_features is None:
+            raise ValueError(f"configuration {c!r} needs map features")
+        train_sets[f"fm:{c}"] = training_rows(split, None, "K-agents", agents) if c.startswith("K-agents") else rows
+        model_features[f"fm:{c}"] = map_features if c.endswith("map_features") else None
+    if not train_sets:
+        train_sets, model_features = {"fm": rows}, {"fm": None}
+    main_embed = int(kw.get("main_embed", 16))
+    meta = dict(kw.pop("meta", {}) or {}, split=split.name, split_seed=split.seed, split_params=split.params)
+    return run_experiment(train_sets, split.test, out_dir, baselines=baselines, meta=meta,
+                          model_features=model_features,
+                          evaluate=lambda p: held_out_map_metrics(p, difficulty, main_embed), **kw)
 
 
 def _nanmean(values) -> float:

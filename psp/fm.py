@@ -36,8 +36,8 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -200,7 +200,8 @@ class FMRegressor(BaseEstimator, RegressorMixin):
     """
 
     def __init__(self, embed_dim: int = 16, batch_size: int = 512, dropout: float = 0.5, lr: float = 3e-4,
-                 weight_decay: float = 0.1, dropout_linear: float | None = None, max_epochs: int = 200, patience: int = 10, val_fraction: float = 0.1,
+                 weight_decay: float = 0.1, dropout_linear: float | None = None, max_epochs: int = 200,
+                 patience: int = 10, val_fraction: float = 0.1,
                  init_std: float = 0.01, l2: float = 0.0, l2_linear: float = 0.0,
                  lr_decays: int = 0, lr_decay_factor: float = 0.3, features: tuple | None = None, lazy: bool = True,
                  unknown: str = "nan", seed: int = 0, device: str | None = None, n_threads: int | None = 1,
@@ -294,7 +295,7 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         return idx, np.nan_to_num((num - self.feature_mean_) / self.feature_scale_)
 
     # ----- training -----
-    def fit(self, X: pd.DataFrame, y=None) -> "FMRegressor":
+    def fit(self, X: pd.DataFrame, y=None) -> FMRegressor:
         """Learn from rows X (see class docstring). Returns self."""
         self._check_params()
         t0 = time.perf_counter()
@@ -430,7 +431,7 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         return self.rows_of("player_id", list(player_ids)) > 0, self.rows_of("map_id", list(map_ids)) > 0
 
     # ----- fold-in of new maps -----
-    def fold_in_maps(self, X: pd.DataFrame, y=None, max_epochs: int = 100) -> "FMRegressor":
+    def fold_in_maps(self, X: pd.DataFrame, y=None, max_epochs: int = 100) -> FMRegressor:
         """Learn embeddings for maps that are new to the model from their rows (typically synthetic), with
         every other parameter frozen. Rows of already-known maps in X are ignored. Returns self."""
         self._require_fitted()
@@ -468,7 +469,7 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         return Path(path)
 
     @classmethod
-    def load(cls, path: str | Path, device: str | None = None) -> "FMRegressor":
+    def load(cls, path: str | Path, device: str | None = None) -> FMRegressor:
         """Read a model written by :meth:`save` (onto ``device``, default CUDA when available)."""
         state = torch.load(path, map_location="cpu", weights_only=True)
         cfg = dict(state["config"])

@@ -21,7 +21,8 @@ the fix used until 2026-12-14, made the chain mix
 slowly on the world's 100 k-row human table. Groups: flag, numeric features, and players + maps. By default
 (``shared_prior=True``) players and maps share one group, as myFM does when given no groups; one group
 per field (``shared_prior=False``, libFM's per-field grouping) measured worse on the planted peers table
-(0.00336 vs 0.00324 MSE at 100 sweeps; on the world's table it was a little better, 0.01007 vs 0.01016), plausibly because the product v_p·v_m is invariant
+(0.00336 vs 0.00324 MSE at 100 sweeps; on the world's table it was a little better, 0.01007 vs 0.01016),
+plausibly because the product v_p·v_m is invariant
 to rescaling v_p up and v_m down, and separate priors let the two scales drift apart.
 
 Sampler: every parameter θ enters ŷ linearly, ŷ = g_θ + θ h_θ, so its full conditional is Gaussian with
@@ -44,7 +45,10 @@ about 1.9x the time of one chain). The reason is that on tables with ~10 rows pe
 itself overfits (libFM and myFM do the same): on the world's top 10 per map the posterior noise sd falls from
 0.07 to 0.02 over 600 sweeps and the test MSE rises with it, while on the world's full table and the planted
 peers table the test MSE still falls at 100 sweeps. Tables too small to hold out ``MIN_TUNE_ROWS`` rows run
-``n_iter`` sweeps.
+``n_iter`` sweeps. From ``OVERLAP_ROWS`` rows on (with two CPUs; ``overlap`` forces it on or off) the pilot and
+the final chain run at once in two threads (:meth:`BayesianFMRegressor._overlapped`): a chain's draws do not
+depend on its length, so the final chain runs until the pilot has chosen and keeps what a chain of that length
+keeps — the same samples, bit for bit, in about one chain's time on two cores.
 
 Prediction is the posterior predictive mean: the average of ŷ over the samples after ``burn_in`` (thinned to
 at most ``max_samples`` stored draws, float32; default 40: on the planted peers table 40 instead of 80 stored
@@ -60,6 +64,8 @@ The sampler is NumPy (float64) on the CPU; ``device`` is accepted for interface 
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from pathlib import Path
 
@@ -87,6 +93,10 @@ BIAS_REG = 5.0          # ridge pseudo-count of the biases fit behind the auto i
 # sampling sd (~√(2/n) of it: 10 % at 200 rows) exceeds the gains measured from choosing (2–5 %), and on the
 # 2 000-row leaderboards (~180 held out) choosing measured 2 % worse than 100 fixed sweeps (RESULTS.md, 2026-12-19)
 MIN_TUNE_ROWS = 200
+# from this many training rows (and with >= 2 CPUs) the pilot and final chains run at once in two threads
+# (``overlap=None``; same samples): below it the threads' Python overhead contends for the GIL
+OVERLAP_ROWS = 50_000
+STATE_BLOCK = 1 << 16   # rows per block when a parameter state's ŷ and q are computed (_state_parts)
 
 
 def _noise_rate(y: np.ndarray) -> float:
@@ -144,9 +154,10 @@ class _Field:
     """Group sums and gathers for one one-hot field over the training rows.
 
     ``sum(v)`` = per-level Σ v over the rows of that level (length n_levels); ``expand(a)`` = a[level of
-    each row]. The rows are sorted by the first field, so that field uses contiguous segments
-    (``np.add.reduceat`` / ``np.repeat``); the others use a CSR level × row indicator matrix (``A @ v``
-    measured ~2x faster than ``np.bincount`` on scattered rows) and fancy indexing."""
+    each row]. The rows are sorted by the first field, so that field sums contiguous segments
+    (``np.add.reduceat``); the others use a CSR level × row indicator matrix (``A @ v`` measured ~2x faster
+    than ``np.bincount`` on scattered rows). ``expand`` is ``np.take`` for every field: the same values as
+    ``np.repeat`` over the segments, 3.4x faster at 1 M rows and 100 k levels (benchmarks/fm_scale.py)."""
 
     def __init__(self, local: np.ndarray, n_levels: int, sorted_rows: bool):
         self.local, self.n = local, n_levels
@@ -155,7 +166,6 @@ class _Field:
         if sorted_rows:
             self.present = np.flatnonzero(self.counts > 0)
             self.starts = np.r_[0, np.cumsum(self.counts[self.present])[:-1]].astype(np.int64)
-            self.reps = self.counts[self.present].astype(np.int64)
         else:
             m = len(local)
             self.A = sp.csr_matrix((np.ones(m, np.float32), (local, np.arange(m))), shape=(n_levels, m))
@@ -168,7 +178,133 @@ class _Field:
         return out
 
     def expand(self, a: np.ndarray) -> np.ndarray:
-        return np.repeat(a[self.present], self.reps) if self.sorted else a[self.local]
+        return np.take(a, self.local)
+
+
+class _Chain:
+    """One Gibbs chain's state and its sweep, in the order the sampler draws (see the module docstring).
+
+    A sweep draws α, then each group's (μ, λ), then w0, then per column f of the parameter tables (the k
+    embedding dimensions, then the linear weights) each active one-hot field's block and each numeric feature.
+    e (n,) and q (k, n) are cached in float32 and recomputed exactly every ``REFRESH`` sweeps."""
+
+    def __init__(self, fm: BayesianFMRegressor, idx: np.ndarray, num: np.ndarray, y: np.ndarray,
+                 rng: np.random.Generator):
+        self.fm, self.rng = fm, rng
+        self.noise_b0 = _noise_rate(y)
+        self.rates = _precision_rates(y, int(fm.embed_dim))
+        order = np.argsort(idx[:, 0], kind="stable")         # rows sorted by player: contiguous segments
+        self.idx, self.num, self.y = idx[order], np.ascontiguousarray(num[order]), y[order]
+        idx, num, y = self.idx, self.num, self.y
+        self.numT = np.ascontiguousarray(num.T, dtype=np.float32)  # (D, n): one contiguous row per feature
+        self.k, self.n, self.D = k, n, D = int(fm.embed_dim), len(y), num.shape[1]
+        self.slices = slices = fm._field_slices()
+        R = slices[1].stop
+        biases, auto_std = _initial_state(y, idx[:, 0], idx[:, 1], k, R)
+        self.init_std = init_std = float(fm.init_std) if fm.init_std is not None else auto_std
+        self.E = E = np.zeros((R, k + 1))
+        E[1:, :k] = rng.normal(0, init_std, (R - 1, k))
+        E[:, k] = biases
+        self.Nf = np.zeros((D, k + 1))
+        self.Nf[:, :k] = rng.normal(0, init_std, (D, k))
+        # per field: local level of each row, counts; fields with one observed level stay at zero
+        self.fields = [_Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0))
+                       for c, s in enumerate(slices)]
+        self.active = [int((fd.counts > 0).sum()) > 1 for fd in self.fields]
+        for c, s in enumerate(slices):
+            if not self.active[c]:
+                E[s] = 0.0
+        self.w0 = 0.0
+        self.mu, self.lam = np.zeros((len(GROUPS), k + 1)), np.ones((len(GROUPS), k + 1))
+        self.e, self.q = self.exact()
+        self.xx = (self.numT * self.numT).sum(1) if D else None
+        self.hb, self.tb = np.empty(n, np.float32), np.empty(n, np.float32)   # work buffers: no allocation per step
+        self.alpha = float("nan")
+
+    def exact(self) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals e (n,) and q (k, n), q[f] = Σ_l v_{l,f} x_l, from the parameters in float64. The sampler
+        keeps them in float32 (half the memory traffic) updated incrementally, and recomputes them every
+        ``REFRESH`` sweeps so rounding cannot drift."""
+        pred, q64 = self.fm._state_parts(self.E, self.Nf, self.w0, self.idx, self.num)
+        e64 = self.y - pred
+        return e64.astype(np.float32), np.ascontiguousarray(q64.T, dtype=np.float32)
+
+    def sweep(self, it: int) -> None:
+        if it and it % REFRESH == 0:
+            self.e, self.q = self.exact()
+        # noise precision
+        self.alpha = self.rng.gamma((A0 + self.n) / 2, 2.0 / (self.noise_b0 + float(np.dot(self.e, self.e))))
+        self._hyper()
+        # global bias (h = 1)
+        prec = self.alpha * self.n + LAMBDA_W0
+        new = self.rng.normal(self.alpha * (float(self.e.sum(dtype=np.float64)) + self.n * self.w0) / prec,
+                              1.0 / math.sqrt(prec))
+        self.e -= np.float32(new - self.w0)
+        self.w0 = new
+        # linear weights (h = 1 for the active level; h = x_d for a numeric feature), then dimension f
+        for f in list(range(self.k)) + [self.k]:
+            for c in range(3):
+                if self.active[c]:
+                    self._field_column(c, f)
+            for d in range(self.D):                                             # numeric features: one at a time
+                self._feature(d, f)
+
+    def _hyper(self) -> None:
+        """Group hyper-parameters (μ_g, λ_g) for the linear weights and each embedding dimension."""
+        E, mu, lam, rng = self.E, self.mu, self.lam, self.rng
+        for g, c in enumerate((0, 1, 2, None)):
+            if c is None:
+                T = self.Nf
+            elif not self.active[c]:
+                continue
+            else:
+                T = E[self.slices[c]]
+            if self.fm.shared_prior and c == 0 and self.active[1]:         # one prior for players and maps
+                T = np.concatenate([T, E[self.slices[1]]])
+            elif self.fm.shared_prior and c == 1 and self.active[0]:
+                lam[1], mu[1] = lam[0], mu[0]
+                continue
+            if len(T) == 0:
+                continue
+            ng = len(T)
+            lam[g] = rng.gamma((AL + ng + 1) / 2,
+                               2.0 / (self.rates + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2))
+            mu[g] = rng.normal((T.sum(0) + G0 * M0) / (ng + G0), 1.0 / np.sqrt((ng + G0) * lam[g]))
+
+    def _field_column(self, c: int, f: int) -> None:
+        """Draw column f (an embedding dimension, or the linear weight when f = k) of field c's levels at once."""
+        s, fd, e, hb, tb, alpha = self.slices[c], self.fields[c], self.e, self.hb, self.tb, self.alpha
+        old = self.E[s, f]
+        if f == self.k:                                                 # linear weight
+            hh = fd.counts
+            eh = fd.sum(e) + old * hh
+        else:                                                           # embedding dimension f
+            np.subtract(self.q[f], fd.expand(old.astype(np.float32)), out=hb)   # h = q_f − v_f
+            hh = fd.sum(np.multiply(hb, hb, out=tb))
+            eh = fd.sum(np.multiply(e, hb, out=tb)) + old * hh
+        prec = alpha * hh + self.lam[c, f]
+        new = (alpha * eh + self.mu[c, f] * self.lam[c, f]) / prec + self.rng.standard_normal(fd.n) / np.sqrt(prec)
+        dl = fd.expand((new - old).astype(np.float32))
+        if f == self.k:
+            e -= dl
+        else:
+            e -= np.multiply(dl, hb, out=tb)
+            self.q[f] += dl
+        self.E[s, f] = new
+
+    def _feature(self, d: int, f: int) -> None:
+        """Draw column f of numeric feature d (its linear weight when f = k)."""
+        x, old, k, q = self.numT[d], self.Nf[d, f], self.k, self.q
+        h = x if f == k else x * (q[f] - x * old)
+        hh = self.xx[d] if f == k else float(h @ h)
+        prec = self.alpha * hh + self.lam[3, f]
+        new = self.rng.normal((self.alpha * (float(self.e @ h) + old * hh) + self.mu[3, f] * self.lam[3, f]) / prec,
+                              1.0 / math.sqrt(prec))
+        self.e -= np.float32(new - old) * h
+        if f < k:
+            q[f] += np.float32(new - old) * x
+        self.Nf[d, f] = new
+
 
 
 class BayesianFMRegressor(BaseEstimator, RegressorMixin):
@@ -193,7 +329,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     def __init__(self, embed_dim: int = 16, n_iter: int = 100, burn_in: int | None = None, max_samples: int = 40,
                  init_std: float | None = None, shared_prior: bool = True, features: tuple | None = None,
                  tune_fraction: float | None = 0.1, unknown: str = "nan", seed: int = 0,
-                 device: str | None = None, verbose: bool = False):
+                 device: str | None = None, verbose: bool = False, overlap: bool | None = None):
         self.embed_dim = embed_dim
         self.n_iter = n_iter
         self.burn_in = burn_in
@@ -206,6 +342,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         self.seed = seed
         self.device = device
         self.verbose = verbose
+        self.overlap = overlap
 
     # the ID <-> table-row bookkeeping and input encoding are exactly FMRegressor's
     rows_of = FMRegressor.rows_of
@@ -236,7 +373,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         return [slice(1, P + 1), slice(P + S + 1, R), slice(P + 1, P + S + 1)]
 
     # ----- training -----
-    def fit(self, X: pd.DataFrame, y=None) -> "BayesianFMRegressor":
+    def fit(self, X: pd.DataFrame, y=None) -> BayesianFMRegressor:
         """Run the Gibbs sampler on rows X (see class docstring) and keep the post-burn-in samples; first, unless
         ``tune_fraction`` is None or the table is too small, a pilot chain chooses the number of sweeps
         (:meth:`_tune_sweeps`). Returns self."""
@@ -254,10 +391,14 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         # on the world's 100 k-row human table (0.01287 vs 0.00999 MSE at 100 sweeps; benchmarks/RESULTS.md).
         self.y_mean_, self.y_scale_ = float(y.mean()), 1.0
         y = y - self.y_mean_
-        n_iter, self.pilot_mse_ = self._tune_sweeps(idx, num, y)
-        burn = n_iter // 5 if self.burn_in is None else int(self.burn_in)
         rng = np.random.default_rng(int(self.seed))
-        keep, e, _, active, init_std = self._sample(idx, num, y, n_iter, burn, rng)
+        if self._overlaps(len(y)):
+            n_iter, keep, rmse, active, init_std = self._overlapped(idx, num, y, rng)
+        else:
+            n_iter, self.pilot_mse_ = self._tune_sweeps(idx, num, y)
+            burn = n_iter // 5 if self.burn_in is None else int(self.burn_in)
+            keep, e, _, active, init_std = self._sample(idx, num, y, n_iter, burn, rng)
+            rmse = float(math.sqrt(e @ e / len(e)))
         self.init_std_ = init_std
         self.samples_ = {key: np.stack(v) for key, v in keep.items()}
         self.active_ = np.array(active)
@@ -265,9 +406,50 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         self.n_samples_ = len(keep["E"])
         self.val_mse_ = float("nan") if self.pilot_mse_ is None else float(self.pilot_mse_[n_iter])
         self.residual_var_ = float(np.mean(1.0 / self.samples_["alpha"])) * self.y_scale_ ** 2
-        self.train_rmse_ = float(math.sqrt(e @ e / len(e))) * self.y_scale_
+        self.train_rmse_ = rmse * self.y_scale_
         self.fit_seconds_ = time.perf_counter() - t0
         return self
+
+    def _overlaps(self, n_rows: int) -> bool:
+        """Whether :meth:`fit` runs the pilot chain and the final chain at once (:meth:`_overlapped`)."""
+        if self.tune_fraction is None or self.overlap is False:
+            return False
+        return bool(self.overlap) or (n_rows >= OVERLAP_ROWS and len(os.sched_getaffinity(0)) >= 2)
+
+    def _overlapped(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray, rng: np.random.Generator):
+        """The pilot chain (this thread) and the final chain (a second thread) at once: the final chain runs
+        until the pilot has chosen t sweeps, keeping every state from the earliest burn-in any t can have, and
+        then keeps the states a chain of exactly t sweeps keeps. Same samples, bit for bit, as pilot then final
+        (a chain's draws do not depend on its length), in about the time of one chain on two cores: NumPy
+        releases the GIL in its array loops. Costs the memory of up to ``n_iter`` stored states.
+        Returns (t, kept states, training RMSE after sweep t, active fields, initial sd)."""
+        n_iter = int(self.n_iter)
+        burn0 = None if self.burn_in is None else int(self.burn_in)
+        lo = burn0 if burn0 is not None else max(1, n_iter // 5) // 5    # the pilot's t >= max(1, n_iter // 5)
+        stop_at, out = [n_iter], {}
+
+        def final():
+            try:
+                out["chain"] = self._sample(idx, num, y, n_iter, None, rng, keep_from=lo, stop=lambda: stop_at[0])
+            except BaseException as exc:          # re-raised in the caller's thread below
+                out["error"] = exc
+
+        worker = threading.Thread(target=final, name="psp-bayes-final", daemon=True)
+        worker.start()
+        t = 0                                     # a failing pilot stops the final chain at its next sweep
+        try:
+            t, self.pilot_mse_ = self._tune_sweeps(idx, num, y)
+        finally:
+            stop_at[0] = t
+            worker.join()
+        if "error" in out:
+            raise out["error"]
+        allkeep, _, _, active, init_std = out["chain"]
+        burn = t // 5 if burn0 is None else burn0
+        stride = max(1, math.ceil((t - burn) / int(self.max_samples)))
+        kept = range(burn - lo, t - lo, stride)
+        keep = {key: [v[i] for i in kept] for key, v in allkeep.items() if key != "rmse"}
+        return t, keep, allkeep["rmse"][t - 1], active, init_std
 
     def _tune_sweeps(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray):
         """The number of sweeps, chosen on a pilot chain: ``tune_fraction`` of the human rows (drawn with the
@@ -308,124 +490,57 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             mse[t] = float(np.mean((np.clip(mean + self.y_mean_, 0.0, 1.0) - vy) ** 2))
         return int(np.argmin(mse)), mse
 
-    def _sample(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray, n_iter: int, burn: int,
-                rng: np.random.Generator, monitor=None):
+    def _sample(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray, n_iter: int, burn: int | None,
+                rng: np.random.Generator, monitor=None, keep_from: int | None = None, stop=None):
         """Gibbs-sample the model on rows (idx, num, centred y) for ``n_iter`` sweeps; keep (thinned) the states
         after ``burn`` and call ``monitor(E, Nf, w0)`` after every sweep if given. Returns (kept states, final
-        residuals, last α, which fields are active, the initial embedding sd)."""
-        noise_b0 = _noise_rate(y)
-        rates = _precision_rates(y, int(self.embed_dim))
-        order = np.argsort(idx[:, 0], kind="stable")         # rows sorted by player: contiguous segments
-        idx, num, y = idx[order], np.ascontiguousarray(num[order]), y[order]
-        numT = np.ascontiguousarray(num.T, dtype=np.float32)  # (D, n): one contiguous row per feature
-        k, n, D = int(self.embed_dim), len(y), num.shape[1]
-        slices = self._field_slices()
-        R = slices[1].stop
-        biases, auto_std = _initial_state(y, idx[:, 0], idx[:, 1], k, R)
-        init_std = float(self.init_std) if self.init_std is not None else auto_std
-        E = np.zeros((R, k + 1))
-        E[1:, :k] = rng.normal(0, init_std, (R - 1, k))
-        E[:, k] = biases
-        Nf = np.zeros((D, k + 1))
-        Nf[:, :k] = rng.normal(0, init_std, (D, k))
-        # per field: local level of each row, counts; fields with one observed level stay at zero
-        fields = [_Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0)) for c, s in enumerate(slices)]
-        active = [int((fd.counts > 0).sum()) > 1 for fd in fields]
-        for c, s in enumerate(slices):
-            if not active[c]:
-                E[s] = 0.0
-        w0 = 0.0
-        mu, lam = np.zeros((len(GROUPS), k + 1)), np.ones((len(GROUPS), k + 1))
+        residuals, last α, which fields are active, the initial embedding sd).
 
-        def exact():
-            """Residuals e (n,) and q (k, n), q[f] = Σ_l v_{l,f} x_l, from the parameters in float64. The
-            sampler keeps them in float32 (half the memory traffic) updated incrementally, and recomputes
-            them every ``REFRESH`` sweeps so rounding cannot drift."""
-            q64 = sum(E[idx[:, c], :k] for c in range(3)) + (num @ Nf[:, :k] if D else 0.0)
-            e64 = y - self._predict_state(E, Nf, w0, idx, num)
-            return e64.astype(np.float32), np.ascontiguousarray(q64.T, dtype=np.float32)
-
-        e, q = exact()
-        stride = max(1, math.ceil((n_iter - burn) / int(self.max_samples)))
-        keep = {key: [] for key in ("E", "N", "w0", "alpha", "mu", "lam")}
-        xx = (numT * numT).sum(1) if D else None
-        hb, tb = np.empty(n, np.float32), np.empty(n, np.float32)   # work buffers: no allocation per step
+        ``keep_from`` (the overlapped final chain of :meth:`fit`): keep every state from that sweep on instead
+        of thinning, record the training RMSE after every sweep (``keep["rmse"]``), and stop before sweep
+        ``stop()`` (read before each sweep: the pilot chain sets it when it has chosen). The draws of a sweep do
+        not depend on ``n_iter``, so a chain of t sweeps is the first t sweeps of a longer one."""
+        chain = _Chain(self, idx, num, y, rng)
+        stride = max(1, math.ceil((n_iter - (burn or 0)) / int(self.max_samples)))
+        keep = {key: [] for key in ("E", "N", "w0", "alpha", "mu", "lam")} | ({"rmse": []} if keep_from is not None
+                                                                             else {})
         for it in range(n_iter):
-            if it and it % REFRESH == 0:
-                e, q = exact()
-            # noise precision
-            alpha = rng.gamma((A0 + n) / 2, 2.0 / (noise_b0 + float(np.dot(e, e))))
-            # group hyper-parameters (μ_g, λ_g) for the linear weights and each embedding dimension
-            for g, c in enumerate((0, 1, 2, None)):
-                if c is None:
-                    T = Nf
-                elif not active[c]:
-                    continue
-                else:
-                    T = E[slices[c]]
-                if self.shared_prior and c == 0 and active[1]:         # one prior for players and maps
-                    T = np.concatenate([T, E[slices[1]]])
-                elif self.shared_prior and c == 1 and active[0]:
-                    lam[1], mu[1] = lam[0], mu[0]
-                    continue
-                if len(T) == 0:
-                    continue
-                ng = len(T)
-                lam[g] = rng.gamma((AL + ng + 1) / 2,
-                                   2.0 / (rates + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2))
-                mu[g] = rng.normal((T.sum(0) + G0 * M0) / (ng + G0), 1.0 / np.sqrt((ng + G0) * lam[g]))
-            # global bias (h = 1)
-            prec = alpha * n + LAMBDA_W0
-            new = rng.normal(alpha * (float(e.sum(dtype=np.float64)) + n * w0) / prec, 1.0 / math.sqrt(prec))
-            e -= np.float32(new - w0)
-            w0 = new
-            # linear weights (h = 1 for the active level; h = x_d for a numeric feature), then dimension f
-            for f in list(range(k)) + [k]:
-                for c in range(3):
-                    if not active[c]:
-                        continue
-                    s, fd = slices[c], fields[c]
-                    old = E[s, f]
-                    if f == k:                                                  # linear weight
-                        hh = fd.counts
-                        eh = fd.sum(e) + old * hh
-                    else:                                                       # embedding dimension f
-                        np.subtract(q[f], fd.expand(old.astype(np.float32)), out=hb)   # h = q_f − v_f
-                        hh = fd.sum(np.multiply(hb, hb, out=tb))
-                        eh = fd.sum(np.multiply(e, hb, out=tb)) + old * hh
-                    prec = alpha * hh + lam[c, f]
-                    new = (alpha * eh + mu[c, f] * lam[c, f]) / prec + rng.standard_normal(fd.n) / np.sqrt(prec)
-                    dl = fd.expand((new - old).astype(np.float32))
-                    if f == k:
-                        e -= dl
-                    else:
-                        e -= np.multiply(dl, hb, out=tb)
-                        q[f] += dl
-                    E[s, f] = new
-                for d in range(D):                                              # numeric features: one at a time
-                    x, old = numT[d], Nf[d, f]
-                    h = x if f == k else x * (q[f] - x * old)
-                    hh = xx[d] if f == k else float(h @ h)
-                    prec = alpha * hh + lam[3, f]
-                    new = rng.normal((alpha * (float(e @ h) + old * hh) + mu[3, f] * lam[3, f]) / prec,
-                                     1.0 / math.sqrt(prec))
-                    e -= np.float32(new - old) * h
-                    if f < k:
-                        q[f] += np.float32(new - old) * x
-                    Nf[d, f] = new
-            if monitor is None and it >= burn and (it - burn) % stride == 0:
-                for key, val in (("E", E), ("N", Nf), ("w0", w0), ("alpha", alpha), ("mu", mu), ("lam", lam)):
+            if stop is not None and it >= stop():
+                break
+            chain.sweep(it)
+            if monitor is None and (it >= keep_from if keep_from is not None else
+                                    it >= burn and (it - burn) % stride == 0):
+                for key, val in (("E", chain.E), ("N", chain.Nf), ("w0", chain.w0), ("alpha", chain.alpha),
+                                 ("mu", chain.mu), ("lam", chain.lam)):
                     keep[key].append(np.array(val, dtype=np.float32 if key in ("E", "N") else np.float64))
+            if keep_from is not None:
+                keep["rmse"].append(float(math.sqrt(chain.e @ chain.e / chain.n)))
             if monitor is not None:
-                monitor(E, Nf, w0)
+                monitor(chain.E, chain.Nf, chain.w0)
             if self.verbose and (it + 1) % 10 == 0:
-                print(f"sweep {it + 1}: train rmse {math.sqrt(e @ e / n) * self.y_scale_:.5f}, "
-                      f"noise sd {self.y_scale_ / math.sqrt(alpha):.5f}")
-        return keep, e, alpha, active, init_std
+                print(f"sweep {it + 1}: train rmse {math.sqrt(chain.e @ chain.e / chain.n) * self.y_scale_:.5f}, "
+                      f"noise sd {self.y_scale_ / math.sqrt(chain.alpha):.5f}")
+        return keep, chain.e, chain.alpha, chain.active, chain.init_std
 
     @staticmethod
     def _predict_state(E, Nf, w0, idx, num, active=(True, True, True)) -> np.ndarray:
         """ŷ of one parameter state (unclipped). E (R, k+1), Nf (D, k+1), idx (B, 3), num (B, D)."""
+        return BayesianFMRegressor._state_parts(E, Nf, w0, idx, num)[0]
+
+    @staticmethod
+    def _state_parts(E, Nf, w0, idx, num) -> tuple[np.ndarray, np.ndarray]:
+        """(ŷ unclipped, q) of one parameter state, q (B, k) = Σ_l v_l x_l: one gather of E serves both (the
+        sampler's exact recomputation needs both; gathering twice cost a sweep's time every ``REFRESH``).
+        Rows go in blocks of ``STATE_BLOCK``: each row's arithmetic is the same, and the (B, 3, k+1) gather of
+        a block stays in cache — at 1 M rows 6.5x faster than one gather of them all, and 1 GB less memory."""
+        if len(idx) <= STATE_BLOCK:
+            return BayesianFMRegressor._state_block(E, Nf, w0, idx, num)
+        parts = [BayesianFMRegressor._state_block(E, Nf, w0, idx[a:a + STATE_BLOCK], num[a:a + STATE_BLOCK])
+                 for a in range(0, len(idx), STATE_BLOCK)]
+        return np.concatenate([p for p, _ in parts]), np.concatenate([q for _, q in parts])
+
+    @staticmethod
+    def _state_block(E, Nf, w0, idx, num) -> tuple[np.ndarray, np.ndarray]:
         k = E.shape[1] - 1
         g = E[idx]                                                                 # (B, 3, k+1)
         lin = w0 + g[..., k].sum(1)
@@ -434,7 +549,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             lin = lin + num @ Nf[:, k]
             s = s + num @ Nf[:, :k]
             sq = sq + (num * num) @ (Nf[:, :k] ** 2).sum(1)
-        return lin + 0.5 * ((s * s).sum(1) - sq)
+        return lin + 0.5 * ((s * s).sum(1) - sq), s
 
     # ----- inference -----
     def predict_dist(self, X: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -465,7 +580,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
 
     # ----- fold-in of new maps -----
     def fold_in_maps(self, X: pd.DataFrame, y=None, n_iter: int = 20, max_epochs: int | None = None
-                     ) -> "BayesianFMRegressor":
+                     ) -> BayesianFMRegressor:
         """Sample embeddings for maps new to the model from their rows (typically synthetic), every other
         parameter frozen: for each stored sample, ``n_iter`` Gibbs sweeps over the new maps' parameters only,
         conditional on that sample (its α and map-group hyper-parameters). ``max_epochs`` is accepted for
@@ -530,7 +645,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         return Path(path)
 
     @classmethod
-    def load(cls, path: str | Path, device: str | None = None) -> "BayesianFMRegressor":
+    def load(cls, path: str | Path, device: str | None = None) -> BayesianFMRegressor:
         """Read a model written by :meth:`save` (``device`` accepted for parity; the model runs on the CPU)."""
         state = torch.load(path, map_location="cpu", weights_only=True)
         if state.get("kind") != "bayes":

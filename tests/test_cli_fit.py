@@ -115,3 +115,101 @@ def test_unavailable_device_fails_before_writing(tmp_path, capsys, monkeypatch):
     assert main(["fit", "--workspace", str(ws), "--device", "cuda", *FAST]) == 1
     assert "CUDA was requested but is not available" in capsys.readouterr().err
     assert not (ws / "splits").exists() and not (ws / "fit").exists()
+
+
+def test_cli_builds_one_request_and_makes_one_library_call(tmp_path, monkeypatch, capsys):
+    import psp.cli.fit as cli_fit
+    from psp.fitting import FitRequest, FitResult
+
+    seen = []
+
+    def fake_fit(request):
+        seen.append(request)
+        return FitResult({"configs": {"mean": dict(mse=0.1, mse_se=0.01, r=None, n=3, fit_seconds=0.0)}}, "pairs",
+                         9, 3, tmp_path, notes=("note: hello",))
+    monkeypatch.setattr(cli_fit, "fit", fake_fit)
+    assert main(["fit", "--scores", str(tmp_path / "x.csv"), "--out", str(tmp_path / "o"), "--seeds", "2",
+                 "--split", "maps", "--test-fraction", "0.3", "--quiet"]) == 0
+    (req,) = seen
+    assert isinstance(req, FitRequest) and req.seeds == 2 and req.split == "maps" and req.test_fraction == 0.3
+    assert req.recommender_seeds is None and req.workspace is None and req.quiet
+    with pytest.raises(Exception):
+        req.seeds = 3                                   # frozen
+    out = capsys.readouterr()
+    assert "note: hello" in out.err and "split pairs: 9 training pairs, 3 test pairs" in out.out
+
+
+def test_leaderboard_scale_defaults(tmp_path, monkeypatch, capsys):
+    """From LEADERBOARD_ROWS training rows on: one seed and no recommender by default; asked for, the
+    recommender's Bayesian FM runs the experiment's chosen sweep count without a pilot chain."""
+    import psp.fitting as fitting
+    from psp.recommend import Ensemble
+
+    assert fitting._scale_defaults(fitting.FitRequest(), fitting.LEADERBOARD_ROWS - 1)[:2] == (5, 3)
+    assert fitting._scale_defaults(fitting.FitRequest(seeds=2), fitting.LEADERBOARD_ROWS)[:2] == (2, 0)
+    human, _ = planted_tables(n_players=120, n_maps=60, density=0.4, seed=3)
+    csv = tmp_path / "t.csv"
+    human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)
+    monkeypatch.setattr(fitting, "LEADERBOARD_ROWS", 1000)
+    args = ["fit", "--scores", str(csv), "--iters", "30", "--embed", "4", "--quiet", "--out"]
+    assert main([*args, str(tmp_path / "plain")]) == 0
+    m = json.loads((tmp_path / "plain" / "metrics.json").read_text())
+    assert m["meta"]["seeds"] == [0] and m["meta"]["scale"]["seeds"] == "default 1"
+    assert m["meta"]["fm_params"]["max_samples"] == fitting.LEADERBOARD_SAMPLES
+    assert not (tmp_path / "plain" / "recommender").exists() and "leaderboard scale" in capsys.readouterr().err
+    out = tmp_path / "out"
+    assert main([*args, str(out), "--recommender-seeds", "1"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    chosen = m["configs"]["fm"]["n_epochs"][0]
+    ens = Ensemble.load(out / "recommender")
+    assert len(ens.models) == 1 and ens.models[0].tune_fraction is None and ens.models[0].n_epochs_ == chosen
+
+
+def test_fit_scores_maps_split(tmp_path):
+    human, _ = planted_tables(n_players=80, n_maps=40, density=0.5, seed=1)
+    csv = tmp_path / "mine.csv"
+    human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)
+    out = tmp_path / "out"
+    assert main(["fit", "--scores", str(csv), "--split", "maps", "--seeds", "1", "--recommender-seeds", "0",
+                 "--out", str(out), *FAST]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m["configs"]) == {"mean", "player_bias", "fm"} and m["meta"]["split"] == "maps"
+    test = pd.read_csv(out / "split" / "test.csv", dtype=str)
+    assert test["map_id"].nunique() == 8 and not set(test["map_id"]) & set(pd.read_csv(out / "split" / "train.csv",
+                                                                                      dtype=str)["map_id"])
+    assert set(m["within_map"]) == {"mean", "player_bias", "fm"}
+
+
+def _leaderboard_ws(root, n_maps=16):
+    """A planted workspace whose maps are real map folders (varying note counts) listed in world/maps.csv,
+    and whose K.csv holds agent rows of a 6-player panel on every map."""
+    from leaderboard_fixtures import write_map
+
+    ws = make_workspace(root, sources=("K",), n_players=70, n_maps=n_maps)
+    levels = ["Easy", "Hard"]
+    maps = sorted(pd.read_csv(ws / "scores" / "human.csv", dtype=str)["map_id"].unique())
+    rows = []
+    for i, m in enumerate(maps):
+        write_map(ws / "world" / "maps" / m, {levels[i % 2]: 16 + 4 * i})
+        rows.append(dict(map_id=m, folder=m, difficulty=levels[i % 2], characteristic="Standard"))
+    pd.DataFrame(rows).to_csv(ws / "world" / "maps.csv", index=False)
+    k = pd.read_csv(ws / "synthetic" / "K.csv", dtype={"player_id": str, "map_id": str})
+    agents = k[k.player_id.isin(sorted(k.player_id.unique())[:6])].assign(exemplars="agent")
+    agents["player_id"] = "agent-" + agents["player_id"]
+    pd.concat([k.assign(exemplars="own"), agents]).to_csv(ws / "synthetic" / "K.csv", index=False)
+    return ws
+
+
+def test_fit_workspace_maps_split_names_every_model(tmp_path, capsys):
+    ws = _leaderboard_ws(tmp_path / "WS")
+    out = tmp_path / "out"
+    assert main(["fit", "--workspace", str(ws), "--split", "maps", "--seeds", "1", "--recommender-seeds", "0",
+                 "--out", str(out), *FAST]) == 0
+    names = {"mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents", "fm:K-agents+map_features"}
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m["configs"]) == names and set(m["by_difficulty"]) <= {"Easy", "Hard"}
+    assert set(pd.read_csv(out / "predictions.csv")["model"]) == names
+    assert "within r" in capsys.readouterr().out
+    assert main(["fit", "--workspace", str(ws), "--split", "maps", "--synthetic", "K", "--out", str(tmp_path / "o2"),
+                 *FAST]) == 1
+    assert "unknown configuration 'K'" in capsys.readouterr().err and not (tmp_path / "o2").exists()

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from test_cli_fit import make_workspace
 
 from generator.errors import TableError
 from psp.cli import main
 from psp.tables import ORACLE, load_scores, load_synthetic, select_synthetic, synthetic_meta
-from test_cli_fit import make_workspace
 
 FAST = ["--iters", "6", "--seeds", "1", "--quiet"]
 # (n_ref, n_traj, selection, exemplars) -> offset added to the planted K score; only (5, 32, best, own) is K's
@@ -38,7 +38,8 @@ def tiny() -> pd.DataFrame:
 def test_select_keeps_exactly_the_prediction_rows():
     got = select_synthetic(tiny())
     assert len(got) == 2
-    assert got[["n_ref", "n_traj", "selection", "exemplars"]].drop_duplicates().values.tolist() == [[5, 32, "best", "own"]]
+    variants = got[["n_ref", "n_traj", "selection", "exemplars"]].drop_duplicates().values.tolist()
+    assert variants == [[5, 32, "best", "own"]]
     assert got["score"].tolist() == [0.5, 0.6]
     one = select_synthetic(tiny(), n_ref=1)
     assert one["score"].round(6).tolist() == [0.3, 0.4] and set(one["n_traj"]) == {32}
@@ -102,7 +103,8 @@ def test_oracle_rejected_in_human_tables_and_other_sources_in_oracle_csv(tmp_pat
                   "source": ["human", ORACLE]}).to_csv(human, index=False)
     with pytest.raises(TableError) as exc:
         load_scores(human)
-    assert exc.value.field == "source" and "row 2 (line 3): unknown source 'oracle'; allowed: human, K, P" in str(exc.value)
+    assert exc.value.field == "source"
+    assert "row 2 (line 3): unknown source 'oracle'; allowed: human, K, P" in str(exc.value)
     with pytest.raises(TableError) as exc:
         load_synthetic(human, ORACLE)
     assert "unknown source 'human'; allowed: oracle" in str(exc.value)
@@ -148,7 +150,8 @@ def test_fit_k_and_oracle_in_one_run(ws, fitted):
     assert len(ps) == metrics["configs"]["player_sim:K"]["n"] > 0
     np.testing.assert_allclose(ps["y_pred"], ps["score"], atol=1e-9)
     po = _player_sim(fitted / "fit", "player_sim:oracle").merge(h, on=["player_id", "map_id"], how="left")
-    np.testing.assert_allclose(po["y_pred"], np.clip(po["score"] + 0.01, 0, 1) / 2 + np.clip(po["score"] + 0.03, 0, 1) / 2,
+    np.testing.assert_allclose(po["y_pred"],
+                               np.clip(po["score"] + 0.01, 0, 1) / 2 + np.clip(po["score"] + 0.03, 0, 1) / 2,
                                atol=1e-9)
     # the recommender learns from predictions only: no oracle flag in its FM
     from psp.recommend import Ensemble

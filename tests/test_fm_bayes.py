@@ -315,6 +315,7 @@ def test_recommender_with_bayes_model(planted, tmp_path):
 
 def test_cli_model_choice(tmp_path):
     import json
+
     from psp.cli import main
     human, _ = planted_tables(n_players=60, n_maps=40, density=0.5, seed=3)
     csv = tmp_path / "mine.csv"

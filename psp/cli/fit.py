@@ -1,7 +1,8 @@
 """``psp fit``: split the human scores, fit FMs (with and without synthetic rows) and baselines, evaluate.
 
-Thin: reads the tables, builds the split, calls :mod:`psp.experiment` and :mod:`psp.recommend`, prints a summary.
-Everything is validated before anything is written; outputs appear atomically.
+Thin: parses the flags into a :class:`psp.fitting.FitRequest`, makes the one library call
+:func:`psp.fitting.fit` (which validates everything before writing anything, outputs atomically) and prints
+its summary.
 """
 
 from __future__ import annotations
@@ -10,25 +11,18 @@ import argparse
 import sys
 from pathlib import Path
 
-import pandas as pd
-
-from generator.errors import TableError, WorkspaceError
 from generator.rollout.selection import PREDICTION_SELECTIONS
-from psp.experiment import AGENT_CONFIGS, BAYES_FM, CONFIGS, PRESETS, SWEEP, fit_backend, run_pairs, run_paper
-from psp.fm import default_device
+from psp.experiment import BAYES_FM, PRESETS, SWEEP
+from psp.fitting import LEADERBOARD_ROWS, RECOMMENDER_SEEDS, SEEDS, SPLITS, FitRequest, FitResult, fit, print_notes
 from psp.fm_kinds import FM_KINDS
-from psp.generate import check_k_split
-from psp.recommend import fit_recommender
-from psp.splits import check_r, paper_split, pairs_split, write_split
-from psp.tables import (DEFAULT_N_REF, DIAGNOSTIC_SOURCES, HUMAN, ORACLE, SYNTHETIC_SOURCES, ScoreTable,
-                        load_map_features, load_scores, load_synthetic, synthetic_meta)
-from psp.workspace import Workspace
+from psp.tables import DEFAULT_N_REF
 
 EPILOG = """examples:
   psp fit --workspace WS --synthetic K                paper protocol; configs none, K; 5 seeds
   psp fit --workspace WS --synthetic K,oracle         also the oracle diagnostic (fm:oracle, player_sim:oracle)
   psp fit --workspace WS --synthetic K --n-ref 1      K rows generated with 1 style exemplar instead of 5
   psp fit --workspace WS --synthetic K,KP             configs none, K, KP
+  psp fit --workspace WS --synthetic K,P,KP,KP-own    also psp's earlier KP (own-pair K + the experts' P rows)
   psp fit --workspace WS --synthetic K,P,KP           all three; P's rows as P.csv's plan says (see below)
   psp fit --workspace WS --synthetic K,K-agents       also agents-only: N from the population agents' rows
                                                       (psp generate --agents-per-map A), no own-player row
@@ -36,6 +30,9 @@ EPILOG = """examples:
   psp fit --workspace WS --sweep --seeds 5            embedding sweep 1 2 4 8 16 32 64
   psp fit --scores my_scores.csv --split pairs --out fit-out
                                                       your own table: random 10 % of pairs held out
+  psp fit --workspace LB --split maps                 held-out maps: 20 % of the maps, every play on them a
+                                                      test pair; mean, player_bias, map_features and the FMs
+                                                      fm:map_features, fm:K-agents, fm:K-agents+map_features
   psp fit --workspace WS --model sgd --preset tuned   the mini-batch SGD FM instead of the Bayesian one
   psp fit --workspace WS --seeds 5 --workers 2        the FM runs in 2 local processes (same files as 1)
   psp fit --workspace WS --sweep --backend ray --address HEAD:6379
@@ -55,7 +52,8 @@ synthetic tables (WS/synthetic/SOURCE.csv):
                 n_traj present and n_ref = --n-ref (default 5); the other variants are diagnostics and are left
                 out, never averaged in. Repeats of the chosen variant (seeds) are averaged.
   P.csv         holds the rows of its latest plan (WS/synthetic/P.json: mode, origin). Configurations P and KP
-                use them by plan:
+                use them by plan (KP as the paper builds it: K's own-pair rows + the experts' P rows + the
+                same experts' K rows, the rollouts P tracked; KP-own leaves those K rows out):
                   --physics paper --from K   (the paper's P rows) the expert reference players' tracked K
                                              rollouts (exemplars=expert) on every map of N ∪ R; never a row of
                                              a test pair's own player on its test map (the rule of the
@@ -71,6 +69,12 @@ outputs (DIR = --out, default WS/fit):
   DIR/predictions.csv   player_id,map_id,y_true,y_pred,model,seed,embed for every test pair and model
   DIR/runs/, models/    saved FM runs (re-running skips finished ones) and baselines
   DIR/recommender/      FM ensemble on all rows, used by `psp recommend`
+held-out maps (--split maps): the maps' features come from the workspace's map files (psp.mapfeatures, cached
+  in WS); fm:K-agents needs K.csv's agent rows (psp generate --agents-per-map A). metrics.json also holds
+  "within_map" (per model: MSE ± SE, r, within-map r) and "by_difficulty" (the same per difficulty level).
+""" + f"""leaderboard scale: from {LEADERBOARD_ROWS:,} human training rows on, --seeds defaults to 1 (not {SEEDS}) and
+  --recommender-seeds to 0 (not {RECOMMENDER_SEEDS}): no recommender unless asked for; asked for, its Bayesian
+  FMs run the sweep count the experiment's pilot chain chose, without a pilot of their own.
 """
 
 
@@ -79,14 +83,17 @@ def register(subparsers) -> None:
                               description="Split the human scores (paper protocol or random pairs), fit "
                                           "factorization machines with and without synthetic rows and the "
                                           "baselines, and evaluate them on the same held-out pairs. Inputs are "
-                                          "validated before anything is written.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                                          "validated before anything is written.", epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_argument_group("inputs")
     src.add_argument("--workspace", type=Path,
                      help="workspace with scores/human.csv and synthetic/{K,P,oracle}.csv")
     src.add_argument("--scores", type=Path, help="your own score table (CSV/Parquet: player_id,map_id,score[,source])")
     src.add_argument("--synthetic", default=None,
-                     help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,oracle "
-                          "(default: each of K,P,KP whose sources exist; the oracle diagnostic only when named)")
+                     help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,KP-own,"
+                          "oracle,K-agents,oracle-agents (default: each of K,P,KP whose sources exist; the oracle "
+                          "diagnostic only when named); --split maps: from map_features,K-agents,"
+                          "K-agents+map_features (default: those the workspace has inputs for)")
     src.add_argument("--n-ref", type=int, default=DEFAULT_N_REF,
                      help=f"which K/P rows to use: those generated with this many style exemplars (default "
                           f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
@@ -98,10 +105,11 @@ def register(subparsers) -> None:
     src.add_argument("--effort-features", action="store_true",
                      help="also the maps' mean physics effort and energy from WS/synthetic/P.csv as FM features")
     sp = p.add_argument_group("split")
-    sp.add_argument("--split", choices=("paper", "pairs"), default=None,
-                    help="protocol (default: paper for --workspace, pairs for --scores)")
+    sp.add_argument("--split", choices=SPLITS, default=None,
+                    help="protocol (default: paper for --workspace, pairs for --scores; maps: held-out maps)")
     sp.add_argument("--seed", type=int, default=0, help="split seed (default 0)")
-    sp.add_argument("--test-fraction", type=float, default=0.1, help="pairs: held-out fraction (default 0.1)")
+    sp.add_argument("--test-fraction", type=float, default=None,
+                    help="pairs: held-out share of the pairs (default 0.1); maps: of the maps (default 0.2)")
     sp.add_argument("--n-size", type=int, default=1000, help="paper: cap on |N| (default 1000)")
     sp.add_argument("--holdout-maps", type=float, default=0.1, help="paper: held-out map fraction (0.1)")
     sp.add_argument("--holdout-players", type=float, default=0.1, help="paper: held-out player fraction (0.1)")
@@ -119,15 +127,18 @@ def register(subparsers) -> None:
                          "benchmarks/RESULTS.md)")
     fm.add_argument("--embed", type=int, default=16, help="embedding size (default 16)")
     fm.add_argument("--sweep", action="store_true", help=f"also fit embedding sizes {' '.join(map(str, SWEEP))}")
-    fm.add_argument("--seeds", type=int, default=5, help="seeds per configuration (default 5)")
+    fm.add_argument("--seeds", type=int, default=None,
+                    help=f"seeds per configuration (default {SEEDS}; 1 at leaderboard scale, see below)")
     fm.add_argument("--epochs", type=int, default=None, help="sgd: maximum epochs (default 200)")
     fm.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
-    fm.add_argument("--recommender-seeds", type=int, default=3,
-                    help="models in the recommender ensemble (0 skips it; default 3)")
+    fm.add_argument("--recommender-seeds", type=int, default=None,
+                    help=f"models in the recommender ensemble (0 skips it; default {RECOMMENDER_SEEDS}; 0 at "
+                         f"leaderboard scale)")
     ex = p.add_argument_group("executor (the FM runs of the experiment; the recommender fits in this process)")
     ex.add_argument("--workers", type=int, default=1,
                     help="FM runs at once, one process each with one torch thread (default 1: this process); "
-                         "with --backend ray and no --address, the CPUs of the local Ray instance")
+                         "with --backend ray and no --address, the CPUs of the local Ray instance. A Bayesian "
+                         "FM on >= 50 000 rows also runs its pilot chain in a second thread (same samples)")
     ex.add_argument("--backend", default="local", choices=("local", "ray"),
                     help="where the runs go: local processes (default) or Ray tasks (pip install 'psp[ray]')")
     ex.add_argument("--address", default=None,
@@ -137,211 +148,36 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _configs(arg: str | None, available: set[str]) -> list[str]:
-    if arg is None:  # the oracle diagnostic only when asked for
-        wanted = [c for c in ("K", "P", "KP") if set(CONFIGS[c]) <= available and available]
-    else:
-        wanted = [c.strip() for c in arg.split(",") if c.strip()]
-        for c in wanted:
-            if c not in CONFIGS and ORACLE in c:
-                raise TableError(f"configuration {c!r} combines oracle with other sources; oracle is a "
-                                 f"diagnostic upper bound and is fitted alone", field="--synthetic",
-                                 hint="list it as its own configuration, e.g. --synthetic K,oracle")
-            if c not in CONFIGS:
-                raise TableError(f"unknown configuration {c!r}; expected some of K,P,KP,oracle,K-agents,"
-                                 f"oracle-agents",
-                                 field="--synthetic")
-    return ["none"] + [c for c in dict.fromkeys(wanted) if c != "none"]
-
-
-def _load_inputs(args) -> tuple[ScoreTable, pd.DataFrame | None, pd.DataFrame | None, Path, Path | None, dict,
-                                pd.DataFrame | None]:
-    """(human, synthetic rows, map features, out dir, splits dir, synthetic meta, P's reference rows) — all
-    validated, nothing written. Synthetic rows are the selected prediction rows of each table
-    (psp.tables.select_synthetic); P.csv is read by psp.physics_generate.load_p_rows, which parts its plans."""
-    if (args.workspace is None) == (args.scores is None):
-        raise WorkspaceError("give exactly one of --workspace WS or --scores FILE", field="--workspace")
-    if args.n_ref < 0:
-        raise TableError(f"expected --n-ref >= 0, got {args.n_ref}", field="--n-ref")
-    features = None
-    if args.scores is not None:
-        if args.out is None:
-            raise WorkspaceError("--scores needs --out DIR", field="--out")
-        if args.effort_features:
-            raise WorkspaceError("--effort-features reads WS/synthetic/P.csv: it needs --workspace",
-                                 field="--effort-features")
-        table = load_scores(args.scores, default_source=HUMAN)
-        human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
-        meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
-        return human, synthetic, features, args.out, None, meta, None
-    ws = Workspace.at(args.workspace)
-    if not ws.root.is_dir():
-        raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world`")
-    ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")
-    human = load_scores(ws.human_csv).human
-    wanted = None if args.synthetic is None else _configs(args.synthetic, set(SYNTHETIC_SOURCES))
-    need = {s for c in (wanted or []) for s in CONFIGS[c]}
-    frames, meta, references = [], {}, None
-    for s in SYNTHETIC_SOURCES:
-        path = ws.synthetic_csv(s)
-        if s in need:
-            hint = ("write the oracle diagnostic first (the generator's oracle replay)" if s == ORACLE
-                    else "generate synthetic scores first (Robo-Saber generator)")
-            ws.require(path, f"synthetic table {s}", hint=hint)
-        if not (path.exists() and (s in need or (wanted is None and s not in DIAGNOSTIC_SOURCES))):
-            continue
-        if s == "P":
-            p = _p_rows(path, args.n_ref, named=s in need)
-            frames += [p.pairs] if p.pairs is not None else []
-            references, meta[s] = p.references, p.info()
-            continue
-        t = load_synthetic(path, s, n_ref=args.n_ref, selection=args.selection)
-        frames.append(t.frame)
-        meta[s] = synthetic_meta(t)
-    synthetic = pd.concat(frames, ignore_index=True) if frames else None
-    if args.map_features:
-        cols = [c.strip() for c in args.map_features.split(",") if c.strip()]
-        features = load_map_features(ws.require(ws.maps_csv, "map statistics"), cols)
-    if args.effort_features:
-        from psp.physics_generate import map_effort
-        effort = map_effort(ws.synthetic_csv("P"))
-        features = effort if features is None else features.join(effort, how="left")
-    return human, synthetic, features, args.out or ws.fit_dir, ws.splits_dir, meta, references
-
-
-def _p_rows(path: Path, n_ref: int, named: bool):
-    """P.csv's rows as fit uses them (psp.physics_generate.PRows). A table with only the paper plan's rows
-    tracked from fresh world plays is refused when P is named (and left out, with a note, when not)."""
-    from psp.physics_generate import load_p_rows
-
-    p = load_p_rows(path, n_ref)
-    if p.pairs is None and p.references is None and p.left_out:
-        why = (f"{path} holds only the paper plan tracked from fresh world plays (--from human): the world's own "
-               f"motion model with the reference players' true traits, the oracle's information, so no fit uses it")
-        if named:
-            raise TableError(why, file=path, field="origin",
-                             hint="psp generate --synthetic K --experts 3, then psp generate --synthetic P --from K")
-        print(f"note: {why}", file=sys.stderr)
-    return p
-
-
 def run(args) -> int:
-    from generator.executor import Backend
-
-    default_device(args.device)  # a bad --device fails before anything is read or written
-    if args.workers < 1:
-        raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
-    backend = fit_backend(Backend(args.backend, workers=args.workers, address=args.address).preflight(),
-                          args.device)
-    human, synthetic, features, out, splits_dir, synthetic_info, references = _load_inputs(args)
-    split_name = args.split or ("paper" if args.workspace is not None else "pairs")
-    if split_name == "pairs" and args.synthetic is not None and ORACLE in _configs(args.synthetic, set()):
-        raise TableError("the oracle diagnostic is compared only in the paper protocol", field="--synthetic",
-                         hint="drop oracle from --synthetic, or use --split paper")
-    have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
-    have |= {"P"} if references is not None and len(references) else set()
-    if split_name == "paper":
-        split = paper_split(human, seed=args.seed, drop_top=args.drop_top, holdout_maps=args.holdout_maps,
-                            holdout_players=args.holdout_players, n_size=args.n_size, max_n_share=args.max_n_share)
-        check_r(split)
-        configs = _configs(args.synthetic, have)
-        agents, configs = _agents(args, configs)
-        for source in ("K", "P"):
-            if args.workspace is not None and any(source in CONFIGS[c] for c in configs):
-                check_k_split(Workspace.at(args.workspace), split, source)
-        missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
-        if missing:
-            raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
-                             hint="drop those configurations or generate the synthetic table")
-    else:
-        if references is not None and len(references):
-            print("note: P.csv's rows of the paper plan (expert reference players) are used by the paper "
-                  "protocol only", file=sys.stderr)
-        split, agents = pairs_split(human, test_fraction=args.test_fraction, seed=args.seed), None
-    if args.seeds < 1 or args.embed < 1:
-        raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
-    if args.iters is not None and args.iters < 2:
-        raise TableError(f"expected --iters >= 2, got {args.iters}", field="--iters")
-    if args.model == "bayes":
-        fm_params = dict(BAYES_FM)
-        if args.iters:
-            fm_params["n_iter"] = args.iters
-    else:
-        fm_params = dict(PRESETS[args.preset])
-        if args.epochs:
-            fm_params["max_epochs"] = args.epochs
-    kw = dict(embeds=SWEEP if args.sweep else (args.embed,), main_embed=args.embed, seeds=range(args.seeds),
-              fm_params=fm_params, features=features, device=args.device, progress=not args.quiet,
-              meta=dict(preset=args.preset, synthetic=synthetic_info), model=args.model, backend=backend)
-    # everything validated: start writing
-    write_split(split, (splits_dir / split_name) if splits_dir else (out / "split"))
-    if split_name == "paper":
-        metrics = run_paper(split, synthetic, out, configs=configs, agents=agents, references=references, **kw)
-    else:
-        metrics = run_pairs(split, synthetic, out, **kw)
-    if args.recommender_seeds > 0:
-        rows = human.frame[["player_id", "map_id", "score", "source"]]
-        if synthetic is not None and len(synthetic):  # predictions only: the oracle diagnostic stays out
-            syn = synthetic[~synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
-            rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
-        for panel in (agents, references):  # the panels, so that new maps fold in from their rows
-            if panel is not None and len(panel):
-                ag = panel[~panel["source"].isin(DIAGNOSTIC_SOURCES)]
-                rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
-        fit_recommender(rows, seeds=range(args.recommender_seeds), fm_params=dict(fm_params, embed_dim=args.embed),
-                        features=features, device=args.device, progress=not args.quiet,
-                        model=args.model).save(out / "recommender")
-    _print_summary(metrics, split_name, len(split.train), len(split.test), out)
-    if split_name == "paper" and "P" in synthetic_info and any("P" in CONFIGS[c] for c in configs):
-        print(f"P rows: {_p_words(synthetic_info['P'])}")
+    """The command: one request, one library call, its notes and summary printed."""
+    result = fit(FitRequest.from_namespace(args))
+    print_notes(result)
+    _print_summary(result)
+    if result.p_info is not None:
+        print(f"P rows: {_p_words(result.p_info)}")
     return 0
 
 
 def _p_words(info: dict) -> str:
+    """What P's fitted rows are, in words."""
     if info.get("plan") == "paper":
         return (f"the paper's plan: {info['rows']} rows of {len(info['players'])} expert reference players "
                 f"({', '.join(info['players'])}) on the maps of N ∪ R, tracked from their K rollouts")
     return f"{info['rows']} rows of the grid pairs' own players"
 
 
-def _agents(args, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:
-    """The population agents' rows of the sources the agents-only configurations need, and the configurations
-    (by default K-agents joins when K.csv holds agent rows). Raises TableError when a named one has none."""
-    from psp.agents import load_agent_rows
-
-    if args.workspace is None:
-        return None, configs
-    ws = Workspace.at(args.workspace)
-    named = {CONFIGS[c][0] for c in configs if c in AGENT_CONFIGS}
-    frames = {}
-    for s in ("K", ORACLE):
-        if s not in named and not (args.synthetic is None and s == "K"):
-            continue
-        try:
-            rows = load_agent_rows(ws.synthetic_csv(s), s, args.n_ref, ws.synthetic_meta(s),
-                                   selection=args.selection)
-        except TableError as exc:
-            if s in named or exc.field != "selection":
-                raise
-            rows = None                # by default the agents join only where they have the selection asked for
-        if rows is not None and len(rows):
-            frames[s] = rows
-    if args.synthetic is None and "K" in frames and "K" in configs:
-        configs = configs + ["K-agents"]
-    for c in configs:
-        if c in AGENT_CONFIGS and CONFIGS[c][0] not in frames:
-            raise TableError(f"configuration {c} needs agent rows, but {ws.synthetic_csv(CONFIGS[c][0])} has none",
-                             file=ws.synthetic_csv(CONFIGS[c][0]), field="exemplars",
-                             hint="psp generate --synthetic SOURCE --agents-per-map A")
-    agents = pd.concat(list(frames.values()), ignore_index=True) if frames else None
-    return agents, configs
-
-
-def _print_summary(metrics: dict, split_name: str, n_train: int, n_test: int, out: Path) -> None:
-    print(f"split {split_name}: {n_train} training pairs, {n_test} test pairs")
-    print(f"{'model':<14} {'mse':>9} {'± se':>9} {'r':>7} {'n':>6} {'fit s':>7}")
+def _print_summary(result: FitResult) -> None:
+    metrics, within = result.metrics, result.metrics.get("within_map", {})
+    print(f"split {result.split}: {result.n_train} training pairs, {result.n_test} test pairs")
+    fmt = lambda v, f: "nan" if v is None or v != v else format(v, f)  # noqa: E731
+    extra = f" {'within r':>8}" if within else ""
+    print(f"{'model':<14} {'mse':>9} {'± se':>9} {'r':>7}{extra} {'n':>6} {'fit s':>7}")
     for name, m in metrics["configs"].items():
-        fmt = lambda v, f: "nan" if v is None else format(v, f)  # noqa: E731
-        print(f"{name:<14} {fmt(m['mse'], '.5f'):>9} {fmt(m['mse_se'], '.5f'):>9} {fmt(m['r'], '.3f'):>7} "
+        w = f" {fmt(within.get(name, {}).get('within_map_r'), '.3f'):>8}" if within else ""
+        print(f"{name:<14} {fmt(m['mse'], '.5f'):>9} {fmt(m['mse_se'], '.5f'):>9} {fmt(m['r'], '.3f'):>7}{w} "
               f"{m['n']:>6} {fmt(m['fit_seconds'], '.2f'):>7}")
+    for level, models in metrics.get("by_difficulty", {}).items():
+        print(f"  {level}: " + ", ".join(f"{n} {fmt(m['mse'], '.4f')} (r {fmt(m['within_map_r'], '.2f')})"
+                                           for n, m in models.items()))
+    out = result.out
     print(f"wrote {out / 'metrics.json'}, {out / 'predictions.csv'}", file=sys.stderr)

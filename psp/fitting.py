@@ -1,0 +1,444 @@
+"""``psp fit``'s library half: a :class:`FitRequest` (what the command line says) → :func:`fit` → a
+:class:`FitResult` (the metrics and what the command prints).
+
+``fit`` reads and validates the inputs (human scores; the synthetic tables' prediction rows, P's plans, the
+agent panels; map features), builds the split (``paper``, ``pairs`` or ``maps``), and only then writes: the
+split, the experiment (:mod:`psp.experiment`: FM runs + baselines → ``metrics.json``, ``predictions.csv``)
+and the recommender ensemble (:mod:`psp.recommend`). Nothing is written when an input is bad.
+
+Leaderboard scale. From ``LEADERBOARD_ROWS`` human training rows on, the defaults change where a run would
+be redundant (each choice is overridden by naming the flag): one seed per configuration instead of five (on
+the 100 k-play development table the five seeds' MSEs spread over 9e-6, a tenth of one run's SE 8e-5,
+benchmarks/fm_scale.py), and no recommender unless ``--recommender-seeds`` asks for one: a fit at this scale is
+an evaluation first, and the recommender would double its time. Asked for, the recommender's Bayesian FMs run
+the sweep count the experiment's pilot chains chose instead of a pilot chain of their own (one Bayesian FM
+already gives a posterior spread, psp.recommend). The Bayesian FM also stores ``LEADERBOARD_SAMPLES`` = 80 draws
+instead of 40, every post-burn-in state of 100 sweeps, as myFM keeps: the posterior mean of a 1 M-play table
+with ~10 plays per player carries Monte Carlo noise that 40 draws leave in (+0.3 % MSE on the planted peers table,
+benchmarks/RESULTS.md), for 560 MB of samples at 1 M plays. Below it everything is as before, bit for bit.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from generator.errors import TableError, WorkspaceError
+from generator.executor import Backend
+from psp.agents import EXPERT, load_agent_rows
+from psp.experiment import (
+    AGENT_CONFIGS,
+    BAYES_FM,
+    CONFIGS,
+    MAPS_CONFIGS,
+    PRESETS,
+    SWEEP,
+    fit_backend,
+    run_maps,
+    run_pairs,
+    run_paper,
+)
+from psp.fm import default_device
+from psp.generate import check_k_split
+from psp.mapfeatures import workspace_map_features
+from psp.physics_generate import load_p_rows, map_effort
+from psp.recommend import fit_recommender
+from psp.splits import check_r, maps_split, pairs_split, paper_split, write_split
+from psp.tables import (
+    DEFAULT_N_REF,
+    DIAGNOSTIC_SOURCES,
+    HUMAN,
+    ORACLE,
+    SYNTHETIC_SOURCES,
+    ScoreTable,
+    load_map_features,
+    load_scores,
+    load_synthetic,
+    synthetic_meta,
+)
+from psp.workspace import Workspace
+
+LEADERBOARD_ROWS = 200_000      # human training rows from which the leaderboard-scale defaults apply
+LEADERBOARD_SAMPLES = 80        # stored Gibbs samples of a Bayesian FM at that scale (every post-burn-in state)
+SEEDS, RECOMMENDER_SEEDS = 5, 3  # the defaults below that scale
+TEST_FRACTION = {"pairs": 0.1, "maps": 0.2}
+SPLITS = ("paper", "pairs", "maps")
+
+
+@dataclass(frozen=True)
+class FitRequest:
+    """Everything ``psp fit`` is asked to do (the command's flags, same names and defaults; None = the
+    default that depends on the inputs)."""
+    workspace: Path | None = None
+    scores: Path | None = None
+    synthetic: str | None = None
+    n_ref: int = DEFAULT_N_REF
+    selection: str | None = None
+    map_features: str | None = None
+    effort_features: bool = False
+    split: str | None = None
+    seed: int = 0
+    test_fraction: float | None = None
+    n_size: int = 1000
+    holdout_maps: float = 0.1
+    holdout_players: float = 0.1
+    drop_top: float = 0.01
+    max_n_share: float = 0.7
+    model: str = "bayes"
+    iters: int | None = None
+    preset: str = "tuned"
+    embed: int = 16
+    sweep: bool = False
+    seeds: int | None = None
+    epochs: int | None = None
+    device: str | None = None
+    recommender_seeds: int | None = None
+    workers: int = 1
+    backend: str = "local"
+    address: str | None = None
+    out: Path | None = None
+    quiet: bool = False
+
+    @classmethod
+    def from_namespace(cls, ns) -> FitRequest:
+        """The request of parsed command-line arguments (attributes of the same names)."""
+        return cls(**{f.name: getattr(ns, f.name) for f in fields(cls) if hasattr(ns, f.name)})
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What a fit wrote and what the command prints: metrics (as in ``metrics.json``), the split's name and
+    sizes, the output folder, notes for the user, and P's row information when P's rows were fitted."""
+    metrics: dict
+    split: str
+    n_train: int
+    n_test: int
+    out: Path
+    notes: tuple = ()
+    p_info: dict | None = None
+
+
+@dataclass
+class _Inputs:
+    human: ScoreTable
+    synthetic: pd.DataFrame | None
+    features: pd.DataFrame | None
+    out: Path
+    splits_dir: Path | None
+    meta: dict
+    references: pd.DataFrame | None           # P's paper-plan rows (the expert reference players)
+    expert_k: pd.DataFrame | None = None       # the same experts' K rows (configuration KP)
+    notes: list = field(default_factory=list)
+
+
+def fit(req: FitRequest) -> FitResult:
+    """Run ``psp fit`` for ``req``; see the module docstring. Raises a PspError before writing anything when
+    an input or a flag is bad."""
+    default_device(req.device)  # a bad --device fails before anything is read or written
+    if req.workers < 1:
+        raise TableError(f"expected --workers >= 1, got {req.workers}", field="--workers")
+    backend = fit_backend(Backend(req.backend, workers=req.workers, address=req.address).preflight(), req.device)
+    inp = _load_inputs(req)
+    split_name = req.split or ("paper" if req.workspace is not None else "pairs")
+    if split_name not in SPLITS:
+        raise TableError(f"unknown split {split_name!r}; expected one of {', '.join(SPLITS)}", field="--split")
+    if split_name != "paper" and req.synthetic is not None and ORACLE in [c.strip() for c in req.synthetic.split(",")]:
+        raise TableError("the oracle diagnostic is compared only in the paper protocol", field="--synthetic",
+                         hint="drop oracle from --synthetic, or use --split paper")
+    split, configs, agents, maps_inputs = _split_and_configs(req, inp, split_name)
+    seeds, rec_seeds, scale = _scale_defaults(req, len(split.train))
+    if scale and req.recommender_seeds is None:
+        inp.notes.append(f"note: {len(split.train):,} training rows (leaderboard scale): one seed and no recommender "
+                         f"by default; --recommender-seeds 1 fits the recommender (its FM runs the sweeps the "
+                         f"experiment chose), --seeds N more seeds")
+    if seeds < 1 or req.embed < 1:
+        raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
+    if req.iters is not None and req.iters < 2:
+        raise TableError(f"expected --iters >= 2, got {req.iters}", field="--iters")
+    fm_params = _fm_params(req)
+    if scale and req.model == "bayes":
+        fm_params["max_samples"] = LEADERBOARD_SAMPLES
+        scale["max_samples"] = LEADERBOARD_SAMPLES
+    kw = dict(embeds=SWEEP if req.sweep else (req.embed,), main_embed=req.embed, seeds=range(seeds),
+              fm_params=fm_params, features=inp.features, device=req.device, progress=not req.quiet,
+              meta=dict(preset=req.preset, synthetic=inp.meta, **({"scale": scale} if scale else {})),
+              model=req.model, backend=backend)
+    # everything validated: start writing
+    write_split(split, (inp.splits_dir / split_name) if inp.splits_dir else (inp.out / "split"))
+    if split_name == "paper":
+        refs = inp.references if inp.expert_k is None else pd.concat([inp.references, inp.expert_k],
+                                                                      ignore_index=True)
+        metrics = run_paper(split, inp.synthetic, inp.out, configs=configs, agents=agents, references=refs, **kw)
+    elif split_name == "maps":
+        kw["features"] = None
+        metrics = run_maps(split, inp.out, agents=agents, configs=configs, **maps_inputs, **kw)
+    else:
+        metrics = run_pairs(split, inp.synthetic, inp.out, **kw)
+    if rec_seeds > 0:
+        _recommender(req, inp, agents, fm_params, rec_seeds, metrics if scale else None)
+    p_info = inp.meta.get("P") if split_name == "paper" and any("P" in CONFIGS[c] for c in configs) else None
+    return FitResult(metrics, split_name, len(split.train), len(split.test), inp.out, tuple(inp.notes), p_info)
+
+
+def _scale_defaults(req: FitRequest, n_train: int) -> tuple[int, int, dict]:
+    """(seeds, recommender seeds, the leaderboard-scale choices made — empty below LEADERBOARD_ROWS)."""
+    big = n_train >= LEADERBOARD_ROWS
+    seeds = req.seeds if req.seeds is not None else (1 if big else SEEDS)
+    rec = req.recommender_seeds if req.recommender_seeds is not None else (0 if big else RECOMMENDER_SEEDS)
+    scale = {}
+    if big:
+        scale = dict(rows=int(n_train), threshold=LEADERBOARD_ROWS,
+                     seeds="default 1" if req.seeds is None else "as asked",
+                     recommender="skipped (the default at this scale)" if req.recommender_seeds is None
+                     else f"{rec} model(s)" + (", the experiment's chosen sweeps" if req.model == "bayes" else ""))
+    return seeds, rec, scale
+
+
+def _fm_params(req: FitRequest) -> dict:
+    if req.model == "bayes":
+        fm_params = dict(BAYES_FM)
+        if req.iters:
+            fm_params["n_iter"] = req.iters
+    else:
+        fm_params = dict(PRESETS[req.preset])
+        if req.epochs:
+            fm_params["max_epochs"] = req.epochs
+    return fm_params
+
+
+def _recommender(req: FitRequest, inp: _Inputs, agents, fm_params: dict, n_models: int, scaled: dict | None):
+    """The recommender ensemble on every row (human, the synthetic prediction rows, the panels), saved to
+    ``out/recommender``. ``scaled`` (the experiment's metrics at leaderboard scale): a Bayesian FM runs the
+    median sweep count the experiment's pilot chains chose, with no pilot chain of its own."""
+    rows = inp.human.frame[["player_id", "map_id", "score", "source"]]
+    if inp.synthetic is not None and len(inp.synthetic):  # predictions only: the oracle diagnostic stays out
+        syn = inp.synthetic[~inp.synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
+        rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
+    for panel in (agents, inp.references):  # the panels, so that new maps fold in from their rows
+        if panel is not None and len(panel):
+            ag = panel[~panel["source"].isin(DIAGNOSTIC_SOURCES)]
+            rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
+    params = dict(fm_params, embed_dim=req.embed)
+    if scaled is not None and req.model == "bayes":
+        sweeps = [n for c in scaled["configs"].values() for n in c.get("n_epochs", []) if n]
+        if sweeps:
+            params.update(n_iter=int(np.median(sweeps)), tune_fraction=None)
+    fit_recommender(rows, seeds=range(n_models), fm_params=params, features=inp.features, device=req.device,
+                    progress=not req.quiet, model=req.model).save(inp.out / "recommender")
+
+
+def _configs(arg: str | None, available: set[str], allowed=CONFIGS) -> list[str]:
+    """["none"] + the configurations named in ``arg`` (each one of ``allowed``), or by default each of K, P, KP
+    whose sources are ``available``."""
+    if arg is None:  # the oracle diagnostic only when asked for
+        wanted = [c for c in ("K", "P", "KP") if set(CONFIGS[c]) <= available and available]
+    else:
+        wanted = [c.strip() for c in arg.split(",") if c.strip()]
+        for c in wanted:
+            if c not in CONFIGS and ORACLE in c:
+                raise TableError(f"configuration {c!r} combines oracle with other sources; oracle is a "
+                                 f"diagnostic upper bound and is fitted alone", field="--synthetic",
+                                 hint="list it as its own configuration, e.g. --synthetic K,oracle")
+            if c not in allowed:
+                names = ",".join(a for a in allowed if a != "none")
+                raise TableError(f"unknown configuration {c!r}; expected some of {names}", field="--synthetic")
+    return ["none"] + [c for c in dict.fromkeys(wanted) if c != "none"]
+
+
+def _split_and_configs(req: FitRequest, inp: _Inputs, split_name: str):
+    """(split, configurations, agent rows, the held-out-maps inputs) — validated, nothing written."""
+    human, synthetic, references = inp.human, inp.synthetic, inp.references
+    have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
+    have |= {"P"} if references is not None and len(references) else set()
+    if split_name == "maps":
+        return _maps_plan(req, inp)
+    if split_name == "pairs":
+        if references is not None and len(references):
+            inp.notes.append("note: P.csv's rows of the paper plan (expert reference players) are used by the paper "
+                             "protocol only")
+        frac = TEST_FRACTION["pairs"] if req.test_fraction is None else req.test_fraction
+        return pairs_split(human, test_fraction=frac, seed=req.seed), ["none"], None, {}
+    split = paper_split(human, seed=req.seed, drop_top=req.drop_top, holdout_maps=req.holdout_maps,
+                        holdout_players=req.holdout_players, n_size=req.n_size, max_n_share=req.max_n_share)
+    check_r(split)
+    configs = _configs(req.synthetic, have)
+    agents, configs = _agents(req, configs)
+    for source in ("K", "P"):
+        if req.workspace is not None and any(source in CONFIGS[c] for c in configs):
+            check_k_split(Workspace.at(req.workspace), split, source)
+    missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
+    if missing:
+        raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
+                         hint="drop those configurations or generate the synthetic table")
+    if inp.expert_k is None and references is not None and len(references) and "KP" in configs:
+        inp.notes.append("note: K.csv has no rows of the expert reference players, so KP is the own-pair K rows + "
+                         "the experts' P rows (as KP-own); the paper's KP also takes the experts' K rows "
+                         "(psp generate --synthetic K --experts N)")
+        inp.meta["KP"] = "own-pair K + experts' P (no expert K rows)"
+    elif inp.expert_k is not None and "KP" in configs:
+        inp.meta["KP"] = f"own-pair K + experts' P + experts' K ({len(inp.expert_k)} rows)"
+    return split, configs, agents, {}
+
+
+def _maps_plan(req: FitRequest, inp: _Inputs):
+    """The held-out-maps protocol's split and configurations: map features from the workspace's map files
+    (psp.mapfeatures, cached), the K agent panel's rows where K.csv has them; per-difficulty strata from
+    maps.csv."""
+    ws = Workspace.at(req.workspace) if req.workspace is not None else None
+    strata = difficulty = features = agents = None
+    if ws is not None and ws.maps_csv.exists():
+        maps = pd.read_csv(ws.maps_csv, dtype={"map_id": str})
+        if "difficulty" in maps.columns:
+            strata = difficulty = maps.set_index("map_id")["difficulty"].astype(str)
+        features = workspace_map_features(ws)
+        if inp.features is not None:                 # --map-features / --effort-features join them
+            features = features.join(inp.features, how="left")
+    frac = TEST_FRACTION["maps"] if req.test_fraction is None else req.test_fraction
+    split = maps_split(inp.human, test_fraction=frac, seed=req.seed, strata=strata)
+    if ws is not None:
+        agents = load_agent_rows(ws.synthetic_csv("K"), "K", req.n_ref, ws.synthetic_meta("K"),
+                                 selection=req.selection)
+    named = None if req.synthetic is None else _configs(req.synthetic, set(), ("none",) + MAPS_CONFIGS)[1:]
+    for c in named or ():
+        if c.startswith("K-agents") and (agents is None or not len(agents)):
+            raise TableError(f"configuration {c} needs agent rows", file=ws.synthetic_csv("K") if ws else None,
+                             field="exemplars", hint="psp generate --synthetic K --agents-per-map A")
+        if c.endswith("map_features") and features is None:
+            raise TableError(f"configuration {c} needs the workspace's map files", field="--synthetic",
+                             hint="psp fit --workspace WS (a world or an ingested leaderboard)")
+    if named is None:
+        named = [c for c in MAPS_CONFIGS if (features is not None or not c.endswith("map_features"))
+                 and (agents is not None and len(agents) or not c.startswith("K-agents"))]
+    return split, named, agents, dict(map_features=features, difficulty=difficulty)
+
+
+def _load_inputs(req: FitRequest) -> _Inputs:
+    """The human table, synthetic prediction rows, map features, output and splits folders, synthetic meta and
+    P's reference rows — all validated, nothing written. Synthetic rows are the selected prediction rows of
+    each table (psp.tables.select_synthetic); P.csv is read by psp.physics_generate.load_p_rows, which parts
+    its plans."""
+    if (req.workspace is None) == (req.scores is None):
+        raise WorkspaceError("give exactly one of --workspace WS or --scores FILE", field="--workspace")
+    if req.n_ref < 0:
+        raise TableError(f"expected --n-ref >= 0, got {req.n_ref}", field="--n-ref")
+    if req.scores is not None:
+        if req.out is None:
+            raise WorkspaceError("--scores needs --out DIR", field="--out")
+        if req.effort_features:
+            raise WorkspaceError("--effort-features reads WS/synthetic/P.csv: it needs --workspace",
+                                 field="--effort-features")
+        table = load_scores(req.scores, default_source=HUMAN)
+        human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
+        meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
+        return _Inputs(human, synthetic, None, req.out, None, meta, None)
+    ws = Workspace.at(req.workspace)
+    if not ws.root.is_dir():
+        raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world`")
+    ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")
+    human = load_scores(ws.human_csv).human
+    inp = _Inputs(human, None, None, req.out or ws.fit_dir, ws.splits_dir, {}, None)
+    if req.split != "maps":                      # the held-out-maps protocol reads the agent panel only
+        _load_synthetic(req, ws, inp)
+    features = None
+    if req.map_features:
+        cols = [c.strip() for c in req.map_features.split(",") if c.strip()]
+        features = load_map_features(ws.require(ws.maps_csv, "map statistics"), cols)
+    if req.effort_features:
+        effort = map_effort(ws.synthetic_csv("P"))
+        features = effort if features is None else features.join(effort, how="left")
+    inp.features = features
+    return inp
+
+
+def _load_synthetic(req: FitRequest, ws: Workspace, inp: _Inputs) -> None:
+    """The synthetic tables' rows into ``inp``: each source's prediction rows, P's plans, the experts' K rows."""
+    named = None if req.synthetic is None else _configs(req.synthetic, set(SYNTHETIC_SOURCES))
+    need = {s for c in (named or []) for s in CONFIGS[c]}
+    frames = []
+    for s in SYNTHETIC_SOURCES:
+        path = ws.synthetic_csv(s)
+        if s in need:
+            hint = ("write the oracle diagnostic first (the generator's oracle replay)" if s == ORACLE
+                    else "generate synthetic scores first (Robo-Saber generator)")
+            ws.require(path, f"synthetic table {s}", hint=hint)
+        if not (path.exists() and (s in need or (named is None and s not in DIAGNOSTIC_SOURCES))):
+            continue
+        if s == "P":
+            p = _p_rows(path, req.n_ref, named=s in need, notes=inp.notes)
+            frames += [p.pairs] if p.pairs is not None else []
+            inp.references, inp.meta[s] = p.references, p.info()
+            continue
+        t = load_synthetic(path, s, n_ref=req.n_ref, selection=req.selection)
+        frames.append(t.frame)
+        inp.meta[s] = synthetic_meta(t)
+    inp.synthetic = pd.concat(frames, ignore_index=True) if frames else None
+    if inp.references is not None and len(inp.references):
+        inp.expert_k = _expert_k_rows(ws.synthetic_csv("K"), inp.references, req)
+
+
+def _expert_k_rows(path: Path, references: pd.DataFrame, req: FitRequest) -> pd.DataFrame | None:
+    """The expert reference players' K rows (exemplars ``expert``) on the pairs of P's paper-plan rows: the
+    rollouts the P rows tracked, which configuration KP takes beside them. None when K.csv has none."""
+    if not path.exists() or "exemplars" not in pd.read_csv(path, nrows=0).columns:
+        return None
+    if not (pd.read_csv(path, usecols=["exemplars"], dtype=str)["exemplars"] == EXPERT).any():
+        return None
+    rows = load_synthetic(path, "K", n_ref=req.n_ref, exemplars=EXPERT, selection=req.selection).frame
+    keys = pd.MultiIndex.from_frame(references[["player_id", "map_id"]].astype(str))
+    rows = rows[pd.MultiIndex.from_frame(rows[["player_id", "map_id"]].astype(str)).isin(keys)]
+    return rows[["player_id", "map_id", "score", "source"]].reset_index(drop=True) if len(rows) else None
+
+
+def _p_rows(path: Path, n_ref: int, named: bool, notes: list):
+    """P.csv's rows as fit uses them (psp.physics_generate.PRows). A table with only the paper plan's rows
+    tracked from fresh world plays is refused when P is named (and left out, with a note, when not)."""
+    p = load_p_rows(path, n_ref)
+    if p.pairs is None and p.references is None and p.left_out:
+        why = (f"{path} holds only the paper plan tracked from fresh world plays (--from human): the world's own "
+               f"motion model with the reference players' true traits, the oracle's information, so no fit uses it")
+        if named:
+            raise TableError(why, file=path, field="origin",
+                             hint="psp generate --synthetic K --experts 3, then psp generate --synthetic P --from K")
+        notes.append(f"note: {why}")
+    return p
+
+
+def _agents(req: FitRequest, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:
+    """The population agents' rows of the sources the agents-only configurations need, and the configurations
+    (by default K-agents joins when K.csv holds agent rows). Raises TableError when a named one has none."""
+    if req.workspace is None:
+        return None, configs
+    ws = Workspace.at(req.workspace)
+    named = {CONFIGS[c][0] for c in configs if c in AGENT_CONFIGS}
+    frames = {}
+    for s in ("K", ORACLE):
+        if s not in named and not (req.synthetic is None and s == "K"):
+            continue
+        try:
+            rows = load_agent_rows(ws.synthetic_csv(s), s, req.n_ref, ws.synthetic_meta(s),
+                                   selection=req.selection)
+        except TableError as exc:
+            if s in named or exc.field != "selection":
+                raise
+            rows = None                # by default the agents join only where they have the selection asked for
+        if rows is not None and len(rows):
+            frames[s] = rows
+    if req.synthetic is None and "K" in frames and "K" in configs:
+        configs = configs + ["K-agents"]
+    for c in configs:
+        if c in AGENT_CONFIGS and CONFIGS[c][0] not in frames:
+            raise TableError(f"configuration {c} needs agent rows, but {ws.synthetic_csv(CONFIGS[c][0])} has none",
+                             file=ws.synthetic_csv(CONFIGS[c][0]), field="exemplars",
+                             hint="psp generate --synthetic SOURCE --agents-per-map A")
+    agents = pd.concat(list(frames.values()), ignore_index=True) if frames else None
+    return agents, configs
+
+
+def print_notes(result: FitResult) -> None:
+    """The result's notes on stderr (the command's warnings)."""
+    for note in result.notes:
+        print(note, file=sys.stderr)
