@@ -20,7 +20,11 @@ Whose motion is tracked (``origin``; :func:`resolve_origin` gives the default, K
 Each play is tracked by the MuJoCo body (``generator.physics``) and rescored by TorchSaber. Jobs run in shards
 of ``shard_size`` under ``WS/synthetic/P.runs/<plan>/`` (one process per shard, ``workers`` at a time; a
 finished shard is kept, so a rerun resumes), then all rows are written to P.csv at once: P.csv holds the rows
-of the latest plan, and WS/synthetic/P.json says which.
+of the latest plan, and WS/synthetic/P.json says which; each kind of plan (origin × mode) also keeps its latest rows
+in ``P.runs/rows-<origin>-<mode>.csv`` (``psp.report_files.plan_rows_path``: the report's Q5 control). Beside the
+tracked score and the tracking diagnostics every row carries the original (untracked) motion rescored by
+TorchSaber (``orig_score``), its good cuts (``good_orig``) and how many of them the tracked motion keeps
+(``good_kept``).
 """
 
 from __future__ import annotations
@@ -35,17 +39,33 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
-from generator.executor import run_jobs
+from generator.executor import Backend, run_jobs
 from generator.io import remove_leftovers, write_csv_atomic, write_json_atomic, write_npz_atomic
+from generator.physics.body import body_xml
+from generator.physics.play import track_and_score, world_plays
+from generator.physics.track import TrackConfig
+from generator.rollout.grid import shard_path
+from generator.rollout.rollout import emitted_poses
+from generator.torchsaber.types import OUTCOME_GOOD
+from generator.world.scoring import score_plays
+from generator.world.store import WorldReader
 from psp.agents import EXPERT, REFERENCE_PLAYERS, agent_pairs, expert_panel, grid_maps
+from psp.generate import check_k_split, grid_pairs, grid_split
+from psp.report_files import plan_rows_path
+from psp.splits import split_fingerprint
+from psp.tables import ScoreTable, read_table, select_synthetic, synthetic_meta
 from psp.workspace import Workspace
 
 MODES = ("paper", "pairs")
 ORIGINS = ("human", "K")
 K_VARIANT = ["n_ref", "n_traj", "selection", "exemplars"]
 P_COLUMNS = ["player_id", "map_id", "score", "source", "seed", "origin", "mode", "hand_cm", "head_cm",
-             "blade_deg", "saturated", "effort", "energy"]
+             "blade_deg", "saturated", "effort", "energy", "orig_score", "good_orig", "good_kept"]
 SUMMARY = ("hand_cm", "head_cm", "blade_deg", "saturated", "effort", "energy")
+# The original (untracked) motion rescored by TorchSaber beside the tracked one: its score, its good cuts and how
+# many of them the tracked motion cuts well too (the report's "share of good cuts kept", Q5). Shards written
+# before these were recorded read as NaN.
+ORIGINAL = ("orig_score", "good_orig", "good_kept")
 
 
 @dataclass(frozen=True)
@@ -63,7 +83,6 @@ class PhysicsRequest:
     address: str | None = None     # a running Ray cluster; without it --backend ray starts a local instance
 
     def executor(self):
-        from generator.executor import Backend
         return Backend(self.backend, workers=max(1, int(self.workers)), address=self.address)
 
 
@@ -85,8 +104,6 @@ def resolve_origin(ws: Workspace, origin: str | None) -> str:
 def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
     """The job table: player_id, map_id, fresh (a fresh world play rather than the stored one) and, --from K,
     the K run, its job index and the K variant."""
-    from psp.generate import grid_pairs
-
     req = replace(req, origin=resolve_origin(ws, req.origin))
     if req.mode not in MODES:
         raise TableError(f"unknown physics plan {req.mode!r}; expected one of {', '.join(MODES)}", field="--physics")
@@ -113,9 +130,6 @@ def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> p
     lists, finished shards only; later runs win): with the pairs plan the grid pairs' own rollouts that psp fit
     would use; with the paper plan the rollouts of K.json's expert panel on every grid map — all of them, or a
     WorkspaceError naming what is missing."""
-    from psp.generate import check_k_split
-    from psp.tables import select_synthetic
-
     meta = ws.synthetic_meta("K")
     if not meta.exists():
         raise WorkspaceError("no K rows to track", file=meta, hint="psp generate --workspace WS --synthetic K")
@@ -130,7 +144,7 @@ def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> p
                                  hint="psp generate --workspace WS --synthetic K --experts 3")
         players = pd.DataFrame({"player_id": [str(p) for p in panel["players"]]})
         want, exemplars, seed = agent_pairs(players, grid_maps(split, req.grid)), EXPERT, int(panel["seed"])
-    found = [_kept_jobs(ws.synthetic_runs("K") / run, run) for run in record.get("runs", [])]
+    found = [kept_jobs(ws.synthetic_runs("K") / run, run) for run in record.get("runs", [])]
     found = [f for f in found if f is not None and len(f)]
     if not found:
         raise WorkspaceError("no K run kept its trajectories", file=ws.synthetic_runs("K"),
@@ -152,11 +166,9 @@ def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> p
     return rows[["player_id", "map_id", "fresh", "k_run", "k_job", "seed"] + K_VARIANT].reset_index(drop=True)
 
 
-def _kept_jobs(run_dir: Path, run: str) -> pd.DataFrame | None:
+def kept_jobs(run_dir: Path, run: str) -> pd.DataFrame | None:
     """A K run's jobs whose finished shards kept their trajectories (k_run, k_job: where to find them), or
     None when the run kept none."""
-    from generator.rollout.grid import shard_path
-
     if not (run_dir / "jobs.csv").exists() or not (run_dir / "plan.json").exists() or not _keeps_trajectories(run_dir):
         return None
     jobs = pd.read_csv(run_dir / "jobs.csv", dtype={"player_id": str, "map_id": str, "selection": str,
@@ -178,9 +190,6 @@ def _keeps_trajectories(run_dir: Path) -> bool:
 def _plan_dir(ws: Workspace, jobs: pd.DataFrame, req: PhysicsRequest, world: dict) -> Path:
     """The run folder of a plan: named by the jobs, seed, shard size, world, and the body and controller
     (their MJCF and settings), so shards of another body are never resumed."""
-    from generator.physics.body import body_xml
-    from generator.physics.track import TrackConfig
-
     key = json.dumps({"jobs": jobs.to_csv(index=False), "seed": req.seed, "origin": req.origin,
                       "shard_size": req.shard_size, "world": world, "body": body_xml(),
                       "controller": repr(TrackConfig())}, sort_keys=True)
@@ -192,28 +201,37 @@ def _run_shard(_context, args) -> None:
     itself, so the context is empty and Ray workers need only the shared file system."""
     ws_root, part, seed, path = args
     import torch
-
-    from generator.physics.play import track_and_score
-    from generator.world.store import WorldReader
     torch.set_num_threads(1)
     ws = Workspace.at(ws_root)
     reader = WorldReader.open(ws.world_paths())
-    out = {k: np.zeros(len(part)) for k in ("score",) + SUMMARY}
+    out = {k: np.zeros(len(part)) for k in ("score",) + SUMMARY + ORIGINAL}
     bodies: dict = {}
     plays = _k_plays(ws, reader) if "k_run" in part.columns else _world_plays(reader, seed)
     for (map_id, fresh), idx in part.groupby(["map_id", "fresh"], sort=False).groups.items():
         rows = part.loc[idx]
         for pos, (poses, times, heights, bm) in zip(part.index.get_indexer(idx), plays(map_id, rows)):
-            got = track_and_score(bm, poses, times, heights, rows["player_id"].astype(str).tolist(), map_id, bodies)
+            pids = rows["player_id"].astype(str).tolist()
+            got = track_and_score(bm, poses, times, heights, pids, map_id, bodies)
+            for g, original in zip(got, _originals(bm, poses, times, heights, pids, map_id, got)):
+                g.update(original)
             for k in out:
                 out[k][pos:pos + len(got)] = [g[k] for g in got]
     write_npz_atomic(path, {"job": part["job"].to_numpy(np.int64), **out})
 
 
+def _originals(bm, poses, times, heights, pids, map_id: str, tracked: list[dict]) -> list[dict]:
+    """Per play, the untracked motion rescored by TorchSaber: its score, its good cuts, and how many of those the
+    tracked motion (``tracked``: track_and_score's rows, with per-note ``outcome``) cuts well too."""
+    before = score_plays(bm, np.asarray(poses), times, np.asarray(heights, np.float64), list(pids), map_id)
+    out = []
+    for b, g in zip(before, tracked):
+        was, now = np.asarray(b.outcome) == OUTCOME_GOOD, np.asarray(g["outcome"]) == OUTCOME_GOOD
+        out.append({"orig_score": float(b.score), "good_orig": float(was.sum()), "good_kept": float((was & now).sum())})
+    return out
+
+
 def _world_plays(reader, seed: int):
     """rows of one map → one batch of the rows' world plays (stored, or fresh for ``fresh`` rows)."""
-    from generator.physics.play import world_plays
-
     def plays(map_id: str, rows: pd.DataFrame):
         fresh = bool(rows["fresh"].iloc[0])
         yield world_plays(reader, map_id, rows["player_id"].astype(str).tolist(), seed if fresh else None)
@@ -222,9 +240,6 @@ def _world_plays(reader, seed: int):
 
 def _k_plays(ws: Workspace, reader):
     """rows of one map → each row's K trajectory alone, remade from the keyframes its K shard kept."""
-    from generator.rollout.grid import shard_path
-    from generator.rollout.rollout import emitted_poses
-
     cfg = json.loads(ws.generator_paths().config.read_text())["model"]
     chunk, stride = int(cfg["chunk"]), int(cfg["stride"])
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
@@ -245,11 +260,6 @@ def _k_plays(ws: Workspace, reader):
 
 def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dict:
     """Track the plan's plays (resuming finished shards) and write WS/synthetic/P.csv."""
-    from generator.rollout.grid import shard_path
-    from generator.world.store import WorldReader
-    from psp.generate import grid_split
-    from psp.splits import split_fingerprint
-
     t0 = time.perf_counter()
     req = replace(req, origin=resolve_origin(ws, req.origin))
     req.executor().preflight()          # a backend that cannot run fails before anything is written
@@ -272,7 +282,10 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     run_jobs(_run_shard, None, todo, req.executor(), on_done=report)
     remove_leftovers(out_dir)             # no writer is live now: temporaries are a killed worker's
     rows = _read_rows(out_dir, jobs, n_shards, req)
-    write_csv_atomic(ws.synthetic_csv("P"), rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])])
+    table = rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])]
+    write_csv_atomic(ws.synthetic_csv("P"), table)
+    # kept when another plan's rows replace P.csv: the report's control of K → P (Q5) reads the --from human rows
+    write_csv_atomic(plan_rows_path(ws, req.origin, req.mode), table)
     write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,
                                                "seed": req.seed, "rows": int(len(rows)),
                                                "players": sorted(rows["player_id"].unique().tolist())
@@ -294,16 +307,15 @@ def _used(req: PhysicsRequest) -> str:
 
 
 def _read_rows(out_dir: Path, jobs: pd.DataFrame, n_shards: int, req: PhysicsRequest) -> pd.DataFrame:
-    from generator.rollout.grid import shard_path
-
     parts = []
     for k in range(n_shards):
         with np.load(shard_path(out_dir, k)) as z:
-            parts.append(pd.DataFrame({key: z[key] for key in ("job", "score") + SUMMARY}))
+            parts.append(pd.DataFrame({key: z[key] if key in z.files else np.full(len(z["job"]), np.nan)
+                                       for key in ("job", "score") + SUMMARY + ORIGINAL}))
     res = pd.concat(parts, ignore_index=True)
     keep = ["player_id", "map_id"] + (["seed"] + K_VARIANT if req.origin == "K" else [])
     rows = jobs.set_index("job").loc[res["job"], keep].reset_index(drop=True)
-    for key in ("score",) + SUMMARY:
+    for key in ("score",) + SUMMARY + ORIGINAL:
         rows[key] = res[key].to_numpy()
     rows = rows.assign(source="P", origin=req.origin, mode=req.mode)
     return rows if req.origin == "K" else rows.assign(seed=int(req.seed))
@@ -326,8 +338,6 @@ class PRows:
 
     def info(self) -> dict:
         """What metrics.json records about the P rows a fit used."""
-        from psp.tables import synthetic_meta
-
         used = [f for f in (self.pairs, self.references) if f is not None]
         out = synthetic_meta(pd.concat(used, ignore_index=True)) if used else {"rows": 0}
         out["plan"] = "paper" if self.references is not None else "pairs" if self.pairs is not None else None
@@ -341,8 +351,6 @@ class PRows:
 def load_p_rows(path: str | Path, n_ref: int) -> PRows:
     """Read WS/synthetic/P.csv into the rows psp fit uses (:class:`PRows`); each plan's rows are selected
     (psp.tables.select_synthetic: exemplars own for pairs, expert for the paper plan) and validated apart."""
-    from psp.tables import ScoreTable, read_table, select_synthetic
-
     path = Path(path)
     frame = read_table(path)
     mode = frame["mode"].astype(str).str.strip() if "mode" in frame.columns else pd.Series("pairs", frame.index)

@@ -12,6 +12,7 @@ from generator.errors import WorkspaceError
 from generator.io import atomic_path, write_json_atomic
 from reports.describe import describe
 from reports.inputs import ReportInputs, load_inputs
+from reports.player import player_report
 from reports.render import render_html, render_pdf
 from reports.structure import structure
 from reports.tree import Report
@@ -79,7 +80,6 @@ def write_player_report(workspace: str | Path, player_id: str, run_dir: str | Pa
                         formats=FORMATS, out: str | Path | None = None, band: tuple[float, float] | None = None,
                         top: int = 10, recommendations=None, now: _dt.datetime | None = None) -> dict[str, Path]:
     """Build the one-player report (``player-<ID>.html/.pdf``); ``recommendations`` overrides psp.recommend."""
-    from reports.player import player_report
     inp: ReportInputs = load_inputs(workspace, run_dir)
     report = player_report(inp, player_id, band=band, top=top, recommendations=recommendations, now=now)
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in player_id)

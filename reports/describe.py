@@ -29,6 +29,8 @@ import pandas as pd
 from reports import metrics as M
 from reports import questions as Q
 from reports import stats as S
+from reports.answers import answer_all
+from reports.leaderboard import LeaderboardAnswer, describe_leaderboard
 from generator.errors import TableError
 from reports.inputs import ReportInputs
 
@@ -54,6 +56,7 @@ class Stats:
     fit_metrics: pd.DataFrame | None = None
     seeds: list[int] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    leaderboard: LeaderboardAnswer | None = None  # held-out maps on a leaderboard (reports.leaderboard)
 
 
 def config_label(model: str, embed) -> str:
@@ -186,16 +189,18 @@ def _sel(row) -> dict:
 
 
 def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
-    """Synthetic tables as the score-distribution groups: K's main rows per N_ref (own exemplars, best of
-    N_traj 32), K's elite rows, the expert reference players' rows (the paper's P plan, and the K rollouts it
-    tracks), other sources whole, and the oracle labelled as a diagnostic."""
+    """Synthetic tables as the score-distribution groups: K's main rows per N_ref (own exemplars, 32 candidates,
+    the prediction selection: skill-matched rows labelled as psp's extra, else best of 32), K's elite rows, the
+    expert reference players' rows (the paper's P plan, and the K rollouts it tracks), other sources whole, and
+    the oracle labelled as a diagnostic."""
     out = []
     for src, frame in inp.synthetic.items():
+        rule = " skill-matched (psp extra)" if Q.main_selection(frame) == "skill" else ""
         if "n_ref" in frame.columns:
             for n in sorted(pd.to_numeric(frame["n_ref"], errors="coerce").dropna().unique()):
                 g = Q.variant_rows(frame, n_ref=n)
                 if len(g):
-                    out.append((f"Robo-Saber {src} N_ref={n:g}", g))
+                    out.append((f"Robo-Saber {src} N_ref={n:g}{rule}", g))
         else:
             g = Q.main_rows(frame)
             if len(g):
@@ -234,7 +239,8 @@ def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
         rows = [{"config": k, **{kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}}
                 for k, v in inp.metrics["configs"].items() if isinstance(v, dict)]
         st.fit_metrics = pd.DataFrame(rows) if rows else None
-    st.questions = Q.answer(inp, st if st.summary is not None else None, n_boot=calibration_boot, seed=seed)
+    st.questions = answer_all(inp, st if st.summary is not None else None, n_boot=calibration_boot, seed=seed)
+    st.leaderboard = describe_leaderboard(inp)
     return st
 
 

@@ -12,6 +12,10 @@
   the oracle variants: MSE ± SE, r, Wilcoxon on per-pair squared errors (fm:K vs each), and the share of the
   oracle's MSE gain that K captures.
 
+Q3's rows are the paper's best-of-N_traj rows first (``K N_ref=n``); psp's skill-matched rows are labelled as an
+extra. Q3 per selection rule with the skill-quantile shortcut, Q3's style recognition and traces, Q5 and Q6 are
+answered by their own modules and gathered with these by ``reports.answers.answer_all``.
+
 The oracle (``synthetic/oracle.csv``) is the world's own motion model replaying the true player with fresh
 draws: a world-only *diagnostic* upper bound, never a result. Every answer degrades to notes when its inputs
 are absent. ``Answers.to_json()`` is what ``build.write_report`` stores as ``questions.json``.
@@ -129,14 +133,23 @@ class Answer:
 
 @dataclass
 class Answers:
+    """Q1–Q4 (this module), and where answered (``reports.answers``): Q3's selection rules and shortcut
+    (``q3_rules``), Q3's style recognition (``q3_style``), Q5 and Q6."""
+
     q1: Answer
     q2: Answer
     q3: Answer
     q4: Answer
     notes: list[str] = field(default_factory=list)
+    q3_rules: Answer | None = None
+    q3_style: Answer | None = None
+    q3_traces: Answer | None = None
+    q5: Answer | None = None
+    q6: Answer | None = None
 
     def __iter__(self):
-        return iter((self.q1, self.q2, self.q3, self.q4))
+        return iter([a for a in (self.q1, self.q2, self.q3, self.q3_rules, self.q3_style, self.q3_traces, self.q4,
+                                 self.q5, self.q6) if a is not None])
 
     def to_json(self) -> dict:
         return {"schema": SCHEMA, "oracle_is_diagnostic": True, "notes": list(self.notes),
@@ -315,6 +328,14 @@ def _calibration_frame(sim: pd.DataFrame, human: pd.DataFrame, pairs: pd.DataFra
     return both
 
 
+RULE_WORDS = {"best": f"best of {MAIN['n_traj']}", "skill": "skill-matched"}
+
+
+def q3_name(rule: str, n_ref: int) -> str:
+    """A Q3 variant's name: the paper's best-of-N rows plainly, psp's skill-matched rows marked as an extra."""
+    return f"K N_ref={n_ref}" if rule == "best" else f"K N_ref={n_ref}, skill-matched (psp extra)"
+
+
 def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer:
     a = Answer("q3", "Pearson r between simulated and human score per pair, pooled and within maps")
     human = _human_pairs(inp)
@@ -323,11 +344,9 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
         return a
     k = inp.synthetic.get("K")
     sources = []
-    if k is not None:
-        sources += [(f"K N_ref={n}", n, variant_rows(k, n_ref=n)) for n in N_REFS]
-        if main_selection(k) != "best":      # the paper's rule beside the main rows, on the pairs it has
-            sources.append((f"K N_ref={N_REFS[-1]}, best of {MAIN['n_traj']}", N_REFS[-1],
-                            variant_rows(k, selection="best")))
+    if k is not None:       # the paper's rule (best of N_traj) first; psp's skill-matched rows as a labelled extra
+        sources += [(q3_name(rule, n), n, variant_rows(k, n_ref=n, selection=rule))
+                    for rule in ("best", "skill") for n in N_REFS]
     else:
         a.notes.append("No Robo-Saber K scores (synthetic/K.csv).")
     oracle = getattr(inp, "oracle", None)
@@ -364,8 +383,11 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
     a.tables = {"variants": tbl}
     a.plot = {"calibration": {label(k_): f for k_, f in frames.items()}}
     a.numbers = {}
-    hi, lo = f"K N_ref={N_REFS[-1]}", f"K N_ref={N_REFS[0]}"
-    if hi in frames and lo in frames:
+    rule = "best" if q3_name("best", N_REFS[-1]) in frames else "skill"
+    hi, lo = q3_name(rule, N_REFS[-1]), q3_name(rule, N_REFS[0])
+    if hi in frames and lo in frames and not frames[hi]["human_w"].notna().any():
+        a.notes.append("No map has two pairs with both N_ref 5 and N_ref 0 rows: no within-map r to compare.")
+    elif hi in frames and lo in frames:
         both = frames[hi][PAIR + ["human", "sim"]].merge(frames[lo][PAIR + ["sim"]], on=PAIR, suffixes=("_a", "_b"))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", M.DegenerateWarning)
@@ -376,7 +398,8 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
             "lo": bd.lo, "hi": bd.hi, "p_one_sided": bd.p_one_sided, "pairs": bd.n, "maps": bd.n_groups,
             "n_boot": bd.n_boot, "seed": bd.seed}
         a.headline = (f"Q3: within maps, r(simulated, human) is {_fmt(bd.a)} with N_ref 5 against {_fmt(bd.b)} "
-                      f"with N_ref 0 (difference {_fmt(bd.diff, '+.3f')}, one-sided bootstrap p = "
+                      f"with N_ref 0 at {'the paper' if rule == 'best' else 'psp'}'s rule ({RULE_WORDS[rule]}; "
+                      f"difference {_fmt(bd.diff, '+.3f')}, one-sided bootstrap p = "
                       f"{_fmt(bd.p_one_sided, '.2g')}, {bd.n} pairs on {bd.n_groups} maps)")
     else:
         a.notes.append("No bootstrap of N_ref 5 against N_ref 0: synthetic/K.csv lacks one of them.")

@@ -15,7 +15,8 @@ SCATTER_BELOW = 60  # pairs; fewer are drawn as points
 
 
 @styled
-def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 40, extent=None):
+def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 40, extent=None,
+            xlabel: str | None = None, ylabel: str | None = None):
     """Hexbin density (log counts) of ``y_pred`` against ``y_true`` on one axes (points when few); returns the Figure."""
     ax = ensure_ax(ax, 4.2, 3.8)
     t = np.asarray(y_true, float)
@@ -39,8 +40,8 @@ def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 4
     ax.set_ylim(lo, hi)
     ax.set_aspect("equal")
     ax.grid(False)
-    ax.set_xlabel(f"true {SCORE_UNIT}")
-    ax.set_ylabel(f"predicted {SCORE_UNIT}")
+    ax.set_xlabel(xlabel or f"true {SCORE_UNIT}")
+    ax.set_ylabel(ylabel or f"predicted {SCORE_UNIT}")
     with warnings.catch_warnings():  # tiny panels (one player) may have no r: show a dash
         warnings.simplefilter("ignore", DegenerateWarning)
         m, r = mse_se(t, p), pearson_r(t, p)
@@ -58,8 +59,10 @@ def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 4
 
 
 @styled
-def density_grid(panels: dict[str, tuple[np.ndarray, np.ndarray]], ncols: int = 3):
-    """One density panel per model (name -> (y_true, y_pred)), sharing one score range."""
+def density_grid(panels: dict[str, tuple[np.ndarray, np.ndarray]], ncols: int = 3, xlabel: str | None = None,
+                 ylabel: str | None = None):
+    """One density panel per model (name -> (y_true, y_pred)), sharing one score range (axis labels: true and
+    predicted score unless given)."""
     names = list(panels)
     ncols = min(ncols, len(names))
     nrows = int(np.ceil(len(names) / ncols))
@@ -70,7 +73,7 @@ def density_grid(panels: dict[str, tuple[np.ndarray, np.ndarray]], ncols: int = 
     lo, hi = (float(allv.min()), float(allv.max())) if allv.size else (0.0, 1.0)
     pad = 0.02 * (hi - lo or 1.0)
     for ax, name in zip(axes, names):
-        density(*panels[name], ax=ax, title=name, extent=(lo - pad, hi + pad))
+        density(*panels[name], ax=ax, title=name, extent=(lo - pad, hi + pad), xlabel=xlabel, ylabel=ylabel)
     for ax in axes[len(names):]:
         ax.set_visible(False)
     return fig

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from reports.figures.style import PALETTE, SCORE_UNIT, ensure_ax, styled
+from reports.figures.style import PALETTE, SCORE_UNIT, ensure_ax, new_figure, styled
 from reports.metrics import pearson_r
 
 
@@ -144,7 +144,6 @@ def calibration_pairs(frames: dict[str, pd.DataFrame], seed: int = 0):
 
     Each frame has columns human, sim, human_w, sim_w (``questions.q3_calibration``).
     """
-    from reports.figures.style import new_figure
     names = list(frames)
     ncols = max(1, len(names))
     fig, axes = new_figure(2.7 * ncols + 0.6, 5.6, 2, ncols)
