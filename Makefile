@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all bench clean
+.PHONY: demo test test-all lint fuzz clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -18,11 +18,20 @@ $(STAMP): $(BIN)/python pyproject.toml
 demo: $(STAMP)
 	$(BIN)/psp demo --out demo-workspace
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/python benchmarks/results_table.py --check
+
+test: $(STAMP) lint
 	$(BIN)/python -m pytest -q
 
-test-all: $(STAMP)
+test-all: $(STAMP) lint
 	$(BIN)/python -m pytest -q -m ''
+
+# The long property-based fuzz of every reader (maps, replays, zips, score tables): not part of `make test`.
+fuzz: $(STAMP)
+	$(BIN)/python -m pytest -q -m fuzz
 
 clean:
 	rm -rf $(VENV) demo-workspace

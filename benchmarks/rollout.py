@@ -12,6 +12,8 @@ Needs a workspace with a trained player model (``psp train-generator``) and its 
 
     .venv/bin/python benchmarks/rollout.py --workspace WS [--jobs 48] [--n-traj 32] [--threads 2] [--device cpu]
                                            [--skip-grid] [--personal]
+
+Old against new code (speed and whether the rows are the same): ``benchmarks/rollout_compare.py``.
 """
 
 from __future__ import annotations

@@ -9,9 +9,14 @@ exemplar plays on their maps, remade by the job maker from the job's seed) used 
 the partial within-map r of the skill rows given that rank — what the rollouts add beyond the player's percentile.
 With rows of several seeds (``psp generate --seed S`` again) each seed is printed alone, then their mean per
 pair (what ``psp fit`` reads: repeats of a variant are averaged).
+With an agent panel in K.csv (``psp generate --agents-per-map A``) the report's shortcut baseline too: the panel's K
+scores on the map read at the pair's rank (no rollout of the player), and each selection's partial within-map r
+beyond it on N. ``--fm`` then fits the paper's FM (``psp.experiment.run_paper``, configurations none and K) with
+the K rows of each selection and with the baseline in their place, on the same pairs: the FM's MSE on N with and
+without the player's own rollouts.
 The FM side is ``psp fit --selection best`` against ``--selection skill`` (benchmarks/agents.py compares fits).
 
-    .venv/bin/python benchmarks/selection.py --workspace WS
+    .venv/bin/python benchmarks/selection.py --workspace WS [--fm] [--seeds 3] [--model bayes]
 """
 
 from __future__ import annotations
@@ -50,17 +55,53 @@ def partial_r(y, x, z) -> float:
     return r(*res)
 
 
-def ranks(ws, rows: pd.DataFrame) -> pd.Series:
-    """Each skill row's rank as its job had it (psp.generate's job maker, the job's own seed)."""
-    from generator.rollout.grid import Variant, plan
-    from psp.generate import job_maker, load_generator
+def ranks(ws) -> pd.DataFrame:
+    """Each own pair's rank per seed as its skill job had it (psp.shortcut: the job maker, the job's own seed);
+    read from WS/synthetic/K.runs/skill-ranks.csv when ``psp report --skill-ranks`` wrote it."""
+    from psp.report_files import ranks_path
+    from psp.shortcut import skill_ranks
 
-    _, model, cache, reader, _ = load_generator(ws)
-    maker = job_maker(cache, model, reader)
-    seeds = sorted(rows["seed"].unique())
-    jobs = pd.concat([plan(rows[PAIR].drop_duplicates(), [Variant(5, 32, "skill")], int(s)) for s in seeds])
-    jobs["rank"] = [maker.job(j)[0].rank for j in jobs.itertuples()]
-    return jobs.groupby(PAIR)["rank"].mean()
+    path = ranks_path(ws)
+    return pd.read_csv(path, dtype={"player_id": str, "map_id": str}) if path.exists() else skill_ranks(ws)
+
+
+def shortcut_lines(k_all: pd.DataFrame, got: dict, q: pd.DataFrame, test: pd.DataFrame) -> pd.DataFrame | None:
+    """The agent-panel baseline on N (reports.selection_questions) and each selection's partial r beyond it."""
+    from reports.selection_questions import shortcut_baseline
+
+    agents = k_all[(k_all["exemplars"] == "agent") & (k_all["n_ref"] == 5)]
+    if not len(agents):
+        print("(no agent panel in K.csv: psp generate --agents-per-map A for the shortcut baseline)")
+        return None
+    base = shortcut_baseline(q, agents, q[PAIR])
+    on_n = base.merge(test[PAIR + ["score"]], on=PAIR)
+    w = within(on_n, ["baseline", "score"])
+    print(f"{'agents at the rank, N':<28} {len(on_n):>6} {on_n['baseline'].mean():>7.3f} "
+          f"{r(on_n['baseline'], on_n['score']):>9.3f} {r(w['baseline'], w['score']):>9.3f}")
+    for sel, both in got.items():
+        f = within(both.merge(on_n[PAIR + ["baseline"]], on=PAIR), ["k", "score", "baseline"])
+        print(f"partial within-map r({sel} K, human | agents at the rank) on N = "
+              f"{partial_r(f['score'], f['k'], f['baseline']):.3f} ({len(f)} pairs)")
+    return base
+
+
+def fm_lines(ws, got: dict, base: pd.DataFrame | None, seeds: int, model: str) -> None:
+    """FM none and K on N with each selection's K rows, and with the baseline as the K rows (same pairs)."""
+    import tempfile
+
+    from psp.experiment import run_paper
+    from psp.splits import read_split
+
+    split = read_split(ws.splits_dir / "paper")
+    tables = {sel: both[PAIR + ["k"]].rename(columns={"k": "score"}) for sel, both in got.items()}
+    if base is not None:
+        tables["agents at the rank (no rollout)"] = base[PAIR + ["baseline"]].rename(columns={"baseline": "score"})
+    print(f"\n{'FM (' + model + ') on N, K rows from':<36} {'MSE fm:none':>12} {'MSE fm:K':>10} {'r fm:K':>8}")
+    for name, rows in tables.items():
+        with tempfile.TemporaryDirectory() as out:
+            m = run_paper(split, rows.assign(source="K"), out, configs=("none", "K"), seeds=range(seeds),
+                          model=model, progress=False)["configs"]
+        print(f"{name:<36} {m['fm:none']['mse']:>12.5f} {m['fm:K']['mse']:>10.5f} {m['fm:K']['r']:>8.3f}")
 
 
 def _line(label: str, both: pd.DataFrame) -> pd.DataFrame:
@@ -76,12 +117,16 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workspace", type=Path, required=True)
+    ap.add_argument("--fm", action="store_true",
+                    help="also fit the paper FM with each selection's rows and with the baseline")
+    ap.add_argument("--seeds", type=int, default=3, help="FM seeds (default 3)")
+    ap.add_argument("--model", default="bayes", help="FM kind: bayes or sgd (default bayes)")
     args = ap.parse_args(argv)
     ws = Workspace.at(args.workspace)
     human = pd.read_csv(ws.human_csv, dtype={"player_id": str, "map_id": str})[PAIR + ["score"]]
-    k = pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str, "selection": str,
-                                                  "exemplars": str})
-    k = k[(k["n_ref"] == 5) & (k["n_traj"] == 32) & (k["exemplars"] == "own")]
+    k_all = pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str, "selection": str,
+                                                      "exemplars": str})
+    k = k_all[(k_all["n_ref"] == 5) & (k_all["n_traj"] == 32) & (k_all["exemplars"] == "own")]
     print(f"{'rows':<28} {'pairs':>6} {'mean':>7} {'pooled r':>9} {'within r':>9}")
     print(f"{'human, all plays':<28} {len(human):>6} {human['score'].mean():>7.3f}")
     got = {}
@@ -97,13 +142,22 @@ def main(argv: list[str] | None = None) -> int:
         part = rows.groupby(PAIR, as_index=False)["score"].mean()
         got[sel] = _line(sel if len(seeds) == 1 else f"{sel}, mean of {len(seeds)} seeds",
                          part.rename(columns={"score": "k"}).merge(human, on=PAIR))
+    if not got:
+        return 0
+    q = ranks(ws)
+    q = q.groupby(PAIR, as_index=False)["rank"].mean()
     if "skill" in got:
-        both = got["skill"].merge(ranks(ws, k[k["selection"] == "skill"]).rename("q").reset_index(), on=PAIR)
+        both = got["skill"].merge(q.rename(columns={"rank": "q"}), on=PAIR)
         w = within(both, ["k", "score", "q"])
         print(f"{'skill rank alone (control)':<28} {len(both):>6} {both['q'].mean():>7.3f} "
               f"{r(both['q'], both['score']):>9.3f} {r(w['q'], w['score']):>9.3f}")
         print(f"partial within-map r(skill K, human | rank) = {partial_r(w['score'], w['k'], w['q']):.3f}; "
               f"within-map r(skill K, rank) = {r(w['k'], w['q']):.3f}")
+    from psp.splits import read_split
+    test = read_split(ws.splits_dir / "paper").test
+    base = shortcut_lines(k_all, got, q, test)
+    if args.fm:
+        fm_lines(ws, got, base, args.seeds, args.model)
     return 0
 
 

@@ -10,6 +10,9 @@ same numbers (equal digests: bit-identical training).
     git archive HEAD generator | tar -x -C /tmp/base     # or any revision's generator/ package
     .venv/bin/python benchmarks/train_step.py --baseline /tmp/base [--workspace WS] [--steps 20] [--reps 3]
 
+The worker imports ``generator`` before torch, as the ``psp`` command does, so each code path's package settings
+(e.g. OpenMP's wait policy, read when torch loads) apply to its own run.
+
 Without ``--workspace`` it builds the mini world of ``benchmarks/generator.py`` once (cached in a temporary
 folder). ``--threads`` sets torch's intra-op threads of both paths (default: torch's own choice).
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib
 import json
 import os
 import statistics
@@ -34,6 +38,7 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
     """Time ``steps`` train steps after ``warmup`` (run in a subprocess whose sys.path picks the code path)."""
     # this folder holds benchmarks/generator.py, which would shadow the package
     sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+    importlib.import_module("generator")   # first, as `psp` imports it: the package's settings precede torch's
     import torch
 
     from generator.model.cache import load_cache

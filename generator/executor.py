@@ -116,7 +116,7 @@ def run_jobs(fn: Callable[[Any, Any], Any], context: Any, jobs: Sequence, backen
 
 def _one_thread() -> None:
     """Worker processes run one torch thread each: the parallelism is across jobs, not inside them."""
-    import torch
+    import torch   # lazy: the executor's callers that run no torch job (psp fit's pilot, tests) skip its import
     torch.set_num_threads(1)
 
 
@@ -126,7 +126,7 @@ def one_torch_thread():
     A float reduction split over 2 threads can differ in its last bits from one thread: a K rollout's
     keyframes and score did (0.01868563 against 0.01868564), so without this the one-process rows were not
     those of the workers."""
-    import torch
+    import torch   # lazy, as in _one_thread
     old = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -23,8 +23,19 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from generator.errors import MapError, TableError, WorkspaceError
-from generator.io import write_csv_atomic
+from generator.beatmap.info import ROTATING_CHARACTERISTICS
+from generator.beatmap.load import load_beatmap
+from generator.errors import MapError, ModelError, TableError, WorkspaceError
+from generator.ingest.maps import FoundMap, extract_zip, find_map_inputs, read_map, slug
+from generator.io import file_digest, write_csv_atomic
+from generator.rollout.grid import JobMaker, Variant, plan
+from generator.rollout.rollout import RolloutConfig, rollout_many
+from generator.rollout.selection import prediction_selection
+from psp.agents import AGENT, panel_players
+from psp.donor import ModelHome, model_home
+from psp.generate import load_generator
+from psp.recommend import Ensemble, check_player, fold_in, recommend
+from psp.tables import load_scores
 from psp.workspace import Workspace
 
 STANDARD = "Standard"
@@ -53,8 +64,6 @@ def read_new_maps(root: str | Path, difficulty: str | None = None) -> list[NewMa
 
     Raises MapError naming the file and field for a folder that does not parse, a map without a Standard
     difficulty (360/90 maps), or a ``difficulty`` a map lacks; WorkspaceError when ``root`` holds no map."""
-    from generator.ingest.maps import FoundMap, extract_zip, find_map_inputs
-
     root = Path(root)
     if not root.exists():
         raise WorkspaceError("not found", file=root, field="--maps")
@@ -73,10 +82,6 @@ def read_new_maps(root: str | Path, difficulty: str | None = None) -> list[NewMa
 
 
 def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
-    from generator.beatmap.info import ROTATING_CHARACTERISTICS
-    from generator.beatmap.load import load_beatmap
-    from generator.ingest.maps import read_map, slug
-
     entry = read_map(found)
     info = entry.info
     if not any(d.characteristic == STANDARD for d in info.difficulties):
@@ -94,12 +99,13 @@ def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
             for d in wanted]
 
 
-def workspace_selection(ws: Workspace) -> str:
+def workspace_selection(ws: Workspace, home: ModelHome | None = None) -> str:
     """The selection of WS/synthetic/K.csv's prediction rows (psp.tables.select_synthetic's default): the one
-    new maps are rolled out with, so they match the rows the recommender was fitted on."""
-    from generator.rollout.selection import prediction_selection
-
+    new maps are rolled out with, so they match the rows the recommender was fitted on. Without K.csv, a donor's
+    (``home``) K.csv says, else ``best``."""
     path = ws.synthetic_csv("K")
+    if not path.exists() and home is not None and home.donor:
+        return workspace_selection(home.ws)
     if not path.exists() or "selection" not in pd.read_csv(path, nrows=0).columns:
         return "best"
     return prediction_selection(pd.read_csv(path, usecols=["selection"], dtype=str)["selection"].dropna()) or "best"
@@ -133,7 +139,6 @@ def _store(ws: Workspace, m: NewMap, new: pd.DataFrame) -> None:
 
 def panel_of(ws: Workspace) -> list[str]:
     """The agent panel recorded by psp generate (WS/synthetic/K.json), or [] when none was generated."""
-    from psp.agents import panel_players
     return panel_players(ws.synthetic_meta("K")) or []
 
 
@@ -148,15 +153,20 @@ def missing_jobs(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], mode
 
 
 def roll_new_maps(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], seed: int = 0,
-                  progress: Callable[[int, int], None] | None = None, n_traj: int = N_TRAJ):
-    """Scores of every player in ``wanted`` (player → role ``own``/``agent``) on every map, from the cache or
-    rolled out now (then cached). Returns (rows with ``CACHE_COLUMNS``, the rollouts made now by (player,
-    map_id))."""
-    digest, selection = _checkpoint_digest(ws), workspace_selection(ws)
+                  progress: Callable[[int, int], None] | None = None, n_traj: int = N_TRAJ,
+                  generator: str | Path | None = None):
+    """Scores of every player in ``wanted`` (player → role ``own``/``agent``; a donor's agents by their row ids,
+    psp.donor) on every map, from the cache or rolled out now (then cached) by ws's player model or the donor's
+    (``generator``, else the manifest's link). Returns (rows with ``CACHE_COLUMNS``, the rollouts made now by
+    (player, map_id))."""
+    home = model_home(ws, generator)
+    digest, selection = _checkpoint_digest(home.ws), workspace_selection(ws, home)
     todo = missing_jobs(ws, maps, wanted, digest, seed, n_traj, selection)
     rollouts = {}
     if len(todo):
-        rollouts, _ = roll_out(ws, maps, todo, seed, progress, n_traj, selection)
+        made, _ = roll_out(ws, maps, todo.assign(player_id=todo["player_id"].map(home.model_id)), seed, progress,
+                           n_traj, selection, home=home)
+        rollouts = {(home.row_id(p), mid): r for (p, mid), r in made.items()}
         by_map = {m.map_id: m for m in maps}
         scores = pd.DataFrame([(p, mid, r.score) for (p, mid), r in rollouts.items()],
                               columns=["player_id", "map_id", "score"]).merge(todo, on=["player_id", "map_id"])
@@ -169,9 +179,6 @@ def roll_new_maps(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], see
 
 
 def _checkpoint_digest(ws: Workspace) -> str:
-    from generator.errors import ModelError
-    from generator.io import file_digest
-
     ck = ws.generator_paths().checkpoint
     if not ck.exists():
         raise ModelError("no trained player model", file=ck, hint="train one: psp train-generator --workspace WS")
@@ -179,24 +186,19 @@ def _checkpoint_digest(ws: Workspace) -> str:
 
 
 def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 0, progress=None,
-             n_traj: int = N_TRAJ, selection: str | None = None):
-    """Roll out ``todo`` (player_id, map_id, role; batches of one role, at most ``BATCH`` jobs) with the
-    workspace's model and ``selection`` (default :func:`workspace_selection`): ({(player, map_id): Rollout},
-    {player: height}). ``progress(done, total)`` as jobs finish. A job's result does not depend on its batch
-    (generator.rollout.rollout)."""
-    from generator.rollout.grid import JobMaker, Variant, plan
-    from generator.rollout.rollout import RolloutConfig, rollout_many
-    from psp.agents import AGENT
-    from psp.generate import load_generator
-
-    _, model, cache, reader, _ = load_generator(ws)
+             n_traj: int = N_TRAJ, selection: str | None = None, home: ModelHome | None = None):
+    """Roll out ``todo`` (player_id — the model's ids —, map_id, role; batches of one role, at most ``BATCH``
+    jobs) with the workspace's model, or the donor's of ``home``, and ``selection`` (default
+    :func:`workspace_selection`): ({(player, map_id): Rollout}, {player: height}). ``progress(done, total)`` as
+    jobs finish. A job's result does not depend on its batch (generator.rollout.rollout)."""
+    _, model, cache, reader, _ = load_generator(ws, home=home)
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
     unknown = sorted(set(todo["player_id"]) - set(heights))
     if unknown:
         raise TableError(f"unknown player {unknown[0]!r}: not in the workspace's play source", field="--player")
     beatmaps = {m.map_id: m.beatmap for m in maps}
     maker = JobMaker(cache, model, beatmaps.__getitem__, heights)
-    selection = selection or workspace_selection(ws)
+    selection = selection or workspace_selection(ws, home)
     out, done = {}, 0
     batches = []
     for role in ("own", AGENT):
@@ -225,8 +227,6 @@ def default_band(ws: Workspace, player_id: str) -> tuple[float, float]:
     """The middle half (25th-75th percentile) of the player's human scores, widened about its centre to at least
     ``MIN_BAND_WIDTH``: maps where the player is expected to score as they usually do. The tables hold no play
     dates, so every play counts as recent."""
-    from psp.tables import load_scores
-
     human = load_scores(ws.require(ws.human_csv, "human score table")).human.frame
     mine = human.loc[human["player_id"].astype(str) == str(player_id), "score"].to_numpy(float)
     if not len(mine):
@@ -241,29 +241,36 @@ def default_band(ws: Workspace, player_id: str) -> tuple[float, float]:
 
 def recommend_new_maps(ws: Workspace, player_id: str, maps_dir, band: tuple[float, float] | None = None,
                        difficulty: str | None = None, seed: int = 0, progress=None, ensemble=None,
-                       n_traj: int = N_TRAJ, by: str = "band") -> dict:
+                       n_traj: int = N_TRAJ, by: str = "band", generator: str | Path | None = None) -> dict:
     """Rank brand-new maps for ``player_id`` by the probability of scoring in ``band`` (default
-    :func:`default_band`; ``by="score"``: by predicted score): simulate the player and the agent panel (cached), fold the maps into the
-    recommender (WS/fit/recommender) from those rows, predict. Returns {"band", "recommendations", "notes",
-    "simulated"}."""
-    from psp.agents import AGENT
-    from psp.recommend import Ensemble, check_player, fold_in, recommend
-
+    :func:`default_band`; ``by="score"``: by predicted score): simulate the player and the agent panel (cached),
+    fold the maps into the recommender (WS/fit/recommender) from those rows, predict. With a donor's player model
+    (``generator`` or the manifest's link; psp.donor) only the donor's panel plays: ws's players have no
+    exemplars there. Returns {"band", "recommendations", "notes", "simulated"}."""
     ens = ensemble or Ensemble.load(ws.fit_dir / "recommender")
     player_id = check_player(ens, player_id, field="--player")
     band = band if band is not None else default_band(ws, player_id)
+    home = model_home(ws, generator)
     maps = read_new_maps(maps_dir, difficulty)
     panel = [p for p in panel_of(ws) if p in set(ens.players)]
-    wanted = {**{p: AGENT for p in panel}, player_id: "own"}
-    rows, made = roll_new_maps(ws, maps, wanted, seed, progress, n_traj)
+    if home.donor and not panel:
+        raise WorkspaceError("a donor's player model folds new maps in from its agent panel, and the recommender "
+                             "holds none of its agents", file=ws.synthetic_meta("K"), field="agents",
+                             hint="psp generate --generator WS --agents-per-map A, then psp fit")
+    wanted = {**{p: AGENT for p in panel}, **({} if home.donor else {player_id: "own"})}
+    rows, made = roll_new_maps(ws, maps, wanted, seed, progress, n_traj, generator=generator)
     notes = [] if panel else ["no agent panel in the recommender: new maps are folded in from the player's own "
                               "rollout only (psp generate --agents-per-map A, then psp fit)"]
+    if home.donor:
+        notes.append(f"player model of {home.ws.root}: new maps are folded in from its {len(panel)}-agent panel; "
+                     "the player is not simulated (no motion of theirs in the donor)")
     fold_in(ens, rows.assign(source="K")[["player_id", "map_id", "score", "source"]])
     table = recommend(ens, player_id, top=None, band=band, maps=[m.map_id for m in maps], include_played=True, by=by)
     info = {m.map_id: m for m in maps}
     own = rows[rows["player_id"] == player_id].set_index("map_id")["score"]
     recs = [dict(map_id=r.map_id, folder=str(info[r.map_id].origin), difficulty=info[r.map_id].difficulty,
                  song_hash=info[r.map_id].song_hash, y_pred=float(r.y_pred), y_std=float(r.y_std),
-                 p_band=float(r.p_band), simulated_score=float(own[r.map_id])) for r in table.itertuples()]
+                 p_band=float(r.p_band), simulated_score=float(own[r.map_id]) if r.map_id in own.index else None)
+            for r in table.itertuples()]
     return dict(player_id=player_id, band=list(band), agents=len(panel), recommendations=recs, notes=notes,
-                simulated=len(made))
+                simulated=len(made), generator=str(home.ws.root) if home.donor else None)

@@ -24,7 +24,28 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import ModelError, TableError, WorkspaceError
-from generator.io import file_digest, write_csv_atomic, write_json_atomic
+from generator.executor import Backend, run_jobs
+from generator.io import file_digest, remove_leftovers, write_csv_atomic, write_json_atomic, write_npz_atomic
+from generator.model.train import load_model
+from generator.rollout.grid import (
+    JOB_COLUMNS,
+    ROW_COLUMNS,
+    JobMaker,
+    Variant,
+    elite_players,
+    plan,
+    plan_record,
+    run_plan,
+    shard_path,
+)
+from generator.rollout.rollout import RolloutConfig
+from generator.rollout.selection import PREDICTION_SELECTIONS, prediction_selection
+from generator.world import WorldReader, oracle_blocks, oracle_scores
+from generator.world.builder import WORLD_VERSION
+from generator.world.oracle import BATCH, ORACLE_STREAM
+from psp.agents import AGENT, EXPERT, EXPERT_SHARE, agent_pairs, agent_panel, expert_panel, grid_maps, panel_record
+from psp.donor import ModelHome, donor_identity, model_home, record_link, workspace_maps
+from psp.playermodel import load_or_build_cache, open_source
 from psp.splits import read_split, split_fingerprint
 from psp.workspace import Workspace
 
@@ -53,10 +74,11 @@ class GenerateRequest:
     backend: str = "local"                  # generator.executor: local processes or a Ray cluster
     workers: int = 1                        # local processes (1 = this one), or the local Ray instance's CPUs
     address: str | None = None              # a running Ray cluster (host:port, ray://host:port or auto)
+    generator: str | None = None            # a donor workspace whose player model and panel play this one's
+                                            # maps (psp.donor; default: the manifest's link, else this one)
 
     def executor(self):
         """The executor Backend (one GPU per Ray task when the rollouts run on CUDA)."""
-        from generator.executor import Backend
         backend = Backend(self.backend, workers=self.workers, address=self.address)
         return backend.on_device(self.device.startswith("cuda"))
 
@@ -87,9 +109,6 @@ def grid_pairs(split, grid: tuple[str, ...]) -> pd.DataFrame:
 
 
 def _load_model(ws: Workspace, split, req: GenerateRequest):
-    from generator.model.train import load_model
-    from psp.playermodel import load_or_build_cache, open_source
-
     ck = ws.generator_paths().checkpoint
     if not ck.exists():
         raise ModelError("no trained player model", file=ck, hint="train one: psp train-generator --workspace WS")
@@ -100,31 +119,27 @@ def _load_model(ws: Workspace, split, req: GenerateRequest):
     return model, state, cache, reader
 
 
-def load_generator(ws: Workspace, req: GenerateRequest = GenerateRequest()):
-    """(split, model, cache, reader, checkpoint digest) of a workspace's trained player model, checked against
-    its world and paper split — for rollouts outside the grid (psp.coldstart)."""
-    split = grid_split(ws)
-    model, _, cache, reader = _load_model(ws, split, req)
-    return split, model, cache, reader, file_digest(ws.generator_paths().checkpoint)
+def load_generator(ws: Workspace, req: GenerateRequest = GenerateRequest(), home: ModelHome | None = None):
+    """(split, model, cache, reader, checkpoint digest) of the player model that plays ``ws`` — its own, checked
+    against its world and paper split, or a donor's (``home``: psp.donor.model_home), checked against the donor's
+    own — for rollouts outside the grid (psp.coldstart, psp.playtest)."""
+    src = (home or ModelHome(ws)).ws
+    split = grid_split(src)
+    model, _, cache, reader = _load_model(src, split, req)
+    return split, model, cache, reader, file_digest(src.generator_paths().checkpoint)
 
 
 def job_maker(cache, model, reader):
     """The JobMaker of a workspace's cache and model, with maps and player heights from its reader."""
-    from generator.rollout.grid import JobMaker
-
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
     return JobMaker(cache, model, reader.beatmap, heights)
 
 
 def _variants(req: GenerateRequest):
-    from generator.rollout.grid import Variant
-
     if any(n < 0 for n in req.n_ref):
         raise TableError("--n-ref values must be ≥ 0", field="--n-ref")
     if any(n < 1 for n in req.n_traj):
         raise TableError("--n-traj values must be ≥ 1", field="--n-traj")
-    from generator.rollout.selection import PREDICTION_SELECTIONS
-
     bad = [x for x in req.selection if x not in PREDICTION_SELECTIONS]
     if bad or not req.selection:
         raise TableError(f"unknown selection {','.join(bad) or '(empty)'}; expected best, skill or best,skill "
@@ -137,8 +152,6 @@ def _variants(req: GenerateRequest):
 
 def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
     """One (elite player, N map) pair per N map: an elite player (top 5 % by mean train score) per map."""
-    from generator.rollout.grid import Variant, elite_players, plan
-
     elite = elite_players(cache)
     if not len(elite):
         raise ModelError("no elite players: no player has 6 or more training plays", field="--elite")
@@ -149,9 +162,6 @@ def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
 
 
 def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache) -> pd.DataFrame:
-    from generator.rollout.grid import plan
-    from psp.agents import AGENT, EXPERT, agent_panel, expert_panel
-
     jobs = plan(grid_pairs(split, req.grid), _variants(req), req.seed)
     if req.elite:
         jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
@@ -168,10 +178,6 @@ def _panel_jobs(split, req: GenerateRequest, panel: pd.DataFrame, flag: str) -> 
     """A panel's jobs on every grid map, with the largest requested n_ref and n_traj and the predictions'
     selection among the requested ones, flagged ``exemplars = flag`` (psp.agents: population agents or the
     expert reference players)."""
-    from generator.rollout.grid import Variant, plan
-    from generator.rollout.selection import prediction_selection
-    from psp.agents import agent_pairs, grid_maps
-
     variant = Variant(max(req.n_ref), max(req.n_traj), prediction_selection(req.selection) or "best", flag)
     return plan(agent_pairs(panel, grid_maps(split, req.grid)), [variant], req.seed)
 
@@ -187,15 +193,13 @@ def _read_k(ws: Workspace, model_digest: str) -> pd.DataFrame | None:
     return pd.read_csv(path, dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str})
 
 
-def _not_yet_made(ws: Workspace, jobs: pd.DataFrame, model_digest: str) -> pd.DataFrame:
-    """The jobs whose rows K.csv (of this model) does not hold yet."""
-    from generator.rollout.grid import JOB_COLUMNS
-
+def _missing_mask(ws: Workspace, jobs: pd.DataFrame, model_digest: str) -> np.ndarray:
+    """Which jobs' rows K.csv (of this model) does not hold yet (True: still to make)."""
     old = _read_k(ws, model_digest)
     if old is None or not len(old):
-        return jobs
+        return np.ones(len(jobs), bool)
     have = pd.MultiIndex.from_frame(old[JOB_COLUMNS])
-    return jobs[~pd.MultiIndex.from_frame(jobs[JOB_COLUMNS]).isin(have)].reset_index(drop=True)
+    return ~pd.MultiIndex.from_frame(jobs[JOB_COLUMNS]).isin(have)
 
 
 def check_k_split(ws: Workspace, split, source: str = "K") -> None:
@@ -214,11 +218,11 @@ def check_k_split(ws: Workspace, split, source: str = "K") -> None:
                          hint="fit with the split's original arguments, or retrain and regenerate for this split")
 
 
-def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split: str) -> tuple[pd.DataFrame, bool]:
-    """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs."""
+def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split: str | None,
+           extra: dict | None = None) -> tuple[pd.DataFrame, bool]:
+    """K.csv's rows after adding ``rows`` (same key → replaced); remade when the model differs. ``extra``: more
+    keys of K.json (a donor run's ``generator`` and ``agents``)."""
     import json
-
-    from generator.rollout.grid import JOB_COLUMNS, ROW_COLUMNS
 
     path, meta_path = ws.synthetic_csv("K"), ws.synthetic_meta("K")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
@@ -231,38 +235,53 @@ def _merge(ws: Workspace, rows: pd.DataFrame, model_digest: str, run: str, split
                                 kind="stable").reset_index(drop=True)
     runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
     write_csv_atomic(path, merged)
-    kept = {k: meta[k] for k in ("agents", "experts") if old is not None and k in meta}   # panels of kept rows
+    kept = {k: meta[k] for k in ("agents", "experts", "generator") if old is not None and k in meta}   # kept rows'
     write_json_atomic(meta_path, {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged)),
-                                  **kept})
+                                  **kept, **(extra or {})})
     return merged, remade
 
 
 def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict:
-    """Roll out the requested grid and variants; merge the rows into WS/synthetic/K.csv. Resumable."""
+    """Roll out the requested grid and variants; merge the rows into WS/synthetic/K.csv. Resumable. With a donor
+    (``req.generator`` or the manifest's link) only the donor's agent panel plays, on every map of ws."""
     import torch
-    from tqdm.auto import tqdm
-
-    from generator.rollout.grid import plan_record, run_plan
 
     if req.device.startswith("cuda") and not torch.cuda.is_available():
         raise ModelError("--device cuda, but no CUDA device is available", field="--device")
+    home = model_home(ws, req.generator)
+    if home.donor:
+        return generate_donor_k(ws, home, req, progress)
     req.executor().preflight()          # a backend that cannot run fails before anything is written
     t0 = time.perf_counter()
     split = grid_split(ws)
     model, _, cache, reader = _load_model(ws, split, req)
     model_digest = file_digest(ws.generator_paths().checkpoint)
     planned = plan_jobs(ws, req, split, cache)
-    jobs = _not_yet_made(ws, planned, model_digest)
-    already_made = len(planned) - len(jobs)
+    res = _run_k(ws, planned, model, job_maker(cache, model, reader), model_digest, req, progress,
+                 split_fingerprint(split))
+    if res["jobs"] or res["already_made"]:
+        _record_agents(ws, "K", split, req)     # rows made now, or there already: their panels are this request's
+    return {**res, "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def _run_k(ws: Workspace, planned: pd.DataFrame, model, maker, model_digest: str, req: GenerateRequest,
+           progress: bool, split_key: str | None, rename=None, meta: dict | None = None) -> dict:
+    """The jobs of ``planned`` K.csv does not hold yet, run in resumable shards, merged into K.csv. ``rename``
+    maps a job's player id to its rows' (a donor's panel: psp.donor.ModelHome.row_id); ``meta``: more keys of
+    K.json."""
+    from tqdm.auto import tqdm
+
+    rename = rename or str
+    named = planned.assign(player_id=planned["player_id"].map(rename))
+    keep = _missing_mask(ws, named, model_digest)
+    jobs = planned[keep].reset_index(drop=True)
+    already_made = int(len(planned) - len(jobs))
     if req.max_jobs is not None:
         jobs = jobs.iloc[:max(0, int(req.max_jobs))]
     if not len(jobs):
         held = _read_k(ws, model_digest)
-        if held is not None and already_made:
-            _record_agents(ws, "K", split, req)     # the rows exist already: their panels are this request's
-        return {"source": "K", "jobs": 0, "already_made": int(already_made),
-                "rows": 0 if held is None else int(len(held)), "run": None,
-                "remade": False, "seconds": round(time.perf_counter() - t0, 1),
+        return {"source": "K", "jobs": 0, "already_made": already_made,
+                "rows": 0 if held is None else int(len(held)), "run": None, "remade": False,
                 "output": str(ws.synthetic_csv("K")), "summary": []}
     record = plan_record(jobs, _base(), req.shard_size, {"checkpoint": model_digest, "preset": model.cfg.preset})
     run_dir = ws.synthetic_runs("K") / record["digest"]
@@ -270,7 +289,6 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     if not (run_dir / "plan.json").exists():
         write_csv_atomic(run_dir / "jobs.csv", jobs)
         write_json_atomic(run_dir / "plan.json", record)
-    maker = job_maker(cache, model, reader)
     bar = tqdm(total=len(jobs), desc="rollouts", unit="job", disable=not progress)
 
     def tick(done, total, seconds):
@@ -279,16 +297,60 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True) -> di
     rows = run_plan(model, jobs, maker, run_dir, base=_base(), shard_size=req.shard_size, device=req.device,
                     keep_trajectories=req.trajectories, progress=tick, backend=req.executor())
     bar.close()
-    merged, remade = _merge(ws, rows, model_digest, record["digest"], split_fingerprint(split))
-    _record_agents(ws, "K", split, req)
-    return {"source": "K", "jobs": int(len(jobs)), "already_made": int(already_made),
-            "rows": int(len(merged)), "run": str(run_dir),
-            "remade": remade, "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("K")),
-            "summary": _summary(rows)}
+    rows = rows.assign(player_id=rows["player_id"].map(rename))
+    merged, remade = _merge(ws, rows, model_digest, record["digest"], split_key, meta)
+    return {"source": "K", "jobs": int(len(jobs)), "already_made": already_made, "rows": int(len(merged)),
+            "run": str(run_dir), "remade": remade, "output": str(ws.synthetic_csv("K")), "summary": _summary(rows)}
+
+
+def generate_donor_k(ws: Workspace, home: ModelHome, req: GenerateRequest, progress: bool = True) -> dict:
+    """The donor's agent panel (psp.agents.agent_panel of the donor's paper split, ``req.agents_per_map``
+    agents) on every map of ws, rolled out by the donor's checkpoint — checked against the donor's own world and
+    split, not ws's (ws has no plays it could have been trained on); rows flagged ``exemplars = agent`` with ids
+    ``donor:<id>``; K.json and ws's manifest record the donor (psp.donor)."""
+    bad = [f for f, on in (("--elite", req.elite), ("--experts", req.experts), ("--argmax", req.argmax)) if on]
+    if bad:
+        raise TableError(f"{bad[0]} needs the workspace's own players' exemplars; a donor's model plays only its "
+                         "agent panel here", field=bad[0], hint="psp generate --generator WS --agents-per-map A")
+    if req.agents_per_map < 1:
+        raise TableError("a donor's player model plays its agent panel on this workspace's maps: give "
+                         "--agents-per-map A (A >= 1)", field="--agents-per-map",
+                         hint="the workspace's players have no exemplars in the donor, so no own-player rows exist")
+    req.executor().preflight()
+    t0 = time.perf_counter()
+    donor_split = grid_split(home.ws)
+    model, state, cache, reader = _load_model(home.ws, donor_split, req)
+    digest = file_digest(home.ws.generator_paths().checkpoint)
+    maps, beatmap = workspace_maps(ws)
+    if not maps:
+        raise WorkspaceError("the workspace holds no maps for the panel to play", file=ws.root)
+    panel = agent_panel(donor_split, req.agents_per_map, req.seed)
+    variant = Variant(max(req.n_ref), max(req.n_traj), prediction_selection(req.selection) or "best", AGENT)
+    _variants(req)                                  # the requested variants are checked as for the grid
+    planned = plan(agent_pairs(panel, maps), [variant], req.seed)
+    heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
+    link = donor_identity(home, state.get("identity", {}))
+    record = panel_record(panel.assign(player_id=panel["player_id"].map(home.row_id)), req.seed)
+    meta = {"generator": link, "agents": {**record, "donor_players": panel["player_id"].astype(str).tolist()}}
+    res = _run_k(ws, planned, model, JobMaker(cache, model, beatmap, heights), digest, req, progress, None,
+                 rename=home.row_id, meta=meta)
+    if res["jobs"] or res["already_made"]:
+        _keep_meta(ws, meta)
+    linked = record_link(ws, link)
+    return {**res, "seconds": round(time.perf_counter() - t0, 1), "donor": link, "maps": len(maps),
+            "agents": int(len(panel)), "linked": linked}
+
+
+def _keep_meta(ws: Workspace, meta: dict) -> None:
+    import json
+
+    path = ws.synthetic_meta("K")
+    old = json.loads(path.read_text()) if path.exists() else {}
+    if any(old.get(k) != v for k, v in meta.items()):
+        write_json_atomic(path, {**old, **meta})
 
 
 def _base():
-    from generator.rollout.rollout import RolloutConfig
     return RolloutConfig()
 
 
@@ -306,10 +368,6 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True) 
     skips the shards that exist, and the rows are the same bits whatever the backend, workers or order."""
     from tqdm.auto import tqdm
 
-    from generator.executor import run_jobs
-    from generator.io import remove_leftovers
-    from generator.world import WorldReader, oracle_blocks
-
     req.executor().preflight()          # a backend that cannot run fails before anything is written
     t0 = time.perf_counter()
     split = grid_split(ws)
@@ -319,8 +377,6 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True) 
     reader = WorldReader.open(ws.world_paths())
     columns = ORACLE_COLUMNS
     if req.agents_per_map:
-        from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
-
         agents = agent_pairs(agent_panel(split, req.agents_per_map, req.seed), grid_maps(split, req.grid))
         pairs = pd.concat([pairs.assign(exemplars="own"), agents.assign(exemplars=AGENT)], ignore_index=True)
         columns = ORACLE_COLUMNS + ["exemplars"]
@@ -378,9 +434,6 @@ def oracle_shards(blocks: np.ndarray, shard_size: int) -> list[tuple[int, int]]:
 
 def oracle_shard(ctx: OracleContext, job) -> int:
     """One shard (an executor job): score its pairs, write ``score`` atomically; returns its pair count."""
-    from generator.io import write_npz_atomic
-    from generator.world import WorldReader, oracle_scores
-
     _k, part, path = job
     res = oracle_scores(WorldReader.open(ctx.world), part, ctx.seed, device=ctx.device)
     write_npz_atomic(path, {"score": res["score"].to_numpy(np.float64)})
@@ -388,7 +441,6 @@ def oracle_shard(ctx: OracleContext, job) -> int:
 
 
 def _shard_file(run_dir, k: int):
-    from generator.rollout.grid import shard_path
     return shard_path(run_dir, k)
 
 
@@ -397,9 +449,6 @@ def _oracle_run_dir(ws: Workspace, plan: pd.DataFrame, req: GenerateRequest):
     oracle's stream, so shards of another world or seed are never resumed."""
     import hashlib
     import json
-
-    from generator.world.builder import WORLD_VERSION
-    from generator.world.oracle import BATCH, ORACLE_STREAM
 
     key = json.dumps({"pairs": plan.to_csv(index=False), "seed": int(req.seed), "shard_size": int(req.shard_size),
                       "device": req.device, "world": file_digest(ws.world_paths().manifest),
@@ -427,8 +476,6 @@ def _record_agents(ws: Workspace, source: str, split, req: GenerateRequest) -> N
     (what psp generate --synthetic P --from K tracks)."""
     import json
 
-    from psp.agents import EXPERT_SHARE, agent_panel, expert_panel, panel_record
-
     meta_path = ws.synthetic_meta(source)
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     if req.experts and source == "K":
@@ -449,6 +496,9 @@ def generate(ws: Workspace, req: GenerateRequest, progress: bool = True) -> dict
     if req.experts and req.source != "K":
         raise TableError(f"--experts plays the expert reference players' K rollouts, not {req.source} rows",
                          field="--experts", hint="psp generate --synthetic K --experts 3, then --synthetic P --from K")
+    if req.generator is not None and req.source != "K":
+        raise TableError(f"--generator plays a donor's agent panel (K rows), not {req.source} rows",
+                         field="--generator")
     if req.source == "K":
         return generate_k(ws, req, progress)
     if req.source == "oracle":

@@ -20,12 +20,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from generator.beatmap import load_beatmap
+from generator.beatmap.info import read_info
 from generator.errors import PspError, WorkspaceError
 from generator.ingest.maps import FoundMap, MapEntry, extract_zip, find_map_inputs, read_map, slug
 from generator.ingest.replays import file_hash, find_replays, play_problem
 from generator.ingest.store import (INDEX_COLUMNS, STORE_KIND, STORE_VERSION, play_path, read_index,
                                     write_play)
 from generator.io import write_csv_atomic, write_json_atomic
+from generator.replay import resample
+from generator.replay.load import load_recording
+from generator.torchsaber import simulate
+from generator.torchsaber.events import agreement, recorded_outcomes
+from generator.torchsaber.types import OUTCOME_GOOD
+from psp import __version__
 from psp.workspace import Workspace
 
 MAP_COLUMNS = ["map_id", "folder", "song_hash", "characteristic", "difficulty", "song_name", "song_author",
@@ -88,14 +96,6 @@ def score_replay(path: str, maps: dict[str, str], device: str | None = None) -> 
     """Read, check, match and score one replay. Returns {'skip': reason} or the play's fields and arrays.
 
     ``maps``: song hash → map folder. Only psp's own errors become skip reasons; anything else is a bug."""
-    from generator.beatmap import load_beatmap
-    from generator.beatmap.info import read_info
-    from generator.replay import resample
-    from generator.replay.load import load_recording
-    from generator.torchsaber import simulate
-    from generator.torchsaber.events import agreement, recorded_outcomes
-    from generator.torchsaber.types import OUTCOME_GOOD
-
     try:
         rec = load_recording(path)
     except PspError as exc:
@@ -356,7 +356,6 @@ def _int_or_none(v):
 
 
 def _write_tables(ws: Workspace, index: pd.DataFrame, maps: pd.DataFrame) -> None:
-    from psp import __version__
     index = index.copy()
     write_csv_atomic(ws.replay_index, index)
     used = set(index["map_id"].astype(str))

@@ -13,7 +13,17 @@ import time
 from dataclasses import dataclass
 
 from generator.errors import ModelError, WorkspaceError
+from generator.ingest.store import STORE_KIND, ReplayPlays
 from generator.io import write_json_atomic
+from generator.model.cache import build_cache, cache_identity, load_cache, play_roles, save_cache
+from generator.model.config import preset
+from generator.model.distributed import Dist, init_distributed, shutdown
+from generator.model.plays import WorldPlays
+from generator.model.sampler import ItemSampler
+from generator.model.train import train
+from generator.model.validate import validate
+from generator.world import WorldReader
+from generator.world.builder import WORLD_VERSION
 from psp.errors import TooFewToSplit
 from psp.splits import Split, paper_split, read_split, split_fingerprint, write_split
 from psp.tables import load_scores
@@ -71,13 +81,8 @@ def all_plays_split(human, reason: str) -> Split:
 def open_source(ws: Workspace):
     """The workspace's plays as a PlaySource and the reader of its maps and players (``.beatmap``, ``.players``):
     the synthetic world, or psp ingest's play store when the manifest's kind is psp-replays."""
-    from generator.model.plays import WorldPlays
-    from generator.world import WorldReader
-    from generator.world.builder import WORLD_VERSION
-
     if not ws.root.is_dir():
         raise WorkspaceError("workspace folder not found", file=ws.root, hint="build one with `psp world --out WS`")
-    from generator.ingest.store import STORE_KIND, ReplayPlays
     if ws.read_manifest().get("kind") == STORE_KIND:   # made by psp ingest: real replays
         plays = ReplayPlays(ws.replay_index, ws.replay_plays_dir, ws.replay_maps_dir, ws.maps_csv, ws.players_csv)
         return plays, plays
@@ -88,8 +93,6 @@ def open_source(ws: Workspace):
 
 
 def load_or_build_cache(ws: Workspace, source, split, identity: dict, stride: int, workers: int, progress: bool):
-    from generator.model.cache import build_cache, cache_identity, load_cache, play_roles, save_cache
-
     path = ws.generator_paths().cache
     if path.exists():
         cache = load_cache(path)
@@ -104,12 +107,6 @@ def load_or_build_cache(ws: Workspace, source, split, identity: dict, stride: in
 def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) -> dict:
     """Train (or continue) the player model of ``ws`` and validate it; returns the run's summary."""
     import torch
-
-    from generator.model.config import preset
-    from generator.model.distributed import Dist, init_distributed, shutdown
-    from generator.model.sampler import ItemSampler
-    from generator.model.train import train
-    from generator.model.validate import validate
 
     overrides = {k: v for k, v in (("checkpoint_seconds", req.checkpoint_seconds), ("batch", req.batch)) if v is not None}
     mcfg, tcfg = preset(req.preset, **overrides)

@@ -9,10 +9,20 @@ Synthetic tables (``WS/synthetic/<source>.csv``) may hold several generator vari
 ``n_ref, n_traj, selection, exemplars``). :func:`select_synthetic` is the one rule for which of them are the
 source's prediction rows; :func:`load_synthetic` selects first and validates after, so variants are never
 averaged together.
+
+Untrusted tables (issue 28): a score that is NaN, ±inf, negative, above 1, a boolean or text, an ID that is
+empty, longer than ``MAX_ID_CHARS``, holds control characters or is a float that cannot be a whole-number ID,
+is a TableError naming the row and column; nothing is skipped silently. CSV files may start with a UTF-8 or
+UTF-16 BOM and may be delimited by ``;`` (then ``0,85`` decimal commas are read too), tab or ``|`` instead of
+``,``: the delimiter is detected from the header and a warning says which was used. A table of more than
+``MAX_TABLE_ROWS`` rows is refused before it is parsed (a streaming line count; Parquet: its metadata), which
+bounds the memory a table can take (pandas holds ≈ 200 bytes a row: 5 M rows ≈ 1 GB) at about 3× a
+paper-scale world's human table (70 000 players × ≈ 21 plays ≈ 1.5 M rows).
 """
 
 from __future__ import annotations
 
+import csv
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +42,13 @@ DIAGNOSTIC_SOURCES = (ORACLE,)  # synthetic sources that are never a prediction;
 SYNTHETIC_SOURCES = ("K", "P", ORACLE)  # what WS/synthetic/<source>.csv may hold
 DEFAULT_N_REF = 5  # style exemplars of the rows that count as K's predictions
 KEY = ["player_id", "map_id", "source"]
+MAX_TABLE_ROWS = 5_000_000   # see the module docstring
+MAX_ID_CHARS = 256           # Steam ids are 17 digits, map ids a slug + difficulty + characteristic
+DELIMITERS = {",": "comma", ";": "semicolon", "\t": "tab", "|": "pipe"}
+_CONTROL = r"[\x00-\x1f\x7f]"
+# pandas' default missing-value strings (pandas._libs.parsers.STR_NA_VALUES), kept for every column but the IDs
+NA_STRINGS = ("", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN", "<NA>", "N/A",
+              "NA", "NULL", "NaN", "None", "n/a", "nan", "null")
 
 
 @dataclass(frozen=True)
@@ -110,26 +127,8 @@ def validate(frame: pd.DataFrame, file: str | Path | None = None, sources: Itera
                          hint="a score table needs the columns player_id,map_id,score,source")
     df = df.reset_index(drop=True)
     for col in ("player_id", "map_id", "source"):
-        bad = df[col].isna() | (df[col].astype(str).str.strip() == "")
-        if bad.any():
-            i = int(np.flatnonzero(bad.to_numpy())[0])
-            raise TableError(f"{_where(i, file)}: empty value", file=file, field=col)
-        df[col] = df[col].astype(str).str.strip()
-    score = pd.to_numeric(df["score"], errors="coerce")
-    bad = score.isna() & df["score"].notna()
-    if bad.any():
-        i = int(np.flatnonzero(bad.to_numpy())[0])
-        raise TableError(f"{_where(i, file)}: expected a number, got {df['score'].iloc[i]!r}", file=file,
-                         field="score")
-    if score.isna().any():
-        i = int(np.flatnonzero(score.isna().to_numpy())[0])
-        raise TableError(f"{_where(i, file)}: score is NaN/empty", file=file, field="score")
-    out_of_range = (score < 0) | (score > 1)
-    if out_of_range.any():
-        i = int(np.flatnonzero(out_of_range.to_numpy())[0])
-        raise TableError(f"{_where(i, file)}: score {float(score.iloc[i])!r} outside [0, 1]", file=file, field="score",
-                         hint="scores are fractions of the map's maximum score")
-    df["score"] = score.astype(float)
+        df[col] = _id_column(df[col], col, file)
+    df["score"] = _score_column(df["score"], file)
     unknown = ~df["source"].isin(sources)
     if unknown.any():
         i = int(np.flatnonzero(unknown.to_numpy())[0])
@@ -137,6 +136,55 @@ def validate(frame: pd.DataFrame, file: str | Path | None = None, sources: Itera
                          f"{', '.join(sources)}", file=file, field="source")
     df = df[list(REQUIRED) + [c for c in df.columns if c not in REQUIRED]]
     return _average_repeats(df, file)
+
+
+def _first(bad, what: str, file, col: str, hint: str | None = None) -> None:
+    """Raise TableError for the first True of ``bad`` (``what`` formats the offending row index)."""
+    bad = np.asarray(bad, bool)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TableError(f"{_where(i, file)}: {what.format(i=i)}", file=file, field=col, hint=hint)
+
+
+def _id_column(raw: pd.Series, col: str, file) -> pd.Series:
+    """IDs as stripped strings; empty, overlong, control characters or non-integral floats are TableErrors."""
+    if pd.api.types.is_float_dtype(raw):   # e.g. a Parquet column of numbers: 7.0 must read as "7", not "7.0"
+        v = raw.to_numpy(float)
+        _first(np.isinf(v), "ID is infinite", file, col)
+        frac = np.isfinite(v) & ((v != np.round(v)) | (np.abs(v) > 2.0 ** 53))
+        if frac.any():
+            _first(frac, f"ID stored as the floating-point number {v[int(np.argmax(frac))]!r}, which is not a "
+                   "whole number below 2**53 (digits lost?)", file, col, hint="store IDs as text")
+        raw = raw.map(lambda x: x if pd.isna(x) else str(int(x)))
+    text = raw.astype(str).str.strip()
+    _first(raw.isna().to_numpy() | (text == "").to_numpy(), "empty value", file, col)
+    _first((text.str.len() > MAX_ID_CHARS).to_numpy(), f"value longer than {MAX_ID_CHARS} characters", file, col)
+    _first(text.str.contains(_CONTROL, regex=True).to_numpy(), "value holds control characters", file, col)
+    return text
+
+
+def _score_column(raw: pd.Series, file) -> pd.Series:
+    """Scores as floats in [0, 1]; text, booleans, NaN, ±inf and values outside [0, 1] are TableErrors."""
+    if pd.api.types.is_bool_dtype(raw):
+        _first(np.ones(len(raw), bool), "expected a number, got a boolean", file, "score")
+    if raw.dtype == object:
+        isbool = raw.map(lambda x: isinstance(x, (bool, np.bool_))).to_numpy(bool)
+        _first(isbool, "expected a number, got a boolean", file, "score")
+    score = pd.to_numeric(raw, errors="coerce")
+    bad = (score.isna() & raw.notna()).to_numpy()
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TableError(f"{_where(i, file)}: expected a number, got {raw.iloc[i]!r}", file=file, field="score")
+    _first(score.isna().to_numpy(), "score is NaN/empty", file, "score")
+    score = score.astype(float)
+    v = score.to_numpy()
+    _first(~np.isfinite(v), "score is not finite", file, "score")
+    out = (v < 0) | (v > 1)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        raise TableError(f"{_where(i, file)}: score {float(v[i])!r} outside [0, 1]", file=file, field="score",
+                         hint="scores are fractions of the map's maximum score")
+    return score
 
 
 def _average_repeats(df: pd.DataFrame, file) -> pd.DataFrame:
@@ -155,24 +203,104 @@ def _average_repeats(df: pd.DataFrame, file) -> pd.DataFrame:
     return out[list(REQUIRED) + extra].reset_index(drop=True)
 
 
+def _encoding(path: Path) -> str:
+    """utf-16 or utf-8-sig when the file starts with that BOM, else utf-8."""
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "utf-16"
+    return "utf-8-sig"   # reads plain UTF-8 too
+
+
+def _count_lines(path: Path, limit: int) -> int:
+    """Newlines in the file (an upper bound on its rows), streamed in 1 MiB chunks; stops past ``limit``."""
+    n = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            n += chunk.count(b"\n")
+            if n > limit:
+                break
+    return n
+
+
+def _header(path: Path, encoding: str) -> tuple[str, list[str]]:
+    """(delimiter, column names): ``,`` unless the header has no comma but splits on ``;``, tab or ``|`` into a
+    required column name."""
+    try:
+        with open(path, encoding=encoding, newline="") as f:
+            header = f.readline(1 << 16)
+    except UnicodeDecodeError:
+        return ",", []   # pandas reports it with the line
+    sep = ","
+    if "," not in header:
+        for cand in (";", "\t", "|"):
+            if cand in header and any(c.strip().strip('"') in REQUIRED for c in header.split(cand)):
+                sep = cand
+                break
+    cols = next(csv.reader([header.rstrip("\r\n")], delimiter=sep), [])
+    return sep, [c.strip() for c in cols]
+
+
+def _too_many_rows(n: int, path: Path) -> TableError:
+    return TableError(f"more than {MAX_TABLE_ROWS:,} rows ({n:,}{'+' if n > MAX_TABLE_ROWS else ''}): larger "
+                      "than psp reads in one table", file=path,
+                      hint="a paper-scale world has ≈ 1.5 M rows; split the table (limit psp.tables.MAX_TABLE_ROWS)")
+
+
+def _read_csv(path: Path, dtypes: dict) -> pd.DataFrame:
+    lines = _count_lines(path, MAX_TABLE_ROWS + 1)
+    if lines > MAX_TABLE_ROWS + 1:
+        raise _too_many_rows(lines - 1, path)
+    encoding = _encoding(path)
+    sep, columns = _header(path, encoding)
+    if sep != ",":
+        warnings.warn(f"{path}: read as a {DELIMITERS[sep]}-delimited table"
+                      + (" (decimal commas accepted)" if sep == ";" else ""), UserWarning, stacklevel=4)
+    # only an empty cell is a missing ID: a player called "NA", "None" or "null" keeps the name
+    na = {c: [""] if c in dtypes else list(NA_STRINGS) for c in columns}
+    frame = pd.read_csv(path, dtype=dtypes, keep_default_na=not columns, na_values=na or None, sep=sep,
+                        encoding=encoding, decimal="," if sep == ";" else ".", nrows=MAX_TABLE_ROWS + 1)
+    if len(frame) > MAX_TABLE_ROWS:
+        raise _too_many_rows(len(frame), path)
+    return frame
+
+
+def _read_parquet(path: Path) -> pd.DataFrame:
+    try:
+        import pyarrow.parquet as pq  # noqa: PLC0415 - optional: only Parquet tables need it
+    except ImportError:
+        raise TableError("reading Parquet needs pyarrow", file=path,
+                         hint="pip install pyarrow, or save the table as CSV") from None
+    n = pq.ParquetFile(path).metadata.num_rows
+    if n > MAX_TABLE_ROWS:
+        raise _too_many_rows(n, path)
+    return pd.read_parquet(path)
+
+
 def read_table(path: Path) -> pd.DataFrame:
-    """The raw rows of a CSV or Parquet table (IDs, source and variant flags read as strings), unvalidated."""
+    """The raw rows of a CSV or Parquet table (IDs, source and variant flags read as strings), unvalidated.
+
+    CSV: UTF-8/UTF-16 BOMs and ``;``/tab/``|`` delimiters are detected (a warning names the delimiter); a table
+    past MAX_TABLE_ROWS is refused before it is parsed."""
+    path = Path(path)
     if not path.exists():
         raise TableError("file not found", file=path)
+    if path.is_dir():
+        raise TableError("is a folder, not a table", file=path)
     dtypes = {"player_id": str, "map_id": str, "source": str, "selection": str, "exemplars": str}
-    suffix = path.suffix.lower()
     try:
-        if suffix in (".parquet", ".pq"):
-            try:
-                return pd.read_parquet(path)
-            except ImportError:
-                raise TableError("reading Parquet needs pyarrow", file=path,
-                                 hint="pip install pyarrow, or save the table as CSV") from None
-        return pd.read_csv(path, dtype=dtypes, keep_default_na=True)
+        if path.suffix.lower() in (".parquet", ".pq"):
+            return _read_parquet(path)
+        return _read_csv(path, dtypes)
     except TableError:
         raise
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError, ValueError) as exc:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeError, OSError, ValueError, TypeError,
+            OverflowError, MemoryError) as exc:
         raise TableError(f"cannot read table: {exc}", file=path) from None
+    except Exception as exc:  # noqa: BLE001 - pyarrow's ArrowInvalid etc.: a corrupt file, not a psp bug
+        if type(exc).__module__.startswith("pyarrow"):
+            raise TableError(f"cannot read Parquet table: {exc}", file=path) from None
+        raise
 
 
 def load_scores(path: str | Path, sources: Iterable[str] = SOURCES,

@@ -2,7 +2,8 @@
 
 Layout::
 
-    WS/manifest.json            what built the workspace (seed, scale, versions, counts)
+    WS/manifest.json            what built the workspace (seed, scale, versions, counts); ``generator``: the donor
+                                player model psp generate --generator recorded (psp.donor)
     WS/world/maps/<map_id>/     procedural map folders (Info.dat + difficulty files)
     WS/world/plays/             simulated human trajectories, chunked
     WS/world/players.csv        latent player parameters (analysis only, never model input); ingest: ids, plays, height
@@ -84,6 +85,26 @@ class Workspace:
         return self.replays_dir / "skipped.csv"
 
     @property
+    def leaderboard_dir(self) -> Path:
+        """psp ingest --scores's extra tables (psp.leaderboard): notes.csv, skipped.csv."""
+        return self.root / "leaderboard"
+
+    @property
+    def leaderboard_notes(self) -> Path:
+        """Per-note outcomes of a leaderboard's plays: player_id, map_id, t (song seconds), good (1/0)."""
+        return self.leaderboard_dir / "notes.csv"
+
+    @property
+    def leaderboard_skipped(self) -> Path:
+        """The score and note rows psp ingest --scores skipped: table, line, ids, reason, detail."""
+        return self.leaderboard_dir / "skipped.csv"
+
+    @property
+    def map_features_csv(self) -> Path:
+        """Features read from every map file of the workspace (psp.mapfeatures; derived, rebuildable)."""
+        return self.world / "map_features.csv"
+
+    @property
     def human_csv(self) -> Path:
         return self.root / "scores" / "human.csv"
 
@@ -113,6 +134,7 @@ class Workspace:
 
     def generator_paths(self):
         """Where ``psp train-generator`` writes (a generator.model.train.TrainPaths)."""
+        # inner import: keeps psp.workspace (a path table) light: generator.model.train pulls in torch (~6 s)
         from generator.model.train import TrainPaths
         g = self.generator_dir
         return TrainPaths(checkpoint=g / "checkpoint.pt", config=g / "config.json", curve=g / "curve.csv",
@@ -120,6 +142,7 @@ class Workspace:
 
     def world_paths(self):
         """The world's files (a generator.world.WorldPaths)."""
+        # inner import: keeps psp.workspace (a path table) light: the generator.world package pulls in torch (~6 s)
         from generator.world import WorldPaths
         return WorldPaths(maps_dir=self.maps_dir, plays_dir=self.plays_dir, players_csv=self.players_csv,
                           maps_csv=self.maps_csv, human_csv=self.human_csv, manifest=self.manifest)
@@ -132,6 +155,11 @@ class Workspace:
     def report_dir(self) -> Path:
         return self.root / "report"
 
+    @property
+    def lock_file(self) -> Path:
+        """The writers' lock (psp.locks); ``.psp.lock.json`` beside it names the holder."""
+        return self.root / ".psp.lock"
+
     def read_manifest(self) -> dict:
         if not self.manifest.exists():
             return {}
@@ -139,6 +167,11 @@ class Workspace:
             return json.loads(self.manifest.read_text())
         except json.JSONDecodeError as exc:
             raise WorkspaceError(f"not valid JSON ({exc.msg} at line {exc.lineno})", file=self.manifest) from None
+
+    def generator_link(self) -> dict | None:
+        """The donor player model ``psp generate --generator WS`` recorded in the manifest (key ``generator``:
+        workspace, checkpoint digest, identity; psp.donor), or None."""
+        return self.read_manifest().get("generator")
 
     def require(self, path: Path, what: str, hint: str | None = None) -> Path:
         """Return ``path`` or raise a WorkspaceError saying which file is missing and how to make it."""

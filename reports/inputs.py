@@ -11,10 +11,13 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
 from generator.io import file_digest
+from psp.physics_generate import MODES, ORIGINS
+from psp.report_files import plan_rows_path, ranks_path, style_path, traces_path
 from psp.splits import Split, read_split
 from psp.workspace import Workspace
 
@@ -41,6 +44,12 @@ class ReportInputs:
     players: pd.DataFrame | None = None
     notes: list[str] = field(default_factory=list)
     files: dict[str, str] = field(default_factory=dict)  # path -> sha256 prefix (provenance)
+    # the rows psp generate kept of each P plan kind (P.runs/rows-<origin>-<mode>.csv): Q5's control
+    p_controls: dict[str, pd.DataFrame] = field(default_factory=dict)
+    skill_ranks: pd.DataFrame | None = None  # each pair's skill quantile as its jobs had it (psp report --skill-ranks)
+    fits_by_selection: dict[str, pd.DataFrame] = field(default_factory=dict)  # K's selection rule -> fit predictions
+    style: dict | None = None  # the oracle player classifier's answer (psp report --style)
+    traces: dict | None = None  # an elite and a novice player's hand traces on one map (psp report --traces)
 
 
 def _sha(path: Path) -> str:
@@ -112,6 +121,7 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
             inp.synthetic[path.stem] = frame
     if not inp.synthetic:
         inp.notes.append("No Robo-Saber synthetic scores (synthetic/*.csv).")
+    _load_analyses(ws, inp, take)
     split_dir = ws.splits_dir / PAPER_SPLIT
     if (split_dir / "split.json").exists():
         for name in ("split.json", "test.csv", "train.csv"):
@@ -124,6 +134,33 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     else:
         inp.notes.append(f"No paper split ({split_dir.relative_to(ws.root)}/split.json): N and R unknown.")
     return inp
+
+
+def _load_analyses(ws: Workspace, inp: ReportInputs, take) -> None:
+    """The inputs of Q5's control, the shortcut baseline, Q4 per selection rule and style recognition (each
+    optional and quiet when absent: the questions say what to run)."""
+    for origin in ORIGINS:
+        for mode in MODES:
+            path = plan_rows_path(ws, origin, mode)
+            if path.exists():
+                inp.files[str(path)] = _sha(path)
+                inp.p_controls[f"{origin}-{mode}"] = read_synthetic(path)
+    if ranks_path(ws).exists():
+        inp.skill_ranks = take(ranks_path(ws), lambda p: _read_csv(p, ("player_id", "map_id", "rank"), "skill ranks"),
+                               "skill ranks")
+    if style_path(ws).exists():
+        inp.style = take(style_path(ws), _read_json, "style recognition")
+    if traces_path(ws).exists():
+        inp.traces = take(traces_path(ws), _read_npz, "hand traces")
+    syn = ((inp.metrics or {}).get("meta") or {}).get("synthetic") or {}
+    k_info = syn.get("K") if isinstance(syn, dict) else None
+    rule = k_info.get("selection") if isinstance(k_info, dict) else None
+    if isinstance(rule, str) and inp.predictions is not None:
+        inp.fits_by_selection[rule] = inp.predictions
+    for other in ("best", "skill"):
+        path = ws.root / f"fit-{other}" / "predictions.csv"
+        if other not in inp.fits_by_selection and path.exists() and path.parent != inp.run_dir:
+            inp.fits_by_selection[other] = take(path, read_predictions, f"fit predictions ({other})")
 
 
 def read_synthetic(path: str | Path) -> pd.DataFrame:
@@ -140,6 +177,14 @@ def read_synthetic(path: str | Path) -> pd.DataFrame:
         if col in frame.columns:
             frame[col] = frame[col].astype(str).str.strip().str.lower()
     return frame
+
+
+def _read_npz(path: Path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise TableError(f"cannot read the arrays ({exc})", file=path) from None
 
 
 def _read_json(path: Path) -> dict:

@@ -1,7 +1,7 @@
 """A report for one player: predicted scores on unplayed maps with uncertainty, the recommended band,
 and how their Robo-Saber agent's scores compare with their real ones.
 
-Predictions come from ``psp.recommend.recommend`` when that module is installed and usable; otherwise
+Predictions come from ``psp.recommend.recommend`` when it can rank maps for the player; otherwise
 the fit run's held-out predictions for this player are shown (maps the model did not see in training),
 with the spread over seeds as the uncertainty, and the report says so.
 """
@@ -14,9 +14,10 @@ import math
 import numpy as np
 import pandas as pd
 
+import psp.recommend
 from generator.errors import PspError, WorkspaceError
 from reports import questions as Q
-from reports.describe import describe_predictions
+from reports.describe import Stats, describe_predictions
 from reports.figures import density
 from reports.figures.style import PALETTE, SCORE_UNIT, ensure_ax, styled
 from reports.inputs import ReportInputs
@@ -26,11 +27,7 @@ from reports.tree import FigureBlock, Note, Paragraph, Report, Section, Table
 
 def _call_recommend(inp: ReportInputs, player_id: str, top: int, band):
     """Call psp.recommend.recommend with whatever of (model/dir, player, top, band) it accepts."""
-    try:
-        from psp import recommend as rec_mod
-    except ImportError:
-        return None, "psp.recommend is not available in this installation"
-    fn = getattr(rec_mod, "recommend", None)
+    fn = getattr(psp.recommend, "recommend", None)
     if fn is None:
         return None, "psp.recommend has no recommend() function"
     params = inspect.signature(fn).parameters
@@ -180,7 +177,6 @@ def player_report(inp: ReportInputs, player_id: str, band=None, top: int = 10, r
     else:
         sec.blocks.append(Note("Omitted: no fit predictions for this player."))
     sections.append(sec)
-    from reports.describe import Stats
     seeds = sorted(int(x) for x in inp.predictions["seed"].unique()) if inp.predictions is not None else []
     prov = provenance(inp, Stats(seeds=seeds), now)
     return Report(f"psp player report: {player_id}", f"workspace {inp.workspace.name}",

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from reports.figures.style import GREY, PALETTE, SCORE_UNIT, new_figure
-from reports.tree import FigureBlock, Note, Paragraph, Report, Section, Table
+from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Section, Table
 
 # cut directions as the map format numbers them (0-8)
 DIRECTIONS = ("up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right", "any (dot)")
@@ -105,6 +105,16 @@ def _cells_figure(notes: pd.DataFrame):
     return fig
 
 
+def _viewer_link(viewer: str, top: int) -> list:
+    """Where to watch the failures (psp playtest --viewer writes the page beside the report)."""
+    if not viewer:
+        return []
+    busiest = f"{viewer}#t={max(0, top - 1)}&autoplay"
+    return [Link(f"Watch the weakest, middle and strongest agents play it: open {viewer} beside this report "
+                 f"(an offline 3D replay viewer; its timeline marks each agent's failures, click one to jump "
+                 f"there). The busiest second: {busiest}.", links=[(viewer, viewer), (busiest, busiest)])]
+
+
 def _percentile_blocks(pct: dict) -> list:
     if not pct or not pct.get("maps"):
         return [Note("The workspace has no maps of this difficulty to compare with (WS/world/maps.csv).")]
@@ -146,6 +156,7 @@ def playtest_report(data, now: _dt.datetime | None = None) -> Report:
                         key="timeline"),
             Paragraph(f"Most failures, all agents: {top}-{top + 1} s. Per band: "
                       + "; ".join(f"{k}: {v:.0f}-{v + 1:.0f} s" for k, v in peak.items()) + "."),
+            *_viewer_link(getattr(data, "viewer", ""), top),
             FigureBlock("Share of notes failed per grid cell (4 lanes × 3 layers) and per cut direction, all "
                         "agents.", _cells_figure(notes), key="cells")], key="failures"),
     ]

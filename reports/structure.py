@@ -12,12 +12,14 @@ import platform
 import numpy as np
 import pandas as pd
 
+from psp import __version__ as psp_version
 from reports import questions as Q
 from reports.describe import Stats
-from reports.figures import density, raincloud, sweep, synthetic
+from reports.figures import density, paper, raincloud, sweep, synthetic
 from reports.figures.style import SCORE_UNIT
 from reports.inputs import ReportInputs
-from reports.tree import FigureBlock, Note, Paragraph, Report, Section, Table, format_value
+from reports.leaderboard import leaderboard_section
+from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Section, Table, format_value
 
 DIFF_ORDER = ["Easy", "Normal", "Hard", "Expert", "ExpertPlus"]
 MAX_DENSITY_PANELS = 6
@@ -28,7 +30,6 @@ def provenance(inp: ReportInputs, st: Stats, now: _dt.datetime | None = None) ->
     import matplotlib
     import scipy
 
-    from psp import __version__ as psp_version
     now = now or _dt.datetime.now(_dt.timezone.utc)
     man = inp.manifest or {}
     return {
@@ -164,8 +165,9 @@ def _synthetic_section(st: Stats, inp: ReportInputs, seed: int) -> Section:
     sec = Section("How do Robo-Saber's scores compare with humans?", key="synthetic")
     if st.score_groups:
         sec.blocks.append(FigureBlock(
-            "Score distributions: humans and each Robo-Saber variant (K: own exemplars, best of 32 candidates, "
-            "per N_ref; elite: the elite player's exemplars on N maps) and the oracle, a world-only diagnostic "
+            "Score distributions: humans and each Robo-Saber variant (K: own exemplars and the prediction "
+            "selection — skill-matched where K has such rows, else best of 32 — per N_ref; elite: the elite "
+            "player's exemplars on N maps) and the oracle, a world-only diagnostic "
             "upper bound (half-violin, points, quartile box).",
             raincloud.raincloud(st.score_groups, xlabel=SCORE_UNIT, seed=seed, ylabel="source"), key="scores"))
     else:
@@ -247,8 +249,9 @@ def _q3_section(ans, seed: int) -> Section:
         + ORACLE_WORDS, synthetic.calibration_pairs(ans.plot["calibration"], seed=seed), key="calibration"))
     sec.blocks.append(Table(
         "Pearson r between simulated and human score per pair, pooled (95 % Fisher CI) and within maps, for K "
-        "with N_ref 0, 1, 5 exemplars (own, best of 32) and the oracle; rollouts: rows per pair, averaged (one "
-        "per seed of psp generate). " + why + " " + ORACLE_WORDS,
+        "with N_ref 0, 1, 5 exemplars (own; the paper's best of 32 first, psp's skill-matched rows marked as an "
+        "extra) and the oracle; rollouts: rows per pair, averaged (one per seed of psp generate). " + why + " "
+        + ORACLE_WORDS,
         ans.tables["variants"], {**{c: ".3f" for c in ("pooled_r", "pooled_lo", "pooled_hi", "within_r")},
                                  "rollouts": ".1f"},
         key="q3_variants"))
@@ -266,7 +269,26 @@ def _q3_section(ans, seed: int) -> Section:
             "(1 + replicates).", frame,
             {"within r A": ".3f", "within r B": ".3f", "difference": "+.3f", "SE": ".3f",
              "p (one-sided, A > B)": ".2g"}, key="q3_bootstrap"))
+    sec.blocks += _q3_panels(ans, seed)
     return sec
+
+
+def _q3_panels(ans, seed: int) -> list:
+    """The paper's Q3 panels: density of K against human scores per N_ref, and the raincloud of differences."""
+    frames = {n: f for n, f in ans.plot.get("calibration", {}).items() if len(f)}
+    if not frames:
+        return []
+    return [FigureBlock(
+        "Density of simulated (K) against human score per pair, one panel per N_ref and rule (N ∪ R; dashed: "
+        "y = x; MSE and r of K as a predictor of the human score).",
+        density.density_grid({n: (f["human"].to_numpy(), f["sim"].to_numpy()) for n, f in frames.items()},
+                             xlabel=f"human {SCORE_UNIT}", ylabel=f"simulated {SCORE_UNIT}"), key="q3_density"),
+        FigureBlock(
+        "Score difference simulated − human per pair and variant (N ∪ R): half-violin density, jittered pairs "
+        "(≤ 400 shown), box = quartiles; 0 dashed.",
+        raincloud.raincloud({n: (f["sim"] - f["human"]).to_numpy() for n, f in frames.items()},
+                            xlabel="simulated − human score (fraction of max)", ref=0.0, seed=seed,
+                            ylabel="variant"), key="q3_differences")]
 
 
 def _q4_section(ans, seed: int) -> Section:
@@ -302,11 +324,174 @@ def _q4_section(ans, seed: int) -> Section:
     return sec
 
 
-def _question_sections(st: Stats, seed: int) -> list[Section]:
+def _q3_rules_section(ans) -> Section:
+    sec = _question_section("Q3 by selection rule: where does the personal signal come from?", "q3_rules", ans)
+    if not ans.available:
+        return sec
+    sec.blocks.append(Paragraph(
+        "The paper keeps the best of N_traj candidates. psp's skill-matched rule (an extra) keeps the candidate at "
+        "the player's skill quantile, read from the exemplar plays' scores: a shortcut that feeds the player's "
+        "score percentile into K whatever the motion carries. N_ref 0's skill rows also get another quantile "
+        "(0.5), so only the best-of-N comparison of N_ref 5 against 0 isolates the exemplars' motion."))
+    calib = ans.tables.get("calibration")
+    if calib is not None:
+        sec.blocks.append(FigureBlock(
+            "Within-map r of K with the human score per N_ref and selection rule (N ∪ R pairs); right, where run: "
+            "the shortcut baseline (the agent panel's K scores on the map read at the player's skill quantile, no "
+            "rollout of the player) and the partial within-map r of each rule's own rows beyond it (N pairs).",
+            paper.within_r_by_rule(calib, ans.tables.get("shortcut")), key="q3_rules"))
+        sec.blocks.append(Table(
+            "Per rule, N_ref and pair set: mean K score, pooled and within-map r with the human score.", calib,
+            {"mean_k": ".3f", "pooled_r": ".3f", "within_r": ".3f"}, key="q3_rules_calibration"))
+    if "bootstrap" in ans.tables:
+        sec.blocks.append(Table(
+            "Paired bootstrap over pairs of within-map r, N_ref 5 − N_ref 0 at the same rule (N ∪ R); p one-sided "
+            "(N_ref 5 > 0).", ans.tables["bootstrap"],
+            {c: ".3f" for c in ("within_r_5", "within_r_0", "diff", "se", "lo", "hi")} | {"p_one_sided": ".2g"},
+            key="q3_rules_bootstrap"))
+    if "shortcut" in ans.tables:
+        sec.blocks.append(Table(
+            "The shortcut baseline on N: within-map and pooled r with the human score; for each rule's own K rows, "
+            "the partial within-map r beyond the baseline (map means removed from all three, the baseline "
+            "regressed out; p: t test with pairs − maps − 2 df).", ans.tables["shortcut"],
+            {"within_r": ".3f", "pooled_r": ".3f", "partial_within_r": ".3f", "p": ".2g"}, key="q3_shortcut"))
+    if "q4_by_rule" in ans.tables:
+        sec.blocks.append(Table(
+            "Q4 per rule: fm:K against fm:none on N (each at its best embedding size; Wilcoxon signed-rank on "
+            "per-pair squared errors, effect < 0: fm:K's errors are smaller).", ans.tables["q4_by_rule"],
+            {"mse_fm_K": ".4g", "mse_fm_none": ".4g", "p": ".2g", "effect_rb": "+.2f"}, key="q4_by_rule"))
+    return sec
+
+
+def _q3_style_section(ans) -> Section:
+    sec = _question_section("Q3, style: does a rollout move like its player?", "q3_style", ans)
+    if not ans.available:
+        return sec
+    tbl = ans.tables["topk"]
+    sec.blocks.append(FigureBlock(
+        f"Top-k accuracy of the oracle player classifier (a Transformer over 15 Hz motion segments with an MLP head "
+        f"over {ans.numbers['players']} held-out players, trained on their real segments on maps not held out), "
+        "per trajectory (mean log-probability over its segments): real plays on the held-out maps and K rollouts "
+        "generated there with N_ref 0, 1, 5; dotted: the training plays; dashed: chance.",
+        paper.topk_curves(tbl), key="q3_style"))
+    wide = tbl[tbl["k"].isin((1, 5, 10))].pivot_table(index="set", columns="k", values=["acc_segment",
+                                                                                       "acc_trajectory"],
+                                                      sort=False)
+    wide.columns = [f"{'segment' if a == 'acc_segment' else 'trajectory'} top-{k}" for a, k in wide.columns]
+    sec.blocks.append(Table("Top-1, 5, 10 accuracy per segment and per trajectory.", wide.reset_index(),
+                            {c: ".3f" for c in wide.columns}, key="q3_style_topk"))
+    if "nref_tests" in ans.tables:
+        sec.blocks.append(Table("N_ref 5 against N_ref 0 at the same rule: per-trajectory top-k accuracy, Fisher's "
+                                "exact test (one-sided, N_ref 5 better).", ans.tables["nref_tests"],
+                                {"acc_nref5": ".3f", "acc_nref0": ".3f", "odds_ratio": ".2f", "p_one_sided": ".2g"},
+                                key="q3_style_tests"))
+    return sec
+
+
+def _viewer_blocks(viewer: dict | None) -> list:
+    """The link to Q3's qualitative viewer page beside the report (``side`` / ``overlay``: its two views)."""
+    if not viewer or "side" not in viewer:
+        return []
+    page = viewer["side"].split("#")[0]
+    side = "the elite's and the novice's rollouts side by side"
+    over = "the elite's rollout (K) overlaid with the physics body tracking it (P)"
+    text = (f"Watch them play in {page} beside this report, an offline 3D replay viewer with TorchSaber's verdict "
+            f"on every note: {side} ({viewer['side']})")
+    links = [(page, page), (side, viewer["side"])]
+    if "overlay" in viewer:
+        text += f"; or {over} ({viewer['overlay']})"
+        links.append((over, viewer["overlay"]))
+    return [Link(text + ". Its play menu also holds the players' real plays where they exist.", links=links)]
+
+
+def _q3_traces_section(ans, viewer: dict | None = None) -> Section:
+    sec = _question_section("Q3, qualitative: an elite and a novice player's exemplars on one map", "q3_traces", ans)
+    if not ans.available:
+        return sec
+    n = ans.numbers
+    sec.blocks.append(FigureBlock(
+        f"Held-out map {n['map_id']}: Robo-Saber with the exemplars of an elite player ({n['elite']}, mean human "
+        f"score {n['skill']['elite']:.2f} on the maps not held out) and of a novice ({n['novice']}, "
+        f"{n['skill']['novice']:.2f}), each with its own exemplars (N_ref 5; best of N where K has it): hand height "
+        "and speed over time, generated (solid), the player's real play of the map (dotted, where it exists) and, "
+        "for the elite, the physics body tracking the rollout (dashed: what P scores).",
+        paper.hand_traces(ans.plot["traces"]), key="q3_traces"))
+    sec.blocks.extend(_viewer_blocks(viewer))
+    sec.blocks.append(Table("Per trace: mean and 95th-percentile hand speed (m/s, both hands) and hand travel (m, "
+                            "both hands).", ans.tables["traces"],
+                            {"seconds": ".1f", "mean_speed": ".2f", "p95_speed": ".2f", "travel_m": ".1f"},
+                            key="q3_traces_table"))
+    return sec
+
+
+def _q5_section(ans, seed: int) -> Section:
+    sec = _question_section("Q5: How performant is physics tracking?", "q5", ans)
+    if not ans.available:
+        return sec
+    if "percentiles" in ans.plot:
+        sec.blocks.append(FigureBlock(
+            f"Percentile among the human scores of the same map, by difficulty: {ans.numbers.get('tracked', 'K')} "
+            "scored as generated (K) and after the physics body tracked them (P); each dot a rollout, boxes are "
+            "quartiles, 50 % dashed.", synthetic.percentile_by_difficulty(ans.plot["percentiles"], points=True,
+                                                                           seed=seed), key="q5_percentiles"))
+    if "by_level" in ans.tables:
+        sec.blocks.append(FigureBlock(
+            "Tracking error of the hands and the share of the original's good cuts the tracked motion keeps, by "
+            "level (K rollouts; the world's own plays as the control where tracked).",
+            paper.tracking_by_level(ans.tables["by_level"], ans.tables.get("control_by_level")), key="q5_tracking"))
+    fmt = {c: ".1f" for c in ("K_median_pct", "world_median_pct", "P_median_pct", "hand_cm", "head_cm",
+                              "blade_deg")} | {c: ".3f" for c in ("K_score", "world_score", "P_score", "drop",
+                                                                   "saturated", "good_cuts_kept",
+                                                                   "P_share_above_40")} | {"p": ".2g",
+                                                                                           "p_adj": ".2g",
+                                                                                           "effect_rb": "+.2f"}
+    words = ("Per level: median percentiles, mean scores and drop, the paired Wilcoxon signed-rank of the P − {a} "
+             "percentile (p_adj: BH over levels; effect < 0: P lower), the share of P above the 40th percentile, "
+             "mean hand / head error (cm), blade error (deg), saturated share, good cuts kept.")
+    if "by_level" in ans.tables:
+        sec.blocks.append(Table(words.format(a="K"), ans.tables["by_level"], fmt, key="q5_by_level"))
+    if "control_by_level" in ans.tables:
+        sec.blocks.append(Table("Control, the world's own plays tracked. " + words.format(a="world play"),
+                                ans.tables["control_by_level"], fmt, key="q5_control"))
+    return sec
+
+
+def _q6_section(ans) -> Section:
+    sec = _question_section("Q6: Does physics help PSP?", "q6", ans)
+    if not ans.available:
+        return sec
+    sec.blocks.append(FigureBlock(
+        "Test MSE and Pearson r on N against the FM embedding size for none, K, P and KP (mean over seeds ± SE "
+        "over seeds); dashed: Mean (band = SE).", sweep.sweep(ans.plot["sweep"]), key="q6_sweep"))
+    sec.blocks.append(Table("Each configuration at each embedding size: MSE, r, their SE over seeds.",
+                            ans.tables["sweep"], {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "r_se": ".2g"},
+                            key="q6_table"))
+    if len(ans.tables["tests"]):
+        sec.blocks.append(Table(
+            "At each configuration's best size: mean per-pair squared-error difference A − B, two-sided Wilcoxon "
+            "signed-rank (p_adj: BH over these comparisons), rank-biserial (< 0: A's errors smaller). KP − K "
+            "isolates tracking when KP is the experts' P rows plus the same experts' K rows.", ans.tables["tests"],
+            {"mse_diff": "+.3g", "W": ".0f", "p": ".2g", "p_adj": ".2g", "effect_rb": "+.2f"}, key="q6_tests"))
+    return sec
+
+
+def _question_sections(st: Stats, seed: int, viewer: dict | None = None) -> list[Section]:
     q = st.questions
     if q is None:
         return []
-    return [_q1_section(q.q1, seed), _q2_section(q.q2), _q3_section(q.q3, seed), _q4_section(q.q4, seed)]
+    out = [_q1_section(q.q1, seed), _q2_section(q.q2), _q3_section(q.q3, seed)]
+    if q.q3_rules is not None:
+        out.append(_q3_rules_section(q.q3_rules))
+    if q.q3_style is not None:
+        out.append(_q3_style_section(q.q3_style))
+    if q.q3_traces is not None:
+        out.append(_q3_traces_section(q.q3_traces, viewer))
+    out.append(_q4_section(q.q4, seed))
+    if q.q5 is not None:
+        out.append(_q5_section(q.q5, seed))
+    if q.q6 is not None:
+        out.append(_q6_section(q.q6))
+    return out
 
 
 def _headline_blocks(st: Stats) -> list:
@@ -329,8 +514,12 @@ def _data_section(st: Stats, inp: ReportInputs) -> Section:
     return sec
 
 
-def structure(st: Stats, inp: ReportInputs, seed: int = 0, now=None) -> Report:
-    sections = [*_question_sections(st, seed), _accuracy_section(st, seed), _sweep_section(st),
+def structure(st: Stats, inp: ReportInputs, seed: int = 0, now=None, viewer: dict | None = None) -> Report:
+    """The report tree; ``viewer``: the addresses of Q3's qualitative viewer page beside the report (``side``, and
+    ``overlay`` where P exists: reports.viewer.qualitative.qualitative_links), linked from Q3's traces section."""
+    sections = [*_question_sections(st, seed, viewer), _accuracy_section(st, seed), _sweep_section(st),
                 _ranking_section(st), _synthetic_section(st, inp, seed), _data_section(st, inp)]
+    if st.leaderboard is not None:          # a leaderboard's held-out maps first: the question its user asks
+        sections.insert(0, leaderboard_section(st.leaderboard))
     return Report("psp evaluation report", f"workspace {inp.workspace.name}",
                   _summary_blocks(st) + _headline_blocks(st), sections, provenance(inp, st, now))

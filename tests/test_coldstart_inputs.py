@@ -104,7 +104,7 @@ def test_playtest_bad_map_exits_1_and_writes_nothing(tmp_path, capsys):
     assert main(["playtest", "--workspace", str(ws), "--map", str(tmp_path / "spin"), "--quiet"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "90Degree" in err and "Info.dat" in err
-    assert list(ws.iterdir()) == []
+    assert [p.name for p in ws.iterdir() if p.name != ".psp.lock"] == []   # the workspace lock (psp.locks) only
 
 
 def test_playtest_tables_count_failures_per_second_band_and_cell():

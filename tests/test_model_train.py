@@ -190,3 +190,16 @@ def test_time_budget_ends_the_run(mini_world, tmp_path):
     assert ck["step"] == ck["total_steps"] >= 1
     assert ck["elapsed"] >= 1.2 or ck["step"] >= 20          # it ran until the budget or its estimated end
     assert ck["elapsed"] < 1.2 + 5.0                          # and stopped soon after the 1.2 s budget
+
+
+@pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_openmp_threads_wait_passively_unless_told(given, expected):
+    """Importing ``generator`` before torch (as ``psp`` does) makes OpenMP's idle threads sleep, not spin, unless
+    the user's environment already says how they wait."""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if given is not None:
+        env["OMP_WAIT_POLICY"] = given
+    code = "import generator, os; import torch; print(os.environ['OMP_WAIT_POLICY'])"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "PYTHONPATH": str(REPO)}, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == expected

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from reports.figures import density, raincloud, sweep, synthetic
+from reports.figures import density, paper, raincloud, sweep, synthetic
 from reports.figures.style import PALETTE, export_png, export_svg, new_figure, report_style
 
 
@@ -102,3 +102,30 @@ def test_exports_are_deterministic_images():
 def test_raincloud_with_nothing_to_draw_still_returns_a_labelled_figure(bad):
     fig = raincloud.raincloud(bad, xlabel="v")
     assert fig.axes[0].get_xlabel() == "v"
+
+
+def test_paper_question_figures_are_labelled_and_draw_their_bars():
+    by = pd.DataFrame({"difficulty": ["Easy", "Hard", "all"], "hand_cm": [1.0, 3.0, 2.0],
+                       "good_cuts_kept": [0.98, 0.9, 0.94]})
+    fig = paper.tracking_by_level(by, by.assign(hand_cm=by["hand_cm"] * 2))
+    _labelled(fig)
+    heights = sorted(round(p.get_height(), 6) for p in fig.axes[0].patches)
+    assert heights == [1.0, 2.0, 3.0, 6.0]               # the two levels of both sets, "all" left out
+    calib = pd.DataFrame({"rule": ["best", "best", "skill", "skill"], "n_ref": [0, 5, 0, 5],
+                          "variant": ["K N_ref=0 (paper: best of 32)", "K N_ref=5 (paper: best of 32)",
+                                      "K N_ref=0 (psp extra: skill-matched)", "K N_ref=5 (psp extra: skill-matched)"],
+                          "pairs_set": "N ∪ R", "within_r": [0.05, 0.2, 0.1, 0.6]})
+    short = pd.DataFrame({"predictor": ["skill quantile on the agents' scores (no rollout of the player)",
+                                        "K N_ref=5 (paper: best of 32)"], "within_r": [0.5, 0.2],
+                          "partial_within_r": [np.nan, 0.1]})
+    fig = paper.within_r_by_rule(calib, short)
+    _labelled(fig)
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["paper: best of 32",
+                                                                           "psp extra: skill-matched"]
+    tbl = pd.DataFrame([{"set": s, "kind": kind, "k": k, "acc_trajectory": min(1, a * k), "chance": k / 10}
+                        for s, kind, a in (("real", "real", 0.3), ("K N_ref=5", "generated", 0.15)) for k in range(1, 11)])
+    _labelled(paper.topk_curves(tbl))
+    tr = {"elite": np.array("p1"), "novice": np.array("p2"), "elite_generated_pos": np.zeros((60, 2, 3)),
+          "elite_generated_speed": np.ones((60, 2)), "novice_generated_pos": np.zeros((60, 2, 3)),
+          "novice_generated_speed": np.ones((60, 2))}
+    _labelled(paper.hand_traces(tr))

@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-# rotation of each cut direction (degrees, 0 = down arrow, counter-clockwise seen by the player)
-DIRECTION_ANGLE = np.array([180.0, 0.0, -90.0, 90.0, -135.0, 135.0, -45.0, 45.0, 0.0])
+from .types import DIRECTION_ANGLE     # rotation of each cut direction (degrees; its home says which way)
 MAX_CHAIN_SEGMENTS = 512
 MAX_SQUISH = 999.0  # editors cap the squish factor at 999 (ChroMapper)
 

@@ -20,6 +20,8 @@ from .mirror import mirror
 from .tempo import from_bpm_events, read_audio_data
 from .types import Beatmap, TempoMap
 from .v2 import parse_v2
+from .v3 import parse_v3
+from .v4 import parse_v4
 
 
 def detect_version(d: dict, f: Path) -> int:
@@ -58,10 +60,8 @@ def load_beatmap(map_dir: str | Path, difficulty: str | None = None, characteris
     if fmt == 2:
         raw = parse_v2(data, path)
     elif fmt == 3:
-        from .v3 import parse_v3
         raw = parse_v3(data, path)
     else:
-        from .v4 import parse_v4
         raw = parse_v4(data, path)
     if fmt == 4:
         if info.audio_data_file is None:

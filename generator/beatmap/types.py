@@ -20,6 +20,10 @@ KIND_ARC_HEAD = 3    # colour note at the head of an arc: scores as normal, post
 
 DIRECTION_DOT = 8
 STANDARD_DIRECTIONS = (0, 1, 2, 3, 4, 5, 6, 7, 8)  # up, down, left, right, up-left, up-right, down-left, down-right, any
+# Roll angle θ (degrees) of each cut direction 0-8 (a dot rolls as a down arrow): the note's local −y turns to the
+# arrow's direction (sin θ, −cos θ) in the player's view (x right, y up), so 0 is down and angles run
+# counter-clockwise as the player sees them. The one table map parsing, TorchSaber and the world's motion read.
+DIRECTION_ANGLE = np.array([180.0, 0.0, -90.0, 90.0, -135.0, 135.0, -45.0, 45.0, 0.0])
 
 
 @dataclass(frozen=True)

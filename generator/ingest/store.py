@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from generator.beatmap import load_beatmap
 from generator.beatmap.types import Beatmap
 from generator.errors import WorkspaceError
 from generator.io import write_npz_atomic
@@ -99,7 +100,6 @@ class ReplayPlays:
         return g[["player_id", "map_id", "score"]].reset_index(drop=True)
 
     def beatmap(self, map_id: str) -> Beatmap:
-        from generator.beatmap import load_beatmap
         if map_id not in self._maps.index:
             raise WorkspaceError(f"unknown map_id {map_id!r}", file=self.maps_csv, field="map_id")
         row = self._maps.loc[map_id]
@@ -108,6 +108,7 @@ class ReplayPlays:
     def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
                      every: int = 1) -> list[Trajectory]:
         """Recorded plays: every frame is read, whatever ``every`` says (``PlaySource.trajectories``)."""
+        # inner import: keeps the store torch-free (psp ingest, psp.mapfeatures): torchsaber.simulate pulls in torch
         from generator.torchsaber.simulate import mirror_poses
         out = []
         for p in player_ids:

@@ -5,6 +5,31 @@ train step at d = 128, so one 27-D token per keyframe and two layers per network
 released Robo-Saber sizes (4 layers, a d = 1024 game encoder, 128 × 8 codes, one token per device) and is
 meant for a GPU. ``micro`` is for tests. Architecture keys are stored in every checkpoint and read back
 from it, so a checkpoint always rebuilds the network it was trained as.
+
+Where ``paper`` differs from the released Robo-Saber training code (namheegordonkim/robo-saber, commit "Dev
+commit" 44273e39: ``train/train_3pgen.py``, ``beaty_common/torch_nets2.py``) — ``PAPER_PRESET_DIFFERENCES``,
+for ``--help``; the same in the paper's sizes it shares: batch 512, AdamW, grad clip 1.0 per network, EMA
+half-life 500 k samples, 4 VAE and 4 game-encoder layers, game encoder d 1024 / FF 1024 / 4 heads, VAE d 128,
+1 style layer, 128 × 8 codes, 16-keyframe chunks of 3 device tokens, 2 history keyframes, 20 notes / bombs /
+walls in (−0.1, 2.0] s, Gumbel τ 1, features clipped to ±5, 32 candidates at rollout:
+
+======================  ====================  ==========================  ==========================================
+what                    released code         paper preset                why
+======================  ====================  ==========================  ==========================================
+learning rate           5e-5                  2e-4 peak, 2 000 warm-up    pre-norm layers take a larger rate; fewer
+                                              steps, cosine to 5 %        steps than the released ~10⁶
+VAE feed-forward width  1024                  128 (ff_mult 1 × d 128)     one ff_mult for both stacks: the game
+                                                                          encoder's FF 1024 = 1 × d 1024 matches
+token MLP hidden width  1024 (9→1024→128)     128 (9→128→128)             MotionTokens' hidden width is d
+layer norm              post-norm             pre-norm                    stable at the larger learning rate
+exemplars per item      5                     0…5 drawn per item          the model must serve N_ref 0, 1 and 5
+JSD weight λ = 1e-4     on every network      on the VAE encoder only;    under λ the encoders' gradients were
+                                              unit on game/style encoder  below AdamW's ε (docs/ARCHITECTURE.md)
+style contrast loss     none                  style_weight 0.5, τ 0.1     without it exemplars changed nothing
+decoder conditioning    codes + history       + the item's style tokens   with the contrast: exemplars changed nothing
+time-to-arrival code    sinusoids ≤ 1 rad/s   raw Δt + sin/cos of 0.1–4   one frame must be resolvable
+                                              s periods
+======================  ====================  ==========================  ==========================================
 """
 
 from __future__ import annotations
@@ -110,6 +135,17 @@ TRAIN_PRESETS = {
     "cpu": TrainConfig(),
     "paper": TrainConfig(batch=512, lr=2e-4, warmup_steps=2000, ema_half_life=500_000.0),
 }
+
+
+PAPER_PRESET_DIFFERENCES = (
+    "paper preset vs the released Robo-Saber code: learning rate 2e-4 peak with 2000 warm-up steps and cosine "
+    "decay (released 5e-5; pre-norm layers take a larger rate); VAE feed-forward 128 (released 1024: one ff_mult "
+    "for both stacks); token MLP hidden 128 (released 1024); pre-norm layers (released post-norm); 0-5 exemplars "
+    "drawn per item (released 5); JSD λ 1e-4 on the VAE encoder only, unit on the game and style encoders; a "
+    "style contrast loss (weight 0.5) and style-conditioned decoder (released none); time-to-arrival as raw Δt + "
+    "sin/cos of 0.1-4 s periods (released ≤ 1 rad/s). Same as released: batch 512, grad clip 1.0 per network, EMA "
+    "half-life 500 k samples, 4 + 4 layers, game encoder d 1024, 128 × 8 codes, 1 style layer, 32 candidates."
+)
 
 
 def preset(name: str, **overrides) -> tuple[ModelConfig, TrainConfig]:

@@ -26,7 +26,7 @@ import pandas as pd
 import torch
 from scipy.stats import wilcoxon
 
-from .ccm import PlayerModel
+from .ccm import PlayerModel, jsd_from_logits
 from .config import ModelConfig, TrainConfig
 from .keyframes import pose_errors
 from .sampler import Items, ItemSampler
@@ -132,7 +132,6 @@ def _condition(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: in
 def _code_fit(model: PlayerModel, batch) -> tuple[np.ndarray, np.ndarray]:
     """Per item: NLL (nats per channel) of the true chunk's codes (the encoder's most likely) under the game
     encoder, and the JSD between the two distributions — the training objective on held-out data."""
-    from .ccm import jsd_from_logits
     game = model.game_encoder(model.normalise(batch.history), batch.game, model.context(batch))  # (b, C, D)
     enc = model.encode(batch.history, batch.target)                                           # (b, C, D)
     logp = torch.log_softmax(game, -1).gather(-1, enc.argmax(-1, keepdim=True))[..., 0]       # (b, C)

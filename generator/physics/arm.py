@@ -74,33 +74,42 @@ _DOWN = np.array([0.0, -1.0, 0.0])
 
 
 def _chain(q: np.ndarray, sigma: float, height, joints: bool = True) -> dict:
-    """Forward kinematics from a shoulder at the origin: controller position, rotation, blade, and (``joints``)
-    every joint's world axis and origin, for the Jacobian. Rotations are kept as columns and turned in place
-    (R ← R·R_i(φ) turns the two columns other than i), which keeps it a few array operations a joint."""
-    h = np.asarray(height, np.float64)[..., None]
-    shape = q.shape[:-1] + (3,)
-    cols = [np.broadcast_to(np.eye(3)[i], shape) for i in range(3)]
+    """Forward kinematics from a shoulder at the origin, components first (every vector a list of its x, y, z
+    arrays of shape q.shape[:-1], so each step is an operation on whole arrays with no axis of 3): controller
+    position ``pos``, rotation ``mat`` (mat[r][k]: row r of column k), ``blade`` (its column 2) and (``joints``)
+    every joint's world ``axes`` and ``origins``, for the Jacobian. Rotations are kept as columns and turned in
+    place (R ← R·R_i(φ) turns the two columns other than i), which keeps it a few array operations a joint."""
+    h = np.asarray(height, np.float64)
+    cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]       # cols[i][k]: component k of column i
     axes, origins = [], []
-    origin = np.zeros(shape)
+    origin = [0.0, 0.0, 0.0]
     for j, (i, sign) in enumerate(_axes(sigma)):
-        if j == 3:
-            origin = origin - UPPER_ARM * h * cols[1]
-        elif j == 4:
-            origin = origin - FOREARM * h * cols[1]
+        if j in (3, 4):
+            t = (UPPER_ARM if j == 3 else FOREARM) * h
+            origin = [origin[k] - t * cols[1][k] for k in range(3)]
         if joints:
-            axes.append(sign * cols[i])
+            axes.append([sign * cols[i][k] for k in range(3)])
             origins.append(origin)
-        phi = sign * q[..., j:j + 1]
+        phi = sign * q[..., j]
         c, s_ = np.cos(phi), np.sin(phi)
         a, b = (i + 1) % 3, (i + 2) % 3
-        cols[a], cols[b] = c * cols[a] + s_ * cols[b], c * cols[b] - s_ * cols[a]
-    pos = origin - HAND_COM * HAND * h * cols[1]
+        cols[a], cols[b] = ([c * cols[a][k] + s_ * cols[b][k] for k in range(3)],
+                            [c * cols[b][k] - s_ * cols[a][k] for k in range(3)])
+    t = HAND_COM * HAND * h
+    pos = [origin[k] - t * cols[1][k] for k in range(3)]
     g = _GRIP
-    mat = np.stack([cols[0] * g[0, k] + cols[1] * g[1, k] + cols[2] * g[2, k] for k in range(3)], -1)
-    out = {"pos": pos, "mat": mat, "blade": mat[..., :, 2]}
+    mat = [[cols[0][r] * g[0, k] + cols[1][r] * g[1, k] + cols[2][r] * g[2, k] for k in range(3)] for r in range(3)]
+    out = {"pos": pos, "mat": mat, "blade": [mat[r][2] for r in range(3)]}
     if joints:
-        out.update(axes=np.stack(axes, -2), origins=np.stack(origins, -2))
+        out.update(axes=axes, origins=origins)
     return out
+
+
+def _stack(parts: list, shape: tuple) -> np.ndarray:
+    """Components (a list of arrays or floats, nested once for matrices) as one array (shape + (3,) or (3, 3))."""
+    if isinstance(parts[0], list):
+        return np.stack([_stack(row, shape) for row in parts], -2)
+    return np.stack([np.broadcast_to(p, shape) for p in parts], -1)
 
 
 def forward(q: np.ndarray, sigma: float, height, shoulder: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +117,8 @@ def forward(q: np.ndarray, sigma: float, height, shoulder: np.ndarray) -> tuple[
     order (radians), for the arm on side ``sigma`` of a body of ``height`` whose shoulder is at ``shoulder``
     (..., 3) with the torso upright."""
     c = _chain(q, sigma, height, joints=False)
-    return shoulder + c["pos"], c["mat"]
+    shape = np.broadcast_shapes(q.shape[:-1], np.shape(height))
+    return shoulder + _stack(c["pos"], shape), _stack(c["mat"], shape)
 
 
 def _wrist_angles(r: np.ndarray, sigma: float) -> np.ndarray:
@@ -202,13 +212,29 @@ def solve(pos: np.ndarray, blade: np.ndarray, sigma: float, height, iterations: 
     start = guess(pos, blade, sigma, height) if start is None else np.array(start, np.float64)
     q = start
     reg = (DAMPING ** 2 + pull ** 2) * np.eye(7)
+    shape = q.shape[:-1]
     for _ in range(iterations):
         c = _chain(q, sigma, height)
-        jp = np.cross(c["axes"], (c["pos"][..., None, :] - c["origins"]))          # (..., 7, 3)
-        jb = np.cross(c["axes"], np.broadcast_to(c["blade"][..., None, :], c["axes"].shape)) * BLADE_WEIGHT
-        jac = np.concatenate([jp, jb], -1)                                           # (..., 7, 6) = Jᵀ
-        err = np.concatenate([pos - c["pos"], BLADE_WEIGHT * (blade - c["blade"])], -1)
+        jac = _jacobian_t(c, shape)                                                  # (..., 7, 6) = Jᵀ
+        err = np.stack([pos[..., k] - c["pos"][k] for k in range(3)]
+                       + [BLADE_WEIGHT * (blade[..., k] - c["blade"][k]) for k in range(3)], -1)
         lhs = jac @ np.swapaxes(jac, -1, -2) + reg
         step = np.linalg.solve(lhs, (jac @ err[..., None]) + pull ** 2 * (start - q)[..., None])[..., 0]
         q = np.clip(q + np.clip(step, -MAX_STEP, MAX_STEP), LOWER, UPPER)
     return q
+
+
+def _cross(a: list, b: list) -> list:
+    """a × b of component lists (the products and differences numpy's cross makes, in its order)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _jacobian_t(c: dict, shape: tuple) -> np.ndarray:
+    """Jᵀ (..., 7, 6) of the chain ``c``: per joint, the hilt's motion (axis × (hilt − joint)) and the blade's
+    (axis × blade, BLADE_WEIGHT m per rad) for a unit turn."""
+    rows = []
+    for ax, org in zip(c["axes"], c["origins"]):
+        jp = _cross(ax, [c["pos"][k] - org[k] for k in range(3)])
+        jb = [v * BLADE_WEIGHT for v in _cross(ax, c["blade"])]
+        rows.append(np.stack([np.broadcast_to(v, shape) for v in jp + jb], -1))
+    return np.stack(rows, -2)

@@ -7,7 +7,7 @@ the TorchSaber score are those of the unmirrored play. The "left" arm hangs at x
 controller does in the recordings.
 
 Why virtual legs: a free-standing humanoid driven by IK position servos falls within about a second (it
-needs a learned balance controller, which is why PHC uses RL; ../shared/design/PHYSICS.md). Here the pelvis
+needs a learned balance controller, which is why PHC uses RL; measured in a MuJoCo prototype, below). Here the pelvis
 sits on three slides and three hinges whose actuators stand in for the legs: the vertical one pushes up
 (force in [0, 1500] N) but cannot pull the body down faster than gravity, the horizontal ones are bounded
 (±500 N) and so is the tilt and turn torque (±200 N·m). Those limits, not a weld, decide how fast the body
@@ -20,7 +20,7 @@ headset sits at eye height 0.936 H (1.408 m there; normalised world and BSOR pla
 1.33–1.42 m). The tracker builds the body at each play's own height (``track.track_play`` says why).
 Joint ranges are the American Academy of Orthopaedic Surgeons' averages ("Joint Motion: Method of Measuring
 and Recording", 1965). Gains and force limits come from the prototype measured on this machine
-(PHYSICS.md); that file says the force limits are judgement, not measurement.
+(the prototype); its notes say the force limits are judgement, not measurement.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from generator.torchsaber.saber import BLADE_LENGTH
 
 H = TARGET_HEIGHT
 BMI = 22.0                  # kg/m², inside the WHO adult normal range 18.5–24.9
-# What the hand holds: the controller, a 0.15 kg mass at the grip (PHYSICS.md's saber mass, put where the
+# What the hand holds: the controller, a 0.15 kg mass at the grip (the prototype's saber mass, put where the
 # device is), and the blade, which the game draws and nothing carries, so it has no mass. A 0.15 kg blade along
 # its 1 m put 0.06 kg·m² on the wrist, about 100 times the controller's: the body then lost 0.34 of a real
 # ExpertPlus replay's 0.984, and loses 0.07 now (benchmarks/RESULTS.md, "World version 6 and a massless blade").
@@ -72,8 +72,8 @@ def _deg(lo: float, hi: float) -> tuple[float, float]:
     return (float(lo), float(hi))
 
 
-# Gains: PHYSICS.md ("gains that worked"); neck: not measured there, set between wrist and shoulder so
-# √(kp/I)·dt stays below 0.15 for the head's ≈ 0.03 kg·m² about C7. Force limits: PHYSICS.md.
+# Gains: the prototype's "gains that worked"; neck: not measured there, set between wrist and shoulder so
+# √(kp/I)·dt stays below 0.15 for the head's ≈ 0.03 kg·m² about C7. Force limits: the prototype's.
 ROOT_SLIDE = {"x": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0)),
               "y": Servo(2e4, 2e3, (0, 1500), (-0.6, 0.15)),      # crouch to the knees … rise on the toes
               "z": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0))}
@@ -106,7 +106,7 @@ def _joint(name: str, kind: str, axis, s: Servo, timestep: float) -> str:
 
 def armature(s: Servo, timestep: float) -> float:
     """Rotor-like inertia added to a joint so that √(kp / I)·dt ≤ STABLE_KP_DT however light the link (kp is
-    integrated explicitly even under implicitfast: PHYSICS.md, google-deepmind/mujoco#3443). A saber along
+    integrated explicitly even under implicitfast: MuJoCo's docs on implicitfast, google-deepmind/mujoco#3443). A saber along
     the fingers gives the wrist's pronation axis ≈ 1e-4 kg·m², which made 60 N·m/rad diverge at 1/480 s."""
     return s.kp * (timestep / STABLE_KP_DT) ** 2
 
@@ -224,7 +224,7 @@ def body_xml(height: float = H, timestep: float = 1.0 / 480, grip: tuple[float, 
 
 def build_model(height: float = H, timestep: float = 1.0 / 480, grip: tuple[float, float] = GRIP):
     """The compiled MjModel of :func:`body_xml` (one actuator per joint, in joint order)."""
-    import mujoco
+    import mujoco   # lazy: a heavy native library that only tracking needs (the world reads body.py's constants)
     model = mujoco.MjModel.from_xml_string(body_xml(height, timestep, grip))
     assert model.nu == model.njnt == model.nv, "one servo per single-DoF joint"
     return model

@@ -1,4 +1,8 @@
-"""Physics-tracked plays of one map, rescored by TorchSaber: what ``source = P`` rows are made of."""
+"""Physics-tracked plays of one map, rescored by TorchSaber: what ``source = P`` rows are made of.
+
+Physics sits below the world (the world's motion model uses the body's arm): nothing here imports
+``generator.world``; world plays come from the reader that is passed in.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import numpy as np
 
 from generator.beatmap.types import Beatmap
 from generator.physics.track import track_play
-from generator.world.scoring import score_plays
+from generator.torchsaber.simulate import simulate_heights
 
 
 def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heights: np.ndarray,
@@ -25,8 +29,7 @@ def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heig
         sim, tr = track_play(poses[i], times, float(heights[i]), bodies)
         tracked.append(sim)
         info.append({**tr.summary(), "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0})
-    results = score_plays(beatmap, np.stack(tracked), times, np.asarray(heights, np.float64), list(player_ids),
-                          map_id)
+    results = simulate_heights(beatmap, np.stack(tracked), times, np.asarray(heights, np.float64))
     return [{"score": float(r.score), "outcome": np.asarray(r.outcome), **row} for r, row in zip(results, info)]
 
 
@@ -36,30 +39,9 @@ REFERENCE_STREAM = 30   # random stream of reference players' fresh world plays 
 def world_plays(reader, map_id: str, player_ids, seed: int | None = None):
     """Poses (C, F, 3, 7), times (F,) and heights (C,) of ``player_ids`` on ``map_id`` from the world's motion
     model: their stored plays (``seed`` None; every id must have played the map) or fresh plays keyed by
-    (seed, map, player) on REFERENCE_STREAM — any player on any map, as the paper's reference players need."""
-    from generator.world import motion
-    from generator.world.players import player_arrays
-    from generator.world.store import play_motion, sample_draws
-
+    (seed, map, player) on REFERENCE_STREAM — any player on any map, as the paper's reference players need.
+    ``reader`` is a ``generator.world.WorldReader``."""
     bm = reader.beatmap(map_id)
     if seed is None:
         return (*reader.map_trajectories(map_id, list(player_ids), bm), bm)
-    mi = _position(reader.maps["map_id"], [map_id], "map_id", reader.maps_csv)[0]
-    pis = _position(reader.players["player_id"], list(player_ids), "player_id", reader.players_csv)
-    draws = [sample_draws(int(seed), int(mi), int(p), len(bm.notes), len(bm.walls), stream=REFERENCE_STREAM)
-             for p in pis]
-    traits = player_arrays(reader.players, pis)
-    poses, times, _ = play_motion(motion.map_geometry(bm), traits, *(np.stack([d[i] for d in draws])
-                                                                    for i in range(3)))
-    return poses, times, traits["height"], bm
-
-
-def _position(column, ids: list, field: str, file) -> np.ndarray:
-    """Row numbers of ``ids`` in a world table's id column; an unknown id is a WorldError naming it."""
-    from generator.errors import WorldError
-
-    index = {str(v): i for i, v in enumerate(column)}
-    missing = [i for i in ids if str(i) not in index]
-    if missing:
-        raise WorldError(f"unknown {field} {missing[0]!r}: not in this world", file=file, field=field)
-    return np.array([index[str(i)] for i in ids], np.int64)
+    return (*reader.fresh_trajectories(map_id, list(player_ids), int(seed), REFERENCE_STREAM, bm), bm)

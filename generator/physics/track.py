@@ -14,7 +14,8 @@ hands to the targets: torque limits, joint ranges, gravity and inertia make fast
 targets stay out of reach. What is recorded is the simulated body's headset and controller sites, never the
 targets.
 
-Constants from ../shared/design/PHYSICS.md (a prototype measured on this machine): dt 1/480 s, 8 substeps,
+Constants from a MuJoCo tracking prototype measured on this project's 2-core machine (MuJoCo 4.1; sources:
+MuJoCo's documentation and issues): dt 1/480 s, 8 substeps,
 rotation weight 0.3, head weight 2–3× the hands (2.5 here). Changed from it, measured on 6 world plays per
 level (benchmarks/physics.py): 5 IK iterations with λ = 0.2 (0.3 for the virtual legs) instead of 3 with
 0.03 — the prototype's λ cycled with period 2 on an out-of-reach hand, and smaller λ made the IK targets jump
@@ -44,18 +45,18 @@ class TrackConfig:
 
     substeps: int = 8
     ik_iterations: int = 5
-    damping: float = 0.2            # DLS λ (PHYSICS.md: 0.03, which cycled with period 2 on an out-of-reach hand)
+    damping: float = 0.2            # DLS λ (prototype: 0.03, which cycled with period 2 on an out-of-reach hand)
     root_damping: float = 0.3       # DLS λ of the 6 virtual-leg joints (larger: the IK moves the arms first)
     rot_weight: float = 0.3         # metres per radian in the task error
     roll_weight: float = 0.1        # share of a controller's rotation error about its blade that counts (below)
     head_weight: float = 2.5
     posture: float = 0.05           # pull towards READY, per joint; small against the task rows (weight ≥ 1)
-    max_pos_step: float = 0.10      # m of task error per IK iteration (PHYSICS.md: unclamped, errors diverged)
+    max_pos_step: float = 0.10      # m of task error per IK iteration (prototype: unclamped, errors diverged)
     max_rot_step: float = 0.5       # rad of task error per IK iteration
-    velocity_cutoff_hz: float = 10.0  # one-pole filter on the IK's finite differences (spiky at 60 Hz: PHYSICS.md)
+    velocity_cutoff_hz: float = 10.0  # one-pole filter on the IK's finite differences (spiky at 60 Hz in the prototype)
     zero_phase: bool = True         # run that filter forwards and backwards: 3 Hz keeps 0.92 of its amplitude and
     #                                 no lag; causal (False), 0.96 and a 9° lag
-    feedforward: bool = True        # the clamped mj_inverse term (PHYSICS.md: 2 Hz swings 4.3 cm with, 14.5 without)
+    feedforward: bool = True        # the clamped mj_inverse term (prototype: 2 Hz swings 4.3 cm with, 14.5 without)
     init_iterations: int = 200      # IK iterations that place the body on the first frame before it moves
 
 
@@ -95,7 +96,7 @@ class Tracker:
     """One body and its controller; :meth:`track` is deterministic (same poses → same result)."""
 
     def __init__(self, config: TrackConfig = TrackConfig(), height: float = TARGET_HEIGHT):
-        import mujoco
+        import mujoco   # lazy: a heavy native library, loaded when a tracker is made, not when this is imported
         self._mj = mujoco
         self.config, self.height = config, float(height)
         self.model = build_model(self.height, 1.0 / (FRAME_RATE * config.substeps))

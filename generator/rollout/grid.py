@@ -29,6 +29,7 @@ from generator.io import remove_leftovers, write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
 from generator.model.ccm import PlayerModel
+from generator.model.gamestate import gather
 from generator.model.sampler import ItemSampler, Items
 
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
@@ -175,7 +176,6 @@ class JobMaker:
 
 
 def _empty_game(sampler: ItemSampler) -> dict:
-    from generator.model.gamestate import gather
     return gather(sampler.cache.objects, np.zeros(0, np.int64), np.zeros(0), sampler.cfg)
 
 

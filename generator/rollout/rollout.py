@@ -168,7 +168,7 @@ def _candidates(model: PlayerModel, logits: torch.Tensor, history: torch.Tensor,
     return chunk.view(A, n, *chunk.shape[1:])
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = RolloutConfig(), device="cpu",
                  keep_windows: bool = False, on_step: Callable[[int, int], None] | None = None,
                  timings: dict | None = None) -> list[Rollout]:

@@ -256,10 +256,24 @@ def _box_constants(cfg: CutConfig, dev: torch.device) -> dict:
 
 
 def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, cut_points) -> Contacts:
+    """Contacts of one chunk of notes: the band's frames and the notes' frames there (:func:`_band_frames`), the
+    box tests of both sabers (:func:`_box_hits`), the right saber's tip direction and speed
+    (:func:`_tip_direction`), then the first contact per note and its verdict inputs (:func:`_first_contacts`)."""
+    J, M, W1 = idx.shape
+    b = _band_frames(tr, colour, idx, blades, heads, times)
+    ok = (valid[..., :-1] & valid[..., 1:]).view(J, M, W1 - 1, 1)
+    hits = _box_hits(b, dot, ok, sk, cfg)
+    dev_deg, tip_speed = _tip_direction(b, dot, sk, cfg)
+    return _first_contacts(tr, colour, dot, idx, b, hits, dev_deg, tip_speed, cfg, cut_points)
+
+
+def _band_frames(tr, colour, idx, blades, heads, times) -> dict:
+    """Per note and band frame: song times ``t`` (J, M, W1), both sabers' hilts ``hh`` and blades ``bb`` (3, 2J, M,
+    W1, C: the note's colour first), the notes' centres (3, J, M, W1, C) and world→note matrices ``mt`` (3, 3, J, M,
+    W1, C) — they follow the head — and the notes' roll (cos, sin)."""
     C = blades.shape[-1]
     J, M, W1 = idx.shape
     F = times.shape[1]
-    W = W1 - 1
     dev = blades.device
     jj = torch.arange(J, device=dev).view(J, 1, 1)
     t = times[jj, idx]                                        # (J, M, W1) float64
@@ -270,7 +284,6 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     right_saber = colour.long().view(1, 1, M, 1)
     sabers = torch.stack([right_saber, 1 - right_saber]).view(2, 1, M, 1)
     g = blades.index_select(2, (sabers * (J * F) + band).reshape(-1)).view(3, 2, 2 * J, M, W1, C)
-    hh, bb = g[:, 0], g[:, 1]
     # note centre and orientation at every band frame, per candidate (they follow the head)
     trm = _view_tracks(tr, M)
     tt = t.unsqueeze(-1)                                      # (J, M, W1, 1)
@@ -278,7 +291,15 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
     yaw, pitch = look_angles(trm, tt, centre, hd, dim=0)      # (J, M, W1, C)
     cth, sth = torch.cos(tr.roll).view(1, M, 1, 1), torch.sin(tr.roll).view(1, M, 1, 1)
     mt = note_frame_matrix((cth, sth), yaw, pitch, transposed=True, leading=True)   # (3, 3, J, M, W1, C)
-    ok = (valid[..., :-1] & valid[..., 1:]).view(J, M, W, 1)
+    return {"t": t, "jj": jj, "g": g, "hh": g[:, 0], "bb": g[:, 1], "centre": centre, "mt": mt, "roll": (cth, sth)}
+
+
+def _box_hits(b: dict, dot, ok, sk, cfg) -> dict:
+    """Both sabers' box tests in one compacted pass (the big box only on the right saber's rows): hits and entry
+    parameters (J, M, W, C) of the right saber in the good box (``g``) and the small box (``s``), and of the wrong
+    saber in the small box (``w``)."""
+    J, M = b["t"].shape[:2]
+    dev = b["g"].device
     # boxes in the note frame, components first: (3, M) good-cut boxes, (3, 1) the small cube
     k = _box_constants(cfg, dev)
     lo_g = torch.where(dot.view(1, M), k["dot_lo"], k["good_lo"])                    # (3, M)
@@ -292,12 +313,17 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
         spheres = [(torch.where(rows_right, k["big_c"], 0.0).expand(2 * J, M), torch.where(rows_right, big_r, small_r))]
     else:
         spheres = [(big_r.new_full((1, M), k["big_c"]), torch.where(rows_right, big_r, -1.0)), (None, small_r)]
-    # both sabers in one compacted pass (the big box only on the right saber's rows)
-    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(g, centre, mt, ok, sk, cfg, spheres,
+    (hit_gg, s_gg), (hit_ss, s_ss) = _sparse_hits(b["g"], b["centre"], b["mt"], ok, sk, cfg, spheres,
                                                   [(lo_g, hi_g, rows_right), (k["small_lo"], k["small_hi"], None)])
-    hit_g, s_g, hit_s, s_s = hit_gg[:J], s_gg[:J], hit_ss[:J], s_ss[:J]
-    hit_w, s_w = hit_ss[J:], s_ss[J:]
-    # the right saber's tip motion → direction verdict per sweep
+    return {"g": (hit_gg[:J], s_gg[:J]), "s": (hit_ss[:J], s_ss[:J]), "w": (hit_ss[J:], s_ss[J:])}
+
+
+def _tip_direction(b: dict, dot, sk, cfg):
+    """The right saber's tip motion per sweep → its deviation from the arrow (J, M, W, C) degrees (0 for dots, 90
+    along the note's depth under the z rule) and its speed (J, M, W, C) m/s."""
+    J, M = b["t"].shape[:2]
+    hh, bb, centre, mt, t = b["hh"], b["bb"], b["centre"], b["mt"], b["t"]
+    cth, sth = b["roll"]
     tip_r = hh[:, :J] + sk[-1] * bb[:, :J]                                # (3, J, M, W1, C)
     tip_step = tip_r[:, :, :, 1:] - tip_r[:, :, :, :-1]                   # (3, J, M, W, C) world
     z_rule = math.isfinite(cfg.z_dominance)
@@ -318,7 +344,16 @@ def _contacts_chunk(tr, colour, dot, idx, valid, blades, heads, times, sk, cfg, 
         dev_deg = torch.where(along_z, torch.full_like(dev_deg, 90.0), dev_deg)
     dev_deg = torch.where(dot.view(1, M, 1, 1), torch.zeros_like(dev_deg), dev_deg)     # dots: any direction
     dt = (t[..., 1:] - t[..., :-1]).clamp(min=1e-4).float().unsqueeze(-1)          # (J, M, W, 1)
-    tip_speed = vec.norm(tip_step) / dt                                            # (J, M, W, C)
+    return dev_deg, vec.norm(tip_step) / dt                                        # (J, M, W, C)
+
+
+def _first_contacts(tr, colour, dot, idx, b, hits, dev_deg, tip_speed, cfg, cut_points) -> Contacts:
+    """The first contact per note and candidate (the right saber's, gated by direction and speed, against the
+    wrong saber's), its frame, saber, verdict inputs and (``cut_points``) the points the ratings read."""
+    J, M, W1 = idx.shape
+    W, C = W1 - 1, b["g"].shape[-1]
+    dev, jj, hh, bb, centre = b["g"].device, b["jj"], b["hh"], b["bb"], b["centre"]
+    (hit_g, s_g), (hit_s, s_s), (hit_w, s_w) = hits["g"], hits["s"], hits["w"]
     along = dev_deg < cfg.direction_tolerance
     if cfg.gate_speed:
         along = along & (tip_speed > cfg.min_speed)
@@ -412,18 +447,47 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     ``boxes``: [(lo, hi, on)] bounds (3, M) per note or (3, 1), and the rows (R, 1) bool it is tested on
     (None: all; a box's result elsewhere is meaningless).
     Returns [(hit (R, M, W, C) bool, s (R, M, W, C) float entry parameter, 1 where no hit)] per box.
+
+    The steps: the blade volume's bounds (:func:`_sweep_bounds`), the spheres' prefilter (:func:`_near_spheres`),
+    the kept pairs' blades in their note's frame (:func:`_note_frame_blades`), the game's second cull
+    (:func:`_game_cull`), the segments (:func:`_sweep_segments`) and their box tests.
     """
-    hh, bb = blades[:, 0], blades[:, 1]
-    R, M, W1, C = hh.shape[1:]
-    Js = centre.shape[1]
-    G = R // Js
+    R, M, W1, C = blades.shape[2:]
     W = W1 - 1
     c1 = centre[:, :, :, :-1] if cfg.note_motion == "start" else centre[:, :, :, 1:]   # where the note is tested
+    game = cfg.swept == "game" and cfg.sweep
+    lo, hi, wid = _sweep_bounds(blades[:, 0], blades[:, 1], sk, game)
+    active = _near_spheres(c1, centre, mt, lo, hi, spheres, cfg, R) & ok
+    active = active.reshape(R, M, W, C)
+    # flat indices: lin into (R, M, W, C) (sweep w, ends at frame w + 1); into (R, M, W1, C) for frames
+    lin = active.reshape(-1).nonzero().squeeze(1)
+    out = [(torch.zeros(R * M * W * C, dtype=torch.bool, device=blades.device),
+            torch.ones(R * M * W * C, dtype=blades.dtype, device=blades.device)) for _ in boxes]
+    if lin.numel() == 0:
+        return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+    f = _note_frame_blades(blades, centre, mt, lin, wid, boxes, cfg, game)
+    if game:
+        kept = _game_cull(f, sk, boxes, M)
+        if kept is None:
+            return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+        f = kept
+    p0, p1 = _sweep_segments(f, blades, centre, mt, sk, cfg, game)
+    res = segment_boxes(p0, p1, [(lo_m.unsqueeze(1), hi_m.unsqueeze(1)) for lo_m, hi_m in f["bounds"]], dim=0)
+    for (hit_d, s_d), (_, s) in zip(out, res):
+        first = s.amin(0)                                                # entry of the first hit, _BIG if none
+        any_ = first <= 1.0
+        hit_d[f["lin"]] = any_
+        s_d[f["lin"]] = torch.where(any_, first, torch.ones_like(first))
+    return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+
+
+def _sweep_bounds(hh, bb, sk, game: bool):
+    """Axis-aligned bounds lo, hi (3, R, M, W, C) of the blade's volume over each sweep, and (game) the
+    widening (3, R, M, W, C) of the game's blade box, else None."""
     # the sweep stays inside the axis-aligned bounds of the blade at both frames (keypoints are
     # convex combinations of hilt and tip): skip notes farther than ``reach`` from those bounds
     aa = hh + sk[0] * bb                                                 # first and last keypoints
     tt = hh + sk[-1] * bb
-    game = cfg.swept == "game" and cfg.sweep
     if game:
         # ThreePointsToBox(top, bottom, previous mid): the blade now, widened perpendicular to itself
         # by the distance to the previous blade's midpoint (zero thickness)
@@ -434,10 +498,19 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         a1, t1 = aa[:, :, :, 1:], tt[:, :, :, 1:]
         lo = torch.minimum(torch.minimum(a1, a1 + wid), torch.minimum(t1, t1 + wid))
         hi = torch.maximum(torch.maximum(a1, a1 + wid), torch.maximum(t1, t1 + wid))
-    else:
-        a0, a1, t0, t1 = aa[:, :, :, :-1], aa[:, :, :, 1:], tt[:, :, :, :-1], tt[:, :, :, 1:]
-        lo = torch.minimum(torch.minimum(a0, a1), torch.minimum(t0, t1))
-        hi = torch.maximum(torch.maximum(a0, a1), torch.maximum(t0, t1))
+        return lo, hi, wid
+    a0, a1, t0, t1 = aa[:, :, :, :-1], aa[:, :, :, 1:], tt[:, :, :, :-1], tt[:, :, :, 1:]
+    lo = torch.minimum(torch.minimum(a0, a1), torch.minimum(t0, t1))
+    hi = torch.maximum(torch.maximum(a0, a1), torch.maximum(t0, t1))
+    return lo, hi, None
+
+
+def _near_spheres(c1, centre, mt, lo, hi, spheres, cfg, R: int):
+    """Pairs (G, Js, M, W, C) bool where some prefilter sphere about the tested note comes within its radius of the
+    sweep's bounds."""
+    _, _, M, W, C = lo.shape
+    Js = centre.shape[1]
+    G = R // Js
     moved = vec.norm(c1 - centre[:, :, :, :-1]) if cfg.note_motion == "relative" else 0.0
     lo6, hi6 = lo.view(3, G, Js, M, W, C), hi.view(3, G, Js, M, W, C)
     active = None
@@ -450,20 +523,20 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
         inside = (sc >= lo6 - r) & (sc <= hi6 + r)                         # (3, G, Js, M, W, C)
         near = inside[0] & inside[1] & inside[2]
         active = near if active is None else active | near
-    active = (active & ok).reshape(R, M, W, C)
-    # flat indices: lin into (R, M, W, C) (sweep w, ends at frame w + 1); into (R, M, W1, C) for frames
-    lin = active.reshape(-1).nonzero().squeeze(1)
-    out = [(torch.zeros(R * M * W * C, dtype=torch.bool, device=blades.device),
-            torch.ones(R * M * W * C, dtype=blades.dtype, device=blades.device)) for _ in boxes]
-    if lin.numel() == 0:
-        return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+    return active
+
+
+def _note_frame_blades(blades, centre, mt, lin, wid, boxes, cfg, game: bool) -> dict:
+    """For the kept pairs ``lin``: frame indices, the note's frame and centre at the test, the hilt ``h1``, blade
+    ``b1`` and (game) widening ``wl`` (3, P) in that frame, and each box's bounds per pair (or shared)."""
+    R, M, W1, C = blades.shape[2:]
+    W, Js = W1 - 1, centre.shape[1]
     jm = torch.div(lin, W * C, rounding_mode="floor")                    # (row, note) index into (R, M)
     l0 = lin + jm * C                                                    # frame w in (R, M, W1, C)
     l1 = l0 + C                                                          # frame w + 1
     shared = Js * M * W1 * C                                             # centre / mt columns: group-free
     l0s, l1s = torch.remainder(l0, shared), torch.remainder(l1, shared)
     mv = torch.remainder(jm, M)
-
     ln = l0s if cfg.note_motion == "start" else l1s                    # the note's frame of the test
     m1 = _take(mt.reshape(9, *mt.shape[2:]), ln).view(3, 3, -1)         # (3, 3, P)
     cc1 = _take(centre, ln)
@@ -472,59 +545,62 @@ def _sparse_hits(blades, centre, mt, ok, sk, cfg, spheres, boxes):
     # hilt, blade and (game) widening turned in one pass
     vs = [hb1[:, 0] - cc1, hb1[:, 1]] + ([_take(wid, lin)] if game else [])
     loc = (torch.stack(vs, 1).unsqueeze(1) * m1.unsqueeze(2)).sum(0)     # (3, 2 or 3, P)
-    h1, b1 = loc[:, 0], loc[:, 1]
     bounds = [(lo_b if lo_b.shape[1] == 1 else lo_b.index_select(1, mv),
                hi_b if hi_b.shape[1] == 1 else hi_b.index_select(1, mv)) for lo_b, hi_b, _ in boxes]
-    if game:
-        wl = loc[:, 2]                                                   # (3, P) widening, note frame
-        # exact second cull in the note frame: every tested segment lies in the game's rectangle, whose
-        # corners are the blade's ends now and those ends widened; pairs whose rectangle bounds miss
-        # every box in use on their row (by more than a margin far above float rounding) cannot hit
-        e0, e1 = h1 + sk[0] * b1, h1 + sk[-1] * b1
-        rlo = torch.minimum(e0, e1) + wl.clamp(max=0.0)                  # (3, P)
-        rhi = torch.maximum(e0, e1) + wl.clamp(min=0.0)
-        keep = None
-        row = torch.div(jm, M, rounding_mode="floor")
-        for (lo_m, hi_m), (_, _, on) in zip(bounds, boxes):
-            overlap = (rlo <= hi_m + _CULL_MARGIN) & (rhi >= lo_m - _CULL_MARGIN)
-            near = overlap[0] & overlap[1] & overlap[2]
-            if on is not None:
-                near = near & on.reshape(-1).index_select(0, row)
-            keep = near if keep is None else keep | near
-        sub = keep.nonzero().squeeze(1)
-        if sub.numel() == 0:
-            return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
-        lin = lin.index_select(0, sub)
-        h1, b1, wl = h1.index_select(1, sub), b1.index_select(1, sub), wl.index_select(1, sub)
-        bounds = [(lo_m if lo_m.shape[1] == 1 else lo_m.index_select(1, sub),
-                   hi_m if hi_m.shape[1] == 1 else hi_m.index_select(1, sub)) for lo_m, hi_m in bounds]
+    return {"lin": lin, "jm": jm, "l0": l0, "l0s": l0s, "m1": m1, "cc1": cc1, "h1": loc[:, 0], "b1": loc[:, 1],
+            "wl": loc[:, 2] if game else None, "bounds": bounds}
+
+
+def _game_cull(f: dict, sk, boxes, M: int) -> dict | None:
+    """The game's exact second cull in the note frame: every tested segment lies in the game's rectangle, whose
+    corners are the blade's ends now and those ends widened; pairs whose rectangle bounds miss every box in use on
+    their row (by more than a margin far above float rounding) cannot hit. ``f`` with only the kept pairs (None
+    when none is left); the frame fields only the game's segments read (h1, b1, wl, bounds, lin) are narrowed."""
+    h1, b1, wl = f["h1"], f["b1"], f["wl"]                               # (3, P) widening, note frame
+    e0, e1 = h1 + sk[0] * b1, h1 + sk[-1] * b1
+    rlo = torch.minimum(e0, e1) + wl.clamp(max=0.0)                      # (3, P)
+    rhi = torch.maximum(e0, e1) + wl.clamp(min=0.0)
+    keep = None
+    row = torch.div(f["jm"], M, rounding_mode="floor")
+    for (lo_m, hi_m), (_, _, on) in zip(f["bounds"], boxes):
+        overlap = (rlo <= hi_m + _CULL_MARGIN) & (rhi >= lo_m - _CULL_MARGIN)
+        near = overlap[0] & overlap[1] & overlap[2]
+        if on is not None:
+            near = near & on.reshape(-1).index_select(0, row)
+        keep = near if keep is None else keep | near
+    sub = keep.nonzero().squeeze(1)
+    if sub.numel() == 0:
+        return None
+    bounds = [(lo_m if lo_m.shape[1] == 1 else lo_m.index_select(1, sub),
+               hi_m if hi_m.shape[1] == 1 else hi_m.index_select(1, sub)) for lo_m, hi_m in f["bounds"]]
+    return {**f, "lin": f["lin"].index_select(0, sub), "h1": h1.index_select(1, sub), "b1": b1.index_select(1, sub),
+            "wl": wl.index_select(1, sub), "bounds": bounds}
+
+
+def _sweep_segments(f: dict, blades, centre, mt, sk, cfg, game: bool):
+    """The segments p0 → p1 (3, K+1 or K+2, P) tested against the boxes in each pair's note frame: K keypoints'
+    sweeps (or, game, segments across its rectangle) and the blade at the later frame (+ game: the far edge)."""
     skv = sk.view(1, -1, 1)
-    loc1 = h1.unsqueeze(1) + skv * b1.unsqueeze(1)                       # (3, K, P)
+    loc1 = f["h1"].unsqueeze(1) + skv * f["b1"].unsqueeze(1)             # (3, K, P)
     if not cfg.sweep:                        # ablation: the blade at each frame only, no sweep between
         start = loc1
     elif game:                               # segments across the game's rectangle, from its far edge
-        start = loc1 + wl.unsqueeze(1)
+        start = loc1 + f["wl"].unsqueeze(1)
     else:
-        hb0 = blades.reshape(3, 2, -1).index_select(2, l0)
+        hb0 = blades.reshape(3, 2, -1).index_select(2, f["l0"])
         kp0 = hb0[:, 0].unsqueeze(1) + skv * hb0[:, 1].unsqueeze(1)
         if cfg.note_motion == "relative":    # the note moves along with the sweep
-            m0 = _take(mt.reshape(9, *mt.shape[2:]), l0s).view(3, 3, 1, -1)
-            start = vec.to_local(kp0 - _take(centre, l0s).unsqueeze(1), m0)
+            m0 = _take(mt.reshape(9, *mt.shape[2:]), f["l0s"]).view(3, 3, 1, -1)
+            start = vec.to_local(kp0 - _take(centre, f["l0s"]).unsqueeze(1), m0)
         else:                                # the note stands where it is at the later frame
-            start = vec.to_local(kp0 - cc1.unsqueeze(1), m1.unsqueeze(2))
+            start = vec.to_local(kp0 - f["cc1"].unsqueeze(1), f["m1"].unsqueeze(2))
     if game:                                 # K segments across + blade at the later frame + far edge
         p0 = torch.cat([start, loc1[:, :1], start[:, :1]], dim=1)
         p1 = torch.cat([loc1, loc1[:, -1:], start[:, -1:]], dim=1)
     else:                                    # K sweeps + blade at the later frame
         p0 = torch.cat([start, loc1[:, :1]], dim=1)
         p1 = torch.cat([loc1, loc1[:, -1:]], dim=1)                      # (3, K+1, P)
-    res = segment_boxes(p0, p1, [(lo_m.unsqueeze(1), hi_m.unsqueeze(1)) for lo_m, hi_m in bounds], dim=0)
-    for (hit_d, s_d), (_, s) in zip(out, res):
-        first = s.amin(0)                                                # entry of the first hit, _BIG if none
-        any_ = first <= 1.0
-        hit_d[lin] = any_
-        s_d[lin] = torch.where(any_, first, torch.ones_like(first))
-    return [(h.view(R, M, W, C), s_.view(R, M, W, C)) for h, s_ in out]
+    return p0, p1
 
 
 def _view_tracks(tr: Tracks, M: int) -> Tracks:

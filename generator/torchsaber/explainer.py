@@ -28,6 +28,7 @@ import pandas as pd
 import torch
 
 from generator.beatmap.types import Beatmap
+from generator.replay import resample
 from generator.replay.types import Recording
 from generator.torchsaber import scoring
 from generator.torchsaber.collide import point_box_distance
@@ -85,7 +86,6 @@ def _prepare(beatmap: Beatmap, recording: Recording, cfg: SimConfig, device):
     recorded jump distance and height, left-handed mirroring)."""
     rec = recording
     if cfg.rate:
-        from generator.replay import resample
         rec = resample(rec, float(cfg.rate))
     jd = (rec.metadata or {}).get("jump_distance")
     try:

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from generator.beatmap.jump import effective_njs
-from generator.beatmap.types import Beatmap
+from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
 
 # Sources of every constant: docs/TORCHSABER-RULES.md (game rules, note-motion recordings, replays).
 LANE_WIDTH = 0.6                     # lane spacing (m): note-motion x = (lane − 1.5)·0.6 on both sets
@@ -54,15 +54,16 @@ HEAD_PULL = 1.0                      # head-z gain of the pull
 WALL_BASE_Y = 0.1
 WALL_LAYER_H = 0.6
 
-# Roll angle (degrees) of each cut direction: local −y → arrow direction (sin θ, −cos θ).
-DIRECTION_ANGLE = np.array([180.0, 0.0, -90.0, 90.0, -135.0, 135.0, -45.0, 45.0, 0.0])
 
-
-def height_offset(height: float) -> float:
-    """The game's vertical shift of the note grid for a player of ``height`` metres (0 if unknown)."""
-    if height is None or not math.isfinite(height):
-        return 0.0
-    return float(np.clip((height - HEIGHT_REF) * HEIGHT_GAIN, OFFSET_MIN, OFFSET_MAX))
+def height_offset(height):
+    """The game's vertical shift of the note grid for a player of ``height`` metres (0 if unknown): a float for
+    one height, an array (float64) for an array of heights (the world's players)."""
+    if height is None or np.ndim(height) == 0:
+        if height is None or not math.isfinite(height):
+            return 0.0
+        return float(np.clip((height - HEIGHT_REF) * HEIGHT_GAIN, OFFSET_MIN, OFFSET_MAX))
+    h = np.asarray(height, dtype=np.float64)
+    return np.where(np.isfinite(h), np.clip((h - HEIGHT_REF) * HEIGHT_GAIN, OFFSET_MIN, OFFSET_MAX), 0.0)
 
 
 def layer_end_y(pos_y: np.ndarray, offset: float) -> np.ndarray:

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from generator.torchsaber.saber import saber_segment
 from generator.torchsaber.vec import angle, cross, dot
 
 BEFORE_CUT_FULL_DEG = 100.0   # kBeforeCutAngleFor1Rating
@@ -536,7 +537,6 @@ def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.d
     jd = float(recording.metadata.get("jump_distance", math.nan) or math.nan)
     hjd = jd / (2.0 * njs) if np.isfinite(jd) and np.isfinite(njs) and njs > 0 else None
     out = {key: [] for key in ("index", "pre", "post", "rec_pre", "rec_post", "crossed", "lag")}
-    from generator.torchsaber.saber import saber_segment  # local: keeps this helper optional
     tt = torch.as_tensor(times, device=device, dtype=dtype)
     for s in (0, 1):
         sel = good[np.asarray(ev.extra["saber_type"])[good] == s]

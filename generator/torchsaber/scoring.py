@@ -126,18 +126,39 @@ def game_score(outcome, pre, post, cut_distance, kind, note_time, bomb_hit_time=
         int score.
     """
     out = np.asarray(outcome, np.int64).reshape(-1)
-    n = out.shape[0]
+    return int(game_scores(out[None], *(np.asarray(a, np.float64).reshape(1, -1) for a in (pre, post, cut_distance)),
+                           kind, np.asarray(note_time, np.float64).reshape(1, -1), [bomb_hit_time], [wall_hit_time])[0])
+
+
+def game_scores(outcome, pre, post, cut_distance, kind, note_time, bomb_hit_times, wall_hit_times) -> np.ndarray:
+    """:func:`game_score` of C plays of one map at once (C,) int64: ``outcome, pre, post, cut_distance,
+    note_time`` (C, N), ``kind`` (N,), ``bomb_hit_times`` and ``wall_hit_times`` C sequences of times. The good
+    cuts' points of every play come from one :func:`note_points` call (elementwise: the same ints as play by
+    play); the combo walks stay per play."""
+    out = np.asarray(outcome, np.int64)
+    if out.ndim != 2:
+        raise ValueError("outcome must be (C, N)")
+    C, n = out.shape
     if not np.isin(out, (OUTCOME_GOOD, OUTCOME_BAD, OUTCOME_MISS)).all():
         raise ValueError("outcome must hold OUTCOME_GOOD / OUTCOME_BAD / OUTCOME_MISS values")
-    arrays = [np.asarray(a, np.float64).reshape(-1) for a in (pre, post, cut_distance, note_time)]
+    pre, post, dist, nt = (np.asarray(a, np.float64) for a in (pre, post, cut_distance, note_time))
     kind = np.asarray(kind, np.int64).reshape(-1)
-    if any(a.shape[0] != n for a in arrays) or kind.shape[0] != n:
+    if any(a.shape != (C, n) for a in (pre, post, dist, nt)) or kind.shape[0] != n:
         raise ValueError("outcome, pre, post, cut_distance, kind and note_time must all have length N")
-    pre, post, dist, nt = arrays
+    if len(bomb_hit_times) != C or len(wall_hit_times) != C:
+        raise ValueError("bomb_hit_times and wall_hit_times need one sequence per play")
     good = out == OUTCOME_GOOD
-    pts = np.zeros(n, np.int64)
+    pts = np.zeros((C, n), np.int64)
     if good.any():
-        pts[good] = note_points(pre[good], post[good], dist[good], kind[good]).numpy()
+        pts[good] = note_points(pre[good], post[good], dist[good], np.broadcast_to(kind, (C, n))[good]).numpy()
+    return np.array([_combo_total(good[c], pts[c], nt[c], bomb_hit_times[c], wall_hit_times[c]) for c in range(C)],
+                    dtype=np.int64).reshape(C)
+
+
+def _combo_total(good: np.ndarray, pts: np.ndarray, nt: np.ndarray, bomb_hit_time, wall_hit_time) -> int:
+    """One play's notes' points times their combo multipliers, events in time order (notes before bombs and
+    walls at ties; each bomb or wall hit drops the multiplier once)."""
+    n = good.shape[0]
     other = np.concatenate([np.asarray(bomb_hit_time, np.float64).reshape(-1),
                             np.asarray(wall_hit_time, np.float64).reshape(-1)])
     t = np.concatenate([nt, other])

@@ -17,6 +17,7 @@ import torch
 
 from generator.beatmap.types import Beatmap
 from generator.errors import SimulationError
+from generator.replay import resample
 from generator.replay.types import Recording
 from generator.torchsaber import scoring
 from generator.torchsaber.scene import Scene, default_device, prepare_scene
@@ -92,27 +93,25 @@ def mirror_poses(poses: np.ndarray | torch.Tensor):
 
 
 def to_results(scene: Scene, res: BatchResult, j: int = 0) -> list[SimResult]:
-    """SimResult per candidate of row ``j`` (with the game score estimate)."""
-    out = []
-    kind = scene.kind
-    note_time = scene.beatmap.notes.time
-    for c in range(res.outcome.shape[1]):
-        oc = res.outcome[j, c].cpu().numpy().astype(np.int64)
-        pre = res.pre[j, c].double().cpu().numpy()
-        post = res.post[j, c].double().cpu().numpy()
-        ct = res.cut_time[j, c].cpu().numpy()
-        cd = res.cut_distance[j, c].double().cpu().numpy()
-        bt = res.bomb_time[j, c].cpu().numpy()
-        wt = res.wall_time[j, c].cpu().numpy()
-        order_time = np.where(np.isfinite(ct), ct, note_time)
-        gs = scoring.game_score(oc, pre, post, np.nan_to_num(cd, nan=0.3), kind, order_time,
-                                bt[np.isfinite(bt)], wt[np.isfinite(wt)])
-        out.append(SimResult(
-            outcome=oc, pre=pre, post=post, swing=res.swing[j, c].double().cpu().numpy(), cut_time=ct,
-            cut_distance=cd, bomb_hit=res.bomb_hit[j, c].cpu().numpy(), wall_hit=res.wall_hit[j, c].cpu().numpy(),
-            wall_frames=int(res.wall_frames[j, c]), score=float(res.score[j, c]), game_score_estimate=int(gs),
-            extra={"wall_bonus": float(res.wall_bonus[j, c]), "cut_frame": res.cut_frame[j, c].cpu().numpy()}))
-    return out
+    """SimResult per candidate of row ``j`` (with the game score estimate). Each table is moved to numpy once for
+    all candidates (a candidate's arrays are its rows) and the game scores come from one ``game_scores`` call."""
+    def num(t: torch.Tensor, double: bool = False) -> np.ndarray:
+        return (t[j].double() if double else t[j]).cpu().numpy()
+
+    oc = num(res.outcome).astype(np.int64)
+    pre, post, cd = num(res.pre, True), num(res.post, True), num(res.cut_distance, True)
+    ct, bt, wt = num(res.cut_time), num(res.bomb_time), num(res.wall_time)
+    order_time = np.where(np.isfinite(ct), ct, scene.beatmap.notes.time)
+    gs = scoring.game_scores(oc, pre, post, np.nan_to_num(cd, nan=0.3), scene.kind, order_time,
+                             [b[np.isfinite(b)] for b in bt], [w[np.isfinite(w)] for w in wt])
+    swing, bomb_hit, wall_hit = num(res.swing, True), num(res.bomb_hit), num(res.wall_hit)
+    cut_frame = num(res.cut_frame)
+    wall_frames, score, wall_bonus = num(res.wall_frames), num(res.score), num(res.wall_bonus)
+    return [SimResult(outcome=oc[c], pre=pre[c], post=post[c], swing=swing[c], cut_time=ct[c], cut_distance=cd[c],
+                      bomb_hit=bomb_hit[c], wall_hit=wall_hit[c], wall_frames=int(wall_frames[c]),
+                      score=float(score[c]), game_score_estimate=int(gs[c]),
+                      extra={"wall_bonus": float(wall_bonus[c]), "cut_frame": cut_frame[c]})
+            for c in range(oc.shape[0])]
 
 
 def simulate_batch(beatmap: Beatmap, poses, times, height: float, *, jump_distance: float | None = None,
@@ -135,6 +134,21 @@ def simulate_batch(beatmap: Beatmap, poses, times, height: float, *, jump_distan
     return to_results(scene, res)
 
 
+def simulate_heights(beatmap: Beatmap, poses, times, heights, *, device=None) -> list[SimResult]:
+    """SimResults (one per play, in order) of C plays (C, F, 3, 7) of ``beatmap`` by players of ``heights`` (C,):
+    :func:`simulate_batch` once per distinct height (it scores candidates of one height at once), at the map's
+    jump distance."""
+    heights = np.asarray(heights, dtype=np.float64)
+    out: list = [None] * len(heights)
+    for h in np.unique(heights):
+        idx = np.nonzero(heights == h)[0]
+        res = simulate_batch(beatmap, poses[idx], times, float(h), jump_distance=float(beatmap.jump_distance),
+                             device=device)
+        for i, r in zip(idx, res):
+            out[i] = r
+    return out
+
+
 def simulate(beatmap: Beatmap, recording: Recording, *, device=None, config: SimConfig | None = None) -> SimResult:
     """Score one recording on its map (the recording's own frames unless ``config.rate`` is set).
 
@@ -144,7 +158,6 @@ def simulate(beatmap: Beatmap, recording: Recording, *, device=None, config: Sim
     cfg = config or SimConfig()
     rec = recording
     if cfg.rate:
-        from generator.replay import resample
         rec = resample(rec, float(cfg.rate))
     if len(beatmap.notes) == 0 and len(beatmap.bombs) == 0 and len(beatmap.walls) == 0:
         raise SimulationError("the map has no notes, bombs or walls to simulate", file=beatmap.source)

@@ -25,7 +25,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
+from generator.beatmap import jump_distance, load_beatmap
 from generator.errors import WorldError
 from generator.executor import Backend, run_jobs
 from generator.io import remove_leftovers, write_csv_atomic, write_json_atomic
@@ -34,14 +36,11 @@ from . import motion
 from .config import WorldConfig
 from .mapfiles import write_song
 from .mapgen import generate_song
-from .playmatrix import map_difficulty, sample_plays
 from .players import player_arrays, sample_players
+from .playmatrix import map_difficulty, sample_plays
 from .scoring import score_plays
-from .store import chunk_path, read_chunk, read_table, sample_draws, play_motion, write_chunk
-
-# Bump whenever map generation, players, the motion model or the draws change: stored plays are
-# regenerated from draws by the current code, so a world is only readable by the version that built it.
-WORLD_VERSION = 6
+from .store import chunk_path, play_motions, read_chunk, read_table, sample_draws, write_chunk
+from .version import WORLD_VERSION  # written into build.json and the manifest (its home: version.py)
 
 
 @dataclass(frozen=True)
@@ -68,9 +67,6 @@ def _check_seed(seed) -> int:
 
 def build_maps(cfg: WorldConfig, seed: int, maps_dir: Path, progress: bool = True) -> pd.DataFrame:
     """Generate and write every song; the maps table (one row per difficulty), sorted by map_id."""
-    from generator.beatmap import jump_distance
-    from tqdm.auto import tqdm
-
     rows = []
     pop_rng = np.random.default_rng([seed, 3])
     song_pop = np.exp(pop_rng.normal(0.0, cfg.popularity_sigma, cfg.n_songs))
@@ -113,42 +109,46 @@ def simulate_chunk(c: ChunkContext, k: int) -> int:
     path = chunk_path(c.plays_dir, k)
     if path.exists():
         return 0
-    from generator.beatmap import load_beatmap
-    maps, plays, players, traits_all = c.maps, c.plays, c.players, c.traits
-    lo, hi = k * c.per_chunk, min((k + 1) * c.per_chunk, len(maps))
     out = {key: [] for key in ("map_index", "player_index", "note_draws", "play_draws", "wall_draws", "score",
                                "n_good", "n_bad", "n_miss", "bomb_hits", "wall_hits", "game_score",
                                "n_notes", "n_walls")}
-    for mi in range(lo, hi):
-        pidx = plays.get(mi)
-        if pidx is None or not len(pidx):
-            continue
-        row = maps.iloc[mi]
-        bm = load_beatmap(Path(c.maps_dir) / row["folder"], row["difficulty"])
-        geom = motion.map_geometry(bm)
+    batches = []                             # (beatmap, map_id, player ids, motion item) per batch of one map's plays
+    for mi, bm, pidx, draws in _chunk_maps(c, k):
         N, W = len(bm.notes), len(bm.walls)
-        draws = [sample_draws(c.seed, mi, int(p), N, W) for p in pidx]
-        nd = np.stack([d[0] for d in draws])
-        pdr = np.stack([d[1] for d in draws])
-        wd = np.stack([d[2] for d in draws])
-        traits = {key: v[pidx] for key, v in traits_all.items()}
+        geom = motion.map_geometry(bm)
+        nd, pdr, wd = (np.stack([d[i] for d in draws]) for i in range(3))
+        traits = {key: v[pidx] for key, v in c.traits.items()}
         for s in range(0, len(pidx), c.batch):   # bound memory on very popular maps
             sl = slice(s, s + c.batch)
             t_sub = {key: v[sl] for key, v in traits.items()}
-            poses, times, _ = play_motion(geom, t_sub, nd[sl], pdr[sl], wd[sl])
-            res = score_plays(bm, poses, times, t_sub["height"], players["player_id"].to_numpy()[pidx[sl]],
-                              row["map_id"], device=c.device)
-            for r in res:
-                out["score"].append(float(r.score)); out["n_good"].append(r.n_good); out["n_bad"].append(r.n_bad)
-                out["n_miss"].append(r.n_miss); out["bomb_hits"].append(r.bomb_hits)
-                out["wall_hits"].append(r.wall_hits); out["game_score"].append(int(r.game_score_estimate))
-        out["map_index"].extend([mi] * len(pidx)); out["player_index"].extend(int(p) for p in pidx)
-        out["note_draws"].extend(d[0] for d in draws); out["play_draws"].extend(d[1] for d in draws)
-        out["wall_draws"].extend(d[2] for d in draws)
-        out["n_notes"].extend([N] * len(pidx)); out["n_walls"].extend([W] * len(pidx))
+            batches.append((bm, c.maps["map_id"].iloc[mi], c.players["player_id"].to_numpy()[pidx[sl]],
+                            (geom, t_sub, nd[sl], pdr[sl], wd[sl])))
+        for key, v in (("map_index", [mi] * len(pidx)), ("player_index", [int(p) for p in pidx]),
+                       ("note_draws", [d[0] for d in draws]), ("play_draws", [d[1] for d in draws]),
+                       ("wall_draws", [d[2] for d in draws]), ("n_notes", [N] * len(pidx)),
+                       ("n_walls", [W] * len(pidx))):
+            out[key].extend(v)
+    # the chunk's plays planned together (the arm's solves batched across its maps), then made and scored map by map
+    for (bm, map_id, pids, item), (poses, times, _) in zip(batches, play_motions(b[3] for b in batches)):
+        for r in score_plays(bm, poses, times, item[1]["height"], pids, map_id, device=c.device):
+            for key, v in (("score", float(r.score)), ("n_good", r.n_good), ("n_bad", r.n_bad), ("n_miss", r.n_miss),
+                           ("bomb_hits", r.bomb_hits), ("wall_hits", r.wall_hits),
+                           ("game_score", int(r.game_score_estimate))):
+                out[key].append(v)
     arrays = _chunk_arrays(out)
     write_chunk(path, arrays)
     return len(arrays["score"])
+
+
+def _chunk_maps(c: ChunkContext, k: int):
+    """(map index, beatmap, player indices, their plays' draws) of chunk ``k``'s maps that someone plays."""
+    for mi in range(k * c.per_chunk, min((k + 1) * c.per_chunk, len(c.maps))):
+        pidx = c.plays.get(mi)
+        if pidx is None or not len(pidx):
+            continue
+        row = c.maps.iloc[mi]
+        bm = load_beatmap(Path(c.maps_dir) / row["folder"], row["difficulty"])
+        yield mi, bm, pidx, [sample_draws(c.seed, mi, int(p), len(bm.notes), len(bm.walls)) for p in pidx]
 
 
 def _chunk_arrays(out: dict) -> dict:
@@ -182,8 +182,6 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
     same files. ``max_chunks`` stops after that many new chunks (for tests of resumption: the result
     of a stopped build followed by a full one is identical to one full build).
     """
-    from tqdm.auto import tqdm
-
     seed = _check_seed(seed)
     cfg = cfg.validate()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:

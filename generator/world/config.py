@@ -58,9 +58,13 @@ class WorldConfig:
 
 
 SCALES = {
-    # micro: a few seconds, for tests (determinism, resumption)
-    "micro": WorldConfig(scale="micro", n_songs=6, n_players=12, plays_per_player_median=4.0,
-                         plays_per_player_sigma=0.3, max_plays_per_player=10, song_seconds=(8.0, 12.0),
+    # micro: the smallest world every command runs on end to end (world, fit, train-generator --preset micro,
+    # generate, report, playtest) — a few seconds on 2 idle cores (benchmarks/RESULTS.md). 30 songs, 60 players,
+    # ≈ 500 plays: the paper split's held-out players × held-out maps are non-empty for world seeds 0-2 and split
+    # seeds 0-1, which 20 songs × 40 players (≈ 250 plays) missed for world seed 2 and 12 × 24 always did
+    # (the old micro, 6 songs × 12 players, 46 plays, was too small for the paper split)
+    "micro": WorldConfig(scale="micro", n_songs=30, n_players=60, plays_per_player_median=8.0,
+                         plays_per_player_sigma=0.3, max_plays_per_player=20, song_seconds=(8.0, 12.0),
                          maps_per_chunk=5),
     "tiny": WorldConfig(scale="tiny"),
     "small": WorldConfig(scale="small", n_songs=7000, n_players=20000),   # ≈ 5× tiny

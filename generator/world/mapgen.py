@@ -120,29 +120,61 @@ def _direction(hand: int, family: int, style: dict, rng: np.random.Generator) ->
 
 def generate_difficulty(song: str, level: int, bpm: float, duration: float,
                         rng: np.random.Generator) -> MapSpec:
-    """One difficulty of a song: its NJS, offset, style and objects."""
+    """One difficulty of a song: its NJS, offset, style and objects (the draws in a fixed order: style, jump,
+    notes and reset bombs, walls, loose bombs)."""
     style = sample_style(level, rng)
-    lo, hi = NPS_RANGE[level]
-    nps_target = lo + (hi - lo) * style["stars"]
+    njs, offset = _jump(level, bpm, style, rng)
+    beats_per_s = bpm / 60.0
+    start = float(np.ceil(1.6 * beats_per_s))            # first note after ~1.6 s: room for the jump-in
+    end = (duration - 0.8) * beats_per_s
+    (nb, nx, ny, nc, nd, na), (bb, bx, by) = _notes(level, style, start, end, beats_per_s, rng)
+    nb_a = np.array(nb, dtype=np.float64)
+    nx_a = np.array(nx, dtype=np.int64)
+    ny_a = np.array(ny, dtype=np.int64)
+    walls = _walls(nb_a, nx_a, ny_a, np.array(nc, dtype=np.int64), start, end, beats_per_s, style, rng)
+    # loose bombs: cells no hand needs (top outer lanes) in quiet moments
+    n_loose = rng.poisson(style["bomb_rate"] * duration)
+    if n_loose and len(nb_a):
+        tb = np.round(rng.uniform(start, end, n_loose) * 8) / 8
+        far = np.min(np.abs(tb[:, None] - nb_a[None, :]), axis=1) > 0.3 * beats_per_s
+        for tt in tb[far]:
+            bb.append(float(tt))
+            bx.append(int(rng.choice((0, 3))))
+            by.append(2)
+    order = np.argsort(np.array(bb, dtype=np.float64), kind="stable")
+    return MapSpec(
+        song=song, difficulty=DIFFICULTIES[level], level=level, bpm=bpm, njs=njs, offset=offset,
+        duration=duration, style=style,
+        notes={"b": nb_a, "x": nx_a, "y": ny_a, "c": np.array(nc, dtype=np.int64),
+               "d": np.array(nd, dtype=np.int64), "a": np.array(na, dtype=np.int64)},
+        bombs={"b": np.array(bb, dtype=np.float64)[order], "x": np.array(bx, dtype=np.int64)[order],
+               "y": np.array(by, dtype=np.int64)[order]},
+        walls=walls)
+
+
+def _jump(level: int, bpm: float, style: dict, rng: np.random.Generator) -> tuple[float, float]:
+    """NJS and offset (beats) of a difficulty."""
     jlo, jhi = NJS_RANGE[level]
     njs = round(jlo + (jhi - jlo) * float(np.clip(0.3 * style["stars"] + 0.7 * rng.random(), 0, 1)), 2)
     # reaction time (half jump, s) from the level's real range, shorter on harder maps of the level; the
     # offset is what the game's jump rule needs to give it
     rlo, rhi = REACTION_RANGE[level]
     rt = rhi - (rhi - rlo) * float(np.clip(0.4 * style["stars"] + 0.6 * rng.random(), 0, 1))
-    offset = round(rt * bpm / 60.0 - half_jump_beats(bpm, njs, 0.0), 3)
-    beats_per_s = bpm / 60.0
-    start = float(np.ceil(1.6 * beats_per_s))            # first note after ~1.6 s: room for the jump-in
-    end = (duration - 0.8) * beats_per_s
+    return njs, round(rt * bpm / 60.0 - half_jump_beats(bpm, njs, 0.0), 3)
+
+
+def _notes(level: int, style: dict, start: float, end: float, beats_per_s: float, rng: np.random.Generator):
+    """Colour notes (beats, lanes, layers, hands, directions, angles) in sections of one subdivision each, and the
+    bombs of reset swings (beats, lanes, layers), as lists."""
+    lo, hi = NPS_RANGE[level]
+    nps_target = lo + (hi - lo) * style["stars"]
     event_rate = nps_target / (1.0 + style["p_double"])
     g_target = beats_per_s / event_rate
     min_hand_gap = 0.14 * (1.0 + 0.3 * (4 - level)) * beats_per_s   # same hand: ≥ 0.14 s (E+) … 0.31 s (Easy)
-
-    nb, nx, ny, nc, nd, na = [], [], [], [], [], []
-    bb, bx, by = [], [], []
-    parity = [1, 1]          # last swing family per hand: start as if the last swing was up → first is down
-    last_t = [-1e9, -1e9]
-    last_lane = [1, 2]
+    notes = ([], [], [], [], [], [])
+    bombs = ([], [], [])
+    # per hand: last swing family (start as if the last swing was up → first is down), last time, last lane
+    state = {"parity": [1, 1], "last_t": [-1e9, -1e9], "last_lane": [1, 2]}
     hand = int(rng.random() < style["right_share"])
     t = start
     while t < end:
@@ -162,53 +194,43 @@ def generate_difficulty(song: str, level: int, bpm: float, duration: float,
                 if rng.random() < 0.25:  # hand balance: bias which hand plays
                     hand = int(rng.random() < style["right_share"])
             double = (not stream) and rng.random() < style["p_double"]
-            hands = (0, 1) if double else (hand,)
-            placed = []
-            for h in hands:
-                if (t - last_t[h]) < min_hand_gap:
-                    continue
-                reset = (t - last_t[h]) > 1.0 * beats_per_s * 0.5 and rng.random() < style["p_reset"]
-                family = parity[h] if reset else 1 - parity[h]
-                cross = (not double) and rng.random() < style["p_cross"]
-                lane = _lane(h, style["jumpiness"], cross, rng)
-                if rng.random() > style["jumpiness"] and not cross:
-                    lane = last_lane[h] if rng.random() < 0.5 else lane   # stay put: flowing, not jumpy
-                layer = _layer(family, style["jumpiness"], rng)
-                d, a = _direction(h, family, style, rng)
-                if reset and last_t[h] > 0:   # bomb where the swing would have continued
-                    bb.append((last_t[h] + t) / 2.0)
-                    bx.append(last_lane[h])
-                    by.append(0 if family == 0 else 2)
-                placed.append((h, lane, layer, d, a))
-                parity[h] = family
-                last_t[h] = t
-                last_lane[h] = lane
-            if len(placed) == 2 and placed[0][1] == placed[1][1] and placed[0][2] == placed[1][2]:
-                placed[0] = (0, max(0, placed[0][1] - 1)) + placed[0][2:]
+            placed = _place(t, (0, 1) if double else (hand,), double, style, state, min_hand_gap, beats_per_s,
+                            bombs, rng)
             for h, lane, layer, d, a in placed:
-                nb.append(t); nx.append(lane); ny.append(layer); nc.append(h); nd.append(d); na.append(a)
+                for col, v in zip(notes, (t, lane, layer, h, d, a)):
+                    col.append(v)
             t += g
+    return notes, bombs
 
-    nb_a = np.array(nb, dtype=np.float64)
-    nx_a = np.array(nx, dtype=np.int64)
-    ny_a = np.array(ny, dtype=np.int64)
-    walls = _walls(nb_a, nx_a, ny_a, np.array(nc, dtype=np.int64), start, end, beats_per_s, style, rng)
-    # loose bombs: cells no hand needs (top outer lanes) in quiet moments
-    n_loose = rng.poisson(style["bomb_rate"] * duration)
-    if n_loose and len(nb_a):
-        tb = np.round(rng.uniform(start, end, n_loose) * 8) / 8
-        far = np.min(np.abs(tb[:, None] - nb_a[None, :]), axis=1) > 0.3 * beats_per_s
-        for tt in tb[far]:
-            bb.append(float(tt)); bx.append(int(rng.choice((0, 3)))); by.append(2)
-    order = np.argsort(np.array(bb, dtype=np.float64), kind="stable")
-    return MapSpec(
-        song=song, difficulty=DIFFICULTIES[level], level=level, bpm=bpm, njs=njs, offset=offset,
-        duration=duration, style=style,
-        notes={"b": nb_a, "x": nx_a, "y": ny_a, "c": np.array(nc, dtype=np.int64),
-               "d": np.array(nd, dtype=np.int64), "a": np.array(na, dtype=np.int64)},
-        bombs={"b": np.array(bb, dtype=np.float64)[order], "x": np.array(bx, dtype=np.int64)[order],
-               "y": np.array(by, dtype=np.int64)[order]},
-        walls=walls)
+
+def _place(t: float, hands, double: bool, style: dict, state: dict, min_hand_gap: float, beats_per_s: float,
+           bombs, rng: np.random.Generator) -> list:
+    """The notes (hand, lane, layer, direction, angle) placed at beat ``t`` by ``hands``; a reset swing's bomb
+    goes into ``bombs``; ``state`` (parity, last time and lane per hand) moves on."""
+    parity, last_t, last_lane = state["parity"], state["last_t"], state["last_lane"]
+    placed = []
+    for h in hands:
+        if (t - last_t[h]) < min_hand_gap:
+            continue
+        reset = (t - last_t[h]) > 1.0 * beats_per_s * 0.5 and rng.random() < style["p_reset"]
+        family = parity[h] if reset else 1 - parity[h]
+        cross = (not double) and rng.random() < style["p_cross"]
+        lane = _lane(h, style["jumpiness"], cross, rng)
+        if rng.random() > style["jumpiness"] and not cross:
+            lane = last_lane[h] if rng.random() < 0.5 else lane   # stay put: flowing, not jumpy
+        layer = _layer(family, style["jumpiness"], rng)
+        d, a = _direction(h, family, style, rng)
+        if reset and last_t[h] > 0:   # bomb where the swing would have continued
+            bombs[0].append((last_t[h] + t) / 2.0)
+            bombs[1].append(last_lane[h])
+            bombs[2].append(0 if family == 0 else 2)
+        placed.append((h, lane, layer, d, a))
+        parity[h] = family
+        last_t[h] = t
+        last_lane[h] = lane
+    if len(placed) == 2 and placed[0][1] == placed[1][1] and placed[0][2] == placed[1][2]:
+        placed[0] = (0, max(0, placed[0][1] - 1)) + placed[0][2:]
+    return placed
 
 
 def _walls(nb, nx, ny, nc, start, end, beats_per_s, style, rng) -> dict:

@@ -40,11 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generator.beatmap.types import Beatmap
+from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
 from generator.physics import arm
 from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
 from generator.replay.features import matrix_to_quat
-from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE
+from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE, height_offset
 
 RATE = 60.0
 N_NOTE_DRAWS = 6     # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
@@ -86,7 +86,9 @@ MINJERK_PEAK = 10.0 / np.sqrt(3.0)  # max |s''| of minjerk(τ) = 10τ³ − 15τ
 DODGE_READY, DODGE_LATE = 0.25, 0.1
 DOWN = {1, 6, 7}
 UP = {0, 4, 5}
-_DIR = np.array([[0, 1], [0, -1], [-1, 0], [1, 0], [-1, 1], [1, 1], [-1, -1], [1, -1], [0, -1]], dtype=np.float64)
+# each cut direction's unit vector in the xy plane, from the one angle table: (sin θ, −cos θ) rounded to the
+# lattice (0, ±1) before normalising, so the diagonals are exactly (±1, ±1)/√2 and every zero is +0
+_DIR = np.rint(np.stack([np.sin(np.deg2rad(DIRECTION_ANGLE)), -np.cos(np.deg2rad(DIRECTION_ANGLE))], -1)) + 0.0
 _DIR /= np.linalg.norm(_DIR, axis=1, keepdims=True)
 _TAU = np.linspace(0.0, 1.0, 4001)
 
@@ -107,10 +109,6 @@ def _rodrigues(v, axis, ang):
     """Rotate vectors v (..., 3) about unit axes (..., 3) by angles (...)."""
     c, s = np.cos(ang)[..., None], np.sin(ang)[..., None]
     return v * c + np.cross(axis, v) * s + axis * (axis * v).sum(-1, keepdims=True) * (1.0 - c)
-
-
-def height_offset(height: np.ndarray) -> np.ndarray:
-    return np.clip((np.asarray(height, dtype=np.float64) - 1.8) * 0.5, -0.2, 0.6)
 
 
 @dataclass(frozen=True)
@@ -203,17 +201,120 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
               bomb_draw: np.ndarray | None = None, njs: float = 0.0) -> dict:
     """Keyframes of one hand for C plays: times (C,K), positions, blade directions, swing axes and
     segment rotations. ``P`` player traits (C,), ``nd`` note draws for this hand's notes (C, n, 6),
-    ``bomb_draw`` (C,) uniforms: the play notices bomb resets when below its bomb awareness."""
-    C, n = nd.shape[0], len(g.time)
-    col = lambda k: P[k][:, None]                                       # (C, 1)
+    ``bomb_draw`` (C,) uniforms: the play notices bomb resets when below its bomb awareness.
+
+    The steps, in order: the load the player feels (:func:`_demand`), capacity misses (:func:`_misses`), timing
+    and aim (:func:`_timing`), the hilt and blade at each cut (:func:`_cut_pose`), amplitudes (:func:`_amplitude`),
+    the keyframes (:func:`_keyframes`) and the arm's joint angles at them (:func:`plan_hands`)."""
+    return plan_hands([(g, hand, P, nd, reaction_time, bomb_draw, njs)])[0]
+
+
+def plan_hands(jobs) -> list[dict]:
+    """:func:`plan_hand` of several jobs ``(g, hand, P, nd, reaction_time, bomb_draw, njs)`` — the hands of many
+    maps — with the arm's solves batched: per side, one call for every job's cuts and rest keyframes, then one for
+    every job's swing extremes from their cuts' postures. ``arm.solve`` works element by element, so each job gets
+    the bits it gets alone (tests/test_world.py checks it); fewer, larger calls cost less per pose."""
+    pre = [_hand_targets(*job) for job in jobs]
+    q1 = _solve_many([(p["side"], p["h"], p["pos1"], p["blade1"], None) for p in pre], 0.0)
+    for p, q in zip(pre, q1):
+        p["q_cut"], p["q_rest"] = q[:, :p["n"]], q[:, p["n"]:]              # (C, n, 7) at the cuts
+    # each swing's extremes start from its cut's posture and stay near it: a swing moves the joints it needs
+    q2 = _solve_many([(p["side"], p["h"], p["pos2"], p["blade2"], np.concatenate([p["q_cut"], p["q_cut"]], 1))
+                      for p in pre], SWING_PULL)
+    return [_hand_plan(p, q) for p, q in zip(pre, q2)]
+
+
+def _hand_targets(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: float,
+                  bomb_draw: np.ndarray | None = None, njs: float = 0.0) -> dict:
+    """Everything of one hand's plan up to the arm: keyframes, the cuts, and the arm's two batches of targets
+    (hilts ``pos1``/``pos2`` from the shoulder, blades ``blade1``/``blade2``: the cuts and rest keyframes, then the
+    back-swings and follow-throughs)."""
+    side = -1.0 if hand == 0 else 1.0
+    d = _demand(g, hand, P, nd.shape[0], reaction_time)
+    miss, ratio = _misses(g, P, nd, d, side)
+    t_cut, err, cut = _timing(g, P, nd, d, ratio)
+    hilt, u0, pivot, a, dirn = _cut_pose(g, P, d["note"], err, cut, miss, t_cut, side, njs)
+    amp = _amplitude(P, nd, g, cut, t_cut, d["k"], bomb_draw)
+    share = ARM_SHARE * d["col"]("arm_gain") / 0.10     # the arm carries a share of the blade's turn (ARM_SHARE)
+    tb, tf = amp["tb"], amp["tf"]
+    ends = {"p_back": pivot + _rodrigues(hilt - pivot, a, -dirn * share * tb),
+            "p_follow": pivot + _rodrigues(hilt - pivot, a, dirn * share * tf),
+            "u_back": _rodrigues(u0, a, -dirn * tb), "u_follow": _rodrigues(u0, a, dirn * tf)}
+    T, Pk, U, swing_seg = _keyframes(g, P, amp["t_back"], amp["t_follow"], ends, side)
+    K = T.shape[1]
+    sw = np.nonzero(np.concatenate([[False], swing_seg, [False]])[:-1])[0]   # one swing segment per note
+    rest = np.setdiff1d(np.arange(K), np.concatenate([sw, sw + 1]))
+    shoulder = pivot                                                    # the shoulder (C, 1, 3) at rest
+    return {"side": side, "h": P["height"][:, None], "shoulder": shoulder, "n": hilt.shape[1], "T": T, "sw": sw,
+            "rest": rest, "wc": tb / amp["total"], "miss": miss, "scale": amp["scale"], "cut_time": t_cut,
+            "pos1": np.concatenate([hilt - shoulder, Pk[:, rest] - shoulder], 1),
+            "blade1": np.concatenate([u0, U[:, rest]], 1),
+            "pos2": np.concatenate([ends["p_back"] - shoulder, ends["p_follow"] - shoulder], 1),
+            "blade2": np.concatenate([ends["u_back"], ends["u_follow"]], 1)}
+
+
+def _solve_many(items: list, pull: float) -> list[np.ndarray]:
+    """``arm.solve`` of many target sets ``(side, h (C, 1), pos (C, m, 3), blade (C, m, 3), start (C, m, 7) or
+    None)``, one call per side over all of them flattened; joint angles (C, m, 7) per set."""
+    out: list = [None] * len(items)
+    for side in (-1.0, 1.0):
+        idx = [i for i, it in enumerate(items) if it[0] == side]
+        sizes = [items[i][2].shape[0] * items[i][2].shape[1] for i in idx]
+        if not idx:
+            continue
+        if sum(sizes) == 0:
+            for i in idx:
+                out[i] = np.zeros(items[i][2].shape[:2] + (7,))
+            continue
+        pos = np.concatenate([items[i][2].reshape(-1, 3) for i in idx])
+        blade = np.concatenate([items[i][3].reshape(-1, 3) for i in idx])
+        h = np.concatenate([np.broadcast_to(items[i][1], items[i][2].shape[:2]).reshape(-1) for i in idx])
+        start = None if items[idx[0]][4] is None else np.concatenate([items[i][4].reshape(-1, 7) for i in idx])
+        q = arm.solve(pos, blade, side, h, start=start, pull=pull)
+        for i, lo, hi in zip(idx, np.cumsum([0] + sizes[:-1]), np.cumsum(sizes)):
+            out[i] = q[lo:hi].reshape(items[i][2].shape[:2] + (7,))
+    return out
+
+
+def _hand_plan(p: dict, q_ends: np.ndarray) -> dict:
+    """A hand's plan from its targets and solved joint angles: the segments (C, K-1, 21: start, chord, bend toward
+    the cut) and the hand's x at their ends (C, K-1, 2)."""
+    T, sw, n, q_cut = p["T"], p["sw"], p["n"], p["q_cut"]
+    C, K = T.shape
+    QK = np.empty((C, K, 7))
+    QK[:, p["rest"]] = p["q_rest"]
+    QK[:, sw], QK[:, sw + 1] = q_ends[:, :n], q_ends[:, n:]
+    # a swing passes through its cut: the joint-space chord bends (4w(1 − w), as the profile w runs 0 → 1) so that
+    # it is at q_cut where the blade's profile reaches the cut
+    wc = p["wc"][..., None]
+    via = np.zeros((C, K - 1, 7))
+    via[:, sw] = (q_cut - QK[:, sw] - wc * (QK[:, sw + 1] - QK[:, sw])) / np.maximum(4.0 * wc * (1.0 - wc), 0.3)
+    seg = np.concatenate([QK[:, :-1], QK[:, 1:] - QK[:, :-1], via], -1)
+    x = p["shoulder"][..., 0] + arm.forward(QK, p["side"], p["h"], np.zeros(3))[0][..., 0]     # (C, K)
+    return {"T": T, "seg": seg, "x": np.stack([x[:, :-1], x[:, 1:]], -1), "miss": p["miss"], "scale": p["scale"],
+            "cut_time": p["cut_time"]}
+
+
+def _demand(g: HandGeom, hand: int, P: dict, C: int, reaction_time: float) -> dict:
+    """What weighs on the hand at each note: weak hand × fatigue (``k``, (C, n)), the share of the reaction time
+    the player lacks (``short_rt``, (C, 1)), the notes' places for the player's height (``note``, (C, n, 3)) and
+    ``col`` (a trait as a (C, 1) column)."""
+    n = len(g.time)
+    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+        return P[key][:, None]
+
     weak = 1.0 + col("weakness") * (col("weak_hand") == hand)           # (C, 1)
     fat = 1.0 + col("fatigue_rate") * np.maximum(0.0, g.load[None, :] - 3.0)   # (C, n)
-    k = weak * fat
     short_rt = np.maximum(0.0, (col("reaction_need") - reaction_time) / col("reaction_need"))  # (C, 1)
-    side = -1.0 if hand == 0 else 1.0
     hoff = height_offset(P["height"])[:, None]                          # (C, 1)
     note = np.stack([np.broadcast_to(g.x, (C, n)), g.y0[None, :] + hoff,
                      np.broadcast_to(NOTE_Z_AT_TIME + HEAD_Z, (C, n))], -1)   # (C, n, 3)
+    return {"col": col, "k": weak * fat, "short_rt": short_rt, "note": note}
+
+
+def _misses(g: HandGeom, P: dict, nd: np.ndarray, d: dict, side: float) -> tuple[np.ndarray, np.ndarray]:
+    """Capacity misses (C, n) bool and the travel speed needed over the speed available (C, n)."""
+    C, col, k, short_rt = nd.shape[0], d["col"], d["k"], d["short_rt"]
     # -- capacity: hand travel speed needed vs available; crossovers; reaction time
     v_need = g.travel[None, :] / np.maximum(np.minimum(g.gap_prev, 10.0)[None, :], 1e-3)  # (C, n)
     ratio = v_need / (col("hand_speed") / k)
@@ -229,19 +330,21 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     p_tech = _sigmoid(12.0 * (tech / col("tech_cap") - 1.0))
     # reach: notes farther from the shoulder than arm + usable blade are hard to get to
     shoulder = np.stack([side * 0.18 + P["lean_x"], 0.82 * P["height"], np.full(C, -0.3)], -1)[:, None, :]
-    far = np.maximum(0.0, np.linalg.norm(note - shoulder, axis=-1) / (col("reach") + 0.45) - 1.0)
+    far = np.maximum(0.0, np.linalg.norm(d["note"] - shoulder, axis=-1) / (col("reach") + 0.45) - 1.0)
     p_base = _sigmoid(-5.8 + 3.0 * g.cross[None, :] * (1.0 - col("cross_skill")) + 6.0 * short_rt ** 2
                       + 1.5 * (k - 1.0) + 25.0 * far)
     p_miss = 1.0 - (1.0 - p_base) * (1.0 - p_stream) * (1.0 - p_jump) * (1.0 - p_tech)
-    miss = nd[..., 4] < p_miss                                 # (C, n)
-    # -- timing and aim
-    t_sd = col("timing_sd") * k * (1.0 + 2.0 * short_rt) * (1.0 + np.maximum(0.0, ratio - 0.8))
+    return nd[..., 4] < p_miss, ratio
+
+
+def _timing(g: HandGeom, P: dict, nd: np.ndarray, d: dict, ratio: np.ndarray):
+    """Cut times (C, n), aim errors (C, n, 3) and the cut directions with their errors (C, n, 3)."""
+    C, n, col, k = nd.shape[0], len(g.time), d["col"], d["k"]
+    t_sd = col("timing_sd") * k * (1.0 + 2.0 * d["short_rt"]) * (1.0 + np.maximum(0.0, ratio - 0.8))
     t_cut = g.time[None, :] + col("anticipation") + t_sd * nd[..., 0]
     # errors never reorder a hand's swings: keep cuts ≥ 50 ms apart (vectorised running max)
     step = 0.05 * np.arange(n)
     t_cut = np.maximum.accumulate(t_cut - step, axis=1) + step
-    gap_p = np.diff(t_cut, axis=1, prepend=-np.inf)
-    gap_n = np.diff(t_cut, axis=1, append=np.inf)
     s_sd = col("spatial_sd") * k
     err = np.stack([s_sd * nd[..., 1], s_sd * nd[..., 2], np.zeros((C, n))], -1)   # (C, n, 3)
     d_sd = np.deg2rad(col("dir_sd")) * k * np.where(g.angled, 1.6, 1.0)[None, :] * \
@@ -250,6 +353,16 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     cc, ss = np.cos(ang), np.sin(ang)
     cut = np.stack([cc * g.cut[None, :, 0] - ss * g.cut[None, :, 1],
                     ss * g.cut[None, :, 0] + cc * g.cut[None, :, 1], np.zeros((C, n))], -1)  # (C, n, 3)
+    return t_cut, err, cut
+
+
+def _cut_pose(g: HandGeom, P: dict, note, err, cut, miss, t_cut, side: float, njs: float):
+    """At each cut: the hilt (C, n, 3) and blade (C, n, 3), the shoulder at rest (C, 1, 3), the swing axis
+    (C, n, 3) and the sense (C, n) in which turning about it moves the tip along the cut."""
+    C, n = t_cut.shape
+    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+        return P[key][:, None]
+
     # hilt at the cut: where real players' hands are at theirs, relative to the body's shoulder in player heights
     h = P["height"][:, None]
     c = CUT_HAND
@@ -274,7 +387,18 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     off = 0.6 * a * (np.sign((a[..., 0:1]) * side + 1e-9))
     hilt = hilt + miss[..., None] * off
     u0 = np.where(miss[..., None], _unit(aim + off - hilt), u0)
-    # -- amplitude: preferred, shrunk to what the swing rate allows in the available time
+    return hilt, u0, pivot, a, dirn
+
+
+def _amplitude(P: dict, nd: np.ndarray, g: HandGeom, cut, t_cut, k, bomb_draw) -> dict:
+    """Back-swing and follow-through angles (C, n) — preferred, shrunk to what the swing rate allows in the
+    available time — and when each swing starts and ends."""
+    C = nd.shape[0]
+    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+        return P[key][:, None]
+
+    gap_p = np.diff(t_cut, axis=1, prepend=-np.inf)
+    gap_n = np.diff(t_cut, axis=1, append=np.inf)
     tb = np.deg2rad(col("backswing")) * np.exp(0.08 * nd[..., 5])       # (C, n)
     tf = np.deg2rad(col("followthrough")) * np.exp(0.08 * nd[..., 5])
     # bomb resets: a player who notices the bomb stops the follow-through short (and resets up);
@@ -300,29 +424,29 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
                                       share_n * np.minimum(gap_n, 20.0) / (1.0 - tau_c)))
     scale = np.minimum(1.0, omega * D / (1.875 * total))
     tb, tf = tb * scale, tf * scale
-    total = tb + tf
     t_back = t_cut - tau_c * D
-    t_follow = t_back + D
-    # the arm carries a share of the blade's turn: the hand turns about the shoulder with it (ARM_SHARE)
-    share = ARM_SHARE * col("arm_gain") / 0.10
-    p_back = pivot + _rodrigues(hilt - pivot, a, -dirn * share * tb)
-    p_follow = pivot + _rodrigues(hilt - pivot, a, dirn * share * tf)
-    u_back = _rodrigues(u0, a, -dirn * tb)
-    u_follow = _rodrigues(u0, a, dirn * tf)
+    return {"tb": tb, "tf": tf, "total": tb + tf, "scale": scale, "t_back": t_back, "t_follow": t_back + D}
+
+
+def _keyframes(g: HandGeom, P: dict, t_back, t_follow, ends: dict, side: float):
+    """Keyframe times (C, K), hilts (C, K, 3), blades (C, K, 3) and which segments are swings (K-1,):
+    [rest0] + per note [back, follow, (restA, restB if long gap)] + [rest_end]."""
+    C, n = t_back.shape
     # -- rest pose for idle gaps and the start/end
     rest_p = np.stack([P["lean_x"] + side * 0.24, 0.55 * P["height"] + P["posture_y"],
                        np.full(C, -0.28)], -1)                          # (C, 3)
     rest_u = _unit(np.array([side * 0.15, -0.45, 0.88]))
-    # -- assemble keyframes: [rest0] + per note [back, follow, (restA, restB if long gap)] + [rest_end]
     slots = 4
-    KT = np.empty((C, n, slots)); KP = np.empty((C, n, slots, 3)); KU = np.empty((C, n, slots, 3))
+    KT = np.empty((C, n, slots))
+    KP = np.empty((C, n, slots, 3))
+    KU = np.empty((C, n, slots, 3))
     KT[..., 0], KT[..., 1] = t_back, t_follow
     KT[..., 2] = t_follow + 0.4
     nxt_back = np.concatenate([t_back[:, 1:], np.full((C, 1), np.inf)], 1)
     KT[..., 3] = np.minimum(nxt_back - 0.4, t_follow + 1e3)
-    KP[..., 0, :], KP[..., 1, :] = p_back, p_follow
+    KP[..., 0, :], KP[..., 1, :] = ends["p_back"], ends["p_follow"]
     KP[..., 2, :] = KP[..., 3, :] = rest_p[:, None, :]
-    KU[..., 0, :], KU[..., 1, :] = u_back, u_follow
+    KU[..., 0, :], KU[..., 1, :] = ends["u_back"], ends["u_follow"]
     KU[..., 2, :] = KU[..., 3, :] = rest_u
     keep = np.ones((n, slots), bool)
     keep[:, 2:] = g.long_gap[:, None]
@@ -337,26 +461,7 @@ def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: fl
     if n:
         T[:, 0] = T[:, 1] - 0.8                                         # leave the rest pose 0.8 s ahead
     T = np.maximum.accumulate(T, axis=1)                                # timing errors never reorder keyframes
-    # -- the arm: every keyframe and every cut as joint angles within their ranges (the blade's roll is the arm's)
-    sigma, h, shoulder = side, P["height"][:, None], pivot               # the shoulder (C, 1, 3) at rest
-    # each swing's extremes start from its cut's posture and stay near it: a swing moves the joints it needs
-    q_cut = arm.solve(hilt - shoulder, u0, sigma, h)                    # (C, n, 7)
-    K = T.shape[1]
-    sw = np.nonzero(np.concatenate([[False], swing_seg, [False]])[:-1])[0]   # one swing segment per note
-    QK = np.empty((C, K, 7))
-    rest = np.setdiff1d(np.arange(K), np.concatenate([sw, sw + 1]))
-    QK[:, rest] = arm.solve(Pk[:, rest] - shoulder, U[:, rest], sigma, h)
-    for ends, target_p, target_u in ((sw, p_back, u_back), (sw + 1, p_follow, u_follow)):
-        QK[:, ends] = arm.solve(target_p - shoulder, target_u, sigma, h, start=q_cut, pull=SWING_PULL)
-    # a swing passes through its cut: the joint-space chord bends (4w(1 − w), as the profile w runs 0 → 1) so that
-    # it is at q_cut where the blade's profile reaches the cut
-    wc = (tb / total)[..., None]
-    via = np.zeros((C, K - 1, 7))
-    via[:, sw] = (q_cut - QK[:, sw] - wc * (QK[:, sw + 1] - QK[:, sw])) / np.maximum(4.0 * wc * (1.0 - wc), 0.3)
-    seg = np.concatenate([QK[:, :-1], QK[:, 1:] - QK[:, :-1], via], -1)
-    x = shoulder[..., 0] + arm.forward(QK, sigma, h, np.zeros(3))[0][..., 0]     # (C, K)
-    return {"T": T, "seg": seg, "x": np.stack([x[:, :-1], x[:, 1:]], -1), "miss": miss, "scale": scale,
-            "cut_time": t_cut}
+    return T, Pk, U, swing_seg
 
 
 def _segments(kf: dict, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -404,7 +509,6 @@ def _smooth_box(t, start, end, ramp):
 def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hands_x: np.ndarray,
               times: np.ndarray) -> np.ndarray:
     """Head poses (C, F, 7): sway, a little hand following, dodging and crouching under walls."""
-    C = pdraw.shape[0]
     t = times[None, :]
     amp, fr = P["sway_amp"][:, None], P["sway_freq"][:, None]
     ph1, ph2 = 2 * np.pi * pdraw[:, 0:1], 2 * np.pi * pdraw[:, 1:2]
@@ -468,15 +572,32 @@ def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndar
     are NaN, so nothing can read them by mistake; the frames computed are the same numbers as with ``every`` = 1.
     The head is complete at every frame.
     """
+    return next(generate_many([(geom, P, note_draws, play_draws, wall_draws)], every))
+
+
+def generate_many(items, every: int = 1):
+    """:func:`generate` of several batches of plays ``(geom, P, note_draws, play_draws, wall_draws)`` (the maps of
+    a world chunk), yielding (poses, times, plan info) per item in order. Every hand of every item is planned
+    first, the arm's solves batched across them all (:func:`plan_hands`: the same bits as one by one); the frames
+    are made one item at a time, when the caller asks for it, so only keyframes are held for all."""
+    items = list(items)
+    jobs = [(g, hand, P, nd[:, g.index], geom.reaction_time, pd[:, 2], float(geom.beatmap.njs))
+            for geom, P, nd, pd, _ in items for hand, g in enumerate(geom.hands)]
+    plans = plan_hands(jobs)
+    for i, (geom, P, nd, pd, wd) in enumerate(items):
+        yield _frames(geom, P, nd.shape[0], pd, wd, plans[2 * i:2 * i + 2], every)
+
+
+def _frames(geom: MapGeom, P: dict, C: int, play_draws: np.ndarray, wall_draws: np.ndarray, kfs: list,
+            every: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Poses (C, F, 3, 7), times and plan info of one map's plays from its two hands' plans (``generate``)."""
     times = frame_times(geom)
-    C, F = note_draws.shape[0], len(times)
+    F = len(times)
     kept = np.arange(0, F, every)
     info, rel, hx = {}, [], []
     h = np.asarray(P["height"], np.float64)[:, None]
-    for hand, g in enumerate(geom.hands):
+    for hand, kf in enumerate(kfs):
         side = (-1.0, 1.0)[hand]
-        kf = plan_hand(g, hand, P, note_draws[:, g.index], geom.reaction_time, play_draws[:, 2],
-                       float(geom.beatmap.njs))
         seg, w = _segments(kf, times)                                    # once for all frames
         rel.append(arm.forward(eval_hand(kf, times[kept], (seg[:, kept], w[:, kept])), side, h, np.zeros(3)))
         hx.append(hand_x(kf, times, (seg, w)))

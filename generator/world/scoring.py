@@ -11,6 +11,7 @@ import numpy as np
 
 from generator.beatmap.types import Beatmap
 from generator.replay.types import NoteEvents, Recording
+from generator.torchsaber.simulate import simulate_heights
 
 
 def make_recording(poses: np.ndarray, times: np.ndarray, height: float, player_id: str, map_id: str,
@@ -28,16 +29,7 @@ def score_plays(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heights:
     """SimResults (one per play, in order) of C plays of ``beatmap``: poses (C, F, 3, 7), times (F,).
 
     TorchSaber's batch entry point scores candidates of one player height at once, so plays are
-    grouped by height (world heights come in 5 cm steps, so a map's plays form a few groups).
+    grouped by height (``simulate_heights``; world heights come in 5 cm steps, so a map's plays form a few
+    groups). ``player_ids`` and ``map_id`` name the plays for callers; the scores do not depend on them.
     """
-    from generator.torchsaber.simulate import simulate_batch  # late import: TorchSaber pulls in torch
-
-    heights = np.asarray(heights, dtype=np.float64)
-    out: list = [None] * len(heights)
-    for h in np.unique(heights):
-        idx = np.nonzero(heights == h)[0]
-        res = simulate_batch(beatmap, poses[idx], times, float(h), jump_distance=float(beatmap.jump_distance),
-                             device=device)
-        for i, r in zip(idx, res):
-            out[i] = r
-    return out
+    return simulate_heights(beatmap, poses, times, heights, device=device)

@@ -14,17 +14,21 @@ Chunk file ``plays/chunk-00012.npz`` (one per ``maps_per_chunk`` map difficultie
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from generator.beatmap import load_beatmap
 from generator.errors import WorldError
 from generator.io import write_npz_atomic
 
 from . import motion
 from .players import player_arrays
+from .scoring import make_recording
+from .version import WORLD_VERSION
 
 DRAW_STREAM = 5
 
@@ -41,8 +45,7 @@ def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_w
     nd[:, 4] = rng.random(n_notes)
     pd_ = rng.random(motion.N_PLAY_DRAWS)
     wd = rng.random(n_walls)
-    f16 = lambda a: np.clip(a, -60000, 60000).astype(np.float16)
-    return f16(nd), f16(pd_), f16(wd)
+    return tuple(np.clip(a, -60000, 60000).astype(np.float16) for a in (nd, pd_, wd))
 
 
 def play_motion(geom: motion.MapGeom, traits: dict, note_draws, play_draws, wall_draws, every: int = 1):
@@ -51,6 +54,13 @@ def play_motion(geom: motion.MapGeom, traits: dict, note_draws, play_draws, wall
     nd = np.asarray(note_draws, dtype=np.float64)
     return motion.generate(geom, traits, nd, np.asarray(play_draws, dtype=np.float64),
                            np.asarray(wall_draws, dtype=np.float64), every=every)
+
+
+def play_motions(items, every: int = 1):
+    """:func:`play_motion` of several ``(geom, traits, note_draws, play_draws, wall_draws)`` batches (a chunk's
+    maps), the arm's solves batched across them (``motion.generate_many``: the same bits); yields per item."""
+    return motion.generate_many([(geom, traits, *(np.asarray(a, dtype=np.float64) for a in draws))
+                                 for geom, traits, *draws in items], every=every)
 
 
 def read_table(path: str | Path) -> pd.DataFrame:
@@ -99,13 +109,11 @@ class WorldReader:
     @classmethod
     def open(cls, paths) -> "WorldReader":
         """A reader for a world built into ``paths`` (a WorldPaths); chunking and seed from its manifest."""
-        import json
         if not Path(paths.manifest).exists():
             raise WorldError("missing world manifest", file=paths.manifest, hint="build the world with `psp world`")
         man = json.loads(Path(paths.manifest).read_text())
         if man.get("kind") != "psp-world":
             raise WorldError("not a world manifest (kind != psp-world)", file=paths.manifest, field="kind")
-        from .builder import WORLD_VERSION
         if man.get("world_version") != WORLD_VERSION:
             raise WorldError(f"built by world model version {man.get('world_version')}, this code is version "
                              f"{WORLD_VERSION}: its plays would not regenerate the same", file=paths.manifest,
@@ -114,7 +122,6 @@ class WorldReader:
                    int(man["files"]["maps_per_chunk"]), int(man["seed"]))
 
     def beatmap(self, map_id: str):
-        from generator.beatmap import load_beatmap
         row = self.maps.iloc[self._index(self._map_index, map_id, "map_id")]
         return load_beatmap(Path(self.maps_dir) / row["folder"], row["difficulty"])
 
@@ -123,6 +130,28 @@ class WorldReader:
         if key not in table:
             raise WorldError(f"unknown {field} {key!r}", field=field)
         return table[key]
+
+    def positions(self, ids, field: str) -> np.ndarray:
+        """Row numbers of ``ids`` in the players' (``field`` player_id) or maps' (map_id) table; an unknown id is a
+        WorldError naming it and the table's file."""
+        table, file = ((self.players, self.players_csv) if field == "player_id" else (self.maps, self.maps_csv))
+        index = {str(v): i for i, v in enumerate(table[field])}
+        missing = [i for i in ids if str(i) not in index]
+        if missing:
+            raise WorldError(f"unknown {field} {missing[0]!r}: not in this world", file=file, field=field)
+        return np.array([index[str(i)] for i in ids], np.int64)
+
+    def fresh_trajectories(self, map_id: str, player_ids, seed: int, stream: int, beatmap=None):
+        """Fresh plays of ``player_ids`` on ``map_id`` (any player on any map): draws keyed by (seed, stream, map,
+        player) through :func:`sample_draws`. Returns poses (C, F, 3, 7), times (F,) and heights (C,)."""
+        bm = beatmap if beatmap is not None else self.beatmap(map_id)
+        mi = self.positions([map_id], "map_id")[0]
+        pis = self.positions(list(player_ids), "player_id")
+        draws = [sample_draws(int(seed), int(mi), int(p), len(bm.notes), len(bm.walls), stream=stream) for p in pis]
+        traits = player_arrays(self.players, pis)
+        poses, times, _ = play_motion(motion.map_geometry(bm), traits,
+                                      *(np.stack([d[i] for d in draws]) for i in range(3)))
+        return poses, times, traits["height"]
 
     def chunk(self, k: int) -> dict:
         if self._last_chunk is None or self._last_chunk[0] != k:
@@ -165,7 +194,6 @@ class WorldReader:
 
     def recording(self, player_id: str, map_id: str):
         """The stored play of ``player_id`` on ``map_id``, regenerated as a 60 Hz Recording."""
-        from .scoring import make_recording
         bm = self.beatmap(map_id)
         poses, times, heights = self.map_trajectories(map_id, [player_id], bm)
         return make_recording(poses[0], times, float(heights[0]), player_id, map_id, bm)

@@ -13,13 +13,15 @@ import sys
 import traceback
 
 from generator.errors import PspError
+from psp import __version__
+from psp.locks import WRITERS, command_line, workspace_lock, workspace_to_lock
 
 # Sub-command modules, each exposing ``register(subparsers)`` which adds its parser and sets ``func``.
 COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "playtest", "report",
-            "demo")
+            "view", "demo")
 
 EPILOG = """examples:
-  psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report (~32 min)
+  psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report
   psp simulate --map MAPDIR --replay R.bsor --json
   psp world --scale tiny --seed 0 --out WS
   psp ingest --replays REPLAYS/ --maps CustomLevels/ --out WS   a workspace from your own replays
@@ -29,6 +31,8 @@ EPILOG = """examples:
   psp recommend --workspace WS --player p00001 --band 0.6,0.8
   psp report --workspace WS --format html,pdf
   psp playtest --workspace WS --map MAPDIR --difficulty Expert   a designer's report for a brand-new map
+  psp view --map MAPDIR --replay R.bsor --out R.html     watch a replay in 3D with TorchSaber's verdicts
+  psp ingest --scores scores.csv --maps maps/ --out LB     a workspace from your leaderboard (no motion needed)
 """
 
 
@@ -38,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", default=os.environ.get("PSP_DEBUG") == "1",
                         help="show tracebacks on errors")
-    from psp import __version__
+    parser.add_argument("--wait", type=float, default=os.environ.get("PSP_WAIT", "0"), metavar="SECONDS",
+                        help="when another psp command holds the workspace's lock, wait this long for it "
+                             "(default 0: refuse at once, naming the running command; env PSP_WAIT)")
     parser.add_argument("--version", action="version", version=f"psp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
@@ -66,8 +72,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        result = args.func(args)
-        return int(result or 0)
+        root = workspace_to_lock(args)
+        if root is None:
+            return int(args.func(args) or 0)
+        with workspace_lock(root, command_line(argv), wait=args.wait, create=WRITERS[args.command][1]):
+            return int(args.func(args) or 0)
     except PspError as exc:
         if args.debug:
             traceback.print_exc()

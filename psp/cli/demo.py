@@ -15,6 +15,10 @@ import sys
 import time
 from pathlib import Path
 
+from psp.cli import build_parser
+from psp.generate import grid_split
+from psp.workspace import Workspace
+
 EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
@@ -66,8 +70,6 @@ def _resolve(argv: list[str], ws: Path) -> list[str]:
     """Fill a placeholder known only once earlier stages ran: the first N player of the paper split."""
     if "{held-out player}" not in argv:
         return argv
-    from psp.generate import grid_split
-    from psp.workspace import Workspace
     player = str(grid_split(Workspace.at(ws)).test["player_id"].iloc[0])
     return [player if a == "{held-out player}" else a for a in argv]
 
@@ -90,8 +92,6 @@ def summary(times: list[tuple[str, float]]) -> str:
 
 
 def run(args) -> int:
-    from psp.cli import build_parser
-
     parser = build_parser()
     times = []
     for argv in stages(args):

@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from generator import replay
+from generator.beatmap import load_beatmap
 from generator.errors import ReplayError, SimulationError
+from generator.torchsaber import simulate
+from generator.torchsaber.events import agreement, recorded_outcomes
+from generator.torchsaber.explainer import disagreements, explain
 from generator.torchsaber.types import OUTCOME_NAMES
 
 EPILOG = """examples:
@@ -51,7 +56,6 @@ def register(subparsers) -> None:
 
 
 def _load_replay(path: Path):
-    from generator import replay
     loader = getattr(replay, "load_recording", None)
     if loader is not None:
         return loader(path)
@@ -107,7 +111,6 @@ def _table(d: dict, beatmap, recording, agreement: dict | None) -> str:
 
 def _explained(beatmap, recording, args):
     """The explanation table (generator.torchsaber.explainer), only the disagreements if asked."""
-    from generator.torchsaber.explainer import disagreements, explain
     df = explain(beatmap, recording, device=_device(args.device))
     return disagreements(df) if args.only_disagreements else df
 
@@ -147,10 +150,6 @@ def _line(r) -> str:
 
 
 def run(args) -> int:
-    from generator.beatmap import load_beatmap
-    from generator.torchsaber import simulate
-    from generator.torchsaber.events import agreement, recorded_outcomes
-
     recording = _load_replay(args.replay)
     meta = recording.metadata or {}
     difficulty = args.difficulty or meta.get("difficulty") or None

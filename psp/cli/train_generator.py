@@ -7,6 +7,10 @@ import json
 import sys
 from pathlib import Path
 
+from generator.errors import ModelError
+from psp.playermodel import TrainRequest, summary_lines, train_player_model
+from psp.workspace import Workspace
+
 EPILOG = """examples:
   psp train-generator --workspace WS                     cpu preset, 20 minutes of training (about 22 min in all
                                                          on 2 cores: keyframe cache, training, validation)
@@ -56,10 +60,6 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from generator.errors import ModelError
-    from psp.playermodel import TrainRequest, summary_lines, train_player_model
-    from psp.workspace import Workspace
-
     if args.workers < 1:
         raise ModelError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     req = TrainRequest(preset=args.preset, minutes=args.minutes, steps=args.steps, seed=args.seed,

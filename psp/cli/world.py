@@ -8,6 +8,12 @@ import os
 import sys
 import time
 
+from generator.errors import WorldError
+from generator.executor import Backend
+from generator.world import build_world, preset
+from psp import __version__
+from psp.workspace import Workspace
+
 DEFAULT_WORKERS = max(1, min(8, os.cpu_count() or 1))
 
 EPILOG = """examples:
@@ -48,12 +54,6 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from generator.errors import WorldError
-    from generator.executor import Backend
-    from generator.world import build_world, preset
-    from psp import __version__
-    from psp.workspace import Workspace
-
     if args.workers < 1:
         raise WorldError(f"expected --workers >= 1, got {args.workers}", field="--workers")
     backend = Backend(args.backend, workers=args.workers, address=args.address,
