@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))   # the package, not benchmarks/generator.py
+sys.path.insert(0, str(ROOT))  # the package, not benchmarks/generator.py
 
 import pandas as pd  # noqa: E402
 
@@ -51,8 +51,10 @@ def report(label: str, folder: Path) -> None:
         for ref in REFERENCES:
             both = a.merge(per_pair(pred, ref), on=["player_id", "map_id"], suffixes=("", "_ref"))
             t = wilcoxon_paired(both["y_true"], both["y_pred"], both["y_pred_ref"])
-            print(f"  {name} vs {ref}: Wilcoxon p = {t.p:.2g} (n {t.n}, rank-biserial {t.effect:+.2f}; "
-                  f"negative: {name} has the smaller errors)")
+            print(
+                f"  {name} vs {ref}: Wilcoxon p = {t.p:.2g} (n {t.n}, rank-biserial {t.effect:+.2f}; "
+                f"negative: {name} has the smaller errors)"
+            )
 
 
 def main(argv: list[str]) -> int:

@@ -58,6 +58,7 @@ def surprise_svd(train, test, seed, scale=1.0):
     """Surprise's SVD with default hyper-parameters; ``scale`` multiplies scores first (its defaults assume
     1-5 star ratings, so scale=5 is the fairer use on [0, 1] scores) and divides predictions after."""
     from surprise import SVD, Dataset, Reader
+
     df = train[["player_id", "map_id", "score"]].assign(score=train.score * scale)
     data = Dataset.load_from_df(df, Reader(rating_scale=(0, scale)))
     algo = SVD(random_state=seed)
@@ -72,17 +73,20 @@ def _import_myfm():
     except ImportError:
         import importlib.metadata as md
         import types
+
         shim = types.ModuleType("pkg_resources")
         shim.DistributionNotFound = md.PackageNotFoundError
         shim.get_distribution = lambda name: types.SimpleNamespace(version=md.version(name))
         sys.modules["pkg_resources"] = shim
     import myfm
+
     return myfm
 
 
 def myfm_predict(train, test, seed, rank=16, n_iter=200):
     myfm = _import_myfm()
     from sklearn.preprocessing import OneHotEncoder
+
     enc = OneHotEncoder(handle_unknown="ignore")
     Xtr = enc.fit_transform(train[["player_id", "map_id"]])
     model = myfm.MyFMRegressor(rank=rank, random_seed=seed)
@@ -94,15 +98,18 @@ def myfm_predict(train, test, seed, rank=16, n_iter=200):
 def ours(params):
     def run(train, test, seed):
         return FMRegressor(**params, seed=seed, unknown="ignore").fit(train.assign(source="human")).predict(test)
+
     return run
 
 
 def ours_bayes(**params):
     """Our Bayesian FM; ``run.sweeps`` collects the number of sweeps each fit ran (the pilot chain chooses it)."""
+
     def run(train, test, seed):
         fm = BayesianFMRegressor(**params, seed=seed, unknown="ignore").fit(train.assign(source="human"))
         run.sweeps.append(fm.n_epochs_)
         return fm.predict(test)
+
     run.sweeps = []
     return run
 
@@ -130,6 +137,7 @@ def bayes_before_tuning(train, test, seed):
     def zero_biases(*args):
         biases, std = start(*args)
         return np.zeros_like(biases), std
+
     fm_bayes._initial_state = zero_biases
     try:
         return bayes_fixed(train, test, seed)
@@ -141,6 +149,7 @@ def baseline(cls):
     def run(train, test, seed):
         model = cls(unknown="ignore") if cls is BiasesBaseline else cls()
         return model.fit(train).predict(test)
+
     return run
 
 
@@ -159,7 +168,7 @@ MODELS = {
     "myFM (rank 10, 200 it)": lambda tr, te, seed: myfm_predict(tr, te, seed, rank=10),
     "myFM (rank 8, 100 it)": lambda tr, te, seed: myfm_predict(tr, te, seed, rank=8, n_iter=100),
 }
-SKIPPED_BY_DEFAULT = ("fm (paper preset)",)     # slow on the world's table; --models "fm (paper" adds it
+SKIPPED_BY_DEFAULT = ("fm (paper preset)",)  # slow on the world's table; --models "fm (paper" adds it
 MATCHED = f"myFM r{MATCH_RANK} equal time"
 
 
@@ -186,9 +195,11 @@ def _matched_myfm(train, test, seed, budget_s: float) -> tuple[np.ndarray, float
 
 def _describe(name: str, table: pd.DataFrame) -> None:
     plays = table.player_id.value_counts()
-    print(f"\n## {name}: {len(table)} rows, {table.player_id.nunique()} players "
-          f"({(plays <= 2).mean():.0%} with <= 2 plays), {table.map_id.nunique()} maps, "
-          f"scores {table.score.min():.3f}-{table.score.max():.3f}, sd {table.score.std():.3f}")
+    print(
+        f"\n## {name}: {len(table)} rows, {table.player_id.nunique()} players "
+        f"({(plays <= 2).mean():.0%} with <= 2 plays), {table.map_id.nunique()} maps, "
+        f"scores {table.score.min():.3f}-{table.score.max():.3f}, sd {table.score.std():.3f}"
+    )
 
 
 def bench(name: str, table: pd.DataFrame, seeds: list[int], models: dict) -> list[dict]:
@@ -201,22 +212,46 @@ def bench(name: str, table: pd.DataFrame, seeds: list[int], models: dict) -> lis
         y = test.score.to_numpy()
         if "truth" in table.columns:
             t = test.merge(table[["player_id", "map_id", "truth"]], on=["player_id", "map_id"])
-            out.append(dict(data=name, model="noise floor", seed=seed, mse=float(((t.score - t.truth) ** 2).mean()),
-                            r=float("nan"), fit_seconds=0.0))
+            out.append(
+                dict(
+                    data=name,
+                    model="noise floor",
+                    seed=seed,
+                    mse=float(((t.score - t.truth) ** 2).mean()),
+                    r=float("nan"),
+                    fit_seconds=0.0,
+                )
+            )
         for mname, fn in models.items():
             try:
                 pred, secs = _timed(fn, train, test, seed)
             except ImportError as exc:
                 print(f"{mname}: skipped ({exc.name} not installed)")
                 continue
-            out.append(dict(data=name, model=mname, seed=seed, **dict(zip(("mse", "r"), _score(pred, y))),
-                            fit_seconds=secs, **({"n_iter": fn.sweeps[-1]} if getattr(fn, "sweeps", None) else {})))
+            out.append(
+                dict(
+                    data=name,
+                    model=mname,
+                    seed=seed,
+                    **dict(zip(("mse", "r"), _score(pred, y))),
+                    fit_seconds=secs,
+                    **({"n_iter": fn.sweeps[-1]} if getattr(fn, "sweeps", None) else {}),
+                )
+            )
         mine = [o for o in out if o["model"] == DEFAULT and o["seed"] == seed]
         if mine:
             try:
                 pred, secs, n_it = _matched_myfm(train, test, seed, mine[0]["fit_seconds"])
-                out.append(dict(data=name, model=MATCHED, seed=seed, **dict(zip(("mse", "r"), _score(pred, y))),
-                                fit_seconds=secs, n_iter=n_it))
+                out.append(
+                    dict(
+                        data=name,
+                        model=MATCHED,
+                        seed=seed,
+                        **dict(zip(("mse", "r"), _score(pred, y))),
+                        fit_seconds=secs,
+                        n_iter=n_it,
+                    )
+                )
             except ImportError:
                 pass
     _print(out)
@@ -229,20 +264,29 @@ def _print(rows: list[dict]) -> None:
     for mname, g in df.groupby("model", sort=False):
         extra = f"  ({', '.join(str(int(n)) for n in g.n_iter)} it)" if "n_iter" in g and g.n_iter.notna().all() else ""
         ratio = g.mse.max() / g.mse.min() if g.mse.min() > 0 else float("nan")
-        print(f"{mname:<30} {g.mse.mean():>10.3e} {ratio:>10.2f} {g.r.mean():>7.3f} {g.fit_seconds.mean():>7.2f}   "
-              + " ".join(f"{m:.2e}" for m in g.mse) + extra)
+        print(
+            f"{mname:<30} {g.mse.mean():>10.3e} {ratio:>10.2f} {g.r.mean():>7.3f} {g.fit_seconds.mean():>7.2f}   "
+            + " ".join(f"{m:.2e}" for m in g.mse)
+            + extra
+        )
     if DEFAULT in set(df.model) and MATCHED in set(df.model):
         a = df[df.model == DEFAULT].mse.to_numpy()
         b = df[df.model == MATCHED].mse.to_numpy()
-        print(f"default vs equal-time myFM: {a.mean():.3e} vs {b.mean():.3e} "
-              f"({'at or below' if a.mean() <= b.mean() else 'ABOVE'}; lower on {int((a <= b).sum())}/{len(a)} splits)")
+        print(
+            f"default vs equal-time myFM: {a.mean():.3e} vs {b.mean():.3e} "
+            f"({'at or below' if a.mean() <= b.mean() else 'ABOVE'}; lower on {int((a <= b).sum())}/{len(a)} splits)"
+        )
 
 
 def tables(args) -> list[tuple[str, pd.DataFrame]]:
-    out = [("planted public-style", planted_tables(n_players=600, n_maps=400, density=0.15, noise=0.05,
-                                                   seed=args.table_seed)[0].frame),
-           ("leaderboard (near ceiling)", leaderboard_table(seed=args.table_seed).frame),
-           ("leaderboard (interactions)", leaderboard_table(interaction=0.5, base=0.68, seed=args.table_seed).frame)]
+    out = [
+        (
+            "planted public-style",
+            planted_tables(n_players=600, n_maps=400, density=0.15, noise=0.05, seed=args.table_seed)[0].frame,
+        ),
+        ("leaderboard (near ceiling)", leaderboard_table(seed=args.table_seed).frame),
+        ("leaderboard (interactions)", leaderboard_table(interaction=0.5, base=0.68, seed=args.table_seed).frame),
+    ]
     if args.workspace:
         world = load_scores(Workspace.at(args.workspace).human_csv).human
         out += [("world human table", world.frame), ("world top 10 per map", top_per_map(world, 10).frame)]
@@ -264,10 +308,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, help="write every row (table, model, seed, MSE, r, time) to this CSV")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    models = ({k: v for k, v in MODELS.items() if k not in SKIPPED_BY_DEFAULT} if not args.models else
-              {k: v for k, v in MODELS.items() if any(k.startswith(p) for p in args.models.split(","))})
-    print(f"machine: {os.cpu_count()} CPU cores; torch threads {args.threads} (our FMs fit on one thread); "
-          f"load average {os.getloadavg()[0]:.2f}; timings under shared load")
+    models = (
+        {k: v for k, v in MODELS.items() if k not in SKIPPED_BY_DEFAULT}
+        if not args.models
+        else {k: v for k, v in MODELS.items() if any(k.startswith(p) for p in args.models.split(","))}
+    )
+    print(
+        f"machine: {os.cpu_count()} CPU cores; torch threads {args.threads} (our FMs fit on one thread); "
+        f"load average {os.getloadavg()[0]:.2f}; timings under shared load"
+    )
     rows = []
     for name, frame in tables(args):
         rows += bench(name, frame, list(range(args.seeds)), models)

@@ -42,16 +42,25 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.append(str(Path(__file__).resolve().parent))   # after the repo: benchmarks/generator.py is no package
+sys.path.append(str(Path(__file__).resolve().parent))  # after the repo: benchmarks/generator.py is no package
 
 from fm_peers import _import_myfm  # noqa: E402
 
 from psp.cli import main as psp_main  # noqa: E402
 
 
-def scale_table(n_players: int = 100_000, n_maps: int = 10_000, n_plays: int = 1_000_000, base: float = 0.7,
-                player_sd: float = 0.08, map_sd: float = 0.08, interaction: float = 0.3, rank: int = 4,
-                noise: float = 0.06, seed: int = 0) -> pd.DataFrame:
+def scale_table(
+    n_players: int = 100_000,
+    n_maps: int = 10_000,
+    n_plays: int = 1_000_000,
+    base: float = 0.7,
+    player_sd: float = 0.08,
+    map_sd: float = 0.08,
+    interaction: float = 0.3,
+    rank: int = 4,
+    noise: float = 0.06,
+    seed: int = 0,
+) -> pd.DataFrame:
     """``n_plays`` distinct (player, map) plays of a world-like leaderboard (see the module docstring)."""
     rng = np.random.default_rng(seed)
     u = rng.normal(0, 0.3, (n_players, rank)) / np.sqrt(rank / 4)
@@ -60,7 +69,7 @@ def scale_table(n_players: int = 100_000, n_maps: int = 10_000, n_plays: int = 1
     activity = rng.pareto(1.5, n_players) + 0.2
     popularity = rng.pareto(1.2, n_maps) + 0.2
     codes = np.zeros(0, np.int64)
-    while len(codes) < n_plays:        # draw plays by activity × popularity until n_plays distinct pairs
+    while len(codes) < n_plays:  # draw plays by activity × popularity until n_plays distinct pairs
         need = int((n_plays - len(codes)) * 1.2) + 1000
         pi = rng.choice(n_players, need, p=activity / activity.sum())
         mi = rng.choice(n_maps, need, p=popularity / popularity.sum())
@@ -69,18 +78,31 @@ def scale_table(n_players: int = 100_000, n_maps: int = 10_000, n_plays: int = 1
     pi, mi = codes // n_maps, codes % n_maps
     truth = np.clip(base + bp[pi] + bm[mi] + interaction * (u[pi] * v[mi]).sum(1), 0, 1)
     score = np.clip(truth + rng.normal(0, noise, n_plays), 0, 1)
-    return pd.DataFrame(dict(player_id=np.char.add("p", pi.astype(str)), map_id=np.char.add("m", mi.astype(str)),
-                             score=score, truth=truth))
+    return pd.DataFrame(
+        dict(
+            player_id=np.char.add("p", pi.astype(str)),
+            map_id=np.char.add("m", mi.astype(str)),
+            score=score,
+            truth=truth,
+        )
+    )
 
 
 def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-GROUPS = (("FM Gibbs sweeps (final chains)", "_sample"), ("pilot chains", "_tune_sweeps"),
-          ("recommender", "fit_recommender"), ("baselines", "baselines.py"), ("FM predict", "predict_dist"),
-          ("model save", "save"), ("CSV writing", "to_csv"), ("CSV reading", "read_csv"),
-          ("split", "pairs_split"))
+GROUPS = (
+    ("FM Gibbs sweeps (final chains)", "_sample"),
+    ("pilot chains", "_tune_sweeps"),
+    ("recommender", "fit_recommender"),
+    ("baselines", "baselines.py"),
+    ("FM predict", "predict_dist"),
+    ("model save", "save"),
+    ("CSV writing", "to_csv"),
+    ("CSV reading", "read_csv"),
+    ("split", "pairs_split"),
+)
 
 
 def _profile_summary(prof: cProfile.Profile, top: int) -> None:
@@ -96,8 +118,19 @@ def _profile_summary(prof: cProfile.Profile, top: int) -> None:
 
 def run_fit(table_csv: Path, out: Path, extra: list[str], profile: bool, top: int) -> dict:
     """``psp fit --scores T --split pairs --test-fraction 0.1 --out OUT [extra]``; wall time and metrics."""
-    argv = ["fit", "--scores", str(table_csv), "--split", "pairs", "--test-fraction", "0.1", "--out", str(out),
-            "--quiet", *extra]
+    argv = [
+        "fit",
+        "--scores",
+        str(table_csv),
+        "--split",
+        "pairs",
+        "--test-fraction",
+        "0.1",
+        "--out",
+        str(out),
+        "--quiet",
+        *extra,
+    ]
     prof = cProfile.Profile() if profile else None
     t0, c0 = time.perf_counter(), time.process_time()
     if prof:
@@ -118,6 +151,7 @@ def run_myfm(train: pd.DataFrame, test: pd.DataFrame, rank: int, n_iter: int, se
     """myFM (rank, n_iter sweeps, the first fifth burn-in) on the same split; time includes the one-hot encoding."""
     myfm = _import_myfm()
     from sklearn.preprocessing import OneHotEncoder
+
     t0, c0 = time.perf_counter(), time.process_time()
     enc = OneHotEncoder(handle_unknown="ignore")
     Xtr = enc.fit_transform(train[["player_id", "map_id"]])
@@ -148,9 +182,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     table = scale_table(args.players, args.maps, args.plays, seed=args.table_seed)
     plays = table.player_id.value_counts()
-    print(f"table: {len(table)} plays, {table.player_id.nunique()} players (median {plays.median():.0f} plays, "
-          f"{(plays <= 2).mean():.0%} with <= 2), {table.map_id.nunique()} maps, score sd {table.score.std():.3f}; "
-          f"made in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"table: {len(table)} plays, {table.player_id.nunique()} players (median {plays.median():.0f} plays, "
+        f"{(plays <= 2).mean():.0%} with <= 2), {table.map_id.nunique()} maps, score sd {table.score.std():.3f}; "
+        f"made in {time.perf_counter() - t0:.1f} s"
+    )
     with tempfile.TemporaryDirectory(prefix="fm_scale.") as tmp:
         root = args.keep or Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
@@ -158,25 +194,33 @@ def main(argv=None) -> int:
         table.drop(columns="truth").to_csv(csv, index=False)
         fit = run_fit(csv, root / "fit", shlex.split(args.args), args.profile, args.top)
         m = fit["metrics"]["configs"]
-        print(f"\npsp fit: {fit['seconds']:.1f} s wall, {fit['cpu_seconds']:.1f} s CPU (all threads), "
-              f"peak RSS {fit['peak_rss_mib']:.0f} MiB")
+        print(
+            f"\npsp fit: {fit['seconds']:.1f} s wall, {fit['cpu_seconds']:.1f} s CPU (all threads), "
+            f"peak RSS {fit['peak_rss_mib']:.0f} MiB"
+        )
         for name, c in m.items():
             r = c["r"] if c["r"] is None else round(c["r"], 4)
-            print(f"  {name:<8} MSE {c['mse']:.4e} ± {c['mse_se']:.1e}  r {r}  fit {c['fit_seconds']:.1f} s"
-                  + (f"  sweeps {c['n_epochs']}" if "n_epochs" in c else ""))
+            print(
+                f"  {name:<8} MSE {c['mse']:.4e} ± {c['mse_se']:.1e}  r {r}  fit {c['fit_seconds']:.1f} s"
+                + (f"  sweeps {c['n_epochs']}" if "n_epochs" in c else "")
+            )
         test = pd.read_csv(root / "fit" / "split" / "test.csv", dtype={"player_id": str, "map_id": str})
         train = pd.read_csv(root / "fit" / "split" / "train.csv", dtype={"player_id": str, "map_id": str})
         truth = test.merge(table[["player_id", "map_id", "truth"]], on=["player_id", "map_id"])
         print(f"  noise floor MSE {float(((truth.score - truth.truth) ** 2).mean()):.4e}")
         if not args.no_myfm:
             a = run_myfm(train, test, 10, args.myfm_iters)
-            print(f"myFM rank 10, {a['n_iter']} sweeps: {a['seconds']:.1f} s wall, {a['cpu_seconds']:.1f} s CPU, "
-                  f"MSE {a['mse']:.4e}")
-            if not args.no_equal_time:      # myFM given our whole fit's CPU time (wall time under load varies)
+            print(
+                f"myFM rank 10, {a['n_iter']} sweeps: {a['seconds']:.1f} s wall, {a['cpu_seconds']:.1f} s CPU, "
+                f"MSE {a['mse']:.4e}"
+            )
+            if not args.no_equal_time:  # myFM given our whole fit's CPU time (wall time under load varies)
                 n_eq = max(5, int(round(fit["cpu_seconds"] / (a["cpu_seconds"] / a["n_iter"]))))
                 b = run_myfm(train, test, 10, n_eq)
-                print(f"myFM rank 10, our fit's CPU time ({n_eq} sweeps): {b['seconds']:.1f} s wall, "
-                      f"{b['cpu_seconds']:.1f} s CPU, MSE {b['mse']:.4e}")
+                print(
+                    f"myFM rank 10, our fit's CPU time ({n_eq} sweeps): {b['seconds']:.1f} s wall, "
+                    f"{b['cpu_seconds']:.1f} s CPU, MSE {b['mse']:.4e}"
+                )
         print(f"peak RSS of the whole run {peak_rss_mib():.0f} MiB; load average {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -44,9 +44,11 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("sgd", "bayes"), default=None)
     args = ap.parse_args(argv)
     rows = rows_25k()
-    print(f"rows: {len(rows)} ({(rows.source == 'human').sum()} human, {(rows.source != 'human').sum()} synthetic), "
-          f"{rows.player_id.nunique()} players, {rows.map_id.nunique()} maps; device {args.device}; "
-          f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} (shared machine)")
+    print(
+        f"rows: {len(rows)} ({(rows.source == 'human').sum()} human, {(rows.source != 'human').sum()} synthetic), "
+        f"{rows.player_id.nunique()} players, {rows.map_id.nunique()} maps; device {args.device}; "
+        f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} (shared machine)"
+    )
     for preset in ("paper", "tuned") if args.only != "bayes" else ():
         for lazy in (True, False):
             times, epochs = [], []
@@ -55,19 +57,23 @@ def main(argv=None) -> int:
                 fm = FMRegressor(**PRESETS[preset], lazy=lazy, seed=r, device=args.device).fit(rows)
                 times.append(time.perf_counter() - t0)
                 epochs.append(fm.n_epochs_)
-            print(f"preset {preset:<6} {'lazy ' if lazy else 'dense'} decay: fit {np.median(times):.2f} s median "
-                  f"(min {min(times):.2f}, max {max(times):.2f}) over {args.repeats} seeds; epochs {epochs}; "
-                  f"{np.median(times) / np.mean(epochs) * 1000:.0f} ms/epoch; val MSE {fm.val_mse_:.5f}")
+            print(
+                f"preset {preset:<6} {'lazy ' if lazy else 'dense'} decay: fit {np.median(times):.2f} s median "
+                f"(min {min(times):.2f}, max {max(times):.2f}) over {args.repeats} seeds; epochs {epochs}; "
+                f"{np.median(times) / np.mean(epochs) * 1000:.0f} ms/epoch; val MSE {fm.val_mse_:.5f}"
+            )
     if args.only != "sgd":
         times = []
         for r in range(args.repeats):
             t0 = time.perf_counter()
             fm = BayesianFMRegressor(**BAYES_FM, seed=r).fit(rows)
             times.append(time.perf_counter() - t0)
-        print(f"bayes  (embed {BAYES_FM['embed_dim']}, {BAYES_FM['n_iter']} sweeps, {fm.n_samples_} samples kept): "
-              f"fit {np.median(times):.2f} s median (min {min(times):.2f}, max {max(times):.2f}) over "
-              f"{args.repeats} seeds; {np.median(times) / BAYES_FM['n_iter'] * 1000:.1f} ms/sweep; "
-              f"posterior noise var {fm.residual_var_:.5f}")
+        print(
+            f"bayes  (embed {BAYES_FM['embed_dim']}, {BAYES_FM['n_iter']} sweeps, {fm.n_samples_} samples kept): "
+            f"fit {np.median(times):.2f} s median (min {min(times):.2f}, max {max(times):.2f}) over "
+            f"{args.repeats} seeds; {np.median(times) / BAYES_FM['n_iter'] * 1000:.1f} ms/sweep; "
+            f"posterior noise var {fm.residual_var_:.5f}"
+        )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -38,7 +38,9 @@ def main() -> int:
             if d.characteristic in ("360Degree", "90Degree"):
                 continue
             sec, bm = best_of(lambda: load_beatmap(folder, d.difficulty, d.characteristic))
-            print(f"{folder.name + ' ' + d.characteristic + ' ' + d.difficulty:50s} {len(bm.notes):6d} {sec * 1e3:8.2f}")
+            print(
+                f"{folder.name + ' ' + d.characteristic + ' ' + d.difficulty:50s} {len(bm.notes):6d} {sec * 1e3:8.2f}"
+            )
     print(f"\n{'replay':38s} {'frames':>7s} {'read ms':>8s} {'60Hz ms':>8s} {'feat ms':>8s}")
     for path in sorted((root / "replays").iterdir()):
         t_read, rec = best_of(lambda: load_recording(path))

@@ -35,18 +35,20 @@ from generator.model.train import Trainer  # noqa: E402
 def _cache(workspace: str | None):
     if workspace:
         return load_cache(Path(workspace) / "generator" / "cache.npz")
+    from generator.world import build_world
+    from generator.world import preset as world_preset
     from psp.playermodel import load_or_build_cache, open_source, workspace_split
     from psp.splits import split_fingerprint
     from psp.workspace import Workspace
-    from generator.world import build_world, preset as world_preset
 
     ws = Workspace.at(Path(tempfile.mkdtemp()) / "ws")
     cfg = world_preset("micro", n_songs=40, n_players=80, plays_per_player_median=10.0, max_plays_per_player=20)
     build_world(cfg, 0, ws.world_paths(), workers=2, progress=False)
     source, _ = open_source(ws)
     split, _ = workspace_split(ws)
-    cache, _ = load_or_build_cache(ws, source, split, {**source.identity(), "split": split_fingerprint(split)}, 4, 2,
-                                   False)
+    cache, _ = load_or_build_cache(
+        ws, source, split, {**source.identity(), "split": split_fingerprint(split)}, 4, 2, False
+    )
     return cache
 
 
@@ -83,9 +85,12 @@ def bench(cache, name: str, device: str, steps: int) -> None:
         st.append(time.perf_counter() - t0)
     samp = statistics.median(st)
     label = f"{device}" + (f" {torch.get_num_threads()} thr" if device == "cpu" else "")
-    print(f"{name:<6} {label:<10} train {tcfg.batch / step:8.0f} samples/s ({1e3 * step:7.1f} ms/step of {tcfg.batch})"
-          f"   data {tcfg.batch / data:8.0f} samples/s   sampling {16 * 32 / samp:8.0f} candidates/s "
-          f"({1e3 * samp:6.1f} ms for 16 × 32)", flush=True)
+    print(
+        f"{name:<6} {label:<10} train {tcfg.batch / step:8.0f} samples/s ({1e3 * step:7.1f} ms/step of {tcfg.batch})"
+        f"   data {tcfg.batch / data:8.0f} samples/s   sampling {16 * 32 / samp:8.0f} candidates/s "
+        f"({1e3 * samp:6.1f} ms for 16 × 32)",
+        flush=True,
+    )
 
 
 def main() -> None:

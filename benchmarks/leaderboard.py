@@ -3,7 +3,7 @@
 Steps (each skipped when its output exists, so a killed run continues):
 
 1. two worlds of the same scale and different seeds: A (the "leaderboard") and B (the donor);
-2. ``psp train-generator`` on B (``--preset``, ``--minutes``);
+2. ``psp train-generator`` on B (``--preset``, ``--minutes`` or ``--steps``);
 3. A exported as a leaderboard (psp.leaderboard.export: scores.csv + map folders + per-note outcomes, no motion)
    and ingested (``psp ingest --scores --maps --notes``);
 4. ``psp generate --workspace LB --generator B --agents-per-map A``: B's panel on every map of LB;
@@ -37,7 +37,7 @@ import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))   # the package, not benchmarks/generator.py
+sys.path.insert(0, str(ROOT))  # the package, not benchmarks/generator.py
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -50,10 +50,12 @@ MODELS = ("mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents
 TESTED = ("fm:K-agents", "fm:K-agents+map_features")
 REFERENCES = ("map_features", "player_bias")
 # the real replays with their maps (shared/data/README.md): folder, difficulty, player, replay file
-REAL = (("as-it-was", "Normal", "player-a", "as-it-was-normal.bsor"),
-        ("bang", "Normal", "player-a", "bang-normal.bsor"),
-        ("naughty-little-demon", "Easy", "player-a", "naughty-little-demon-easy.bsor"),
-        ("king-for-a-day", "ExpertPlus", "player-c", "king-for-a-day-expertplus.bsor"))
+REAL = (
+    ("as-it-was", "Normal", "player-a", "as-it-was-normal.bsor"),
+    ("bang", "Normal", "player-a", "bang-normal.bsor"),
+    ("naughty-little-demon", "Easy", "player-a", "naughty-little-demon-easy.bsor"),
+    ("king-for-a-day", "ExpertPlus", "player-c", "king-for-a-day-expertplus.bsor"),
+)
 SPEED_MAP = ("king-for-a-day", "ExpertPlus")
 
 
@@ -75,9 +77,16 @@ def worlds(out: Path, args) -> tuple[Path, Path]:
     from generator.world import build_world, preset
     from psp.workspace import Workspace
 
-    over = {} if args.scale != "micro" else dict(n_songs=args.songs, n_players=args.players,
-                                                 plays_per_player_median=float(args.plays),
-                                                 max_plays_per_player=3 * args.plays)
+    over = (
+        {}
+        if args.scale != "micro"
+        else dict(
+            n_songs=args.songs,
+            n_players=args.players,
+            plays_per_player_median=float(args.plays),
+            max_plays_per_player=3 * args.plays,
+        )
+    )
     cfg = preset(args.scale, **over)
     paths = []
     for name, seed in (("world-a", 0), ("world-b", 1)):
@@ -92,8 +101,17 @@ def worlds(out: Path, args) -> tuple[Path, Path]:
 
 def donor(b: Path, args) -> None:
     if not (b / "generator" / "checkpoint.pt").exists():
-        psp("train-generator", "--workspace", str(b), "--preset", args.preset, "--minutes", str(args.minutes),
-            "--workers", "1", "--quiet")
+        psp(
+            "train-generator",
+            "--workspace",
+            str(b),
+            "--preset",
+            args.preset,
+            *(("--steps", str(args.steps)) if args.steps else ("--minutes", str(args.minutes))),
+            "--workers",
+            "1",
+            "--quiet",
+        )
 
 
 def leaderboard(a: Path, out: Path) -> Path:
@@ -106,10 +124,23 @@ def leaderboard(a: Path, out: Path) -> Path:
     exp = out / "export"
     e = export_leaderboard(a, exp, seed=0) if not (exp / "scores.csv").exists() else None
     notes = exp / "notes.csv"
-    print(f"exported {a} as a leaderboard: {e.n_plays if e else '?'} plays, {e.n_maps if e else '?'} maps, "
-          f"{e.n_notes if e else '?'} per-note rows", flush=True)
-    psp("ingest", "--scores", str(exp / "scores.csv"), "--maps", str(exp / "maps"), "--notes", str(notes),
-        "--out", str(lb), "--no-progress")
+    print(
+        f"exported {a} as a leaderboard: {e.n_plays if e else '?'} plays, {e.n_maps if e else '?'} maps, "
+        f"{e.n_notes if e else '?'} per-note rows",
+        flush=True,
+    )
+    psp(
+        "ingest",
+        "--scores",
+        str(exp / "scores.csv"),
+        "--maps",
+        str(exp / "maps"),
+        "--notes",
+        str(notes),
+        "--out",
+        str(lb),
+        "--no-progress",
+    )
     return lb
 
 
@@ -129,7 +160,7 @@ def fit_table(fit: Path) -> dict:
         if not len(a):
             continue
         e = mse_se(a["y_true"], a["y_pred"])
-        with warnings.catch_warnings():          # the mean model is constant: its r is undefined (nan)
+        with warnings.catch_warnings():  # the mean model is constant: its r is undefined (nan)
             warnings.simplefilter("ignore")
             r = pearson_r(a["y_true"], a["y_pred"])
             w = within_pearson_r(a["y_true"], a["y_pred"], a["map_id"]).value
@@ -142,8 +173,10 @@ def fit_table(fit: Path) -> dict:
             both = per_pair(pred, name).merge(per_pair(pred, ref), on=["player_id", "map_id"], suffixes=("", "_r"))
             t = wilcoxon_paired(both["y_true"], both["y_pred"], both["y_pred_r"])
             out["tests"].append({"model": name, "reference": ref, "p": t.p, "n": t.n, "effect": t.effect})
-            print(f"  {name} vs {ref}: Wilcoxon p = {t.p:.2g} (n {t.n}, rank-biserial {t.effect:+.2f}; negative: "
-                  f"{name} has the smaller squared errors)")
+            print(
+                f"  {name} vs {ref}: Wilcoxon p = {t.p:.2g} (n {t.n}, rank-biserial {t.effect:+.2f}; negative: "
+                f"{name} has the smaller squared errors)"
+            )
     return out
 
 
@@ -151,11 +184,24 @@ def held_out_maps(out: Path, args) -> dict:
     a, b = worlds(out, args)
     donor(b, args)
     lb = leaderboard(a, out)
-    psp("generate", "--workspace", str(lb), "--generator", str(b), "--agents-per-map", str(args.agents),
-        "--n-traj", str(args.n_traj), "--no-trajectories", "--quiet")
+    psp(
+        "generate",
+        "--workspace",
+        str(lb),
+        "--generator",
+        str(b),
+        "--agents-per-map",
+        str(args.agents),
+        "--n-traj",
+        str(args.n_traj),
+        "--no-trajectories",
+        "--quiet",
+    )
     k = pd.read_csv(lb / "synthetic" / "K.csv")
-    print(f"K-agents rows: {len(k)} on {k['map_id'].nunique()} maps, mean score {k['score'].mean():.3f} "
-          f"(sd across maps {k.groupby('map_id')['score'].mean().std():.3f})")
+    print(
+        f"K-agents rows: {len(k)} on {k['map_id'].nunique()} maps, mean score {k['score'].mean():.3f} "
+        f"(sd across maps {k.groupby('map_id')['score'].mean().std():.3f})"
+    )
     fit = lb / "fit"
     if not (fit / "predictions.csv").exists():
         psp("fit", "--workspace", str(lb), "--split", "maps", "--seeds", str(args.fit_seeds), "--quiet")
@@ -178,8 +224,14 @@ def real_observed(folder: str, difficulty: str, player: str, replay: str) -> tup
     rec = load_recording(DATA / "replays" / replay)
     ev = rec.events
     keep = ev.event_type != EVENT_BOMB
-    obs = pd.DataFrame({"map_id": folder, "player_id": player, "t": ev.spawn_time[keep],
-                        "good": (ev.event_type[keep] == EVENT_GOOD).astype(int)})
+    obs = pd.DataFrame(
+        {
+            "map_id": folder,
+            "player_id": player,
+            "t": ev.spawn_time[keep],
+            "good": (ev.event_type[keep] == EVENT_GOOD).astype(int),
+        }
+    )
     score = float(simulate(load_beatmap(DATA / "maps" / folder, difficulty), rec).score)
     return obs, score
 
@@ -196,18 +248,38 @@ def real_maps(out: Path, args) -> list[dict]:
         path = out / f"observed-{folder}.csv"
         obs.to_csv(path, index=False)
         t0, c0 = time.perf_counter(), cpu_seconds()
-        data = playtest(Workspace.at(out / "lb"), DATA / "maps" / folder, diff, args.agents, 0, generator=b,
-                        observed=path, n_traj=args.n_traj)
+        data = playtest(
+            Workspace.at(out / "lb"),
+            DATA / "maps" / folder,
+            diff,
+            args.agents,
+            0,
+            generator=b,
+            observed=path,
+            n_traj=args.n_traj,
+        )
         s = playtest_summary(data)
-        rows.append({"map": f"{folder} {diff}", "notes": int(len(data.note_times)), "real_score": real,
-                     "real_failures": int((obs["good"] == 0).sum()), "bands": [x["mean_score"] for x in s["bands"]],
-                     "observed_auroc": s["observed_auroc"], "by_band": data.observed["by_band"],
-                     "seconds": time.perf_counter() - t0, "cpu_seconds": cpu_seconds() - c0})
+        rows.append(
+            {
+                "map": f"{folder} {diff}",
+                "notes": int(len(data.note_times)),
+                "real_score": real,
+                "real_failures": int((obs["good"] == 0).sum()),
+                "bands": [x["mean_score"] for x in s["bands"]],
+                "observed_auroc": s["observed_auroc"],
+                "by_band": data.observed["by_band"],
+                "seconds": time.perf_counter() - t0,
+                "cpu_seconds": cpu_seconds() - c0,
+            }
+        )
         r = rows[-1]
-        print(f"{r['map']:<28} notes {r['notes']:>5}  real {real:.3f} ({r['real_failures']} failures)  bands "
-              + " ".join(f"{x:.3f}" for x in r["bands"])
-              + f"  AUROC {'n/a' if r['observed_auroc'] is None else round(r['observed_auroc'], 3)}"
-              + f"  {r['seconds']:.0f} s", flush=True)
+        print(
+            f"{r['map']:<28} notes {r['notes']:>5}  real {real:.3f} ({r['real_failures']} failures)  bands "
+            + " ".join(f"{x:.3f}" for x in r["bands"])
+            + f"  AUROC {'n/a' if r['observed_auroc'] is None else round(r['observed_auroc'], 3)}"
+            + f"  {r['seconds']:.0f} s",
+            flush=True,
+        )
     return rows
 
 
@@ -219,12 +291,22 @@ def speed(out: Path, args) -> list[dict]:
     res = []
     for n in args.speed_agents:
         t0, c0 = time.perf_counter(), cpu_seconds()
-        data = playtest(Workspace.at(out / "lb"), DATA / "maps" / SPEED_MAP[0], SPEED_MAP[1], n, 0,
-                        generator=out / "world-b")
-        res.append({"agents": n, "notes": int(len(data.note_times)), "seconds": time.perf_counter() - t0,
-                    "cpu_seconds": cpu_seconds() - c0})
-        print(f"speed: {n} agents on {SPEED_MAP[0]} {SPEED_MAP[1]} ({res[-1]['notes']} notes): "
-              f"{res[-1]['seconds']:.1f} s wall, {res[-1]['cpu_seconds']:.1f} s CPU", flush=True)
+        data = playtest(
+            Workspace.at(out / "lb"), DATA / "maps" / SPEED_MAP[0], SPEED_MAP[1], n, 0, generator=out / "world-b"
+        )
+        res.append(
+            {
+                "agents": n,
+                "notes": int(len(data.note_times)),
+                "seconds": time.perf_counter() - t0,
+                "cpu_seconds": cpu_seconds() - c0,
+            }
+        )
+        print(
+            f"speed: {n} agents on {SPEED_MAP[0]} {SPEED_MAP[1]} ({res[-1]['notes']} notes): "
+            f"{res[-1]['seconds']:.1f} s wall, {res[-1]['cpu_seconds']:.1f} s CPU",
+            flush=True,
+        )
     return res
 
 
@@ -247,15 +329,25 @@ def elite(out: Path, args) -> list[dict]:
         t0 = time.perf_counter()
         ro, _ = roll_out(lb, [m], todo, 0, None, n_traj, selection, home=home)
         scores = [float(r.score) for r in ro.values()]
-        res.append({"selection": selection, "n_traj": n_traj, "mean": float(np.mean(scores)), "scores": scores,
-                    "seconds": time.perf_counter() - t0})
-        print(f"elite: strongest {len(top)} agents, {selection} of {n_traj}: mean {np.mean(scores):.3f} "
-              f"({res[-1]['seconds']:.0f} s)", flush=True)
+        res.append(
+            {
+                "selection": selection,
+                "n_traj": n_traj,
+                "mean": float(np.mean(scores)),
+                "scores": scores,
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        print(
+            f"elite: strongest {len(top)} agents, {selection} of {n_traj}: mean {np.mean(scores):.3f} "
+            f"({res[-1]['seconds']:.0f} s)",
+            flush=True,
+        )
     return res
 
 
-CEILING_STREAM = 41        # fresh-draw stream of the ceiling plays (the world's own streams: 16, 20, 31, 12, ...)
-CEILING_MAP_INDEX = 10 ** 6  # a map index no world map has: the draws of a real map are keyed apart
+CEILING_STREAM = 41  # fresh-draw stream of the ceiling plays (the world's own streams: 16, 20, 31, 12, ...)
+CEILING_MAP_INDEX = 10**6  # a map index no world map has: the draws of a real map are keyed apart
 
 
 def world_ceiling(out: Path, args) -> list[dict]:
@@ -269,31 +361,52 @@ def world_ceiling(out: Path, args) -> list[dict]:
     from psp.workspace import Workspace
 
     players = WorldReader.open(Workspace.at(out / "world-b").world_paths()).players
-    if args.ceiling_population:       # a population of this size drawn as the world draws its players
+    if args.ceiling_population:  # a population of this size drawn as the world draws its players
         players = sample_players(args.ceiling_population, np.random.default_rng([0, CEILING_STREAM]))
     order = np.argsort(-players["skill"].to_numpy(float), kind="stable")
-    groups = {"strongest": order[:args.ceiling_players],
-              "median": order[len(order) // 2 - args.ceiling_players // 2:][:args.ceiling_players]}
+    groups = {
+        "strongest": order[: args.ceiling_players],
+        "median": order[len(order) // 2 - args.ceiling_players // 2 :][: args.ceiling_players],
+    }
     rows = []
-    for folder, diff in (("king-for-a-day", "ExpertPlus"), ("king-for-a-day", "Expert"), ("bang", "ExpertPlus"),
-                         ("bang", "Expert")):
+    for folder, diff in (
+        ("king-for-a-day", "ExpertPlus"),
+        ("king-for-a-day", "Expert"),
+        ("bang", "ExpertPlus"),
+        ("bang", "Expert"),
+    ):
         bm = load_beatmap(DATA / "maps" / folder, diff)
         for name, pis in groups.items():
             t0 = time.perf_counter()
-            draws = [sample_draws(0, CEILING_MAP_INDEX, int(p), len(bm.notes), len(bm.walls), stream=CEILING_STREAM)
-                     for p in pis]
+            draws = [
+                sample_draws(0, CEILING_MAP_INDEX, int(p), len(bm.notes), len(bm.walls), stream=CEILING_STREAM)
+                for p in pis
+            ]
             traits = player_arrays(players, pis)
-            poses, times, _ = play_motion(motion.map_geometry(bm), traits, *(np.stack([d[i] for d in draws])
-                                                                            for i in range(3)))
-            scores = [float(simulate_batch(bm, poses[c:c + 1], times, float(traits["height"][c]))[0].score)
-                      for c in range(len(pis))]
-            rows.append({"map": f"{folder} {diff}", "group": name, "players": len(pis),
-                         "population": int(len(players)),
-                         "skill": [float(x) for x in players["skill"].to_numpy(float)[pis]],
-                         "mean": float(np.mean(scores)), "max": float(np.max(scores)),
-                         "seconds": time.perf_counter() - t0})
-            print(f"world ceiling ({len(players)}): {rows[-1]['map']:<26} {name:<9} {len(pis)} players: "
-                  f"mean {np.mean(scores):.3f}, best {np.max(scores):.3f} ({rows[-1]['seconds']:.0f} s)", flush=True)
+            poses, times, _ = play_motion(
+                motion.map_geometry(bm), traits, *(np.stack([d[i] for d in draws]) for i in range(3))
+            )
+            scores = [
+                float(simulate_batch(bm, poses[c : c + 1], times, float(traits["height"][c]))[0].score)
+                for c in range(len(pis))
+            ]
+            rows.append(
+                {
+                    "map": f"{folder} {diff}",
+                    "group": name,
+                    "players": len(pis),
+                    "population": int(len(players)),
+                    "skill": [float(x) for x in players["skill"].to_numpy(float)[pis]],
+                    "mean": float(np.mean(scores)),
+                    "max": float(np.max(scores)),
+                    "seconds": time.perf_counter() - t0,
+                }
+            )
+            print(
+                f"world ceiling ({len(players)}): {rows[-1]['map']:<26} {name:<9} {len(pis)} players: "
+                f"mean {np.mean(scores):.3f}, best {np.max(scores):.3f} ({rows[-1]['seconds']:.0f} s)",
+                flush=True,
+            )
     return rows
 
 
@@ -306,6 +419,7 @@ def main(argv=None) -> int:
     p.add_argument("--plays", type=int, default=10, help="median plays a player (micro)")
     p.add_argument("--preset", default="micro", help="player-model preset trained on B (default micro)")
     p.add_argument("--minutes", type=float, default=3.0, help="training minutes on B (default 3)")
+    p.add_argument("--steps", type=int, default=0, help="train B for exactly this many steps instead of --minutes")
     p.add_argument("--agents", type=int, default=8, help="agents per map (default 8)")
     p.add_argument("--n-traj", type=int, default=8, help="candidates per chunk of the panel's rows (default 8)")
     p.add_argument("--fit-seeds", type=int, default=2)
@@ -315,15 +429,20 @@ def main(argv=None) -> int:
     p.add_argument("--elite", action="store_true")
     p.add_argument("--ceiling", action="store_true", help="world B's own motion model on real maps (item 6)")
     p.add_argument("--ceiling-players", type=int, default=5)
-    p.add_argument("--ceiling-population", type=int, default=0,
-                   help="draw this many players as the world does (4000 = the tiny world) instead of world B's")
+    p.add_argument(
+        "--ceiling-population",
+        type=int,
+        default=0,
+        help="draw this many players as the world does (4000 = the tiny world) instead of world B's",
+    )
     p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "leaderboard-bench.json"
-    res = json.loads(path.read_text()) if path.exists() else {}      # the parts of earlier runs are kept
-    res.update({"args": {k: str(v) for k, v in vars(args).items()},
-                "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())})
+    res = json.loads(path.read_text()) if path.exists() else {}  # the parts of earlier runs are kept
+    res.update(
+        {"args": {k: str(v) for k, v in vars(args).items()}, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    )
     if not args.skip_fit:
         res["held_out_maps"] = held_out_maps(args.out, args)
     if args.real:

@@ -31,9 +31,12 @@ from reports.metrics import mse_se, pearson_r, within_pearson_r  # noqa: E402
 
 
 def models(features: pd.DataFrame, seed: int) -> dict:
-    return {"mean": MeanBaseline(), "player_bias": PlayerBiasBaseline(),
-            "map_features[ridge]": MapFeaturesBaseline(features=features, regressor="ridge", seed=seed),
-            "map_features[hgb]": MapFeaturesBaseline(features=features, regressor="hgb", seed=seed)}
+    return {
+        "mean": MeanBaseline(),
+        "player_bias": PlayerBiasBaseline(),
+        "map_features[ridge]": MapFeaturesBaseline(features=features, regressor="ridge", seed=seed),
+        "map_features[hgb]": MapFeaturesBaseline(features=features, regressor="hgb", seed=seed),
+    }
 
 
 def run(ws: Workspace, seeds: list[int], test_fraction: float) -> pd.DataFrame:
@@ -51,9 +54,19 @@ def run(ws: Workspace, seeds: list[int], test_fraction: float) -> pd.DataFrame:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 w = within_pearson_r(y, pred, split.test["map_id"].to_numpy())
-            rows.append({"seed": seed, "model": name, "mse": m.value, "se": m.se, "r": pearson_r(y, pred),
-                         "within_r": w.value, "n_test": len(y), "n_test_maps": len(split.holdout_maps),
-                         "seconds": time.perf_counter() - t0})
+            rows.append(
+                {
+                    "seed": seed,
+                    "model": name,
+                    "mse": m.value,
+                    "se": m.se,
+                    "r": pearson_r(y, pred),
+                    "within_r": w.value,
+                    "n_test": len(y),
+                    "n_test_maps": len(split.holdout_maps),
+                    "seconds": time.perf_counter() - t0,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -65,16 +78,26 @@ def main() -> None:
     args = ap.parse_args()
     ws = Workspace.at(args.workspace)
     res = run(ws, [int(s) for s in args.seeds.split(",")], args.test_fraction)
-    summary = res.groupby("model", sort=False).agg(mse=("mse", "mean"), se=("se", "mean"), r=("r", "mean"),
-                                                   within_r=("within_r", "mean"), n_test=("n_test", "mean"),
-                                                   seconds=("seconds", "mean"))
+    summary = res.groupby("model", sort=False).agg(
+        mse=("mse", "mean"),
+        se=("se", "mean"),
+        r=("r", "mean"),
+        within_r=("within_r", "mean"),
+        n_test=("n_test", "mean"),
+        seconds=("seconds", "mean"),
+    )
     man = ws.read_manifest()
-    print(f"workspace {ws.root} (kind {man.get('kind')}, {man.get('counts', {}).get('plays')} plays); "
-          f"held-out maps, test fraction {args.test_fraction}, seeds {args.seeds}")
+    print(
+        f"workspace {ws.root} (kind {man.get('kind')}, {man.get('counts', {}).get('plays')} plays); "
+        f"held-out maps, test fraction {args.test_fraction}, seeds {args.seeds}"
+    )
     print(summary.to_string(float_format=lambda v: f"{v:.5f}"))
     print("\nper seed MSE:")
-    print(res.pivot(index="seed", columns="model", values="mse")[list(summary.index)].to_string(
-        float_format=lambda v: f"{v:.5f}"))
+    print(
+        res.pivot(index="seed", columns="model", values="mse")[list(summary.index)].to_string(
+            float_format=lambda v: f"{v:.5f}"
+        )
+    )
 
 
 if __name__ == "__main__":

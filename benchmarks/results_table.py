@@ -74,8 +74,9 @@ def page(rows: list[dict]) -> str:
     return HEADER + "\n" + render(rows) + "\n"
 
 
-def record(area: str, figure: str, value: str, command: str, date: str, machine: str, detail: str = "",
-           folder: Path = RECORDS) -> None:
+def record(
+    area: str, figure: str, value: str, command: str, date: str, machine: str, detail: str = "", folder: Path = RECORDS
+) -> None:
     """Add or replace (by ``figure``) one record in ``folder/area.json``, atomically."""
     path = folder / f"{area}.json"
     items = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []

@@ -33,15 +33,17 @@ sys.path.insert(0, str(ROOT))
 
 from generator.rollout.grid import Variant, plan, run_plan  # noqa: E402
 from generator.rollout.rollout import rollout_many  # noqa: E402
-from psp.generate import GenerateRequest, _load_model, grid_pairs, grid_split, job_maker  # noqa: E402
+from psp.generate import grid_pairs, grid_split, job_maker, load_player_model  # noqa: E402
 from psp.workspace import Workspace  # noqa: E402
 
 
 def _report(label: str, n_jobs: int, seconds: float, t: dict) -> None:
     other = seconds - t.get("model", 0.0) - t.get("torchsaber", 0.0)
-    print(f"{label:<22} {n_jobs / seconds:6.2f} rollouts/s  {t['candidates'] / seconds:8.0f} chunk-steps×candidates/s"
-          f"  model {100 * t['model'] / seconds:4.1f} %  TorchSaber {100 * t['torchsaber'] / seconds:4.1f} %"
-          f"  other {100 * other / seconds:4.1f} %  ({seconds:.1f} s)")
+    print(
+        f"{label:<22} {n_jobs / seconds:6.2f} rollouts/s  {t['candidates'] / seconds:8.0f} chunk-steps×candidates/s"
+        f"  model {100 * t['model'] / seconds:4.1f} %  TorchSaber {100 * t['torchsaber'] / seconds:4.1f} %"
+        f"  other {100 * other / seconds:4.1f} %  ({seconds:.1f} s)"
+    )
 
 
 def within_map_r(frame: pd.DataFrame, a: str, b: str) -> float:
@@ -67,15 +69,15 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     ws = Workspace.at(args.workspace)
     split = grid_split(ws)
-    model, _, cache, reader = _load_model(ws, split, GenerateRequest(device=args.device))
+    model, _, cache, reader = load_player_model(ws, split, device=args.device)
     maker = job_maker(cache, model, reader)
     variant = Variant(5, args.n_traj)
     cfg = variant.config()
     print(f"{args.device}, {args.threads} threads, model preset {model.cfg.preset}, n_traj {args.n_traj}")
 
-    jobs = plan(split.test.iloc[:args.jobs], [variant], seed=0)
+    jobs = plan(split.test.iloc[: args.jobs], [variant], seed=0)
     made = [maker.job(r)[0] for r in jobs.itertuples()]
-    for j in made[:2]:                                                      # warm-up
+    for j in made[:2]:  # warm-up
         rollout_many(model, [j], cfg, device=args.device)
     t, t0 = {}, time.perf_counter()
     together = rollout_many(model, made, cfg, device=args.device, timings=t)
@@ -97,15 +99,19 @@ def grid(model, maker, split, variant, args) -> None:
     jobs = plan(pairs, [variant], seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         t, t0 = {}, time.perf_counter()
-        rows = run_plan(model, jobs, maker, tmp, shard_size=args.shard_size, device=args.device,
-                        keep_trajectories=True, timings=t)
+        rows = run_plan(
+            model, jobs, maker, tmp, shard_size=args.shard_size, device=args.device, keep_trajectories=True, timings=t
+        )
         seconds = time.perf_counter() - t0
     _report(f"grid N ∪ R ({len(jobs)} jobs)", len(jobs), seconds, t)
     print(f"grid wall time {seconds / 60:.2f} min for {len(jobs)} jobs (N {len(split.test)}, R {len(split.train)})")
     human = pd.concat([split.test, split.train])[["player_id", "map_id", "score"]].rename(columns={"score": "human"})
     m = rows.merge(human, on=["player_id", "map_id"])
-    print(f"K (n_ref 5) vs human on {len(m)} pairs: mean {m['score'].mean():.3f} vs {m['human'].mean():.3f}, "
-          f"pooled r {np.corrcoef(m['score'], m['human'])[0, 1]:.3f}, within-map r {within_map_r(m, 'score', 'human'):.3f}")
+    print(
+        f"K (n_ref 5) vs human on {len(m)} pairs: mean {m['score'].mean():.3f} vs {m['human'].mean():.3f}, "
+        f"pooled r {np.corrcoef(m['score'], m['human'])[0, 1]:.3f}, "
+        f"within-map r {within_map_r(m, 'score', 'human'):.3f}"
+    )
 
 
 def player_r(frame: pd.DataFrame, a: str, b: str) -> float:
@@ -123,16 +129,21 @@ def personal(model, maker, split, args) -> None:
     jobs = plan(split.train, variants, seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rows = run_plan(model, jobs, maker, tmp, shard_size=args.shard_size, device=args.device,
-                        keep_trajectories=False)
-    print(f"personal signal on R ({len(split.train)} pairs, {split.train['map_id'].nunique()} maps, "
-          f"{split.train['player_id'].nunique()} players; {time.perf_counter() - t0:.0f} s):")
+        rows = run_plan(
+            model, jobs, maker, tmp, shard_size=args.shard_size, device=args.device, keep_trajectories=False
+        )
+    print(
+        f"personal signal on R ({len(split.train)} pairs, {split.train['map_id'].nunique()} maps, "
+        f"{split.train['player_id'].nunique()} players; {time.perf_counter() - t0:.0f} s):"
+    )
     print(f"  human mean {human['human'].mean():.3f}")
     for v in variants:
         m = rows[(rows["n_ref"] == v.n_ref) & (rows["n_traj"] == v.n_traj)].merge(human, on=["player_id", "map_id"])
-        print(f"  n_traj {v.n_traj:>2}, n_ref {v.n_ref}: mean {m['score'].mean():.3f}  pooled r "
-              f"{np.corrcoef(m['score'], m['human'])[0, 1]:.3f}  within-map r {within_map_r(m, 'score', 'human'):.3f}"
-              f"  player-level r {player_r(m, 'score', 'human'):.3f}")
+        print(
+            f"  n_traj {v.n_traj:>2}, n_ref {v.n_ref}: mean {m['score'].mean():.3f}  pooled r "
+            f"{np.corrcoef(m['score'], m['human'])[0, 1]:.3f}  within-map r {within_map_r(m, 'score', 'human'):.3f}"
+            f"  player-level r {player_r(m, 'score', 'human'):.3f}"
+        )
 
 
 if __name__ == "__main__":

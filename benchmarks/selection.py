@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))   # the package, not benchmarks/generator.py
+sys.path.insert(0, str(ROOT))  # the package, not benchmarks/generator.py
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -76,12 +76,16 @@ def shortcut_lines(k_all: pd.DataFrame, got: dict, q: pd.DataFrame, test: pd.Dat
     base = shortcut_baseline(q, agents, q[PAIR])
     on_n = base.merge(test[PAIR + ["score"]], on=PAIR)
     w = within(on_n, ["baseline", "score"])
-    print(f"{'agents at the rank, N':<28} {len(on_n):>6} {on_n['baseline'].mean():>7.3f} "
-          f"{r(on_n['baseline'], on_n['score']):>9.3f} {r(w['baseline'], w['score']):>9.3f}")
+    print(
+        f"{'agents at the rank, N':<28} {len(on_n):>6} {on_n['baseline'].mean():>7.3f} "
+        f"{r(on_n['baseline'], on_n['score']):>9.3f} {r(w['baseline'], w['score']):>9.3f}"
+    )
     for sel, both in got.items():
         f = within(both.merge(on_n[PAIR + ["baseline"]], on=PAIR), ["k", "score", "baseline"])
-        print(f"partial within-map r({sel} K, human | agents at the rank) on N = "
-              f"{partial_r(f['score'], f['k'], f['baseline']):.3f} ({len(f)} pairs)")
+        print(
+            f"partial within-map r({sel} K, human | agents at the rank) on N = "
+            f"{partial_r(f['score'], f['k'], f['baseline']):.3f} ({len(f)} pairs)"
+        )
     return base
 
 
@@ -99,16 +103,25 @@ def fm_lines(ws, got: dict, base: pd.DataFrame | None, seeds: int, model: str) -
     print(f"\n{'FM (' + model + ') on N, K rows from':<36} {'MSE fm:none':>12} {'MSE fm:K':>10} {'r fm:K':>8}")
     for name, rows in tables.items():
         with tempfile.TemporaryDirectory() as out:
-            m = run_paper(split, rows.assign(source="K"), out, configs=("none", "K"), seeds=range(seeds),
-                          model=model, progress=False)["configs"]
+            m = run_paper(
+                split,
+                rows.assign(source="K"),
+                out,
+                configs=("none", "K"),
+                seeds=range(seeds),
+                model=model,
+                progress=False,
+            )["configs"]
         print(f"{name:<36} {m['fm:none']['mse']:>12.5f} {m['fm:K']['mse']:>10.5f} {m['fm:K']['r']:>8.3f}")
 
 
 def _line(label: str, both: pd.DataFrame) -> pd.DataFrame:
     """Print the mean, pooled and within-map r of ``both`` (PAIR, k, score); return it."""
     w = within(both, ["k", "score"])
-    print(f"{label:<28} {len(both):>6} {both['k'].mean():>7.3f} {r(both['k'], both['score']):>9.3f} "
-          f"{r(w['k'], w['score']):>9.3f}")
+    print(
+        f"{label:<28} {len(both):>6} {both['k'].mean():>7.3f} {r(both['k'], both['score']):>9.3f} "
+        f"{r(w['k'], w['score']):>9.3f}"
+    )
     return both
 
 
@@ -117,15 +130,17 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workspace", type=Path, required=True)
-    ap.add_argument("--fm", action="store_true",
-                    help="also fit the paper FM with each selection's rows and with the baseline")
+    ap.add_argument(
+        "--fm", action="store_true", help="also fit the paper FM with each selection's rows and with the baseline"
+    )
     ap.add_argument("--seeds", type=int, default=3, help="FM seeds (default 3)")
     ap.add_argument("--model", default="bayes", help="FM kind: bayes or sgd (default bayes)")
     args = ap.parse_args(argv)
     ws = Workspace.at(args.workspace)
     human = pd.read_csv(ws.human_csv, dtype={"player_id": str, "map_id": str})[PAIR + ["score"]]
-    k_all = pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str, "selection": str,
-                                                      "exemplars": str})
+    k_all = pd.read_csv(
+        ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str}
+    )
     k = k_all[(k_all["n_ref"] == 5) & (k_all["n_traj"] == 32) & (k_all["exemplars"] == "own")]
     print(f"{'rows':<28} {'pairs':>6} {'mean':>7} {'pooled r':>9} {'within r':>9}")
     print(f"{'human, all plays':<28} {len(human):>6} {human['score'].mean():>7.3f}")
@@ -140,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
             one = rows[rows["seed"] == seed].groupby(PAIR, as_index=False)["score"].mean()
             _line(f"{sel}, seed {seed}", one.rename(columns={"score": "k"}).merge(human, on=PAIR))
         part = rows.groupby(PAIR, as_index=False)["score"].mean()
-        got[sel] = _line(sel if len(seeds) == 1 else f"{sel}, mean of {len(seeds)} seeds",
-                         part.rename(columns={"score": "k"}).merge(human, on=PAIR))
+        got[sel] = _line(
+            sel if len(seeds) == 1 else f"{sel}, mean of {len(seeds)} seeds",
+            part.rename(columns={"score": "k"}).merge(human, on=PAIR),
+        )
     if not got:
         return 0
     q = ranks(ws)
@@ -149,11 +166,16 @@ def main(argv: list[str] | None = None) -> int:
     if "skill" in got:
         both = got["skill"].merge(q.rename(columns={"rank": "q"}), on=PAIR)
         w = within(both, ["k", "score", "q"])
-        print(f"{'skill rank alone (control)':<28} {len(both):>6} {both['q'].mean():>7.3f} "
-              f"{r(both['q'], both['score']):>9.3f} {r(w['q'], w['score']):>9.3f}")
-        print(f"partial within-map r(skill K, human | rank) = {partial_r(w['score'], w['k'], w['q']):.3f}; "
-              f"within-map r(skill K, rank) = {r(w['k'], w['q']):.3f}")
+        print(
+            f"{'skill rank alone (control)':<28} {len(both):>6} {both['q'].mean():>7.3f} "
+            f"{r(both['q'], both['score']):>9.3f} {r(w['q'], w['score']):>9.3f}"
+        )
+        print(
+            f"partial within-map r(skill K, human | rank) = {partial_r(w['score'], w['k'], w['q']):.3f}; "
+            f"within-map r(skill K, rank) = {r(w['k'], w['q']):.3f}"
+        )
     from psp.splits import read_split
+
     test = read_split(ws.splits_dir / "paper").test
     base = shortcut_lines(k_all, got, q, test)
     if args.fm:

@@ -24,8 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from generator.beatmap.types import KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL  # noqa: E402
 from generator.replay import read_bsor, resample  # noqa: E402
-from generator.torchsaber.rating import (note_plane_crossing, recorded_cut_ratings,  # noqa: E402
-                                         swing_agreement, swing_ratings)
+from generator.torchsaber.rating import note_plane_crossing, recorded_cut_ratings, swing_agreement, swing_ratings  # noqa: E402
 from generator.torchsaber.saber import saber_segment  # noqa: E402
 from generator.torchsaber.scoring import game_score  # noqa: E402
 
@@ -41,8 +40,16 @@ def replay_scores(rec, res) -> tuple[int, int]:
     recorded_inputs = game_score(*args, bomb_hit_time=ev.event_time[~note], wall_hit_time=walls)
     pre, post = ev.pre.copy(), ev.post.copy()
     pre[res["index"]], post[res["index"]] = res["pre"], res["post"]
-    ours = game_score(ev.event_type[note], pre[note], post[note], ev.cut_distance[note], kinds, ev.event_time[note],
-                      bomb_hit_time=ev.event_time[~note], wall_hit_time=walls)
+    ours = game_score(
+        ev.event_type[note],
+        pre[note],
+        post[note],
+        ev.cut_distance[note],
+        kinds,
+        ev.event_time[note],
+        bomb_hit_time=ev.event_time[~note],
+        wall_hit_time=walls,
+    )
     return recorded_inputs, ours
 
 
@@ -77,17 +84,22 @@ def time_it(fn, reps: int = 3) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=os.environ.get("PSP_REAL_DATA",
-                                                     str(Path(__file__).resolve().parents[2] / "shared" / "data")))
+    ap.add_argument(
+        "--data", default=os.environ.get("PSP_REAL_DATA", str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+    )
     ap.add_argument("--no-resample", action="store_true", help="skip the 60 Hz comparison")
     args = ap.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; timings taken on a shared 2-core "
-          f"container under load from other jobs")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads; timings taken on a shared 2-core "
+        f"container under load from other jobs"
+    )
     paths = sorted(Path(args.data, "replays").glob("*.bsor"))
     if not paths:
         print(f"no replays under {args.data}/replays: agreement section skipped")
-    print(f"\n{'replay':34s} {'cuts':>5s} {'MAE':>6s} {'r':>7s} {'max':>6s} {'<1pt':>6s} {'ms':>6s} | "
-          f"{'60Hz MAE':>8s} {'r':>6s} | {'score(rec in)':>13s} {'recorded':>9s} {'score(ours)':>11s}")
+    print(
+        f"\n{'replay':34s} {'cuts':>5s} {'MAE':>6s} {'r':>7s} {'max':>6s} {'<1pt':>6s} {'ms':>6s} | "
+        f"{'60Hz MAE':>8s} {'r':>6s} | {'score(rec in)':>13s} {'recorded':>9s} {'score(ours)':>11s}"
+    )
     for p in paths:
         rec = read_bsor(p)
         t0 = time.perf_counter()
@@ -102,8 +114,10 @@ def main() -> int:
         else:
             r60 = swing_agreement(recorded_cut_ratings(resample(rec, 60.0)))
         s_rec, s_ours = replay_scores(rec, res)
-        print(f"{p.stem:34s} {a['n']:5d} {a['mae']:6.3f} {a['r']:7.4f} {a['max_abs']:6.1f} {within:6.3f} {ms:6.0f} | "
-              f"{r60['mae']:8.3f} {r60['r']:6.3f} | {s_rec:13d} {rec.recorded_score:9d} {s_ours:11d}")
+        print(
+            f"{p.stem:34s} {a['n']:5d} {a['mae']:6.3f} {a['r']:7.4f} {a['max_abs']:6.1f} {within:6.3f} {ms:6.0f} | "
+            f"{r60['mae']:8.3f} {r60['r']:6.3f} | {s_rec:13d} {rec.recorded_score:9d} {s_ours:11d}"
+        )
     print("(r is nan where every recorded swing score is 100: nothing to correlate)")
 
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -121,8 +135,10 @@ def main() -> int:
 
             s_all, s_rate = time_it(run), time_it(rate_only)
             n = B * K
-            print(f"  {dev:4s} B={B:3d} F={F:6d} K={K}: {1e3 * s_all / n * 1000:8.2f} ms per 1000 cuts "
-                  f"(crossing + rating), {1e3 * s_rate / n * 1000:8.2f} ms rating only, total {s_all:.3f} s")
+            print(
+                f"  {dev:4s} B={B:3d} F={F:6d} K={K}: {1e3 * s_all / n * 1000:8.2f} ms per 1000 cuts "
+                f"(crossing + rating), {1e3 * s_rate / n * 1000:8.2f} ms rating only, total {s_all:.3f} s"
+            )
     return 0
 
 

@@ -38,8 +38,13 @@ from generator.beatmap import load_beatmap  # noqa: E402
 from generator.replay import read_bsor  # noqa: E402
 from generator.replay.types import EVENT_GOOD  # noqa: E402
 from generator.torchsaber import OUTCOME_GOOD, simulate  # noqa: E402
-from generator.torchsaber.calibration import (beatmap_from_events, direction_flag_mismatches,  # noqa: E402
-                                              fit_note_speed, speed_residuals, valid_cuts)
+from generator.torchsaber.calibration import (  # noqa: E402
+    beatmap_from_events,
+    direction_flag_mismatches,
+    fit_note_speed,
+    speed_residuals,
+    valid_cuts,
+)
 from generator.torchsaber.cuts import CutConfig, game_rules  # noqa: E402
 from generator.torchsaber.events import agreement, recorded_outcomes  # noqa: E402
 from generator.torchsaber.placement import Z_ARRIVE  # noqa: E402
@@ -93,9 +98,12 @@ def figures(bm, rec, cut: CutConfig) -> dict:
 def row(name: str, a: dict) -> str:
     def f(x):
         return "–" if x != x else f"{x:.2f}"
-    return (f"  {name:<58} agreement {100 * a['good_agreement']:7.3f} %  failures {a['failures_recorded']:3d} / "
-            f"{a['failures_predicted']:3d}  recall {f(a['recall'])}  precision {f(a['precision'])}  "
-            f"swing MAE {a['swing_mae']:.3f}")
+
+    return (
+        f"  {name:<58} agreement {100 * a['good_agreement']:7.3f} %  failures {a['failures_recorded']:3d} / "
+        f"{a['failures_predicted']:3d}  recall {f(a['recall'])}  precision {f(a['precision'])}  "
+        f"swing MAE {a['swing_mae']:.3f}"
+    )
 
 
 def speed_check(rec) -> str:
@@ -106,8 +114,10 @@ def speed_check(rec) -> str:
     sp = rec.events.saber_speed[valid_cuts(rec)]
     sp = sp[(sp >= 0) & (sp <= 100)]
     low = f"{sp.min():.1f}" if sp.size else "–"
-    return (f"recorded saberSpeed vs the game's smoothed speed, MAE m/s {', '.join(parts)} (n {sp.size}, "
-            f"min recorded {low} m/s)")
+    return (
+        f"recorded saberSpeed vs the game's smoothed speed, MAE m/s {', '.join(parts)} (n {sp.size}, "
+        f"min recorded {low} m/s)"
+    )
 
 
 def direction_check(rec) -> str:
@@ -119,14 +129,19 @@ def direction_check(rec) -> str:
     mis, n = direction_flag_mismatches(rec, CutConfig().direction_tolerance)
     hi = f"{dev[ok].max():.1f}°" if ok.any() else "–"
     lo = f"{dev[~ok].min():.1f}°" if (~ok).any() else "–"
-    return (f"direction flags vs |deviation| < 60°: {mis} mismatches of {n} arrow cuts (max |dev| of OK {hi}, "
-            f"min of not OK {lo})")
+    return (
+        f"direction flags vs |deviation| < 60°: {mis} mismatches of {n} arrow cuts (max |dev| of OK {hi}, "
+        f"min of not OK {lo})"
+    )
 
 
 def bottom_check(rec) -> str:
     mae = [swing_agreement(recorded_cut_ratings(rec, bottom=b))["mae"] for b in (0.0, 0.1, 0.2)]
-    return ("recorded swing ratings vs ours with the blade's bottom at 0 / 0.1 / 0.2 of the blade: MAE "
-            + " / ".join(f"{m:.4f}" for m in mae) + " points")
+    return (
+        "recorded swing ratings vs ours with the blade's bottom at 0 / 0.1 / 0.2 of the blade: MAE "
+        + " / ".join(f"{m:.4f}" for m in mae)
+        + " points"
+    )
 
 
 def window_check(rec) -> str:
@@ -136,13 +151,17 @@ def window_check(rec) -> str:
     cz = recorded_note_centers(ev)[idx[ev.event_type[idx] == EVENT_GOOD], 2]
     late = (ev.event_time - ev.spawn_time)[idx]
     head_z = torch.as_tensor(np.asarray(rec.poses[:, 0, 2], np.float64))
-    tip_ahead = max(float((saber_segment(torch.as_tensor(np.asarray(rec.poses[:, d], np.float64)))[1][:, 2]
-                           - head_z).max()) for d in (1, 2))
+    tip_ahead = max(
+        float((saber_segment(torch.as_tensor(np.asarray(rec.poses[:, d], np.float64)))[1][:, 2] - head_z).max())
+        for d in (1, 2)
+    )
     near_face = Z_ARRIVE + cfg.reach + cfg.good_box_z - cfg.good_box[2] / 2
-    return (f"note centre at a good cut: z − Z_ARRIVE max {cz.max() - Z_ARRIVE:+.2f} m (reach {cfg.reach} m: a "
-            f"note that far out has its box's near face about {near_face:.2f} m ahead of the head, the tips "
-            f"reached at most {tip_ahead:.2f} m ahead); cut up to {late.max():.3f} s after the note's time "
-            f"(miss at {cfg.after} s)")
+    return (
+        f"note centre at a good cut: z − Z_ARRIVE max {cz.max() - Z_ARRIVE:+.2f} m (reach {cfg.reach} m: a "
+        f"note that far out has its box's near face about {near_face:.2f} m ahead of the head, the tips "
+        f"reached at most {tip_ahead:.2f} m ahead); cut up to {late.max():.3f} s after the note's time "
+        f"(miss at {cfg.after} s)"
+    )
 
 
 def rule_checks(loaded: dict) -> None:
@@ -158,6 +177,7 @@ def world_check(workspace: Path, n_maps: int, seed: int = 0) -> None:
     from generator.torchsaber.simulate import simulate_batch
     from generator.world.store import WorldReader
     from psp.workspace import Workspace
+
     wr = WorldReader.open(Workspace(workspace).world_paths())
     table = wr.play_table()
     maps = wr.maps["map_id"].to_numpy()
@@ -172,16 +192,28 @@ def world_check(workspace: Path, n_maps: int, seed: int = 0) -> None:
         poses, times, heights = wr.map_trajectories(m, pids, bm)
         for h in np.unique(heights):
             idx = np.flatnonzero(heights == h)
-            runs = [simulate_batch(bm, poses[idx], times, float(h), jump_distance=float(bm.jump_distance),
-                                   device="cpu", config=SimConfig(cut=cut)) for cut in (CutConfig(), game_rules())]
+            runs = [
+                simulate_batch(
+                    bm,
+                    poses[idx],
+                    times,
+                    float(h),
+                    jump_distance=float(bm.jump_distance),
+                    device="cpu",
+                    config=SimConfig(cut=cut),
+                )
+                for cut in (CutConfig(), game_rules())
+            ]
             for a, b in zip(*runs):
                 plays += 1
                 n += len(a.outcome)
                 changed += int((a.outcome != b.outcome).sum())
                 flipped += int(((a.outcome == OUTCOME_GOOD) != (b.outcome == OUTCOME_GOOD)).sum())
                 worst = max(worst, abs(a.score - b.score))
-    print(f"\nWorld {workspace}: {len(pick)} maps, {plays} plays, {n} note-plays: game_rules() changes {changed} "
-          f"verdicts ({flipped} between good and not good), map scores by up to {worst:.3f}")
+    print(
+        f"\nWorld {workspace}: {len(pick)} maps, {plays} plays, {n} note-plays: game_rules() changes {changed} "
+        f"verdicts ({flipped} between good and not good), map scores by up to {worst:.3f}"
+    )
 
 
 def main() -> None:

@@ -38,7 +38,7 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
     """Time ``steps`` train steps after ``warmup`` (run in a subprocess whose sys.path picks the code path)."""
     # this folder holds benchmarks/generator.py, which would shadow the package
     sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-    importlib.import_module("generator")   # first, as `psp` imports it: the package's settings precede torch's
+    importlib.import_module("generator")  # first, as `psp` imports it: the package's settings precede torch's
     import torch
 
     from generator.model.cache import load_cache
@@ -65,10 +65,20 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
         h.update(k.encode() + v.detach().contiguous().numpy().tobytes())
     for k, v in sorted(tr.ema.state_dict().items()):
         h.update(k.encode() + v.detach().contiguous().numpy().tobytes())
-    print(json.dumps({"seconds": sum(times), "cpu_seconds": cpu, "median_step": statistics.median(times),
-                      "steps": steps, "batch": tcfg.batch, "threads": torch.get_num_threads(),
-                      "digest": h.hexdigest()[:16],
-                      "code": str(Path(sys.modules["generator"].__file__).parent)}))
+    print(
+        json.dumps(
+            {
+                "seconds": sum(times),
+                "cpu_seconds": cpu,
+                "median_step": statistics.median(times),
+                "steps": steps,
+                "batch": tcfg.batch,
+                "threads": torch.get_num_threads(),
+                "digest": h.hexdigest()[:16],
+                "code": str(Path(sys.modules["generator"].__file__).parent),
+            }
+        )
+    )
 
 
 def _build_cache(path: Path) -> None:
@@ -86,8 +96,18 @@ def _build_cache(path: Path) -> None:
 
 def run_one(code_root: Path, cache: Path, args) -> dict:
     env = dict(os.environ, PYTHONPATH=str(code_root))
-    cmd = [sys.executable, __file__, "--worker", str(cache), "--preset", args.preset, "--steps", str(args.steps),
-           "--warmup", str(args.warmup)] + (["--threads", str(args.threads)] if args.threads else [])
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        str(cache),
+        "--preset",
+        args.preset,
+        "--steps",
+        str(args.steps),
+        "--warmup",
+        str(args.warmup),
+    ] + (["--threads", str(args.threads)] if args.threads else [])
     out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -118,21 +138,29 @@ def main() -> None:
     ratios, cpu_ratios = [], []
     for rep in range(args.reps):
         res = {}
-        for label in (("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline")):
+        for label in ("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline"):
             r = res[label] = run_one(paths[label], cache, args)
-            print(f"rep {rep}  {label:<9}  {r['steps'] / r['seconds']:6.3f} steps/s  "
-                  f"{r['steps'] * r['batch'] / r['seconds']:7.1f} samples/s  median {1e3 * r['median_step']:7.1f} ms  "
-                  f"cpu {1e3 * r['cpu_seconds'] / r['steps']:7.1f} ms/step  threads {r['threads']}  "
-                  f"digest {r['digest']}  ({r['code']})", flush=True)
+            print(
+                f"rep {rep}  {label:<9}  {r['steps'] / r['seconds']:6.3f} steps/s  "
+                f"{r['steps'] * r['batch'] / r['seconds']:7.1f} samples/s  median {1e3 * r['median_step']:7.1f} ms  "
+                f"cpu {1e3 * r['cpu_seconds'] / r['steps']:7.1f} ms/step  threads {r['threads']}  "
+                f"digest {r['digest']}  ({r['code']})",
+                flush=True,
+            )
         ratios.append(res["baseline"]["seconds"] / res["this tree"]["seconds"])
         cpu_ratios.append(res["baseline"]["cpu_seconds"] / res["this tree"]["cpu_seconds"])
-        print(f"rep {rep}  speed-up {ratios[-1]:.3f}x (CPU time {cpu_ratios[-1]:.3f}x)  same weights: "
-              f"{res['baseline']['digest'] == res['this tree']['digest']}", flush=True)
+        print(
+            f"rep {rep}  speed-up {ratios[-1]:.3f}x (CPU time {cpu_ratios[-1]:.3f}x)  same weights: "
+            f"{res['baseline']['digest'] == res['this tree']['digest']}",
+            flush=True,
+        )
     spread = f"min {min(ratios):.3f}, max {max(ratios):.3f}"
-    print(f"speed-up (baseline time / this tree's time) over {len(ratios)} reps: "
-          f"median {statistics.median(ratios):.3f}x ({spread}); CPU-time ratio median "
-          f"{statistics.median(cpu_ratios):.3f}x (min {min(cpu_ratios):.3f}, max {max(cpu_ratios):.3f}); "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(
+        f"speed-up (baseline time / this tree's time) over {len(ratios)} reps: "
+        f"median {statistics.median(ratios):.3f}x ({spread}); CPU-time ratio median "
+        f"{statistics.median(cpu_ratios):.3f}x (min {min(cpu_ratios):.3f}, max {max(cpu_ratios):.3f}); "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
 
 
 if __name__ == "__main__":

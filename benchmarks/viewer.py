@@ -45,7 +45,7 @@ def cases(tmp: Path):
         kfad = load_beatmap(data / "maps" / "king-for-a-day", "ExpertPlus", "Standard")
         for n in (1, 2, 3):
             plays = [ViewerPlay(f"player-c #{k + 1}" if n > 1 else "player-c", rec) for k in range(n)]
-            shot = {1: "", 2: None, 3: "#compare=1&side"}[n]   # None: no screenshot (x3 shows the same)
+            shot = {1: "", 2: None, 3: "#compare=1&side"}[n]  # None: no screenshot (x3 shows the same)
             out.append((f"king-for-a-day-x{n}", kfad, plays, shot))
         bang = load_beatmap(data / "maps" / "bang", "Normal", "Standard")
         bang_rec = load_recording(data / "replays" / "bang-normal.bsor")
@@ -53,10 +53,17 @@ def cases(tmp: Path):
     else:
         print(f"(no real data at {data}: synthetic case only)", file=sys.stderr)
     syn = load_beatmap(write_map(tmp / "synthetic-map"))
-    out.append(("synthetic", syn, [ViewerPlay("standing", standing_play()),
-                                   ViewerPlay("cutting", cutting_play(head_x=0.4, sway=0.1, hands_x=1.5,
-                                                                      source="cutting"))],
-                f"#t={MISS_NOTE_TIME + 0.1}&compare=1"))
+    out.append(
+        (
+            "synthetic",
+            syn,
+            [
+                ViewerPlay("standing", standing_play()),
+                ViewerPlay("cutting", cutting_play(head_x=0.4, sway=0.1, hands_x=1.5, source="cutting")),
+            ],
+            f"#t={MISS_NOTE_TIME + 0.1}&compare=1",
+        )
+    )
     return out
 
 
@@ -67,19 +74,23 @@ def browser_times(browser: Chromium, page: Path, repeats: int) -> tuple[float, f
         browser.check(page)
         loads.append(float(browser.evaluate("window.pspViewer.loadMs")))
         inits.append(float(browser.evaluate("window.pspViewer.initMs")))
-    frame = browser.evaluate("(() => { window.pspViewer.pause(); const t0 = performance.now();"
-                             " for (let k = 0; k < 30; k++) window.pspViewer.seek(60 + k * 0.1);"
-                             " return (performance.now() - t0) / 30; })()")
+    frame = browser.evaluate(
+        "(() => { window.pspViewer.pause(); const t0 = performance.now();"
+        " for (let k = 0; k < 30; k++) window.pspViewer.seek(60 + k * 0.1);"
+        " return (performance.now() - t0) / 30; })()"
+    )
     return sorted(loads)[len(loads) // 2], sorted(inits)[len(inits) // 2], float(frame)
 
 
 def screenshot(browser: Chromium, page: Path, fragment: str, out: Path) -> None:
-    browser.call("Page.navigate", session=True, url="about:blank")   # else a new #fragment loads nothing
+    browser.call("Page.navigate", session=True, url="about:blank")  # else a new #fragment loads nothing
     browser.wait_event("Page.loadEventFired")
     browser.check(page.resolve().as_uri() + fragment)
-    if "t=" not in fragment:   # just after the first miss's note time: its MISS mark and the status line
-        browser.evaluate("(() => { const f = window.pspViewer.failures().find(f => f.kind === 'miss');"
-                         " if (f) window.pspViewer.seek(f.t + 0.06); })()")
+    if "t=" not in fragment:  # just after the first miss's note time: its MISS mark and the status line
+        browser.evaluate(
+            "(() => { const f = window.pspViewer.failures().find(f => f.kind === 'miss');"
+            " if (f) window.pspViewer.seek(f.t + 0.06); })()"
+        )
     shot = browser.call("Page.captureScreenshot", session=True, format="png")["data"]
     out.write_bytes(base64.b64decode(shot))
 
@@ -98,18 +109,21 @@ def main() -> int:
             page = write_viewer(tmp / f"{name}.html", bm, plays)
             rows.append([name, len(plays), page.stat().st_size / 1e6, time.perf_counter() - t0, page, fragment])
         print(f"{'case':<20} {'plays':>5} {'MB':>6} {'build s':>8} {'load ms':>8} {'init ms':>8} {'frame ms':>9}")
-        with (Chromium(width=1280, height=900) if browser else _NoBrowser()) as b:
+        with Chromium(width=1280, height=900) if browser else _NoBrowser() as b:
             if browser:
-                b.check(rows[-1][4])   # warm-up: the browser's first page load is not the viewer's
+                b.check(rows[-1][4])  # warm-up: the browser's first page load is not the viewer's
             for name, n, mb, secs, page, fragment in rows:
                 load, init, frame = browser_times(b, page, args.repeats) if browser else (float("nan"),) * 3
                 print(f"{name:<20} {n:>5} {mb:>6.2f} {secs:>8.1f} {load:>8.0f} {init:>8.0f} {frame:>9.1f}")
                 if browser and args.screenshots and fragment is not None:
                     args.screenshots.mkdir(parents=True, exist_ok=True)
                     screenshot(b, page, fragment, args.screenshots / f"viewer-{name}.png")
-            if browser and args.screenshots:   # the synthetic map's good cut; its arc and wall, its chain, orbited
-                for frag, cam, tag in (("#play=1&t=5.99", "0, 0.3, 6.5", "good-cut"), ("#t=8.4", "0.55, 0.45, 7.5",
-                                       "arc-wall"), ("#t=11.4", "-0.5, 0.45, 7.5", "chain")):
+            if browser and args.screenshots:  # the synthetic map's good cut; its arc and wall, its chain, orbited
+                for frag, cam, tag in (
+                    ("#play=1&t=5.99", "0, 0.3, 6.5", "good-cut"),
+                    ("#t=8.4", "0.55, 0.45, 7.5", "arc-wall"),
+                    ("#t=11.4", "-0.5, 0.45, 7.5", "chain"),
+                ):
                     screenshot(b, rows[-1][4], frag, args.screenshots / f"viewer-synthetic-{tag}.png")
                     b.evaluate(f"window.pspViewer.setCamera({cam})")
                     shot = b.call("Page.captureScreenshot", session=True, format="png")["data"]

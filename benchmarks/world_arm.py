@@ -31,7 +31,7 @@ from generator.replay.features import quat_to_matrix  # noqa: E402
 from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y  # noqa: E402
 from generator.world.motion import _DIR, shoulder_offset  # noqa: E402
 
-HANDS = ((0, 1, -1.0), (1, 2, 1.0))     # (colour, device index, σ)
+HANDS = ((0, 1, -1.0), (1, 2, 1.0))  # (colour, device index, σ)
 FIT_TERMS = ("const", "note x", "note y", "cut x", "cut y")
 
 
@@ -44,6 +44,7 @@ def _real_replays(data: Path):
 
     from generator.replay import resample
     from generator.replay.bsor_reader import read_bsor
+
     for name in REAL:
         if (data / "replays" / name).exists():
             yield name, resample(read_bsor(data / "replays" / name), 60.0)
@@ -54,7 +55,9 @@ def _cut_rows(poses, times, height, t_cut, lane, layer, direction, device, sigma
     fr = np.clip(np.searchsorted(times, t_cut), 0, len(times) - 1)
     rel = (poses[fr, device, :3] - _shoulder(poses[fr, 0, :3], height, sigma)) / height
     cut = _DIR[np.clip(direction, 0, 8)]
-    x = np.stack([np.ones(len(fr)), (lane - 1.5) * LANE_WIDTH, np.asarray(LAYER_END_Y)[layer], cut[:, 0], cut[:, 1]], -1)
+    x = np.stack(
+        [np.ones(len(fr)), (lane - 1.5) * LANE_WIDTH, np.asarray(LAYER_END_Y)[layer], cut[:, 0], cut[:, 1]], -1
+    )
     return x, rel
 
 
@@ -64,8 +67,10 @@ def _fit(label: str, parts) -> None:
     w, *_ = np.linalg.lstsq(x, y, rcond=None)
     r2 = 1 - ((y - x @ w) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0)
     terms = ", ".join(f"{t} ({w[i, 0]:+.3f} {w[i, 1]:+.3f} {w[i, 2]:+.3f})" for i, t in enumerate(FIT_TERMS))
-    print(f"  {label}: n {len(x)}; x y z over H: {terms}; R² {r2[0]:.2f} {r2[1]:.2f} {r2[2]:.2f}; "
-          f"resid sd {' '.join(f'{v:.3f}' for v in (y - x @ w).std(0))}")
+    print(
+        f"  {label}: n {len(x)}; x y z over H: {terms}; R² {r2[0]:.2f} {r2[1]:.2f} {r2[2]:.2f}; "
+        f"resid sd {' '.join(f'{v:.3f}' for v in (y - x @ w).std(0))}"
+    )
 
 
 def _arm_share(poses: np.ndarray, height: float) -> list[tuple[float, float]]:
@@ -84,13 +89,17 @@ def _arm_share(poses: np.ndarray, height: float) -> list[tuple[float, float]]:
 
 def _speeds(q: np.ndarray) -> str:
     from generator.physics.arm import JOINTS
+
     v = np.degrees(np.abs(np.diff(q, axis=0))) * 60
-    return " ".join(f"{n} {np.percentile(v[:, j], 50):.0f}/{np.percentile(v[:, j], 99):.0f}" for j, n in enumerate(JOINTS))
+    return " ".join(
+        f"{n} {np.percentile(v[:, j], 50):.0f}/{np.percentile(v[:, j], 99):.0f}" for j, n in enumerate(JOINTS)
+    )
 
 
 def _ik_arm(rec):
     """The tracker's kinematic IK on a replay's first 60 s (see :func:`_ik_arm_poses`)."""
     from generator.physics.track import normalise_poses
+
     h, f = round(float(rec.height), 2), min(rec.n_frames, 3600)
     return _ik_arm_poses(normalise_poses(rec.poses[:f], h, h)[0], h)
 
@@ -101,11 +110,14 @@ def _ik_arm_poses(centred: np.ndarray, height: float):
     from physics import _ik_frames
 
     from generator.physics.track import Tracker
+
     tracker = Tracker(height=height)
     _, qs = _ik_frames(tracker, centred[:, :, :3], quat_to_matrix(centred[:, :, 3:]))
     names = [tracker.model.joint(j).name for j in range(tracker.model.njnt)]
-    right = [names.index(f"right_{k}") for k in ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow",
-                                                 "wrist_pro", "wrist_flex", "wrist_dev")]
+    right = [
+        names.index(f"right_{k}")
+        for k in ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow", "wrist_pro", "wrist_flex", "wrist_dev")
+    ]
     return tracker, qs, qs[:, right]
 
 
@@ -113,6 +125,7 @@ def _swivel_rows(tracker, qs) -> tuple[list, list]:
     """Per hand-frame (every 2nd): the elbow's unit direction off the shoulder → wrist line, and SWIVEL's
     candidate directions taken ⟂ to that line."""
     import mujoco
+
     m, d = tracker.model, mujoco.MjData(tracker.model)
     elbows, feats = [], []
     for k in range(0, len(qs), 2):
@@ -121,13 +134,18 @@ def _swivel_rows(tracker, qs) -> tuple[list, list]:
         for side, sigma in (("left", -1.0), ("right", 1.0)):
             s, e, w = (d.xpos[m.body(f"{side}_{b}").id] for b in ("upper_arm", "forearm", "hand"))
             n = (w - s) / np.linalg.norm(w - s)
-            perp = lambda v: v - (v @ n) * n            # noqa: E731 — the one projection, named
+            perp = lambda v: v - (v @ n) * n  # noqa: E731 — the one projection, named
             el = perp(e - s)
             if np.linalg.norm(el) < 1e-3:
                 continue
             blade = d.site_xmat[m.site(f"{side}_controller").id].reshape(3, 3)[:, 2]
-            cands = [np.array([0, -1.0, 0]), np.array([sigma, 0, 0]), blade, np.array([0, 0, 1.0]),
-                     sigma * np.cross([0, 1.0, 0], n)]
+            cands = [
+                np.array([0, -1.0, 0]),
+                np.array([sigma, 0, 0]),
+                blade,
+                np.array([0, 0, 1.0]),
+                sigma * np.cross([0, 1.0, 0], n),
+            ]
             elbows.append(el / np.linalg.norm(el))
             feats.append(np.stack([perp(v) for v in cands], -1))
     return elbows, feats
@@ -135,6 +153,7 @@ def _swivel_rows(tracker, qs) -> tuple[list, list]:
 
 def _swivel_fit(elbows, feats) -> None:
     from generator.physics.arm import SWIVEL
+
     e, f = np.array(elbows), np.array(feats)
     w, *_ = np.linalg.lstsq(f.reshape(-1, f.shape[-1]), e.reshape(-1), rcond=None)
 
@@ -143,11 +162,17 @@ def _swivel_fit(elbows, feats) -> None:
         v /= np.linalg.norm(v, axis=-1, keepdims=True)
         a = np.degrees(np.arccos(np.clip((v * e).sum(-1), -1, 1)))
         return f"p50 {np.median(a):.0f}° p90 {np.percentile(a, 90):.0f}°"
+
     names = list(SWIVEL)
-    print(f"  fit on {len(e)} hand-frames: " + ", ".join(f"{k} {v:+.2f}" for k, v in zip(names, w))
-          + f"; misses the elbows by {miss(w)}")
-    print(f"  arm.SWIVEL as set: {miss(np.array([SWIVEL[k] for k in names]))}; elbow straight down: "
-          f"{miss(np.array([1.0, 0, 0, 0, 0]))}")
+    print(
+        f"  fit on {len(e)} hand-frames: "
+        + ", ".join(f"{k} {v:+.2f}" for k, v in zip(names, w))
+        + f"; misses the elbows by {miss(w)}"
+    )
+    print(
+        f"  arm.SWIVEL as set: {miss(np.array([SWIVEL[k] for k in names]))}; elbow straight down: "
+        f"{miss(np.array([1.0, 0, 0, 0, 0]))}"
+    )
 
 
 def _world(ws: Path, n_maps: int, seed: int):
@@ -157,6 +182,7 @@ def _world(ws: Path, n_maps: int, seed: int):
     from generator.world import motion
     from generator.world.store import WorldReader
     from psp.workspace import Workspace
+
     reader = WorldReader.open(Workspace.at(ws).world_paths())
     plays = reader.play_table().merge(reader.maps[["map_id", "difficulty"]], on="map_id")
     lead_of = reader.players.set_index("player_id")["anticipation"]
@@ -174,9 +200,19 @@ def _world(ws: Path, n_maps: int, seed: int):
                 leads.append(1000 * lead)
                 for colour, device, sigma in HANDS:
                     idx = geom.hands[colour].index
-                    rows[colour].append(_cut_rows(poses[c], times, h, geom.hands[colour].time + lead,
-                                          np.asarray(n.pos_x)[idx], np.clip(np.asarray(n.pos_y)[idx], 0, 2).astype(int),
-                                          np.asarray(n.direction)[idx], device, sigma))
+                    rows[colour].append(
+                        _cut_rows(
+                            poses[c],
+                            times,
+                            h,
+                            geom.hands[colour].time + lead,
+                            np.asarray(n.pos_x)[idx],
+                            np.clip(np.asarray(n.pos_y)[idx], 0, 2).astype(int),
+                            np.asarray(n.direction)[idx],
+                            device,
+                            sigma,
+                        )
+                    )
                 shares.append(_arm_share(poses[c], h))
                 if c < 2:
                     hh = round(float(h), 2)
@@ -201,27 +237,45 @@ def main(argv=None) -> int:
             ev = rec.events
             nid, good = ev.note_id, np.isfinite(ev.pre)
             k = good & ((nid // 10) % 10 == colour) & (nid % 10 < 8)
-            parts.append(_cut_rows(rec.poses, rec.times, rec.height, ev.event_time[k], (nid[k] // 1000) % 10,
-                                   (nid[k] // 100) % 10, nid[k] % 10, device, sigma))
+            parts.append(
+                _cut_rows(
+                    rec.poses,
+                    rec.times,
+                    rec.height,
+                    ev.event_time[k],
+                    (nid[k] // 1000) % 10,
+                    (nid[k] // 100) % 10,
+                    nid[k] % 10,
+                    device,
+                    sigma,
+                )
+            )
         _fit(f"real, {'left right'.split()[colour]} hand", parts)
     for level, (rows, *_) in world.items():
         for colour in (0, 1):
-            _fit(f"world {level}, {'left right'.split()[colour]} hand (at the note's time + the player's lead)",
-                 rows[colour])
+            _fit(
+                f"world {level}, {'left right'.split()[colour]} hand (at the note's time + the player's lead)",
+                rows[colour],
+            )
     print("2. the cut's lead: cut time − note time, ms, p10 / p50 / p90")
     for name, rec in real:
         lead = 1000 * (rec.events.event_time - rec.events.spawn_time)[np.isfinite(rec.events.pre)]
         print(f"  real {name}: " + " / ".join(f"{v:.0f}" for v in np.percentile(lead, [10, 50, 90])))
     for level, (_, leads, _, _) in world.items():
-        print(f"  world {level} (the players' anticipation trait): "
-              + " / ".join(f"{v:.0f}" for v in np.percentile(leads, [10, 50, 90])))
+        print(
+            f"  world {level} (the players' anticipation trait): "
+            + " / ".join(f"{v:.0f}" for v in np.percentile(leads, [10, 50, 90]))
+        )
     print("3. the arm's share of the blade's turn (left, right) and median reach / H (left, right)")
     for name, rec in real:
         s = _arm_share(rec.poses, rec.height)
         print(f"  real {name}: share {s[0][0]:.2f} {s[1][0]:.2f}; reach {s[0][1]:.3f} {s[1][1]:.3f}")
     for level, (_, _, shares, _) in world.items():
         m = shares.mean(0)
-        print(f"  world {level} ({len(shares)} plays): share {m[0, 0]:.2f} {m[1, 0]:.2f}; reach {m[0, 1]:.3f} {m[1, 1]:.3f}")
+        print(
+            f"  world {level} ({len(shares)} plays): share {m[0, 0]:.2f} {m[1, 0]:.2f}; "
+            f"reach {m[0, 1]:.3f} {m[1, 1]:.3f}"
+        )
     print("4. right-arm joint speeds, p50/p99 °/s  |  5. the elbow's swivel")
     elbows, feats = [], []
     for name, rec in real:

@@ -67,17 +67,33 @@ print(json.dumps({"wall_s": wall, "cpu_s": cpu, "maps_cpu_s": sum(maps_cpu), "pl
 
 
 def _build(tree: Path, out: Path, cfg: dict, workers: int, max_chunks: int | None) -> dict:
-    res = subprocess.run([sys.executable, "-c", DRIVER, str(tree), str(out), json.dumps(cfg), str(workers),
-                          "none" if max_chunks is None else str(max_chunks)],
-                         capture_output=True, text=True, check=False, cwd=str(tree))
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            DRIVER,
+            str(tree),
+            str(out),
+            json.dumps(cfg),
+            str(workers),
+            "none" if max_chunks is None else str(max_chunks),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=str(tree),
+    )
     if res.returncode != 0:
         raise SystemExit(f"build with {tree} failed:\n{res.stderr[-3000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def main(argv=None) -> int:
@@ -96,26 +112,41 @@ def main(argv=None) -> int:
             for name, tree in (("old", args.old.resolve()), ("new", REPO)):
                 out = Path(tmp) / f"{name}-{r}"
                 runs[name].append(_build(tree, out, cfg, args.workers, args.max_chunks))
-                print(f"{name} #{r}: {runs[name][-1]['wall_s']:.1f} s wall, {runs[name][-1]['cpu_s']:.1f} s CPU",
-                      flush=True)
+                print(
+                    f"{name} #{r}: {runs[name][-1]['wall_s']:.1f} s wall, {runs[name][-1]['cpu_s']:.1f} s CPU",
+                    flush=True,
+                )
         last = args.repeat - 1
         old_h, new_h = _hashes(Path(tmp) / f"old-{last}"), _hashes(Path(tmp) / f"new-{last}")
     differ = sorted(k for k in old_h.keys() | new_h.keys() if old_h.get(k) != new_h.get(k))
-    best = {name: {key: min(r[key] for r in rs) for key in ("wall_s", "cpu_s", "maps_cpu_s", "plays_cpu_s")}
-            for name, rs in runs.items()}
-    out = {"scale": args.scale, "max_chunks": args.max_chunks, "workers": args.workers, "repeat": args.repeat,
-           "old": best["old"], "new": best["new"],
-           "speedup_wall": best["old"]["wall_s"] / best["new"]["wall_s"],
-           "speedup_cpu": best["old"]["cpu_s"] / best["new"]["cpu_s"],
-           "speedup_plays_cpu": best["old"]["plays_cpu_s"] / best["new"]["plays_cpu_s"],
-           "files": len(new_h), "identical": not differ, "differing_files": differ[:20],
-           "old_unknown_fields": runs["old"][0]["unknown_fields"], "chunks": runs["new"][0]["chunks"]}
-    print(f"{args.scale} world ({'all' if args.max_chunks is None else args.max_chunks} chunks, {args.workers} "
-          f"worker(s)): old {best['old']['wall_s']:.1f} s wall / {best['old']['cpu_s']:.1f} s CPU, new "
-          f"{best['new']['wall_s']:.1f} s / {best['new']['cpu_s']:.1f} s: {out['speedup_wall']:.2f}× wall, "
-          f"{out['speedup_cpu']:.2f}× CPU (plays stage {best['old']['plays_cpu_s']:.1f} → "
-          f"{best['new']['plays_cpu_s']:.1f} s CPU: {out['speedup_plays_cpu']:.2f}×); {len(new_h)} files, "
-          + ("identical" if not differ else f"{len(differ)} differ: {', '.join(differ[:5])}"))
+    best = {
+        name: {key: min(r[key] for r in rs) for key in ("wall_s", "cpu_s", "maps_cpu_s", "plays_cpu_s")}
+        for name, rs in runs.items()
+    }
+    out = {
+        "scale": args.scale,
+        "max_chunks": args.max_chunks,
+        "workers": args.workers,
+        "repeat": args.repeat,
+        "old": best["old"],
+        "new": best["new"],
+        "speedup_wall": best["old"]["wall_s"] / best["new"]["wall_s"],
+        "speedup_cpu": best["old"]["cpu_s"] / best["new"]["cpu_s"],
+        "speedup_plays_cpu": best["old"]["plays_cpu_s"] / best["new"]["plays_cpu_s"],
+        "files": len(new_h),
+        "identical": not differ,
+        "differing_files": differ[:20],
+        "old_unknown_fields": runs["old"][0]["unknown_fields"],
+        "chunks": runs["new"][0]["chunks"],
+    }
+    print(
+        f"{args.scale} world ({'all' if args.max_chunks is None else args.max_chunks} chunks, {args.workers} "
+        f"worker(s)): old {best['old']['wall_s']:.1f} s wall / {best['old']['cpu_s']:.1f} s CPU, new "
+        f"{best['new']['wall_s']:.1f} s / {best['new']['cpu_s']:.1f} s: {out['speedup_wall']:.2f}× wall, "
+        f"{out['speedup_cpu']:.2f}× CPU (plays stage {best['old']['plays_cpu_s']:.1f} → "
+        f"{best['new']['plays_cpu_s']:.1f} s CPU: {out['speedup_plays_cpu']:.2f}×); {len(new_h)} files, "
+        + ("identical" if not differ else f"{len(differ)} differ: {', '.join(differ[:5])}")
+    )
     print(json.dumps(out))
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")

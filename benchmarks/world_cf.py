@@ -29,8 +29,10 @@ LEVELS = ("Easy", "Normal", "Hard", "Expert", "ExpertPlus")
 def _index(train: pd.DataFrame, test: pd.DataFrame):
     players = pd.Index(sorted(train["player_id"].unique()))
     maps = pd.Index(sorted(train["map_id"].unique()))
+
     def enc(df):
         return players.get_indexer(df["player_id"]), maps.get_indexer(df["map_id"])
+
     return players, maps, enc(train), enc(test)
 
 
@@ -50,16 +52,17 @@ def fit_als(p, m, y, n_p, n_m, rank=8, reg=0.1, reg_bias=1.0, n_iter=15, seed=0)
     mu, bp, bm = fit_biases(p, m, y, n_p, n_m, reg=reg_bias)
     U = 0.01 * rng.standard_normal((n_p, rank))
     V = 0.01 * rng.standard_normal((n_m, rank))
+
     def solve(rows, cols, F, target, n_rows, lam_b):
         # unknowns per row: [factors (rank), bias]; features of an observation: [F[col], 1]
-        X = np.concatenate([F[cols], np.ones((len(cols), 1))], 1)          # (R, k+1)
+        X = np.concatenate([F[cols], np.ones((len(cols), 1))], 1)  # (R, k+1)
         A = np.zeros((n_rows, rank + 1, rank + 1))
         np.add.at(A, rows, X[:, :, None] * X[:, None, :])
         b = np.zeros((n_rows, rank + 1))
         np.add.at(b, rows, X * target[:, None])
         lam = np.full(rank + 1, reg)
         lam[-1] = lam_b
-        A += np.diag(lam)[None]                                             # ridge on factors and bias
+        A += np.diag(lam)[None]  # ridge on factors and bias
         sol = np.linalg.solve(A, b[..., None])[..., 0]
         return sol[:, :rank], sol[:, rank]
 
@@ -75,7 +78,7 @@ def evaluate(human: pd.DataFrame, seed: int = 0, use_psp_fm: bool = True, rank: 
     test_mask[rng.choice(len(human), size=int(round(0.1 * len(human))), replace=False)] = True
     train, test = human[~test_mask], human[test_mask]
     players, maps, (p, m), (pt, mt) = _index(train, test)
-    ok = (pt >= 0) & (mt >= 0)                       # cold pairs (unseen player/map) are dropped
+    ok = (pt >= 0) & (mt >= 0)  # cold pairs (unseen player/map) are dropped
     y, yt = train["score"].to_numpy(), test["score"].to_numpy()[ok]
     pt, mt = pt[ok], mt[ok]
     res = {"n_train": len(train), "n_test": int(ok.sum())}
@@ -96,10 +99,19 @@ def evaluate(human: pd.DataFrame, seed: int = 0, use_psp_fm: bool = True, rank: 
     if use_psp_fm:
         try:
             from psp.fm import FMRegressor
+
             t0 = time.time()
             for wd in (0.02, 0.05, 0.1):
-                fm = FMRegressor(embed_dim=rank, device="cpu", seed=seed, max_epochs=100, patience=8,
-                                 lr=3e-3, dropout=0.0, weight_decay=wd).fit(train[["player_id", "map_id", "score"]])
+                fm = FMRegressor(
+                    embed_dim=rank,
+                    device="cpu",
+                    seed=seed,
+                    max_epochs=100,
+                    patience=8,
+                    lr=3e-3,
+                    dropout=0.0,
+                    weight_decay=wd,
+                ).fit(train[["player_id", "map_id", "score"]])
                 pred = fm.predict(test[["player_id", "map_id"]].iloc[np.nonzero(ok)[0]])
                 res[f"psp_fm_rank{rank}_wd{wd}"] = float(np.nanmean((yt - pred) ** 2))
             res[f"psp_fm_rank{rank}"] = min(res[f"psp_fm_rank{rank}_wd{w}"] for w in (0.02, 0.05, 0.1))
@@ -111,8 +123,10 @@ def evaluate(human: pd.DataFrame, seed: int = 0, use_psp_fm: bool = True, rank: 
 
 def plot_by_difficulty(human: pd.DataFrame, maps: pd.DataFrame, path: Path) -> dict:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     df = human.merge(maps[["map_id", "difficulty"]], on="map_id")
     fig, ax = plt.subplots(figsize=(7, 4))
     stats = {}
@@ -122,10 +136,13 @@ def plot_by_difficulty(human: pd.DataFrame, maps: pd.DataFrame, path: Path) -> d
     ax.set_ylabel("human score (TorchSaber swing score)")
     ax.set_title("World scores by difficulty")
     for d, x in zip(LEVELS, data):
-        stats[d] = {"n": int(len(x)), "mean": float(np.mean(x)) if len(x) else np.nan,
-                    "sd": float(np.std(x)) if len(x) else np.nan,
-                    "p10": float(np.percentile(x, 10)) if len(x) else np.nan,
-                    "p90": float(np.percentile(x, 90)) if len(x) else np.nan}
+        stats[d] = {
+            "n": int(len(x)),
+            "mean": float(np.mean(x)) if len(x) else np.nan,
+            "sd": float(np.std(x)) if len(x) else np.nan,
+            "p10": float(np.percentile(x, 10)) if len(x) else np.nan,
+            "p90": float(np.percentile(x, 90)) if len(x) else np.nan,
+        }
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -138,6 +155,7 @@ def paper_n_pairs(human: pd.DataFrame, seeds=(0, 1, 2)) -> list[dict]:
     size of the one-to-one matching of held-out maps to held-out players who played them, and the N
     psp.splits gives with its defaults (it caps N at a share of the matching so that R keeps rows)."""
     from psp.splits import paper_split
+
     out = []
     for s in seeds:
         sp = paper_split(human[["player_id", "map_id", "score", "source"]], seed=s)
@@ -158,6 +176,7 @@ def main(argv=None) -> int:
     ws = args.workspace or args.out
     if args.build:
         from psp.cli import main as psp_main
+
         t0 = time.time()
         rc = psp_main(["world", "--scale", args.scale, "--seed", "0", "--out", str(ws), "--workers", "2"])
         print(f"built {args.scale} in {time.time() - t0:.1f} s (2-core machine shared with other jobs)")
@@ -168,8 +187,10 @@ def main(argv=None) -> int:
     print(f"human table: {len(human)} plays, {human.player_id.nunique()} players, {human.map_id.nunique()} maps")
     try:
         for r in paper_n_pairs(human):
-            print(f"paper split seed {r['seed']}: one-to-one matching of held-out maps to held-out players "
-                  f"N = {r['N_full_matching']} (with psp.splits' default cap on the N share: {r['N_default']})")
+            print(
+                f"paper split seed {r['seed']}: one-to-one matching of held-out maps to held-out players "
+                f"N = {r['N_full_matching']} (with psp.splits' default cap on the N share: {r['N_default']})"
+            )
     except Exception as exc:
         print(f"paper split not computed ({type(exc).__name__}: {exc})")
     rows = []
@@ -189,8 +210,10 @@ def main(argv=None) -> int:
     stats = plot_by_difficulty(human, maps, OUT / "world_scores_by_difficulty.png")
     print("\nscore by difficulty:")
     for d, s in stats.items():
-        print(f"  {d:10s} n={s['n']:6d} mean={s['mean']:.3f} sd={s['sd']:.3f} p10={s['p10']:.3f} "
-              f"p90={s['p90']:.3f} p90-p10={s['p90'] - s['p10']:.3f}")
+        print(
+            f"  {d:10s} n={s['n']:6d} mean={s['mean']:.3f} sd={s['sd']:.3f} p10={s['p10']:.3f} "
+            f"p90={s['p90']:.3f} p90-p10={s['p90'] - s['p10']:.3f}"
+        )
     print(f"plot: {OUT / 'world_scores_by_difficulty.png'}")
     return 0
 

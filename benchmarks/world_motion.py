@@ -27,9 +27,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-REAL = {"as-it-was-normal.bsor": ("as-it-was", "Normal"), "bang-normal.bsor": ("bang", "Normal"),
-        "naughty-little-demon-easy.bsor": ("naughty-little-demon", "Easy"),
-        "king-for-a-day-expertplus.bsor": ("king-for-a-day", "ExpertPlus")}
+REAL = {
+    "as-it-was-normal.bsor": ("as-it-was", "Normal"),
+    "bang-normal.bsor": ("bang", "Normal"),
+    "naughty-little-demon-easy.bsor": ("naughty-little-demon", "Easy"),
+    "king-for-a-day-expertplus.bsor": ("king-for-a-day", "ExpertPlus"),
+}
 PCT = (10, 25, 50, 75, 90)
 HEAD_PCT = (50, 90, 99, 99.9)
 
@@ -37,7 +40,9 @@ HEAD_PCT = (50, 90, 99, 99.9)
 def _blade(poses: np.ndarray):
     """Hilt and unit blade direction (F, 2, 3) of the left/right controllers."""
     import torch
+
     from generator.torchsaber.saber import saber_segment
+
     hilt, tip = saber_segment(torch.as_tensor(np.asarray(poses[:, 1:3], dtype=np.float64)))
     hilt, tip = hilt.numpy(), tip.numpy()
     u = tip - hilt
@@ -51,9 +56,9 @@ def swing_measures(recording, beatmap, sim) -> dict[str, np.ndarray]:
     F = len(times)
     good = np.nonzero(sim.outcome == 0)[0]
     colour = np.asarray(beatmap.notes.color)[good]
-    fc = np.clip(np.searchsorted(times, sim.cut_time[good]), 1, F - 2)   # first frame at/after the cut
+    fc = np.clip(np.searchsorted(times, sim.cut_time[good]), 1, F - 2)  # first frame at/after the cut
     out = {"tip_speed": [], "backswing": [], "followthrough": [], "hand_path": []}
-    step = np.cross(u[:-1], u[1:])                                       # (F-1, 2, 3) rotation of each frame
+    step = np.cross(u[:-1], u[1:])  # (F-1, 2, 3) rotation of each frame
     ang = np.degrees(np.arcsin(np.clip(np.linalg.norm(step, axis=-1), 0, 1)))
     dt = np.diff(times)
     W = int(round(0.5 / max(np.median(dt), 1e-3)))
@@ -63,7 +68,7 @@ def swing_measures(recording, beatmap, sim) -> dict[str, np.ndarray]:
         if not len(f):
             continue
         v = np.linalg.norm(tip[f, h] - tip[f - 1, h], axis=-1) / np.maximum(times[f] - times[f - 1], 1e-6)
-        axis_c = step[f - 1, h]                                           # rotation into the cut
+        axis_c = step[f - 1, h]  # rotation into the cut
         # back: frames f-1, f-2, ... while rotating the same way; forward: f, f+1, ...
         back = np.clip(f[:, None] - 1 - np.arange(W)[None, :], 0, F - 2)
         fwd = np.clip(f[:, None] + np.arange(W)[None, :], 0, F - 2)
@@ -84,7 +89,7 @@ def head_acceleration(recording) -> dict[str, np.ndarray]:
     dt = float(np.median(np.diff(recording.times)))
     box = np.ones(5) / 5
     smooth = np.stack([np.convolve(pos[:, i], box, mode="valid") for i in range(3)], 1)
-    a = np.diff(smooth, 2, axis=0) / dt ** 2
+    a = np.diff(smooth, 2, axis=0) / dt**2
     return {"head_acc_h": np.linalg.norm(a[:, [0, 2]], axis=1), "head_acc_v": np.abs(a[:, 1])}
 
 
@@ -93,6 +98,7 @@ def real_measures(data: Path) -> dict[str, np.ndarray]:
     from generator.replay import resample
     from generator.replay.bsor_reader import read_bsor
     from generator.torchsaber.simulate import simulate
+
     acc: dict[str, list] = {}
     for name, (folder, diff) in REAL.items():
         f = data / "replays" / name
@@ -109,10 +115,18 @@ def real_measures(data: Path) -> dict[str, np.ndarray]:
 
 def world_measures(ws: Path, n_plays: int, seed: int = 0) -> dict[str, np.ndarray]:
     import pandas as pd
+
     from generator.torchsaber.simulate import simulate
     from generator.world import WorldPaths, WorldReader
-    paths = WorldPaths(ws / "world" / "maps", ws / "world" / "plays", ws / "world" / "players.csv",
-                       ws / "world" / "maps.csv", ws / "scores" / "human.csv", ws / "manifest.json")
+
+    paths = WorldPaths(
+        ws / "world" / "maps",
+        ws / "world" / "plays",
+        ws / "world" / "players.csv",
+        ws / "world" / "maps.csv",
+        ws / "scores" / "human.csv",
+        ws / "manifest.json",
+    )
     reader = WorldReader.open(paths)
     human = pd.read_csv(paths.human_csv)
     pick = human.sample(n=min(n_plays, len(human)), random_state=seed)

@@ -6,14 +6,16 @@ Each error names the file, the field and the problem so the CLI can print
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 
 
 class PspError(Exception):
     """Base of all user-facing psp errors (bad input, bad parameters)."""
 
-    def __init__(self, problem: str, *, file: str | Path | None = None, field: str | None = None,
-                 hint: str | None = None):
+    def __init__(
+        self, problem: str, *, file: str | Path | None = None, field: str | None = None, hint: str | None = None
+    ):
         self.problem = problem
         self.file = str(file) if file is not None else None
         self.field = field
@@ -60,3 +62,25 @@ class ExecutorError(PspError):
 
 class PhysicsError(SimulationError):
     """Physics tracking was given motion it cannot follow (NaN poses, no frames, not 60 Hz)."""
+
+
+class OutputError(PspError):
+    """An output cannot be written: a read-only folder, a full disk, a quota, a file-size limit (issue 28).
+
+    Raised by generator.io's atomic writers (naming the final path; the temporary file is removed, the final
+    path keeps what it held) and by the CLI for any other storage failure, so it prints one line, not a traceback.
+    """
+
+
+# errno values that mean "the storage refuses this write", not a bug or a bad input
+STORAGE_ERRNOS = frozenset({errno.EPERM, errno.EACCES, errno.EFBIG, errno.ENOSPC, errno.EROFS, errno.EDQUOT})
+
+
+def output_error(exc: OSError, path: str | Path | None = None) -> OutputError:
+    """The OutputError for storage failure ``exc`` while writing ``path`` (default: the path the OSError names)."""
+    target = path if path is not None else (exc.filename or None)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        hint = "free some disk space (or raise the quota or file-size limit) and run the command again"
+    else:
+        hint = "make the folder writable (or write elsewhere) and run the command again"
+    return OutputError(f"cannot write ({exc.strerror or exc})", file=target, hint=hint + "; finished parts are kept")

@@ -20,8 +20,9 @@ import queue
 import socket
 import sys
 import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from generator.errors import ExecutorError
 
@@ -55,27 +56,29 @@ class Backend:
     max_retries: int = MAX_RETRIES
     connect_timeout_s: float = CONNECT_TIMEOUT_S
 
-    def validate(self) -> "Backend":
+    def validate(self) -> Backend:
         if self.kind not in BACKENDS:
-            raise ExecutorError(f"unknown backend {self.kind!r}; expected one of {', '.join(BACKENDS)}",
-                                field="backend")
+            raise ExecutorError(
+                f"unknown backend {self.kind!r}; expected one of {', '.join(BACKENDS)}", field="backend"
+            )
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
             raise ExecutorError(f"expected workers >= 1, got {self.workers!r}", field="workers")
         if self.address is not None and self.kind != "ray":
-            raise ExecutorError("an address needs the ray backend", field="address",
-                                hint="add --backend ray, or drop --address")
+            raise ExecutorError(
+                "an address needs the ray backend", field="address", hint="add --backend ray, or drop --address"
+            )
         if not self.gpus_per_job >= 0 or not self.max_retries >= 0:
             raise ExecutorError("gpus_per_job and max_retries must be >= 0", field="backend")
         return self
 
-    def on_device(self, cuda: bool) -> "Backend":
+    def on_device(self, cuda: bool) -> Backend:
         """This backend for jobs that run on CUDA when ``cuda``: one GPU per Ray task (a local backend is
         returned as it is)."""
         if cuda and self.kind == "ray":
             return replace(self, gpus_per_job=1.0)
         return self
 
-    def preflight(self) -> "Backend":
+    def preflight(self) -> Backend:
         """Validate, and for Ray check the extra is installed and the address answers: call it before
         writing anything, so a backend that cannot run leaves no half-built output."""
         self.validate()
@@ -86,8 +89,13 @@ class Backend:
         return self
 
 
-def run_jobs(fn: Callable[[Any, Any], Any], context: Any, jobs: Sequence, backend: Backend = Backend(),
-             on_done: Callable[[int, Any], None] | None = None) -> list:
+def run_jobs(
+    fn: Callable[[Any, Any], Any],
+    context: Any,
+    jobs: Sequence,
+    backend: Backend = Backend(),
+    on_done: Callable[[int, Any], None] | None = None,
+) -> list:
     """``[fn(context, job) for job in jobs]``, run on ``backend``; ``on_done(i, result)`` as each finishes.
 
     ``fn`` must be a module-level function (workers import it by name). Results come back in job order.
@@ -116,7 +124,8 @@ def run_jobs(fn: Callable[[Any, Any], Any], context: Any, jobs: Sequence, backen
 
 def _one_thread() -> None:
     """Worker processes run one torch thread each: the parallelism is across jobs, not inside them."""
-    import torch   # lazy: the executor's callers that run no torch job (psp fit's pilot, tests) skip its import
+    import torch  # lazy: the executor's callers that run no torch job (psp fit's pilot, tests) skip its import
+
     torch.set_num_threads(1)
 
 
@@ -126,7 +135,8 @@ def one_torch_thread():
     A float reduction split over 2 threads can differ in its last bits from one thread: a K rollout's
     keyframes and score did (0.01868563 against 0.01868564), so without this the one-process rows were not
     those of the workers."""
-    import torch   # lazy, as in _one_thread
+    import torch  # lazy, as in _one_thread
+
     old = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -136,6 +146,7 @@ def one_torch_thread():
 
 
 # --------------------------------------------------------------------------- local process pool
+
 
 def _serve(fn, context, todo, done) -> None:
     """A forked worker: run jobs from ``todo`` until the ``None`` sentinel, report each to ``done``."""
@@ -162,8 +173,11 @@ def _run_pool(fn, context, jobs: list, workers: int, done: Callable[[int, Any], 
     ray = sys.modules.get("ray")
     if ray is not None and getattr(ray, "is_initialized", lambda: False)():
         # a forked child inherits Ray's gRPC client without its threads and crashes when it is collected
-        raise ExecutorError("cannot fork local workers from a process connected to Ray", field="local",
-                            hint="use the ray backend here, or one local worker, or disconnect (ray.shutdown())")
+        raise ExecutorError(
+            "cannot fork local workers from a process connected to Ray",
+            field="local",
+            hint="use the ray backend here, or one local worker, or disconnect (ray.shutdown())",
+        )
     mp = multiprocessing.get_context("fork")
     todo, results = mp.Queue(), mp.Queue()
     for item in enumerate(jobs):
@@ -180,9 +194,11 @@ def _run_pool(fn, context, jobs: list, workers: int, done: Callable[[int, Any], 
             try:
                 i, ok, value = results.get(timeout=POLL_S)
             except queue.Empty:
-                if all_gone:       # every worker had exited a poll ago and nothing more came
-                    raise ExecutorError(f"the workers exited with {left} job(s) unreported (a result that "
-                                        "cannot be pickled?)", field="local") from None
+                if all_gone:  # every worker had exited a poll ago and nothing more came
+                    raise ExecutorError(
+                        f"the workers exited with {left} job(s) unreported (a result that cannot be pickled?)",
+                        field="local",
+                    ) from None
                 _check_alive(procs)
                 all_gone = all(p.exitcode is not None for p in procs)
                 continue
@@ -201,11 +217,15 @@ def _run_pool(fn, context, jobs: list, workers: int, done: Callable[[int, Any], 
 def _check_alive(procs) -> None:
     dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
     if dead:
-        raise ExecutorError(f"a worker process died (exit code {dead[0]}) before finishing its job",
-                            field="local", hint="rerun the command: finished jobs are kept, the rest resume")
+        raise ExecutorError(
+            f"a worker process died (exit code {dead[0]}) before finishing its job",
+            field="local",
+            hint="rerun the command: finished jobs are kept, the rest resume",
+        )
 
 
 # --------------------------------------------------------------------------- Ray
+
 
 def _ray_job(fn, context, job):
     """A Ray task: ``context`` is read from this node's object store (put once by the driver, shipped once
@@ -219,25 +239,29 @@ def import_ray():
     try:
         import ray
     except ImportError as exc:
-        raise ExecutorError("the ray backend needs Ray, which is not installed", field="backend",
-                            hint=RAY_EXTRA_HINT) from exc
+        raise ExecutorError(
+            "the ray backend needs Ray, which is not installed", field="backend", hint=RAY_EXTRA_HINT
+        ) from exc
     return ray
 
 
 def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     """Fail within ``timeout_s`` when nothing accepts TCP connections at ``address`` (host:port)."""
     if address == "auto":
-        return          # Ray finds the local cluster from its session files
+        return  # Ray finds the local cluster from its session files
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not host or not port.isdigit():
-        raise ExecutorError(f"expected a Ray address host:port, ray://host:port or auto, got {address!r}",
-                            field="address")
+        raise ExecutorError(
+            f"expected a Ray address host:port, ray://host:port or auto, got {address!r}", field="address"
+        )
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
     except OSError as exc:
-        raise ExecutorError(f"cannot reach a Ray cluster at {address} within {timeout_s:g} s ({exc})",
-                            field="address", hint="start it with `ray start --head` or check the address") \
-            from exc
+        raise ExecutorError(
+            f"cannot reach a Ray cluster at {address} within {timeout_s:g} s ({exc})",
+            field="address",
+            hint="start it with `ray start --head` or check the address",
+        ) from exc
 
 
 def _ray_connect(ray, backend: Backend) -> bool:
@@ -259,8 +283,9 @@ def _run_ray(fn, context, jobs: list, backend: Backend, done: Callable[[int, Any
     started = _ray_connect(ray, backend)
     try:
         ctx_ref = ray.put(context)
-        task = ray.remote(_ray_job).options(num_cpus=1, num_gpus=backend.gpus_per_job,
-                                            max_retries=backend.max_retries, retry_exceptions=False)
+        task = ray.remote(_ray_job).options(
+            num_cpus=1, num_gpus=backend.gpus_per_job, max_retries=backend.max_retries, retry_exceptions=False
+        )
         index = {task.remote(fn, ctx_ref, job): i for i, job in enumerate(jobs)}
         pending = list(index)
         try:
@@ -282,7 +307,9 @@ def _ray_result(ray, ref):
     except ray.exceptions.RayTaskError as exc:
         cause = getattr(exc, "cause", None)
         raise (cause if isinstance(cause, BaseException) else exc) from None
-    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError) \
-            as exc:
-        raise ExecutorError(f"a Ray worker died and its retries were spent: {exc}", field="ray",
-                            hint="rerun the command: finished jobs are kept, the rest resume") from exc
+    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError) as exc:
+        raise ExecutorError(
+            f"a Ray worker died and its retries were spent: {exc}",
+            field="ray",
+            hint="rerun the command: finished jobs are kept, the rest resume",
+        ) from exc

@@ -9,18 +9,31 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
+
+from generator.errors import STORAGE_ERRNOS, output_error
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+
+    A storage failure (read-only folder, full disk, quota, file-size limit: ``STORAGE_ERRNOS``) while making,
+    writing or renaming the temporary file raises an OutputError naming ``path``; the temporary file is removed
+    and ``path`` keeps what it held."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp_path = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:  # the folder cannot be made or written into
+        if exc.errno in STORAGE_ERRNOS:
+            raise output_error(exc, path) from exc
+        raise
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -30,6 +43,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             os.umask(umask)
             os.chmod(tmp_path, 0o666 & ~umask)
         os.replace(tmp_path, path)
+    except OSError as exc:
+        # a write of the temporary file or its rename, not a failure to read some other file inside the block
+        if exc.errno in STORAGE_ERRNOS and (exc.filename is None or str(exc.filename) in (str(tmp_path), str(path))):
+            raise output_error(exc, path) from exc
+        raise
     finally:
         if tmp_path.exists():
             tmp_path.unlink()

@@ -31,13 +31,13 @@ import pandas as pd
 from generator.errors import TableError
 from psp.tables import load_synthetic
 
-AGENT = "agent"            # the exemplars flag of agent rows
-AGENT_STREAM = 31          # random stream of the panel draw (grid's exemplars use 16, the oracle 20)
-MIN_PLAYS = 6              # a player's skill is a mean over at least this many plays (as grid.elite_players)
-EXPERT = "expert"          # the exemplars flag of expert reference players' rows (the paper's P plan)
-EXPERT_STREAM = 12         # random stream of the expert panel draw
-EXPERT_SHARE = 0.05        # experts: the top 5 % by mean main score, the rule of the rollouts' elite players
-REFERENCE_PLAYERS = 3      # the paper's P rows: 3 randomly chosen expert reference players
+AGENT = "agent"  # the exemplars flag of agent rows
+AGENT_STREAM = 31  # random stream of the panel draw (grid's exemplars use 16, the oracle 20)
+MIN_PLAYS = 6  # a player's skill is a mean over at least this many plays (as grid.elite_players)
+EXPERT = "expert"  # the exemplars flag of expert reference players' rows (the paper's P plan)
+EXPERT_STREAM = 12  # random stream of the expert panel draw
+EXPERT_SHARE = 0.05  # experts: the top 5 % by mean main score, the rule of the rollouts' elite players
+REFERENCE_PLAYERS = 3  # the paper's P rows: 3 randomly chosen expert reference players
 
 
 def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
@@ -49,14 +49,18 @@ def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
     if n_agents < 0:
         raise TableError(f"expected --agents-per-map >= 0, got {n_agents}", field="--agents-per-map")
     if n_agents == 0:
-        return pd.DataFrame({"player_id": pd.Series(dtype=str), "skill": pd.Series(dtype=float),
-                             "stratum": pd.Series(dtype=int)})
+        return pd.DataFrame(
+            {"player_id": pd.Series(dtype=str), "skill": pd.Series(dtype=float), "stratum": pd.Series(dtype=int)}
+        )
     main = split.main if split.main is not None else split.train
     stats = main.groupby(main["player_id"].astype(str))["score"].agg(["count", "mean"])
     stats = stats[stats["count"] >= MIN_PLAYS].sort_values(["mean"], kind="stable")
     if len(stats) < n_agents:
-        raise TableError(f"{n_agents} agents asked for, but only {len(stats)} players have {MIN_PLAYS} or more "
-                         f"plays in the split's main rows", field="--agents-per-map")
+        raise TableError(
+            f"{n_agents} agents asked for, but only {len(stats)} players have {MIN_PLAYS} or more "
+            f"plays in the split's main rows",
+            field="--agents-per-map",
+        )
     rng = np.random.default_rng([int(seed), AGENT_STREAM])
     picks = []
     for k, stratum in enumerate(np.array_split(np.arange(len(stats)), n_agents)):
@@ -85,9 +89,11 @@ def expert_panel(split, n_experts: int, seed: int) -> pd.DataFrame:
     main = split.main if split.main is not None else split.train
     experts = expert_players(main)
     if len(experts) < n_experts:
-        raise TableError(f"{n_experts} expert reference players asked for, but only {len(experts)} players are "
-                         f"experts (top {EXPERT_SHARE:.0%} by mean score with {MIN_PLAYS}+ main plays)",
-                         field="--experts")
+        raise TableError(
+            f"{n_experts} expert reference players asked for, but only {len(experts)} players are "
+            f"experts (top {EXPERT_SHARE:.0%} by mean score with {MIN_PLAYS}+ main plays)",
+            field="--experts",
+        )
     rng = np.random.default_rng([int(seed), EXPERT_STREAM])
     picks = sorted(str(p) for p in rng.choice(experts, n_experts, replace=False))
     skill = main.groupby(main["player_id"].astype(str))["score"].mean()
@@ -97,9 +103,12 @@ def expert_panel(split, n_experts: int, seed: int) -> pd.DataFrame:
 def agent_pairs(panel: pd.DataFrame, maps) -> pd.DataFrame:
     """Every agent of ``panel`` on every map of ``maps`` (``player_id, map_id``), map by map."""
     maps = sorted({str(m) for m in maps})
-    return pd.DataFrame({"map_id": np.repeat(maps, len(panel)),
-                         "player_id": np.tile(panel["player_id"].astype(str).to_numpy(), len(maps))}
-                        )[["player_id", "map_id"]]
+    return pd.DataFrame(
+        {
+            "map_id": np.repeat(maps, len(panel)),
+            "player_id": np.tile(panel["player_id"].astype(str).to_numpy(), len(maps)),
+        }
+    )[["player_id", "map_id"]]
 
 
 def grid_maps(split, grid: tuple[str, ...]) -> list[str]:
@@ -110,9 +119,13 @@ def grid_maps(split, grid: tuple[str, ...]) -> list[str]:
 
 def panel_record(panel: pd.DataFrame, seed: int) -> dict:
     """What a run's JSON keeps about its panel."""
-    return {"n": int(len(panel)), "seed": int(seed), "min_plays": MIN_PLAYS,
-            "players": panel["player_id"].astype(str).tolist(),
-            "skill": [round(float(s), 6) for s in panel["skill"]]}
+    return {
+        "n": int(len(panel)),
+        "seed": int(seed),
+        "min_plays": MIN_PLAYS,
+        "players": panel["player_id"].astype(str).tolist(),
+        "skill": [round(float(s), 6) for s in panel["skill"]],
+    }
 
 
 def agent_training_rows(split, agents: pd.DataFrame | None, sources: tuple[str, ...]) -> pd.DataFrame:
@@ -145,8 +158,7 @@ def panel_players(meta_path) -> list[str] | None:
     return None if rec is None else [str(p) for p in rec.get("players", [])]
 
 
-def load_agent_rows(path, source: str, n_ref: int, meta_path=None, selection: str | None = None
-                    ) -> pd.DataFrame | None:
+def load_agent_rows(path, source: str, n_ref: int, meta_path=None, selection: str | None = None) -> pd.DataFrame | None:
     """The selected agent rows of ``WS/synthetic/<source>.csv`` (the panel recorded in ``meta_path``, when
     given; ``selection`` as psp.tables.select_synthetic), or None when the table has none."""
     from pathlib import Path

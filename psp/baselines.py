@@ -34,8 +34,9 @@ def _human(X: pd.DataFrame, y=None) -> tuple[pd.DataFrame, np.ndarray]:
     return X, y
 
 
-def ridge_biases(players: np.ndarray, maps: np.ndarray, y: np.ndarray, reg: float = 5.0,
-                 n_iter: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def ridge_biases(
+    players: np.ndarray, maps: np.ndarray, y: np.ndarray, reg: float = 5.0, n_iter: int = 20
+) -> tuple[np.ndarray, np.ndarray]:
     """Player and map biases of centred targets ``y`` by alternating ridge updates: each update is the exact
     minimiser of Σ(y − b_p − b_m)² + reg·(Σb_p² + Σb_m²) in one block given the other, so the loss falls
     monotonically. ``players``/``maps`` are integer levels (0 … n−1) of each row."""
@@ -61,7 +62,7 @@ class _Base(BaseEstimator, RegressorMixin):
 class MeanBaseline(_Base):
     """Predicts the mean human score of the training rows (the paper's "Mean of R")."""
 
-    def fit(self, X: pd.DataFrame, y=None) -> "MeanBaseline":
+    def fit(self, X: pd.DataFrame, y=None) -> MeanBaseline:
         _, y = _human(X, y)
         self.mean_ = float(np.mean(y))
         return self
@@ -80,7 +81,7 @@ class BiasesBaseline(_Base):
         self.n_iter = n_iter
         self.unknown = unknown
 
-    def fit(self, X: pd.DataFrame, y=None) -> "BiasesBaseline":
+    def fit(self, X: pd.DataFrame, y=None) -> BiasesBaseline:
         X, y = _human(X, y)
         pc, pi = np.unique(X["player_id"].astype(str).to_numpy(), return_inverse=True)
         mc, mi = np.unique(X["map_id"].astype(str).to_numpy(), return_inverse=True)
@@ -110,7 +111,7 @@ class PlayerSim(_Base):
     def __init__(self, source: str = "K"):
         self.source = source
 
-    def fit(self, X: pd.DataFrame, y=None) -> "PlayerSim":
+    def fit(self, X: pd.DataFrame, y=None) -> PlayerSim:
         rows = X[X["source"] == self.source] if "source" in X.columns else X
         s = rows.groupby(["player_id", "map_id"])["score"].mean()
         self.lookup_ = s
@@ -135,14 +136,14 @@ class PlayerBiasBaseline(_Base):
         self.n_iter = n_iter
         self.unknown = unknown
 
-    def fit(self, X: pd.DataFrame, y=None) -> "PlayerBiasBaseline":
+    def fit(self, X: pd.DataFrame, y=None) -> PlayerBiasBaseline:
         X, y = _human(X, y)
         pc, pi = np.unique(X["player_id"].astype(str).to_numpy(), return_inverse=True)
         mc, mi = np.unique(X["map_id"].astype(str).to_numpy(), return_inverse=True)
         mu = float(np.mean(y))
         bp, bm = ridge_biases(pi, mi, y - mu, self.reg, self.n_iter)
         self.mean_, self.players_, self.player_bias_ = mu, pc, bp
-        self.maps_, self.map_bias_ = mc, bm       # kept for MapFeaturesBaseline and diagnostics, not predicted with
+        self.maps_, self.map_bias_ = mc, bm  # kept for MapFeaturesBaseline and diagnostics, not predicted with
         return self
 
     def _player_part(self, X: pd.DataFrame) -> np.ndarray:
@@ -170,8 +171,15 @@ def _regressor(kind: str, seed: int):
     if kind == "ridge":
         return make_pipeline(SimpleImputer(strategy="median"), StandardScaler(), Ridge(alpha=1.0))
     if kind == "hgb":
-        return HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, max_depth=3, min_samples_leaf=5,
-                                             l2_regularization=1.0, early_stopping=False, random_state=int(seed))
+        return HistGradientBoostingRegressor(
+            max_iter=200,
+            learning_rate=0.05,
+            max_depth=3,
+            min_samples_leaf=5,
+            l2_regularization=1.0,
+            early_stopping=False,
+            random_state=int(seed),
+        )
     raise TableError(f"unknown regressor {kind!r}; expected one of {', '.join(REGRESSORS)}", field="regressor")
 
 
@@ -186,8 +194,15 @@ class MapFeaturesBaseline(PlayerBiasBaseline):
     fitted or predicted; a map without a row is a TableError naming it. ``regressor``: ``ridge`` or ``hgb``
     (:func:`_regressor`); ``seed`` seeds the regressor."""
 
-    def __init__(self, features: pd.DataFrame | None = None, regressor: str = "ridge", reg: float = 5.0,
-                 n_iter: int = 20, unknown: str = "ignore", seed: int = 0):
+    def __init__(
+        self,
+        features: pd.DataFrame | None = None,
+        regressor: str = "ridge",
+        reg: float = 5.0,
+        n_iter: int = 20,
+        unknown: str = "ignore",
+        seed: int = 0,
+    ):
         super().__init__(reg=reg, n_iter=n_iter, unknown=unknown)
         self.features = features
         self.regressor = regressor
@@ -199,20 +214,23 @@ class MapFeaturesBaseline(PlayerBiasBaseline):
             raise TableError("MapFeaturesBaseline needs map features (a frame indexed by map_id)", field="features")
         missing = [str(m) for m in pd.unique(map_ids) if m not in f.index]
         if missing:
-            raise TableError(f"no map features for map {missing[0]!r} ({len(missing)} map(s) without a row)",
-                             field="map_id", hint="compute them with psp.mapfeatures.workspace_map_features")
+            raise TableError(
+                f"no map features for map {missing[0]!r} ({len(missing)} map(s) without a row)",
+                field="map_id",
+                hint="compute them with psp.mapfeatures.workspace_map_features",
+            )
         return f.loc[map_ids].to_numpy(dtype=float)
 
-    def fit(self, X: pd.DataFrame, y=None) -> "MapFeaturesBaseline":
+    def fit(self, X: pd.DataFrame, y=None) -> MapFeaturesBaseline:
         super().fit(X, y)
         Xh, yh = _human(X, y)
         resid = yh - self.mean_ - self._player_part(Xh)
         per_map = pd.DataFrame({"map_id": Xh["map_id"].astype(str).to_numpy(), "r": resid}).groupby("map_id")["r"]
         target, weight = per_map.mean(), per_map.size()
         self.columns_ = list(self.features.columns) if self.features is not None else []
-        self.model_ = _regressor(self.regressor, self.seed).fit(self._rows(target.index.to_numpy()),
-                                                                target.to_numpy(),
-                                                                **_weight_kw(self.regressor, weight.to_numpy()))
+        self.model_ = _regressor(self.regressor, self.seed).fit(
+            self._rows(target.index.to_numpy()), target.to_numpy(), **_weight_kw(self.regressor, weight.to_numpy())
+        )
         return self
 
     def map_effect(self, map_ids) -> np.ndarray:

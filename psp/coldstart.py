@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -33,7 +33,7 @@ from generator.rollout.rollout import RolloutConfig, rollout_many
 from generator.rollout.selection import prediction_selection
 from psp.agents import AGENT, panel_players
 from psp.donor import ModelHome, model_home
-from psp.generate import load_generator
+from psp.playermodel import load_generator
 from psp.recommend import Ensemble, check_player, fold_in, recommend
 from psp.tables import load_scores
 from psp.workspace import Workspace
@@ -41,8 +41,8 @@ from psp.workspace import Workspace
 STANDARD = "Standard"
 CACHE_COLUMNS = ["player_id", "map_id", "score", "role", "model", "seed", "n_traj", "selection"]
 CACHE_KEY = ["player_id", "role", "model", "seed", "n_traj", "selection"]
-N_REF, N_TRAJ = 5, 32   # the prediction rows: psp.tables.DEFAULT_N_REF exemplars, generate's 32 candidates
-BATCH = 48              # jobs stepped together, as psp generate's default shard: 666 at once held 16 GB
+N_REF, N_TRAJ = 5, 32  # the prediction rows: psp.tables.DEFAULT_N_REF exemplars, generate's 32 candidates
+BATCH = 48  # jobs stepped together, as psp generate's default shard: 666 at once held 16 GB
 
 
 @dataclass(frozen=True)
@@ -51,8 +51,8 @@ class NewMap:
     song_hash: str
     characteristic: str
     difficulty: str
-    origin: Path          # the folder or zip the user gave
-    beatmap: object       # generator.beatmap.types.Beatmap
+    origin: Path  # the folder or zip the user gave
+    beatmap: object  # generator.beatmap.types.Beatmap
 
     @property
     def cache_name(self) -> str:
@@ -87,16 +87,31 @@ def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
     if not any(d.characteristic == STANDARD for d in info.difficulties):
         chars = info.characteristics()
         rotating = [c for c in chars if c in ROTATING_CHARACTERISTICS]
-        why = (f"{rotating[0]} maps rotate the lanes around the player, which psp does not model" if rotating
-               else f"no Standard difficulty (it has {', '.join(chars) or 'none'})")
-        raise MapError(why, file=info.info_file, field="characteristic",
-                       hint="psp plays the Standard characteristic only")
-    wanted = [info.find(difficulty, STANDARD)] if difficulty is not None else \
-        [d for d in info.difficulties if d.characteristic == STANDARD]
+        why = (
+            f"{rotating[0]} maps rotate the lanes around the player, which psp does not model"
+            if rotating
+            else f"no Standard difficulty (it has {', '.join(chars) or 'none'})"
+        )
+        raise MapError(
+            why, file=info.info_file, field="characteristic", hint="psp plays the Standard characteristic only"
+        )
+    wanted = (
+        [info.find(difficulty, STANDARD)]
+        if difficulty is not None
+        else [d for d in info.difficulties if d.characteristic == STANDARD]
+    )
     name = slug(found.name) or "map"
-    return [NewMap(f"{name}-{entry.song_hash[:6].lower()}-{d.difficulty}", entry.song_hash, STANDARD,
-                   d.difficulty, found.origin, load_beatmap(info.map_dir, d.difficulty, STANDARD))
-            for d in wanted]
+    return [
+        NewMap(
+            f"{name}-{entry.song_hash[:6].lower()}-{d.difficulty}",
+            entry.song_hash,
+            STANDARD,
+            d.difficulty,
+            found.origin,
+            load_beatmap(info.map_dir, d.difficulty, STANDARD),
+        )
+        for d in wanted
+    ]
 
 
 def workspace_selection(ws: Workspace, home: ModelHome | None = None) -> str:
@@ -113,11 +128,12 @@ def workspace_selection(ws: Workspace, home: ModelHome | None = None) -> str:
 
 def _read_cache(path: Path) -> pd.DataFrame:
     rows = pd.read_csv(path, dtype={"player_id": str, "map_id": str, "role": str, "model": str, "selection": str})
-    return rows if "selection" in rows.columns else rows.assign(selection="best")   # made before the column
+    return rows if "selection" in rows.columns else rows.assign(selection="best")  # made before the column
 
 
-def cached_rows(ws: Workspace, m: NewMap, model_digest: str | None, seed: int, n_traj: int = N_TRAJ,
-                selection: str = "best") -> pd.DataFrame:
+def cached_rows(
+    ws: Workspace, m: NewMap, model_digest: str | None, seed: int, n_traj: int = N_TRAJ, selection: str = "best"
+) -> pd.DataFrame:
     """The cached rollout scores of ``m`` made by the checkpoint ``model_digest`` (any, when None), ``seed``,
     ``n_traj`` candidates per chunk and ``selection``."""
     path = ws.coldstart_dir / m.cache_name
@@ -142,8 +158,15 @@ def panel_of(ws: Workspace) -> list[str]:
     return panel_players(ws.synthetic_meta("K")) or []
 
 
-def missing_jobs(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], model_digest: str | None,
-                 seed: int, n_traj: int = N_TRAJ, selection: str = "best") -> pd.DataFrame:
+def missing_jobs(
+    ws: Workspace,
+    maps: list[NewMap],
+    wanted: dict[str, str],
+    model_digest: str | None,
+    seed: int,
+    n_traj: int = N_TRAJ,
+    selection: str = "best",
+) -> pd.DataFrame:
     """(player_id, map_id, role) of ``wanted`` (player → role) not cached yet for each map."""
     out = []
     for m in maps:
@@ -152,9 +175,15 @@ def missing_jobs(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], mode
     return pd.DataFrame(out, columns=["player_id", "map_id", "role"])
 
 
-def roll_new_maps(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], seed: int = 0,
-                  progress: Callable[[int, int], None] | None = None, n_traj: int = N_TRAJ,
-                  generator: str | Path | None = None):
+def roll_new_maps(
+    ws: Workspace,
+    maps: list[NewMap],
+    wanted: dict[str, str],
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    n_traj: int = N_TRAJ,
+    generator: str | Path | None = None,
+):
     """Scores of every player in ``wanted`` (player → role ``own``/``agent``; a donor's agents by their row ids,
     psp.donor) on every map, from the cache or rolled out now (then cached) by ws's player model or the donor's
     (``generator``, else the manifest's link). Returns (rows with ``CACHE_COLUMNS``, the rollouts made now by
@@ -164,15 +193,23 @@ def roll_new_maps(ws: Workspace, maps: list[NewMap], wanted: dict[str, str], see
     todo = missing_jobs(ws, maps, wanted, digest, seed, n_traj, selection)
     rollouts = {}
     if len(todo):
-        made, _ = roll_out(ws, maps, todo.assign(player_id=todo["player_id"].map(home.model_id)), seed, progress,
-                           n_traj, selection, home=home)
+        made, _ = roll_out(
+            ws,
+            maps,
+            todo.assign(player_id=todo["player_id"].map(home.model_id)),
+            seed,
+            progress,
+            n_traj,
+            selection,
+            home=home,
+        )
         rollouts = {(home.row_id(p), mid): r for (p, mid), r in made.items()}
         by_map = {m.map_id: m for m in maps}
-        scores = pd.DataFrame([(p, mid, r.score) for (p, mid), r in rollouts.items()],
-                              columns=["player_id", "map_id", "score"]).merge(todo, on=["player_id", "map_id"])
+        scores = pd.DataFrame(
+            [(p, mid, r.score) for (p, mid), r in rollouts.items()], columns=["player_id", "map_id", "score"]
+        ).merge(todo, on=["player_id", "map_id"])
         for mid, part in scores.groupby("map_id"):
-            _store(ws, by_map[mid], part.assign(model=digest, seed=int(seed), n_traj=int(n_traj),
-                                                selection=selection))
+            _store(ws, by_map[mid], part.assign(model=digest, seed=int(seed), n_traj=int(n_traj), selection=selection))
     rows = pd.concat([cached_rows(ws, m, digest, seed, n_traj, selection) for m in maps], ignore_index=True)
     rows = rows[rows["player_id"].isin(list(wanted))].reset_index(drop=True)
     return rows, rollouts
@@ -185,8 +222,16 @@ def _checkpoint_digest(ws: Workspace) -> str:
     return file_digest(ck)
 
 
-def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 0, progress=None,
-             n_traj: int = N_TRAJ, selection: str | None = None, home: ModelHome | None = None):
+def roll_out(
+    ws: Workspace,
+    maps: list[NewMap],
+    todo: pd.DataFrame,
+    seed: int = 0,
+    progress=None,
+    n_traj: int = N_TRAJ,
+    selection: str | None = None,
+    home: ModelHome | None = None,
+):
     """Roll out ``todo`` (player_id — the model's ids —, map_id, role; batches of one role, at most ``BATCH``
     jobs) with the workspace's model, or the donor's of ``home``, and ``selection`` (default
     :func:`workspace_selection`): ({(player, map_id): Rollout}, {player: height}). ``progress(done, total)`` as
@@ -204,7 +249,7 @@ def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 
     for role in ("own", AGENT):
         variant = Variant(N_REF, int(n_traj), selection, role)
         jobs = plan(todo[todo["role"] == role], [variant], seed) if (todo["role"] == role).any() else todo.iloc[:0]
-        batches += [(variant, jobs.iloc[s:s + BATCH]) for s in range(0, len(jobs), BATCH)]
+        batches += [(variant, jobs.iloc[s : s + BATCH]) for s in range(0, len(jobs), BATCH)]
     for variant, jobs in batches:
         made = [maker.job(r)[0] for r in jobs.itertuples()]
 
@@ -220,7 +265,7 @@ def roll_out(ws: Workspace, maps: list[NewMap], todo: pd.DataFrame, seed: int = 
     return out, heights
 
 
-MIN_BAND_WIDTH = 0.10   # a default band narrower than this holds too few plays to rank by (a tenth of the scale)
+MIN_BAND_WIDTH = 0.10  # a default band narrower than this holds too few plays to rank by (a tenth of the scale)
 
 
 def default_band(ws: Workspace, player_id: str) -> tuple[float, float]:
@@ -239,9 +284,19 @@ def default_band(ws: Workspace, player_id: str) -> tuple[float, float]:
     return round(lo, 3), round(hi, 3)
 
 
-def recommend_new_maps(ws: Workspace, player_id: str, maps_dir, band: tuple[float, float] | None = None,
-                       difficulty: str | None = None, seed: int = 0, progress=None, ensemble=None,
-                       n_traj: int = N_TRAJ, by: str = "band", generator: str | Path | None = None) -> dict:
+def recommend_new_maps(
+    ws: Workspace,
+    player_id: str,
+    maps_dir,
+    band: tuple[float, float] | None = None,
+    difficulty: str | None = None,
+    seed: int = 0,
+    progress=None,
+    ensemble=None,
+    n_traj: int = N_TRAJ,
+    by: str = "band",
+    generator: str | Path | None = None,
+) -> dict:
     """Rank brand-new maps for ``player_id`` by the probability of scoring in ``band`` (default
     :func:`default_band`; ``by="score"``: by predicted score): simulate the player and the agent panel (cached),
     fold the maps into the recommender (WS/fit/recommender) from those rows, predict. With a donor's player model
@@ -254,23 +309,51 @@ def recommend_new_maps(ws: Workspace, player_id: str, maps_dir, band: tuple[floa
     maps = read_new_maps(maps_dir, difficulty)
     panel = [p for p in panel_of(ws) if p in set(ens.players)]
     if home.donor and not panel:
-        raise WorkspaceError("a donor's player model folds new maps in from its agent panel, and the recommender "
-                             "holds none of its agents", file=ws.synthetic_meta("K"), field="agents",
-                             hint="psp generate --generator WS --agents-per-map A, then psp fit")
+        raise WorkspaceError(
+            "a donor's player model folds new maps in from its agent panel, and the recommender "
+            "holds none of its agents",
+            file=ws.synthetic_meta("K"),
+            field="agents",
+            hint="psp generate --generator WS --agents-per-map A, then psp fit",
+        )
     wanted = {**{p: AGENT for p in panel}, **({} if home.donor else {player_id: "own"})}
     rows, made = roll_new_maps(ws, maps, wanted, seed, progress, n_traj, generator=generator)
-    notes = [] if panel else ["no agent panel in the recommender: new maps are folded in from the player's own "
-                              "rollout only (psp generate --agents-per-map A, then psp fit)"]
+    notes = (
+        []
+        if panel
+        else [
+            "no agent panel in the recommender: new maps are folded in from the player's own "
+            "rollout only (psp generate --agents-per-map A, then psp fit)"
+        ]
+    )
     if home.donor:
-        notes.append(f"player model of {home.ws.root}: new maps are folded in from its {len(panel)}-agent panel; "
-                     "the player is not simulated (no motion of theirs in the donor)")
+        notes.append(
+            f"player model of {home.ws.root}: new maps are folded in from its {len(panel)}-agent panel; "
+            "the player is not simulated (no motion of theirs in the donor)"
+        )
     fold_in(ens, rows.assign(source="K")[["player_id", "map_id", "score", "source"]])
     table = recommend(ens, player_id, top=None, band=band, maps=[m.map_id for m in maps], include_played=True, by=by)
     info = {m.map_id: m for m in maps}
     own = rows[rows["player_id"] == player_id].set_index("map_id")["score"]
-    recs = [dict(map_id=r.map_id, folder=str(info[r.map_id].origin), difficulty=info[r.map_id].difficulty,
-                 song_hash=info[r.map_id].song_hash, y_pred=float(r.y_pred), y_std=float(r.y_std),
-                 p_band=float(r.p_band), simulated_score=float(own[r.map_id]) if r.map_id in own.index else None)
-            for r in table.itertuples()]
-    return dict(player_id=player_id, band=list(band), agents=len(panel), recommendations=recs, notes=notes,
-                simulated=len(made), generator=str(home.ws.root) if home.donor else None)
+    recs = [
+        dict(
+            map_id=r.map_id,
+            folder=str(info[r.map_id].origin),
+            difficulty=info[r.map_id].difficulty,
+            song_hash=info[r.map_id].song_hash,
+            y_pred=float(r.y_pred),
+            y_std=float(r.y_std),
+            p_band=float(r.p_band),
+            simulated_score=float(own[r.map_id]) if r.map_id in own.index else None,
+        )
+        for r in table.itertuples()
+    ]
+    return dict(
+        player_id=player_id,
+        band=list(band),
+        agents=len(panel),
+        recommendations=recs,
+        notes=notes,
+        simulated=len(made),
+        generator=str(home.ws.root) if home.donor else None,
+    )

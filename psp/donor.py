@@ -33,15 +33,15 @@ from generator.io import file_digest, write_json_atomic
 from generator.world import WorldReader
 from psp.workspace import Workspace
 
-DONOR_PREFIX = "donor:"       # agent rows of a donor's panel: ids apart from the workspace's own players
-LINK_KEY = "generator"        # the manifest key psp generate --generator writes
+DONOR_PREFIX = "donor:"  # agent rows of a donor's panel: ids apart from the workspace's own players
+LINK_KEY = "generator"  # the manifest key psp generate --generator writes
 
 
 @dataclass(frozen=True)
 class ModelHome:
     """Where a workspace's player model and agent panel live: the workspace itself, or a donor workspace."""
 
-    ws: Workspace                 # the workspace holding checkpoint, cache and paper split
+    ws: Workspace  # the workspace holding checkpoint, cache and paper split
     donor: bool = False
 
     def row_id(self, model_id: str) -> str:
@@ -52,7 +52,7 @@ class ModelHome:
         """The model's player id of a synthetic row's player (the inverse of :meth:`row_id`)."""
         row_id = str(row_id)
         if self.donor and row_id.startswith(DONOR_PREFIX):
-            return row_id[len(DONOR_PREFIX):]
+            return row_id[len(DONOR_PREFIX) :]
         return row_id
 
 
@@ -70,8 +70,12 @@ def model_home(ws: Workspace, generator: str | Path | None = None) -> ModelHome:
         return ModelHome(ws)
     root = link.get("workspace") if isinstance(link, dict) else None
     if not root or not Path(root).is_dir():
-        raise WorkspaceError(f"the linked donor workspace {root!r} is not there", file=ws.manifest,
-                             field=f"{LINK_KEY}.workspace", hint="give --generator WS again (psp generate records it)")
+        raise WorkspaceError(
+            f"the linked donor workspace {root!r} is not there",
+            file=ws.manifest,
+            field=f"{LINK_KEY}.workspace",
+            hint="give --generator WS again (psp generate records it)",
+        )
     return _home(ws, Workspace.at(root))
 
 
@@ -107,7 +111,7 @@ def workspace_maps(ws: Workspace) -> tuple[list[str], Callable[[str], object]]:
         return sorted(reader.maps["map_id"].astype(str)), reader.beatmap
     if kind == STORE_KIND:
         return _table_maps(ws, ws.maps_csv, ws.replay_maps_dir)
-    return _table_maps(ws, ws.maps_csv, ws.maps_dir)     # psp ingest --scores: WS/world/maps.csv + map folders
+    return _table_maps(ws, ws.maps_csv, ws.maps_dir)  # psp ingest --scores: WS/world/maps.csv + map folders
 
 
 def _table_maps(ws: Workspace, maps_csv: Path, maps_dir: Path):
@@ -122,8 +126,11 @@ def _table_maps(ws: Workspace, maps_csv: Path, maps_dir: Path):
         if map_id not in rows.index:
             raise WorkspaceError(f"unknown map_id {map_id!r}", file=maps_csv, field="map_id")
         r = rows.loc[map_id]
-        char = r["characteristic"] if "characteristic" in rows.columns and isinstance(r["characteristic"], str) \
+        char = (
+            r["characteristic"]
+            if "characteristic" in rows.columns and isinstance(r["characteristic"], str)
             else "Standard"
+        )
         return load_beatmap(maps_dir / str(r["folder"]), str(r["difficulty"]), char)
 
     return sorted(rows.index.astype(str)), beatmap

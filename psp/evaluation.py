@@ -24,9 +24,13 @@ def score(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
     n = int(ok.sum())
     varies = n > 2 and np.ptp(yp) > 1e-12 and np.ptp(yt) > 1e-12  # r of a constant prediction is undefined
     r = float(np.corrcoef(yt, yp)[0, 1]) if varies else float("nan")
-    return dict(mse=float(se.mean()) if n else float("nan"),
-                mse_se=float(se.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
-                r=r, n=n, coverage=float(ok.mean()) if len(ok) else float("nan"))
+    return dict(
+        mse=float(se.mean()) if n else float("nan"),
+        mse_se=float(se.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
+        r=r,
+        n=n,
+        coverage=float(ok.mean()) if len(ok) else float("nan"),
+    )
 
 
 def within_group_r(y_true, y_pred, groups, min_group: int = 2) -> dict:
@@ -52,15 +56,21 @@ def _model_rows(frame: pd.DataFrame) -> dict:
     se = (frame["y_true"] - frame["y_pred"]) ** 2
     per_pair = se.groupby([frame["player_id"], frame["map_id"]]).mean().dropna()
     n = len(per_pair)
-    return dict(mse=float(se.mean()), mse_se=float(per_pair.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
-                r=float(np.nanmean([p["r"] for p in pooled])) if any(np.isfinite(p["r"]) for p in pooled)
-                else float("nan"),
-                within_map_r=float(np.nanmean([w["r"] for w in within])) if any(np.isfinite(w["r"]) for w in within)
-                else float("nan"), n=n, n_maps=int(frame["map_id"].nunique()))
+    return dict(
+        mse=float(se.mean()),
+        mse_se=float(per_pair.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
+        r=float(np.nanmean([p["r"] for p in pooled])) if any(np.isfinite(p["r"]) for p in pooled) else float("nan"),
+        within_map_r=float(np.nanmean([w["r"] for w in within]))
+        if any(np.isfinite(w["r"]) for w in within)
+        else float("nan"),
+        n=n,
+        n_maps=int(frame["map_id"].nunique()),
+    )
 
 
-def held_out_map_metrics(predictions: pd.DataFrame, difficulty: pd.Series | None = None,
-                         main_embed: int | None = None) -> dict:
+def held_out_map_metrics(
+    predictions: pd.DataFrame, difficulty: pd.Series | None = None, main_embed: int | None = None
+) -> dict:
     """{"within_map": {model: figures}, "by_difficulty": {difficulty: {model: figures}}} of a fit's
     predictions (``psp.experiment.PRED_COLUMNS``): figures are pooled MSE ± SE and r and the within-map r
     (:func:`within_group_r`, averaged over seeds). FM rows of other embedding sizes than ``main_embed`` are left
@@ -71,6 +81,8 @@ def held_out_map_metrics(predictions: pd.DataFrame, difficulty: pd.Series | None
     out = {"within_map": {m: _model_rows(g) for m, g in p.groupby("model", sort=False)}}
     if difficulty is not None and len(p):
         level = p["map_id"].astype(str).map(difficulty.astype(str))
-        out["by_difficulty"] = {str(lv): {m: _model_rows(g) for m, g in part.groupby("model", sort=False)}
-                                for lv, part in p.groupby(level.fillna("unknown"), sort=True)}
+        out["by_difficulty"] = {
+            str(lv): {m: _model_rows(g) for m, g in part.groupby("model", sort=False)}
+            for lv, part in p.groupby(level.fillna("unknown"), sort=True)
+        }
     return out

@@ -47,20 +47,15 @@ from psp.baselines import BiasesBaseline, MapFeaturesBaseline, MeanBaseline, Pla
 from psp.evaluation import held_out_map_metrics, score
 from psp.fm import default_device
 from psp.fm_kinds import FM_KINDS, fm_class
+from psp.sources.registry import fit_configs, tables
 from psp.splits import PAIR, Split, check_r
-from psp.tables import HUMAN, ORACLE, SYNTHETIC_SOURCES
+from psp.tables import HUMAN
 
-CONFIGS = {"none": (), "K": ("K",), "P": ("P",), "KP": ("K", "P"), ORACLE: (ORACLE,),
-           "K-agents": ("K",), f"{ORACLE}-agents": (ORACLE,), "KP-own": ("K", "P")}
-# which sources of the reference rows (the paper's P plan: the expert reference players) a configuration takes.
-# KP as the paper builds it: the experts' P rows and the same experts' K rows (the rollouts P tracked), so KP
-# adds to K both the tracked motion and its untracked original; KP-own (psp's variant until 2026-12-25, a
-# labelled extra, fitted when named) takes the experts' P rows only. Every other configuration takes the P rows
-# of its sources.
-REFERENCE_SOURCES = {"KP": ("K", "P"), "KP-own": ("P",)}
-# agents-only configurations: R + the population agents' rows on the maps of N ∪ R (psp.agents), no row of a
-# pair's own player
-AGENT_CONFIGS = ("K-agents", f"{ORACLE}-agents")
+# The fit configurations (none, K, P, KP, oracle, K-agents, oracle-agents, KP-own, ...) are the registered
+# sources' (psp.sources.registry.fit_configs): a configuration's sources, whether it is agents-only (R + a
+# panel's rows, no own-player row: psp.agents) and which sources' reference-panel rows it takes (KP as the paper
+# builds it: the experts' P rows and the same experts' K rows, the rollouts P tracked; KP-own, a labelled extra
+# fitted when named, the experts' P rows only; P: its P rows).
 # the FM configurations of the held-out-maps protocol (run_maps)
 MAPS_CONFIGS = ("map_features", "K-agents", "K-agents+map_features")
 SWEEP = (1, 2, 4, 8, 16, 32, 64)
@@ -70,8 +65,17 @@ PAPER_FM = dict(embed_dim=16, batch_size=512, dropout=0.5, lr=3e-4, weight_decay
 # acts as a strong penalty on the interaction terms (held-out MSE ~3-4x the noise floor); this preset keeps
 # the paper's optimiser (lazy AdamW, wd 0.1) with a larger step, a per-occurrence L2 instead of dropout, and
 # reduce-on-plateau (two x0.3 learning-rate cuts before stopping).
-TUNED_FM = dict(embed_dim=16, batch_size=1024, dropout=0.0, dropout_linear=0.0, lr=5e-3, weight_decay=0.1, l2=0.005,
-                lr_decays=2, patience=4)
+TUNED_FM = dict(
+    embed_dim=16,
+    batch_size=1024,
+    dropout=0.0,
+    dropout_linear=0.0,
+    lr=5e-3,
+    weight_decay=0.1,
+    l2=0.005,
+    lr_decays=2,
+    patience=4,
+)
 PRESETS = {"paper": PAPER_FM, "tuned": TUNED_FM}
 # The Bayesian FM (Gibbs sampling, psp.fm_bayes): no learning rate or regulariser to tune; 100 sweeps (the first
 # 20 burn-in) beat the tuned SGD FM and myFM at equal fit time on the planted peers table (benchmarks/RESULTS.md).
@@ -82,7 +86,7 @@ MODELS = {kind: (cls, {"sgd": PAPER_FM, "bayes": BAYES_FM}[kind]) for kind, cls 
 
 @dataclass(frozen=True)
 class Run:
-    model: str       # e.g. "fm:KP" or "fm"
+    model: str  # e.g. "fm:KP" or "fm"
     embed: int
     seed: int
 
@@ -91,27 +95,33 @@ class Run:
         return f"{self.model.replace(':', '_')}/e{self.embed}/s{self.seed}"
 
 
-def training_rows(split: Split, synthetic: pd.DataFrame | None, config: str,
-                  agents: pd.DataFrame | None = None, references: pd.DataFrame | None = None) -> pd.DataFrame:
+def training_rows(
+    split: Split,
+    synthetic: pd.DataFrame | None,
+    config: str,
+    agents: pd.DataFrame | None = None,
+    references: pd.DataFrame | None = None,
+) -> pd.DataFrame:
     """The training rows of ``config``: R (human, flagged human) + the ``synthetic`` rows of its sources for
     the pairs in N ∪ R (each pair's own player) + the ``references`` rows of its sources — the paper's P plan:
     the expert reference players' rows on the maps of N ∪ R, which enter by the panels' one rule
-    (:func:`psp.agents.agent_training_rows`: never a test pair itself) — the sources ``REFERENCE_SOURCES`` names
-    (KP: the experts' P and K rows; every other configuration: P's). An agents-only configuration is R +
+    (:func:`psp.agents.agent_training_rows`: never a test pair itself) — of the sources its FitConfig's
+    ``references`` names (KP: the experts' P and K rows; P, KP-own: P's). An agents-only configuration is R +
     the ``agents`` rows of its source alone, with no own-player row.
 
     ``synthetic`` rows of other players are not used: P rows of the paper plan come as ``references``
     (psp.physics_generate.load_p_rows), and only when tracked from the panel's K rollouts."""
     r = split.train[PAIR + ["score"]].assign(source=HUMAN)
-    sources = CONFIGS[config]
-    if config in AGENT_CONFIGS:
+    cfg = fit_configs()[config]
+    sources = cfg.sources
+    if cfg.agents:
         return pd.concat([r, agent_training_rows(split, agents, sources)], ignore_index=True)
     parts = [r]
     if sources and synthetic is not None and len(synthetic):
         syn = synthetic[synthetic["source"].isin(sources)]
         syn = syn.merge(split.holdout_pairs.drop_duplicates(), on=PAIR, how="inner")
         parts.append(syn[PAIR + ["score", "source"]])
-    refs = REFERENCE_SOURCES.get(config, tuple(s for s in sources if s == "P"))
+    refs = cfg.references
     if refs and references is not None and len(references):
         parts.append(agent_training_rows(split, references, refs))
     return pd.concat(parts, ignore_index=True)
@@ -130,17 +140,33 @@ def _fingerprint(rows: pd.DataFrame, test: pd.DataFrame, params: dict) -> str:
     return h.hexdigest()[:16]
 
 
-_score = score          # the one home of a model's MSE ± SE and r: psp.evaluation
+_score = score  # the one home of a model's MSE ± SE and r: psp.evaluation
 
 
 def _predictions(test: pd.DataFrame, y_pred: np.ndarray, model: str, seed, embed) -> pd.DataFrame:
-    return pd.DataFrame({"player_id": test["player_id"].to_numpy(), "map_id": test["map_id"].to_numpy(),
-                         "y_true": test["score"].to_numpy(float), "y_pred": y_pred, "model": model,
-                         "seed": seed, "embed": embed})[PRED_COLUMNS]
+    return pd.DataFrame(
+        {
+            "player_id": test["player_id"].to_numpy(),
+            "map_id": test["map_id"].to_numpy(),
+            "y_true": test["score"].to_numpy(float),
+            "y_pred": y_pred,
+            "model": model,
+            "seed": seed,
+            "embed": embed,
+        }
+    )[PRED_COLUMNS]
 
 
-def _fit_run(run: Run, rows: pd.DataFrame, test: pd.DataFrame, fm_params: dict, features: tuple,
-             out_dir: Path, device: str | None, model: str = "sgd") -> dict:
+def _fit_run(
+    run: Run,
+    rows: pd.DataFrame,
+    test: pd.DataFrame,
+    fm_params: dict,
+    features: tuple,
+    out_dir: Path,
+    device: str | None,
+    model: str = "sgd",
+) -> dict:
     """Fit one FM run unless its folder already holds a run with the same fingerprint; return run.json."""
     params = dict(fm_params, embed_dim=run.embed, seed=run.seed, features=features or None, unknown="ignore")
     final = out_dir / "runs" / run.folder
@@ -157,10 +183,19 @@ def _fit_run(run: Run, rows: pd.DataFrame, test: pd.DataFrame, fm_params: dict, 
     cls = MODELS[model][0]
     est = cls(**params, device=device).fit(rows)
     y_pred = est.predict(test)
-    meta = dict(model=run.model, fm_model=model, embed=run.embed, seed=run.seed, fingerprint=fp, n_train=len(rows),
-                fit_seconds=est.fit_seconds_, n_epochs=est.n_epochs_, val_mse=est.val_mse_,
-                params={k: v for k, v in est.get_params().items() if k != "device"},
-                **_score(test["score"].to_numpy(float), y_pred))
+    meta = dict(
+        model=run.model,
+        fm_model=model,
+        embed=run.embed,
+        seed=run.seed,
+        fingerprint=fp,
+        n_train=len(rows),
+        fit_seconds=est.fit_seconds_,
+        n_epochs=est.n_epochs_,
+        val_mse=est.val_mse_,
+        params={k: v for k, v in est.get_params().items() if k != "device"},
+        **_score(test["score"].to_numpy(float), y_pred),
+    )
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
@@ -180,10 +215,11 @@ def _fit_run(run: Run, rows: pd.DataFrame, test: pd.DataFrame, fm_params: dict, 
 @dataclass(frozen=True)
 class FitContext:
     """What every FM run reads: the training sets (features joined), the test rows and the fit settings."""
+
     train_sets: dict
-    test: dict                # model name -> test rows with that model's features joined
+    test: dict  # model name -> test rows with that model's features joined
     fm_params: dict
-    features: dict            # model name -> its feature columns
+    features: dict  # model name -> its feature columns
     out_dir: Path
     device: str | None
     model: str
@@ -191,8 +227,16 @@ class FitContext:
 
 def fit_job(ctx: FitContext, run: Run) -> dict:
     """One FM run as an executor job: fit (or resume) it into its run folder; returns its run.json."""
-    return _fit_run(run, ctx.train_sets[run.model], ctx.test[run.model], ctx.fm_params, ctx.features[run.model],
-                    ctx.out_dir, ctx.device, ctx.model)
+    return _fit_run(
+        run,
+        ctx.train_sets[run.model],
+        ctx.test[run.model],
+        ctx.fm_params,
+        ctx.features[run.model],
+        ctx.out_dir,
+        ctx.device,
+        ctx.model,
+    )
 
 
 def fit_backend(backend: Backend | None, device: str | None) -> Backend:
@@ -202,8 +246,11 @@ def fit_backend(backend: Backend | None, device: str | None) -> Backend:
     if default_device(device).type != "cuda":
         return backend
     if backend.kind == "local" and backend.workers > 1:
-        raise ExecutorError("CUDA fits cannot run in forked local workers", field="--workers",
-                            hint="use --workers 1, --device cpu, or --backend ray")
+        raise ExecutorError(
+            "CUDA fits cannot run in forked local workers",
+            field="--workers",
+            hint="use --workers 1, --device cpu, or --backend ray",
+        )
     return backend.on_device(True)
 
 
@@ -214,19 +261,85 @@ def _aggregate(preds: list[pd.DataFrame], runs: list[dict]) -> dict:
     frame["se"] = (frame["y_true"] - frame["y_pred"]) ** 2
     per_pair = frame.groupby(PAIR)["se"].mean().dropna()
     n = len(per_pair)
-    return dict(mse=float(frame["se"].mean()), mse_se=float(per_pair.std(ddof=1) / np.sqrt(n)) if n > 1 else
-                float("nan"), r=_nanmean([r["r"] for r in runs]), n=n,
-                fit_seconds=float(np.mean([r["fit_seconds"] for r in runs])),
-                mse_seeds=[r["mse"] for r in runs], seeds=[r["seed"] for r in runs], embed=runs[0]["embed"],
-                n_train=runs[0]["n_train"], n_epochs=[r["n_epochs"] for r in runs])
+    return dict(
+        mse=float(frame["se"].mean()),
+        mse_se=float(per_pair.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
+        r=_nanmean([r["r"] for r in runs]),
+        n=n,
+        fit_seconds=float(np.mean([r["fit_seconds"] for r in runs])),
+        mse_seeds=[r["mse"] for r in runs],
+        seeds=[r["seed"] for r in runs],
+        embed=runs[0]["embed"],
+        n_train=runs[0]["n_train"],
+        n_epochs=[r["n_epochs"] for r in runs],
+    )
 
 
-def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_dir: str | Path,
-                   baselines: dict[str, tuple] | None = None, embeds: Iterable[int] = (16,), main_embed: int = 16,
-                   seeds: Iterable[int] = range(5), fm_params: dict | None = None,
-                   features: pd.DataFrame | None = None, device: str | None = None, progress: bool = True,
-                   meta: dict | None = None, model: str = "sgd", backend: Backend | None = None,
-                   model_features: dict | None = None, evaluate=None) -> dict:
+def _fit_baselines(baselines: dict, test: pd.DataFrame, test_f: pd.DataFrame, out_dir: Path):
+    """Fit each baseline (name → (estimator, rows)) in this process, score it on ``test`` and save it under
+    ``out_dir/models``; returns (metrics by name, predictions)."""
+    configs, preds = {}, []
+    for name, (est, rows) in baselines.items():
+        t0 = time.perf_counter()
+        est.fit(rows)
+        secs = time.perf_counter() - t0
+        y_pred = est.predict(test_f)
+        configs[name] = dict(_score(test["score"].to_numpy(float), y_pred), fit_seconds=secs)
+        preds.append(_predictions(test, y_pred, name, np.nan, np.nan))
+        write_bytes_atomic(out_dir / "models" / f"{name.replace(':', '_')}.pkl", pickle.dumps(est))
+    return configs, preds
+
+
+def _run_fits(context: FitContext, runs: list[Run], backend: Backend, progress: bool) -> list[dict]:
+    """The FM runs as executor jobs (each writes its run folder); returns their run.json records."""
+    bar = tqdm(total=len(runs), desc="fitting", unit="run", disable=not progress)
+
+    def tick(i: int, _info) -> None:
+        bar.set_postfix_str(f"{runs[i].model} e{runs[i].embed} s{runs[i].seed}", refresh=False)
+        bar.update(1)
+
+    infos = run_jobs(fit_job, context, runs, backend, on_done=tick)
+    bar.close()
+    for folder in sorted({(context.out_dir / "runs" / r.folder).parent for r in runs}):
+        remove_leftovers(folder)  # no fit is live now: hidden temp folders are a killed worker's
+    return infos
+
+
+def _collect_runs(runs: list[Run], infos: list[dict], out_dir: Path, main_embed: int, configs: dict):
+    """Read the run folders back: seed-aggregated metrics per (model, embed) into the sweep, and those of
+    ``main_embed`` into ``configs``; returns (sweep, every run's predictions)."""
+    results: dict[tuple, list] = {}
+    preds, sweep = [], {}
+    for run, info in zip(runs, infos):
+        pred = pd.read_csv(out_dir / "runs" / run.folder / "predictions.csv", dtype={"player_id": str, "map_id": str})
+        results.setdefault((run.model, run.embed), []).append((pred, info))
+        preds.append(pred)
+    for (name, embed), items in results.items():
+        agg = _aggregate([p for p, _ in items], [i for _, i in items])
+        sweep.setdefault(name, {})[str(embed)] = agg
+        if embed == main_embed:
+            configs[name] = agg
+    return sweep, preds
+
+
+def run_experiment(
+    train_sets: dict[str, pd.DataFrame],
+    test: pd.DataFrame,
+    out_dir: str | Path,
+    baselines: dict[str, tuple] | None = None,
+    embeds: Iterable[int] = (16,),
+    main_embed: int = 16,
+    seeds: Iterable[int] = range(5),
+    fm_params: dict | None = None,
+    features: pd.DataFrame | None = None,
+    device: str | None = None,
+    progress: bool = True,
+    meta: dict | None = None,
+    model: str = "sgd",
+    backend: Backend | None = None,
+    model_features: dict | None = None,
+    evaluate=None,
+) -> dict:
     """Fit every FM model in ``train_sets`` (name → training rows) × ``embeds`` × ``seeds`` and every baseline
     (name → (estimator, rows)), evaluate on ``test`` (human rows), write ``metrics.json``, ``predictions.csv``
     and the models under ``out_dir``; return the metrics dict. ``model`` picks the FM kind (``MODELS``:
@@ -237,7 +350,7 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
     and without map features on one test set); ``evaluate(predictions) -> dict`` adds entries to the metrics
     from every model's combined predictions before they are written."""
     out_dir = Path(out_dir)
-    fm_class(model)                                       # a clear error for an unknown kind
+    fm_class(model)  # a clear error for an unknown kind
     fm_params = dict(MODELS[model][1] if fm_params is None else fm_params)
     fm_params.pop("embed_dim", None)
     fm_params.pop("seed", None)
@@ -248,45 +361,39 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
     test_f = _with_features(test.reset_index(drop=True), features)
     feats = {name: (model_features or {}).get(name, features) for name in train_sets}
     cols = {name: tuple(f.columns) if f is not None else () for name, f in feats.items()}
-    all_preds, configs, sweep = [], {}, {}
-    for name, (est, rows) in (baselines or {}).items():
-        t0 = time.perf_counter()
-        est.fit(rows)
-        secs = time.perf_counter() - t0
-        y_pred = est.predict(test_f)
-        configs[name] = dict(_score(test["score"].to_numpy(float), y_pred), fit_seconds=secs)
-        all_preds.append(_predictions(test, y_pred, name, np.nan, np.nan))
-        write_bytes_atomic(out_dir / "models" / f"{name.replace(':', '_')}.pkl", pickle.dumps(est))
+    configs, all_preds = _fit_baselines(baselines or {}, test, test_f, out_dir)
     runs = [Run(name, e, s) for name in train_sets for e in embeds for s in seeds]
-    context = FitContext({name: _with_features(rows, feats[name]) for name, rows in train_sets.items()},
-                         {name: test_f if feats[name] is features else
-                          _with_features(test.reset_index(drop=True), feats[name]) for name in train_sets},
-                         fm_params, cols, out_dir, device, model)
-    bar = tqdm(total=len(runs), desc="fitting", unit="run", disable=not progress)
-
-    def tick(i: int, _info) -> None:
-        bar.set_postfix_str(f"{runs[i].model} e{runs[i].embed} s{runs[i].seed}", refresh=False)
-        bar.update(1)
-    infos = run_jobs(fit_job, context, runs, fit_backend(backend, device), on_done=tick)
-    bar.close()
-    for folder in sorted({(out_dir / "runs" / r.folder).parent for r in runs}):
-        remove_leftovers(folder)          # no fit is live now: hidden temp folders are a killed worker's
-    results: dict[tuple, list] = {}
-    for run, info in zip(runs, infos):
-        pred = pd.read_csv(out_dir / "runs" / run.folder / "predictions.csv", dtype={"player_id": str,
-                                                                                    "map_id": str})
-        results.setdefault((run.model, run.embed), []).append((pred, info))
-        all_preds.append(pred)
-    for (name, embed), items in results.items():
-        agg = _aggregate([p for p, _ in items], [i for _, i in items])
-        sweep.setdefault(name, {})[str(embed)] = agg
-        if embed == int(main_embed):
-            configs[name] = agg
-    metrics = dict(configs=configs, sweep=sweep,
-                   meta=dict(meta or {}, psp_version=__version__, fm_model=model, fm_params=fm_params,
-                             main_embed=int(main_embed),
-                             embeds=embeds, seeds=seeds, n_test=len(test), features=list(feat_cols),
-                             created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
+    context = FitContext(
+        {name: _with_features(rows, feats[name]) for name, rows in train_sets.items()},
+        {
+            name: test_f if feats[name] is features else _with_features(test.reset_index(drop=True), feats[name])
+            for name in train_sets
+        },
+        fm_params,
+        cols,
+        out_dir,
+        device,
+        model,
+    )
+    infos = _run_fits(context, runs, fit_backend(backend, device), progress)
+    sweep, preds = _collect_runs(runs, infos, out_dir, int(main_embed), configs)
+    all_preds += preds
+    metrics = dict(
+        configs=configs,
+        sweep=sweep,
+        meta=dict(
+            meta or {},
+            psp_version=__version__,
+            fm_model=model,
+            fm_params=fm_params,
+            main_embed=int(main_embed),
+            embeds=embeds,
+            seeds=seeds,
+            n_test=len(test),
+            features=list(feat_cols),
+            created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        ),
+    )
     if model_features:
         metrics["meta"]["model_features"] = {name: list(c) for name, c in cols.items()}
     predictions = pd.concat(all_preds, ignore_index=True)[PRED_COLUMNS]
@@ -297,23 +404,30 @@ def run_experiment(train_sets: dict[str, pd.DataFrame], test: pd.DataFrame, out_
     return metrics
 
 
-def run_paper(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
-              configs: Iterable[str] = ("none", "K", "P", "KP"), agents: pd.DataFrame | None = None,
-              references: pd.DataFrame | None = None, **kw) -> dict:
+def run_paper(
+    split: Split,
+    synthetic: pd.DataFrame | None,
+    out_dir: str | Path,
+    configs: Iterable[str] = ("none", "K", "P", "KP"),
+    agents: pd.DataFrame | None = None,
+    references: pd.DataFrame | None = None,
+    **kw,
+) -> dict:
     """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and a Player Sim baseline per
     synthetic source with own-player rows (K, P, oracle). ``synthetic`` holds the already selected rows
     (:func:`psp.tables.load_synthetic`), ``agents`` the agents' rows of the agents-only configurations,
     ``references`` the expert reference players' rows of the paper's P plan (:func:`training_rows`)."""
     check_r(split)
     configs = list(dict.fromkeys(configs))
+    known = fit_configs()
     for c in configs:
-        if c not in CONFIGS:
-            raise ValueError(f"unknown configuration {c!r}; expected one of {', '.join(CONFIGS)}")
+        if c not in known:
+            raise ValueError(f"unknown configuration {c!r}; expected one of {', '.join(known)}")
     train_sets = {f"fm:{c}": training_rows(split, synthetic, c, agents, references) for c in configs}
     r = split.train.assign(source=HUMAN)
     baselines = {"mean": (MeanBaseline(), r), "biases": (BiasesBaseline(unknown="ignore"), r)}
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
-    for src in SYNTHETIC_SOURCES:
+    for src in tables():
         if src in have:
             baselines[f"player_sim:{src}"] = (PlayerSim(src), synthetic)
     meta = dict(kw.pop("meta", {}) or {}, split=split.name, split_seed=split.seed, split_params=split.params)
@@ -331,9 +445,15 @@ def run_pairs(split: Split, synthetic: pd.DataFrame | None, out_dir: str | Path,
     return run_experiment({"fm": rows}, split.test, out_dir, baselines=baselines, meta=meta, **kw)
 
 
-def run_maps(split: Split, out_dir: str | Path, map_features: pd.DataFrame | None = None,
-             agents: pd.DataFrame | None = None, configs: Iterable[str] = (),
-             difficulty: pd.Series | None = None, **kw) -> dict:
+def run_maps(
+    split: Split,
+    out_dir: str | Path,
+    map_features: pd.DataFrame | None = None,
+    agents: pd.DataFrame | None = None,
+    configs: Iterable[str] = (),
+    difficulty: pd.Series | None = None,
+    **kw,
+) -> dict:
     """The held-out-maps experiment (a ``maps`` split: every play of the test maps is a test pair) with the
     baselines a user would try first and the FMs, on the same test pairs: ``mean``, ``player_bias`` (a new map
     has no bias) and, given ``map_features`` (map_id → numeric columns, psp.mapfeatures), ``map_features``
@@ -359,9 +479,16 @@ def run_maps(split: Split, out_dir: str | Path, map_features: pd.DataFrame | Non
         train_sets, model_features = {"fm": rows}, {"fm": None}
     main_embed = int(kw.get("main_embed", 16))
     meta = dict(kw.pop("meta", {}) or {}, split=split.name, split_seed=split.seed, split_params=split.params)
-    return run_experiment(train_sets, split.test, out_dir, baselines=baselines, meta=meta,
-                          model_features=model_features,
-                          evaluate=lambda p: held_out_map_metrics(p, difficulty, main_embed), **kw)
+    return run_experiment(
+        train_sets,
+        split.test,
+        out_dir,
+        baselines=baselines,
+        meta=meta,
+        model_features=model_features,
+        evaluate=lambda p: held_out_map_metrics(p, difficulty, main_embed),
+        **kw,
+    )
 
 
 def _nanmean(values) -> float:

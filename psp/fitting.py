@@ -29,41 +29,19 @@ import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
 from generator.executor import Backend
-from psp.agents import EXPERT, load_agent_rows
-from psp.experiment import (
-    AGENT_CONFIGS,
-    BAYES_FM,
-    CONFIGS,
-    MAPS_CONFIGS,
-    PRESETS,
-    SWEEP,
-    fit_backend,
-    run_maps,
-    run_pairs,
-    run_paper,
-)
+from psp.experiment import BAYES_FM, MAPS_CONFIGS, PRESETS, SWEEP, fit_backend, run_maps, run_pairs, run_paper
 from psp.fm import default_device
-from psp.generate import check_k_split
 from psp.mapfeatures import workspace_map_features
-from psp.physics_generate import load_p_rows, map_effort
+from psp.physics_generate import map_effort
 from psp.recommend import fit_recommender
+from psp.sources.base import FitLoad, check_k_split
+from psp.sources.registry import diagnostic, fit_configs, sources, tables
 from psp.splits import check_r, maps_split, pairs_split, paper_split, write_split
-from psp.tables import (
-    DEFAULT_N_REF,
-    DIAGNOSTIC_SOURCES,
-    HUMAN,
-    ORACLE,
-    SYNTHETIC_SOURCES,
-    ScoreTable,
-    load_map_features,
-    load_scores,
-    load_synthetic,
-    synthetic_meta,
-)
+from psp.tables import DEFAULT_N_REF, HUMAN, ScoreTable, load_map_features, load_scores, synthetic_meta
 from psp.workspace import Workspace
 
-LEADERBOARD_ROWS = 200_000      # human training rows from which the leaderboard-scale defaults apply
-LEADERBOARD_SAMPLES = 80        # stored Gibbs samples of a Bayesian FM at that scale (every post-burn-in state)
+LEADERBOARD_ROWS = 200_000  # human training rows from which the leaderboard-scale defaults apply
+LEADERBOARD_SAMPLES = 80  # stored Gibbs samples of a Bayesian FM at that scale (every post-burn-in state)
 SEEDS, RECOMMENDER_SEEDS = 5, 3  # the defaults below that scale
 TEST_FRACTION = {"pairs": 0.1, "maps": 0.2}
 SPLITS = ("paper", "pairs", "maps")
@@ -73,6 +51,7 @@ SPLITS = ("paper", "pairs", "maps")
 class FitRequest:
     """Everything ``psp fit`` is asked to do (the command's flags, same names and defaults; None = the
     default that depends on the inputs)."""
+
     workspace: Path | None = None
     scores: Path | None = None
     synthetic: str | None = None
@@ -113,6 +92,7 @@ class FitRequest:
 class FitResult:
     """What a fit wrote and what the command prints: metrics (as in ``metrics.json``), the split's name and
     sizes, the output folder, notes for the user, and P's row information when P's rows were fitted."""
+
     metrics: dict
     split: str
     n_train: int
@@ -130,8 +110,8 @@ class _Inputs:
     out: Path
     splits_dir: Path | None
     meta: dict
-    references: pd.DataFrame | None           # P's paper-plan rows (the expert reference players)
-    expert_k: pd.DataFrame | None = None       # the same experts' K rows (configuration KP)
+    references: pd.DataFrame | None  # reference-panel rows (P's paper plan: the expert reference players)
+    expert_k: pd.DataFrame | None = None  # reference rows outside the recommender (the same experts' K rows: KP)
     notes: list = field(default_factory=list)
 
 
@@ -146,15 +126,21 @@ def fit(req: FitRequest) -> FitResult:
     split_name = req.split or ("paper" if req.workspace is not None else "pairs")
     if split_name not in SPLITS:
         raise TableError(f"unknown split {split_name!r}; expected one of {', '.join(SPLITS)}", field="--split")
-    if split_name != "paper" and req.synthetic is not None and ORACLE in [c.strip() for c in req.synthetic.split(",")]:
-        raise TableError("the oracle diagnostic is compared only in the paper protocol", field="--synthetic",
-                         hint="drop oracle from --synthetic, or use --split paper")
+    named = [] if req.synthetic is None else [c.strip() for c in req.synthetic.split(",")]
+    if split_name != "paper" and set(named) & set(diagnostic()):
+        raise TableError(
+            f"the {sorted(set(named) & set(diagnostic()))[0]} diagnostic is compared only in the paper protocol",
+            field="--synthetic",
+            hint="drop oracle from --synthetic, or use --split paper",
+        )
     split, configs, agents, maps_inputs = _split_and_configs(req, inp, split_name)
     seeds, rec_seeds, scale = _scale_defaults(req, len(split.train))
     if scale and req.recommender_seeds is None:
-        inp.notes.append(f"note: {len(split.train):,} training rows (leaderboard scale): one seed and no recommender "
-                         f"by default; --recommender-seeds 1 fits the recommender (its FM runs the sweeps the "
-                         f"experiment chose), --seeds N more seeds")
+        inp.notes.append(
+            f"note: {len(split.train):,} training rows (leaderboard scale): one seed and no recommender "
+            f"by default; --recommender-seeds 1 fits the recommender (its FM runs the sweeps the "
+            f"experiment chose), --seeds N more seeds"
+        )
     if seeds < 1 or req.embed < 1:
         raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
     if req.iters is not None and req.iters < 2:
@@ -163,15 +149,22 @@ def fit(req: FitRequest) -> FitResult:
     if scale and req.model == "bayes":
         fm_params["max_samples"] = LEADERBOARD_SAMPLES
         scale["max_samples"] = LEADERBOARD_SAMPLES
-    kw = dict(embeds=SWEEP if req.sweep else (req.embed,), main_embed=req.embed, seeds=range(seeds),
-              fm_params=fm_params, features=inp.features, device=req.device, progress=not req.quiet,
-              meta=dict(preset=req.preset, synthetic=inp.meta, **({"scale": scale} if scale else {})),
-              model=req.model, backend=backend)
+    kw = dict(
+        embeds=SWEEP if req.sweep else (req.embed,),
+        main_embed=req.embed,
+        seeds=range(seeds),
+        fm_params=fm_params,
+        features=inp.features,
+        device=req.device,
+        progress=not req.quiet,
+        meta=dict(preset=req.preset, synthetic=inp.meta, **({"scale": scale} if scale else {})),
+        model=req.model,
+        backend=backend,
+    )
     # everything validated: start writing
     write_split(split, (inp.splits_dir / split_name) if inp.splits_dir else (inp.out / "split"))
     if split_name == "paper":
-        refs = inp.references if inp.expert_k is None else pd.concat([inp.references, inp.expert_k],
-                                                                      ignore_index=True)
+        refs = inp.references if inp.expert_k is None else pd.concat([inp.references, inp.expert_k], ignore_index=True)
         metrics = run_paper(split, inp.synthetic, inp.out, configs=configs, agents=agents, references=refs, **kw)
     elif split_name == "maps":
         kw["features"] = None
@@ -180,7 +173,9 @@ def fit(req: FitRequest) -> FitResult:
         metrics = run_pairs(split, inp.synthetic, inp.out, **kw)
     if rec_seeds > 0:
         _recommender(req, inp, agents, fm_params, rec_seeds, metrics if scale else None)
-    p_info = inp.meta.get("P") if split_name == "paper" and any("P" in CONFIGS[c] for c in configs) else None
+    p_info = (
+        inp.meta.get("P") if split_name == "paper" and any("P" in fit_configs()[c].sources for c in configs) else None
+    )
     return FitResult(metrics, split_name, len(split.train), len(split.test), inp.out, tuple(inp.notes), p_info)
 
 
@@ -191,10 +186,14 @@ def _scale_defaults(req: FitRequest, n_train: int) -> tuple[int, int, dict]:
     rec = req.recommender_seeds if req.recommender_seeds is not None else (0 if big else RECOMMENDER_SEEDS)
     scale = {}
     if big:
-        scale = dict(rows=int(n_train), threshold=LEADERBOARD_ROWS,
-                     seeds="default 1" if req.seeds is None else "as asked",
-                     recommender="skipped (the default at this scale)" if req.recommender_seeds is None
-                     else f"{rec} model(s)" + (", the experiment's chosen sweeps" if req.model == "bayes" else ""))
+        scale = dict(
+            rows=int(n_train),
+            threshold=LEADERBOARD_ROWS,
+            seeds="default 1" if req.seeds is None else "as asked",
+            recommender="skipped (the default at this scale)"
+            if req.recommender_seeds is None
+            else f"{rec} model(s)" + (", the experiment's chosen sweeps" if req.model == "bayes" else ""),
+        )
     return seeds, rec, scale
 
 
@@ -216,33 +215,49 @@ def _recommender(req: FitRequest, inp: _Inputs, agents, fm_params: dict, n_model
     median sweep count the experiment's pilot chains chose, with no pilot chain of its own."""
     rows = inp.human.frame[["player_id", "map_id", "score", "source"]]
     if inp.synthetic is not None and len(inp.synthetic):  # predictions only: the oracle diagnostic stays out
-        syn = inp.synthetic[~inp.synthetic["source"].isin(DIAGNOSTIC_SOURCES)]
+        syn = inp.synthetic[~inp.synthetic["source"].isin(diagnostic())]
         rows = pd.concat([rows, syn[["player_id", "map_id", "score", "source"]]], ignore_index=True)
     for panel in (agents, inp.references):  # the panels, so that new maps fold in from their rows
         if panel is not None and len(panel):
-            ag = panel[~panel["source"].isin(DIAGNOSTIC_SOURCES)]
+            ag = panel[~panel["source"].isin(diagnostic())]
             rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
     params = dict(fm_params, embed_dim=req.embed)
     if scaled is not None and req.model == "bayes":
         sweeps = [n for c in scaled["configs"].values() for n in c.get("n_epochs", []) if n]
         if sweeps:
             params.update(n_iter=int(np.median(sweeps)), tune_fraction=None)
-    fit_recommender(rows, seeds=range(n_models), fm_params=params, features=inp.features, device=req.device,
-                    progress=not req.quiet, model=req.model).save(inp.out / "recommender")
+    fit_recommender(
+        rows,
+        seeds=range(n_models),
+        fm_params=params,
+        features=inp.features,
+        device=req.device,
+        progress=not req.quiet,
+        model=req.model,
+    ).save(inp.out / "recommender")
 
 
-def _configs(arg: str | None, available: set[str], allowed=CONFIGS) -> list[str]:
-    """["none"] + the configurations named in ``arg`` (each one of ``allowed``), or by default each of K, P, KP
-    whose sources are ``available``."""
-    if arg is None:  # the oracle diagnostic only when asked for
-        wanted = [c for c in ("K", "P", "KP") if set(CONFIGS[c]) <= available and available]
+def _configs(arg: str | None, available: set[str], allowed=None) -> list[str]:
+    """["none"] + the configurations named in ``arg`` (each one of ``allowed``, default every registered one),
+    or by default each default configuration (psp.sources.base.FitConfig.default) whose sources are
+    ``available``; the agents-only ones join later (:func:`_agents`)."""
+    configs = fit_configs()
+    allowed = tuple(configs) if allowed is None else allowed
+    if arg is None:  # the diagnostics only when asked for
+        wanted = [
+            c.name for c in configs.values() if c.default and not c.agents and set(c.sources) <= available and available
+        ]
     else:
         wanted = [c.strip() for c in arg.split(",") if c.strip()]
         for c in wanted:
-            if c not in CONFIGS and ORACLE in c:
-                raise TableError(f"configuration {c!r} combines oracle with other sources; oracle is a "
-                                 f"diagnostic upper bound and is fitted alone", field="--synthetic",
-                                 hint="list it as its own configuration, e.g. --synthetic K,oracle")
+            mixed = [d for d in diagnostic() if d in c]
+            if c not in configs and mixed:
+                raise TableError(
+                    f"configuration {c!r} combines {mixed[0]} with other sources; {mixed[0]} is a "
+                    f"diagnostic upper bound and is fitted alone",
+                    field="--synthetic",
+                    hint=f"list it as its own configuration, e.g. --synthetic K,{mixed[0]}",
+                )
             if c not in allowed:
                 names = ",".join(a for a in allowed if a != "none")
                 raise TableError(f"unknown configuration {c!r}; expected some of {names}", field="--synthetic")
@@ -253,31 +268,44 @@ def _split_and_configs(req: FitRequest, inp: _Inputs, split_name: str):
     """(split, configurations, agent rows, the held-out-maps inputs) — validated, nothing written."""
     human, synthetic, references = inp.human, inp.synthetic, inp.references
     have = set(synthetic["source"].unique()) if synthetic is not None and len(synthetic) else set()
-    have |= {"P"} if references is not None and len(references) else set()
+    have |= set(references["source"].unique()) if references is not None and len(references) else set()
     if split_name == "maps":
         return _maps_plan(req, inp)
     if split_name == "pairs":
         if references is not None and len(references):
-            inp.notes.append("note: P.csv's rows of the paper plan (expert reference players) are used by the paper "
-                             "protocol only")
+            inp.notes.append(
+                "note: P.csv's rows of the paper plan (expert reference players) are used by the paper protocol only"
+            )
         frac = TEST_FRACTION["pairs"] if req.test_fraction is None else req.test_fraction
         return pairs_split(human, test_fraction=frac, seed=req.seed), ["none"], None, {}
-    split = paper_split(human, seed=req.seed, drop_top=req.drop_top, holdout_maps=req.holdout_maps,
-                        holdout_players=req.holdout_players, n_size=req.n_size, max_n_share=req.max_n_share)
+    split = paper_split(
+        human,
+        seed=req.seed,
+        drop_top=req.drop_top,
+        holdout_maps=req.holdout_maps,
+        holdout_players=req.holdout_players,
+        n_size=req.n_size,
+        max_n_share=req.max_n_share,
+    )
     check_r(split)
     configs = _configs(req.synthetic, have)
     agents, configs = _agents(req, configs)
-    for source in ("K", "P"):
-        if req.workspace is not None and any(source in CONFIGS[c] for c in configs):
+    for source in tables():
+        if req.workspace is not None and any(source in fit_configs()[c].sources for c in configs):
             check_k_split(Workspace.at(req.workspace), split, source)
-    missing = sorted({s for c in configs for s in CONFIGS[c]} - have)
+    missing = sorted({s for c in configs for s in fit_configs()[c].sources} - have)
     if missing:
-        raise TableError(f"no synthetic rows of source {', '.join(missing)}", field="--synthetic",
-                         hint="drop those configurations or generate the synthetic table")
+        raise TableError(
+            f"no synthetic rows of source {', '.join(missing)}",
+            field="--synthetic",
+            hint="drop those configurations or generate the synthetic table",
+        )
     if inp.expert_k is None and references is not None and len(references) and "KP" in configs:
-        inp.notes.append("note: K.csv has no rows of the expert reference players, so KP is the own-pair K rows + "
-                         "the experts' P rows (as KP-own); the paper's KP also takes the experts' K rows "
-                         "(psp generate --synthetic K --experts N)")
+        inp.notes.append(
+            "note: K.csv has no rows of the expert reference players, so KP is the own-pair K rows + "
+            "the experts' P rows (as KP-own); the paper's KP also takes the experts' K rows "
+            "(psp generate --synthetic K --experts N)"
+        )
         inp.meta["KP"] = "own-pair K + experts' P (no expert K rows)"
     elif inp.expert_k is not None and "KP" in configs:
         inp.meta["KP"] = f"own-pair K + experts' P + experts' K ({len(inp.expert_k)} rows)"
@@ -295,32 +323,41 @@ def _maps_plan(req: FitRequest, inp: _Inputs):
         if "difficulty" in maps.columns:
             strata = difficulty = maps.set_index("map_id")["difficulty"].astype(str)
         features = workspace_map_features(ws)
-        if inp.features is not None:                 # --map-features / --effort-features join them
+        if inp.features is not None:  # --map-features / --effort-features join them
             features = features.join(inp.features, how="left")
     frac = TEST_FRACTION["maps"] if req.test_fraction is None else req.test_fraction
     split = maps_split(inp.human, test_fraction=frac, seed=req.seed, strata=strata)
     if ws is not None:
-        agents = load_agent_rows(ws.synthetic_csv("K"), "K", req.n_ref, ws.synthetic_meta("K"),
-                                 selection=req.selection)
+        agents = fit_configs()["K-agents"].rows(ws, req.n_ref, req.selection)
     named = None if req.synthetic is None else _configs(req.synthetic, set(), ("none",) + MAPS_CONFIGS)[1:]
     for c in named or ():
         if c.startswith("K-agents") and (agents is None or not len(agents)):
-            raise TableError(f"configuration {c} needs agent rows", file=ws.synthetic_csv("K") if ws else None,
-                             field="exemplars", hint="psp generate --synthetic K --agents-per-map A")
+            raise TableError(
+                f"configuration {c} needs agent rows",
+                file=ws.synthetic_csv("K") if ws else None,
+                field="exemplars",
+                hint="psp generate --synthetic K --agents-per-map A",
+            )
         if c.endswith("map_features") and features is None:
-            raise TableError(f"configuration {c} needs the workspace's map files", field="--synthetic",
-                             hint="psp fit --workspace WS (a world or an ingested leaderboard)")
+            raise TableError(
+                f"configuration {c} needs the workspace's map files",
+                field="--synthetic",
+                hint="psp fit --workspace WS (a world or an ingested leaderboard)",
+            )
     if named is None:
-        named = [c for c in MAPS_CONFIGS if (features is not None or not c.endswith("map_features"))
-                 and (agents is not None and len(agents) or not c.startswith("K-agents"))]
+        named = [
+            c
+            for c in MAPS_CONFIGS
+            if (features is not None or not c.endswith("map_features"))
+            and (agents is not None and len(agents) or not c.startswith("K-agents"))
+        ]
     return split, named, agents, dict(map_features=features, difficulty=difficulty)
 
 
 def _load_inputs(req: FitRequest) -> _Inputs:
     """The human table, synthetic prediction rows, map features, output and splits folders, synthetic meta and
     P's reference rows — all validated, nothing written. Synthetic rows are the selected prediction rows of
-    each table (psp.tables.select_synthetic); P.csv is read by psp.physics_generate.load_p_rows, which parts
-    its plans."""
+    each registered source's table (psp.sources: each source's loader; P's parts its plans)."""
     if (req.workspace is None) == (req.scores is None):
         raise WorkspaceError("give exactly one of --workspace WS or --scores FILE", field="--workspace")
     if req.n_ref < 0:
@@ -329,8 +366,9 @@ def _load_inputs(req: FitRequest) -> _Inputs:
         if req.out is None:
             raise WorkspaceError("--scores needs --out DIR", field="--out")
         if req.effort_features:
-            raise WorkspaceError("--effort-features reads WS/synthetic/P.csv: it needs --workspace",
-                                 field="--effort-features")
+            raise WorkspaceError(
+                "--effort-features reads WS/synthetic/P.csv: it needs --workspace", field="--effort-features"
+            )
         table = load_scores(req.scores, default_source=HUMAN)
         human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
         meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
@@ -341,7 +379,7 @@ def _load_inputs(req: FitRequest) -> _Inputs:
     ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")
     human = load_scores(ws.human_csv).human
     inp = _Inputs(human, None, None, req.out or ws.fit_dir, ws.splits_dir, {}, None)
-    if req.split != "maps":                      # the held-out-maps protocol reads the agent panel only
+    if req.split != "maps":  # the held-out-maps protocol reads the agent panel only
         _load_synthetic(req, ws, inp)
     features = None
     if req.map_features:
@@ -355,86 +393,69 @@ def _load_inputs(req: FitRequest) -> _Inputs:
 
 
 def _load_synthetic(req: FitRequest, ws: Workspace, inp: _Inputs) -> None:
-    """The synthetic tables' rows into ``inp``: each source's prediction rows, P's plans, the experts' K rows."""
-    named = None if req.synthetic is None else _configs(req.synthetic, set(SYNTHETIC_SOURCES))
-    need = {s for c in (named or []) for s in CONFIGS[c]}
-    frames = []
-    for s in SYNTHETIC_SOURCES:
-        path = ws.synthetic_csv(s)
-        if s in need:
-            hint = ("write the oracle diagnostic first (the generator's oracle replay)" if s == ORACLE
-                    else "generate synthetic scores first (Robo-Saber generator)")
-            ws.require(path, f"synthetic table {s}", hint=hint)
-        if not (path.exists() and (s in need or (named is None and s not in DIAGNOSTIC_SOURCES))):
+    """The registered sources' rows into ``inp`` (psp.sources.base.Source.load): each table's prediction rows,
+    the reference panels' rows (P's paper plan, the experts' K rows). A source's table is read when a named
+    configuration needs it, or by default when it exists and is no diagnostic; a panel's loader always runs
+    (it reads its rows only where the rows it rides on are there)."""
+    named = None if req.synthetic is None else _configs(req.synthetic, set(tables()))
+    need = {s for c in (named or []) for s in fit_configs()[c].sources}
+    loaded, pairs, refs, extra = {}, [], [], []
+    for src in sources():
+        if src.load is None:
             continue
-        if s == "P":
-            p = _p_rows(path, req.n_ref, named=s in need, notes=inp.notes)
-            frames += [p.pairs] if p.pairs is not None else []
-            inp.references, inp.meta[s] = p.references, p.info()
+        path = src.csv(ws)
+        if src.name in need:
+            ws.require(path, f"synthetic table {src.name}", hint=src.hint)
+        own = src.panel_of is None
+        if own and not (path.exists() and (src.name in need or (named is None and not src.diagnostic))):
             continue
-        t = load_synthetic(path, s, n_ref=req.n_ref, selection=req.selection)
-        frames.append(t.frame)
-        inp.meta[s] = synthetic_meta(t)
-    inp.synthetic = pd.concat(frames, ignore_index=True) if frames else None
-    if inp.references is not None and len(inp.references):
-        inp.expert_k = _expert_k_rows(ws.synthetic_csv("K"), inp.references, req)
-
-
-def _expert_k_rows(path: Path, references: pd.DataFrame, req: FitRequest) -> pd.DataFrame | None:
-    """The expert reference players' K rows (exemplars ``expert``) on the pairs of P's paper-plan rows: the
-    rollouts the P rows tracked, which configuration KP takes beside them. None when K.csv has none."""
-    if not path.exists() or "exemplars" not in pd.read_csv(path, nrows=0).columns:
-        return None
-    if not (pd.read_csv(path, usecols=["exemplars"], dtype=str)["exemplars"] == EXPERT).any():
-        return None
-    rows = load_synthetic(path, "K", n_ref=req.n_ref, exemplars=EXPERT, selection=req.selection).frame
-    keys = pd.MultiIndex.from_frame(references[["player_id", "map_id"]].astype(str))
-    rows = rows[pd.MultiIndex.from_frame(rows[["player_id", "map_id"]].astype(str)).isin(keys)]
-    return rows[["player_id", "map_id", "score", "source"]].reset_index(drop=True) if len(rows) else None
-
-
-def _p_rows(path: Path, n_ref: int, named: bool, notes: list):
-    """P.csv's rows as fit uses them (psp.physics_generate.PRows). A table with only the paper plan's rows
-    tracked from fresh world plays is refused when P is named (and left out, with a note, when not)."""
-    p = load_p_rows(path, n_ref)
-    if p.pairs is None and p.references is None and p.left_out:
-        why = (f"{path} holds only the paper plan tracked from fresh world plays (--from human): the world's own "
-               f"motion model with the reference players' true traits, the oracle's information, so no fit uses it")
-        if named:
-            raise TableError(why, file=path, field="origin",
-                             hint="psp generate --synthetic K --experts 3, then psp generate --synthetic P --from K")
-        notes.append(f"note: {why}")
-    return p
+        rows = src.load(FitLoad(ws, path, req.n_ref, req.selection, src.name in need, inp.notes, dict(loaded)))
+        if rows is None:
+            continue
+        loaded[src.name] = rows
+        pairs += [rows.pairs] if rows.pairs is not None else []
+        if rows.references is not None:
+            (refs if rows.recommend else extra).append(rows.references)
+        if rows.meta is not None:
+            inp.meta[src.name] = rows.meta
+    inp.synthetic = pd.concat(pairs, ignore_index=True) if pairs else None
+    inp.references = pd.concat(refs, ignore_index=True) if refs else None
+    inp.expert_k = pd.concat(extra, ignore_index=True) if extra else None
 
 
 def _agents(req: FitRequest, configs: list[str]) -> tuple[pd.DataFrame | None, list[str]]:
-    """The population agents' rows of the sources the agents-only configurations need, and the configurations
-    (by default K-agents joins when K.csv holds agent rows). Raises TableError when a named one has none."""
+    """The panels' rows the agents-only configurations need, and the configurations (by default a default
+    agents configuration joins when its source's own configuration is fitted and its panel has rows). Raises
+    TableError when a named one has none."""
     if req.workspace is None:
         return None, configs
     ws = Workspace.at(req.workspace)
-    named = {CONFIGS[c][0] for c in configs if c in AGENT_CONFIGS}
+    every = fit_configs()
+    named = [every[c] for c in configs if every[c].agents]
+    wanted = named + [c for c in every.values() if req.synthetic is None and c.agents and c.default and c not in named]
     frames = {}
-    for s in ("K", ORACLE):
-        if s not in named and not (req.synthetic is None and s == "K"):
-            continue
+    for cfg in wanted:
         try:
-            rows = load_agent_rows(ws.synthetic_csv(s), s, req.n_ref, ws.synthetic_meta(s),
-                                   selection=req.selection)
+            rows = cfg.rows(ws, req.n_ref, req.selection)
         except TableError as exc:
-            if s in named or exc.field != "selection":
+            if cfg in named or exc.field != "selection":
                 raise
-            rows = None                # by default the agents join only where they have the selection asked for
+            rows = None  # by default the agents join only where they have the selection asked for
         if rows is not None and len(rows):
-            frames[s] = rows
-    if req.synthetic is None and "K" in frames and "K" in configs:
-        configs = configs + ["K-agents"]
-    for c in configs:
-        if c in AGENT_CONFIGS and CONFIGS[c][0] not in frames:
-            raise TableError(f"configuration {c} needs agent rows, but {ws.synthetic_csv(CONFIGS[c][0])} has none",
-                             file=ws.synthetic_csv(CONFIGS[c][0]), field="exemplars",
-                             hint="psp generate --synthetic SOURCE --agents-per-map A")
-    agents = pd.concat(list(frames.values()), ignore_index=True) if frames else None
+            frames.setdefault(cfg.sources[0], rows)
+    if req.synthetic is None:
+        configs = configs + [
+            c.name for c in wanted if c not in named and c.sources[0] in frames and c.sources[0] in configs
+        ]
+    for cfg in named:
+        if cfg.sources[0] not in frames:
+            raise TableError(
+                f"configuration {cfg.name} needs agent rows, but {ws.synthetic_csv(cfg.sources[0])} has none",
+                file=ws.synthetic_csv(cfg.sources[0]),
+                field="exemplars",
+                hint="psp generate --synthetic SOURCE --agents-per-map A",
+            )
+    agents = pd.concat([frames[s] for s in tables() if s in frames], ignore_index=True) if frames else None
     return agents, configs
 
 

@@ -37,6 +37,7 @@ import contextlib
 import math
 import time
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -75,8 +76,9 @@ class _LazyAdam:
     per-row step counts for bias correction. Dense parameters pass ``rows=None``.
     """
 
-    def __init__(self, params: dict[str, torch.Tensor], lr: float, weight_decay: float, no_decay=(),
-                 betas=(0.9, 0.999), eps=1e-8):
+    def __init__(
+        self, params: dict[str, torch.Tensor], lr: float, weight_decay: float, no_decay=(), betas=(0.9, 0.999), eps=1e-8
+    ):
         self.lr, self.wd, self.b1, self.b2, self.eps = lr, weight_decay, betas[0], betas[1], eps
         self.no_decay = set(no_decay)
         self.m = {k: torch.zeros_like(v) for k, v in params.items()}
@@ -95,14 +97,14 @@ class _LazyAdam:
                 param.mul_(1 - self.lr * self.wd)
             param.sub_(self.lr * mhat / (vhat.sqrt() + self.eps))
             return
-        tr = t[rows] + 1                                               # (U,)
+        tr = t[rows] + 1  # (U,)
         t[rows] = tr
-        mr = m[rows].mul_(self.b1).add_(grad, alpha=1 - self.b1)       # (U, ...) copies
+        mr = m[rows].mul_(self.b1).add_(grad, alpha=1 - self.b1)  # (U, ...) copies
         vr = v[rows].mul_(self.b2).addcmul_(grad, grad, value=1 - self.b2)
         m[rows], v[rows] = mr, vr
         shape = (-1,) + (1,) * (param.dim() - 1)
-        mhat = mr / (1 - self.b1 ** tr).view(shape)
-        vhat = vr / (1 - self.b2 ** tr).view(shape)
+        mhat = mr / (1 - self.b1**tr).view(shape)
+        vhat = vr / (1 - self.b2**tr).view(shape)
         p = param[rows]
         if name not in self.no_decay:
             p = p * (1 - self.lr * self.wd)
@@ -124,22 +126,37 @@ def _threads(n: int | None):
         torch.set_num_threads(old)
 
 
-def fm_forward(e: torch.Tensor, lin: torch.Tensor, num: torch.Tensor | None, w0: torch.Tensor,
-               w_num: torch.Tensor | None, v_num: torch.Tensor | None) -> torch.Tensor:
+def fm_forward(
+    e: torch.Tensor,
+    lin: torch.Tensor,
+    num: torch.Tensor | None,
+    w0: torch.Tensor,
+    w_num: torch.Tensor | None,
+    v_num: torch.Tensor | None,
+) -> torch.Tensor:
     """Pure FM maths. e (B, F, k) gathered one-hot embeddings, lin (B, F) their linear weights,
     num (B, D) numeric features with weights w_num (D,) and embeddings v_num (D, k). Returns (B,)."""
     if num is not None and num.shape[1]:
-        e = torch.cat([e, num[:, :, None] * v_num[None]], 1)           # (B, F+D, k)
-        lin_sum = lin.sum(1) + num @ w_num                             # (B,)
+        e = torch.cat([e, num[:, :, None] * v_num[None]], 1)  # (B, F+D, k)
+        lin_sum = lin.sum(1) + num @ w_num  # (B,)
     else:
         lin_sum = lin.sum(1)
-    s = e.sum(1)                                                       # (B, k)
-    pair = 0.5 * (s * s - (e * e).sum(1)).sum(1)                       # (B,)
+    s = e.sum(1)  # (B, k)
+    pair = 0.5 * (s * s - (e * e).sum(1)).sum(1)  # (B,)
     return w0 + lin_sum + pair
 
 
-def fm_grad(rows: torch.Tensor, inv: torch.Tensor, scale: torch.Tensor | None, num: torch.Tensor | None,
-            w0: torch.Tensor, N: torch.Tensor, y: torch.Tensor, l2: float = 0.0, l2_linear: float = 0.0):
+def fm_grad(
+    rows: torch.Tensor,
+    inv: torch.Tensor,
+    scale: torch.Tensor | None,
+    num: torch.Tensor | None,
+    w0: torch.Tensor,
+    N: torch.Tensor,
+    y: torch.Tensor,
+    l2: float = 0.0,
+    l2_linear: float = 0.0,
+):
     """Closed-form gradients of one batch's loss (no autograd: ~2x fewer kernel launches per step).
 
     rows (U, k+1): the table rows the batch touches (embedding | linear weight); inv (B, F) which row each
@@ -150,21 +167,21 @@ def fm_grad(rows: torch.Tensor, inv: torch.Tensor, scale: torch.Tensor | None, n
     """
     B, F = inv.shape
     k = rows.shape[1] - 1
-    g = rows[inv]                                                             # (B, F, k+1)
+    g = rows[inv]  # (B, F, k+1)
     if scale is not None:
         g = g * scale
-    e, lin = g[..., :k], g[..., k]                                            # (B, F, k), (B, F)
-    s = e.sum(1)                                                              # (B, k)
-    sq = (e * e).sum((1, 2))                                                  # (B,)
+    e, lin = g[..., :k], g[..., k]  # (B, F, k), (B, F)
+    s = e.sum(1)  # (B, k)
+    sq = (e * e).sum((1, 2))  # (B,)
     pred = w0 + lin.sum(1)
     if num is not None:
-        Vn, wn = N[:, :k], N[:, k]                                            # (D, k), (D,)
-        en = num @ Vn                                                         # (B, k)
+        Vn, wn = N[:, :k], N[:, k]  # (D, k), (D,)
+        en = num @ Vn  # (B, k)
         s = s + en
         sq = sq + (num * num) @ (Vn * Vn).sum(1)
         pred = pred + num @ wn
-    pred = pred + 0.5 * ((s * s).sum(1) - sq)                                 # (B,)
-    d = 2.0 * (pred - y) / B                                                  # (B,)
+    pred = pred + 0.5 * ((s * s).sum(1) - sq)  # (B,)
+    d = 2.0 * (pred - y) / B  # (B,)
     dg = torch.empty_like(g)
     dg[..., :k] = d[:, None, None] * (s[:, None, :] - e)
     dg[..., k] = d[:, None]
@@ -174,13 +191,31 @@ def fm_grad(rows: torch.Tensor, inv: torch.Tensor, scale: torch.Tensor | None, n
         dg[..., k] += (2.0 * l2_linear / B) * lin
     if scale is not None:
         dg = dg * scale
-    d_rows = torch.zeros_like(rows).index_add_(0, inv.reshape(-1), dg.reshape(B * F, k + 1))   # (U, k+1)
+    d_rows = torch.zeros_like(rows).index_add_(0, inv.reshape(-1), dg.reshape(B * F, k + 1))  # (U, k+1)
     dN = None
     if num is not None:
-        dnum = num * d[:, None]                                               # (B, D)
-        dV = dnum.T @ s - ((num * dnum).sum(0))[:, None] * Vn                 # (D, k)
-        dN = torch.cat([dV, dnum.sum(0)[:, None]], 1)                         # (D, k+1)
+        dnum = num * d[:, None]  # (B, D)
+        dV = dnum.T @ s - ((num * dnum).sum(0))[:, None] * Vn  # (D, k)
+        dN = torch.cat([dV, dnum.sum(0)[:, None]], 1)  # (D, k+1)
     return d_rows, d.sum(), dN
+
+
+@dataclass
+class _Step:
+    """What every mini-batch step of one training run shares: the tensors, the optimiser, the trainable rows
+    and the dropout draw."""
+
+    idx: torch.Tensor  # (n, 3) table rows of player, source, map
+    num: torch.Tensor | None  # (n, F) numeric features, None without any
+    y: torch.Tensor  # (n,)
+    opt: _LazyAdam
+    first_row: int  # rows below it stay frozen
+    all_rows: torch.Tensor  # the trainable rows (dense AdamW)
+    dense_names: list[str]  # the dense parameters that train: w0, N
+    rate: torch.Tensor  # (k+1,) dropout rate per column
+    keep_scale: torch.Tensor  # (k+1,) 1 / (1 - rate)
+    drop: bool
+    dgen: torch.Generator  # the dropout draws
 
 
 class FMRegressor(BaseEstimator, RegressorMixin):
@@ -199,13 +234,30 @@ class FMRegressor(BaseEstimator, RegressorMixin):
     array([nan])
     """
 
-    def __init__(self, embed_dim: int = 16, batch_size: int = 512, dropout: float = 0.5, lr: float = 3e-4,
-                 weight_decay: float = 0.1, dropout_linear: float | None = None, max_epochs: int = 200,
-                 patience: int = 10, val_fraction: float = 0.1,
-                 init_std: float = 0.01, l2: float = 0.0, l2_linear: float = 0.0,
-                 lr_decays: int = 0, lr_decay_factor: float = 0.3, features: tuple | None = None, lazy: bool = True,
-                 unknown: str = "nan", seed: int = 0, device: str | None = None, n_threads: int | None = 1,
-                 verbose: bool = False):
+    def __init__(
+        self,
+        embed_dim: int = 16,
+        batch_size: int = 512,
+        dropout: float = 0.5,
+        lr: float = 3e-4,
+        weight_decay: float = 0.1,
+        dropout_linear: float | None = None,
+        max_epochs: int = 200,
+        patience: int = 10,
+        val_fraction: float = 0.1,
+        init_std: float = 0.01,
+        l2: float = 0.0,
+        l2_linear: float = 0.0,
+        lr_decays: int = 0,
+        lr_decay_factor: float = 0.3,
+        features: tuple | None = None,
+        lazy: bool = True,
+        unknown: str = "nan",
+        seed: int = 0,
+        device: str | None = None,
+        n_threads: int | None = 1,
+        verbose: bool = False,
+    ):
         self.embed_dim = embed_dim
         self.batch_size = batch_size
         self.dropout = dropout
@@ -277,10 +329,15 @@ class FMRegressor(BaseEstimator, RegressorMixin):
             self.sources_ = np.array(SOURCES + tuple(s for s in DIAGNOSTIC_SOURCES if s in set(src)))
         si = self.rows_of("source", src)
         if (si == 0).any():
-            raise TableError(f"unknown source {src[si == 0][0]!r}; allowed: {', '.join(self.sources_)}",
-                             field="source")
-        idx = np.stack([self.rows_of("player_id", X["player_id"].astype(str).to_numpy()),
-                        self.rows_of("map_id", X["map_id"].astype(str).to_numpy()), si], 1)
+            raise TableError(f"unknown source {src[si == 0][0]!r}; allowed: {', '.join(self.sources_)}", field="source")
+        idx = np.stack(
+            [
+                self.rows_of("player_id", X["player_id"].astype(str).to_numpy()),
+                self.rows_of("map_id", X["map_id"].astype(str).to_numpy()),
+                si,
+            ],
+            1,
+        )
         feats = list(self.features or ())
         if not feats:
             return idx, np.zeros((len(X), 0))
@@ -309,17 +366,15 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         gen = torch.Generator().manual_seed(int(self.seed))
         n_rows = 1 + len(self.players_) + len(self.sources_) + len(self.maps_)
         E = torch.cat([torch.randn(n_rows, k, generator=gen) * self.init_std, torch.zeros(n_rows, 1)], 1)
-        E[0] = 0                                                          # the unknown row stays zero
-        N = torch.cat([torch.randn(num.shape[1], k, generator=gen) * self.init_std,
-                       torch.zeros(num.shape[1], 1)], 1)
+        E[0] = 0  # the unknown row stays zero
+        N = torch.cat([torch.randn(num.shape[1], k, generator=gen) * self.init_std, torch.zeros(num.shape[1], 1)], 1)
         self.params_ = {"E": E.to(dev), "N": N.to(dev), "w0": torch.tensor(float(np.mean(y)), device=dev)}
         with _threads(self.n_threads):
             self._train(idx, num, y, first_row=1, dense=True, gen=gen)
         self.fit_seconds_ = time.perf_counter() - t0
         return self
 
-    def _train(self, idx, num, y, first_row: int, dense: bool, gen: torch.Generator,
-               max_epochs: int | None = None):
+    def _train(self, idx, num, y, first_row: int, dense: bool, gen: torch.Generator, max_epochs: int | None = None):
         """Mini-batch training with lazy AdamW and early stopping on a validation slice.
 
         Only table rows >= ``first_row`` train (1: all but the unknown row; fold-in: the new maps); ``dense``
@@ -339,38 +394,25 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         opt = _LazyAdam(p, self.lr, self.weight_decay, no_decay=("w0",))
         k = p["E"].shape[1] - 1
         # per-column dropout rate: embeddings, then the linear weight
-        rate = torch.tensor([float(self.dropout)] * k + [self._p_linear()], device=dev)       # (k+1,)
-        keep_scale = 1 / (1 - rate)
-        drop = self.dropout > 0 or self._p_linear() > 0
-        all_rows = torch.arange(first_row, p["E"].shape[0], device=dev)
+        rate = torch.tensor([float(self.dropout)] * k + [self._p_linear()], device=dev)  # (k+1,)
+        step = _Step(
+            idx_t,
+            num_t if has_num else None,
+            y_t,
+            opt,
+            first_row,
+            torch.arange(first_row, p["E"].shape[0], device=dev),
+            dense_names,
+            rate,
+            1 / (1 - rate),
+            self.dropout > 0 or self._p_linear() > 0,
+            torch.Generator(device=dev).manual_seed(int(self.seed) + 1),
+        )
         best, best_state, bad_epochs, history, n_decays = math.inf, None, 0, [], 0
-        bs = int(self.batch_size)
-        dgen = torch.Generator(device=dev).manual_seed(int(self.seed) + 1)
         epoch = -1
         for epoch in range(int(self.max_epochs if max_epochs is None else max_epochs)):
             order = tr_t[torch.randperm(len(tr_t), generator=gen).to(dev)]
-            for b0 in range(0, len(order), bs):
-                bi = order[b0:b0 + bs]
-                uniq, inv = torch.unique(idx_t[bi], return_inverse=True)           # (U,), (B, 3)
-                scale = None
-                if drop:
-                    scale = (torch.rand((len(bi), 3, k + 1), generator=dgen, device=dev) >= rate) * keep_scale
-                gE, gw0, gN = fm_grad(p["E"][uniq], inv, scale, num_t[bi] if has_num else None, p["w0"],
-                                      p["N"], y_t[bi], self.l2, self.l2_linear)
-                grads = {"w0": gw0, "N": gN}
-                if self.lazy:
-                    keep = uniq >= first_row
-                    if not bool(keep.all()):
-                        uniq, gE = uniq[keep], gE[keep]
-                    if len(uniq):
-                        opt.step("E", p["E"], gE, uniq)
-                else:  # dense AdamW: every trainable row's moments and decay move on every step
-                    full = torch.zeros((len(all_rows), k + 1), device=dev)
-                    keep = uniq >= first_row
-                    full[uniq[keep] - first_row] = gE[keep]
-                    opt.step("E", p["E"], full, all_rows)
-                for q in dense_names:
-                    opt.step(q, p[q], grads[q])
+            self._epoch(order, step)
             if n_val:
                 vm = float(((self._predict_idx(idx_t[val_t], num_t[val_t]) - y_t[val_t]) ** 2).mean())
                 history.append(vm)
@@ -393,21 +435,65 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         self.n_epochs_ = epoch + 1
         self.history_ = history
         self.val_mse_ = best if n_val else float("nan")
-        if n_val:  # residual variance on the human validation rows (all rows when none are human)
-            human = idx_t[val_t][:, 2] == int(self.rows_of("source", [HUMAN])[0])
-            sel = val_t[human] if bool(human.any()) else val_t
-            r = self._predict_idx(idx_t[sel], num_t[sel]) - y_t[sel]
-            self.residual_var_ = float((r ** 2).mean())
+        if n_val:
+            self._residual_var(idx_t, num_t, y_t, val_t)
         elif not hasattr(self, "residual_var_"):
             self.residual_var_ = float("nan")
+
+    def _residual_var(self, idx_t, num_t, y_t, val_t) -> None:
+        """Residual variance on the human validation rows (all validation rows when none are human)."""
+        human = idx_t[val_t][:, 2] == int(self.rows_of("source", [HUMAN])[0])
+        sel = val_t[human] if bool(human.any()) else val_t
+        r = self._predict_idx(idx_t[sel], num_t[sel]) - y_t[sel]
+        self.residual_var_ = float((r**2).mean())
+
+    def _epoch(self, order: torch.Tensor, st: _Step) -> None:
+        """One pass over the training rows in ``order``, a mini-batch at a time: FM gradients with dropout on the
+        batch's unique rows, lazy (or dense) AdamW steps on the trainable rows, then w0 and N."""
+        p, bs = self.params_, int(self.batch_size)
+        k = p["E"].shape[1] - 1
+        for b0 in range(0, len(order), bs):
+            bi = order[b0 : b0 + bs]
+            uniq, inv = torch.unique(st.idx[bi], return_inverse=True)  # (U,), (B, 3)
+            scale = None
+            if st.drop:
+                scale = (
+                    torch.rand((len(bi), 3, k + 1), generator=st.dgen, device=bi.device) >= st.rate
+                ) * st.keep_scale
+            gE, gw0, gN = fm_grad(
+                p["E"][uniq],
+                inv,
+                scale,
+                st.num[bi] if st.num is not None else None,
+                p["w0"],
+                p["N"],
+                st.y[bi],
+                self.l2,
+                self.l2_linear,
+            )
+            grads = {"w0": gw0, "N": gN}
+            if self.lazy:
+                keep = uniq >= st.first_row
+                if not bool(keep.all()):
+                    uniq, gE = uniq[keep], gE[keep]
+                if len(uniq):
+                    st.opt.step("E", p["E"], gE, uniq)
+            else:  # dense AdamW: every trainable row's moments and decay move on every step
+                full = torch.zeros((len(st.all_rows), k + 1), device=bi.device)
+                keep = uniq >= st.first_row
+                full[uniq[keep] - st.first_row] = gE[keep]
+                st.opt.step("E", p["E"], full, st.all_rows)
+            for q in st.dense_names:
+                st.opt.step(q, p[q], grads[q])
 
     @torch.no_grad()
     def _predict_idx(self, idx: torch.Tensor, num: torch.Tensor) -> torch.Tensor:
         p = self.params_
         k = p["E"].shape[1] - 1
-        g = p["E"][idx]                                                           # (B, 3, k+1)
-        return fm_forward(g[..., :k], g[..., k], num if num.shape[1] else None, p["w0"], p["N"][:, k],
-                          p["N"][:, :k]).clamp(0, 1)
+        g = p["E"][idx]  # (B, 3, k+1)
+        return fm_forward(
+            g[..., :k], g[..., k], num if num.shape[1] else None, p["w0"], p["N"][:, k], p["N"][:, :k]
+        ).clamp(0, 1)
 
     # ----- inference -----
     def predict(self, X: pd.DataFrame) -> np.ndarray:
@@ -419,8 +505,13 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         with _threads(self.n_threads):
             for b0 in range(0, len(X), 65536):
                 sl = slice(b0, b0 + 65536)
-                out[sl] = self._predict_idx(torch.as_tensor(idx[sl], device=dev),
-                                            torch.as_tensor(num[sl], dtype=torch.float32, device=dev)).cpu().numpy()
+                out[sl] = (
+                    self._predict_idx(
+                        torch.as_tensor(idx[sl], device=dev), torch.as_tensor(num[sl], dtype=torch.float32, device=dev)
+                    )
+                    .cpu()
+                    .numpy()
+                )
         if self.unknown == "nan":
             out[(idx[:, 0] == 0) | (idx[:, 1] == 0)] = np.nan
         return out
@@ -446,12 +537,10 @@ class FMRegressor(BaseEstimator, RegressorMixin):
         dev = torch.device(self.device_)
         gen = torch.Generator().manual_seed(int(self.seed) + 7)
         k = self.params_["E"].shape[1] - 1
-        rows = torch.cat([torch.randn(len(new_ids), k, generator=gen) * self.init_std,
-                          torch.zeros(len(new_ids), 1)], 1)
+        rows = torch.cat([torch.randn(len(new_ids), k, generator=gen) * self.init_std, torch.zeros(len(new_ids), 1)], 1)
         self.params_["E"] = torch.cat([self.params_["E"], rows.to(dev)])
         idx, num = self._encode(X)
-        kept = {a: getattr(self, a) for a in ("residual_var_", "val_mse_", "n_epochs_", "history_")
-                if hasattr(self, a)}
+        kept = {a: getattr(self, a) for a in ("residual_var_", "val_mse_", "n_epochs_", "history_") if hasattr(self, a)}
         with _threads(self.n_threads):
             self._train(idx, num, y, first_row=first, dense=False, gen=gen, max_epochs=max_epochs)
         self.fold_in_epochs_ = self.n_epochs_
@@ -462,8 +551,11 @@ class FMRegressor(BaseEstimator, RegressorMixin):
     def save(self, path: str | Path) -> Path:
         """Write the fitted model (config, vocabularies, tensors) atomically with ``torch.save``."""
         self._require_fitted()
-        state = saved_state(self, ("val_mse_", "residual_var_", "n_epochs_", "fit_seconds_"),
-                            params={k: v.detach().cpu() for k, v in self.params_.items()})
+        state = saved_state(
+            self,
+            ("val_mse_", "residual_var_", "n_epochs_", "fit_seconds_"),
+            params={k: v.detach().cpu() for k, v in self.params_.items()},
+        )
         with atomic_path(path) as tmp:
             torch.save(state, tmp)
         return Path(path)
@@ -492,11 +584,17 @@ def saved_state(model, extras: tuple[str, ...], **fields) -> dict:
     """What a fitted FM's file holds in common — hyper-parameters, vocabularies, fitted figures named by
     ``extras``, feature scaling — plus the model's own ``fields`` (its weights or samples)."""
     cfg = {k: (list(v) if isinstance(v, tuple) else v) for k, v in model.get_params().items()}
-    return dict(config=cfg, players=[str(x) for x in model.players_], maps=[str(x) for x in model.maps_],
-                sources=[str(x) for x in model.sources_],
-                extras={k: float(getattr(model, k)) for k in extras if hasattr(model, k)},
-                features=([float(x) for x in model.feature_mean_], [float(x) for x in model.feature_scale_])
-                if model.features else None, **fields)
+    return dict(
+        config=cfg,
+        players=[str(x) for x in model.players_],
+        maps=[str(x) for x in model.maps_],
+        sources=[str(x) for x in model.sources_],
+        extras={k: float(getattr(model, k)) for k in extras if hasattr(model, k)},
+        features=([float(x) for x in model.feature_mean_], [float(x) for x in model.feature_scale_])
+        if model.features
+        else None,
+        **fields,
+    )
 
 
 def _lookup(vocab: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -83,12 +83,12 @@ from psp.tables import HUMAN
 
 # libFM's hyper-prior constants: α ~ Gamma(A0/2, B0/2), λ ~ Gamma((AL + n + 1)/2, ...), μ ~ N(M0, 1/(G0 λ))
 A0, B0, AL, BL, M0, G0, LAMBDA_W0 = 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1e-6
-REFRESH = 10                                          # sweeps between exact recomputations of e and q
-GROUPS = ("player", "map", "source", "features")     # hyper-parameter groups; idx columns are player, map, source
+REFRESH = 10  # sweeps between exact recomputations of e and q
+GROUPS = ("player", "map", "source", "features")  # hyper-parameter groups; idx columns are player, map, source
 
 
-INIT_SHARE = 1 / 16     # the share of the biases' residual variance the initial interactions carry (auto init_std)
-BIAS_REG = 5.0          # ridge pseudo-count of the biases fit behind the auto init (BiasesBaseline's default)
+INIT_SHARE = 1 / 16  # the share of the biases' residual variance the initial interactions carry (auto init_std)
+BIAS_REG = 5.0  # ridge pseudo-count of the biases fit behind the auto init (BiasesBaseline's default)
 # the fewest held-out rows for which the pilot chain chooses the number of sweeps: below it the held-out MSE's own
 # sampling sd (~√(2/n) of it: 10 % at 200 rows) exceeds the gains measured from choosing (2–5 %), and on the
 # 2 000-row leaderboards (~180 held out) choosing measured 2 % worse than 100 fixed sweeps (RESULTS.md, 2026-12-19)
@@ -96,7 +96,7 @@ MIN_TUNE_ROWS = 200
 # from this many training rows (and with >= 2 CPUs) the pilot and final chains run at once in two threads
 # (``overlap=None``; same samples): below it the threads' Python overhead contends for the GIL
 OVERLAP_ROWS = 50_000
-STATE_BLOCK = 1 << 16   # rows per block when a parameter state's ŷ and q are computed (_state_parts)
+STATE_BLOCK = 1 << 16  # rows per block when a parameter state's ŷ and q are computed (_state_parts)
 
 
 def _noise_rate(y: np.ndarray) -> float:
@@ -132,8 +132,7 @@ def _auto_init_std(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int)
     return _initial_state(y, players, maps, k, int(max(players.max(), maps.max())) + 1)[1]
 
 
-def _initial_state(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int, rows: int
-                   ) -> tuple[np.ndarray, float]:
+def _initial_state(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int, rows: int) -> tuple[np.ndarray, float]:
     """The chain's start: the linear weights of each table row (``rows`` long; players and maps are row
     numbers) at the ridge player + map biases of the centred targets, and the embeddings' initial sd
     (:func:`_auto_init_std`).
@@ -144,8 +143,8 @@ def _initial_state(y: np.ndarray, players: np.ndarray, maps: np.ndarray, k: int,
     after 20 sweeps still had the MSE of the plain mean (2.1e-2), against 8.2e-3 from the biases' start."""
     bp, bm = ridge_biases(players, maps, y, BIAS_REG)
     b = np.zeros(rows)
-    b[:len(bp)] += bp                      # bp is zero off the player rows, bm off the map rows
-    b[:len(bm)] += bm
+    b[: len(bp)] += bp  # bp is zero off the player rows, bm off the map rows
+    b[: len(bm)] += bm
     r2 = max(float(np.mean((y - bp[players] - bm[maps]) ** 2)), 1e-12)
     return b, (INIT_SHARE * r2 / k) ** 0.25
 
@@ -188,12 +187,13 @@ class _Chain:
     embedding dimensions, then the linear weights) each active one-hot field's block and each numeric feature.
     e (n,) and q (k, n) are cached in float32 and recomputed exactly every ``REFRESH`` sweeps."""
 
-    def __init__(self, fm: BayesianFMRegressor, idx: np.ndarray, num: np.ndarray, y: np.ndarray,
-                 rng: np.random.Generator):
+    def __init__(
+        self, fm: BayesianFMRegressor, idx: np.ndarray, num: np.ndarray, y: np.ndarray, rng: np.random.Generator
+    ):
         self.fm, self.rng = fm, rng
         self.noise_b0 = _noise_rate(y)
         self.rates = _precision_rates(y, int(fm.embed_dim))
-        order = np.argsort(idx[:, 0], kind="stable")         # rows sorted by player: contiguous segments
+        order = np.argsort(idx[:, 0], kind="stable")  # rows sorted by player: contiguous segments
         self.idx, self.num, self.y = idx[order], np.ascontiguousarray(num[order]), y[order]
         idx, num, y = self.idx, self.num, self.y
         self.numT = np.ascontiguousarray(num.T, dtype=np.float32)  # (D, n): one contiguous row per feature
@@ -208,8 +208,9 @@ class _Chain:
         self.Nf = np.zeros((D, k + 1))
         self.Nf[:, :k] = rng.normal(0, init_std, (D, k))
         # per field: local level of each row, counts; fields with one observed level stay at zero
-        self.fields = [_Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0))
-                       for c, s in enumerate(slices)]
+        self.fields = [
+            _Field(idx[:, c] - s.start, s.stop - s.start, sorted_rows=(c == 0)) for c, s in enumerate(slices)
+        ]
         self.active = [int((fd.counts > 0).sum()) > 1 for fd in self.fields]
         for c, s in enumerate(slices):
             if not self.active[c]:
@@ -218,7 +219,7 @@ class _Chain:
         self.mu, self.lam = np.zeros((len(GROUPS), k + 1)), np.ones((len(GROUPS), k + 1))
         self.e, self.q = self.exact()
         self.xx = (self.numT * self.numT).sum(1) if D else None
-        self.hb, self.tb = np.empty(n, np.float32), np.empty(n, np.float32)   # work buffers: no allocation per step
+        self.hb, self.tb = np.empty(n, np.float32), np.empty(n, np.float32)  # work buffers: no allocation per step
         self.alpha = float("nan")
 
     def exact(self) -> tuple[np.ndarray, np.ndarray]:
@@ -237,8 +238,9 @@ class _Chain:
         self._hyper()
         # global bias (h = 1)
         prec = self.alpha * self.n + LAMBDA_W0
-        new = self.rng.normal(self.alpha * (float(self.e.sum(dtype=np.float64)) + self.n * self.w0) / prec,
-                              1.0 / math.sqrt(prec))
+        new = self.rng.normal(
+            self.alpha * (float(self.e.sum(dtype=np.float64)) + self.n * self.w0) / prec, 1.0 / math.sqrt(prec)
+        )
         self.e -= np.float32(new - self.w0)
         self.w0 = new
         # linear weights (h = 1 for the active level; h = x_d for a numeric feature), then dimension f
@@ -246,7 +248,7 @@ class _Chain:
             for c in range(3):
                 if self.active[c]:
                     self._field_column(c, f)
-            for d in range(self.D):                                             # numeric features: one at a time
+            for d in range(self.D):  # numeric features: one at a time
                 self._feature(d, f)
 
     def _hyper(self) -> None:
@@ -259,7 +261,7 @@ class _Chain:
                 continue
             else:
                 T = E[self.slices[c]]
-            if self.fm.shared_prior and c == 0 and self.active[1]:         # one prior for players and maps
+            if self.fm.shared_prior and c == 0 and self.active[1]:  # one prior for players and maps
                 T = np.concatenate([T, E[self.slices[1]]])
             elif self.fm.shared_prior and c == 1 and self.active[0]:
                 lam[1], mu[1] = lam[0], mu[0]
@@ -267,19 +269,20 @@ class _Chain:
             if len(T) == 0:
                 continue
             ng = len(T)
-            lam[g] = rng.gamma((AL + ng + 1) / 2,
-                               2.0 / (self.rates + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2))
+            lam[g] = rng.gamma(
+                (AL + ng + 1) / 2, 2.0 / (self.rates + ((T - mu[g]) ** 2).sum(0) + G0 * (mu[g] - M0) ** 2)
+            )
             mu[g] = rng.normal((T.sum(0) + G0 * M0) / (ng + G0), 1.0 / np.sqrt((ng + G0) * lam[g]))
 
     def _field_column(self, c: int, f: int) -> None:
         """Draw column f (an embedding dimension, or the linear weight when f = k) of field c's levels at once."""
         s, fd, e, hb, tb, alpha = self.slices[c], self.fields[c], self.e, self.hb, self.tb, self.alpha
         old = self.E[s, f]
-        if f == self.k:                                                 # linear weight
+        if f == self.k:  # linear weight
             hh = fd.counts
             eh = fd.sum(e) + old * hh
-        else:                                                           # embedding dimension f
-            np.subtract(self.q[f], fd.expand(old.astype(np.float32)), out=hb)   # h = q_f − v_f
+        else:  # embedding dimension f
+            np.subtract(self.q[f], fd.expand(old.astype(np.float32)), out=hb)  # h = q_f − v_f
             hh = fd.sum(np.multiply(hb, hb, out=tb))
             eh = fd.sum(np.multiply(e, hb, out=tb)) + old * hh
         prec = alpha * hh + self.lam[c, f]
@@ -298,13 +301,13 @@ class _Chain:
         h = x if f == k else x * (q[f] - x * old)
         hh = self.xx[d] if f == k else float(h @ h)
         prec = self.alpha * hh + self.lam[3, f]
-        new = self.rng.normal((self.alpha * (float(self.e @ h) + old * hh) + self.mu[3, f] * self.lam[3, f]) / prec,
-                              1.0 / math.sqrt(prec))
+        new = self.rng.normal(
+            (self.alpha * (float(self.e @ h) + old * hh) + self.mu[3, f] * self.lam[3, f]) / prec, 1.0 / math.sqrt(prec)
+        )
         self.e -= np.float32(new - old) * h
         if f < k:
             q[f] += np.float32(new - old) * x
         self.Nf[d, f] = new
-
 
 
 class BayesianFMRegressor(BaseEstimator, RegressorMixin):
@@ -326,10 +329,22 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     array([nan])
     """
 
-    def __init__(self, embed_dim: int = 16, n_iter: int = 100, burn_in: int | None = None, max_samples: int = 40,
-                 init_std: float | None = None, shared_prior: bool = True, features: tuple | None = None,
-                 tune_fraction: float | None = 0.1, unknown: str = "nan", seed: int = 0,
-                 device: str | None = None, verbose: bool = False, overlap: bool | None = None):
+    def __init__(
+        self,
+        embed_dim: int = 16,
+        n_iter: int = 100,
+        burn_in: int | None = None,
+        max_samples: int = 40,
+        init_std: float | None = None,
+        shared_prior: bool = True,
+        features: tuple | None = None,
+        tune_fraction: float | None = 0.1,
+        unknown: str = "nan",
+        seed: int = 0,
+        device: str | None = None,
+        verbose: bool = False,
+        overlap: bool | None = None,
+    ):
         self.embed_dim = embed_dim
         self.n_iter = n_iter
         self.burn_in = burn_in
@@ -402,10 +417,10 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         self.init_std_ = init_std
         self.samples_ = {key: np.stack(v) for key, v in keep.items()}
         self.active_ = np.array(active)
-        self.n_epochs_ = n_iter                   # sweeps (the experiment records n_epochs_ for every FM)
+        self.n_epochs_ = n_iter  # sweeps (the experiment records n_epochs_ for every FM)
         self.n_samples_ = len(keep["E"])
         self.val_mse_ = float("nan") if self.pilot_mse_ is None else float(self.pilot_mse_[n_iter])
-        self.residual_var_ = float(np.mean(1.0 / self.samples_["alpha"])) * self.y_scale_ ** 2
+        self.residual_var_ = float(np.mean(1.0 / self.samples_["alpha"])) * self.y_scale_**2
         self.train_rmse_ = rmse * self.y_scale_
         self.fit_seconds_ = time.perf_counter() - t0
         return self
@@ -425,18 +440,18 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         Returns (t, kept states, training RMSE after sweep t, active fields, initial sd)."""
         n_iter = int(self.n_iter)
         burn0 = None if self.burn_in is None else int(self.burn_in)
-        lo = burn0 if burn0 is not None else max(1, n_iter // 5) // 5    # the pilot's t >= max(1, n_iter // 5)
+        lo = burn0 if burn0 is not None else max(1, n_iter // 5) // 5  # the pilot's t >= max(1, n_iter // 5)
         stop_at, out = [n_iter], {}
 
         def final():
             try:
                 out["chain"] = self._sample(idx, num, y, n_iter, None, rng, keep_from=lo, stop=lambda: stop_at[0])
-            except BaseException as exc:          # re-raised in the caller's thread below
+            except BaseException as exc:  # re-raised in the caller's thread below
                 out["error"] = exc
 
         worker = threading.Thread(target=final, name="psp-bayes-final", daemon=True)
         worker.start()
-        t = 0                                     # a failing pilot stops the final chain at its next sweep
+        t = 0  # a failing pilot stops the final chain at its next sweep
         try:
             t, self.pilot_mse_ = self._tune_sweeps(idx, num, y)
         finally:
@@ -490,8 +505,18 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             mse[t] = float(np.mean((np.clip(mean + self.y_mean_, 0.0, 1.0) - vy) ** 2))
         return int(np.argmin(mse)), mse
 
-    def _sample(self, idx: np.ndarray, num: np.ndarray, y: np.ndarray, n_iter: int, burn: int | None,
-                rng: np.random.Generator, monitor=None, keep_from: int | None = None, stop=None):
+    def _sample(
+        self,
+        idx: np.ndarray,
+        num: np.ndarray,
+        y: np.ndarray,
+        n_iter: int,
+        burn: int | None,
+        rng: np.random.Generator,
+        monitor=None,
+        keep_from: int | None = None,
+        stop=None,
+    ):
         """Gibbs-sample the model on rows (idx, num, centred y) for ``n_iter`` sweeps; keep (thinned) the states
         after ``burn`` and call ``monitor(E, Nf, w0)`` after every sweep if given. Returns (kept states, final
         residuals, last α, which fields are active, the initial embedding sd).
@@ -502,24 +527,34 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         not depend on ``n_iter``, so a chain of t sweeps is the first t sweeps of a longer one."""
         chain = _Chain(self, idx, num, y, rng)
         stride = max(1, math.ceil((n_iter - (burn or 0)) / int(self.max_samples)))
-        keep = {key: [] for key in ("E", "N", "w0", "alpha", "mu", "lam")} | ({"rmse": []} if keep_from is not None
-                                                                             else {})
+        keep = {key: [] for key in ("E", "N", "w0", "alpha", "mu", "lam")} | (
+            {"rmse": []} if keep_from is not None else {}
+        )
         for it in range(n_iter):
             if stop is not None and it >= stop():
                 break
             chain.sweep(it)
-            if monitor is None and (it >= keep_from if keep_from is not None else
-                                    it >= burn and (it - burn) % stride == 0):
-                for key, val in (("E", chain.E), ("N", chain.Nf), ("w0", chain.w0), ("alpha", chain.alpha),
-                                 ("mu", chain.mu), ("lam", chain.lam)):
+            if monitor is None and (
+                it >= keep_from if keep_from is not None else it >= burn and (it - burn) % stride == 0
+            ):
+                for key, val in (
+                    ("E", chain.E),
+                    ("N", chain.Nf),
+                    ("w0", chain.w0),
+                    ("alpha", chain.alpha),
+                    ("mu", chain.mu),
+                    ("lam", chain.lam),
+                ):
                     keep[key].append(np.array(val, dtype=np.float32 if key in ("E", "N") else np.float64))
             if keep_from is not None:
                 keep["rmse"].append(float(math.sqrt(chain.e @ chain.e / chain.n)))
             if monitor is not None:
                 monitor(chain.E, chain.Nf, chain.w0)
             if self.verbose and (it + 1) % 10 == 0:
-                print(f"sweep {it + 1}: train rmse {math.sqrt(chain.e @ chain.e / chain.n) * self.y_scale_:.5f}, "
-                      f"noise sd {self.y_scale_ / math.sqrt(chain.alpha):.5f}")
+                print(
+                    f"sweep {it + 1}: train rmse {math.sqrt(chain.e @ chain.e / chain.n) * self.y_scale_:.5f}, "
+                    f"noise sd {self.y_scale_ / math.sqrt(chain.alpha):.5f}"
+                )
         return keep, chain.e, chain.alpha, chain.active, chain.init_std
 
     @staticmethod
@@ -535,14 +570,16 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         a block stays in cache — at 1 M rows 6.5x faster than one gather of them all, and 1 GB less memory."""
         if len(idx) <= STATE_BLOCK:
             return BayesianFMRegressor._state_block(E, Nf, w0, idx, num)
-        parts = [BayesianFMRegressor._state_block(E, Nf, w0, idx[a:a + STATE_BLOCK], num[a:a + STATE_BLOCK])
-                 for a in range(0, len(idx), STATE_BLOCK)]
+        parts = [
+            BayesianFMRegressor._state_block(E, Nf, w0, idx[a : a + STATE_BLOCK], num[a : a + STATE_BLOCK])
+            for a in range(0, len(idx), STATE_BLOCK)
+        ]
         return np.concatenate([p for p, _ in parts]), np.concatenate([q for _, q in parts])
 
     @staticmethod
     def _state_block(E, Nf, w0, idx, num) -> tuple[np.ndarray, np.ndarray]:
         k = E.shape[1] - 1
-        g = E[idx]                                                                 # (B, 3, k+1)
+        g = E[idx]  # (B, 3, k+1)
         lin = w0 + g[..., k].sum(1)
         s, sq = g[..., :k].sum(1), (g[..., :k] ** 2).sum((1, 2))
         if num.shape[1]:
@@ -560,8 +597,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         sm = self.samples_
         tot, tot2 = np.zeros(len(X)), np.zeros(len(X))
         for i in range(len(sm["E"])):
-            p = self._predict_state(sm["E"][i].astype(np.float64), sm["N"][i].astype(np.float64), sm["w0"][i],
-                                    idx, num)
+            p = self._predict_state(sm["E"][i].astype(np.float64), sm["N"][i].astype(np.float64), sm["w0"][i], idx, num)
             tot += p
             tot2 += p * p
         S = len(sm["E"])
@@ -579,8 +615,9 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         return self.predict_dist(X)[0]
 
     # ----- fold-in of new maps -----
-    def fold_in_maps(self, X: pd.DataFrame, y=None, n_iter: int = 20, max_epochs: int | None = None
-                     ) -> BayesianFMRegressor:
+    def fold_in_maps(
+        self, X: pd.DataFrame, y=None, n_iter: int = 20, max_epochs: int | None = None
+    ) -> BayesianFMRegressor:
         """Sample embeddings for maps new to the model from their rows (typically synthetic), every other
         parameter frozen: for each stored sample, ``n_iter`` Gibbs sweeps over the new maps' parameters only,
         conditional on that sample (its α and map-group hyper-parameters). ``max_epochs`` is accepted for
@@ -593,9 +630,9 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         X, y = X[new_mask], y[new_mask]
         new_ids = np.array(sorted(X["map_id"].astype(str).unique()))
         R0 = self.samples_["E"].shape[1]
-        self.maps_ = np.concatenate([self.maps_, new_ids])        # appended: existing rows keep their numbers
+        self.maps_ = np.concatenate([self.maps_, new_ids])  # appended: existing rows keep their numbers
         idx, num = self._encode(X)
-        lc = idx[:, 1] - R0                                       # local level among the new maps
+        lc = idx[:, 1] - R0  # local level among the new maps
         nl, k = len(new_ids), self.samples_["E"].shape[2] - 1
         rng = np.random.default_rng(int(self.seed) + 7)
         sm = self.samples_
@@ -607,8 +644,12 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
             alpha, mu, lam = sm["alpha"][i], sm["mu"][i][1], sm["lam"][i][1]
             E[R0:] = mu + rng.standard_normal((nl, k + 1)) / np.sqrt(lam)
             e = y - self._predict_state(E, sm["N"][i].astype(np.float64), sm["w0"][i], idx, num)
-            q = E[idx[:, 0], :k] + E[idx[:, 1], :k] + E[idx[:, 2], :k] + (num @ sm["N"][i][:, :k] if num.shape[1]
-                                                                         else 0.0)
+            q = (
+                E[idx[:, 0], :k]
+                + E[idx[:, 1], :k]
+                + E[idx[:, 2], :k]
+                + (num @ sm["N"][i][:, :k] if num.shape[1] else 0.0)
+            )
             for _ in range(int(n_iter)):
                 for f in list(range(k)) + [k]:
                     old = E[R0:, f]
@@ -636,10 +677,13 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
     def save(self, path: str | Path) -> Path:
         """Write the fitted model (config, vocabularies, stored samples) atomically with ``torch.save``."""
         self._require_fitted()
-        state = saved_state(self, ("residual_var_", "n_epochs_", "fit_seconds_", "n_samples_", "train_rmse_",
-                                   "y_mean_", "y_scale_"),
-                            kind="bayes", active=[bool(a) for a in self.active_],
-                            samples={k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.samples_.items()})
+        state = saved_state(
+            self,
+            ("residual_var_", "n_epochs_", "fit_seconds_", "n_samples_", "train_rmse_", "y_mean_", "y_scale_"),
+            kind="bayes",
+            active=[bool(a) for a in self.active_],
+            samples={k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.samples_.items()},
+        )
         with atomic_path(path) as tmp:
             torch.save(state, tmp)
         return Path(path)
@@ -658,7 +702,7 @@ class BayesianFMRegressor(BaseEstimator, RegressorMixin):
         model.sources_ = np.array(state["sources"])
         model.samples_ = {k: v.numpy() for k, v in state["samples"].items()}
         model.active_ = np.array(state["active"])
-        model.y_mean_, model.y_scale_ = 0.0, 1.0      # files written before targets were standardised
+        model.y_mean_, model.y_scale_ = 0.0, 1.0  # files written before targets were standardised
         for k, v in state["extras"].items():
             setattr(model, k, int(v) if k in ("n_epochs_", "n_samples_") else v)
         model.val_mse_ = float("nan")

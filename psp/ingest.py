@@ -25,8 +25,7 @@ from generator.beatmap.info import read_info
 from generator.errors import PspError, WorkspaceError
 from generator.ingest.maps import FoundMap, MapEntry, extract_zip, find_map_inputs, read_map, slug
 from generator.ingest.replays import file_hash, find_replays, play_problem
-from generator.ingest.store import (INDEX_COLUMNS, STORE_KIND, STORE_VERSION, play_path, read_index,
-                                    write_play)
+from generator.ingest.store import INDEX_COLUMNS, STORE_KIND, STORE_VERSION, play_path, read_index, write_play
 from generator.io import write_csv_atomic, write_json_atomic
 from generator.replay import resample
 from generator.replay.load import load_recording
@@ -36,8 +35,22 @@ from generator.torchsaber.types import OUTCOME_GOOD
 from psp import __version__
 from psp.workspace import Workspace
 
-MAP_COLUMNS = ["map_id", "folder", "song_hash", "characteristic", "difficulty", "song_name", "song_author",
-               "level_author", "bpm", "njs", "n_notes", "n_bombs", "n_walls", "duration_s"]
+MAP_COLUMNS = [
+    "map_id",
+    "folder",
+    "song_hash",
+    "characteristic",
+    "difficulty",
+    "song_name",
+    "song_author",
+    "level_author",
+    "bpm",
+    "njs",
+    "n_notes",
+    "n_bombs",
+    "n_walls",
+    "duration_s",
+]
 
 
 @dataclass(frozen=True)
@@ -86,11 +99,17 @@ class IngestResult:
         return self.n_ingested + self.n_present > 0
 
     def to_dict(self) -> dict:
-        return {"workspace": str(self.workspace), "ingested": self.n_ingested, "already_present": self.n_present,
-                "skipped": self.n_skipped, "rows": [asdict(r) for r in self.rows]}
+        return {
+            "workspace": str(self.workspace),
+            "ingested": self.n_ingested,
+            "already_present": self.n_present,
+            "skipped": self.n_skipped,
+            "rows": [asdict(r) for r in self.rows],
+        }
 
 
 # ---------------------------------------------------------------- one replay (runs in a worker process too)
+
 
 def score_replay(path: str, maps: dict[str, str], device: str | None = None) -> dict:
     """Read, check, match and score one replay. Returns {'skip': reason} or the play's fields and arrays.
@@ -129,34 +148,60 @@ def score_replay(path: str, maps: dict[str, str], device: str | None = None) -> 
             good_agreement = float(agreement(outcome, recorded)["good_agreement"])
     n = beatmap.notes
     return {
-        "format": str(meta.get("format", "")), "player_id": str(meta.get("player_id") or ""),
-        "song_hash": song_hash, "characteristic": di.characteristic, "difficulty": di.difficulty,
-        "score": float(res.score), "recorded_score": rec.recorded_score,
-        "game_score_estimate": int(res.game_score_estimate), "n_notes": int(len(n)),
-        "n_good": int((outcome == OUTCOME_GOOD).sum()), "n_bad": int(res.n_bad), "n_miss": int(res.n_miss),
-        "bomb_hits": int(res.bomb_hits), "wall_hits": int(res.wall_hits), "good_agreement": good_agreement,
-        "n_frames": int(rec.n_frames), "rate": float(rec.rate), "height": float(rec.height),
+        "format": str(meta.get("format", "")),
+        "player_id": str(meta.get("player_id") or ""),
+        "song_hash": song_hash,
+        "characteristic": di.characteristic,
+        "difficulty": di.difficulty,
+        "score": float(res.score),
+        "recorded_score": rec.recorded_score,
+        "game_score_estimate": int(res.game_score_estimate),
+        "n_notes": int(len(n)),
+        "n_good": int((outcome == OUTCOME_GOOD).sum()),
+        "n_bad": int(res.n_bad),
+        "n_miss": int(res.n_miss),
+        "bomb_hits": int(res.bomb_hits),
+        "wall_hits": int(res.wall_hits),
+        "good_agreement": good_agreement,
+        "n_frames": int(rec.n_frames),
+        "rate": float(rec.rate),
+        "height": float(rec.height),
         "left_handed": bool(rec.left_handed),
-        "map": {"song_name": info.song_name, "song_author": info.song_author, "level_author": info.level_author,
-                "bpm": float(info.bpm), "njs": float(beatmap.njs), "n_notes": int(len(n)),
-                "n_bombs": int(len(beatmap.bombs)), "n_walls": int(len(beatmap.walls)),
-                "duration_s": float(beatmap.song_duration)},
-        "arrays": {"times": grid.times.astype(np.float64), "poses": grid.poses.astype(np.float32),
-                   "height": np.float64(rec.height), "left_handed": np.bool_(rec.left_handed),
-                   "outcome": outcome.astype(np.int8), "recorded": np.asarray(recorded, np.int8),
-                   "pre": np.asarray(res.pre, np.float32), "post": np.asarray(res.post, np.float32),
-                   "swing": np.asarray(res.swing, np.float32)},
+        "map": {
+            "song_name": info.song_name,
+            "song_author": info.song_author,
+            "level_author": info.level_author,
+            "bpm": float(info.bpm),
+            "njs": float(beatmap.njs),
+            "n_notes": int(len(n)),
+            "n_bombs": int(len(beatmap.bombs)),
+            "n_walls": int(len(beatmap.walls)),
+            "duration_s": float(beatmap.song_duration),
+        },
+        "arrays": {
+            "times": grid.times.astype(np.float64),
+            "poses": grid.poses.astype(np.float32),
+            "height": np.float64(rec.height),
+            "left_handed": np.bool_(rec.left_handed),
+            "outcome": outcome.astype(np.int8),
+            "recorded": np.asarray(recorded, np.int8),
+            "pre": np.asarray(res.pre, np.float32),
+            "post": np.asarray(res.post, np.float32),
+            "swing": np.asarray(res.swing, np.float32),
+        },
     }
 
 
 def _init_worker() -> None:
     import torch
+
     torch.set_num_threads(1)
 
 
 def _score_all(paths: list[Path], maps: dict[str, str], workers: int, device: str | None, progress: bool):
     """Yield (path, result) in input order."""
     from tqdm.auto import tqdm
+
     bar = tqdm(total=len(paths), desc="replays", unit="file", disable=not progress)
     try:
         if workers <= 1 or len(paths) <= 1:
@@ -166,8 +211,10 @@ def _score_all(paths: list[Path], maps: dict[str, str], workers: int, device: st
             return
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_worker) as ex:
+
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker
+        ) as ex:
             futs = [ex.submit(score_replay, str(p), maps, device) for p in paths]
             for p, f in zip(paths, futs):
                 yield p, f.result()
@@ -178,11 +225,16 @@ def _score_all(paths: list[Path], maps: dict[str, str], workers: int, device: st
 
 # ---------------------------------------------------------------- the workspace
 
+
 def _check_workspace(ws: Workspace) -> None:
     man = ws.read_manifest()
     if man and man.get("kind") != STORE_KIND:
-        raise WorkspaceError(f"this workspace was made by something else (kind {man.get('kind')!r}), not psp ingest",
-                             file=ws.manifest, field="kind", hint="give psp ingest a new --out folder")
+        raise WorkspaceError(
+            f"this workspace was made by something else (kind {man.get('kind')!r}), not psp ingest",
+            file=ws.manifest,
+            field="kind",
+            hint="give psp ingest a new --out folder",
+        )
     if ws.root.exists() and not ws.root.is_dir():
         raise WorkspaceError("--out exists and is not a folder", file=ws.root)
 
@@ -195,8 +247,11 @@ def _read_maps(ws: Workspace) -> pd.DataFrame:
 
 def _stored_map_folders(ws: Workspace, maps_table: pd.DataFrame) -> dict[str, str]:
     """song hash → stored folder name for the maps already in the workspace."""
-    return {str(h).upper(): str(f) for h, f in zip(maps_table["song_hash"], maps_table["folder"])
-            if (ws.replay_maps_dir / str(f)).is_dir()}
+    return {
+        str(h).upper(): str(f)
+        for h, f in zip(maps_table["song_hash"], maps_table["folder"])
+        if (ws.replay_maps_dir / str(f)).is_dir()
+    }
 
 
 def _copy_map(entry: MapEntry, dest: Path) -> None:
@@ -229,6 +284,18 @@ def map_id_for(folder: str, difficulty: str, characteristic: str) -> str:
     return mid if characteristic == "Standard" else f"{mid}-{characteristic}"
 
 
+@dataclass
+class _Store:
+    """What the run knows of the workspace's maps and plays, grown as new plays are stored."""
+
+    stored: dict[str, str]  # song hash → stored folder
+    entries: dict[str, MapEntry]  # song hash → map given in this run
+    taken: dict[str, str]  # folder → song hash
+    map_rows: dict[str, dict]  # map id → maps-table row
+    plays_key: dict[tuple, str]  # (player, map, recorded score, frames) → file
+    new_index: list[dict] = field(default_factory=list)
+
+
 def ingest(req: IngestRequest, progress: bool = True) -> IngestResult:
     """Run psp ingest (see the module docstring). Never raises for one bad input file; the result lists it."""
     ws = Workspace.at(req.out)
@@ -242,108 +309,168 @@ def ingest(req: IngestRequest, progress: bool = True) -> IngestResult:
     with tempfile.TemporaryDirectory(prefix="psp-ingest-") as tmpdir:
         # maps: stored ones first (so re-runs with new replays only still match), then the given ones
         catalog: dict[str, str] = {h: str(ws.replay_maps_dir / f) for h, f in stored.items()}
-        entries: dict[str, MapEntry] = {}
-        given: list[tuple[Path, str]] = []            # (origin, hash) of maps given in this run
-        folders, zips, bad = find_map_inputs([Path(p) for p in req.maps])
-        rows.extend(Row("map", str(p), "skipped", why) for p, why in bad)
-        found = [FoundMap(f, f, f.name) for f in folders]
-        for k, z in enumerate(zips):
-            try:
-                found.append(FoundMap(z, extract_zip(z, Path(tmpdir) / f"zip{k:05d}"), z.stem))
-            except PspError as exc:
-                rows.append(Row("map", str(z), "skipped", exc.problem))
-        for fm in found:
-            try:
-                e = read_map(fm)
-            except PspError as exc:
-                rows.append(Row("map", str(fm.origin), "skipped", f"not a readable map: {exc.problem}"))
-                continue
-            if e.song_hash in entries:
-                rows.append(Row("map", str(fm.origin), "skipped",
-                                f"same map (hash {e.song_hash[:12]}) as {entries[e.song_hash].origin}"))
-                continue
-            entries[e.song_hash] = e
-            given.append((fm.origin, e.song_hash))
-            catalog.setdefault(e.song_hash, str(e.folder))
-
-        # replays
-        replay_files, bad = find_replays([Path(p) for p in req.replays])
-        rows.extend(Row("replay", str(p), "skipped", why) for p, why in bad)
-        known = dict(zip(index["file_hash"].astype(str), index["map_id"].astype(str))) if len(index) else {}
-        todo: list[tuple[Path, str]] = []
-        seen_hash: dict[str, str] = {}
-        for p in replay_files:
-            try:
-                h = file_hash(p)
-            except OSError as exc:
-                rows.append(Row("replay", str(p), "skipped", f"unreadable file ({exc.strerror or exc})"))
-                continue
-            if h in known:
-                r = index[index["file_hash"].astype(str) == h].iloc[0]
-                rows.append(Row("replay", str(p), "present", "ingested before", str(r["player_id"]),
-                                str(r["map_id"]), float(r["score"]), _int_or_none(r["recorded_score"])))
-            elif h in seen_hash:
-                rows.append(Row("replay", str(p), "skipped", f"same file as {seen_hash[h]}"))
-            else:
-                seen_hash[h] = str(p)
-                todo.append((p, h))
-
-        taken = {str(f): str(h).upper() for h, f in zip(maps_table["song_hash"], maps_table["folder"])}
-        map_rows = {str(r["map_id"]): dict(r) for _, r in maps_table.iterrows()}
-        plays_key = {(str(r.player_id), str(r.map_id), _int_or_none(r.recorded_score), int(r.n_frames)): str(r.file)
-                     for r in index.itertuples()} if len(index) else {}
-        new_index: list[dict] = []
+        entries, given = _gather_maps(req, Path(tmpdir), catalog, rows)
+        todo = _new_replays(req, index, rows)
+        store = _Store(
+            stored=stored,
+            entries=entries,
+            taken={str(f): str(h).upper() for h, f in zip(maps_table["song_hash"], maps_table["folder"])},
+            map_rows={str(r["map_id"]): dict(r) for _, r in maps_table.iterrows()},
+            plays_key=_plays_key(index),
+        )
         hashes = dict(todo)
         replay_songs = set(index["song_hash"].astype(str).str.upper()) if len(index) else set()
         for path, h in _score_all([t[0] for t in todo], catalog, req.workers, req.device, progress):
-            fh = hashes[path]
             replay_songs.add(str(h.get("song_hash", "")).upper())
-            if "skip" in h:
-                rows.append(Row("replay", str(path), "skipped", h["skip"]))
-                continue
-            if not h["player_id"]:
-                rows.append(Row("replay", str(path), "skipped", "the replay names no player id"))
-                continue
-            song = h["song_hash"]
-            folder = stored.get(song)
-            if folder is None:
-                folder = _folder_name(entries[song], taken)
-                taken[folder] = song
-                stored[song] = folder
-                _copy_map(entries[song], ws.replay_maps_dir / folder)
-            mid = map_id_for(folder, h["difficulty"], h["characteristic"])
-            key = (h["player_id"], mid, _int_or_none(h["recorded_score"]), h["n_frames"])
-            if key in plays_key:
-                rows.append(Row("replay", str(path), "skipped", f"the same play as {plays_key[key]} (other format)"))
-                continue
-            plays_key[key] = str(path)
-            if mid not in map_rows:
-                map_rows[mid] = {"map_id": mid, "folder": folder, "song_hash": song,
-                                 "characteristic": h["characteristic"], "difficulty": h["difficulty"], **h["map"]}
-            write_play(play_path(ws.replay_plays_dir, fh), h["arrays"])
-            new_index.append({"file_hash": fh, "file": str(path), "map_id": mid,
-                              **{k: h[k] for k in INDEX_COLUMNS if k in h}})
-            rows.append(Row("replay", str(path), "ingested", "", h["player_id"], mid, h["score"],
-                            _int_or_none(h["recorded_score"])))
+            rows.append(_store_play(ws, store, path, hashes[path], h))
 
+    _skip_unused_maps(given, store.map_rows, replay_songs, rows)
+    _write_outputs(ws, index, store, result)
+    return result
+
+
+def _gather_maps(
+    req: IngestRequest, tmpdir: Path, catalog: dict[str, str], rows: list[Row]
+) -> tuple[dict[str, MapEntry], list[tuple[Path, str]]]:
+    """Read the given map folders and zips (extracted under ``tmpdir``), one entry per song hash, adding each to
+    ``catalog`` unless stored; return the entries and the (origin, hash) of each map given in this run."""
+    entries: dict[str, MapEntry] = {}
+    given: list[tuple[Path, str]] = []
+    folders, zips, bad = find_map_inputs([Path(p) for p in req.maps])
+    rows.extend(Row("map", str(p), "skipped", why) for p, why in bad)
+    found = [FoundMap(f, f, f.name) for f in folders]
+    for k, z in enumerate(zips):
+        try:
+            found.append(FoundMap(z, extract_zip(z, tmpdir / f"zip{k:05d}"), z.stem))
+        except PspError as exc:
+            rows.append(Row("map", str(z), "skipped", exc.problem))
+    for fm in found:
+        try:
+            e = read_map(fm)
+        except PspError as exc:
+            rows.append(Row("map", str(fm.origin), "skipped", f"not a readable map: {exc.problem}"))
+            continue
+        if e.song_hash in entries:
+            why = f"same map (hash {e.song_hash[:12]}) as {entries[e.song_hash].origin}"
+            rows.append(Row("map", str(fm.origin), "skipped", why))
+            continue
+        entries[e.song_hash] = e
+        given.append((fm.origin, e.song_hash))
+        catalog.setdefault(e.song_hash, str(e.folder))
+    return entries, given
+
+
+def _new_replays(req: IngestRequest, index: pd.DataFrame, rows: list[Row]) -> list[tuple[Path, str]]:
+    """The (path, file hash) of each replay not ingested before and not a duplicate of one earlier in this run;
+    rows for the rest."""
+    replay_files, bad = find_replays([Path(p) for p in req.replays])
+    rows.extend(Row("replay", str(p), "skipped", why) for p, why in bad)
+    known = dict(zip(index["file_hash"].astype(str), index["map_id"].astype(str))) if len(index) else {}
+    todo: list[tuple[Path, str]] = []
+    seen_hash: dict[str, str] = {}
+    for p in replay_files:
+        try:
+            h = file_hash(p)
+        except OSError as exc:
+            rows.append(Row("replay", str(p), "skipped", f"unreadable file ({exc.strerror or exc})"))
+            continue
+        if h in known:
+            r = index[index["file_hash"].astype(str) == h].iloc[0]
+            rec = _int_or_none(r["recorded_score"])
+            rows.append(
+                Row(
+                    "replay",
+                    str(p),
+                    "present",
+                    "ingested before",
+                    str(r["player_id"]),
+                    str(r["map_id"]),
+                    float(r["score"]),
+                    rec,
+                )
+            )
+        elif h in seen_hash:
+            rows.append(Row("replay", str(p), "skipped", f"same file as {seen_hash[h]}"))
+        else:
+            seen_hash[h] = str(p)
+            todo.append((p, h))
+    return todo
+
+
+def _plays_key(index: pd.DataFrame) -> dict[tuple, str]:
+    """(player, map, recorded score, frames) → file for the plays already indexed: one play in two formats."""
+    if not len(index):
+        return {}
+    return {
+        (str(r.player_id), str(r.map_id), _int_or_none(r.recorded_score), int(r.n_frames)): str(r.file)
+        for r in index.itertuples()
+    }
+
+
+def _store_play(ws: Workspace, store: _Store, path: Path, fh: str, h: dict) -> Row:
+    """Store one scored replay (copying its map in on first use) and index it; or say why it is skipped."""
+    if "skip" in h:
+        return Row("replay", str(path), "skipped", h["skip"])
+    if not h["player_id"]:
+        return Row("replay", str(path), "skipped", "the replay names no player id")
+    song = h["song_hash"]
+    folder = store.stored.get(song)
+    if folder is None:
+        folder = _folder_name(store.entries[song], store.taken)
+        store.taken[folder] = song
+        store.stored[song] = folder
+        _copy_map(store.entries[song], ws.replay_maps_dir / folder)
+    mid = map_id_for(folder, h["difficulty"], h["characteristic"])
+    key = (h["player_id"], mid, _int_or_none(h["recorded_score"]), h["n_frames"])
+    if key in store.plays_key:
+        return Row("replay", str(path), "skipped", f"the same play as {store.plays_key[key]} (other format)")
+    store.plays_key[key] = str(path)
+    if mid not in store.map_rows:
+        store.map_rows[mid] = {
+            "map_id": mid,
+            "folder": folder,
+            "song_hash": song,
+            "characteristic": h["characteristic"],
+            "difficulty": h["difficulty"],
+            **h["map"],
+        }
+    write_play(play_path(ws.replay_plays_dir, fh), h["arrays"])
+    store.new_index.append(
+        {"file_hash": fh, "file": str(path), "map_id": mid, **{k: h[k] for k in INDEX_COLUMNS if k in h}}
+    )
+    return Row("replay", str(path), "ingested", "", h["player_id"], mid, h["score"], _int_or_none(h["recorded_score"]))
+
+
+def _skip_unused_maps(
+    given: list[tuple[Path, str]], map_rows: dict[str, dict], replay_songs: set[str], rows: list[Row]
+) -> None:
+    """A skipped row for each given map that no ingested replay uses, saying whether any replay named it."""
     used_hashes = {str(r["song_hash"]).upper() for r in map_rows.values()}
     for origin, song in given:
         if song in used_hashes:
             continue
-        why = (f"no replay of this map (hash {song[:12]})" if song not in replay_songs else
-               f"none of its replays was ingested (hash {song[:12]}; see their reasons)")
+        why = (
+            f"no replay of this map (hash {song[:12]})"
+            if song not in replay_songs
+            else f"none of its replays was ingested (hash {song[:12]}; see their reasons)"
+        )
         rows.append(Row("map", str(origin), "skipped", why))
 
+
+def _write_outputs(ws: Workspace, index: pd.DataFrame, store: _Store, result: IngestResult) -> None:
+    """Write the tables when there are new plays (or an index without a manifest), and the skipped list."""
+    new_index = store.new_index
     if new_index or (len(index) and not ws.manifest.exists()):
         parts = [f for f in (index, pd.DataFrame(new_index)) if len(f)]
         full = pd.concat(parts, ignore_index=True).reindex(columns=INDEX_COLUMNS)
-        _write_tables(ws, full, pd.DataFrame(list(map_rows.values())).reindex(columns=MAP_COLUMNS))
+        _write_tables(ws, full, pd.DataFrame(list(store.map_rows.values())).reindex(columns=MAP_COLUMNS))
         result.written = True
     if len(index) or new_index:
-        skipped = pd.DataFrame([{"kind": r.kind, "file": r.file, "reason": r.reason} for r in rows
-                                if r.status == "skipped"], columns=["kind", "file", "reason"])
+        skipped = pd.DataFrame(
+            [{"kind": r.kind, "file": r.file, "reason": r.reason} for r in result.rows if r.status == "skipped"],
+            columns=["kind", "file", "reason"],
+        )
         write_csv_atomic(ws.replay_skipped, skipped)
-    return result
 
 
 def _int_or_none(v):
@@ -362,21 +489,36 @@ def _write_tables(ws: Workspace, index: pd.DataFrame, maps: pd.DataFrame) -> Non
     maps = maps[maps["map_id"].astype(str).isin(used)].sort_values("map_id").reset_index(drop=True)
     write_csv_atomic(ws.maps_csv, maps)
     g = index.groupby("player_id")
-    players = pd.DataFrame({"player_id": list(g.groups), "n_plays": g.size().to_numpy(),
-                            "height": g["height"].median().to_numpy()})
+    players = pd.DataFrame(
+        {"player_id": list(g.groups), "n_plays": g.size().to_numpy(), "height": g["height"].median().to_numpy()}
+    )
     write_csv_atomic(ws.players_csv, players)
-    human = (index.groupby(["player_id", "map_id"], as_index=False, sort=True)["score"].mean())
+    human = index.groupby(["player_id", "map_id"], as_index=False, sort=True)["score"].mean()
     human["source"] = "human"
     write_csv_atomic(ws.human_csv, human[["player_id", "map_id", "score", "source"]])
-    man = {"kind": STORE_KIND, "store_version": STORE_VERSION, "psp_version": __version__,
-           "made_by": "psp ingest", "updated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-           "counts": {"plays": int(len(index)), "pairs": int(len(human)), "players": int(len(players)),
-                      "maps": int(len(maps))},
-           "score": "TorchSaber map score (mean swing share over colour notes) of the replay's motion",
-           "files": {"plays": _rel(ws, ws.replay_index), "play_files": _rel(ws, ws.replay_plays_dir),
-                     "maps_dir": _rel(ws, ws.replay_maps_dir), "maps_csv": _rel(ws, ws.maps_csv),
-                     "players_csv": _rel(ws, ws.players_csv), "human_csv": _rel(ws, ws.human_csv),
-                     "skipped": _rel(ws, ws.replay_skipped)}}
+    man = {
+        "kind": STORE_KIND,
+        "store_version": STORE_VERSION,
+        "psp_version": __version__,
+        "made_by": "psp ingest",
+        "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "counts": {
+            "plays": int(len(index)),
+            "pairs": int(len(human)),
+            "players": int(len(players)),
+            "maps": int(len(maps)),
+        },
+        "score": "TorchSaber map score (mean swing share over colour notes) of the replay's motion",
+        "files": {
+            "plays": _rel(ws, ws.replay_index),
+            "play_files": _rel(ws, ws.replay_plays_dir),
+            "maps_dir": _rel(ws, ws.replay_maps_dir),
+            "maps_csv": _rel(ws, ws.maps_csv),
+            "players_csv": _rel(ws, ws.players_csv),
+            "human_csv": _rel(ws, ws.human_csv),
+            "skipped": _rel(ws, ws.replay_skipped),
+        },
+    }
     write_json_atomic(ws.manifest, man)
 
 

@@ -41,11 +41,19 @@ from generator.io import write_json_atomic
 from psp.workspace import Workspace
 
 ENV = "PSP_WORKSPACE_LOCK"
-TEMP = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")   # generator.io.atomic_path's temporary files (tempfile.mkstemp)
+TEMP = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")  # generator.io.atomic_path's temporary files (tempfile.mkstemp)
 # command → (attribute naming the workspace, whether the command creates the workspace)
-WRITERS = {"world": ("out", True), "ingest": ("out", True), "demo": ("out", True),
-           "train-generator": ("workspace", False), "generate": ("workspace", False), "fit": ("workspace", False),
-           "report": ("workspace", False), "playtest": ("workspace", False), "recommend": ("workspace", False)}
+WRITERS = {
+    "world": ("out", True),
+    "ingest": ("out", True),
+    "demo": ("out", True),
+    "train-generator": ("workspace", False),
+    "generate": ("workspace", False),
+    "fit": ("workspace", False),
+    "report": ("workspace", False),
+    "playtest": ("workspace", False),
+    "recommend": ("workspace", False),
+}
 
 
 def lock_path(root: str | Path) -> Path:
@@ -62,17 +70,17 @@ def workspace_to_lock(args) -> Path | None:
     if command not in WRITERS:
         return None
     if os.environ.get("TORCHELASTIC_RUN_ID") is not None and os.environ.get("RANK", "0") != "0":
-        return None                          # a torchrun rank but the first: rank 0 holds the job's lock
+        return None  # a torchrun rank but the first: rank 0 holds the job's lock
     attr, creates = WRITERS[command]
     if command == "recommend" and getattr(args, "maps", None) is None:
-        return None                          # ranking only reads; --maps caches rollouts in WS
+        return None  # ranking only reads; --maps caches rollouts in WS
     root = getattr(args, attr, None)
     if root is None:
-        return None                          # e.g. psp fit --scores FILE --out DIR: no workspace
+        return None  # e.g. psp fit --scores FILE --out DIR: no workspace
     root = Path(root)
     if creates:
         if root.exists() and not root.is_dir():
-            return None                      # the command reports it
+            return None  # the command reports it
         return root
     # a folder without a manifest is no workspace (yet): the command says so, and nothing is written into it
     return root if Workspace.at(root).manifest.is_file() else None
@@ -112,8 +120,12 @@ def _busy(lock: Path, wait: float) -> WorkspaceError:
     if isinstance(pid, int) and rec.get("host") == socket.gethostname() and not _alive(pid):
         who += " (that pid is not running here: the holder runs in another process namespace)"
     waited = f" after waiting {wait:g} s" if wait > 0 else ""
-    return WorkspaceError(f"workspace is in use by {who}{waited}", file=lock.parent, field="lock",
-                          hint="wait for it to finish, or rerun as `psp --wait SECONDS ...` to wait for it")
+    return WorkspaceError(
+        f"workspace is in use by {who}{waited}",
+        file=lock.parent,
+        field="lock",
+        hint="wait for it to finish, or rerun as `psp --wait SECONDS ...` to wait for it",
+    )
 
 
 def _recover_stale(lock: Path, out) -> None:
@@ -131,8 +143,9 @@ def _recover_stale(lock: Path, out) -> None:
 
 
 @contextlib.contextmanager
-def workspace_lock(root: str | Path, command: str, wait: float = 0.0, create: bool = False,
-                   out=None) -> Iterator[Path | None]:
+def workspace_lock(
+    root: str | Path, command: str, wait: float = 0.0, create: bool = False, out=None
+) -> Iterator[Path | None]:
     """Hold ``root``'s lock for the block (yields the lock path; None when an enclosing psp holds it already).
 
     WorkspaceError when another process holds it past ``wait`` seconds, or the folder cannot hold a lock file."""
@@ -150,13 +163,19 @@ def workspace_lock(root: str | Path, command: str, wait: float = 0.0, create: bo
     except filelock.Timeout:
         raise _busy(lock, wait) from None
     except OSError as exc:
-        raise WorkspaceError(f"cannot lock the workspace ({exc.strerror or exc})", file=lock, field="lock",
-                             hint="a writing command needs a writable workspace folder") from None
+        raise WorkspaceError(
+            f"cannot lock the workspace ({exc.strerror or exc})",
+            file=lock,
+            field="lock",
+            hint="a writing command needs a writable workspace folder",
+        ) from None
     try:
         _recover_stale(lock, out)
         started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-        write_json_atomic(sidecar_path(lock), {"command": command, "pid": os.getpid(), "host": socket.gethostname(),
-                                               "started": started})
+        write_json_atomic(
+            sidecar_path(lock),
+            {"command": command, "pid": os.getpid(), "host": socket.gethostname(), "started": started},
+        )
         previous = os.environ.get(ENV)
         os.environ[ENV] = str(lock.resolve())
         try:

@@ -50,17 +50,37 @@ from generator.ingest.store import STORE_KIND
 from generator.io import write_csv_atomic
 from psp.workspace import Workspace
 
-FEATURES_VERSION = 1          # bump when a feature's definition changes: cached tables are rebuilt
-PEAK_WINDOW_S = 4.0           # window of peak_nps (seconds): about two bars at 120 BPM, a pattern's length
-DOUBLE_WINDOW_S = 0.01        # notes of both hands this close are one "double" (the game spawns them together)
-RESET_ANGLE = 45.0            # degrees: one direction step (8 directions, 45° apart) or less counts as the same way
+FEATURES_VERSION = 1  # bump when a feature's definition changes: cached tables are rebuilt
+PEAK_WINDOW_S = 4.0  # window of peak_nps (seconds): about two bars at 120 BPM, a pattern's length
+DOUBLE_WINDOW_S = 0.01  # notes of both hands this close are one "double" (the game spawns them together)
+RESET_ANGLE = 45.0  # degrees: one direction step (8 directions, 45° apart) or less counts as the same way
 # cut-direction unit vectors by the map files' direction codes 0-7 (up, down, left, right, up-left, up-right,
 # down-left, down-right; BSMG wiki "Map format"); 8 (dot) has none
 _S = np.sqrt(0.5)
 DIRECTION_VECTORS = np.array([[0, 1], [0, -1], [-1, 0], [1, 0], [-_S, _S], [_S, _S], [-_S, -_S], [_S, -_S]])
-FEATURES = ["n_notes", "duration_s", "nps", "peak_nps", "njs", "reaction_time_s", "jump_distance", "bpm",
-            "difficulty_rank", "dot_share", "double_share", "swing_angle_mean", "reset_share", "hand_travel_mean",
-            "hand_gap_median_s", "crossover_share", "n_bombs", "bombs_ps", "n_walls", "wall_share", "n_chain_links"]
+FEATURES = [
+    "n_notes",
+    "duration_s",
+    "nps",
+    "peak_nps",
+    "njs",
+    "reaction_time_s",
+    "jump_distance",
+    "bpm",
+    "difficulty_rank",
+    "dot_share",
+    "double_share",
+    "swing_angle_mean",
+    "reset_share",
+    "hand_travel_mean",
+    "hand_gap_median_s",
+    "crossover_share",
+    "n_bombs",
+    "bombs_ps",
+    "n_walls",
+    "wall_share",
+    "n_chain_links",
+]
 
 
 def _peak_nps(t: np.ndarray) -> float:
@@ -87,10 +107,12 @@ def _hand_features(bm: Beatmap) -> dict:
             angles.append(np.degrees(np.arccos(np.clip((u * v).sum(1), -1.0, 1.0))))
     cat = lambda parts: np.concatenate(parts) if parts else np.zeros(0)  # noqa: E731
     angles, travel, gaps = cat(angles), cat(travel), cat(gaps)
-    return {"swing_angle_mean": float(angles.mean()) if len(angles) else np.nan,
-            "reset_share": float((angles <= RESET_ANGLE + 1e-9).mean()) if len(angles) else np.nan,
-            "hand_travel_mean": float(travel.mean()) if len(travel) else np.nan,
-            "hand_gap_median_s": float(np.median(gaps)) if len(gaps) else np.nan}
+    return {
+        "swing_angle_mean": float(angles.mean()) if len(angles) else np.nan,
+        "reset_share": float((angles <= RESET_ANGLE + 1e-9).mean()) if len(angles) else np.nan,
+        "hand_travel_mean": float(travel.mean()) if len(travel) else np.nan,
+        "hand_gap_median_s": float(np.median(gaps)) if len(gaps) else np.nan,
+    }
 
 
 def _pair_features(bm: Beatmap) -> dict:
@@ -98,7 +120,7 @@ def _pair_features(bm: Beatmap) -> dict:
     n = bm.notes
     double = np.zeros(len(n), bool)
     cross = np.zeros(len(n), bool)
-    for c, sign in ((0, 1), (1, -1)):          # left hand crossed when right of the right hand, and vice versa
+    for c, sign in ((0, 1), (1, -1)):  # left hand crossed when right of the right hand, and vice versa
         mine, other = np.flatnonzero(n.color == c), np.flatnonzero(n.color == 1 - c)
         if not len(mine) or not len(other):
             continue
@@ -106,7 +128,7 @@ def _pair_features(bm: Beatmap) -> dict:
         j = np.clip(np.searchsorted(t_other, n.time[mine]), 0, len(other) - 1)
         near = np.minimum(np.abs(t_other[j] - n.time[mine]), np.abs(t_other[np.maximum(j - 1, 0)] - n.time[mine]))
         double[mine] = near <= DOUBLE_WINDOW_S
-        last = np.searchsorted(t_other, n.time[mine] + DOUBLE_WINDOW_S, side="right") - 1   # latest, doubles too
+        last = np.searchsorted(t_other, n.time[mine] + DOUBLE_WINDOW_S, side="right") - 1  # latest, doubles too
         ok = last >= 0
         cross[mine[ok]] = sign * (n.pos_x[mine[ok]] - n.pos_x[other[last[ok]]]) > 0
     k = max(len(n), 1)
@@ -118,13 +140,23 @@ def beatmap_features(bm: Beatmap) -> dict:
     n = bm.notes
     dur = float(bm.song_duration) if bm.song_duration > 0 else np.nan
     rank = DIFFICULTIES.index(bm.difficulty) if bm.difficulty in DIFFICULTIES else np.nan
-    out = {"n_notes": int(len(n)), "duration_s": dur, "nps": len(n) / dur, "peak_nps": _peak_nps(n.time),
-           "njs": float(bm.njs), "reaction_time_s": float(bm.jump_duration) / 2.0,
-           "jump_distance": float(bm.jump_distance), "bpm": float(bm.bpm), "difficulty_rank": rank,
-           "dot_share": float((n.direction == DIRECTION_DOT).mean()) if len(n) else np.nan,
-           "n_bombs": int(len(bm.bombs)), "bombs_ps": len(bm.bombs) / dur, "n_walls": int(len(bm.walls)),
-           "wall_share": float(np.sum(bm.walls.duration)) / dur,
-           "n_chain_links": int((n.kind == KIND_CHAIN_LINK).sum())}
+    out = {
+        "n_notes": int(len(n)),
+        "duration_s": dur,
+        "nps": len(n) / dur,
+        "peak_nps": _peak_nps(n.time),
+        "njs": float(bm.njs),
+        "reaction_time_s": float(bm.jump_duration) / 2.0,
+        "jump_distance": float(bm.jump_distance),
+        "bpm": float(bm.bpm),
+        "difficulty_rank": rank,
+        "dot_share": float((n.direction == DIRECTION_DOT).mean()) if len(n) else np.nan,
+        "n_bombs": int(len(bm.bombs)),
+        "bombs_ps": len(bm.bombs) / dur,
+        "n_walls": int(len(bm.walls)),
+        "wall_share": float(np.sum(bm.walls.duration)) / dur,
+        "n_chain_links": int((n.kind == KIND_CHAIN_LINK).sum()),
+    }
     out.update(_hand_features(bm))
     out.update(_pair_features(bm))
     return {k: out[k] for k in FEATURES}
@@ -142,8 +174,11 @@ def workspace_maps(ws: Workspace) -> pd.DataFrame:
     """maps.csv with each map's folder resolved: map_id, path, difficulty, characteristic (world maps are
     Standard). Works for a world, a leaderboard (both under ``world/maps/``) and ingested replays
     (``replays/maps/``)."""
-    maps = pd.read_csv(ws.require(ws.maps_csv, "map table", "make the workspace with psp world or psp ingest"),
-                       dtype={"map_id": str, "folder": str, "difficulty": str}, keep_default_na=False)
+    maps = pd.read_csv(
+        ws.require(ws.maps_csv, "map table", "make the workspace with psp world or psp ingest"),
+        dtype={"map_id": str, "folder": str, "difficulty": str},
+        keep_default_na=False,
+    )
     for col in ("map_id", "folder", "difficulty"):
         if col not in maps.columns:
             raise WorkspaceError(f"the map table has no {col} column", file=ws.maps_csv, field=col)
@@ -169,9 +204,11 @@ def workspace_map_features(ws: Workspace, refresh: bool = False) -> pd.DataFrame
     path = ws.map_features_csv
     if path.exists() and not refresh:
         cached = pd.read_csv(path, dtype={"map_id": str}).set_index("map_id")
-        if (list(cached.columns) == FEATURES + ["features_version"]
-                and (cached["features_version"] == FEATURES_VERSION).all()
-                and sorted(cached.index) == sorted(maps["map_id"])):
+        if (
+            list(cached.columns) == FEATURES + ["features_version"]
+            and (cached["features_version"] == FEATURES_VERSION).all()
+            and sorted(cached.index) == sorted(maps["map_id"])
+        ):
             return cached[FEATURES].sort_index()
     frame = map_features({r["map_id"]: workspace_beatmap(r) for _, r in maps.iterrows()})
     write_csv_atomic(path, frame.assign(features_version=FEATURES_VERSION).reset_index())

@@ -50,8 +50,9 @@ from generator.torchsaber.types import OUTCOME_GOOD
 from generator.world.scoring import score_plays
 from generator.world.store import WorldReader
 from psp.agents import EXPERT, REFERENCE_PLAYERS, agent_pairs, expert_panel, grid_maps
-from psp.generate import check_k_split, grid_pairs, grid_split
+from psp.playermodel import grid_split
 from psp.report_files import plan_rows_path
+from psp.sources.base import check_k_split, grid_pairs
 from psp.splits import split_fingerprint
 from psp.tables import ScoreTable, read_table, select_synthetic, synthetic_meta
 from psp.workspace import Workspace
@@ -59,8 +60,24 @@ from psp.workspace import Workspace
 MODES = ("paper", "pairs")
 ORIGINS = ("human", "K")
 K_VARIANT = ["n_ref", "n_traj", "selection", "exemplars"]
-P_COLUMNS = ["player_id", "map_id", "score", "source", "seed", "origin", "mode", "hand_cm", "head_cm",
-             "blade_deg", "saturated", "effort", "energy", "orig_score", "good_orig", "good_kept"]
+P_COLUMNS = [
+    "player_id",
+    "map_id",
+    "score",
+    "source",
+    "seed",
+    "origin",
+    "mode",
+    "hand_cm",
+    "head_cm",
+    "blade_deg",
+    "saturated",
+    "effort",
+    "energy",
+    "orig_score",
+    "good_orig",
+    "good_kept",
+]
 SUMMARY = ("hand_cm", "head_cm", "blade_deg", "saturated", "effort", "energy")
 # The original (untracked) motion rescored by TorchSaber beside the tracked one: its score, its good cuts and how
 # many of them the tracked motion cuts well too (the report's "share of good cuts kept", Q5). Shards written
@@ -70,7 +87,7 @@ ORIGINAL = ("orig_score", "good_orig", "good_kept")
 
 @dataclass(frozen=True)
 class PhysicsRequest:
-    origin: str | None = None      # whose motion is tracked: K (the rollouts' trajectories) or human (the world's
+    origin: str | None = None  # whose motion is tracked: K (the rollouts' trajectories) or human (the world's
     #                                plays); None: K when the workspace has K rows (resolve_origin)
     mode: str = "paper"
     grid: tuple[str, ...] = ("N", "R")
@@ -78,9 +95,9 @@ class PhysicsRequest:
     shard_size: int = 48
     workers: int = 2
     max_jobs: int | None = None
-    n_ref: int = 5                 # --from K: the K rows psp fit would use (select_synthetic's rule)
-    backend: str = "local"         # generator.executor: local processes or a Ray cluster (shards as tasks)
-    address: str | None = None     # a running Ray cluster; without it --backend ray starts a local instance
+    n_ref: int = 5  # --from K: the K rows psp fit would use (select_synthetic's rule)
+    backend: str = "local"  # generator.executor: local processes or a Ray cluster (shards as tasks)
+    address: str | None = None  # a running Ray cluster; without it --backend ray starts a local instance
 
     def executor(self):
         return Backend(self.backend, workers=max(1, int(self.workers)), address=self.address)
@@ -95,10 +112,13 @@ def resolve_origin(ws: Workspace, origin: str | None) -> str:
     meta = ws.synthetic_meta("K")
     if meta.exists():
         return "K"
-    raise WorkspaceError("P tracks the K rollouts by default (the paper's P rows) and this workspace has no K rows",
-                         file=meta, field="--from",
-                         hint="psp generate --workspace WS --synthetic K --experts 3, then --synthetic P; or "
-                              "--synthetic P --from human to track the world's own plays (a diagnostic)")
+    raise WorkspaceError(
+        "P tracks the K rollouts by default (the paper's P rows) and this workspace has no K rows",
+        file=meta,
+        field="--from",
+        hint="psp generate --workspace WS --synthetic K --experts 3, then --synthetic P; or "
+        "--synthetic P --from human to track the world's own plays (a diagnostic)",
+    )
 
 
 def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
@@ -114,15 +134,18 @@ def plan_physics(ws: Workspace, split, req: PhysicsRequest) -> pd.DataFrame:
         jobs = _k_jobs(ws, split, pairs, req)
     elif req.mode == "pairs":
         if "N" in req.grid:
-            raise TableError("--from human --physics pairs would track the N pairs' own plays, whose scores are "
-                             "the held-out answers: the P rows would leak them", field="--from",
-                             hint="use --from K --physics pairs, --physics paper, or --grid R")
+            raise TableError(
+                "--from human --physics pairs would track the N pairs' own plays, whose scores are "
+                "the held-out answers: the P rows would leak them",
+                field="--from",
+                hint="use --from K --physics pairs, --physics paper, or --grid R",
+            )
         jobs = pairs[["player_id", "map_id"]].assign(fresh=False)
     else:
         panel = expert_panel(split, REFERENCE_PLAYERS, req.seed)
         jobs = agent_pairs(panel, grid_maps(split, req.grid)).assign(fresh=True)
     jobs = jobs.sort_values(["map_id", "player_id"], kind="stable").reset_index(drop=True)
-    return jobs if req.max_jobs is None else jobs.iloc[:int(req.max_jobs)]
+    return jobs if req.max_jobs is None else jobs.iloc[: int(req.max_jobs)]
 
 
 def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> pd.DataFrame:
@@ -139,18 +162,28 @@ def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> p
     if req.mode == "paper":
         panel = record.get("experts")
         if not panel:
-            raise WorkspaceError("K has no expert reference players' rollouts to track (the paper's P plan)",
-                                 file=meta, field="experts",
-                                 hint="psp generate --workspace WS --synthetic K --experts 3")
+            raise WorkspaceError(
+                "K has no expert reference players' rollouts to track (the paper's P plan)",
+                file=meta,
+                field="experts",
+                hint="psp generate --workspace WS --synthetic K --experts 3",
+            )
         players = pd.DataFrame({"player_id": [str(p) for p in panel["players"]]})
         want, exemplars, seed = agent_pairs(players, grid_maps(split, req.grid)), EXPERT, int(panel["seed"])
     found = [kept_jobs(ws.synthetic_runs("K") / run, run) for run in record.get("runs", [])]
     found = [f for f in found if f is not None and len(f)]
     if not found:
-        raise WorkspaceError("no K run kept its trajectories", file=ws.synthetic_runs("K"),
-                             hint="rerun psp generate --synthetic K without --no-trajectories")
-    rows = select_synthetic(pd.concat(found, ignore_index=True).assign(score=0.0, source="K"), n_ref=req.n_ref,
-                            file=meta, exemplars=exemplars)
+        raise WorkspaceError(
+            "no K run kept its trajectories",
+            file=ws.synthetic_runs("K"),
+            hint="rerun psp generate --synthetic K without --no-trajectories",
+        )
+    rows = select_synthetic(
+        pd.concat(found, ignore_index=True).assign(score=0.0, source="K"),
+        n_ref=req.n_ref,
+        file=meta,
+        exemplars=exemplars,
+    )
     if seed is not None:
         rows = rows[rows["seed"] == seed]
     rows = rows.drop_duplicates(["player_id", "map_id"], keep="last")
@@ -158,11 +191,15 @@ def _k_jobs(ws: Workspace, split, pairs: pd.DataFrame, req: PhysicsRequest) -> p
     if req.mode == "paper" and len(rows) < len(want):
         have = pd.MultiIndex.from_frame(rows[["player_id", "map_id"]])
         gap = want[~pd.MultiIndex.from_frame(want).isin(have)].iloc[0]
-        raise WorkspaceError(f"{len(want) - len(rows)} of the {len(want)} expert rollouts (K.json's panel × the "
-                             f"grid's maps, n_ref {req.n_ref}) have no kept trajectory, e.g. player "
-                             f"{gap.player_id} on {gap.map_id}", file=meta, field="experts",
-                             hint=f"psp generate --workspace WS --synthetic K --experts {len(players)} --seed {seed} "
-                                  f"--grid {','.join(req.grid)} (with trajectories)")
+        raise WorkspaceError(
+            f"{len(want) - len(rows)} of the {len(want)} expert rollouts (K.json's panel × the "
+            f"grid's maps, n_ref {req.n_ref}) have no kept trajectory, e.g. player "
+            f"{gap.player_id} on {gap.map_id}",
+            file=meta,
+            field="experts",
+            hint=f"psp generate --workspace WS --synthetic K --experts {len(players)} --seed {seed} "
+            f"--grid {','.join(req.grid)} (with trajectories)",
+        )
     return rows[["player_id", "map_id", "fresh", "k_run", "k_job", "seed"] + K_VARIANT].reset_index(drop=True)
 
 
@@ -171,8 +208,9 @@ def kept_jobs(run_dir: Path, run: str) -> pd.DataFrame | None:
     None when the run kept none."""
     if not (run_dir / "jobs.csv").exists() or not (run_dir / "plan.json").exists() or not _keeps_trajectories(run_dir):
         return None
-    jobs = pd.read_csv(run_dir / "jobs.csv", dtype={"player_id": str, "map_id": str, "selection": str,
-                                                    "exemplars": str})
+    jobs = pd.read_csv(
+        run_dir / "jobs.csv", dtype={"player_id": str, "map_id": str, "selection": str, "exemplars": str}
+    )
     size = int(json.loads((run_dir / "plan.json").read_text())["shard_size"])
     done = np.array([shard_path(run_dir, k).exists() for k in range((len(jobs) + size - 1) // size)], bool)
     jobs = jobs.assign(k_run=run, k_job=np.arange(len(jobs)), fresh=False)
@@ -190,9 +228,18 @@ def _keeps_trajectories(run_dir: Path) -> bool:
 def _plan_dir(ws: Workspace, jobs: pd.DataFrame, req: PhysicsRequest, world: dict) -> Path:
     """The run folder of a plan: named by the jobs, seed, shard size, world, and the body and controller
     (their MJCF and settings), so shards of another body are never resumed."""
-    key = json.dumps({"jobs": jobs.to_csv(index=False), "seed": req.seed, "origin": req.origin,
-                      "shard_size": req.shard_size, "world": world, "body": body_xml(),
-                      "controller": repr(TrackConfig())}, sort_keys=True)
+    key = json.dumps(
+        {
+            "jobs": jobs.to_csv(index=False),
+            "seed": req.seed,
+            "origin": req.origin,
+            "shard_size": req.shard_size,
+            "world": world,
+            "body": body_xml(),
+            "controller": repr(TrackConfig()),
+        },
+        sort_keys=True,
+    )
     return ws.synthetic_runs("P") / hashlib.sha1(key.encode()).hexdigest()[:12]
 
 
@@ -201,6 +248,7 @@ def _run_shard(_context, args) -> None:
     itself, so the context is empty and Ray workers need only the shared file system."""
     ws_root, part, seed, path = args
     import torch
+
     torch.set_num_threads(1)
     ws = Workspace.at(ws_root)
     reader = WorldReader.open(ws.world_paths())
@@ -215,7 +263,7 @@ def _run_shard(_context, args) -> None:
             for g, original in zip(got, _originals(bm, poses, times, heights, pids, map_id, got)):
                 g.update(original)
             for k in out:
-                out[k][pos:pos + len(got)] = [g[k] for g in got]
+                out[k][pos : pos + len(got)] = [g[k] for g in got]
     write_npz_atomic(path, {"job": part["job"].to_numpy(np.int64), **out})
 
 
@@ -232,9 +280,11 @@ def _originals(bm, poses, times, heights, pids, map_id: str, tracked: list[dict]
 
 def _world_plays(reader, seed: int):
     """rows of one map → one batch of the rows' world plays (stored, or fresh for ``fresh`` rows)."""
+
     def plays(map_id: str, rows: pd.DataFrame):
         fresh = bool(rows["fresh"].iloc[0])
         yield world_plays(reader, map_id, rows["player_id"].astype(str).tolist(), seed if fresh else None)
+
     return plays
 
 
@@ -251,10 +301,11 @@ def _k_plays(ws: Workspace, reader):
             size = int(json.loads((d / "plan.json").read_text())["shard_size"])
             with np.load(shard_path(d, int(r.k_job) // size)) as z:
                 i = int(np.nonzero(z["job"] == int(r.k_job))[0][0])
-                kf, start = z["keyframes"][z["kf_off"][i]:z["kf_off"][i + 1]], z["start"][i]
+                kf, start = z["keyframes"][z["kf_off"][i] : z["kf_off"][i + 1]], z["start"][i]
             h = heights[str(r.player_id)]
             poses = emitted_poses(start, kf, chunk, stride, h)
             yield poses[None], np.arange(len(poses)) / 60.0, np.array([h]), bm
+
     return plays
 
 
@@ -262,39 +313,63 @@ def generate_p(ws: Workspace, req: PhysicsRequest, progress: bool = True) -> dic
     """Track the plan's plays (resuming finished shards) and write WS/synthetic/P.csv."""
     t0 = time.perf_counter()
     req = replace(req, origin=resolve_origin(ws, req.origin))
-    req.executor().preflight()          # a backend that cannot run fails before anything is written
+    req.executor().preflight()  # a backend that cannot run fails before anything is written
     if not ws.plays_dir.is_dir():
-        raise WorkspaceError("P needs the synthetic world (its maps, players and plays)", file=ws.world,
-                             hint="psp world --out WS")
+        raise WorkspaceError(
+            "P needs the synthetic world (its maps, players and plays)", file=ws.world, hint="psp world --out WS"
+        )
     split = grid_split(ws)
     reader = WorldReader.open(ws.world_paths())
     jobs = plan_physics(ws, split, req).assign(job=lambda d: np.arange(len(d)))
     out_dir = _plan_dir(ws, jobs, req, {"seed": int(reader.seed), "maps": len(reader.maps)})
     out_dir.mkdir(parents=True, exist_ok=True)
     n_shards = (len(jobs) + req.shard_size - 1) // req.shard_size
-    todo = [(str(ws.root), jobs.iloc[k * req.shard_size:(k + 1) * req.shard_size], req.seed, shard_path(out_dir, k))
-            for k in range(n_shards) if not shard_path(out_dir, k).exists()]
+    todo = [
+        (str(ws.root), jobs.iloc[k * req.shard_size : (k + 1) * req.shard_size], req.seed, shard_path(out_dir, k))
+        for k in range(n_shards)
+        if not shard_path(out_dir, k).exists()
+    ]
     finished = iter(range(1, len(todo) + 1))
 
     def report(_i, _result) -> None:
         if progress:
             print(f"P: shard {next(finished)}/{len(todo)} ({time.perf_counter() - t0:.0f} s)", flush=True)
+
     run_jobs(_run_shard, None, todo, req.executor(), on_done=report)
-    remove_leftovers(out_dir)             # no writer is live now: temporaries are a killed worker's
+    remove_leftovers(out_dir)  # no writer is live now: temporaries are a killed worker's
     rows = _read_rows(out_dir, jobs, n_shards, req)
     table = rows[P_COLUMNS + (K_VARIANT if req.origin == "K" else [])]
     write_csv_atomic(ws.synthetic_csv("P"), table)
     # kept when another plan's rows replace P.csv: the report's control of K → P (Q5) reads the --from human rows
     write_csv_atomic(plan_rows_path(ws, req.origin, req.mode), table)
-    write_json_atomic(ws.synthetic_meta("P"), {"run": out_dir.name, "mode": req.mode, "origin": req.origin,
-                                               "seed": req.seed, "rows": int(len(rows)),
-                                               "players": sorted(rows["player_id"].unique().tolist())
-                                               if req.mode == "paper" else None, "used_by_fit": _used(req),
-                                               "split": split_fingerprint(split)})
-    return {"source": "P", "jobs": int(len(jobs)), "rows": int(len(rows)), "shards_run": len(todo),
-            "seconds": round(time.perf_counter() - t0, 1), "output": str(ws.synthetic_csv("P")),
-            "summary": [{"count": int(len(rows)), "mean": float(rows["score"].mean()) if len(rows) else None,
-                         "hand_cm": float(rows["hand_cm"].mean()) if len(rows) else None}]}
+    write_json_atomic(
+        ws.synthetic_meta("P"),
+        {
+            "run": out_dir.name,
+            "mode": req.mode,
+            "origin": req.origin,
+            "seed": req.seed,
+            "rows": int(len(rows)),
+            "players": sorted(rows["player_id"].unique().tolist()) if req.mode == "paper" else None,
+            "used_by_fit": _used(req),
+            "split": split_fingerprint(split),
+        },
+    )
+    return {
+        "source": "P",
+        "jobs": int(len(jobs)),
+        "rows": int(len(rows)),
+        "shards_run": len(todo),
+        "seconds": round(time.perf_counter() - t0, 1),
+        "output": str(ws.synthetic_csv("P")),
+        "summary": [
+            {
+                "count": int(len(rows)),
+                "mean": float(rows["score"].mean()) if len(rows) else None,
+                "hand_cm": float(rows["hand_cm"].mean()) if len(rows) else None,
+            }
+        ],
+    }
 
 
 def _used(req: PhysicsRequest) -> str:
@@ -310,8 +385,14 @@ def _read_rows(out_dir: Path, jobs: pd.DataFrame, n_shards: int, req: PhysicsReq
     parts = []
     for k in range(n_shards):
         with np.load(shard_path(out_dir, k)) as z:
-            parts.append(pd.DataFrame({key: z[key] if key in z.files else np.full(len(z["job"]), np.nan)
-                                       for key in ("job", "score") + SUMMARY + ORIGINAL}))
+            parts.append(
+                pd.DataFrame(
+                    {
+                        key: z[key] if key in z.files else np.full(len(z["job"]), np.nan)
+                        for key in ("job", "score") + SUMMARY + ORIGINAL
+                    }
+                )
+            )
     res = pd.concat(parts, ignore_index=True)
     keep = ["player_id", "map_id"] + (["seed"] + K_VARIANT if req.origin == "K" else [])
     rows = jobs.set_index("job").loc[res["job"], keep].reset_index(drop=True)
@@ -332,6 +413,7 @@ class PRows:
     * ``left_out`` — how many rows of the paper plan tracked fresh world plays (``--from human``) were left
       out: the world's own motion model with the players' true traits, the oracle's information.
     """
+
     pairs: pd.DataFrame | None
     references: pd.DataFrame | None
     left_out: int
@@ -357,8 +439,12 @@ def load_p_rows(path: str | Path, n_ref: int) -> PRows:
     origin = frame["origin"].astype(str).str.strip() if "origin" in frame.columns else pd.Series("K", frame.index)
     bad = ~mode.isin(MODES)
     if bad.any():
-        raise TableError(f"row {int(np.flatnonzero(bad.to_numpy())[0]) + 1}: unknown plan {mode[bad].iloc[0]!r}; "
-                         f"expected one of {', '.join(MODES)}", file=path, field="mode")
+        raise TableError(
+            f"row {int(np.flatnonzero(bad.to_numpy())[0]) + 1}: unknown plan {mode[bad].iloc[0]!r}; "
+            f"expected one of {', '.join(MODES)}",
+            file=path,
+            field="mode",
+        )
     paper = (mode == "paper").to_numpy()
     from_k = (origin == "K").to_numpy()
 
@@ -367,11 +453,13 @@ def load_p_rows(path: str | Path, n_ref: int) -> PRows:
             return None
         picked = select_synthetic(frame[mask], n_ref=n_ref, file=path, exemplars=exemplars)
         return ScoreTable.from_frame(picked, file=path, sources=("P",)).frame
-    return PRows(pairs=rows(~paper, "own"), references=rows(paper & from_k, EXPERT),
-                 left_out=int((paper & ~from_k).sum()))
+
+    return PRows(
+        pairs=rows(~paper, "own"), references=rows(paper & from_k, EXPERT), left_out=int((paper & ~from_k).sum())
+    )
 
 
-EFFORT_FEATURES = {"p_effort": "effort", "p_energy": "energy"}   # FM feature name → P.csv column
+EFFORT_FEATURES = {"p_effort": "effort", "p_energy": "energy"}  # FM feature name → P.csv column
 
 
 def map_effort(path: str | Path) -> pd.DataFrame:
@@ -379,12 +467,17 @@ def map_effort(path: str | Path) -> pd.DataFrame:
     side features (``psp fit --effort-features``; the paper suggests effort and fatigue as the next signal)."""
     path = Path(path)
     if not path.exists():
-        raise WorkspaceError("no P rows to take effort from", file=path,
-                             hint="psp generate --workspace WS --synthetic P")
+        raise WorkspaceError(
+            "no P rows to take effort from", file=path, hint="psp generate --workspace WS --synthetic P"
+        )
     rows = pd.read_csv(path, dtype={"map_id": str})
     missing = [c for c in EFFORT_FEATURES.values() if c not in rows.columns]
     if missing:
-        raise TableError(f"missing column {missing[0]} (made before effort was recorded)", file=path,
-                         field=missing[0], hint="regenerate P")
+        raise TableError(
+            f"missing column {missing[0]} (made before effort was recorded)",
+            file=path,
+            field=missing[0],
+            hint="regenerate P",
+        )
     means = rows.groupby("map_id")[list(EFFORT_FEATURES.values())].mean()
     return means.rename(columns={v: k for k, v in EFFORT_FEATURES.items()}).astype(float)

@@ -4,9 +4,10 @@ bombs and walls hit, and where the map sits among the workspace's maps of its di
 
 The panel is :func:`psp.agents.agent_panel` of the workspace's paper split (A agents, one per skill stratum of
 the main players). Agents are grouped into ``N_BANDS`` skill bands of consecutive strata (quarters of the
-population by mean human score). Every agent's rollout (psp.coldstart: 5 exemplars, best of 32 candidates per
-chunk) is rescored by TorchSaber (``simulate_batch``) for its per-note outcomes. The report itself is drawn
-by ``reports.playtest``; this module returns plain tables.
+population by mean human score). Every agent's rollout (psp.coldstart: 5 exemplars, 32 candidates per chunk, the
+workspace's prediction selection — skill-matched where K.csv has such rows, else best —, recorded in
+``PlaytestData.selection``) is rescored by TorchSaber (``simulate_batch``) for its per-note outcomes. The report
+itself is drawn by ``reports.playtest``; this module returns plain tables.
 
 A workspace without motion (a leaderboard) plays a donor's panel (psp.donor: ``generator``, or the link psp
 generate --generator recorded): the donor's model, strata and exemplars; the map's percentile is still taken
@@ -31,37 +32,39 @@ from generator.errors import TableError, WorkspaceError
 from generator.torchsaber.simulate import simulate_batch
 from generator.torchsaber.types import OUTCOME_GOOD
 from psp.agents import AGENT, agent_panel
-from psp.coldstart import read_new_maps, roll_out
+from psp.coldstart import N_TRAJ, read_new_maps, roll_out, workspace_selection
 from psp.donor import model_home
 from psp.generate import grid_split
 from psp.workspace import Workspace
 
-N_BANDS = 4            # skill quarters of the population: few enough that each band holds several agents at A = 32
+N_BANDS = 4  # skill quarters of the population: few enough that each band holds several agents at A = 32
 OBSERVED_COLUMNS = ("map_id", "player_id", "t", "good")
-MATCH_TOL = 0.03       # s: an observed row's t within this of a note's time (half the 0.06 s between 1/16 notes at
-                       # 250 BPM, so a row never takes its neighbour's note)
-SAME_TIME = 1e-3       # s: notes closer than this are one time (a double): a row's t cannot tell them apart
+MATCH_TOL = 0.03  # s: an observed row's t within this of a note's time (half the 0.06 s between 1/16 notes at
+# 250 BPM, so a row never takes its neighbour's note)
+SAME_TIME = 1e-3  # s: notes closer than this are one time (a double): a row's t cannot tell them apart
 
 
 @dataclass
 class PlaytestData:
     map_id: str
-    title: str                     # song name · difficulty
+    title: str  # song name · difficulty
     difficulty: str
-    duration: float                # song seconds
-    panel: pd.DataFrame            # player_id, skill, stratum, band, band_label, score, bombs_hit, walls_hit
-    notes: pd.DataFrame            # one row per (agent, note): player_id, band, note, time, x, y, direction, failed
-    note_times: np.ndarray         # (N,) seconds of the colour notes (density)
+    duration: float  # song seconds
+    panel: pd.DataFrame  # player_id, skill, stratum, band, band_label, score, bombs_hit, walls_hit
+    notes: pd.DataFrame  # one row per (agent, note): player_id, band, note, time, x, y, direction, failed
+    note_times: np.ndarray  # (N,) seconds of the colour notes (density)
     n_bombs: int
     n_walls: int
-    percentile: dict = field(default_factory=dict)   # how the map ranks among the workspace's maps of its difficulty
+    percentile: dict = field(default_factory=dict)  # how the map ranks among the workspace's maps of its difficulty
     seconds: float = 0.0
-    observed: dict = field(default_factory=dict)     # observed_auroc and its counts (psp playtest --observed)
-    observed_notes: pd.DataFrame | None = None       # matched rows: player_id, t, time, failed, predicted
-    generator: str | None = None                     # the donor workspace whose model played (psp.donor)
-    beatmap: object = None                           # the map as played (for psp playtest --viewer)
+    observed: dict = field(default_factory=dict)  # observed_auroc and its counts (psp playtest --observed)
+    observed_notes: pd.DataFrame | None = None  # matched rows: player_id, t, time, failed, predicted
+    generator: str | None = None  # the donor workspace whose model played (psp.donor)
+    beatmap: object = None  # the map as played (for psp playtest --viewer)
     trajectories: dict = field(default_factory=dict)  # player_id -> (times (F,), poses (F, 3, 7)) of its rollout
-    viewer: str = ""                                 # the viewer page's file name beside the report (--viewer)
+    viewer: str = ""  # the viewer page's file name beside the report (--viewer)
+    n_traj: int = N_TRAJ  # candidates per chunk of the rollouts
+    selection: str = "best"  # which candidate each chunk kept (generator.rollout.selection)
 
 
 def band_labels(panel: pd.DataFrame, n_bands: int = N_BANDS) -> pd.DataFrame:
@@ -85,9 +88,20 @@ def _outcomes(m, rollouts: dict, panel: pd.DataFrame) -> tuple[pd.DataFrame, pd.
         ro = rollouts[(r.player_id, m.map_id)]
         res = simulate_batch(bm, ro.poses[None], ro.times, float(heights[r.player_id]))[0]
         rows.append((r.player_id, float(res.score), int(res.bomb_hit.sum()), int(res.wall_hit.sum())))
-        notes.append(pd.DataFrame({"player_id": r.player_id, "band": r.band, "note": np.arange(len(bm.notes.time)),
-                                   "time": bm.notes.time, "x": bm.notes.x, "y": bm.notes.y,
-                                   "direction": bm.notes.direction, "failed": res.outcome != OUTCOME_GOOD}))
+        notes.append(
+            pd.DataFrame(
+                {
+                    "player_id": r.player_id,
+                    "band": r.band,
+                    "note": np.arange(len(bm.notes.time)),
+                    "time": bm.notes.time,
+                    "x": bm.notes.x,
+                    "y": bm.notes.y,
+                    "direction": bm.notes.direction,
+                    "failed": res.outcome != OUTCOME_GOOD,
+                }
+            )
+        )
     scores = pd.DataFrame(rows, columns=["player_id", "score", "bombs_hit", "walls_hit"])
     return scores, pd.concat(notes, ignore_index=True)
 
@@ -130,20 +144,29 @@ def read_observed(path) -> pd.DataFrame:
         raise TableError(f"unreadable CSV ({exc})", file=path) from None
     missing = [c for c in OBSERVED_COLUMNS if c not in rows.columns]
     if missing:
-        raise TableError(f"missing column {missing[0]!r} (expected {','.join(OBSERVED_COLUMNS)})", file=path,
-                         field=missing[0])
+        raise TableError(
+            f"missing column {missing[0]!r} (expected {','.join(OBSERVED_COLUMNS)})", file=path, field=missing[0]
+        )
     t = pd.to_numeric(rows["t"], errors="coerce")
     good = pd.to_numeric(rows["good"], errors="coerce")
-    checks = (("map_id", rows["map_id"].str.strip() == "", "an empty map_id"),
-              ("player_id", rows["player_id"].str.strip() == "", "an empty player_id"),
-              ("t", ~(np.isfinite(t) & (t >= 0)), "t is not a song time in seconds (a finite number >= 0)"),
-              ("good", ~good.isin([0, 1]), "good is not 0 or 1"))
+    checks = (
+        ("map_id", rows["map_id"].str.strip() == "", "an empty map_id"),
+        ("player_id", rows["player_id"].str.strip() == "", "an empty player_id"),
+        ("t", ~(np.isfinite(t) & (t >= 0)), "t is not a song time in seconds (a finite number >= 0)"),
+        ("good", ~good.isin([0, 1]), "good is not 0 or 1"),
+    )
     for col, bad, why in checks:
         if bad.any():
             i = int(np.flatnonzero(bad.to_numpy())[0])
             raise TableError(f"row {i + 2}: {why} ({rows[col].iloc[i]!r})", file=path, field=col)
-    out = pd.DataFrame({"map_id": rows["map_id"].str.strip(), "player_id": rows["player_id"].str.strip(),
-                        "t": t.astype(float), "good": good.astype(int)})
+    out = pd.DataFrame(
+        {
+            "map_id": rows["map_id"].str.strip(),
+            "player_id": rows["player_id"].str.strip(),
+            "t": t.astype(float),
+            "good": good.astype(int),
+        }
+    )
     if "difficulty" in rows.columns:
         out["difficulty"] = rows["difficulty"].astype(str).str.strip()
     return out
@@ -174,8 +197,12 @@ def observed_rows(obs: pd.DataFrame, names: list[str], difficulty: str, path=Non
     ids = obs["map_id"].unique()
     if len(ids) == 1:
         return obs.reset_index(drop=True)
-    raise TableError(f"no row for this map (looked for map_id {', '.join(repr(n) for n in names)}; the file holds "
-                     f"{len(ids)} other maps)", file=path, field="map_id")
+    raise TableError(
+        f"no row for this map (looked for map_id {', '.join(repr(n) for n in names)}; the file holds "
+        f"{len(ids)} other maps)",
+        file=path,
+        field="map_id",
+    )
 
 
 def match_observed(data: PlaytestData, obs: pd.DataFrame) -> tuple[dict, pd.DataFrame]:
@@ -189,8 +216,7 @@ def match_observed(data: PlaytestData, obs: pd.DataFrame) -> tuple[dict, pd.Data
     g_time = pd.Series(times).groupby(group).min().to_numpy()
     fail = data.notes.assign(group=group[data.notes["note"].to_numpy()])
     share = fail.groupby("group")["failed"].mean().reindex(range(len(g_time))).to_numpy(float)
-    band_share = fail.groupby(["band", "group"])["failed"].mean().unstack("group").reindex(
-        columns=range(len(g_time)))
+    band_share = fail.groupby(["band", "group"])["failed"].mean().unstack("group").reindex(columns=range(len(g_time)))
     t = obs["t"].to_numpy(float)
     if not len(g_time):
         raise TableError("the map has no colour notes to match observed outcomes to", field="--observed")
@@ -198,19 +224,42 @@ def match_observed(data: PlaytestData, obs: pd.DataFrame) -> tuple[dict, pd.Data
     lo, hi = np.clip(j - 1, 0, len(g_time) - 1), np.clip(j, 0, len(g_time) - 1)
     at = np.where(np.abs(g_time[lo] - t) <= np.abs(g_time[hi] - t), lo, hi)
     ok = np.abs(g_time[at] - t) <= MATCH_TOL
-    rows = pd.DataFrame({"player_id": obs["player_id"].to_numpy()[ok], "t": t[ok], "time": g_time[at[ok]],
-                         "failed": obs["good"].to_numpy()[ok] == 0, "predicted": share[at[ok]]})
+    rows = pd.DataFrame(
+        {
+            "player_id": obs["player_id"].to_numpy()[ok],
+            "t": t[ok],
+            "time": g_time[at[ok]],
+            "failed": obs["good"].to_numpy()[ok] == 0,
+            "predicted": share[at[ok]],
+        }
+    )
     by_band = {}
     for b, label in data.panel.drop_duplicates("band").set_index("band")["band_label"].items():
         by_band[str(label)] = auroc(band_share.loc[b].to_numpy(float)[at[ok]], rows["failed"])
-    out = {"observed_auroc": auroc(rows["predicted"], rows["failed"]), "rows": int(len(obs)),
-           "matched": int(ok.sum()), "unmatched": int((~ok).sum()), "players": int(rows["player_id"].nunique()),
-           "failures": int(rows["failed"].sum()), "by_band": by_band, "match_tolerance_s": MATCH_TOL}
+    out = {
+        "observed_auroc": auroc(rows["predicted"], rows["failed"]),
+        "rows": int(len(obs)),
+        "matched": int(ok.sum()),
+        "unmatched": int((~ok).sum()),
+        "players": int(rows["player_id"].nunique()),
+        "failures": int(rows["failed"].sum()),
+        "by_band": by_band,
+        "match_tolerance_s": MATCH_TOL,
+    }
     return out, rows
 
 
-def playtest(ws: Workspace, map_dir, difficulty: str | None = None, n_agents: int = 32, seed: int = 0,
-             progress=None, n_traj: int | None = None, generator=None, observed=None) -> PlaytestData:
+def playtest(
+    ws: Workspace,
+    map_dir,
+    difficulty: str | None = None,
+    n_agents: int = 32,
+    seed: int = 0,
+    progress=None,
+    n_traj: int | None = None,
+    generator=None,
+    observed=None,
+) -> PlaytestData:
     """Play ``n_agents`` agents on one difficulty (default the hardest Standard one) of the map at ``map_dir``,
     with ws's player model or a donor's (``generator``, else the manifest's link: psp.donor); ``observed``: a
     per-note outcome CSV scored against the panel's failures (:func:`match_observed`)."""
@@ -230,18 +279,31 @@ def playtest(ws: Workspace, map_dir, difficulty: str | None = None, n_agents: in
         obs = observed_rows(obs, [m.map_id, stem, f"{stem}-{m.difficulty}"], m.difficulty, observed)
     panel = agent_panel(grid_split(home.ws), n_agents, seed)
     todo = panel.assign(map_id=m.map_id, role=AGENT)[["player_id", "map_id", "role"]]
-    rollouts, heights = roll_out(ws, [m], todo, seed, progress, home=home, **({"n_traj": n_traj} if n_traj else {}))
+    n_traj, selection = n_traj or N_TRAJ, workspace_selection(ws, home)
+    rollouts, heights = roll_out(ws, [m], todo, seed, progress, n_traj, selection, home=home)
     panel = band_labels(panel).assign(height=lambda f: f["player_id"].map(heights))
     scores, notes = _outcomes(m, rollouts, panel)
     panel = panel.merge(scores, on="player_id")
     bm = m.beatmap
     nps = len(bm.notes.time) / max(bm.song_duration, 1e-9)
     title = f"{bm.metadata.get('song_name') or m.map_id} · {m.difficulty}"
-    data = PlaytestData(m.map_id, title, m.difficulty, float(bm.song_duration), panel, notes,
-                        np.asarray(bm.notes.time, float), int(len(bm.bombs.time)), int(len(bm.walls.time)),
-                        map_percentile(ws, m.difficulty, float(panel["score"].mean()), nps),
-                        generator=str(home.ws.root) if home.donor else None, beatmap=bm,
-                        trajectories={p: (r.times, r.poses) for (p, _), r in rollouts.items()})
+    data = PlaytestData(
+        m.map_id,
+        title,
+        m.difficulty,
+        float(bm.song_duration),
+        panel,
+        notes,
+        np.asarray(bm.notes.time, float),
+        int(len(bm.bombs.time)),
+        int(len(bm.walls.time)),
+        map_percentile(ws, m.difficulty, float(panel["score"].mean()), nps),
+        generator=str(home.ws.root) if home.donor else None,
+        beatmap=bm,
+        trajectories={p: (r.times, r.poses) for (p, _), r in rollouts.items()},
+        n_traj=int(n_traj),
+        selection=selection,
+    )
     if obs is not None:
         data.observed, data.observed_notes = match_observed(data, obs)
     data.seconds = round(time.perf_counter() - t0, 1)
@@ -253,11 +315,24 @@ def playtest_summary(data: PlaytestData) -> dict:
     observed_auroc (None without observed outcomes, or with one class only)."""
     bands = data.panel.groupby(["band", "band_label"])["score"].agg(["count", "mean"]).reset_index()
     panel = data.panel[["player_id", "skill", "band", "score"]]
-    return {"map_id": data.map_id, "title": data.title, "difficulty": data.difficulty, "agents": int(len(data.panel)),
-            "mean_score": float(data.panel["score"].mean()), "seconds": data.seconds, "generator": data.generator,
-            "bands": [{"band": r.band_label, "agents": int(r.count), "mean_score": float(r.mean)}
-                      for r in bands.itertuples()],
-            "panel": [{"player_id": str(r.player_id), "skill": float(r.skill), "band": int(r.band),
-                       "score": float(r.score)} for r in panel.itertuples()],
-            "percentile": data.percentile, "observed_auroc": data.observed.get("observed_auroc"),
-            "observed": data.observed or None}
+    return {
+        "map_id": data.map_id,
+        "title": data.title,
+        "difficulty": data.difficulty,
+        "agents": int(len(data.panel)),
+        "mean_score": float(data.panel["score"].mean()),
+        "seconds": data.seconds,
+        "generator": data.generator,
+        "n_traj": data.n_traj,
+        "selection": data.selection,
+        "bands": [
+            {"band": r.band_label, "agents": int(r.count), "mean_score": float(r.mean)} for r in bands.itertuples()
+        ],
+        "panel": [
+            {"player_id": str(r.player_id), "skill": float(r.skill), "band": int(r.band), "score": float(r.score)}
+            for r in panel.itertuples()
+        ],
+        "percentile": data.percentile,
+        "observed_auroc": data.observed.get("observed_auroc"),
+        "observed": data.observed or None,
+    }

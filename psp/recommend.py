@@ -44,8 +44,8 @@ class Ensemble:
     """FMs of one configuration fitted with different seeds, plus the human pairs they saw (``played``)."""
 
     models: list
-    played: pd.DataFrame                      # player_id, map_id of human rows
-    features: pd.DataFrame | None = None      # numeric map features indexed by map_id (if the models use them)
+    played: pd.DataFrame  # player_id, map_id of human rows
+    features: pd.DataFrame | None = None  # numeric map features indexed by map_id (if the models use them)
 
     @property
     def players(self) -> np.ndarray:
@@ -60,10 +60,10 @@ class Ensemble:
         if self.features is not None:
             X = X.merge(self.features, left_on="map_id", right_index=True, how="left")
         dists = [m.predict_dist(X) if hasattr(m, "predict_dist") else (m.predict(X), None) for m in self.models]
-        preds = np.stack([d[0] for d in dists])                                # (models, rows)
+        preds = np.stack([d[0] for d in dists])  # (models, rows)
         var = preds.var(0)
         within = [d[1] for d in dists if d[1] is not None]
-        if within:                                                             # Bayesian: posterior spread too
+        if within:  # Bayesian: posterior spread too
             var = var + np.mean(np.stack(within) ** 2, 0)
         resid = float(np.nanmean([getattr(m, "residual_var_", np.nan) for m in self.models]))
         return preds.mean(0), np.sqrt(var), resid
@@ -80,8 +80,9 @@ class Ensemble:
             if self.features is not None:
                 self.features.to_csv(tmp / "features.csv")
             kind = kind_of(self.models[0])
-            (tmp / "ensemble.json").write_text(json.dumps(dict(n_models=len(self.models), model=kind,
-                                                               seeds=[int(m.seed) for m in self.models])) + "\n")
+            (tmp / "ensemble.json").write_text(
+                json.dumps(dict(n_models=len(self.models), model=kind, seeds=[int(m.seed) for m in self.models])) + "\n"
+            )
             old = directory.with_name(f".{directory.name}.old")
             if directory.exists():
                 os.replace(directory, old)
@@ -98,8 +99,11 @@ class Ensemble:
         directory = Path(directory)
         info = directory / "ensemble.json"
         if not info.exists():
-            raise WorkspaceError("no recommender model here", file=directory,
-                                 hint="run `psp fit --workspace WS` first (it fits WS/fit/recommender/)")
+            raise WorkspaceError(
+                "no recommender model here",
+                file=directory,
+                hint="run `psp fit --workspace WS` first (it fits WS/fit/recommender/)",
+            )
         meta = json.loads(info.read_text())
         fm_cls = fm_class(meta.get("model", "sgd"))
         models = [fm_cls.load(directory / f"model_{i}.pt", device=device) for i in range(meta["n_models"])]
@@ -109,9 +113,15 @@ class Ensemble:
         return cls(models, played, features)
 
 
-def fit_recommender(rows: pd.DataFrame, seeds: Iterable[int] = (0, 1, 2), fm_params: dict | None = None,
-                    features: pd.DataFrame | None = None, device: str | None = None,
-                    progress: bool = False, model: str = "sgd") -> Ensemble:
+def fit_recommender(
+    rows: pd.DataFrame,
+    seeds: Iterable[int] = (0, 1, 2),
+    fm_params: dict | None = None,
+    features: pd.DataFrame | None = None,
+    device: str | None = None,
+    progress: bool = False,
+    model: str = "sgd",
+) -> Ensemble:
     """Fit one FM per seed on all ``rows`` (human + synthetic, flagged by ``source``); ``model`` is ``sgd``
     (:class:`FMRegressor`) or ``bayes`` (:class:`BayesianFMRegressor`)."""
     cls = fm_class(model)
@@ -121,8 +131,10 @@ def fit_recommender(rows: pd.DataFrame, seeds: Iterable[int] = (0, 1, 2), fm_par
     params.pop("device", None)
     X = rows if features is None else rows.merge(features, left_on="map_id", right_index=True, how="left")
     feat = tuple(features.columns) if features is not None else None
-    models = [cls(**params, seed=int(s), features=feat, device=device).fit(X)
-              for s in tqdm(list(seeds), desc="recommender", unit="model", disable=not progress)]
+    models = [
+        cls(**params, seed=int(s), features=feat, device=device).fit(X)
+        for s in tqdm(list(seeds), desc="recommender", unit="model", disable=not progress)
+    ]
     human = rows[rows["source"] == HUMAN] if "source" in rows.columns else rows
     return Ensemble(models, human[["player_id", "map_id"]].drop_duplicates().reset_index(drop=True), features)
 
@@ -150,13 +162,23 @@ def check_player(ens: Ensemble, player_id, field: str = "player_id") -> str:
     player_id = str(player_id)
     if player_id not in set(ens.players):
         examples = ", ".join(list(ens.players[:3]))
-        raise TableError(f"unknown player {player_id!r}: the model has no rows for this player", field=field,
-                         hint=f"known players look like {examples} ({len(ens.players)} in all)")
+        raise TableError(
+            f"unknown player {player_id!r}: the model has no rows for this player",
+            field=field,
+            hint=f"known players look like {examples} ({len(ens.players)} in all)",
+        )
     return player_id
 
 
-def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[float, float] | None = None,
-              maps: Iterable[str] | None = None, include_played: bool = False, by: str | None = None) -> pd.DataFrame:
+def recommend(
+    model_or_dir,
+    player_id: str,
+    top: int | None = 10,
+    band: tuple[float, float] | None = None,
+    maps: Iterable[str] | None = None,
+    include_played: bool = False,
+    by: str | None = None,
+) -> pd.DataFrame:
     """Rank maps for ``player_id``: by ``p_band`` (the probability of scoring in ``band``) when a band is given,
     else by predicted score.
 
@@ -173,14 +195,20 @@ def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[fl
     band = _check_band(band)
     by = by or ("band" if band is not None else "score")
     if by not in ("band", "score") or (by == "band" and band is None):
-        raise TableError(f"cannot rank by {by!r}{' without a band' if by == 'band' else ''}", field="by",
-                         hint="by='score', or by='band' with band=(lo, hi)")
+        raise TableError(
+            f"cannot rank by {by!r}{' without a band' if by == 'band' else ''}",
+            field="by",
+            hint="by='score', or by='band' with band=(lo, hi)",
+        )
     player_id = check_player(ens, player_id)
     cands = np.array(ens.maps if maps is None else [str(m) for m in maps])
     unknown = cands[~np.isin(cands, ens.maps)]
     if len(unknown):
-        raise TableError(f"unknown map {str(unknown[0])!r}: no rows for it in the model", field="map_id",
-                         hint="simulate agents on it and fold it in (psp recommend --maps DIR)")
+        raise TableError(
+            f"unknown map {str(unknown[0])!r}: no rows for it in the model",
+            field="map_id",
+            hint="simulate agents on it and fold it in (psp recommend --maps DIR)",
+        )
     if not include_played:
         played = ens.played.loc[ens.played["player_id"] == player_id, "map_id"].to_numpy()
         cands = cands[~np.isin(cands, played)]
@@ -188,7 +216,7 @@ def recommend(model_or_dir, player_id: str, top: int | None = 10, band: tuple[fl
     mean, std, resid = ens.predict(X) if len(X) else (np.zeros(0), np.zeros(0), np.nan)
     out = pd.DataFrame({"map_id": cands, "y_pred": mean, "y_std": std, "p_band": np.nan})
     if band is not None and len(out):
-        out["p_band"] = band_probability(mean, std ** 2 + (0 if np.isnan(resid) else resid), *band)
+        out["p_band"] = band_probability(mean, std**2 + (0 if np.isnan(resid) else resid), *band)
     keys = ["p_band", "y_pred", "map_id"] if by == "band" else ["y_pred", "map_id"]
     out = out.sort_values(keys, ascending=[False] * (len(keys) - 1) + [True], kind="stable").reset_index(drop=True)
     return out if top is None else out.head(int(top))

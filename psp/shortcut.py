@@ -17,7 +17,7 @@ import pandas as pd
 from generator.errors import WorkspaceError
 from generator.io import write_csv_atomic
 from generator.rollout.grid import Variant, plan
-from psp.generate import job_maker, load_generator
+from psp.playermodel import job_maker, load_generator
 from psp.report_files import ranks_path
 from psp.workspace import Workspace
 
@@ -29,8 +29,9 @@ def skill_ranks(ws: Workspace, n_ref: int = N_REF) -> pd.DataFrame:
     """Each grid pair's skill quantile per seed of its own-exemplar K rows (skill jobs at ``n_ref``)."""
     path = ws.synthetic_csv("K")
     if not path.exists():
-        raise WorkspaceError("no K rows whose pairs to rank", file=path,
-                             hint="psp generate --workspace WS --synthetic K")
+        raise WorkspaceError(
+            "no K rows whose pairs to rank", file=path, hint="psp generate --workspace WS --synthetic K"
+        )
     k = pd.read_csv(path, dtype={"player_id": str, "map_id": str})
     if "exemplars" in k.columns:
         k = k[k["exemplars"].astype(str).str.strip().str.lower() == "own"]

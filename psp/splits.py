@@ -33,8 +33,11 @@ from psp.errors import TooFewToSplit
 from psp.tables import HUMAN, ScoreTable
 
 PAIR = ["player_id", "map_id"]
-SPLIT_NOTES = {"paper": "paper protocol: train = R, test = N", "pairs": "random pairs",
-               "maps": "held-out maps: every play on a held-out map is a test pair"}
+SPLIT_NOTES = {
+    "paper": "paper protocol: train = R, test = N",
+    "pairs": "random pairs",
+    "maps": "held-out maps: every play on a held-out map is a test pair",
+}
 
 
 @dataclass(frozen=True)
@@ -97,9 +100,15 @@ def max_matching(pairs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({"player_id": players[match[ok]], "map_id": maps[ok]})
 
 
-def paper_split(table: ScoreTable | pd.DataFrame, seed: int = 0, drop_top: float = 0.01,
-                holdout_maps: float = 0.1, holdout_players: float = 0.1, n_size: int = 1000,
-                max_n_share: float = 0.7) -> Split:
+def paper_split(
+    table: ScoreTable | pd.DataFrame,
+    seed: int = 0,
+    drop_top: float = 0.01,
+    holdout_maps: float = 0.1,
+    holdout_players: float = 0.1,
+    n_size: int = 1000,
+    max_n_share: float = 0.7,
+) -> Split:
     """The paper's protocol (see module docstring). Fractions are options; ``n_size`` caps |N|.
 
     ``max_n_share`` also caps |N| at that share of the matched maps, so that R keeps human rows on other
@@ -137,16 +146,34 @@ def paper_split(table: ScoreTable | pd.DataFrame, seed: int = 0, drop_top: float
     n = block.merge(matched, on=PAIR, how="inner").sort_values(PAIR).reset_index(drop=True)
     r = block[~block["map_id"].isin(n["map_id"])].sort_values(PAIR).reset_index(drop=True)
     if len(n) == 0:
-        raise TooFewToSplit(f"{len(human)} human plays ({len(players)} players, {len(maps)} maps) are too few to "
-                         f"split: the {n_hp} held-out player(s) have no plays on the {n_hm} held-out map(s), so N "
-                         f"(the pairs to predict) is empty", field="player_id",
-                         hint="add more plays (the paper protocol needs held-out players who played held-out "
-                              "maps), raise --holdout-maps/--holdout-players, or use --split pairs")
+        raise TooFewToSplit(
+            f"{len(human)} human plays ({len(players)} players, {len(maps)} maps) are too few to "
+            f"split: the {n_hp} held-out player(s) have no plays on the {n_hm} held-out map(s), so N "
+            f"(the pairs to predict) is empty",
+            field="player_id",
+            hint="add more plays (the paper protocol needs held-out players who played held-out "
+            "maps), raise --holdout-maps/--holdout-players, or use --split pairs",
+        )
     main = human[~in_hm & ~in_hp & ~human["map_id"].isin(dropped)].sort_values(PAIR).reset_index(drop=True)
-    params = dict(drop_top=drop_top, holdout_maps=holdout_maps, holdout_players=holdout_players,
-                  n_size=int(n_size), max_n_share=float(max_n_share), n_matched=len(matched))
-    return Split("paper", train=r, test=n, seed=int(seed), params=params, main=main,
-                 holdout_players=tuple(h_players), holdout_maps=tuple(h_maps), dropped_maps=dropped)
+    params = dict(
+        drop_top=drop_top,
+        holdout_maps=holdout_maps,
+        holdout_players=holdout_players,
+        n_size=int(n_size),
+        max_n_share=float(max_n_share),
+        n_matched=len(matched),
+    )
+    return Split(
+        "paper",
+        train=r,
+        test=n,
+        seed=int(seed),
+        params=params,
+        main=main,
+        holdout_players=tuple(h_players),
+        holdout_maps=tuple(h_maps),
+        dropped_maps=dropped,
+    )
 
 
 def pairs_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.1, seed: int = 0) -> Split:
@@ -159,9 +186,13 @@ def pairs_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.1, se
     n_test = max(1, int(round(test_fraction * len(human))))
     test_idx = np.zeros(len(human), bool)
     test_idx[rng.choice(len(human), size=n_test, replace=False)] = True
-    return Split("pairs", train=human[~test_idx].reset_index(drop=True),
-                 test=human[test_idx].reset_index(drop=True), seed=int(seed),
-                 params=dict(test_fraction=test_fraction))
+    return Split(
+        "pairs",
+        train=human[~test_idx].reset_index(drop=True),
+        test=human[test_idx].reset_index(drop=True),
+        seed=int(seed),
+        params=dict(test_fraction=test_fraction),
+    )
 
 
 def _map_strata(table: ScoreTable | pd.DataFrame, strata) -> tuple[pd.Series | None, str | None]:
@@ -182,13 +213,12 @@ def _allocate(sizes: pd.Series, n_test: int) -> pd.Series:
     want = sizes / sizes.sum() * n_test
     base = np.floor(want).astype(int)
     order = sorted(sizes.index, key=lambda k: (-(want[k] - base[k]), str(k)))
-    for k in order[:n_test - int(base.sum())]:
+    for k in order[: n_test - int(base.sum())]:
         base[k] += 1
     return base
 
 
-def maps_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.2, seed: int = 0,
-               strata=None) -> Split:
+def maps_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.2, seed: int = 0, strata=None) -> Split:
     """Hold out whole maps: a seeded ``test_fraction`` of the maps (rounded, at least 1, never all), every human
     play on them a test pair; the rest is train. The question a leaderboard asks: how well is a map nobody has
     scored predicted?
@@ -215,25 +245,37 @@ def maps_split(table: ScoreTable | pd.DataFrame, test_fraction: float = 0.2, see
             raise TableError(f"map {missing[0]!r} has no stratum ({how})", field="map_id")
         label = by.reindex(maps)
         counts = _allocate(label.value_counts().sort_index(), n_test)
-        held = np.concatenate([rng.choice(np.sort(label.index[label == k].to_numpy()), size=int(c), replace=False)
-                               for k, c in counts.items()])
+        held = np.concatenate(
+            [
+                rng.choice(np.sort(label.index[label == k].to_numpy()), size=int(c), replace=False)
+                for k, c in counts.items()
+            ]
+        )
         per = {str(k): int(c) for k, c in counts.items()}
     held = np.sort(held)
     is_test = human["map_id"].isin(held).to_numpy()
     train, test = human[~is_test].reset_index(drop=True), human[is_test].reset_index(drop=True)
-    params = dict(test_fraction=test_fraction, n_maps=int(len(maps)), n_test_maps=int(len(held)),
-                  stratified_by=how, test_maps_per_stratum=per,
-                  n_test_players_unseen=int(len(set(test["player_id"]) - set(train["player_id"]))))
+    params = dict(
+        test_fraction=test_fraction,
+        n_maps=int(len(maps)),
+        n_test_maps=int(len(held)),
+        stratified_by=how,
+        test_maps_per_stratum=per,
+        n_test_players_unseen=int(len(set(test["player_id"]) - set(train["player_id"]))),
+    )
     return Split("maps", train=train, test=test, seed=int(seed), params=params, holdout_maps=tuple(held))
 
 
 def check_r(split: Split) -> Split:
     """Raise a clear TableError when a paper split leaves R empty (nothing human to learn from)."""
     if split.name == "paper" and len(split.train) == 0:
-        raise TableError(f"R is empty: the {len(split.test)} held-out map(s) with human rows all went to N, so "
-                         f"no human row is left to learn from (too few plays to split this way)", field="player_id",
-                         hint="use a larger table, larger --holdout-maps/--holdout-players, a smaller "
-                              "--n-size / --max-n-share, or --split pairs")
+        raise TableError(
+            f"R is empty: the {len(split.test)} held-out map(s) with human rows all went to N, so "
+            f"no human row is left to learn from (too few plays to split this way)",
+            field="player_id",
+            hint="use a larger table, larger --holdout-maps/--holdout-players, a smaller "
+            "--n-size / --max-n-share, or --split pairs",
+        )
     return split
 
 
@@ -244,6 +286,7 @@ def split_fingerprint(split: Split) -> str:
     split's test rows. The hash changes whenever any of those sets does.
     """
     import hashlib
+
     h = hashlib.sha256()
     for part in (split.name, split.holdout_players, split.holdout_maps, split.dropped_maps):
         h.update(json.dumps(list(part) if isinstance(part, tuple) else part).encode())
@@ -260,11 +303,18 @@ def write_split(split: Split, directory: str | Path) -> Path:
     write_csv_atomic(directory / "test.csv", split.test)
     if split.main is not None:
         write_csv_atomic(directory / "main.csv", split.main)
-    meta = dict(name=split.name, seed=split.seed, params=split.params, n_train=len(split.train),
-                n_test=len(split.test), holdout_players=list(split.holdout_players),
-                holdout_maps=list(split.holdout_maps), dropped_maps=list(split.dropped_maps),
-                files=dict(train="train.csv", test="test.csv", main="main.csv" if split.main is not None else None),
-                note=SPLIT_NOTES.get(split.name, split.name))
+    meta = dict(
+        name=split.name,
+        seed=split.seed,
+        params=split.params,
+        n_train=len(split.train),
+        n_test=len(split.test),
+        holdout_players=list(split.holdout_players),
+        holdout_maps=list(split.holdout_maps),
+        dropped_maps=list(split.dropped_maps),
+        files=dict(train="train.csv", test="test.csv", main="main.csv" if split.main is not None else None),
+        note=SPLIT_NOTES.get(split.name, split.name),
+    )
     write_json_atomic(directory / "split.json", meta)  # written last: its presence marks a complete split
     return directory
 
@@ -278,7 +328,14 @@ def read_split(directory: str | Path) -> Split:
     meta = json.loads(meta_path.read_text())
     dt = {"player_id": str, "map_id": str}
     main = pd.read_csv(directory / "main.csv", dtype=dt) if meta["files"].get("main") else None
-    return Split(meta["name"], train=pd.read_csv(directory / "train.csv", dtype=dt),
-                 test=pd.read_csv(directory / "test.csv", dtype=dt), seed=meta["seed"], params=meta["params"],
-                 main=main, holdout_players=tuple(meta["holdout_players"]), holdout_maps=tuple(meta["holdout_maps"]),
-                 dropped_maps=tuple(meta["dropped_maps"]))
+    return Split(
+        meta["name"],
+        train=pd.read_csv(directory / "train.csv", dtype=dt),
+        test=pd.read_csv(directory / "test.csv", dtype=dt),
+        seed=meta["seed"],
+        params=meta["params"],
+        main=main,
+        holdout_players=tuple(meta["holdout_players"]),
+        holdout_maps=tuple(meta["holdout_maps"]),
+        dropped_maps=tuple(meta["dropped_maps"]),
+    )

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import csv
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -42,13 +42,32 @@ DIAGNOSTIC_SOURCES = (ORACLE,)  # synthetic sources that are never a prediction;
 SYNTHETIC_SOURCES = ("K", "P", ORACLE)  # what WS/synthetic/<source>.csv may hold
 DEFAULT_N_REF = 5  # style exemplars of the rows that count as K's predictions
 KEY = ["player_id", "map_id", "source"]
-MAX_TABLE_ROWS = 5_000_000   # see the module docstring
-MAX_ID_CHARS = 256           # Steam ids are 17 digits, map ids a slug + difficulty + characteristic
+MAX_TABLE_ROWS = 5_000_000  # see the module docstring
+MAX_ID_CHARS = 256  # Steam ids are 17 digits, map ids a slug + difficulty + characteristic
 DELIMITERS = {",": "comma", ";": "semicolon", "\t": "tab", "|": "pipe"}
 _CONTROL = r"[\x00-\x1f\x7f]"
 # pandas' default missing-value strings (pandas._libs.parsers.STR_NA_VALUES), kept for every column but the IDs
-NA_STRINGS = ("", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN", "<NA>", "N/A",
-              "NA", "NULL", "NaN", "None", "n/a", "nan", "null")
+NA_STRINGS = (
+    "",
+    "#N/A",
+    "#N/A N/A",
+    "#NA",
+    "-1.#IND",
+    "-1.#QNAN",
+    "-NaN",
+    "-nan",
+    "1.#IND",
+    "1.#QNAN",
+    "<NA>",
+    "N/A",
+    "NA",
+    "NULL",
+    "NaN",
+    "None",
+    "n/a",
+    "nan",
+    "null",
+)
 
 
 @dataclass(frozen=True)
@@ -76,28 +95,33 @@ class ScoreTable:
     def sources(self) -> list[str]:
         return sorted(self.frame["source"].unique())
 
-    def only(self, *sources: str) -> "ScoreTable":
+    def only(self, *sources: str) -> ScoreTable:
         """The rows whose source is one of ``sources``."""
         return ScoreTable(self.frame[self.frame["source"].isin(sources)].reset_index(drop=True), self.file)
 
     @property
-    def human(self) -> "ScoreTable":
+    def human(self) -> ScoreTable:
         return self.only(HUMAN)
 
     @staticmethod
-    def from_frame(frame: pd.DataFrame, file: str | Path | None = None, sources: Iterable[str] = SOURCES,
-                   default_source: str | None = None) -> "ScoreTable":
+    def from_frame(
+        frame: pd.DataFrame,
+        file: str | Path | None = None,
+        sources: Iterable[str] = SOURCES,
+        default_source: str | None = None,
+    ) -> ScoreTable:
         """Validate a DataFrame (see :func:`validate`) and wrap it."""
-        return ScoreTable(validate(frame, file=file, sources=sources, default_source=default_source),
-                          None if file is None else str(file))
+        return ScoreTable(
+            validate(frame, file=file, sources=sources, default_source=default_source),
+            None if file is None else str(file),
+        )
 
     @staticmethod
-    def concat(tables: Iterable["ScoreTable"]) -> "ScoreTable":
+    def concat(tables: Iterable[ScoreTable]) -> ScoreTable:
         """Stack tables (already valid); duplicates across tables are averaged like within one."""
         frames = [t.frame for t in tables]
         if not frames:
-            return ScoreTable(pd.DataFrame({c: pd.Series(dtype=object if c != "score" else float)
-                                            for c in REQUIRED}))
+            return ScoreTable(pd.DataFrame({c: pd.Series(dtype=object if c != "score" else float) for c in REQUIRED}))
         return ScoreTable(_average_repeats(pd.concat(frames, ignore_index=True), None))
 
 
@@ -109,8 +133,12 @@ def _where(index: int, file) -> str:
     return text
 
 
-def validate(frame: pd.DataFrame, file: str | Path | None = None, sources: Iterable[str] = SOURCES,
-             default_source: str | None = None) -> pd.DataFrame:
+def validate(
+    frame: pd.DataFrame,
+    file: str | Path | None = None,
+    sources: Iterable[str] = SOURCES,
+    default_source: str | None = None,
+) -> pd.DataFrame:
     """Check columns, IDs, scores and sources; average repeats; return a clean copy.
 
     Raises TableError naming the first bad row and its column. ``default_source`` fills a missing ``source``
@@ -122,9 +150,13 @@ def validate(frame: pd.DataFrame, file: str | Path | None = None, sources: Itera
         df["source"] = default_source
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
-        raise TableError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-                         f"found {', '.join(map(str, df.columns)) or 'none'}", file=file, field=missing[0],
-                         hint="a score table needs the columns player_id,map_id,score,source")
+        raise TableError(
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"found {', '.join(map(str, df.columns)) or 'none'}",
+            file=file,
+            field=missing[0],
+            hint="a score table needs the columns player_id,map_id,score,source",
+        )
     df = df.reset_index(drop=True)
     for col in ("player_id", "map_id", "source"):
         df[col] = _id_column(df[col], col, file)
@@ -132,8 +164,11 @@ def validate(frame: pd.DataFrame, file: str | Path | None = None, sources: Itera
     unknown = ~df["source"].isin(sources)
     if unknown.any():
         i = int(np.flatnonzero(unknown.to_numpy())[0])
-        raise TableError(f"{_where(i, file)}: unknown source {df['source'].iloc[i]!r}; allowed: "
-                         f"{', '.join(sources)}", file=file, field="source")
+        raise TableError(
+            f"{_where(i, file)}: unknown source {df['source'].iloc[i]!r}; allowed: {', '.join(sources)}",
+            file=file,
+            field="source",
+        )
     df = df[list(REQUIRED) + [c for c in df.columns if c not in REQUIRED]]
     return _average_repeats(df, file)
 
@@ -148,13 +183,19 @@ def _first(bad, what: str, file, col: str, hint: str | None = None) -> None:
 
 def _id_column(raw: pd.Series, col: str, file) -> pd.Series:
     """IDs as stripped strings; empty, overlong, control characters or non-integral floats are TableErrors."""
-    if pd.api.types.is_float_dtype(raw):   # e.g. a Parquet column of numbers: 7.0 must read as "7", not "7.0"
+    if pd.api.types.is_float_dtype(raw):  # e.g. a Parquet column of numbers: 7.0 must read as "7", not "7.0"
         v = raw.to_numpy(float)
         _first(np.isinf(v), "ID is infinite", file, col)
-        frac = np.isfinite(v) & ((v != np.round(v)) | (np.abs(v) > 2.0 ** 53))
+        frac = np.isfinite(v) & ((v != np.round(v)) | (np.abs(v) > 2.0**53))
         if frac.any():
-            _first(frac, f"ID stored as the floating-point number {v[int(np.argmax(frac))]!r}, which is not a "
-                   "whole number below 2**53 (digits lost?)", file, col, hint="store IDs as text")
+            _first(
+                frac,
+                f"ID stored as the floating-point number {v[int(np.argmax(frac))]!r}, which is not a "
+                "whole number below 2**53 (digits lost?)",
+                file,
+                col,
+                hint="store IDs as text",
+            )
         raw = raw.map(lambda x: x if pd.isna(x) else str(int(x)))
     text = raw.astype(str).str.strip()
     _first(raw.isna().to_numpy() | (text == "").to_numpy(), "empty value", file, col)
@@ -182,8 +223,12 @@ def _score_column(raw: pd.Series, file) -> pd.Series:
     out = (v < 0) | (v > 1)
     if out.any():
         i = int(np.flatnonzero(out)[0])
-        raise TableError(f"{_where(i, file)}: score {float(v[i])!r} outside [0, 1]", file=file, field="score",
-                         hint="scores are fractions of the map's maximum score")
+        raise TableError(
+            f"{_where(i, file)}: score {float(v[i])!r} outside [0, 1]",
+            file=file,
+            field="score",
+            hint="scores are fractions of the map's maximum score",
+        )
     return score
 
 
@@ -193,8 +238,12 @@ def _average_repeats(df: pd.DataFrame, file) -> pd.DataFrame:
     if not dup.any():
         return df.reset_index(drop=True)
     n_groups = int(df[dup].groupby(KEY).ngroups)
-    warnings.warn(f"{file or 'score table'}: averaged {int(dup.sum())} repeated rows into {n_groups} "
-                  f"(player, map, source) entries", UserWarning, stacklevel=3)
+    warnings.warn(
+        f"{file or 'score table'}: averaged {int(dup.sum())} repeated rows into {n_groups} "
+        f"(player, map, source) entries",
+        UserWarning,
+        stacklevel=3,
+    )
     extra = [c for c in df.columns if c not in REQUIRED]
     agg = {"score": "mean"}
     for c in extra:
@@ -209,7 +258,7 @@ def _encoding(path: Path) -> str:
         head = f.read(4)
     if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
         return "utf-16"
-    return "utf-8-sig"   # reads plain UTF-8 too
+    return "utf-8-sig"  # reads plain UTF-8 too
 
 
 def _count_lines(path: Path, limit: int) -> int:
@@ -230,7 +279,7 @@ def _header(path: Path, encoding: str) -> tuple[str, list[str]]:
         with open(path, encoding=encoding, newline="") as f:
             header = f.readline(1 << 16)
     except UnicodeDecodeError:
-        return ",", []   # pandas reports it with the line
+        return ",", []  # pandas reports it with the line
     sep = ","
     if "," not in header:
         for cand in (";", "\t", "|"):
@@ -242,9 +291,12 @@ def _header(path: Path, encoding: str) -> tuple[str, list[str]]:
 
 
 def _too_many_rows(n: int, path: Path) -> TableError:
-    return TableError(f"more than {MAX_TABLE_ROWS:,} rows ({n:,}{'+' if n > MAX_TABLE_ROWS else ''}): larger "
-                      "than psp reads in one table", file=path,
-                      hint="a paper-scale world has ≈ 1.5 M rows; split the table (limit psp.tables.MAX_TABLE_ROWS)")
+    return TableError(
+        f"more than {MAX_TABLE_ROWS:,} rows ({n:,}{'+' if n > MAX_TABLE_ROWS else ''}): larger "
+        "than psp reads in one table",
+        file=path,
+        hint="a paper-scale world has ≈ 1.5 M rows; split the table (limit psp.tables.MAX_TABLE_ROWS)",
+    )
 
 
 def _read_csv(path: Path, dtypes: dict) -> pd.DataFrame:
@@ -254,12 +306,24 @@ def _read_csv(path: Path, dtypes: dict) -> pd.DataFrame:
     encoding = _encoding(path)
     sep, columns = _header(path, encoding)
     if sep != ",":
-        warnings.warn(f"{path}: read as a {DELIMITERS[sep]}-delimited table"
-                      + (" (decimal commas accepted)" if sep == ";" else ""), UserWarning, stacklevel=4)
+        warnings.warn(
+            f"{path}: read as a {DELIMITERS[sep]}-delimited table"
+            + (" (decimal commas accepted)" if sep == ";" else ""),
+            UserWarning,
+            stacklevel=4,
+        )
     # only an empty cell is a missing ID: a player called "NA", "None" or "null" keeps the name
     na = {c: [""] if c in dtypes else list(NA_STRINGS) for c in columns}
-    frame = pd.read_csv(path, dtype=dtypes, keep_default_na=not columns, na_values=na or None, sep=sep,
-                        encoding=encoding, decimal="," if sep == ";" else ".", nrows=MAX_TABLE_ROWS + 1)
+    frame = pd.read_csv(
+        path,
+        dtype=dtypes,
+        keep_default_na=not columns,
+        na_values=na or None,
+        sep=sep,
+        encoding=encoding,
+        decimal="," if sep == ";" else ".",
+        nrows=MAX_TABLE_ROWS + 1,
+    )
     if len(frame) > MAX_TABLE_ROWS:
         raise _too_many_rows(len(frame), path)
     return frame
@@ -269,8 +333,9 @@ def _read_parquet(path: Path) -> pd.DataFrame:
     try:
         import pyarrow.parquet as pq  # noqa: PLC0415 - optional: only Parquet tables need it
     except ImportError:
-        raise TableError("reading Parquet needs pyarrow", file=path,
-                         hint="pip install pyarrow, or save the table as CSV") from None
+        raise TableError(
+            "reading Parquet needs pyarrow", file=path, hint="pip install pyarrow, or save the table as CSV"
+        ) from None
     n = pq.ParquetFile(path).metadata.num_rows
     if n > MAX_TABLE_ROWS:
         raise _too_many_rows(n, path)
@@ -294,8 +359,16 @@ def read_table(path: Path) -> pd.DataFrame:
         return _read_csv(path, dtypes)
     except TableError:
         raise
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeError, OSError, ValueError, TypeError,
-            OverflowError, MemoryError) as exc:
+    except (
+        pd.errors.ParserError,
+        pd.errors.EmptyDataError,
+        UnicodeError,
+        OSError,
+        ValueError,
+        TypeError,
+        OverflowError,
+        MemoryError,
+    ) as exc:
         raise TableError(f"cannot read table: {exc}", file=path) from None
     except Exception as exc:  # noqa: BLE001 - pyarrow's ArrowInvalid etc.: a corrupt file, not a psp bug
         if type(exc).__module__.startswith("pyarrow"):
@@ -303,8 +376,7 @@ def read_table(path: Path) -> pd.DataFrame:
         raise
 
 
-def load_scores(path: str | Path, sources: Iterable[str] = SOURCES,
-                default_source: str | None = None) -> ScoreTable:
+def load_scores(path: str | Path, sources: Iterable[str] = SOURCES, default_source: str | None = None) -> ScoreTable:
     """Read a CSV or Parquet score table and validate it (errors name the file, row and column)."""
     path = Path(path)
     return ScoreTable.from_frame(read_table(path), file=path, sources=sources, default_source=default_source)
@@ -331,8 +403,13 @@ def _variant_column(df: pd.DataFrame, col: str, file, numeric: bool) -> pd.Serie
     return num.astype(np.int64)
 
 
-def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str | Path | None = None,
-                     exemplars: str = "own", selection: str | None = None) -> pd.DataFrame:
+def select_synthetic(
+    frame: pd.DataFrame,
+    n_ref: int = DEFAULT_N_REF,
+    file: str | Path | None = None,
+    exemplars: str = "own",
+    selection: str | None = None,
+) -> pd.DataFrame:
     """The rows of a synthetic table that count as its source's predictions (one variant per pair).
 
     Keeps ``exemplars == exemplars`` (default ``own``: the pairs' own players; ``agent``: the population agents'
@@ -347,32 +424,51 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     """
     df = frame.reset_index(drop=True)
     if exemplars != "own" and len(df) and "exemplars" not in df.columns:
-        raise TableError(f"no rows with exemplars {exemplars!r}: the table has no exemplars column", file=file,
-                         field="exemplars", hint="agent rows come with psp generate --agents-per-map, expert "
-                                                 "rows with psp generate --experts N")
+        raise TableError(
+            f"no rows with exemplars {exemplars!r}: the table has no exemplars column",
+            file=file,
+            field="exemplars",
+            hint="agent rows come with psp generate --agents-per-map, expert rows with psp generate --experts N",
+        )
     if not len(df) or not any(c in df.columns for c in ("exemplars", "selection", "n_ref", "n_traj")):
         return df
     keep = np.ones(len(df), bool)
-    for col, want, hint in (("exemplars", exemplars, "'elite' rows are a diagnostic, never a player's prediction; "
-                                                     "'agent' rows come with psp generate --agents-per-map, "
-                                                     "'expert' rows with psp generate --experts N"),
-                            ("selection", selection, "'argmax' rows are a diagnostic; predictions keep the best or "
-                                                     "the skill-matched one of n_traj candidates")):
+    for col, want, hint in (
+        (
+            "exemplars",
+            exemplars,
+            "'elite' rows are a diagnostic, never a player's prediction; "
+            "'agent' rows come with psp generate --agents-per-map, "
+            "'expert' rows with psp generate --experts N",
+        ),
+        (
+            "selection",
+            selection,
+            "'argmax' rows are a diagnostic; predictions keep the best or the skill-matched one of n_traj candidates",
+        ),
+    ):
         if col in df.columns:
             vals = _variant_column(df, col, file, numeric=False)
             if want is None:
                 want = prediction_selection(vals[keep]) or "best"
             if not (keep & (vals == want).to_numpy()).any():
-                raise TableError(f"no rows with {col} {want!r}; values present: {_values(vals[keep])}",
-                                 file=file, field=col, hint=hint)
+                raise TableError(
+                    f"no rows with {col} {want!r}; values present: {_values(vals[keep])}",
+                    file=file,
+                    field=col,
+                    hint=hint,
+                )
             keep &= (vals == want).to_numpy()
     if "n_ref" in df.columns:
         vals = _variant_column(df, "n_ref", file, numeric=True)
         hit = keep & (vals == int(n_ref)).to_numpy()
         if not hit.any():
-            raise TableError(f"no rows with n_ref {int(n_ref)}; n_ref values present: {_values(vals[keep])}",
-                             file=file, field="n_ref",
-                             hint="choose one of those with --n-ref, or generate rows with that many exemplars")
+            raise TableError(
+                f"no rows with n_ref {int(n_ref)}; n_ref values present: {_values(vals[keep])}",
+                file=file,
+                field="n_ref",
+                hint="choose one of those with --n-ref, or generate rows with that many exemplars",
+            )
         keep = hit
     if "n_traj" in df.columns:
         vals = _variant_column(df, "n_traj", file, numeric=True)
@@ -380,13 +476,17 @@ def select_synthetic(frame: pd.DataFrame, n_ref: int = DEFAULT_N_REF, file: str 
     return df[keep].reset_index(drop=True)
 
 
-def load_synthetic(path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own",
-                   selection: str | None = None) -> ScoreTable:
+def load_synthetic(
+    path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own", selection: str | None = None
+) -> ScoreTable:
     """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first (``exemplars``: whose rows), then
     validate (every row's source must be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
     if source not in SYNTHETIC_SOURCES:
-        raise TableError(f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
-                         file=path, field="source")
+        raise TableError(
+            f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
+            file=path,
+            field="source",
+        )
     path = Path(path)
     frame = select_synthetic(read_table(path), n_ref=n_ref, file=path, exemplars=exemplars, selection=selection)
     return ScoreTable.from_frame(frame, file=path, sources=(source,))
@@ -398,7 +498,9 @@ def synthetic_meta(table: ScoreTable | pd.DataFrame) -> dict:
     frame = table.frame if isinstance(table, ScoreTable) else table
     out = {"rows": int(len(frame))}
     for col in ("n_ref", "n_traj", "selection"):
-        vals = sorted({v if col == "selection" else int(v) for v in frame[col].dropna()}) if col in frame.columns else []
+        vals = (
+            sorted({v if col == "selection" else int(v) for v in frame[col].dropna()}) if col in frame.columns else []
+        )
         out[col] = vals[0] if len(vals) == 1 else (vals or None)
     return out
 
@@ -426,9 +528,16 @@ def load_map_features(path: str | Path, columns: Iterable[str] | None = None) ->
     return frame[columns].astype(float)
 
 
-def planted_tables(n_players: int = 200, n_maps: int = 100, rank: int = 4, density: float = 0.3,
-                   noise: float = 0.05, offsets: dict | None = None, synth_noise: float = 0.03,
-                   seed: int = 0) -> tuple[ScoreTable, ScoreTable]:
+def planted_tables(
+    n_players: int = 200,
+    n_maps: int = 100,
+    rank: int = 4,
+    density: float = 0.3,
+    noise: float = 0.05,
+    offsets: dict | None = None,
+    synth_noise: float = 0.03,
+    seed: int = 0,
+) -> tuple[ScoreTable, ScoreTable]:
     """A planted problem for tests and benchmarks: known player/map factors + noise.
 
     truth = 0.6 + b_player + b_map + <u_player, v_map> (clipped to [0, 1]); human = truth + N(0, noise²);
@@ -442,19 +551,36 @@ def planted_tables(n_players: int = 200, n_maps: int = 100, rank: int = 4, densi
     bp, bm = rng.normal(0, 0.08, n_players), rng.normal(0, 0.08, n_maps)
     pi, mi = np.nonzero(rng.random((n_players, n_maps)) < density)
     truth = np.clip(0.6 + bp[pi] + bm[mi] + 0.5 * (u[pi] * v[mi]).sum(1), 0, 1)
-    ids = dict(player_id=np.array([f"p{i:04d}" for i in range(n_players)])[pi],
-               map_id=np.array([f"m{j:04d}" for j in range(n_maps)])[mi])
-    human = pd.DataFrame(dict(ids, score=np.clip(truth + rng.normal(0, noise, len(pi)), 0, 1), source=HUMAN,
-                              truth=truth))
-    syn = [pd.DataFrame(dict(ids, score=np.clip(truth + off + rng.normal(0, synth_noise, len(pi)), 0, 1),
-                             source=src, truth=truth)) for src, off in offsets.items()]
+    ids = dict(
+        player_id=np.array([f"p{i:04d}" for i in range(n_players)])[pi],
+        map_id=np.array([f"m{j:04d}" for j in range(n_maps)])[mi],
+    )
+    human = pd.DataFrame(
+        dict(ids, score=np.clip(truth + rng.normal(0, noise, len(pi)), 0, 1), source=HUMAN, truth=truth)
+    )
+    syn = [
+        pd.DataFrame(
+            dict(ids, score=np.clip(truth + off + rng.normal(0, synth_noise, len(pi)), 0, 1), source=src, truth=truth)
+        )
+        for src, off in offsets.items()
+    ]
     synthetic = pd.concat(syn, ignore_index=True) if syn else human.iloc[:0]
     return ScoreTable(human), ScoreTable(synthetic)
 
 
-def leaderboard_table(n_maps: int = 200, top: int = 10, population: int = 4000, activity: float = 0.04,
-                      base: float = 0.78, player_sd: float = 0.05, map_sd: float = 0.03, interaction: float = 0.03,
-                      rank: int = 4, noise: float = 0.005, seed: int = 0) -> ScoreTable:
+def leaderboard_table(
+    n_maps: int = 200,
+    top: int = 10,
+    population: int = 4000,
+    activity: float = 0.04,
+    base: float = 0.78,
+    player_sd: float = 0.05,
+    map_sd: float = 0.03,
+    interaction: float = 0.03,
+    rank: int = 4,
+    noise: float = 0.005,
+    seed: int = 0,
+) -> ScoreTable:
     """A planted leaderboard: the ``top`` scores of each map among a population that plays unevenly.
 
     Shaped after a real table kept out of the repo (the top 10 of 200 ranked maps: 2 000 rows, 333 players, half
@@ -477,8 +603,11 @@ def leaderboard_table(n_maps: int = 200, top: int = 10, population: int = 4000, 
         truth = np.clip(base + bp[who] + bm[j] + interaction * (u[who] * v[j]).sum(1), 0, 1)
         score = np.clip(truth + rng.normal(0, noise, len(who)), 0, 1)
         best = np.argsort(-score, kind="stable")[:top]
-        boards.append(pd.DataFrame(dict(player_id=names[who[best]], map_id=f"m{j:04d}", score=score[best],
-                                        source=HUMAN, truth=truth[best])))
+        boards.append(
+            pd.DataFrame(
+                dict(player_id=names[who[best]], map_id=f"m{j:04d}", score=score[best], source=HUMAN, truth=truth[best])
+            )
+        )
     return ScoreTable(pd.concat(boards, ignore_index=True))
 
 

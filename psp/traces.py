@@ -33,8 +33,8 @@ from psp.workspace import Workspace
 
 PAIR = ["player_id", "map_id"]
 RATE = 60.0
-HANDS = (1, 2)      # pose rows: head, left, right
-EXEMPLARS = ("own", "agent", "expert")   # a player's own exemplars: the pairs', the agent panel's, the experts'
+HANDS = (1, 2)  # pose rows: head, left, right
+EXEMPLARS = ("own", "agent", "expert")  # a player's own exemplars: the pairs', the agent panel's, the experts'
 
 
 def _rollouts(ws: Workspace) -> pd.DataFrame:
@@ -44,12 +44,15 @@ def _rollouts(ws: Workspace) -> pd.DataFrame:
     runs = json.loads(meta.read_text()).get("runs", [])
     found = [f for f in (kept_jobs(ws.synthetic_runs("K") / r, r) for r in runs) if f is not None and len(f)]
     if not found:
-        raise WorkspaceError("no K run kept its trajectories", file=ws.synthetic_runs("K"),
-                             hint="psp generate --synthetic K (without --no-trajectories)")
+        raise WorkspaceError(
+            "no K run kept its trajectories",
+            file=ws.synthetic_runs("K"),
+            hint="psp generate --synthetic K (without --no-trajectories)",
+        )
     jobs = pd.concat(found, ignore_index=True)
     jobs = jobs[jobs["exemplars"].isin(EXEMPLARS) & (jobs["n_ref"] == 5) & (jobs["selection"] != "argmax")]
     jobs = jobs.assign(paper=jobs["selection"] == "best").sort_values("paper", kind="stable")
-    return jobs.drop_duplicates(PAIR, keep="last")     # a pair's best-of-N rollout where it has one
+    return jobs.drop_duplicates(PAIR, keep="last")  # a pair's best-of-N rollout where it has one
 
 
 def pick_map(jobs: pd.DataFrame, skill: pd.Series) -> tuple[str, str, str]:
@@ -81,27 +84,32 @@ def exemplar_traces(ws: Workspace) -> dict:
     cfg = json.loads(ws.generator_paths().config.read_text())["model"]
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
     bm = reader.beatmap(map_id)
-    out = {"map_id": np.array(map_id), "elite": np.array(elite), "novice": np.array(novice),
-           "skill": np.array([skill[elite], skill[novice]]), "height": np.array([heights[elite], heights[novice]])}
+    out = {
+        "map_id": np.array(map_id),
+        "elite": np.array(elite),
+        "novice": np.array(novice),
+        "skill": np.array([skill[elite], skill[novice]]),
+        "height": np.array([heights[elite], heights[novice]]),
+    }
     for who, pid in (("elite", elite), ("novice", novice)):
         r = jobs[(jobs["map_id"] == map_id) & (jobs["player_id"] == pid)].iloc[0]
         d = ws.synthetic_runs("K") / r["k_run"]
         size = int(json.loads((d / "plan.json").read_text())["shard_size"])
         with np.load(shard_path(d, int(r["k_job"]) // size)) as z:
             i = int(np.nonzero(z["job"] == int(r["k_job"]))[0][0])
-            kf, start = z["keyframes"][z["kf_off"][i]:z["kf_off"][i + 1]], z["start"][i]
+            kf, start = z["keyframes"][z["kf_off"][i] : z["kf_off"][i + 1]], z["start"][i]
         gen = emitted_poses(start, kf, int(cfg["chunk"]), int(cfg["stride"]), heights[pid])
         out[f"{who}_selection"] = np.array(str(r["selection"]))
         try:
             real = [("real", reader.map_trajectories(map_id, [pid], bm)[0][0])]
-        except WorldError:                  # an agent or expert may never have played the map
+        except WorldError:  # an agent or expert may never have played the map
             real = []
         # the physics body tracking the elite's rollout (what P scores): the same hands, simulated
         tracked = [("tracked", track_play(gen, np.arange(len(gen)) / RATE, heights[pid])[0])] if who == "elite" else []
         for kind, poses in [("generated", gen), *real, *tracked]:
             for key, arr in hand_tracks(poses).items():
                 out[f"{who}_{kind}_{key}"] = arr.astype(np.float32)
-            out[f"{who}_{kind}_poses"] = np.asarray(poses, np.float32)      # the whole 3 points, for the viewer
+            out[f"{who}_{kind}_poses"] = np.asarray(poses, np.float32)  # the whole 3 points, for the viewer
     return out
 
 

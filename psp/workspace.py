@@ -36,7 +36,7 @@ class Workspace:
     root: Path
 
     @staticmethod
-    def at(root: str | Path) -> "Workspace":
+    def at(root: str | Path) -> Workspace:
         return Workspace(Path(root))
 
     @property
@@ -136,16 +136,29 @@ class Workspace:
         """Where ``psp train-generator`` writes (a generator.model.train.TrainPaths)."""
         # inner import: keeps psp.workspace (a path table) light: generator.model.train pulls in torch (~6 s)
         from generator.model.train import TrainPaths
+
         g = self.generator_dir
-        return TrainPaths(checkpoint=g / "checkpoint.pt", config=g / "config.json", curve=g / "curve.csv",
-                          validation=g / "validation.json", cache=g / "cache.npz")
+        return TrainPaths(
+            checkpoint=g / "checkpoint.pt",
+            config=g / "config.json",
+            curve=g / "curve.csv",
+            validation=g / "validation.json",
+            cache=g / "cache.npz",
+        )
 
     def world_paths(self):
         """The world's files (a generator.world.WorldPaths)."""
         # inner import: keeps psp.workspace (a path table) light: the generator.world package pulls in torch (~6 s)
         from generator.world import WorldPaths
-        return WorldPaths(maps_dir=self.maps_dir, plays_dir=self.plays_dir, players_csv=self.players_csv,
-                          maps_csv=self.maps_csv, human_csv=self.human_csv, manifest=self.manifest)
+
+        return WorldPaths(
+            maps_dir=self.maps_dir,
+            plays_dir=self.plays_dir,
+            players_csv=self.players_csv,
+            maps_csv=self.maps_csv,
+            human_csv=self.human_csv,
+            manifest=self.manifest,
+        )
 
     @property
     def fit_dir(self) -> Path:

@@ -53,9 +53,16 @@ def write_tree(report: Report, paths: dict[str, Path]) -> dict[str, Path]:
     return paths
 
 
-def write_report(workspace: str | Path, run_dir: str | Path | None = None, formats=FORMATS,
-                 out: str | Path | None = None, n_boot: int = 500, seed: int = 0,
-                 band: tuple[float, float] | None = None, now: _dt.datetime | None = None) -> dict[str, Path]:
+def write_report(
+    workspace: str | Path,
+    run_dir: str | Path | None = None,
+    formats=FORMATS,
+    out: str | Path | None = None,
+    n_boot: int = 500,
+    seed: int = 0,
+    band: tuple[float, float] | None = None,
+    now: _dt.datetime | None = None,
+) -> dict[str, Path]:
     """Build the evaluation report for ``workspace`` and write it; returns format -> path, plus "questions" ->
     the ``questions.json`` written beside the first format's file (Q1–Q4 numbers for scripts)."""
     inp = load_inputs(workspace, run_dir)
@@ -76,12 +83,21 @@ def write_questions(st, inp: ReportInputs, folder: Path) -> Path:
     return path
 
 
-def write_player_report(workspace: str | Path, player_id: str, run_dir: str | Path | None = None,
-                        formats=FORMATS, out: str | Path | None = None, band: tuple[float, float] | None = None,
-                        top: int = 10, recommendations=None, now: _dt.datetime | None = None) -> dict[str, Path]:
+def write_player_report(
+    workspace: str | Path,
+    player_id: str,
+    run_dir: str | Path | None = None,
+    formats=FORMATS,
+    out: str | Path | None = None,
+    band: tuple[float, float] | None = None,
+    top: int = 10,
+    recommendations=None,
+    now: _dt.datetime | None = None,
+) -> dict[str, Path]:
     """Build the one-player report (``player-<ID>.html/.pdf``); ``recommendations`` overrides psp.recommend."""
     inp: ReportInputs = load_inputs(workspace, run_dir)
     report = player_report(inp, player_id, band=band, top=top, recommendations=recommendations, now=now)
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in player_id)
-    return write_tree(report, output_paths(inp.workspace / "report", parse_formats(formats), out,
-                                           stem=f"player-{safe}"))
+    return write_tree(
+        report, output_paths(inp.workspace / "report", parse_formats(formats), out, stem=f"player-{safe}")
+    )

@@ -26,13 +26,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from generator.errors import TableError
 from reports import metrics as M
 from reports import questions as Q
 from reports import stats as S
 from reports.answers import answer_all
-from reports.leaderboard import LeaderboardAnswer, describe_leaderboard
-from generator.errors import TableError
 from reports.inputs import ReportInputs
+from reports.leaderboard import LeaderboardAnswer, describe_leaderboard
 
 ALPHA = 0.05
 BASELINES = ("mean", "biases")
@@ -51,7 +51,7 @@ class Stats:
     residuals: dict[str, np.ndarray] = field(default_factory=dict)
     density: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     score_groups: dict[str, np.ndarray] = field(default_factory=dict)
-    questions: "Answers | None" = None  # the paper's four questions (reports.questions)
+    questions: Q.Answers | None = None  # the paper's questions (reports.questions, reports.answers)
     data_counts: pd.DataFrame | None = None
     fit_metrics: pd.DataFrame | None = None
     seeds: list[int] = field(default_factory=list)
@@ -91,15 +91,47 @@ def _verdict(p_adj: float, effect: float, ref: str, n_pairs: int = 1, n_tested: 
     return f"{mag} {'better' if effect < 0 else 'worse'} than {ref}"
 
 
-def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: int = 500, seed: int = 0,
-                         band: tuple[float, float] | None = None, k: int = 10) -> Stats:
+def describe_predictions(
+    pred: pd.DataFrame,
+    maps: pd.DataFrame | None,
+    n_boot: int = 500,
+    seed: int = 0,
+    band: tuple[float, float] | None = None,
+    k: int = 10,
+) -> Stats:
+    """Every configuration's numbers, its test against the reference, the per-model summary, the breakdown by
+    difficulty and the ranking metrics (see the module docstring for the conventions)."""
     st = Stats()
     st.seeds = sorted(int(s) for s in pred["seed"].unique())
     st.per_seed = _per_seed(pred)
+    cfg = _config_table(pred, st.per_seed, n_boot, seed)
+    ref_row = _reference_row(cfg, st)
+    _test_against_reference(pred, cfg, ref_row, st.reference)
+    st.configs = cfg
+    finite = cfg.dropna(subset=["mse"])
+    best = cfg.loc[finite.groupby("model")["mse"].idxmin()].sort_values("mse").reset_index(drop=True)
+    st.summary = best
+    pooled = _best_pairs(pred, best, st)
+    if maps is not None and "difficulty" in maps.columns:
+        joined = pooled.merge(maps[["map_id", "difficulty"]], on="map_id", how="left")
+        st.per_difficulty = M.per_group(joined, ["config", "difficulty"])
+    else:
+        st.notes.append("Per-difficulty breakdown omitted: no map table with a difficulty column.")
+    if band is None:
+        q = pooled.drop_duplicates(["player_id", "map_id"])["y_true"].quantile([1 / 3, 2 / 3])
+        band = (float(q.iloc[0]), float(q.iloc[1]))
+    st.ranking_band = band
+    st.ranking = _ranking_table(pooled, band, k)
+    return st
+
+
+def _config_table(pred: pd.DataFrame, per_seed: pd.DataFrame, n_boot: int, seed: int) -> pd.DataFrame:
+    """One row per configuration: MSE with its SE and cluster-bootstrap CI, r (per seed and pooled, with Fisher
+    and bootstrap CIs), Spearman and the counts."""
     rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
-        for (model, embed), g in st.per_seed.groupby(["model", "embed"], dropna=False, sort=True):
+        for (model, embed), g in per_seed.groupby(["model", "embed"], dropna=False, sort=True):
             sub = _select(pred, model, embed)
             n_seeds = len(g)
             if n_seeds >= 2:
@@ -110,14 +142,34 @@ def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: 
             avg = sub.groupby(["player_id", "map_id"], as_index=False)[["y_true", "y_pred"]].mean()
             fz = M.pearson_fisher_ci(avg["y_true"], avg["y_pred"])
             rb = M.pearson_bootstrap_ci(avg["y_true"], avg["y_pred"], avg["map_id"], n_boot=n_boot, seed=seed)
-            rows.append(dict(config=config_label(model, embed), model=model, embed=embed,
-                             mse=float(g["mse"].mean()), mse_se=se, se_over=se_kind, mse_lo=ci.lo, mse_hi=ci.hi,
-                             r=float(g["r"].mean()), r_pooled=fz.value, r_fisher_lo=fz.lo, r_fisher_hi=fz.hi,
-                             r_boot_lo=rb.lo, r_boot_hi=rb.hi,
-                             spearman=M.spearman_rho(avg["y_true"], avg["y_pred"]), n_pairs=len(avg),
-                             n_maps=avg["map_id"].nunique(), n_seeds=n_seeds))
-    cfg = pd.DataFrame(rows)
-    # reference model: best Player Sim, else best plain baseline
+            rows.append(
+                dict(
+                    config=config_label(model, embed),
+                    model=model,
+                    embed=embed,
+                    mse=float(g["mse"].mean()),
+                    mse_se=se,
+                    se_over=se_kind,
+                    mse_lo=ci.lo,
+                    mse_hi=ci.hi,
+                    r=float(g["r"].mean()),
+                    r_pooled=fz.value,
+                    r_fisher_lo=fz.lo,
+                    r_fisher_hi=fz.hi,
+                    r_boot_lo=rb.lo,
+                    r_boot_hi=rb.hi,
+                    spearman=M.spearman_rho(avg["y_true"], avg["y_pred"]),
+                    n_pairs=len(avg),
+                    n_maps=avg["map_id"].nunique(),
+                    n_seeds=n_seeds,
+                )
+            )
+    return pd.DataFrame(rows)
+
+
+def _reference_row(cfg: pd.DataFrame, st: Stats) -> pd.Series:
+    """The reference configuration: the best Player Sim, else the best plain baseline, else the best non-oracle
+    configuration; sets ``st.reference`` and ``st.reference_kind``."""
     diag = cfg["model"].map(Q.is_diagnostic)  # oracle models are diagnostics, never the reference
     psim = cfg[cfg["model"].str.startswith("player_sim") & ~diag]
     base = cfg[cfg["model"].isin(BASELINES)]
@@ -131,9 +183,15 @@ def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: 
         raise TableError("no model has a finite prediction for any test pair", field="y_pred")
     ref_row = ref_pool.loc[ref_pool["mse"].idxmin()]
     st.reference = ref_row["config"]
+    return ref_row
+
+
+def _test_against_reference(pred: pd.DataFrame, cfg: pd.DataFrame, ref_row: pd.Series, reference: str) -> None:
+    """Add to ``cfg`` each configuration's Wilcoxon test against the reference on their common pairs, the
+    BH-adjusted p and the verdict in words."""
     tests = []
     for _, row in cfg.iterrows():
-        if row["config"] == st.reference:
+        if row["config"] == reference:
             tests.append((math.nan, math.nan, math.nan, 0, 0))
             continue
         pf = S.paired_frame(pred, _sel(row), _sel(ref_row))
@@ -143,14 +201,15 @@ def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: 
         tests.append((t.statistic, t.p, t.effect, t.n, len(pf)))
     cfg[["wilcoxon_W", "p", "effect_rb", "n_tested", "n_common"]] = pd.DataFrame(tests, index=cfg.index)
     cfg["p_adj"] = S.benjamini_hochberg(cfg["p"].to_numpy())
-    cfg["verdict"] = [("reference" if c == st.reference else _verdict(pa, e, st.reference, int(nc), int(nt)))
-                      for c, pa, e, nc, nt in zip(cfg["config"], cfg["p_adj"], cfg["effect_rb"], cfg["n_common"],
-                                                  cfg["n_tested"])]
-    st.configs = cfg
-    finite = cfg.dropna(subset=["mse"])
-    best = cfg.loc[finite.groupby("model")["mse"].idxmin()].sort_values("mse").reset_index(drop=True)
-    st.summary = best
-    # per-model data for figures and breakdowns (best embedding of each model, seed-averaged)
+    cfg["verdict"] = [
+        ("reference" if c == reference else _verdict(pa, e, reference, int(nc), int(nt)))
+        for c, pa, e, nc, nt in zip(cfg["config"], cfg["p_adj"], cfg["effect_rb"], cfg["n_common"], cfg["n_tested"])
+    ]
+
+
+def _best_pairs(pred: pd.DataFrame, best: pd.DataFrame, st: Stats) -> pd.DataFrame:
+    """Per-model data for figures and breakdowns (best embedding of each model): residuals and density into
+    ``st``; the seed-averaged pairs of every model, pooled."""
     frames = []
     for _, row in best.iterrows():
         sub = _select(pred, row["model"], row["embed"])
@@ -159,24 +218,25 @@ def describe_predictions(pred: pd.DataFrame, maps: pd.DataFrame | None, n_boot: 
         avg = sub.groupby(["player_id", "map_id"], as_index=False)[["y_true", "y_pred"]].mean()
         avg["config"] = row["config"]
         frames.append(avg)
-    pooled = pd.concat(frames, ignore_index=True)
-    if maps is not None and "difficulty" in maps.columns:
-        joined = pooled.merge(maps[["map_id", "difficulty"]], on="map_id", how="left")
-        st.per_difficulty = M.per_group(joined, ["config", "difficulty"])
-    else:
-        st.notes.append("Per-difficulty breakdown omitted: no map table with a difficulty column.")
-    if band is None:
-        q = pooled.drop_duplicates(["player_id", "map_id"])["y_true"].quantile([1 / 3, 2 / 3])
-        band = (float(q.iloc[0]), float(q.iloc[1]))
-    st.ranking_band = band
+    return pd.concat(frames, ignore_index=True)
+
+
+def _ranking_table(pooled: pd.DataFrame, band: tuple[float, float], k: int) -> pd.DataFrame:
+    """Per configuration, the per-player ranking metrics averaged: Spearman, NDCG@k and the band hit rate."""
     rk = []
     for cfg_name, g in pooled.groupby("config", sort=False):
         per = M.ranking_metrics(g, k=k, band=band)
-        rk.append(dict(config=cfg_name, players=len(per), spearman=per["spearman"].mean(),
-                       ndcg=per[f"ndcg@{k}"].mean(), hit_rate=per["hit_rate"].mean(),
-                       players_in_band=int(per["hit_rate"].notna().sum())))
-    st.ranking = pd.DataFrame(rk)
-    return st
+        rk.append(
+            dict(
+                config=cfg_name,
+                players=len(per),
+                spearman=per["spearman"].mean(),
+                ndcg=per[f"ndcg@{k}"].mean(),
+                hit_rate=per["hit_rate"].mean(),
+                players_in_band=int(per["hit_rate"].notna().sum()),
+            )
+        )
+    return pd.DataFrame(rk)
 
 
 def _sel(row) -> dict:
@@ -216,8 +276,13 @@ def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
     return out
 
 
-def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
-             band: tuple[float, float] | None = None, calibration_boot: int = Q.CALIBRATION_BOOT) -> Stats:
+def describe(
+    inp: ReportInputs,
+    n_boot: int = 500,
+    seed: int = 0,
+    band: tuple[float, float] | None = None,
+    calibration_boot: int = Q.CALIBRATION_BOOT,
+) -> Stats:
     """All numbers the report shows, from whatever the inputs hold."""
     if inp.predictions is not None and len(inp.predictions):
         st = describe_predictions(inp.predictions, inp.maps, n_boot=n_boot, seed=seed, band=band)
@@ -236,8 +301,11 @@ def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
         counts.append(_count("oracle (diagnostic)", inp.oracle))
     st.data_counts = pd.DataFrame(counts) if counts else None
     if inp.metrics and isinstance(inp.metrics.get("configs"), dict):
-        rows = [{"config": k, **{kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}}
-                for k, v in inp.metrics["configs"].items() if isinstance(v, dict)]
+        rows = [
+            {"config": k, **{kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))}}
+            for k, v in inp.metrics["configs"].items()
+            if isinstance(v, dict)
+        ]
         st.fit_metrics = pd.DataFrame(rows) if rows else None
     st.questions = answer_all(inp, st if st.summary is not None else None, n_boot=calibration_boot, seed=seed)
     st.leaderboard = describe_leaderboard(inp)
@@ -246,6 +314,14 @@ def describe(inp: ReportInputs, n_boot: int = 500, seed: int = 0,
 
 def _count(name: str, frame: pd.DataFrame) -> dict:
     s = frame["score"].astype(float)
-    return {"table": name, "rows": len(frame), "players": frame["player_id"].nunique(),
-            "maps": frame["map_id"].nunique(), "score_mean": s.mean(), "score_sd": s.std(),
-            "score_min": s.min(), "score_median": s.median(), "score_max": s.max()}
+    return {
+        "table": name,
+        "rows": len(frame),
+        "players": frame["player_id"].nunique(),
+        "maps": frame["map_id"].nunique(),
+        "score_mean": s.mean(),
+        "score_sd": s.std(),
+        "score_min": s.min(),
+        "score_median": s.median(),
+        "score_max": s.max(),
+    }

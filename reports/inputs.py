@@ -84,15 +84,21 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     """Gather the report's inputs from ``workspace`` (and fit results from ``run_dir``, default WS/fit)."""
     ws = Workspace.at(workspace)
     if not ws.root.is_dir():
-        raise WorkspaceError("workspace folder does not exist", file=ws.root,
-                             hint="build one with `psp world --out WS` or `psp demo --out WS`")
+        raise WorkspaceError(
+            "workspace folder does not exist",
+            file=ws.root,
+            hint="build one with `psp world --out WS` or `psp demo --out WS`",
+        )
     run = Path(run_dir) if run_dir is not None else ws.fit_dir
     if run_dir is not None and not run.is_dir():
         raise WorkspaceError("run folder does not exist", file=run, hint="pass the folder `psp fit` wrote")
     marks = (ws.manifest, ws.human_csv, ws.synthetic_csv("K").parent, ws.splits_dir, run / "predictions.csv")
     if not any(p.exists() for p in marks):
-        raise WorkspaceError("not a psp workspace: no manifest.json, scores/human.csv, synthetic/, splits/ or fit "
-                             "results", file=ws.root, hint="build one with `psp world --out WS` or `psp demo`")
+        raise WorkspaceError(
+            "not a psp workspace: no manifest.json, scores/human.csv, synthetic/, splits/ or fit results",
+            file=ws.root,
+            hint="build one with `psp world --out WS` or `psp demo`",
+        )
     inp = ReportInputs(workspace=ws.root, run_dir=run, manifest=ws.read_manifest())
     if ws.manifest.exists():
         inp.files[str(ws.manifest)] = _sha(ws.manifest)
@@ -146,8 +152,9 @@ def _load_analyses(ws: Workspace, inp: ReportInputs, take) -> None:
                 inp.files[str(path)] = _sha(path)
                 inp.p_controls[f"{origin}-{mode}"] = read_synthetic(path)
     if ranks_path(ws).exists():
-        inp.skill_ranks = take(ranks_path(ws), lambda p: _read_csv(p, ("player_id", "map_id", "rank"), "skill ranks"),
-                               "skill ranks")
+        inp.skill_ranks = take(
+            ranks_path(ws), lambda p: _read_csv(p, ("player_id", "map_id", "rank"), "skill ranks"), "skill ranks"
+        )
     if style_path(ws).exists():
         inp.style = take(style_path(ws), _read_json, "style recognition")
     if traces_path(ws).exists():

@@ -39,9 +39,9 @@ KEY = ["player_id", "map_id"]
 
 @dataclass
 class LeaderboardAnswer:
-    models: pd.DataFrame                       # model, embed, pairs, maps, mse, mse_se, r, within_r, seeds
-    tests: pd.DataFrame                        # model, baseline, mse_model, mse_baseline, p, p_adj, effect, pairs
-    per_map: pd.DataFrame                      # map_id [, difficulty], plays, observed, <model>...
+    models: pd.DataFrame  # model, embed, pairs, maps, mse, mse_se, r, within_r, seeds
+    tests: pd.DataFrame  # model, baseline, mse_model, mse_baseline, p, p_adj, effect, pairs
+    per_map: pd.DataFrame  # map_id [, difficulty], plays, observed, <model>...
     per_difficulty: pd.DataFrame | None = None  # difficulty, model, pairs, mse, r, within_r
     notes: list[str] = field(default_factory=list)
 
@@ -65,17 +65,23 @@ def _best_embed(pred: pd.DataFrame) -> pd.DataFrame:
 
 def _per_pair(pred: pd.DataFrame) -> pd.DataFrame:
     """One prediction per (model, pair): the mean over seeds."""
-    return pred.groupby(["model"] + KEY, as_index=False).agg(y_true=("y_true", "mean"), y_pred=("y_pred", "mean"),
-                                                             embed=("embed", "first"))
+    return pred.groupby(["model"] + KEY, as_index=False).agg(
+        y_true=("y_true", "mean"), y_pred=("y_pred", "mean"), embed=("embed", "first")
+    )
 
 
 def _scores(g: pd.DataFrame) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
         mse = M.mse_se(g["y_true"], g["y_pred"])
-        return {"pairs": int(len(g)), "maps": int(g["map_id"].nunique()), "mse": mse.value, "mse_se": mse.se,
-                "r": M.pearson_r(g["y_true"], g["y_pred"]),
-                "within_r": M.within_pearson_r(g["y_true"], g["y_pred"], g["map_id"].to_numpy()).value}
+        return {
+            "pairs": int(len(g)),
+            "maps": int(g["map_id"].nunique()),
+            "mse": mse.value,
+            "mse_se": mse.se,
+            "r": M.pearson_r(g["y_true"], g["y_pred"]),
+            "within_r": M.within_pearson_r(g["y_true"], g["y_pred"], g["map_id"].to_numpy()).value,
+        }
 
 
 def _tests(pairs: pd.DataFrame, models: list[str]) -> pd.DataFrame:
@@ -84,17 +90,24 @@ def _tests(pairs: pd.DataFrame, models: list[str]) -> pd.DataFrame:
         b = pairs[pairs["model"] == base]
         for m in models:
             if m == base or (m in BASELINES and models.index(m) < models.index(base)):
-                continue                                    # each pair of baselines once: the later vs the earlier
+                continue  # each pair of baselines once: the later vs the earlier
             both = pairs[pairs["model"] == m].merge(b, on=KEY, suffixes=("", "_b"))
             if not len(both):
                 continue
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 t = S.wilcoxon_paired(both["y_true"], both["y_pred"], both["y_pred_b"])
-            rows.append({"model": m, "baseline": base,
-                         "mse_model": float(((both["y_pred"] - both["y_true"]) ** 2).mean()),
-                         "mse_baseline": float(((both["y_pred_b"] - both["y_true"]) ** 2).mean()),
-                         "p": t.p, "effect": t.effect, "pairs": int(len(both))})
+            rows.append(
+                {
+                    "model": m,
+                    "baseline": base,
+                    "mse_model": float(((both["y_pred"] - both["y_true"]) ** 2).mean()),
+                    "mse_baseline": float(((both["y_pred_b"] - both["y_true"]) ** 2).mean()),
+                    "p": t.p,
+                    "effect": t.effect,
+                    "pairs": int(len(both)),
+                }
+            )
     out = pd.DataFrame(rows, columns=["model", "baseline", "mse_model", "mse_baseline", "p", "effect", "pairs"])
     out.insert(5, "p_adj", S.benjamini_hochberg(out["p"].to_numpy()) if len(out) else [])
     return out
@@ -107,8 +120,15 @@ def leaderboard_answer(predictions: pd.DataFrame, maps: pd.DataFrame | None = No
     pairs = _per_pair(pred)
     models = _order(pairs["model"].unique())
     seeds = pred.groupby("model")["seed"].nunique() if "seed" in pred.columns else pd.Series(dtype=int)
-    rows = [{"model": m, "embed": pairs.loc[pairs["model"] == m, "embed"].iloc[0],
-             **_scores(pairs[pairs["model"] == m]), "seeds": int(seeds.get(m, 1))} for m in models]
+    rows = [
+        {
+            "model": m,
+            "embed": pairs.loc[pairs["model"] == m, "embed"].iloc[0],
+            **_scores(pairs[pairs["model"] == m]),
+            "seeds": int(seeds.get(m, 1)),
+        }
+        for m in models
+    ]
     notes = []
     diff = None
     if maps is not None and "difficulty" in maps.columns:
@@ -117,11 +137,17 @@ def leaderboard_answer(predictions: pd.DataFrame, maps: pd.DataFrame | None = No
     per_diff = None
     if diff is not None:
         pairs = pairs.assign(difficulty=pairs["map_id"].map(diff).fillna("unknown"))
-        order = [d for d in DIFF_ORDER if d in set(pairs["difficulty"])] + \
-            sorted(set(pairs["difficulty"]) - set(DIFF_ORDER))
-        per_diff = pd.DataFrame([{"difficulty": d, "model": m, **_scores(g)}
-                                 for d in order for m in models
-                                 if len(g := pairs[(pairs["difficulty"] == d) & (pairs["model"] == m)])])
+        order = [d for d in DIFF_ORDER if d in set(pairs["difficulty"])] + sorted(
+            set(pairs["difficulty"]) - set(DIFF_ORDER)
+        )
+        per_diff = pd.DataFrame(
+            [
+                {"difficulty": d, "model": m, **_scores(g)}
+                for d in order
+                for m in models
+                if len(g := pairs[(pairs["difficulty"] == d) & (pairs["model"] == m)])
+            ]
+        )
     else:
         notes.append("maps.csv names no difficulty, so there are no per-difficulty rows.")
     return LeaderboardAnswer(pd.DataFrame(rows), _tests(pairs, models), per_map, per_diff, notes)
@@ -143,34 +169,57 @@ def leaderboard_section(ans: LeaderboardAnswer, max_map_rows: int = 40) -> Secti
     m = ans.models
     best = m.sort_values("mse").iloc[0] if len(m) else None
     if best is not None:
-        sec.blocks.append(Paragraph(
-            f"Held-out maps: every play on {int(best['maps'])} maps the models never saw is a test pair "
-            f"({int(best['pairs'])} pairs). Lowest MSE: {best['model']} ({best['mse']:.4g} ± {best['mse_se']:.2g}); "
-            f"its within-map r is {best['within_r']:.3f}" if math.isfinite(best["within_r"]) else
-            f"Held-out maps: {int(best['pairs'])} test pairs; lowest MSE: {best['model']} ({best['mse']:.4g})."))
-    sec.blocks.append(Table(
-        "Per model, at its best embedding size on these pairs (optimistic for the FMs); each pair's prediction is "
-        "the mean over seeds. MSE ± SE over pairs; r pooled; within-map r: r after removing each map's mean "
-        "(does the model order the players on a map?), maps with ≥ 2 test plays.",
-        m, {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "within_r": ".3f", "embed": ".0f"}, key="leaderboard_models"))
+        sec.blocks.append(
+            Paragraph(
+                f"Held-out maps: every play on {int(best['maps'])} maps the models never saw is a test pair "
+                f"({int(best['pairs'])} pairs). "
+                f"Lowest MSE: {best['model']} ({best['mse']:.4g} ± {best['mse_se']:.2g}); "
+                f"its within-map r is {best['within_r']:.3f}"
+                if math.isfinite(best["within_r"])
+                else f"Held-out maps: {int(best['pairs'])} test pairs; lowest MSE: {best['model']} ({best['mse']:.4g})."
+            )
+        )
+    sec.blocks.append(
+        Table(
+            "Per model, at its best embedding size on these pairs (optimistic for the FMs); each pair's prediction is "
+            "the mean over seeds. MSE ± SE over pairs; r pooled; within-map r: r after removing each map's mean "
+            "(does the model order the players on a map?), maps with ≥ 2 test plays.",
+            m,
+            {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "within_r": ".3f", "embed": ".0f"},
+            key="leaderboard_models",
+        )
+    )
     if len(ans.tests):
-        sec.blocks.append(Table(
-            "Each model against each baseline: two-sided Wilcoxon signed-rank on the paired squared errors, "
-            "Benjamini–Hochberg adjusted over every comparison listed; effect (rank-biserial) < 0: smaller errors "
-            "than the baseline.", ans.tests,
-            {"mse_model": ".4g", "mse_baseline": ".4g", "p": ".2g", "p_adj": ".2g", "effect": ".3f"},
-            key="leaderboard_tests"))
+        sec.blocks.append(
+            Table(
+                "Each model against each baseline: two-sided Wilcoxon signed-rank on the paired squared errors, "
+                "Benjamini–Hochberg adjusted over every comparison listed; effect (rank-biserial) < 0: smaller errors "
+                "than the baseline.",
+                ans.tests,
+                {"mse_model": ".4g", "mse_baseline": ".4g", "p": ".2g", "p_adj": ".2g", "effect": ".3f"},
+                key="leaderboard_tests",
+            )
+        )
     if ans.per_difficulty is not None and len(ans.per_difficulty):
-        sec.blocks.append(Table("Per difficulty of the held-out maps.", ans.per_difficulty,
-                                {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "within_r": ".3f"},
-                                key="leaderboard_difficulty"))
+        sec.blocks.append(
+            Table(
+                "Per difficulty of the held-out maps.",
+                ans.per_difficulty,
+                {"mse": ".4g", "mse_se": ".2g", "r": ".3f", "within_r": ".3f"},
+                key="leaderboard_difficulty",
+            )
+        )
     pm = ans.per_map
     shown = pm.head(max_map_rows)
-    sec.blocks.append(Table(
-        f"Per held-out map: observed mean score of its test plays and each model's predicted mean"
-        f"{f' (the {max_map_rows} best-scored of {len(pm)} maps)' if len(pm) > max_map_rows else ''}.",
-        shown, {c: ".3f" for c in shown.columns if c not in ("map_id", "difficulty", "plays")},
-        key="leaderboard_maps"))
+    sec.blocks.append(
+        Table(
+            f"Per held-out map: observed mean score of its test plays and each model's predicted mean"
+            f"{f' (the {max_map_rows} best-scored of {len(pm)} maps)' if len(pm) > max_map_rows else ''}.",
+            shown,
+            {c: ".3f" for c in shown.columns if c not in ("map_id", "difficulty", "plays")},
+            key="leaderboard_maps",
+        )
+    )
     for n in ans.notes:
         sec.blocks.append(Note(n))
     return sec
@@ -183,7 +232,9 @@ def describe_leaderboard(inp) -> LeaderboardAnswer | None:
     pred = inp.predictions
     if pred is None or not len(pred):
         return None
-    if (inp.manifest or {}).get("kind") != LEADERBOARD_KIND and not set(pred["model"]) & {"player_bias",
-                                                                                            "map_features"}:
+    if (inp.manifest or {}).get("kind") != LEADERBOARD_KIND and not set(pred["model"]) & {
+        "player_bias",
+        "map_features",
+    }:
         return None
     return leaderboard_answer(pred, inp.maps)

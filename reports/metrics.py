@@ -117,8 +117,9 @@ def cluster_bootstrap(stat, clusters, *arrays, n_boot: int = 1000, level: float 
     arrays = [np.asarray(a, dtype=float).ravel() for a in arrays]
     clusters = np.asarray(clusters).ravel()
     if any(a.size != clusters.size for a in arrays):
-        raise ValueError(f"expected arrays aligned with clusters ({clusters.size} rows), "
-                         f"got {[a.size for a in arrays]}")
+        raise ValueError(
+            f"expected arrays aligned with clusters ({clusters.size} rows), got {[a.size for a in arrays]}"
+        )
     point = stat(*arrays)
     members, draws = _cluster_index(clusters, seed, n_boot)
     if len(members) < 2:
@@ -198,7 +199,7 @@ def pearson_bootstrap_ci(y_true, y_pred, maps, n_boot: int = 1000, level: float 
     n, sx, sy, sxx, syy, sxy = (counts @ _cluster_sums(codes, [np.ones_like(t), tc, pc, tc * tc, pc * pc, tc * pc])).T
     with np.errstate(invalid="ignore", divide="ignore"):
         cov = sxy - sx * sy / n
-        vx, vy = sxx - sx ** 2 / n, syy - sy ** 2 / n
+        vx, vy = sxx - sx**2 / n, syy - sy**2 / n
         ok = (vx > 1e-15 * np.maximum(sxx, 1e-300)) & (vy > 1e-15 * np.maximum(syy, 1e-300)) & (n >= 3)
         reps = np.where(ok, cov / np.sqrt(vx * vy), np.nan)
     return _percentile(point, np.clip(reps, -1, 1), level, int(t.size))
@@ -271,15 +272,25 @@ def hit_rate_in_band(y_true, y_pred, band: tuple[float, float], k: int = 10) -> 
     return float(np.mean((t[top] >= lo) & (t[top] <= hi)))
 
 
-def ranking_metrics(frame: pd.DataFrame, k: int = 10, band: tuple[float, float] | None = None,
-                    player: str = "player_id", truth: str = "y_true", pred: str = "y_pred") -> pd.DataFrame:
+def ranking_metrics(
+    frame: pd.DataFrame,
+    k: int = 10,
+    band: tuple[float, float] | None = None,
+    player: str = "player_id",
+    truth: str = "y_true",
+    pred: str = "y_pred",
+) -> pd.DataFrame:
     """Per-player Spearman rho, NDCG@k (gains = true score) and, with ``band``, hit rate in band."""
     rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DegenerateWarning)
         for pid, g in frame.groupby(player, sort=True):
-            row = {player: pid, "n": len(g), "spearman": spearman_rho(g[truth], g[pred]),
-                   f"ndcg@{k}": ndcg_at_k(np.clip(g[truth].to_numpy(float), 0, None), g[pred], k)}
+            row = {
+                player: pid,
+                "n": len(g),
+                "spearman": spearman_rho(g[truth], g[pred]),
+                f"ndcg@{k}": ndcg_at_k(np.clip(g[truth].to_numpy(float), 0, None), g[pred], k),
+            }
             if band is not None:
                 row["hit_rate"] = hit_rate_in_band(g[truth], g[pred], band, k)
             rows.append(row)
@@ -289,8 +300,9 @@ def ranking_metrics(frame: pd.DataFrame, k: int = 10, band: tuple[float, float] 
 # --------------------------------------------------------------------------- synthetic vs humans
 
 
-def percentile_vs_humans(synthetic: pd.DataFrame, human: pd.DataFrame, map_col: str = "map_id",
-                         score_col: str = "score") -> pd.Series:
+def percentile_vs_humans(
+    synthetic: pd.DataFrame, human: pd.DataFrame, map_col: str = "map_id", score_col: str = "score"
+) -> pd.Series:
     """For each synthetic row, the percentile (0–100) of its score among the human scores on that map.
 
     Mid-rank convention (scipy's ``percentileofscore(kind="mean")``): 100 × (#humans below + ½ #equal) /
@@ -320,15 +332,26 @@ def percentile_vs_humans(synthetic: pd.DataFrame, human: pd.DataFrame, map_col: 
     return pd.Series(out, index=synthetic.index, dtype=float)
 
 
-def player_calibration(synthetic: pd.DataFrame, human: pd.DataFrame, player_col: str = "player_id",
-                       map_col: str = "map_id", score_col: str = "score") -> pd.DataFrame:
+def player_calibration(
+    synthetic: pd.DataFrame,
+    human: pd.DataFrame,
+    player_col: str = "player_id",
+    map_col: str = "map_id",
+    score_col: str = "score",
+) -> pd.DataFrame:
     """Per player: mean synthetic and mean human score over the maps both have (skill calibration)."""
-    both = synthetic.groupby([player_col, map_col], as_index=False)[score_col].mean().merge(
-        human.groupby([player_col, map_col], as_index=False)[score_col].mean(),
-        on=[player_col, map_col], suffixes=("_synthetic", "_human"))
+    both = (
+        synthetic.groupby([player_col, map_col], as_index=False)[score_col]
+        .mean()
+        .merge(
+            human.groupby([player_col, map_col], as_index=False)[score_col].mean(),
+            on=[player_col, map_col],
+            suffixes=("_synthetic", "_human"),
+        )
+    )
     return both.groupby(player_col, as_index=False).agg(
-        synthetic=(f"{score_col}_synthetic", "mean"), human=(f"{score_col}_human", "mean"),
-        n_maps=(map_col, "size"))
+        synthetic=(f"{score_col}_synthetic", "mean"), human=(f"{score_col}_human", "mean"), n_maps=(map_col, "size")
+    )
 
 
 # --------------------------------------------------------------------------- within-map calibration

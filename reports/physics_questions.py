@@ -31,15 +31,16 @@ from reports.questions import PAIR, Answer, _fmt, order_difficulty
 
 K_KEYS = ("seed", "n_ref", "n_traj", "selection", "exemplars")
 TRACKING = ("hand_cm", "head_cm", "blade_deg", "saturated")
-Q5_COMMAND = ("psp generate --workspace WS --synthetic K --experts 3 && psp generate --workspace WS --synthetic P "
-              "--from K")
+Q5_COMMAND = (
+    "psp generate --workspace WS --synthetic K --experts 3 && psp generate --workspace WS --synthetic P --from K"
+)
 Q5_CONTROL_COMMAND = "psp generate --workspace WS --synthetic P --from human"
 Q6_CONFIGS = ("fm:none", "fm:K", "fm:P", "fm:KP")
-Q6_EXTRA = ("fm:KP-own",)   # psp's earlier KP (own-pair K + the experts' P rows): a labelled extra where fitted
+Q6_EXTRA = ("fm:KP-own",)  # psp's earlier KP (own-pair K + the experts' P rows): a labelled extra where fitted
 Q6_FLAT = ("mean",)
 Q6_COMMAND = "psp fit --workspace WS --synthetic K,P,KP --sweep --seeds 3"
 Q6_MIN_SEEDS = 3
-PAPER_P_NORMAL = 40.0     # the paper's Q5: P's percentile is above 40 % on Normal maps
+PAPER_P_NORMAL = 40.0  # the paper's Q5: P's percentile is above 40 % on Normal maps
 
 
 def _difficulty(frame: pd.DataFrame, maps: pd.DataFrame | None) -> pd.Series:
@@ -50,7 +51,7 @@ def _difficulty(frame: pd.DataFrame, maps: pd.DataFrame | None) -> pd.Series:
 
 
 def _origin(p: pd.DataFrame) -> pd.Series:
-    return (p["origin"].astype(str).str.strip() if "origin" in p.columns else pd.Series("K", index=p.index))
+    return p["origin"].astype(str).str.strip() if "origin" in p.columns else pd.Series("K", index=p.index)
 
 
 def tracked_rollouts(p: pd.DataFrame, k: pd.DataFrame | None) -> pd.DataFrame:
@@ -112,11 +113,20 @@ def _by_level(rows: pd.DataFrame, first: str) -> pd.DataFrame:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", M.DegenerateWarning)
             t = S.wilcoxon_signed_rank(g["p_pct"] - g["k_pct"])
-        row = {"difficulty": lv, "rollouts": int(len(g)), "maps": int(g["map_id"].nunique()),
-               f"{first}_median_pct": float(g["k_pct"].median()), "P_median_pct": float(g["p_pct"].median()),
-               f"{first}_score": float(g["k_score"].mean()), "P_score": float(g["p_score"].mean()),
-               "drop": float((g["k_score"] - g["p_score"]).mean()), "W": t.statistic, "p": t.p,
-               "effect_rb": t.effect, "P_share_above_40": float((g["p_pct"] > PAPER_P_NORMAL).mean())}
+        row = {
+            "difficulty": lv,
+            "rollouts": int(len(g)),
+            "maps": int(g["map_id"].nunique()),
+            f"{first}_median_pct": float(g["k_pct"].median()),
+            "P_median_pct": float(g["p_pct"].median()),
+            f"{first}_score": float(g["k_score"].mean()),
+            "P_score": float(g["p_score"].mean()),
+            "drop": float((g["k_score"] - g["p_score"]).mean()),
+            "W": t.statistic,
+            "p": t.p,
+            "effect_rb": t.effect,
+            "P_share_above_40": float((g["p_pct"] > PAPER_P_NORMAL).mean()),
+        }
         for c in TRACKING:
             row[c] = float(pd.to_numeric(g[c], errors="coerce").mean()) if c in g.columns else math.nan
         if {"good_orig", "good_kept"} <= set(g.columns):
@@ -127,8 +137,11 @@ def _by_level(rows: pd.DataFrame, first: str) -> pd.DataFrame:
             row["good_cuts_kept"] = math.nan
         out.append(row)
     tbl = pd.DataFrame(out)
-    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(
-        np.where(tbl["difficulty"] == "all", np.nan, tbl["p"].to_numpy(float))))
+    tbl.insert(
+        tbl.columns.get_loc("p") + 1,
+        "p_adj",
+        S.benjamini_hochberg(np.where(tbl["difficulty"] == "all", np.nan, tbl["p"].to_numpy(float))),
+    )
     return tbl
 
 
@@ -142,13 +155,21 @@ def _percentiles(rows: pd.DataFrame, human: pd.DataFrame, maps) -> pd.DataFrame:
 
 def _long(rows: pd.DataFrame, first: str) -> pd.DataFrame:
     """Figure input: one row per (rollout, K or P) with its percentile."""
-    return pd.concat([rows.assign(variant=first, percentile=rows["k_pct"]),
-                      rows.assign(variant="P (tracked)", percentile=rows["p_pct"])], ignore_index=True)
+    return pd.concat(
+        [
+            rows.assign(variant=first, percentile=rows["k_pct"]),
+            rows.assign(variant="P (tracked)", percentile=rows["p_pct"]),
+        ],
+        ignore_index=True,
+    )
 
 
 def q5_physics(inp) -> Answer:
-    a = Answer("q5", "Physics tracking: K and P percentiles among the humans of each map by level; tracking error "
-                     "and good cuts kept")
+    a = Answer(
+        "q5",
+        "Physics tracking: K and P percentiles among the humans of each map by level; tracking error "
+        "and good cuts kept",
+    )
     kept = getattr(inp, "p_controls", {}) or {}
     p = _k_origin(inp.synthetic.get("P"), kept)
     if inp.human is None:
@@ -168,12 +189,16 @@ def q5_physics(inp) -> Answer:
     plots, tables = {}, {}
     if len(head):
         head = _percentiles(head, inp.human, inp.maps)
-        flag = (str(head["exemplars"].iloc[0]) if "exemplars" in head.columns and len(head) else "own")
-        what = ("the expert panel's K rollouts (the paper's plan)" if flag == "expert"
-                else "the grid pairs' own K rollouts")
+        flag = str(head["exemplars"].iloc[0]) if "exemplars" in head.columns and len(head) else "own"
+        what = (
+            "the expert panel's K rollouts (the paper's plan)" if flag == "expert" else "the grid pairs' own K rollouts"
+        )
         tables["by_level"] = _by_level(head, "K")
-        keep = [c for c in PAIR + ["difficulty", "k_score", "p_score", "k_pct", "p_pct", *TRACKING, "good_orig",
-                                   "good_kept"] if c in head.columns]
+        keep = [
+            c
+            for c in PAIR + ["difficulty", "k_score", "p_score", "k_pct", "p_pct", *TRACKING, "good_orig", "good_kept"]
+            if c in head.columns
+        ]
         tables["per_rollout"] = head[keep].sort_values(["difficulty", "map_id", "player_id"]).reset_index(drop=True)
         plots["percentiles"] = _long(head, "K (rollout)")
         a.numbers["tracked"] = what
@@ -199,18 +224,22 @@ def _q5_headline(a: Answer) -> str:
         by = a.tables["by_level"]
         lv = by[by["difficulty"] != "all"]
         allr = by[by["difficulty"] == "all"].iloc[0]
-        parts.append(f"Q5: tracking {a.numbers['tracked']} ({int(allr['rollouts'])} rollouts), the median percentile "
-                     f"among humans goes from {_fmt(allr['K_median_pct'], '.0f')} (K) to "
-                     f"{_fmt(allr['P_median_pct'], '.0f')} (P) (Wilcoxon p = {_fmt(allr['p'], '.2g')}); by level "
-                     + ", ".join(f"{r.difficulty} {r.K_median_pct:.0f}→{r.P_median_pct:.0f}" for r in lv.itertuples())
-                     + f"; hand error {_fmt(allr['hand_cm'], '.1f')} cm, good cuts kept "
-                     + (f"{100 * allr['good_cuts_kept']:.0f} %" if math.isfinite(allr["good_cuts_kept"]) else "–")
-                     + " (paper: P above 40 % on Normal, poor on Expert and up)")
+        parts.append(
+            f"Q5: tracking {a.numbers['tracked']} ({int(allr['rollouts'])} rollouts), the median percentile "
+            f"among humans goes from {_fmt(allr['K_median_pct'], '.0f')} (K) to "
+            f"{_fmt(allr['P_median_pct'], '.0f')} (P) (Wilcoxon p = {_fmt(allr['p'], '.2g')}); by level "
+            + ", ".join(f"{r.difficulty} {r.K_median_pct:.0f}→{r.P_median_pct:.0f}" for r in lv.itertuples())
+            + f"; hand error {_fmt(allr['hand_cm'], '.1f')} cm, good cuts kept "
+            + (f"{100 * allr['good_cuts_kept']:.0f} %" if math.isfinite(allr["good_cuts_kept"]) else "–")
+            + " (paper: P above 40 % on Normal, poor on Expert and up)"
+        )
     if "control_by_level" in a.tables:
         c = a.tables["control_by_level"]
         c = c[c["difficulty"] == "all"].iloc[0]
-        parts.append(f"control, the world's own plays tracked: {_fmt(c['world_median_pct'], '.0f')} → "
-                     f"{_fmt(c['P_median_pct'], '.0f')}")
+        parts.append(
+            f"control, the world's own plays tracked: {_fmt(c['world_median_pct'], '.0f')} → "
+            f"{_fmt(c['P_median_pct'], '.0f')}"
+        )
     return ("; ".join(parts) + ".") if parts else ""
 
 
@@ -224,16 +253,29 @@ def sweep_frame(pred: pd.DataFrame) -> pd.DataFrame:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
         for (model, embed, seed), g in sub.groupby(["model", "embed", "seed"], dropna=False, sort=True):
-            rows.append({"model": model, "embed": embed, "seed": seed,
-                         "mse": float(((g["y_true"] - g["y_pred"]) ** 2).mean()),
-                         "r": M.pearson_r(g["y_true"], g["y_pred"]), "n": int(len(g))})
+            rows.append(
+                {
+                    "model": model,
+                    "embed": embed,
+                    "seed": seed,
+                    "mse": float(((g["y_true"] - g["y_pred"]) ** 2).mean()),
+                    "r": M.pearson_r(g["y_true"], g["y_pred"]),
+                    "n": int(len(g)),
+                }
+            )
     return pd.DataFrame(rows, columns=["model", "embed", "seed", "mse", "r", "n"])
 
 
 def _sweep_table(frame: pd.DataFrame) -> pd.DataFrame:
     g = frame.groupby(["model", "embed"], dropna=False, sort=True)
-    out = g.agg(mse=("mse", "mean"), mse_sd=("mse", "std"), r=("r", "mean"), r_sd=("r", "std"),
-                seeds=("seed", "nunique"), pairs=("n", "max")).reset_index()
+    out = g.agg(
+        mse=("mse", "mean"),
+        mse_sd=("mse", "std"),
+        r=("r", "mean"),
+        r_sd=("r", "std"),
+        seeds=("seed", "nunique"),
+        pairs=("n", "max"),
+    ).reset_index()
     root = np.sqrt(out["seeds"].clip(lower=1))
     out["mse_se"], out["r_se"] = out.pop("mse_sd") / root, out.pop("r_sd") / root
     return out[["model", "embed", "mse", "mse_se", "r", "r_se", "seeds", "pairs"]]
@@ -249,8 +291,14 @@ def _q6_tests(pred: pd.DataFrame, best: pd.DataFrame) -> pd.DataFrame:
     """At each model's best embedding size: Wilcoxon on per-pair squared errors (seed-averaged predictions)."""
     at = {r.model: r.embed for r in best.itertuples()}
     rows = []
-    for a_, b_ in (("fm:K", "fm:none"), ("fm:P", "fm:none"), ("fm:KP", "fm:none"), ("fm:KP", "fm:K"),
-                   ("fm:P", "fm:K"), ("fm:KP-own", "fm:KP")):
+    for a_, b_ in (
+        ("fm:K", "fm:none"),
+        ("fm:P", "fm:none"),
+        ("fm:KP", "fm:none"),
+        ("fm:KP", "fm:K"),
+        ("fm:P", "fm:K"),
+        ("fm:KP-own", "fm:KP"),
+    ):
         if a_ not in at or b_ not in at:
             continue
         pf = _pair_se(pred, a_, at[a_]).merge(_pair_se(pred, b_, at[b_]), on=PAIR, suffixes=("_a", "_b"))
@@ -258,8 +306,18 @@ def _q6_tests(pred: pd.DataFrame, best: pd.DataFrame) -> pd.DataFrame:
             warnings.simplefilter("ignore", M.DegenerateWarning)
             t = S.wilcoxon_paired(pf["y_true_a"], pf["y_pred_a"], pf["y_pred_b"])
         d = ((pf["y_pred_a"] - pf["y_true_a"]) ** 2 - (pf["y_pred_b"] - pf["y_true_a"]) ** 2).mean()
-        rows.append({"comparison": f"{a_} vs {b_}", "embed_a": at[a_], "embed_b": at[b_], "pairs": int(len(pf)),
-                     "mse_diff": float(d), "W": t.statistic, "p": t.p, "effect_rb": t.effect})
+        rows.append(
+            {
+                "comparison": f"{a_} vs {b_}",
+                "embed_a": at[a_],
+                "embed_b": at[b_],
+                "pairs": int(len(pf)),
+                "mse_diff": float(d),
+                "W": t.statistic,
+                "p": t.p,
+                "effect_rb": t.effect,
+            }
+        )
     tbl = pd.DataFrame(rows, columns=["comparison", "embed_a", "embed_b", "pairs", "mse_diff", "W", "p", "effect_rb"])
     tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy(float)))
     return tbl
@@ -284,21 +342,25 @@ def q6_sweep(inp) -> Answer:
         return a
     seeds = int(fm.groupby(["model", "embed"])["seed"].nunique().min())
     if seeds < Q6_MIN_SEEDS:
-        a.notes.append(f"Only {seeds} seed(s) per configuration: the SE bars need ≥ {Q6_MIN_SEEDS} "
-                       f"({Q6_COMMAND}).")
+        a.notes.append(f"Only {seeds} seed(s) per configuration: the SE bars need ≥ {Q6_MIN_SEEDS} ({Q6_COMMAND}).")
     tbl = _sweep_table(frame)
     curves = tbl[tbl["embed"].notna()]
     best = curves.loc[curves.groupby("model")["mse"].idxmin()].sort_values("mse").reset_index(drop=True)
     a.tables = {"sweep": tbl, "best": best, "tests": _q6_tests(pred, best)}
     a.plot = {"sweep": frame}
-    a.numbers = {"embeds": sorted(int(e) for e in fm["embed"].unique()), "min_seeds": seeds,
-                 "best_mse": {r.model: r.mse for r in best.itertuples()},
-                 "best_embed": {r.model: int(r.embed) for r in best.itertuples()}}
+    a.numbers = {
+        "embeds": sorted(int(e) for e in fm["embed"].unique()),
+        "min_seeds": seeds,
+        "best_mse": {r.model: r.mse for r in best.itertuples()},
+        "best_embed": {r.model: int(r.embed) for r in best.itertuples()},
+    }
     t = a.tables["tests"].set_index("comparison")
     words = [f"{r.model} {r.mse:.4g} (k={int(r.embed)})" for r in best.itertuples()]
-    a.headline = ("Q6: best test MSE on N per configuration: " + ", ".join(words)
-                  + (f"; KP vs K Wilcoxon p = {_fmt(t.loc['fm:KP vs fm:K', 'p'], '.2g')}"
-                     if "fm:KP vs fm:K" in t.index else "")
-                  + (f"; P vs none p = {_fmt(t.loc['fm:P vs fm:none', 'p'], '.2g')}" if "fm:P vs fm:none" in t.index
-                     else "") + ".")
+    a.headline = (
+        "Q6: best test MSE on N per configuration: "
+        + ", ".join(words)
+        + (f"; KP vs K Wilcoxon p = {_fmt(t.loc['fm:KP vs fm:K', 'p'], '.2g')}" if "fm:KP vs fm:K" in t.index else "")
+        + (f"; P vs none p = {_fmt(t.loc['fm:P vs fm:none', 'p'], '.2g')}" if "fm:P vs fm:none" in t.index else "")
+        + "."
+    )
     return a

@@ -11,18 +11,25 @@ import platform
 import numpy as np
 import pandas as pd
 
+from generator.rollout.selection import selection_words
 from reports.figures.style import GREY, PALETTE, SCORE_UNIT, new_figure
 from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Section, Table
 
 # cut directions as the map format numbers them (0-8)
 DIRECTIONS = ("up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right", "any (dot)")
-GRID = (4, 3)   # lanes × layers of the note grid
+GRID = (4, 3)  # lanes × layers of the note grid
 
 
 def band_table(panel: pd.DataFrame) -> pd.DataFrame:
     g = panel.groupby(["band", "band_label"], sort=True)
-    out = g.agg(agents=("player_id", "size"), mean_score=("score", "mean"), min_score=("score", "min"),
-                max_score=("score", "max"), bombs_hit=("bombs_hit", "mean"), walls_hit=("walls_hit", "mean"))
+    out = g.agg(
+        agents=("player_id", "size"),
+        mean_score=("score", "mean"),
+        min_score=("score", "min"),
+        max_score=("score", "max"),
+        bombs_hit=("bombs_hit", "mean"),
+        walls_hit=("walls_hit", "mean"),
+    )
     return out.reset_index().drop(columns="band").rename(columns={"band_label": "skill band"})
 
 
@@ -49,7 +56,7 @@ def _scores_figure(panel: pd.DataFrame):
     bands = sorted(panel["band"].unique())
     data = [panel.loc[panel["band"] == b, "score"].to_numpy() for b in bands]
     ax.boxplot(data, positions=range(len(bands)), widths=0.5, showfliers=False)
-    rng = np.random.default_rng(0)   # jitter only: the points' positions carry no data
+    rng = np.random.default_rng(0)  # jitter only: the points' positions carry no data
     for i, d in enumerate(data):
         ax.scatter(i + rng.uniform(-0.15, 0.15, len(d)), d, s=14, color=PALETTE[i % len(PALETTE)], zorder=3)
     ax.set_xticks(range(len(bands)))
@@ -87,8 +94,13 @@ def cell_rates(notes: pd.DataFrame) -> np.ndarray:
 def _cells_figure(notes: pd.DataFrame):
     fig, (ax, axb) = new_figure(7.2, 3.0, ncols=2, gridspec_kw={"width_ratios": [1, 1.3]})
     rates = cell_rates(notes)
-    im = ax.imshow(rates, origin="lower", cmap="Oranges", vmin=0, vmax=max(0.05, np.nanmax(rates)
-                                                                           if np.isfinite(rates).any() else 1))
+    im = ax.imshow(
+        rates,
+        origin="lower",
+        cmap="Oranges",
+        vmin=0,
+        vmax=max(0.05, np.nanmax(rates) if np.isfinite(rates).any() else 1),
+    )
     for (y, x), v in np.ndenumerate(rates):
         ax.text(x, y, "–" if np.isnan(v) else f"{v:.0%}", ha="center", va="center", fontsize=8)
     ax.set_xticks(range(GRID[0]))
@@ -110,9 +122,14 @@ def _viewer_link(viewer: str, top: int) -> list:
     if not viewer:
         return []
     busiest = f"{viewer}#t={max(0, top - 1)}&autoplay"
-    return [Link(f"Watch the weakest, middle and strongest agents play it: open {viewer} beside this report "
-                 f"(an offline 3D replay viewer; its timeline marks each agent's failures, click one to jump "
-                 f"there). The busiest second: {busiest}.", links=[(viewer, viewer), (busiest, busiest)])]
+    return [
+        Link(
+            f"Watch the weakest, middle and strongest agents play it: open {viewer} beside this report "
+            f"(an offline 3D replay viewer; its timeline marks each agent's failures, click one to jump "
+            f"there). The busiest second: {busiest}.",
+            links=[(viewer, viewer), (busiest, busiest)],
+        )
+    ]
 
 
 def _percentile_blocks(pct: dict) -> list:
@@ -120,13 +137,21 @@ def _percentile_blocks(pct: dict) -> list:
         return [Note("The workspace has no maps of this difficulty to compare with (WS/world/maps.csv).")]
     blocks = []
     if "harder_than" in pct:
-        blocks.append(Paragraph(f"Harder than {pct['harder_than']:.0%} of the workspace's {pct['scored_maps']} "
-                                f"{pct['difficulty']} maps with human scores: the panel's mean simulated score "
-                                f"against each map's mean human score (those maps' players chose them, so "
-                                f"this compares against the population that plays {pct['difficulty']})."))
+        blocks.append(
+            Paragraph(
+                f"Harder than {pct['harder_than']:.0%} of the workspace's {pct['scored_maps']} "
+                f"{pct['difficulty']} maps with human scores: the panel's mean simulated score "
+                f"against each map's mean human score (those maps' players chose them, so "
+                f"this compares against the population that plays {pct['difficulty']})."
+            )
+        )
     if "denser_than" in pct:
-        blocks.append(Paragraph(f"Denser than {pct['denser_than']:.0%} of the workspace's {pct['maps']} "
-                                f"{pct['difficulty']} maps (notes per second)."))
+        blocks.append(
+            Paragraph(
+                f"Denser than {pct['denser_than']:.0%} of the workspace's {pct['maps']} "
+                f"{pct['difficulty']} maps (notes per second)."
+            )
+        )
     return blocks
 
 
@@ -135,34 +160,97 @@ def playtest_report(data, now: _dt.datetime | None = None) -> Report:
     panel, notes = data.panel, data.notes
     labels = dict(zip(panel["band"], panel["band_label"]))
     fails = notes.groupby("player_id")["failed"].sum()
+    summary = [
+        Paragraph(
+            f"{len(panel)} simulated players spanning the population's skill played {data.title} "
+            f"({data.duration:.0f} s, {len(data.note_times)} notes, {data.n_bombs} bombs, "
+            f"{data.n_walls} walls). Mean score {panel['score'].mean():.3f}; "
+            f"{fails.mean():.1f} failed notes per player."
+        ),
+        *_percentile_blocks(data.percentile),
+    ]
+    sections = [_scores_section(panel), _failures_section(data, labels)]
+    return Report(
+        f"psp playtest: {data.title}",
+        "simulated players of the workspace's population",
+        summary,
+        sections,
+        _provenance(data, now),
+        summary_title="At a glance",
+        page_per_section=False,
+    )
+
+
+def _scores_section(panel: pd.DataFrame) -> Section:
+    """Scores per skill band: the box plot and the per-band table."""
+    return Section(
+        "Predicted scores per skill band",
+        [
+            FigureBlock(
+                "Each simulated player's score by skill band (box: quartiles; bands are quarters of the "
+                "population by mean human score).",
+                _scores_figure(panel),
+                key="scores",
+            ),
+            Table(
+                "Per skill band: agents, scores, and bombs / walls hit per agent.",
+                band_table(panel),
+                {
+                    "mean_score": ".3f",
+                    "min_score": ".3f",
+                    "max_score": ".3f",
+                    "bombs_hit": ".2f",
+                    "walls_hit": ".2f",
+                },
+                key="bands",
+            ),
+        ],
+        key="scores",
+    )
+
+
+def _failures_section(data, labels: dict) -> Section:
+    """Where players fail: failures over the song per band, the worst seconds, and per grid cell and direction."""
+    notes = data.notes
     worst = failure_timeline(notes, data.duration)
     peak = {labels[b]: float(np.argmax(y)) for b, y in worst[1].items() if len(y)}
     top = peak_second(notes, data.duration)
-    summary = [Paragraph(f"{len(panel)} simulated players spanning the population's skill played {data.title} "
-                         f"({data.duration:.0f} s, {len(data.note_times)} notes, {data.n_bombs} bombs, "
-                         f"{data.n_walls} walls). Mean score {panel['score'].mean():.3f}; "
-                         f"{fails.mean():.1f} failed notes per player."),
-               *_percentile_blocks(data.percentile)]
-    sections = [
-        Section("Predicted scores per skill band", [
-            FigureBlock("Each simulated player's score by skill band (box: quartiles; bands are quarters of the "
-                        "population by mean human score).", _scores_figure(panel), key="scores"),
-            Table("Per skill band: agents, scores, and bombs / walls hit per agent.", band_table(panel),
-                  {"mean_score": ".3f", "min_score": ".3f", "max_score": ".3f", "bombs_hit": ".2f",
-                   "walls_hit": ".2f"}, key="bands")], key="scores"),
-        Section("Where players fail", [
-            FigureBlock("Failures (misses and bad cuts) per second of song per skill band, mean per agent; note "
-                        "density below.", _timeline_figure(notes, data.note_times, data.duration, labels),
-                        key="timeline"),
-            Paragraph(f"Most failures, all agents: {top}-{top + 1} s. Per band: "
-                      + "; ".join(f"{k}: {v:.0f}-{v + 1:.0f} s" for k, v in peak.items()) + "."),
+    return Section(
+        "Where players fail",
+        [
+            FigureBlock(
+                "Failures (misses and bad cuts) per second of song per skill band, mean per agent; note density below.",
+                _timeline_figure(notes, data.note_times, data.duration, labels),
+                key="timeline",
+            ),
+            Paragraph(
+                f"Most failures, all agents: {top}-{top + 1} s. Per band: "
+                + "; ".join(f"{k}: {v:.0f}-{v + 1:.0f} s" for k, v in peak.items())
+                + "."
+            ),
             *_viewer_link(getattr(data, "viewer", ""), top),
-            FigureBlock("Share of notes failed per grid cell (4 lanes × 3 layers) and per cut direction, all "
-                        "agents.", _cells_figure(notes), key="cells")], key="failures"),
-    ]
-    prov = {"generated (UTC)": (now or _dt.datetime.now(_dt.timezone.utc)).strftime("%Y-%m-%d %H:%M:%S"),
-            "map": data.map_id, "difficulty": data.difficulty, "agents": str(len(panel)),
-            "panel": ", ".join(panel["player_id"].astype(str)), "seconds": f"{data.seconds:.1f}",
-            "python / numpy": f"{platform.python_version()} / {np.__version__}"}
-    return Report(f"psp playtest: {data.title}", "simulated players of the workspace's population", summary,
-                  sections, prov, summary_title="At a glance", page_per_section=False)
+            FigureBlock(
+                "Share of notes failed per grid cell (4 lanes × 3 layers) and per cut direction, all agents.",
+                _cells_figure(notes),
+                key="cells",
+            ),
+        ],
+        key="failures",
+    )
+
+
+def _provenance(data, now: _dt.datetime | None) -> dict[str, str]:
+    """The report's provenance table: when, which map, the panel and the candidate rule its rollouts used."""
+    panel = data.panel
+    prov = {
+        "generated (UTC)": (now or _dt.datetime.now(_dt.UTC)).strftime("%Y-%m-%d %H:%M:%S"),
+        "map": data.map_id,
+        "difficulty": data.difficulty,
+        "agents": str(len(panel)),
+        "panel": ", ".join(panel["player_id"].astype(str)),
+    }
+    if getattr(data, "selection", None):
+        prov["candidates"] = f"{selection_words(data.selection, data.n_traj)} a chunk (5 exemplars)"
+    prov["seconds"] = f"{data.seconds:.1f}"
+    prov["python / numpy"] = f"{platform.python_version()} / {np.__version__}"
+    return prov

@@ -126,9 +126,16 @@ class Answer:
         return bool(self.numbers or self.tables)
 
     def to_json(self) -> dict:
-        return _jsonable({"question": self.question, "available": self.available, "headline": self.headline,
-                          "notes": list(self.notes), **self.numbers,
-                          **{k: v.to_dict(orient="records") for k, v in self.tables.items()}})
+        return _jsonable(
+            {
+                "question": self.question,
+                "available": self.available,
+                "headline": self.headline,
+                "notes": list(self.notes),
+                **self.numbers,
+                **{k: v.to_dict(orient="records") for k, v in self.tables.items()},
+            }
+        )
 
 
 @dataclass
@@ -148,12 +155,31 @@ class Answers:
     q6: Answer | None = None
 
     def __iter__(self):
-        return iter([a for a in (self.q1, self.q2, self.q3, self.q3_rules, self.q3_style, self.q3_traces, self.q4,
-                                 self.q5, self.q6) if a is not None])
+        return iter(
+            [
+                a
+                for a in (
+                    self.q1,
+                    self.q2,
+                    self.q3,
+                    self.q3_rules,
+                    self.q3_style,
+                    self.q3_traces,
+                    self.q4,
+                    self.q5,
+                    self.q6,
+                )
+                if a is not None
+            ]
+        )
 
     def to_json(self) -> dict:
-        return {"schema": SCHEMA, "oracle_is_diagnostic": True, "notes": list(self.notes),
-                **{a.key: a.to_json() for a in self}}
+        return {
+            "schema": SCHEMA,
+            "oracle_is_diagnostic": True,
+            "notes": list(self.notes),
+            **{a.key: a.to_json() for a in self},
+        }
 
 
 def _jsonable(obj):
@@ -212,7 +238,8 @@ def q1_elite(inp) -> Answer:
         a.notes.append("Omitted: no human scores to rank the elite agent against.")
         return a
     per_map = elite.groupby("map_id", as_index=False).agg(
-        elite_player=("player_id", lambda s: ",".join(sorted(set(map(str, s))))), score=("score", "mean"))
+        elite_player=("player_id", lambda s: ",".join(sorted(set(map(str, s))))), score=("score", "mean")
+    )
     per_map["percentile"] = M.percentile_vs_humans(per_map, inp.human).to_numpy()
     hum = inp.human.groupby("map_id")["score"].agg(["size", "median"])
     per_map["n_humans"] = per_map["map_id"].map(hum["size"]).fillna(0).astype(int)
@@ -234,18 +261,31 @@ def q1_elite(inp) -> Answer:
     rows = []
     for d in order_difficulty(per_map["difficulty"]):
         p = per_map.loc[per_map["difficulty"] == d, "percentile"]
-        rows.append({"difficulty": d, "maps": int(p.size), "median_percentile": float(p.median()),
-                     "q25": float(p.quantile(0.25)), "q75": float(p.quantile(0.75)),
-                     "share_above_median_human": float((p > 50).mean())})
+        rows.append(
+            {
+                "difficulty": d,
+                "maps": int(p.size),
+                "median_percentile": float(p.median()),
+                "q25": float(p.quantile(0.25)),
+                "q75": float(p.quantile(0.75)),
+                "share_above_median_human": float((p > 50).mean()),
+            }
+        )
     by = pd.DataFrame(rows)
     a.tables = {"by_difficulty": by, "per_map": per_map.sort_values(["difficulty", "map_id"]).reset_index(drop=True)}
     med = float(per_map["percentile"].median())
-    a.numbers = {"n_maps": int(len(per_map)), "median_percentile": med,
-                 "mean_percentile": float(per_map["percentile"].mean())}
+    a.numbers = {
+        "n_maps": int(len(per_map)),
+        "median_percentile": med,
+        "mean_percentile": float(per_map["percentile"].mean()),
+    }
     a.plot = {"percentiles": per_map.assign(variant="elite")}
-    a.headline = (f"Q1: elite Robo-Saber's median percentile among humans on the same map is {med:.0f} "
-                  f"({len(per_map)} maps; by difficulty: "
-                  + ", ".join(f"{r.difficulty} {r.median_percentile:.0f}" for r in by.itertuples()) + ").")
+    a.headline = (
+        f"Q1: elite Robo-Saber's median percentile among humans on the same map is {med:.0f} "
+        f"({len(per_map)} maps; by difficulty: "
+        + ", ".join(f"{r.difficulty} {r.median_percentile:.0f}" for r in by.itertuples())
+        + ")."
+    )
     return a
 
 
@@ -262,8 +302,10 @@ def q2_selection(inp) -> Answer:
     variants.append(("argmax", "argmax", 1, variant_rows(k, selection="argmax", n_traj=None)))
     present = [(lab, sel, n, per_pair(g)) for lab, sel, n, g in variants if len(g)]
     if len(present) < 2:
-        a.notes.append("Omitted: synthetic/K.csv has no selection variants (N_traj 1/4/16 or argmax rows "
-                       "with N_ref 5, own exemplars).")
+        a.notes.append(
+            "Omitted: synthetic/K.csv has no selection variants (N_traj 1/4/16 or argmax rows "
+            "with N_ref 5, own exemplars)."
+        )
         return a
     n_pairs = _split_pairs(inp, "N")
     common = None
@@ -286,9 +328,19 @@ def q2_selection(inp) -> Answer:
     rows = []
     for lab, sel, n, _ in present:
         s = wide[lab].to_numpy(float)
-        row = {"variant": lab, "selection": sel, "n_traj": n, "pairs": int(s.size), "mean": float(s.mean()),
-               "se": float(s.std(ddof=1) / math.sqrt(s.size)) if s.size > 1 else math.nan,
-               "diff_vs_argmax": math.nan, "W": math.nan, "p": math.nan, "effect_rb": math.nan, "n_tested": 0}
+        row = {
+            "variant": lab,
+            "selection": sel,
+            "n_traj": n,
+            "pairs": int(s.size),
+            "mean": float(s.mean()),
+            "se": float(s.std(ddof=1) / math.sqrt(s.size)) if s.size > 1 else math.nan,
+            "diff_vs_argmax": math.nan,
+            "W": math.nan,
+            "p": math.nan,
+            "effect_rb": math.nan,
+            "n_tested": 0,
+        }
         if have_argmax and lab != "argmax":
             d = s - wide["argmax"].to_numpy(float)
             with warnings.catch_warnings():
@@ -303,13 +355,20 @@ def q2_selection(inp) -> Answer:
     main = tbl[tbl["variant"] == f"best of {MAIN['n_traj']}"]
     if have_argmax and len(main):
         m = main.iloc[0]
-        a.numbers["best32_vs_argmax"] = {"diff": m["diff_vs_argmax"], "p": m["p"], "effect_rb": m["effect_rb"],
-                                         "n": int(m["n_tested"]), "mean_best32": m["mean"],
-                                         "mean_argmax": float(tbl.loc[tbl["variant"] == "argmax", "mean"].iloc[0])}
-        a.headline = (f"Q2: best of {MAIN['n_traj']} candidates scores {_fmt(m['mean'])} against argmax's "
-                      f"{_fmt(a.numbers['best32_vs_argmax']['mean_argmax'])} on the same {len(wide)} pairs "
-                      f"(difference {_fmt(m['diff_vs_argmax'], '+.3f')}, Wilcoxon p = {_fmt(m['p'], '.2g')}, "
-                      f"rank-biserial {_fmt(m['effect_rb'], '+.2f')}).")
+        a.numbers["best32_vs_argmax"] = {
+            "diff": m["diff_vs_argmax"],
+            "p": m["p"],
+            "effect_rb": m["effect_rb"],
+            "n": int(m["n_tested"]),
+            "mean_best32": m["mean"],
+            "mean_argmax": float(tbl.loc[tbl["variant"] == "argmax", "mean"].iloc[0]),
+        }
+        a.headline = (
+            f"Q2: best of {MAIN['n_traj']} candidates scores {_fmt(m['mean'])} against argmax's "
+            f"{_fmt(a.numbers['best32_vs_argmax']['mean_argmax'])} on the same {len(wide)} pairs "
+            f"(difference {_fmt(m['diff_vs_argmax'], '+.3f')}, Wilcoxon p = {_fmt(m['p'], '.2g')}, "
+            f"rank-biserial {_fmt(m['effect_rb'], '+.2f')})."
+        )
     a.plot = {"selection": tbl}
     return a
 
@@ -337,16 +396,44 @@ def q3_name(rule: str, n_ref: int) -> str:
 
 
 def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer:
+    """Q3: r between simulated and human score per pair, pooled and within maps, for each N_ref (the paper's rule
+    and psp's skill-matched rows) and the oracle; N_ref 5 against N_ref 0 by a paired bootstrap."""
     a = Answer("q3", "Pearson r between simulated and human score per pair, pooled and within maps")
     human = _human_pairs(inp)
     if human is None:
         a.notes.append("Omitted: no human scores.")
         return a
+    sources = _q3_sources(inp, a)
+    pairs = _split_pairs(inp, "NR")
+    if pairs is None:
+        a.notes.append("No paper split (splits/paper/): every pair with a human and a simulated score is used.")
+    rows, frames = _q3_rows(sources, human, pairs)
+    if not rows:
+        a.notes.append("Omitted: no synthetic variant shares three pairs with the human scores.")
+        return a
+    tbl = pd.DataFrame(rows).drop(columns="name")
+    a.tables = {"variants": tbl}
+    a.plot = {"calibration": {label(k_): f for k_, f in frames.items()}}
+    a.numbers = {}
+    _q3_bootstrap(a, frames, n_boot, seed)
+    a.numbers["pooled_r"] = {r["name"]: r["pooled_r"] for r in rows}
+    a.numbers["within_r"] = {r["name"]: r["within_r"] for r in rows}
+    orc = tbl[tbl["diagnostic"]]
+    if a.headline:
+        a.headline += f"; the oracle diagnostic reaches {_fmt(orc['within_r'].iloc[0])}." if len(orc) else "."
+    return a
+
+
+def _q3_sources(inp, a: Answer) -> list[tuple[str, int | None, pd.DataFrame]]:
+    """(name, N_ref or None for the oracle, rows) of each Q3 variant; notes for the missing tables."""
     k = inp.synthetic.get("K")
     sources = []
-    if k is not None:       # the paper's rule (best of N_traj) first; psp's skill-matched rows as a labelled extra
-        sources += [(q3_name(rule, n), n, variant_rows(k, n_ref=n, selection=rule))
-                    for rule in ("best", "skill") for n in N_REFS]
+    if k is not None:  # the paper's rule (best of N_traj) first; psp's skill-matched rows as a labelled extra
+        sources += [
+            (q3_name(rule, n), n, variant_rows(k, n_ref=n, selection=rule))
+            for rule in ("best", "skill")
+            for n in N_REFS
+        ]
     else:
         a.notes.append("No Robo-Saber K scores (synthetic/K.csv).")
     oracle = getattr(inp, "oracle", None)
@@ -354,9 +441,12 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
         sources.append((ORACLE, None, oracle))
     else:
         a.notes.append("No oracle scores (synthetic/oracle.csv): no diagnostic upper bound.")
-    pairs = _split_pairs(inp, "NR")
-    if pairs is None:
-        a.notes.append("No paper split (splits/paper/): every pair with a human and a simulated score is used.")
+    return sources
+
+
+def _q3_rows(sources, human: pd.DataFrame, pairs) -> tuple[list[dict], dict[str, pd.DataFrame]]:
+    """One table row per variant with at least three pairs (pooled r with its Fisher CI, within-map r), and the
+    calibration frame of each."""
     rows, frames = [], {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
@@ -369,46 +459,65 @@ def q3_calibration(inp, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answer
             pooled = M.pearson_fisher_ci(f["human"], f["sim"])
             within = M.within_pearson_r(f["human"], f["sim"], f["map_id"])
             frames[name] = f
-            rows.append({"variant": label(name), "name": name, "source": ORACLE if n_ref is None else "K",
-                         "n_ref": n_ref if n_ref is not None else math.nan, "diagnostic": is_diagnostic(name),
-                         "pairs": int(len(f)), "maps": int(f["map_id"].nunique()),
-                         "rollouts": float(g.groupby(PAIR).size().reindex(pd.MultiIndex.from_frame(f[PAIR]))
-                                           .mean()),
-                         "pooled_r": pooled.value, "pooled_lo": pooled.lo, "pooled_hi": pooled.hi,
-                         "within_r": within.value, "within_pairs": within.n, "within_maps": within.n_groups})
-    if not rows:
-        a.notes.append("Omitted: no synthetic variant shares three pairs with the human scores.")
-        return a
-    tbl = pd.DataFrame(rows).drop(columns="name")
-    a.tables = {"variants": tbl}
-    a.plot = {"calibration": {label(k_): f for k_, f in frames.items()}}
-    a.numbers = {}
+            rows.append(
+                {
+                    "variant": label(name),
+                    "name": name,
+                    "source": ORACLE if n_ref is None else "K",
+                    "n_ref": n_ref if n_ref is not None else math.nan,
+                    "diagnostic": is_diagnostic(name),
+                    "pairs": int(len(f)),
+                    "maps": int(f["map_id"].nunique()),
+                    "rollouts": float(g.groupby(PAIR).size().reindex(pd.MultiIndex.from_frame(f[PAIR])).mean()),
+                    "pooled_r": pooled.value,
+                    "pooled_lo": pooled.lo,
+                    "pooled_hi": pooled.hi,
+                    "within_r": within.value,
+                    "within_pairs": within.n,
+                    "within_maps": within.n_groups,
+                }
+            )
+    return rows, frames
+
+
+def _q3_bootstrap(a: Answer, frames: dict[str, pd.DataFrame], n_boot: int, seed: int) -> None:
+    """Within-map r of N_ref 5 against N_ref 0 at the paper's rule (else psp's) by a paired bootstrap over pairs:
+    into ``a.numbers`` and the headline, or a note saying why not."""
     rule = "best" if q3_name("best", N_REFS[-1]) in frames else "skill"
     hi, lo = q3_name(rule, N_REFS[-1]), q3_name(rule, N_REFS[0])
-    if hi in frames and lo in frames and not frames[hi]["human_w"].notna().any():
-        a.notes.append("No map has two pairs with both N_ref 5 and N_ref 0 rows: no within-map r to compare.")
-    elif hi in frames and lo in frames:
-        both = frames[hi][PAIR + ["human", "sim"]].merge(frames[lo][PAIR + ["sim"]], on=PAIR, suffixes=("_a", "_b"))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", M.DegenerateWarning)
-            bd = S.paired_bootstrap_within_r(both["human"], both["sim_a"], both["sim_b"], both["map_id"],
-                                             n_boot=n_boot, seed=seed)
-        a.numbers["bootstrap_nref5_vs_nref0"] = {
-            "a": hi, "b": lo, "within_r_a": bd.a, "within_r_b": bd.b, "diff": bd.diff, "se": bd.se,
-            "lo": bd.lo, "hi": bd.hi, "p_one_sided": bd.p_one_sided, "pairs": bd.n, "maps": bd.n_groups,
-            "n_boot": bd.n_boot, "seed": bd.seed}
-        a.headline = (f"Q3: within maps, r(simulated, human) is {_fmt(bd.a)} with N_ref 5 against {_fmt(bd.b)} "
-                      f"with N_ref 0 at {'the paper' if rule == 'best' else 'psp'}'s rule ({RULE_WORDS[rule]}; "
-                      f"difference {_fmt(bd.diff, '+.3f')}, one-sided bootstrap p = "
-                      f"{_fmt(bd.p_one_sided, '.2g')}, {bd.n} pairs on {bd.n_groups} maps)")
-    else:
+    if not (hi in frames and lo in frames):
         a.notes.append("No bootstrap of N_ref 5 against N_ref 0: synthetic/K.csv lacks one of them.")
-    a.numbers["pooled_r"] = {r["name"]: r["pooled_r"] for r in rows}
-    a.numbers["within_r"] = {r["name"]: r["within_r"] for r in rows}
-    orc = tbl[tbl["diagnostic"]]
-    if a.headline:
-        a.headline += (f"; the oracle diagnostic reaches {_fmt(orc['within_r'].iloc[0])}." if len(orc) else ".")
-    return a
+        return
+    if not frames[hi]["human_w"].notna().any():
+        a.notes.append("No map has two pairs with both N_ref 5 and N_ref 0 rows: no within-map r to compare.")
+        return
+    both = frames[hi][PAIR + ["human", "sim"]].merge(frames[lo][PAIR + ["sim"]], on=PAIR, suffixes=("_a", "_b"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", M.DegenerateWarning)
+        bd = S.paired_bootstrap_within_r(
+            both["human"], both["sim_a"], both["sim_b"], both["map_id"], n_boot=n_boot, seed=seed
+        )
+    a.numbers["bootstrap_nref5_vs_nref0"] = {
+        "a": hi,
+        "b": lo,
+        "within_r_a": bd.a,
+        "within_r_b": bd.b,
+        "diff": bd.diff,
+        "se": bd.se,
+        "lo": bd.lo,
+        "hi": bd.hi,
+        "p_one_sided": bd.p_one_sided,
+        "pairs": bd.n,
+        "maps": bd.n_groups,
+        "n_boot": bd.n_boot,
+        "seed": bd.seed,
+    }
+    a.headline = (
+        f"Q3: within maps, r(simulated, human) is {_fmt(bd.a)} with N_ref 5 against {_fmt(bd.b)} "
+        f"with N_ref 0 at {'the paper' if rule == 'best' else 'psp'}'s rule ({RULE_WORDS[rule]}; "
+        f"difference {_fmt(bd.diff, '+.3f')}, one-sided bootstrap p = "
+        f"{_fmt(bd.p_one_sided, '.2g')}, {bd.n} pairs on {bd.n_groups} maps)"
+    )
 
 
 # --------------------------------------------------------------------------- Q4
@@ -421,10 +530,13 @@ def _pair_errors(pred: pd.DataFrame, model: str, embed) -> pd.DataFrame:
 
 
 def q4_prediction(inp, st) -> Answer:
+    """Q4: on N, FM with K against FM without, the baselines, Player Sim and the oracle (MSE, r, Wilcoxon
+    against fm:K, BH-adjusted) and the share of the oracle's gain that K captures."""
     a = Answer("q4", "Prediction on N: FM with K against FM without, baselines, Player Sim and the oracle")
     if st is None or st.summary is None:
-        a.notes.append("Omitted: no fit predictions (fit/predictions.csv); run "
-                       "`psp fit --workspace WS --synthetic K,oracle`.")
+        a.notes.append(
+            "Omitted: no fit predictions (fit/predictions.csv); run `psp fit --workspace WS --synthetic K,oracle`."
+        )
         return a
     summ = st.summary.set_index("model")
     present = [m for m in Q4_MODELS if m in summ.index]
@@ -438,31 +550,72 @@ def q4_prediction(inp, st) -> Answer:
     pairs_pred = inp.predictions[PAIR].drop_duplicates()
     if nset is not None and len(pairs_pred.merge(nset, on=PAIR)) < len(pairs_pred):
         a.notes.append("Some test pairs of the fit are not in the paper split's N: the fit used another split.")
-    pred = inp.predictions
     ref = "fm:K"
-    rows, errs = [], {}
-    for m in present:
-        s = summ.loc[m]
-        e = _pair_errors(pred, m, s["embed"])
-        errs[m] = e
-        rows.append({"model": label(m), "config": s["config"], "diagnostic": is_diagnostic(m), "mse": s["mse"],
-                     "mse_se": s["mse_se"], "se_over": s["se_over"], "r": s["r"], "pairs": int(s["n_pairs"]),
-                     "seeds": int(s["n_seeds"]), "W": math.nan, "p": math.nan, "effect_rb": math.nan,
-                     "n_tested": 0})
+    rows, errs = _q4_rows(inp.predictions, summ, present)
     if ref in errs:
-        for row, m in zip(rows, present):
-            if m == ref:
-                continue
-            pf = errs[ref].merge(errs[m], on=PAIR, suffixes=("_a", "_b"))
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", M.DegenerateWarning)
-                t = S.wilcoxon_paired(pf["y_true_a"], pf["y_pred_a"], pf["y_pred_b"])
-            row.update(W=t.statistic, p=t.p, effect_rb=t.effect, n_tested=t.n)
+        _q4_tests(rows, present, errs, ref)
     else:
         a.notes.append("No fm:K in the fit: no Wilcoxon tests against it.")
     tbl = pd.DataFrame(rows)
     tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
     a.tables = {"models": tbl}
+    mse, share, share_note = _q4_gain_share(summ)
+    if share_note:
+        a.notes.append(f"Share of the oracle's gain captured by K is undefined: {share_note}.")
+    a.numbers = {"mse": mse, "gain_share": share, "gain_share_note": share_note, "n_pairs": int(tbl["pairs"].max())}
+    a.plot = _q4_plot(st, summ, present)
+    if ref in errs and "fm:none" in errs:
+        r_none = tbl[tbl["model"] == "fm:none"].iloc[0]
+        a.headline = (
+            f"Q4: on N, fm:K has MSE {_fmt(mse['fm:K'], '.4g')} against fm:none's "
+            f"{_fmt(mse['fm:none'], '.4g')} (Wilcoxon p = {_fmt(r_none['p'], '.2g')}, rank-biserial "
+            f"{_fmt(r_none['effect_rb'], '+.2f')}; < 0: fm:K's errors are smaller)"
+            + (f"; K captures {100 * share:.0f} % of the oracle's gain (diagnostic)." if math.isfinite(share) else ".")
+        )
+    return a
+
+
+def _q4_rows(pred: pd.DataFrame, summ: pd.DataFrame, present: list[str]) -> tuple[list[dict], dict]:
+    """One table row per present model (its best configuration's numbers, tests still empty) and its per-pair
+    seed-averaged predictions."""
+    rows, errs = [], {}
+    for m in present:
+        s = summ.loc[m]
+        errs[m] = _pair_errors(pred, m, s["embed"])
+        rows.append(
+            {
+                "model": label(m),
+                "config": s["config"],
+                "diagnostic": is_diagnostic(m),
+                "mse": s["mse"],
+                "mse_se": s["mse_se"],
+                "se_over": s["se_over"],
+                "r": s["r"],
+                "pairs": int(s["n_pairs"]),
+                "seeds": int(s["n_seeds"]),
+                "W": math.nan,
+                "p": math.nan,
+                "effect_rb": math.nan,
+                "n_tested": 0,
+            }
+        )
+    return rows, errs
+
+
+def _q4_tests(rows: list[dict], present: list[str], errs: dict, ref: str) -> None:
+    """Wilcoxon signed-rank of each model's per-pair squared errors against ``ref``'s, into its row."""
+    for row, m in zip(rows, present):
+        if m == ref:
+            continue
+        pf = errs[ref].merge(errs[m], on=PAIR, suffixes=("_a", "_b"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", M.DegenerateWarning)
+            t = S.wilcoxon_paired(pf["y_true_a"], pf["y_pred_a"], pf["y_pred_b"])
+        row.update(W=t.statistic, p=t.p, effect_rb=t.effect, n_tested=t.n)
+
+
+def _q4_gain_share(summ: pd.DataFrame) -> tuple[dict, float, str | None]:
+    """MSE of fm:none, fm:K and fm:oracle, the share of the oracle's gain K captures, and why it is undefined."""
     mse = {m: _f(summ.loc[m, "mse"]) if m in summ.index else math.nan for m in ("fm:none", "fm:K", "fm:oracle")}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
@@ -474,22 +627,21 @@ def q4_prediction(inp, st) -> Answer:
         share_note = "fm:none or fm:K missing"
     elif not math.isfinite(share):
         share_note = "the oracle does not lower the MSE of fm:none: no gain to share"
-    if share_note:
-        a.notes.append(f"Share of the oracle's gain captured by K is undefined: {share_note}.")
-    a.numbers = {"mse": mse, "gain_share": share, "gain_share_note": share_note,
-                 "n_pairs": int(tbl["pairs"].max())}
-    a.plot = {"density": {label(m): st.density[summ.loc[m, "config"]] for m in present
-                          if summ.loc[m, "config"] in st.density},
-              "abs_errors": {label(m): np.abs(st.residuals[summ.loc[m, "config"]]) for m in present
-                             if summ.loc[m, "config"] in st.residuals}}
-    if ref in errs and "fm:none" in errs:
-        r_none = tbl[tbl["model"] == "fm:none"].iloc[0]
-        a.headline = (f"Q4: on N, fm:K has MSE {_fmt(mse['fm:K'], '.4g')} against fm:none's "
-                      f"{_fmt(mse['fm:none'], '.4g')} (Wilcoxon p = {_fmt(r_none['p'], '.2g')}, rank-biserial "
-                      f"{_fmt(r_none['effect_rb'], '+.2f')}; < 0: fm:K's errors are smaller)"
-                      + (f"; K captures {100 * share:.0f} % of the oracle's gain (diagnostic)."
-                         if math.isfinite(share) else "."))
-    return a
+    return mse, share, share_note
+
+
+def _q4_plot(st, summ: pd.DataFrame, present: list[str]) -> dict:
+    """Figure inputs: predicted-vs-true density and absolute errors of each present model's best configuration."""
+    return {
+        "density": {
+            label(m): st.density[summ.loc[m, "config"]] for m in present if summ.loc[m, "config"] in st.density
+        },
+        "abs_errors": {
+            label(m): np.abs(st.residuals[summ.loc[m, "config"]])
+            for m in present
+            if summ.loc[m, "config"] in st.residuals
+        },
+    }
 
 
 # --------------------------------------------------------------------------- all four
@@ -500,5 +652,6 @@ def answer(inp, st=None, n_boot: int = CALIBRATION_BOOT, seed: int = 0) -> Answe
     notes = []
     if getattr(inp, "split", None) is None:
         notes.append("No paper split (splits/paper/split.json): N and R are unknown; pairs are taken as found.")
-    return Answers(q1_elite(inp), q2_selection(inp), q3_calibration(inp, n_boot=n_boot, seed=seed),
-                   q4_prediction(inp, st), notes)
+    return Answers(
+        q1_elite(inp), q2_selection(inp), q3_calibration(inp, n_boot=n_boot, seed=seed), q4_prediction(inp, st), notes
+    )

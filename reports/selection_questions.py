@@ -27,8 +27,18 @@ from scipy import stats as _st
 
 from reports import metrics as M
 from reports import stats as S
-from reports.questions import (MAIN, N_REFS, PAIR, Answer, _calibration_frame, _fmt, _human_pairs, _split_pairs,
-                               per_pair, variant_rows)
+from reports.questions import (
+    MAIN,
+    N_REFS,
+    PAIR,
+    Answer,
+    _calibration_frame,
+    _fmt,
+    _human_pairs,
+    _split_pairs,
+    per_pair,
+    variant_rows,
+)
 
 RULES = {"best": f"paper: best of {MAIN['n_traj']}", "skill": "psp extra: skill-matched"}
 RANKS_COMMAND = "psp report --workspace WS --skill-ranks"
@@ -43,8 +53,9 @@ def rule_label(rule: str, n_ref: int) -> str:
 def partial_within_r(y, x, z, groups) -> tuple[float, int, int, float]:
     """Partial Pearson r of ``y`` and ``x`` given ``z`` within groups (map means removed from all three, groups of
     ≥ 2; then ``z`` regressed out of both): (r, pairs, groups, two-sided p of the t test with n − groups − 2 df)."""
-    f = pd.DataFrame({"y": np.asarray(y, float), "x": np.asarray(x, float), "z": np.asarray(z, float),
-                      "g": np.asarray(groups)}).dropna()
+    f = pd.DataFrame(
+        {"y": np.asarray(y, float), "x": np.asarray(x, float), "z": np.asarray(z, float), "g": np.asarray(groups)}
+    ).dropna()
     f = f[f.groupby("g")["g"].transform("size") >= 2]
     n, k = len(f), f["g"].nunique()
     if n - k < 3:
@@ -83,24 +94,49 @@ def _calibration(rules, human, pairs_nr, pairs_n, n_boot: int, seed: int) -> tup
                     if len(f) < 3:
                         continue
                     w = M.within_pearson_r(f["human"], f["sim"], f["map_id"])
-                    rows.append({"rule": rule, "variant": rule_label(rule, n_ref), "n_ref": n_ref, "pairs_set": where,
-                                 "extra": rule != "best", "pairs": int(len(f)), "mean_k": float(f["sim"].mean()),
-                                 "pooled_r": M.pearson_r(f["human"], f["sim"]), "within_r": w.value,
-                                 "within_pairs": w.n, "within_maps": w.n_groups})
+                    rows.append(
+                        {
+                            "rule": rule,
+                            "variant": rule_label(rule, n_ref),
+                            "n_ref": n_ref,
+                            "pairs_set": where,
+                            "extra": rule != "best",
+                            "pairs": int(len(f)),
+                            "mean_k": float(f["sim"].mean()),
+                            "pooled_r": M.pearson_r(f["human"], f["sim"]),
+                            "within_r": w.value,
+                            "within_pairs": w.n,
+                            "within_maps": w.n_groups,
+                        }
+                    )
                     if where == "N ∪ R":
                         frames[n_ref] = f
             hi, lo = N_REFS[-1], N_REFS[0]
             if hi in frames and lo in frames:
-                both = frames[hi][PAIR + ["human", "sim"]].merge(frames[lo][PAIR + ["sim"]], on=PAIR,
-                                                                 suffixes=("_a", "_b"))
+                both = frames[hi][PAIR + ["human", "sim"]].merge(
+                    frames[lo][PAIR + ["sim"]], on=PAIR, suffixes=("_a", "_b")
+                )
                 if not (both.groupby("map_id")["map_id"].transform("size") >= 2).any():
-                    continue                    # no map with two pairs: no within-map r to compare
-                bd = S.paired_bootstrap_within_r(both["human"], both["sim_a"], both["sim_b"], both["map_id"],
-                                                 n_boot=n_boot, seed=seed)
-                boots.append({"rule": rule, "comparison": f"N_ref {hi} − N_ref {lo} ({RULES[rule]})",
-                              "within_r_5": bd.a, "within_r_0": bd.b, "diff": bd.diff, "se": bd.se, "lo": bd.lo,
-                              "hi": bd.hi, "p_one_sided": bd.p_one_sided, "pairs": bd.n, "maps": bd.n_groups,
-                              "n_boot": bd.n_boot})
+                    continue  # no map with two pairs: no within-map r to compare
+                bd = S.paired_bootstrap_within_r(
+                    both["human"], both["sim_a"], both["sim_b"], both["map_id"], n_boot=n_boot, seed=seed
+                )
+                boots.append(
+                    {
+                        "rule": rule,
+                        "comparison": f"N_ref {hi} − N_ref {lo} ({RULES[rule]})",
+                        "within_r_5": bd.a,
+                        "within_r_0": bd.b,
+                        "diff": bd.diff,
+                        "se": bd.se,
+                        "lo": bd.lo,
+                        "hi": bd.hi,
+                        "p_one_sided": bd.p_one_sided,
+                        "pairs": bd.n,
+                        "maps": bd.n_groups,
+                        "n_boot": bd.n_boot,
+                    }
+                )
     return pd.DataFrame(rows), pd.DataFrame(boots)
 
 
@@ -110,8 +146,9 @@ def shortcut_baseline(ranks: pd.DataFrame, agents: pd.DataFrame, pairs: pd.DataF
     q = ranks.groupby(PAIR, as_index=False)["rank"].mean().merge(pairs[PAIR].drop_duplicates(), on=PAIR)
     by_map = {m: np.sort(g.to_numpy(float)) for m, g in agents.groupby("map_id")["score"]}
     q = q[q["map_id"].isin(by_map)].copy()
-    q["baseline"] = [float(np.quantile(by_map[m], min(max(float(r), 0.0), 1.0)))
-                     for m, r in zip(q["map_id"], q["rank"])]
+    q["baseline"] = [
+        float(np.quantile(by_map[m], min(max(float(r), 0.0), 1.0))) for m, r in zip(q["map_id"], q["rank"])
+    ]
     return q.reset_index(drop=True)
 
 
@@ -135,9 +172,17 @@ def _shortcut(inp, rules, human, pairs_n) -> tuple[pd.DataFrame | None, list[str
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", M.DegenerateWarning)
         wb = M.within_pearson_r(base["human"], base["baseline"], base["map_id"])
-        rows.append({"predictor": "skill quantile on the agents' scores (no rollout of the player)", "pairs":
-                     int(len(base)), "within_r": wb.value, "pooled_r": M.pearson_r(base["human"], base["baseline"]),
-                     "partial_within_r": math.nan, "p": math.nan, "within_maps": wb.n_groups})
+        rows.append(
+            {
+                "predictor": "skill quantile on the agents' scores (no rollout of the player)",
+                "pairs": int(len(base)),
+                "within_r": wb.value,
+                "pooled_r": M.pearson_r(base["human"], base["baseline"]),
+                "partial_within_r": math.nan,
+                "p": math.nan,
+                "within_maps": wb.n_groups,
+            }
+        )
         for rule, per in rules.items():
             for n_ref in (N_REFS[-1], N_REFS[0]):
                 if n_ref not in per:
@@ -147,9 +192,17 @@ def _shortcut(inp, rules, human, pairs_n) -> tuple[pd.DataFrame | None, list[str
                     continue
                 w = M.within_pearson_r(f["human"], f["sim"], f["map_id"])
                 pr, n, g, p = partial_within_r(f["human"], f["sim"], f["baseline"], f["map_id"])
-                rows.append({"predictor": rule_label(rule, n_ref), "pairs": int(len(f)), "within_r": w.value,
-                             "pooled_r": M.pearson_r(f["human"], f["sim"]), "partial_within_r": pr, "p": p,
-                             "within_maps": g})
+                rows.append(
+                    {
+                        "predictor": rule_label(rule, n_ref),
+                        "pairs": int(len(f)),
+                        "within_r": w.value,
+                        "pooled_r": M.pearson_r(f["human"], f["sim"]),
+                        "partial_within_r": pr,
+                        "p": p,
+                        "within_maps": g,
+                    }
+                )
     if not len(base):
         notes.append("Shortcut baseline: no N pair has both a skill quantile and agent rows on its map.")
         return None, notes
@@ -165,8 +218,9 @@ def _q4_rules(inp) -> pd.DataFrame | None:
             g = pred[pred["model"] == model]
             if not len(g):
                 continue
-            per = g.groupby("embed", dropna=False).apply(lambda x: ((x["y_true"] - x["y_pred"]) ** 2).mean(),
-                                                         include_groups=False)
+            per = g.groupby("embed", dropna=False).apply(
+                lambda x: ((x["y_true"] - x["y_pred"]) ** 2).mean(), include_groups=False
+            )
             e = per.idxmin()
             got[model] = (e, float(per.min()), g[g["embed"] == e] if pd.notna(e) else g[g["embed"].isna()])
         if len(got) < 2:
@@ -176,15 +230,25 @@ def _q4_rules(inp) -> pd.DataFrame | None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", M.DegenerateWarning)
             t = S.wilcoxon_paired(pf["y_true_k"], pf["y_pred_k"], pf["y_pred_n"])
-        rows.append({"rule": rule, "label": RULES.get(rule, rule), "mse_fm_K": got["fm:K"][1],
-                     "mse_fm_none": got["fm:none"][1], "pairs": int(len(pf)), "W": t.statistic, "p": t.p,
-                     "effect_rb": t.effect})
+        rows.append(
+            {
+                "rule": rule,
+                "label": RULES.get(rule, rule),
+                "mse_fm_K": got["fm:K"][1],
+                "mse_fm_none": got["fm:none"][1],
+                "pairs": int(len(pf)),
+                "W": t.statistic,
+                "p": t.p,
+                "effect_rb": t.effect,
+            }
+        )
     return pd.DataFrame(rows) if rows else None
 
 
 def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
-    a = Answer("q3_rules", "Where the personal signal comes from: Q3/Q4 per selection rule and the skill-quantile "
-                           "shortcut")
+    a = Answer(
+        "q3_rules", "Where the personal signal comes from: Q3/Q4 per selection rule and the skill-quantile shortcut"
+    )
     human = _human_pairs(inp)
     k = inp.synthetic.get("K")
     if human is None or k is None:
@@ -203,10 +267,15 @@ def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
     a.notes.append("The FM's MSE with the shortcut baseline as a synthetic source is not computed here.")
     q4 = _q4_rules(inp)
     if q4 is None or len(q4) < len(rules):
-        a.notes.append("Q4 per rule needs a fit per rule: psp fit --workspace WS --synthetic K --selection best "
-                       "--out WS/fit-best (and --selection skill --out WS/fit-skill).")
-    a.tables = {k_: v for k_, v in (("calibration", calib), ("bootstrap", boots), ("shortcut", short),
-                                    ("q4_by_rule", q4)) if v is not None and len(v)}
+        a.notes.append(
+            "Q4 per rule needs a fit per rule: psp fit --workspace WS --synthetic K --selection best "
+            "--out WS/fit-best (and --selection skill --out WS/fit-skill)."
+        )
+    a.tables = {
+        k_: v
+        for k_, v in (("calibration", calib), ("bootstrap", boots), ("shortcut", short), ("q4_by_rule", q4))
+        if v is not None and len(v)
+    }
     if not a.tables:
         return a
     a.headline = _headline(a)
@@ -216,12 +285,16 @@ def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
 def _headline(a: Answer) -> str:
     parts = []
     for r in a.tables.get("bootstrap", pd.DataFrame()).itertuples():
-        parts.append(f"{RULES[r.rule]}: within-map r {_fmt(r.within_r_5)} with N_ref 5 vs {_fmt(r.within_r_0)} with "
-                     f"N_ref 0 (bootstrap p = {_fmt(r.p_one_sided, '.2g')})")
+        parts.append(
+            f"{RULES[r.rule]}: within-map r {_fmt(r.within_r_5)} with N_ref 5 vs {_fmt(r.within_r_0)} with "
+            f"N_ref 0 (bootstrap p = {_fmt(r.p_one_sided, '.2g')})"
+        )
     sh = a.tables.get("shortcut")
     if sh is not None and len(sh) > 1:
         base = sh.iloc[0]
-        rest = "; ".join(f"{r.predictor} partial r {_fmt(r.partial_within_r)} (p = {_fmt(r.p, '.2g')})"
-                         for r in sh.iloc[1:].itertuples())
+        rest = "; ".join(
+            f"{r.predictor} partial r {_fmt(r.partial_within_r)} (p = {_fmt(r.p, '.2g')})"
+            for r in sh.iloc[1:].itertuples()
+        )
         parts.append(f"the skill quantile alone has within-map r {_fmt(base['within_r'])} on N; beyond it, {rest}")
     return ("Q3 by rule: " + "; ".join(parts) + ".") if parts else ""

@@ -45,7 +45,7 @@ def _exact_sf_two_sided(t_stat: float, n: int) -> float:
     counts[0] = 1.0
     for k in range(1, n + 1):  # number of subsets of {1..k} with each sum
         counts[k:] = counts[k:] + counts[: total + 1 - k].copy()
-    pmf = counts / 2.0 ** n
+    pmf = counts / 2.0**n
     lower = float(pmf[: int(math.floor(t_stat)) + 1].sum())
     return min(1.0, 2.0 * lower)
 
@@ -70,7 +70,7 @@ def wilcoxon_signed_rank(d) -> PairedTest:
     else:
         mean = n * (n + 1) / 4
         _, cnt = np.unique(ranks, return_counts=True)
-        var = n * (n + 1) * (2 * n + 1) / 24 - float((cnt ** 3 - cnt).sum()) / 48
+        var = n * (n + 1) * (2 * n + 1) / 24 - float((cnt**3 - cnt).sum()) / 48
         if var <= 0:
             warnings.warn("Wilcoxon variance is zero", DegenerateWarning, stacklevel=2)
             return PairedTest(t_stat, math.nan, effect, n, t_plus, t_minus, "normal")
@@ -108,20 +108,27 @@ def benjamini_hochberg(p) -> np.ndarray:
 def paired_frame(pred: pd.DataFrame, a: dict, b: dict, keys=("player_id", "map_id")) -> pd.DataFrame:
     """Align two models' predictions on the same pairs; columns y_true, pred_a, pred_b.
 
-    ``a`` and ``b`` select rows by column values (e.g. ``{"model": "fm:K", "embed": 8}``; NaN matches NaN); several seeds
-    of one model are averaged per pair first, so each pair counts once.
+    ``a`` and ``b`` select rows by column values (e.g. ``{"model": "fm:K", "embed": 8}``; NaN matches NaN); several
+    seeds of one model are averaged per pair first, so each pair counts once.
     """
+
     def pick(sel):
         m = np.ones(len(pred), dtype=bool)
         for col, val in sel.items():
             hit = pred[col].isna() if (isinstance(val, float) and math.isnan(val)) else pred[col] == val
             m &= hit.to_numpy()
-        return pred.loc[m].groupby(list(keys), as_index=False).agg(y_true=("y_true", "mean"),
-                                                                   y_pred=("y_pred", "mean"))
+        return pred.loc[m].groupby(list(keys), as_index=False).agg(y_true=("y_true", "mean"), y_pred=("y_pred", "mean"))
+
     left, right = pick(a), pick(b)
     both = left.merge(right, on=list(keys), suffixes=("_a", "_b"))
-    return pd.DataFrame({**{k: both[k] for k in keys}, "y_true": both["y_true_a"],
-                         "pred_a": both["y_pred_a"], "pred_b": both["y_pred_b"]})
+    return pd.DataFrame(
+        {
+            **{k: both[k] for k in keys},
+            "y_true": both["y_true_a"],
+            "pred_a": both["y_pred_a"],
+            "pred_b": both["y_pred_b"],
+        }
+    )
 
 
 @dataclass(frozen=True)
@@ -141,13 +148,15 @@ class BootstrapDiff:
     seed: int
 
 
-def _within_r_reps(counts: np.ndarray, codes: np.ndarray, n_groups: int, x: np.ndarray,
-                   ys: list[np.ndarray]) -> list[np.ndarray]:
+def _within_r_reps(
+    counts: np.ndarray, codes: np.ndarray, n_groups: int, x: np.ndarray, ys: list[np.ndarray]
+) -> list[np.ndarray]:
     """Within-group r of x with each y for each row of ``counts`` (pair weights), by per-group moment sums."""
     ind = sp.csr_matrix((np.ones(codes.size), (np.arange(codes.size), codes)), shape=(codes.size, n_groups))
 
     def sums(col):  # (reps, groups): weighted per-group sums of col
         return np.asarray((ind.multiply(col[:, None]).T @ counts.T).T)
+
     s1, sx, sxx = sums(np.ones_like(x)), sums(x), sums(x * x)
     with np.errstate(invalid="ignore", divide="ignore"):
         inv = np.where(s1 > 0, 1.0 / np.where(s1 > 0, s1, 1.0), 0.0)
@@ -162,8 +171,17 @@ def _within_r_reps(counts: np.ndarray, codes: np.ndarray, n_groups: int, x: np.n
     return out
 
 
-def paired_bootstrap_within_r(y_true, pred_a, pred_b, groups, n_boot: int = 2000, seed: int = 0,
-                              level: float = 0.95, min_group: int = 2, chunk: int = 256) -> BootstrapDiff:
+def paired_bootstrap_within_r(
+    y_true,
+    pred_a,
+    pred_b,
+    groups,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+    min_group: int = 2,
+    chunk: int = 256,
+) -> BootstrapDiff:
     """Within-group Pearson r of A minus that of B, with a paired bootstrap over pairs.
 
     Pairs in groups (maps) of fewer than ``min_group`` pairs are dropped first. Each replicate draws as many
@@ -190,8 +208,9 @@ def paired_bootstrap_within_r(y_true, pred_a, pred_b, groups, n_boot: int = 2000
     codes, uniq = pd.factorize(pd.Series(g))
     nan = math.nan
     if n < 3 or not (math.isfinite(ra) and math.isfinite(rb)):
-        warnings.warn("paired bootstrap of within-group r: too few pairs or a constant input", DegenerateWarning,
-                      stacklevel=2)
+        warnings.warn(
+            "paired bootstrap of within-group r: too few pairs or a constant input", DegenerateWarning, stacklevel=2
+        )
         return BootstrapDiff(ra, rb, ra - rb, nan, nan, nan, nan, n, len(uniq), n_boot, seed)
     # centre within groups once: the replicate moments are then sums of small numbers
     t, a, b = demean_within(t, g), demean_within(a, g), demean_within(b, g)
@@ -210,5 +229,16 @@ def paired_bootstrap_within_r(y_true, pred_a, pred_b, groups, n_boot: int = 2000
     q = (1 - level) / 2
     lo, hi = np.quantile(d, [q, 1 - q])
     p = (1 + int((d <= 0).sum())) / (1 + d.size)
-    return BootstrapDiff(float(ra), float(rb), float(ra - rb), float(d.std(ddof=1)), float(lo), float(hi),
-                         float(p), n, len(uniq), n_boot, seed)
+    return BootstrapDiff(
+        float(ra),
+        float(rb),
+        float(ra - rb),
+        float(d.std(ddof=1)),
+        float(lo),
+        float(hi),
+        float(p),
+        n,
+        len(uniq),
+        n_boot,
+        seed,
+    )

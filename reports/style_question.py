@@ -37,10 +37,19 @@ def _rows(doc: dict) -> pd.DataFrame:
         n_traj = int(s.get("trajectories", 0))
         for k in range(1, 11):
             acc_t = _acc(s.get("topk_trajectory"), k)
-            row = {"set": s["set"], "kind": s.get("kind", ""), "n_ref": s.get("n_ref"), "selection": s.get("selection"),
-                   "k": k, "segments": int(s.get("segments", 0)), "trajectories": n_traj,
-                   "acc_segment": _acc(s.get("topk"), k), "acc_trajectory": acc_t, "chance": _acc(chance, k),
-                   "p_vs_chance": math.nan}
+            row = {
+                "set": s["set"],
+                "kind": s.get("kind", ""),
+                "n_ref": s.get("n_ref"),
+                "selection": s.get("selection"),
+                "k": k,
+                "segments": int(s.get("segments", 0)),
+                "trajectories": n_traj,
+                "acc_segment": _acc(s.get("topk"), k),
+                "acc_trajectory": acc_t,
+                "chance": _acc(chance, k),
+                "p_vs_chance": math.nan,
+            }
             if n_traj and math.isfinite(acc_t) and 0 < row["chance"] < 1:
                 hits = int(round(acc_t * n_traj))
                 row["p_vs_chance"] = float(_st.binomtest(hits, n_traj, row["chance"], alternative="greater").pvalue)
@@ -61,15 +70,25 @@ def _nref_tests(tbl: pd.DataFrame) -> pd.DataFrame:
             hb = int(round(b["acc_trajectory"] * b["trajectories"]))
             table = [[ha, int(a["trajectories"]) - ha], [hb, int(b["trajectories"]) - hb]]
             odds, p = _st.fisher_exact(table, alternative="greater")
-            rows.append({"selection": sel, "k": k, "acc_nref5": a["acc_trajectory"], "acc_nref0": b["acc_trajectory"],
-                         "trajectories_5": int(a["trajectories"]), "trajectories_0": int(b["trajectories"]),
-                         "odds_ratio": float(odds), "p_one_sided": float(p)})
+            rows.append(
+                {
+                    "selection": sel,
+                    "k": k,
+                    "acc_nref5": a["acc_trajectory"],
+                    "acc_nref0": b["acc_trajectory"],
+                    "trajectories_5": int(a["trajectories"]),
+                    "trajectories_0": int(b["trajectories"]),
+                    "odds_ratio": float(odds),
+                    "p_one_sided": float(p),
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def q3_style(inp) -> Answer:
-    a = Answer("q3_style", "Style recognition: top-k accuracy of the oracle player classifier on real and generated "
-                           "segments")
+    a = Answer(
+        "q3_style", "Style recognition: top-k accuracy of the oracle player classifier on real and generated segments"
+    )
     doc = getattr(inp, "style", None)
     if not doc:
         a.notes.append(f"not run: {STYLE_COMMAND} (needs the trained player model and K runs with trajectories)")
@@ -81,12 +100,17 @@ def q3_style(inp) -> Answer:
     tests = _nref_tests(tbl)
     a.tables = {"topk": tbl, **({"nref_tests": tests} if len(tests) else {})}
     a.plot = {"topk": tbl}
-    a.numbers = {"players": int(doc.get("players", 0)), "train_segments": int(doc.get("train_segments", 0)),
-                 "config": doc.get("config", {})}
+    a.numbers = {
+        "players": int(doc.get("players", 0)),
+        "train_segments": int(doc.get("train_segments", 0)),
+        "config": doc.get("config", {}),
+    }
     top = tbl[tbl["k"] == 5].set_index("set")
     words = ", ".join(f"{s} {_fmt(r['acc_trajectory'], '.2f')}" for s, r in top.iterrows() if r["kind"] != "train")
-    a.headline = (f"Q3 style: the oracle classifier over {a.numbers['players']} held-out players names the player "
-                  f"among its top 5 (chance {_fmt(top['chance'].iloc[0], '.2f')}) per trajectory: {words}.")
+    a.headline = (
+        f"Q3 style: the oracle classifier over {a.numbers['players']} held-out players names the player "
+        f"among its top 5 (chance {_fmt(top['chance'].iloc[0], '.2f')}) per trajectory: {words}."
+    )
     return a
 
 
@@ -97,8 +121,10 @@ WHO = ("elite", "novice")
 def q3_traces(inp) -> Answer:
     """Qualitative: an elite and a novice player's rollouts on one held-out map beside their real plays (hand
     heights and speeds over time); numbers: each trace's mean and 95th-percentile hand speed and hand travel."""
-    a = Answer("q3_traces", "An elite and a novice player's exemplars on one held-out map: hand paths and swing "
-                            "speed, generated and real")
+    a = Answer(
+        "q3_traces",
+        "An elite and a novice player's exemplars on one held-out map: hand paths and swing speed, generated and real",
+    )
     tr = getattr(inp, "traces", None)
     if not tr:
         a.notes.append(f"not run: {TRACES_COMMAND} (needs K runs with trajectories)")
@@ -111,18 +137,33 @@ def q3_traces(inp) -> Answer:
                 continue
             speed, pos = np.asarray(tr[f"{key}_speed"], float), np.asarray(tr[f"{key}_pos"], float)
             travel = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(0)
-            rows.append({"player": who, "player_id": str(tr[who]), "kind": kind, "seconds": len(speed) / 60.0,
-                         "mean_speed": float(np.nanmean(speed)), "p95_speed": float(np.nanpercentile(speed, 95)),
-                         "travel_m": float(np.nansum(travel))})
+            rows.append(
+                {
+                    "player": who,
+                    "player_id": str(tr[who]),
+                    "kind": kind,
+                    "seconds": len(speed) / 60.0,
+                    "mean_speed": float(np.nanmean(speed)),
+                    "p95_speed": float(np.nanpercentile(speed, 95)),
+                    "travel_m": float(np.nansum(travel)),
+                }
+            )
     if not rows:
         a.notes.append("The traces file holds no trace.")
         return a
     a.tables = {"traces": pd.DataFrame(rows)}
     a.plot = {"traces": tr}
     skill = np.asarray(tr.get("skill", [np.nan, np.nan]), float)
-    a.numbers = {"map_id": str(tr["map_id"]), "elite": str(tr["elite"]), "novice": str(tr["novice"]),
-                 "skill": {"elite": float(skill[0]), "novice": float(skill[1])}}
+    a.numbers = {
+        "map_id": str(tr["map_id"]),
+        "elite": str(tr["elite"]),
+        "novice": str(tr["novice"]),
+        "skill": {"elite": float(skill[0]), "novice": float(skill[1])},
+    }
     t = a.tables["traces"].set_index(["player", "kind"])["mean_speed"]
-    a.headline = (f"Q3 traces on {a.numbers['map_id']}: mean hand speed " + ", ".join(
-        f"{w} {k} {v:.2f} m/s" for (w, k), v in t.items()) + ".")
+    a.headline = (
+        f"Q3 traces on {a.numbers['map_id']}: mean hand speed "
+        + ", ".join(f"{w} {k} {v:.2f} m/s" for (w, k), v in t.items())
+        + "."
+    )
     return a

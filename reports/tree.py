@@ -54,9 +54,12 @@ class FigureBlock:
 class Link(Paragraph):
     """A paragraph with links in it: each ``(label, href)`` of ``links`` makes the next occurrence of ``label`` in
     ``text`` (in order) an anchor to ``href``, an address relative to the report (a file beside it, with an
-    optional ``#fragment``). The PDF prints ``text`` as it is, so the text itself should name the file."""
+    optional ``#fragment``). The PDF prints ``text`` as it is, so the text itself should name the file.
+    ``embed``, when set, is such an address shown inline under the paragraph in HTML (a sandboxed frame: the
+    page runs its own scripts, isolated from the report's); the PDF has no frame, only the text."""
 
     links: list[tuple[str, str]] = field(default_factory=list)
+    embed: str = ""
 
     def parts(self) -> list[tuple[str, str | None]]:
         """``text`` cut into (piece, href or None) in order; raises ValueError when a label is not found."""

@@ -8,17 +8,19 @@ import struct
 
 def encode_bson(doc: dict) -> bytes:
     """A small BSON encoder: int32/int64/double by size, strings, bytes, documents, arrays, null."""
+
     def elem(k: str, v) -> bytes:
         key = k.encode("utf-8", "surrogatepass") + b"\x00"
         if isinstance(v, bool):
             return b"\x08" + key + (b"\x01" if v else b"\x00")
         if isinstance(v, int):
-            if -2 ** 31 <= v < 2 ** 31:
+            if -(2**31) <= v < 2**31:
                 return b"\x10" + key + struct.pack("<i", v)
-            if -2 ** 63 <= v < 2 ** 63:
+            if -(2**63) <= v < 2**63:
                 return b"\x12" + key + struct.pack("<q", v)
-            return b"\x01" + key + struct.pack("<d", float(v) if abs(v) < 10 ** 308 else (math.inf if v > 0 else
-                                                                                              -math.inf))
+            return (
+                b"\x01" + key + struct.pack("<d", float(v) if abs(v) < 10**308 else (math.inf if v > 0 else -math.inf))
+            )
         if isinstance(v, float):
             return b"\x01" + key + struct.pack("<d", v)
         if isinstance(v, str):
@@ -33,12 +35,14 @@ def encode_bson(doc: dict) -> bytes:
         if v is None:
             return b"\x0a" + key
         raise TypeError(type(v))
+
     body = b"".join(elem(str(k), v) for k, v in doc.items())
     return struct.pack("<i", len(body) + 5) + body + b"\x00"
 
 
 def plain(v):
     import datetime as dt
+
     if isinstance(v, dict):
         return {k: plain(x) for k, x in v.items()}
     if isinstance(v, list):
@@ -55,6 +59,7 @@ def trimmed_xror_doc(path, n_frames: int, n_events: int) -> dict:
     import numpy as np
 
     from generator.replay.bson_lite import decode_bson
+
     doc = plain(decode_bson(open(path, "rb").read()))
     fr = fpzip.decompress(doc["frames"])[0, 0, :n_frames]
     doc["frames"] = fpzip.compress(np.ascontiguousarray(fr, np.float32))

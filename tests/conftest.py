@@ -48,6 +48,7 @@ def mini_world(tmp_path_factory) -> Path:
 
 def copy_world(src: Path, dst: Path) -> Path:
     import shutil
+
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns("generator", "splits"))
     return dst
 
@@ -76,12 +77,17 @@ def panel_split(n_players: int, noise: float = 0.0):
 
     from psp.splits import Split
 
-    main = pd.DataFrame({"player_id": np.repeat([f"p{i:02d}" for i in range(n_players)], 8),
-                         "map_id": [f"m{j:02d}" for j in range(8)] * n_players})
+    main = pd.DataFrame(
+        {
+            "player_id": np.repeat([f"p{i:02d}" for i in range(n_players)], 8),
+            "map_id": [f"m{j:02d}" for j in range(8)] * n_players,
+        }
+    )
     main["score"] = np.repeat(np.linspace(0.3, 0.9, n_players), 8)
     if noise:
         main["score"] += np.random.default_rng(0).normal(0, noise, len(main))
     test = pd.DataFrame({"player_id": ["h1", "h2"], "map_id": ["n1", "n2"], "score": [0.5, 0.6]})
     train = pd.DataFrame({"player_id": ["h1", "h2", "h1"], "map_id": ["r1", "r1", "r2"], "score": [0.5, 0.6, 0.7]})
-    return Split("paper", train, test, 0, main=main, holdout_players=("h1", "h2"),
-                 holdout_maps=("n1", "n2", "r1", "r2"))
+    return Split(
+        "paper", train, test, 0, main=main, holdout_players=("h1", "h2"), holdout_maps=("n1", "n2", "r1", "r2")
+    )

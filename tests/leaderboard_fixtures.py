@@ -13,29 +13,57 @@ from pathlib import Path
 RANKS = {"Easy": 1, "Normal": 3, "Hard": 5, "Expert": 7, "ExpertPlus": 9}
 
 
-def write_map(folder: Path, notes: dict[str, int], bpm: float = 120.0, njs: float = 10.0,
-              bombs: int = 0, walls: int = 0) -> Path:
+def write_map(
+    folder: Path, notes: dict[str, int], bpm: float = 120.0, njs: float = 10.0, bombs: int = 0, walls: int = 0
+) -> Path:
     """A v2 map folder with one Standard difficulty per ``notes`` entry (difficulty → note count): notes every
     half beat alternating hands, down then up, from beat 4; ``bombs`` and ``walls`` after them."""
     folder.mkdir(parents=True, exist_ok=True)
     beatmaps = []
     for diff, n in notes.items():
         fname = f"{diff}Standard.dat"
-        ns = [{"_time": 4 + 0.5 * i, "_lineIndex": 1 + (i % 2), "_lineLayer": 0, "_type": i % 2,
-               "_cutDirection": 1 if (i // 2) % 2 == 0 else 0} for i in range(n)]
+        ns = [
+            {
+                "_time": 4 + 0.5 * i,
+                "_lineIndex": 1 + (i % 2),
+                "_lineLayer": 0,
+                "_type": i % 2,
+                "_cutDirection": 1 if (i // 2) % 2 == 0 else 0,
+            }
+            for i in range(n)
+        ]
         end = 4 + 0.5 * n
-        ns += [{"_time": end + 1 + i, "_lineIndex": 0, "_lineLayer": 0, "_type": 3, "_cutDirection": 0}
-               for i in range(bombs)]
-        obs = [{"_time": end + 1 + bombs + i, "_lineIndex": 3, "_type": 0, "_duration": 0.5, "_width": 1}
-               for i in range(walls)]
-        (folder / fname).write_text(json.dumps({"_version": "2.0.0", "_notes": ns, "_obstacles": obs,
-                                                "_events": []}))
-        beatmaps.append({"_difficulty": diff, "_difficultyRank": RANKS[diff], "_beatmapFilename": fname,
-                         "_noteJumpMovementSpeed": njs, "_noteJumpStartBeatOffset": 0})
-    info = {"_version": "2.0.0", "_songName": folder.name, "_songSubName": "", "_songAuthorName": "test",
-            "_levelAuthorName": "test", "_beatsPerMinute": bpm, "_songTimeOffset": 0, "_songFilename": "song.egg",
-            "_coverImageFilename": "cover.jpg", "_environmentName": "DefaultEnvironment",
-            "_difficultyBeatmapSets": [{"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": beatmaps}]}
+        ns += [
+            {"_time": end + 1 + i, "_lineIndex": 0, "_lineLayer": 0, "_type": 3, "_cutDirection": 0}
+            for i in range(bombs)
+        ]
+        obs = [
+            {"_time": end + 1 + bombs + i, "_lineIndex": 3, "_type": 0, "_duration": 0.5, "_width": 1}
+            for i in range(walls)
+        ]
+        (folder / fname).write_text(json.dumps({"_version": "2.0.0", "_notes": ns, "_obstacles": obs, "_events": []}))
+        beatmaps.append(
+            {
+                "_difficulty": diff,
+                "_difficultyRank": RANKS[diff],
+                "_beatmapFilename": fname,
+                "_noteJumpMovementSpeed": njs,
+                "_noteJumpStartBeatOffset": 0,
+            }
+        )
+    info = {
+        "_version": "2.0.0",
+        "_songName": folder.name,
+        "_songSubName": "",
+        "_songAuthorName": "test",
+        "_levelAuthorName": "test",
+        "_beatsPerMinute": bpm,
+        "_songTimeOffset": 0,
+        "_songFilename": "song.egg",
+        "_coverImageFilename": "cover.jpg",
+        "_environmentName": "DefaultEnvironment",
+        "_difficultyBeatmapSets": [{"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": beatmaps}],
+    }
     (folder / "Info.dat").write_text(json.dumps(info))
     return folder
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import copy_world
+
 from psp.agents import AGENT, agent_panel, agent_training_rows
 from psp.cli import main
 from psp.experiment import training_rows
@@ -31,13 +31,46 @@ K_ARGS = ["--n-traj", "4", "--shard-size", "16", "--no-trajectories", "--quiet"]
 def fitted(mini_world, tmp_path_factory):
     """Mini world + micro model + K rows with a 3-agent panel + oracle rows with it + a fitted recommender."""
     ws = copy_world(mini_world, tmp_path_factory.mktemp("agents") / "ws")
-    assert main(["train-generator", "--workspace", str(ws), "--steps", "20", "--preset", "micro", "--quiet",
-                 "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "train-generator",
+                "--workspace",
+                str(ws),
+                "--steps",
+                "20",
+                "--preset",
+                "micro",
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert main(["generate", "--workspace", str(ws), "--agents-per-map", "3", *K_ARGS]) == 0
-    assert main(["generate", "--workspace", str(ws), "--synthetic", "oracle", "--agents-per-map", "3",
-                 "--quiet"]) == 0
-    assert main(["fit", "--workspace", str(ws), "--synthetic", "K,K-agents,oracle,oracle-agents", "--seeds", "1",
-                 "--recommender-seeds", "1", "--model", "sgd", "--epochs", "20", "--quiet"]) == 0
+    assert main(["generate", "--workspace", str(ws), "--synthetic", "oracle", "--agents-per-map", "3", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--workspace",
+                str(ws),
+                "--synthetic",
+                "K,K-agents,oracle,oracle-agents",
+                "--seeds",
+                "1",
+                "--recommender-seeds",
+                "1",
+                "--model",
+                "sgd",
+                "--epochs",
+                "20",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return ws
 
 
@@ -47,7 +80,7 @@ def test_panel_is_deterministic_spans_skill_and_is_never_held_out(fitted):
     pd.testing.assert_frame_equal(a, b)
     assert list(a["stratum"]) == [0, 1, 2, 3] and a["skill"].is_monotonic_increasing
     assert not set(a["player_id"]) & set(split.holdout_players)
-    assert not agent_panel(split, 4, 1)["player_id"].equals(a["player_id"])   # another seed, other draws
+    assert not agent_panel(split, 4, 1)["player_id"].equals(a["player_id"])  # another seed, other draws
     with pytest.raises(Exception, match="agents asked for"):
         agent_panel(split, 10_000, 0)
 
@@ -71,7 +104,7 @@ def test_agent_rows_are_flagged_and_leave_the_paper_rows_alone(fitted):
     syn = rows[rows["source"] == "oracle"]
     test = set(map(tuple, split.test[["player_id", "map_id"]].to_numpy()))
     assert len(syn) == len(ag) and set(syn["player_id"]) == set(panel["players"])
-    assert not test & set(map(tuple, syn[["player_id", "map_id"]].to_numpy()))   # no own player of N
+    assert not test & set(map(tuple, syn[["player_id", "map_id"]].to_numpy()))  # no own player of N
     assert len(agent_training_rows(split, None, ("K",))) == 0
 
 
@@ -103,7 +136,7 @@ def test_cold_start_ranks_new_maps_and_a_second_call_simulates_nothing(fitted, t
     capsys.readouterr()
     assert main(args) == 0
     cold = json.loads(capsys.readouterr().out)
-    assert cold["simulated"] == 2 * 4 and cold["agents"] == 3       # (player + 3 agents) × 2 maps
+    assert cold["simulated"] == 2 * 4 and cold["agents"] == 3  # (player + 3 agents) × 2 maps
     recs = cold["recommendations"]
     assert len(recs) == 2 and recs[0]["p_band"] >= recs[1]["p_band"]
     assert all(0 <= r["p_band"] <= 1 and r["y_std"] >= 0 for r in recs)
@@ -126,10 +159,25 @@ def test_cold_start_ranks_new_maps_and_a_second_call_simulates_nothing(fitted, t
 
 def _info(root: Path, sets: list[tuple[str, str]]) -> Path:
     root.mkdir(parents=True, exist_ok=True)
-    info = {"_version": "2.0.0", "_songName": "t", "_beatsPerMinute": 120, "_difficultyBeatmapSets": [
-        {"_beatmapCharacteristicName": char, "_difficultyBeatmaps": [
-            {"_difficulty": diff, "_beatmapFilename": f"{diff}{char}.dat", "_noteJumpMovementSpeed": 16,
-             "_noteJumpStartBeatOffset": 0}]} for char, diff in sets]}
+    info = {
+        "_version": "2.0.0",
+        "_songName": "t",
+        "_beatsPerMinute": 120,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": char,
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": diff,
+                        "_beatmapFilename": f"{diff}{char}.dat",
+                        "_noteJumpMovementSpeed": 16,
+                        "_noteJumpStartBeatOffset": 0,
+                    }
+                ],
+            }
+            for char, diff in sets
+        ],
+    }
     (root / "Info.dat").write_text(json.dumps(info))
     return root
 
@@ -138,14 +186,18 @@ def _dense_map(root: Path) -> Path:
     """120 BPM, 30 s: a note every 2 s, and 8 notes per second from 14 to 18 s."""
     _info(root, [("Standard", "Expert")])
     beats = list(np.arange(4, 60, 4.0)) + list(np.arange(28, 36, 0.25))
-    notes = [{"b": float(b), "x": int(i % 4), "y": int((i // 4) % 3), "c": int(i % 2), "d": int(i % 2), "a": 0}
-             for i, b in enumerate(sorted(set(beats)))]
-    (root / "ExpertStandard.dat").write_text(json.dumps({"version": "3.2.0", "colorNotes": notes, "bombNotes": [],
-                                                          "obstacles": [], "bpmEvents": []}))
+    notes = [
+        {"b": float(b), "x": int(i % 4), "y": int((i // 4) % 3), "c": int(i % 2), "d": int(i % 2), "a": 0}
+        for i, b in enumerate(sorted(set(beats)))
+    ]
+    (root / "ExpertStandard.dat").write_text(
+        json.dumps({"version": "3.2.0", "colorNotes": notes, "bombNotes": [], "obstacles": [], "bpmEvents": []})
+    )
     return root
 
 
 def test_playtest_peak_lies_in_the_dense_section_and_the_report_is_written(fitted, tmp_path):
+    from generator.rollout.selection import selection_words
     from psp.playtest import playtest
     from reports.build import write_tree
     from reports.playtest import peak_second, playtest_report
@@ -156,6 +208,7 @@ def test_playtest_peak_lies_in_the_dense_section_and_the_report_is_written(fitte
     paths = write_tree(playtest_report(data), {"html": tmp_path / "p.html", "pdf": tmp_path / "p.pdf"})
     html = paths["html"].read_text()
     assert html.count("<img") >= 3 and "Where players fail" in html
+    assert data.n_traj == 4 and f"{selection_words(data.selection, 4)} a chunk" in html
     assert paths["pdf"].read_bytes()[:5] == b"%PDF-"
 
 
@@ -175,15 +228,20 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(fitted, tmp_path, capsys,
         _dense_map(maps / "dense")
         player = "ghost"
     capsys.readouterr()
-    for cmd in (["recommend", "--workspace", str(ws), "--player", player, "--maps", str(maps), *extra],
-                ["playtest", "--workspace", str(ws), "--map", str(next(maps.iterdir())), "--agents", "2",
-                 "--quiet", *extra]):
+    for cmd in (
+        ["recommend", "--workspace", str(ws), "--player", player, "--maps", str(maps), *extra],
+        ["playtest", "--workspace", str(ws), "--map", str(next(maps.iterdir())), "--agents", "2", "--quiet", *extra],
+    ):
         if case == "player" and cmd[0] == "playtest":
             continue
         assert main(cmd) == 1, cmd
         err = capsys.readouterr().err
-        want = {"unparsable": "Info.dat", "rotating": "360Degree", "difficulty": "no difficulty 'Easy'",
-                "player": "unknown player 'ghost'"}[case]
+        want = {
+            "unparsable": "Info.dat",
+            "rotating": "360Degree",
+            "difficulty": "no difficulty 'Easy'",
+            "player": "unknown player 'ghost'",
+        }[case]
         assert err.startswith("error:") and want in err, err
         assert not Workspace.at(ws).coldstart_dir.exists()
         assert not list(Workspace.at(ws).report_dir.glob("playtest-*"))

@@ -11,8 +11,14 @@ from psp.baselines import BiasesBaseline, MapFeaturesBaseline, MeanBaseline, Pla
 
 
 def rows():
-    return pd.DataFrame({"player_id": ["a", "a", "b", "b", "c", "a"], "map_id": ["x", "y", "x", "z", "y", "z"],
-                         "score": [0.9, 0.7, 0.6, 0.3, 0.5, 0.1], "source": ["human"] * 5 + ["K"]})
+    return pd.DataFrame(
+        {
+            "player_id": ["a", "a", "b", "b", "c", "a"],
+            "map_id": ["x", "y", "x", "z", "y", "z"],
+            "score": [0.9, 0.7, 0.6, 0.3, 0.5, 0.1],
+            "source": ["human"] * 5 + ["K"],
+        }
+    )
 
 
 def test_mean_uses_human_rows_only():
@@ -54,10 +60,17 @@ def test_no_human_rows_is_an_error():
 
 # ---------------------------------------------------------------- leaderboard baselines (issue 24)
 
+
 def board():
     """A balanced board: a scores 0.9 on x and 0.7 on y, b 0.5 and 0.3 (mean 0.6, players ±0.2, maps ±0.1)."""
-    return pd.DataFrame({"player_id": ["a", "a", "b", "b"], "map_id": ["x", "y", "x", "y"],
-                         "score": [0.9, 0.7, 0.5, 0.3], "source": "human"})
+    return pd.DataFrame(
+        {
+            "player_id": ["a", "a", "b", "b"],
+            "map_id": ["x", "y", "x", "y"],
+            "score": [0.9, 0.7, 0.5, 0.3],
+            "source": "human",
+        }
+    )
 
 
 def test_player_bias_by_hand():

@@ -12,8 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generator.beatmap import (KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL, effective_njs,
-                               half_jump_beats, jump_distance, jump_duration, load_beatmap, mirror, read_info)
+from generator.beatmap import (
+    KIND_ARC_HEAD,
+    KIND_CHAIN_HEAD,
+    KIND_CHAIN_LINK,
+    KIND_NORMAL,
+    effective_njs,
+    half_jump_beats,
+    jump_distance,
+    jump_duration,
+    load_beatmap,
+    mirror,
+    read_info,
+)
 from generator.beatmap.tempo import from_bpm_events, read_audio_data
 from generator.errors import MapError
 
@@ -33,12 +44,14 @@ def maps_dir(real_data: Path) -> Path:
 
 def read_bsor(path: Path):
     from bsor.Bsor import make_bsor
+
     logging.getLogger().setLevel(logging.WARNING)  # py-bsor logs every section at INFO
     with open(path, "rb") as f:
         return make_bsor(f)
 
 
 # ---------------------------------------------------------------- every shared map parses, counts match the JSON
+
 
 def _expected_counts(path: Path) -> tuple[int, int, int]:
     """(colour notes incl. chain links, bombs, walls) straight from the raw JSON."""
@@ -90,6 +103,7 @@ def test_parsing_is_fast(real_data):
 
 # ---------------------------------------------------------------- replays are the judge of note times
 
+
 @pytest.mark.parametrize("replay,folder,difficulty", REPLAYS)
 def test_note_times_and_ids_match_the_replay(real_data, replay, folder, difficulty):
     rep = read_bsor(real_data / "replays" / f"{replay}.bsor")
@@ -124,6 +138,7 @@ def test_king_for_a_day_ignores_editor_bpm_changes(real_data):
 
 # ---------------------------------------------------------------- v3 BPM change, by hand
 
+
 def test_v3_bpm_change_by_hand(real_data):
     folder = maps_dir(real_data) / "i-bet-youll-forget"
     bm = load_beatmap(folder, "ExpertPlus")
@@ -134,6 +149,7 @@ def test_v3_bpm_change_by_hand(real_data):
         i = np.flatnonzero(np.isclose(bm.notes.beat, beat))
         assert i.size
         return bm.notes.time[i[0]]
+
     # before the change (139 BPM from beat 0): beat 9 → 9·60/139 = 3.884892086 s; beat 40 → 17.266187050 s
     assert t_of(9) == pytest.approx(3.884892086, abs=1e-8)
     assert t_of(40) == pytest.approx(17.266187050, abs=1e-8)
@@ -192,6 +208,7 @@ def test_chain_links_in_v3(real_data):
 
 # ---------------------------------------------------------------- v4 index references, by hand
 
+
 def test_v4_index_references_by_hand(real_data):
     folder = maps_dir(real_data) / "test-track-v4"
     info = read_info(folder)
@@ -202,8 +219,7 @@ def test_v4_index_references_by_hand(real_data):
     assert bm.tempo.bpms[0] == pytest.approx(bpm, rel=1e-12)
     # colorNotes[0] {b4, i0} → colorNotesData[0] {x1 y0 c0 d1}; colorNotes[1] {b4, i1} → {x2 y0 c1 d1}
     # colorNotes[2] {b5, i2} → {x1 y0 c0 d3}; colorNotes[3] {b5, i3} → {x2 y0 c1 d2}
-    got = [(bm.notes.beat[k], bm.notes.x[k], bm.notes.y[k], bm.notes.color[k], bm.notes.direction[k])
-           for k in range(4)]
+    got = [(bm.notes.beat[k], bm.notes.x[k], bm.notes.y[k], bm.notes.color[k], bm.notes.direction[k]) for k in range(4)]
     assert got == [(4, 1, 0, 0, 1), (4, 2, 0, 1, 1), (5, 1, 0, 0, 3), (5, 2, 0, 1, 2)]
     assert bm.notes.time[0] == pytest.approx(4 * 60 / bpm, abs=1e-12)
 
@@ -230,6 +246,7 @@ def test_v4_index_references_by_hand(real_data):
 
 
 # ---------------------------------------------------------------- the jump rule
+
 
 def test_jump_rule_by_hand():
     # as-it-was Normal: 174 BPM (beat 0.344828 s), NJS 13, offset −2: 13·0.344828·4 = 17.93 ≤ 17.999 → 4 beats,
@@ -281,6 +298,7 @@ def test_replay_jump_distance_is_the_players_setting(real_data):
 
 # ---------------------------------------------------------------- mirroring
 
+
 def _same(a, b):
     for part in ("notes", "bombs", "walls"):
         pa, pb = getattr(a, part), getattr(b, part)
@@ -304,22 +322,45 @@ def test_mirror_is_an_involution(real_data):
 
 def _tiny_v3(tmp_path: Path, notes, obstacles=(), chains=()) -> Path:
     """A 120 BPM v3 map folder with one Expert Standard difficulty ``E.dat``."""
-    info = {"_version": "2.0.0", "_songName": "t", "_beatsPerMinute": 120, "_difficultyBeatmapSets": [
-        {"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": [
-            {"_difficulty": "Expert", "_beatmapFilename": "E.dat", "_noteJumpMovementSpeed": 16,
-             "_noteJumpStartBeatOffset": 0}]}]}
+    info = {
+        "_version": "2.0.0",
+        "_songName": "t",
+        "_beatsPerMinute": 120,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": "Standard",
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": "Expert",
+                        "_beatmapFilename": "E.dat",
+                        "_noteJumpMovementSpeed": 16,
+                        "_noteJumpStartBeatOffset": 0,
+                    }
+                ],
+            }
+        ],
+    }
     (tmp_path / "Info.dat").write_text(json.dumps(info))
-    diff = {"version": "3.2.0", "colorNotes": list(notes), "bombNotes": [], "obstacles": list(obstacles),
-            "burstSliders": list(chains), "sliders": [], "bpmEvents": []}
+    diff = {
+        "version": "3.2.0",
+        "colorNotes": list(notes),
+        "bombNotes": [],
+        "obstacles": list(obstacles),
+        "burstSliders": list(chains),
+        "sliders": [],
+        "bpmEvents": [],
+    }
     (tmp_path / "E.dat").write_text(json.dumps(diff))
     return tmp_path
 
 
 def test_mirror_specific_mapping(tmp_path):
-    notes = [{"b": 1, "x": 0, "y": 0, "c": 0, "d": 2, "a": 10},   # red left at lane 0
-             {"b": 2, "x": 1, "y": 1, "c": 1, "d": 4, "a": 0},    # blue up-left at lane 1
-             {"b": 3, "x": 3, "y": 2, "c": 0, "d": 7, "a": 0},    # red down-right at lane 3
-             {"b": 4, "x": 2, "y": 0, "c": 1, "d": 0, "a": 0}]    # blue up
+    notes = [
+        {"b": 1, "x": 0, "y": 0, "c": 0, "d": 2, "a": 10},  # red left at lane 0
+        {"b": 2, "x": 1, "y": 1, "c": 1, "d": 4, "a": 0},  # blue up-left at lane 1
+        {"b": 3, "x": 3, "y": 2, "c": 0, "d": 7, "a": 0},  # red down-right at lane 3
+        {"b": 4, "x": 2, "y": 0, "c": 1, "d": 0, "a": 0},
+    ]  # blue up
     walls = [{"b": 1, "d": 1, "x": 0, "y": 0, "w": 2, "h": 5}, {"b": 2, "d": 1, "x": 1, "y": 2, "w": 1, "h": 3}]
     bm = load_beatmap(_tiny_v3(tmp_path, notes, walls))
     m = mirror(bm)
@@ -332,6 +373,7 @@ def test_mirror_specific_mapping(tmp_path):
 
 
 # ---------------------------------------------------------------- errors name the file and field
+
 
 def test_unknown_difficulty_and_characteristic_list_what_exists(real_data):
     folder = maps_dir(real_data) / "king-for-a-day"
@@ -370,10 +412,23 @@ def test_bad_files_raise_map_error_with_field(tmp_path):
 
 
 def test_v2_errors_and_v4_index_out_of_range(tmp_path):
-    info = {"_version": "2.0.0", "_beatsPerMinute": 100, "_difficultyBeatmapSets": [
-        {"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": [
-            {"_difficulty": "Hard", "_beatmapFilename": "H.dat", "_noteJumpMovementSpeed": 10,
-             "_noteJumpStartBeatOffset": 0}]}]}
+    info = {
+        "_version": "2.0.0",
+        "_beatsPerMinute": 100,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": "Standard",
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": "Hard",
+                        "_beatmapFilename": "H.dat",
+                        "_noteJumpMovementSpeed": 10,
+                        "_noteJumpStartBeatOffset": 0,
+                    }
+                ],
+            }
+        ],
+    }
     (tmp_path / "Info.dat").write_text(json.dumps(info))
     notes = [{"_time": 1, "_lineIndex": 0, "_lineLayer": 0, "_type": 0, "_cutDirection": 1}] * 3
     notes = [dict(n) for n in notes]
@@ -391,8 +446,9 @@ def test_v2_errors_and_v4_index_out_of_range(tmp_path):
     assert e.value.field == "_obstacles[0]._lineLayer"
     obstacles[0].update(_lineLayer=1, _height=2)
     events = [{"_time": 0, "_type": 1, "_value": 3}, {"_time": 2, "_type": 100, "_value": 0, "_floatValue": 200}]
-    (tmp_path / "H.dat").write_text(json.dumps({"_version": "2.6.0", "_notes": notes, "_obstacles": obstacles,
-                                                "_events": events}))
+    (tmp_path / "H.dat").write_text(
+        json.dumps({"_version": "2.6.0", "_notes": notes, "_obstacles": obstacles, "_events": events})
+    )
     bm = load_beatmap(tmp_path)
     assert (len(bm.notes), len(bm.bombs), bm.walls.y.tolist(), bm.walls.h.tolist()) == (2, 1, [1], [2])
     # a type-100 event is a BPM change the game honours: beats 0-2 at 100 BPM, then 200 BPM
@@ -433,19 +489,31 @@ def test_v4_edge_cases_direction_none_and_arcs(real_data):
 
 
 def test_arc_and_chain_heads_and_tails(tmp_path):
-    notes = [{"b": 1, "x": 1, "y": 0, "c": 0, "d": 1, "a": 0},   # arc head (red)
-             {"b": 2, "x": 1, "y": 0, "c": 1, "d": 1, "a": 0},   # same cell/time as nothing: plain blue
-             {"b": 3, "x": 2, "y": 1, "c": 0, "d": 0, "a": 0},   # arc tail (red)
-             {"b": 4, "x": 3, "y": 2, "c": 1, "d": 1, "a": 0}]   # chain head (blue, down)
-    root = _tiny_v3(tmp_path, notes, chains=[{"b": 4, "x": 3, "y": 2, "c": 1, "d": 1, "tb": 4.5, "tx": 3, "ty": 0,
-                                              "sc": 3, "s": 0.5}])
+    notes = [
+        {"b": 1, "x": 1, "y": 0, "c": 0, "d": 1, "a": 0},  # arc head (red)
+        {"b": 2, "x": 1, "y": 0, "c": 1, "d": 1, "a": 0},  # same cell/time as nothing: plain blue
+        {"b": 3, "x": 2, "y": 1, "c": 0, "d": 0, "a": 0},  # arc tail (red)
+        {"b": 4, "x": 3, "y": 2, "c": 1, "d": 1, "a": 0},
+    ]  # chain head (blue, down)
+    root = _tiny_v3(
+        tmp_path,
+        notes,
+        chains=[{"b": 4, "x": 3, "y": 2, "c": 1, "d": 1, "tb": 4.5, "tx": 3, "ty": 0, "sc": 3, "s": 0.5}],
+    )
     d = json.loads((root / "E.dat").read_text())
-    d["sliders"] = [{"b": 1, "c": 0, "x": 1, "y": 0, "d": 1, "mu": 1, "tb": 3, "tx": 2, "ty": 1, "tc": 0,
-                     "tmu": 1, "m": 0}]
+    d["sliders"] = [
+        {"b": 1, "c": 0, "x": 1, "y": 0, "d": 1, "mu": 1, "tb": 3, "tx": 2, "ty": 1, "tc": 0, "tmu": 1, "m": 0}
+    ]
     (root / "E.dat").write_text(json.dumps(d))
     bm = load_beatmap(root)
-    assert bm.notes.kind.tolist() == [KIND_ARC_HEAD, KIND_NORMAL, KIND_NORMAL, KIND_CHAIN_HEAD, KIND_CHAIN_LINK,
-                                      KIND_CHAIN_LINK]
+    assert bm.notes.kind.tolist() == [
+        KIND_ARC_HEAD,
+        KIND_NORMAL,
+        KIND_NORMAL,
+        KIND_CHAIN_HEAD,
+        KIND_CHAIN_LINK,
+        KIND_CHAIN_LINK,
+    ]
     assert bm.metadata["arc_tail_notes"] == [2]
     # 2 links at beats 4.25, 4.5; straight drop from y 2 to 0 (p1 = (3, 1)) with squish 0.5:
     # t = 0.25, 0.5 → y = 2·(1 − t) = 1.5, 1.0

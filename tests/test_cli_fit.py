@@ -36,8 +36,16 @@ def fitted_ws(tmp_path_factory):
 def test_fit_workspace_outputs(fitted_ws, capsys):
     fit = fitted_ws / "fit"
     metrics = json.loads((fit / "metrics.json").read_text())
-    assert set(metrics["configs"]) == {"mean", "biases", "player_sim:K", "player_sim:P",
-                                       "fm:none", "fm:K", "fm:P", "fm:KP"}
+    assert set(metrics["configs"]) == {
+        "mean",
+        "biases",
+        "player_sim:K",
+        "player_sim:P",
+        "fm:none",
+        "fm:K",
+        "fm:P",
+        "fm:KP",
+    }
     assert metrics["meta"]["split"] == "paper" and metrics["meta"]["preset"] == "tuned"
     pred = pd.read_csv(fit / "predictions.csv")
     assert list(pred.columns) == ["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]
@@ -49,8 +57,25 @@ def test_fit_workspace_outputs(fitted_ws, capsys):
 def test_fit_selected_configs_and_sweep(tmp_path):
     ws = make_workspace(tmp_path / "WS", sources=("K",))
     out = tmp_path / "out"
-    rc = main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--sweep", "--embed", "4",
-               "--recommender-seeds", "0", "--out", str(out), *FAST])
+    rc = main(
+        [
+            "fit",
+            "--workspace",
+            str(ws),
+            "--synthetic",
+            "K",
+            "--seeds",
+            "1",
+            "--sweep",
+            "--embed",
+            "4",
+            "--recommender-seeds",
+            "0",
+            "--out",
+            str(out),
+            *FAST,
+        ]
+    )
     assert rc == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert {"fm:none", "fm:K", "player_sim:K"} <= set(metrics["configs"]) and "fm:P" not in metrics["configs"]
@@ -63,8 +88,24 @@ def test_fit_scores_pairs(tmp_path):
     csv = tmp_path / "mine.csv"
     human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)  # no source column: all human
     out = tmp_path / "out"
-    rc = main(["fit", "--scores", str(csv), "--split", "pairs", "--test-fraction", "0.2", "--seeds", "1",
-               "--recommender-seeds", "1", "--out", str(out), *FAST])
+    rc = main(
+        [
+            "fit",
+            "--scores",
+            str(csv),
+            "--split",
+            "pairs",
+            "--test-fraction",
+            "0.2",
+            "--seeds",
+            "1",
+            "--recommender-seeds",
+            "1",
+            "--out",
+            str(out),
+            *FAST,
+        ]
+    )
     assert rc == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["configs"]) == {"mean", "biases", "fm"}
@@ -83,12 +124,15 @@ def test_bad_table_exits_1_and_writes_nothing(tmp_path, capsys):
     assert not (ws / "fit").exists() and not (ws / "splits").exists()
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--workspace", "{tmp}/nope"], "workspace folder not found"),
-    (["--scores", "{tmp}/x.csv"], "--scores needs --out DIR"),
-    (["--scores", "{tmp}/x.csv", "--out", "{tmp}/o"], "file not found"),
-    ([], "give exactly one of --workspace WS or --scores FILE"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--workspace", "{tmp}/nope"], "workspace folder not found"),
+        (["--scores", "{tmp}/x.csv"], "--scores needs --out DIR"),
+        (["--scores", "{tmp}/x.csv", "--out", "{tmp}/o"], "file not found"),
+        ([], "give exactly one of --workspace WS or --scores FILE"),
+    ],
+)
 def test_usage_errors(tmp_path, capsys, argv, words):
     assert main(["fit", *[a.format(tmp=tmp_path) for a in argv], *FAST]) == 1
     assert words in capsys.readouterr().err
@@ -110,6 +154,7 @@ def test_help_has_examples(capsys):
 
 def test_unavailable_device_fails_before_writing(tmp_path, capsys, monkeypatch):
     import torch
+
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     ws = make_workspace(tmp_path / "WS")
     assert main(["fit", "--workspace", str(ws), "--device", "cuda", *FAST]) == 1
@@ -125,16 +170,40 @@ def test_cli_builds_one_request_and_makes_one_library_call(tmp_path, monkeypatch
 
     def fake_fit(request):
         seen.append(request)
-        return FitResult({"configs": {"mean": dict(mse=0.1, mse_se=0.01, r=None, n=3, fit_seconds=0.0)}}, "pairs",
-                         9, 3, tmp_path, notes=("note: hello",))
+        return FitResult(
+            {"configs": {"mean": dict(mse=0.1, mse_se=0.01, r=None, n=3, fit_seconds=0.0)}},
+            "pairs",
+            9,
+            3,
+            tmp_path,
+            notes=("note: hello",),
+        )
+
     monkeypatch.setattr(cli_fit, "fit", fake_fit)
-    assert main(["fit", "--scores", str(tmp_path / "x.csv"), "--out", str(tmp_path / "o"), "--seeds", "2",
-                 "--split", "maps", "--test-fraction", "0.3", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--scores",
+                str(tmp_path / "x.csv"),
+                "--out",
+                str(tmp_path / "o"),
+                "--seeds",
+                "2",
+                "--split",
+                "maps",
+                "--test-fraction",
+                "0.3",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     (req,) = seen
     assert isinstance(req, FitRequest) and req.seeds == 2 and req.split == "maps" and req.test_fraction == 0.3
     assert req.recommender_seeds is None and req.workspace is None and req.quiet
     with pytest.raises(Exception):
-        req.seeds = 3                                   # frozen
+        req.seeds = 3  # frozen
     out = capsys.readouterr()
     assert "note: hello" in out.err and "split pairs: 9 training pairs, 3 test pairs" in out.out
 
@@ -170,13 +239,31 @@ def test_fit_scores_maps_split(tmp_path):
     csv = tmp_path / "mine.csv"
     human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)
     out = tmp_path / "out"
-    assert main(["fit", "--scores", str(csv), "--split", "maps", "--seeds", "1", "--recommender-seeds", "0",
-                 "--out", str(out), *FAST]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--scores",
+                str(csv),
+                "--split",
+                "maps",
+                "--seeds",
+                "1",
+                "--recommender-seeds",
+                "0",
+                "--out",
+                str(out),
+                *FAST,
+            ]
+        )
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text())
     assert set(m["configs"]) == {"mean", "player_bias", "fm"} and m["meta"]["split"] == "maps"
     test = pd.read_csv(out / "split" / "test.csv", dtype=str)
-    assert test["map_id"].nunique() == 8 and not set(test["map_id"]) & set(pd.read_csv(out / "split" / "train.csv",
-                                                                                      dtype=str)["map_id"])
+    assert test["map_id"].nunique() == 8 and not set(test["map_id"]) & set(
+        pd.read_csv(out / "split" / "train.csv", dtype=str)["map_id"]
+    )
     assert set(m["within_map"]) == {"mean", "player_bias", "fm"}
 
 
@@ -203,13 +290,34 @@ def _leaderboard_ws(root, n_maps=16):
 def test_fit_workspace_maps_split_names_every_model(tmp_path, capsys):
     ws = _leaderboard_ws(tmp_path / "WS")
     out = tmp_path / "out"
-    assert main(["fit", "--workspace", str(ws), "--split", "maps", "--seeds", "1", "--recommender-seeds", "0",
-                 "--out", str(out), *FAST]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--workspace",
+                str(ws),
+                "--split",
+                "maps",
+                "--seeds",
+                "1",
+                "--recommender-seeds",
+                "0",
+                "--out",
+                str(out),
+                *FAST,
+            ]
+        )
+        == 0
+    )
     names = {"mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents", "fm:K-agents+map_features"}
     m = json.loads((out / "metrics.json").read_text())
     assert set(m["configs"]) == names and set(m["by_difficulty"]) <= {"Easy", "Hard"}
     assert set(pd.read_csv(out / "predictions.csv")["model"]) == names
     assert "within r" in capsys.readouterr().out
-    assert main(["fit", "--workspace", str(ws), "--split", "maps", "--synthetic", "K", "--out", str(tmp_path / "o2"),
-                 *FAST]) == 1
+    assert (
+        main(
+            ["fit", "--workspace", str(ws), "--split", "maps", "--synthetic", "K", "--out", str(tmp_path / "o2"), *FAST]
+        )
+        == 1
+    )
     assert "unknown configuration 'K'" in capsys.readouterr().err and not (tmp_path / "o2").exists()

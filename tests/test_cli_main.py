@@ -20,8 +20,9 @@ def test_no_command_is_usage_error(capsys):
 
 
 def test_error_message_names_file_and_field():
-    err = MapError("expected a number, got 'abc'", file="maps/x/Info.dat", field="_beatsPerMinute",
-                   hint="fix the Info file")
+    err = MapError(
+        "expected a number, got 'abc'", file="maps/x/Info.dat", field="_beatsPerMinute", hint="fix the Info file"
+    )
     text = format_error(err)
     assert text.startswith("error: maps/x/Info.dat: _beatsPerMinute: expected a number")
     assert "hint: fix the Info file" in text

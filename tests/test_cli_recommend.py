@@ -6,9 +6,9 @@ import json
 
 import pandas as pd
 import pytest
+from test_cli_fit import FAST, make_workspace
 
 from psp.cli import main
-from test_cli_fit import FAST, make_workspace
 
 
 @pytest.fixture(scope="module")

@@ -24,24 +24,42 @@ def test_report_writes_default_paths(ws, capsys):
 
 
 def test_report_out_and_format(ws, tmp_path):
-    assert main(["report", "--workspace", str(ws), "--format", "html", "--out", str(tmp_path / "r.html"),
-                 "--bootstrap", "20", "--run", str(ws / "fit")]) == 0
+    assert (
+        main(
+            [
+                "report",
+                "--workspace",
+                str(ws),
+                "--format",
+                "html",
+                "--out",
+                str(tmp_path / "r.html"),
+                "--bootstrap",
+                "20",
+                "--run",
+                str(ws / "fit"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "r.html").exists() and not (tmp_path / "r.pdf").exists()
 
 
 def test_player_report_via_cli(ws):
-    assert main(["report", "--workspace", str(ws), "--player", "p0001", "--format", "html",
-                 "--band", "0.5,0.9"]) == 0
+    assert main(["report", "--workspace", str(ws), "--player", "p0001", "--format", "html", "--band", "0.5,0.9"]) == 0
     assert (ws / "report" / "player-p0001.html").exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--workspace", "{tmp}/missing"], "workspace folder does not exist"),
-    (["--workspace", "{ws}", "--format", "docx"], "expected formats"),
-    (["--workspace", "{ws}", "--run", "{tmp}/nofit"], "run folder does not exist"),
-    (["--workspace", "{ws}", "--player", "nobody", "--format", "html"], "unknown player"),
-    (["--workspace", "{ws}", "--bootstrap", "3"], "bootstrap"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--workspace", "{tmp}/missing"], "workspace folder does not exist"),
+        (["--workspace", "{ws}", "--format", "docx"], "expected formats"),
+        (["--workspace", "{ws}", "--run", "{tmp}/nofit"], "run folder does not exist"),
+        (["--workspace", "{ws}", "--player", "nobody", "--format", "html"], "unknown player"),
+        (["--workspace", "{ws}", "--bootstrap", "3"], "bootstrap"),
+    ],
+)
 def test_user_errors_exit_1_with_message(ws, tmp_path, capsys, argv, message):
     argv = [a.format(tmp=tmp_path, ws=ws) for a in argv]
     assert main(["report", *argv]) == 1
@@ -64,6 +82,7 @@ def test_help_has_examples(capsys):
 
 def test_report_on_a_folder_that_is_not_a_workspace_is_an_error(tmp_path, capsys):
     from psp.cli import main
+
     (tmp_path / "photos").mkdir()
     (tmp_path / "photos" / "a.jpg").write_bytes(b"x")
     assert main(["report", "--workspace", str(tmp_path / "photos"), "--format", "html"]) == 1

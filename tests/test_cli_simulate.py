@@ -8,14 +8,32 @@ import pytest
 
 from psp.cli import main
 
-KEYS = {"score", "n_notes", "n_good", "n_bad", "n_miss", "bomb_hits", "wall_hits", "notes",
-        "game_score_estimate", "recorded_score"}
+KEYS = {
+    "score",
+    "n_notes",
+    "n_good",
+    "n_bad",
+    "n_miss",
+    "bomb_hits",
+    "wall_hits",
+    "notes",
+    "game_score_estimate",
+    "recorded_score",
+}
 NOTE_KEYS = {"index", "time", "x", "y", "color", "direction", "outcome", "pre", "post", "swing"}
 
 
 def _args(real_data, *extra, replay="naughty-little-demon-easy.bsor", mapdir="naughty-little-demon"):
-    return ["simulate", "--map", str(real_data / "maps" / mapdir), "--replay", str(real_data / "replays" / replay),
-            "--device", "cpu", *extra]
+    return [
+        "simulate",
+        "--map",
+        str(real_data / "maps" / mapdir),
+        "--replay",
+        str(real_data / "replays" / replay),
+        "--device",
+        "cpu",
+        *extra,
+    ]
 
 
 def test_json_output(real_data, capsys):
@@ -52,15 +70,25 @@ def test_truncated_replay_is_a_clear_error(real_data, tmp_path, capsys):
     data = (real_data / "replays" / "naughty-little-demon-easy.bsor").read_bytes()
     bad = tmp_path / "cut.bsor"
     bad.write_bytes(data[: len(data) // 3])
-    rc = main(["simulate", "--map", str(real_data / "maps" / "naughty-little-demon"), "--replay", str(bad),
-               "--device", "cpu"])
+    rc = main(
+        ["simulate", "--map", str(real_data / "maps" / "naughty-little-demon"), "--replay", str(bad), "--device", "cpu"]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and "cut.bsor" in err and "Traceback" not in err
 
 
 def test_missing_map_folder_is_a_clear_error(real_data, tmp_path, capsys):
-    rc = main(["simulate", "--map", str(tmp_path / "nowhere"), "--replay",
-               str(real_data / "replays" / "naughty-little-demon-easy.bsor"), "--device", "cpu"])
+    rc = main(
+        [
+            "simulate",
+            "--map",
+            str(tmp_path / "nowhere"),
+            "--replay",
+            str(real_data / "replays" / "naughty-little-demon-easy.bsor"),
+            "--device",
+            "cpu",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and err.startswith("error:") and "Traceback" not in err
 

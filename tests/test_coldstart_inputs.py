@@ -9,17 +9,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import panel_split
 
 from generator.errors import MapError, TableError
 from psp.agents import AGENT, agent_pairs, agent_panel
 from psp.cli import main
 from psp.coldstart import read_new_maps
 from psp.experiment import training_rows
-from conftest import panel_split
+from psp.playtest import band_labels
 from psp.splits import Split
 from psp.tables import select_synthetic
 from reports.playtest import band_table, cell_rates, failure_timeline, peak_second
-from psp.playtest import band_labels
 
 
 def _split() -> Split:
@@ -31,7 +31,7 @@ def test_panel_takes_one_main_player_per_skill_stratum():
     a = agent_panel(split, 4, 0)
     pd.testing.assert_frame_equal(a, agent_panel(split, 4, 0))
     assert list(a["stratum"]) == [0, 1, 2, 3] and a["skill"].is_monotonic_increasing
-    strata = np.array_split(np.arange(20), 4)      # players p00..p19 are sorted by skill
+    strata = np.array_split(np.arange(20), 4)  # players p00..p19 are sorted by skill
     assert [int(p[1:]) in s for p, s in zip(a["player_id"], strata)] == [True] * 4
     assert len(agent_panel(split, 0, 0)) == 0
     with pytest.raises(TableError, match="21 agents asked for, but only 20 players"):
@@ -42,10 +42,18 @@ def test_panel_takes_one_main_player_per_skill_stratum():
 
 def test_agent_rows_are_selected_apart_and_never_on_a_test_pair():
     split = _split()
-    frame = pd.DataFrame({"player_id": ["h1", "h2", "p00", "p01", "h2", "p02"],
-                          "map_id": ["n1", "r1", "n1", "r2", "n2", "elsewhere"], "score": 0.5, "source": "K",
-                          "n_ref": 5, "n_traj": 32, "selection": "best",
-                          "exemplars": ["own", "own", AGENT, AGENT, AGENT, AGENT]})
+    frame = pd.DataFrame(
+        {
+            "player_id": ["h1", "h2", "p00", "p01", "h2", "p02"],
+            "map_id": ["n1", "r1", "n1", "r2", "n2", "elsewhere"],
+            "score": 0.5,
+            "source": "K",
+            "n_ref": 5,
+            "n_traj": 32,
+            "selection": "best",
+            "exemplars": ["own", "own", AGENT, AGENT, AGENT, AGENT],
+        }
+    )
     assert list(select_synthetic(frame)["player_id"]) == ["h1", "h2"]
     agents = select_synthetic(frame, exemplars=AGENT)
     assert list(agents["player_id"]) == ["p00", "p01", "h2", "p02"]
@@ -61,10 +69,26 @@ def test_agent_rows_are_selected_apart_and_never_on_a_test_pair():
 
 def _info(root: Path, sets) -> Path:
     root.mkdir(parents=True, exist_ok=True)
-    info = {"_version": "2.0.0", "_songName": "t", "_beatsPerMinute": 120, "_difficultyBeatmapSets": [
-        {"_beatmapCharacteristicName": char, "_difficultyBeatmaps": [
-            {"_difficulty": diff, "_beatmapFilename": f"{diff}{char}.dat", "_noteJumpMovementSpeed": 16,
-             "_noteJumpStartBeatOffset": 0} for diff in diffs]} for char, diffs in sets]}
+    info = {
+        "_version": "2.0.0",
+        "_songName": "t",
+        "_beatsPerMinute": 120,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": char,
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": diff,
+                        "_beatmapFilename": f"{diff}{char}.dat",
+                        "_noteJumpMovementSpeed": 16,
+                        "_noteJumpStartBeatOffset": 0,
+                    }
+                    for diff in diffs
+                ],
+            }
+            for char, diffs in sets
+        ],
+    }
     (root / "Info.dat").write_text(json.dumps(info))
     notes = [{"b": 4.0 + i, "x": i % 4, "y": 0, "c": i % 2, "d": 1, "a": 0} for i in range(8)]
     for char, diffs in sets:
@@ -104,17 +128,26 @@ def test_playtest_bad_map_exits_1_and_writes_nothing(tmp_path, capsys):
     assert main(["playtest", "--workspace", str(ws), "--map", str(tmp_path / "spin"), "--quiet"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "90Degree" in err and "Info.dat" in err
-    assert [p.name for p in ws.iterdir() if p.name != ".psp.lock"] == []   # the workspace lock (psp.locks) only
+    assert [p.name for p in ws.iterdir() if p.name != ".psp.lock"] == []  # the workspace lock (psp.locks) only
 
 
 def test_playtest_tables_count_failures_per_second_band_and_cell():
-    panel = band_labels(pd.DataFrame({"player_id": list("abcdefgh"), "skill": np.linspace(0.4, 0.9, 8),
-                                      "stratum": range(8)}))
+    panel = band_labels(
+        pd.DataFrame({"player_id": list("abcdefgh"), "skill": np.linspace(0.4, 0.9, 8), "stratum": range(8)})
+    )
     assert panel["band"].tolist() == [0, 0, 1, 1, 2, 2, 3, 3]
     assert panel["band_label"].iloc[0].startswith("weakest") and panel["band_label"].iloc[-1].startswith("strongest")
-    notes = pd.DataFrame({"player_id": ["a", "a", "a", "c", "c", "c"], "band": [0, 0, 0, 1, 1, 1],
-                          "time": [0.5, 3.2, 3.7, 0.5, 3.2, 3.7], "x": [0, 1, 1, 0, 1, 1], "y": [0, 2, 2, 0, 2, 2],
-                          "direction": [1, 0, 0, 1, 0, 0], "failed": [False, True, True, False, True, False]})
+    notes = pd.DataFrame(
+        {
+            "player_id": ["a", "a", "a", "c", "c", "c"],
+            "band": [0, 0, 0, 1, 1, 1],
+            "time": [0.5, 3.2, 3.7, 0.5, 3.2, 3.7],
+            "x": [0, 1, 1, 0, 1, 1],
+            "y": [0, 2, 2, 0, 2, 2],
+            "direction": [1, 0, 0, 1, 0, 0],
+            "failed": [False, True, True, False, True, False],
+        }
+    )
     edges, per_band = failure_timeline(notes, 4.0)
     assert list(edges) == [0, 1, 2, 3, 4] and list(per_band[0]) == [0, 0, 0, 2] and list(per_band[1]) == [0, 0, 0, 1]
     assert peak_second(notes, 4.0) == 3
@@ -129,21 +162,48 @@ def _playtest_data():
     from psp.playtest import PlaytestData
 
     rng = np.random.default_rng(0)
-    panel = band_labels(pd.DataFrame({"player_id": [f"p{i}" for i in range(8)], "skill": np.linspace(0.4, 0.9, 8),
-                                      "stratum": range(8)}))
+    panel = band_labels(
+        pd.DataFrame({"player_id": [f"p{i}" for i in range(8)], "skill": np.linspace(0.4, 0.9, 8), "stratum": range(8)})
+    )
     panel = panel.assign(score=np.linspace(0.5, 0.8, 8), bombs_hit=0, walls_hit=1)
     times = np.sort(rng.uniform(1, 20, 60))
-    notes = pd.concat([pd.DataFrame({"player_id": p, "band": b, "note": np.arange(60), "time": times,
-                                     "x": rng.integers(0, 4, 60), "y": rng.integers(0, 3, 60),
-                                     "direction": rng.integers(0, 9, 60), "failed": rng.random(60) < 0.3})
-                       for p, b in zip(panel["player_id"], panel["band"])], ignore_index=True)
-    return PlaytestData("song-abc123-Expert", "Song · Expert", "Expert", 20.0, panel, notes, times, 3, 2,
-                        {"difficulty": "Expert", "maps": 10, "denser_than": 0.4, "harder_than": 0.7,
-                         "scored_maps": 9}, 1.0)
+    notes = pd.concat(
+        [
+            pd.DataFrame(
+                {
+                    "player_id": p,
+                    "band": b,
+                    "note": np.arange(60),
+                    "time": times,
+                    "x": rng.integers(0, 4, 60),
+                    "y": rng.integers(0, 3, 60),
+                    "direction": rng.integers(0, 9, 60),
+                    "failed": rng.random(60) < 0.3,
+                }
+            )
+            for p, b in zip(panel["player_id"], panel["band"])
+        ],
+        ignore_index=True,
+    )
+    return PlaytestData(
+        "song-abc123-Expert",
+        "Song · Expert",
+        "Expert",
+        20.0,
+        panel,
+        notes,
+        times,
+        3,
+        2,
+        {"difficulty": "Expert", "maps": 10, "denser_than": 0.4, "harder_than": 0.7, "scored_maps": 9},
+        1.0,
+    )
 
 
-@pytest.mark.skipif(__import__("reports.render.browser", fromlist=["find_chromium"]).find_chromium() is None,
-                    reason="headless Chromium not installed (apt-get install chromium); .ci/run installs it")
+@pytest.mark.skipif(
+    __import__("reports.render.browser", fromlist=["find_chromium"]).find_chromium() is None,
+    reason="headless Chromium not installed (apt-get install chromium); .ci/run installs it",
+)
 def test_playtest_report_loads_in_headless_chromium(tmp_path):
     from reports.build import write_tree
     from reports.playtest import playtest_report

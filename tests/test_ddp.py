@@ -27,16 +27,37 @@ from psp.cli import main
 STEPS = 40
 LOSS_TOL = 0.15
 REPO = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "OMP_NUM_THREADS": "1"}     # 2 ranks on 2 cores: one thread each, as one process gets
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}  # 2 ranks on 2 cores: one thread each, as one process gets
 
 
 def train_cmd(ws: Path, ranks: int | None, *extra: str) -> list[str]:
-    psp = [sys.executable, "-m", "psp", "train-generator", "--workspace", str(ws), "--preset", "micro",
-           "--steps", str(STEPS), "--quiet", *extra]
+    psp = [
+        sys.executable,
+        "-m",
+        "psp",
+        "train-generator",
+        "--workspace",
+        str(ws),
+        "--preset",
+        "micro",
+        "--steps",
+        str(STEPS),
+        "--quiet",
+        *extra,
+    ]
     if ranks is None:
         return psp
-    return [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(ranks),
-            "-m", *psp[2:], "--distributed"]
+    return [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc-per-node",
+        str(ranks),
+        "-m",
+        *psp[2:],
+        "--distributed",
+    ]
 
 
 def run(cmd: list[str]) -> None:
@@ -62,6 +83,7 @@ def world(tmp_path_factory) -> Path:
 
 def copy_of(world: Path, dest: Path) -> Path:
     import shutil
+
     shutil.copytree(world, dest)
     return dest
 
@@ -71,14 +93,20 @@ def test_two_ranks_learn_like_one_process_and_resume_exactly(world, tmp_path):
     run(train_cmd(one, None, "--checkpoint-every", "0"))
     run(train_cmd(two, 2, "--checkpoint-every", "0"))
     a, b = curve(one), curve(two)
-    assert [r["samples"] for r in a] == [r["samples"] for r in b]          # the same global batch per step
+    assert [r["samples"] for r in a] == [r["samples"] for r in b]  # the same global batch per step
     mean_a = sum(float(r["loss"]) for r in a) / len(a)
     mean_b = sum(float(r["loss"]) for r in b) / len(b)
     assert abs(mean_a - mean_b) < LOSS_TOL, (mean_a, mean_b)
 
     killed = copy_of(world, tmp_path / "killed")
-    proc = subprocess.Popen(train_cmd(killed, 2, "--checkpoint-every", "0"), cwd=REPO, env=ENV,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        train_cmd(killed, 2, "--checkpoint-every", "0"),
+        cwd=REPO,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     ck = killed / "generator" / "checkpoint.pt"
     deadline = time.time() + 240
     while time.time() < deadline and not ck.exists() and proc.poll() is None:

@@ -18,7 +18,7 @@ def test_every_stage_parses_and_the_second_k_seed_follows_the_first():
     argvs = stages(_args())
     parsed = [parser.parse_args([a if a != "{held-out player}" else "p00001" for a in argv]) for argv in argvs]
     k = [p for p in parsed if getattr(p, "synthetic", None) == "K" and p.grid == "N,R"]
-    assert [p.seed for p in k] == [4, 5]                   # the averaged second rollout has its own seed
+    assert [p.seed for p in k] == [4, 5]  # the averaged second rollout has its own seed
     assert k[0].n_ref == "0,1,5" and k[1].n_ref == "5" and not k[1].trajectories and k[0].trajectories
     commands = [argv[0] for argv in argvs]
     assert commands.index("train-generator") < commands.index("generate") < commands.index("report")
@@ -29,8 +29,12 @@ def test_no_player_model_means_no_generate_stage():
 
 
 def test_the_summary_lists_each_stage_and_the_total():
-    text = summary([(_label(["world", "--scale", "tiny", "--out", "WS"]), 60.0),
-                    (_label(["fit", "--workspace", "WS", "--seed", "0"]), 30.5)])
+    text = summary(
+        [
+            (_label(["world", "--scale", "tiny", "--out", "WS"]), 60.0),
+            (_label(["fit", "--workspace", "WS", "--seed", "0"]), 30.5),
+        ]
+    )
     lines = text.splitlines()
     assert lines[1].split() == ["60.0", "s", "psp", "world", "--scale", "tiny"]
     assert lines[2].split() == ["30.5", "s", "psp", "fit", "--seed", "0"]

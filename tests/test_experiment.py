@@ -93,8 +93,10 @@ def test_kp_takes_the_experts_k_rows_beside_their_p_rows(world):
     _, synthetic, split = world
     maps = sorted(set(split.train.map_id) | set(split.test.map_id))[:6]
     experts = [(p, m) for p in ("x1", "x2") for m in maps]
-    refs = pd.concat([pd.DataFrame(experts, columns=["player_id", "map_id"]).assign(score=0.5, source=s)
-                      for s in ("P", "K")], ignore_index=True)
+    refs = pd.concat(
+        [pd.DataFrame(experts, columns=["player_id", "map_id"]).assign(score=0.5, source=s) for s in ("P", "K")],
+        ignore_index=True,
+    )
     by = {c: training_rows(split, synthetic, c, references=refs) for c in ("K", "P", "KP", "KP-own")}
     ref_rows = lambda f, s: f[f.player_id.isin(["x1", "x2"]) & (f.source == s)]  # noqa: E731
     assert len(ref_rows(by["KP"], "K")) == len(ref_rows(by["KP"], "P")) == len(experts)
@@ -105,40 +107,53 @@ def test_kp_takes_the_experts_k_rows_beside_their_p_rows(world):
 
 def test_within_group_r_by_hand():
     from psp.evaluation import within_group_r
+
     # map a: truth 1, 2, 3 / prediction 2, 2, 5 → deviations (-1, 0, 1), (-1, -1, 2); map b: one pair, left out
     got = within_group_r([1, 2, 3, 9], [2, 2, 5, 1], ["a", "a", "a", "b"])
     assert got["n"] == 3 and got["n_groups"] == 1
     assert got["r"] == pytest.approx(3 / np.sqrt(2 * 6))
-    assert np.isnan(within_group_r([1, 2], [3, 3], ["a", "a"])["r"])       # a constant prediction
+    assert np.isnan(within_group_r([1, 2], [3, 3], ["a", "a"])["r"])  # a constant prediction
 
 
 def test_run_maps_baselines_and_fms_on_the_same_held_out_maps(world, tmp_path):
     from psp.experiment import run_maps
     from psp.splits import maps_split
+
     human, synthetic, _ = world
     split = maps_split(human, test_fraction=0.2, seed=0)
     maps = sorted(human.frame.map_id.unique())
     truth = human.frame.groupby("map_id")["truth"].mean()
-    features = pd.DataFrame({"difficulty_hint": truth.reindex(maps).to_numpy(), "noise": np.arange(len(maps)) % 3},
-                            index=pd.Index(maps, name="map_id"))
-    agents = synthetic[synthetic.source == "K"].drop(columns=[c for c in synthetic.columns if c not in
-                                                              ("player_id", "map_id", "score", "source")])
+    features = pd.DataFrame(
+        {"difficulty_hint": truth.reindex(maps).to_numpy(), "noise": np.arange(len(maps)) % 3},
+        index=pd.Index(maps, name="map_id"),
+    )
+    agents = synthetic[synthetic.source == "K"].drop(
+        columns=[c for c in synthetic.columns if c not in ("player_id", "map_id", "score", "source")]
+    )
     agents = agents[agents.player_id.isin(sorted(agents.player_id.unique())[:8])]
     level = pd.Series(np.where(np.arange(len(maps)) % 2, "Hard", "Easy"), index=maps)
-    m = run_maps(split, tmp_path, map_features=features, agents=agents,
-                 configs=("map_features", "K-agents", "K-agents+map_features"), difficulty=level,
-                 seeds=[0], fm_params=FAST, progress=False)
+    m = run_maps(
+        split,
+        tmp_path,
+        map_features=features,
+        agents=agents,
+        configs=("map_features", "K-agents", "K-agents+map_features"),
+        difficulty=level,
+        seeds=[0],
+        fm_params=FAST,
+        progress=False,
+    )
     names = {"mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents", "fm:K-agents+map_features"}
     assert set(m["configs"]) == names and set(m["within_map"]) == names
     pred = pd.read_csv(tmp_path / "predictions.csv", dtype={"player_id": str, "map_id": str})
     assert set(pred.map_id) == set(split.holdout_maps) and set(pred.model) == names
     pairs = {n: set(zip(g.player_id, g.map_id)) for n, g in pred.groupby("model")}
-    assert len({frozenset(p) for p in pairs.values()}) == 1            # the same test pairs for every model
+    assert len({frozenset(p) for p in pairs.values()}) == 1  # the same test pairs for every model
     c = m["configs"]
-    assert c["map_features"]["mse"] < c["player_bias"]["mse"]         # the planted maps' difficulty is a feature
-    assert c["fm:K-agents"]["mse"] < c["player_bias"]["mse"]          # the agents played the held-out maps
+    assert c["map_features"]["mse"] < c["player_bias"]["mse"]  # the planted maps' difficulty is a feature
+    assert c["fm:K-agents"]["mse"] < c["player_bias"]["mse"]  # the agents played the held-out maps
     assert set(m["by_difficulty"]) <= {"Easy", "Hard"} and all(set(v) == names for v in m["by_difficulty"].values())
-    assert np.isnan(m["within_map"]["mean"]["within_map_r"])           # the mean ranks no one on a map
+    assert np.isnan(m["within_map"]["mean"]["within_map_r"])  # the mean ranks no one on a map
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     assert on_disk["meta"]["model_features"]["fm:map_features"] == ["difficulty_hint", "noise"]
     assert on_disk["meta"]["model_features"]["fm:K-agents"] == []

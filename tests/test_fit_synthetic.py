@@ -17,16 +17,25 @@ from psp.tables import ORACLE, load_scores, load_synthetic, select_synthetic, sy
 FAST = ["--iters", "6", "--seeds", "1", "--quiet"]
 # (n_ref, n_traj, selection, exemplars) -> offset added to the planted K score; only (5, 32, best, own) is K's
 # prediction, every other variant is far off so that a wrong choice or an average shows in the numbers
-VARIANTS = {(5, 32, "best", "own"): 0.0, (5, 16, "best", "own"): -0.3, (1, 32, "best", "own"): -0.2,
-            (0, 32, "best", "own"): -0.4, (5, 1, "argmax", "own"): -0.5, (5, 32, "best", "elite"): +0.3}
+VARIANTS = {
+    (5, 32, "best", "own"): 0.0,
+    (5, 16, "best", "own"): -0.3,
+    (1, 32, "best", "own"): -0.2,
+    (0, 32, "best", "own"): -0.4,
+    (5, 1, "argmax", "own"): -0.5,
+    (5, 32, "best", "elite"): +0.3,
+}
 
 
 def variant_frame(k: pd.DataFrame) -> pd.DataFrame:
     """Every variant of every K row, in the generator's K.csv layout."""
     out = []
     for (n_ref, n_traj, sel, ex), off in VARIANTS.items():
-        out.append(k.assign(score=np.clip(k["score"] + off, 0, 1), n_ref=n_ref, n_traj=n_traj, selection=sel,
-                            exemplars=ex, seed=0))
+        out.append(
+            k.assign(
+                score=np.clip(k["score"] + off, 0, 1), n_ref=n_ref, n_traj=n_traj, selection=sel, exemplars=ex, seed=0
+            )
+        )
     return pd.concat(out, ignore_index=True)
 
 
@@ -71,7 +80,8 @@ def test_variants_are_not_averaged(tmp_path):
     frame = tiny()
     # a second seed of the chosen variant is a repeat: averaged with the first, and nothing else
     extra = frame[(frame.n_ref == 5) & (frame.n_traj == 32) & (frame.exemplars == "own")].assign(
-        seed=1, score=[0.7, 0.8])
+        seed=1, score=[0.7, 0.8]
+    )
     pd.concat([frame, extra]).to_csv(path, index=False)
     with pytest.warns(UserWarning, match="averaged 4 repeated rows into 2"):
         table = load_synthetic(path, "K")
@@ -90,7 +100,7 @@ def test_skill_rows_are_the_predictions_where_present(tmp_path):
     assert synthetic_meta(table)["selection"] == "skill"
     forced = load_synthetic(path, "K", selection="best")
     assert sorted(forced.frame["score"].round(6)) == sorted(best["score"].round(6))
-    frame.to_csv(path, index=False)                       # no skill rows: best-of-n, or a clear error when named
+    frame.to_csv(path, index=False)  # no skill rows: best-of-n, or a clear error when named
     assert synthetic_meta(load_synthetic(path, "K"))["selection"] == "best"
     with pytest.raises(TableError) as exc:
         load_synthetic(path, "K", selection="skill")
@@ -99,8 +109,9 @@ def test_skill_rows_are_the_predictions_where_present(tmp_path):
 
 def test_oracle_rejected_in_human_tables_and_other_sources_in_oracle_csv(tmp_path):
     human = tmp_path / "human.csv"
-    pd.DataFrame({"player_id": ["p1", "p2"], "map_id": ["m1", "m1"], "score": [0.5, 0.6],
-                  "source": ["human", ORACLE]}).to_csv(human, index=False)
+    pd.DataFrame(
+        {"player_id": ["p1", "p2"], "map_id": ["m1", "m1"], "score": [0.5, 0.6], "source": ["human", ORACLE]}
+    ).to_csv(human, index=False)
     with pytest.raises(TableError) as exc:
         load_scores(human)
     assert exc.value.field == "source"
@@ -117,8 +128,10 @@ def ws(tmp_path_factory):
     variant_frame(k).to_csv(root / "synthetic" / "K.csv", index=False)
     # the oracle: two seeds per pair (averaged), far from K so a mix-up shows
     h = pd.read_csv(root / "scores" / "human.csv", dtype={"player_id": str, "map_id": str})
-    o = pd.concat([h.assign(source=ORACLE, seed=s, score=np.clip(h["score"] + d, 0, 1))
-                   for s, d in ((0, 0.01), (1, 0.03))], ignore_index=True)
+    o = pd.concat(
+        [h.assign(source=ORACLE, seed=s, score=np.clip(h["score"] + d, 0, 1)) for s, d in ((0, 0.01), (1, 0.03))],
+        ignore_index=True,
+    )
     o[["player_id", "map_id", "score", "source", "seed"]].to_csv(root / "synthetic" / "oracle.csv", index=False)
     return root, k, h
 
@@ -127,8 +140,9 @@ def ws(tmp_path_factory):
 def fitted(ws):
     root, _, _ = ws
     with pytest.warns(UserWarning, match="oracle.csv: averaged"):
-        assert main(["fit", "--workspace", str(root), "--synthetic", "K,oracle", "--recommender-seeds", "1",
-                     *FAST]) == 0
+        assert (
+            main(["fit", "--workspace", str(root), "--synthetic", "K,oracle", "--recommender-seeds", "1", *FAST]) == 0
+        )
     return root
 
 
@@ -140,21 +154,30 @@ def _player_sim(fit_dir, name) -> pd.DataFrame:
 def test_fit_k_and_oracle_in_one_run(ws, fitted):
     _, k, h = ws
     metrics = json.loads((fitted / "fit" / "metrics.json").read_text())
-    assert set(metrics["configs"]) == {"fm:none", "fm:K", "fm:oracle", "player_sim:K", "player_sim:oracle",
-                                       "biases", "mean"}
-    assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 5, "n_traj": 32, "selection": "best"},
-                                            "oracle": {"rows": len(h), "n_ref": None, "n_traj": None,
-                                                       "selection": None}}
+    assert set(metrics["configs"]) == {
+        "fm:none",
+        "fm:K",
+        "fm:oracle",
+        "player_sim:K",
+        "player_sim:oracle",
+        "biases",
+        "mean",
+    }
+    assert metrics["meta"]["synthetic"] == {
+        "K": {"rows": len(k), "n_ref": 5, "n_traj": 32, "selection": "best"},
+        "oracle": {"rows": len(h), "n_ref": None, "n_traj": None, "selection": None},
+    }
     # Player Sim K predicts exactly the n_ref-5 / n_traj-32 / best / own scores (no other variant, no average)
     ps = _player_sim(fitted / "fit", "player_sim:K").merge(k, on=["player_id", "map_id"], how="left")
     assert len(ps) == metrics["configs"]["player_sim:K"]["n"] > 0
     np.testing.assert_allclose(ps["y_pred"], ps["score"], atol=1e-9)
     po = _player_sim(fitted / "fit", "player_sim:oracle").merge(h, on=["player_id", "map_id"], how="left")
-    np.testing.assert_allclose(po["y_pred"],
-                               np.clip(po["score"] + 0.01, 0, 1) / 2 + np.clip(po["score"] + 0.03, 0, 1) / 2,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        po["y_pred"], np.clip(po["score"] + 0.01, 0, 1) / 2 + np.clip(po["score"] + 0.03, 0, 1) / 2, atol=1e-9
+    )
     # the recommender learns from predictions only: no oracle flag in its FM
     from psp.recommend import Ensemble
+
     ens = Ensemble.load(fitted / "fit" / "recommender")
     assert list(ens.models[0].sources_) == ["human", "K", "P"]
 
@@ -162,8 +185,25 @@ def test_fit_k_and_oracle_in_one_run(ws, fitted):
 def test_n_ref_1_uses_those_rows(ws, tmp_path):
     root, k, _ = ws
     out = tmp_path / "out"
-    assert main(["fit", "--workspace", str(root), "--synthetic", "K", "--n-ref", "1", "--recommender-seeds", "0",
-                 "--out", str(out), *FAST]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                "--workspace",
+                str(root),
+                "--synthetic",
+                "K",
+                "--n-ref",
+                "1",
+                "--recommender-seeds",
+                "0",
+                "--out",
+                str(out),
+                *FAST,
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["configs"]) == {"fm:none", "fm:K", "player_sim:K", "biases", "mean"}
     assert metrics["meta"]["synthetic"] == {"K": {"rows": len(k), "n_ref": 1, "n_traj": 32, "selection": "best"}}
@@ -171,13 +211,16 @@ def test_n_ref_1_uses_those_rows(ws, tmp_path):
     np.testing.assert_allclose(ps["y_pred"], np.clip(ps["score"] - 0.2, 0, 1), atol=1e-9)
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--synthetic", "Koracle"], "configuration 'Koracle' combines oracle with other sources"),
-    (["--synthetic", "K,bogus"], "unknown configuration 'bogus'; expected some of K,P,KP,oracle"),
-    (["--synthetic", "K", "--n-ref", "3"], "K.csv: n_ref: no rows with n_ref 3; n_ref values present: 0, 1, 5"),
-    (["--synthetic", "P"], "missing synthetic table P"),
-    (["--synthetic", "oracle", "--split", "pairs"], "the oracle diagnostic is compared only in the paper protocol"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--synthetic", "Koracle"], "configuration 'Koracle' combines oracle with other sources"),
+        (["--synthetic", "K,bogus"], "unknown configuration 'bogus'; expected some of K,P,KP,oracle"),
+        (["--synthetic", "K", "--n-ref", "3"], "K.csv: n_ref: no rows with n_ref 3; n_ref values present: 0, 1, 5"),
+        (["--synthetic", "P"], "missing synthetic table P"),
+        (["--synthetic", "oracle", "--split", "pairs"], "the oracle diagnostic is compared only in the paper protocol"),
+    ],
+)
 def test_errors_exit_1_and_write_nothing(ws, tmp_path, capsys, argv, words):
     root, _, _ = ws
     out = tmp_path / "out"

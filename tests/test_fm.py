@@ -77,10 +77,24 @@ def test_lazy_adam_leaves_absent_rows_alone():
 
 
 def test_dense_decay_shrinks_unseen_rows_lazy_does_not():
-    X = pd.DataFrame({"player_id": ["a"] * 50 + ["b"], "map_id": [f"m{i}" for i in range(50)] + ["m0"],
-                      "score": np.r_[np.full(50, 0.7), 0.2]})
-    kw = dict(embed_dim=4, batch_size=8, dropout=0.0, lr=1e-2, weight_decay=10.0, max_epochs=5, val_fraction=0,
-              init_std=0.5, device="cpu")
+    X = pd.DataFrame(
+        {
+            "player_id": ["a"] * 50 + ["b"],
+            "map_id": [f"m{i}" for i in range(50)] + ["m0"],
+            "score": np.r_[np.full(50, 0.7), 0.2],
+        }
+    )
+    kw = dict(
+        embed_dim=4,
+        batch_size=8,
+        dropout=0.0,
+        lr=1e-2,
+        weight_decay=10.0,
+        max_epochs=5,
+        val_fraction=0,
+        init_std=0.5,
+        device="cpu",
+    )
     lazy, dense = FMRegressor(**kw).fit(X), FMRegressor(**kw, lazy=False).fit(X)
     init = FMRegressor(**dict(kw, max_epochs=0)).fit(X)
     # player "b" has one row, so it is in 1 of 7 batches per epoch
@@ -131,8 +145,11 @@ def test_fold_in_learns_a_new_map(planted):
     assert err < 0.5 * float(((truth.score - truth.score.mean()) ** 2).mean())
 
 
-@pytest.mark.parametrize("make", [lambda: FMRegressor(**dict(FAST, max_epochs=2)), MeanBaseline, BiasesBaseline],
-                         ids=["fm", "mean", "biases"])
+@pytest.mark.parametrize(
+    "make",
+    [lambda: FMRegressor(**dict(FAST, max_epochs=2)), MeanBaseline, BiasesBaseline],
+    ids=["fm", "mean", "biases"],
+)
 def test_estimator_contract(make, planted):
     _, _, split, test = planted
     est = make()
@@ -154,6 +171,7 @@ def test_estimator_contract(make, planted):
 
 def test_closed_form_gradients_match_autograd():
     from psp.fm import fm_forward, fm_grad
+
     gen = torch.Generator().manual_seed(0)
     U, B, F, D, k = 7, 11, 3, 2, 4
     rows = torch.randn(U, k + 1, generator=gen, dtype=torch.float64, requires_grad=True)

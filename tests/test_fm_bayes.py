@@ -50,7 +50,7 @@ def test_predictive_spread_is_calibrated(planted, fitted):
     (what `psp recommend --band` relies on). 887 test pairs: a binomial SE of ~0.7 pts at 95 %, ~1.6 at 68 %."""
     test = planted[3]
     mean, std = fitted.predict_dist(test)
-    z = np.abs(test.score - mean) / np.sqrt(std ** 2 + fitted.residual_var_)
+    z = np.abs(test.score - mean) / np.sqrt(std**2 + fitted.residual_var_)
     assert 0.93 < float((z < 1.96).mean()) < 0.975
     assert 0.63 < float((z < 1.0).mean()) < 0.74
 
@@ -79,8 +79,13 @@ def test_conditional_update_is_exact_on_a_tiny_problem():
     rng = np.random.default_rng(0)
     bp, bm = rng.normal(0, 0.1, 20), rng.normal(0, 0.1, 15)
     P, M = np.meshgrid(np.arange(20), np.arange(15), indexing="ij")
-    X = pd.DataFrame({"player_id": [f"p{i}" for i in P.ravel()], "map_id": [f"m{j}" for j in M.ravel()],
-                      "score": 0.5 + bp[P.ravel()] + bm[M.ravel()]})
+    X = pd.DataFrame(
+        {
+            "player_id": [f"p{i}" for i in P.ravel()],
+            "map_id": [f"m{j}" for j in M.ravel()],
+            "score": 0.5 + bp[P.ravel()] + bm[M.ravel()],
+        }
+    )
     fm = BayesianFMRegressor(embed_dim=1, n_iter=200, init_std=1e-4).fit(X)
     np.testing.assert_allclose(fm.predict(X), X.score, atol=0.01)
 
@@ -89,6 +94,7 @@ def test_small_table_is_not_swamped_by_the_noise_prior(monkeypatch):
     """The noise prior's rate is β0·var(y), so on a ~30-row table it does not claim a huge noise: with the plain
     libFM β0 = 1 the posterior noise variance is ~0.1 on a table whose noise is 0.0025, and the fit is poor."""
     import psp.fm_bayes as fb
+
     human, _ = planted_tables(n_players=30, n_maps=20, density=0.07, noise=0.05, seed=0)
     f = human.frame
     fm = BayesianFMRegressor(n_iter=60).fit(f)
@@ -128,6 +134,7 @@ def test_priors_and_init_follow_the_targets_scale():
     """Scaling the targets by c scales the precision hyper-prior rates by c (embeddings) and c² (linear weights),
     and the automatic initial embedding sd by √c: the sampler starts from the same state in standardised units."""
     import psp.fm_bayes as fb
+
     rng = np.random.default_rng(0)
     y = rng.normal(0, 0.2, 500)
     players, maps = rng.integers(1, 40, 500), rng.integers(50, 90, 500)
@@ -146,6 +153,7 @@ def test_chain_starts_at_the_biases(planted, monkeypatch):
     """The linear weights start at the ridge biases, so two sweeps already predict as well as biases do; started
     at zero (libFM), their first prior precision draw is huge and pins them there (1.7x the biases' MSE here)."""
     import psp.fm_bayes as fb
+
     _, _, split, test = planted
     y = test.score.to_numpy()
     bias = float(np.mean((BiasesBaseline().fit(split.train).predict(test) - y) ** 2))
@@ -161,8 +169,13 @@ def _additive_heavy_tailed(seed=0):
     rng = np.random.default_rng(seed)
     bp, bm = rng.normal(0, 0.1, 400), rng.normal(0, 0.1, 300)
     f = pd.DataFrame({"p": rng.integers(0, 400, 4000), "m": rng.integers(0, 300, 4000)}).drop_duplicates()
-    return pd.DataFrame({"player_id": "p" + f.p.astype(str), "map_id": "m" + f.m.astype(str),
-                         "score": np.clip(0.6 + bp[f.p] + bm[f.m] + 0.05 * rng.standard_t(3, len(f)), 0, 1)})
+    return pd.DataFrame(
+        {
+            "player_id": "p" + f.p.astype(str),
+            "map_id": "m" + f.m.astype(str),
+            "score": np.clip(0.6 + bp[f.p] + bm[f.m] + 0.05 * rng.standard_t(3, len(f)), 0, 1),
+        }
+    )
 
 
 def test_pilot_chain_chooses_fewer_sweeps_where_the_posterior_overfits():
@@ -185,6 +198,7 @@ def test_pilot_chain_chooses_fewer_sweeps_where_the_posterior_overfits():
 def test_pilot_needs_enough_held_out_rows():
     """Below MIN_TUNE_ROWS held-out rows (here a 1 200-row table, 120 held out) the given n_iter is used."""
     import psp.fm_bayes as fb
+
     f = planted_tables(n_players=60, n_maps=40, density=0.5, seed=0)[0].frame
     fm = BayesianFMRegressor(embed_dim=2, n_iter=30).fit(f)
     assert 0.1 * len(f) < fb.MIN_TUNE_ROWS and fm.n_epochs_ == 30 and fm.pilot_mse_ is None
@@ -226,7 +240,7 @@ def test_save_load_round_trip(tmp_path, fitted, planted):
 def test_thinning_caps_stored_samples(planted):
     fm = BayesianFMRegressor(embed_dim=2, n_iter=50, burn_in=10, max_samples=7, tune_fraction=None)
     fm.fit(planted[2].train)
-    assert fm.n_samples_ == 7 and fm.samples_["E"].shape[0] == 7   # 40 kept sweeps, every 6th stored
+    assert fm.n_samples_ == 7 and fm.samples_["E"].shape[0] == 7  # 40 kept sweeps, every 6th stored
     with pytest.raises(ValueError, match="burn_in"):
         BayesianFMRegressor(n_iter=5, burn_in=5).fit(planted[2].train)
 
@@ -246,11 +260,12 @@ def test_numeric_feature_effect_recovered():
     rng = np.random.default_rng(1)
     P, M = np.meshgrid(np.arange(30), np.arange(20), indexing="ij")
     diff = rng.normal(0, 1, 20)
-    X = pd.DataFrame({"player_id": [f"p{i}" for i in P.ravel()], "map_id": [f"m{j}" for j in M.ravel()],
-                      "diff": diff[M.ravel()]})
+    X = pd.DataFrame(
+        {"player_id": [f"p{i}" for i in P.ravel()], "map_id": [f"m{j}" for j in M.ravel()], "diff": diff[M.ravel()]}
+    )
     X["score"] = 0.6 - 0.1 * X["diff"] + rng.normal(0, 0.01, len(X))
     fm = BayesianFMRegressor(embed_dim=2, n_iter=100, features=("diff",)).fit(X)
-    assert float(((fm.predict(X) - X.score) ** 2).mean()) < 2 * 0.01 ** 2
+    assert float(((fm.predict(X) - X.score) ** 2).mean()) < 2 * 0.01**2
 
 
 def test_fold_in_learns_a_new_map(planted):
@@ -288,8 +303,10 @@ def test_estimator_contract(planted):
 
 # ----- integration: experiments, recommender, CLI -----
 
+
 def test_experiment_with_bayes_model(planted, tmp_path):
     from psp.experiment import run_pairs
+
     human, _, split, test = planted
     m = run_pairs(split, None, tmp_path, seeds=[0], fm_params=dict(FAST, n_iter=30), model="bayes", progress=False)
     assert m["meta"]["fm_model"] == "bayes" and m["configs"]["fm"]["mse"] < m["configs"]["biases"]["mse"]
@@ -301,10 +318,17 @@ def test_experiment_with_bayes_model(planted, tmp_path):
 
 def test_recommender_with_bayes_model(planted, tmp_path):
     from psp.recommend import Ensemble, fit_recommender, recommend
+
     human, _, _, _ = planted
     rows = human.frame.drop(columns="truth")
-    ens = fit_recommender(rows[rows.player_id != "p0003"].iloc[::2].pipe(lambda r: pd.concat(
-        [r, rows[rows.player_id == "p0003"].iloc[:10]])), seeds=[0], fm_params=dict(FAST, n_iter=30), model="bayes")
+    ens = fit_recommender(
+        rows[rows.player_id != "p0003"]
+        .iloc[::2]
+        .pipe(lambda r: pd.concat([r, rows[rows.player_id == "p0003"].iloc[:10]])),
+        seeds=[0],
+        fm_params=dict(FAST, n_iter=30),
+        model="bayes",
+    )
     top = recommend(ens, "p0003", top=5, band=(0.5, 0.8))
     # one Bayesian model still gives an uncertainty: its posterior spread
     assert len(top) == 5 and (top.y_std > 0).all() and top.p_band.between(0, 1).all()
@@ -317,13 +341,32 @@ def test_cli_model_choice(tmp_path):
     import json
 
     from psp.cli import main
+
     human, _ = planted_tables(n_players=60, n_maps=40, density=0.5, seed=3)
     csv = tmp_path / "mine.csv"
     human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)
     for model, extra in (("sgd", ["--epochs", "5"]), ("bayes", ["--iters", "20"])):
         out = tmp_path / model
-        assert main(["fit", "--scores", str(csv), "--model", model, "--seeds", "1", "--recommender-seeds", "1",
-                     "--out", str(out), "--quiet", *extra]) == 0
+        assert (
+            main(
+                [
+                    "fit",
+                    "--scores",
+                    str(csv),
+                    "--model",
+                    model,
+                    "--seeds",
+                    "1",
+                    "--recommender-seeds",
+                    "1",
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    *extra,
+                ]
+            )
+            == 0
+        )
         meta = json.loads((out / "metrics.json").read_text())["meta"]
         assert meta["fm_model"] == model
         assert json.loads((out / "recommender" / "ensemble.json").read_text())["model"] == model

@@ -25,12 +25,18 @@ def _same(a: BayesianFMRegressor, b: BayesianFMRegressor) -> None:
     np.testing.assert_array_equal(a.pilot_mse_, b.pilot_mse_)
 
 
-@pytest.mark.parametrize("params", [dict(embed_dim=4, n_iter=40), dict(embed_dim=3, n_iter=30, burn_in=5),
-                                    dict(embed_dim=2, n_iter=47, max_samples=7)])
+@pytest.mark.parametrize(
+    "params",
+    [
+        dict(embed_dim=4, n_iter=40),
+        dict(embed_dim=3, n_iter=30, burn_in=5),
+        dict(embed_dim=2, n_iter=47, max_samples=7),
+    ],
+)
 def test_overlapped_chains_give_the_sequential_samples(rows, params):
     seq = BayesianFMRegressor(**params, seed=2, overlap=False).fit(rows)
     both = BayesianFMRegressor(**params, seed=2, overlap=True).fit(rows)
-    assert seq.pilot_mse_ is not None and seq.n_epochs_ < params["n_iter"]   # the final chain is cut short
+    assert seq.pilot_mse_ is not None and seq.n_epochs_ < params["n_iter"]  # the final chain is cut short
     _same(seq, both)
     np.testing.assert_array_equal(seq.predict(rows), both.predict(rows))
 
@@ -57,6 +63,7 @@ def test_overlap_default_follows_the_table_size(monkeypatch):
 def test_a_failing_pilot_stops_the_final_chain(rows, monkeypatch):
     def boom(*args):
         raise RuntimeError("pilot failed")
+
     fm = BayesianFMRegressor(embed_dim=2, n_iter=20, overlap=True)
     monkeypatch.setattr(fm, "_tune_sweeps", boom)
     with pytest.raises(RuntimeError, match="pilot failed"):
@@ -66,7 +73,7 @@ def test_a_failing_pilot_stops_the_final_chain(rows, monkeypatch):
 def test_field_gather_equals_the_segment_repeat():
     rng = np.random.default_rng(0)
     local = np.sort(rng.integers(0, 50, 400))
-    local[local == 7] = 8                               # a level with no rows
+    local[local == 7] = 8  # a level with no rows
     fd = _Field(local, 50, sorted_rows=True)
     a = rng.standard_normal(50).astype(np.float32)
     present = np.flatnonzero(fd.counts > 0)
@@ -86,7 +93,16 @@ def test_state_parts_q_is_the_sum_of_the_gathered_embeddings():
     np.testing.assert_array_equal(pred, BayesianFMRegressor._predict_state(E, Nf, 0.3, idx, num))
     x = idx[:5]
     v = E[:, :4]
-    brute = [0.3 + sum(E[i, 4] for i in r) + num[j] @ Nf[:, 4] + sum(
-        (v[r[a]] if a < 3 else num[j, a - 3] * Nf[a - 3, :4]) @ (v[r[b]] if b < 3 else num[j, b - 3] * Nf[b - 3, :4])
-        for a in range(5) for b in range(a + 1, 5)) for j, r in enumerate(x)]
+    brute = [
+        0.3
+        + sum(E[i, 4] for i in r)
+        + num[j] @ Nf[:, 4]
+        + sum(
+            (v[r[a]] if a < 3 else num[j, a - 3] * Nf[a - 3, :4])
+            @ (v[r[b]] if b < 3 else num[j, b - 3] * Nf[b - 3, :4])
+            for a in range(5)
+            for b in range(a + 1, 5)
+        )
+        for j, r in enumerate(x)
+    ]
     np.testing.assert_allclose(pred[:5], brute, rtol=1e-10)

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import copy_world, kill_one_ray_job
+
 from generator.model.cache import load_cache
 from generator.model.train import load_model
 from generator.rollout.grid import Variant, plan
@@ -34,8 +34,23 @@ ROOT = Path(__file__).resolve().parents[1]
 def trained(mini_world, tmp_path_factory):
     """A mini-world workspace with a micro player model (20 steps) and its paper split; read-only."""
     ws = copy_world(mini_world, tmp_path_factory.mktemp("gen") / "ws")
-    assert main(["train-generator", "--workspace", str(ws), "--steps", "20", "--preset", "micro", "--quiet",
-                 "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "train-generator",
+                "--workspace",
+                str(ws),
+                "--steps",
+                "20",
+                "--preset",
+                "micro",
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     return ws
 
 
@@ -54,22 +69,34 @@ ARGS = ["--n-traj", "4", "--shard-size", "3", "--quiet"]
 def test_same_seed_same_rows_and_variants_side_by_side(trained, tmp_path):
     a, b = _copy(trained, tmp_path / "a"), _copy(trained, tmp_path / "b")
     assert main(["generate", "--workspace", str(a), "--n-ref", "0,5", *ARGS]) == 0
-    assert main(["generate", "--workspace", str(b), "--n-ref", "0,5", "--shard-size", "7", "--n-traj", "4",
-                 "--quiet"]) == 0
+    assert (
+        main(["generate", "--workspace", str(b), "--n-ref", "0,5", "--shard-size", "7", "--n-traj", "4", "--quiet"])
+        == 0
+    )
     ka, kb = _k(a), _k(b)
-    pd.testing.assert_frame_equal(ka, kb)                              # shard size changes nothing
+    pd.testing.assert_frame_equal(ka, kb)  # shard size changes nothing
     split = grid_split(Workspace.at(a))
     pairs = grid_pairs(split, ("N", "R"))
     assert len(ka) == 2 * len(pairs) and set(ka["n_ref"]) == {0, 5}
-    assert list(ka.columns) == ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection",
-                                "exemplars", "seed"]
+    assert list(ka.columns) == [
+        "player_id",
+        "map_id",
+        "score",
+        "source",
+        "n_ref",
+        "n_traj",
+        "selection",
+        "exemplars",
+        "seed",
+    ]
     assert (ka["source"] == "K").all() and ka["score"].between(0, 1).all()
     # a rerun adds nothing twice; another variant is merged beside the old rows
     assert main(["generate", "--workspace", str(a), "--n-ref", "1", *ARGS]) == 0
     kc = _k(a)
     assert len(kc) == 3 * len(pairs) and not kc.duplicated(["player_id", "map_id", "n_ref", "n_traj"]).any()
-    pd.testing.assert_frame_equal(kc[kc["n_ref"] != 1].reset_index(drop=True), ka.reset_index(drop=True),
-                                  check_like=True)
+    pd.testing.assert_frame_equal(
+        kc[kc["n_ref"] != 1].reset_index(drop=True), ka.reset_index(drop=True), check_like=True
+    )
     c = _copy(trained, tmp_path / "c")
     assert main(["generate", "--workspace", str(c), "--n-ref", "0,5", "--seed", "1", *ARGS]) == 0
     assert not np.allclose(_k(c)["score"].to_numpy(), ka["score"].to_numpy())
@@ -78,8 +105,19 @@ def test_same_seed_same_rows_and_variants_side_by_side(trained, tmp_path):
 def test_sigkill_then_resume_equals_an_uninterrupted_run(trained, tmp_path):
     whole, killed = _copy(trained, tmp_path / "whole"), _copy(trained, tmp_path / "killed")
     assert main(["generate", "--workspace", str(whole), "--shard-size", "2", "--n-traj", "4", "--quiet"]) == 0
-    cmd = [sys.executable, "-m", "psp", "generate", "--workspace", str(killed), "--shard-size", "2",
-           "--n-traj", "4", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "psp",
+        "generate",
+        "--workspace",
+        str(killed),
+        "--shard-size",
+        "2",
+        "--n-traj",
+        "4",
+        "--quiet",
+    ]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = Workspace.at(killed).synthetic_runs("K")
@@ -91,7 +129,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(trained, tmp_path):
     assert proc.poll() is None, "the run finished before it could be killed; make the grid larger"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not Workspace.at(killed).synthetic_csv("K").exists()       # nothing half-written
+    assert not Workspace.at(killed).synthetic_csv("K").exists()  # nothing half-written
     n_before = len(list(runs.glob("*/shard-*.npz")))
     assert main(["generate", "--workspace", str(killed), "--shard-size", "2", "--n-traj", "4", "--quiet"]) == 0
     pd.testing.assert_frame_equal(_k(killed), _k(whole))
@@ -131,8 +169,9 @@ def test_skill_rank_is_the_exemplars_percentile_on_their_maps(trained):
     cache = load_cache(ws.generator_paths().cache)
     maker = job_maker(cache, model, WorldReader.open(ws.world_paths()))
     pool = maker.sampler.refs
-    jobs = plan(grid_pairs(grid_split(ws), ("N", "R")), [Variant(5, 2, "skill"), Variant(0, 2, "skill"),
-                                                         Variant(5, 2)], seed=0)
+    jobs = plan(
+        grid_pairs(grid_split(ws), ("N", "R")), [Variant(5, 2, "skill"), Variant(0, 2, "skill"), Variant(5, 2)], seed=0
+    )
     ranks = {}
     for r in jobs.itertuples():
         job, used = maker.job(r)
@@ -142,18 +181,24 @@ def test_skill_rank_is_the_exemplars_percentile_on_their_maps(trained):
         elif r.n_ref == 0:
             assert job.rank == 0.5 and used == 0
         else:
-            _, plays = maker.exemplars(r.player_id, r.map_id, 5,
-                                       np.random.default_rng([int(r.job_seed) % (2 ** 63), 16]))
-            want = [np.mean(np.where(cache.score[pool[cache.map[pool] == cache.map[p]]] < cache.score[p], 1.0,
-                                     np.where(cache.score[pool[cache.map[pool] == cache.map[p]]] == cache.score[p],
-                                              0.5, 0.0)))
-                    for p in plays]
+            _, plays = maker.exemplars(r.player_id, r.map_id, 5, np.random.default_rng([int(r.job_seed) % (2**63), 16]))
+            want = [
+                np.mean(
+                    np.where(
+                        cache.score[pool[cache.map[pool] == cache.map[p]]] < cache.score[p],
+                        1.0,
+                        np.where(cache.score[pool[cache.map[pool] == cache.map[p]]] == cache.score[p], 0.5, 0.0),
+                    )
+                )
+                for p in plays
+            ]
             assert job.rank == pytest.approx(np.mean(want))
-    assert len(set(np.round(ranks[(5, "skill")], 6))) > 1            # players differ
+    assert len(set(np.round(ranks[(5, "skill")], 6))) > 1  # players differ
 
 
 def test_selection_flag_writes_best_and_skill_rows_and_fit_prefers_skill(trained, tmp_path, capsys):
     from psp.tables import select_synthetic
+
     ws = _copy(trained, tmp_path / "ws")
     assert main(["generate", "--workspace", str(ws), "--selection", "best,skill", *ARGS]) == 0
     k = _k(ws)
@@ -201,8 +246,10 @@ def test_fit_refuses_k_rows_of_another_split(trained, tmp_path, capsys):
     meta = json.loads(Workspace.at(ws).synthetic_meta("K").read_text())
     assert meta["split"] and meta["rows"] == len(_k(ws))
     assert main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet"]) == 0
-    assert main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet",
-                 "--holdout-maps", "0.2"]) == 1
+    assert (
+        main(["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1", "--quiet", "--holdout-maps", "0.2"])
+        == 1
+    )
     assert "another paper split" in capsys.readouterr().err
 
 
@@ -217,7 +264,7 @@ def test_local_workers_and_ray_write_the_same_rows(trained, tmp_path):
     pd.testing.assert_frame_equal(_k(one), _k(two))
     ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    killed, stop = [], threading.Event()           # a worker SIGKILLed mid-shard: Ray retries its task
+    killed, stop = [], threading.Event()  # a worker SIGKILLed mid-shard: Ray retries its task
     killer = threading.Thread(target=kill_one_ray_job, args=(killed, stop), daemon=True)
     killer.start()
     try:
@@ -229,10 +276,10 @@ def test_local_workers_and_ray_write_the_same_rows(trained, tmp_path):
     assert killed, "no Ray worker was seen running a shard, so none was killed"
     assert not list(Workspace.at(rayed).synthetic_runs("K").rglob(".*")), "a dead worker's temp file was left"
     pd.testing.assert_frame_equal(_k(one), _k(rayed))
-    assert len(_k(one)) >= 5                     # 6 jobs (two pairs may share a row key only if equal)
+    assert len(_k(one)) >= 5  # 6 jobs (two pairs may share a row key only if equal)
     shards = {w: sorted(Workspace.at(w).synthetic_runs("K").rglob("shard-*.npz")) for w in (one, two, rayed)}
     assert len(shards[one]) == 2
-    for a, b, c in zip(shards[one], shards[two], shards[rayed]):     # the kept keyframes too, not just scores
+    for a, b, c in zip(shards[one], shards[two], shards[rayed]):  # the kept keyframes too, not just scores
         with np.load(a) as za, np.load(b) as zb, np.load(c) as zc:
             assert set(za.files) == set(zb.files) == set(zc.files)
             for key in za.files:

@@ -27,29 +27,33 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
 from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from conftest import real_data_dir  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from test_hostile_replays import bsor as synthetic_bsor  # noqa: E402
+
 from generator.beatmap.load import load_beatmap  # noqa: E402
 from generator.errors import PspError, TableError  # noqa: E402
 from generator.ingest.maps import FoundMap, extract_zip, read_map  # noqa: E402
 from generator.replay.bsor_reader import parse_bsor  # noqa: E402
 from generator.replay.xror_reader import parse_xror  # noqa: E402
 from psp.tables import load_scores  # noqa: E402
-from test_hostile_replays import bsor as synthetic_bsor  # noqa: E402
 
 FUZZ_EXAMPLES = int(os.environ.get("PSP_FUZZ_EXAMPLES", "10000"))
 SMOKE_EXAMPLES = 5
-MAPS = {"v2": ("naughty-little-demon", "EasyStandard.dat"), "v3": ("i-bet-youll-forget", "EasyStandard.dat"),
-        "v4": ("test-track-v4", "EasyStandard.dat")}
+MAPS = {
+    "v2": ("naughty-little-demon", "EasyStandard.dat"),
+    "v3": ("i-bet-youll-forget", "EasyStandard.dat"),
+    "v4": ("test-track-v4", "EasyStandard.dat"),
+}
 V4_EXTRA = ("AudioData.dat", "Lightshow.dat")
 
 
 def _settings(n: int):
-    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=list(HealthCheck))
+    return settings(
+        max_examples=n, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck)
+    )
 
 
 def psp_only(fn, *args, **kw):
@@ -65,13 +69,36 @@ def psp_only(fn, *args, **kw):
 
 # ---------------------------------------------------------------- shared mutation strategies
 
-HOSTILE_NUMBERS = [0, -1, 1, 2 ** 31, -2 ** 31 - 1, 2 ** 63, 10 ** 30, 1e308, -1e308, 1e-320, 0.5, -0.0,
-                   float("nan"), float("inf"), float("-inf")]
-json_leaf = st.one_of(st.none(), st.booleans(), st.sampled_from(HOSTILE_NUMBERS), st.integers(-5, 12),
-                      st.floats(allow_nan=True), st.text(max_size=8))
-json_value = st.recursive(json_leaf, lambda c: st.one_of(st.lists(c, max_size=3),
-                                                         st.dictionaries(st.text(max_size=4), c, max_size=3)),
-                          max_leaves=6)
+HOSTILE_NUMBERS = [
+    0,
+    -1,
+    1,
+    2**31,
+    -(2**31) - 1,
+    2**63,
+    10**30,
+    1e308,
+    -1e308,
+    1e-320,
+    0.5,
+    -0.0,
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+]
+json_leaf = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.sampled_from(HOSTILE_NUMBERS),
+    st.integers(-5, 12),
+    st.floats(allow_nan=True),
+    st.text(max_size=8),
+)
+json_value = st.recursive(
+    json_leaf,
+    lambda c: st.one_of(st.lists(c, max_size=3), st.dictionaries(st.text(max_size=4), c, max_size=3)),
+    max_leaves=6,
+)
 
 
 def _nodes(tree, path=()):
@@ -112,7 +139,7 @@ def mutated_bytes(draw, data: bytes):
     b = bytearray(data)
     kind = draw(st.sampled_from(["edit", "edit", "truncate", "insert"]))
     if kind == "truncate":
-        return bytes(b[:draw(st.integers(0, len(b) - 1))])
+        return bytes(b[: draw(st.integers(0, len(b) - 1))])
     if kind == "insert":
         at = draw(st.integers(0, len(b)))
         return bytes(b[:at]) + draw(st.binary(min_size=1, max_size=16)) + bytes(b[at:])
@@ -122,6 +149,7 @@ def mutated_bytes(draw, data: bytes):
 
 
 # ---------------------------------------------------------------- maps v2 / v3 / v4
+
 
 @pytest.fixture(scope="module")
 def map_templates(real_data, tmp_path_factory):
@@ -133,7 +161,7 @@ def map_templates(real_data, tmp_path_factory):
             if (src / name).exists():
                 shutil.copy(src / name, dst / name)
         raw = (dst / diff).read_bytes()
-        assert load_beatmap(dst, "Easy").notes is not None           # the template itself loads
+        assert load_beatmap(dst, "Easy").notes is not None  # the template itself loads
         out[version] = (dst, diff, raw, json.loads(raw))
     return out
 
@@ -153,6 +181,7 @@ def map_case(map_templates, version, data):
 
 # ---------------------------------------------------------------- BSOR
 
+
 @pytest.fixture(scope="module")
 def bsor_inputs():
     out = [synthetic_bsor(n_frames=30)]
@@ -164,10 +193,10 @@ def bsor_inputs():
 
 def bsor_case(bsor_inputs, data):
     base = bsor_inputs[data.draw(st.integers(0, len(bsor_inputs) - 1))]
-    if data.draw(st.integers(0, 3)) == 0:          # a header field: any int32 at any 4-byte-aligned spot
+    if data.draw(st.integers(0, 3)) == 0:  # a header field: any int32 at any 4-byte-aligned spot
         b = bytearray(base)
         at = data.draw(st.integers(0, min(len(b), 400) - 4))
-        struct.pack_into("<i", b, at, data.draw(st.sampled_from([-1, 0, 2 ** 31 - 1, 2 ** 30, 10 ** 9, 92, 16])))
+        struct.pack_into("<i", b, at, data.draw(st.sampled_from([-1, 0, 2**31 - 1, 2**30, 10**9, 92, 16])))
         case = bytes(b)
     else:
         case = data.draw(mutated_bytes(base))
@@ -177,6 +206,7 @@ def bsor_case(bsor_inputs, data):
 
 
 # ---------------------------------------------------------------- XROR
+
 
 @pytest.fixture(scope="module")
 def xror_input(real_data):
@@ -189,15 +219,18 @@ def xror_case(xror_input, data):
     kind = data.draw(st.integers(0, 2))
     if kind == 0:
         case = data.draw(mutated_bytes(raw))
-    elif kind == 1:                                  # truncated, the size field rewritten to match
-        b = bytearray(raw[:data.draw(st.integers(5, len(raw) - 1))] + b"\0")
+    elif kind == 1:  # truncated, the size field rewritten to match
+        b = bytearray(raw[: data.draw(st.integers(5, len(raw) - 1))] + b"\0")
         struct.pack_into("<i", b, 0, len(b))
         case = bytes(b)
     else:
         meta = {k: v for k, v in doc.items() if not isinstance(v, (bytes, bytearray))}
         edited = data.draw(mutated_tree(json.loads(json.dumps(meta, default=str))))
-        case = encode_bson({**{k: v for k, v in doc.items() if isinstance(v, (bytes, bytearray))}, **edited}
-                           if isinstance(edited, dict) else doc)
+        case = encode_bson(
+            {**{k: v for k, v in doc.items() if isinstance(v, (bytes, bytearray))}, **edited}
+            if isinstance(edited, dict)
+            else doc
+        )
     rec = psp_only(parse_xror, case, "fuzz.xror")
     if rec is not None:
         assert np.isfinite(rec.poses).all()
@@ -205,20 +238,54 @@ def xror_case(xror_input, data):
 
 # ---------------------------------------------------------------- zips
 
-INFO = json.dumps({"_version": "2.0.0", "_songName": "x", "_beatsPerMinute": 120, "_difficultyBeatmapSets": [
-    {"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": [
-        {"_difficulty": "Easy", "_difficultyRank": 1, "_beatmapFilename": "EasyStandard.dat",
-         "_noteJumpMovementSpeed": 10}]}]}).encode()
+INFO = json.dumps(
+    {
+        "_version": "2.0.0",
+        "_songName": "x",
+        "_beatsPerMinute": 120,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": "Standard",
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": "Easy",
+                        "_difficultyRank": 1,
+                        "_beatmapFilename": "EasyStandard.dat",
+                        "_noteJumpMovementSpeed": 10,
+                    }
+                ],
+            }
+        ],
+    }
+).encode()
 EASY = b'{"_version":"2.0.0","_notes":[{"_time":1,"_lineIndex":1,"_lineLayer":0,"_type":0,"_cutDirection":1}]}'
-NAMES = ["Info.dat", "info.dat", "EasyStandard.dat", "easystandard.dat", "../x.dat", "/abs.dat", "a/../../b.dat",
-         "C:/w.dat", "..\\w.dat", "sub/Info.dat", "sub/EasyStandard.dat", "song.egg", "cover.jpg", "d/",
-         "x" * 300 + ".dat",
-         "Info.dat/x.dat", "ünïcode.dat", "a//b.dat", "./Info.dat", " .dat"]
+NAMES = [
+    "Info.dat",
+    "info.dat",
+    "EasyStandard.dat",
+    "easystandard.dat",
+    "../x.dat",
+    "/abs.dat",
+    "a/../../b.dat",
+    "C:/w.dat",
+    "..\\w.dat",
+    "sub/Info.dat",
+    "sub/EasyStandard.dat",
+    "song.egg",
+    "cover.jpg",
+    "d/",
+    "x" * 300 + ".dat",
+    "Info.dat/x.dat",
+    "ünïcode.dat",
+    "a//b.dat",
+    "./Info.dat",
+    " .dat",
+]
 
 
 @st.composite
 def zip_bytes(draw):
-    if draw(st.integers(0, 3)) == 0:                  # a good zip, byte-mutated
+    if draw(st.integers(0, 3)) == 0:  # a good zip, byte-mutated
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("Info.dat", INFO)
@@ -231,10 +298,11 @@ def zip_bytes(draw):
             for _ in range(draw(st.integers(0, 6))):
                 zi = zipfile.ZipInfo("x")
                 zi.filename = draw(st.sampled_from(NAMES))
-                zi.compress_type = draw(st.sampled_from([zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED,
-                                                         zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA]))
+                zi.compress_type = draw(
+                    st.sampled_from([zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA])
+                )
                 if draw(st.integers(0, 9)) == 0:
-                    zi.external_attr = (0o120777 << 16)   # a symlink
+                    zi.external_attr = 0o120777 << 16  # a symlink
                 body = draw(st.sampled_from([INFO, EASY, b"", b"{", b"\0" * 64, b"[]"]))
                 zf.writestr(zi, body)
     return buf.getvalue()
@@ -271,8 +339,12 @@ def table_text(draw):
     bad_col = draw(st.integers(0, 3))
     rows = []
     for i in range(n):
-        cells = [draw(st.sampled_from(GOOD_IDS)), draw(st.sampled_from(GOOD_IDS)), draw(st.sampled_from(GOOD_SCORES)),
-                 draw(st.sampled_from(GOOD_SOURCES))]
+        cells = [
+            draw(st.sampled_from(GOOD_IDS)),
+            draw(st.sampled_from(GOOD_IDS)),
+            draw(st.sampled_from(GOOD_SCORES)),
+            draw(st.sampled_from(GOOD_SOURCES)),
+        ]
         if i == bad_at:
             pool = (BAD_IDS, BAD_IDS, BAD_SCORES, BAD_SOURCES)[bad_col]
             cells[bad_col] = draw(st.sampled_from(pool))
@@ -287,7 +359,7 @@ def table_text(draw):
 def table_case(tmp, data):
     text, valid = data.draw(table_text())
     path = tmp / "t.csv"
-    if data.draw(st.integers(0, 4)) == 0:                # raw bytes mutated: anything but a crash is fine
+    if data.draw(st.integers(0, 4)) == 0:  # raw bytes mutated: anything but a crash is fine
         path.write_bytes(data.draw(mutated_bytes(text.encode())))
         t = psp_only(load_scores, path)
     else:
@@ -308,18 +380,28 @@ def table_case(tmp, data):
 
 # ---------------------------------------------------------------- the tests
 
+
 def _kinds():
     def maps(version):
         def body(map_templates, data):
             map_case(map_templates, version, data)
+
         return body, "map_templates"
-    return {"map_v2": maps("v2"), "map_v3": maps("v3"), "map_v4": maps("v4"),
-            "bsor": (bsor_case, "bsor_inputs"), "xror": (xror_case, "xror_input"),
-            "zip": (zip_case, "tmp_path_factory"), "table": (table_case, "tmp_path_factory")}
+
+    return {
+        "map_v2": maps("v2"),
+        "map_v3": maps("v3"),
+        "map_v4": maps("v4"),
+        "bsor": (bsor_case, "bsor_inputs"),
+        "xror": (xror_case, "xror_input"),
+        "zip": (zip_case, "tmp_path_factory"),
+        "table": (table_case, "tmp_path_factory"),
+    }
 
 
 def _make(body, fixture: str, n: int):
     if fixture == "tmp_path_factory":
+
         @_settings(n)
         @given(data=st.data())
         def test(tmp_path_factory, data):
@@ -327,17 +409,20 @@ def _make(body, fixture: str, n: int):
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir()
             body(tmp, data)
+
         return test
 
     @_settings(n)
     @given(data=st.data())
     def test(request, data):
         body(request.getfixturevalue(fixture), data)
+
     return test
 
 
 for _name, (_body, _fixture) in _kinds().items():
-    globals()[f"test_fuzz_{_name}"] = pytest.mark.fuzz(pytest.mark.slow(pytest.mark.timeout(7200)(
-        _make(_body, _fixture, FUZZ_EXAMPLES))))
+    globals()[f"test_fuzz_{_name}"] = pytest.mark.fuzz(
+        pytest.mark.slow(pytest.mark.timeout(7200)(_make(_body, _fixture, FUZZ_EXAMPLES)))
+    )
     globals()[f"test_fuzz_{_name}_smoke"] = _make(_body, _fixture, SMOKE_EXAMPLES)
 del _name, _body, _fixture

@@ -23,8 +23,9 @@ MAP = '"><img src=x onerror="window.__pwned=\'map\'">'
 SONG = "</title><script>window.__pwned='song'</script>"
 AUTHOR = "<svg onload=\"window.__pwned='author'\"></svg>&amp;"
 PAYLOADS = (PLAYER, MAP, SONG, AUTHOR)
-NO_BROWSER = pytest.mark.skipif(find_chromium() is None,
-                                reason="headless Chromium not installed (apt-get install chromium)")
+NO_BROWSER = pytest.mark.skipif(
+    find_chromium() is None, reason="headless Chromium not installed (apt-get install chromium)"
+)
 TEMPLATES = Path(html_mod.__file__).parent / "templates"
 
 
@@ -43,13 +44,16 @@ def _poison(root: Path) -> None:
 @pytest.fixture(scope="module")
 def pages(tmp_path_factory) -> dict[str, Path]:
     from reports.playtest import playtest_report
-    root = write_sample_workspace(tmp_path_factory.mktemp("hostile") / "ws", seed=3, n_players=16, n_maps=12,
-                                  embeds=(2,), seeds=(0,))
+
+    root = write_sample_workspace(
+        tmp_path_factory.mktemp("hostile") / "ws", seed=3, n_players=16, n_maps=12, embeds=(2,), seeds=(0,)
+    )
     _poison(root)
     out = {"report": build.write_report(root, formats="html", n_boot=20)["html"]}
     recs = pd.DataFrame({"map_id": [MAP, "m0002"], "y_pred": [0.7, 0.6], "y_std": [0.03, 0.05], "p_band": [0.8, 0.6]})
-    out["player"] = build.write_player_report(root, PLAYER, formats="html", recommendations=recs,
-                                              out=root / "report" / "player.html")["html"]
+    out["player"] = build.write_player_report(
+        root, PLAYER, formats="html", recommendations=recs, out=root / "report" / "player.html"
+    )["html"]
     page = playtest_report(_playtest_data())
     out["playtest"] = build.write_tree(page, {"html": root / "report" / "playtest.html"})["html"]
     return out
@@ -63,13 +67,38 @@ def _playtest_data():
     panel = band_labels(pd.DataFrame({"player_id": ids, "skill": np.linspace(0.4, 0.9, 8), "stratum": range(8)}))
     panel = panel.assign(score=np.linspace(0.5, 0.8, 8), bombs_hit=0, walls_hit=1)
     times = np.sort(rng.uniform(1, 20, 60))
-    notes = pd.concat([pd.DataFrame({"player_id": p, "band": b, "note": np.arange(60), "time": times,
-                                     "x": rng.integers(0, 4, 60), "y": rng.integers(0, 3, 60),
-                                     "direction": rng.integers(0, 9, 60), "failed": rng.random(60) < 0.3})
-                       for p, b in zip(panel["player_id"], panel["band"])], ignore_index=True)
-    return PlaytestData(MAP, f"{SONG} by {AUTHOR} · Expert", "Expert", 20.0, panel, notes, times, 3, 2,
-                        {"difficulty": "Expert", "maps": 10, "denser_than": 0.4, "harder_than": 0.7,
-                         "scored_maps": 9}, 1.0, generator=AUTHOR)
+    notes = pd.concat(
+        [
+            pd.DataFrame(
+                {
+                    "player_id": p,
+                    "band": b,
+                    "note": np.arange(60),
+                    "time": times,
+                    "x": rng.integers(0, 4, 60),
+                    "y": rng.integers(0, 3, 60),
+                    "direction": rng.integers(0, 9, 60),
+                    "failed": rng.random(60) < 0.3,
+                }
+            )
+            for p, b in zip(panel["player_id"], panel["band"])
+        ],
+        ignore_index=True,
+    )
+    return PlaytestData(
+        MAP,
+        f"{SONG} by {AUTHOR} · Expert",
+        "Expert",
+        20.0,
+        panel,
+        notes,
+        times,
+        3,
+        2,
+        {"difficulty": "Expert", "maps": 10, "denser_than": 0.4, "harder_than": 0.7, "scored_maps": 9},
+        1.0,
+        generator=AUTHOR,
+    )
 
 
 def _tags(text: str) -> list[tuple[str, list]]:
@@ -78,6 +107,7 @@ def _tags(text: str) -> list[tuple[str, list]]:
     class P(HTMLParser):
         def handle_starttag(self, tag, attrs):
             out.append((tag, attrs))
+
     P().feed(text)
     return out
 
@@ -88,6 +118,7 @@ def _text(text: str) -> str:
     class P(HTMLParser):
         def handle_data(self, data):
             out.append(data)
+
     P(convert_charrefs=True).feed(text)
     return "".join(out)
 
@@ -107,7 +138,7 @@ def test_payloads_are_escaped_in_the_source(pages, which):
     text = pages[which].read_text()
     for raw in PAYLOADS:
         assert raw not in text, f"{which}: raw payload {raw!r} in the HTML"
-    assert "window.__pwned=" in text                  # the payloads reached the page (as text, below)
+    assert "window.__pwned=" in text  # the payloads reached the page (as text, below)
     # parsed as a browser would: at most the template's own sorter script, no event-handler attribute, no
     # element the payloads would have made
     tags = _tags(text)
@@ -119,9 +150,9 @@ def test_payloads_are_escaped_in_the_source(pages, which):
 @pytest.mark.parametrize("which", ["report", "player", "playtest"])
 def test_each_payload_shows_as_text(pages, which):
     text = pages[which].read_text()
-    shown = {"report": (MAP,), "player": (PLAYER,), "playtest": (SONG, AUTHOR)}[which]   # the report shows maps
+    shown = {"report": (MAP,), "player": (PLAYER,), "playtest": (SONG, AUTHOR)}[which]  # the report shows maps
     for raw in shown:
-        assert raw in _text(text), (which, raw)         # the parsed page's text holds the payload verbatim
+        assert raw in _text(text), (which, raw)  # the parsed page's text holds the payload verbatim
 
 
 @NO_BROWSER
@@ -152,6 +183,13 @@ def test_the_browser_check_can_fail(tmp_path):
 
 def test_a_map_id_with_dollar_signs_renders_in_the_pdf(tmp_path):
     from reports.tree import Paragraph, Report
-    report = Report(title=r"map $\frac{x}{$", subtitle="s", summary_title="t", summary=[Paragraph(r"$\frac{x}{$")],
-                    sections=[], provenance={})
+
+    report = Report(
+        title=r"map $\frac{x}{$",
+        subtitle="s",
+        summary_title="t",
+        summary=[Paragraph(r"$\frac{x}{$")],
+        sections=[],
+        provenance={},
+    )
     build.write_tree(report, {"pdf": tmp_path / "r.pdf"})

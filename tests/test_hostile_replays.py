@@ -21,9 +21,14 @@ from generator.replay.bsor_reader import BSOR_MAGIC, INFO_FIELDS, MAX_NOTES, par
 from generator.replay.load import load_recording
 from generator.replay.xror_reader import parse_xror
 
-I32_MAX = 2 ** 31 - 1
-BSORS = ("as-it-was-normal.bsor", "bang-normal.bsor", "naughty-little-demon-easy.bsor",
-         "king-for-a-day-expertplus.bsor", "jungle-fury-expertplus.bsor")
+I32_MAX = 2**31 - 1
+BSORS = (
+    "as-it-was-normal.bsor",
+    "bang-normal.bsor",
+    "naughty-little-demon-easy.bsor",
+    "king-for-a-day-expertplus.bsor",
+    "jungle-fury-expertplus.bsor",
+)
 XROR = "jungle-fury-expertplus.xror"
 
 
@@ -40,11 +45,17 @@ def bsor(n_frames: int = 20, counts: dict | None = None, tail: bytes = b"") -> b
     info += struct.pack("<f?ffff", 0.0, False, 1.7, 0.0, 0.0, 0.0)
     pose = [0, 1.6, 0, 0, 0, 0, 1] * 3
     frames = b"".join(struct.pack("<fi21f", i / 60, 60, *pose) for i in range(n_frames))
-    note = struct.pack("<iffi", 1110, 0.1, 0.0, 0) + struct.pack("<4Bf3fiff3f3fffff", 1, 1, 1, 0, 3.0, 0, -1, 0,
-                                                                  0, 0.0, 0.0, 0, 0, 0, 0, 1, 0, 0.1, 0.0, 1.0, 1.0)
+    note = struct.pack("<iffi", 1110, 0.1, 0.0, 0) + struct.pack(
+        "<4Bf3fiff3f3fffff", 1, 1, 1, 0, 3.0, 0, -1, 0, 0, 0.0, 0.0, 0, 0, 0, 0, 1, 0, 0.1, 0.0, 1.0, 1.0
+    )
     out = struct.pack("<iB", BSOR_MAGIC, 1) + info
-    for marker, name, n, body in ((1, "frames", n_frames, frames), (2, "notes", 1, note), (3, "walls", 0, b""),
-                                  (4, "heights", 0, b""), (5, "pauses", 0, b"")):
+    for marker, name, n, body in (
+        (1, "frames", n_frames, frames),
+        (2, "notes", 1, note),
+        (3, "walls", 0, b""),
+        (4, "heights", 0, b""),
+        (5, "pauses", 0, b""),
+    ):
         out += struct.pack("<Bi", marker, counts.get(name, n)) + body
     return out + tail
 
@@ -71,7 +82,7 @@ def test_the_synthetic_bsor_is_valid():
 
 
 @pytest.mark.parametrize("section", ["frames", "notes", "walls", "heights", "pauses"])
-@pytest.mark.parametrize("count", [I32_MAX, 2 ** 30, 10 ** 9, 5_000_000])
+@pytest.mark.parametrize("count", [I32_MAX, 2**30, 10**9, 5_000_000])
 def test_counts_claiming_billions_are_refused_before_allocating(section, count):
     e = parse_refused(bsor(counts={section: count}), r"count \d+ ")
     assert e.field == f"{section}.count"
@@ -84,7 +95,7 @@ def test_negative_counts_are_refused(section):
 
 
 def test_a_note_count_past_any_replay_is_refused_even_when_the_bytes_exist():
-    pad = b"\0" * (16 * (MAX_NOTES + 1))      # enough bytes for MAX_NOTES + 1 minimal records
+    pad = b"\0" * (16 * (MAX_NOTES + 1))  # enough bytes for MAX_NOTES + 1 minimal records
     data = bsor(counts={"notes": MAX_NOTES + 1}, tail=pad)
     e = parse_refused(data, "more than any replay holds")
     assert e.field == "notes.count"
@@ -100,7 +111,7 @@ def test_user_data_counts_and_sizes_claiming_billions_are_refused():
 
 def test_string_lengths_claiming_gigabytes_are_refused():
     data = bytearray(bsor())
-    struct.pack_into("<i", data, 6, I32_MAX)             # info.version's length
+    struct.pack_into("<i", data, 6, I32_MAX)  # info.version's length
     e = parse_refused(bytes(data), "impossible string length")
     assert e.field == "info.version"
 
@@ -109,14 +120,14 @@ def test_string_lengths_claiming_gigabytes_are_refused():
 def test_every_prefix_of_the_synthetic_header_is_a_replay_error(cut):
     data = bsor()
     with pytest.raises(ReplayError):
-        parse_bsor(data[:min(cut, len(data) - 1)], "t.bsor")
+        parse_bsor(data[: min(cut, len(data) - 1)], "t.bsor")
 
 
 def test_a_file_larger_than_any_replay_is_refused_without_reading_it(tmp_path):
     big = tmp_path / "huge.bsor"
     with open(big, "wb") as f:
         f.write(struct.pack("<i", BSOR_MAGIC))
-        f.truncate(MAX_REPLAY_BYTES + 1)                   # sparse: nothing to read, 256 MiB claimed
+        f.truncate(MAX_REPLAY_BYTES + 1)  # sparse: nothing to read, 256 MiB claimed
     tracemalloc.start()
     try:
         with pytest.raises(ReplayError, match="more than any replay's"):
@@ -127,6 +138,7 @@ def test_a_file_larger_than_any_replay_is_refused_without_reading_it(tmp_path):
 
 
 # ---------------------------------------------------------------- XROR / BSON
+
 
 def _bson_doc(items: bytes) -> bytes:
     return struct.pack("<i", len(items) + 5) + items + b"\0"
@@ -160,6 +172,7 @@ def test_bson_element_floods_are_refused(monkeypatch):
 
 # ---------------------------------------------------------------- the real replays, cut everywhere
 
+
 def _load(real_data, name):
     path = real_data / "replays" / name
     return path.read_bytes(), load_recording(path)
@@ -181,7 +194,7 @@ def test_real_bsor_truncated_at_random_offsets(real_data, name):
     data, _ = _load(real_data, name)
     for cut in np.random.default_rng(28).integers(0, len(data), 40):
         with pytest.raises(ReplayError):
-            parse_bsor(data[:int(cut)], name)
+            parse_bsor(data[: int(cut)], name)
 
 
 @pytest.mark.parametrize("name", BSORS)
@@ -205,7 +218,7 @@ def _top_level_boundaries(doc: bytes) -> list[int]:
         p = z + 1
         if t in (0x03, 0x04):
             (n,) = struct.unpack_from("<i", doc, p)
-            out += [p + b for b in _top_level_boundaries(doc[p:p + n])]
+            out += [p + b for b in _top_level_boundaries(doc[p : p + n])]
         elif t == 0x05:
             (n,) = struct.unpack_from("<i", doc, p)
             n += 5
@@ -238,7 +251,7 @@ def test_real_xror_fpzip_headers_mutated_fail_in_the_sandbox(real_data):
     """fpzip's header holds the array's dimensions: mutated, they claim huge arrays or crash the C library;
     the sandboxed child turns every such case into a ReplayError (or a valid table)."""
     data = (real_data / "replays" / XROR).read_bytes()
-    at = data.index(b"\x05frames\0") + len(b"\x05frames\0") + 5       # first byte of the frames' fpzip stream
+    at = data.index(b"\x05frames\0") + len(b"\x05frames\0") + 5  # first byte of the frames' fpzip stream
     rng = np.random.default_rng(28)
     errors = 0
     for _ in range(12):

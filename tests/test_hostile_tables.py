@@ -26,28 +26,31 @@ def write(tmp_path, text: str | bytes, name="s.csv") -> Path:
     return p
 
 
-@pytest.mark.parametrize("row, field, words", [
-    ("p1,m1,nan,human", "score", "NaN"),
-    ("p1,m1,NaN,human", "score", "NaN"),
-    ("p1,m1,inf,human", "score", "not finite"),
-    ("p1,m1,-inf,human", "score", "not finite"),
-    ("p1,m1,Infinity,human", "score", "not finite"),
-    ("p1,m1,-0.0001,human", "score", "outside [0, 1]"),
-    ("p1,m1,1.0000001,human", "score", "outside [0, 1]"),
-    ("p1,m1,1e308,human", "score", "outside [0, 1]"),
-    ("p1,m1,1e999,human", "score", "not finite"),
-    ("p1,m1,0x1,human", "score", "expected a number"),
-    ("p1,m1,0.5.1,human", "score", "expected a number"),
-    ("p1,m1,True,human", "score", "expected a number"),
-    ("p1,m1,,human", "score", "NaN/empty"),
-    ("p1,,0.5,human", "map_id", "empty value"),
-    ("  ,m1,0.5,human", "player_id", "empty value"),
-    ("p" + "9" * 300 + ",m1,0.5,human", "player_id", "longer than 256 characters"),
-    ('"p\x01x",m1,0.5,human', "player_id", "control characters"),
-    ('"p\nx",m1,0.5,human', "player_id", "control characters"),
-    ("p1,m1,0.5,Human", "source", "unknown source 'Human'"),
-    ("player_id,map_id,score,source", "score", "expected a number, got 'score'"),   # two files concatenated
-])
+@pytest.mark.parametrize(
+    "row, field, words",
+    [
+        ("p1,m1,nan,human", "score", "NaN"),
+        ("p1,m1,NaN,human", "score", "NaN"),
+        ("p1,m1,inf,human", "score", "not finite"),
+        ("p1,m1,-inf,human", "score", "not finite"),
+        ("p1,m1,Infinity,human", "score", "not finite"),
+        ("p1,m1,-0.0001,human", "score", "outside [0, 1]"),
+        ("p1,m1,1.0000001,human", "score", "outside [0, 1]"),
+        ("p1,m1,1e308,human", "score", "outside [0, 1]"),
+        ("p1,m1,1e999,human", "score", "not finite"),
+        ("p1,m1,0x1,human", "score", "expected a number"),
+        ("p1,m1,0.5.1,human", "score", "expected a number"),
+        ("p1,m1,True,human", "score", "expected a number"),
+        ("p1,m1,,human", "score", "NaN/empty"),
+        ("p1,,0.5,human", "map_id", "empty value"),
+        ("  ,m1,0.5,human", "player_id", "empty value"),
+        ("p" + "9" * 300 + ",m1,0.5,human", "player_id", "longer than 256 characters"),
+        ('"p\x01x",m1,0.5,human', "player_id", "control characters"),
+        ('"p\nx",m1,0.5,human', "player_id", "control characters"),
+        ("p1,m1,0.5,Human", "source", "unknown source 'Human'"),
+        ("player_id,map_id,score,source", "score", "expected a number, got 'score'"),  # two files concatenated
+    ],
+)
 def test_bad_values_name_file_row_and_column(tmp_path, row, field, words):
     path = write(tmp_path, HEAD + "p0,m0,0.5,human\n" + row + "\n")
     with pytest.raises(TableError) as ei:
@@ -58,27 +61,36 @@ def test_bad_values_name_file_row_and_column(tmp_path, row, field, words):
 
 
 def test_huge_numeric_ids_are_kept_digit_for_digit(tmp_path):
-    steam = "76561198000000001"                      # 17 digits: a float would make it ...000000000
+    steam = "76561198000000001"  # 17 digits: a float would make it ...000000000
     t = load_scores(write(tmp_path, HEAD + f"{steam},99999999999999999999999,0.5,human\n"))
     assert t.frame.player_id.iloc[0] == steam and t.frame.map_id.iloc[0] == "9" * 23
 
 
 def test_mixed_types_in_a_parquet_table(tmp_path):
     path = tmp_path / "t.parquet"
-    pd.DataFrame({"player_id": [1.0, 2.0], "map_id": ["m1", "m2"], "score": [0.5, 0.6],
-                  "source": "human"}).to_parquet(path)
-    assert list(load_scores(path).frame.player_id) == ["1", "2"]     # 1.0 is the player "1", as in a CSV
-    pd.DataFrame({"player_id": [7.6561198e16, 2.0], "map_id": ["m1", "m2"], "score": [0.5, 0.6],
-                  "source": "human"}).to_parquet(path)
+    pd.DataFrame({"player_id": [1.0, 2.0], "map_id": ["m1", "m2"], "score": [0.5, 0.6], "source": "human"}).to_parquet(
+        path
+    )
+    assert list(load_scores(path).frame.player_id) == ["1", "2"]  # 1.0 is the player "1", as in a CSV
+    pd.DataFrame(
+        {"player_id": [7.6561198e16, 2.0], "map_id": ["m1", "m2"], "score": [0.5, 0.6], "source": "human"}
+    ).to_parquet(path)
     with pytest.raises(TableError, match="floating-point number") as ei:
         load_scores(path)
     assert ei.value.field == "player_id"
-    pd.DataFrame({"player_id": ["p1", "p2"], "map_id": ["m1", "m2"], "score": [True, False],
-                  "source": "human"}).to_parquet(path)
+    pd.DataFrame(
+        {"player_id": ["p1", "p2"], "map_id": ["m1", "m2"], "score": [True, False], "source": "human"}
+    ).to_parquet(path)
     with pytest.raises(TableError, match="boolean"):
         load_scores(path)
-    frame = pd.DataFrame({"player_id": ["p1", "p2"], "map_id": ["m1", "m2"],
-                          "score": pd.Series([0.5, True], dtype=object), "source": "human"})
+    frame = pd.DataFrame(
+        {
+            "player_id": ["p1", "p2"],
+            "map_id": ["m1", "m2"],
+            "score": pd.Series([0.5, True], dtype=object),
+            "source": "human",
+        }
+    )
     with pytest.raises(TableError, match="row 2: expected a number, got a boolean"):
         tables.ScoreTable.from_frame(frame)
 
@@ -88,8 +100,9 @@ def test_a_corrupt_parquet_file_is_a_table_error(tmp_path):
         load_scores(write(tmp_path, b"PAR1 not really parquet PAR1", "t.parquet"))
 
 
-@pytest.mark.parametrize("bom, encoding", [(b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"),
-                                           (b"\xfe\xff", "utf-16-be")])
+@pytest.mark.parametrize(
+    "bom, encoding", [(b"\xef\xbb\xbf", "utf-8"), (b"\xff\xfe", "utf-16-le"), (b"\xfe\xff", "utf-16-be")]
+)
 def test_byte_order_marks_are_read(tmp_path, bom, encoding):
     path = write(tmp_path, bom + (HEAD + "p1,m1,0.5,human\n").encode(encoding))
     t = load_scores(path)
@@ -97,11 +110,20 @@ def test_byte_order_marks_are_read(tmp_path, bom, encoding):
     assert t.frame.score.tolist() == [0.5]
 
 
-@pytest.mark.parametrize("sep, name, score", [(";", "semicolon", "0,5"), (";", "semicolon", "0.5"),
-                                              ("\t", "tab", "0.5"), ("|", "pipe", "0.5")])
+@pytest.mark.parametrize(
+    "sep, name, score",
+    [(";", "semicolon", "0,5"), (";", "semicolon", "0.5"), ("\t", "tab", "0.5"), ("|", "pipe", "0.5")],
+)
 def test_other_delimiters_are_read_with_a_warning(tmp_path, sep, name, score):
-    path = write(tmp_path, sep.join(["player_id", "map_id", "score", "source"]) + "\n"
-                 + sep.join(["p1", "m1", score, "human"]) + "\n" + sep.join(["p2", "m1", "1", "human"]) + "\n")
+    path = write(
+        tmp_path,
+        sep.join(["player_id", "map_id", "score", "source"])
+        + "\n"
+        + sep.join(["p1", "m1", score, "human"])
+        + "\n"
+        + sep.join(["p2", "m1", "1", "human"])
+        + "\n",
+    )
     with pytest.warns(UserWarning, match=f"{name}-delimited"):
         t = load_scores(path)
     assert t.frame.score.tolist() == [0.5, 1.0] and t.frame.player_id.tolist() == ["p1", "p2"]
@@ -138,8 +160,9 @@ def test_rows_past_the_limit_are_refused_before_parsing(tmp_path, monkeypatch):
     with pytest.raises(TableError, match="more than 1,000 rows"):
         load_scores(big)
     pq = tmp_path / "big.parquet"
-    pd.DataFrame({"player_id": [f"p{i}" for i in range(1001)], "map_id": "m1", "score": 0.5,
-                  "source": "human"}).to_parquet(pq)
+    pd.DataFrame(
+        {"player_id": [f"p{i}" for i in range(1001)], "map_id": "m1", "score": 0.5, "source": "human"}
+    ).to_parquet(pq)
     with pytest.raises(TableError, match="more than 1,000 rows"):
         load_scores(pq)
 
@@ -168,12 +191,20 @@ def test_ten_million_rows_are_refused_in_bounded_memory_and_time(tmp_path):
         f.write(HEAD.encode())
         for _ in range(100):
             f.write(block)
-    code = ("import resource,sys,time; from psp.tables import load_scores; from generator.errors import TableError\n"
-            "t=time.time()\ntry:\n    load_scores(sys.argv[1]); print('READ')\n"
-            "except TableError as e: print('REFUSED', e)\n"
-            "print('RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024, 'S', round(time.time()-t, 2))")
-    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=REPO,
-                         env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    code = (
+        "import resource,sys,time; from psp.tables import load_scores; from generator.errors import TableError\n"
+        "t=time.time()\ntry:\n    load_scores(sys.argv[1]); print('READ')\n"
+        "except TableError as e: print('REFUSED', e)\n"
+        "print('RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024, 'S', round(time.time()-t, 2))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(path)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        timeout=300,
+    )
     assert "REFUSED" in out.stdout and "more than 5,000,000 rows" in out.stdout, out.stdout + out.stderr
     rss = int(out.stdout.split("RSS_MB")[1].split()[0])
     assert rss < 400, out.stdout

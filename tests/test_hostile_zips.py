@@ -17,16 +17,18 @@ from generator.errors import MapError
 from generator.ingest import maps as maps_mod
 from generator.ingest.maps import FoundMap, extract_zip, read_map
 
-INFO = (b'{"_version":"2.0.0","_songName":"x","_beatsPerMinute":120,"_difficultyBeatmapSets":'
-        b'[{"_beatmapCharacteristicName":"Standard","_difficultyBeatmaps":[{"_difficulty":"Easy",'
-        b'"_difficultyRank":1,"_beatmapFilename":"EasyStandard.dat","_noteJumpMovementSpeed":10}]}]}')
+INFO = (
+    b'{"_version":"2.0.0","_songName":"x","_beatsPerMinute":120,"_difficultyBeatmapSets":'
+    b'[{"_beatmapCharacteristicName":"Standard","_difficultyBeatmaps":[{"_difficulty":"Easy",'
+    b'"_difficultyRank":1,"_beatmapFilename":"EasyStandard.dat","_noteJumpMovementSpeed":10}]}]}'
+)
 EASY = b'{"_version":"2.0.0","_notes":[{"_time":1,"_lineIndex":1,"_lineLayer":0,"_type":0,"_cutDirection":1}]}'
 
 
 def make_zip(path: Path, members, method=zipfile.ZIP_DEFLATED) -> Path:
     """members: (name, bytes) or (ZipInfo, bytes)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")   # duplicate names
+        warnings.simplefilter("ignore")  # duplicate names
         with zipfile.ZipFile(path, "w", method) as zf:
             for name, data in members:
                 zf.writestr(name, data)
@@ -57,7 +59,7 @@ def patch_sizes(path: Path, name: str, file_size: int) -> None:
         pos = 0
         while (pos := raw.find(sig, pos)) >= 0:
             (n,) = struct.unpack_from("<H", raw, pos + name_at - 4 if sig == b"PK\x03\x04" else pos + 28)
-            if raw[pos + name_at:pos + name_at + n] == enc:
+            if raw[pos + name_at : pos + name_at + n] == enc:
                 struct.pack_into("<I", raw, pos + size_at, file_size)
             pos += 4
     path.write_bytes(bytes(raw))
@@ -80,19 +82,29 @@ def refuse(tmp_path: Path, z: Path, match: str) -> MapError:
 def test_a_good_zip_extracts_and_reads(tmp_path):
     z = make_zip(tmp_path / "ok.zip", [("Info.dat", INFO), ("EasyStandard.dat", EASY), ("song.egg", b"x" * 100)])
     folder = extract_zip(z, tmp_path / "scratch")
-    assert sorted(p.name for p in folder.iterdir()) == ["EasyStandard.dat", "Info.dat"]   # audio not extracted
+    assert sorted(p.name for p in folder.iterdir()) == ["EasyStandard.dat", "Info.dat"]  # audio not extracted
     entry = read_map(FoundMap(z, folder, "ok"))
     assert len(entry.song_hash) == 40
 
 
-@pytest.mark.parametrize("name", ["../evil.dat", "a/../../evil.dat", "/tmp/evil.dat", "C:/evil.dat",
-                                  "..\\evil.dat", "a\\..\\..\\evil.dat", "../../../../etc/x.json"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "../evil.dat",
+        "a/../../evil.dat",
+        "/tmp/evil.dat",
+        "C:/evil.dat",
+        "..\\evil.dat",
+        "a\\..\\..\\evil.dat",
+        "../../../../etc/x.json",
+    ],
+)
 def test_escaping_or_absolute_member_is_refused(tmp_path, name):
     z = tmp_path / "z.zip"
     with zipfile.ZipFile(z, "w") as zf:
         zf.writestr("Info.dat", INFO)
         zi = zipfile.ZipInfo("x")
-        zi.filename = name      # bypass ZipInfo's sanitising: the name is stored as given
+        zi.filename = name  # bypass ZipInfo's sanitising: the name is stored as given
         zf.writestr(zi, b"{}")
     assert name in [m.filename for m in zipfile.ZipFile(z).infolist()]
     e = refuse(tmp_path, z, "unsafe zip")
@@ -110,20 +122,23 @@ def test_symlink_member_is_refused(tmp_path):
 
 
 def test_thousands_of_members_are_refused(tmp_path):
-    z = make_zip(tmp_path / "many.zip", [("Info.dat", INFO)] + [(f"f{i:05d}.dat", b"{}") for i in range(2500)],
-                 zipfile.ZIP_STORED)
+    z = make_zip(
+        tmp_path / "many.zip",
+        [("Info.dat", INFO)] + [(f"f{i:05d}.dat", b"{}") for i in range(2500)],
+        zipfile.ZIP_STORED,
+    )
     refuse(tmp_path, z, "2501 members: more than any map zip's")
 
 
 def test_a_zip_with_hundreds_of_mb_declared_in_one_file_is_refused_before_inflating(tmp_path):
     z = make_zip(tmp_path / "big.zip", [("Info.dat", INFO), ("EasyStandard.dat", b"{}")])
-    patch_sizes(z, "EasyStandard.dat", 300 << 20)     # the header claims 300 MiB
+    patch_sizes(z, "EasyStandard.dat", 300 << 20)  # the header claims 300 MiB
     refuse(tmp_path, z, "inflates to 300 MiB, more than any map file's")
 
 
 def test_a_real_difficulty_file_past_the_per_file_limit_is_refused(tmp_path):
     z = stream_zip(tmp_path / "big.zip", "ExpertPlusStandard.dat", maps_mod.MAX_FILE_BYTES + 1, b" ")
-    assert z.stat().st_size < 1 << 20                    # a small file that inflates past the limit
+    assert z.stat().st_size < 1 << 20  # a small file that inflates past the limit
     refuse(tmp_path, z, "more than any map file's")
 
 
@@ -134,8 +149,8 @@ def test_total_inflated_bytes_past_the_limit_are_refused(tmp_path, monkeypatch):
 
 
 def test_a_zip_bomb_lying_about_its_size_stops_at_the_declared_size_in_bounded_memory(tmp_path):
-    z = stream_zip(tmp_path / "bomb.zip", "EasyStandard.dat", 40 << 20)   # 40 MiB of zeros in ~40 kB
-    patch_sizes(z, "EasyStandard.dat", 1000)                              # ... declared as 1000 bytes
+    z = stream_zip(tmp_path / "bomb.zip", "EasyStandard.dat", 40 << 20)  # 40 MiB of zeros in ~40 kB
+    patch_sizes(z, "EasyStandard.dat", 1000)  # ... declared as 1000 bytes
     tracemalloc.start()
     try:
         with pytest.raises(MapError, match="EasyStandard.dat") as ei:
@@ -146,7 +161,7 @@ def test_a_zip_bomb_lying_about_its_size_stops_at_the_declared_size_in_bounded_m
     assert "cannot be read" in ei.value.problem or "inflates past" in ei.value.problem
     assert peak < 8 << 20, f"peak {peak / 2**20:.1f} MiB while refusing a bomb"
     out = tmp_path / "scratch" / "EasyStandard.dat"
-    assert not out.exists() or out.stat().st_size <= 1000    # never more than declared, only in the scratch folder
+    assert not out.exists() or out.stat().st_size <= 1000  # never more than declared, only in the scratch folder
 
 
 def test_an_honest_large_member_extracts_in_bounded_memory(tmp_path):
@@ -175,7 +190,7 @@ def test_other_compression_methods_are_refused(tmp_path, method):
 def test_an_encrypted_member_is_a_map_error(tmp_path):
     z = make_zip(tmp_path / "enc.zip", [("Info.dat", INFO)], zipfile.ZIP_STORED)
     raw = bytearray(z.read_bytes())
-    for sig, at in ((b"PK\x03\x04", 6), (b"PK\x01\x02", 8)):   # set the "encrypted" flag bit
+    for sig, at in ((b"PK\x03\x04", 6), (b"PK\x01\x02", 8)):  # set the "encrypted" flag bit
         pos = raw.find(sig)
         struct.pack_into("<H", raw, pos + at, struct.unpack_from("<H", raw, pos + at)[0] | 1)
     z.write_bytes(bytes(raw))
@@ -197,7 +212,7 @@ def test_a_map_folder_with_a_huge_difficulty_file_is_refused_without_reading_it(
     d.mkdir()
     (d / "Info.dat").write_bytes(INFO)
     with open(d / "EasyStandard.dat", "wb") as f:
-        f.truncate(300 << 20)          # sparse: 300 MiB claimed, nothing on disk
+        f.truncate(300 << 20)  # sparse: 300 MiB claimed, nothing on disk
     with pytest.raises(MapError, match="300 MiB, more than any map's") as ei:
         read_map(FoundMap(d, d, "map"))
     assert ei.value.file.endswith("EasyStandard.dat") and ei.value.field == "Standard/Easy"
@@ -233,6 +248,7 @@ def test_psp_ingest_skips_hostile_zips_with_their_reason_and_writes_nothing_outs
     import json
 
     from psp.cli import main
+
     maps, replays = tmp_path / "maps" / "deep", tmp_path / "replays"
     maps.mkdir(parents=True)
     replays.mkdir()
@@ -242,10 +258,21 @@ def test_psp_ingest_skips_hostile_zips_with_their_reason_and_writes_nothing_outs
     bomb = stream_zip(maps / "bomb.zip", "EasyStandard.dat", 8 << 20)
     patch_sizes(bomb, "EasyStandard.dat", 100)
     make_zip(maps / "many.zip", [(f"f{i}.dat", b"{}") for i in range(2100)], zipfile.ZIP_STORED)
-    code = main(["ingest", "--replays", str(replays), "--maps", str(tmp_path / "maps"), "--out", str(tmp_path / "ws"),
-                 "--json", "--no-progress"])
+    code = main(
+        [
+            "ingest",
+            "--replays",
+            str(replays),
+            "--maps",
+            str(tmp_path / "maps"),
+            "--out",
+            str(tmp_path / "ws"),
+            "--json",
+            "--no-progress",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
-    assert code == 1                                    # nothing to ingest: a user error, not a crash
+    assert code == 1  # nothing to ingest: a user error, not a crash
     reasons = {Path(r["file"]).name: r["reason"] for r in out["rows"]}
     assert "escapes the folder" in reasons["slip.zip"] and "Bad CRC" in reasons["bomb.zip"]
     assert "2100 members" in reasons["many.zip"]

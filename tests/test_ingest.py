@@ -15,18 +15,21 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from generator.errors import MapError
 from generator.ingest.maps import FoundMap, beatsaver_hash, extract_zip, read_map
 from generator.ingest.replays import play_problem
-from generator.errors import MapError
 from generator.replay.types import NoteEvents, Recording
 from psp.cli import main
 from psp.ingest import IngestRequest, ingest
 from psp.workspace import Workspace
 
-WITH_MAPS = {"as-it-was-normal.bsor": "as-it-was-Normal", "bang-normal.bsor": "bang-Normal",
-             "king-for-a-day-expertplus.bsor": "king-for-a-day-ExpertPlus",
-             "naughty-little-demon-easy.bsor": "naughty-little-demon-Easy"}
-SMALL = "naughty-little-demon-easy.bsor"   # 21 notes: quick to score
+WITH_MAPS = {
+    "as-it-was-normal.bsor": "as-it-was-Normal",
+    "bang-normal.bsor": "bang-Normal",
+    "king-for-a-day-expertplus.bsor": "king-for-a-day-ExpertPlus",
+    "naughty-little-demon-easy.bsor": "naughty-little-demon-Easy",
+}
+SMALL = "naughty-little-demon-easy.bsor"  # 21 notes: quick to score
 
 
 def run_ingest(replays, maps, out):
@@ -46,8 +49,10 @@ def shared_ws(real_data, tmp_path_factory):
 
 # ---------------------------------------------------------------- the shared data
 
+
 def test_beatsaver_hash_equals_the_replays_song_hash(real_data):
     from generator.replay.load import load_recording
+
     for name, mid in WITH_MAPS.items():
         rec = load_recording(real_data / "replays" / name)
         folder = real_data / "maps" / mid.rsplit("-", 1)[0]
@@ -84,11 +89,13 @@ def test_shared_replays_become_plays(shared_ws):
     skipped = pd.read_csv(ws.replay_skipped)
     assert skipped["reason"].str.contains("no map").sum() == 2
     from psp.tables import load_scores
+
     assert len(load_scores(ws.human_csv).frame) == 4
 
 
 def test_play_store_files_and_play_source(shared_ws):
     from psp.playermodel import open_source
+
     _, out = shared_ws
     ws = Workspace.at(out)
     index = pd.read_csv(ws.replay_index, dtype={"file_hash": str})
@@ -106,7 +113,8 @@ def test_play_store_files_and_play_source(shared_ws):
     ident = source.identity()
     assert ident["kind"] == "psp-replays" and ident["plays"] == 4
     assert "height" in reader.players.columns
-    from generator.model.cache import build_cache   # the player model's cache reads the store as it reads a world
+    from generator.model.cache import build_cache  # the player model's cache reads the store as it reads a world
+
     cache = build_cache(source, plays.assign(role="train"), ident, stride=4, workers=1, progress=False)
     assert cache.keyframes.shape[1] == 27 and len(cache.kf_off) == 5
 
@@ -118,8 +126,7 @@ def test_train_generator_and_fit_on_four_plays(shared_ws, tmp_path, capsys):
     shutil.copytree(shared_ws[1], ws_dir)
     assert main(["fit", "--workspace", str(ws_dir), "--quiet"]) != 0
     assert "4 human plays (2 players, 4 maps) are too few to split" in capsys.readouterr().err
-    rc = main(["train-generator", "--workspace", str(ws_dir), "--preset", "micro", "--steps", "2", "--quiet",
-               "--json"])
+    rc = main(["train-generator", "--workspace", str(ws_dir), "--preset", "micro", "--steps", "2", "--quiet", "--json"])
     res = json.loads(capsys.readouterr().out)
     assert rc == 0 and res["steps"] == 2 and res["cache_plays"] == 4
     assert "too few to split" in res["validation"]["skipped"]
@@ -139,13 +146,33 @@ def test_rerun_adds_nothing(shared_ws, real_data):
 
 
 def test_cli_table_and_exit_codes(real_data, tmp_path, capsys):
-    rc = main(["ingest", "--replays", str(real_data / "replays" / SMALL), str(real_data / "replays" /
-               "jungle-fury-expertplus.xror"), "--maps", str(real_data / "maps" / "naughty-little-demon"),
-               "--out", str(tmp_path / "ws"), "--no-progress"])
+    rc = main(
+        [
+            "ingest",
+            "--replays",
+            str(real_data / "replays" / SMALL),
+            str(real_data / "replays" / "jungle-fury-expertplus.xror"),
+            "--maps",
+            str(real_data / "maps" / "naughty-little-demon"),
+            "--out",
+            str(tmp_path / "ws"),
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0 and "ingested" in out and "no map" in out and "naughty-little-demon-Easy" in out
-    rc = main(["ingest", "--replays", str(real_data / "replays" / "jungle-fury-expertplus.xror"),
-               "--maps", str(real_data / "maps" / "bang"), "--out", str(tmp_path / "none"), "--json"])
+    rc = main(
+        [
+            "ingest",
+            "--replays",
+            str(real_data / "replays" / "jungle-fury-expertplus.xror"),
+            "--maps",
+            str(real_data / "maps" / "bang"),
+            "--out",
+            str(tmp_path / "none"),
+            "--json",
+        ]
+    )
     cap = capsys.readouterr()
     assert rc == 1 and "no replay was ingested" in cap.err
     d = json.loads(cap.out)
@@ -160,6 +187,7 @@ def test_help_has_examples(capsys):
 
 
 # ---------------------------------------------------------------- inputs built in tmp_path
+
 
 def _zip_folder(src: Path, dest: Path, prefix: str = "") -> Path:
     with zipfile.ZipFile(dest, "w") as z:
@@ -198,7 +226,7 @@ def test_extract_zip_rejects_links(tmp_path):
     z = tmp_path / "link.zip"
     with zipfile.ZipFile(z, "w") as zf:
         info = zipfile.ZipInfo("Info.dat")
-        info.external_attr = (0o120777 << 16)
+        info.external_attr = 0o120777 << 16
         zf.writestr(info, "/etc/passwd")
     with pytest.raises(MapError, match="symbolic link"):
         extract_zip(z, tmp_path / "x")
@@ -207,6 +235,7 @@ def test_extract_zip_rejects_links(tmp_path):
 def _bsor_copy(real_data: Path, name: str, dest: Path) -> tuple[bytearray, int]:
     """Bytes of a shared BSOR and the offset where its info section ends (just before the frames section)."""
     from generator.replay.load import load_recording
+
     rec = load_recording(real_data / "replays" / name)
     return bytearray((real_data / "replays" / name).read_bytes()), int(rec.metadata["section_offsets"]["frames"])
 
@@ -218,13 +247,13 @@ def test_bad_replays_are_skipped_with_reasons(real_data, tmp_path):
     (d / "truncated.bsor").write_bytes(bytes(data[: len(data) // 2]))
     (d / "garbage.bsor").write_bytes(b"\x00" * 64)
     failed = bytearray(data)
-    struct.pack_into("<f", failed, end - 8, 12.5)          # info.failTime
+    struct.pack_into("<f", failed, end - 8, 12.5)  # info.failTime
     (d / "failed.bsor").write_bytes(bytes(failed))
     practice = bytearray(data)
-    struct.pack_into("<f", practice, end - 12, 5.0)        # info.startTime
+    struct.pack_into("<f", practice, end - 12, 5.0)  # info.startTime
     (d / "practice-start.bsor").write_bytes(bytes(practice))
     fast = bytearray(data)
-    struct.pack_into("<f", fast, end - 4, 1.2)             # info.speed
+    struct.pack_into("<f", fast, end - 4, 1.2)  # info.speed
     (d / "practice-speed.bsor").write_bytes(bytes(fast))
     res = run_ingest([d], [real_data / "maps" / "naughty-little-demon"], tmp_path / "ws")
     rows = by_file(res)
@@ -240,7 +269,7 @@ def test_difficulty_the_map_lacks(real_data, tmp_path):
     data, end = _bsor_copy(real_data, "as-it-was-normal.bsor", tmp_path)
     at = bytes(data[:end]).find(b"Normal")
     assert at > 0
-    data[at:at + 6] = b"Expert"                            # as-it-was has Easy, Normal, Hard
+    data[at : at + 6] = b"Expert"  # as-it-was has Easy, Normal, Hard
     (tmp_path / "expert.bsor").write_bytes(bytes(data))
     res = run_ingest([tmp_path / "expert.bsor"], [real_data / "maps" / "as-it-was"], tmp_path / "ws")
     r = by_file(res)["expert.bsor"]
@@ -259,14 +288,16 @@ def test_same_file_twice_and_new_files_added_later(real_data, tmp_path):
     # a later run with a new replay of a stored map needs no --maps
     res = run_ingest([real_data / "replays" / "as-it-was-normal.bsor", d], [], tmp_path / "ws")
     assert "no map" in by_file(res)["as-it-was-normal.bsor"].reason
-    res = run_ingest([real_data / "replays" / "as-it-was-normal.bsor"], [real_data / "maps" / "as-it-was"],
-                     tmp_path / "ws")
+    res = run_ingest(
+        [real_data / "replays" / "as-it-was-normal.bsor"], [real_data / "maps" / "as-it-was"], tmp_path / "ws"
+    )
     assert by_file(res)["as-it-was-normal.bsor"].status == "ingested"
     assert len(pd.read_csv(Workspace.at(tmp_path / "ws").human_csv)) == 2
 
 
 def test_refuses_a_world_workspace(tmp_path):
     from generator.errors import WorkspaceError
+
     (tmp_path / "ws").mkdir()
     (tmp_path / "ws" / "manifest.json").write_text(json.dumps({"kind": "psp-world"}))
     with pytest.raises(WorkspaceError, match="psp ingest"):
@@ -275,28 +306,37 @@ def test_refuses_a_world_workspace(tmp_path):
 
 # ---------------------------------------------------------------- the play rules (no data needed)
 
+
 def _rec(**meta) -> Recording:
-    base = {"difficulty": "Expert", "mode": "Standard", "song_hash": "A" * 40, "modifiers": [],
-            "info": {"failTime": 0.0, "startTime": 0.0, "speed": 0.0}}
+    base = {
+        "difficulty": "Expert",
+        "mode": "Standard",
+        "song_hash": "A" * 40,
+        "modifiers": [],
+        "info": {"failTime": 0.0, "startTime": 0.0, "speed": 0.0},
+    }
     base.update(meta)
     return Recording(np.zeros(2), np.zeros((2, 3, 7)), 60.0, 1.7, False, NoteEvents.empty(), metadata=base)
 
 
-@pytest.mark.parametrize("meta,expect", [
-    ({}, None),
-    ({"modifiers": ["DA", "GN", "BE", "IF"]}, None),
-    ({"info": {"failTime": 0.0, "startTime": 0.0, "speed": 1.0}}, None),
-    ({"modifiers": ["FS"]}, "modifier FS"),
-    ({"modifiers": ["SF"]}, "modifier SF"),
-    ({"modifiers": ["SS"]}, "modifier SS"),
-    ({"modifiers": ["NF"]}, "no fail"),
-    ({"modifiers": ["DA", "NB"]}, "modifier NB"),
-    ({"mode": "360Degree"}, "unsupported characteristic"),
-    ({"mode": "90Degree"}, "unsupported characteristic"),
-    ({"info": {"failTime": 3.0}}, "failed play"),
-    ({"info": {"speed": 0.5}}, "practice mode (speed 0.5)"),
-    ({"info": {}}, None),                      # XROR: no fail time, start time or speed recorded
-])
+@pytest.mark.parametrize(
+    "meta,expect",
+    [
+        ({}, None),
+        ({"modifiers": ["DA", "GN", "BE", "IF"]}, None),
+        ({"info": {"failTime": 0.0, "startTime": 0.0, "speed": 1.0}}, None),
+        ({"modifiers": ["FS"]}, "modifier FS"),
+        ({"modifiers": ["SF"]}, "modifier SF"),
+        ({"modifiers": ["SS"]}, "modifier SS"),
+        ({"modifiers": ["NF"]}, "no fail"),
+        ({"modifiers": ["DA", "NB"]}, "modifier NB"),
+        ({"mode": "360Degree"}, "unsupported characteristic"),
+        ({"mode": "90Degree"}, "unsupported characteristic"),
+        ({"info": {"failTime": 3.0}}, "failed play"),
+        ({"info": {"speed": 0.5}}, "practice mode (speed 0.5)"),
+        ({"info": {}}, None),  # XROR: no fail time, start time or speed recorded
+    ],
+)
 def test_play_problem(meta, expect):
     got = play_problem(_rec(**meta))
     assert got is None if expect is None else expect in got

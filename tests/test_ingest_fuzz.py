@@ -30,29 +30,44 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
+from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from generator.errors import PspError  # noqa: E402
-from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from generator.ingest.maps import FoundMap, extract_zip, read_map  # noqa: E402
 
-SMALL = "naughty-little-demon-easy.bsor"          # 21 notes: quick to score; its map is shared
+SMALL = "naughty-little-demon-easy.bsor"  # 21 notes: quick to score; its map is shared
 SMALL_MAP = "naughty-little-demon"
-MAP_SOURCES = {"naughty-little-demon": ("Info.dat", "EasyStandard.dat"),        # v2
-               "i-bet-youll-forget": ("Info.dat", "EasyStandard.dat"),          # v3 difficulty
-               "test-track-v4": ("Info.dat", "EasyStandard.dat")}               # v4 Info and difficulty
+MAP_SOURCES = {
+    "naughty-little-demon": ("Info.dat", "EasyStandard.dat"),  # v2
+    "i-bet-youll-forget": ("Info.dat", "EasyStandard.dat"),  # v3 difficulty
+    "test-track-v4": ("Info.dat", "EasyStandard.dat"),
+}  # v4 Info and difficulty
 
 # examples per slow test; ≥ 10 000 in all
-SLOW_EXAMPLES = {"bsor_bytes": 2000, "bsor_header": 1500, "xror_bytes": 800, "xror_doc": 800,
-                 "map_json": 2600, "zip": 2000, "full_ingest": 300}
+SLOW_EXAMPLES = {
+    "bsor_bytes": 2000,
+    "bsor_header": 1500,
+    "xror_bytes": 800,
+    "xror_doc": 800,
+    "map_json": 2600,
+    "zip": 2000,
+    "full_ingest": 300,
+}
 SMOKE_EXAMPLES = int(os.environ.get("PSP_FUZZ_SMOKE", "7"))
 assert sum(SLOW_EXAMPLES.values()) >= 10_000
 
 
 def _settings(n: int):
-    return settings(max_examples=n, deadline=None, derandomize=True, database=None, print_blob=True,
-                    suppress_health_check=list(HealthCheck))
+    return settings(
+        max_examples=n,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        print_blob=True,
+        suppress_health_check=list(HealthCheck),
+    )
 
 
 def _psp_only(fn, *args, **kw):
@@ -67,7 +82,6 @@ def _psp_only(fn, *args, **kw):
 # ---------------------------------------------------------------- the real inputs, prepared once
 
 
-
 def _small_xror(path: Path, song_hash: str, n_frames: int = 900, n_events: int = 40) -> dict:
     """The shared jungle-fury XROR cut to its first frames and events, retargeted at the small replay's map
     (song hash, Easy) so that mutated copies get past matching into scoring."""
@@ -80,6 +94,7 @@ def _small_xror(path: Path, song_hash: str, n_frames: int = 900, n_events: int =
 def _bsor_spans(data: bytes, frames_at: int) -> list[tuple[str, int, int, str]]:
     """(field, offset, size, kind) of the BSOR info fields and the section counts; kind: str, i32, f32, u8."""
     from generator.replay.bsor_reader import INFO_FIELDS
+
     spans = [("magic", 0, 4, "i32"), ("version", 4, 1, "u8"), ("info.marker", 5, 1, "u8")]
     pos = 6
 
@@ -88,6 +103,7 @@ def _bsor_spans(data: bytes, frames_at: int) -> list[tuple[str, int, int, str]]:
         (n,) = struct.unpack_from("<i", data, pos)
         spans.append((name, pos, 4 + n, "str"))
         pos += 4 + n
+
     for f in INFO_FIELDS:
         string(f"info.{f.rstrip('*')}")
     spans.append(("info.score", pos, 4, "i32"))
@@ -109,6 +125,7 @@ class Inputs:
 
     def __init__(self, real: Path, tmp: Path):
         from generator.replay.load import load_recording
+
         self.real, self.tmp = real, tmp
         self.bsor_path = real / "replays" / SMALL
         self.bsor = self.bsor_path.read_bytes()
@@ -161,9 +178,11 @@ def inputs(real_data, tmp_path_factory):
 
 # ---------------------------------------------------------------- what every example checks
 
+
 def check_replay(inputs: Inputs, data: bytes, suffix: str, catalog: dict[str, str] | None = None) -> dict | None:
     """Run one replay's bytes through ingest's per-file path; it may skip, never raise anything but PspError."""
     from psp.ingest import score_replay
+
     p = inputs.write(data, suffix)
     try:
         r = _psp_only(score_replay, str(p), inputs.catalog if catalog is None else catalog)
@@ -191,6 +210,7 @@ def check_map_folder(inputs: Inputs, folder: Path, replay: bool) -> None:
     replay against it as if its hash matched."""
     from generator.beatmap import load_beatmap
     from generator.beatmap.info import read_info
+
     e = _psp_only(read_map, FoundMap(folder, folder, folder.name))
     hypothesis.event("map: not a map (MapError)" if e is None else "map: read and hashed")
     if e is None:
@@ -205,6 +225,7 @@ def check_map_folder(inputs: Inputs, folder: Path, replay: bool) -> None:
     if replay:
         p = inputs.bsor_path
         from psp.ingest import score_replay
+
         r = _psp_only(score_replay, str(p), {inputs.song_hash: str(folder)})
         if r is not None and "skip" not in r:
             assert np.isfinite(r["score"]) and 0.0 <= r["score"] <= 1.0, r["score"]
@@ -231,6 +252,7 @@ def check_full_ingest(inputs: Inputs, replays: list[Path], maps: list[Path]) -> 
 
     from psp.ingest import IngestRequest, ingest
     from psp.workspace import Workspace
+
     out = Path(tempfile.mkdtemp(prefix="ws-", dir=inputs.tmp)) / "ws"
     try:
         res = _psp_only(ingest, IngestRequest(replays, maps, out), progress=False)
@@ -260,6 +282,7 @@ def check_full_ingest(inputs: Inputs, replays: list[Path], maps: list[Path]) -> 
 
 # ---------------------------------------------------------------- mutation strategies
 
+
 @st.composite
 def byte_mutations(draw, data: bytes, anchors: list[int]) -> bytes:
     """Bit flips, byte sets, truncations, inserted / deleted / duplicated byte runs, near section borders or
@@ -284,24 +307,59 @@ def byte_mutations(draw, data: bytes, anchors: list[int]) -> bytes:
         elif op == "insert":
             b[pos:pos] = draw(st.binary(min_size=1, max_size=64))
         elif op == "delete":
-            del b[pos:pos + draw(st.integers(1, 256))]
+            del b[pos : pos + draw(st.integers(1, 256))]
         elif op == "dup":
             n = draw(st.integers(1, 512))
-            b[pos:pos] = b[pos:pos + n]
+            b[pos:pos] = b[pos : pos + n]
         else:
             n = draw(st.integers(1, 96))
-            b[pos:pos + n] = bytes(len(b[pos:pos + n]))
+            b[pos : pos + n] = bytes(len(b[pos : pos + n]))
     return bytes(b)
 
 
-F32_EDGE = st.sampled_from([0.0, -0.0, 1.0, -1.0, 0.5, 1.2, 5.0, 1e-45, -1e30, 1e30, 3.4e38, -3.4e38,
-                            math.nan, math.inf, -math.inf])
-I32 = st.one_of(st.integers(-2 ** 31, 2 ** 31 - 1), st.sampled_from([0, -1, 1, 2, 100, 101, 2 ** 31 - 1, -2 ** 31,
-                                                                     2 ** 20, 2 ** 28]))
-WORDS = st.sampled_from(["", "Easy", "Normal", "Hard", "Expert", "ExpertPlus", "Expert+", "easy", "Standard",
-                         "OneSaber", "NoArrows", "360Degree", "90Degree", "Lawless", "Legacy", "Lightshow",
-                         "FS", "SF", "SS", "NF", "DA,GN", "BE,IF", "DA,FS", ",,,", "custom_level_", "\x00", "..",
-                         "../../etc", "A" * 40, "z" * 41, "player-a", " ", "\u00e9\u4e2d\U0001f600"])
+F32_EDGE = st.sampled_from(
+    [0.0, -0.0, 1.0, -1.0, 0.5, 1.2, 5.0, 1e-45, -1e30, 1e30, 3.4e38, -3.4e38, math.nan, math.inf, -math.inf]
+)
+I32 = st.one_of(
+    st.integers(-(2**31), 2**31 - 1), st.sampled_from([0, -1, 1, 2, 100, 101, 2**31 - 1, -(2**31), 2**20, 2**28])
+)
+WORDS = st.sampled_from(
+    [
+        "",
+        "Easy",
+        "Normal",
+        "Hard",
+        "Expert",
+        "ExpertPlus",
+        "Expert+",
+        "easy",
+        "Standard",
+        "OneSaber",
+        "NoArrows",
+        "360Degree",
+        "90Degree",
+        "Lawless",
+        "Legacy",
+        "Lightshow",
+        "FS",
+        "SF",
+        "SS",
+        "NF",
+        "DA,GN",
+        "BE,IF",
+        "DA,FS",
+        ",,,",
+        "custom_level_",
+        "\x00",
+        "..",
+        "../../etc",
+        "A" * 40,
+        "z" * 41,
+        "player-a",
+        " ",
+        "\u00e9\u4e2d\U0001f600",
+    ]
+)
 
 
 @st.composite
@@ -310,17 +368,22 @@ def bsor_header_edits(draw, data: bytes, spans) -> bytes:
     floats (NaN, ±inf, huge, negative), bools and markers."""
     chosen = draw(st.lists(st.sampled_from(range(len(spans))), min_size=1, max_size=4, unique=True))
     b = bytearray(data)
-    for k in sorted(chosen, key=lambda k: -spans[k][1]):       # back to front: offsets stay valid
+    for k in sorted(chosen, key=lambda k: -spans[k][1]):  # back to front: offsets stay valid
         name, off, size, kind = spans[k]
         if kind == "str":
             how = draw(st.sampled_from(["text", "word", "bytes", "length"]))
             if how == "length":
-                new = struct.pack("<i", draw(I32)) + bytes(b[off + 4:off + size])
+                new = struct.pack("<i", draw(I32)) + bytes(b[off + 4 : off + size])
             else:
-                s = (draw(st.text(max_size=60)).encode("utf-8", "surrogatepass") if how == "text" else
-                     draw(WORDS).encode() if how == "word" else draw(st.binary(max_size=60)))
+                s = (
+                    draw(st.text(max_size=60)).encode("utf-8", "surrogatepass")
+                    if how == "text"
+                    else draw(WORDS).encode()
+                    if how == "word"
+                    else draw(st.binary(max_size=60))
+                )
                 if name == "info.songHash" and draw(st.booleans()):
-                    s = draw(st.sampled_from([b"custom_level_", b"", b"wip_"])) + s + bytes(b[off + 4:off + size])
+                    s = draw(st.sampled_from([b"custom_level_", b"", b"wip_"])) + s + bytes(b[off + 4 : off + size])
                 new = struct.pack("<i", len(s)) + s
         elif kind == "i32":
             new = struct.pack("<i", draw(I32))
@@ -329,19 +392,51 @@ def bsor_header_edits(draw, data: bytes, spans) -> bytes:
             new = struct.pack("<f", v)
         else:
             new = bytes([draw(st.integers(0, 255))])
-        b[off:off + size] = new
+        b[off : off + size] = new
     return bytes(b)
 
 
 LEAF_JUNK = st.one_of(
-    st.none(), st.booleans(), st.text(max_size=12),
-    st.integers(-2 ** 70, 2 ** 70),
-    st.sampled_from([0, -1, 1, -1e308, 1e308, 2 ** 63, -2 ** 63 - 1, 10 ** 400, -(10 ** 400), 1e-320, 0.5,
-                     math.nan, math.inf, -math.inf, "", "NaN", "1e999", "Easy", "Standard", "..", "../x.dat",
-                     "/etc/passwd", "C:\\x", "Info.dat", "EasyStandard.dat", "a" * 300, "\x00"]),
-    st.floats(allow_nan=True, allow_infinity=True))
-JUNK = st.recursive(LEAF_JUNK, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=6), c,
-                                                                                    max_size=3), max_leaves=8)
+    st.none(),
+    st.booleans(),
+    st.text(max_size=12),
+    st.integers(-(2**70), 2**70),
+    st.sampled_from(
+        [
+            0,
+            -1,
+            1,
+            -1e308,
+            1e308,
+            2**63,
+            -(2**63) - 1,
+            10**400,
+            -(10**400),
+            1e-320,
+            0.5,
+            math.nan,
+            math.inf,
+            -math.inf,
+            "",
+            "NaN",
+            "1e999",
+            "Easy",
+            "Standard",
+            "..",
+            "../x.dat",
+            "/etc/passwd",
+            "C:\\x",
+            "Info.dat",
+            "EasyStandard.dat",
+            "a" * 300,
+            "\x00",
+        ]
+    ),
+    st.floats(allow_nan=True, allow_infinity=True),
+)
+JUNK = st.recursive(
+    LEAF_JUNK, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=6), c, max_size=3), max_leaves=8
+)
 
 
 def _numeric_edit(draw, v):
@@ -349,11 +444,28 @@ def _numeric_edit(draw, v):
         return draw(LEAF_JUNK)
     try:
         f = float(v)
-    except OverflowError:      # an int beyond floats' range (an earlier edit made it)
+    except OverflowError:  # an int beyond floats' range (an earlier edit made it)
         f = math.inf if v > 0 else -math.inf
-    big = int(f) * 10 ** 30 if math.isfinite(f) else 10 ** 400
-    return draw(st.sampled_from([-v, f * 1e12, f * 1e300 if f else 1e300, f + 0.5, big, math.nan,
-                                 math.inf, -math.inf, -1, 0, str(v), [v], {"v": v}]))
+    big = int(f) * 10**30 if math.isfinite(f) else 10**400
+    return draw(
+        st.sampled_from(
+            [
+                -v,
+                f * 1e12,
+                f * 1e300 if f else 1e300,
+                f + 0.5,
+                big,
+                math.nan,
+                math.inf,
+                -math.inf,
+                -1,
+                0,
+                str(v),
+                [v],
+                {"v": v},
+            ]
+        )
+    )
 
 
 @st.composite
@@ -361,6 +473,7 @@ def tree_mutations(draw, tree, max_ops: int = 4):
     """1–max_ops edits at random paths of a JSON-like tree: drop a key or element, replace by a wrong type /
     huge / negative / NaN number / nested junk, empty or blow up a container (a copy; ``tree`` is kept)."""
     import copy
+
     t = copy.deepcopy(tree)
     for _ in range(draw(st.integers(1, max_ops))):
         parent, key, node = None, None, t
@@ -393,8 +506,11 @@ def tree_mutations(draw, tree, max_ops: int = 4):
             else:
                 parent[key] = [node] * draw(st.integers(2, 50))
         else:
-            parent[key] = (str(node) if not isinstance(node, str) else
-                           draw(st.sampled_from([0, 1.5, None, [node], {"x": node}, True])))
+            parent[key] = (
+                str(node)
+                if not isinstance(node, str)
+                else draw(st.sampled_from([0, 1.5, None, [node], {"x": node}, True]))
+            )
     return t
 
 
@@ -408,10 +524,10 @@ def json_bytes(draw, tree) -> bytes:
     b = _dumps(draw(tree_mutations(tree)))
     how = draw(st.sampled_from(["tree"] * 6 + ["truncate", "flip", "bom", "utf16", "garbage", "empty"]))
     if how == "truncate":
-        b = b[:draw(st.integers(0, max(len(b) - 1, 0)))]
+        b = b[: draw(st.integers(0, max(len(b) - 1, 0)))]
     elif how == "flip" and b:
         i = draw(st.integers(0, len(b) - 1))
-        b = b[:i] + bytes([b[i] ^ (1 << draw(st.integers(0, 7)))]) + b[i + 1:]
+        b = b[:i] + bytes([b[i] ^ (1 << draw(st.integers(0, 7)))]) + b[i + 1 :]
     elif how == "bom":
         b = b"\xef\xbb\xbf" + b
     elif how == "utf16":
@@ -424,14 +540,49 @@ def json_bytes(draw, tree) -> bytes:
 
 
 ZIP_NAMES = st.one_of(
-    st.sampled_from(["../escape.dat", "../../escape.dat", "/etc/evil.dat", "/Info.dat", "C:\\evil.dat",
-                     "C:/evil.dat", "..\\escape.dat", "sub/../../escape.dat", "sub/../Info.dat", "./Info.dat",
-                     "\\\\server\\share\\x.dat", "Info.dat", "info.dat", "EasyStandard.dat", "Info.dat/",
-                     "Info.dat/x.dat", "EasyStandard.dat/Info.dat", "song/Info.dat", "song/EasyStandard.dat",
-                     "a/b/c/d/e/f/g/h/i/Info.dat", "x" * 300 + ".dat", ("d" * 200 + "/") * 3 + "Info.dat",
-                     "cover.jpg", "song.egg", "sub/", "\u00e9\u4e2d.dat", " .dat", ".dat", "..", ".", "./",
-                     "a/./b.dat", "a//b.dat", "Info.dat\x00.jpg", "con.dat", "nul", "?*<>|.dat"]),
-    st.text(st.characters(blacklist_categories=["Cs"]), min_size=1, max_size=30).map(lambda s: s + ".dat"))
+    st.sampled_from(
+        [
+            "../escape.dat",
+            "../../escape.dat",
+            "/etc/evil.dat",
+            "/Info.dat",
+            "C:\\evil.dat",
+            "C:/evil.dat",
+            "..\\escape.dat",
+            "sub/../../escape.dat",
+            "sub/../Info.dat",
+            "./Info.dat",
+            "\\\\server\\share\\x.dat",
+            "Info.dat",
+            "info.dat",
+            "EasyStandard.dat",
+            "Info.dat/",
+            "Info.dat/x.dat",
+            "EasyStandard.dat/Info.dat",
+            "song/Info.dat",
+            "song/EasyStandard.dat",
+            "a/b/c/d/e/f/g/h/i/Info.dat",
+            "x" * 300 + ".dat",
+            ("d" * 200 + "/") * 3 + "Info.dat",
+            "cover.jpg",
+            "song.egg",
+            "sub/",
+            "\u00e9\u4e2d.dat",
+            " .dat",
+            ".dat",
+            "..",
+            ".",
+            "./",
+            "a/./b.dat",
+            "a//b.dat",
+            "Info.dat\x00.jpg",
+            "con.dat",
+            "nul",
+            "?*<>|.dat",
+        ]
+    ),
+    st.text(st.characters(blacklist_categories=["Cs"]), min_size=1, max_size=30).map(lambda s: s + ".dat"),
+)
 
 
 @st.composite
@@ -439,9 +590,10 @@ def zip_bytes(draw, inputs: Inputs) -> bytes:
     """A zip made from a shared map folder with random member names (traversal attempts, duplicates, links,
     folders, long and odd names), then (sometimes) its central directory or headers corrupted."""
     import io
+
     src = inputs.maps[draw(st.sampled_from([SMALL_MAP, SMALL_MAP, "test-track-v4"]))]
     files = sorted(p.name for p in src.iterdir())
-    if len(files) > 12:   # the v4 test track has 48 files: keep Info and a few
+    if len(files) > 12:  # the v4 test track has 48 files: keep Info and a few
         files = ["Info.dat", "AudioData.dat"] + draw(st.lists(st.sampled_from(files), max_size=6, unique=True))
     prefix = draw(st.sampled_from(["", "", "", "song/", "a/b/", "./", "../"]))
     members = [(prefix + f, (src / f).read_bytes(), 0) for f in dict.fromkeys(files)]
@@ -468,7 +620,7 @@ def zip_bytes(draw, inputs: Inputs) -> bytes:
     method = draw(st.sampled_from([zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED]))
     buf = io.BytesIO()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")   # "Duplicate name": duplicates are what we want
+        warnings.simplefilter("ignore")  # "Duplicate name": duplicates are what we want
         with zipfile.ZipFile(buf, "w", method) as zf:
             for name, data, mode in members:
                 zi = zipfile.ZipInfo(name)
@@ -490,13 +642,13 @@ def zip_bytes(draw, inputs: Inputs) -> bytes:
         off, fmt = field
         struct.pack_into(fmt, b, eocd + off, draw(st.integers(0, 2 ** (8 * struct.calcsize(fmt)) - 1)))
     elif how == "local":
-        locs = [i for i in range(len(b)) if b[i:i + 4] == b"PK\x03\x04"][:20]
+        locs = [i for i in range(len(b)) if b[i : i + 4] == b"PK\x03\x04"][:20]
         if locs:
             at = draw(st.sampled_from(locs)) + draw(st.integers(4, 40))
             if at < len(b):
                 b[at] = draw(st.integers(0, 255))
     elif how == "truncate":
-        del b[draw(st.integers(0, len(b))):]
+        del b[draw(st.integers(0, len(b))) :]
     elif how == "append":
         b += draw(st.binary(min_size=1, max_size=64))
     return bytes(b)
@@ -504,13 +656,17 @@ def zip_bytes(draw, inputs: Inputs) -> bytes:
 
 # ---------------------------------------------------------------- the examples
 
+
 def _bsor_bytes(inputs, data):
     check_replay(inputs, data.draw(byte_mutations(inputs.bsor, inputs.bsor_anchors)), ".bsor")
 
 
 def _bsor_header(inputs, data):
-    check_replay(inputs, data.draw(bsor_header_edits(inputs.bsor, inputs.bsor_spans)),
-                 data.draw(st.sampled_from([".bsor", ".xror", ".BSOR", ".dat"])))
+    check_replay(
+        inputs,
+        data.draw(bsor_header_edits(inputs.bsor, inputs.bsor_spans)),
+        data.draw(st.sampled_from([".bsor", ".xror", ".BSOR", ".dat"])),
+    )
 
 
 def _xror_bytes(inputs, data):
@@ -574,6 +730,7 @@ def _full_ingest(inputs, data):
             continue
         else:
             import io
+
             buf = io.BytesIO()
             with zipfile.ZipFile(buf, "w") as zf:
                 for p in sorted(inputs.small_map.iterdir()):
@@ -588,18 +745,26 @@ def _full_ingest(inputs, data):
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
-BODIES = {"bsor_bytes": _bsor_bytes, "bsor_header": _bsor_header, "xror_bytes": _xror_bytes,
-          "xror_doc": _xror_doc, "map_json": _map_json, "zip": _zip, "full_ingest": _full_ingest}
+BODIES = {
+    "bsor_bytes": _bsor_bytes,
+    "bsor_header": _bsor_header,
+    "xror_bytes": _xror_bytes,
+    "xror_doc": _xror_doc,
+    "map_json": _map_json,
+    "zip": _zip,
+    "full_ingest": _full_ingest,
+}
 
 
 def _make(kind: str, n: int):
     body = BODIES[kind]
 
-    @pytest.mark.filterwarnings("ignore:Generating overly large repr")   # the draws hold whole files
+    @pytest.mark.filterwarnings("ignore:Generating overly large repr")  # the draws hold whole files
     @_settings(n)
     @given(data=st.data())
     def test(inputs, data):
         body(inputs, data)
+
     test.__name__ = f"test_fuzz_{kind}"
     test.__doc__ = body.__doc__
     return test
@@ -613,6 +778,7 @@ del _kind, _n
 
 # ---------------------------------------------------------------- regression tests for what the fuzzer found
 
+
 def _zip_of(path: Path, members: list[tuple[str, bytes]]) -> Path:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -622,14 +788,18 @@ def _zip_of(path: Path, members: list[tuple[str, bytes]]) -> Path:
     return path
 
 
-@pytest.mark.parametrize("members", [
-    [("x" * 300 + ".dat", b"{}")],                                  # a name longer than the file system allows
-    [("EasyStandard.dat", b"{}"), ("EasyStandard.dat/Info.dat", b"{}")],   # a member's folder is a file
-    [("Info.dat/x.dat", b"{}"), ("Info.dat", b"{}")],               # a member is a folder already made
-])
+@pytest.mark.parametrize(
+    "members",
+    [
+        [("x" * 300 + ".dat", b"{}")],  # a name longer than the file system allows
+        [("EasyStandard.dat", b"{}"), ("EasyStandard.dat/Info.dat", b"{}")],  # a member's folder is a file
+        [("Info.dat/x.dat", b"{}"), ("Info.dat", b"{}")],  # a member is a folder already made
+    ],
+)
 def test_zip_member_that_cannot_be_written_is_a_map_error(tmp_path, members):
     """Found by the fuzzer: extract_zip let OSError (ENAMETOOLONG, a file where a folder goes) escape."""
     from generator.errors import MapError
+
     z = _zip_of(tmp_path / "m.zip", members)
     with pytest.raises(MapError, match="cannot be extracted"):
         extract_zip(z, tmp_path / "x")

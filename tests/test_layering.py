@@ -30,8 +30,11 @@ def test_generator_imports_neither_psp_nor_reports(path):
     assert not imported_roots(path) & {"psp", "reports"}
 
 
-@pytest.mark.parametrize("path", [p for p in python_files("psp") if "cli" not in p.relative_to(REPO).parts],
-                         ids=lambda p: str(p.relative_to(REPO)))
+@pytest.mark.parametrize(
+    "path",
+    [p for p in python_files("psp") if "cli" not in p.relative_to(REPO).parts],
+    ids=lambda p: str(p.relative_to(REPO)),
+)
 def test_psp_library_does_not_import_reports(path):
     assert "reports" not in imported_roots(path)
 
@@ -66,7 +69,7 @@ def _targets(node: ast.AST, module: str, is_package: bool, known: set[str]) -> l
     else:
         if node.level:
             base = module.split(".") if is_package else module.split(".")[:-1]
-            base = base[:len(base) - (node.level - 1)]
+            base = base[: len(base) - (node.level - 1)]
             parent = ".".join(base + ([node.module] if node.module else []))
         else:
             parent = node.module or ""
@@ -202,10 +205,61 @@ def _defined_at(name: str, kind: type) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("name, kind, home", [
-    ("DIRECTION_ANGLE", ast.Assign, "generator/beatmap/types.py"),
-    ("WORLD_VERSION", ast.Assign, "generator/world/version.py"),
-    ("height_offset", ast.FunctionDef, "generator/torchsaber/placement.py"),
-])
+@pytest.mark.parametrize(
+    "name, kind, home",
+    [
+        ("DIRECTION_ANGLE", ast.Assign, "generator/beatmap/types.py"),
+        ("WORLD_VERSION", ast.Assign, "generator/world/version.py"),
+        ("height_offset", ast.FunctionDef, "generator/torchsaber/placement.py"),
+    ],
+)
 def test_small_rules_have_one_home(name, kind, home):
     assert _defined_at(name, kind) == [str(Path(home))]
+
+
+# -- function length -----------------------------------------------------------------------------------------------
+
+MAX_FUNCTION_LINES = 80
+LENGTH_ROOTS = ("generator", "psp", "reports", "benchmarks", "tests")
+LENGTH_EXCLUDED = ("benchmarks/history",)  # frozen scripts of past results
+# Functions still over the limit, as "path:name"; being split, never to grow. Remove an entry once it fits.
+LONG_FUNCTION_ALLOWLIST = {
+    "psp/cli/fit.py:register",
+    "psp/cli/generate.py:register",
+    "psp/experiment.py:run_experiment",
+}
+
+
+def long_functions(root: Path = REPO, roots=LENGTH_ROOTS, limit: int = MAX_FUNCTION_LINES) -> dict[str, int]:
+    """Every function or method longer than ``limit`` lines (end_lineno − lineno + 1): ``path:name`` → lines."""
+    out = {}
+    for top in roots:
+        for path in sorted((root / top).rglob("*.py")):
+            rel = path.relative_to(root).as_posix()
+            if any(rel == ex or rel.startswith(ex + "/") for ex in LENGTH_EXCLUDED):
+                continue
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > limit:
+                        out[f"{rel}:{node.name}"] = lines
+    return out
+
+
+def test_no_function_is_longer_than_80_lines():
+    """Short functions named for their step: a long one hides several steps. Split it along them."""
+    found = long_functions()
+    new = {k: v for k, v in found.items() if k not in LONG_FUNCTION_ALLOWLIST}
+    assert not new, "functions over 80 lines:\n" + "\n".join(f"{v:4d}  {k}" for k, v in sorted(new.items()))
+
+
+def test_the_length_check_catches_a_long_function(tmp_path):
+    """A method of 81 lines is caught, one of 80 is not, and benchmarks/history is never read."""
+    pkg = tmp_path / "psp"
+    pkg.mkdir()
+    lines = lambda n, indent: "".join(f"{indent}x{i} = {i}\n" for i in range(n))  # noqa: E731
+    fits, long = lines(79, "        "), lines(80, "        ")
+    (pkg / "a.py").write_text(f"class C:\n    def fits(self):\n{fits}\n    def long(self):\n{long}")
+    (tmp_path / "benchmarks" / "history").mkdir(parents=True)
+    (tmp_path / "benchmarks" / "history" / "old.py").write_text(f"def old():\n{lines(100, '    ')}")
+    assert long_functions(tmp_path, ("psp", "benchmarks")) == {"psp/a.py:long": 81}

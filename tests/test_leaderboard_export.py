@@ -33,7 +33,7 @@ def test_export_holds_scores_maps_notes_and_no_motion(micro_world, exported):
     world = Workspace.at(micro_world)
     files = {p.relative_to(exported.out).parts[0] for p in exported.out.rglob("*")}
     assert files == {"scores.csv", "maps", "notes.csv", "export.json"}
-    assert not list(exported.out.rglob("*.npz"))                                 # no plays, no motion
+    assert not list(exported.out.rglob("*.npz"))  # no plays, no motion
     scores = pd.read_csv(exported.scores)
     assert list(scores.columns) == ["player_id", "map_id", "difficulty", "score"]
     world_maps = pd.read_csv(world.maps_csv)
@@ -55,10 +55,10 @@ def test_round_trip_same_plays_and_scores(micro_world, exported, tmp_path):
     key = ["player_id", "map_id"]
     a = load_scores(world.human_csv).frame[key + ["score"]].sort_values(key).reset_index(drop=True)
     b = load_scores(lb.human_csv).frame[key + ["score"]].sort_values(key).reset_index(drop=True)
-    pd.testing.assert_frame_equal(a, b)                                        # same ids, same floats
+    pd.testing.assert_frame_equal(a, b)  # same ids, same floats
     wm = pd.read_csv(world.maps_csv).set_index("map_id")
     lm = pd.read_csv(lb.maps_csv).set_index("map_id")
-    assert set(lm.index) == set(wm.index)                 # unplayed maps come back as maps nobody has scored
+    assert set(lm.index) == set(wm.index)  # unplayed maps come back as maps nobody has scored
     assert (lm.loc[wm.index, "n_notes"] == wm["n_notes"]).all()
     assert res.summary["maps_without_scores"]["count"] == len(wm) - wm.index.isin(a["map_id"]).sum()
     notes = read_leaderboard_notes(lb)
@@ -78,7 +78,7 @@ def test_export_seed_shuffles_rows_only_and_top_cuts(micro_world, tmp_path):
     key = ["player_id", "map_id", "difficulty"]
     assert sorted(map(tuple, best[key].to_numpy())) == sorted(map(tuple, sb[key].to_numpy()))
     c = export_leaderboard(micro_world, tmp_path / "c", seed=1, notes=False)
-    pd.testing.assert_frame_equal(sa, pd.read_csv(c.scores))                  # the seed decides the order
+    pd.testing.assert_frame_equal(sa, pd.read_csv(c.scores))  # the seed decides the order
     with pytest.raises(WorkspaceError, match="not empty"):
         export_leaderboard(micro_world, tmp_path / "a", seed=1, notes=False)
 

@@ -31,17 +31,45 @@ SLOW_EXAMPLES = 1000
 SMOKE_EXAMPLES = int(os.environ.get("PSP_FUZZ_SMOKE", "200"))
 
 # spellings of each column; the last is not one psp reads (drawn one time in ten)
-HEADERS = {"player_id": ["player_id", "playerId", "Player ID", "PLAYER-ID", "player"],
-           "map_id": ["map_id", "mapId", "Map_ID", "map"],
-           "score": ["score", "accuracy", "Accuracy", "acc", "base_score", "baseScore", "points"],
-           "difficulty": ["difficulty", "Difficulty", "diff"]}
-GOOD_CELLS = {"player_id": st.sampled_from(["a", "b", "c", "player one", "p-9"]),
-              "map_id": st.sampled_from(["alpha", "beta", "gamma", "nowhere"]),
-              "score": st.one_of(st.floats(0, 1).map(repr), st.floats(0, 100).map(lambda v: f"{v:.2f}"),
-                                 st.integers(0, 5000).map(str)),
-              "difficulty": st.sampled_from(["Hard", "easy", "Expert", "ExpertPlus", "Expert+"])}
-BAD_CELLS = st.sampled_from(["", "nan", "NaN", "inf", "-inf", "1e309", "-0.5", "1.5", "101", "abc", "0,95", '"',
-                             "a\nb", "x;y", "\ttab", " ", "Insane", "\x00", "é", "1_0", "+.5"])
+HEADERS = {
+    "player_id": ["player_id", "playerId", "Player ID", "PLAYER-ID", "player"],
+    "map_id": ["map_id", "mapId", "Map_ID", "map"],
+    "score": ["score", "accuracy", "Accuracy", "acc", "base_score", "baseScore", "points"],
+    "difficulty": ["difficulty", "Difficulty", "diff"],
+}
+GOOD_CELLS = {
+    "player_id": st.sampled_from(["a", "b", "c", "player one", "p-9"]),
+    "map_id": st.sampled_from(["alpha", "beta", "gamma", "nowhere"]),
+    "score": st.one_of(
+        st.floats(0, 1).map(repr), st.floats(0, 100).map(lambda v: f"{v:.2f}"), st.integers(0, 5000).map(str)
+    ),
+    "difficulty": st.sampled_from(["Hard", "easy", "Expert", "ExpertPlus", "Expert+"]),
+}
+BAD_CELLS = st.sampled_from(
+    [
+        "",
+        "nan",
+        "NaN",
+        "inf",
+        "-inf",
+        "1e309",
+        "-0.5",
+        "1.5",
+        "101",
+        "abc",
+        "0,95",
+        '"',
+        "a\nb",
+        "x;y",
+        "\ttab",
+        " ",
+        "Insane",
+        "\x00",
+        "é",
+        "1_0",
+        "+.5",
+    ]
+)
 ENCODINGS = ["utf-8", "utf-8-sig", "utf-16", "latin-1"]
 
 
@@ -54,7 +82,7 @@ def maps(tmp_path_factory) -> Path:
     return root
 
 
-SKIPPABLE = st.sampled_from(["inf", "-inf", "1e309", "-0.5", "1.5", "101", "5001", "-0"])   # skipped, not errors
+SKIPPABLE = st.sampled_from(["inf", "-inf", "1e309", "-0.5", "1.5", "101", "5001", "-0"])  # skipped, not errors
 
 
 @st.composite
@@ -65,9 +93,10 @@ def tables(draw) -> tuple[bytes, int]:
     wild = draw(st.booleans())
     cols = ["player_id", "map_id", "score"] + (["difficulty"] if draw(st.booleans()) else [])
     if wild and draw(st.integers(0, 9)) == 0:
-        cols.remove(draw(st.sampled_from(cols)))                     # a missing column now and then
-    header = [draw(st.sampled_from(HEADERS[c][:-1])) if not wild or draw(st.integers(0, 9)) else HEADERS[c][-1]
-              for c in cols]
+        cols.remove(draw(st.sampled_from(cols)))  # a missing column now and then
+    header = [
+        draw(st.sampled_from(HEADERS[c][:-1])) if not wild or draw(st.integers(0, 9)) else HEADERS[c][-1] for c in cols
+    ]
     delim = draw(st.sampled_from([",", ";", "\t", "|"]))
     n = draw(st.integers(0 if wild else 1, 8))
     maps = GOOD_CELLS["map_id"] if wild or "difficulty" in cols else st.sampled_from(["alpha", "beta", "nowhere"])
@@ -104,10 +133,10 @@ def _one(maps: Path, tmp: Path, data: bytes, n_rows: int) -> None:
     except PspError as exc:
         event(f"refused: {type(exc).__name__}")
         assert not out.exists()
-        assert [p.name for p in tmp.iterdir()] == ["scores.csv"]           # nothing half-written
+        assert [p.name for p in tmp.iterdir()] == ["scores.csv"]  # nothing half-written
         return
     event("ingested")
-    table = load_scores(Workspace.at(out).human_csv)                       # psp's own reader accepts it
+    table = load_scores(Workspace.at(out).human_csv)  # psp's own reader accepts it
     f = table.frame
     assert len(f) == res.summary["plays"] <= n_rows
     assert f["score"].between(0, 1).all() and not f.duplicated(["player_id", "map_id"]).any()
@@ -115,8 +144,9 @@ def _one(maps: Path, tmp: Path, data: bytes, n_rows: int) -> None:
 
 
 def _settings(n: int):
-    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=list(HealthCheck))
+    return settings(
+        max_examples=n, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck)
+    )
 
 
 @pytest.fixture(scope="module")

@@ -23,12 +23,22 @@ def _pred():
     rows = []
     for (p, m), t in truth.items():
         rows.append(dict(player_id=p, map_id=m, y_true=t, y_pred=0.5, model="mean", seed=0, embed=np.nan))
-        rows.append(dict(player_id=p, map_id=m, y_true=t, y_pred=0.8 if m == "m1" else 0.3, model="map_features",
-                         seed=0, embed=np.nan))
+        rows.append(
+            dict(
+                player_id=p,
+                map_id=m,
+                y_true=t,
+                y_pred=0.8 if m == "m1" else 0.3,
+                model="map_features",
+                seed=0,
+                embed=np.nan,
+            )
+        )
         off = 0.0 if m == "m1" else (0.1 if p == "a" else -0.1)
         for seed, jitter in ((0, 0.05), (1, -0.05)):
-            rows.append(dict(player_id=p, map_id=m, y_true=t, y_pred=t + off + jitter, model="fm:K-agents",
-                             seed=seed, embed=8))
+            rows.append(
+                dict(player_id=p, map_id=m, y_true=t, y_pred=t + off + jitter, model="fm:K-agents", seed=seed, embed=8)
+            )
         rows.append(dict(player_id=p, map_id=m, y_true=t, y_pred=t + 0.3, model="fm:K-agents", seed=0, embed=4))
     return pd.DataFrame(rows)
 
@@ -37,11 +47,11 @@ def test_answer_by_hand():
     maps = pd.DataFrame({"map_id": ["m1", "m2"], "difficulty": ["Easy", "Hard"]})
     a = leaderboard_answer(_pred(), maps)
     m = a.models.set_index("model")
-    assert list(m.index) == ["mean", "map_features", "fm:K-agents"]          # the house order of model names
+    assert list(m.index) == ["mean", "map_features", "fm:K-agents"]  # the house order of model names
     assert m.loc["mean", "mse"] == pytest.approx(np.mean([0.16, 0.04, 0.01, 0.09]))
     assert m.loc["map_features", "mse"] == pytest.approx(0.01)
     assert m.loc["fm:K-agents", "embed"] == 8 and m.loc["fm:K-agents", "seeds"] == 2
-    assert m.loc["fm:K-agents", "mse"] == pytest.approx(np.mean([0, 0, 0.01, 0.01]))   # seeds averaged first
+    assert m.loc["fm:K-agents", "mse"] == pytest.approx(np.mean([0, 0, 0.01, 0.01]))  # seeds averaged first
     # within-map: map_features predicts one value per map, so nothing to order -> NaN. The FM: demeaned truth
     # (+.1, −.1) on both maps, demeaned predictions (+.1, −.1) and (+.2, −.2): r = .06 / sqrt(.04 · .10)
     assert np.isnan(m.loc["map_features", "within_r"])
@@ -71,17 +81,25 @@ def test_report_of_a_leaderboard_workspace_has_the_section(tmp_path):
     for name, diff in (("alpha", "Hard"), ("beta", "Expert"), ("gamma", "Easy")):
         write_map(maps / name, {diff: 20})
     scores = tmp_path / "s.csv"
-    scores.write_text("player_id,map_id,score\n" + "".join(f"{p},{m},{0.5 + 0.1 * i - 0.05 * j}\n"
-                                                          for i, p in enumerate("abc")
-                                                          for j, m in enumerate(["alpha", "beta", "gamma"])))
+    scores.write_text(
+        "player_id,map_id,score\n"
+        + "".join(
+            f"{p},{m},{0.5 + 0.1 * i - 0.05 * j}\n"
+            for i, p in enumerate("abc")
+            for j, m in enumerate(["alpha", "beta", "gamma"])
+        )
+    )
     ws = Workspace.at(ingest_leaderboard(LeaderboardRequest(scores, [maps], tmp_path / "ws")).workspace)
     human = pd.read_csv(ws.human_csv)
     test = human[human.map_id.isin(["beta", "gamma"])]
-    rows = [test.assign(y_true=test.score, y_pred=test.score + off, model=model, seed=0, embed=np.nan)
-            for model, off in (("mean", 0.2), ("player_bias", 0.1), ("map_features", 0.05))]
+    rows = [
+        test.assign(y_true=test.score, y_pred=test.score + off, model=model, seed=0, embed=np.nan)
+        for model, off in (("mean", 0.2), ("player_bias", 0.1), ("map_features", 0.05))
+    ]
     ws.fit_dir.mkdir()
     pd.concat(rows)[["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]].to_csv(
-        ws.fit_dir / "predictions.csv", index=False)
+        ws.fit_dir / "predictions.csv", index=False
+    )
     inp = load_inputs(ws.root)
     st = describe(inp, n_boot=10)
     assert st.leaderboard is not None

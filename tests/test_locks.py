@@ -39,16 +39,23 @@ print("RELEASED", flush=True)
 
 
 def start_holder(ws: Path, seconds: float = 600, mode: str = "plain") -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-c", HOLDER, str(ws), mode, str(seconds)], stdout=subprocess.PIPE,
-                         text=True, env=ENV, cwd=REPO, start_new_session=True)
+    p = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(ws), mode, str(seconds)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=REPO,
+        start_new_session=True,
+    )
     line = p.stdout.readline()
     assert line.startswith("HELD"), line
     return p
 
 
 def psp(*argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "psp", *argv], capture_output=True, text=True, env=ENV, cwd=REPO,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "psp", *argv], capture_output=True, text=True, env=ENV, cwd=REPO, timeout=timeout
+    )
 
 
 def kill(p: subprocess.Popen) -> None:
@@ -61,7 +68,7 @@ def kill(p: subprocess.Popen) -> None:
 def ws(tmp_path) -> Path:
     root = tmp_path / "ws"
     root.mkdir()
-    (root / "manifest.json").write_text("{}")      # what makes a folder a workspace for the lock
+    (root / "manifest.json").write_text("{}")  # what makes a folder a workspace for the lock
     return root
 
 
@@ -82,7 +89,7 @@ def test_wait_lets_the_second_command_run_once_the_first_ends(ws):
     holder = start_holder(ws, seconds=3)
     t0 = time.monotonic()
     r = psp("--wait", "120", "report", "--workspace", str(ws), "--format", "html")
-    assert "in use" not in r.stderr, r.stderr      # it got the lock: what remains is report's own complaint
+    assert "in use" not in r.stderr, r.stderr  # it got the lock: what remains is report's own complaint
     assert holder.wait(timeout=60) == 0 and "RELEASED" in holder.stdout.read()
     assert time.monotonic() - t0 > 1.0
     assert not (ws / ".psp.lock.json").exists()
@@ -93,10 +100,10 @@ def test_a_lock_left_by_a_killed_holder_is_recovered(ws, capsys):
     pid = holder.pid
     os.kill(pid, signal.SIGKILL)
     holder.wait(timeout=30)
-    assert json.loads((ws / ".psp.lock.json").read_text())["pid"] == pid     # the stale sidecar is still there
+    assert json.loads((ws / ".psp.lock.json").read_text())["pid"] == pid  # the stale sidecar is still there
     (ws / "world").mkdir()
-    (ws / "world" / ".maps.csv.ujgc043r.tmp").write_text("half")            # what a killed atomic write leaves
-    (ws / "world" / ".keep.tmp").write_text("not ours")                     # not generator.io's pattern: kept
+    (ws / "world" / ".maps.csv.ujgc043r.tmp").write_text("half")  # what a killed atomic write leaves
+    (ws / "world" / ".keep.tmp").write_text("not ours")  # not generator.io's pattern: kept
     with locks.workspace_lock(ws, "psp fit --workspace WS") as lock:
         assert lock == ws / ".psp.lock"
         assert json.loads((ws / ".psp.lock.json").read_text())["pid"] == os.getpid()
@@ -112,13 +119,13 @@ def test_a_worker_forked_by_the_holder_neither_releases_nor_keeps_the_lock(ws):
     holder = start_holder(ws, mode="fork")
     try:
         r = psp("fit", "--workspace", str(ws))
-        assert r.returncode == 1 and f"pid {holder.pid}" in r.stderr, r.stderr     # held while the worker runs
+        assert r.returncode == 1 and f"pid {holder.pid}" in r.stderr, r.stderr  # held while the worker runs
         os.kill(holder.pid, signal.SIGKILL)
         holder.wait(timeout=30)
         with locks.workspace_lock(ws, "psp fit") as lock:
             assert lock is not None
     finally:
-        os.killpg(holder.pid, signal.SIGKILL)                       # the worker, in the holder's session
+        os.killpg(holder.pid, signal.SIGKILL)  # the worker, in the holder's session
 
 
 @pytest.mark.slow
@@ -128,13 +135,16 @@ def test_two_real_world_commands_at_once_wait_and_agree(tmp_path):
     lone, shared = tmp_path / "lone", tmp_path / "shared"
     assert psp("world", "--scale", "micro", "--out", str(lone), "--quiet").returncode == 0
     cmd = [sys.executable, "-m", "psp", "--wait", "300", "world", "--scale", "micro", "--out", str(shared), "--quiet"]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
 
     def tree(root):
         return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
     a, b = tree(lone), tree(shared)
     assert a.keys() == b.keys() and ".psp.lock.json" not in a
     manifest = "manifest.json"
@@ -146,7 +156,7 @@ def test_two_real_world_commands_at_once_wait_and_agree(tmp_path):
 def test_an_enclosing_psp_lock_is_not_taken_twice(ws, monkeypatch):
     with locks.workspace_lock(ws, "psp demo") as outer:
         assert outer is not None and os.environ[locks.ENV] == str(outer.resolve())
-        with locks.workspace_lock(ws, "psp fit") as inner:        # a child psp of the holder: no deadlock
+        with locks.workspace_lock(ws, "psp fit") as inner:  # a child psp of the holder: no deadlock
             assert inner is None
     assert locks.ENV not in os.environ
 
@@ -154,10 +164,10 @@ def test_an_enclosing_psp_lock_is_not_taken_twice(ws, monkeypatch):
 def test_which_commands_lock(tmp_path):
     ws = tmp_path / "ws"
     ns = argparse.Namespace
-    assert locks.workspace_to_lock(ns(command="world", out=str(ws))) == ws                 # created by the command
-    assert locks.workspace_to_lock(ns(command="fit", workspace=ws)) is None                 # missing: fit says so
+    assert locks.workspace_to_lock(ns(command="world", out=str(ws))) == ws  # created by the command
+    assert locks.workspace_to_lock(ns(command="fit", workspace=ws)) is None  # missing: fit says so
     ws.mkdir()
-    assert locks.workspace_to_lock(ns(command="report", workspace=ws)) is None              # no manifest: not one
+    assert locks.workspace_to_lock(ns(command="report", workspace=ws)) is None  # no manifest: not one
     (ws / "manifest.json").write_text("{}")
     for command in ("train-generator", "generate", "fit", "report", "playtest"):
         assert locks.workspace_to_lock(ns(command=command, workspace=ws)) == ws

@@ -34,7 +34,7 @@ def test_world_micro_then_fit_end_to_end(tmp_path, capsys):
     assert man["counts"]["plays"] >= 400 and man["counts"]["players"] == 60
     assert main(["fit", "--workspace", str(ws), "--seeds", "1"]) == 0
     metrics = json.loads((Workspace.at(ws).fit_dir / "metrics.json").read_text())
-    assert metrics                                                      # the paper split held pairs to score
+    assert metrics  # the paper split held pairs to score
     pred = pd.read_csv(Workspace.at(ws).fit_dir / "predictions.csv", dtype={"player_id": str, "map_id": str})
     assert len(pred) > 0 and pred["y_pred"].notna().all()
 
@@ -44,11 +44,12 @@ def test_every_command_runs_on_micro(tmp_path):
     ws = tmp_path / "ws"
     _world(ws)
     w = Workspace.at(ws)
-    steps = [["train-generator", "--workspace", str(ws), "--preset", "micro", "--steps", "20", "--quiet",
-              "--workers", "1"],
-             ["generate", "--workspace", str(ws), "--n-traj", "4", "--quiet"],
-             ["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1"],
-             ["report", "--workspace", str(ws), "--format", "html"]]
+    steps = [
+        ["train-generator", "--workspace", str(ws), "--preset", "micro", "--steps", "20", "--quiet", "--workers", "1"],
+        ["generate", "--workspace", str(ws), "--n-traj", "4", "--quiet"],
+        ["fit", "--workspace", str(ws), "--synthetic", "K", "--seeds", "1"],
+        ["report", "--workspace", str(ws), "--format", "html"],
+    ]
     for argv in steps:
         t0 = time.perf_counter()
         assert main(argv) == 0, argv

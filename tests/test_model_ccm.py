@@ -22,12 +22,14 @@ def _gen(seed: int) -> torch.Generator:
 
 def make_game(n: int, notes: int, bombs: int, walls: int, g: torch.Generator, full: bool = False) -> GameState:
     """Random objects for n rows; each row keeps a random prefix of its slots present (all with ``full``)."""
+
     def part(count, dim):
         x = torch.randn(n, count, dim, generator=g)
         if full:
             return x, torch.ones(n, count, dtype=torch.bool)
         k = torch.randint(0, count + 1, (n, 1), generator=g)
         return x, torch.arange(count)[None] < k
+
     return GameState(*part(notes, NOTE_DIM), *part(bombs, BOMB_DIM), *part(walls, WALL_DIM))
 
 
@@ -36,13 +38,16 @@ def make_batch(cfg, n_ref, notes=4, bombs=2, walls=1, seed=0, full=False) -> Bat
     g = _gen(seed)
     n_ref = torch.as_tensor(n_ref, dtype=torch.int64)
     B, E, H, T = len(n_ref), int(n_ref.sum()), cfg.history, cfg.chunk
-    return Batch(history=torch.randn(B, H, FEATURE_DIM, generator=g),
-                 game=make_game(B, notes, bombs, walls, g, full),
-                 ex_history=torch.randn(E, H, FEATURE_DIM, generator=g),
-                 ex_chunk=torch.randn(E, T, FEATURE_DIM, generator=g),
-                 ex_game=make_game(E, notes, bombs, walls, g, full),
-                 ex_item=torch.repeat_interleave(torch.arange(B), n_ref), n_ref=n_ref,
-                 target=torch.randn(B, T, FEATURE_DIM, generator=g))
+    return Batch(
+        history=torch.randn(B, H, FEATURE_DIM, generator=g),
+        game=make_game(B, notes, bombs, walls, g, full),
+        ex_history=torch.randn(E, H, FEATURE_DIM, generator=g),
+        ex_chunk=torch.randn(E, T, FEATURE_DIM, generator=g),
+        ex_game=make_game(E, notes, bombs, walls, g, full),
+        ex_item=torch.repeat_interleave(torch.arange(B), n_ref),
+        n_ref=n_ref,
+        target=torch.randn(B, T, FEATURE_DIM, generator=g),
+    )
 
 
 def build(cfg=MICRO, seed=0) -> PlayerModel:
@@ -63,21 +68,26 @@ def logits_of(m: PlayerModel, b: Batch) -> torch.Tensor:
 
 def pad_objects(game: GameState, extra: int, g: torch.Generator, fill=None) -> GameState:
     """Append ``extra`` absent slots of every kind holding garbage (or ``fill``)."""
+
     def grow(x, mask):
         junk = 1e3 * torch.randn(x.shape[0], extra, x.shape[2], generator=g)
         if fill is not None:
             junk.fill_(fill)
         return torch.cat([x, junk], 1), torch.cat([mask, torch.zeros(x.shape[0], extra, dtype=torch.bool)], 1)
-    return GameState(*grow(game.notes, game.notes_mask), *grow(game.bombs, game.bombs_mask),
-                     *grow(game.walls, game.walls_mask))
+
+    return GameState(
+        *grow(game.notes, game.notes_mask), *grow(game.bombs, game.bombs_mask), *grow(game.walls, game.walls_mask)
+    )
 
 
 # -------------------------------------------------------------------------------------------------- helpers
+
 
 def _np_jsd(p_logits: np.ndarray, q_logits: np.ndarray) -> np.ndarray:
     def softmax(x):
         e = np.exp(x - x.max(-1, keepdims=True))
         return e / e.sum(-1, keepdims=True)
+
     p, q = softmax(p_logits), softmax(q_logits)
     m = 0.5 * (p + q)
     return 0.5 * (p * np.log(p / m)).sum(-1) + 0.5 * (q * np.log(q / m)).sum(-1)
@@ -85,8 +95,10 @@ def _np_jsd(p_logits: np.ndarray, q_logits: np.ndarray) -> np.ndarray:
 
 def test_jsd_matches_numpy():
     g = _gen(1)
-    p, q = 3 * torch.randn(5, 7, 8, generator=g, dtype=torch.float64), 3 * torch.randn(5, 7, 8, generator=g,
-                                                                                      dtype=torch.float64)
+    p, q = (
+        3 * torch.randn(5, 7, 8, generator=g, dtype=torch.float64),
+        3 * torch.randn(5, 7, 8, generator=g, dtype=torch.float64),
+    )
     got = jsd_from_logits(p, q)
     assert got.shape == (5, 7)
     np.testing.assert_allclose(got.numpy(), _np_jsd(p.numpy(), q.numpy()), rtol=1e-9, atol=1e-12)
@@ -122,7 +134,7 @@ def test_straight_through_value_and_gradient():
     (hard * weight).sum().backward()
     grad_st = logits.grad.clone()
 
-    noise = gumbel_noise(logits, _gen(11))                      # same seed -> the same noise
+    noise = gumbel_noise(logits, _gen(11))  # same seed -> the same noise
     y = (logits.detach() + noise) / tau
     assert torch.equal(hard.detach().argmax(-1), y.argmax(-1))
     leaf = logits.detach().clone().requires_grad_(True)
@@ -139,6 +151,7 @@ def test_gumbel_max_samples_softmax():
 
 
 # --------------------------------------------------------------------------------------------------- shapes
+
 
 def _check_all(m: PlayerModel, b: Batch):
     cfg = m.cfg
@@ -163,9 +176,10 @@ def _check_all(m: PlayerModel, b: Batch):
 
 
 @pytest.mark.parametrize("device_tokens", [False, True])
-@pytest.mark.parametrize("objects,n_ref", [((0, 0, 0), [1, 0, 2]),
-                                            ((MICRO.max_notes, MICRO.max_bombs, MICRO.max_walls), [0, 3, 5]),
-                                            ((3, 1, 2), [0, 0, 0])])
+@pytest.mark.parametrize(
+    "objects,n_ref",
+    [((0, 0, 0), [1, 0, 2]), ((MICRO.max_notes, MICRO.max_bombs, MICRO.max_walls), [0, 3, 5]), ((3, 1, 2), [0, 0, 0])],
+)
 def test_shapes_and_finite(objects, n_ref, device_tokens):
     cfg = replace(MICRO, device_tokens=device_tokens)
     _check_all(build(cfg), make_batch(cfg, n_ref, *objects, seed=5))
@@ -173,16 +187,20 @@ def test_shapes_and_finite(objects, n_ref, device_tokens):
 
 def test_objects_all_absent_in_some_rows(model):
     b = make_batch(MICRO, [2, 1], notes=3, bombs=2, walls=2)
-    none = GameState(*(torch.zeros_like(t) if t.dtype == torch.bool else t
-                       for t in (b.game.notes, b.game.notes_mask, b.game.bombs, b.game.bombs_mask,
-                                 b.game.walls, b.game.walls_mask)))
+    none = GameState(
+        *(
+            torch.zeros_like(t) if t.dtype == torch.bool else t
+            for t in (b.game.notes, b.game.notes_mask, b.game.bombs, b.game.bombs_mask, b.game.walls, b.game.walls_mask)
+        )
+    )
     logits = logits_of(model, replace(b, game=none))
     assert torch.isfinite(logits).all()
 
 
 # -------------------------------------------------------------------------------------------------- masking
 
-@pytest.mark.parametrize("train", [True, False])          # eval + no_grad takes PyTorch's fused fast path
+
+@pytest.mark.parametrize("train", [True, False])  # eval + no_grad takes PyTorch's fused fast path
 def test_padded_objects_do_not_change_game_logits(train):
     model = build().train(train)
     b = make_batch(MICRO, [2, 0, 3, 1], notes=4, bombs=2, walls=2, seed=6)
@@ -199,10 +217,14 @@ def test_exemplars_of_other_items_do_not_leak(model):
     g = _gen(9)
     # item 1: new exemplar motion and one exemplar fewer
     keep = torch.tensor([0, 1, 2, 3])
-    other = replace(b, ex_history=torch.cat([b.ex_history[:2], torch.randn(2, *b.ex_history.shape[1:],
-                                                                             generator=g)]),
-                    ex_chunk=torch.cat([b.ex_chunk[:2], torch.randn(2, *b.ex_chunk.shape[1:], generator=g)]),
-                    ex_game=b.ex_game.index(keep), ex_item=b.ex_item[keep], n_ref=torch.tensor([2, 2]))
+    other = replace(
+        b,
+        ex_history=torch.cat([b.ex_history[:2], torch.randn(2, *b.ex_history.shape[1:], generator=g)]),
+        ex_chunk=torch.cat([b.ex_chunk[:2], torch.randn(2, *b.ex_chunk.shape[1:], generator=g)]),
+        ex_game=b.ex_game.index(keep),
+        ex_item=b.ex_item[keep],
+        n_ref=torch.tensor([2, 2]),
+    )
     new = logits_of(model, other)
     torch.testing.assert_close(new[0], ref[0], atol=1e-5, rtol=1e-5)
     assert not torch.allclose(new[1], ref[1], atol=1e-4)
@@ -213,8 +235,13 @@ def test_exemplars_beyond_n_ref_are_ignored(model):
     ref = logits_of(model, b)
     # a third exemplar listed for item 0, but n_ref[0] stays 2
     idx = torch.tensor([0, 1, 0, 2])
-    extra = replace(b, ex_history=b.ex_history[idx] + torch.tensor([0, 0, 1, 0.0])[:, None, None],
-                    ex_chunk=b.ex_chunk[idx], ex_game=b.ex_game.index(idx), ex_item=torch.tensor([0, 0, 0, 1]))
+    extra = replace(
+        b,
+        ex_history=b.ex_history[idx] + torch.tensor([0, 0, 1, 0.0])[:, None, None],
+        ex_chunk=b.ex_chunk[idx],
+        ex_game=b.ex_game.index(idx),
+        ex_item=torch.tensor([0, 0, 0, 1]),
+    )
     torch.testing.assert_close(logits_of(model, extra), ref, atol=1e-5, rtol=1e-5)
     # and n_ref does govern: with n_ref 0 for item 0 its logits change
     assert not torch.allclose(logits_of(model, replace(b, n_ref=torch.tensor([0, 1])))[0], ref[0], atol=1e-4)
@@ -225,12 +252,20 @@ def test_batch_equals_single_items(model):
     whole = logits_of(model, b)
     for i in range(b.size):
         ex = (b.ex_item == i).nonzero().flatten()
-        single = Batch(b.history[i:i + 1], b.game.index(torch.tensor([i])), b.ex_history[ex], b.ex_chunk[ex],
-                       b.ex_game.index(ex), torch.zeros(len(ex), dtype=torch.int64), b.n_ref[i:i + 1])
+        single = Batch(
+            b.history[i : i + 1],
+            b.game.index(torch.tensor([i])),
+            b.ex_history[ex],
+            b.ex_chunk[ex],
+            b.ex_game.index(ex),
+            torch.zeros(len(ex), dtype=torch.int64),
+            b.n_ref[i : i + 1],
+        )
         torch.testing.assert_close(logits_of(model, single)[0], whole[i], atol=1e-5, rtol=1e-5)
 
 
 # --------------------------------------------------------------------------------------------- normalising
+
 
 def test_normalisation_buffers_and_clip():
     m = build()
@@ -257,6 +292,7 @@ def test_untrained_decoder_stays_near_last_keyframe(model):
 
 
 # ----------------------------------------------------------------------------------------------- training
+
 
 def _train(m: PlayerModel, b: Batch, steps: int, lr: float, seed: int = 0) -> list[float]:
     opt = torch.optim.Adam(m.parameters(), lr)
@@ -294,7 +330,7 @@ def test_sample_determinism(model):
     assert s1.shape == (3, 4, MICRO.chunk, FEATURE_DIM)
     assert torch.equal(s1, s2)
     assert not torch.equal(s1, model.sample(b, 4, _gen(2)))
-    assert not torch.equal(s1[:, 0], s1[:, 1])                 # candidates differ
+    assert not torch.equal(s1[:, 0], s1[:, 1])  # candidates differ
     top = model.sample(b, 3, _gen(1), argmax=True)
     assert torch.equal(top[:, 0], top[:, 1]) and torch.equal(top[:, 0], top[:, 2])
 
@@ -317,6 +353,7 @@ def test_networks_partition_parameters(model):
 
 
 # ------------------------------------------------------------------------------------------------- presets
+
 
 def test_paper_preset_forward_shapes():
     cfg, _ = preset("paper")
@@ -349,10 +386,10 @@ def test_objective_weights_the_jsd_by_lambda_for_the_encoder_only():
         loss_of(losses).backward()
         return {n: (p.grad.clone() if p.grad is not None else torch.zeros_like(p)) for n, p in m.named_parameters()}
 
-    obj = grads(lambda l: l["objective"])
-    released = grads(lambda l: l["loss"])
-    jsd = grads(lambda l: l["jsd"])
-    mse = grads(lambda l: l["mse"])
+    obj = grads(lambda losses: losses["objective"])
+    released = grads(lambda losses: losses["loss"])
+    jsd = grads(lambda losses: losses["jsd"])
+    mse = grads(lambda losses: losses["mse"])
     lam = MICRO.jsd_weight
     for name, g in obj.items():
         if name.startswith(("encoder.", "decoder.")):
@@ -360,7 +397,7 @@ def test_objective_weights_the_jsd_by_lambda_for_the_encoder_only():
         elif name.startswith("game_encoder."):
             torch.testing.assert_close(g, jsd[name], rtol=1e-4, atol=1e-10)
             assert torch.allclose(released[name], lam * jsd[name], rtol=1e-3, atol=1e-12)
-        else:                               # the style encoder feeds the decoder (mse) and the game encoder (jsd)
+        else:  # the style encoder feeds the decoder (mse) and the game encoder (jsd)
             assert name.startswith("style_encoder.")
             torch.testing.assert_close(g, mse[name] + jsd[name], rtol=1e-4, atol=1e-9)
 
@@ -369,8 +406,9 @@ def test_objective_weights_the_jsd_by_lambda_for_the_encoder_only():
 def _module_path(self, segments, keep=slice(None)):
     """Stack.forward as torch's own TransformerEncoder computes it, every token through every layer."""
     x = torch.cat([s.tokens + self.types.weight[s.kind] for s in segments], 1)
-    present = [s.mask if s.mask is not None else s.tokens.new_ones(s.tokens.shape[:2], dtype=torch.bool)
-               for s in segments]
+    present = [
+        s.mask if s.mask is not None else s.tokens.new_ones(s.tokens.shape[:2], dtype=torch.bool) for s in segments
+    ]
     return self.blocks(x, src_key_padding_mask=~torch.cat(present, 1))[:, keep]
 
 
@@ -412,8 +450,10 @@ def test_padding_groups_partition_rows_and_drop_only_common_padding():
     g = _gen(24)
     N = 10
     lead = Segment(torch.zeros(N, 2, 1), 0)
-    masks = [torch.arange(6)[None] < torch.randint(0, 7, (N, 1), generator=g),
-             torch.arange(3)[None] < torch.randint(0, 4, (N, 1), generator=g)]
+    masks = [
+        torch.arange(6)[None] < torch.randint(0, 7, (N, 1), generator=g),
+        torch.arange(3)[None] < torch.randint(0, 4, (N, 1), generator=g),
+    ]
     segs = [lead, Segment(torch.zeros(N, 6, 1), 3, masks[0]), Segment(torch.zeros(N, 3, 1), 4, masks[1])]
     present = torch.cat([torch.ones(N, 2, dtype=torch.bool), *masks], 1)
     groups = padding_groups(segs, slice(0, 1), 3)
@@ -422,6 +462,6 @@ def test_padding_groups_partition_rows_and_drop_only_common_padding():
     for r, cols in groups:
         dropped = torch.ones(present.shape[1], dtype=torch.bool)
         dropped[cols] = False
-        assert not present[r][:, dropped].any()                 # only columns absent in every row of the group
-        assert cols[:2].tolist() == [0, 1]                      # the read-out and unmasked tokens stay
+        assert not present[r][:, dropped].any()  # only columns absent in every row of the group
+        assert cols[:2].tolist() == [0, 1]  # the read-out and unmasked tokens stay
     assert padding_groups(segs, slice(0, None), 3)[0][1] is None  # kept positions over a masked segment: no trim

@@ -62,17 +62,24 @@ def test_hand_rotation_is_relative_to_the_head():
     """Turning the whole body (head and hands) about the vertical leaves the hands' rotation features alone."""
     rng = np.random.default_rng(1)
     poses = _random_poses(rng, 5)
-    yaw = np.array([0.0, np.sin(0.35), 0.0, np.cos(0.35)])        # quaternion xyzw, 40° about y
+    yaw = np.array([0.0, np.sin(0.35), 0.0, np.cos(0.35)])  # quaternion xyzw, 40° about y
     x1, y1, z1, w1 = yaw
     turned = poses.copy()
     q = poses[..., 3:]
     x2, y2, z2, w2 = np.moveaxis(q, -1, 0)
-    turned[..., 3:] = np.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2], -1)
+    turned[..., 3:] = np.stack(
+        [
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ],
+        -1,
+    )
     a, b = keyframe_features(poses, 1), keyframe_features(turned, 1)
     for dev in (1, 2):
-        np.testing.assert_allclose(a[:, dev * 9 + 3:dev * 9 + 9], b[:, dev * 9 + 3:dev * 9 + 9], atol=1e-5)
-    assert not np.allclose(a[:, 3:9], b[:, 3:9], atol=1e-3)      # the head itself did turn
+        np.testing.assert_allclose(a[:, dev * 9 + 3 : dev * 9 + 9], b[:, dev * 9 + 3 : dev * 9 + 9], atol=1e-5)
+    assert not np.allclose(a[:, 3:9], b[:, 3:9], atol=1e-3)  # the head itself did turn
 
 
 # --- game state -----------------------------------------------------------------------------------------
@@ -81,12 +88,18 @@ def _brute_force(bm, t, cfg):
     lo, hi = cfg.lookahead_lo, cfg.lookahead_hi
     notes = [(bm.notes.time[i], i) for i in range(len(bm.notes)) if lo < bm.notes.time[i] - t <= hi]
     bombs = [(bm.bombs.time[i], i) for i in range(len(bm.bombs)) if lo < bm.bombs.time[i] - t <= hi]
-    walls = [(bm.walls.time[i], i) for i in range(len(bm.walls))
-             if bm.walls.time[i] + bm.walls.duration[i] - t > lo and bm.walls.time[i] - t <= hi]
+    walls = [
+        (bm.walls.time[i], i)
+        for i in range(len(bm.walls))
+        if bm.walls.time[i] + bm.walls.duration[i] - t > lo and bm.walls.time[i] - t <= hi
+    ]
     static = note_static(bm)
     out = {}
-    for name, rows, cap in (("notes", notes, cfg.max_notes), ("bombs", bombs, cfg.max_bombs),
-                            ("walls", walls, cfg.max_walls)):
+    for name, rows, cap in (
+        ("notes", notes, cfg.max_notes),
+        ("bombs", bombs, cfg.max_bombs),
+        ("walls", walls, cfg.max_walls),
+    ):
         rows = sorted(rows, key=lambda r: (r[0], r[1]))[:cap]
         feats = []
         for time, i in rows:
@@ -97,16 +110,30 @@ def _brute_force(bm, t, cfg):
                 feats.append(np.concatenate([tc, [(bm.bombs.x[i] - 1.5) / 1.5, bm.bombs.y[i] - 1.0]]))
             else:
                 w = bm.walls
-                feats.append(np.concatenate([tc, [(w.x[i] - 1.5) / 1.5, w.y[i] - 1.0, w.w[i], w.h[i], w.duration[i],
-                                                  w.time[i] + w.duration[i] - t]]))
+                feats.append(
+                    np.concatenate(
+                        [
+                            tc,
+                            [
+                                (w.x[i] - 1.5) / 1.5,
+                                w.y[i] - 1.0,
+                                w.w[i],
+                                w.h[i],
+                                w.duration[i],
+                                w.time[i] + w.duration[i] - t,
+                            ],
+                        ]
+                    )
+                )
         out[name] = np.array(feats) if feats else np.zeros((0, 0))
     return out
 
 
 def _empty(bm):
     f, i = np.zeros(0), np.zeros(0, np.int64)
-    return dataclasses.replace(bm, notes=ColorNotes(f, f, i, i, i, i, f, i, f, f), bombs=Bombs(f, f, i, i),
-                               walls=Walls(f, f, f, i, i, i, i))
+    return dataclasses.replace(
+        bm, notes=ColorNotes(f, f, i, i, i, i, f, i, f, f), bombs=Bombs(f, f, i, i), walls=Walls(f, f, f, i, i, i, i)
+    )
 
 
 @pytest.mark.parametrize("cap", [20, 3])
@@ -114,23 +141,23 @@ def test_gather_equals_a_brute_force_loop(world, cap):
     _, source, _ = world
     maps = list(source.reader.maps["map_id"][:12])
     bms = [source.beatmap(m) for m in maps]
-    bms.append(_empty(bms[0]))                                   # a map with no objects at all
+    bms.append(_empty(bms[0]))  # a map with no objects at all
     assert any(len(b.walls) for b in bms) and any(len(b.bombs) for b in bms)
     cfg = preset("micro", max_notes=cap, max_bombs=cap, max_walls=cap)[0]
     table = object_table(bms)
     rng = np.random.default_rng(2)
     map_idx = rng.integers(0, len(bms), 200)
-    t = rng.uniform(-3.0, 14.0, 200)                              # before the first note and after the last too
+    t = rng.uniform(-3.0, 14.0, 200)  # before the first note and after the last too
     g = gather(table, map_idx, t, cfg)
     assert g["notes"].shape[2] == NOTE_DIM and g["bombs"].shape[2] == BOMB_DIM and g["walls"].shape[2] == WALL_DIM
     assert g["notes"].shape[1] <= cap
     if cap == 3:
-        assert g["notes_mask"].sum(1).max() == 3                  # some windows hold more than 3 notes
+        assert g["notes_mask"].sum(1).max() == 3  # some windows hold more than 3 notes
     for b in range(200):
         ref = _brute_force(bms[map_idx[b]], t[b], cfg)
         for name in ("notes", "bombs", "walls"):
             m = g[f"{name}_mask"][b]
-            assert m.sum() == len(ref[name]) and m[:len(ref[name])].all()
+            assert m.sum() == len(ref[name]) and m[: len(ref[name])].all()
             if len(ref[name]):
                 np.testing.assert_allclose(g[name][b][m], ref[name], atol=1e-5)
             assert not g[name][b][~m].any()
@@ -169,8 +196,9 @@ def test_no_held_out_pair_or_map_is_trained_on(cache, world):
 
 
 def test_roles_drop_plays_nobody_may_use():
-    plays = pd.DataFrame({"player_id": ["a", "a", "h", "h", "a", "h"], "map_id": ["m", "x", "m", "x", "d", "d"],
-                          "score": [0.5] * 6})
+    plays = pd.DataFrame(
+        {"player_id": ["a", "a", "h", "h", "a", "h"], "map_id": ["m", "x", "m", "x", "d", "d"], "score": [0.5] * 6}
+    )
     main = pd.DataFrame({"player_id": ["a"], "map_id": ["m"]})
     r = play_roles(plays, main, holdout_players=["h"], holdout_maps=["x"], dropped_maps=["d"])
     assert dict(zip(zip(r.player_id, r.map_id), r.role)) == {("a", "m"): "train", ("h", "m"): "ref", ("h", "x"): "val"}
@@ -189,10 +217,11 @@ def test_keyframes_match_the_stored_play(cache, world):
     """A cached play's keyframes are its regenerated recording, normalised, every 4th frame."""
     _, source, _ = world
     from generator.replay.normalise import normalise
+
     p = int(cache.plays_of("train")[3])
     rec = normalise(source.reader.recording(cache.player_ids[cache.player[p]], cache.map_ids[cache.map[p]]))
     ref = keyframe_features(rec.poses, 4)
-    got = cache.keyframes[cache.kf_off[p]:cache.kf_off[p + 1]].astype(np.float32)
+    got = cache.keyframes[cache.kf_off[p] : cache.kf_off[p + 1]].astype(np.float32)
     np.testing.assert_allclose(got, ref, atol=2e-3)
 
 
@@ -206,6 +235,7 @@ def test_keyframe_frames_alone_give_the_full_plays_keyframes(world):
     full = source.trajectories(map_id, pids)
     sparse = source.trajectories(map_id, pids, every=4)
     from generator.replay.normalise import normalise_poses
+
     for a, b in zip(full, sparse):
         np.testing.assert_array_equal(a.poses[:, 0], b.poses[:, 0])
         np.testing.assert_array_equal(a.poses[::4, 1:, :3], b.poses[::4, 1:, :3])
@@ -225,7 +255,7 @@ def test_exemplars_come_from_the_same_player_on_other_maps(cache):
     assert np.all(cache.player[ex.play] == cache.player[items.play[ex_item]])
     assert np.all(cache.map[ex.play] != cache.map[items.play[ex_item]])
     assert np.all(cache.role[ex.play] == ROLES.index("train"))
-    for b in range(300):                                  # distinct plays: one segment repeated is not 5 exemplars
+    for b in range(300):  # distinct plays: one segment repeated is not 5 exemplars
         mine = ex.play[ex_item == b]
         assert len(set(mine.tolist())) == len(mine)
     donors = s.draw_items(rng, 300).play
@@ -252,8 +282,9 @@ def test_batch_shapes_and_history_clamp(cache):
     assert batch.history.shape == (16, cfg.history, 27) and batch.target.shape == (16, cfg.chunk, 27)
     assert batch.ex_chunk.shape[1:] == (cfg.chunk, 27) and int(batch.n_ref.sum()) == batch.ex_item.shape[0]
     from generator.model.sampler import Items
+
     p = int(s.targets[0])
     hist, chunk = s.motion(Items(np.array([p]), np.array([0])))
     first = cache.keyframes[cache.kf_off[p]].astype(np.float32)
-    np.testing.assert_array_equal(hist[0], np.stack([first, first]))      # before the song: the first pose held
+    np.testing.assert_array_equal(hist[0], np.stack([first, first]))  # before the song: the first pose held
     np.testing.assert_array_equal(chunk[0, 0], first)

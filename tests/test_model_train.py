@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import copy_world
+
 from generator.model.checkpoint import load_checkpoint, save_checkpoint
 from psp.cli import main
 
@@ -48,7 +48,7 @@ def test_outputs_and_validation(trained):
     assert curve[0].startswith("step,samples,seconds") and int(curve[-1].split(",")[0]) == 40
     ck = load_checkpoint(g / "checkpoint.pt")
     assert ck["identity"]["kind"] == "psp-world" and len(ck["identity"]["split"]) == 16
-    assert (trained / "splits" / "paper" / "split.json").exists()   # made with psp fit's defaults when absent
+    assert (trained / "splits" / "paper" / "split.json").exists()  # made with psp fit's defaults when absent
 
 
 def test_rerunning_a_finished_run_continues_nothing(trained):
@@ -77,8 +77,19 @@ def test_kill_during_training_then_resume(mini_world, tmp_path):
     ref = copy_world(mini_world, tmp_path / "ref")
     assert main(["train-generator", "--workspace", str(ref), "--steps", steps, *MICRO]) == 0
     ws = copy_world(mini_world, tmp_path / "ws")
-    cmd = [sys.executable, "-m", "psp", "train-generator", "--workspace", str(ws), "--steps", steps,
-           "--checkpoint-every", "0.2", *MICRO]
+    cmd = [
+        sys.executable,
+        "-m",
+        "psp",
+        "train-generator",
+        "--workspace",
+        str(ws),
+        "--steps",
+        steps,
+        "--checkpoint-every",
+        "0.2",
+        *MICRO,
+    ]
     env = dict(os.environ, OMP_NUM_THREADS=str(torch.get_num_threads()))
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ck_path = ws / "generator" / "checkpoint.pt"
@@ -137,6 +148,7 @@ def test_unreadable_checkpoint(trained, tmp_path, capsys):
 
 def _copy_trained(trained: Path, dst: Path) -> Path:
     import shutil
+
     shutil.copytree(trained, dst)
     return dst
 
@@ -148,7 +160,7 @@ def test_checkpoint_of_another_preset(trained, tmp_path, capsys):
     err = _err(capsys)
     assert "preset 'micro', not 'cpu'" in err and "checkpoint.pt" in err
     after = {p.name: p.stat().st_mtime_ns for p in (ws / "generator").iterdir()}
-    assert after == before                     # nothing rewritten, nothing half-written
+    assert after == before  # nothing rewritten, nothing half-written
 
 
 def test_checkpoint_of_another_world_version(trained, tmp_path, capsys):
@@ -188,8 +200,8 @@ def test_time_budget_ends_the_run(mini_world, tmp_path):
     assert main(["train-generator", "--workspace", str(ws), "--minutes", "0.02", *MICRO]) == 0
     ck = load_checkpoint(ws / "generator" / "checkpoint.pt")
     assert ck["step"] == ck["total_steps"] >= 1
-    assert ck["elapsed"] >= 1.2 or ck["step"] >= 20          # it ran until the budget or its estimated end
-    assert ck["elapsed"] < 1.2 + 5.0                          # and stopped soon after the 1.2 s budget
+    assert ck["elapsed"] >= 1.2 or ck["step"] >= 20  # it ran until the budget or its estimated end
+    assert ck["elapsed"] < 1.2 + 5.0  # and stopped soon after the 1.2 s budget
 
 
 @pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
@@ -200,6 +212,7 @@ def test_openmp_threads_wait_passively_unless_told(given, expected):
     if given is not None:
         env["OMP_WAIT_POLICY"] = given
     code = "import generator, os; import torch; print(os.environ['OMP_WAIT_POLICY'])"
-    out = subprocess.run([sys.executable, "-c", code], env={**env, "PYTHONPATH": str(REPO)}, capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, check=True
+    )
     assert out.stdout.strip() == expected

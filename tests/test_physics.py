@@ -37,7 +37,7 @@ def _hold(pose: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _swing(tracker, hz: float, frames: int = 180):
     poses, times = _hold(_pose_of(tracker, right_shoulder_flex=0.5), frames)
-    poses[:, 2, 0] += 0.15 * np.sin(2 * np.pi * hz * times)        # a 0.3 m side-to-side swing
+    poses[:, 2, 0] += 0.15 * np.sin(2 * np.pi * hz * times)  # a 0.3 m side-to-side swing
     return poses, times
 
 
@@ -47,21 +47,21 @@ def test_body_is_the_standardised_player():
     mujoco.mj_forward(m, d)
     assert m.nu == m.nv == 26
     assert d.site("headset").xpos[1] == pytest.approx(EYE * H, abs=1e-3)
-    assert (m.geom_contype == 0).all() and (m.geom_conaffinity == 0).all()     # sabers and limbs: no contacts
-    for side in ("left", "right"):                   # the saber runs 1 m along the controller's local +z
+    assert (m.geom_contype == 0).all() and (m.geom_conaffinity == 0).all()  # sabers and limbs: no contacts
+    for side in ("left", "right"):  # the saber runs 1 m along the controller's local +z
         saber = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(f"{side}_hand").id][-1]
         site = d.site(f"{side}_controller")
         axis = d.geom_xmat[saber].reshape(3, 3)[:, 2]
         assert abs(abs(axis @ site.xmat.reshape(3, 3)[:, 2]) - 1.0) < 1e-6
-        assert m.geom_size[saber][1] == pytest.approx(0.5, abs=1e-4)      # half-length, m
+        assert m.geom_size[saber][1] == pytest.approx(0.5, abs=1e-4)  # half-length, m
 
 
 def test_static_reachable_target_is_reached(tracker):
     poses, times = _hold(_pose_of(tracker, right_shoulder_flex=0.8, right_elbow=0.6, spine_rot=0.2), 90)
     res = tracker.track(poses, times)
-    assert res.pos_error[30:].max() < 1.0            # cm, every device, after 0.5 s
-    assert res.blade_error[30:].max() < 1.0          # degrees: where the sabers point
-    assert res.rot_error[30:].max() < 3.0            # degrees: roll about the blade weighs 0.1 in the IK
+    assert res.pos_error[30:].max() < 1.0  # cm, every device, after 0.5 s
+    assert res.blade_error[30:].max() < 1.0  # degrees: where the sabers point
+    assert res.rot_error[30:].max() < 3.0  # degrees: roll about the blade weighs 0.1 in the IK
     assert res.saturated[30:].max() == 0.0
 
 
@@ -72,21 +72,21 @@ def test_target_beyond_reach_is_not_reached_and_saturates(tracker):
     mujoco.mj_kinematics(tracker.model, shoulder)
     out = np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0])
     target = shoulder.body("right_upper_arm").xpos + out * (ARM + 0.9)
-    poses[30:, 2, :3] = target                       # the right controller jumps 0.9 m past the arm's reach
+    poses[30:, 2, :3] = target  # the right controller jumps 0.9 m past the arm's reach
     res = tracker.track(poses, times)
     gap = np.linalg.norm(res.poses[30:, 2, :3] - target, axis=-1)
-    assert gap.min() > 0.5                           # m: the hand never gets within 50 cm
-    assert res.saturated[30:].max() > 0.1            # the servos push at their limits while reaching
-    assert np.linalg.norm(res.poses[30:, 2, :3] - poses[30:, 2, :3], axis=-1).min() > 0.5   # body, not target
+    assert gap.min() > 0.5  # m: the hand never gets within 50 cm
+    assert res.saturated[30:].max() > 0.1  # the servos push at their limits while reaching
+    assert np.linalg.norm(res.poses[30:, 2, :3] - poses[30:, 2, :3], axis=-1).min() > 0.5  # body, not target
 
 
 def test_fast_swing_lags_more_than_slow(tracker):
     slow = tracker.track(*_swing(tracker, 0.5))
     fast = tracker.track(*_swing(tracker, 3.0))
     assert fast.pos_error[:, 2].mean() > 2.0 * slow.pos_error[:, 2].mean()
-    assert fast.pos_error[:, 2].max() > 1.0          # cm: physics binds at 3 Hz
+    assert fast.pos_error[:, 2].max() > 1.0  # cm: physics binds at 3 Hz
     poses, _ = _swing(tracker, 3.0)
-    assert not np.allclose(fast.poses[:, 2, :3], poses[:, 2, :3], atol=5e-3)    # recorded ≠ targets
+    assert not np.allclose(fast.poses[:, 2, :3], poses[:, 2, :3], atol=5e-3)  # recorded ≠ targets
 
 
 def test_zero_phase_rates_do_not_lag_and_track_closer(tracker):
@@ -95,13 +95,14 @@ def test_zero_phase_rates_do_not_lag_and_track_closer(tracker):
     import dataclasses
 
     from generator.physics.track import _one_pole
+
     t = np.arange(240) / 60.0
     x = np.sin(2 * np.pi * 3.0 * t)
     alpha = 1.0 - np.exp(-2 * np.pi * tracker.config.velocity_cutoff_hz / 60.0)
     mid = slice(60, 180)
     zero, causal = _one_pole(x, alpha, True)[mid], _one_pole(x, alpha, False)[mid]
-    assert np.argmax(np.correlate(zero, x[mid], "full")) == len(x[mid]) - 1        # no shift
-    assert np.argmax(np.correlate(causal, x[mid], "full")) > len(x[mid]) - 1       # late
+    assert np.argmax(np.correlate(zero, x[mid], "full")) == len(x[mid]) - 1  # no shift
+    assert np.argmax(np.correlate(causal, x[mid], "full")) > len(x[mid]) - 1  # late
     late = Tracker(dataclasses.replace(tracker.config, zero_phase=False))
     poses, times = _swing(tracker, 2.0)
     assert tracker.track(poses, times).pos_error[:, 2].mean() < late.track(poses, times).pos_error[:, 2].mean()
@@ -117,7 +118,7 @@ def test_same_input_same_output(tracker):
 def test_track_play_keeps_the_play_coordinates():
     tr = Tracker(height=1.8)
     poses, times = _hold(_pose_of(tr, right_shoulder_flex=0.5), 60)
-    poses[:, :, 0] += 0.4                            # the player stands off-centre
+    poses[:, :, 0] += 0.4  # the player stands off-centre
     out, res = track_play(poses, times, 1.8, {1.8: tr})
     assert np.abs(out[30:, :, :3] - poses[30:, :, :3]).max() < 0.01
     assert res.pos_error.shape == (60, 3)
@@ -148,15 +149,24 @@ def test_bad_height_is_a_clear_error(tracker):
 
 # ---------------------------------------------------------------- the arm in closed form (generator.physics.arm)
 
+
 @pytest.mark.parametrize("side", ["left", "right"])
 def test_arm_forward_kinematics_is_the_bodys(side):
     """arm.forward matches MuJoCo's kinematics of body.py's arm for joint angles across their ranges."""
     from generator.physics import arm
+
     height, sigma = 1.7, (-1.0 if side == "left" else 1.0)
     m = build_model(height)
     d = mujoco.MjData(m)
-    names = [f"{side}_shoulder_flex", f"{side}_shoulder_abd", f"{side}_shoulder_rot", f"{side}_elbow",
-             f"{side}_wrist_pro", f"{side}_wrist_flex", f"{side}_wrist_dev"]
+    names = [
+        f"{side}_shoulder_flex",
+        f"{side}_shoulder_abd",
+        f"{side}_shoulder_rot",
+        f"{side}_elbow",
+        f"{side}_wrist_pro",
+        f"{side}_wrist_flex",
+        f"{side}_wrist_dev",
+    ]
     np.testing.assert_allclose(arm.LOWER, [m.jnt_range[m.joint(n).id][0] for n in names], atol=1e-9)
     np.testing.assert_allclose(arm.UPPER, [m.jnt_range[m.joint(n).id][1] for n in names], atol=1e-9)
     qs = np.random.default_rng(0).uniform(arm.LOWER, arm.UPPER, (40, 7))
@@ -167,7 +177,7 @@ def test_arm_forward_kinematics_is_the_bodys(side):
         mujoco.mj_kinematics(m, d)
         site = m.site(f"{side}_controller").id
         pos, mat = arm.forward(q, sigma, height, d.xpos[m.body(f"{side}_upper_arm").id].copy())
-        np.testing.assert_allclose(pos, d.site_xpos[site], atol=1e-5)      # the MJCF prints 5 decimals
+        np.testing.assert_allclose(pos, d.site_xpos[site], atol=1e-5)  # the MJCF prints 5 decimals
         np.testing.assert_allclose(mat, d.site_xmat[site].reshape(3, 3), atol=1e-9)
 
 
@@ -177,9 +187,11 @@ def test_arm_solve_reaches_poses_the_arm_can_take_and_stays_in_range(sigma):
     closed-form guess and the clipped least-squares steps; a target far out of reach leaves every joint in range
     and the hand within the straight arm."""
     from generator.physics import arm
+
     rng = np.random.default_rng(1)
-    q = np.clip(np.radians([30, 10, 0, 80, 0, 0, -5]) + np.radians(rng.uniform(-25, 25, (300, 7))),
-                arm.LOWER, arm.UPPER)
+    q = np.clip(
+        np.radians([30, 10, 0, 80, 0, 0, -5]) + np.radians(rng.uniform(-25, 25, (300, 7))), arm.LOWER, arm.UPPER
+    )
     pos, mat = arm.forward(q, sigma, 1.7, np.zeros(3))
     got = arm.solve(pos, mat[..., :, 2], sigma, 1.7)
     assert ((got >= arm.LOWER) & (got <= arm.UPPER)).all()

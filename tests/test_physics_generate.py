@@ -7,10 +7,10 @@ import shutil
 
 import pandas as pd
 import pytest
-
 from conftest import copy_world
-from psp.cli import main
+
 from psp.agents import EXPERT, REFERENCE_PLAYERS, expert_panel, expert_players
+from psp.cli import main
 from psp.physics_generate import PhysicsRequest, plan_physics
 from psp.playermodel import workspace_split
 from psp.workspace import Workspace
@@ -44,15 +44,16 @@ def test_pairs_rows_resume_and_score(split_ws):
     assert main(["generate", "--workspace", str(split_ws), *ARGS, *PAIRS, "--max-jobs", "4"]) == 0
     rows = _p(split_ws)
     ws = Workspace.at(split_ws)
-    want = plan_physics(ws, workspace_split(ws)[0],
-                        PhysicsRequest(origin="human", mode="pairs", grid=("R",), max_jobs=4))
+    want = plan_physics(
+        ws, workspace_split(ws)[0], PhysicsRequest(origin="human", mode="pairs", grid=("R",), max_jobs=4)
+    )
     assert len(want) >= 2 and rows[["player_id", "map_id"]].equals(want[["player_id", "map_id"]])
     assert (rows["source"] == "P").all() and rows["score"].between(0, 1).all()
     assert (rows["hand_cm"] > 0).all() and rows["saturated"].between(0, 1).all()
     runs = list(Workspace.at(split_ws).synthetic_runs("P").glob("*/shard-*.npz"))
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     assert main(["generate", "--workspace", str(split_ws), *ARGS, *PAIRS, "--max-jobs", "4"]) == 0
-    assert {p: p.stat().st_mtime_ns for p in runs} == stamps          # finished shards are kept, not rerun
+    assert {p: p.stat().st_mtime_ns for p in runs} == stamps  # finished shards are kept, not rerun
     pd.testing.assert_frame_equal(_p(split_ws), rows)
 
 
@@ -90,7 +91,7 @@ def test_from_k_paper_plan_needs_the_expert_panel(split_ws, tmp_path, capsys):
     split, _ = workspace_split(Workspace.at(ws))
     meta = Workspace.at(ws).synthetic_meta("K")
     meta.parent.mkdir(parents=True, exist_ok=True)
-    Workspace.at(ws).synthetic_csv("P").unlink(missing_ok=True)       # an earlier test's rows
+    Workspace.at(ws).synthetic_csv("P").unlink(missing_ok=True)  # an earlier test's rows
     meta.write_text(json.dumps({"runs": [], "split": split_fingerprint(split)}))
     assert main(["generate", "--workspace", str(ws), *ARGS, "--from", "K"]) == 1
     err = capsys.readouterr().err
@@ -124,8 +125,15 @@ def test_map_effort_features_are_per_map_means(tmp_path):
     from psp.physics_generate import map_effort
 
     path = tmp_path / "P.csv"
-    pd.DataFrame({"player_id": ["a", "b", "a"], "map_id": ["m1", "m1", "m2"], "score": [0.5, 0.6, 0.7],
-                  "effort": [1.0, 3.0, 5.0], "energy": [10.0, 30.0, 50.0]}).to_csv(path, index=False)
+    pd.DataFrame(
+        {
+            "player_id": ["a", "b", "a"],
+            "map_id": ["m1", "m1", "m2"],
+            "score": [0.5, 0.6, 0.7],
+            "effort": [1.0, 3.0, 5.0],
+            "energy": [10.0, 30.0, 50.0],
+        }
+    ).to_csv(path, index=False)
     eff = map_effort(path)
     assert eff.loc["m1", "p_effort"] == 2.0 and eff.loc["m2", "p_energy"] == 50.0
     pd.DataFrame({"map_id": ["m1"], "score": [0.5]}).to_csv(path, index=False)
@@ -137,9 +145,21 @@ def test_two_workers_and_ray_track_to_the_same_rows(split_ws, tmp_path):
     """P's shards through the executor: 2 forked workers and a local Ray instance write the one-process rows."""
     runs = {}
     for name, extra in (("one", ["--workers", "1"]), ("two", ["--workers", "2"]), ("ray", ["--backend", "ray"])):
-        ws = shutil.copytree(split_ws, tmp_path / name)                 # the split comes along
-        args = ["generate", "--workspace", str(ws), "--synthetic", "P", "--shard-size", "2", "--quiet", *PAIRS,
-                "--max-jobs", "4", *extra]
+        ws = shutil.copytree(split_ws, tmp_path / name)  # the split comes along
+        args = [
+            "generate",
+            "--workspace",
+            str(ws),
+            "--synthetic",
+            "P",
+            "--shard-size",
+            "2",
+            "--quiet",
+            *PAIRS,
+            "--max-jobs",
+            "4",
+            *extra,
+        ]
         if name == "ray":
             ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
             ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)

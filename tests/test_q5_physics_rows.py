@@ -4,8 +4,8 @@ each plan kind's latest rows are kept apart (the control), on a mini world's sto
 from __future__ import annotations
 
 import pandas as pd
-
 from conftest import copy_world
+
 from psp.cli import main
 from psp.playermodel import workspace_split
 from psp.report_files import plan_rows_path
@@ -18,8 +18,31 @@ def test_p_rows_record_the_original_and_the_good_cuts_kept(mini_world, tmp_path)
     root = copy_world(mini_world, tmp_path / "ws")
     ws = Workspace.at(root)
     workspace_split(ws)
-    assert main(["generate", "--workspace", str(root), "--synthetic", "P", "--from", "human", "--physics", "pairs",
-                 "--grid", "R", "--max-jobs", "2", "--shard-size", "2", "--workers", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--workspace",
+                str(root),
+                "--synthetic",
+                "P",
+                "--from",
+                "human",
+                "--physics",
+                "pairs",
+                "--grid",
+                "R",
+                "--max-jobs",
+                "2",
+                "--shard-size",
+                "2",
+                "--workers",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     p = pd.read_csv(ws.synthetic_csv("P"), dtype={"player_id": str, "map_id": str})
     assert {"orig_score", "good_orig", "good_kept"} <= set(p.columns) and len(p) == 2
     assert (p["good_kept"] <= p["good_orig"]).all() and (p["good_orig"] > 0).all()

@@ -21,7 +21,7 @@ def setup():
     h = human.frame
     hidden = h[(h.player_id == PLAYER)].iloc[::2]  # half of this player's maps become "unplayed"
     rows = h.drop(hidden.index)
-    new_map = rows.map_id.isin(["m0079"])       # a map the model never sees (for fold-in)
+    new_map = rows.map_id.isin(["m0079"])  # a map the model never sees (for fold-in)
     syn_new = synthetic.frame[synthetic.frame.map_id == "m0079"]
     ens = fit_recommender(rows[~new_map], seeds=[0, 1, 2], fm_params=FAST)
     return ens, hidden[hidden.map_id != "m0079"], syn_new, rows

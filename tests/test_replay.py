@@ -10,8 +10,21 @@ import pytest
 
 from generator.errors import ReplayError
 from generator.replay import (
-    EVENT_BAD, EVENT_BOMB, EVENT_GOOD, EVENT_MISS, FEATURE_DIM, NoteEvents, Recording, denormalise,
-    load_recording, matrix_from_6d, normalise, pose_features, quat_to_matrix, read_bsor, read_xror, resample,
+    EVENT_BAD,
+    EVENT_BOMB,
+    EVENT_GOOD,
+    FEATURE_DIM,
+    NoteEvents,
+    Recording,
+    denormalise,
+    load_recording,
+    matrix_from_6d,
+    normalise,
+    pose_features,
+    quat_to_matrix,
+    read_bsor,
+    read_xror,
+    resample,
 )
 from generator.replay.resample import monotonic_frames
 
@@ -38,6 +51,7 @@ def jungle(replays):
 
 
 # ---------------------------------------------------------------- reading real files
+
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_every_shared_replay_reads_with_readme_counts(replays, name):
@@ -71,7 +85,10 @@ def test_king_for_a_day_metadata_and_failures(replays):
     rec = read_bsor(replays / "king-for-a-day-expertplus.bsor")
     m = rec.metadata
     assert (m["difficulty"], m["song_name"], m["song_hash"]) == (
-        "ExpertPlus", "King For A Day", "67B7AE187626B78F5C6EEAAE0C78FA5B2C61D2CA")
+        "ExpertPlus",
+        "King For A Day",
+        "67B7AE187626B78F5C6EEAAE0C78FA5B2C61D2CA",
+    )
     assert m["jump_distance"] == pytest.approx(21.3717, abs=1e-3)
     assert rec.height == pytest.approx(1.84168, abs=1e-4) and m["height_source"] == "info.height"
     ev = rec.events
@@ -110,8 +127,9 @@ def test_bsor_matches_py_bsor(replays):
     with open(path, "rb") as f:
         ref = bsor.make_bsor(f)
     rec = read_bsor(path)
-    ref_poses = np.array([[o.position + o.rotation for o in (fr.head, fr.left_hand, fr.right_hand)]
-                          for fr in ref.frames])[rec.metadata["n_frames_raw"] - rec.n_frames:]
+    ref_poses = np.array(
+        [[o.position + o.rotation for o in (fr.head, fr.left_hand, fr.right_hand)] for fr in ref.frames]
+    )[rec.metadata["n_frames_raw"] - rec.n_frames :]
     # the dropped frame is frame 0 (untracked: quaternion (-1,-1,-1,-1)); quaternions are renormalised
     assert list(rec.metadata["dropped_frames"]) == [0]
     np.testing.assert_allclose(rec.poses, ref_poses, atol=1e-6)
@@ -121,6 +139,7 @@ def test_bsor_matches_py_bsor(replays):
 
 
 # ---------------------------------------------------------------- BSOR vs XROR
+
 
 def test_bsor_and_xror_give_same_60hz_trajectory(jungle):
     b, x = jungle
@@ -132,7 +151,11 @@ def test_bsor_and_xror_give_same_60hz_trajectory(jungle):
     assert diff < 1e-4
     assert np.abs(rb.poses[:, :, 3:] - rx.poses[:, :, 3:]).max() < 1e-6
     assert (b.height, b.recorded_score, b.metadata["song_hash"], b.metadata["difficulty"]) == (
-        x.height, x.recorded_score, x.metadata["song_hash"], x.metadata["difficulty"])
+        x.height,
+        x.recorded_score,
+        x.metadata["song_hash"],
+        x.metadata["difficulty"],
+    )
 
 
 def test_xror_note_events_match_bsor(jungle):
@@ -146,11 +169,13 @@ def test_xror_note_events_match_bsor(jungle):
     for k in ("pre", "post", "cut_distance", "saber_speed"):
         np.testing.assert_allclose(getattr(ex, k), getattr(eb, k), atol=1e-6, equal_nan=True)
     for k in ("saber_type", "direction_ok", "speed_ok", "saber_type_ok", "cut_point"):
-        np.testing.assert_allclose(np.asarray(ex.extra[k], float), np.asarray(eb.extra[k], float),
-                                   atol=1e-6, equal_nan=True)
+        np.testing.assert_allclose(
+            np.asarray(ex.extra[k], float), np.asarray(eb.extra[k], float), atol=1e-6, equal_nan=True
+        )
 
 
 # ---------------------------------------------------------------- validation
+
 
 def _bsor_bytes(replays):
     return (replays / "naughty-little-demon-easy.bsor").read_bytes()
@@ -184,11 +209,11 @@ def test_truncated_bsor(tmp_path, replays, cut):
 def test_impossible_frame_count_does_not_allocate(tmp_path, replays):
     data = bytearray(_bsor_bytes(replays))
     off = read_bsor(replays / "naughty-little-demon-easy.bsor").metadata["section_offsets"]["frames"]
-    data[off + 1:off + 5] = struct.pack("<i", 2**31 - 1)
+    data[off + 1 : off + 5] = struct.pack("<i", 2**31 - 1)
     with pytest.raises(ReplayError, match="count") as e:
         read_bsor(_write(tmp_path, bytes(data)))
     assert e.value.field == "frames.count"
-    data[off + 1:off + 5] = struct.pack("<i", -7)
+    data[off + 1 : off + 5] = struct.pack("<i", -7)
     with pytest.raises(ReplayError, match="negative"):
         read_bsor(_write(tmp_path, bytes(data)))
 
@@ -197,8 +222,8 @@ def test_nan_pose_names_the_frame(tmp_path, replays):
     data = bytearray(_bsor_bytes(replays))
     off = read_bsor(replays / "naughty-little-demon-easy.bsor").metadata["section_offsets"]["frames"]
     frame = 1203
-    pos = off + 5 + frame * 92 + 8          # marker, count, then time + fps before the head pose
-    data[pos:pos + 4] = struct.pack("<f", float("nan"))
+    pos = off + 5 + frame * 92 + 8  # marker, count, then time + fps before the head pose
+    data[pos : pos + 4] = struct.pack("<f", float("nan"))
     with pytest.raises(ReplayError) as e:
         read_bsor(_write(tmp_path, bytes(data)))
     assert e.value.field == "frames[1203].head.position"
@@ -221,7 +246,7 @@ def test_truncated_xror(tmp_path, replays, cut):
 
 def test_corrupted_fpzip_stream_is_a_replay_error(tmp_path, replays):
     data = bytearray((replays / "jungle-fury-expertplus.xror").read_bytes())
-    start = data.find(b"frames\x00") + 7 + 5        # binData: int32 length + subtype, then fpzip bytes
+    start = data.find(b"frames\x00") + 7 + 5  # binData: int32 length + subtype, then fpzip bytes
     for i in range(8, 40):
         data[start + i] ^= 0x5A
     with pytest.raises(ReplayError) as e:
@@ -231,6 +256,7 @@ def test_corrupted_fpzip_stream_is_a_replay_error(tmp_path, replays):
 
 # ---------------------------------------------------------------- resample
 
+
 def _quat_axis_angle(axis, angle):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     return np.concatenate([np.sin(angle / 2)[..., None] * axis, np.cos(angle / 2)[..., None]], -1)
@@ -239,17 +265,18 @@ def _quat_axis_angle(axis, angle):
 def _analytic(t):
     """Linear motion + constant angular velocity per device (different axes/speeds)."""
     poses = np.empty((t.size, 3, 7))
-    for d, (v, axis, w) in enumerate([((0.1, 0.0, 0.3), (0, 1, 0), 1.3),
-                                      ((-0.5, 0.2, 0.1), (1, 1, 0), 4.0),
-                                      ((0.7, -0.3, 0.0), (0.2, -1, 0.5), 9.0)]):
+    for d, (v, axis, w) in enumerate(
+        [((0.1, 0.0, 0.3), (0, 1, 0), 1.3), ((-0.5, 0.2, 0.1), (1, 1, 0), 4.0), ((0.7, -0.3, 0.0), (0.2, -1, 0.5), 9.0)]
+    ):
         poses[:, d, :3] = np.array([0.2 * d, 1.0, 0.0]) + np.outer(t, v)
         poses[:, d, 3:] = _quat_axis_angle(axis, w * t)
     return poses
 
 
 def _rec(t, poses, source="synthetic"):
-    return Recording(times=t, poses=poses, rate=90.0, height=1.8, left_handed=False,
-                     events=NoteEvents.empty(), source=source)
+    return Recording(
+        times=t, poses=poses, rate=90.0, height=1.8, left_handed=False, events=NoteEvents.empty(), source=source
+    )
 
 
 def _rot_err(qa, qb):
@@ -260,9 +287,9 @@ def _rot_err(qa, qb):
 
 def test_resample_reproduces_linear_motion_and_constant_angular_velocity():
     rng = np.random.default_rng(0)
-    t = np.cumsum(rng.uniform(0.008, 0.014, 900))       # jittery ~90 Hz, ~10 s
+    t = np.cumsum(rng.uniform(0.008, 0.014, 900))  # jittery ~90 Hz, ~10 s
     poses = _analytic(t)
-    flips = rng.random((t.size, 3)) < 0.3                # q and −q: same rotation, random signs
+    flips = rng.random((t.size, 3)) < 0.3  # q and −q: same rotation, random signs
     poses[:, :, 3:][flips] *= -1
     out = resample(_rec(t, poses), 60.0)
     assert out.rate == 60.0 and out.times[0] == t[0] and out.times[-1] <= t[-1]
@@ -280,13 +307,13 @@ def test_resample_reproduces_linear_motion_and_constant_angular_velocity():
 
 def test_resample_error_on_curved_motion_within_interpolation_bound():
     t = np.arange(0, 5, 1 / 90)
-    w = 2 * np.pi * 1.5                                  # hand on a 0.4 m circle at 1.5 rev/s
+    w = 2 * np.pi * 1.5  # hand on a 0.4 m circle at 1.5 rev/s
     poses = _analytic(t)
     poses[:, 1, 0], poses[:, 1, 2] = 0.4 * np.cos(w * t), 0.4 * np.sin(w * t)
     out = resample(_rec(t, poses), 60.0)
     ref = np.stack([0.4 * np.cos(w * out.times), 0.4 * np.sin(w * out.times)], -1)
     err = np.abs(out.poses[:, 1, [0, 2]] - ref).max()
-    bound = (1 / 90) ** 2 / 8 * 0.4 * w ** 2             # linear interpolation: h²/8 · max|p''|
+    bound = (1 / 90) ** 2 / 8 * 0.4 * w**2  # linear interpolation: h²/8 · max|p''|
     assert 0 < err <= bound * 1.0001
 
 
@@ -320,12 +347,13 @@ def test_resample_rejects_nan_and_too_few_frames():
     with pytest.raises(ReplayError, match="rate"):
         resample(_rec(t, _analytic(t)), rate=0)
     far = t.copy()
-    far[-1] = 1e7                                  # one corrupted time must not allocate a 1e9-frame grid
+    far[-1] = 1e7  # one corrupted time must not allocate a 1e9-frame grid
     with pytest.raises(ReplayError, match="too long"):
         resample(_rec(far, _analytic(t)))
 
 
 # ---------------------------------------------------------------- normalise
+
 
 def test_normalise_height_and_centre(jungle):
     rec = resample(jungle[0])
@@ -348,13 +376,15 @@ def test_normalise_height_and_centre(jungle):
 
 def test_normalise_needs_a_height():
     t = np.arange(0, 1, 1 / 60)
-    rec = Recording(times=t, poses=_analytic(t), rate=60, height=float("nan"), left_handed=False,
-                    events=NoteEvents.empty())
+    rec = Recording(
+        times=t, poses=_analytic(t), rate=60, height=float("nan"), left_handed=False, events=NoteEvents.empty()
+    )
     with pytest.raises(ReplayError, match="height"):
         normalise(rec)
 
 
 # ---------------------------------------------------------------- pose features
+
 
 def test_pose_features_shape_and_6d_round_trip(jungle):
     rec = resample(jungle[1])
@@ -366,13 +396,12 @@ def test_pose_features_shape_and_6d_round_trip(jungle):
     np.testing.assert_allclose(matrix_from_6d(X3[:, :, 3:]), R, atol=1e-6)
     # Gram-Schmidt also repairs a perturbed 6-D vector to a proper rotation
     noisy = matrix_from_6d(X3[:100, :, 3:] + 1e-3 * np.random.default_rng(1).normal(size=(100, 3, 6)))
-    np.testing.assert_allclose(noisy @ np.swapaxes(noisy, -1, -2), np.broadcast_to(np.eye(3), noisy.shape),
-                               atol=1e-12)
+    np.testing.assert_allclose(noisy @ np.swapaxes(noisy, -1, -2), np.broadcast_to(np.eye(3), noisy.shape), atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(noisy), 1.0, atol=1e-12)
 
 
 def test_quat_to_matrix_known_rotation():
-    q = _quat_axis_angle((0, 1, 0), np.array(np.pi / 2))   # +90° about y: x → −z
+    q = _quat_axis_angle((0, 1, 0), np.array(np.pi / 2))  # +90° about y: x → −z
     np.testing.assert_allclose(quat_to_matrix(q) @ [1, 0, 0], [0, 0, -1], atol=1e-12)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
+from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
@@ -19,7 +20,6 @@ from generator.errors import ReplayError  # noqa: E402
 from generator.replay import normalise, pose_features, read_bsor, resample  # noqa: E402
 from generator.replay.bsor_reader import parse_bsor  # noqa: E402
 from generator.replay.load import sniff  # noqa: E402
-from bson_fixtures import encode_bson, trimmed_xror_doc  # noqa: E402
 from generator.replay.xror_reader import parse_xror  # noqa: E402
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -27,19 +27,26 @@ SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[Heal
 
 # ---------------------------------------------------------------- small real-derived files
 
+
 def small_bsor(path, n_frames=60, n_notes=6) -> bytes:
     data = path.read_bytes()
     rec = read_bsor(path)
     off = rec.metadata["section_offsets"]
-    frames = data[off["frames"] + 5: off["frames"] + 5 + 92 * n_frames]
+    frames = data[off["frames"] + 5 : off["frames"] + 5 + 92 * n_frames]
     pos = off["notes"] + 5
     for ty in rec.events.event_type[:n_notes]:
         pos += 16 + (72 if ty <= 1 else 0)
-    notes = data[off["notes"] + 5:pos]
-    return (data[:off["frames"]] + b"\x01" + struct.pack("<i", n_frames) + frames
-            + b"\x02" + struct.pack("<i", n_notes) + notes + data[off["walls"]:])
-
-
+    notes = data[off["notes"] + 5 : pos]
+    return (
+        data[: off["frames"]]
+        + b"\x01"
+        + struct.pack("<i", n_frames)
+        + frames
+        + b"\x02"
+        + struct.pack("<i", n_notes)
+        + notes
+        + data[off["walls"] :]
+    )
 
 
 def small_xror(path, n_frames=120, n_events=4) -> bytes:
@@ -59,7 +66,7 @@ def xror_small(real_data):
 
 def test_small_files_are_valid(bsor_small, xror_small):
     b = parse_bsor(bsor_small, "small.bsor")
-    assert (b.n_frames, len(b.events)) == (59, 6)      # frame 0 is the untracked one, dropped
+    assert (b.n_frames, len(b.events)) == (59, 6)  # frame 0 is the untracked one, dropped
     x = parse_xror(xror_small, "small.xror")
     assert x.n_frames == 119 and len(x.events) == 4 + 2 + 2  # gc, bc, m tables trimmed to ≤ 4 rows
     assert sniff(bsor_small) == "bsor" and sniff(xror_small) == "xror"
@@ -82,6 +89,7 @@ def _only_replay_errors(parse, data: bytes, name: str) -> None:
 
 
 # ---------------------------------------------------------------- BSOR
+
 
 @SETTINGS
 @given(cut=st.integers(min_value=0))
@@ -108,6 +116,7 @@ def test_bsor_insertions(bsor_small, pos, chunk):
 
 
 # ---------------------------------------------------------------- XROR
+
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(cut=st.integers(min_value=0))

@@ -29,6 +29,7 @@ PAIR = ["player_id", "map_id"]
 def _strict_json(path):
     def no_nan(token):
         raise AssertionError(f"questions.json holds {token}: not strict JSON")
+
     return json.loads(path.read_text(), parse_constant=no_nan)
 
 
@@ -49,9 +50,13 @@ def answers(ws):
 
 def test_within_map_r_by_hand():
     # two maps where the hard map drags both scores down: pooled r is high, within each map the order flips
-    f = pd.DataFrame({"map_id": ["a", "a", "a", "b", "b", "b", "c"],
-                      "human": [0.9, 0.8, 0.7, 0.4, 0.3, 0.2, 0.5],
-                      "sim": [0.7, 0.8, 0.9, 0.2, 0.3, 0.4, 0.1]})
+    f = pd.DataFrame(
+        {
+            "map_id": ["a", "a", "a", "b", "b", "b", "c"],
+            "human": [0.9, 0.8, 0.7, 0.4, 0.3, 0.2, 0.5],
+            "sim": [0.7, 0.8, 0.9, 0.2, 0.3, 0.4, 0.1],
+        }
+    )
     got = within_pearson_r(f["human"], f["sim"], f["map_id"])
     assert got.n == 6 and got.n_groups == 2  # map c has one pair: left out
     assert got.value == pytest.approx(-1.0)
@@ -61,8 +66,9 @@ def test_within_map_r_by_hand():
     g = pd.DataFrame({"map_id": rng.integers(0, 15, 120).astype(str), "h": rng.normal(size=120)})
     g["s"] = 0.5 * g["h"] + rng.normal(size=120) + g["map_id"].astype(int) * 0.4
     big = g[g.groupby("map_id")["h"].transform("size") >= 2]
-    hand = stats.pearsonr(big["h"] - big.groupby("map_id")["h"].transform("mean"),
-                          big["s"] - big.groupby("map_id")["s"].transform("mean"))[0]
+    hand = stats.pearsonr(
+        big["h"] - big.groupby("map_id")["h"].transform("mean"), big["s"] - big.groupby("map_id")["s"].transform("mean")
+    )[0]
     w = within_pearson_r(g["h"], g["s"], g["map_id"])
     assert w.value == pytest.approx(hand, abs=1e-12) and w.n == len(big)
     with pytest.warns(DegenerateWarning):
@@ -81,8 +87,9 @@ def test_paired_bootstrap_equals_a_plain_loop():
     draws = np.random.default_rng(7).integers(0, t.size, size=(60, t.size))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DegenerateWarning)
-        d = np.array([within_pearson_r(t[i], a[i], maps[i]).value - within_pearson_r(t[i], b[i], maps[i]).value
-                      for i in draws])
+        d = np.array(
+            [within_pearson_r(t[i], a[i], maps[i]).value - within_pearson_r(t[i], b[i], maps[i]).value for i in draws]
+        )
     assert got.diff == pytest.approx(within_pearson_r(t, a, maps).value - within_pearson_r(t, b, maps).value)
     assert got.se == pytest.approx(d.std(ddof=1))
     assert (got.lo, got.hi) == pytest.approx(tuple(np.quantile(d, [0.025, 0.975])))
@@ -102,9 +109,17 @@ def test_gain_share_formula():
 
 
 def test_variant_rows_read_missing_columns_as_main():
-    k = pd.DataFrame({"player_id": ["p", "p", "p", "e"], "map_id": ["m"] * 4, "score": [0.5, 0.6, 0.4, 0.9],
-                      "n_ref": [5, 0, 5, 5], "n_traj": [32, 32, 1, 32],
-                      "selection": ["best", "best", "argmax", "best"], "exemplars": ["own", "own", "own", "elite"]})
+    k = pd.DataFrame(
+        {
+            "player_id": ["p", "p", "p", "e"],
+            "map_id": ["m"] * 4,
+            "score": [0.5, 0.6, 0.4, 0.9],
+            "n_ref": [5, 0, 5, 5],
+            "n_traj": [32, 32, 1, 32],
+            "selection": ["best", "best", "argmax", "best"],
+            "exemplars": ["own", "own", "own", "elite"],
+        }
+    )
     assert Q.main_rows(k)["score"].tolist() == [0.5]
     assert Q.variant_rows(k, n_ref=0)["score"].tolist() == [0.6]
     assert Q.variant_rows(k, selection="argmax", n_traj=None)["score"].tolist() == [0.4]
@@ -124,8 +139,7 @@ def test_q1_percentiles_match_scipy(ws, answers):
     per_map = answers.q1.tables["per_map"].set_index("map_id")
     assert set(per_map.index) == set(elite["map_id"]) == set(inp.split.test["map_id"])
     for _, row in elite.iterrows():
-        want = stats.percentileofscore(human.loc[human["map_id"] == row["map_id"], "score"], row["score"],
-                                       kind="mean")
+        want = stats.percentileofscore(human.loc[human["map_id"] == row["map_id"], "score"], row["score"], kind="mean")
         assert per_map.loc[row["map_id"], "percentile"] == pytest.approx(want)
     diff = pd.read_csv(root / "world" / "maps.csv", dtype={"map_id": str}).set_index("map_id")["difficulty"]
     by = answers.q1.tables["by_difficulty"].set_index("difficulty")
@@ -167,8 +181,10 @@ def test_q3_within_map_r_equals_a_hand_computation(ws, answers):
         sim = k[(k["n_ref"] == n_ref) & (k["n_traj"] == 32) & (k["selection"] == "best") & (k["exemplars"] == "own")]
         f = sim.merge(human, on=PAIR, suffixes=("_s", "_h")).merge(nr, on=PAIR)
         f = f[f.groupby("map_id")["map_id"].transform("size") >= 2]
-        hand = stats.pearsonr(f["score_h"] - f.groupby("map_id")["score_h"].transform("mean"),
-                              f["score_s"] - f.groupby("map_id")["score_s"].transform("mean"))[0]
+        hand = stats.pearsonr(
+            f["score_h"] - f.groupby("map_id")["score_h"].transform("mean"),
+            f["score_s"] - f.groupby("map_id")["score_s"].transform("mean"),
+        )[0]
         row = tbl.loc[f"K N_ref={n_ref}"]
         assert row["within_r"] == pytest.approx(hand, abs=1e-10) and row["within_pairs"] == len(f)
         assert row["pooled_r"] == pytest.approx(stats.pearsonr(f["score_h"], f["score_s"])[0], abs=1e-10)
@@ -182,16 +198,26 @@ def test_q3_within_map_r_equals_a_hand_computation(ws, answers):
 def test_q4_models_tests_and_gain_share(ws, answers):
     root, _, inp = ws
     tbl = answers.q4.tables["models"].set_index("model")
-    assert list(tbl.index) == ["fm:K", "fm:none", "player_sim:K", "biases", "mean", "fm:oracle (diagnostic)",
-                               "player_sim:oracle (diagnostic)"]
+    assert list(tbl.index) == [
+        "fm:K",
+        "fm:none",
+        "player_sim:K",
+        "biases",
+        "mean",
+        "fm:oracle (diagnostic)",
+        "player_sim:oracle (diagnostic)",
+    ]
     m = answers.q4.numbers["mse"]
-    assert answers.q4.numbers["gain_share"] == pytest.approx((m["fm:none"] - m["fm:K"]) / (m["fm:none"] - m["fm:oracle"]))
+    assert answers.q4.numbers["gain_share"] == pytest.approx(
+        (m["fm:none"] - m["fm:K"]) / (m["fm:none"] - m["fm:oracle"])
+    )
     assert m["fm:K"] == pytest.approx(tbl.loc["fm:K", "mse"])
     pred = inp.predictions
 
     def pair_pred(model, embed):
         sel = pred[(pred["model"] == model) & ((pred["embed"] == embed) if pd.notna(embed) else pred["embed"].isna())]
         return sel.groupby(PAIR, as_index=False)[["y_true", "y_pred"]].mean()
+
     k_cfg = tbl.loc["fm:K", "config"]
     a = pair_pred("fm:K", float(k_cfg.split("k=")[1]))
     b = pair_pred("mean", np.nan).merge(a, on=PAIR, suffixes=("", "_k"))
@@ -270,17 +296,30 @@ def test_oracle_is_never_the_reference(tmp_path):
 
 def test_question_figures_are_labelled():
     rng = np.random.default_rng(0)
-    tbl = pd.DataFrame({"selection": ["best"] * 4 + ["argmax"], "n_traj": [1, 4, 16, 32, 1],
-                        "mean": [0.6, 0.62, 0.65, 0.66, 0.58], "se": [0.01] * 5})
+    tbl = pd.DataFrame(
+        {
+            "selection": ["best"] * 4 + ["argmax"],
+            "n_traj": [1, 4, 16, 32, 1],
+            "mean": [0.6, 0.62, 0.65, 0.66, 0.58],
+            "se": [0.01] * 5,
+        }
+    )
     f = pd.DataFrame({"human": rng.uniform(0, 1, 40), "sim": rng.uniform(0, 1, 40)})
     f["human_w"], f["sim_w"] = f["human"] - 0.5, f["sim"] - 0.5
-    for fig in (synthetic.ntraj_vs_argmax(tbl), synthetic.calibration_pairs({"K N_ref=5": f, "oracle": f}),
-                synthetic.percentile_by_difficulty(pd.DataFrame({"difficulty": ["Hard", "Easy"] * 5,
-                                                                 "variant": "elite",
-                                                                 "percentile": rng.uniform(0, 100, 10)}),
-                                                   points=True)):
+    for fig in (
+        synthetic.ntraj_vs_argmax(tbl),
+        synthetic.calibration_pairs({"K N_ref=5": f, "oracle": f}),
+        synthetic.percentile_by_difficulty(
+            pd.DataFrame(
+                {"difficulty": ["Hard", "Easy"] * 5, "variant": "elite", "percentile": rng.uniform(0, 100, 10)}
+            ),
+            points=True,
+        ),
+    ):
         assert isinstance(fig, Figure)
         assert all(ax.get_xlabel() and ax.get_ylabel() for ax in fig.axes)
     ax = synthetic.ntraj_vs_argmax(tbl).axes[0]
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["argmax (most likely chunk)",
-                                                                   "best of N_traj (TorchSaber)"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "argmax (most likely chunk)",
+        "best of N_traj (TorchSaber)",
+    ]

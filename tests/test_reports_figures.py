@@ -44,13 +44,25 @@ def test_figures_return_figures_without_pyplot_state():
         density.density_grid({"a": (t, t), "b": (t, t * 0.9)}),
         raincloud.raincloud({"a": rng.normal(0, 1, 100), "b": rng.normal(1, 1, 30)}, xlabel="residual (score)"),
         sweep.sweep(_sweep_frame(True)),
-        synthetic.percentile_by_difficulty(pd.DataFrame({"difficulty": ["Hard", "Easy"] * 20,
-                                                         "variant": ["K"] * 20 + ["P"] * 20,
-                                                         "percentile": rng.uniform(0, 100, 40)})),
-        synthetic.selection_vs_argmax(pd.DataFrame({"n_traj": [1, 4, 16, 64] * 10, "score": rng.uniform(0, 1, 40),
-                                                    "selection": ["argmax", "torchsaber"] * 20})),
-        synthetic.calibration_scatter(pd.DataFrame({"human": t[:30], "synthetic": t[:30] + 0.02,
-                                                    "source": "K"})),
+        synthetic.percentile_by_difficulty(
+            pd.DataFrame(
+                {
+                    "difficulty": ["Hard", "Easy"] * 20,
+                    "variant": ["K"] * 20 + ["P"] * 20,
+                    "percentile": rng.uniform(0, 100, 40),
+                }
+            )
+        ),
+        synthetic.selection_vs_argmax(
+            pd.DataFrame(
+                {
+                    "n_traj": [1, 4, 16, 64] * 10,
+                    "score": rng.uniform(0, 1, 40),
+                    "selection": ["argmax", "torchsaber"] * 20,
+                }
+            )
+        ),
+        synthetic.calibration_scatter(pd.DataFrame({"human": t[:30], "synthetic": t[:30] + 0.02, "source": "K"})),
     ]
     for fig in figs:
         assert isinstance(fig, Figure)
@@ -105,27 +117,57 @@ def test_raincloud_with_nothing_to_draw_still_returns_a_labelled_figure(bad):
 
 
 def test_paper_question_figures_are_labelled_and_draw_their_bars():
-    by = pd.DataFrame({"difficulty": ["Easy", "Hard", "all"], "hand_cm": [1.0, 3.0, 2.0],
-                       "good_cuts_kept": [0.98, 0.9, 0.94]})
+    by = pd.DataFrame(
+        {"difficulty": ["Easy", "Hard", "all"], "hand_cm": [1.0, 3.0, 2.0], "good_cuts_kept": [0.98, 0.9, 0.94]}
+    )
     fig = paper.tracking_by_level(by, by.assign(hand_cm=by["hand_cm"] * 2))
     _labelled(fig)
     heights = sorted(round(p.get_height(), 6) for p in fig.axes[0].patches)
-    assert heights == [1.0, 2.0, 3.0, 6.0]               # the two levels of both sets, "all" left out
-    calib = pd.DataFrame({"rule": ["best", "best", "skill", "skill"], "n_ref": [0, 5, 0, 5],
-                          "variant": ["K N_ref=0 (paper: best of 32)", "K N_ref=5 (paper: best of 32)",
-                                      "K N_ref=0 (psp extra: skill-matched)", "K N_ref=5 (psp extra: skill-matched)"],
-                          "pairs_set": "N ∪ R", "within_r": [0.05, 0.2, 0.1, 0.6]})
-    short = pd.DataFrame({"predictor": ["skill quantile on the agents' scores (no rollout of the player)",
-                                        "K N_ref=5 (paper: best of 32)"], "within_r": [0.5, 0.2],
-                          "partial_within_r": [np.nan, 0.1]})
+    assert heights == [1.0, 2.0, 3.0, 6.0]  # the two levels of both sets, "all" left out
+    calib = pd.DataFrame(
+        {
+            "rule": ["best", "best", "skill", "skill"],
+            "n_ref": [0, 5, 0, 5],
+            "variant": [
+                "K N_ref=0 (paper: best of 32)",
+                "K N_ref=5 (paper: best of 32)",
+                "K N_ref=0 (psp extra: skill-matched)",
+                "K N_ref=5 (psp extra: skill-matched)",
+            ],
+            "pairs_set": "N ∪ R",
+            "within_r": [0.05, 0.2, 0.1, 0.6],
+        }
+    )
+    short = pd.DataFrame(
+        {
+            "predictor": [
+                "skill quantile on the agents' scores (no rollout of the player)",
+                "K N_ref=5 (paper: best of 32)",
+            ],
+            "within_r": [0.5, 0.2],
+            "partial_within_r": [np.nan, 0.1],
+        }
+    )
     fig = paper.within_r_by_rule(calib, short)
     _labelled(fig)
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["paper: best of 32",
-                                                                           "psp extra: skill-matched"]
-    tbl = pd.DataFrame([{"set": s, "kind": kind, "k": k, "acc_trajectory": min(1, a * k), "chance": k / 10}
-                        for s, kind, a in (("real", "real", 0.3), ("K N_ref=5", "generated", 0.15)) for k in range(1, 11)])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "paper: best of 32",
+        "psp extra: skill-matched",
+    ]
+    tbl = pd.DataFrame(
+        [
+            {"set": s, "kind": kind, "k": k, "acc_trajectory": min(1, a * k), "chance": k / 10}
+            for s, kind, a in (("real", "real", 0.3), ("K N_ref=5", "generated", 0.15))
+            for k in range(1, 11)
+        ]
+    )
     _labelled(paper.topk_curves(tbl))
-    tr = {"elite": np.array("p1"), "novice": np.array("p2"), "elite_generated_pos": np.zeros((60, 2, 3)),
-          "elite_generated_speed": np.ones((60, 2)), "novice_generated_pos": np.zeros((60, 2, 3)),
-          "novice_generated_speed": np.ones((60, 2))}
+    tr = {
+        "elite": np.array("p1"),
+        "novice": np.array("p2"),
+        "elite_generated_pos": np.zeros((60, 2, 3)),
+        "elite_generated_speed": np.ones((60, 2)),
+        "novice_generated_pos": np.zeros((60, 2, 3)),
+        "novice_generated_speed": np.ones((60, 2)),
+    }
     _labelled(paper.hand_traces(tr))

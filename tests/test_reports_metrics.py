@@ -71,7 +71,7 @@ def _coverage(n_maps, reps, n_boot, cluster=True, level=0.9, seed=123):
     """Share of CIs covering the true population MSE when errors share a per-map effect."""
     rng = np.random.default_rng(seed)
     per, sa, se = 6, 0.06, 0.05
-    truth = sa ** 2 + se ** 2
+    truth = sa**2 + se**2
     maps = np.repeat(np.arange(n_maps), per)
     hits = 0
     for rep in range(reps):
@@ -128,6 +128,7 @@ def test_bad_arguments_raise():
 
 def test_ndcg_matches_sklearn():
     from sklearn.metrics import ndcg_score
+
     rng = np.random.default_rng(3)
     for k in (1, 3, 10):
         rel = rng.uniform(0, 1, 15)
@@ -146,8 +147,14 @@ def test_hit_rate_in_band_by_hand():
 
 
 def test_ranking_and_group_breakdowns():
-    frame = pd.DataFrame({"player_id": ["a"] * 4 + ["b"] * 4, "y_true": [0.1, 0.2, 0.3, 0.4] * 2,
-                          "y_pred": [0.1, 0.2, 0.3, 0.4, 0.4, 0.3, 0.2, 0.1], "difficulty": ["E", "H"] * 4})
+    frame = pd.DataFrame(
+        {
+            "player_id": ["a"] * 4 + ["b"] * 4,
+            "y_true": [0.1, 0.2, 0.3, 0.4] * 2,
+            "y_pred": [0.1, 0.2, 0.3, 0.4, 0.4, 0.3, 0.2, 0.1],
+            "difficulty": ["E", "H"] * 4,
+        }
+    )
     rk = M.ranking_metrics(frame, k=4).set_index("player_id")
     assert rk.loc["a", "spearman"] == pytest.approx(1.0) and rk.loc["b", "spearman"] == pytest.approx(-1.0)
     assert rk.loc["a", "ndcg@4"] == pytest.approx(1.0) and rk.loc["b", "ndcg@4"] < 1.0
@@ -161,17 +168,20 @@ def test_percentile_matches_scipy():
     human = pd.DataFrame({"map_id": ["x"] * 5 + ["y"] * 3, "score": [0.1, 0.2, 0.2, 0.5, 0.9, 0.3, 0.4, 0.5]})
     syn = pd.DataFrame({"map_id": ["x", "x", "y", "z"], "score": [0.2, 0.95, 0.35, 0.5]})
     got = M.percentile_vs_humans(syn, human).to_numpy()
-    want = [stats.percentileofscore([0.1, 0.2, 0.2, 0.5, 0.9], 0.2, kind="mean"),
-            stats.percentileofscore([0.1, 0.2, 0.2, 0.5, 0.9], 0.95, kind="mean"),
-            stats.percentileofscore([0.3, 0.4, 0.5], 0.35, kind="mean")]
+    want = [
+        stats.percentileofscore([0.1, 0.2, 0.2, 0.5, 0.9], 0.2, kind="mean"),
+        stats.percentileofscore([0.1, 0.2, 0.2, 0.5, 0.9], 0.95, kind="mean"),
+        stats.percentileofscore([0.3, 0.4, 0.5], 0.35, kind="mean"),
+    ]
     np.testing.assert_allclose(got[:3], want)
     assert math.isnan(got[3])  # map z has no human scores
 
 
 def test_player_calibration_means():
     human = pd.DataFrame({"player_id": ["a", "a", "b"], "map_id": ["x", "y", "x"], "score": [0.5, 0.7, 0.2]})
-    syn = pd.DataFrame({"player_id": ["a", "a", "b", "b"], "map_id": ["x", "y", "x", "q"],
-                        "score": [0.6, 0.8, 0.3, 0.9]})
+    syn = pd.DataFrame(
+        {"player_id": ["a", "a", "b", "b"], "map_id": ["x", "y", "x", "q"], "score": [0.6, 0.8, 0.3, 0.9]}
+    )
     cal = M.player_calibration(syn, human).set_index("player_id")
     assert cal.loc["a", "synthetic"] == pytest.approx(0.7) and cal.loc["a", "human"] == pytest.approx(0.6)
     assert cal.loc["b", "n_maps"] == 1  # map q has no human score for b
@@ -179,8 +189,9 @@ def test_player_calibration_means():
 
 def test_percentile_random_against_scipy():
     rng = np.random.default_rng(4)
-    human = pd.DataFrame({"map_id": rng.integers(0, 20, 600).astype(str),
-                          "score": np.round(rng.uniform(0, 1, 600), 2)})  # ties
+    human = pd.DataFrame(
+        {"map_id": rng.integers(0, 20, 600).astype(str), "score": np.round(rng.uniform(0, 1, 600), 2)}
+    )  # ties
     syn = pd.DataFrame({"map_id": rng.integers(0, 24, 200).astype(str), "score": np.round(rng.uniform(0, 1, 200), 2)})
     got = M.percentile_vs_humans(syn, human).to_numpy()
     for m, v, g in zip(syn["map_id"], syn["score"], got):

@@ -60,16 +60,18 @@ def test_html_escapes_user_text(full):
     assert "&lt;b&gt;&amp;x&lt;/b&gt;" in html
 
 
-@pytest.mark.skipif(find_chromium() is None,
-                    reason="headless Chromium not installed (apt-get install chromium); .ci/run installs it")
+@pytest.mark.skipif(
+    find_chromium() is None, reason="headless Chromium not installed (apt-get install chromium); .ci/run installs it"
+)
 def test_html_renders_in_headless_chromium(full):
     _, tree, paths = full
     with Chromium() as browser:
         page = browser.check(paths["html"])
         assert page.console_errors == []
         assert len(page.images) == len(_figures(tree))
-        assert all(img["complete"] and img["naturalWidth"] > 0 and img["naturalHeight"] > 0
-                   for img in page.images), page.images
+        assert all(img["complete"] and img["naturalWidth"] > 0 and img["naturalHeight"] > 0 for img in page.images), (
+            page.images
+        )
         # the tables sort on click: MSE column of the summary, descending after two clicks
         order = browser.evaluate("""(() => {
             const t = document.querySelector('table[data-key="summary"]');
@@ -82,6 +84,7 @@ def test_html_renders_in_headless_chromium(full):
 
 def test_pdf_has_pages_and_text(full):
     from pypdf import PdfReader
+
     _, tree, paths = full
     reader = PdfReader(str(paths["pdf"]))
     assert len(reader.pages) >= 2 + len(tree.sections)  # title page, a page per section, provenance
@@ -97,8 +100,12 @@ def test_pdf_has_pages_and_text(full):
 @pytest.mark.skipif(shutil.which("pdftoppm") is None, reason="pdftoppm not installed (apt-get install poppler-utils)")
 def test_pdf_first_page_rasterises(full, tmp_path):
     from PIL import Image
-    subprocess.run(["pdftoppm", "-r", "40", "-png", "-f", "1", "-l", "1", str(full[2]["pdf"]), str(tmp_path / "p")],
-                   check=True, timeout=60)
+
+    subprocess.run(
+        ["pdftoppm", "-r", "40", "-png", "-f", "1", "-l", "1", str(full[2]["pdf"]), str(tmp_path / "p")],
+        check=True,
+        timeout=60,
+    )
     png = next(tmp_path.glob("p*.png"))
     lo, hi = Image.open(png).convert("L").getextrema()
     assert lo < 100 and hi > 200  # dark text on a white page
@@ -118,8 +125,8 @@ def test_empty_workspace_and_missing_workspace(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(WorkspaceError, match="not a psp workspace"):
         build.write_report(tmp_path / "empty", formats="html")
-    assert not any((tmp_path / "empty").iterdir())                    # nothing written
-    (tmp_path / "bare" / "splits").mkdir(parents=True)                # a workspace holding little
+    assert not any((tmp_path / "empty").iterdir())  # nothing written
+    (tmp_path / "bare" / "splits").mkdir(parents=True)  # a workspace holding little
     html = build.write_report(tmp_path / "bare", formats="html")["html"].read_text()
     assert "No manifest.json" in html and "<img " not in html
     with pytest.raises(WorkspaceError, match="does not exist"):
@@ -146,6 +153,7 @@ def test_failed_render_leaves_previous_file(tmp_path, monkeypatch):
     def boom(report, path):
         path.write_bytes(b"partial")
         raise RuntimeError("disk full")
+
     monkeypatch.setattr(build, "render_pdf", boom)
     with pytest.raises(RuntimeError):
         build.write_report(root, formats="pdf")
@@ -155,8 +163,9 @@ def test_failed_render_leaves_previous_file(tmp_path, monkeypatch):
 def test_player_report(tmp_path):
     root = write_sample_workspace(tmp_path / "ws", **SMALL)
     who = pd.read_csv(root / "splits" / "paper" / "test.csv", dtype=str)["player_id"].iloc[0]  # has K rows
-    recs = pd.DataFrame({"map_id": ["m0001", "m0002"], "y_pred": [0.71, 0.64], "y_std": [0.03, 0.05],
-                         "p_band": [0.8, 0.6]})
+    recs = pd.DataFrame(
+        {"map_id": ["m0001", "m0002"], "y_pred": [0.71, 0.64], "y_std": [0.03, 0.05], "p_band": [0.8, 0.6]}
+    )
     paths = build.write_player_report(root, who, band=(0.6, 0.8), recommendations=recs)
     assert paths["html"].name == f"player-{who}.html"
     html = paths["html"].read_text()
@@ -169,18 +178,46 @@ def test_player_report(tmp_path):
         build.write_player_report(root, "nobody")
 
 
+def test_player_report_names_the_selection_its_rows_use(tmp_path):
+    """The agent figure's caption names the selection of the rows it shows: skill-matched where K has skill
+    rows (psp's prediction rows), best of 32 otherwise."""
+    from reports.player import main_rule_words
+
+    root = write_sample_workspace(tmp_path / "ws", **SMALL)
+    who = pd.read_csv(root / "splits" / "paper" / "test.csv", dtype=str)["player_id"].iloc[0]
+    k_path = root / "synthetic" / "K.csv"
+    k = pd.read_csv(k_path, dtype={"player_id": str, "map_id": str})
+    agent = build.write_player_report(root, who, formats="html")["html"].read_text().split('id="agent"')[1]
+    assert "best of 32 candidates" in agent.split("</section>")[0]
+    pd.concat([k, k[k["selection"] == "best"].assign(selection="skill")]).to_csv(k_path, index=False)
+    agent = build.write_player_report(root, who, formats="html")["html"].read_text().split('id="agent"')[1]
+    assert "skill-matched of 32 candidates" in agent.split("</section>")[0]
+    assert "best of 32" not in agent.split("</section>")[0]
+    mixed = {"K": k.assign(selection="skill"), "V": k}
+    assert main_rule_words(mixed) == "skill-matched of 32 (K), best of 32 (V)"
+
+
 def test_player_report_calls_psp_recommend(tmp_path, monkeypatch):
     import types
+
     root = write_sample_workspace(tmp_path / "ws", **SMALL)
     (root / "fit" / "recommender").mkdir()
     seen = {}
 
     def recommend(model_or_dir, player_id, top=10, band=None):
         seen.update(source=model_or_dir, player=player_id, top=top, band=band)
-        return pd.DataFrame({"map_id": ["m0001", "m0002", "m0003"], "y_pred": [0.95, 0.7, 0.65],
-                             "y_std": [0.01, 0.02, 0.02], "p_band": [0.1, 0.9, 0.7]})
+        return pd.DataFrame(
+            {
+                "map_id": ["m0001", "m0002", "m0003"],
+                "y_pred": [0.95, 0.7, 0.65],
+                "y_std": [0.01, 0.02, 0.02],
+                "p_band": [0.1, 0.9, 0.7],
+            }
+        )
+
     monkeypatch.setitem(__import__("sys").modules, "psp.recommend", types.SimpleNamespace(recommend=recommend))
     import psp
+
     monkeypatch.setattr(psp, "recommend", __import__("sys").modules["psp.recommend"], raising=False)
     html = build.write_player_report(root, "p0002", band=(0.6, 0.8), formats="html")["html"].read_text()
     assert seen["source"] == root / "fit" / "recommender" and seen["player"] == "p0002"

@@ -78,11 +78,17 @@ def test_benjamini_hochberg_matches_statsmodels():
 
 
 def test_paired_frame_matches_on_pairs_and_averages_seeds():
-    pred = pd.DataFrame({
-        "player_id": ["a", "a", "b", "a", "a", "b", "c"], "map_id": ["x", "x", "y", "x", "x", "y", "z"],
-        "y_true": [0.5] * 7, "y_pred": [0.4, 0.6, 0.7, 0.1, 0.1, 0.2, 0.9],
-        "model": ["fm", "fm", "fm", "mean", "mean", "mean", "mean"], "seed": [0, 1, 0, 0, 0, 0, 0],
-        "embed": [8, 8, 8, np.nan, np.nan, np.nan, np.nan]})
+    pred = pd.DataFrame(
+        {
+            "player_id": ["a", "a", "b", "a", "a", "b", "c"],
+            "map_id": ["x", "x", "y", "x", "x", "y", "z"],
+            "y_true": [0.5] * 7,
+            "y_pred": [0.4, 0.6, 0.7, 0.1, 0.1, 0.2, 0.9],
+            "model": ["fm", "fm", "fm", "mean", "mean", "mean", "mean"],
+            "seed": [0, 1, 0, 0, 0, 0, 0],
+            "embed": [8, 8, 8, np.nan, np.nan, np.nan, np.nan],
+        }
+    )
     pf = S.paired_frame(pred, {"model": "fm", "embed": 8}, {"model": "mean", "embed": np.nan})
     assert len(pf) == 2  # pair (c, z) only exists for one model
     row = pf.set_index(["player_id", "map_id"]).loc[("a", "x")]
@@ -102,4 +108,5 @@ def test_benjamini_hochberg_properties():
         order = np.argsort(p, kind="stable")
         assert np.all(np.diff(adj[order]) >= -1e-12)  # same order as the raw p-values
         np.testing.assert_allclose(adj, multipletests(p, method="fdr_bh")[1], rtol=1e-10, atol=1e-12)
+
     check()

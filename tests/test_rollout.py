@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from conftest import copy_world
+
 from generator.model.cache import load_cache
 from generator.model.sampler import ItemSampler
 from generator.model.train import load_model
@@ -20,8 +20,23 @@ from psp.workspace import Workspace
 @pytest.fixture(scope="module")
 def job(mini_world, tmp_path_factory):
     ws = copy_world(mini_world, tmp_path_factory.mktemp("rollout") / "ws")
-    assert main(["train-generator", "--workspace", str(ws), "--steps", "20", "--preset", "micro", "--quiet",
-                 "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "train-generator",
+                "--workspace",
+                str(ws),
+                "--steps",
+                "20",
+                "--preset",
+                "micro",
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     model, _ = load_model(ws / "generator" / "checkpoint.pt")
     cache = load_cache(ws / "generator" / "cache.npz")
     sampler = ItemSampler(cache, model.cfg, "val", "ref")
@@ -44,10 +59,10 @@ def test_emitted_frames_are_the_scored_frames(job):
     T, S, k = model.cfg.chunk, model.cfg.stride, cfg.context_frames
     n = len(r.rewards)
     assert r.poses.shape == (n * T * S - (S - 1), 3, 7) and r.times[-1] >= bm.song_duration
-    new = r.scored[:, k:]                                        # each window's chunk frames, 64c−3 … 64c+60
-    emitted = np.concatenate(new)[S - 1:]                        # from frame 0 on
-    assert np.array_equal(emitted, r.poses)                      # bitwise
-    for c in range(1, n):                                        # each window's context is what was emitted
+    new = r.scored[:, k:]  # each window's chunk frames, 64c−3 … 64c+60
+    emitted = np.concatenate(new)[S - 1 :]  # from frame 0 on
+    assert np.array_equal(emitted, r.poses)  # bitwise
+    for c in range(1, n):  # each window's context is what was emitted
         assert np.array_equal(r.scored[c, :k], np.concatenate(new[:c])[-k:])
     for c in range(n):
         for kk in (0, 5, T - 1):
@@ -85,22 +100,22 @@ def test_a_job_alone_equals_the_job_in_a_batch(job):
         alone = rollout(model, j.beatmap, j.height, j.exemplars, cfg, seed=j.seed)
         np.testing.assert_allclose(t.poses, alone.poses, atol=1e-6)
         assert abs(t.score - alone.score) < 1e-9
-    assert not np.array_equal(together[0].poses, together[2].poses)   # seeds differ
+    assert not np.array_equal(together[0].poses, together[2].poses)  # seeds differ
 
 
 def test_argmax_is_one_deterministic_candidate(job):
     model, bm, height, ex = job
     a = rollout(model, bm, height, ex, RolloutConfig(n_traj=8, argmax=True), seed=0)
     b = rollout(model, bm, height, ex, RolloutConfig(n_traj=1, argmax=True), seed=9)
-    assert np.array_equal(a.poses, b.poses)                            # no draw depends on the seed
+    assert np.array_equal(a.poses, b.poses)  # no draw depends on the seed
 
 
 def test_pick_keeps_the_best_or_the_candidate_at_its_quantile():
     r = np.array([0.3, 0.9, 0.1, 0.9, 0.5])
-    assert pick(r, 1.0) == 1                           # the best, first of equals (np.argmax)
-    assert pick(r, 0.0) == 2                           # the worst
-    assert pick(r, 0.5) == 4                           # the median: order 2, 0, 4, 1, 3
-    assert pick(r, 0.9) == 3                           # round(0.9 · 4) = 4: the last of the equal best
+    assert pick(r, 1.0) == 1  # the best, first of equals (np.argmax)
+    assert pick(r, 0.0) == 2  # the worst
+    assert pick(r, 0.5) == 4  # the median: order 2, 0, 4, 1, 3
+    assert pick(r, 0.9) == 3  # round(0.9 · 4) = 4: the last of the equal best
     assert pick(np.array([0.2]), 0.3) == 0
 
 
@@ -112,12 +127,18 @@ def test_rank_orders_the_kept_rewards(job, monkeypatch):
 
     model, bm, height, ex = job
     k = RolloutConfig().context_frames
-    monkeypatch.setattr(ro, "window_reward", lambda scene, window, times, lambdas, context_frames:
-                        window[:, :, context_frames:, 2, 1].mean(-1))
-    low, mid, high, default = rollout_many(model, [Job(bm, height, ex, 3, rank=q) for q in (0.0, 0.5, 1.0)]
-                                           + [Job(bm, height, ex, 3)], RolloutConfig(n_traj=8))
+    monkeypatch.setattr(
+        ro,
+        "window_reward",
+        lambda scene, window, times, lambdas, context_frames: window[:, :, context_frames:, 2, 1].mean(-1),
+    )
+    low, mid, high, default = rollout_many(
+        model,
+        [Job(bm, height, ex, 3, rank=q) for q in (0.0, 0.5, 1.0)] + [Job(bm, height, ex, 3)],
+        RolloutConfig(n_traj=8),
+    )
     assert low.rewards[0] < mid.rewards[0] < high.rewards[0]
-    assert low.rewards.mean() < high.rewards.mean()   # later chunks start from different states: not chunk-wise
+    assert low.rewards.mean() < high.rewards.mean()  # later chunks start from different states: not chunk-wise
     assert np.array_equal(default.poses, high.poses) and k == 24
     with pytest.raises(ValueError, match="rank"):
         Job(bm, height, ex, 3, rank=1.5)

@@ -21,7 +21,7 @@ def test_matrix_to_quat_inverts_quat_to_matrix():
     rng = np.random.default_rng(0)
     q = rng.standard_normal((2000, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[:5] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0.7071068, 0, 0.7071068, 0]]   # 180° turns too
+    q[:5] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0.7071068, 0, 0.7071068, 0]]  # 180° turns too
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     back = matrix_to_quat(quat_to_matrix(q))
     assert np.all(back[:, 3] >= 0) and _same_rotation(back, q, 1e-9)
@@ -33,11 +33,11 @@ def test_keyframe_k_of_chunk_c_sits_at_frame_64c_plus_4k():
     q = rng.standard_normal((1 + 3 * T, 3, 4))
     kf = np.concatenate([rng.normal(0, 0.3, (1 + 3 * T, 3, 3)), q / np.linalg.norm(q, axis=-1, keepdims=True)], -1)
     # chunk 0's history keyframe sits at frame −4; chunks c = 0, 1, 2 are emitted one after another
-    frames = np.concatenate([chunk_frames(kf[c * T], kf[1 + c * T:1 + (c + 1) * T], stride) for c in range(3)])
+    frames = np.concatenate([chunk_frames(kf[c * T], kf[1 + c * T : 1 + (c + 1) * T], stride) for c in range(3)])
     assert frames.shape == (3 * T * stride, 3, 7)
     for c in range(3):
         for k in range(T):
-            f = 64 * c + 4 * k + 3          # frame index in `frames`, which starts at song frame −3
+            f = 64 * c + 4 * k + 3  # frame index in `frames`, which starts at song frame −3
             np.testing.assert_allclose(frames[f, :, :3], kf[1 + c * T + k, :, :3], atol=1e-12)
             assert _same_rotation(frames[f, :, 3:], kf[1 + c * T + k, :, 3:])
     # the emitted trajectory is the scored path: one interpolation of all keyframes gives the same frames
@@ -61,11 +61,11 @@ def test_rekeyed_human_play_keeps_its_score(mini_world):
             norm, params = normalise_poses(poses[i], h)
             kp = keyframe_poses(keyframe_features(norm, 4))
             frames = interpolate(kp, 4)
-            frames = np.concatenate([frames, np.repeat(frames[-1:], len(times) - len(frames), 0)])[:len(times)]
+            frames = np.concatenate([frames, np.repeat(frames[-1:], len(times) - len(frames), 0)])[: len(times)]
             back.append(denormalise_poses(frames, params))
         true += [r.score for r in score_plays(bm, poses, times, heights, players, map_id)]
         rekeyed += [r.score for r in score_plays(bm, np.stack(back), times, heights, players, map_id)]
     true, rekeyed = np.array(true), np.array(rekeyed)
     assert len(true) >= 20
-    assert np.mean(np.abs(true - rekeyed)) < 0.05            # GENERATOR.md: MAE 0.027 at stride 4
-    assert np.corrcoef(true, rekeyed)[0, 1] > 0.9            # GENERATOR.md: r 0.984
+    assert np.mean(np.abs(true - rekeyed)) < 0.05  # GENERATOR.md: MAE 0.027 at stride 4
+    assert np.corrcoef(true, rekeyed)[0, 1] > 0.9  # GENERATOR.md: r 0.984

@@ -12,19 +12,25 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import kill_one_ray_job
 
 from generator.errors import ExecutorError
 from generator.executor import Backend, check_reachable, run_jobs
 from generator.world import WorldPaths, build_world, preset
-from conftest import kill_one_ray_job
 from psp.cli import main
 
-KILL_CFG = dict(n_songs=24, n_players=40, maps_per_chunk=1)    # 74 one-map chunks: time to kill one mid-run
+KILL_CFG = dict(n_songs=24, n_players=40, maps_per_chunk=1)  # 74 one-map chunks: time to kill one mid-run
 
 
 def paths_in(root: Path) -> WorldPaths:
-    return WorldPaths(root / "world" / "maps", root / "world" / "plays", root / "world" / "players.csv",
-                      root / "world" / "maps.csv", root / "scores" / "human.csv", root / "manifest.json")
+    return WorldPaths(
+        root / "world" / "maps",
+        root / "world" / "plays",
+        root / "world" / "players.csv",
+        root / "world" / "maps.csv",
+        root / "scores" / "human.csv",
+        root / "manifest.json",
+    )
 
 
 def tree_bytes(root: Path) -> dict[str, bytes]:
@@ -42,6 +48,7 @@ def _fail_on_three(context, job):
 
 
 # ---------------------------------------------------------------- the seam, without Ray
+
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_local_backend_maps_in_job_order_and_reports_progress(workers):
@@ -82,7 +89,7 @@ def test_two_local_workers_write_the_same_world_as_one(tmp_path):
 
 
 def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "ray", None)       # import ray → ImportError, as when not installed
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray → ImportError, as when not installed
     code = main(["world", "--scale", "micro", "--out", str(tmp_path / "w"), "--backend", "ray", "--quiet"])
     err = capsys.readouterr().err
     assert code == 1 and "pip install 'psp[ray]'" in err, err
@@ -91,7 +98,8 @@ def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch, capsys):
 
 def test_unreachable_address_fails_in_time_naming_it(tmp_path, capsys):
     import socket
-    with socket.socket() as s:           # a port nobody listens on: bind, note it, close
+
+    with socket.socket() as s:  # a port nobody listens on: bind, note it, close
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     t0 = time.time()
@@ -100,13 +108,26 @@ def test_unreachable_address_fails_in_time_naming_it(tmp_path, capsys):
     assert time.time() - t0 < 2.0
     with pytest.raises(ExecutorError, match="expected a Ray address"):
         check_reachable("no-port-here")
-    code = main(["world", "--scale", "micro", "--out", str(tmp_path / "w"), "--backend", "ray",
-                 "--address", f"127.0.0.1:{port}", "--quiet"])
+    code = main(
+        [
+            "world",
+            "--scale",
+            "micro",
+            "--out",
+            str(tmp_path / "w"),
+            "--backend",
+            "ray",
+            "--address",
+            f"127.0.0.1:{port}",
+            "--quiet",
+        ]
+    )
     assert code == 1 and f"127.0.0.1:{port}" in capsys.readouterr().err
-    assert not (tmp_path / "w" / "world").exists()          # checked before anything is written
+    assert not (tmp_path / "w" / "world").exists()  # checked before anything is written
 
 
 # ---------------------------------------------------------------- Ray
+
 
 @pytest.fixture(scope="module")
 def local_micro(tmp_path_factory) -> Path:
@@ -128,7 +149,8 @@ def ray_instance(local_micro, local_kill_world):
     to fork a process connected to Ray."""
     ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'psp[ray]')")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    from ray import cloudpickle    # this module's job functions travel by value: workers cannot import tests/
+    from ray import cloudpickle  # this module's job functions travel by value: workers cannot import tests/
+
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     yield ray
     cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
@@ -159,8 +181,9 @@ def test_a_killed_ray_worker_is_retried_to_the_same_world(local_kill_world, ray_
     killer = threading.Thread(target=kill_one_ray_job, args=(killed, stop), daemon=True)
     killer.start()
     try:
-        man = build_world(preset("micro", **KILL_CFG), 0, paths_in(root), progress=False,
-                          backend=Backend("ray", max_retries=3))
+        man = build_world(
+            preset("micro", **KILL_CFG), 0, paths_in(root), progress=False, backend=Backend("ray", max_retries=3)
+        )
     finally:
         stop.set()
         killer.join(timeout=5)

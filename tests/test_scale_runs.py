@@ -13,20 +13,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import copy_world
+from test_cli_fit import make_workspace
+
 from generator.world import WorldReader, oracle_scores
 from psp.cli import main
 from psp.generate import grid_pairs, grid_split
 from psp.splits import paper_split, write_split
 from psp.tables import load_scores
-from test_cli_fit import make_workspace
 from psp.workspace import Workspace
 
 # 3 population agents on every grid map beside the 5 grid pairs of the mini world: ≈ 20 pairs in ≈ 5 shards
 ORACLE_ARGS = ["--synthetic", "oracle", "--agents-per-map", "3", "--shard-size", "4", "--quiet"]
 FIT_ARGS = ["--synthetic", "K", "--seeds", "2", "--iters", "10", "--recommender-seeds", "0", "--quiet"]
-TIMING = ("fit_seconds", "created")          # the only fields of metrics.json that may differ between runs
+TIMING = ("fit_seconds", "created")  # the only fields of metrics.json that may differ between runs
 
 
 def _oracle_csv(ws: Path) -> bytes:
@@ -95,6 +95,7 @@ def ray_instance(oracle_local, fit_local):
 
 # ---------------------------------------------------------------- the oracle
 
+
 def test_oracle_shards_give_the_one_call_rows_with_any_worker_count(oracle_local):
     one, two = oracle_local[1], oracle_local[2]
     assert _oracle_csv(one) == _oracle_csv(two)
@@ -112,7 +113,7 @@ def test_oracle_resumes_from_its_finished_shards(oracle_local, tmp_path, capsys)
     shutil.copytree(oracle_local[1], ws)
     shards = _shards(ws)
     shards[1].unlink()
-    (shards[0].parent / ".shard-00002.npz.tmp").write_bytes(b"half")     # what a killed writer leaves
+    (shards[0].parent / ".shard-00002.npz.tmp").write_bytes(b"half")  # what a killed writer leaves
     assert main(["generate", "--workspace", str(ws), *ORACLE_ARGS, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["shards_run"] == 1
     assert _oracle_csv(ws) == _oracle_csv(oracle_local[1]) and len(_shards(ws)) == len(shards)
@@ -121,22 +122,40 @@ def test_oracle_resumes_from_its_finished_shards(oracle_local, tmp_path, capsys)
 
 def test_bad_executor_input_fails_before_writing(oracle_ws, fit_ws, tmp_path, monkeypatch, capsys):
     import socket
+
     out = tmp_path / "out"
     assert main(["fit", "--workspace", str(fit_ws), *FIT_ARGS, "--out", str(out), "--workers", "0"]) == 1
     assert "--workers" in capsys.readouterr().err
     assert main(["fit", "--workspace", str(fit_ws), *FIT_ARGS, "--out", str(out), "--address", "h:1"]) == 1
     assert "needs the ray backend" in capsys.readouterr().err
-    with socket.socket() as sock:              # a port nobody listens on: bind, note it, close
+    with socket.socket() as sock:  # a port nobody listens on: bind, note it, close
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    assert main(["fit", "--workspace", str(fit_ws), *FIT_ARGS, "--out", str(out), "--backend", "ray",
-                 "--address", f"127.0.0.1:{port}"]) == 1
+    assert (
+        main(
+            [
+                "fit",
+                "--workspace",
+                str(fit_ws),
+                *FIT_ARGS,
+                "--out",
+                str(out),
+                "--backend",
+                "ray",
+                "--address",
+                f"127.0.0.1:{port}",
+            ]
+        )
+        == 1
+    )
     assert f"cannot reach a Ray cluster at 127.0.0.1:{port} within 10 s" in capsys.readouterr().err
     ws = tmp_path / "ws"
     shutil.copytree(oracle_ws, ws)
-    monkeypatch.setitem(sys.modules, "ray", None)      # import ray → ImportError, as when the extra is missing
-    for argv in (["fit", "--workspace", str(fit_ws), *FIT_ARGS, "--out", str(out)],
-                 ["generate", "--workspace", str(ws), *ORACLE_ARGS]):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray → ImportError, as when the extra is missing
+    for argv in (
+        ["fit", "--workspace", str(fit_ws), *FIT_ARGS, "--out", str(out)],
+        ["generate", "--workspace", str(ws), *ORACLE_ARGS],
+    ):
         assert main([*argv, "--backend", "ray"]) == 1
         assert "pip install 'psp[ray]'" in capsys.readouterr().err
     assert not out.exists() and not (ws / "synthetic").exists()
@@ -146,7 +165,7 @@ def test_cuda_jobs_ask_ray_for_a_gpu_and_refuse_forked_workers(monkeypatch):
     """GPU-aware placement without a GPU: the Backend each command builds when CUDA is asked for."""
     import torch
 
-    import psp.fm
+    import psp.experiment
     from generator.errors import ExecutorError
     from generator.executor import Backend
     from psp.experiment import fit_backend
@@ -156,9 +175,9 @@ def test_cuda_jobs_ask_ray_for_a_gpu_and_refuse_forked_workers(monkeypatch):
         assert GenerateRequest(source=source, backend="ray", device="cuda").executor().gpus_per_job == 1
         assert GenerateRequest(source=source, backend="ray").executor().gpus_per_job == 0
     assert fit_backend(Backend("ray"), "cpu").gpus_per_job == 0
-    monkeypatch.setattr(psp.fm, "default_device", lambda device=None: torch.device("cuda"))
+    monkeypatch.setattr(psp.experiment, "default_device", lambda device=None: torch.device("cuda"))
     assert fit_backend(Backend("ray", workers=2), None).gpus_per_job == 1
-    assert fit_backend(Backend(), None) == Backend()                 # one process: CUDA as before
+    assert fit_backend(Backend(), None) == Backend()  # one process: CUDA as before
     with pytest.raises(ExecutorError, match="forked local workers"):
         fit_backend(Backend(workers=2), "cuda")
 
@@ -173,6 +192,7 @@ def test_oracle_on_ray_writes_the_local_rows(oracle_ws, oracle_local, ray_instan
 
 
 # ---------------------------------------------------------------- the experiment runs
+
 
 def test_fit_with_two_workers_writes_the_one_process_files(fit_local):
     m1, p1 = _fit_outputs(fit_local[1])

@@ -28,8 +28,16 @@ def king(real_data):
 
 
 def _args(real_data, mapdir, replay, *extra):
-    return ["simulate", "--map", str(real_data / "maps" / mapdir), "--replay", str(real_data / "replays" / replay),
-            "--device", "cpu", *extra]
+    return [
+        "simulate",
+        "--map",
+        str(real_data / "maps" / mapdir),
+        "--replay",
+        str(real_data / "replays" / replay),
+        "--device",
+        "cpu",
+        *extra,
+    ]
 
 
 def test_one_row_per_note_with_simulates_verdicts(king):
@@ -49,7 +57,7 @@ def test_recorded_verdicts_and_agreement_match_the_calibration(king):
     assert (df["recorded"] == "miss").sum() == 9 and (df["recorded"] == "bad").sum() == 4
     rec_out, _ = recorded_outcomes(bm, rec.events)
     a = agreement(res.outcome, rec_out)
-    assert float(df["good_agree"].mean()) == pytest.approx(a["good_agreement"])     # 0.9977
+    assert float(df["good_agree"].mean()) == pytest.approx(a["good_agreement"])  # 0.9977
     assert float(df["good_agree"].mean()) >= 0.995
     assert list(df["agree"]) == list(df["verdict"] == df["recorded"])
 
@@ -58,7 +66,7 @@ def test_disagreements_are_exactly_the_differing_notes_and_say_why(king):
     _, _, _, df = king
     dis = disagreements(df)
     assert list(dis["index"]) == list(df.index[df["verdict"] != df["recorded"]])
-    assert 1 <= len(dis) <= 5                              # measured 3 (one bad cut, two misses)
+    assert 1 <= len(dis) <= 5  # measured 3 (one bad cut, two misses)
     assert all(r.startswith(f"game: {g};") and len(r) > 30 for r, g in zip(dis["reason"], dis["recorded"]))
     assert (df["reason"].str.len() > 0).all()
     assert dis["closest"].notna().all() and dis["box_gap"].notna().all()
@@ -70,8 +78,10 @@ def test_cli_explain_prints_one_line_per_note(real_data, capsys):
     assert "21 notes:" in out and "good-cut agreement 100.0%" in out
     lines = out.split("21 notes:\n", 1)[1].strip().splitlines()
     assert lines[0].split()[:3] == ["note", "time", "colour/lane,layer/dir"] and len(lines) == 22
-    row = re.compile(r"^\s+\d+\s+\d+\.\d{3}\s+(red|blue) \d,\d \S+\s+good good yes\s+(left|right)\s+good-cut\s+"
-                     r"\d+/(60|any)\s+\d+\.\d .* saber through the good-cut box")
+    row = re.compile(
+        r"^\s+\d+\s+\d+\.\d{3}\s+(red|blue) \d,\d \S+\s+good good yes\s+(left|right)\s+good-cut\s+"
+        r"\d+/(60|any)\s+\d+\.\d .* saber through the good-cut box"
+    )
     assert all(row.match(line) for line in lines[1:]), lines[1:3]
 
 
@@ -88,7 +98,6 @@ def test_cli_only_disagreements_json_lists_exactly_them(real_data, king, capsys)
 
 
 def test_cli_only_disagreements_table_on_a_clean_play(real_data, capsys):
-    assert main(_args(real_data, "naughty-little-demon", "naughty-little-demon-easy.bsor",
-                      "--only-disagreements")) == 0
+    assert main(_args(real_data, "naughty-little-demon", "naughty-little-demon-easy.bsor", "--only-disagreements")) == 0
     out = capsys.readouterr().out
     assert "0 notes where TorchSaber and the game differ:" in out

@@ -88,8 +88,14 @@ def test_bad_fractions_raise(human):
 
 def test_empty_r_is_a_clear_error():
     # 4 players x 4 maps, every pair played: with 1 held-out map it goes to N and R has nothing
-    f = pd.DataFrame({"player_id": [f"p{i}" for i in range(4) for _ in range(4)],
-                      "map_id": [f"m{j}" for _ in range(4) for j in range(4)], "score": 0.5, "source": "human"})
+    f = pd.DataFrame(
+        {
+            "player_id": [f"p{i}" for i in range(4) for _ in range(4)],
+            "map_id": [f"m{j}" for _ in range(4) for j in range(4)],
+            "score": 0.5,
+            "source": "human",
+        }
+    )
     split = paper_split(f, seed=0, holdout_maps=0.25, holdout_players=0.5)
     assert len(split.test) == 1 and len(split.train) == 0
     with pytest.raises(TableError, match="R is empty"):
@@ -99,10 +105,16 @@ def test_empty_r_is_a_clear_error():
 def test_too_few_plays_to_split_says_so():
     """A workspace of a few ingested replays (4 plays by 2 players) cannot make N: the error says why and what
     to do instead, and the pairs split still works on it."""
-    rows = pd.DataFrame({"player_id": ["a", "a", "a", "c"], "map_id": ["m1", "m2", "m3", "m4"],
-                         "score": [1.0, 0.99, 1.0, 0.98], "source": "human"})
+    rows = pd.DataFrame(
+        {
+            "player_id": ["a", "a", "a", "c"],
+            "map_id": ["m1", "m2", "m3", "m4"],
+            "score": [1.0, 0.99, 1.0, 0.98],
+            "source": "human",
+        }
+    )
     said = set()
-    for seed in range(8):               # whichever player and map are held out, the paper split refuses
+    for seed in range(8):  # whichever player and map are held out, the paper split refuses
         with pytest.raises(TableError, match="too few") as err:
             check_r(paper_split(rows, seed=seed))
         assert "--split pairs" in err.value.hint
@@ -113,12 +125,22 @@ def test_too_few_plays_to_split_says_so():
 
 # ---------------------------------------------------------------- held-out maps (issue 24)
 
+
 def _board(n_maps=40, per_map=6, seed=0):
     """A table of n_maps maps (difficulty cycling Easy..ExpertPlus), ``per_map`` plays each by random players."""
     rng = np.random.default_rng(seed)
     diffs = ["Easy", "Normal", "Hard", "Expert", "ExpertPlus"]
-    rows = [{"player_id": f"p{rng.integers(30):02d}", "map_id": f"m{j:03d}", "score": float(rng.random()),
-             "source": "human", "difficulty": diffs[j % 5]} for j in range(n_maps) for _ in range(per_map)]
+    rows = [
+        {
+            "player_id": f"p{rng.integers(30):02d}",
+            "map_id": f"m{j:03d}",
+            "score": float(rng.random()),
+            "source": "human",
+            "difficulty": diffs[j % 5],
+        }
+        for j in range(n_maps)
+        for _ in range(per_map)
+    ]
     return pd.DataFrame(rows).drop_duplicates(["player_id", "map_id"]).reset_index(drop=True)
 
 
@@ -127,9 +149,9 @@ def test_maps_split_holds_out_whole_maps(tmp_path):
     s = maps_split(board, test_fraction=0.2, seed=3)
     held = set(s.holdout_maps)
     assert len(held) == 8 and s.params["n_test_maps"] == 8 and s.params["stratified_by"] == "difficulty"
-    assert not held & set(s.train["map_id"])                 # no held-out map in train
-    assert set(s.test["map_id"]) == held                      # every held-out map is tested ...
-    assert len(s.test) == board["map_id"].isin(held).sum()    # ... with every play on it
+    assert not held & set(s.train["map_id"])  # no held-out map in train
+    assert set(s.test["map_id"]) == held  # every held-out map is tested ...
+    assert len(s.test) == board["map_id"].isin(held).sum()  # ... with every play on it
     assert len(s.train) + len(s.test) == len(board)
     # stratified: 40 maps, 8 of each difficulty; 20 % is 1.6 a difficulty, 8 in all -> 1 or 2 each
     per = s.params["test_maps_per_stratum"]
@@ -144,7 +166,7 @@ def test_maps_split_is_seeded_and_fraction_respected():
     a, b, c = (maps_split(board, 0.3, seed=k) for k in (1, 1, 2))
     assert a.holdout_maps == b.holdout_maps and a.holdout_maps != c.holdout_maps
     assert len(a.holdout_maps) == 15 and a.params["stratified_by"] is None
-    assert len(maps_split(board, 0.01, seed=0).holdout_maps) == 1     # at least one map
+    assert len(maps_split(board, 0.01, seed=0).holdout_maps) == 1  # at least one map
     assert len(maps_split(board.head(12), 0.99, seed=0).holdout_maps) == board.head(12)["map_id"].nunique() - 1
 
 

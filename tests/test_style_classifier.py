@@ -6,8 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from generator.model.classifier import (ClassifierConfig, chance, group_logits, play_segments, predict_logits,
-                                        segments, topk_accuracy, train_classifier)
+from generator.model.classifier import (
+    ClassifierConfig,
+    chance,
+    group_logits,
+    play_segments,
+    predict_logits,
+    segments,
+    topk_accuracy,
+    train_classifier,
+)
 
 CFG = ClassifierConfig(length=8, d_model=32, layers=1, heads=2, ff=64, hidden=32, steps=100, batch=32, lr=3e-3, seed=3)
 
@@ -44,7 +52,7 @@ def test_topk_accuracy_and_chance_by_hand():
     acc = topk_accuracy(logits, labels, ks=(1, 2, 3))
     assert acc == {1: pytest.approx(1 / 3), 2: pytest.approx(2 / 3), 3: 1.0}
     tie = topk_accuracy(np.zeros((1, 3)), np.array([1]), ks=(1, 3))
-    assert tie == {1: 0.0, 3: 1.0}        # a tie counts against the true class
+    assert tie == {1: 0.0, 3: 1.0}  # a tie counts against the true class
     assert chance(4, ks=(1, 2, 8)) == {1: 0.25, 2: 0.5, 8: 1.0}
     keys, votes = group_logits(np.log(np.array([[0.9, 0.1], [0.2, 0.8], [0.6, 0.4]])), np.array([7, 7, 9]))
     assert keys.tolist() == [7, 9] and votes.shape == (2, 2)
@@ -54,7 +62,7 @@ def test_topk_accuracy_and_chance_by_hand():
 def test_classifier_learns_separable_players():
     plays, who = _plays(6, 4, 48, seed=0)
     train = [i for i in range(len(plays)) if i % 4 != 3]
-    test = [i for i in range(len(plays)) if i % 4 == 3]     # other plays of the same players
+    test = [i for i in range(len(plays)) if i % 4 == 3]  # other plays of the same players
     xs, own = play_segments([plays[i] for i in train], CFG.length)
     model = train_classifier(xs, who[train][own], CFG, n_classes=6)
     xt, own_t = play_segments([plays[i] for i in test], CFG.length)

@@ -29,8 +29,8 @@ def test_pick_map_takes_the_widest_skill_spread():
 def test_hand_speed_of_a_steady_swing():
     f = np.arange(120)
     poses = np.zeros((120, 3, 7))
-    poses[:, 1, 0] = 2.0 * f / 60.0             # left hand: 2 m/s along x
-    poses[:, 2, 1] = 1.0 + 0.5 * f / 60.0       # right hand: 0.5 m/s up
+    poses[:, 1, 0] = 2.0 * f / 60.0  # left hand: 2 m/s along x
+    poses[:, 2, 1] = 1.0 + 0.5 * f / 60.0  # right hand: 0.5 m/s up
     got = hand_tracks(poses)
     assert got["pos"].shape == (120, 2, 3)
     np.testing.assert_allclose(got["speed"][:, 0], 2.0, atol=1e-9)
@@ -40,15 +40,19 @@ def test_hand_speed_of_a_steady_swing():
 def test_report_draws_the_traces(tmp_path):
     root = write_sample_workspace(tmp_path / "ws", seed=2, n_players=12, n_maps=10, embeds=(2,), seeds=(0,))
     rng = np.random.default_rng(0)
-    data = {"map_id": np.array("m0003"), "elite": np.array("p0001"), "novice": np.array("p0002"),
-            "skill": np.array([0.9, 0.4])}
+    data = {
+        "map_id": np.array("m0003"),
+        "elite": np.array("p0001"),
+        "novice": np.array("p0002"),
+        "skill": np.array([0.9, 0.4]),
+    }
     for who in ("elite", "novice"):
         for kind in ("generated", "real"):
             pos = rng.normal(1.0, 0.2, (300, 2, 3)).astype(np.float32)
             data[f"{who}_{kind}_pos"] = pos
-            data[f"{who}_{kind}_speed"] = hand_tracks(np.concatenate([np.zeros((300, 1, 7)),
-                                                                      np.pad(pos, ((0, 0), (0, 0), (0, 4)))],
-                                                                     axis=1))["speed"].astype(np.float32)
+            data[f"{who}_{kind}_speed"] = hand_tracks(
+                np.concatenate([np.zeros((300, 1, 7)), np.pad(pos, ((0, 0), (0, 0), (0, 4)))], axis=1)
+            )["speed"].astype(np.float32)
     Workspace.at(root).synthetic_runs("K").mkdir(parents=True)
     write_npz_atomic(traces_path(Workspace.at(root)), data)
     q = describe(load_inputs(root), n_boot=20, calibration_boot=20).questions.q3_traces

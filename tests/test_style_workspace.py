@@ -7,8 +7,8 @@ import json
 
 import pandas as pd
 import pytest
-
 from conftest import copy_world
+
 from psp.cli import main
 from psp.report_files import ranks_path, style_path
 from psp.workspace import Workspace
@@ -17,12 +17,64 @@ from psp.workspace import Workspace
 @pytest.mark.slow
 def test_skill_ranks_and_style_recognition_on_a_trained_workspace(mini_world, tmp_path):
     root = copy_world(mini_world, tmp_path / "ws")
-    assert main(["train-generator", "--workspace", str(root), "--steps", "20", "--preset", "micro", "--quiet",
-                 "--workers", "1"]) == 0
-    assert main(["generate", "--workspace", str(root), "--synthetic", "K", "--n-ref", "0,5", "--n-traj", "32",
-                 "--selection", "best,skill", "--preset", "micro", "--max-jobs", "24", "--quiet"]) == 0
-    assert main(["report", "--workspace", str(root), "--format", "html", "--bootstrap", "20", "--skill-ranks",
-                 "--style", "--style-steps", "20"]) == 0
+    assert (
+        main(
+            [
+                "train-generator",
+                "--workspace",
+                str(root),
+                "--steps",
+                "20",
+                "--preset",
+                "micro",
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "generate",
+                "--workspace",
+                str(root),
+                "--synthetic",
+                "K",
+                "--n-ref",
+                "0,5",
+                "--n-traj",
+                "32",
+                "--selection",
+                "best,skill",
+                "--preset",
+                "micro",
+                "--max-jobs",
+                "24",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "report",
+                "--workspace",
+                str(root),
+                "--format",
+                "html",
+                "--bootstrap",
+                "20",
+                "--skill-ranks",
+                "--style",
+                "--style-steps",
+                "20",
+            ]
+        )
+        == 0
+    )
     ws = Workspace.at(root)
     ranks = pd.read_csv(ranks_path(ws), dtype={"player_id": str, "map_id": str})
     k = pd.read_csv(ws.synthetic_csv("K"), dtype={"player_id": str, "map_id": str})

@@ -32,15 +32,18 @@ def test_numeric_ids_stay_strings(tmp_path):
     assert t.frame["player_id"].iloc[0] == "007"
 
 
-@pytest.mark.parametrize("text, field, words", [
-    ("player_id,map_id,source\np1,m1,human\n", "score", "missing column score"),
-    ("player_id,map_id,score,source\np1,m1,0.5,human\np1,m2,,human\n", "score", "row 2 (line 3)"),
-    ("player_id,map_id,score,source\np1,m1,1.5,human\n", "score", "outside [0, 1]"),
-    ("player_id,map_id,score,source\np1,m1,-0.1,human\n", "score", "outside [0, 1]"),
-    ("player_id,map_id,score,source\np1,m1,abc,human\n", "score", "expected a number, got 'abc'"),
-    ("player_id,map_id,score,source\np1,m1,0.5,human\np2,m1,0.5,robot\n", "source", "unknown source 'robot'"),
-    ("player_id,map_id,score,source\np1,,0.5,human\n", "map_id", "row 1 (line 2): empty value"),
-])
+@pytest.mark.parametrize(
+    "text, field, words",
+    [
+        ("player_id,map_id,source\np1,m1,human\n", "score", "missing column score"),
+        ("player_id,map_id,score,source\np1,m1,0.5,human\np1,m2,,human\n", "score", "row 2 (line 3)"),
+        ("player_id,map_id,score,source\np1,m1,1.5,human\n", "score", "outside [0, 1]"),
+        ("player_id,map_id,score,source\np1,m1,-0.1,human\n", "score", "outside [0, 1]"),
+        ("player_id,map_id,score,source\np1,m1,abc,human\n", "score", "expected a number, got 'abc'"),
+        ("player_id,map_id,score,source\np1,m1,0.5,human\np2,m1,0.5,robot\n", "source", "unknown source 'robot'"),
+        ("player_id,map_id,score,source\np1,,0.5,human\n", "map_id", "row 1 (line 2): empty value"),
+    ],
+)
 def test_bad_tables_name_row_and_column(tmp_path, text, field, words):
     path = write(tmp_path, text)
     with pytest.raises(TableError) as exc:

@@ -43,7 +43,7 @@ def sim(real_data, name, recording=None):
 def test_placement_matches_recorded_note_motion(real_data, name, rp):
     bm, rec = load(real_data, name)
     r = placement_residuals(bm, rec, real_data / "note-motion" / rp)
-    assert r["notes"] == len(bm.notes)                  # every recorded note paired with a map note
+    assert r["notes"] == len(bm.notes)  # every recorded note paired with a map note
     pos = summarize(r["position"])
     # measured: mean 0.0002 / 0.00003, p95 0.0006 / 0.0001, max 0.010 / 0.002 m
     assert pos["mean"] < 0.002 and pos["p95"] < 0.005 and pos["max"] < 0.02
@@ -68,7 +68,7 @@ def test_good_cut_agreement_and_game_score(real_data, name):
     bm, rec = load(real_data, name)
     res = sim(real_data, name)
     rec_out, _ = recorded_outcomes(bm, rec.events)
-    assert (rec_out >= 0).all()                         # every map note has its recorded event
+    assert (rec_out >= 0).all()  # every map note has its recorded event
     a = agreement(res.outcome, rec_out)
     assert a["good_agreement"] >= 0.99
     # measured within 0.1 % (clean plays) and 0.5 % (king-for-a-day) of the recorded score
@@ -84,13 +84,13 @@ def test_king_failures_and_swings(real_data):
     assert a["failures_recorded"] == 13
     # measured 1.00 / 0.81 (13 of 13 found, 3 false alarms); the issue asks for 0.9 / 0.8
     assert a["recall"] >= 0.9 and a["precision"] >= 0.8
-    assert a["good_agreement"] >= 0.995                 # measured 0.9977
+    assert a["good_agreement"] >= 0.995  # measured 0.9977
     both = (rec_out == OUTCOME_GOOD) & (res.outcome == OUTCOME_GOOD)
     ev = rec.events
     ours = 70 * res.pre[both] + 30 * res.post[both]
     game = 70 * np.clip(ev.pre[m[both]], 0, 1) + 30 * np.clip(ev.post[m[both]], 0, 1)
-    assert np.abs(ours - game).mean() <= 1.0            # measured 0.03 points
-    assert np.corrcoef(ours, game)[0, 1] >= 0.9         # measured 0.97 (issue: ≥ 0.7)
+    assert np.abs(ours - game).mean() <= 1.0  # measured 0.03 points
+    assert np.corrcoef(ours, game)[0, 1] >= 0.9  # measured 0.97 (issue: ≥ 0.7)
 
 
 def test_king_precision_needs_the_games_cut_box(real_data):
@@ -99,6 +99,7 @@ def test_king_precision_needs_the_games_cut_box(real_data):
     bad cut the game registered later: precision 0.75 < 0.8 — the rule, not luck, lifts it."""
     from generator.torchsaber.cuts import CutConfig
     from generator.torchsaber.simulate import SimConfig
+
     bm, rec = load(real_data, "king-for-a-day")
     rec_out, _ = recorded_outcomes(bm, rec.events)
     quad = simulate(bm, rec, device="cpu", config=SimConfig(cut=CutConfig(swept="quad")))
@@ -110,8 +111,10 @@ def test_king_precision_needs_the_games_cut_box(real_data):
 
 # ----------------------------------------------------------------------------- perturbations
 
+
 def _with_poses(rec, poses):
     from dataclasses import replace
+
     return replace(rec, poses=poses)
 
 
@@ -139,7 +142,7 @@ def test_perturbations_turn_good_cuts_into_failures(real_data, name):
     sw = sim(real_data, name, _with_poses(rec, swapped))
     assert sw.n_good <= 0.2 * n and sw.n_bad >= 0.5 * n
     still = rec.poses.copy()
-    still[:, 2] = still[0, 2]                            # right saber never moves
+    still[:, 2] = still[0, 2]  # right saber never moves
     st = sim(real_data, name, _with_poses(rec, still))
     blue = bm.notes.color == 1
     assert (st.outcome[blue] != OUTCOME_GOOD).all()
@@ -170,11 +173,11 @@ def test_bang_walls_hit_only_when_the_head_goes_into_them(real_data):
     res = sim(real_data, "bang")
     assert len(bm.walls) == 348 and res.wall_hits == len(rec.metadata["walls"]["id"]) == 0
     p = rec.poses.copy()
-    p[:, 0, 0] = -0.9                                    # head over lane 0, standing tall: into every wall there
+    p[:, 0, 0] = -0.9  # head over lane 0, standing tall: into every wall there
     p[:, 0, 1] = 1.9
     into = sim(real_data, "bang", _with_poses(rec, p))
     lane0 = bm.walls.x == 0
     assert into.wall_hit[lane0].all() and not into.wall_hit[~lane0].any()
-    p[:, 0, 1] = 1.2                                     # crouched below the walls' bottom (0.1 + 1.2 + 0.11 m)
+    p[:, 0, 1] = 1.2  # crouched below the walls' bottom (0.1 + 1.2 + 0.11 m)
     below = sim(real_data, "bang", _with_poses(rec, p))
     assert below.wall_hits == 0 and below.wall_frames == 0

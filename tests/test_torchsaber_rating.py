@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from generator.torchsaber import rating as R
-from generator.torchsaber.rating import (note_plane_crossing, recorded_cut_ratings, swing_agreement,
-                                         swing_ratings)
+from generator.torchsaber.rating import note_plane_crossing, recorded_cut_ratings, swing_agreement, swing_ratings
 
 HZ = 90.0
 
@@ -20,7 +19,7 @@ def rotating_blade(angles_deg: np.ndarray, axis=(0.0, 0.0, 1.0), start=(0.0, 1.0
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     v = np.asarray(start, float)
     a = np.deg2rad(np.asarray(angles_deg, float))[:, None]
-    d = v * np.cos(a) + np.cross(axis, v) * np.sin(a) + axis * (axis @ v) * (1 - np.cos(a))   # Rodrigues
+    d = v * np.cos(a) + np.cross(axis, v) * np.sin(a) + axis * (axis @ v) * (1 - np.cos(a))  # Rodrigues
     h = np.broadcast_to(np.asarray(hilt, float), d.shape).copy()
     return torch.tensor(h)[None], torch.tensor(h + d)[None]
 
@@ -67,7 +66,7 @@ def test_walk_stops_after_04_seconds():
     # 300°/s: the walk back reaches only ~0.4 s (+ one frame, the game's loop test) of a 200° swing
     pre, _ = rate(200.0, 90.0, clamp=False, speed=300.0)
     assert 0.4 * 300 / 100 <= pre.item() <= (0.4 + 2 / HZ) * 300 / 100 + 1e-9
-    _, post = rate(60.0, 200.0, clamp=False, speed=100.0)    # slow follow-through: 0.4 s × 100°/s = 40°
+    _, post = rate(60.0, 200.0, clamp=False, speed=100.0)  # slow follow-through: 0.4 s × 100°/s = 40°
     assert post.item() == pytest.approx(40.0 / 60.0, abs=100.0 / HZ / 60 + 1e-6)
 
 
@@ -76,8 +75,8 @@ def two_plane_swing(first_axis, first_deg=80.0, second_deg=60.0, after=90.0, spe
 
     Both parts are great circles, so their segment normals are exactly ∓first_axis and ∓z."""
     step = speed / HZ
-    a1 = np.arange(-first_deg, 0.0, step)                        # first part, ends just before +y
-    a2 = np.arange(0.0, second_deg + after + step, step)          # second part from +y
+    a1 = np.arange(-first_deg, 0.0, step)  # first part, ends just before +y
+    a2 = np.arange(0.0, second_deg + after + step, step)  # second part from +y
     dirs = [rotating_blade(np.array([a1[0]]), axis=first_axis)[1][0, 0] - torch.tensor([0.0, 1.0, 0.3])] * 10
     for a in a1:
         h, tp = rotating_blade(np.array([a]), axis=first_axis)
@@ -120,8 +119,9 @@ def test_not_crossed_fallback_uses_whole_segments():
     hilt, tip = rotating_blade(ang)
     k = int(np.searchsorted(ang, 0.0, side="right"))
     kk = torch.tensor([[k]])
-    pre, post = swing_ratings(hilt, tip, torch.tensor(t), kk, hilt[:, [k]], tip[:, [k]],
-                              crossed=torch.tensor([[False]]), clamp=False)
+    pre, post = swing_ratings(
+        hilt, tip, torch.tensor(t), kk, hilt[:, [k]], tip[:, [k]], crossed=torch.tensor([[False]]), clamp=False
+    )
     seg, _ = R.blade_segments(hilt, tip)
     # before: everything swept up to frame k; after: segment k plus what follows it
     assert pre.item() * 100 == pytest.approx(float(ang[k] + 100.0), abs=1e-6)
@@ -131,11 +131,12 @@ def test_not_crossed_fallback_uses_whole_segments():
 def random_swings(B=3, F=200, seed=0):
     g = torch.Generator().manual_seed(seed)
     t = torch.cumsum(torch.full((F,), 1 / HZ) + 0.002 * torch.rand(F, generator=g), 0).double()
-    w = torch.cumsum(torch.randn(B, F, 3, generator=g, dtype=torch.float64) * 0.15, 1)   # rotation vectors
+    w = torch.cumsum(torch.randn(B, F, 3, generator=g, dtype=torch.float64) * 0.15, 1)  # rotation vectors
     hilt = torch.cumsum(torch.randn(B, F, 3, generator=g, dtype=torch.float64) * 0.01, 1)
     ang = torch.linalg.vector_norm(w, dim=-1, keepdim=True).clamp_min(1e-9)
     q = torch.cat([w / ang * torch.sin(ang / 2), torch.cos(ang / 2)], -1)
     from generator.torchsaber.saber import saber_segment
+
     h, tip = saber_segment(torch.cat([hilt, q], -1))
     K = 7
     k = torch.randint(2, F - 1, (B, K), generator=g)
@@ -153,11 +154,19 @@ def test_batch_equals_single_runs_and_chunking(monkeypatch):
     pre, post = swing_ratings(h, tip, t, k, ch, ct, normal_frame=c, crossed=crossed)
     assert ((pre > 0) & (pre <= 1)).float().mean() > 0.5 and (post >= 0).all() and (post <= 1).all()
     for b in range(h.shape[0]):
-        p1, q1 = swing_ratings(h[b:b + 1], tip[b:b + 1], t, k[b:b + 1], ch[b:b + 1], ct[b:b + 1],
-                               normal_frame=c[b:b + 1], crossed=crossed[b:b + 1])
+        p1, q1 = swing_ratings(
+            h[b : b + 1],
+            tip[b : b + 1],
+            t,
+            k[b : b + 1],
+            ch[b : b + 1],
+            ct[b : b + 1],
+            normal_frame=c[b : b + 1],
+            crossed=crossed[b : b + 1],
+        )
         torch.testing.assert_close(p1[0], pre[b], rtol=0, atol=1e-12)
         torch.testing.assert_close(q1[0], post[b], rtol=0, atol=1e-12)
-    monkeypatch.setattr(R, "_MAX_CHUNK_ELEMS", 1)          # one cut per chunk
+    monkeypatch.setattr(R, "_MAX_CHUNK_ELEMS", 1)  # one cut per chunk
     p2, q2 = swing_ratings(h, tip, t, k, ch, ct, normal_frame=c, crossed=crossed)
     torch.testing.assert_close(p2, pre, rtol=0, atol=1e-12)
     torch.testing.assert_close(q2, post, rtol=0, atol=1e-12)
@@ -168,15 +177,15 @@ def test_batch_equals_single_runs_and_chunking(monkeypatch):
 
 def test_crossing_batch_and_chunking(monkeypatch):
     h, tip, t, k, ch, ct, c, crossed = random_swings(B=4)
-    center = ch + 0.7 * (ct - ch)                       # a point swept by the blade near each k
+    center = ch + 0.7 * (ct - ch)  # a point swept by the blade near each k
     fwd = torch.zeros_like(center)
     fwd[..., 2] = 1.0
     out = note_plane_crossing(h, tip, t, c, center, fwd)
-    assert out[3].any()                                 # some cuts do cross; shapes follow the inputs
+    assert out[3].any()  # some cuts do cross; shapes follow the inputs
     assert out[0].shape == c.shape and out[1].shape == center.shape
     assert ((out[0] >= c) | ~out[3]).all() and (out[0][~out[3]] == c[~out[3]]).all()
     for b in range(4):
-        one = note_plane_crossing(h[b:b + 1], tip[b:b + 1], t, c[b:b + 1], center[b:b + 1], fwd[b:b + 1])
+        one = note_plane_crossing(h[b : b + 1], tip[b : b + 1], t, c[b : b + 1], center[b : b + 1], fwd[b : b + 1])
         for x, y in zip(one, out):
             torch.testing.assert_close(x[0], y[b], rtol=0, atol=1e-12)
     monkeypatch.setattr(R, "_MAX_CHUNK_ELEMS", 1)
@@ -218,13 +227,13 @@ def test_note_plane_crossing_interpolates_on_the_plane():
     hilt, tip = rotating_blade(ang, axis=x)
     h, tp = rotating_blade(np.array([30.0]), axis=x)
     center = (h + 0.8 * (tp - h))[:, :1]
-    a_star = math.degrees(math.acos(0.8 * math.cos(math.radians(30.0))))   # tip reaches the note's height
+    a_star = math.degrees(math.acos(0.8 * math.cos(math.radians(30.0))))  # tip reaches the note's height
     fwd = torch.tensor([[[0.0, 0.0, 1.0]]], dtype=torch.float64)
     c = torch.tensor([[int(np.searchsorted(ang, 10.0))]])
     k, ch, ct, crossed = note_plane_crossing(hilt, tip, torch.tensor(t), c, center, fwd)
     assert bool(crossed[0, 0])
     assert ang[int(k) - 1] <= a_star < ang[int(k)]
-    assert ct[0, 0, 1].item() == pytest.approx(center[0, 0, 1].item(), abs=1e-9)   # tip on the plane
+    assert ct[0, 0, 1].item() == pytest.approx(center[0, 0, 1].item(), abs=1e-9)  # tip on the plane
     torch.testing.assert_close(ch[0, 0], 0.5 * (hilt[0, int(k) - 1] + hilt[0, int(k)]))
     # collision after the tip already passed the note's height: no crossing, fallback inputs
     c_late = torch.tensor([[int(np.searchsorted(ang, a_star + 10.0))]])
@@ -251,13 +260,19 @@ def test_note_forward_rule():
 
 # ------------------------------------------------------------------------------------- real replays
 
-REPLAYS = ["as-it-was-normal", "bang-normal", "naughty-little-demon-easy", "king-for-a-day-expertplus",
-           "jungle-fury-expertplus"]
+REPLAYS = [
+    "as-it-was-normal",
+    "bang-normal",
+    "naughty-little-demon-easy",
+    "king-for-a-day-expertplus",
+    "jungle-fury-expertplus",
+]
 
 
 @pytest.fixture(scope="module")
 def rated(real_data):
     from generator.replay import read_bsor
+
     out = {}
     for name in REPLAYS:
         path = real_data / "replays" / f"{name}.bsor"
@@ -279,22 +294,28 @@ def test_swing_score_agrees_with_the_game(rated, name):
     # issue 2 target: MAE ≤ 1 point of 100. We measure 0.000–0.005; 0.05 guards against regressions
     assert a["mae"] <= 0.05, a
     assert a["max_abs"] <= 5.0, a
-    assert (np.abs((70 * res["pre"] + 30 * res["post"]) - (70 * res["rec_pre"] + 30 * res["rec_post"])) < 1.0
-            ).mean() >= 0.998, a
+    assert (
+        np.abs((70 * res["pre"] + 30 * res["post"]) - (70 * res["rec_pre"] + 30 * res["rec_post"])) < 1.0
+    ).mean() >= 0.998, a
 
 
 def test_king_for_a_day_correlation(rated):
     if "king-for-a-day-expertplus" not in rated:
         pytest.skip("king-for-a-day absent")
     a = swing_agreement(rated["king-for-a-day-expertplus"][1])
-    assert a["r"] >= 0.99, a                               # target 0.7; measured 0.9999
-    assert a["rec_std"] > 2.0                              # the recorded scores do vary (r is meaningful)
+    assert a["r"] >= 0.99, a  # target 0.7; measured 0.9999
+    assert a["rec_std"] > 2.0  # the recorded scores do vary (r is meaningful)
 
 
 def test_note_speed_is_recovered(rated):
     from generator.torchsaber.rating import note_speed_from_cuts
-    njs = {"king-for-a-day-expertplus": 23.0, "bang-normal": 12.0, "as-it-was-normal": 13.0,
-           "naughty-little-demon-easy": 12.0}     # the maps' _noteJumpMovementSpeed
+
+    njs = {
+        "king-for-a-day-expertplus": 23.0,
+        "bang-normal": 12.0,
+        "as-it-was-normal": 13.0,
+        "naughty-little-demon-easy": 12.0,
+    }  # the maps' _noteJumpMovementSpeed
     for name, v in njs.items():
         if name in rated:
             assert note_speed_from_cuts(rated[name][0].events)[1] == pytest.approx(v, rel=0.05)
@@ -304,13 +325,14 @@ def test_unclamped_before_cut_matches_beatleader_record(rated):
     # BeatLeader stores the unclamped before-cut sum: it tests the whole walk, not just the clamp at 1
     rec, _ = rated[next(iter(rated))]
     raw = recorded_cut_ratings(rec, clamp=False)
-    assert np.median(np.abs(raw["pre"] - raw["rec_pre"])) < 0.002     # measured 0.00005–0.0003
+    assert np.median(np.abs(raw["pre"] - raw["rec_pre"])) < 0.002  # measured 0.00005–0.0003
 
 
 def test_cut_short_swing_rates_lower(rated):
     """Freezing the saber right after the cut frame removes the follow-through (post drops); starting the
     swing 3 frames before it removes the back-swing (pre drops). Rated through the full crossing path."""
     import dataclasses
+
     name = "king-for-a-day-expertplus" if "king-for-a-day-expertplus" in rated else next(iter(rated))
     rec, res = rated[name]
     ev = rec.events
@@ -322,9 +344,9 @@ def test_cut_short_swing_rates_lower(rated):
         for mode in ("post", "pre"):
             poses = rec.poses.copy()
             if mode == "post":
-                poses[k + 1:, 1 + s] = poses[k, 1 + s]
+                poses[k + 1 :, 1 + s] = poses[k, 1 + s]
             else:
-                poses[:k - 3, 1 + s] = poses[k - 3, 1 + s]
+                poses[: k - 3, 1 + s] = poses[k - 3, 1 + s]
             mod = recorded_cut_ratings(dataclasses.replace(rec, poses=poses))
             jj = int(np.flatnonzero(mod["index"] == i)[0])
             if mode == "post":
@@ -351,21 +373,22 @@ def test_frame_table_limits_follow_the_game_time_rule():
             assert nb[k] == sum(1 for f in range(k) if t[k] - t[f] < lim), k
             assert na[k] == sum(1 for f in range(k + 1, F) if t[f] - t[k] <= lim), k
         if F == 200:
-            assert na[50] == 24 and nb[50] == 24      # 24 frames = 0.4 s < 0.4f: inside both walks
+            assert na[50] == 24 and nb[50] == 24  # 24 frames = 0.4 s < 0.4f: inside both walks
         assert tab.window() >= max(nb.max(), na.max()) + 1
 
 
 def test_components_first_vector_helpers_match_the_plain_formulas():
     from generator.torchsaber import vec
+
     g = torch.Generator().manual_seed(0)
-    for n in (5, 5000):                                   # both cross products: the kernel and per component
+    for n in (5, 5000):  # both cross products: the kernel and per component
         a, b = torch.randn(3, n, generator=g), torch.randn(3, n, generator=g)
         torch.testing.assert_close(vec.cross(a, b), torch.linalg.cross(a.T, b.T).T)
         torch.testing.assert_close(vec.dot(a, b), (a * b).sum(0))
         torch.testing.assert_close(vec.norm(a), torch.linalg.vector_norm(a, dim=0))
         ang = torch.rad2deg(torch.acos(((a * b).sum(0) / (a.norm(dim=0) * b.norm(dim=0))).clamp(-1, 1)))
         torch.testing.assert_close(vec.angle(a, b), ang, atol=1e-3, rtol=0)
-    assert float(vec.angle(torch.zeros(3, 1), torch.ones(3, 1))) == 0.0         # zero vectors: 0°, like Unity
+    assert float(vec.angle(torch.zeros(3, 1), torch.ones(3, 1))) == 0.0  # zero vectors: 0°, like Unity
     m = torch.randn(3, 3, 7, generator=g)
     v = torch.randn(3, 7, generator=g)
     torch.testing.assert_close(vec.to_local(v, m), torch.einsum("ip,ijp->jp", v, m))

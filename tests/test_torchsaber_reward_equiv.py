@@ -22,8 +22,11 @@ import _window_reward_cases as W  # noqa: E402
 
 from generator.beatmap import load_beatmap  # noqa: E402
 from generator.replay import read_bsor  # noqa: E402
-from generator.torchsaber import prepare_scene, window_reward  # noqa: E402
-from generator.torchsaber import rating  # noqa: E402
+from generator.torchsaber import (  # noqa: E402
+    prepare_scene,
+    rating,  # noqa: E402
+    window_reward,
+)
 
 REF = Path(__file__).parent / "data" / "window_reward_ref.npz"
 
@@ -36,7 +39,7 @@ def king(real_data):
     cases = []
     for i, st in enumerate(W.STARTS):
         f0 = int(np.searchsorted(rec.times, st))
-        cases.append((W.candidate_poses(rec.poses, f0, seed=i), rec.times[f0:f0 + W.T]))
+        cases.append((W.candidate_poses(rec.poses, f0, seed=i), rec.times[f0 : f0 + W.T]))
     return scene, cases
 
 
@@ -46,8 +49,12 @@ def test_window_reward_matches_frozen_reference(king):
     for i, (p, t) in enumerate(cases):
         got = window_reward(scene, torch.from_numpy(p)[None], torch.from_numpy(t)[None], W.LAMBDAS).numpy()
         np.testing.assert_allclose(got, ref[f"single_{i}"], rtol=0, atol=1e-5, err_msg=f"window {i}")
-    got = window_reward(scene, torch.from_numpy(np.stack([c[0] for c in cases])),
-                        torch.from_numpy(np.stack([c[1] for c in cases])), (0.5, 2.0)).numpy()
+    got = window_reward(
+        scene,
+        torch.from_numpy(np.stack([c[0] for c in cases])),
+        torch.from_numpy(np.stack([c[1] for c in cases])),
+        (0.5, 2.0),
+    ).numpy()
     np.testing.assert_allclose(got, ref["batched"], rtol=0, atol=1e-5)
     # the reference is not degenerate: candidates differ, some notes are missed or badly cut
     assert ref["batched"].std() > 0.05 and (ref["batched"] < 0.5).any()
@@ -79,12 +86,13 @@ def test_rows_far_apart_are_scored_in_groups_with_the_same_rewards(king, monkeyp
     """Rows at distant song positions are split into groups (each simulates only its own objects); the
     rewards equal one simulation of all rows over the union of their objects."""
     from generator.torchsaber import reward as rw
+
     scene, cases = king
     poses = torch.from_numpy(np.stack([c[0] for c in cases]))
     times = torch.from_numpy(np.stack([c[1] for c in cases]))
-    assert len(rw._window_groups(times)) == len(cases)          # windows 30 s+ apart: one group each
+    assert len(rw._window_groups(times)) == len(cases)  # windows 30 s+ apart: one group each
     near = times[:1].repeat(3, 1) + torch.tensor([[0.0], [0.2], [0.5]], dtype=times.dtype)
-    assert rw._window_groups(near) == [[0, 1, 2]]               # overlapping windows stay together
+    assert rw._window_groups(near) == [[0, 1, 2]]  # overlapping windows stay together
     grouped = window_reward(scene, poses, times).numpy()
     monkeypatch.setattr(rw, "_window_groups", lambda t: [list(range(t.shape[0]))])
     together = window_reward(scene, poses, times).numpy()

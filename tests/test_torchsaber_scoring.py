@@ -7,8 +7,14 @@ import pytest
 import torch
 
 from generator.beatmap.types import KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL
-from generator.torchsaber.scoring import (accuracy_points, combo_multipliers, game_score, max_game_score,
-                                          max_note_points, note_points)
+from generator.torchsaber.scoring import (
+    accuracy_points,
+    combo_multipliers,
+    game_score,
+    max_game_score,
+    max_note_points,
+    note_points,
+)
 from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS
 
 
@@ -20,7 +26,7 @@ def test_accuracy_points():
 
 def test_note_points_by_kind():
     kinds = torch.tensor([KIND_NORMAL, KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL])
-    pre = torch.tensor([1.0, 0.5, 0.5, 0.0, 1.7])      # > 1 is clamped as the game does
+    pre = torch.tensor([1.0, 0.5, 0.5, 0.0, 1.7])  # > 1 is clamped as the game does
     post = torch.tensor([1.0, 0.0, 1.0, 0.0, 0.51])
     dist = torch.tensor([0.0, 0.1, 0.1, 0.3, 0.3])
     # normal: 70+30+15; arc head: 35 + 30 granted + 10; chain head: 35 + no post + 10; link: 20; 70+15+0
@@ -94,8 +100,13 @@ def test_max_game_score():
     assert game_score([OUTCOME_GOOD] * n, [1] * n, [1] * n, [0] * n, [0] * n, np.arange(n)) == max_game_score(n)
 
 
-REPLAYS = ["as-it-was-normal", "bang-normal", "naughty-little-demon-easy", "king-for-a-day-expertplus",
-           "jungle-fury-expertplus"]
+REPLAYS = [
+    "as-it-was-normal",
+    "bang-normal",
+    "naughty-little-demon-easy",
+    "king-for-a-day-expertplus",
+    "jungle-fury-expertplus",
+]
 SCORING_KIND = {3: KIND_NORMAL, 4: KIND_ARC_HEAD, 6: KIND_CHAIN_HEAD, 7: KIND_CHAIN_LINK}
 
 
@@ -103,6 +114,7 @@ SCORING_KIND = {3: KIND_NORMAL, 4: KIND_ARC_HEAD, 6: KIND_CHAIN_HEAD, 7: KIND_CH
 def test_game_score_with_recorded_inputs_equals_recorded_score(real_data, name):
     """The recorded outcomes, ratings and cut distances through our combo rules give the exact score."""
     from generator.replay import read_bsor
+
     path = real_data / "replays" / f"{name}.bsor"
     if not path.exists():
         pytest.skip(f"{name} absent")
@@ -110,11 +122,27 @@ def test_game_score_with_recorded_inputs_equals_recorded_score(real_data, name):
     ev = rec.events
     note = ev.event_type != 3
     kinds = np.array([SCORING_KIND[int(s)] for s in ev.extra["scoring_type"][note]])
-    score = game_score(ev.event_type[note], ev.pre[note], ev.post[note], ev.cut_distance[note], kinds,
-                       ev.event_time[note], bomb_hit_time=ev.event_time[~note],
-                       wall_hit_time=rec.metadata["walls"]["time"])
+    score = game_score(
+        ev.event_type[note],
+        ev.pre[note],
+        ev.post[note],
+        ev.cut_distance[note],
+        kinds,
+        ev.event_time[note],
+        bomb_hit_time=ev.event_time[~note],
+        wall_hit_time=rec.metadata["walls"]["time"],
+    )
     assert score == rec.recorded_score
-    if (ev.event_type != 0).any():      # the failures matter: ignoring them must change the score
+    if (ev.event_type != 0).any():  # the failures matter: ignoring them must change the score
         good = ev.event_type[note] == 0
-        assert game_score(np.zeros(good.sum(), int), ev.pre[note][good], ev.post[note][good],
-                          ev.cut_distance[note][good], kinds[good], ev.event_time[note][good]) != score
+        assert (
+            game_score(
+                np.zeros(good.sum(), int),
+                ev.pre[note][good],
+                ev.post[note][good],
+                ev.cut_distance[note][good],
+                kinds[good],
+                ev.event_time[note][good],
+            )
+            != score
+        )

@@ -38,8 +38,8 @@ def two_notes():
     first = swing(idle_poses(t), t, 2, 1.0, x, y)
     m = (t > 0.8) & (t < 1.2)
     first[m, 1, :3] = (xb, yb, -0.2)
-    first[m, 1, 3:] = quat_x(np.zeros(m.sum()))               # left blade held in the bomb's path
-    first[(t > 0.8) & (t < 1.3), 0, 0] = -0.9                 # head inside the wall while it passes
+    first[m, 1, 3:] = quat_x(np.zeros(m.sum()))  # left blade held in the bomb's path
+    first[(t > 0.8) & (t < 1.3), 0, 0] = -0.9  # head inside the wall while it passes
     return prepare_scene(bm, 1.8, 12.0, "cpu"), t, [both, first, idle_poses(t)]
 
 
@@ -55,8 +55,14 @@ def test_run_scene_is_the_step_plus_outcome_tables(two_notes):
         torch.testing.assert_close(getattr(lean.contacts, f), getattr(full.contacts, f), rtol=0, atol=0)
     for f in ("good", "pre", "post", "swing", "score", "bomb_hit", "bombs"):
         torch.testing.assert_close(getattr(lean, f), getattr(full, f), rtol=0, atol=0)
-    for got, want in ((res.pre, full.pre), (res.post, full.post), (res.swing, full.swing), (res.score, full.score),
-                      (res.bomb_hit, full.bomb_hit), (res.wall_bonus, full.walls.bonus)):
+    for got, want in (
+        (res.pre, full.pre),
+        (res.post, full.post),
+        (res.swing, full.swing),
+        (res.score, full.score),
+        (res.bomb_hit, full.bomb_hit),
+        (res.wall_bonus, full.walls.bonus),
+    ):
         torch.testing.assert_close(got, want, rtol=0, atol=0)
     assert res.score[0].tolist() == pytest.approx([1.0, 0.5, 0.0], abs=1e-3)
 
@@ -72,15 +78,21 @@ def test_window_reward_with_context_is_the_steps_masked_judgement(two_notes):
     got = window_reward(scene, p, wt, lam, context_frames=k)
     lo, hi = t[a - 1], t[b - 1]
     due = lambda times: torch.as_tensor((times > lo) & (times <= hi))[None]  # noqa: E731
-    v = judge(scene, p, wt, note_mask=due(scene.beatmap.notes.time), bomb_mask=due(scene.beatmap.bombs.time),
-              context_frames=k)
+    v = judge(
+        scene, p, wt, note_mask=due(scene.beatmap.notes.time), bomb_mask=due(scene.beatmap.bombs.time), context_frames=k
+    )
     torch.testing.assert_close(got, v.score - 2.0 * v.bombs + 0.5 * v.walls.bonus, rtol=0, atol=1e-6)
     # and without context the step's window is every frame: [first, last] song times
-    k0 = judge(scene, p, wt, note_mask=torch.as_tensor((scene.beatmap.notes.time >= t[c0])
-                                                       & (scene.beatmap.notes.time <= hi))[None],
-               bomb_mask=torch.as_tensor((scene.beatmap.bombs.time >= t[c0]) & (scene.beatmap.bombs.time <= hi))[None])
-    torch.testing.assert_close(window_reward(scene, p, wt, lam), k0.score - 2.0 * k0.bombs + 0.5 * k0.walls.bonus,
-                               rtol=0, atol=1e-6)
+    k0 = judge(
+        scene,
+        p,
+        wt,
+        note_mask=torch.as_tensor((scene.beatmap.notes.time >= t[c0]) & (scene.beatmap.notes.time <= hi))[None],
+        bomb_mask=torch.as_tensor((scene.beatmap.bombs.time >= t[c0]) & (scene.beatmap.bombs.time <= hi))[None],
+    )
+    torch.testing.assert_close(
+        window_reward(scene, p, wt, lam), k0.score - 2.0 * k0.bombs + 0.5 * k0.walls.bonus, rtol=0, atol=1e-6
+    )
 
 
 def test_context_objects_do_not_count(two_notes):
@@ -94,7 +106,7 @@ def test_context_objects_do_not_count(two_notes):
     plain = window_reward(scene, p, wt, Lambdas(1.0, 1.0))
     assert ctx[0].tolist() == pytest.approx([1.0, 0.0, 0.0], abs=1e-3)
     assert plain[0, 0].item() == pytest.approx(1.0, abs=1e-3)
-    assert plain[0, 1].item() < 0.5 - 1.0 - 0.5                  # half the notes, one bomb, the head in the wall
+    assert plain[0, 1].item() < 0.5 - 1.0 - 0.5  # half the notes, one bomb, the head in the wall
 
 
 def test_back_swing_in_the_context_raises_the_before_cut_rating(two_notes):
@@ -119,12 +131,15 @@ def test_back_swing_in_the_context_raises_the_before_cut_rating(two_notes):
 def _random_scene(seed: int):
     g = np.random.default_rng(seed)
     n_notes, n_bombs, n_walls = 60, 15, 10
-    notes = [(float(tt), int(g.integers(4)), int(g.integers(3)), int(g.integers(2)), int(g.integers(9)))
-             for tt in np.sort(g.uniform(0, 20, n_notes))]
-    notes[10] = (notes[9][0],) + notes[10][1:]                  # two notes at one time
+    notes = [
+        (float(tt), int(g.integers(4)), int(g.integers(3)), int(g.integers(2)), int(g.integers(9)))
+        for tt in np.sort(g.uniform(0, 20, n_notes))
+    ]
+    notes[10] = (notes[9][0],) + notes[10][1:]  # two notes at one time
     bombs = [(float(tt), int(g.integers(4)), int(g.integers(3))) for tt in np.sort(g.uniform(0, 20, n_bombs))]
-    walls = [(float(g.uniform(0, 20)), float(g.uniform(0.05, 3.0)), int(g.integers(4)), 0, 1, 5)
-             for _ in range(n_walls)]
+    walls = [
+        (float(g.uniform(0, 20)), float(g.uniform(0.05, 3.0)), int(g.integers(4)), 0, 1, 5) for _ in range(n_walls)
+    ]
     bm = make_map(notes=notes, bombs=bombs, walls=walls)
     kinds = g.choice([0, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_ARC_HEAD], n_notes)
     bm = replace(bm, notes=replace(bm.notes, kind=kinds))

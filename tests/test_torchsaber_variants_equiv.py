@@ -38,6 +38,7 @@ def simulate_variants(data: Path) -> dict[str, np.ndarray]:
     from generator.torchsaber import simulate
     from generator.torchsaber.cuts import CutConfig
     from generator.torchsaber.simulate import SimConfig
+
     bm = load_beatmap(data / "maps" / "king-for-a-day", "ExpertPlus")
     rec = read_bsor(data / "replays" / "king-for-a-day-expertplus.bsor")
     out = {}
@@ -46,7 +47,7 @@ def simulate_variants(data: Path) -> dict[str, np.ndarray]:
         out[f"{name}_outcome"] = np.asarray(r.outcome, np.int8)
         out[f"{name}_pre"] = np.asarray(r.pre, np.float32)
         out[f"{name}_post"] = np.asarray(r.post, np.float32)
-        out[f"{name}_lead"] = np.asarray(r.cut_time - bm.notes.time, np.float32)    # NaN for misses
+        out[f"{name}_lead"] = np.asarray(r.cut_time - bm.notes.time, np.float32)  # NaN for misses
         out[f"{name}_distance"] = np.asarray(r.cut_distance, np.float32)
     return out
 
@@ -58,8 +59,9 @@ def test_simulate_matches_frozen_reference_in_every_cut_mode(real_data):
         o = ref[f"{name}_outcome"]
         np.testing.assert_array_equal(got[f"{name}_outcome"], o, err_msg=name)
         for field, tol in (("pre", 1e-5), ("post", 1e-5), ("lead", 1e-6), ("distance", 1e-5)):
-            np.testing.assert_allclose(got[f"{name}_{field}"], ref[f"{name}_{field}"], rtol=0, atol=tol,
-                                       err_msg=f"{name} {field}")
+            np.testing.assert_allclose(
+                got[f"{name}_{field}"], ref[f"{name}_{field}"], rtol=0, atol=tol, err_msg=f"{name} {field}"
+            )
     # the modes differ from each other (the reference is not one configuration five times)
     assert len({ref[f"{n}_outcome"].tobytes() + ref[f"{n}_pre"].tobytes() for n in VARIANTS}) == len(VARIANTS)
     # and the replay's misses and bad cuts are in it (king-for-a-day has 13 recorded failures)
@@ -69,6 +71,7 @@ def test_simulate_matches_frozen_reference_in_every_cut_mode(real_data):
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from conftest import real_data_dir
+
     root = real_data_dir()
     if not (root / "README.md").exists():
         pytest.exit(f"real data not found at {root}")

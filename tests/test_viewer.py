@@ -41,13 +41,16 @@ def synthetic(tmp_path_factory):
     """The synthetic map, a standing play (every note missed) and one that cuts the blue dot, and their page."""
     root = tmp_path_factory.mktemp("viewer")
     bm = load_beatmap(write_map(root / "map"))
-    plays = [ViewerPlay("standing", standing_play()),
-             ViewerPlay("cutting", cutting_play(head_x=0.4, sway=0.1, hands_x=1.5, source="synthetic:cutting"))]
+    plays = [
+        ViewerPlay("standing", standing_play()),
+        ViewerPlay("cutting", cutting_play(head_x=0.4, sway=0.1, hands_x=1.5, source="synthetic:cutting")),
+    ]
     page = write_viewer(root / "viewer.html", bm, plays)
     return bm, plays, page
 
 
 # ---------- what the page embeds ----------
+
 
 def test_note_samples_are_placements_positions(synthetic):
     bm, plays, _ = synthetic
@@ -62,9 +65,12 @@ def test_note_samples_are_placements_positions(synthetic):
     for i in range(len(bm.notes)):
         frames = start[i] + np.arange(count[i])
         t = torch.as_tensor(rec.times[frames], dtype=torch.float64)
-        want = positions(scene.notes.take(torch.full((len(frames),), i)), t,
-                         torch.as_tensor(rec.poses[frames, 0, 2], dtype=torch.float32)).numpy()
-        np.testing.assert_allclose(xyz[off[i]:off[i] + count[i]], want, atol=tr["scale"] / 2 + 1e-5)
+        want = positions(
+            scene.notes.take(torch.full((len(frames),), i)),
+            t,
+            torch.as_tensor(rec.poses[frames, 0, 2], dtype=torch.float32),
+        ).numpy()
+        np.testing.assert_allclose(xyz[off[i] : off[i] + count[i]], want, atol=tr["scale"] / 2 + 1e-5)
         # in view from two half jumps before the note's time to AFTER_S after it
         assert rec.times[frames[0]] == pytest.approx(bm.notes.time[i] - 2 * scene.notes.hjd, abs=1 / p["rate"])
         assert rec.times[frames[-1]] == pytest.approx(bm.notes.time[i] + p["tracks"]["after"], abs=1 / p["rate"])
@@ -94,14 +100,14 @@ def test_left_handed_play_is_shown_mirrored_as_torchsaber_judges_it(synthetic):
     want = mirror_poses(resample(rec, 30.0).poses)
     assert p["left_handed"] is True
     np.testing.assert_allclose(q[..., :3] / 1000, want[..., :3], atol=5.1e-4)
-    np.testing.assert_allclose(q[:, 0, 0] / 1000, -resample(rec, 30.0).poses[:, 0, 0], atol=5.1e-4)   # head x
+    np.testing.assert_allclose(q[:, 0, 0] / 1000, -resample(rec, 30.0).poses[:, 0, 0], atol=5.1e-4)  # head x
 
 
 def test_a_play_that_stops_early_still_shows_the_notes_it_missed(synthetic):
     bm = synthetic[0]
     p = build_payload(bm, [ViewerPlay("quitter", standing_play(seconds=5.0))])["plays"][0]
     count = unpack(p["tracks"]["notes"]["count"], np.uint16)
-    assert p["frames"] == 150 and (count > 0).all()          # 5 s of poses; notes up to 12.5 s in view
+    assert p["frames"] == 150 and (count > 0).all()  # 5 s of poses; notes up to 12.5 s in view
     assert p["n_miss"] == len(bm.notes)
 
 
@@ -127,7 +133,7 @@ def test_user_strings_cannot_break_out_of_the_data_block(tmp_path):
     block = re.search(r'<script type="application/json" id="psp-data">(.*?)</script>', html, re.S).group(1)
     data = json.loads(block)
     assert data["map"]["song"] == evil and data["plays"][0]["label"] == evil
-    page = html.replace(block, "")   # nothing fetched: no URL, no script or stylesheet from elsewhere
+    page = html.replace(block, "")  # nothing fetched: no URL, no script or stylesheet from elsewhere
     assert not re.search(r"https?:|//cdn|<(script|link|img)[^>]+(src|href)=|@import|fetch\(|XMLHttpRequest", page)
 
 
@@ -139,6 +145,7 @@ def test_write_viewer_refuses_no_plays_and_leaves_nothing(tmp_path, synthetic):
 
 
 # ---------- psp view ----------
+
 
 def test_cli_view_bad_input_exits_1_and_writes_nothing(tmp_path, capsys):
     mapdir = tmp_path / "map"
@@ -174,12 +181,22 @@ def test_cli_view_real_replays(real_data, tmp_path, capsys):
 def test_cli_view_refuses_replays_of_two_difficulties(real_data, tmp_path):
     out = tmp_path / "v.html"
     replays = real_data / "replays"
-    args = ["view", "--map", str(real_data / "maps" / "bang"), "--replay", str(replays / "bang-normal.bsor"),
-            "--replay", str(replays / "naughty-little-demon-easy.bsor"), "--out", str(out)]
+    args = [
+        "view",
+        "--map",
+        str(real_data / "maps" / "bang"),
+        "--replay",
+        str(replays / "bang-normal.bsor"),
+        "--replay",
+        str(replays / "naughty-little-demon-easy.bsor"),
+        "--out",
+        str(out),
+    ]
     assert main(args) == 1 and not out.exists()
 
 
 # ---------- in a browser ----------
+
 
 def open_page(browser: Chromium, page: Path, fragment: str = ""):
     url = page.resolve().as_uri() + fragment
@@ -215,8 +232,17 @@ def is_blue(c) -> bool:
 
 def click(browser: Chromium, x: float, y: float, to: tuple[float, float] | None = None) -> None:
     def mouse(kind, px, py, buttons):
-        browser.call("Input.dispatchMouseEvent", session=True, type=kind, x=px, y=py, button="left",
-                     buttons=buttons, clickCount=1)
+        browser.call(
+            "Input.dispatchMouseEvent",
+            session=True,
+            type=kind,
+            x=px,
+            y=py,
+            button="left",
+            buttons=buttons,
+            clickCount=1,
+        )
+
     mouse("mousePressed", x, y, 1)
     if to:
         for k in range(1, 6):
@@ -289,8 +315,10 @@ def test_failure_marks_speed_orbit_and_side_by_side(synthetic):
         b.evaluate("const s = document.getElementById('speed'); s.value = '2'; s.dispatchEvent(new Event('change'))")
         assert state(b)["speed"] == 2
         # orbit by dragging the view
-        r = b.evaluate("(() => { const r = document.getElementById('view').getBoundingClientRect();"
-                       " return {x: r.left + r.width / 2, y: r.top + r.height / 2}; })()")
+        r = b.evaluate(
+            "(() => { const r = document.getElementById('view').getBoundingClientRect();"
+            " return {x: r.left + r.width / 2, y: r.top + r.height / 2}; })()"
+        )
         click(b, r["x"], r["y"], to=(r["x"] + 200, r["y"] + 50))
         s2 = state(b)
         assert s2["yaw"] == pytest.approx(200 * 0.006, abs=0.05) and s2["pitch"] > s["pitch"]
@@ -310,8 +338,10 @@ def test_a_well_cut_note_vanishes_at_its_cut_with_its_points(synthetic):
         b.evaluate(f"window.pspViewer.seek({GOOD_NOTE_TIME + 0.01})")
         pre, post = round(70 * res.pre[1]), round(30 * res.post[1])
         acc = round(15 * (1 - min(1.0, res.cut_distance[1] / 0.3)))
-        assert (f"note 1 (blue dot, lane 2, layer 1, 6.000 s) -> good: pre {pre}/70, post {post}/30, "
-                f"accuracy {acc}/15 = {pre + post + acc} points") in state(b)["status"]
+        assert (
+            f"note 1 (blue dot, lane 2, layer 1, 6.000 s) -> good: pre {pre}/70, post {post}/30, "
+            f"accuracy {acc}/15 = {pre + post + acc} points"
+        ) in state(b)["status"]
         assert "cutting: score" in state(b)["status"] and ", 1 good, 0 bad, 6 miss" in state(b)["status"]
 
 
@@ -354,8 +384,11 @@ def test_king_for_a_day_miss_in_the_browser(real_data, tmp_path):
         b.evaluate(f"window.pspViewer.seek({t + 0.01})")
         assert f"note {i} (" in state(b)["status"] and "-> miss (the game: miss)" in state(b)["status"]
         # a good cut's points as TorchSaber rated them: a lone note (nothing else due at its time)
-        j = next(k for k in range(i + 1, len(t_notes)) if res.outcome[k] == 0
-                 and (np.abs(t_notes - t_notes[k]) < 1e-3).sum() == 1)
+        j = next(
+            k
+            for k in range(i + 1, len(t_notes))
+            if res.outcome[k] == 0 and (np.abs(t_notes - t_notes[k]) < 1e-3).sum() == 1
+        )
         b.evaluate(f"window.pspViewer.seek({t_notes[j] + 0.001})")
         pre, post = round(70 * res.pre[j]), round(30 * res.post[j])
         assert f"note {j} (" in state(b)["status"]
@@ -363,6 +396,7 @@ def test_king_for_a_day_miss_in_the_browser(real_data, tmp_path):
 
 
 # ---------- psp playtest --viewer ----------
+
 
 def test_playtest_viewer_shows_weakest_middle_strongest_and_the_report_links_it(tmp_path):
     import pandas as pd
@@ -374,16 +408,42 @@ def test_playtest_viewer_shows_weakest_middle_strongest_and_the_report_links_it(
 
     bm = load_beatmap(write_map(tmp_path / "map"))
     skill = {"a0": 0.9, "a1": 0.1, "a2": 0.5, "a3": 0.3, "a4": 0.7}
-    panel = band_labels(pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()),
-                                      "stratum": [4, 0, 2, 1, 3]}))
+    panel = band_labels(
+        pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()), "stratum": [4, 0, 2, 1, 3]})
+    )
     panel = panel.assign(score=0.0, bombs_hit=0, walls_hit=0, height=1.75)
     recs = {p: standing_play(rate=60.0, head_x=0.1 * k) for k, p in enumerate(skill)}
-    notes = pd.concat([pd.DataFrame({"player_id": p, "band": int(panel.set_index("player_id").loc[p, "band"]),
-                                     "note": np.arange(len(bm.notes)), "time": bm.notes.time, "x": bm.notes.x,
-                                     "y": bm.notes.y, "direction": bm.notes.direction, "failed": True})
-                       for p in skill], ignore_index=True)
-    data = PlaytestData("m", "Viewer test · Expert", "Expert", 16.0, panel, notes, bm.notes.time, 1, 2, beatmap=bm,
-                        trajectories={p: (r.times, r.poses) for p, r in recs.items()})
+    notes = pd.concat(
+        [
+            pd.DataFrame(
+                {
+                    "player_id": p,
+                    "band": int(panel.set_index("player_id").loc[p, "band"]),
+                    "note": np.arange(len(bm.notes)),
+                    "time": bm.notes.time,
+                    "x": bm.notes.x,
+                    "y": bm.notes.y,
+                    "direction": bm.notes.direction,
+                    "failed": True,
+                }
+            )
+            for p in skill
+        ],
+        ignore_index=True,
+    )
+    data = PlaytestData(
+        "m",
+        "Viewer test · Expert",
+        "Expert",
+        16.0,
+        panel,
+        notes,
+        bm.notes.time,
+        1,
+        2,
+        beatmap=bm,
+        trajectories={p: (r.times, r.poses) for p, r in recs.items()},
+    )
     page = write_playtest_viewer(data, {"html": tmp_path / "playtest-m.html", "pdf": tmp_path / "playtest-m.pdf"})
     assert page == tmp_path / "playtest-m-viewer.html"
     payload = json.loads(re.search(r'id="psp-data">(.*?)</script>', page.read_text(), re.S).group(1))
@@ -394,11 +454,15 @@ def test_playtest_viewer_shows_weakest_middle_strongest_and_the_report_links_it(
     texts = [b.text for s in playtest_report(data).sections for b in s.blocks if isinstance(b, Paragraph)]
     assert any("playtest-m-viewer.html#t=" in t for t in texts)
     data.viewer, data.trajectories = "", {}
-    assert not any("viewer" in t for s in playtest_report(data).sections for t in
-                   [b.text for b in s.blocks if isinstance(b, Paragraph)])
+    assert not any(
+        "viewer" in t
+        for s in playtest_report(data).sections
+        for t in [b.text for b in s.blocks if isinstance(b, Paragraph)]
+    )
     with pytest.raises(PspError, match="no trajectories"):
         write_playtest_viewer(data, {"html": tmp_path / "other.html"})
     assert not (tmp_path / "other-viewer.html").exists()
     from psp.cli import build_parser
+
     args = build_parser().parse_args(["playtest", "--workspace", "WS", "--map", "M", "--viewer"])
     assert args.viewer is True

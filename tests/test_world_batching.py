@@ -29,12 +29,13 @@ def _maps(tmp_path, n_songs=2):
 def _items(beatmaps, rng):
     items = []
     for j, bm in enumerate(beatmaps):
-        C = 2 + j                                   # batches of different sizes
+        C = 2 + j  # batches of different sizes
         P = player_arrays(sample_players(C, rng))
         nd = rng.standard_normal((C, len(bm.notes), motion.N_NOTE_DRAWS))
         nd[..., 4] = rng.random((C, len(bm.notes)))
-        items.append((motion.map_geometry(bm), P, nd, rng.random((C, motion.N_PLAY_DRAWS)),
-                      rng.random((C, len(bm.walls)))))
+        items.append(
+            (motion.map_geometry(bm), P, nd, rng.random((C, motion.N_PLAY_DRAWS)), rng.random((C, len(bm.walls))))
+        )
     return items
 
 

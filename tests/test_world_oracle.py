@@ -14,6 +14,7 @@ from generator.world.store import DRAW_STREAM
 @pytest.fixture(scope="module")
 def reader(mini_world):
     from psp.workspace import Workspace
+
     return WorldReader.open(Workspace.at(mini_world).world_paths())
 
 
@@ -44,13 +45,13 @@ def test_frame_shape_and_order(stored, oracle):
 def test_oracle_differs_from_stored_but_correlates(stored, oracle):
     x, y = oracle["score"].to_numpy(), stored["score"].to_numpy()
     assert ORACLE_STREAM != DRAW_STREAM
-    assert np.mean(np.abs(x - y) > 1e-9) > 0.8            # fresh draws: most plays change
-    assert np.corrcoef(x, y)[0, 1] > 0.8                   # measured 0.91-0.92 (seeds 0-2)
+    assert np.mean(np.abs(x - y) > 1e-9) > 0.8  # fresh draws: most plays change
+    assert np.corrcoef(x, y)[0, 1] > 0.8  # measured 0.91-0.92 (seeds 0-2)
     d = pd.DataFrame({"m": stored["map_id"], "x": x, "y": y})
     d = d[d.groupby("m")["m"].transform("size") >= 2]
     xc = d["x"] - d.groupby("m")["x"].transform("mean")
     yc = d["y"] - d.groupby("m")["y"].transform("mean")
-    assert np.corrcoef(xc, yc)[0, 1] > 0.7                  # within maps; measured 0.88-0.89
+    assert np.corrcoef(xc, yc)[0, 1] > 0.7  # within maps; measured 0.88-0.89
 
 
 def test_deterministic_and_independent_of_other_pairs(reader, stored, oracle):
@@ -58,9 +59,10 @@ def test_deterministic_and_independent_of_other_pairs(reader, stored, oracle):
     again = oracle_scores(reader, sub, seed=0)
     np.testing.assert_array_equal(oracle_scores(reader, sub, seed=0)["score"].to_numpy(), again["score"].to_numpy())
     # other pairs in the call change only TorchSaber's float32 batch rounding (measured <= 6e-8), never the draws
-    np.testing.assert_allclose(again["score"].to_numpy(), oracle["score"].to_numpy()[[3, 40, 41, 200]],
-                               rtol=0, atol=1e-6)
-    for i in range(len(sub)):                               # alone, and with batch 1
+    np.testing.assert_allclose(
+        again["score"].to_numpy(), oracle["score"].to_numpy()[[3, 40, 41, 200]], rtol=0, atol=1e-6
+    )
+    for i in range(len(sub)):  # alone, and with batch 1
         alone = oracle_scores(reader, sub.iloc[[i]], seed=0, batch=1)
         assert alone["score"].iloc[0] == pytest.approx(again["score"].iloc[i], abs=1e-6)
     other = oracle_scores(reader, sub, seed=1)

@@ -17,34 +17,66 @@ import numpy as np
 
 from generator.replay.types import NoteEvents, Recording
 
-MISS_NOTE_TIME = 4.0     # the red arrow's song time (note 0)
-UP = np.array([-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])   # controller +z turned to world +y
+MISS_NOTE_TIME = 4.0  # the red arrow's song time (note 0)
+UP = np.array([-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # controller +z turned to world +y
 
 
 def write_map(root: Path, song_name: str = "Viewer test") -> Path:
     """A v3 map folder with one Expert Standard difficulty (see the module doc)."""
     root.mkdir(parents=True, exist_ok=True)
-    info = {"_version": "2.0.0", "_songName": song_name, "_songAuthorName": "psp", "_levelAuthorName": "tests",
-            "_beatsPerMinute": 120, "_difficultyBeatmapSets": [
-                {"_beatmapCharacteristicName": "Standard", "_difficultyBeatmaps": [
-                    {"_difficulty": "Expert", "_beatmapFilename": "E.dat", "_noteJumpMovementSpeed": 16,
-                     "_noteJumpStartBeatOffset": 0}]}]}
-    notes = [{"b": 8, "x": 1, "y": 0, "c": 0, "d": 1, "a": 0}, {"b": 12, "x": 2, "y": 1, "c": 1, "d": 8, "a": 0},
-             {"b": 16, "x": 0, "y": 0, "c": 0, "d": 1, "a": 0}, {"b": 24, "x": 3, "y": 0, "c": 1, "d": 0, "a": 0}]
-    diff = {"version": "3.2.0", "colorNotes": notes, "bombNotes": [{"b": 14, "x": 3, "y": 1}],
-            "obstacles": [{"b": 18, "d": 2, "x": 0, "y": 0, "w": 1, "h": 5},
-                          {"b": 28, "d": 1, "x": 1, "y": 0, "w": 2, "h": 5}],
-            "sliders": [{"b": 16, "c": 0, "x": 0, "y": 0, "d": 1, "mu": 1, "tb": 20, "tx": 1, "ty": 2, "tc": 0,
-                         "tmu": 1, "m": 0}],
-            "burstSliders": [{"b": 24, "x": 3, "y": 0, "c": 1, "d": 0, "tb": 25, "tx": 3, "ty": 2, "sc": 4, "s": 1}],
-            "bpmEvents": []}
+    info = {
+        "_version": "2.0.0",
+        "_songName": song_name,
+        "_songAuthorName": "psp",
+        "_levelAuthorName": "tests",
+        "_beatsPerMinute": 120,
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": "Standard",
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": "Expert",
+                        "_beatmapFilename": "E.dat",
+                        "_noteJumpMovementSpeed": 16,
+                        "_noteJumpStartBeatOffset": 0,
+                    }
+                ],
+            }
+        ],
+    }
+    notes = [
+        {"b": 8, "x": 1, "y": 0, "c": 0, "d": 1, "a": 0},
+        {"b": 12, "x": 2, "y": 1, "c": 1, "d": 8, "a": 0},
+        {"b": 16, "x": 0, "y": 0, "c": 0, "d": 1, "a": 0},
+        {"b": 24, "x": 3, "y": 0, "c": 1, "d": 0, "a": 0},
+    ]
+    diff = {
+        "version": "3.2.0",
+        "colorNotes": notes,
+        "bombNotes": [{"b": 14, "x": 3, "y": 1}],
+        "obstacles": [
+            {"b": 18, "d": 2, "x": 0, "y": 0, "w": 1, "h": 5},
+            {"b": 28, "d": 1, "x": 1, "y": 0, "w": 2, "h": 5},
+        ],
+        "sliders": [
+            {"b": 16, "c": 0, "x": 0, "y": 0, "d": 1, "mu": 1, "tb": 20, "tx": 1, "ty": 2, "tc": 0, "tmu": 1, "m": 0}
+        ],
+        "burstSliders": [{"b": 24, "x": 3, "y": 0, "c": 1, "d": 0, "tb": 25, "tx": 3, "ty": 2, "sc": 4, "s": 1}],
+        "bpmEvents": [],
+    }
     (root / "Info.dat").write_text(json.dumps(info))
     (root / "E.dat").write_text(json.dumps(diff))
     return root
 
 
-def standing_play(seconds: float = 16.0, rate: float = 90.0, sway: float = 0.25, head_x: float = 0.0,
-                  hands_x: float = 1.7, source: str = "synthetic:standing") -> Recording:
+def standing_play(
+    seconds: float = 16.0,
+    rate: float = 90.0,
+    sway: float = 0.25,
+    head_x: float = 0.0,
+    hands_x: float = 1.7,
+    source: str = "synthetic:standing",
+) -> Recording:
     """3-point poses of a player at the centre, sabers up outside the lanes (|x| ≥ 1.5 m: every note box, bomb
     and saber reach stays clear), swaying forward and back."""
     t = np.arange(0.0, seconds, 1.0 / rate)
@@ -53,16 +85,25 @@ def standing_play(seconds: float = 16.0, rate: float = 90.0, sway: float = 0.25,
     poses[:, 0, 6] = 1.0
     for dev, x in ((1, -hands_x), (2, hands_x)):
         phase = np.pi * (dev - 1)
-        poses[:, dev, :3] = np.stack([np.full_like(t, x), 1.0 + 0.1 * np.sin(3 * t + phase),
-                                      sway * np.sin(3 * t + phase)], -1)
-        a = 0.4 * np.sin(3 * t + phase)        # tilt the blade forward and back about x, on top of UP
+        poses[:, dev, :3] = np.stack(
+            [np.full_like(t, x), 1.0 + 0.1 * np.sin(3 * t + phase), sway * np.sin(3 * t + phase)], -1
+        )
+        a = 0.4 * np.sin(3 * t + phase)  # tilt the blade forward and back about x, on top of UP
         tilt = np.stack([np.sin(a / 2), 0 * a, 0 * a, np.cos(a / 2)], -1)
         poses[:, dev, 3:] = quat_mul(tilt, np.broadcast_to(UP, tilt.shape))
-    return Recording(times=t, poses=poses, rate=rate, height=1.75, left_handed=False, events=NoteEvents.empty(),
-                     source=source, metadata={"difficulty": "Expert", "mode": "Standard"})
+    return Recording(
+        times=t,
+        poses=poses,
+        rate=rate,
+        height=1.75,
+        left_handed=False,
+        events=NoteEvents.empty(),
+        source=source,
+        metadata={"difficulty": "Expert", "mode": "Standard"},
+    )
 
 
-GOOD_NOTE_TIME = 6.0     # the blue dot (note 1) that :func:`cutting_play` cuts
+GOOD_NOTE_TIME = 6.0  # the blue dot (note 1) that :func:`cutting_play` cuts
 
 
 def cutting_play(**kw) -> Recording:
@@ -75,13 +116,28 @@ def cutting_play(**kw) -> Recording:
     phi = np.deg2rad(np.interp(t[sel], [GOOD_NOTE_TIME - 0.2, GOOD_NOTE_TIME + 0.2], [90.0, -90.0]))
     poses[sel, 2, :3] = (0.3, 1.375, -0.3)
     poses[sel, 2, 3:] = np.stack([0 * phi, np.sin(phi / 2), 0 * phi, np.cos(phi / 2)], -1)
-    return Recording(times=t, poses=poses, rate=rec.rate, height=rec.height, left_handed=False, events=rec.events,
-                     source=rec.source, metadata=rec.metadata)
+    return Recording(
+        times=t,
+        poses=poses,
+        rate=rec.rate,
+        height=rec.height,
+        left_handed=False,
+        events=rec.events,
+        source=rec.source,
+        metadata=rec.metadata,
+    )
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of xyzw quaternions (..., 4)."""
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        -1,
+    )

@@ -18,7 +18,7 @@ import numpy as np
 from generator.errors import MapError
 
 _MISSING = object()
-INT_LIMIT = 2 ** 31  # lane/layer/colour/direction values must fit in int32 (mapping extensions use ±1000s)
+INT_LIMIT = 2**31  # lane/layer/colour/direction values must fit in int32 (mapping extensions use ±1000s)
 MAX_FILE_BYTES = 256 * 1024 * 1024
 
 
@@ -55,7 +55,7 @@ def load_json(path: Path) -> Any:
 def is_number(v: Any) -> bool:
     """A JSON number that is finite (bools, strings, null, NaN, inf and absurd integers are not)."""
     if type(v) is int:
-        return abs(v) < 10 ** 300
+        return abs(v) < 10**300
     return type(v) is float and math.isfinite(v)
 
 
@@ -116,8 +116,7 @@ def items(d: dict, key: str, file: Path, field: str = "", required: bool = False
     return v
 
 
-def column(rows: list, key: str, file: Path, path: str, kind: str = "number",
-           default: Any = _MISSING) -> np.ndarray:
+def column(rows: list, key: str, file: Path, path: str, kind: str = "number", default: Any = _MISSING) -> np.ndarray:
     """Field ``key`` of every object in ``rows`` as a float64 (kind 'number') or int64 (kind 'int') array.
 
     ``rows`` must already be a list of dicts (see :func:`items`). A missing key takes ``default`` when
@@ -132,8 +131,8 @@ def column(rows: list, key: str, file: Path, path: str, kind: str = "number",
             arr = np.array(vals, dtype=np.float64) if vals else np.zeros(0, dtype=np.float64)
             good = np.isfinite(arr)
             if kind == "int":
-                good &= (np.abs(arr) < INT_LIMIT)
-                good &= (arr == np.floor(np.where(good, arr, 0.0)))
+                good &= np.abs(arr) < INT_LIMIT
+                good &= arr == np.floor(np.where(good, arr, 0.0))
             if good.all():
                 return arr.astype(np.int64) if kind == "int" else arr
     except (KeyError, OverflowError, ValueError, TypeError):

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .types import DIRECTION_ANGLE     # rotation of each cut direction (degrees; its home says which way)
+from .types import DIRECTION_ANGLE  # rotation of each cut direction (degrees; its home says which way)
+
 MAX_CHAIN_SEGMENTS = 512
 MAX_SQUISH = 999.0  # editors cap the squish factor at 999 (ChroMapper)
 
@@ -54,7 +55,7 @@ class RawObjects:
     chains: dict[str, np.ndarray] = field(default_factory=dict)
     # arcs: head beat/x/y/colour, tail beat/x/y (kept as metadata; used to mark arc heads/tails)
     arcs: dict[str, np.ndarray] = field(default_factory=dict)
-    bpm_beats: np.ndarray | None = None   # tempo events in the difficulty file (None: none given)
+    bpm_beats: np.ndarray | None = None  # tempo events in the difficulty file (None: none given)
     bpm_values: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -77,7 +78,7 @@ def expand_chain_links(ch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     nlinks = np.maximum(sc - 1, 0)
     chain = np.repeat(np.arange(n), nlinks)
     starts = np.cumsum(nlinks) - nlinks
-    i = np.arange(chain.shape[0]) - np.repeat(starts, nlinks) + 1          # 1 .. sc-1
+    i = np.arange(chain.shape[0]) - np.repeat(starts, nlinks) + 1  # 1 .. sc-1
     frac = i / np.maximum(sc[chain] - 1, 1)
     beat = ch["hb"][chain] + (ch["tb"][chain] - ch["hb"][chain]) * frac
     p0 = np.stack([ch["hx"], ch["hy"]], axis=-1).astype(np.float64)
@@ -86,15 +87,14 @@ def expand_chain_links(ch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     p1 = p0 + direction_vectors(ch["hd"], ch["ha"]) * (dist / 2.0)[:, None]
     t = (frac * ch["s"][chain])[:, None]
     q0, q1, q2 = p0[chain], p1[chain], p2[chain]
-    pos = (1 - t) ** 2 * q0 + 2 * (1 - t) * t * q1 + t ** 2 * q2
+    pos = (1 - t) ** 2 * q0 + 2 * (1 - t) * t * q1 + t**2 * q2
     tan = 2 * (1 - t) * (q1 - q0) + 2 * t * (q2 - q1)
     angle = np.rad2deg(np.arctan2(tan[:, 0], -tan[:, 1] + 0.0))
     flat = np.hypot(tan[:, 0], tan[:, 1]) < 1e-9  # degenerate curve: keep the head's rotation
     hd = ch["hd"][chain]
     head_angle = DIRECTION_ANGLE[np.where((hd >= 0) & (hd <= 8), hd, 8)] + ch["ha"][chain]
     angle = np.where(flat, head_angle, angle)
-    return {"beat": beat, "pos_x": pos[:, 0], "pos_y": pos[:, 1], "c": ch["c"][chain], "angle": angle,
-            "chain": chain}
+    return {"beat": beat, "pos_x": pos[:, 0], "pos_y": pos[:, 1], "c": ch["c"][chain], "angle": angle, "chain": chain}
 
 
 def none_as_dot(raw: RawObjects) -> None:

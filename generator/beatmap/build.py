@@ -15,11 +15,20 @@ import numpy as np
 
 from generator.errors import MapError
 
-from .info import DifficultyInfo, MapInfo
 from ._raw import RawObjects, expand_chain_links
+from .info import DifficultyInfo, MapInfo
 from .jump import effective_njs, half_jump_beats
-from .types import (KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL, Beatmap, Bombs, ColorNotes,
-                    TempoMap, Walls)
+from .types import (
+    KIND_ARC_HEAD,
+    KIND_CHAIN_HEAD,
+    KIND_CHAIN_LINK,
+    KIND_NORMAL,
+    Beatmap,
+    Bombs,
+    ColorNotes,
+    TempoMap,
+    Walls,
+)
 
 _KEY_DECIMALS = 4  # beats are matched to 1e-4 beat when pairing chain/arc heads with notes
 
@@ -33,14 +42,23 @@ def _note_keys(beat: np.ndarray, x: np.ndarray, y: np.ndarray, c: np.ndarray) ->
 
 def _match(keys: dict, beat, x, y, c) -> list[int]:
     out = []
-    for k in zip(np.round(beat, _KEY_DECIMALS).tolist(), np.asarray(x).tolist(), np.asarray(y).tolist(),
-                 np.asarray(c).tolist()):
+    for k in zip(
+        np.round(beat, _KEY_DECIMALS).tolist(), np.asarray(x).tolist(), np.asarray(y).tolist(), np.asarray(c).tolist()
+    ):
         out.append(keys.get(k, [-1])[0])
     return out
 
 
-def build_beatmap(raw: RawObjects, tempo: TempoMap, info: MapInfo, di: DifficultyInfo, source: Path, *,
-                  audio_length: float | None = None, extra_meta: dict | None = None) -> Beatmap:
+def build_beatmap(
+    raw: RawObjects,
+    tempo: TempoMap,
+    info: MapInfo,
+    di: DifficultyInfo,
+    source: Path,
+    *,
+    audio_length: float | None = None,
+    extra_meta: dict | None = None,
+) -> Beatmap:
     meta: dict = {}
     kind, is_arc_tail = _head_kinds(raw, tempo, meta)
     notes, meta["arc_tail_notes"] = _colour_notes(raw, tempo, kind, is_arc_tail)
@@ -61,19 +79,42 @@ def build_beatmap(raw: RawObjects, tempo: TempoMap, info: MapInfo, di: Difficult
     njs = effective_njs(di.njs, di.difficulty)
     hjb = half_jump_beats(info.bpm, njs, di.offset)
     jd = 2.0 * hjb * 60.0 / info.bpm
-    meta.update({
-        "song_name": info.song_name, "song_sub_name": info.song_sub_name, "song_author": info.song_author,
-        "level_author": info.level_author, "difficulty_label": di.label, "info_file": str(info.info_file),
-        "info_version": info.version, "song_time_offset": info.song_time_offset, "audio_file": info.audio_file,
-        "njs_in_file": di.njs, "left_handed": False,
-    })
+    meta.update(
+        {
+            "song_name": info.song_name,
+            "song_sub_name": info.song_sub_name,
+            "song_author": info.song_author,
+            "level_author": info.level_author,
+            "difficulty_label": di.label,
+            "info_file": str(info.info_file),
+            "info_version": info.version,
+            "song_time_offset": info.song_time_offset,
+            "audio_file": info.audio_file,
+            "njs_in_file": di.njs,
+            "left_handed": False,
+        }
+    )
     meta.update(raw.meta)
     if extra_meta:
         meta.update(extra_meta)
-    return Beatmap(notes=notes, bombs=bombs, walls=walls, tempo=tempo, bpm=float(info.bpm), njs=float(njs),
-                   jump_offset=float(di.offset), half_jump_beats=float(hjb), jump_duration=float(jd),
-                   jump_distance=float(njs * jd), characteristic=di.characteristic, difficulty=di.difficulty,
-                   song_duration=float(song_duration), version=raw.version, source=str(source), metadata=meta)
+    return Beatmap(
+        notes=notes,
+        bombs=bombs,
+        walls=walls,
+        tempo=tempo,
+        bpm=float(info.bpm),
+        njs=float(njs),
+        jump_offset=float(di.offset),
+        half_jump_beats=float(hjb),
+        jump_duration=float(jd),
+        jump_distance=float(njs * jd),
+        characteristic=di.characteristic,
+        difficulty=di.difficulty,
+        song_duration=float(song_duration),
+        version=raw.version,
+        source=str(source),
+        metadata=meta,
+    )
 
 
 def _head_kinds(raw: RawObjects, tempo: TempoMap, meta: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -92,11 +133,19 @@ def _head_kinds(raw: RawObjects, tempo: TempoMap, meta: dict) -> tuple[np.ndarra
                 kind[h] = KIND_ARC_HEAD
         arc_tail_idx = sorted({t for t in tails if t >= 0})
         meta["arcs"] = [
-            {"head_beat": float(a["hb"][i]), "head_x": int(a["hx"][i]), "head_y": int(a["hy"][i]),
-             "color": int(a["c"][i]), "tail_beat": float(a["tb"][i]), "tail_x": int(a["tx"][i]),
-             "tail_y": int(a["ty"][i]), "head_time": float(tempo.to_seconds(a["hb"][i])),
-             "tail_time": float(tempo.to_seconds(a["tb"][i]))}
-            for i in range(a["hb"].shape[0])]
+            {
+                "head_beat": float(a["hb"][i]),
+                "head_x": int(a["hx"][i]),
+                "head_y": int(a["hy"][i]),
+                "color": int(a["c"][i]),
+                "tail_beat": float(a["tb"][i]),
+                "tail_x": int(a["tx"][i]),
+                "tail_y": int(a["ty"][i]),
+                "head_time": float(tempo.to_seconds(a["hb"][i])),
+                "tail_time": float(tempo.to_seconds(a["tb"][i])),
+            }
+            for i in range(a["hb"].shape[0])
+        ]
     if raw.chains and raw.chains["hb"].shape[0]:
         ch = raw.chains
         heads = _match(keys, ch["hb"], ch["hx"], ch["hy"], ch["c"])
@@ -126,9 +175,18 @@ def _colour_notes(raw: RawObjects, tempo: TempoMap, kind: np.ndarray, is_arc_tai
     arc_tail = np.concatenate([is_arc_tail, np.zeros(nl, dtype=bool)])
     time = tempo.to_seconds(beat)
     order = np.lexsort((y, x, time))
-    notes = ColorNotes(time=time[order], beat=beat[order], x=x[order], y=y[order], color=color[order],
-                       direction=direction[order], angle=angle[order], kind=kind[order], pos_x=pos_x[order],
-                       pos_y=pos_y[order])
+    notes = ColorNotes(
+        time=time[order],
+        beat=beat[order],
+        x=x[order],
+        y=y[order],
+        color=color[order],
+        direction=direction[order],
+        angle=angle[order],
+        kind=kind[order],
+        pos_x=pos_x[order],
+        pos_y=pos_y[order],
+    )
     return notes, np.flatnonzero(arc_tail[order]).tolist()
 
 
@@ -141,5 +199,6 @@ def _walls(raw: RawObjects, tempo: TempoMap) -> tuple[Walls, int]:
     wdur = tempo.to_seconds(wb + wd) - wstart
     wx, wy, ww, wh = raw.wall_x[ok], raw.wall_y[ok], raw.wall_w[ok], raw.wall_h[ok]
     order = np.lexsort((wy, wx, wstart))
-    return Walls(time=wstart[order], beat=wb[order], duration=wdur[order], x=wx[order], y=wy[order],
-                 w=ww[order], h=wh[order]), int((~ok).sum())
+    return Walls(
+        time=wstart[order], beat=wb[order], duration=wdur[order], x=wx[order], y=wy[order], w=ww[order], h=wh[order]
+    ), int((~ok).sum())

@@ -24,9 +24,9 @@ class DifficultyInfo:
 
     characteristic: str
     difficulty: str
-    filename: str            # difficulty (beatmap) file, relative to the map folder
-    njs: float               # noteJumpMovementSpeed as written (0 → the game's default)
-    offset: float            # noteJumpStartBeatOffset, beats
+    filename: str  # difficulty (beatmap) file, relative to the map folder
+    njs: float  # noteJumpMovementSpeed as written (0 → the game's default)
+    offset: float  # noteJumpStartBeatOffset, beats
     rank: int | None = None  # _difficultyRank (v2) when present
     label: str | None = None  # custom difficulty label when present
     lightshow_filename: str | None = None  # v4 lightshow file
@@ -48,8 +48,8 @@ class MapInfo:
     song_time_offset: float
     audio_file: str
     difficulties: tuple[DifficultyInfo, ...]
-    audio_data_file: str | None = None     # v4 audio.audioDataFilename (AudioData.dat / BPMInfo.dat)
-    song_duration: float | None = None     # v4 audio.songDuration, seconds
+    audio_data_file: str | None = None  # v4 audio.audioDataFilename (AudioData.dat / BPMInfo.dat)
+    song_duration: float | None = None  # v4 audio.songDuration, seconds
     custom_data: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def characteristics(self) -> list[str]:
@@ -64,16 +64,22 @@ class MapInfo:
         chars = self.characteristics()
         match = [d for d in self.difficulties if d.characteristic.lower() == characteristic.lower()]
         if not match:
-            raise MapError(f"no characteristic {characteristic!r}; this map has {', '.join(chars) or 'none'}",
-                           file=self.info_file, field="characteristic")
+            raise MapError(
+                f"no characteristic {characteristic!r}; this map has {', '.join(chars) or 'none'}",
+                file=self.info_file,
+                field="characteristic",
+            )
         if difficulty is None:
             return max(match, key=lambda d: DIFFICULTIES.index(d.difficulty))
         for d in match:
             if d.difficulty.lower() == str(difficulty).lower():
                 return d
         have = ", ".join(d.difficulty for d in match)
-        raise MapError(f"no difficulty {difficulty!r} in {match[0].characteristic}; it has {have}",
-                       file=self.info_file, field="difficulty")
+        raise MapError(
+            f"no difficulty {difficulty!r} in {match[0].characteristic}; it has {have}",
+            file=self.info_file,
+            field="difficulty",
+        )
 
 
 def is_file(p: Path) -> bool:
@@ -104,8 +110,9 @@ def safe_filename(name: str, info_file: Path, field_path: str) -> str:
     """Reject names that leave the map folder (absolute paths, '..')."""
     pp = PurePath(name.replace("\\", "/"))
     if not name or "\x00" in name or len(name) > 255 or pp.is_absolute() or ".." in pp.parts:
-        raise MapError(f"file name must be a plain name inside the map folder, found {name!r}",
-                       file=info_file, field=field_path)
+        raise MapError(
+            f"file name must be a plain name inside the map folder, found {name!r}", file=info_file, field=field_path
+        )
     return name
 
 
@@ -113,8 +120,7 @@ def _difficulty_name(v: str, info_file: Path, path: str) -> str:
     for d in DIFFICULTIES:
         if v.lower() == d.lower():
             return d
-    raise MapError(f"unknown difficulty {v!r} (expected one of {', '.join(DIFFICULTIES)})",
-                   file=info_file, field=path)
+    raise MapError(f"unknown difficulty {v!r} (expected one of {', '.join(DIFFICULTIES)})", file=info_file, field=path)
 
 
 def _positive_bpm(v: float, info_file: Path, path: str) -> float:
@@ -142,18 +148,21 @@ def _read_v2(f: Path, d: dict) -> MapInfo:
             bp = f"{sp}._difficultyBeatmaps[{di}]"
             cd = b.get("_customData") if isinstance(b.get("_customData"), dict) else {}
             label = cd.get("_difficultyLabel")
-            diffs.append(DifficultyInfo(
-                characteristic=char,
-                difficulty=_difficulty_name(get(b, "_difficulty", f, bp, "str"), f, bp + "._difficulty"),
-                filename=safe_filename(get(b, "_beatmapFilename", f, bp, "str"), f, bp + "._beatmapFilename"),
-                njs=get(b, "_noteJumpMovementSpeed", f, bp, "number", 0.0),
-                offset=get(b, "_noteJumpStartBeatOffset", f, bp, "number", 0.0),
-                rank=get(b, "_difficultyRank", f, bp, "int", None),
-                label=label if isinstance(label, str) else None,
-            ))
+            diffs.append(
+                DifficultyInfo(
+                    characteristic=char,
+                    difficulty=_difficulty_name(get(b, "_difficulty", f, bp, "str"), f, bp + "._difficulty"),
+                    filename=safe_filename(get(b, "_beatmapFilename", f, bp, "str"), f, bp + "._beatmapFilename"),
+                    njs=get(b, "_noteJumpMovementSpeed", f, bp, "number", 0.0),
+                    offset=get(b, "_noteJumpStartBeatOffset", f, bp, "number", 0.0),
+                    rank=get(b, "_difficultyRank", f, bp, "int", None),
+                    label=label if isinstance(label, str) else None,
+                )
+            )
     cd = d.get("_customData") if isinstance(d.get("_customData"), dict) else {}
     return MapInfo(
-        map_dir=f.parent, info_file=f,
+        map_dir=f.parent,
+        info_file=f,
         version=get(d, "_version", f, "", "str", ""),
         song_name=get(d, "_songName", f, "", "str", ""),
         song_sub_name=get(d, "_songSubName", f, "", "str", ""),
@@ -179,16 +188,18 @@ def _read_v4(f: Path, d: dict) -> MapInfo:
         authors = b.get("beatmapAuthors") if isinstance(b.get("beatmapAuthors"), dict) else {}
         mappers = authors.get("mappers") if isinstance(authors.get("mappers"), list) else []
         ls = get(b, "lightshowDataFilename", f, bp, "str", None)
-        diffs.append(DifficultyInfo(
-            characteristic=get(b, "characteristic", f, bp, "str"),
-            difficulty=_difficulty_name(get(b, "difficulty", f, bp, "str"), f, bp + ".difficulty"),
-            filename=safe_filename(get(b, "beatmapDataFilename", f, bp, "str"), f, bp + ".beatmapDataFilename"),
-            njs=get(b, "noteJumpMovementSpeed", f, bp, "number", 0.0),
-            offset=get(b, "noteJumpStartBeatOffset", f, bp, "number", 0.0),
-            label=label if isinstance(label, str) else None,
-            lightshow_filename=ls,
-            mappers=tuple(m for m in mappers if isinstance(m, str)),
-        ))
+        diffs.append(
+            DifficultyInfo(
+                characteristic=get(b, "characteristic", f, bp, "str"),
+                difficulty=_difficulty_name(get(b, "difficulty", f, bp, "str"), f, bp + ".difficulty"),
+                filename=safe_filename(get(b, "beatmapDataFilename", f, bp, "str"), f, bp + ".beatmapDataFilename"),
+                njs=get(b, "noteJumpMovementSpeed", f, bp, "number", 0.0),
+                offset=get(b, "noteJumpStartBeatOffset", f, bp, "number", 0.0),
+                label=label if isinstance(label, str) else None,
+                lightshow_filename=ls,
+                mappers=tuple(m for m in mappers if isinstance(m, str)),
+            )
+        )
     adf = get(audio, "audioDataFilename", f, "audio", "str", None)
     if adf is not None:
         adf = safe_filename(adf, f, "audio.audioDataFilename")
@@ -198,7 +209,8 @@ def _read_v4(f: Path, d: dict) -> MapInfo:
         all_mappers += [m for m in x.mappers if m not in all_mappers]
     cd = d.get("customData") if isinstance(d.get("customData"), dict) else {}
     return MapInfo(
-        map_dir=f.parent, info_file=f,
+        map_dir=f.parent,
+        info_file=f,
         version=get(d, "version", f, "", "str", ""),
         song_name=get(song, "title", f, "song", "str", ""),
         song_sub_name=get(song, "subTitle", f, "song", "str", ""),

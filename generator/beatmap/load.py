@@ -36,23 +36,31 @@ def detect_version(d: dict, f: Path) -> int:
     if "colorNotes" in d or "bombNotes" in d:
         return 3
     found = v if v is not None else v2
-    raise MapError(f"unknown difficulty format (no '_version' 2.x, 'version' 3.x/4.x, found {found!r})",
-                   file=f, field="version")
+    raise MapError(
+        f"unknown difficulty format (no '_version' 2.x, 'version' 3.x/4.x, found {found!r})", file=f, field="version"
+    )
 
 
-def load_beatmap(map_dir: str | Path, difficulty: str | None = None, characteristic: str = "Standard", *,
-                 left_handed: bool = False) -> Beatmap:
+def load_beatmap(
+    map_dir: str | Path, difficulty: str | None = None, characteristic: str = "Standard", *, left_handed: bool = False
+) -> Beatmap:
     """Read one difficulty of the map folder ``map_dir`` (see module docstring)."""
     info = read_info(map_dir)
     di = info.find(difficulty, characteristic)
     if di.characteristic in ROTATING_CHARACTERISTICS:
-        raise MapError(f"{di.characteristic} maps rotate the lanes around the player, which psp does not model",
-                       file=info.info_file, field="characteristic",
-                       hint=f"choose one of: {', '.join(c for c in info.characteristics() if c not in ROTATING_CHARACTERISTICS)}")
+        raise MapError(
+            f"{di.characteristic} maps rotate the lanes around the player, which psp does not model",
+            file=info.info_file,
+            field="characteristic",
+            hint=f"choose one of: {', '.join(c for c in info.characteristics() if c not in ROTATING_CHARACTERISTICS)}",
+        )
     path = info.map_dir / di.filename
     if not is_file(path):
-        raise MapError(f"difficulty file {di.filename!r} named by Info does not exist", file=path,
-                       field=f"{di.characteristic}/{di.difficulty}")
+        raise MapError(
+            f"difficulty file {di.filename!r} named by Info does not exist",
+            file=path,
+            field=f"{di.characteristic}/{di.difficulty}",
+        )
     data = obj(load_json(path), path, "")
     fmt = detect_version(data, path)
     extra: dict = {"format": fmt}
@@ -66,21 +74,26 @@ def load_beatmap(map_dir: str | Path, difficulty: str | None = None, characteris
     if fmt == 4:
         if info.audio_data_file is None:
             if not info.version.startswith("4"):
-                raise MapError("a v4 difficulty file needs a v4 Info.dat (with audio.audioDataFilename)",
-                               file=path, field="version")
+                raise MapError(
+                    "a v4 difficulty file needs a v4 Info.dat (with audio.audioDataFilename)",
+                    file=path,
+                    field="version",
+                )
             tempo, extra["tempo_source"] = TempoMap.constant(info.bpm), "info bpm"
         else:
             apath = info.map_dir / info.audio_data_file
             if not is_file(apath):
-                raise MapError("audio data file named by Info does not exist", file=apath,
-                               field="audio.audioDataFilename")
+                raise MapError(
+                    "audio data file named by Info does not exist", file=apath, field="audio.audioDataFilename"
+                )
             tempo, length, ameta = read_audio_data(apath)
             audio_length = audio_length or length
             extra["tempo_source"] = apath.name
             extra["audio_data"] = ameta
     elif raw.bpm_beats is not None and raw.bpm_beats.shape[0]:
-        tempo = from_bpm_events(info.bpm, raw.bpm_beats, raw.bpm_values, file=path,
-                                field="bpmEvents" if fmt == 3 else "_events")
+        tempo = from_bpm_events(
+            info.bpm, raw.bpm_beats, raw.bpm_values, file=path, field="bpmEvents" if fmt == 3 else "_events"
+        )
         extra["tempo_source"] = "bpmEvents" if fmt == 3 else "_events type 100"
     else:
         tempo, extra["tempo_source"] = TempoMap.constant(info.bpm), "info bpm"

@@ -25,9 +25,18 @@ def mirror(bm: Beatmap) -> Beatmap:
     pos_x = 3.0 - n.pos_x
     nx = 3 - n.x
     order = np.lexsort((n.y, nx, n.time))
-    notes = ColorNotes(time=n.time[order], beat=n.beat[order], x=nx[order], y=n.y[order],
-                       color=(1 - n.color)[order], direction=direction[order], angle=(-n.angle)[order] + 0.0,
-                       kind=n.kind[order], pos_x=pos_x[order], pos_y=n.pos_y[order])
+    notes = ColorNotes(
+        time=n.time[order],
+        beat=n.beat[order],
+        x=nx[order],
+        y=n.y[order],
+        color=(1 - n.color)[order],
+        direction=direction[order],
+        angle=(-n.angle)[order] + 0.0,
+        kind=n.kind[order],
+        pos_x=pos_x[order],
+        pos_y=n.pos_y[order],
+    )
     b = bm.bombs
     bx = 3 - b.x
     order = np.lexsort((b.y, bx, b.time))
@@ -35,8 +44,15 @@ def mirror(bm: Beatmap) -> Beatmap:
     w = bm.walls
     wx = 3 - w.x - (w.w - 1)
     order = np.lexsort((w.y, wx, w.time))
-    walls = Walls(time=w.time[order], beat=w.beat[order], duration=w.duration[order], x=wx[order], y=w.y[order],
-                  w=w.w[order], h=w.h[order])
+    walls = Walls(
+        time=w.time[order],
+        beat=w.beat[order],
+        duration=w.duration[order],
+        x=wx[order],
+        y=w.y[order],
+        w=w.w[order],
+        h=w.h[order],
+    )
     meta = dict(bm.metadata)
     meta["left_handed"] = not bm.metadata.get("left_handed", False)
     if "arc_tail_notes" in meta:  # indices follow the notes through the re-sort

@@ -22,8 +22,9 @@ from ._fields import column, get, items, load_json, obj
 from .types import TempoMap
 
 
-def from_bpm_events(base_bpm: float, beats: np.ndarray, bpms: np.ndarray, *, file: Path | None = None,
-                    field: str = "bpmEvents") -> TempoMap:
+def from_bpm_events(
+    base_bpm: float, beats: np.ndarray, bpms: np.ndarray, *, file: Path | None = None, field: str = "bpmEvents"
+) -> TempoMap:
     """Tempo map from BPM change events (unsorted allowed; at equal beats the later event wins)."""
     beats = np.asarray(beats, dtype=np.float64)
     bpms = np.asarray(bpms, dtype=np.float64)
@@ -55,8 +56,9 @@ def _accumulate(beats: np.ndarray, bpms: np.ndarray, start_seconds: float) -> Te
     return TempoMap(beats, bpms, seconds)
 
 
-def from_regions(si: np.ndarray, ei: np.ndarray, sb: np.ndarray, eb: np.ndarray, frequency: float,
-                 *, file: Path, field: str) -> TempoMap:
+def from_regions(
+    si: np.ndarray, ei: np.ndarray, sb: np.ndarray, eb: np.ndarray, frequency: float, *, file: Path, field: str
+) -> TempoMap:
     """Tempo map from audio regions (samples ↔ beats)."""
     if not frequency > 0:
         raise MapError(f"sample frequency must be > 0, found {frequency!r}", file=file, field="songFrequency")

@@ -18,8 +18,9 @@ from ._fields import check_range, column, get, items
 from ._raw import MAX_CHAIN_SEGMENTS, MAX_SQUISH, RawObjects, none_as_dot
 
 
-def check_notes(c: np.ndarray, d: np.ndarray, f: Path, path: str, ckey: str = "c", dkey: str = "d",
-                rows: np.ndarray | None = None) -> None:
+def check_notes(
+    c: np.ndarray, d: np.ndarray, f: Path, path: str, ckey: str = "c", dkey: str = "d", rows: np.ndarray | None = None
+) -> None:
     """Colour 0/1 and cut direction 0-9 (``rows`` maps positions back to file indices for messages).
 
     9 is the game's ``NoteCutDirection.None``; readers turn it into 8 (any direction), see _raw.py.
@@ -62,19 +63,39 @@ def parse_v3(d: dict, f: Path) -> RawObjects:
     raw.wall_h = column(rows, "h", f, "obstacles", "int")
 
     rows = items(d, "burstSliders", f)
-    ch = {k: column(rows, src, f, "burstSliders", kind) for k, src, kind in (
-        ("hb", "b", "number"), ("hx", "x", "int"), ("hy", "y", "int"), ("c", "c", "int"), ("hd", "d", "int"),
-        ("tb", "tb", "number"), ("tx", "tx", "int"), ("ty", "ty", "int"), ("sc", "sc", "int"),
-        ("s", "s", "number"))}
+    ch = {
+        k: column(rows, src, f, "burstSliders", kind)
+        for k, src, kind in (
+            ("hb", "b", "number"),
+            ("hx", "x", "int"),
+            ("hy", "y", "int"),
+            ("c", "c", "int"),
+            ("hd", "d", "int"),
+            ("tb", "tb", "number"),
+            ("tx", "tx", "int"),
+            ("ty", "ty", "int"),
+            ("sc", "sc", "int"),
+            ("s", "s", "number"),
+        )
+    }
     ch["ha"] = np.zeros_like(ch["hb"])
     check_notes(ch["c"], ch["hd"], f, "burstSliders")
     check_chains(ch["sc"], ch["s"], f, "burstSliders", "sc")
     raw.chains = ch
 
     rows = items(d, "sliders", f)
-    raw.arcs = {k: column(rows, src, f, "sliders", kind) for k, src, kind in (
-        ("hb", "b", "number"), ("hx", "x", "int"), ("hy", "y", "int"), ("c", "c", "int"),
-        ("tb", "tb", "number"), ("tx", "tx", "int"), ("ty", "ty", "int"))}
+    raw.arcs = {
+        k: column(rows, src, f, "sliders", kind)
+        for k, src, kind in (
+            ("hb", "b", "number"),
+            ("hx", "x", "int"),
+            ("hy", "y", "int"),
+            ("c", "c", "int"),
+            ("tb", "tb", "number"),
+            ("tx", "tx", "int"),
+            ("ty", "ty", "int"),
+        )
+    }
 
     rows = items(d, "bpmEvents", f)
     if rows:

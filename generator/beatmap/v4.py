@@ -26,8 +26,9 @@ def _index(rows: list, key: str, n_data: int, f: Path, path: str, data_key: str)
     bad = np.flatnonzero((idx < 0) | (idx >= n_data))
     if bad.size:
         i = int(bad[0])
-        raise MapError(f"index {idx[i]} out of range: {data_key} has {n_data} entries", file=f,
-                       field=f"{path}[{i}].{key}")
+        raise MapError(
+            f"index {idx[i]} out of range: {data_key} has {n_data} entries", file=f, field=f"{path}[{i}].{key}"
+        )
     return idx
 
 
@@ -61,24 +62,43 @@ def parse_v4(d: dict, f: Path) -> RawObjects:
     raw.wall_w, raw.wall_h = ocols["w"][i], ocols["h"][i]
 
     cd = items(d, "chainsData", f)
-    ccols = {k: column(cd, k, f, "chainsData", kind) for k, kind in
-             (("tx", "int"), ("ty", "int"), ("c", "int"), ("s", "number"))}
+    ccols = {
+        k: column(cd, k, f, "chainsData", kind)
+        for k, kind in (("tx", "int"), ("ty", "int"), ("c", "int"), ("s", "number"))
+    }
     rows = items(d, "chains", f)
     hi = _index(rows, "i", len(nd), f, "chains", "colorNotesData")
     ci = _index(rows, "ci", len(cd), f, "chains", "chainsData")
     if rows:
         check_notes(nc[hi], np.zeros_like(hi), f, "chains", ckey="i")
         check_chains(ccols["c"][ci], ccols["s"][ci], f, "chains", "ci", "ci")
-    raw.chains = {"hb": column(rows, "hb", f, "chains"), "tb": column(rows, "tb", f, "chains"),
-                  "hx": nx[hi], "hy": ny[hi], "c": nc[hi], "hd": ndir[hi], "ha": na[hi],
-                  "tx": ccols["tx"][ci], "ty": ccols["ty"][ci], "sc": ccols["c"][ci], "s": ccols["s"][ci]}
+    raw.chains = {
+        "hb": column(rows, "hb", f, "chains"),
+        "tb": column(rows, "tb", f, "chains"),
+        "hx": nx[hi],
+        "hy": ny[hi],
+        "c": nc[hi],
+        "hd": ndir[hi],
+        "ha": na[hi],
+        "tx": ccols["tx"][ci],
+        "ty": ccols["ty"][ci],
+        "sc": ccols["c"][ci],
+        "s": ccols["s"][ci],
+    }
 
     items(d, "arcsData", f)
     rows = items(d, "arcs", f)
     ah = _index(rows, "hi", len(nd), f, "arcs", "colorNotesData")
     at = _index(rows, "ti", len(nd), f, "arcs", "colorNotesData")
-    raw.arcs = {"hb": column(rows, "hb", f, "arcs"), "tb": column(rows, "tb", f, "arcs"),
-                "hx": nx[ah], "hy": ny[ah], "c": nc[ah], "tx": nx[at], "ty": ny[at]}
+    raw.arcs = {
+        "hb": column(rows, "hb", f, "arcs"),
+        "tb": column(rows, "tb", f, "arcs"),
+        "hx": nx[ah],
+        "hy": ny[ah],
+        "c": nc[ah],
+        "tx": nx[at],
+        "ty": ny[at],
+    }
     # note-jump-speed events (v4.1) are not modelled: the Beatmap keeps the Info NJS; count them for callers
     njs_events = d.get("njsEvents")
     raw.meta["njs_events"] = len(njs_events) if isinstance(njs_events, list) else 0

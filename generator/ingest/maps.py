@@ -34,10 +34,10 @@ from generator.beatmap.info import MapInfo, read_info
 from generator.errors import MapError
 
 MAX_ZIP_MEMBERS = 2000
-MAX_ZIP_BYTES = 384 << 20        # uncompressed .dat/.json bytes of one map zip (see the module's docstring)
-MAX_FILE_BYTES = 64 << 20        # one Info/difficulty file, in a zip or a folder
-CHUNK = 1 << 20                  # bytes inflated, hashed or written at a time
-ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate"}   # what BeatSaver zips use
+MAX_ZIP_BYTES = 384 << 20  # uncompressed .dat/.json bytes of one map zip (see the module's docstring)
+MAX_FILE_BYTES = 64 << 20  # one Info/difficulty file, in a zip or a folder
+CHUNK = 1 << 20  # bytes inflated, hashed or written at a time
+ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate"}  # what BeatSaver zips use
 MAX_SCAN_DEPTH = 8
 KEEP_SUFFIXES = (".dat", ".json")
 INFO_NAMES = ("Info.dat", "info.dat")
@@ -47,9 +47,9 @@ INFO_NAMES = ("Info.dat", "info.dat")
 class FoundMap:
     """One map candidate: a folder, or a zip (``origin``) extracted into ``folder``."""
 
-    origin: Path     # what the user gave: the folder or the zip file
-    folder: Path     # a readable map folder (for zips: the extraction)
-    name: str        # readable stem (folder or zip name)
+    origin: Path  # what the user gave: the folder or the zip file
+    folder: Path  # a readable map folder (for zips: the extraction)
+    name: str  # readable stem (folder or zip name)
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,7 @@ class MapEntry:
     origin: Path
     folder: Path
     name: str
-    song_hash: str   # 40 hex digits, upper case
+    song_hash: str  # 40 hex digits, upper case
     info: MapInfo
 
     def files(self) -> list[str]:
@@ -79,8 +79,11 @@ def _check_size(path: Path, field: str | None = None) -> None:
     if not stat.S_ISREG(st.st_mode):
         raise MapError("not a regular file", file=path, field=field)
     if st.st_size > MAX_FILE_BYTES:
-        raise MapError(f"file is {st.st_size / 2**20:.0f} MiB, more than any map's ({MAX_FILE_BYTES >> 20} MiB)",
-                       file=path, field=field)
+        raise MapError(
+            f"file is {st.st_size / 2**20:.0f} MiB, more than any map's ({MAX_FILE_BYTES >> 20} MiB)",
+            file=path,
+            field=field,
+        )
 
 
 def _hash_file(h, path: Path, field: str | None = None) -> None:
@@ -143,7 +146,7 @@ def find_map_inputs(roots: list[Path]) -> tuple[list[Path], list[Path], list[tup
                 dirnames[:] = []
             if any(n in filenames for n in INFO_NAMES):
                 folders.append(d)
-                dirnames[:] = []   # a map folder's subfolders are not maps
+                dirnames[:] = []  # a map folder's subfolders are not maps
             zips.extend(d / f for f in sorted(filenames) if f.lower().endswith(".zip"))
     return list(dict.fromkeys(folders)), list(dict.fromkeys(zips)), bad
 
@@ -177,8 +180,11 @@ def _zip_plan(zf: zipfile.ZipFile, zpath: Path) -> list[tuple[zipfile.ZipInfo, P
     for m in members:
         p = _member_path(m.filename)
         if p is None:
-            raise MapError(f"unsafe zip: member path {m.filename!r} is absolute or escapes the folder",
-                           file=zpath, field=m.filename)
+            raise MapError(
+                f"unsafe zip: member path {m.filename!r} is absolute or escapes the folder",
+                file=zpath,
+                field=m.filename,
+            )
         mode = (m.external_attr >> 16) & 0xFFFF
         if stat.S_ISLNK(mode):
             raise MapError(f"unsafe zip: member {m.filename!r} is a symbolic link", file=zpath, field=m.filename)
@@ -186,15 +192,25 @@ def _zip_plan(zf: zipfile.ZipFile, zpath: Path) -> list[tuple[zipfile.ZipInfo, P
             continue
         key = str(p).lower()
         if key in seen:
-            raise MapError(f"unsafe zip: member {m.filename!r} appears twice (names compared ignoring case)",
-                           file=zpath, field=m.filename)
+            raise MapError(
+                f"unsafe zip: member {m.filename!r} appears twice (names compared ignoring case)",
+                file=zpath,
+                field=m.filename,
+            )
         seen.add(key)
         if m.compress_type not in ZIP_METHODS:
-            raise MapError(f"zip member {m.filename!r} uses compression method {m.compress_type}; map zips use "
-                           "stored or deflate", file=zpath, field=m.filename)
+            raise MapError(
+                f"zip member {m.filename!r} uses compression method {m.compress_type}; map zips use stored or deflate",
+                file=zpath,
+                field=m.filename,
+            )
         if m.file_size > MAX_FILE_BYTES:
-            raise MapError(f"zip member {m.filename!r} inflates to {m.file_size / 2**20:.0f} MiB, more than any "
-                           f"map file's ({MAX_FILE_BYTES >> 20} MiB)", file=zpath, field=m.filename)
+            raise MapError(
+                f"zip member {m.filename!r} inflates to {m.file_size / 2**20:.0f} MiB, more than any "
+                f"map file's ({MAX_FILE_BYTES >> 20} MiB)",
+                file=zpath,
+                field=m.filename,
+            )
         total += m.file_size
         if total > MAX_ZIP_BYTES:
             raise MapError(f"uncompressed map files exceed {MAX_ZIP_BYTES >> 20} MiB: not a map zip", file=zpath)
@@ -205,12 +221,13 @@ def _zip_plan(zf: zipfile.ZipFile, zpath: Path) -> list[tuple[zipfile.ZipInfo, P
 def _extract_member(zf: zipfile.ZipFile, m: zipfile.ZipInfo, out: Path, zpath: Path) -> None:
     """Stream one member into ``out`` in CHUNK pieces, never past its declared size or MAX_FILE_BYTES."""
     limit = min(m.file_size, MAX_FILE_BYTES)
-    try:   # a name too long for the file system; a member that is a folder, or whose folder is a file
+    try:  # a name too long for the file system; a member that is a folder, or whose folder is a file
         out.parent.mkdir(parents=True, exist_ok=True)
         dst = open(out, "xb")
     except OSError as exc:
-        raise MapError(f"zip member {m.filename!r} cannot be extracted ({exc.strerror or exc})",
-                       file=zpath, field=m.filename) from None
+        raise MapError(
+            f"zip member {m.filename!r} cannot be extracted ({exc.strerror or exc})", file=zpath, field=m.filename
+        ) from None
     with dst:
         written = 0
         try:
@@ -218,18 +235,30 @@ def _extract_member(zf: zipfile.ZipFile, m: zipfile.ZipInfo, out: Path, zpath: P
                 while chunk := src.read(CHUNK):
                     written += len(chunk)
                     if written > limit:
-                        raise MapError(f"zip member {m.filename!r} inflates past its declared {m.file_size} "
-                                       "bytes (a zip bomb?)", file=zpath, field=m.filename)
+                        raise MapError(
+                            f"zip member {m.filename!r} inflates past its declared {m.file_size} bytes (a zip bomb?)",
+                            file=zpath,
+                            field=m.filename,
+                        )
                     dst.write(chunk)
         except MapError:
             raise
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError, RuntimeError,
-                zlib.error) as exc:   # RuntimeError: an encrypted member; BadZipFile: a bad CRC, a bomb cut short
-            raise MapError(f"zip member {m.filename!r} cannot be read ({exc})", file=zpath,
-                           field=m.filename) from None
+        except (
+            zipfile.BadZipFile,
+            OSError,
+            ValueError,
+            EOFError,
+            NotImplementedError,
+            RuntimeError,
+            zlib.error,
+        ) as exc:  # RuntimeError: an encrypted member; BadZipFile: a bad CRC, a bomb cut short
+            raise MapError(f"zip member {m.filename!r} cannot be read ({exc})", file=zpath, field=m.filename) from None
     if written != m.file_size:
-        raise MapError(f"zip member {m.filename!r} holds {written} bytes, its header says {m.file_size}",
-                       file=zpath, field=m.filename)
+        raise MapError(
+            f"zip member {m.filename!r} holds {written} bytes, its header says {m.file_size}",
+            file=zpath,
+            field=m.filename,
+        )
 
 
 def extract_zip(zpath: Path, dest: Path) -> Path:
@@ -243,9 +272,10 @@ def extract_zip(zpath: Path, dest: Path) -> Path:
         root = dest.resolve()
         for m, p in plan:
             out = (dest / Path(*p.parts)).resolve()
-            if root != out and root not in out.parents:   # belt and braces after the path check
-                raise MapError(f"unsafe zip: member path {m.filename!r} escapes the folder", file=zpath,
-                               field=m.filename)
+            if root != out and root not in out.parents:  # belt and braces after the path check
+                raise MapError(
+                    f"unsafe zip: member path {m.filename!r} escapes the folder", file=zpath, field=m.filename
+                )
             _extract_member(zf, m, out, zpath)
     for d in [dest] + sorted(p for p in dest.rglob("*") if p.is_dir()):
         if _has_info(d):

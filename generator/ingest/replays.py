@@ -19,9 +19,19 @@ from generator.replay.types import Recording
 REPLAY_SUFFIXES = (".bsor", ".xror")
 # Modifiers that leave what is played and how it is scored as in a normal play (energy and visual only).
 HARMLESS_MODIFIERS = frozenset({"BE", "IF", "DA", "GN"})
-MODIFIER_NAMES = {"FS": "faster song", "SF": "super fast song", "SS": "slower song", "NF": "no fail",
-                  "NB": "no bombs", "NO": "no walls", "NA": "no arrows", "SC": "small notes", "PM": "pro mode",
-                  "SA": "strict angles", "OD": "old dots"}
+MODIFIER_NAMES = {
+    "FS": "faster song",
+    "SF": "super fast song",
+    "SS": "slower song",
+    "NF": "no fail",
+    "NB": "no bombs",
+    "NO": "no walls",
+    "NA": "no arrows",
+    "SC": "small notes",
+    "PM": "pro mode",
+    "SA": "strict angles",
+    "OD": "old dots",
+}
 MAX_SCAN_DEPTH = 8
 
 
@@ -32,7 +42,7 @@ def find_replays(roots: list[Path]) -> tuple[list[Path], list[tuple[Path, str]]]
     for root in roots:
         root = Path(root)
         if root.is_file():
-            found.append(root)   # named explicitly: let the reader decide by its magic bytes
+            found.append(root)  # named explicitly: let the reader decide by its magic bytes
             continue
         if not root.is_dir():
             bad.append((root, "not found"))

@@ -32,9 +32,30 @@ from generator.model.plays import Trajectory
 
 STORE_KIND = "psp-replays"
 STORE_VERSION = 1
-INDEX_COLUMNS = ["file_hash", "file", "format", "player_id", "map_id", "song_hash", "characteristic", "difficulty",
-                 "score", "recorded_score", "game_score_estimate", "n_notes", "n_good", "n_bad", "n_miss",
-                 "bomb_hits", "wall_hits", "good_agreement", "n_frames", "rate", "height", "left_handed"]
+INDEX_COLUMNS = [
+    "file_hash",
+    "file",
+    "format",
+    "player_id",
+    "map_id",
+    "song_hash",
+    "characteristic",
+    "difficulty",
+    "score",
+    "recorded_score",
+    "game_score_estimate",
+    "n_notes",
+    "n_good",
+    "n_bad",
+    "n_miss",
+    "bomb_hits",
+    "wall_hits",
+    "good_agreement",
+    "n_frames",
+    "rate",
+    "height",
+    "left_handed",
+]
 PLAY_ARRAYS = ("times", "poses", "outcome", "recorded", "pre", "post", "swing")
 
 
@@ -51,8 +72,9 @@ def read_play(path: Path) -> dict:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except (OSError, ValueError, KeyError) as exc:
-        raise WorkspaceError(f"unreadable play file ({exc})", file=path,
-                             hint="delete it and its row in plays.csv, then rerun psp ingest") from None
+        raise WorkspaceError(
+            f"unreadable play file ({exc})", file=path, hint="delete it and its row in plays.csv, then rerun psp ingest"
+        ) from None
 
 
 def read_index(path: Path) -> pd.DataFrame:
@@ -84,14 +106,17 @@ class ReplayPlays:
                 raise WorkspaceError("missing ingested-replay table", file=p, hint="run psp ingest --out WS")
         self._index = read_index(self.index_csv)
         if self._index.empty:
-            raise WorkspaceError("the workspace holds no ingested plays", file=self.index_csv,
-                                 hint="run psp ingest with replays that match your maps")
+            raise WorkspaceError(
+                "the workspace holds no ingested plays",
+                file=self.index_csv,
+                hint="run psp ingest with replays that match your maps",
+            )
         self.maps = pd.read_csv(self.maps_csv, dtype={"map_id": str, "folder": str, "song_hash": str})
         self._maps = self.maps.set_index("map_id")
         if self.players_csv is not None and Path(self.players_csv).exists():
             self.players = pd.read_csv(self.players_csv, dtype={"player_id": str})
         else:
-            self.players = (self._index.groupby("player_id", as_index=False)["height"].median())
+            self.players = self._index.groupby("player_id", as_index=False)["height"].median()
         first = self._index.drop_duplicates(["player_id", "map_id"], keep="first")
         self._first = {(r.player_id, r.map_id): r.file_hash for r in first.itertuples()}
 
@@ -105,11 +130,13 @@ class ReplayPlays:
         row = self._maps.loc[map_id]
         return load_beatmap(Path(self.maps_dir) / row["folder"], row["difficulty"], row["characteristic"])
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
-                     every: int = 1) -> list[Trajectory]:
+    def trajectories(
+        self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None, every: int = 1
+    ) -> list[Trajectory]:
         """Recorded plays: every frame is read, whatever ``every`` says (``PlaySource.trajectories``)."""
         # inner import: keeps the store torch-free (psp ingest, psp.mapfeatures): torchsaber.simulate pulls in torch
         from generator.torchsaber.simulate import mirror_poses
+
         out = []
         for p in player_ids:
             key = self._first.get((str(p), map_id))
@@ -117,7 +144,7 @@ class ReplayPlays:
                 raise WorkspaceError(f"player {p} did not play {map_id}", file=self.index_csv, field="player_id")
             d = read_play(play_path(self.plays_dir, key))
             poses = d["poses"].astype(np.float64)
-            if bool(d["left_handed"]):      # as played on the unmirrored map (what TorchSaber scored)
+            if bool(d["left_handed"]):  # as played on the unmirrored map (what TorchSaber scored)
                 poses = mirror_poses(poses)
             out.append(Trajectory(d["times"].astype(np.float64), poses, float(d["height"])))
         return out
@@ -125,6 +152,11 @@ class ReplayPlays:
     def identity(self) -> dict:
         keys = sorted(self._first.values())
         fp = hashlib.sha256("\n".join(keys).encode()).hexdigest()[:16]
-        return {"kind": STORE_KIND, "store_version": STORE_VERSION, "plays": len(keys),
-                "maps": int(self._index["map_id"].nunique()), "players": int(self._index["player_id"].nunique()),
-                "fingerprint": fp}
+        return {
+            "kind": STORE_KIND,
+            "store_version": STORE_VERSION,
+            "plays": len(keys),
+            "maps": int(self._index["map_id"].nunique()),
+            "players": int(self._index["player_id"].nunique()),
+            "fingerprint": fp,
+        }

@@ -14,11 +14,11 @@ from dataclasses import dataclass, fields
 import torch
 
 # object feature widths (gamestate.py builds them; the networks size their input layers from these)
-TIME_PERIODS = (0.1, 0.15, 0.25, 0.4, 0.6, 1.0, 1.6, 2.5, 4.0)   # s: sin/cos codes resolvable to a frame
-TIME_DIM = 1 + 2 * len(TIME_PERIODS)                            # raw Δt + sin/cos per period
-NOTE_DIM = TIME_DIM + 12        # lane, layer, colour (2), cut vector (2), dot, angle, kind (4)
-BOMB_DIM = TIME_DIM + 2         # lane, layer
-WALL_DIM = TIME_DIM + 6         # lane, layer, width, height, duration, Δt of the end
+TIME_PERIODS = (0.1, 0.15, 0.25, 0.4, 0.6, 1.0, 1.6, 2.5, 4.0)  # s: sin/cos codes resolvable to a frame
+TIME_DIM = 1 + 2 * len(TIME_PERIODS)  # raw Δt + sin/cos per period
+NOTE_DIM = TIME_DIM + 12  # lane, layer, colour (2), cut vector (2), dot, angle, kind (4)
+BOMB_DIM = TIME_DIM + 2  # lane, layer
+WALL_DIM = TIME_DIM + 6  # lane, layer, width, height, duration, Δt of the end
 
 
 @dataclass(frozen=True)
@@ -32,14 +32,14 @@ class GameState:
     walls: torch.Tensor
     walls_mask: torch.Tensor
 
-    def to(self, device) -> "GameState":
+    def to(self, device) -> GameState:
         return GameState(*(getattr(self, f.name).to(device) for f in fields(self)))
 
-    def index(self, idx: torch.Tensor) -> "GameState":
+    def index(self, idx: torch.Tensor) -> GameState:
         return GameState(*(getattr(self, f.name)[idx] for f in fields(self)))
 
     @staticmethod
-    def from_arrays(arrays: dict) -> "GameState":
+    def from_arrays(arrays: dict) -> GameState:
         """From ``gamestate.gather``'s numpy arrays (same field names)."""
         return GameState(*(torch.from_numpy(arrays[f.name]) for f in fields(GameState)))
 
@@ -48,21 +48,21 @@ class GameState:
 class Batch:
     """One step's items. B items, E exemplars in all. float32 unless said."""
 
-    history: torch.Tensor        # (B, H, 27) raw features of the committed keyframes before the chunk
-    game: GameState              # objects ahead of each chunk's first keyframe
-    ex_history: torch.Tensor     # (E, H, 27)
-    ex_chunk: torch.Tensor       # (E, T, 27)
-    ex_game: GameState           # (E, …) objects ahead of each exemplar chunk
-    ex_item: torch.Tensor        # (E,) int64 item of each exemplar, non-decreasing
-    n_ref: torch.Tensor          # (B,) int64 exemplars per item
-    target: torch.Tensor | None = None   # (B, T, 27) the true chunk (None when sampling)
-    ex_player: torch.Tensor | None = None   # (E,) int64 player of each exemplar (training: the style contrast)
+    history: torch.Tensor  # (B, H, 27) raw features of the committed keyframes before the chunk
+    game: GameState  # objects ahead of each chunk's first keyframe
+    ex_history: torch.Tensor  # (E, H, 27)
+    ex_chunk: torch.Tensor  # (E, T, 27)
+    ex_game: GameState  # (E, …) objects ahead of each exemplar chunk
+    ex_item: torch.Tensor  # (E,) int64 item of each exemplar, non-decreasing
+    n_ref: torch.Tensor  # (B,) int64 exemplars per item
+    target: torch.Tensor | None = None  # (B, T, 27) the true chunk (None when sampling)
+    ex_player: torch.Tensor | None = None  # (E,) int64 player of each exemplar (training: the style contrast)
 
     @property
     def size(self) -> int:
         return int(self.history.shape[0])
 
-    def to(self, device) -> "Batch":
+    def to(self, device) -> Batch:
         moved = {}
         for f in fields(self):
             v = getattr(self, f.name)

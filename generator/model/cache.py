@@ -58,20 +58,20 @@ def play_roles(plays: pd.DataFrame, main: pd.DataFrame, holdout_players, holdout
 class PlayCache:
     """Keyframes of P plays and the objects of M maps. Play p's keyframes are ``keyframes[kf_off[p]:kf_off[p+1]]``."""
 
-    keyframes: np.ndarray     # (ΣK, 27) float16
-    kf_off: np.ndarray        # (P+1,) int64
-    t0: np.ndarray            # (P,) float64 song time of each play's keyframe 0
-    player: np.ndarray        # (P,) int32 index into player_ids
-    map: np.ndarray           # (P,) int32 index into map_ids (= the object table's map index)
-    role: np.ndarray          # (P,) int8 index into ROLES
-    score: np.ndarray         # (P,) float64
-    player_ids: np.ndarray    # (n_players,) str
-    map_ids: np.ndarray       # (M,) str
+    keyframes: np.ndarray  # (ΣK, 27) float16
+    kf_off: np.ndarray  # (P+1,) int64
+    t0: np.ndarray  # (P,) float64 song time of each play's keyframe 0
+    player: np.ndarray  # (P,) int32 index into player_ids
+    map: np.ndarray  # (P,) int32 index into map_ids (= the object table's map index)
+    role: np.ndarray  # (P,) int8 index into ROLES
+    score: np.ndarray  # (P,) float64
+    player_ids: np.ndarray  # (n_players,) str
+    map_ids: np.ndarray  # (M,) str
     objects: ObjectTable
-    mean: np.ndarray          # (27,) float64 over the train plays' keyframes
-    std: np.ndarray           # (27,)
+    mean: np.ndarray  # (27,) float64 over the train plays' keyframes
+    std: np.ndarray  # (27,)
     stride: int
-    identity: dict            # the source's identity, the split's fingerprint, the cache version
+    identity: dict  # the source's identity, the split's fingerprint, the cache version
 
     @property
     def n_plays(self) -> int:
@@ -105,21 +105,33 @@ def _call_unit(args):
     return _map_unit(*args)
 
 
-def build_cache(source: PlaySource, roles: pd.DataFrame, identity: dict, stride: int = 4, workers: int = 1,
-                progress: bool = True, maps_per_unit: int = 24) -> PlayCache:
+def build_cache(
+    source: PlaySource,
+    roles: pd.DataFrame,
+    identity: dict,
+    stride: int = 4,
+    workers: int = 1,
+    progress: bool = True,
+    maps_per_unit: int = 24,
+) -> PlayCache:
     """Keyframe every play of ``roles`` (player_id, map_id, score, role) and table every map they use."""
     from tqdm.auto import tqdm
 
     if not len(roles):
-        raise ModelError("no plays to train or validate on", field="plays",
-                         hint="the workspace's plays and its split share no (player, map) pair")
+        raise ModelError(
+            "no plays to train or validate on",
+            field="plays",
+            hint="the workspace's plays and its split share no (player, map) pair",
+        )
     if not (roles["role"] == "train").any():
         raise ModelError("the split leaves no training plays (its main rows match no stored play)", field="main")
     roles = roles.sort_values(["map_id", "player_id"], kind="stable").reset_index(drop=True)
     map_ids = np.array(sorted(roles["map_id"].unique()))
     groups = roles.groupby("map_id", sort=True)["player_id"].apply(list)
-    units = [(source, list(map_ids[i:i + maps_per_unit]), [groups[m] for m in map_ids[i:i + maps_per_unit]], stride)
-             for i in range(0, len(map_ids), maps_per_unit)]
+    units = [
+        (source, list(map_ids[i : i + maps_per_unit]), [groups[m] for m in map_ids[i : i + maps_per_unit]], stride)
+        for i in range(0, len(map_ids), maps_per_unit)
+    ]
     results = []
     bar = tqdm(total=len(roles), desc="keyframes", unit="play", disable=not progress)
     if workers <= 1 or len(units) <= 1:
@@ -128,6 +140,7 @@ def build_cache(source: PlaySource, roles: pd.DataFrame, identity: dict, stride:
             bar.update(sum(len(p) for p in u[2]))
     else:
         import multiprocessing as mp
+
         with mp.get_context("fork").Pool(workers, initializer=_one_thread) as pool:
             for u, r in zip(units, pool.imap(_call_unit, units)):
                 results.append(r)
@@ -141,18 +154,28 @@ def build_cache(source: PlaySource, roles: pd.DataFrame, identity: dict, stride:
     player_ids = np.array(sorted(roles["player_id"].unique()))
     role = roles["role"].map({r: i for i, r in enumerate(ROLES)}).to_numpy(np.int8)
     train_rows = np.concatenate([np.arange(kf_off[p], kf_off[p + 1], STATS_STEP) for p in np.flatnonzero(role == 0)])
-    sample = keyframes[train_rows].astype(np.float64)     # every STATS_STEP-th keyframe: stats to < 1 %, 1/8 the memory
-    return PlayCache(keyframes=keyframes, kf_off=kf_off, t0=np.array([p[0] for p in plays]),
-                     player=np.searchsorted(player_ids, roles["player_id"].to_numpy(str)).astype(np.int32),
-                     map=np.searchsorted(map_ids, roles["map_id"].to_numpy(str)).astype(np.int32), role=role,
-                     score=roles["score"].to_numpy(np.float64), player_ids=player_ids, map_ids=map_ids,
-                     objects=object_table(beatmaps), mean=sample.mean(0),
-                     std=np.maximum(sample.std(0), STD_FLOOR), stride=int(stride),
-                     identity=cache_identity(identity, stride))
+    sample = keyframes[train_rows].astype(np.float64)  # every STATS_STEP-th keyframe: stats to < 1 %, 1/8 the memory
+    return PlayCache(
+        keyframes=keyframes,
+        kf_off=kf_off,
+        t0=np.array([p[0] for p in plays]),
+        player=np.searchsorted(player_ids, roles["player_id"].to_numpy(str)).astype(np.int32),
+        map=np.searchsorted(map_ids, roles["map_id"].to_numpy(str)).astype(np.int32),
+        role=role,
+        score=roles["score"].to_numpy(np.float64),
+        player_ids=player_ids,
+        map_ids=map_ids,
+        objects=object_table(beatmaps),
+        mean=sample.mean(0),
+        std=np.maximum(sample.std(0), STD_FLOOR),
+        stride=int(stride),
+        identity=cache_identity(identity, stride),
+    )
 
 
 def _one_thread():
     import torch
+
     torch.set_num_threads(1)
 
 
@@ -181,10 +204,13 @@ def load_cache(path: str | Path) -> PlayCache:
         with np.load(path, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
         meta = json.loads(str(a.pop("meta")))
-        objects = ObjectTable(*(KindRows(**{f.name: a.pop(f"{kind}.{f.name}") for f in fields(KindRows)})
-                                for kind in _KINDS))
-        return PlayCache(**{k: a[k] for k in _PLAIN}, objects=objects, stride=int(meta["stride"]),
-                         identity=meta["identity"])
+        objects = ObjectTable(
+            *(KindRows(**{f.name: a.pop(f"{kind}.{f.name}") for f in fields(KindRows)}) for kind in _KINDS)
+        )
+        return PlayCache(
+            **{k: a[k] for k in _PLAIN}, objects=objects, stride=int(meta["stride"]), identity=meta["identity"]
+        )
     except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise ModelError(f"unreadable training cache ({exc})", file=path,
-                         hint="delete it; `psp train-generator` rebuilds it") from None
+        raise ModelError(
+            f"unreadable training cache ({exc})", file=path, hint="delete it; `psp train-generator` rebuilds it"
+        ) from None

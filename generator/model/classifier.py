@@ -26,13 +26,13 @@ TOP_K = tuple(range(1, 11))
 
 @dataclass(frozen=True)
 class ClassifierConfig:
-    length: int = 16          # keyframes per segment (≈ 1.07 s at 15 Hz)
+    length: int = 16  # keyframes per segment (≈ 1.07 s at 15 Hz)
     d_model: int = 64
     layers: int = 2
     heads: int = 4
     ff: int = 128
     dropout: float = 0.1
-    hidden: int = 128         # the MLP head's width
+    hidden: int = 128  # the MLP head's width
     steps: int = 800
     batch: int = 128
     lr: float = 2e-3
@@ -47,11 +47,12 @@ def segments(keyframes: np.ndarray, length: int, stride: int | None = None) -> n
     if len(kf) < length:
         return np.zeros((0, length, kf.shape[-1]), np.float32)
     starts = np.arange(0, len(kf) - length + 1, stride)
-    return np.stack([kf[s:s + length] for s in starts])
+    return np.stack([kf[s : s + length] for s in starts])
 
 
-def play_segments(plays: Iterable[np.ndarray], length: int, stride: int | None = None,
-                  cap: int | None = None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def play_segments(
+    plays: Iterable[np.ndarray], length: int, stride: int | None = None, cap: int | None = None, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Segments of several plays and the index of the play each came from; ``cap`` keeps at most that many
     segments a play (drawn for ``seed``)."""
     rng = np.random.default_rng(seed)
@@ -79,22 +80,25 @@ class PlayerClassifier(nn.Module):
         self.token = nn.Sequential(nn.Linear(n_features, d), nn.GELU(), nn.Linear(d, d))
         self.readout = nn.Parameter(torch.zeros(1, 1, d))
         self.position = nn.Parameter(0.02 * torch.randn(1, cfg.length + 1, d))
-        layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu", batch_first=True,
-                                           norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            d, cfg.heads, cfg.ff, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
         self.stack = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(d)
-        self.head = nn.Sequential(nn.Linear(d, cfg.hidden), nn.GELU(), nn.Dropout(cfg.dropout),
-                                  nn.Linear(cfg.hidden, n_classes))
+        self.head = nn.Sequential(
+            nn.Linear(d, cfg.hidden), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(cfg.hidden, n_classes)
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = (x - self.mean) / self.std                                                  # (B, L, F)
-        tok = torch.cat([self.readout.expand(len(x), -1, -1), self.token(x)], dim=1)   # (B, 1 + L, d)
-        y = self.stack(tok + self.position[:, :tok.shape[1]])
-        return self.head(self.norm(y[:, 0]))                                           # (B, n_classes)
+        x = (x - self.mean) / self.std  # (B, L, F)
+        tok = torch.cat([self.readout.expand(len(x), -1, -1), self.token(x)], dim=1)  # (B, 1 + L, d)
+        y = self.stack(tok + self.position[:, : tok.shape[1]])
+        return self.head(self.norm(y[:, 0]))  # (B, n_classes)
 
 
-def train_classifier(segs: np.ndarray, labels: np.ndarray, cfg: ClassifierConfig = ClassifierConfig(),
-                     n_classes: int | None = None) -> PlayerClassifier:
+def train_classifier(
+    segs: np.ndarray, labels: np.ndarray, cfg: ClassifierConfig = ClassifierConfig(), n_classes: int | None = None
+) -> PlayerClassifier:
     """Fit a classifier of ``labels`` (0…n_classes−1) on segments (N, L, F): AdamW, warm-up + cosine, seeded."""
     segs = np.asarray(segs, np.float32)
     labels = np.asarray(labels, np.int64)
@@ -109,7 +113,8 @@ def train_classifier(segs: np.ndarray, labels: np.ndarray, cfg: ClassifierConfig
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         warm = max(1, cfg.steps // 20)
         sched = torch.optim.lr_scheduler.LambdaLR(
-            opt, lambda s: min(1.0, (s + 1) / warm) * 0.5 * (1 + np.cos(np.pi * min(1.0, s / max(1, cfg.steps)))))
+            opt, lambda s: min(1.0, (s + 1) / warm) * 0.5 * (1 + np.cos(np.pi * min(1.0, s / max(1, cfg.steps))))
+        )
         rng = np.random.default_rng(cfg.seed)
         x, y = torch.from_numpy(segs), torch.from_numpy(labels)
         model.train()
@@ -132,7 +137,7 @@ def predict_logits(model: PlayerClassifier, segs: np.ndarray, batch: int = 512) 
     x = torch.from_numpy(np.asarray(segs, np.float32))
     if not len(x):
         return np.zeros((0, model.n_classes), np.float32)
-    return torch.cat([model(x[i:i + batch]) for i in range(0, len(x), batch)]).numpy()
+    return torch.cat([model(x[i : i + batch]) for i in range(0, len(x), batch)]).numpy()
 
 
 def topk_accuracy(logits: np.ndarray, labels: np.ndarray, ks: Iterable[int] = TOP_K) -> dict[int, float]:

@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from generator.errors import ModelError
 
-FEATURE_DIM = 27     # per keyframe: head xyz + 6-D, left (rel. head) xyz + 6-D, right xyz + 6-D
+FEATURE_DIM = 27  # per keyframe: head xyz + 6-D, left (rel. head) xyz + 6-D, right xyz + 6-D
 N_DEVICES = 3
 
 
@@ -46,41 +46,56 @@ N_DEVICES = 3
 class ModelConfig:
     preset: str = "cpu"
     # motion
-    stride: int = 4                 # 60 Hz frames between keyframes (15 Hz keyframes)
-    history: int = 2                # keyframes of committed motion the networks see
-    chunk: int = 16                 # keyframes a network call generates (64 frames, 1.07 s)
-    device_tokens: bool = False     # True: one 9-D token per device and keyframe (paper); False: one 27-D token
+    stride: int = 4  # 60 Hz frames between keyframes (15 Hz keyframes)
+    history: int = 2  # keyframes of committed motion the networks see
+    chunk: int = 16  # keyframes a network call generates (64 frames, 1.07 s)
+    device_tokens: bool = False  # True: one 9-D token per device and keyframe (paper); False: one 27-D token
     # game state: objects whose time-to-arrival lies in (lookahead_lo, lookahead_hi] s of the chunk's first keyframe
     max_notes: int = 20
     max_bombs: int = 20
     max_walls: int = 20
     lookahead_lo: float = -0.1
     lookahead_hi: float = 2.0
-    max_ref: int = 5                # style exemplars per item (0…max_ref drawn per training item)
+    max_ref: int = 5  # style exemplars per item (0…max_ref drawn per training item)
     # networks
-    d_model: int = 128              # motion VAE and style encoder width
-    d_game: int = 128               # game encoder width
+    d_model: int = 128  # motion VAE and style encoder width
+    d_game: int = 128  # game encoder width
     n_heads: int = 4
-    ff_mult: int = 2                # feed-forward width = ff_mult × width
-    vae_layers: int = 2             # encoder and decoder each
+    ff_mult: int = 2  # feed-forward width = ff_mult × width
+    vae_layers: int = 2  # encoder and decoder each
     game_layers: int = 2
     style_layers: int = 1
-    codes: int = 64                 # C categorical channels
-    code_dim: int = 8               # D categories per channel
+    codes: int = 64  # C categorical channels
+    code_dim: int = 8  # D categories per channel
     # loss
-    jsd_weight: float = 1e-4        # λ of the JSD between encoder and game-encoder distributions (released code)
-    tau: float = 1.0                # Gumbel-softmax temperature (released code: fixed 1)
-    style_weight: float = 0.5       # weight of the style contrast (same-player exemplars together; 0 = off)
+    jsd_weight: float = 1e-4  # λ of the JSD between encoder and game-encoder distributions (released code)
+    tau: float = 1.0  # Gumbel-softmax temperature (released code: fixed 1)
+    style_weight: float = 0.5  # weight of the style contrast (same-player exemplars together; 0 = off)
     style_temperature: float = 0.1  # its softmax temperature over cosine similarities
-    clip_norm: float = 5.0          # normalised features are clipped to ±clip_norm (released code)
+    clip_norm: float = 5.0  # normalised features are clipped to ±clip_norm (released code)
 
     @property
     def window_frames(self) -> int:
         return self.chunk * self.stride
 
-    def validate(self) -> "ModelConfig":
-        for f in ("stride", "history", "chunk", "max_notes", "max_bombs", "max_walls", "d_model", "d_game",
-                  "n_heads", "ff_mult", "vae_layers", "game_layers", "style_layers", "codes", "code_dim"):
+    def validate(self) -> ModelConfig:
+        for f in (
+            "stride",
+            "history",
+            "chunk",
+            "max_notes",
+            "max_bombs",
+            "max_walls",
+            "d_model",
+            "d_game",
+            "n_heads",
+            "ff_mult",
+            "vae_layers",
+            "game_layers",
+            "style_layers",
+            "codes",
+            "code_dim",
+        ):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ModelError(f"expected a positive integer, got {v!r}", field=f)
@@ -97,7 +112,7 @@ class ModelConfig:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> "ModelConfig":
+    def from_dict(d: dict) -> ModelConfig:
         known = {f.name for f in fields(ModelConfig)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -108,14 +123,14 @@ class ModelConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     batch: int = 128
-    lr: float = 1e-3                # peak rate: a few thousand CPU steps, not the released 5e-5 × 10⁶ GPU steps
+    lr: float = 1e-3  # peak rate: a few thousand CPU steps, not the released 5e-5 × 10⁶ GPU steps
     warmup_steps: int = 200
-    min_lr_ratio: float = 0.05      # cosine decay ends at lr × this
+    min_lr_ratio: float = 0.05  # cosine decay ends at lr × this
     weight_decay: float = 1e-4
-    grad_clip: float = 1.0          # per network (VAE, game encoder, style encoder), as the released code
+    grad_clip: float = 1.0  # per network (VAE, game encoder, style encoder), as the released code
     ema_half_life: float = 20000.0  # samples; the EMA weights are the ones evaluated and used for rollouts
     checkpoint_seconds: float = 60.0
-    val_items: int = 600            # held-out chunks for validation
+    val_items: int = 600  # held-out chunks for validation
     val_candidates: int = 32
 
     def to_dict(self) -> dict:
@@ -123,15 +138,28 @@ class TrainConfig:
 
 
 MODEL_PRESETS = {
-    "micro": ModelConfig(preset="micro", d_model=32, d_game=32, n_heads=2, vae_layers=1, game_layers=1,
-                         codes=16, code_dim=4),
+    "micro": ModelConfig(
+        preset="micro", d_model=32, d_game=32, n_heads=2, vae_layers=1, game_layers=1, codes=16, code_dim=4
+    ),
     "cpu": ModelConfig(preset="cpu"),
-    "paper": ModelConfig(preset="paper", device_tokens=True, d_model=128, d_game=1024, n_heads=4, ff_mult=1,
-                         vae_layers=4, game_layers=4, style_layers=1, codes=128, code_dim=8),
+    "paper": ModelConfig(
+        preset="paper",
+        device_tokens=True,
+        d_model=128,
+        d_game=1024,
+        n_heads=4,
+        ff_mult=1,
+        vae_layers=4,
+        game_layers=4,
+        style_layers=1,
+        codes=128,
+        code_dim=8,
+    ),
 }
 TRAIN_PRESETS = {
-    "micro": TrainConfig(batch=16, warmup_steps=5, checkpoint_seconds=1e9, val_items=24, val_candidates=4,
-                         ema_half_life=200.0),
+    "micro": TrainConfig(
+        batch=16, warmup_steps=5, checkpoint_seconds=1e9, val_items=24, val_candidates=4, ema_half_life=200.0
+    ),
     "cpu": TrainConfig(),
     "paper": TrainConfig(batch=512, lr=2e-4, warmup_steps=2000, ema_half_life=500_000.0),
 }

@@ -76,9 +76,11 @@ def init_distributed(device: str) -> Dist:
     """Join the process group ``torchrun`` set up (env:// rendezvous); an error when not under torchrun."""
     missing = [k for k in TORCHRUN_ENV if k not in os.environ]
     if missing:
-        raise ModelError(f"--distributed needs the environment torchrun sets ({', '.join(missing)} missing)",
-                         field="--distributed",
-                         hint="launch with: torchrun --nproc-per-node N $(which psp) train-generator ... --distributed")
+        raise ModelError(
+            f"--distributed needs the environment torchrun sets ({', '.join(missing)} missing)",
+            field="--distributed",
+            hint="launch with: torchrun --nproc-per-node N $(which psp) train-generator ... --distributed",
+        )
     dist = Dist(int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"]), int(os.environ["LOCAL_RANK"]))
     if not torch.distributed.is_initialized():
         if device.startswith("cuda"):

@@ -23,8 +23,8 @@ from generator.beatmap.types import Beatmap
 from .batch import BOMB_DIM, NOTE_DIM, TIME_PERIODS, WALL_DIM
 from .config import ModelConfig
 
-N_KINDS = 4      # KIND_NORMAL, CHAIN_HEAD, CHAIN_LINK, ARC_HEAD
-MAP_KEY_STRIDE = 1e5   # s; longer than any song (maps of over a day are refused by the readers long before)
+N_KINDS = 4  # KIND_NORMAL, CHAIN_HEAD, CHAIN_LINK, ARC_HEAD
+MAP_KEY_STRIDE = 1e5  # s; longer than any song (maps of over a day are refused by the readers long before)
 
 
 def time_code(dt: np.ndarray) -> np.ndarray:
@@ -44,20 +44,29 @@ def note_static(bm: Beatmap) -> np.ndarray:
     kind[np.arange(k), np.clip(np.asarray(n.kind), 0, N_KINDS - 1)] = 1.0
     cut = direction_vectors(np.asarray(n.direction), np.asarray(n.angle, np.float64)) if k else np.zeros((0, 2))
     dot = ~((np.asarray(n.direction) >= 0) & (np.asarray(n.direction) <= 7))
-    return np.column_stack([(np.asarray(n.pos_x, np.float64) - 1.5) / 1.5, np.asarray(n.pos_y, np.float64) - 1.0,
-                            color, cut, dot.astype(np.float64), np.asarray(n.angle, np.float64) / 45.0, kind])
+    return np.column_stack(
+        [
+            (np.asarray(n.pos_x, np.float64) - 1.5) / 1.5,
+            np.asarray(n.pos_y, np.float64) - 1.0,
+            color,
+            cut,
+            dot.astype(np.float64),
+            np.asarray(n.angle, np.float64) / 45.0,
+            kind,
+        ]
+    )
 
 
 @dataclass(frozen=True)
 class KindRows:
     """One object kind over many maps: rows of map m are ``off[m]:off[m+1]``, sorted by ``time``."""
 
-    time: np.ndarray      # (R,) float64 song seconds (walls: start)
-    static: np.ndarray    # (R, S) float32 time-free features
-    end: np.ndarray       # (R,) float64 end time (= time for notes and bombs)
-    off: np.ndarray       # (M+1,) int64
-    reach: np.ndarray     # (M,) float64 longest end − time in the map (how far back a window must look)
-    key: np.ndarray       # (R,) float64 map index × MAP_KEY_STRIDE + time: one sorted search key for all maps
+    time: np.ndarray  # (R,) float64 song seconds (walls: start)
+    static: np.ndarray  # (R, S) float32 time-free features
+    end: np.ndarray  # (R,) float64 end time (= time for notes and bombs)
+    off: np.ndarray  # (M+1,) int64
+    reach: np.ndarray  # (M,) float64 longest end − time in the map (how far back a window must look)
+    key: np.ndarray  # (R,) float64 map index × MAP_KEY_STRIDE + time: one sorted search key for all maps
 
 
 @dataclass(frozen=True)
@@ -78,8 +87,7 @@ def _kind_rows(times, statics, ends) -> KindRows:
     cat = lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape)  # noqa: E731
     time = cat(times, (0,)).astype(np.float64)
     key = np.repeat(np.arange(len(counts), dtype=np.float64), counts) * MAP_KEY_STRIDE + time
-    return KindRows(time, cat(statics, (0, 0)).astype(np.float32), cat(ends, (0,)).astype(np.float64), off, reach,
-                    key)
+    return KindRows(time, cat(statics, (0, 0)).astype(np.float32), cat(ends, (0,)).astype(np.float64), off, reach, key)
 
 
 def object_table(beatmaps: list[Beatmap]) -> ObjectTable:
@@ -91,17 +99,32 @@ def object_table(beatmaps: list[Beatmap]) -> ObjectTable:
         ns.append(note_static(bm)[o])
         o = np.argsort(np.asarray(bm.bombs.time), kind="stable")
         bt.append(np.asarray(bm.bombs.time, np.float64)[o])
-        bs.append(np.column_stack([(np.asarray(bm.bombs.x, np.float64) - 1.5) / 1.5,
-                                   np.asarray(bm.bombs.y, np.float64) - 1.0])[o] if len(bm.bombs) else np.zeros((0, 2)))
+        bs.append(
+            np.column_stack(
+                [(np.asarray(bm.bombs.x, np.float64) - 1.5) / 1.5, np.asarray(bm.bombs.y, np.float64) - 1.0]
+            )[o]
+            if len(bm.bombs)
+            else np.zeros((0, 2))
+        )
         w = bm.walls
         o = np.argsort(np.asarray(w.time), kind="stable")
         start = np.asarray(w.time, np.float64)[o]
         dur = np.asarray(w.duration, np.float64)[o]
         wt.append(start)
         we.append(start + dur)
-        ws.append(np.column_stack([(np.asarray(w.x, np.float64)[o] - 1.5) / 1.5, np.asarray(w.y, np.float64)[o] - 1.0,
-                                   np.asarray(w.w, np.float64)[o], np.asarray(w.h, np.float64)[o], dur])
-                  if len(w) else np.zeros((0, 5)))
+        ws.append(
+            np.column_stack(
+                [
+                    (np.asarray(w.x, np.float64)[o] - 1.5) / 1.5,
+                    np.asarray(w.y, np.float64)[o] - 1.0,
+                    np.asarray(w.w, np.float64)[o],
+                    np.asarray(w.h, np.float64)[o],
+                    dur,
+                ]
+            )
+            if len(w)
+            else np.zeros((0, 5))
+        )
     return ObjectTable(_kind_rows(nt, ns, nt), _kind_rows(bt, bs, bt), _kind_rows(wt, ws, we))
 
 
@@ -115,7 +138,7 @@ def _window_rows(rows: KindRows, map_idx: np.ndarray, t: np.ndarray, lo: float, 
     a = np.clip(a, rows.off[map_idx], rows.off[map_idx + 1])
     b = np.clip(b, rows.off[map_idx], rows.off[map_idx + 1])
     span = int(np.max(b - a)) if len(t) else 0
-    idx = a[:, None] + np.arange(span)[None, :]                       # (B, span)
+    idx = a[:, None] + np.arange(span)[None, :]  # (B, span)
     ok = idx < b[:, None]
     idx = np.where(ok, idx, 0)
     if len(rows.time):
@@ -142,9 +165,11 @@ def gather(table: ObjectTable, map_idx: np.ndarray, t: np.ndarray, cfg: ModelCon
     t = np.asarray(t, np.float64)
     lo, hi = cfg.lookahead_lo, cfg.lookahead_hi
     out = {}
-    for name, rows, cap, dim in (("notes", table.notes, cfg.max_notes, NOTE_DIM),
-                                 ("bombs", table.bombs, cfg.max_bombs, BOMB_DIM),
-                                 ("walls", table.walls, cfg.max_walls, WALL_DIM)):
+    for name, rows, cap, dim in (
+        ("notes", table.notes, cfg.max_notes, NOTE_DIM),
+        ("bombs", table.bombs, cfg.max_bombs, BOMB_DIM),
+        ("walls", table.walls, cfg.max_walls, WALL_DIM),
+    ):
         idx, mask = _window_rows(rows, map_idx, t, lo, hi, cap)
         feat = np.zeros(idx.shape + (dim,), np.float32)
         if idx.size:

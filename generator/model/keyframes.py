@@ -25,7 +25,7 @@ def _six(rot: np.ndarray) -> np.ndarray:
 def keyframe_features(poses: np.ndarray, stride: int = 4) -> np.ndarray:
     """(..., F, 3, 7) normalised 60 Hz poses → (..., K, 27) float32 keyframes at frames 0, stride, 2·stride, …"""
     p = np.asarray(poses, np.float64)[..., ::stride, :, :]
-    rot = quat_to_matrix(p[..., 3:])                                   # (..., K, 3, 3, 3)
+    rot = quat_to_matrix(p[..., 3:])  # (..., K, 3, 3, 3)
     head_pos, head_rot = p[..., 0, :3], rot[..., 0, :, :]
     parts = [head_pos, _six(head_rot)]
     inv_head = np.swapaxes(head_rot, -1, -2)
@@ -41,7 +41,7 @@ def features_to_world(feat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if f.shape[-1] != FEATURE_DIM:
         raise ValueError(f"expected (..., {FEATURE_DIM}) keyframes, got {f.shape}")
     d = f.reshape(f.shape[:-1] + (3, 9))
-    rel_rot = matrix_from_6d(d[..., 3:])                              # (..., 3, 3, 3)
+    rel_rot = matrix_from_6d(d[..., 3:])  # (..., 3, 3, 3)
     head_pos, head_rot = d[..., 0, :3], rel_rot[..., 0, :, :]
     pos = np.stack([head_pos, head_pos + d[..., 1, :3], head_pos + d[..., 2, :3]], axis=-2)
     rot = np.stack([head_rot, head_rot @ rel_rot[..., 1, :, :], head_rot @ rel_rot[..., 2, :, :]], axis=-3)

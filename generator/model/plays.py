@@ -18,9 +18,9 @@ from generator.beatmap.types import Beatmap
 
 @dataclass(frozen=True)
 class Trajectory:
-    times: np.ndarray     # (F,) float64 song seconds at 60 Hz
-    poses: np.ndarray     # (F, 3, 7) head, left, right: xyz + quaternion xyzw, metres
-    height: float         # the player's height, m (for normalisation)
+    times: np.ndarray  # (F,) float64 song seconds at 60 Hz
+    poses: np.ndarray  # (F, 3, 7) head, left, right: xyz + quaternion xyzw, metres
+    height: float  # the player's height, m (for normalisation)
 
 
 class PlaySource(Protocol):
@@ -30,8 +30,9 @@ class PlaySource(Protocol):
     def beatmap(self, map_id: str) -> Beatmap:
         """The map difficulty ``map_id``."""
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
-                     every: int = 1) -> list[Trajectory]:
+    def trajectories(
+        self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None, every: int = 1
+    ) -> list[Trajectory]:
         """The plays of ``player_ids`` on ``map_id``, in that order (``beatmap``: the map, if already loaded).
 
         ``every`` > 1: the caller reads the hands only at frames 0, every, 2·every, …; a source that computes
@@ -46,7 +47,7 @@ class PlaySource(Protocol):
 class WorldPlays:
     """A built synthetic world as a PlaySource (trajectories regenerated exactly from the stored draws)."""
 
-    reader: object          # generator.world.WorldReader
+    reader: object  # generator.world.WorldReader
     world_version: int
 
     def plays(self) -> pd.DataFrame:
@@ -55,11 +56,17 @@ class WorldPlays:
     def beatmap(self, map_id: str) -> Beatmap:
         return self.reader.beatmap(map_id)
 
-    def trajectories(self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None,
-                     every: int = 1) -> list[Trajectory]:
+    def trajectories(
+        self, map_id: str, player_ids: list[str], beatmap: Beatmap | None = None, every: int = 1
+    ) -> list[Trajectory]:
         poses, times, heights = self.reader.map_trajectories(map_id, list(player_ids), beatmap, every=every)
         return [Trajectory(times, poses[i], float(heights[i])) for i in range(len(player_ids))]
 
     def identity(self) -> dict:
-        return {"kind": "psp-world", "world_version": int(self.world_version), "seed": int(self.reader.seed),
-                "maps": int(len(self.reader.maps)), "players": int(len(self.reader.players))}
+        return {
+            "kind": "psp-world",
+            "world_version": int(self.world_version),
+            "seed": int(self.reader.seed),
+            "maps": int(len(self.reader.maps)),
+            "players": int(len(self.reader.players)),
+        }

@@ -36,17 +36,25 @@ class ItemSampler:
     training: each rank draws its own players; their exemplars are the same players' plays, so in-shard too).
     """
 
-    def __init__(self, cache: PlayCache, cfg: ModelConfig, target_role: str = "train",
-                 ref_role: str | tuple[str, ...] = "train", shard: tuple[int, int] = (0, 1)):
+    def __init__(
+        self,
+        cache: PlayCache,
+        cfg: ModelConfig,
+        target_role: str = "train",
+        ref_role: str | tuple[str, ...] = "train",
+        shard: tuple[int, int] = (0, 1),
+    ):
         self.cache, self.cfg = cache, cfg
         self.targets = cache.plays_of(target_role)
         n_kf = cache.n_keyframes()
-        self.n_starts = np.maximum(n_kf - cfg.chunk + 1, 0)          # chunk starts per play (0 … K−T)
+        self.n_starts = np.maximum(n_kf - cfg.chunk + 1, 0)  # chunk starts per play (0 … K−T)
         rank, world = shard
         self.targets = self.targets[(self.n_starts[self.targets] > 0) & (cache.player[self.targets] % world == rank)]
         if not len(self.targets):
-            raise ValueError(f"no {target_role} play{f' of shard {rank}/{world}' if world > 1 else ''} is long "
-                             f"enough for a {cfg.chunk}-keyframe chunk")
+            raise ValueError(
+                f"no {target_role} play{f' of shard {rank}/{world}' if world > 1 else ''} is long "
+                f"enough for a {cfg.chunk}-keyframe chunk"
+            )
         w = self.n_starts[self.targets].astype(np.float64)
         self.target_cdf = np.cumsum(w) / w.sum()
         roles = (ref_role,) if isinstance(ref_role, str) else tuple(ref_role)
@@ -59,23 +67,27 @@ class ItemSampler:
     # --- choosing items -------------------------------------------------------------------------------
     def draw_items(self, rng: np.random.Generator, n: int) -> Items:
         """``n`` items uniform over (play, chunk start) pairs of the target plays."""
-        play = self.targets[np.searchsorted(self.target_cdf, rng.random(n), side="right").clip(0, len(self.targets) - 1)]
+        play = self.targets[
+            np.searchsorted(self.target_cdf, rng.random(n), side="right").clip(0, len(self.targets) - 1)
+        ]
         start = (rng.random(n) * self.n_starts[play]).astype(np.int64)
         return Items(play, start)
 
     def exemplar_pool(self, play: int, target_map: int | None = None) -> np.ndarray:
         """Plays that may lend exemplars to an item of ``play``: the same player's ref-role plays on maps other
         than ``target_map`` (default: the map of ``play``)."""
-        return self.player_pool(int(self.cache.player[play]),
-                                int(self.cache.map[play] if target_map is None else target_map))
+        return self.player_pool(
+            int(self.cache.player[play]), int(self.cache.map[play] if target_map is None else target_map)
+        )
 
     def player_pool(self, player: int, exclude_map: int) -> np.ndarray:
         """Player ``player``'s ref-role plays on maps other than ``exclude_map`` (cache indices)."""
-        pool = self.refs[self.ref_off[player]:self.ref_off[player + 1]]
+        pool = self.refs[self.ref_off[player] : self.ref_off[player + 1]]
         return pool[self.cache.map[pool] != exclude_map]
 
-    def draw_exemplars(self, rng: np.random.Generator, items: Items, n_ref=None, donors: np.ndarray | None = None
-                       ) -> tuple[Items, np.ndarray, np.ndarray]:
+    def draw_exemplars(
+        self, rng: np.random.Generator, items: Items, n_ref=None, donors: np.ndarray | None = None
+    ) -> tuple[Items, np.ndarray, np.ndarray]:
         """Exemplar segments for each item: (segments, item of each, n_ref per item).
 
         ``n_ref`` None draws 0 … max_ref per item; an int fixes it (capped by the pool). ``donors`` (B,) plays
@@ -103,7 +115,7 @@ class ItemSampler:
         """History (B, H, 27) and chunk (B, T, 27) float32 of the items."""
         H, T = self.cfg.history, self.cfg.chunk
         base = self.cache.kf_off[items.play]
-        rel = items.start[:, None] + np.arange(-H, T)[None, :]           # (B, H+T), history clamped at 0
+        rel = items.start[:, None] + np.arange(-H, T)[None, :]  # (B, H+T), history clamped at 0
         kf = self.cache.keyframes[base[:, None] + np.maximum(rel, 0)].astype(np.float32)
         return kf[:, :H], kf[:, H:]
 
@@ -112,21 +124,27 @@ class ItemSampler:
         return self.cache.t0[items.play] + items.start * self.cache.stride / RATE
 
     def game(self, items: Items) -> GameState:
-        return GameState.from_arrays(gather(self.cache.objects, self.cache.map[items.play], self.chunk_times(items),
-                                            self.cfg))
+        return GameState.from_arrays(
+            gather(self.cache.objects, self.cache.map[items.play], self.chunk_times(items), self.cfg)
+        )
 
     def batch(self, items: Items, exemplars: Items, ex_item: np.ndarray, n_ref: np.ndarray) -> Batch:
         hist, target = self.motion(items)
         ex_hist, ex_chunk = self.motion(exemplars)
-        return Batch(history=torch.from_numpy(hist), game=self.game(items), ex_history=torch.from_numpy(ex_hist),
-                     ex_chunk=torch.from_numpy(ex_chunk), ex_game=self.game(exemplars),
-                     ex_item=torch.from_numpy(ex_item), n_ref=torch.from_numpy(n_ref.astype(np.int64)),
-                     target=torch.from_numpy(target),
-                     ex_player=torch.from_numpy(self.cache.player[exemplars.play].astype(np.int64)))
+        return Batch(
+            history=torch.from_numpy(hist),
+            game=self.game(items),
+            ex_history=torch.from_numpy(ex_hist),
+            ex_chunk=torch.from_numpy(ex_chunk),
+            ex_game=self.game(exemplars),
+            ex_item=torch.from_numpy(ex_item),
+            n_ref=torch.from_numpy(n_ref.astype(np.int64)),
+            target=torch.from_numpy(target),
+            ex_player=torch.from_numpy(self.cache.player[exemplars.play].astype(np.int64)),
+        )
 
     def sample(self, rng: np.random.Generator, n: int) -> Batch:
         """A training batch of ``n`` random items with 0 … max_ref exemplars each."""
         items = self.draw_items(rng, n)
         ex, ex_item, n_ref = self.draw_exemplars(rng, items)
         return self.batch(items, ex, ex_item, n_ref)
-

@@ -74,27 +74,29 @@ def step_generator(seed: int, step: int, device, dist: Dist = Dist()) -> torch.G
 class Trainer:
     """One training run's state: model, EMA copy, optimiser, step counters and curve."""
 
-    def __init__(self, cache: PlayCache, mcfg: ModelConfig, tcfg: TrainConfig, seed: int, device="cpu",
-                 dist: Dist = Dist()):
+    def __init__(
+        self, cache: PlayCache, mcfg: ModelConfig, tcfg: TrainConfig, seed: int, device="cpu", dist: Dist = Dist()
+    ):
         if tcfg.batch % dist.world:
             raise ModelError(f"the batch ({tcfg.batch}) must divide evenly over {dist.world} ranks", field="batch")
         self.cache, self.mcfg, self.tcfg, self.seed, self.dist = cache, mcfg, tcfg, int(seed), dist
         self.device = torch.device(device)
         torch.manual_seed(self.seed)
         self.model = PlayerModel(mcfg)
-        self.model.set_normalisation(torch.as_tensor(cache.mean, dtype=torch.float32),
-                                     torch.as_tensor(cache.std, dtype=torch.float32))
+        self.model.set_normalisation(
+            torch.as_tensor(cache.mean, dtype=torch.float32), torch.as_tensor(cache.std, dtype=torch.float32)
+        )
         self.model.to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
         for p in self.ema.parameters():
             p.requires_grad_(False)
         # foreach: the same per-tensor arithmetic as the default loop on CPU (bit for bit), in fewer calls
-        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay,
-                                     foreach=True)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay, foreach=True)
         self.sampler = ItemSampler(cache, mcfg, "train", "train", shard=(dist.rank, dist.world))
         self.forward = self.model
-        if dist.active:    # same initial weights on every rank (seeded above; DDP also broadcasts rank 0's)
+        if dist.active:  # same initial weights on every rank (seeded above; DDP also broadcasts rank 0's)
             from torch.nn.parallel import DistributedDataParallel
+
             ids = [self.device.index] if self.device.type == "cuda" else None
             # some networks get no gradient in a step (e.g. the style encoder when no item has exemplars)
             self.forward = DistributedDataParallel(self.model, device_ids=ids, find_unused_parameters=True)
@@ -118,7 +120,7 @@ class Trainer:
         for params in self.model.networks().values():
             torch.nn.utils.clip_grad_norm_(params, self.tcfg.grad_clip)
         self.opt.step()
-        n = batch.size * self.dist.world          # the global batch: EMA decays as in one process
+        n = batch.size * self.dist.world  # the global batch: EMA decays as in one process
         self._update_ema(n)
         self.step += 1
         self.samples += n
@@ -129,19 +131,27 @@ class Trainer:
     def _update_ema(self, n: int) -> None:
         decay = 0.5 ** (n / self.tcfg.ema_half_life)
         ema, live = list(self.ema.parameters()), [p.detach() for p in self.model.parameters()]
-        torch._foreach_mul_(ema, decay)                  # per tensor: ema·decay + live·(1 − decay), as mul_/add_
+        torch._foreach_mul_(ema, decay)  # per tensor: ema·decay + live·(1 − decay), as mul_/add_
         torch._foreach_add_(ema, live, alpha=1 - decay)
         for be, bm in zip(self.ema.buffers(), self.model.buffers()):
             be.copy_(bm)
 
     # --- state ------------------------------------------------------------------------------------------
     def state(self, identity: dict) -> dict:
-        return {"identity": identity, "model_config": self.mcfg.to_dict(), "train_config": self.tcfg.to_dict(),
-                "seed": self.seed, "step": self.step, "samples": self.samples, "elapsed": self.elapsed,
-                "total_steps": self.total_steps, "curve": self.curve,
-                "model": {k: v.cpu() for k, v in self.model.state_dict().items()},
-                "ema": {k: v.cpu() for k, v in self.ema.state_dict().items()},
-                "optimizer": self.opt.state_dict()}
+        return {
+            "identity": identity,
+            "model_config": self.mcfg.to_dict(),
+            "train_config": self.tcfg.to_dict(),
+            "seed": self.seed,
+            "step": self.step,
+            "samples": self.samples,
+            "elapsed": self.elapsed,
+            "total_steps": self.total_steps,
+            "curve": self.curve,
+            "model": {k: v.cpu() for k, v in self.model.state_dict().items()},
+            "ema": {k: v.cpu() for k, v in self.ema.state_dict().items()},
+            "optimizer": self.opt.state_dict(),
+        }
 
     def load_state(self, ck: dict) -> None:
         self.model.load_state_dict(ck["model"])
@@ -161,9 +171,21 @@ def write_curve(path: Path, curve: list[dict]) -> None:
     write_bytes_atomic(path, buf.getvalue().encode())
 
 
-def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig, paths: TrainPaths, *, seed: int = 0,
-          minutes: float | None = None, steps: int | None = None, device: str = "cpu", progress: bool = True,
-          log_every: int = 10, dist: Dist = Dist()) -> Trainer:
+def train(
+    cache: PlayCache,
+    identity: dict,
+    mcfg: ModelConfig,
+    tcfg: TrainConfig,
+    paths: TrainPaths,
+    *,
+    seed: int = 0,
+    minutes: float | None = None,
+    steps: int | None = None,
+    device: str = "cpu",
+    progress: bool = True,
+    log_every: int = 10,
+    dist: Dist = Dist(),
+) -> Trainer:
     """Train (or continue training) into ``paths``; returns the trainer with the final weights.
 
     Exactly one of ``minutes`` (a wall-clock budget for the training steps) or ``steps`` fixes the run length;
@@ -172,28 +194,20 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
     """
     from tqdm.auto import tqdm
 
-    if (minutes is None) == (steps is None):
-        raise ModelError("give exactly one of a time budget (minutes) or a step count", field="minutes")
-    if steps is not None and (isinstance(steps, bool) or int(steps) < 1):
-        raise ModelError(f"expected steps >= 1, got {steps!r}", field="steps")
-    if minutes is not None and not (minutes > 0 and math.isfinite(minutes)):
-        raise ModelError(f"expected a positive number of minutes, got {minutes!r}", field="minutes")
+    _check_length(minutes, steps)
     tr = Trainer(cache, mcfg, tcfg, seed, device, dist)
     if paths.checkpoint.exists():
-        ck = load_checkpoint(paths.checkpoint)
-        check_compatible(ck, paths.checkpoint, identity=identity, preset=mcfg.preset, model_cfg=mcfg)
-        if int(ck["seed"]) != int(seed):
-            raise ModelError(f"checkpoint was trained with seed {ck['seed']}, not {seed}", file=paths.checkpoint,
-                             field="seed", hint="use the same --seed to continue, or train into another workspace")
-        tr.load_state(ck)
+        _resume(tr, paths, identity, mcfg, seed)
     if steps is not None:
         tr.total_steps = int(steps) if tr.total_steps is None else tr.total_steps
     budget = None if minutes is None else 60.0 * float(minutes)
     if dist.is_writer:
-        write_json_atomic(paths.config, {"model": mcfg.to_dict(), "train": tcfg.to_dict(), "seed": int(seed),
-                                         "identity": identity})
-    bar = tqdm(total=tr.total_steps, initial=tr.step, desc="train", unit="step",
-               disable=not progress or not dist.is_writer)
+        write_json_atomic(
+            paths.config, {"model": mcfg.to_dict(), "train": tcfg.to_dict(), "seed": int(seed), "identity": identity}
+        )
+    bar = tqdm(
+        total=tr.total_steps, initial=tr.step, desc="train", unit="step", disable=not progress or not dist.is_writer
+    )
     last_ck = time.perf_counter()
     window, t_win = [], time.perf_counter()
     while tr.total_steps is None or tr.step < tr.total_steps:
@@ -207,22 +221,16 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
             tr.total_steps = max(tr.step + 1, int(tr.step + (budget - tr.elapsed) / per_step))
         save_now = time.perf_counter() - last_ck >= tcfg.checkpoint_seconds
         out_of_time = budget is not None and tr.elapsed >= budget
-        total, save_now, out_of_time = dist.from_rank0([-1 if tr.total_steps is None else tr.total_steps,
-                                                        save_now, out_of_time])   # rank 0's clock decides
+        total, save_now, out_of_time = dist.from_rank0(
+            [-1 if tr.total_steps is None else tr.total_steps, save_now, out_of_time]
+        )  # rank 0's clock decides
         tr.total_steps = None if total < 0 else total
         bar.total = tr.total_steps
         if tr.step % log_every == 0 or tr.step == tr.total_steps:
-            now = time.perf_counter()
-            rate = len(window) * tcfg.batch / max(now - t_win, 1e-9)
-            mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd", "style")}
-            tr.curve.append({"step": tr.step, "samples": tr.samples, "seconds": round(tr.elapsed, 3),
-                             "lr": row["lr"], **mean, "samples_per_s": round(rate, 1)})
-            bar.set_postfix(mse=f"{mean['mse']:.4f}", jsd=f"{mean['jsd']:.3f}", style=f"{mean['style']:.2f}",
-                            sps=f"{rate:.0f}")
-            window, t_win = [], now
+            window, t_win = [], _log_window(tr, window, t_win, bar)
         bar.update(1)
         if out_of_time:
-            tr.total_steps = tr.step      # the budget ends the run here; the schedule's end moves with it
+            tr.total_steps = tr.step  # the budget ends the run here; the schedule's end moves with it
         if save_now or out_of_time:
             _save(tr, identity, paths)
             last_ck = time.perf_counter()
@@ -230,8 +238,52 @@ def train(cache: PlayCache, identity: dict, mcfg: ModelConfig, tcfg: TrainConfig
             break
     bar.close()
     _save(tr, identity, paths)
-    dist.barrier()                        # no rank returns before the final checkpoint exists
+    dist.barrier()  # no rank returns before the final checkpoint exists
     return tr
+
+
+def _check_length(minutes: float | None, steps: int | None) -> None:
+    """Exactly one of a positive, finite time budget or a step count >= 1."""
+    if (minutes is None) == (steps is None):
+        raise ModelError("give exactly one of a time budget (minutes) or a step count", field="minutes")
+    if steps is not None and (isinstance(steps, bool) or int(steps) < 1):
+        raise ModelError(f"expected steps >= 1, got {steps!r}", field="steps")
+    if minutes is not None and not (minutes > 0 and math.isfinite(minutes)):
+        raise ModelError(f"expected a positive number of minutes, got {minutes!r}", field="minutes")
+
+
+def _resume(tr: Trainer, paths: TrainPaths, identity: dict, mcfg: ModelConfig, seed: int) -> None:
+    """Load the checkpoint in ``paths`` into ``tr``, refusing one of another identity, config or seed."""
+    ck = load_checkpoint(paths.checkpoint)
+    check_compatible(ck, paths.checkpoint, identity=identity, preset=mcfg.preset, model_cfg=mcfg)
+    if int(ck["seed"]) != int(seed):
+        raise ModelError(
+            f"checkpoint was trained with seed {ck['seed']}, not {seed}",
+            file=paths.checkpoint,
+            field="seed",
+            hint="use the same --seed to continue, or train into another workspace",
+        )
+    tr.load_state(ck)
+
+
+def _log_window(tr: Trainer, window: list[dict], t_win: float, bar) -> float:
+    """Append the mean losses and throughput of the steps since the last log to the curve and the progress bar;
+    returns the time the next window starts."""
+    now = time.perf_counter()
+    rate = len(window) * tr.tcfg.batch / max(now - t_win, 1e-9)
+    mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd", "style")}
+    tr.curve.append(
+        {
+            "step": tr.step,
+            "samples": tr.samples,
+            "seconds": round(tr.elapsed, 3),
+            "lr": window[-1]["lr"],
+            **mean,
+            "samples_per_s": round(rate, 1),
+        }
+    )
+    bar.set_postfix(mse=f"{mean['mse']:.4f}", jsd=f"{mean['jsd']:.3f}", style=f"{mean['style']:.2f}", sps=f"{rate:.0f}")
+    return now
 
 
 def _save(tr: Trainer, identity: dict, paths: TrainPaths) -> None:
@@ -239,15 +291,19 @@ def _save(tr: Trainer, identity: dict, paths: TrainPaths) -> None:
         with torch.no_grad():
             checksum = float(sum(p.double().sum() for p in tr.model.parameters()))
         if not tr.dist.agree(checksum):
-            raise ModelError(f"rank {tr.dist.rank}'s weights differ from the other ranks' (checksum "
-                             f"{checksum!r}): the data-parallel ranks fell out of step", field="--distributed")
+            raise ModelError(
+                f"rank {tr.dist.rank}'s weights differ from the other ranks' (checksum "
+                f"{checksum!r}): the data-parallel ranks fell out of step",
+                field="--distributed",
+            )
     if tr.dist.is_writer:
         save_checkpoint(paths.checkpoint, tr.state(identity))
         write_curve(paths.curve, tr.curve)
 
 
-def load_model(path: str | Path, identity: dict | None = None, preset: str | None = None, device="cpu",
-               ema: bool = True) -> tuple[PlayerModel, dict]:
+def load_model(
+    path: str | Path, identity: dict | None = None, preset: str | None = None, device="cpu", ema: bool = True
+) -> tuple[PlayerModel, dict]:
     """The trained model of a checkpoint (EMA weights by default), checked against ``identity``/``preset``."""
     ck = load_checkpoint(path)
     check_compatible(ck, path, identity=identity, preset=preset)
@@ -255,6 +311,7 @@ def load_model(path: str | Path, identity: dict | None = None, preset: str | Non
     try:
         model.load_state_dict(ck["ema" if ema else "model"])
     except RuntimeError as exc:
-        raise ModelError(f"checkpoint weights do not fit the model ({str(exc).splitlines()[0][:200]})", file=path,
-                         field="model") from None
+        raise ModelError(
+            f"checkpoint weights do not fit the model ({str(exc).splitlines()[0][:200]})", file=path, field="model"
+        ) from None
     return model.to(device).eval(), ck

@@ -34,9 +34,25 @@ from .sampler import Items, ItemSampler
 RIDGE_ITEMS = 20000
 RIDGE_LAMBDA = 1e-3
 PROBE_SEGMENTS = 8
-PROBE_TRAITS = ("skill", "timing_sd", "spatial_sd", "dir_sd", "swing_rate", "hand_speed", "backswing",
-                "followthrough", "arm_gain", "stream_cap", "tech_cap", "reaction_need", "anticipation",
-                "sway_amp", "sway_freq", "posture_y", "height")
+PROBE_TRAITS = (
+    "skill",
+    "timing_sd",
+    "spatial_sd",
+    "dir_sd",
+    "swing_rate",
+    "hand_speed",
+    "backswing",
+    "followthrough",
+    "arm_gain",
+    "stream_cap",
+    "tech_cap",
+    "reaction_need",
+    "anticipation",
+    "sway_amp",
+    "sway_freq",
+    "posture_y",
+    "height",
+)
 
 
 def _errors(pred: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,33 +106,50 @@ def _paired(a: np.ndarray, b: np.ndarray) -> dict:
     """One-sided Wilcoxon signed-rank of a < b over items, with the mean and median difference."""
     d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
     p = float(wilcoxon(a, b, alternative="less").pvalue) if np.any(d != 0) else 1.0
-    return {"mean_diff": float(d.mean()), "median_diff": float(np.median(d)), "share_better": float(np.mean(d < 0)),
-            "p_value": p, "n": int(len(d))}
+    return {
+        "mean_diff": float(d.mean()),
+        "median_diff": float(np.median(d)),
+        "share_better": float(np.mean(d < 0)),
+        "p_value": p,
+        "n": int(len(d)),
+    }
 
 
 def _summary(pos: np.ndarray, rot: np.ndarray) -> dict:
-    return {"pos_cm": float(pos.mean()), "rot_deg": float(rot.mean()),
-            "pos_cm_se": float(pos.std(ddof=1) / np.sqrt(len(pos))) if len(pos) > 1 else float("nan")}
+    return {
+        "pos_cm": float(pos.mean()),
+        "rot_deg": float(rot.mean()),
+        "pos_cm_se": float(pos.std(ddof=1) / np.sqrt(len(pos))) if len(pos) > 1 else float("nan"),
+    }
 
 
 @torch.no_grad()
-def _condition(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: int, donors, n: int, seed: int,
-               device, chunk: int = 32) -> dict[str, np.ndarray]:
+def _condition(
+    model: PlayerModel,
+    sampler: ItemSampler,
+    items: Items,
+    n_ref: int,
+    donors,
+    n: int,
+    seed: int,
+    device,
+    chunk: int = 32,
+) -> dict[str, np.ndarray]:
     """Per-item errors of sampled chunks under one exemplar condition."""
     rng = np.random.default_rng([seed, 10, n_ref, donors is not None])
     out = {k: [] for k in ("best_pos", "best_rot", "mean_pos", "mean_rot", "avg_pos", "avg_rot", "code_nll", "jsd")}
     for s in range(0, len(items.play), chunk):
-        it = Items(items.play[s:s + chunk], items.start[s:s + chunk])
-        ex, ex_item, got = sampler.draw_exemplars(rng, it, n_ref, None if donors is None else donors[s:s + chunk])
+        it = Items(items.play[s : s + chunk], items.start[s : s + chunk])
+        ex, ex_item, got = sampler.draw_exemplars(rng, it, n_ref, None if donors is None else donors[s : s + chunk])
         batch = sampler.batch(it, ex, ex_item, got).to(device)
         g = torch.Generator(device=device)
         g.manual_seed(int(np.random.SeedSequence([seed, 11, n_ref, s]).generate_state(1)[0]))
-        cand = model.sample(batch, n, generator=g).cpu().numpy()                  # (b, n, T, 27)
+        cand = model.sample(batch, n, generator=g).cpu().numpy()  # (b, n, T, 27)
         nll, jsd = _code_fit(model, batch)
         out["code_nll"].append(nll)
         out["jsd"].append(jsd)
         true = batch.target.cpu().numpy()[:, None]
-        pos, rot = _errors(cand, true)                                             # (b, n)
+        pos, rot = _errors(cand, true)  # (b, n)
         best = np.argmin(pos, axis=1)
         out["best_pos"].append(pos[np.arange(len(best)), best])
         out["best_rot"].append(rot[np.arange(len(best)), best])
@@ -133,19 +166,20 @@ def _code_fit(model: PlayerModel, batch) -> tuple[np.ndarray, np.ndarray]:
     """Per item: NLL (nats per channel) of the true chunk's codes (the encoder's most likely) under the game
     encoder, and the JSD between the two distributions — the training objective on held-out data."""
     game = model.game_encoder(model.normalise(batch.history), batch.game, model.context(batch))  # (b, C, D)
-    enc = model.encode(batch.history, batch.target)                                           # (b, C, D)
-    logp = torch.log_softmax(game, -1).gather(-1, enc.argmax(-1, keepdim=True))[..., 0]       # (b, C)
+    enc = model.encode(batch.history, batch.target)  # (b, C, D)
+    logp = torch.log_softmax(game, -1).gather(-1, enc.argmax(-1, keepdim=True))[..., 0]  # (b, C)
     return (-logp.mean(-1)).cpu().numpy(), jsd_from_logits(enc, game).mean(-1).cpu().numpy()
 
 
 @torch.no_grad()
-def _reconstruction(model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: int, seed: int, device,
-                    chunk: int = 64):
+def _reconstruction(
+    model: PlayerModel, sampler: ItemSampler, items: Items, n_ref: int, seed: int, device, chunk: int = 64
+):
     """Per-item error of the VAE: the true chunk's most likely codes decoded (with n_ref exemplars' style)."""
     rng = np.random.default_rng([seed, 14])
     pos, rot = [], []
     for s in range(0, len(items.play), chunk):
-        it = Items(items.play[s:s + chunk], items.start[s:s + chunk])
+        it = Items(items.play[s : s + chunk], items.start[s : s + chunk])
         ex, ex_item, got = sampler.draw_exemplars(rng, it, n_ref)
         batch = sampler.batch(it, ex, ex_item, got).to(device)
         logits = model.encode(batch.history, batch.target)
@@ -177,8 +211,9 @@ def _token_features(model: PlayerModel, sampler: ItemSampler, segments: list[Ite
     out = []
     for it in segments:
         hist, chunk = sampler.motion(it)
-        tok = model.style(torch.from_numpy(hist).to(device), torch.from_numpy(chunk).to(device),
-                          sampler.game(it).to(device))
+        tok = model.style(
+            torch.from_numpy(hist).to(device), torch.from_numpy(chunk).to(device), sampler.game(it).to(device)
+        )
         out.append(tok.mean(0).cpu().numpy())
     return np.stack(out)
 
@@ -200,7 +235,7 @@ def _probe_r2(X: np.ndarray, table: pd.DataFrame, seed: int) -> dict[str, float]
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
-    folds = KFold(5, shuffle=True, random_state=int(seed) % (2 ** 31))
+    folds = KFold(5, shuffle=True, random_state=int(seed) % (2**31))
     probe = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-2, 4, 13)))
     r2 = {}
     for name in PROBE_TRAITS:
@@ -224,14 +259,26 @@ def style_probe(model: PlayerModel, sampler: ItemSampler, traits: pd.DataFrame, 
     untrained = PlayerModel(model.cfg)
     untrained.load_state_dict({k: v for k, v in model.state_dict().items() if k.startswith("feat_")}, strict=False)
     untrained.to(next(model.parameters()).device).eval()
-    return {"n_players": int(len(players)), "segments_per_player": PROBE_SEGMENTS, "folds": 5,
-            "r2": _probe_r2(_token_features(model, sampler, segments, device), table, seed),
-            "r2_untrained": _probe_r2(_token_features(untrained, sampler, segments, device), table, seed),
-            "r2_motion_statistics": _probe_r2(_raw_features(sampler, segments), table, seed)}
+    return {
+        "n_players": int(len(players)),
+        "segments_per_player": PROBE_SEGMENTS,
+        "folds": 5,
+        "r2": _probe_r2(_token_features(model, sampler, segments, device), table, seed),
+        "r2_untrained": _probe_r2(_token_features(untrained, sampler, segments, device), table, seed),
+        "r2_motion_statistics": _probe_r2(_raw_features(sampler, segments), table, seed),
+    }
 
 
-def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSampler, mcfg: ModelConfig,
-             tcfg: TrainConfig, seed: int, traits: pd.DataFrame | None = None, device="cpu") -> dict:
+def validate(
+    model: PlayerModel,
+    sampler_val: ItemSampler,
+    sampler_train: ItemSampler,
+    mcfg: ModelConfig,
+    tcfg: TrainConfig,
+    seed: int,
+    traits: pd.DataFrame | None = None,
+    device="cpu",
+) -> dict:
     """All validation figures as a JSON-able dict (see the module docstring)."""
     model.eval()
     rng = np.random.default_rng([seed, 9])
@@ -241,22 +288,35 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
     donors = _donors(eligible, sampler_val, rng, items)
     hist, target = sampler_val.motion(items)
     n = tcfg.val_candidates
-    res: dict = {"items": int(len(items.play)), "plays": int(len(np.unique(items.play))),
-                 "players": int(len(np.unique(sampler_val.cache.player[items.play]))), "candidates": n}
+    res: dict = {
+        "items": int(len(items.play)),
+        "plays": int(len(np.unique(items.play))),
+        "players": int(len(np.unique(sampler_val.cache.player[items.play]))),
+        "candidates": n,
+    }
     rp, rr = _reconstruction(model, sampler_val, items, need, seed, device)
     res["vae_reconstruction"] = _summary(rp, rr)
     hold_p, hold_r = _errors(np.repeat(hist[:, -1:], mcfg.chunk, axis=1), target)
     W = _ridge(sampler_train, np.random.default_rng([seed, 13]), RIDGE_ITEMS)
     mean_p, mean_r = _errors(_ridge_predict(W, hist, mcfg.chunk), target)
     res["baselines"] = {"hold_last": _summary(hold_p, hold_r), "mean_motion": _summary(mean_p, mean_r)}
-    conds = {"n_ref_0": (0, None), "n_ref_1": (1, None), f"n_ref_{need}": (need, None),
-             f"shuffled_{need}": (need, donors)}
+    conds = {
+        "n_ref_0": (0, None),
+        "n_ref_1": (1, None),
+        f"n_ref_{need}": (need, None),
+        f"shuffled_{need}": (need, donors),
+    }
     per = {name: _condition(model, sampler_val, items, k, d, n, seed, device) for name, (k, d) in conds.items()}
-    res["sampled"] = {name: {f"best_of_{n}": _summary(e["best_pos"], e["best_rot"]),
-                             "mean_over_candidates": _summary(e["mean_pos"], e["mean_rot"]),
-                             "candidate_average": _summary(e["avg_pos"], e["avg_rot"]),
-                             "code_nll": float(e["code_nll"].mean()), "jsd": float(e["jsd"].mean())}
-                      for name, e in per.items()}
+    res["sampled"] = {
+        name: {
+            f"best_of_{n}": _summary(e["best_pos"], e["best_rot"]),
+            "mean_over_candidates": _summary(e["mean_pos"], e["mean_rot"]),
+            "candidate_average": _summary(e["avg_pos"], e["avg_rot"]),
+            "code_nll": float(e["code_nll"].mean()),
+            "jsd": float(e["jsd"].mean()),
+        }
+        for name, e in per.items()
+    }
     full, zero, shuf = per[f"n_ref_{need}"], per["n_ref_0"], per[f"shuffled_{need}"]
     res["tests"] = {
         f"best_of_{n}_vs_hold_last": _paired(full["best_pos"], hold_p),
@@ -271,8 +331,10 @@ def validate(model: PlayerModel, sampler_val: ItemSampler, sampler_train: ItemSa
         f"n_ref_{need}_vs_0_mean_rot": _paired(full["mean_rot"], zero["mean_rot"]),
         f"n_ref_{need}_vs_shuffled_mean_rot": _paired(full["mean_rot"], shuf["mean_rot"]),
     }
-    res["tests_note"] = ("one-sided Wilcoxon signed-rank over the same items: p small means the first is lower "
-                         "(position error in cm unless named: _rot degrees, _code_nll nats per channel)")
+    res["tests_note"] = (
+        "one-sided Wilcoxon signed-rank over the same items: p small means the first is lower "
+        "(position error in cm unless named: _rot degrees, _code_nll nats per channel)"
+    )
     if traits is not None:
         res["style_probe"] = style_probe(model, sampler_val, traits, seed, device)
     return res

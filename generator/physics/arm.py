@@ -29,8 +29,7 @@ import numpy as np
 from generator.physics.body import ELBOW, FOREARM, GRIP, HAND, HAND_COM, SHOULDER_S, UPPER_ARM, WRIST
 
 JOINTS = ("sh_flex", "sh_abd", "sh_rot", "elbow", "pro", "flex", "dev")
-_SERVOS = (SHOULDER_S["flex"], SHOULDER_S["abd"], SHOULDER_S["rot"], ELBOW, WRIST["pro"], WRIST["flex"],
-           WRIST["dev"])
+_SERVOS = (SHOULDER_S["flex"], SHOULDER_S["abd"], SHOULDER_S["rot"], ELBOW, WRIST["pro"], WRIST["flex"], WRIST["dev"])
 LOWER = np.radians([s.range[0] for s in _SERVOS])
 UPPER = np.radians([s.range[1] for s in _SERVOS])
 # The elbow's direction off the shoulder → wrist line, as weights of directions (each taken ⟂ to that line):
@@ -39,9 +38,9 @@ UPPER = np.radians([s.range[1] for s in _SERVOS])
 # down: 28°, 136°).
 SWIVEL = {"down": 0.36, "out": 0.11, "blade": -0.85, "forward": -0.76, "side": 0.17}
 SOLVE_ITERATIONS = 6
-DAMPING = 0.05          # DLS λ (rad-scale): small against the task rows, enough to keep near-singular steps short
-BLADE_WEIGHT = 1.0      # m per rad: a blade turned by θ moves its 1 m tip by θ m, as far as the hilt moving θ m
-MAX_STEP = 0.5          # rad per joint per iteration
+DAMPING = 0.05  # DLS λ (rad-scale): small against the task rows, enough to keep near-singular steps short
+BLADE_WEIGHT = 1.0  # m per rad: a blade turned by θ moves its 1 m tip by θ m, as far as the hilt moving θ m
+MAX_STEP = 0.5  # rad per joint per iteration
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -62,7 +61,7 @@ def grip_matrix(grip: tuple[float, float] = GRIP) -> np.ndarray:
     return axis_rotation((1.0, 0.0, 0.0), np.radians(grip[0])) @ axis_rotation((0.0, 1.0, 0.0), np.radians(grip[1]))
 
 
-_GRIP = grip_matrix()       # the body's grip (body.GRIP), computed once
+_GRIP = grip_matrix()  # the body's grip (body.GRIP), computed once
 
 
 def _axes(sigma: float) -> tuple[tuple[int, float], ...]:
@@ -80,7 +79,7 @@ def _chain(q: np.ndarray, sigma: float, height, joints: bool = True) -> dict:
     every joint's world ``axes`` and ``origins``, for the Jacobian. Rotations are kept as columns and turned in
     place (R ← R·R_i(φ) turns the two columns other than i), which keeps it a few array operations a joint."""
     h = np.asarray(height, np.float64)
-    cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]       # cols[i][k]: component k of column i
+    cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # cols[i][k]: component k of column i
     axes, origins = [], []
     origin = [0.0, 0.0, 0.0]
     for j, (i, sign) in enumerate(_axes(sigma)):
@@ -93,8 +92,10 @@ def _chain(q: np.ndarray, sigma: float, height, joints: bool = True) -> dict:
         phi = sign * q[..., j]
         c, s_ = np.cos(phi), np.sin(phi)
         a, b = (i + 1) % 3, (i + 2) % 3
-        cols[a], cols[b] = ([c * cols[a][k] + s_ * cols[b][k] for k in range(3)],
-                            [c * cols[b][k] - s_ * cols[a][k] for k in range(3)])
+        cols[a], cols[b] = (
+            [c * cols[a][k] + s_ * cols[b][k] for k in range(3)],
+            [c * cols[b][k] - s_ * cols[a][k] for k in range(3)],
+        )
     t = HAND_COM * HAND * h
     pos = [origin[k] - t * cols[1][k] for k in range(3)]
     g = _GRIP
@@ -143,8 +144,13 @@ def _swivel(n: np.ndarray, blade: np.ndarray, sigma: float) -> np.ndarray:
     """The elbow's unit direction (..., 3) off the shoulder → wrist line ``n``: SWIVEL's weighted sum taken ⟂ n
     (sideways where that part vanishes)."""
     w = SWIVEL
-    v = (w["down"] * _DOWN + w["out"] * np.array([sigma, 0.0, 0.0]) + w["blade"] * blade
-         + w["forward"] * np.array([0.0, 0.0, 1.0]) + w["side"] * sigma * np.cross([0.0, 1.0, 0.0], n))
+    v = (
+        w["down"] * _DOWN
+        + w["out"] * np.array([sigma, 0.0, 0.0])
+        + w["blade"] * blade
+        + w["forward"] * np.array([0.0, 0.0, 1.0])
+        + w["side"] * sigma * np.cross([0.0, 1.0, 0.0], n)
+    )
     e = v - (v * n).sum(-1, keepdims=True) * n
     fallback = np.array([sigma, 0.0, 0.0]) - (n[..., 0:1] * sigma) * n
     return _unit(np.where(np.linalg.norm(e, axis=-1, keepdims=True) > 1e-6, e, fallback))
@@ -155,15 +161,15 @@ def _arm_frames(wrist: np.ndarray, blade: np.ndarray, sigma: float, h: np.ndarra
     (the wrist first brought within the bent arm's reach)."""
     ua, fa = UPPER_ARM * h, FOREARM * h
     dist = np.linalg.norm(wrist, axis=-1, keepdims=True)
-    near = np.sqrt(ua ** 2 + fa ** 2 + 2.0 * ua * fa * np.cos(UPPER[3]))      # the elbow bent fully
+    near = np.sqrt(ua**2 + fa**2 + 2.0 * ua * fa * np.cos(UPPER[3]))  # the elbow bent fully
     d = np.clip(dist, near, 0.995 * (ua + fa))
     n = wrist / np.maximum(dist, 1e-12)
     e = _swivel(n, blade, sigma)
-    cos_a = np.clip((ua ** 2 + d ** 2 - fa ** 2) / (2.0 * ua * d), -1.0, 1.0)
-    upper = cos_a * n + np.sqrt(1.0 - cos_a ** 2) * e                  # unit: shoulder → elbow
+    cos_a = np.clip((ua**2 + d**2 - fa**2) / (2.0 * ua * d), -1.0, 1.0)
+    upper = cos_a * n + np.sqrt(1.0 - cos_a**2) * e  # unit: shoulder → elbow
     fore = _unit(n * d - ua * upper)
     bend = np.arccos(np.clip((upper * fore).sum(-1), -1.0, 1.0))
-    z = _unit(-e + (e * upper).sum(-1, keepdims=True) * upper)         # where the forearm bends to
+    z = _unit(-e + (e * upper).sum(-1, keepdims=True) * upper)  # where the forearm bends to
     r_sh = np.stack([np.cross(-upper, z), -upper, z], -1)
     return bend, r_sh, r_sh @ axis_rotation((-1.0, 0.0, 0.0), bend)
 
@@ -192,18 +198,26 @@ def guess(pos: np.ndarray, blade: np.ndarray, sigma: float, height) -> np.ndarra
     hold = HAND_COM * HAND * h
     g = _GRIP
     mat = _frame_of(blade)
-    centre = pos - hold * float(g[:, 2] @ _DOWN) * blade         # the wrist's place for any roll, on average
+    centre = pos - hold * float(g[:, 2] @ _DOWN) * blade  # the wrist's place for any roll, on average
     _, _, r_fa = _arm_frames(centre, blade, sigma, h)
     mat = mat @ axis_rotation((0.0, 0.0, 1.0), _least_wrist_turn(r_fa, mat))
     r_hand = mat @ g.T
     bend, r_sh, r_fa = _arm_frames(pos - hold * (r_hand @ _DOWN), blade, sigma, h)
-    q = np.concatenate([shoulder_angles(r_sh, sigma), bend[..., None],
-                        _wrist_angles(np.swapaxes(r_fa, -1, -2) @ r_hand, sigma)], -1)
+    q = np.concatenate(
+        [shoulder_angles(r_sh, sigma), bend[..., None], _wrist_angles(np.swapaxes(r_fa, -1, -2) @ r_hand, sigma)], -1
+    )
     return np.clip(q, LOWER, UPPER)
 
 
-def solve(pos: np.ndarray, blade: np.ndarray, sigma: float, height, iterations: int = SOLVE_ITERATIONS,
-          start: np.ndarray | None = None, pull: float = 0.0) -> np.ndarray:
+def solve(
+    pos: np.ndarray,
+    blade: np.ndarray,
+    sigma: float,
+    height,
+    iterations: int = SOLVE_ITERATIONS,
+    start: np.ndarray | None = None,
+    pull: float = 0.0,
+) -> np.ndarray:
     """Joint angles (..., 7) within their ranges that bring the controller nearest to ``pos`` (..., 3, from the
     shoulder) with its blade along ``blade`` (..., 3, unit): damped least squares from ``start`` (default
     :func:`guess`), position and blade direction (BLADE_WEIGHT m per rad), each step clipped to MAX_STEP and to
@@ -211,15 +225,18 @@ def solve(pos: np.ndarray, blade: np.ndarray, sigma: float, height, iterations: 
     leaves them free (the elbow's swivel, the roll), so neighbouring poses get neighbouring postures."""
     start = guess(pos, blade, sigma, height) if start is None else np.array(start, np.float64)
     q = start
-    reg = (DAMPING ** 2 + pull ** 2) * np.eye(7)
+    reg = (DAMPING**2 + pull**2) * np.eye(7)
     shape = q.shape[:-1]
     for _ in range(iterations):
         c = _chain(q, sigma, height)
-        jac = _jacobian_t(c, shape)                                                  # (..., 7, 6) = Jᵀ
-        err = np.stack([pos[..., k] - c["pos"][k] for k in range(3)]
-                       + [BLADE_WEIGHT * (blade[..., k] - c["blade"][k]) for k in range(3)], -1)
+        jac = _jacobian_t(c, shape)  # (..., 7, 6) = Jᵀ
+        err = np.stack(
+            [pos[..., k] - c["pos"][k] for k in range(3)]
+            + [BLADE_WEIGHT * (blade[..., k] - c["blade"][k]) for k in range(3)],
+            -1,
+        )
         lhs = jac @ np.swapaxes(jac, -1, -2) + reg
-        step = np.linalg.solve(lhs, (jac @ err[..., None]) + pull ** 2 * (start - q)[..., None])[..., 0]
+        step = np.linalg.solve(lhs, (jac @ err[..., None]) + pull**2 * (start - q)[..., None])[..., 0]
         q = np.clip(q + np.clip(step, -MAX_STEP, MAX_STEP), LOWER, UPPER)
     return q
 

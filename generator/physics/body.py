@@ -32,30 +32,29 @@ from generator.replay.normalise import TARGET_HEIGHT
 from generator.torchsaber.saber import BLADE_LENGTH
 
 H = TARGET_HEIGHT
-BMI = 22.0                  # kg/m², inside the WHO adult normal range 18.5–24.9
+BMI = 22.0  # kg/m², inside the WHO adult normal range 18.5–24.9
 # What the hand holds: the controller, a 0.15 kg mass at the grip (the prototype's saber mass, put where the
 # device is), and the blade, which the game draws and nothing carries, so it has no mass. A 0.15 kg blade along
 # its 1 m put 0.06 kg·m² on the wrist, about 100 times the controller's: the body then lost 0.34 of a real
 # ExpertPlus replay's 0.984, and loses 0.07 now (benchmarks/RESULTS.md, "World version 6 and a massless blade").
-CONTROLLER_MASS = 0.15      # kg
-CONTROLLER_RADIUS = 0.03    # m, a sphere about the grip: a controller's handle is about 6 cm across
+CONTROLLER_MASS = 0.15  # kg
+CONTROLLER_RADIUS = 0.03  # m, a sphere about the grip: a controller's handle is about 6 cm across
 
 # Winter (2009) Fig. 4.1: heights and lengths as fractions of H.
 EYE, SHOULDER, HIP = 0.936, 0.818, 0.530
 SHOULDER_WIDTH, HIP_WIDTH = 0.259, 0.191
 UPPER_ARM, FOREARM, HAND = 0.186, 0.146, 0.108
-LUMBAR = 0.630              # L4/L5 at the iliac crest, between hip (0.530) and elbow height (0.630) in Fig. 4.1
-HAND_COM = 0.506            # Winter Table 4.1: hand centre of mass from the wrist, share of hand length
+LUMBAR = 0.630  # L4/L5 at the iliac crest, between hip (0.530) and elbow height (0.630) in Fig. 4.1
+HAND_COM = 0.506  # Winter Table 4.1: hand centre of mass from the wrist, share of hand length
 # The controller in the hand (degrees): the blade tilts from the thumb towards the fingers, then turns about
 # the hand's long axis towards −x, the same way in both hands — the game's two controller frames are not
 # mirror images, and a mirrored turn fitted one hand and failed the other. Fitted by IK residuals (60 frames
 # each, 40 iterations): blade error on 4 BSOR replays 15/13° at (90, 0) → 10/9° at (90, −50); on 8 world plays
 # 36/48° → 28/16°; tilts of 0–120 and turns of 0 to −65 were tried.
 GRIP = (90.0, -50.0)
-HEADSET_FORWARD = 0.09      # m, eyes ahead of the neck axis: about half a 0.19 m head length (glabella–back)
+HEADSET_FORWARD = 0.09  # m, eyes ahead of the neck axis: about half a 0.19 m head length (glabella–back)
 # Winter (2009) Table 4.1: segment masses as fractions of M; the legs (0.322 M) are the virtual legs.
-MASS = {"pelvis": 0.142, "torso": 0.216 + 0.139, "head": 0.081, "upper_arm": 0.028, "forearm": 0.016,
-        "hand": 0.006}
+MASS = {"pelvis": 0.142, "torso": 0.216 + 0.139, "head": 0.081, "upper_arm": 0.028, "forearm": 0.016, "hand": 0.006}
 
 
 @dataclass(frozen=True)
@@ -65,7 +64,7 @@ class Servo:
     kp: float
     kv: float
     force: tuple[float, float]
-    range: tuple[float, float]      # degrees for hinges, metres for slides
+    range: tuple[float, float]  # degrees for hinges, metres for slides
 
 
 def _deg(lo: float, hi: float) -> tuple[float, float]:
@@ -74,40 +73,54 @@ def _deg(lo: float, hi: float) -> tuple[float, float]:
 
 # Gains: the prototype's "gains that worked"; neck: not measured there, set between wrist and shoulder so
 # √(kp/I)·dt stays below 0.15 for the head's ≈ 0.03 kg·m² about C7. Force limits: the prototype's.
-ROOT_SLIDE = {"x": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0)),
-              "y": Servo(2e4, 2e3, (0, 1500), (-0.6, 0.15)),      # crouch to the knees … rise on the toes
-              "z": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0))}
-ROOT_HINGE = {"pitch": Servo(3e3, 3e2, (-200, 200), _deg(-30, 60)),
-              "yaw": Servo(3e3, 3e2, (-200, 200), _deg(-90, 90)),
-              "roll": Servo(3e3, 3e2, (-200, 200), _deg(-30, 30))}
-SPINE = {"flex": Servo(1500, 150, (-150, 150), _deg(-25, 80)),     # AAOS thoracolumbar: flex 80, ext 25
-         "bend": Servo(1500, 150, (-150, 150), _deg(-35, 35)),     # lateral bend 35
-         "rot": Servo(1500, 150, (-150, 150), _deg(-45, 45))}      # rotation 45
-NECK = {"flex": Servo(150, 10, (-25, 25), _deg(-45, 45)),          # AAOS cervical: flex 45, ext 45
-        "bend": Servo(150, 10, (-25, 25), _deg(-45, 45)),          # lateral bend 45
-        "rot": Servo(150, 10, (-25, 25), _deg(-60, 60))}           # rotation 60
-SHOULDER_S = {"flex": Servo(500, 40, (-80, 80), _deg(-60, 180)),   # AAOS: flexion 180, extension 60
-              "abd": Servo(500, 40, (-80, 80), _deg(-30, 180)),    # abduction 180, adduction 30
-              "rot": Servo(500, 40, (-80, 80), _deg(-90, 70))}     # external 90, internal 70
-ELBOW = Servo(300, 25, (-60, 60), _deg(0, 150))                    # AAOS: flexion 150
-WRIST = {"pro": Servo(60, 4, (-12, 12), _deg(-80, 80)),            # AAOS: pronation 80, supination 80
-         "flex": Servo(60, 4, (-12, 12), _deg(-70, 80)),           # flexion 80, extension 70
-         "dev": Servo(60, 4, (-12, 12), _deg(-30, 20))}            # radial 20, ulnar 30
+ROOT_SLIDE = {
+    "x": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0)),
+    "y": Servo(2e4, 2e3, (0, 1500), (-0.6, 0.15)),  # crouch to the knees … rise on the toes
+    "z": Servo(2e4, 2e3, (-500, 500), (-1.0, 1.0)),
+}
+ROOT_HINGE = {
+    "pitch": Servo(3e3, 3e2, (-200, 200), _deg(-30, 60)),
+    "yaw": Servo(3e3, 3e2, (-200, 200), _deg(-90, 90)),
+    "roll": Servo(3e3, 3e2, (-200, 200), _deg(-30, 30)),
+}
+SPINE = {
+    "flex": Servo(1500, 150, (-150, 150), _deg(-25, 80)),  # AAOS thoracolumbar: flex 80, ext 25
+    "bend": Servo(1500, 150, (-150, 150), _deg(-35, 35)),  # lateral bend 35
+    "rot": Servo(1500, 150, (-150, 150), _deg(-45, 45)),
+}  # rotation 45
+NECK = {
+    "flex": Servo(150, 10, (-25, 25), _deg(-45, 45)),  # AAOS cervical: flex 45, ext 45
+    "bend": Servo(150, 10, (-25, 25), _deg(-45, 45)),  # lateral bend 45
+    "rot": Servo(150, 10, (-25, 25), _deg(-60, 60)),
+}  # rotation 60
+SHOULDER_S = {
+    "flex": Servo(500, 40, (-80, 80), _deg(-60, 180)),  # AAOS: flexion 180, extension 60
+    "abd": Servo(500, 40, (-80, 80), _deg(-30, 180)),  # abduction 180, adduction 30
+    "rot": Servo(500, 40, (-80, 80), _deg(-90, 70)),
+}  # external 90, internal 70
+ELBOW = Servo(300, 25, (-60, 60), _deg(0, 150))  # AAOS: flexion 150
+WRIST = {
+    "pro": Servo(60, 4, (-12, 12), _deg(-80, 80)),  # AAOS: pronation 80, supination 80
+    "flex": Servo(60, 4, (-12, 12), _deg(-70, 80)),  # flexion 80, extension 70
+    "dev": Servo(60, 4, (-12, 12), _deg(-30, 20)),
+}  # radial 20, ulnar 30
 
-STABLE_KP_DT = 0.25         # √(kp/I)·dt bound for an explicit spring, well inside the stable 2 of explicit Euler
-SITES = ("headset", "left_controller", "right_controller")        # the order of the Recording's devices
+STABLE_KP_DT = 0.25  # √(kp/I)·dt bound for an explicit spring, well inside the stable 2 of explicit Euler
+SITES = ("headset", "left_controller", "right_controller")  # the order of the Recording's devices
 
 
 def _joint(name: str, kind: str, axis, s: Servo, timestep: float) -> str:
     ax = " ".join(f"{a:g}" for a in axis)
-    return (f'<joint name="{name}" type="{kind}" axis="{ax}" range="{s.range[0]:g} {s.range[1]:g}" '
-            f'armature="{armature(s, timestep):.6g}"/>')
+    return (
+        f'<joint name="{name}" type="{kind}" axis="{ax}" range="{s.range[0]:g} {s.range[1]:g}" '
+        f'armature="{armature(s, timestep):.6g}"/>'
+    )
 
 
 def armature(s: Servo, timestep: float) -> float:
     """Rotor-like inertia added to a joint so that √(kp / I)·dt ≤ STABLE_KP_DT however light the link (kp is
-    integrated explicitly even under implicitfast: MuJoCo's docs on implicitfast, google-deepmind/mujoco#3443). A saber along
-    the fingers gives the wrist's pronation axis ≈ 1e-4 kg·m², which made 60 N·m/rad diverge at 1/480 s."""
+    integrated explicitly even under implicitfast: MuJoCo's docs on implicitfast, google-deepmind/mujoco#3443). A
+    saber along the fingers gives the wrist's pronation axis ≈ 1e-4 kg·m², which made 60 N·m/rad diverge at 1/480 s."""
     return s.kp * (timestep / STABLE_KP_DT) ** 2
 
 
@@ -140,7 +153,7 @@ def _arm(side: str, sigma: int, grip: tuple[float, float], h: float, dt: float) 
             {_joint(f"{side}_wrist_pro", "hinge", (0, -sigma, 0), WRIST["pro"], dt)}
             {_joint(f"{side}_wrist_flex", "hinge", (0, 0, -sigma), WRIST["flex"], dt)}
             {_joint(f"{side}_wrist_dev", "hinge", (-1, 0, 0), WRIST["dev"], dt)}
-            <geom type="box" pos="0 {-hd / 2:.5f} 0" size="0.015 {hd / 2:.5f} 0.04" mass="{MASS['hand'] * mass:.5f}"/>
+            <geom type="box" pos="0 {-hd / 2:.5f} 0" size="0.015 {hd / 2:.5f} 0.04" mass="{MASS["hand"] * mass:.5f}"/>
             <site name="{side}_controller" pos="0 {-hold:.5f} 0" euler="{tilt:g} {lean:g} 0"/>
             <geom type="sphere" pos="0 {-hold:.5f} 0" size="{CONTROLLER_RADIUS:g}" mass="{CONTROLLER_MASS:g}"/>
             <geom type="capsule" fromto="0 {-hold:.5f} 0 {tip[0]:.5f} {tip[1] - hold:.5f} {tip[2]:.5f}" size="0.012"
@@ -177,9 +190,11 @@ def _actuators() -> str:
     range; ctrl is left unclamped so the tracker can add a feed-forward (ctrl = target + τ_ff / kp)."""
     rows = []
     for name, s in servos().items():
-        rows.append(f'<general name="{name}" joint="{name}" gainprm="{s.kp:g}" biastype="affine" '
-                    f'biasprm="0 {-s.kp:g} {-s.kv:g}" forcelimited="true" '
-                    f'forcerange="{s.force[0]:g} {s.force[1]:g}"/>')
+        rows.append(
+            f'<general name="{name}" joint="{name}" gainprm="{s.kp:g}" biastype="affine" '
+            f'biasprm="0 {-s.kp:g} {-s.kv:g}" forcelimited="true" '
+            f'forcerange="{s.force[0]:g} {s.force[1]:g}"/>'
+        )
     return "\n    ".join(rows)
 
 
@@ -202,13 +217,14 @@ def body_xml(height: float = H, timestep: float = 1.0 / 480, grip: tuple[float, 
       {_joint("root_yaw", "hinge", (0, 1, 0), ROOT_HINGE["yaw"], dt)}
       {_joint("root_roll", "hinge", (0, 0, 1), ROOT_HINGE["roll"], dt)}
       <geom type="capsule" fromto="{-HIP_WIDTH * h / 2:.5f} 0 0 {HIP_WIDTH * h / 2:.5f} 0 0" size="0.09"
-            mass="{MASS['pelvis'] * mass:.5f}"/>
+            mass="{MASS["pelvis"] * mass:.5f}"/>
       <body name="torso" pos="0 {(LUMBAR - HIP) * h:.5f} 0">
         {_group("spine", SPINE, axes, dt)}
-        <geom type="capsule" fromto="0 0.05 0 0 {torso_top - 0.05:.5f} 0" size="0.12" mass="{MASS['torso'] * mass:.5f}"/>
+        <geom type="capsule" fromto="0 0.05 0 0 {torso_top - 0.05:.5f} 0" size="0.12"
+              mass="{MASS["torso"] * mass:.5f}"/>
         <body name="head" pos="0 {torso_top:.5f} 0">
           {_group("neck", NECK, axes, dt)}
-          <geom type="sphere" pos="0 {(EYE - SHOULDER) * h:.5f} 0.02" size="0.095" mass="{MASS['head'] * mass:.5f}"/>
+          <geom type="sphere" pos="0 {(EYE - SHOULDER) * h:.5f} 0.02" size="0.095" mass="{MASS["head"] * mass:.5f}"/>
           <site name="headset" pos="0 {(EYE - SHOULDER) * h:.5f} {HEADSET_FORWARD:g}"/>
         </body>
         {_arm("left", -1, grip, h, dt)}
@@ -224,7 +240,8 @@ def body_xml(height: float = H, timestep: float = 1.0 / 480, grip: tuple[float, 
 
 def build_model(height: float = H, timestep: float = 1.0 / 480, grip: tuple[float, float] = GRIP):
     """The compiled MjModel of :func:`body_xml` (one actuator per joint, in joint order)."""
-    import mujoco   # lazy: a heavy native library that only tracking needs (the world reads body.py's constants)
+    import mujoco  # lazy: a heavy native library that only tracking needs (the world reads body.py's constants)
+
     model = mujoco.MjModel.from_xml_string(body_xml(height, timestep, grip))
     assert model.nu == model.njnt == model.nv, "one servo per single-DoF joint"
     return model

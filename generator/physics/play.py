@@ -15,8 +15,15 @@ from generator.physics.track import track_play
 from generator.torchsaber.simulate import simulate_heights
 
 
-def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heights: np.ndarray,
-                    player_ids, map_id: str, bodies: dict | None = None) -> list[dict]:
+def track_and_score(
+    beatmap: Beatmap,
+    poses: np.ndarray,
+    times: np.ndarray,
+    heights: np.ndarray,
+    player_ids,
+    map_id: str,
+    bodies: dict | None = None,
+) -> list[dict]:
     """Track C plays (C, F, 3, 7) of ``beatmap`` at 60 Hz ``times`` by bodies of the players' ``heights`` and
     score the tracked motion; per play: ``score`` (TorchSaber map score of the tracked motion), ``outcome``
     (its per-note verdicts, (N,) OUTCOME_* codes), the tracking summary (``Tracked.summary``), ``wall_s`` and
@@ -33,7 +40,7 @@ def track_and_score(beatmap: Beatmap, poses: np.ndarray, times: np.ndarray, heig
     return [{"score": float(r.score), "outcome": np.asarray(r.outcome), **row} for r, row in zip(results, info)]
 
 
-REFERENCE_STREAM = 30   # random stream of reference players' fresh world plays (builder 1–5, oracle 20)
+REFERENCE_STREAM = 30  # random stream of reference players' fresh world plays (builder 1–5, oracle 20)
 
 
 def world_plays(reader, map_id: str, player_ids, seed: int | None = None):

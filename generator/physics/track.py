@@ -36,7 +36,7 @@ from generator.replay.features import matrix_to_quat, quat_to_matrix
 from generator.replay.normalise import TARGET_HEIGHT, denormalise_poses, normalise_poses
 from generator.replay.types import NoteEvents, Recording
 
-FRAME_RATE = 60.0       # Hz: world plays, rollouts and resampled replays (generator/replay/resample.py)
+FRAME_RATE = 60.0  # Hz: world plays, rollouts and resampled replays (generator/replay/resample.py)
 
 
 @dataclass(frozen=True)
@@ -45,19 +45,19 @@ class TrackConfig:
 
     substeps: int = 8
     ik_iterations: int = 5
-    damping: float = 0.2            # DLS λ (prototype: 0.03, which cycled with period 2 on an out-of-reach hand)
-    root_damping: float = 0.3       # DLS λ of the 6 virtual-leg joints (larger: the IK moves the arms first)
-    rot_weight: float = 0.3         # metres per radian in the task error
-    roll_weight: float = 0.1        # share of a controller's rotation error about its blade that counts (below)
+    damping: float = 0.2  # DLS λ (prototype: 0.03, which cycled with period 2 on an out-of-reach hand)
+    root_damping: float = 0.3  # DLS λ of the 6 virtual-leg joints (larger: the IK moves the arms first)
+    rot_weight: float = 0.3  # metres per radian in the task error
+    roll_weight: float = 0.1  # share of a controller's rotation error about its blade that counts (below)
     head_weight: float = 2.5
-    posture: float = 0.05           # pull towards READY, per joint; small against the task rows (weight ≥ 1)
-    max_pos_step: float = 0.10      # m of task error per IK iteration (prototype: unclamped, errors diverged)
-    max_rot_step: float = 0.5       # rad of task error per IK iteration
+    posture: float = 0.05  # pull towards READY, per joint; small against the task rows (weight ≥ 1)
+    max_pos_step: float = 0.10  # m of task error per IK iteration (prototype: unclamped, errors diverged)
+    max_rot_step: float = 0.5  # rad of task error per IK iteration
     velocity_cutoff_hz: float = 10.0  # one-pole filter on the IK's finite differences (spiky at 60 Hz in the prototype)
-    zero_phase: bool = True         # run that filter forwards and backwards: 3 Hz keeps 0.92 of its amplitude and
+    zero_phase: bool = True  # run that filter forwards and backwards: 3 Hz keeps 0.92 of its amplitude and
     #                                 no lag; causal (False), 0.96 and a 9° lag
-    feedforward: bool = True        # the clamped mj_inverse term (prototype: 2 Hz swings 4.3 cm with, 14.5 without)
-    init_iterations: int = 200      # IK iterations that place the body on the first frame before it moves
+    feedforward: bool = True  # the clamped mj_inverse term (prototype: 2 Hz swings 4.3 cm with, 14.5 without)
+    init_iterations: int = 200  # IK iterations that place the body on the first frame before it moves
 
 
 # The ready stance the posture term pulls towards: elbows bent 90°, forearms forward (Beat Saber's guard).
@@ -68,24 +68,29 @@ READY = {"left_elbow": math.pi / 2, "right_elbow": math.pi / 2}
 class Tracked:
     """One tracked play, frame by frame (poses in the coordinates the targets came in)."""
 
-    poses: np.ndarray        # (F, 3, 7) simulated headset + controllers, xyz + quat xyzw
-    force: np.ndarray        # (F, nu) mean actuator force over the frame's substeps, N or N·m
-    saturated: np.ndarray    # (F,) share of actuator-substeps at a force limit
-    pos_error: np.ndarray    # (F, 3) cm between simulated and target position, per device
-    rot_error: np.ndarray    # (F, 3) degrees between simulated and target orientation, per device
+    poses: np.ndarray  # (F, 3, 7) simulated headset + controllers, xyz + quat xyzw
+    force: np.ndarray  # (F, nu) mean actuator force over the frame's substeps, N or N·m
+    saturated: np.ndarray  # (F,) share of actuator-substeps at a force limit
+    pos_error: np.ndarray  # (F, 3) cm between simulated and target position, per device
+    rot_error: np.ndarray  # (F, 3) degrees between simulated and target orientation, per device
     blade_error: np.ndarray  # (F, 2) degrees between simulated and target blade directions (local +z), per hand
-    reach: np.ndarray        # (F, 2) target controller distance from the simulated shoulder / the arm's length
-    energy: float            # J: Σ |actuator force · joint speed| dt (positive and negative work)
+    reach: np.ndarray  # (F, 2) target controller distance from the simulated shoulder / the arm's length
+    energy: float  # J: Σ |actuator force · joint speed| dt (positive and negative work)
 
     def summary(self) -> dict:
         """Per-play means: hand and head error, saturation, effort (mean squared force) and energy."""
-        return {"hand_cm": float(self.pos_error[:, 1:].mean()), "head_cm": float(self.pos_error[:, 0].mean()),
-                "hand_deg": float(self.rot_error[:, 1:].mean()), "head_deg": float(self.rot_error[:, 0].mean()),
-                "blade_deg": float(self.blade_error.mean()),
-                "hand_cm_in_reach": _masked_mean(self.pos_error[:, 1:], self.reach <= 1.0),
-                "out_of_reach": float(np.mean(self.reach > 1.0)),
-                "saturated": float(self.saturated.mean()), "effort": float(np.mean(self.force ** 2)),
-                "energy": float(self.energy)}
+        return {
+            "hand_cm": float(self.pos_error[:, 1:].mean()),
+            "head_cm": float(self.pos_error[:, 0].mean()),
+            "hand_deg": float(self.rot_error[:, 1:].mean()),
+            "head_deg": float(self.rot_error[:, 0].mean()),
+            "blade_deg": float(self.blade_error.mean()),
+            "hand_cm_in_reach": _masked_mean(self.pos_error[:, 1:], self.reach <= 1.0),
+            "out_of_reach": float(np.mean(self.reach > 1.0)),
+            "saturated": float(self.saturated.mean()),
+            "effort": float(np.mean(self.force**2)),
+            "energy": float(self.energy),
+        }
 
 
 def _masked_mean(values: np.ndarray, mask: np.ndarray) -> float:
@@ -96,7 +101,8 @@ class Tracker:
     """One body and its controller; :meth:`track` is deterministic (same poses → same result)."""
 
     def __init__(self, config: TrackConfig = TrackConfig(), height: float = TARGET_HEIGHT):
-        import mujoco   # lazy: a heavy native library, loaded when a tracker is made, not when this is imported
+        import mujoco  # lazy: a heavy native library, loaded when a tracker is made, not when this is imported
+
         self._mj = mujoco
         self.config, self.height = config, float(height)
         self.model = build_model(self.height, 1.0 / (FRAME_RATE * config.substeps))
@@ -114,7 +120,7 @@ class Tracker:
         self.arm_length = arm_length(self.height)
         w = np.array([config.head_weight, 1.0, 1.0])
         self._row_weight = np.concatenate([np.repeat(w, 3), np.repeat(w * config.rot_weight, 3)])
-        self._jac = np.zeros((2, 3, 3, m.nv))           # (pos/rot, site, xyz, nv)
+        self._jac = np.zeros((2, 3, 3, m.nv))  # (pos/rot, site, xyz, nv)
         self._ik = mujoco.MjData(m)
         self.data = mujoco.MjData(m)
         self._no_constraint = int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
@@ -122,8 +128,8 @@ class Tracker:
     def _ik_solve(self, q: np.ndarray, pos: np.ndarray, mat: np.ndarray, iterations: int) -> np.ndarray:
         """Joint positions that bring the sites towards target positions (3, 3) and rotations (3, 3, 3)."""
         mj, m, d, c = self._mj, self.model, self._ik, self.config
-        reg = np.diag(self._damping ** 2 + c.posture ** 2)
-        blades = mat[1:, :, 2]                          # target blade directions (local +z) of both hands
+        reg = np.diag(self._damping**2 + c.posture**2)
+        blades = mat[1:, :, 2]  # target blade directions (local +z) of both hands
         for _ in range(iterations):
             d.qpos[:] = q
             mj.mj_kinematics(m, d)
@@ -137,7 +143,7 @@ class Tracker:
             jac = self._jac.reshape(18, m.nv) * self._row_weight[:, None]
             err = np.concatenate([ep.ravel(), er.ravel()]) * self._row_weight
             lhs = jac.T @ jac + reg
-            rhs = jac.T @ err + c.posture ** 2 * (self.ready - q)
+            rhs = jac.T @ err + c.posture**2 * (self.ready - q)
             q = np.clip(q + np.linalg.solve(lhs, rhs), self.q_lo, self.q_hi)
         return q
 
@@ -155,9 +161,12 @@ class Tracker:
         out = _Buffers(len(poses), m.nu)
         for k in range(len(poses)):
             self._frame(q[max(k - 1, 0)], q[k], vel[k], acc[k], out, k)
-        if d.warning[mj.mjtWarning.mjWARN_BADQACC].number:      # MuJoCo reset the state mid-play
-            raise PhysicsError(f"the simulation became unstable (NaN or huge accelerations) at "
-                               f"degree of freedom {d.warning[mj.mjtWarning.mjWARN_BADQACC].lastinfo}", field="poses")
+        if d.warning[mj.mjtWarning.mjWARN_BADQACC].number:  # MuJoCo reset the state mid-play
+            raise PhysicsError(
+                f"the simulation became unstable (NaN or huge accelerations) at "
+                f"degree of freedom {d.warning[mj.mjtWarning.mjWARN_BADQACC].lastinfo}",
+                field="poses",
+            )
         return out.finish(pos, mat, self.arm_length)
 
     def _targets(self, pos: np.ndarray, mat: np.ndarray) -> np.ndarray:
@@ -178,17 +187,16 @@ class Tracker:
         vel = _one_pole(vel, alpha, self.config.zero_phase)
         acc = np.zeros_like(q)
         if self.config.zero_phase:
-            acc[1:-1] = (vel[2:] - vel[:-2]) * (FRAME_RATE / 2)       # central: at the middle of frame k's interval
+            acc[1:-1] = (vel[2:] - vel[:-2]) * (FRAME_RATE / 2)  # central: at the middle of frame k's interval
         else:
             acc[1:] = np.diff(vel, axis=0) * FRAME_RATE
         return vel, _one_pole(acc, alpha, self.config.zero_phase)
 
-    def _frame(self, q0: np.ndarray, q1: np.ndarray, vel: np.ndarray, acc: np.ndarray, out: "_Buffers",
-               k: int) -> None:
+    def _frame(self, q0: np.ndarray, q1: np.ndarray, vel: np.ndarray, acc: np.ndarray, out: _Buffers, k: int) -> None:
         """Substeps from target q0 to q1 with the clamped feed-forward; record the frame's end state."""
         mj, m, d, s = self._mj, self.model, self.data, self.config.substeps
         d.qacc[:] = acc
-        m.opt.disableflags |= self._no_constraint      # joint-limit forces are not the servos' to cancel
+        m.opt.disableflags |= self._no_constraint  # joint-limit forces are not the servos' to cancel
         mj.mj_inverse(m, d)
         m.opt.disableflags &= ~self._no_constraint
         ff = np.clip(d.qfrc_inverse, self.force_lo, self.force_hi) if self.config.feedforward else 0.0
@@ -225,8 +233,16 @@ class _Buffers:
         poses = np.concatenate([self.pos, matrix_to_quat(self.mat)], axis=-1)
         cos = np.sum(mat[:, 1:, :, 2] * self.mat[:, 1:, :, 2], axis=-1)
         reach = np.linalg.norm(pos[:, 1:] - self.shoulder, axis=-1) / arm
-        return Tracked(poses, self.force, self.saturated, 100.0 * np.linalg.norm(self.pos - pos, axis=-1),
-                       np.degrees(err_r), np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), reach, self.energy)
+        return Tracked(
+            poses,
+            self.force,
+            self.saturated,
+            100.0 * np.linalg.norm(self.pos - pos, axis=-1),
+            np.degrees(err_r),
+            np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))),
+            reach,
+            self.energy,
+        )
 
 
 def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -271,19 +287,27 @@ def check_motion(poses, times, source: str | None = None) -> np.ndarray:
         raise PhysicsError(f"times must be ({poses.shape[0]},), got {times.shape}", file=source, field="times")
     bad = ~np.isfinite(poses).all(axis=(1, 2))
     if bad.any():
-        raise PhysicsError(f"{int(bad.sum())} frames hold NaN or infinite poses (first: frame "
-                           f"{int(np.argmax(bad))})", file=source, field="poses")
+        raise PhysicsError(
+            f"{int(bad.sum())} frames hold NaN or infinite poses (first: frame {int(np.argmax(bad))})",
+            file=source,
+            field="poses",
+        )
     if (np.linalg.norm(poses[:, :, 3:], axis=-1) < 1e-6).any():
         raise PhysicsError("a quaternion has zero length", file=source, field="poses")
     step = np.diff(times)
     if not np.isfinite(times).all() or (len(step) and np.abs(step - 1.0 / FRAME_RATE).max() > 1e-3):
-        raise PhysicsError(f"frame times must be {FRAME_RATE:g} Hz", file=source, field="times",
-                           hint="resample with generator.replay.resample first")
+        raise PhysicsError(
+            f"frame times must be {FRAME_RATE:g} Hz",
+            file=source,
+            field="times",
+            hint="resample with generator.replay.resample first",
+        )
     return poses
 
 
-def track_play(poses: np.ndarray, times: np.ndarray, height: float, bodies: dict | None = None,
-               config: TrackConfig = TrackConfig()) -> tuple[np.ndarray, Tracked]:
+def track_play(
+    poses: np.ndarray, times: np.ndarray, height: float, bodies: dict | None = None, config: TrackConfig = TrackConfig()
+) -> tuple[np.ndarray, Tracked]:
     """Track one play in game coordinates by a body of the player's ``height`` (to the cm; ``bodies`` caches
     one Tracker per height): centred on the head's median x/z as ``normalise_poses`` does, tracked, and the
     simulated poses (F, 3, 7) put back in the play's coordinates.
@@ -309,5 +333,6 @@ def track_recording(rec: Recording, bodies: dict | None = None) -> tuple[Recordi
     check_motion(rec.poses, rec.times, rec.source or None)
     poses, tracked = track_play(rec.poses, rec.times, rec.height, bodies)
     meta = dict(rec.metadata, physics=tracked.summary())
-    return dataclasses.replace(rec, poses=poses, events=NoteEvents.empty(), recorded_score=None,
-                               source=f"physics:{rec.source}", metadata=meta), tracked
+    return dataclasses.replace(
+        rec, poses=poses, events=NoteEvents.empty(), recorded_score=None, source=f"physics:{rec.source}", metadata=meta
+    ), tracked

@@ -31,8 +31,9 @@ def read_bounded(path: str | Path) -> bytes:
     except (OSError, ValueError) as e:
         raise ReplayError(f"cannot read replay: {getattr(e, 'strerror', None) or e}", file=path) from None
     if size > MAX_REPLAY_BYTES:
-        raise ReplayError(f"file is {size / 2**20:.0f} MiB, more than any replay's ({MAX_REPLAY_BYTES >> 20} MiB)",
-                          file=path)
+        raise ReplayError(
+            f"file is {size / 2**20:.0f} MiB, more than any replay's ({MAX_REPLAY_BYTES >> 20} MiB)", file=path
+        )
     return read_replay_bytes(path)
 
 
@@ -54,8 +55,7 @@ class Cursor:
 
     def need(self, n: int, field: str) -> None:
         if n < 0 or n > self.remaining:
-            raise self.fail(f"file truncated: needs {n} bytes at offset {self.pos}, "
-                            f"{self.remaining} left", field)
+            raise self.fail(f"file truncated: needs {n} bytes at offset {self.pos}, {self.remaining} left", field)
 
     def _unpack(self, st: struct.Struct, field: str):
         self.need(st.size, field)
@@ -86,7 +86,7 @@ class Cursor:
 
     def raw(self, n: int, field: str) -> bytes:
         self.need(n, field)
-        b = bytes(self.data[self.pos:self.pos + n])
+        b = bytes(self.data[self.pos : self.pos + n])
         self.pos += n
         return b
 
@@ -103,8 +103,10 @@ class Cursor:
         if limit is not None and n > limit:
             raise self.fail(f"count {n} is more than any replay holds ({limit}; corrupted file)", field)
         if item_size > 0 and n * item_size > self.remaining:
-            raise self.fail(f"count {n} needs {n * item_size} bytes but only {self.remaining} remain "
-                            "(truncated or corrupted file)", field)
+            raise self.fail(
+                f"count {n} needs {n * item_size} bytes but only {self.remaining} remain (truncated or corrupted file)",
+                field,
+            )
         return n
 
     def array(self, dtype: np.dtype, n: int, field: str) -> np.ndarray:

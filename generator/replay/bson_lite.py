@@ -33,7 +33,7 @@ class _Decoder:
         z = bytes(self.b[pos:end]).find(b"\x00")
         if z < 0:
             raise self.fail("unterminated key/cstring (truncated or corrupted)", path)
-        return bytes(self.b[pos:pos + z]).decode("utf-8", errors="replace"), pos + z + 1
+        return bytes(self.b[pos : pos + z]).decode("utf-8", errors="replace"), pos + z + 1
 
     def i32(self, pos: int, end: int, path: str) -> int:
         if pos + 4 > end:
@@ -76,7 +76,7 @@ class _Decoder:
             n = self.i32(p, end, path)
             if n < 1 or p + 4 + n > end or self.b[p + 3 + n] != 0:
                 raise self.fail(f"bad BSON string length {n}", path)
-            return bytes(self.b[p + 4:p + 3 + n]).decode("utf-8", errors="replace"), p + 4 + n
+            return bytes(self.b[p + 4 : p + 3 + n]).decode("utf-8", errors="replace"), p + 4 + n
         if t in (0x03, 0x04):
             size = self.i32(p, end, path)
             if size < 5 or p + size > end:
@@ -86,10 +86,10 @@ class _Decoder:
             n = self.i32(p, end, path)
             if n < 0 or p + 5 + n > end:
                 raise self.fail(f"BSON binary length {n} does not fit in {end - p - 5} bytes", path)
-            return bytes(self.b[p + 5:p + 5 + n]), p + 5 + n
+            return bytes(self.b[p + 5 : p + 5 + n]), p + 5 + n
         if t == 0x07:
             need(12)
-            return bytes(self.b[p:p + 12]).hex(), p + 12
+            return bytes(self.b[p : p + 12]).hex(), p + 12
         if t == 0x08:
             need(1)
             return self.b[p] != 0, p + 1
@@ -97,7 +97,7 @@ class _Decoder:
             need(8)
             ms = struct.unpack_from("<q", self.b, p)[0]
             try:
-                v = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(milliseconds=ms)
+                v = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC) + _dt.timedelta(milliseconds=ms)
             except OverflowError:
                 v = ms
             return v, p + 8
@@ -111,7 +111,7 @@ class _Decoder:
             return struct.unpack_from("<q" if t == 0x12 else "<Q", self.b, p)[0], p + 8
         if t == 0x13:
             need(16)
-            return bytes(self.b[p:p + 16]), p + 16
+            return bytes(self.b[p : p + 16]), p + 16
         raise self.fail(f"unknown BSON element type {t:#04x}", path)
 
 

@@ -24,9 +24,9 @@ import numpy as np
 from generator.errors import ReplayError
 
 TIMEOUT_S = 30.0
-MIN_BUDGET = 256 << 20        # bytes of extra address space the child may allocate
-RATIO = 64                    # ... or RATIO × compressed size, whichever is larger
-MAX_BUDGET = 2 << 30          # ... but never more: a header claiming billions of floats fails in the child
+MIN_BUDGET = 256 << 20  # bytes of extra address space the child may allocate
+RATIO = 64  # ... or RATIO × compressed size, whichever is larger
+MAX_BUDGET = 2 << 30  # ... but never more: a header claiming billions of floats fails in the child
 
 
 def _decode_all(streams: list[bytes], out) -> None:
@@ -47,6 +47,7 @@ def _decode_all(streams: list[bytes], out) -> None:
 def _limit_memory(budget: int) -> None:
     try:
         import resource  # noqa: PLC0415
+
         with open("/proc/self/statm") as f:
             vm = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
         resource.setrlimit(resource.RLIMIT_AS, (vm + budget, vm + budget))
@@ -75,6 +76,7 @@ def _run_fork(streams: list[bytes], budget: int) -> tuple[bytes, str | None]:
     if pid == 0:  # child
         try:
             import faulthandler  # noqa: PLC0415 - a crash here is expected and reported by the parent
+
             faulthandler.disable()
             os.close(r)
             _limit_memory(budget)
@@ -98,11 +100,14 @@ def _run_fork(streams: list[bytes], budget: int) -> tuple[bytes, str | None]:
 
 
 def _run_subprocess(streams: list[bytes], budget: int) -> tuple[bytes, str | None]:
-    code = ("import sys,pickle; from generator.replay.fpzip_safe import _decode_all, _limit_memory;"
-            f"_limit_memory({budget}); _decode_all(pickle.load(sys.stdin.buffer), sys.stdout.buffer)")
+    code = (
+        "import sys,pickle; from generator.replay.fpzip_safe import _decode_all, _limit_memory;"
+        f"_limit_memory({budget}); _decode_all(pickle.load(sys.stdin.buffer), sys.stdout.buffer)"
+    )
     try:
-        p = subprocess.run([sys.executable, "-c", code], input=pickle.dumps(streams), capture_output=True,
-                           timeout=TIMEOUT_S)
+        p = subprocess.run(
+            [sys.executable, "-c", code], input=pickle.dumps(streams), capture_output=True, timeout=TIMEOUT_S
+        )
     except subprocess.TimeoutExpired:
         return b"", "fpzip decoding timed out"
     return p.stdout, (None if p.returncode == 0 else f"fpzip decoder exited with {p.returncode}")
@@ -119,9 +124,9 @@ def decompress_many(streams: list[bytes], file: str | None, fields: list[str]) -
     for fld in fields:
         if pos + 9 > len(data):
             raise ReplayError(crash or "fpzip decoder produced no output", file=file, field=fld)
-        tag = data[pos:pos + 1]
+        tag = data[pos : pos + 1]
         (n,) = struct.unpack_from("<Q", data, pos + 1)
-        payload = data[pos + 9:pos + 9 + n]
+        payload = data[pos + 9 : pos + 9 + n]
         pos += 9 + n
         if tag != b"A" or len(payload) != n:
             msg = payload.decode(errors="replace") if tag == b"E" else "truncated decoder output"

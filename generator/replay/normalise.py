@@ -28,12 +28,15 @@ TARGET_HEIGHT = 1.5044
 def normalise(rec: Recording, target_height: float = TARGET_HEIGHT) -> Recording:
     """Return a copy with y scaled to ``target_height`` and x/z centred on the head's median."""
     if "normalisation" in rec.metadata:
-        raise ReplayError("recording is already normalised", file=rec.source or None, field="metadata.normalisation",
-                          hint="call denormalise() first")
+        raise ReplayError(
+            "recording is already normalised",
+            file=rec.source or None,
+            field="metadata.normalisation",
+            hint="call denormalise() first",
+        )
     h = float(rec.height)
     if not (np.isfinite(h) and h > 0):
-        raise ReplayError(f"cannot normalise: recorded player height is {h}", file=rec.source or None,
-                          field="height")
+        raise ReplayError(f"cannot normalise: recorded player height is {h}", file=rec.source or None, field="height")
     if not (np.isfinite(target_height) and target_height > 0):
         raise ReplayError(f"target height must be positive, got {target_height}", field="target_height")
     if rec.n_frames == 0:
@@ -49,14 +52,20 @@ def normalise_poses(poses: np.ndarray, height: float, target_height: float = TAR
     transform (the head median is taken over F for each leading index; the dict holds the first one's)."""
     poses = np.array(poses, np.float64, copy=True)
     scale = float(target_height) / float(height)
-    centre = np.median(poses[..., :, 0, :][..., [0, 2]], axis=-2)       # (..., 2)
+    centre = np.median(poses[..., :, 0, :][..., [0, 2]], axis=-2)  # (..., 2)
     poses[..., 0] -= centre[..., None, None, 0]
     poses[..., 2] -= centre[..., None, None, 1]
     poses[..., 1] *= scale
     cx, cz = (float(v) for v in centre.reshape(-1, 2)[0])
-    params = {"target_height": float(target_height), "source_height": float(height), "y_scale": scale,
-              "x_offset": cx, "z_offset": cz, "centre": "head median x/z",
-              "formula": "x' = x - x_offset; y' = y * y_scale; z' = z - z_offset"}
+    params = {
+        "target_height": float(target_height),
+        "source_height": float(height),
+        "y_scale": scale,
+        "x_offset": cx,
+        "z_offset": cz,
+        "centre": "head median x/z",
+        "formula": "x' = x - x_offset; y' = y * y_scale; z' = z - z_offset",
+    }
     return poses, params
 
 
@@ -64,8 +73,9 @@ def denormalise(rec: Recording) -> Recording:
     """Undo ``normalise`` using ``metadata['normalisation']``."""
     n = rec.metadata.get("normalisation")
     if not isinstance(n, dict):
-        raise ReplayError("recording carries no normalisation to undo", file=rec.source or None,
-                          field="metadata.normalisation")
+        raise ReplayError(
+            "recording carries no normalisation to undo", file=rec.source or None, field="metadata.normalisation"
+        )
     poses = denormalise_poses(rec.poses, n)
     meta = {k: v for k, v in rec.metadata.items() if k != "normalisation"}
     return dataclasses.replace(rec, poses=poses, height=float(n["source_height"]), metadata=meta)

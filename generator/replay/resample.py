@@ -69,13 +69,19 @@ def resample(rec: Recording, rate: float = 60.0) -> Recording:
     times = np.asarray(rec.times, np.float64)
     poses = np.asarray(rec.poses, np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (3, 7) or times.shape != poses.shape[:1]:
-        raise ReplayError(f"poses must be (F, 3, 7) with times (F,), got {poses.shape} / {times.shape}",
-                          file=rec.source or None, field="poses")
+        raise ReplayError(
+            f"poses must be (F, 3, 7) with times (F,), got {poses.shape} / {times.shape}",
+            file=rec.source or None,
+            field="poses",
+        )
     check_finite(times, poses, rec.source or None)
     keep = monotonic_frames(times)
     if keep.size < 2:
-        raise ReplayError(f"need at least 2 frames with increasing time to resample, have {keep.size}",
-                          file=rec.source or None, field="frames")
+        raise ReplayError(
+            f"need at least 2 frames with increasing time to resample, have {keep.size}",
+            file=rec.source or None,
+            field="frames",
+        )
     t, p = times[keep], poses[keep]
     q = p[:, :, 3:]
     qn = np.linalg.norm(q, axis=2)
@@ -86,8 +92,11 @@ def resample(rec: Recording, rate: float = 60.0) -> Recording:
 
     span = t[-1] - t[0]
     if span > MAX_SPAN_S or span * rate > 50_000_000:
-        raise ReplayError(f"recording spans {span:.6g} s at {rate} Hz: too long to resample (corrupted times?)",
-                          file=rec.source or None, field="frames.time")
+        raise ReplayError(
+            f"recording spans {span:.6g} s at {rate} Hz: too long to resample (corrupted times?)",
+            file=rec.source or None,
+            field="frames.time",
+        )
     n = int(np.floor(span * rate + 1e-9)) + 1
     grid = t[0] + np.arange(n, dtype=np.float64) / rate
     i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 2)
@@ -100,6 +109,11 @@ def resample(rec: Recording, rate: float = 60.0) -> Recording:
     out[:, :, 3:] = np.moveaxis(make_sign_continuous(np.moveaxis(out[:, :, 3:], 0, 1)), 0, 1)
 
     meta = dict(rec.metadata)
-    meta["resample"] = {"rate": float(rate), "source_rate": float(rec.rate), "n_source_frames": int(times.size),
-                        "n_frames_used": int(keep.size), "n_frames_dropped": int(times.size - keep.size)}
+    meta["resample"] = {
+        "rate": float(rate),
+        "source_rate": float(rec.rate),
+        "n_source_frames": int(times.size),
+        "n_frames_used": int(keep.size),
+        "n_frames_dropped": int(times.size - keep.size),
+    }
     return dataclasses.replace(rec, times=grid, poses=out, rate=float(rate), metadata=meta)

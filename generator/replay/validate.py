@@ -16,9 +16,9 @@ import numpy as np
 from generator.errors import ReplayError
 from generator.replay.types import DEVICES
 
-MAX_ABS_TIME = 1e5     # s (~28 h): a frame time beyond this is corruption, not a song
-MAX_ABS_POS = 1e3      # m: tracked devices in a room; beyond this is corruption
-QUAT_NORM_TOL = 0.05   # |‖q‖ − 1| above this: untracked/garbage rotation → frame dropped
+MAX_ABS_TIME = 1e5  # s (~28 h): a frame time beyond this is corruption, not a song
+MAX_ABS_POS = 1e3  # m: tracked devices in a room; beyond this is corruption
+QUAT_NORM_TOL = 0.05  # |‖q‖ − 1| above this: untracked/garbage rotation → frame dropped
 
 
 def check_finite(times: np.ndarray, poses: np.ndarray, file: str, prefix: str = "frames") -> None:
@@ -31,8 +31,9 @@ def check_finite(times: np.ndarray, poses: np.ndarray, file: str, prefix: str = 
     if bad.any():
         f, d, c = (int(v) for v in np.argwhere(bad)[0])
         part = "position" if c < 3 else "rotation"
-        raise ReplayError(f"non-finite {part} value {poses[f, d, c]}", file=file,
-                          field=f"{prefix}[{f}].{DEVICES[d]}.{part}")
+        raise ReplayError(
+            f"non-finite {part} value {poses[f, d, c]}", file=file, field=f"{prefix}[{f}].{DEVICES[d]}.{part}"
+        )
 
 
 def check_plausible(times: np.ndarray, poses: np.ndarray, file: str, prefix: str = "frames") -> None:
@@ -44,8 +45,11 @@ def check_plausible(times: np.ndarray, poses: np.ndarray, file: str, prefix: str
     bad = np.abs(poses[:, :, :3]) > MAX_ABS_POS
     if bad.any():
         f, d, _ = (int(v) for v in np.argwhere(bad)[0])
-        raise ReplayError(f"implausible position {poses[f, d, :3].tolist()} m", file=file,
-                          field=f"{prefix}[{f}].{DEVICES[d]}.position")
+        raise ReplayError(
+            f"implausible position {poses[f, d, :3].tolist()} m",
+            file=file,
+            field=f"{prefix}[{f}].{DEVICES[d]}.position",
+        )
 
 
 def finish_poses(times: np.ndarray, poses: np.ndarray, file: str, prefix: str = "frames"):
@@ -53,15 +57,17 @@ def finish_poses(times: np.ndarray, poses: np.ndarray, file: str, prefix: str = 
 
     Returns (times, poses, dropped_mask) where dropped_mask is over the input frames."""
     if poses.ndim != 3 or poses.shape[1:] != (3, 7) or times.shape != poses.shape[:1]:
-        raise ReplayError(f"poses must be (F, 3, 7) with times (F,), got {poses.shape} / {times.shape}",
-                          file=file, field=prefix)
+        raise ReplayError(
+            f"poses must be (F, 3, 7) with times (F,), got {poses.shape} / {times.shape}", file=file, field=prefix
+        )
     check_finite(times, poses, file, prefix)
     check_plausible(times, poses, file, prefix)
     qn = np.linalg.norm(poses[:, :, 3:], axis=2)
     dropped = (np.abs(qn - 1.0) > QUAT_NORM_TOL).any(axis=1)
     if dropped.sum() * 2 > max(len(times), 1):
-        raise ReplayError(f"{int(dropped.sum())} of {len(times)} frames have no valid rotation",
-                          file=file, field=prefix)
+        raise ReplayError(
+            f"{int(dropped.sum())} of {len(times)} frames have no valid rotation", file=file, field=prefix
+        )
     keep = ~dropped
     poses = poses[keep].copy()
     poses[:, :, 3:] /= qn[keep][:, :, None]

@@ -15,9 +15,9 @@ from __future__ import annotations
 import hashlib
 import time
 import zlib
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
 import pandas as pd
@@ -30,15 +30,15 @@ from generator.model.batch import GameState
 from generator.model.cache import PlayCache
 from generator.model.ccm import PlayerModel
 from generator.model.gamestate import gather
-from generator.model.sampler import ItemSampler, Items
+from generator.model.sampler import Items, ItemSampler
 
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
 from .selection import SELECTIONS
 
-EXEMPLAR_KINDS = ("own", "elite", "agent", "expert")   # agent, expert: a panel player with its own exemplars
+EXEMPLAR_KINDS = ("own", "elite", "agent", "expert")  # agent, expert: a panel player with its own exemplars
 JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
-EXEMPLAR_STREAM = 16        # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
+EXEMPLAR_STREAM = 16  # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
 
 
 @dataclass(frozen=True)
@@ -65,8 +65,12 @@ class Variant:
             raise ValueError("an argmax variant has n_traj 1")
 
     def config(self, base: RolloutConfig = RolloutConfig()) -> RolloutConfig:
-        return RolloutConfig(n_traj=self.n_traj, argmax=self.selection == "argmax",
-                             context_frames=base.context_frames, lambdas=base.lambdas)
+        return RolloutConfig(
+            n_traj=self.n_traj,
+            argmax=self.selection == "argmax",
+            context_frames=base.context_frames,
+            lambdas=base.lambdas,
+        )
 
 
 def job_seed(seed: int, player_id: str, map_id: str, variant: Variant) -> int:
@@ -79,14 +83,19 @@ def plan(pairs: pd.DataFrame, variants: Iterable[Variant], seed: int) -> pd.Data
     """The job table of every pair (player_id, map_id) under every variant, map by map; unique keys."""
     frames = []
     for v in variants:
-        f = pairs[["player_id", "map_id"]].astype(str).assign(n_ref=v.n_ref, n_traj=v.n_traj,
-                                                             selection=v.selection, exemplars=v.exemplars)
+        f = (
+            pairs[["player_id", "map_id"]]
+            .astype(str)
+            .assign(n_ref=v.n_ref, n_traj=v.n_traj, selection=v.selection, exemplars=v.exemplars)
+        )
         frames.append(f)
     jobs = pd.concat(frames, ignore_index=True).drop_duplicates()
     jobs = jobs.sort_values(["map_id", "exemplars", "selection", "n_traj", "n_ref", "player_id"], kind="stable")
     jobs["seed"] = int(seed)
-    jobs["job_seed"] = [job_seed(seed, r.player_id, r.map_id, Variant(r.n_ref, r.n_traj, r.selection, r.exemplars))
-                        for r in jobs.itertuples()]
+    jobs["job_seed"] = [
+        job_seed(seed, r.player_id, r.map_id, Variant(r.n_ref, r.n_traj, r.selection, r.exemplars))
+        for r in jobs.itertuples()
+    ]
     return jobs.reset_index(drop=True)
 
 
@@ -118,8 +127,9 @@ class JobMaker:
     Under skill-matched selection the exemplar plays also give the job its rank (``skill``).
     """
 
-    def __init__(self, cache: PlayCache, model: PlayerModel, beatmap: Callable[[str], object],
-                 heights: dict[str, float]):
+    def __init__(
+        self, cache: PlayCache, model: PlayerModel, beatmap: Callable[[str], object], heights: dict[str, float]
+    ):
         self.cache, self.heights, self._load = cache, heights, beatmap
         self.sampler = ItemSampler(cache, model.cfg, "train", ("train", "ref"))
         self.player_index = {p: i for i, p in enumerate(cache.player_ids)}
@@ -138,7 +148,7 @@ class JobMaker:
         for p in plays:
             m = int(self.cache.map[p])
             if m not in self._map_scores:
-                pool = self.sampler.refs[self.cache.map[self.sampler.refs] == m]      # train and ref plays
+                pool = self.sampler.refs[self.cache.map[self.sampler.refs] == m]  # train and ref plays
                 self._map_scores[m] = np.sort(self.cache.score[pool])
             ranked = self._map_scores[m]
             s = self.cache.score[p]
@@ -151,28 +161,30 @@ class JobMaker:
             self._maps[map_id] = self._load(map_id)
         return self._maps[map_id]
 
-    def exemplars(self, player_id: str, map_id: str, n_ref: int, rng: np.random.Generator) -> tuple[Exemplars, np.ndarray]:
+    def exemplars(
+        self, player_id: str, map_id: str, n_ref: int, rng: np.random.Generator
+    ) -> tuple[Exemplars, np.ndarray]:
         """Up to ``n_ref`` exemplars (and the plays they come from) for ``player_id`` on target ``map_id``."""
         p = self.player_index.get(player_id)
-        pool = (self.sampler.player_pool(p, self.map_index.get(map_id, -1)) if p is not None
-                else np.zeros(0, np.int64))
+        pool = self.sampler.player_pool(p, self.map_index.get(map_id, -1)) if p is not None else np.zeros(0, np.int64)
         k = int(min(n_ref, len(pool)))
         plays = np.sort(rng.choice(pool, size=k, replace=False)) if k else np.zeros(0, np.int64)
         start = (rng.random(k) * self.sampler.n_starts[plays]).astype(np.int64)
         items = Items(plays.astype(np.int64), start)
         hist, chunk = self.sampler.motion(items)
-        game = (self.sampler.game(items) if k else
-                GameState.from_arrays(_empty_game(self.sampler)))
+        game = self.sampler.game(items) if k else GameState.from_arrays(_empty_game(self.sampler))
         return Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), game), plays
 
     def job(self, row) -> tuple[Job, int]:
         """(Job, exemplars used) of a plan row."""
         if row.player_id not in self.heights:
             raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
-        rng = np.random.default_rng([int(row.job_seed) % (2 ** 63), EXEMPLAR_STREAM])
+        rng = np.random.default_rng([int(row.job_seed) % (2**63), EXEMPLAR_STREAM])
         ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng)
         rank = self.skill(plays) if row.selection == "skill" else 1.0
-        return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank), len(plays)
+        return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank), len(
+            plays
+        )
 
 
 def _empty_game(sampler: ItemSampler) -> dict:
@@ -216,10 +228,20 @@ def shard_job(ctx: ShardContext, job: tuple[int, pd.DataFrame]) -> int:
     return len(part)
 
 
-def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: str | Path, *,
-             base: RolloutConfig = RolloutConfig(), shard_size: int = 48, device="cpu",
-             keep_trajectories: bool = True, progress: Callable[[int, int, float], None] | None = None,
-             timings: dict | None = None, backend: Backend = Backend()) -> pd.DataFrame:
+def run_plan(
+    model: PlayerModel,
+    jobs: pd.DataFrame,
+    maker: JobMaker,
+    out_dir: str | Path,
+    *,
+    base: RolloutConfig = RolloutConfig(),
+    shard_size: int = 48,
+    device="cpu",
+    keep_trajectories: bool = True,
+    progress: Callable[[int, int, float], None] | None = None,
+    timings: dict | None = None,
+    backend: Backend = Backend(),
+) -> pd.DataFrame:
     """Roll out every job of ``jobs`` (a :func:`plan`) into shards under ``out_dir``; returns all rows.
 
     Shards already on disk are kept (resume). ``progress(done_jobs, total_jobs, seconds_this_run)`` after each
@@ -231,14 +253,14 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     n_shards = (len(jobs) + shard_size - 1) // shard_size
-    parts = [(k, jobs.iloc[k * shard_size:(k + 1) * shard_size]) for k in range(n_shards)]
+    parts = [(k, jobs.iloc[k * shard_size : (k + 1) * shard_size]) for k in range(n_shards)]
     t_start = time.perf_counter()
     done = sum(len(part) for k, part in parts if shard_path(out_dir, k).exists())
     todo = [(k, part) for k, part in parts if not shard_path(out_dir, k).exists()]
     if progress is not None and done:
         progress(done, len(jobs), 0.0)
     if backend.kind == "local" and backend.workers == 1:
-        with one_torch_thread():          # as a worker runs a shard, so the rows are the workers' bits
+        with one_torch_thread():  # as a worker runs a shard, so the rows are the workers' bits
             for k, part in todo:
                 _run_shard(model, part, maker, shard_path(out_dir, k), base, device, keep_trajectories, timings)
                 done += len(part)
@@ -252,13 +274,22 @@ def run_plan(model: PlayerModel, jobs: pd.DataFrame, maker: JobMaker, out_dir: s
             done += n
             if progress is not None:
                 progress(done, len(jobs), time.perf_counter() - t_start)
+
         run_jobs(shard_job, ctx, todo, backend, on_done=finished)
-        remove_leftovers(out_dir)                  # no writer is live now: temporaries are a killed worker's
+        remove_leftovers(out_dir)  # no writer is live now: temporaries are a killed worker's
     return read_rows(out_dir, jobs, shard_size)
 
 
-def _run_shard(model, part: pd.DataFrame, maker: JobMaker, path: Path, base: RolloutConfig, device,
-               keep_trajectories: bool, timings: dict | None = None) -> None:
+def _run_shard(
+    model,
+    part: pd.DataFrame,
+    maker: JobMaker,
+    path: Path,
+    base: RolloutConfig,
+    device,
+    keep_trajectories: bool,
+    timings: dict | None = None,
+) -> None:
     made = [maker.job(r) for r in part.itertuples()]
     scores = np.zeros(len(part))
     results: list = [None] * len(part)
@@ -270,8 +301,11 @@ def _run_shard(model, part: pd.DataFrame, maker: JobMaker, path: Path, base: Rol
         out = rollout_many(model, [made[i][0] for i in idx], variant.config(base), device=device, timings=timings)
         for i, r in zip(idx, out):
             scores[i], results[i] = r.score, r
-    rows = {"job": part.index.to_numpy(np.int64), "score": scores,
-            "n_exemplars": np.array([m[1] for m in made], np.int64)}
+    rows = {
+        "job": part.index.to_numpy(np.int64),
+        "score": scores,
+        "n_exemplars": np.array([m[1] for m in made], np.int64),
+    }
     _write_shard(path, rows, results, keep_trajectories)
 
 
@@ -295,6 +329,10 @@ def read_rows(out_dir: str | Path, jobs: pd.DataFrame, shard_size: int) -> pd.Da
 
 def plan_record(jobs: pd.DataFrame, base: RolloutConfig, shard_size: int, model_identity: dict) -> dict:
     """What a run directory records about itself (checked on resume)."""
-    extra = {"model": model_identity, "context_frames": base.context_frames, "lambdas": asdict(base.lambdas),
-             "shard_size": int(shard_size)}
+    extra = {
+        "model": model_identity,
+        "context_frames": base.context_frames,
+        "lambdas": asdict(base.lambdas),
+        "shard_size": int(shard_size),
+    }
     return {"digest": plan_digest(jobs, {k: repr(v) for k, v in extra.items()}), "jobs": int(len(jobs)), **extra}

@@ -21,8 +21,8 @@ from generator.replay.resample import make_sign_continuous, slerp
 
 def keyframe_poses(features: np.ndarray) -> np.ndarray:
     """Keyframe features (..., K, 27) → poses (..., K, 3, 7) (xyz + quaternion xyzw), in the normalised frame."""
-    pos, rot = features_to_world(features)                               # (..., K, 3, 3), (..., K, 3, 3, 3)
-    return np.concatenate([pos, matrix_to_quat(rot)], axis=-1)           # (..., K, 3, 7)
+    pos, rot = features_to_world(features)  # (..., K, 3, 3), (..., K, 3, 3, 3)
+    return np.concatenate([pos, matrix_to_quat(rot)], axis=-1)  # (..., K, 3, 7)
 
 
 def interpolate(poses: np.ndarray, stride: int = 4) -> np.ndarray:
@@ -31,17 +31,17 @@ def interpolate(poses: np.ndarray, stride: int = 4) -> np.ndarray:
     K = p.shape[-3]
     if K < 1:
         raise ValueError("need at least one keyframe")
-    q = make_sign_continuous(np.moveaxis(p[..., 3:], -3, -2))            # (..., 3, K, 4) sign-continuous in K
-    q = np.moveaxis(q, -2, -3)                                           # (..., K, 3, 4)
-    a = np.arange(stride) / stride                                       # (stride,) fractions
-    lo, hi = p[..., :-1, None, :, :], p[..., 1:, None, :, :]             # (..., K−1, 1, 3, 7)
-    pos = lo[..., :3] + a[:, None, None] * (hi[..., :3] - lo[..., :3])   # (..., K−1, stride, 3, 3)
+    q = make_sign_continuous(np.moveaxis(p[..., 3:], -3, -2))  # (..., 3, K, 4) sign-continuous in K
+    q = np.moveaxis(q, -2, -3)  # (..., K, 3, 4)
+    a = np.arange(stride) / stride  # (stride,) fractions
+    lo, hi = p[..., :-1, None, :, :], p[..., 1:, None, :, :]  # (..., K−1, 1, 3, 7)
+    pos = lo[..., :3] + a[:, None, None] * (hi[..., :3] - lo[..., :3])  # (..., K−1, stride, 3, 3)
     qlo, qhi = q[..., :-1, None, :, :], q[..., 1:, None, :, :]
-    frac = np.broadcast_to(a[:, None], pos.shape[:-1])                   # (..., K−1, stride, 3)
+    frac = np.broadcast_to(a[:, None], pos.shape[:-1])  # (..., K−1, stride, 3)
     rot = slerp(np.broadcast_to(qlo, frac.shape + (4,)), np.broadcast_to(qhi, frac.shape + (4,)), frac)
-    mid = np.concatenate([pos, rot], -1)                                 # (..., K−1, stride, 3, 7)
-    mid = mid.reshape(mid.shape[:-4] + (-1, 3, 7))                       # (..., (K−1)·stride, 3, 7)
-    last = np.concatenate([p[..., -1:, :, :3], q[..., -1:, :, :]], -1)   # (..., 1, 3, 7)
+    mid = np.concatenate([pos, rot], -1)  # (..., K−1, stride, 3, 7)
+    mid = mid.reshape(mid.shape[:-4] + (-1, 3, 7))  # (..., (K−1)·stride, 3, 7)
+    last = np.concatenate([p[..., -1:, :, :3], q[..., -1:, :, :]], -1)  # (..., 1, 3, 7)
     return np.concatenate([mid, last], axis=-3)
 
 

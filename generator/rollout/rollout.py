@@ -16,9 +16,9 @@ A job's style tokens are computed once, from its exemplars alone, before the fir
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import torch
@@ -33,14 +33,14 @@ from generator.torchsaber import Lambdas, prepare_scene, simulate_batch, window_
 from .interpolate import chunk_frames, keyframe_poses
 
 RATE = 60.0
-SEED_STREAM = 15     # the rollout's stream in a job's SeedSequence (other streams: exemplar draws)
+SEED_STREAM = 15  # the rollout's stream in a job's SeedSequence (other streams: exemplar draws)
 
 
 @dataclass(frozen=True)
 class RolloutConfig:
-    n_traj: int = 32                 # candidates per chunk (paper: 32)
-    argmax: bool = False             # the most likely code per channel instead of sampling (one candidate)
-    context_frames: int = 24         # committed frames before each scored window (0.4 s)
+    n_traj: int = 32  # candidates per chunk (paper: 32)
+    argmax: bool = False  # the most likely code per channel instead of sampling (one candidate)
+    context_frames: int = 24  # committed frames before each scored window (0.4 s)
     lambdas: Lambdas = field(default_factory=lambda: Lambdas(bomb=10.0, obstacle=10.0))
 
     @property
@@ -82,12 +82,12 @@ class Job:
 
 @dataclass(frozen=True)
 class Rollout:
-    times: np.ndarray          # (F,) song seconds, frames 0, 1/60, …
-    poses: np.ndarray          # (F, 3, 7) in the game's frame for the player's height
-    keyframes: np.ndarray      # (K, 27) chosen keyframe features (normalised frame)
-    start: np.ndarray          # (27,) the pose held before the song (keyframe −1); keyframes → poses from it
-    rewards: np.ndarray        # (n_chunks,) window reward of the chosen candidate
-    score: float               # TorchSaber's score of the whole trajectory (simulate)
+    times: np.ndarray  # (F,) song seconds, frames 0, 1/60, …
+    poses: np.ndarray  # (F, 3, 7) in the game's frame for the player's height
+    keyframes: np.ndarray  # (K, 27) chosen keyframe features (normalised frame)
+    start: np.ndarray  # (27,) the pose held before the song (keyframe −1); keyframes → poses from it
+    rewards: np.ndarray  # (n_chunks,) window reward of the chosen candidate
+    score: float  # TorchSaber's score of the whole trajectory (simulate)
     scored: np.ndarray | None  # (n_chunks, k + T·stride, 3, 7) the windows as scored (keep_windows only)
 
 
@@ -121,18 +121,19 @@ class _State:
     def __init__(self, model: PlayerModel, job: Job, context: int):
         H = model.cfg.history
         self.start = _start_features(model, job.exemplars)
-        self.hist = np.repeat(self.start[None], H, 0)                     # (H, 27)
-        self.prev = keyframe_poses(self.start[None])[0]                   # (3, 7) at frame −stride
+        self.hist = np.repeat(self.start[None], H, 0)  # (H, 27)
+        self.prev = keyframe_poses(self.start[None])[0]  # (3, 7) at frame −stride
         self.lead = max(context, 1)
-        self.committed = [np.repeat(self.prev[None], self.lead, 0)]       # frames up to −stride
-        self.tail = self.committed[0]                                     # the last ≥ k committed frames
+        self.committed = [np.repeat(self.prev[None], self.lead, 0)]  # frames up to −stride
+        self.tail = self.committed[0]  # the last ≥ k committed frames
         self.keyframes, self.rewards, self.windows = [], [], []
         self.n_chunks = n_chunks(model, job.beatmap)
 
-    def commit(self, feats: np.ndarray, cand: np.ndarray, new: np.ndarray, window: np.ndarray | None,
-               reward: float, H: int) -> None:
+    def commit(
+        self, feats: np.ndarray, cand: np.ndarray, new: np.ndarray, window: np.ndarray | None, reward: float, H: int
+    ) -> None:
         self.committed.append(new)
-        self.tail = np.concatenate([self.tail, new])[-max(len(new), self.lead):]
+        self.tail = np.concatenate([self.tail, new])[-max(len(new), self.lead) :]
         self.hist, self.prev = feats[-H:], cand[-1]
         self.keyframes.append(feats)
         self.rewards.append(reward)
@@ -146,32 +147,44 @@ def _style_slots(model: PlayerModel, jobs: list[Job], device) -> tuple[torch.Ten
     for job in jobs:
         ex = job.exemplars
         tokens = model.style(ex.history.to(device), ex.chunk.to(device), ex.game.to(device))
-        s, m = scatter_style(tokens, torch.zeros(ex.count, dtype=torch.int64, device=device),
-                             torch.tensor([ex.count], device=device), 1, model.cfg.max_ref)
+        s, m = scatter_style(
+            tokens,
+            torch.zeros(ex.count, dtype=torch.int64, device=device),
+            torch.tensor([ex.count], device=device),
+            1,
+            model.cfg.max_ref,
+        )
         slots.append(s)
         masks.append(m)
     return torch.cat(slots), torch.cat(masks)
 
 
-def _candidates(model: PlayerModel, logits: torch.Tensor, history: torch.Tensor, style, gens: list,
-                cfg: RolloutConfig) -> torch.Tensor:
+def _candidates(
+    model: PlayerModel, logits: torch.Tensor, history: torch.Tensor, style, gens: list, cfg: RolloutConfig
+) -> torch.Tensor:
     """Decoded candidate chunks (A, n, T, 27) of A jobs; job a's Gumbel draws come from ``gens[a]`` only."""
     A, n = logits.shape[0], cfg.candidates
     if cfg.argmax:
-        codes = gumbel_max(logits, argmax=True)[:, None]                                 # (A, 1, C, D)
+        codes = gumbel_max(logits, argmax=True)[:, None]  # (A, 1, C, D)
     else:
         noise = torch.stack([gumbel_noise(logits[a].expand(n, *logits.shape[1:]), gens[a]) for a in range(A)])
-        codes = gumbel_max(logits[:, None] + noise, argmax=True)                         # (A, n, C, D)
+        codes = gumbel_max(logits[:, None] + noise, argmax=True)  # (A, n, C, D)
     hist_n = history.repeat_interleave(n, dim=0)
     style_n = tuple(x.repeat_interleave(n, dim=0) for x in style)
-    chunk = model.decode(codes.flatten(0, 1), hist_n, style_n)                            # (A·n, T, 27)
+    chunk = model.decode(codes.flatten(0, 1), hist_n, style_n)  # (A·n, T, 27)
     return chunk.view(A, n, *chunk.shape[1:])
 
 
 @torch.inference_mode()
-def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = RolloutConfig(), device="cpu",
-                 keep_windows: bool = False, on_step: Callable[[int, int], None] | None = None,
-                 timings: dict | None = None) -> list[Rollout]:
+def rollout_many(
+    model: PlayerModel,
+    jobs: list[Job],
+    cfg: RolloutConfig = RolloutConfig(),
+    device="cpu",
+    keep_windows: bool = False,
+    on_step: Callable[[int, int], None] | None = None,
+    timings: dict | None = None,
+) -> list[Rollout]:
     """Roll out every job together (see the module docstring); results in job order.
 
     ``on_step(chunk, active_jobs)`` is called after each chunk step (progress). ``keep_windows`` keeps every
@@ -183,11 +196,7 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
         return []
     mc = model.cfg
     T, S, H, k = mc.chunk, mc.stride, mc.history, int(cfg.context_frames)
-    table_row: dict[int, int] = {}                                       # beatmap object → table row
-    for j in jobs:
-        table_row.setdefault(id(j.beatmap), len(table_row))
-    table = object_table(list({id(j.beatmap): j.beatmap for j in jobs}.values()))
-    map_row = np.array([table_row[id(j.beatmap)] for j in jobs])
+    table, map_row = _object_tables(jobs)
     scenes: dict[tuple[int, float], object] = {}
     states = [_State(model, j, k) for j in jobs]
     gens = [job_generator(j.seed, device) for j in jobs]
@@ -202,13 +211,13 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
         ix = torch.from_numpy(act).to(device)
         style = (style_all[0][ix], style_all[1][ix])
         with clock("model"):
-            logits = model.game_encoder(model.normalise(history), game, style)           # (A, C, D)
+            logits = model.game_encoder(model.normalise(history), game, style)  # (A, C, D)
             feats = _candidates(model, logits, history, style, [gens[i] for i in act], cfg).cpu().numpy()
-        cand = keyframe_poses(feats)                                                    # (A, n, T, 3, 7)
-        prev = np.stack([states[i].prev for i in act])[:, None, None]                   # (A, 1, 1, 3, 7)
-        new = chunk_frames(prev, cand, S)                                               # (A, n, T·S, 3, 7)
+        cand = keyframe_poses(feats)  # (A, n, T, 3, 7)
+        prev = np.stack([states[i].prev for i in act])[:, None, None]  # (A, 1, 1, 3, 7)
+        new = chunk_frames(prev, cand, S)  # (A, n, T·S, 3, 7)
         first = c * T * S - (S - 1) - k
-        times = (first + np.arange(k + T * S)) / RATE                                   # (k + T·S,)
+        times = (first + np.arange(k + T * S)) / RATE  # (k + T·S,)
         groups: dict[tuple[int, float], list[int]] = {}
         for a, i in enumerate(act):
             groups.setdefault((int(map_row[i]), float(jobs[i].height)), []).append(a)
@@ -216,21 +225,53 @@ def rollout_many(model: PlayerModel, jobs: list[Job], cfg: RolloutConfig = Rollo
             scene = scenes.get((m, h))
             if scene is None:
                 scene = scenes[(m, h)] = prepare_scene(jobs[act[rows[0]]].beatmap, h, device=device)
-            ctx = np.stack([states[act[a]].tail[len(states[act[a]].tail) - k:] for a in rows])  # (G, k, 3, 7)
-            ctx = np.broadcast_to(ctx[:, None], (len(rows), new.shape[1], k, 3, 7))
-            window = _frame(np.concatenate([ctx, new[rows]], 2), h)                      # (G, n, k + T·S, 3, 7)
-            with clock("torchsaber"):
-                r = window_reward(scene, torch.from_numpy(window), torch.from_numpy(np.tile(times, (len(rows), 1))),
-                                  cfg.lambdas, context_frames=k).cpu().numpy()          # (G, n)
+            tails = [states[act[a]].tail for a in rows]
+            window, r = _window_rewards(scene, tails, new[rows], times, h, k, cfg, clock)
             for g_, a in enumerate(rows):
                 keep = pick(r[g_], jobs[act[a]].rank)
-                states[act[a]].commit(feats[a, keep], cand[a, keep], new[a, keep],
-                                      window[g_, keep] if keep_windows else None, float(r[g_, keep]), H)
+                states[act[a]].commit(
+                    feats[a, keep],
+                    cand[a, keep],
+                    new[a, keep],
+                    window[g_, keep] if keep_windows else None,
+                    float(r[g_, keep]),
+                    H,
+                )
         clock.count(len(act), len(act) * cfg.candidates)
         if on_step is not None:
             on_step(c, len(act))
     with clock("torchsaber"):
         return _finish(model, jobs, states, device)
+
+
+def _object_tables(jobs: list[Job]):
+    """One object table over the jobs' distinct beatmaps (by object) and each job's row in it."""
+    table_row: dict[int, int] = {}  # beatmap object → table row
+    for j in jobs:
+        table_row.setdefault(id(j.beatmap), len(table_row))
+    table = object_table(list({id(j.beatmap): j.beatmap for j in jobs}.values()))
+    return table, np.array([table_row[id(j.beatmap)] for j in jobs])
+
+
+def _window_rewards(scene, tails, new: np.ndarray, times: np.ndarray, h: float, k: int, cfg, clock):
+    """Each candidate chunk of one (map, height) group after its job's last ``k`` frames, in the world frame,
+    and TorchSaber's window reward of each: ((G, n, k + T·S, 3, 7), (G, n))."""
+    ctx = np.stack([tail[len(tail) - k :] for tail in tails])  # (G, k, 3, 7)
+    ctx = np.broadcast_to(ctx[:, None], (len(tails), new.shape[1], k, 3, 7))
+    window = _frame(np.concatenate([ctx, new], 2), h)  # (G, n, k + T·S, 3, 7)
+    with clock("torchsaber"):
+        r = (
+            window_reward(
+                scene,
+                torch.from_numpy(window),
+                torch.from_numpy(np.tile(times, (len(tails), 1))),
+                cfg.lambdas,
+                context_frames=k,
+            )
+            .cpu()
+            .numpy()
+        )  # (G, n)
+    return window, r
 
 
 def pick(rewards: np.ndarray, rank: float) -> int:
@@ -266,7 +307,7 @@ class _Clock:
 def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -> list[Rollout]:
     """Emitted trajectories (from frame 0) and their TorchSaber scores, jobs of one map and height together."""
     S = model.cfg.stride
-    poses = [_frame(np.concatenate(s.committed)[s.lead + S - 1:], j.height) for j, s in zip(jobs, states)]
+    poses = [_frame(np.concatenate(s.committed)[s.lead + S - 1 :], j.height) for j, s in zip(jobs, states)]
     scores = np.zeros(len(jobs))
     groups: dict[tuple[int, float], list[int]] = {}
     for i, j in enumerate(jobs):
@@ -274,14 +315,23 @@ def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -
     for (_, h), rows in groups.items():
         bm = jobs[rows[0]].beatmap
         times = np.arange(len(poses[rows[0]])) / RATE
-        res = simulate_batch(bm, np.stack([poses[i] for i in rows]), times, h,
-                             jump_distance=float(bm.jump_distance), device=device)
+        res = simulate_batch(
+            bm, np.stack([poses[i] for i in rows]), times, h, jump_distance=float(bm.jump_distance), device=device
+        )
         for i, r in zip(rows, res):
             scores[i] = float(r.score)
-    return [Rollout(times=np.arange(len(p)) / RATE, poses=p, keyframes=np.concatenate(s.keyframes), start=s.start,
-                    rewards=np.array(s.rewards), score=float(sc),
-                    scored=np.stack(s.windows) if s.windows else None)
-            for p, s, sc in zip(poses, states, scores)]
+    return [
+        Rollout(
+            times=np.arange(len(p)) / RATE,
+            poses=p,
+            keyframes=np.concatenate(s.keyframes),
+            start=s.start,
+            rewards=np.array(s.rewards),
+            score=float(sc),
+            scored=np.stack(s.windows) if s.windows else None,
+        )
+        for p, s, sc in zip(poses, states, scores)
+    ]
 
 
 def emitted_poses(start: np.ndarray, keyframes: np.ndarray, chunk: int, stride: int, height: float) -> np.ndarray:
@@ -290,13 +340,21 @@ def emitted_poses(start: np.ndarray, keyframes: np.ndarray, chunk: int, stride: 
     prev = keyframe_poses(np.asarray(start, np.float64)[None])[0]
     parts = []
     for c in range(len(keyframes) // chunk):
-        cand = keyframe_poses(np.asarray(keyframes[c * chunk:(c + 1) * chunk]))
+        cand = keyframe_poses(np.asarray(keyframes[c * chunk : (c + 1) * chunk]))
         parts.append(chunk_frames(prev, cand, stride))
         prev = cand[-1]
-    return _frame(np.concatenate(parts)[stride - 1:], height)
+    return _frame(np.concatenate(parts)[stride - 1 :], height)
 
 
-def rollout(model: PlayerModel, beatmap: Beatmap, height: float, exemplars: Exemplars,
-            cfg: RolloutConfig = RolloutConfig(), seed: int = 0, device="cpu", keep_windows: bool = True) -> Rollout:
+def rollout(
+    model: PlayerModel,
+    beatmap: Beatmap,
+    height: float,
+    exemplars: Exemplars,
+    cfg: RolloutConfig = RolloutConfig(),
+    seed: int = 0,
+    device="cpu",
+    keep_windows: bool = True,
+) -> Rollout:
     """One job alone (see :func:`rollout_many`); keeps its scored windows by default."""
     return rollout_many(model, [Job(beatmap, float(height), exemplars, int(seed))], cfg, device, keep_windows)[0]

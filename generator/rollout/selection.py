@@ -10,7 +10,7 @@ players (benchmarks/RESULTS.md, "Skill-matched selection"). Kept free of torch s
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 SELECTIONS = ("best", "argmax", "skill")
 # The selection whose rows are a source's predictions, in order of preference: the first one present.
@@ -21,3 +21,16 @@ def prediction_selection(present: Iterable[str]) -> str | None:
     """The selection whose rows count as predictions among the ``present`` ones, or None when neither is."""
     have = {str(v).strip().lower() for v in present}
     return next((s for s in PREDICTION_SELECTIONS if s in have), None)
+
+
+SELECTION_WORDS = {
+    "best": "best of {n}",
+    "skill": "skill-matched of {n}",
+    "argmax": "argmax (the most likely candidate)",
+}
+
+
+def selection_words(selection: str, n_traj: int) -> str:
+    """How a label names the candidate a rule keeps among ``n_traj``: "best of 32", "skill-matched of 32"."""
+    rule = str(selection).strip().lower()
+    return SELECTION_WORDS.get(rule, rule + " of {n}").format(n=int(n_traj))

@@ -27,14 +27,34 @@ from generator.torchsaber.simulate import BatchResult, mirror_poses, run_scene, 
 from generator.torchsaber.step import SimConfig, Verdicts, judge
 from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS, OUTCOME_NAMES, SimResult
 
-__all__ = ["simulate", "simulate_batch", "explain", "disagreements", "prepare_scene", "run_scene", "judge", "window_reward", "SimConfig",
-           "CutConfig", "Lambdas", "Scene", "Verdicts", "BatchResult", "SimResult", "mirror_poses", "OUTCOME_GOOD",
-           "OUTCOME_BAD", "OUTCOME_MISS", "OUTCOME_NAMES"]
+__all__ = [
+    "simulate",
+    "simulate_batch",
+    "explain",
+    "disagreements",
+    "prepare_scene",
+    "run_scene",
+    "judge",
+    "window_reward",
+    "SimConfig",
+    "CutConfig",
+    "Lambdas",
+    "Scene",
+    "Verdicts",
+    "BatchResult",
+    "SimResult",
+    "mirror_poses",
+    "OUTCOME_GOOD",
+    "OUTCOME_BAD",
+    "OUTCOME_MISS",
+    "OUTCOME_NAMES",
+]
 
 
 def __getattr__(name: str):
     """``explain`` and ``disagreements`` load on first use (they bring pandas, which the simulator does not need)."""
     if name in ("explain", "disagreements"):
         import importlib
+
         return getattr(importlib.import_module("generator.torchsaber.explainer"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

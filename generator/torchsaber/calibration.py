@@ -19,8 +19,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from generator.beatmap.types import (KIND_ARC_HEAD, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_NORMAL, Beatmap, Bombs,
-                                     ColorNotes, TempoMap, Walls)
+from generator.beatmap.types import (
+    KIND_ARC_HEAD,
+    KIND_CHAIN_HEAD,
+    KIND_CHAIN_LINK,
+    KIND_NORMAL,
+    Beatmap,
+    Bombs,
+    ColorNotes,
+    TempoMap,
+    Walls,
+)
 from generator.replay.features import quat_to_matrix
 from generator.replay.types import EVENT_BOMB, EVENT_GOOD, Recording
 from generator.torchsaber.events import match_notes
@@ -39,8 +48,9 @@ def read_note_motion(folder: str | Path) -> list[tuple[float, int, np.ndarray]]:
     return out
 
 
-def placement_residuals(beatmap: Beatmap, recording: Recording, folder: str | Path,
-                        last_seconds: float | None = None) -> dict[str, np.ndarray]:
+def placement_residuals(
+    beatmap: Beatmap, recording: Recording, folder: str | Path, last_seconds: float | None = None
+) -> dict[str, np.ndarray]:
     """Per-frame position error (m) and orientation error (degrees) over every recorded note's life.
 
     ``last_seconds`` keeps only the frames within that long before the note's time (None: all).
@@ -68,7 +78,7 @@ def placement_residuals(beatmap: Beatmap, recording: Recording, folder: str | Pa
         yaw, pitch = look_angles(sub, tt, c, hd)
         pos_err.append(np.linalg.norm(c.numpy() - rows[:, 1:4], axis=1))
         # orientation: our world→note map applied to the recorded axes should give the identity
-        m = quat_to_matrix(rows[:, 4:8])                                   # (R, 3, 3) columns = note axes
+        m = quat_to_matrix(rows[:, 4:8])  # (R, 3, 3) columns = note axes
         axes = torch.as_tensor(np.transpose(m, (0, 2, 1)), dtype=torch.float32)  # rows = note axes (world)
         roll = (torch.cos(sub.roll).unsqueeze(-1), torch.sin(sub.roll).unsqueeze(-1))
         local = to_note_frame(axes, roll, yaw.unsqueeze(-1), pitch.unsqueeze(-1)).numpy()  # ≈ identity
@@ -77,8 +87,12 @@ def placement_residuals(beatmap: Beatmap, recording: Recording, folder: str | Pa
         dts.append(t - t_note)
     if not pos_err:
         return {"position": np.zeros(0), "rotation": np.zeros(0), "dt": np.zeros(0), "notes": 0}
-    return {"position": np.concatenate(pos_err), "rotation": np.concatenate(rot_err), "dt": np.concatenate(dts),
-            "notes": len(pos_err)}
+    return {
+        "position": np.concatenate(pos_err),
+        "rotation": np.concatenate(rot_err),
+        "dt": np.concatenate(dts),
+        "notes": len(pos_err),
+    }
 
 
 def summarize(err: np.ndarray) -> dict[str, float]:
@@ -101,17 +115,20 @@ def cut_centre_residuals(beatmap: Beatmap, recording: Recording) -> np.ndarray:
     times = np.asarray(recording.times, np.float64)
     f = recorded_cut_frames(times, ev.event_time[j])
     tr = note_tracks(beatmap, recording.height, recording.metadata.get("jump_distance"), "cpu")
-    ours = positions(tr.take(torch.as_tensor(k)), torch.as_tensor(times[f]),
-                     torch.as_tensor(recording.poses[f, 0, 2], dtype=torch.float32)).numpy()
+    ours = positions(
+        tr.take(torch.as_tensor(k)),
+        torch.as_tensor(times[f]),
+        torch.as_tensor(recording.poses[f, 0, 2], dtype=torch.float32),
+    ).numpy()
     return np.linalg.norm(ours - recorded_note_centers(ev)[j], axis=1)
 
 
 # --------------------------------------------------------------------------- the game's rules checked on replays
 
-GAME_SPEED_CAP = 100.0        # SaberMovementData.kOutOfRangeBladeSpeed (m/s): faster frames count as this
-GAME_SPEED_UP = 24.0          # kSmoothUpBladeSpeedCoef (1/s): the speed rises by Lerp(·, dt·24) ...
-GAME_SPEED_DOWN = 2.0         # kSmoothDownBladeSpeedCoef (1/s): ... and decays by Lerp(·, dt·2)
-GAME_MIN_DT = 1e-4            # frames closer than this (s) leave the speed unchanged
+GAME_SPEED_CAP = 100.0  # SaberMovementData.kOutOfRangeBladeSpeed (m/s): faster frames count as this
+GAME_SPEED_UP = 24.0  # kSmoothUpBladeSpeedCoef (1/s): the speed rises by Lerp(·, dt·24) ...
+GAME_SPEED_DOWN = 2.0  # kSmoothDownBladeSpeedCoef (1/s): ... and decays by Lerp(·, dt·2)
+GAME_MIN_DT = 1e-4  # frames closer than this (s) leave the speed unchanged
 
 
 def game_blade_speed(times: np.ndarray, tip: np.ndarray) -> np.ndarray:
@@ -186,20 +203,44 @@ def beatmap_from_events(recording: Recording, njs: float) -> Beatmap:
     keep = _note_events(recording)
     nid = ev.note_id[keep]
     scoring = nid // 10000
-    kind = np.select([scoring == 6, scoring == 7, (scoring == 4) | (scoring == 5)],
-                     [KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_ARC_HEAD], KIND_NORMAL)
+    kind = np.select(
+        [scoring == 6, scoring == 7, (scoring == 4) | (scoring == 5)],
+        [KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_ARC_HEAD],
+        KIND_NORMAL,
+    )
     x, y = (nid // 1000) % 10, (nid // 100) % 10
     t = ev.spawn_time[keep].astype(np.float64)
-    notes = ColorNotes(time=t, beat=t.copy(), x=x, y=y, color=(nid // 10) % 10, direction=nid % 10,
-                       angle=np.zeros(t.shape[0]), kind=kind, pos_x=x.astype(np.float64), pos_y=y.astype(np.float64))
+    notes = ColorNotes(
+        time=t,
+        beat=t.copy(),
+        x=x,
+        y=y,
+        color=(nid // 10) % 10,
+        direction=nid % 10,
+        angle=np.zeros(t.shape[0]),
+        kind=kind,
+        pos_x=x.astype(np.float64),
+        pos_y=y.astype(np.float64),
+    )
     f0, i0 = np.zeros(0), np.zeros(0, np.int64)
     jd = float(recording.metadata.get("jump_distance") or 0.0)
-    return Beatmap(notes=notes, bombs=Bombs(f0, f0, i0, i0), walls=Walls(f0, f0, f0, i0, i0, i0, i0),
-                   tempo=TempoMap.constant(60.0), bpm=60.0, njs=float(njs), jump_offset=0.0,
-                   half_jump_beats=jd / (2.0 * njs), jump_duration=jd / njs, jump_distance=jd,
-                   characteristic=str(recording.metadata.get("mode", "Standard")),
-                   difficulty=str(recording.metadata.get("difficulty", "")),
-                   song_duration=float(t.max()) if t.size else 0.0, version="from-events", source="replay events")
+    return Beatmap(
+        notes=notes,
+        bombs=Bombs(f0, f0, i0, i0),
+        walls=Walls(f0, f0, f0, i0, i0, i0, i0),
+        tempo=TempoMap.constant(60.0),
+        bpm=60.0,
+        njs=float(njs),
+        jump_offset=0.0,
+        half_jump_beats=jd / (2.0 * njs),
+        jump_duration=jd / njs,
+        jump_distance=jd,
+        characteristic=str(recording.metadata.get("mode", "Standard")),
+        difficulty=str(recording.metadata.get("difficulty", "")),
+        song_duration=float(t.max()) if t.size else 0.0,
+        version="from-events",
+        source="replay events",
+    )
 
 
 def _note_events(recording: Recording) -> np.ndarray:
@@ -228,8 +269,11 @@ def fit_note_speed(recording: Recording, lo: float = 5.0, hi: float = 30.0) -> f
     def err(njs: float) -> float:
         bm = beatmap_from_events(recording, njs)
         tr = note_tracks(bm, recording.height, bm.jump_distance, "cpu")
-        c = positions(tr.take(torch.as_tensor(k)), torch.as_tensor(np.asarray(recording.times)[frames]),
-                      torch.as_tensor(recording.poses[frames, 0, 2], dtype=torch.float32)).numpy()
+        c = positions(
+            tr.take(torch.as_tensor(k)),
+            torch.as_tensor(np.asarray(recording.times)[frames]),
+            torch.as_tensor(recording.poses[frames, 0, 2], dtype=torch.float32),
+        ).numpy()
         return float(np.linalg.norm(c - rec_c, axis=1).mean())
 
     phi = (math.sqrt(5.0) - 1.0) / 2.0

@@ -13,8 +13,9 @@ _EPS = 1e-9
 _BIG = 1e9
 
 
-def segment_box(p0: torch.Tensor, p1: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+def segment_box(
+    p0: torch.Tensor, p1: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Slab test of segments ``p0 → p1`` (..., 3) against boxes ``[lo, hi]`` (broadcastable (..., 3)).
 
     Returns ``(hit, s_enter)``: whether the segment touches the box and the segment parameter in
@@ -33,8 +34,9 @@ def segment_box(p0: torch.Tensor, p1: torch.Tensor, lo: torch.Tensor, hi: torch.
     return hit, torch.where(hit, s_in, _BIG)
 
 
-def segment_boxes(p0: torch.Tensor, p1: torch.Tensor, boxes: list[tuple[torch.Tensor, torch.Tensor]], dim: int = -1
-                  ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+def segment_boxes(
+    p0: torch.Tensor, p1: torch.Tensor, boxes: list[tuple[torch.Tensor, torch.Tensor]], dim: int = -1
+) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """:func:`segment_box` of the same segments against several boxes (shares the division).
 
     Written with each box's centre c and half size h: the slab entry/exit parameters along an axis are

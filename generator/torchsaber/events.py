@@ -31,8 +31,14 @@ def match_notes(beatmap: Beatmap, events: NoteEvents, tol: float = 2e-3) -> np.n
     for i in range(len(n)):  # one pass over notes; not a simulation hot path
         lo, hi = np.searchsorted(st, n.time[i] - tol), np.searchsorted(st, n.time[i] + tol, side="right")
         cand = order[lo:hi]
-        cand = cand[ok[cand] & ~used[cand] & (lane[cand] == n.x[i]) & (layer[cand] == n.y[i])
-                    & (col[cand] == n.color[i]) & (cdir[cand] == n.direction[i])]
+        cand = cand[
+            ok[cand]
+            & ~used[cand]
+            & (lane[cand] == n.x[i])
+            & (layer[cand] == n.y[i])
+            & (col[cand] == n.color[i])
+            & (cdir[cand] == n.direction[i])
+        ]
         if cand.size:
             j = cand[np.argmin(np.abs(events.spawn_time[cand] - n.time[i]))]
             out[i] = j

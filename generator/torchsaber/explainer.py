@@ -42,13 +42,12 @@ from generator.torchsaber.step import SimConfig, judge
 from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS, OUTCOME_NAMES
 
 DIRECTION_NAMES = ("up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right", "any")
-COLOUR_NAMES = ("red", "blue")    # colour 0 is cut by the left saber, 1 by the right one
+COLOUR_NAMES = ("red", "blue")  # colour 0 is cut by the left saber, 1 by the right one
 SABER_NAMES = ("left", "right")
-_NO_BOX = 1e-6                    # m: the bad-cut cube of the box probe (nothing reaches it)
+_NO_BOX = 1e-6  # m: the bad-cut cube of the box probe (nothing reaches it)
 
 
-def explain(beatmap: Beatmap, recording: Recording, *, device=None, config: SimConfig | None = None
-            ) -> pd.DataFrame:
+def explain(beatmap: Beatmap, recording: Recording, *, device=None, config: SimConfig | None = None) -> pd.DataFrame:
     """One row per colour note (map order) saying why TorchSaber judged it as it did.
 
     Columns: index, time, color, lane, layer, direction, kind; ``verdict`` (good / bad / miss, the same as
@@ -69,8 +68,9 @@ def explain(beatmap: Beatmap, recording: Recording, *, device=None, config: SimC
     c = v.contacts
     outcome = torch.where(~c.cut, OUTCOME_MISS, torch.where(v.good, OUTCOME_GOOD, OUTCOME_BAD))[0, 0]
     near = closest_approach(scene, hs, ts, hd, times, cfg.cut)
-    df = _frame(beatmap, scene, cfg.cut, _host(outcome), c, v, times, near, _good_box(scene, c, hs, ts, hd,
-                                                                                       times, cfg.cut))
+    df = _frame(
+        beatmap, scene, cfg.cut, _host(outcome), c, v, times, near, _good_box(scene, c, hs, ts, hd, times, cfg.cut)
+    )
     _add_recorded(df, beatmap, recording)
     df["reason"] = [_reason(r) for r in df.itertuples(index=False)]
     return df
@@ -102,8 +102,7 @@ def _prepare(beatmap: Beatmap, recording: Recording, cfg: SimConfig, device):
     return scene, p.to(dev).view(1, 1, *p.shape), t.view(1, -1)
 
 
-def closest_approach(scene: Scene, hilt, tip, head, times, cfg: CutConfig, substeps: int = 16
-                     ) -> dict[str, np.ndarray]:
+def closest_approach(scene: Scene, hilt, tip, head, times, cfg: CutConfig, substeps: int = 16) -> dict[str, np.ndarray]:
     """Closest approach of the blades to each note over its contact band (not kept by the simulator).
 
     ``hilt``/``tip`` (3, 2, 1, 1, F), ``head`` (3, 1, 1, F) from ``saber_blades``; ``times`` (1, F). Each
@@ -116,20 +115,22 @@ def closest_approach(scene: Scene, hilt, tip, head, times, cfg: CutConfig, subst
     tr = scene.notes
     N = len(tr)
     if N == 0:
-        return {k: np.zeros(0, np.int64 if k == "saber" else np.float64)
-                for k in ("distance", "saber", "time", "box_gap", "angle", "speed")}
+        return {
+            k: np.zeros(0, np.int64 if k == "saber" else np.float64)
+            for k in ("distance", "saber", "time", "box_gap", "angle", "speed")
+        }
     idx, valid = frame_band(tr.time, times, cfg.reach / tr.njs, cfg.after)
-    idx, valid = idx[0], valid[0]                                      # (N, W1)
+    idx, valid = idx[0], valid[0]  # (N, W1)
     t = times[0][idx]
     hilt, tip, head = hilt[:, :, 0, 0][..., idx], tip[:, :, 0, 0][..., idx], head[:, 0, 0][..., idx]
     trv = Tracks(*(getattr(tr, f).view(N, 1) for f in ("time", "x", "y_end", "gravity", "roll")), tr.njs, tr.hjd)
-    centre = positions(trv, t, head[2], dim=0)                         # (3, N, W1)
-    a, b = hilt + cfg.blade_start * (tip - hilt), hilt + cfg.blade_end * (tip - hilt)   # (3, 2, N, W1)
+    centre = positions(trv, t, head[2], dim=0)  # (3, N, W1)
+    a, b = hilt + cfg.blade_start * (tip - hilt), hilt + cfg.blade_end * (tip - hilt)  # (3, 2, N, W1)
     u = torch.linspace(0.0, 1.0, substeps, device=a.device)
-    a_s, b_s = _sweep(a, u), _sweep(b, u)                              # (3, 2, N, W, S)
+    a_s, b_s = _sweep(a, u), _sweep(b, u)  # (3, 2, N, W, S)
     ok = (valid[:, :-1] & valid[:, 1:]).view(1, N, -1, 1)
     c1 = centre[:, :, 1:].view(3, 1, N, -1, 1)
-    dist = _segment_distance(c1, a_s, b_s).masked_fill(~ok, float("inf")).flatten(2)   # (2, N, W·S)
+    dist = _segment_distance(c1, a_s, b_s).masked_fill(~ok, float("inf")).flatten(2)  # (2, N, W·S)
     d_sab, k_sab = dist.min(2)
     sab = d_sab.argmin(0)
     rows = torch.arange(N, device=idx.device)
@@ -139,8 +140,14 @@ def closest_approach(scene: Scene, hilt, tip, head, times, cfg: CutConfig, subst
     col = scene.colour.long()
     gap, w_own = _box_gap(trv, t, centre, head, a_s[:, col, rows], b_s[:, col, rows], ok, scene.dot, cfg)
     angle, speed = _tip_direction(trv, t, centre, head, b[:, col, rows], w_own + 1, scene.dot, cfg)
-    return {"distance": _host(d_sab[sab, rows]), "saber": _host(sab), "time": _host(when), "box_gap": _host(gap),
-            "angle": _host(angle), "speed": _host(speed)}
+    return {
+        "distance": _host(d_sab[sab, rows]),
+        "saber": _host(sab),
+        "time": _host(when),
+        "box_gap": _host(gap),
+        "angle": _host(angle),
+        "speed": _host(speed),
+    }
 
 
 def _sweep(x, u):
@@ -153,18 +160,19 @@ def _box_gap(trv, t, centre, head, a, b, ok, dot, cfg: CutConfig, points: int = 
     """Least distance (N,) of the blade samples ``a``→``b`` (3, N, W, S) from each note's good-cut box
     (dots: the dot box) in the note frame at the sweep's later frame, and the sweep (N,) where it is."""
     f = torch.linspace(0.0, 1.0, points, device=a.device)
-    kp = a.unsqueeze(-1) + f * (b - a).unsqueeze(-1)                   # (3, N, W, S, P)
-    rel = (kp - centre[:, :, 1:, None, None]).movedim(0, -1)          # (N, W, S, P, 3)
+    kp = a.unsqueeze(-1) + f * (b - a).unsqueeze(-1)  # (3, N, W, S, P)
+    rel = (kp - centre[:, :, 1:, None, None]).movedim(0, -1)  # (N, W, S, P, 3)
     roll = (torch.cos(trv.roll).view(-1, 1, 1, 1), torch.sin(trv.roll).view(-1, 1, 1, 1))
     if cfg.direction_frame == "full":
-        yaw, pitch = look_angles(trv, t, centre, head, dim=0)          # (N, W1)
+        yaw, pitch = look_angles(trv, t, centre, head, dim=0)  # (N, W1)
         local = to_note_frame(rel, roll, yaw[:, 1:, None, None], pitch[:, 1:, None, None])
     else:
         local = to_note_frame(rel, roll)
-    size = torch.where(dot.view(-1, 1), torch.tensor(cfg.dot_box, device=a.device),
-                       torch.tensor(cfg.good_box, device=a.device)).view(-1, 1, 1, 1, 3)
+    size = torch.where(
+        dot.view(-1, 1), torch.tensor(cfg.dot_box, device=a.device), torch.tensor(cfg.good_box, device=a.device)
+    ).view(-1, 1, 1, 1, 3)
     mid = torch.tensor([0.0, 0.0, cfg.good_box_z], device=a.device)
-    gap = point_box_distance(local, mid - size / 2, mid + size / 2).amin((2, 3))    # (N, W)
+    gap = point_box_distance(local, mid - size / 2, mid + size / 2).amin((2, 3))  # (N, W)
     gap = gap.masked_fill(~ok[0, :, :, 0], float("inf"))
     return gap.min(1)
 
@@ -180,11 +188,11 @@ def _tip_direction(trv, t, centre, head, tip, w, dot, cfg: CutConfig):
     """Tip angle off the arrow (degrees) and speed (m/s) over the sweep ending at band frame ``w`` (N,),
     measured as ``cuts`` does: the tip step turned into the note frame at the later frame."""
     rows = torch.arange(len(w), device=w.device)
-    step = (tip[:, rows, w] - tip[:, rows, w - 1]).T                   # (N, 3) world
+    step = (tip[:, rows, w] - tip[:, rows, w - 1]).T  # (N, 3) world
     dt = (t[rows, w] - t[rows, w - 1]).clamp(min=1e-4).float()
     roll = (torch.cos(trv.roll[:, 0]), torch.sin(trv.roll[:, 0]))
     if cfg.direction_frame == "full":
-        yaw, pitch = look_angles(trv, t, centre, head, dim=0)          # (N, W1)
+        yaw, pitch = look_angles(trv, t, centre, head, dim=0)  # (N, W1)
         local = to_note_frame(step, roll, yaw[rows, w], pitch[rows, w])
     else:
         local = to_note_frame(step, roll)
@@ -201,8 +209,17 @@ def _good_box(scene: Scene, c, hilt, tip, head, times, cfg: CutConfig) -> np.nda
     out = torch.zeros_like(right)
     sel = right.nonzero().squeeze(1)
     if sel.numel():
-        probe = note_contacts(scene.notes.take(sel), scene.colour[sel], scene.dot[sel], hilt, tip, head, times,
-                              replace(cfg, bad_box=_NO_BOX), components_first=True)
+        probe = note_contacts(
+            scene.notes.take(sel),
+            scene.colour[sel],
+            scene.dot[sel],
+            hilt,
+            tip,
+            head,
+            times,
+            replace(cfg, bad_box=_NO_BOX),
+            components_first=True,
+        )
         out[sel] = probe.right[0, 0] & (probe.frame[0, 0] == c.frame[0, 0, sel])
     return _host(out)
 
@@ -215,28 +232,40 @@ def _frame(beatmap, scene, cfg: CutConfig, outcome, c, v, times, near, good_box)
     dist = _host(c.points.distance[0, 0]).astype(np.float64)
     pre, post = _host(v.pre[0, 0]).astype(np.float64), _host(v.post[0, 0]).astype(np.float64)
     acc = _host(scoring.accuracy_points(np.where(good, dist, scoring.ACC_DISTANCE)))
-    pts = _host(scoring.note_points(np.where(good, pre, 0.0), np.where(good, post, 0.0),
-                                    np.where(good, dist, scoring.ACC_DISTANCE), scene.kind))
+    pts = _host(
+        scoring.note_points(
+            np.where(good, pre, 0.0), np.where(good, post, 0.0), np.where(good, dist, scoring.ACC_DISTANCE), scene.kind
+        )
+    )
     dot = _host(scene.dot)
-    return pd.DataFrame({
-        "index": np.arange(len(n)), "time": np.asarray(n.time, np.float64),
-        "color": [COLOUR_NAMES[int(x)] if x in (0, 1) else str(int(x)) for x in n.color],
-        "lane": np.asarray(n.x, np.int64), "layer": np.asarray(n.y, np.int64),
-        "direction": [DIRECTION_NAMES[int(d)] if 0 <= d <= 8 else str(int(d)) for d in n.direction],
-        "kind": np.asarray(n.kind, np.int64), "verdict": [OUTCOME_NAMES[int(o)] for o in outcome],
-        "saber": np.where(cut, np.array(SABER_NAMES)[_host(c.saber[0, 0])], ""),
-        "box": np.where(~cut, "none", np.where(good_box, "good-cut", "bad-cut")),
-        "cut_time": np.where(cut, _host(_time_in_sweep(times, c.frame, c.points.alpha)[0, 0]), np.nan),
-        "angle": np.where(right, _host(c.dir_dev[0, 0]), near["angle"]).astype(np.float64),
-        "angle_at": np.where(right, "cut", "closest"),
-        "tolerance": np.where(dot, np.nan, cfg.direction_tolerance),
-        "speed": np.where(right, _host(c.speed[0, 0]), near["speed"]).astype(np.float64),
-        "min_speed": np.full(len(n), cfg.min_speed),
-        "closest": near["distance"].astype(np.float64), "closest_saber": np.array(SABER_NAMES)[near["saber"]],
-        "closest_time": near["time"], "box_gap": near["box_gap"].astype(np.float64),
-        "pre": np.where(good, pre, np.nan), "post": np.where(good, post, np.nan),
-        "acc": np.where(good, acc, -1), "points": np.where(good, pts, 0),
-    })
+    return pd.DataFrame(
+        {
+            "index": np.arange(len(n)),
+            "time": np.asarray(n.time, np.float64),
+            "color": [COLOUR_NAMES[int(x)] if x in (0, 1) else str(int(x)) for x in n.color],
+            "lane": np.asarray(n.x, np.int64),
+            "layer": np.asarray(n.y, np.int64),
+            "direction": [DIRECTION_NAMES[int(d)] if 0 <= d <= 8 else str(int(d)) for d in n.direction],
+            "kind": np.asarray(n.kind, np.int64),
+            "verdict": [OUTCOME_NAMES[int(o)] for o in outcome],
+            "saber": np.where(cut, np.array(SABER_NAMES)[_host(c.saber[0, 0])], ""),
+            "box": np.where(~cut, "none", np.where(good_box, "good-cut", "bad-cut")),
+            "cut_time": np.where(cut, _host(_time_in_sweep(times, c.frame, c.points.alpha)[0, 0]), np.nan),
+            "angle": np.where(right, _host(c.dir_dev[0, 0]), near["angle"]).astype(np.float64),
+            "angle_at": np.where(right, "cut", "closest"),
+            "tolerance": np.where(dot, np.nan, cfg.direction_tolerance),
+            "speed": np.where(right, _host(c.speed[0, 0]), near["speed"]).astype(np.float64),
+            "min_speed": np.full(len(n), cfg.min_speed),
+            "closest": near["distance"].astype(np.float64),
+            "closest_saber": np.array(SABER_NAMES)[near["saber"]],
+            "closest_time": near["time"],
+            "box_gap": near["box_gap"].astype(np.float64),
+            "pre": np.where(good, pre, np.nan),
+            "post": np.where(good, post, np.nan),
+            "acc": np.where(good, acc, -1),
+            "points": np.where(good, pts, 0),
+        }
+    )
 
 
 def _add_recorded(df: pd.DataFrame, beatmap: Beatmap, recording: Recording) -> None:
@@ -281,12 +310,15 @@ def _near(r) -> str:
     nearest blade to the centre."""
     own = _own_saber(r.color)
     if r.box_gap <= 0.0:
-        head = (f"the {own} saber entered the good-cut box with its tip {r.angle:.0f}° off the arrow "
-                f"(the box takes only swings within {r.tolerance:.0f}°)")
+        head = (
+            f"the {own} saber entered the good-cut box with its tip {r.angle:.0f}° off the arrow "
+            f"(the box takes only swings within {r.tolerance:.0f}°)"
+        )
     else:
         head = f"the {own} saber stayed {r.box_gap:.2f} m from the good-cut box"
-    return (f"{head}; nearest blade {r.closest:.2f} m from the centre ({r.closest_saber} saber at "
-            f"{r.closest_time:.3f} s)")
+    return (
+        f"{head}; nearest blade {r.closest:.2f} m from the centre ({r.closest_saber} saber at {r.closest_time:.3f} s)"
+    )
 
 
 def _own_saber(color: str) -> str:

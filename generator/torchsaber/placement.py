@@ -40,14 +40,14 @@ from generator.beatmap.jump import effective_njs
 from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
 
 # Sources of every constant: docs/TORCHSABER-RULES.md (game rules, note-motion recordings, replays).
-LANE_WIDTH = 0.6                     # lane spacing (m): note-motion x = (lane − 1.5)·0.6 on both sets
-LAYER_END_Y = (0.85, 1.40, 1.90)     # for a 1.8 m player: GAME-FACTS, note-motion (bang, h 2.02 m)
+LANE_WIDTH = 0.6  # lane spacing (m): note-motion x = (lane − 1.5)·0.6 on both sets
+LAYER_END_Y = (0.85, 1.40, 1.90)  # for a 1.8 m player: GAME-FACTS, note-motion (bang, h 2.02 m)
 HEIGHT_REF = 1.8
 HEIGHT_GAIN = 0.5
-OFFSET_MIN, OFFSET_MAX = -0.2, 0.6   # grid shift clamp((h − 1.8)·0.5, −0.2, 0.6): GAME-FACTS; bang's 0.111
-JUMP_START_Y = 0.25                  # fitted: 0.2500 m on both note-motion sets
-Z_ARRIVE = 0.900                     # fitted: note z at its song time, before the head pull (m)
-HEAD_PULL = 1.0                      # head-z gain of the pull
+OFFSET_MIN, OFFSET_MAX = -0.2, 0.6  # grid shift clamp((h − 1.8)·0.5, −0.2, 0.6): GAME-FACTS; bang's 0.111
+JUMP_START_Y = 0.25  # fitted: 0.2500 m on both note-motion sets
+Z_ARRIVE = 0.900  # fitted: note z at its song time, before the head pull (m)
+HEAD_PULL = 1.0  # head-z gain of the pull
 # The pull's shape g(u) = u + 0.5·u·(1 − u): least squares on bang-normal's 17 295 recorded frames gives
 # z residual = 0.031 + 0.4987·hz·u − 0.4978·hz·u² against a linear pull (Z 0.869), i.e. exactly this
 # with Z = 0.900; naughty-little-demon (held out) then fits to 0.00003 m mean, 0.002 m max.
@@ -79,28 +79,38 @@ def layer_end_y(pos_y: np.ndarray, offset: float) -> np.ndarray:
 class Tracks:
     """Per-object jump parameters (tensors (M,)); positions follow from :func:`positions`."""
 
-    time: torch.Tensor      # float64 song seconds of arrival
-    x: torch.Tensor         # float32 m
-    y_end: torch.Tensor     # float32 m
-    gravity: torch.Tensor   # float32 m/s²
-    roll: torch.Tensor      # float32 rad
+    time: torch.Tensor  # float64 song seconds of arrival
+    x: torch.Tensor  # float32 m
+    y_end: torch.Tensor  # float32 m
+    gravity: torch.Tensor  # float32 m/s²
+    roll: torch.Tensor  # float32 rad
     njs: float
-    hjd: float              # half jump duration, seconds
+    hjd: float  # half jump duration, seconds
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
 
-    def take(self, index: torch.Tensor) -> "Tracks":
+    def take(self, index: torch.Tensor) -> Tracks:
         """Tracks of ``index`` (any shape): fields get that shape."""
-        return Tracks(self.time[index], self.x[index], self.y_end[index], self.gravity[index],
-                      self.roll[index], self.njs, self.hjd)
+        return Tracks(
+            self.time[index],
+            self.x[index],
+            self.y_end[index],
+            self.gravity[index],
+            self.roll[index],
+            self.njs,
+            self.hjd,
+        )
 
 
 def jump_timing(beatmap: Beatmap, jump_distance: float | None = None) -> tuple[float, float]:
     """(njs, half jump seconds); a recorded jump distance (BSOR ``info.jumpDistance``) wins over the map's."""
     njs = effective_njs(beatmap.njs, beatmap.difficulty)
-    jd = jump_distance if (jump_distance is not None and math.isfinite(jump_distance) and jump_distance > 0) \
+    jd = (
+        jump_distance
+        if (jump_distance is not None and math.isfinite(jump_distance) and jump_distance > 0)
         else beatmap.jump_distance
+    )
     if jd and jd > 0:
         return njs, float(jd) / (2.0 * njs)
     return njs, float(beatmap.jump_duration) / 2.0
@@ -116,22 +126,23 @@ def _tracks(time, pos_x, pos_y, roll_deg, offset, njs, hjd, device) -> Tracks:
         y_end=torch.as_tensor(y_end, **f32),
         gravity=torch.as_tensor(gravity, **f32),
         roll=torch.as_tensor(np.deg2rad(roll_deg), **f32),
-        njs=njs, hjd=hjd)
+        njs=njs,
+        hjd=hjd,
+    )
 
 
-def note_tracks(beatmap: Beatmap, height: float, jump_distance: float | None = None,
-                device=None) -> Tracks:
+def note_tracks(beatmap: Beatmap, height: float, jump_distance: float | None = None, device=None) -> Tracks:
     """Jump parameters of every colour note of ``beatmap`` for a player of ``height`` m."""
     n = beatmap.notes
     njs, hjd = jump_timing(beatmap, jump_distance)
     d = np.asarray(n.direction, dtype=np.int64)
     base = DIRECTION_ANGLE[np.where((d >= 0) & (d <= 8), d, 8)]
-    return _tracks(n.time, n.pos_x, n.pos_y, base + np.asarray(n.angle, dtype=np.float64),
-                   height_offset(height), njs, hjd, device)
+    return _tracks(
+        n.time, n.pos_x, n.pos_y, base + np.asarray(n.angle, dtype=np.float64), height_offset(height), njs, hjd, device
+    )
 
 
-def bomb_tracks(beatmap: Beatmap, height: float, jump_distance: float | None = None,
-                device=None) -> Tracks:
+def bomb_tracks(beatmap: Beatmap, height: float, jump_distance: float | None = None, device=None) -> Tracks:
     b = beatmap.bombs
     njs, hjd = jump_timing(beatmap, jump_distance)
     return _tracks(b.time, b.x, b.y, np.zeros(len(b)), height_offset(height), njs, hjd, device)
@@ -155,17 +166,18 @@ def positions(tr: Tracks, t: torch.Tensor, head_z: torch.Tensor, dim: int = -1) 
     return torch.stack([x, y, z], dim=dim)
 
 
-LOOK_HEAD_Y_PULL = 0.8   # head height pulled this far toward the note's before the look-at
+LOOK_HEAD_Y_PULL = 0.8  # head height pulled this far toward the note's before the look-at
 
 
-def look_angles(tr: Tracks, t: torch.Tensor, centre: torch.Tensor, head: torch.Tensor, dim: int = -1
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+def look_angles(
+    tr: Tracks, t: torch.Tensor, centre: torch.Tensor, head: torch.Tensor, dim: int = -1
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Yaw ψ and pitch φ (radians, ...) that turn the note toward the head, already blended by the gain.
 
     ``centre`` and ``head`` (..., 3) at song times ``t`` (float64, broadcastable to centre[..., 0]);
     ``dim=0``: both components first, (3, ...).
     """
-    dt = torch.clamp((t - tr.time).to(torch.float32), max=0.0)   # frozen once the note has arrived
+    dt = torch.clamp((t - tr.time).to(torch.float32), max=0.0)  # frozen once the note has arrived
     gain = torch.clamp(1.0 + dt / tr.hjd, 0.0, 1.0)
     (cx, cy, _), (hx, hy, hz) = centre.unbind(dim), head.unbind(dim)
     dx = cx - hx
@@ -177,8 +189,12 @@ def look_angles(tr: Tracks, t: torch.Tensor, centre: torch.Tensor, head: torch.T
     return gain * yaw, gain * pitch
 
 
-def to_note_frame(v: torch.Tensor, roll_cs: tuple[torch.Tensor, torch.Tensor],
-                  yaw: torch.Tensor | None = None, pitch: torch.Tensor | None = None) -> torch.Tensor:
+def to_note_frame(
+    v: torch.Tensor,
+    roll_cs: tuple[torch.Tensor, torch.Tensor],
+    yaw: torch.Tensor | None = None,
+    pitch: torch.Tensor | None = None,
+) -> torch.Tensor:
     """World vectors ``v`` (..., 3) into the note frame: ``Rz(−θ) · Rx(−φ) · Ry(−ψ) · v``.
 
     ``roll_cs`` = (cos θ, sin θ); yaw/pitch broadcast to ``v[..., 0]`` (None: no look-at).
@@ -193,8 +209,13 @@ def to_note_frame(v: torch.Tensor, roll_cs: tuple[torch.Tensor, torch.Tensor],
     return torch.stack([c * x + s * y, -s * x + c * y, z], dim=-1)
 
 
-def note_frame_matrix(roll_cs: tuple[torch.Tensor, torch.Tensor], yaw: torch.Tensor, pitch: torch.Tensor,
-                      transposed: bool = False, leading: bool = False) -> torch.Tensor:
+def note_frame_matrix(
+    roll_cs: tuple[torch.Tensor, torch.Tensor],
+    yaw: torch.Tensor,
+    pitch: torch.Tensor,
+    transposed: bool = False,
+    leading: bool = False,
+) -> torch.Tensor:
     """The world → note rotation of :func:`to_note_frame` as matrices (..., 3, 3): local = M @ v.
 
     ``transposed``: return Mᵀ, built contiguous (local = v @ Mᵀ; its columns are the note axes in world).
@@ -206,9 +227,17 @@ def note_frame_matrix(roll_cs: tuple[torch.Tensor, torch.Tensor], yaw: torch.Ten
     # A = Rx(−φ) · Ry(−ψ) has rows (cy, 0, −sy), (sp·sy, cp, sp·cy), (cp·sy, −sp, cp·cy); then Rz(−θ) with
     # rows (c, s, 0), (−s, c, 0), (0, 0, 1): M's rows are c·A0 + s·A1, −s·A0 + c·A1, A2 (entries written out:
     # one stack instead of nested ones)
-    m = [c * cy + s * spsy, s * cp, s * spcy - c * sy,
-         c * spsy - s * cy, c * cp, s * sy + c * spcy,
-         cp * sy, -sp, cp * cy]
+    m = [
+        c * cy + s * spsy,
+        s * cp,
+        s * spcy - c * sy,
+        c * spsy - s * cy,
+        c * cp,
+        s * sy + c * spcy,
+        cp * sy,
+        -sp,
+        cp * cy,
+    ]
     if transposed:
         m = [m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]]
     if leading:
@@ -222,7 +251,7 @@ def note_frame_matrix(roll_cs: tuple[torch.Tensor, torch.Tensor], yaw: torch.Ten
 class WallBoxes:
     """Axis-aligned wall boxes (tensors (W,)); the z extent moves with time."""
 
-    time: torch.Tensor      # float64 start (front face at Z_ARRIVE)
+    time: torch.Tensor  # float64 start (front face at Z_ARRIVE)
     duration: torch.Tensor  # float64 seconds
     x0: torch.Tensor
     x1: torch.Tensor
@@ -233,10 +262,17 @@ class WallBoxes:
     def __len__(self) -> int:
         return int(self.time.shape[0])
 
-    def take(self, index) -> "WallBoxes":
+    def take(self, index) -> WallBoxes:
         """The walls at ``index`` (indices or a slice)."""
-        return WallBoxes(self.time[index], self.duration[index], self.x0[index], self.x1[index], self.y0[index],
-                         self.y1[index], self.njs)
+        return WallBoxes(
+            self.time[index],
+            self.duration[index],
+            self.x0[index],
+            self.x1[index],
+            self.y0[index],
+            self.y1[index],
+            self.njs,
+        )
 
 
 def wall_boxes(beatmap: Beatmap, height: float, device=None) -> WallBoxes:
@@ -253,7 +289,8 @@ def wall_boxes(beatmap: Beatmap, height: float, device=None) -> WallBoxes:
         x1=torch.as_tensor(x0 + LANE_WIDTH * np.asarray(w.w, dtype=np.float64), **f32),
         y0=torch.as_tensor(y0, **f32),
         y1=torch.as_tensor(y0 + WALL_LAYER_H * np.asarray(w.h, dtype=np.float64), **f32),
-        njs=njs)
+        njs=njs,
+    )
 
 
 def wall_z_range(walls: WallBoxes, index: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -26,10 +26,10 @@ tip = where the tip path k-1 → k meets the note plane. Then
 Both are clamped to [0, 1] by the game; a crossed cut's counter stops on the frame after its after-cut
 rating reaches 1. ``clamp=False`` returns the unclamped sums: the before-cut one matches the unclamped
 value BeatLeader records to a median 0.0003; BeatLeader's unclamped after-cut value follows another stop
-rule and is not reproduced (the clamped values, which score, agree). If the tip never crosses the note plane before the counter stops (0.4 s after ``c`` or a
-frame whose normal deviates more than 90° from the cut normal — e.g. the note was hit after the tip had
-already passed its centre), the game keeps before = the walk from ``c`` with the full first segment
-``segment_angle[c]``, and after = segment_angle[c] + the forward walk from c+1 (``crossed=False``).
+rule and is not reproduced (the clamped values, which score, agree). If the tip never crosses the note plane before
+the counter stops (0.4 s after ``c`` or a frame whose normal deviates more than 90° from the cut normal — e.g. the
+note was hit after the tip had already passed its centre), the game keeps before = the walk from ``c`` with the
+full first segment ``segment_angle[c]``, and after = segment_angle[c] + the forward walk from c+1 (``crossed=False``).
 
 The note plane's forward axis is the note's, which the game turns toward the player's head while the
 note flies in (:func:`note_forward_towards_head`); using +z instead costs ~0.2 points of MAE.
@@ -62,18 +62,18 @@ import torch
 from generator.torchsaber.saber import saber_segment
 from generator.torchsaber.vec import angle, cross, dot
 
-BEFORE_CUT_FULL_DEG = 100.0   # kBeforeCutAngleFor1Rating
-AFTER_CUT_FULL_DEG = 60.0     # kAfterCutAngleFor1Rating
-MAX_SWING_DURATION = 0.4      # kMaxBeforeCutSwingDuration = kMaxAfterCutSwingDuration (s)
-NORMAL_TOLERANCE_DEG = 75.0   # kToleranceNormalAngleDiff: full weight below
-NORMAL_MAX_DEG = 90.0         # kMaxNormalAngleDiff: the walk stops above
-_TIME_EPS = 6e-9              # the game compares float32 0.4f = 0.4000000059604645
-_MAX_CHUNK_ELEMS = 1 << 22    # bound on B·K·W gathered per chunk (memory stays ~100 MB)
-_DEG = 180.0 / math.pi        # radians → degrees
-_FIRST_WALK = 10              # frames walked first; cuts whose walk could go on are walked over the full window
-_FIRST_CROSS = 4              # frames searched first for the note-plane crossing (usually found at 0–2)
-_STAGED_MIN_ELEMS = 1 << 16   # crossing search: below this many (cut × frame) tests one pass over the full
-                              # window is cheaper than two staged passes (a reward window's few cuts)
+BEFORE_CUT_FULL_DEG = 100.0  # kBeforeCutAngleFor1Rating
+AFTER_CUT_FULL_DEG = 60.0  # kAfterCutAngleFor1Rating
+MAX_SWING_DURATION = 0.4  # kMaxBeforeCutSwingDuration = kMaxAfterCutSwingDuration (s)
+NORMAL_TOLERANCE_DEG = 75.0  # kToleranceNormalAngleDiff: full weight below
+NORMAL_MAX_DEG = 90.0  # kMaxNormalAngleDiff: the walk stops above
+_TIME_EPS = 6e-9  # the game compares float32 0.4f = 0.4000000059604645
+_MAX_CHUNK_ELEMS = 1 << 22  # bound on B·K·W gathered per chunk (memory stays ~100 MB)
+_DEG = 180.0 / math.pi  # radians → degrees
+_FIRST_WALK = 10  # frames walked first; cuts whose walk could go on are walked over the full window
+_FIRST_CROSS = 4  # frames searched first for the note-plane crossing (usually found at 0–2)
+_STAGED_MIN_ELEMS = 1 << 16  # crossing search: below this many (cut × frame) tests one pass over the full
+# window is cheaper than two staged passes (a reward window's few cuts)
 
 
 def angle_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -122,7 +122,7 @@ def _normal_weight(nd: torch.Tensor) -> torch.Tensor:
 # rows of a FrameTable: every per-frame value the walks read (components first)
 _HILT, _DIR, _TIP, _NRM = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 _SEG, _NN, _NB, _NA = 12, 13, 14, 15
-_WALKED = slice(9, 14)            # what the walks read at every frame they visit: normal, angle, |normal|²
+_WALKED = slice(9, 14)  # what the walks read at every frame they visit: normal, angle, |normal|²
 
 
 @dataclass(frozen=True)
@@ -135,7 +135,7 @@ class FrameTable:
     gather columns (one index_select per set of frames) and compare frame offsets with the limits instead
     of gathering times."""
 
-    x: torch.Tensor    # (16, B·F)
+    x: torch.Tensor  # (16, B·F)
     B: int
     F: int
 
@@ -152,11 +152,12 @@ class FrameTable:
 
     def window(self) -> int:
         """Frames a walk can visit each way: the longest 0.4 s reach back or ahead of any frame, + 2."""
-        return int(self.x[_NB:_NA + 1].max()) + 2
+        return int(self.x[_NB : _NA + 1].max()) + 2
 
 
-def frame_table(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *,
-                components_first: bool = False) -> FrameTable:
+def frame_table(
+    hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *, components_first: bool = False
+) -> FrameTable:
     """The :class:`FrameTable` of blades ``hilt``/``tip`` (B, F, 3), or (3, B, F) with ``components_first``,
     at ``times`` (F,) or (B, F).
 
@@ -172,18 +173,28 @@ def frame_table(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, *,
     tr = t.reshape(-1, F).contiguous()
     lim = MAX_SWING_DURATION + _TIME_EPS
     ar = torch.arange(F, device=t.device)
-    nb = ar - torch.searchsorted(tr, tr - lim, right=True)                  # frames k-1, k-2, ... allowed
-    na = torch.searchsorted(tr, tr + lim, right=True) - 1 - ar              # frames k+1, k+2, ... allowed
+    nb = ar - torch.searchsorted(tr, tr - lim, right=True)  # frames k-1, k-2, ... allowed
+    na = torch.searchsorted(tr, tr + lim, right=True) - 1 - ar  # frames k+1, k+2, ... allowed
     lims = torch.stack([nb, na]).to(h.dtype).expand(2, B, F)
     seg, nrm = _blade_segments(h, p)
     x = torch.cat([h, p - h, p, nrm, seg.unsqueeze(0), (nrm * nrm).sum(0, keepdim=True), lims])
     return FrameTable(x.reshape(x.shape[0], B * F), B, F)
 
 
-def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cut_frame: torch.Tensor,
-                  cut_hilt: torch.Tensor, cut_tip: torch.Tensor, *, normal_frame: torch.Tensor | None = None,
-                  crossed: torch.Tensor | None = None, clamp: bool = True,
-                  window: int | None = None, frames: FrameTable | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def swing_ratings(
+    hilt: torch.Tensor,
+    tip: torch.Tensor,
+    times: torch.Tensor,
+    cut_frame: torch.Tensor,
+    cut_hilt: torch.Tensor,
+    cut_tip: torch.Tensor,
+    *,
+    normal_frame: torch.Tensor | None = None,
+    crossed: torch.Tensor | None = None,
+    clamp: bool = True,
+    window: int | None = None,
+    frames: FrameTable | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Before-cut and after-cut ratings (B, K) of K cuts per trajectory, the game's rules.
 
     Args:
@@ -221,13 +232,29 @@ def swing_ratings(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, cu
         raise ValueError(f"cut_hilt/cut_tip must be (B, K, 3) = {(B, K, 3)}")
     tab = frames if frames is not None else frame_table(hilt, tip, times)
     W = int(window) if window is not None else tab.window()
-    return rate_on(tab, cut_frame, cut_hilt.movedim(-1, 0), cut_tip.movedim(-1, 0), W, normal_frame=normal_frame,
-                   crossed=crossed, clamp=clamp)
+    return rate_on(
+        tab,
+        cut_frame,
+        cut_hilt.movedim(-1, 0),
+        cut_tip.movedim(-1, 0),
+        W,
+        normal_frame=normal_frame,
+        crossed=crossed,
+        clamp=clamp,
+    )
 
 
-def rate_on(tab: FrameTable, cut_frame: torch.Tensor, cut_hilt: torch.Tensor, cut_tip: torch.Tensor, window: int, *,
-            normal_frame: torch.Tensor | None = None, crossed: torch.Tensor | None = None, clamp: bool = True
-            ) -> tuple[torch.Tensor, torch.Tensor]:
+def rate_on(
+    tab: FrameTable,
+    cut_frame: torch.Tensor,
+    cut_hilt: torch.Tensor,
+    cut_tip: torch.Tensor,
+    window: int,
+    *,
+    normal_frame: torch.Tensor | None = None,
+    crossed: torch.Tensor | None = None,
+    clamp: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`swing_ratings` on a :class:`FrameTable`, the cut blades components first (3, B, K).
 
     Two stages: every cut is walked ``_FIRST_WALK`` frames each way first; only the cuts whose walks
@@ -274,28 +301,31 @@ def _walks(tab: FrameTable, base, k, c, crossed, cut_d, W: int, clamp: bool):
     post, open_ = torch.zeros_like(pre), torch.zeros(P, dtype=torch.bool, device=k.device)
     offs = torch.arange(W, device=k.device)
     step = max(1, _MAX_CHUNK_ELEMS // max(1, 2 * W))
-    for s in range(0, P, step):           # chunks bound memory only; each chunk is one batch
+    for s in range(0, P, step):  # chunks bound memory only; each chunk is one batch
         sl = slice(s, s + step)
         bs, kk, cr = base[sl], k[sl], crossed[sl]
-        at_k = tab.x.index_select(1, bs + kk)                                    # (16, p)
+        at_k = tab.x.index_select(1, bs + kk)  # (16, p)
         d_prev = tab.x[_DIR].index_select(1, bs + kk - 1)
         n_c = tab.x[_NRM].index_select(1, bs + c[sl])
         # both walks at once, on axis 1: [0] before — the partial segment k-1 → cut, then the segments
         # ending at k-1, k-2, ... (game order), compared with the normal at k; [1] after — the partial
         # segment cut → k (the whole segment c-1 → c when not crossed), then k+1, ..., compared with the
         # cut normal (at c)
-        first = torch.where(cr.unsqueeze(-1), angle(cut_d[:, sl].unsqueeze(-1), torch.stack([d_prev, at_k[_DIR]], -1)),
-                            at_k[_SEG].unsqueeze(-1))                            # (p, 2)
+        first = torch.where(
+            cr.unsqueeze(-1),
+            angle(cut_d[:, sl].unsqueeze(-1), torch.stack([d_prev, at_k[_DIR]], -1)),
+            at_k[_SEG].unsqueeze(-1),
+        )  # (p, 2)
         ko = kk.unsqueeze(-1)
-        fr = torch.stack([ko - 1 - offs, ko + 1 + offs], 1).clamp(0, F - 1)      # (p, 2, W)
+        fr = torch.stack([ko - 1 - offs, ko + 1 + offs], 1).clamp(0, F - 1)  # (p, 2, W)
         walk = tab.x[_WALKED].index_select(1, (fr + bs.view(-1, 1, 1)).reshape(-1)).view(5, -1, 2, W)
-        ref = torch.stack([at_k[_NRM], n_c], -1).unsqueeze(-1)                   # (3, p, 2, 1)
+        ref = torch.stack([at_k[_NRM], n_c], -1).unsqueeze(-1)  # (3, p, 2, 1)
         nd = _normal_angle(walk[:3], walk[4], ref)
         # before-term j (frame k-1-j ≥ 1) is visited while the last included frame (k-j) is < 0.4 s older
         # than k; after-term i (frame k+1+i) while it is ≤ 0.4 s later than k (so also < F)
         last = torch.stack([torch.minimum(at_k[_NB], (kk - 2).to(dt)), at_k[_NA] - 1], -1).unsqueeze(-1)
         run = torch.cumprod(((nd <= NORMAL_MAX_DEG) & (offs <= last)).to(dt), dim=-1)
-        terms = run * walk[3] * _normal_weight(nd)                               # walk[3]: segment angles
+        terms = run * walk[3] * _normal_weight(nd)  # walk[3]: segment angles
         first_a, terms_a = first[:, 1], terms[:, 1]
         sum_b = first[:, 0] + terms[:, 0].sum(-1)
         # once a crossed cut's after-rating reaches 1 the counter finishes on the next frame
@@ -314,8 +344,13 @@ def _walks(tab: FrameTable, base, k, c, crossed, cut_d, W: int, clamp: bool):
     return pre, post, open_
 
 
-def note_forward_towards_head(note_center: torch.Tensor, head: torch.Tensor, *, lead_time=None,
-                              half_jump_duration: float | torch.Tensor | None = None) -> torch.Tensor:
+def note_forward_towards_head(
+    note_center: torch.Tensor,
+    head: torch.Tensor,
+    *,
+    lead_time=None,
+    half_jump_duration: float | torch.Tensor | None = None,
+) -> torch.Tensor:
     """Unit forward axis (..., 3) of a note at the cut (the note plane contains it).
 
     The game turns each note toward the player's head during the first half of its jump (NoteJump,
@@ -343,10 +378,17 @@ def note_forward_towards_head(note_center: torch.Tensor, head: torch.Tensor, *, 
     return f / torch.linalg.vector_norm(f, dim=-1, keepdim=True).clamp_min(1e-9)
 
 
-def note_plane_crossing(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, collision_frame: torch.Tensor,
-                        note_center: torch.Tensor, note_forward: torch.Tensor, *,
-                        window: int | None = None, frames: FrameTable | None = None
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def note_plane_crossing(
+    hilt: torch.Tensor,
+    tip: torch.Tensor,
+    times: torch.Tensor,
+    collision_frame: torch.Tensor,
+    note_center: torch.Tensor,
+    note_forward: torch.Tensor,
+    *,
+    window: int | None = None,
+    frames: FrameTable | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Where the game interpolates the blade at a good cut: the first frame after the tip crossed the note plane.
 
     Args:
@@ -366,19 +408,21 @@ def note_plane_crossing(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tens
         raise ValueError(f"collision_frame (B, K) and note_center / note_forward (B, K, 3) expected with B={B}")
     tab = frames if frames is not None else frame_table(hilt, tip, times)
     W = int(window) if window is not None else tab.window()
-    k, ch, ct, crossed = crossing_on(tab, c, note_center.to(hilt.dtype).movedim(-1, 0),
-                                     note_forward.to(hilt.dtype).movedim(-1, 0), W)
+    k, ch, ct, crossed = crossing_on(
+        tab, c, note_center.to(hilt.dtype).movedim(-1, 0), note_forward.to(hilt.dtype).movedim(-1, 0), W
+    )
     return k, ch.movedim(0, -1), ct.movedim(0, -1), crossed
 
 
-def crossing_on(tab: FrameTable, collision_frame: torch.Tensor, center: torch.Tensor, forward: torch.Tensor,
-                window: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def crossing_on(
+    tab: FrameTable, collision_frame: torch.Tensor, center: torch.Tensor, forward: torch.Tensor, window: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """:func:`note_plane_crossing` on a :class:`FrameTable`, vectors components first (3, B, K) in and out."""
     B, F, W = tab.B, tab.F, int(window)
     c = collision_frame.clamp(1, max(F - 1, 1))
     K = c.shape[1]
     at_c = tab.at(c)
-    pn = cross(at_c[_NRM], forward)                                      # note plane normal (3, B, K)
+    pn = cross(at_c[_NRM], forward)  # note plane normal (3, B, K)
     # flat (pair = row × cut) search; on big inputs a few frames first (the crossing is usually 0–2
     # frames after c), then the whole window only for the pairs still searching — the same tests
     P = B * K
@@ -417,17 +461,19 @@ def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
     first_frame = ar[:-1] == 0
     step = max(1, _MAX_CHUNK_ELEMS // max(1, W))
     parts = []
-    for s0 in range(0, max(P, 1), step):          # chunks bound memory only
+    for s0 in range(0, max(P, 1), step):  # chunks bound memory only
         sl = slice(s0, s0 + step)
         cc = cf[sl]
         n = cc.shape[0]
         # frames c−1, c, …, c+W−1 (past the last frame the clamped columns repeat, but t_ok masks them)
         fr = (cc.unsqueeze(-1) - 1 + ar).clamp(0, F - 1)
-        cols = tab.x[_TIP.start:_NRM.stop].index_select(1, (base[sl].unsqueeze(-1) + fr).reshape(-1)).view(6, n, W + 1)
+        cols = (
+            tab.x[_TIP.start : _NRM.stop].index_select(1, (base[sl].unsqueeze(-1) + fr).reshape(-1)).view(6, n, W + 1)
+        )
         # the tip's side of the plane, once per frame: frame w's previous is entry w
         dist = dot(cols[:3] - cen[:, sl].unsqueeze(-1), pn[:, sl].unsqueeze(-1))
-        cross = (dist[:, 1:] > 0) != (dist[:, :-1] > 0)      # Plane.SameSide is a strict > 0 test
-        t_ok = ar[:-1] <= na_c[sl].unsqueeze(-1)             # frame c + w within 0.4 s of c (and < F)
+        cross = (dist[:, 1:] > 0) != (dist[:, :-1] > 0)  # Plane.SameSide is a strict > 0 test
+        t_ok = ar[:-1] <= na_c[sl].unsqueeze(-1)  # frame c + w within 0.4 s of c (and < F)
         # angle ≤ 90° ⟺ dot ≥ 0 (zero normals compare as 0°, as in angle_deg): no angle needed here
         n_ok = (dot(cols[3:, :, 1:], n_c[:, sl].unsqueeze(-1)) >= 0) | first_frame
         # the walk goes on while a frame is within time, keeps its normal and does not cross; it ends at
@@ -442,10 +488,19 @@ def _crossing_search(tab: FrameTable, base, cf, cen, pn, n_c, na_c, W: int):
     return tuple(torch.cat(p) for p in zip(*parts))
 
 
-def rate_cuts(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, collision_frame: torch.Tensor,
-              note_center: torch.Tensor, *, head: torch.Tensor | None = None, lead_time=None,
-              half_jump_duration=None, note_forward: torch.Tensor | None = None,
-              clamp: bool = True) -> dict[str, torch.Tensor]:
+def rate_cuts(
+    hilt: torch.Tensor,
+    tip: torch.Tensor,
+    times: torch.Tensor,
+    collision_frame: torch.Tensor,
+    note_center: torch.Tensor,
+    *,
+    head: torch.Tensor | None = None,
+    lead_time=None,
+    half_jump_duration=None,
+    note_forward: torch.Tensor | None = None,
+    clamp: bool = True,
+) -> dict[str, torch.Tensor]:
     """One call from a registered good cut to its ratings: crossing search + the two walks.
 
     Args:
@@ -463,18 +518,19 @@ def rate_cuts(hilt: torch.Tensor, tip: torch.Tensor, times: torch.Tensor, collis
     """
     if note_forward is None:
         if head is not None:
-            note_forward = note_forward_towards_head(note_center, head, lead_time=lead_time,
-                                                     half_jump_duration=half_jump_duration)
+            note_forward = note_forward_towards_head(
+                note_center, head, lead_time=lead_time, half_jump_duration=half_jump_duration
+            )
         else:
             note_forward = torch.zeros_like(note_center)
             note_forward[..., 2] = 1.0
     k, ch, ct, crossed = note_plane_crossing(hilt, tip, times, collision_frame, note_center, note_forward)
-    pre, post = swing_ratings(hilt, tip, times, k, ch, ct, normal_frame=collision_frame, crossed=crossed,
-                              clamp=clamp)
+    pre, post = swing_ratings(hilt, tip, times, k, ch, ct, normal_frame=collision_frame, crossed=crossed, clamp=clamp)
     return {"pre": pre, "post": post, "cut_frame": k, "crossed": crossed, "cut_hilt": ch, "cut_tip": ct}
 
 
 # --------------------------------------------------------------------------- replay calibration helpers
+
 
 def recorded_note_centers(events) -> np.ndarray:
     """Note centres (E, 3) at the cut from a BSOR recording's good/bad-cut events (NaN elsewhere).
@@ -515,9 +571,15 @@ def note_speed_from_cuts(events) -> tuple[float, float]:
     return float(z0), float(njs)
 
 
-def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.device = "cpu",
-                         dtype: torch.dtype = torch.float64, njs: float | None = None,
-                         bottom: float = 0.0) -> dict[str, np.ndarray]:
+def recorded_cut_ratings(
+    recording,
+    *,
+    clamp: bool = True,
+    device: str | torch.device = "cpu",
+    dtype: torch.dtype = torch.float64,
+    njs: float | None = None,
+    bottom: float = 0.0,
+) -> dict[str, np.ndarray]:
     """Rate every recorded good cut of a BSOR ``Recording`` on its native frames, for validation.
 
     The collision frame is the first frame at or after the event's time (BSOR stores both from the same
@@ -553,9 +615,12 @@ def recorded_cut_ratings(recording, *, clamp: bool = True, device: str | torch.d
         if hjd is not None:
             c_then[:, 2] += njs * np.maximum(-lead, 0.0)
         head = torch.as_tensor(np.asarray(recording.poses[ff, 0, :3], np.float64), device=device, dtype=dtype)[None]
-        fwd = note_forward_towards_head(torch.as_tensor(c_then, device=device, dtype=dtype)[None], head,
-                                        lead_time=None if hjd is None else torch.as_tensor(lead)[None],
-                                        half_jump_duration=hjd)
+        fwd = note_forward_towards_head(
+            torch.as_tensor(c_then, device=device, dtype=dtype)[None],
+            head,
+            lead_time=None if hjd is None else torch.as_tensor(lead)[None],
+            half_jump_duration=hjd,
+        )
         c = torch.as_tensor(cf, device=device)[None]
         center = torch.as_tensor(centers[sel], device=device, dtype=dtype)[None]
         got = rate_cuts(hilt, tip, tt, c, center, note_forward=fwd, clamp=clamp)
@@ -581,5 +646,10 @@ def swing_agreement(res: dict[str, np.ndarray]) -> dict[str, float]:
     n = int(ours.shape[0])
     mae = float(np.abs(ours - rec).mean()) if n else math.nan
     r = float(np.corrcoef(ours, rec)[0, 1]) if n > 2 and ours.std() > 0 and rec.std() > 0 else math.nan
-    return {"n": n, "mae": mae, "r": r, "max_abs": float(np.abs(ours - rec).max()) if n else math.nan,
-            "rec_std": float(rec.std()) if n else math.nan}
+    return {
+        "n": n,
+        "mae": mae,
+        "r": r,
+        "max_abs": float(np.abs(ours - rec).max()) if n else math.nan,
+        "rec_std": float(rec.std()) if n else math.nan,
+    }

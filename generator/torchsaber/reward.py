@@ -33,8 +33,14 @@ class Lambdas:
 
 
 @torch.inference_mode()
-def window_reward(scene: Scene, poses: torch.Tensor, frame_times: torch.Tensor, lambdas: Lambdas | tuple | None = None,
-                  config: SimConfig | None = None, context_frames: int = 0) -> torch.Tensor:
+def window_reward(
+    scene: Scene,
+    poses: torch.Tensor,
+    frame_times: torch.Tensor,
+    lambdas: Lambdas | tuple | None = None,
+    config: SimConfig | None = None,
+    context_frames: int = 0,
+) -> torch.Tensor:
     """Reward (J, C) of candidate windows ``poses`` (J, C, T, 3, 7) at ``frame_times`` (J, T) on ``scene``.
 
     ``context_frames`` k: the first k frames of every row are motion already committed (e.g. the last
@@ -85,7 +91,7 @@ def _window_groups(times: np.ndarray) -> list[list[int]]:
     return groups
 
 
-_SMALL_WORK = 1 << 16   # frames × candidates of a group below which it runs on one CPU thread
+_SMALL_WORK = 1 << 16  # frames × candidates of a group below which it runs on one CPU thread
 
 
 @contextmanager
@@ -104,21 +110,35 @@ def _cpu_threads(limit: int, active: bool):
             torch.set_num_threads(old)
 
 
-def _group_reward(scene: Scene, poses: torch.Tensor, times: torch.Tensor, t_host: np.ndarray, lam: Lambdas,
-                  config: SimConfig | None, k: int) -> torch.Tensor:
+def _group_reward(
+    scene: Scene,
+    poses: torch.Tensor,
+    times: torch.Tensor,
+    t_host: np.ndarray,
+    lam: Lambdas,
+    config: SimConfig | None,
+    k: int,
+) -> torch.Tensor:
     """window_reward of rows whose windows lie close together: one judgement of the objects that can count
     in any of their windows (``t_host``: ``times`` on the host; ``k`` context frames)."""
     small = scene.device.type == "cpu" and poses.shape[0] * poses.shape[1] * poses.shape[2] <= _SMALL_WORK
     with _cpu_threads(1, small):
         window = scene.window(float(t_host[:, max(k - 1, 0)].min()), float(t_host[:, -1].max()))
-        v = judge(window, poses, times, config, note_mask=_due(window.notes.time, times, k),
-                  bomb_mask=_due(window.bombs.time, times, k), context_frames=k)
+        v = judge(
+            window,
+            poses,
+            times,
+            config,
+            note_mask=_due(window.notes.time, times, k),
+            bomb_mask=_due(window.bombs.time, times, k),
+            context_frames=k,
+        )
         return v.score - lam.bomb * v.bombs + lam.obstacle * v.walls.bonus
 
 
 def _due(obj_time: torch.Tensor, times: torch.Tensor, k: int) -> torch.Tensor:
     """Which objects (J, M) are due in each row's window proper: after the last of its ``k`` context frames
     (with none, at or after its first frame) and at or before its last frame."""
-    t = obj_time.view(1, -1)                                  # (1, M) float64
-    after = t >= times[:, :1] if k == 0 else t > times[:, k - 1:k]
+    t = obj_time.view(1, -1)  # (1, M) float64
+    after = t >= times[:, :1] if k == 0 else t > times[:, k - 1 : k]
     return after & (t <= times[:, -1:])

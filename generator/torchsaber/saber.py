@@ -13,8 +13,8 @@ BLADE_LENGTH = 1.0  # metres from hilt to tip
 
 def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4) in xyzw order."""
-    qv = q[..., :3]                                   # (..., 3)
-    w = q[..., 3:4]                                   # (..., 1)
+    qv = q[..., :3]  # (..., 3)
+    w = q[..., 3:4]  # (..., 1)
     t = 2.0 * torch.cross(qv, v.expand_as(qv), dim=-1)  # (..., 3)
     return v + w * t + torch.cross(qv, t, dim=-1)
 
@@ -29,14 +29,13 @@ def saber_segment(pose: torch.Tensor, length: float = BLADE_LENGTH) -> tuple[tor
     return hilt, hilt + length * _forward(pose[..., 3], pose[..., 4], pose[..., 5], pose[..., 6], -1)
 
 
-def saber_blades(poses: torch.Tensor, length: float = BLADE_LENGTH
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def saber_blades(poses: torch.Tensor, length: float = BLADE_LENGTH) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Hilt and tip (3, 2, ..., F) of both sabers and the head (3, ..., F) of 3-point poses (..., F, 3, 7),
     components first (one transposing copy; every component is then a contiguous array).
 
     The same arithmetic as :func:`saber_segment`; the simulator's contact and rating steps work on this
     layout."""
-    p = poses.movedim((-1, -2), (0, 1)).contiguous()          # (7, 3, ..., F)
+    p = poses.movedim((-1, -2), (0, 1)).contiguous()  # (7, 3, ..., F)
     hilt = p[:3, 1:3]
     return hilt, hilt + length * _forward(p[3, 1:3], p[4, 1:3], p[5, 1:3], p[6, 1:3], 0), p[:3, 0]
 

@@ -25,12 +25,12 @@ def default_device() -> torch.device:
 class Scene:
     """A map's objects ready to simulate for one player height and jump distance, on one device."""
 
-    beatmap: Beatmap          # the whole map (also in a window's sub-scene)
+    beatmap: Beatmap  # the whole map (also in a window's sub-scene)
     height: float
     notes: Tracks
-    colour: torch.Tensor      # (N,) long
-    dot: torch.Tensor         # (N,) bool: takes any swing direction (dots, chain links)
-    kind: np.ndarray          # (N,) int64 KIND_*
+    colour: torch.Tensor  # (N,) long
+    dot: torch.Tensor  # (N,) bool: takes any swing direction (dots, chain links)
+    kind: np.ndarray  # (N,) int64 KIND_*
     scoring_note: torch.Tensor  # (N,) bool: counted in the map score (not chain links)
     bombs: Tracks
     walls: WallBoxes
@@ -55,9 +55,17 @@ class Scene:
         if wsel.size != len(walls):
             walls = walls.take(torch.as_tensor(wsel, device=self.device))
         kind = self.kind[ns] if isinstance(ns, slice) else self.kind[ns.cpu().numpy()]
-        return replace(self, notes=n.take(ns), colour=self.colour[ns], dot=self.dot[ns], kind=kind,
-                       scoring_note=self.scoring_note[ns], swing_coef=self.swing_coef[:, ns], bombs=b.take(bs),
-                       walls=walls)
+        return replace(
+            self,
+            notes=n.take(ns),
+            colour=self.colour[ns],
+            dot=self.dot[ns],
+            kind=kind,
+            scoring_note=self.scoring_note[ns],
+            swing_coef=self.swing_coef[:, ns],
+            bombs=b.take(bs),
+            walls=walls,
+        )
 
 
 def prepare_scene(beatmap: Beatmap, height: float, jump_distance: float | None = None, device=None) -> Scene:
@@ -68,21 +76,30 @@ def prepare_scene(beatmap: Beatmap, height: float, jump_distance: float | None =
     n = beatmap.notes
     kind = np.asarray(n.kind, dtype=np.int64)
     return Scene(
-        beatmap=beatmap, height=float(height),
+        beatmap=beatmap,
+        height=float(height),
         notes=note_tracks(beatmap, height, jump_distance, dev),
         colour=torch.as_tensor(np.asarray(n.color, dtype=np.int64).clip(0, 1), device=dev),
         # dots, unknown directions and chain links (the game scores a link cut by the right saber in
         # any direction) take any swing direction
-        dot=torch.as_tensor((np.asarray(n.direction) == 8) | (np.asarray(n.direction) < 0)
-                            | (np.asarray(n.direction) > 8) | (kind == KIND_CHAIN_LINK), device=dev),
+        dot=torch.as_tensor(
+            (np.asarray(n.direction) == 8)
+            | (np.asarray(n.direction) < 0)
+            | (np.asarray(n.direction) > 8)
+            | (kind == KIND_CHAIN_LINK),
+            device=dev,
+        ),
         kind=kind,
         scoring_note=torch.as_tensor(kind != KIND_CHAIN_LINK, device=dev),
         bombs=bomb_tracks(beatmap, height, jump_distance, dev),
         walls=wall_boxes(beatmap, height, dev),
         device=dev,
         swing_coef=torch.as_tensor(swing_coefficients(kind), dtype=torch.float32, device=dev),
-        time_sorted=bool(np.all(np.diff(np.asarray(n.time, np.float64)) >= 0)
-                         and np.all(np.diff(np.asarray(beatmap.bombs.time, np.float64)) >= 0)))
+        time_sorted=bool(
+            np.all(np.diff(np.asarray(n.time, np.float64)) >= 0)
+            and np.all(np.diff(np.asarray(beatmap.bombs.time, np.float64)) >= 0)
+        ),
+    )
 
 
 def swing_coefficients(kind: np.ndarray) -> np.ndarray:
@@ -91,9 +108,13 @@ def swing_coefficients(kind: np.ndarray) -> np.ndarray:
     1, 0, 0; chain links 0, 0, 1."""
     k = np.asarray(kind)
     link, head, arc = k == KIND_CHAIN_LINK, k == KIND_CHAIN_HEAD, k == KIND_ARC_HEAD
-    return np.stack([np.where(link, 0.0, np.where(head, 1.0, 0.7)),
-                     np.where(link | head | arc, 0.0, 0.3),
-                     np.where(link, 1.0, np.where(arc, 0.3, 0.0))])
+    return np.stack(
+        [
+            np.where(link, 0.0, np.where(head, 1.0, 0.7)),
+            np.where(link | head | arc, 0.0, 0.3),
+            np.where(link, 1.0, np.where(arc, 0.3, 0.0)),
+        ]
+    )
 
 
 def _within(t: torch.Tensor, lo: float, hi: float, time_sorted: bool) -> slice | torch.Tensor:

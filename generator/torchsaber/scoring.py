@@ -28,7 +28,7 @@ from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS
 MAX_PRE_POINTS = 70
 MAX_POST_POINTS = 30
 MAX_ACC_POINTS = 15
-ACC_DISTANCE = 0.3        # metres: 0 accuracy points at or beyond
+ACC_DISTANCE = 0.3  # metres: 0 accuracy points at or beyond
 CHAIN_LINK_POINTS = 20
 MAX_MULTIPLIER = 8
 _KINDS = (KIND_NORMAL, KIND_CHAIN_HEAD, KIND_CHAIN_LINK, KIND_ARC_HEAD)
@@ -94,7 +94,7 @@ def combo_multipliers(positive) -> np.ndarray:
     for stop in list(neg) + [pos.shape[0]]:
         n = stop - start
         if n > 0:
-            i = np.arange(1, n + 1)                      # i-th good cut of the run, counted after its increment
+            i = np.arange(1, n + 1)  # i-th good cut of the run, counted after its increment
             lv = np.full(n, level, np.int64)
             need, cum, cur = 0, 0, level
             while cur < MAX_MULTIPLIER:
@@ -126,8 +126,16 @@ def game_score(outcome, pre, post, cut_distance, kind, note_time, bomb_hit_time=
         int score.
     """
     out = np.asarray(outcome, np.int64).reshape(-1)
-    return int(game_scores(out[None], *(np.asarray(a, np.float64).reshape(1, -1) for a in (pre, post, cut_distance)),
-                           kind, np.asarray(note_time, np.float64).reshape(1, -1), [bomb_hit_time], [wall_hit_time])[0])
+    return int(
+        game_scores(
+            out[None],
+            *(np.asarray(a, np.float64).reshape(1, -1) for a in (pre, post, cut_distance)),
+            kind,
+            np.asarray(note_time, np.float64).reshape(1, -1),
+            [bomb_hit_time],
+            [wall_hit_time],
+        )[0]
+    )
 
 
 def game_scores(outcome, pre, post, cut_distance, kind, note_time, bomb_hit_times, wall_hit_times) -> np.ndarray:
@@ -151,20 +159,22 @@ def game_scores(outcome, pre, post, cut_distance, kind, note_time, bomb_hit_time
     pts = np.zeros((C, n), np.int64)
     if good.any():
         pts[good] = note_points(pre[good], post[good], dist[good], np.broadcast_to(kind, (C, n))[good]).numpy()
-    return np.array([_combo_total(good[c], pts[c], nt[c], bomb_hit_times[c], wall_hit_times[c]) for c in range(C)],
-                    dtype=np.int64).reshape(C)
+    return np.array(
+        [_combo_total(good[c], pts[c], nt[c], bomb_hit_times[c], wall_hit_times[c]) for c in range(C)], dtype=np.int64
+    ).reshape(C)
 
 
 def _combo_total(good: np.ndarray, pts: np.ndarray, nt: np.ndarray, bomb_hit_time, wall_hit_time) -> int:
     """One play's notes' points times their combo multipliers, events in time order (notes before bombs and
     walls at ties; each bomb or wall hit drops the multiplier once)."""
     n = good.shape[0]
-    other = np.concatenate([np.asarray(bomb_hit_time, np.float64).reshape(-1),
-                            np.asarray(wall_hit_time, np.float64).reshape(-1)])
+    other = np.concatenate(
+        [np.asarray(bomb_hit_time, np.float64).reshape(-1), np.asarray(wall_hit_time, np.float64).reshape(-1)]
+    )
     t = np.concatenate([nt, other])
     positive = np.concatenate([good, np.zeros(other.shape[0], bool)])
     points = np.concatenate([pts, np.zeros(other.shape[0], np.int64)])
-    order = np.lexsort((np.arange(t.shape[0]) >= n, t))   # by time; notes before bombs/walls at ties
+    order = np.lexsort((np.arange(t.shape[0]) >= n, t))  # by time; notes before bombs/walls at ties
     mult = combo_multipliers(positive[order])
     return int((mult * points[order]).sum())
 

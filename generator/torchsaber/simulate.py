@@ -29,25 +29,30 @@ from generator.torchsaber.types import OUTCOME_BAD, OUTCOME_GOOD, OUTCOME_MISS, 
 class BatchResult:
     """Batched outcomes, (J, C, ...) tensors on the scene's device."""
 
-    outcome: torch.Tensor       # (J, C, N) long OUTCOME_*
-    pre: torch.Tensor           # (J, C, N) float, 0 unless good
+    outcome: torch.Tensor  # (J, C, N) long OUTCOME_*
+    pre: torch.Tensor  # (J, C, N) float, 0 unless good
     post: torch.Tensor
-    swing: torch.Tensor         # (J, C, N) share of the kind's swing points, 0 unless good
-    cut_time: torch.Tensor      # (J, C, N) float64, NaN for misses
+    swing: torch.Tensor  # (J, C, N) share of the kind's swing points, 0 unless good
+    cut_time: torch.Tensor  # (J, C, N) float64, NaN for misses
     cut_distance: torch.Tensor  # (J, C, N) float, NaN for misses
-    bomb_hit: torch.Tensor      # (J, C, B) bool
-    bomb_time: torch.Tensor     # (J, C, B) float64 (NaN if not hit)
-    wall_hit: torch.Tensor      # (J, C, W) bool
-    wall_time: torch.Tensor     # (J, C, W) float64 (NaN if not hit)
-    wall_frames: torch.Tensor   # (J, C) long
-    wall_bonus: torch.Tensor    # (J, C) float in [−1, 0]
-    score: torch.Tensor         # (J, C) mean swing over counted colour notes
-    cut_frame: torch.Tensor     # (J, C, N) long: frame on which the cut registers (−1 for misses)
+    bomb_hit: torch.Tensor  # (J, C, B) bool
+    bomb_time: torch.Tensor  # (J, C, B) float64 (NaN if not hit)
+    wall_hit: torch.Tensor  # (J, C, W) bool
+    wall_time: torch.Tensor  # (J, C, W) float64 (NaN if not hit)
+    wall_frames: torch.Tensor  # (J, C) long
+    wall_bonus: torch.Tensor  # (J, C) float in [−1, 0]
+    score: torch.Tensor  # (J, C) mean swing over counted colour notes
+    cut_frame: torch.Tensor  # (J, C, N) long: frame on which the cut registers (−1 for misses)
 
 
 @torch.inference_mode()
-def run_scene(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: SimConfig | None = None,
-              note_mask: torch.Tensor | None = None) -> BatchResult:
+def run_scene(
+    scene: Scene,
+    poses: torch.Tensor,
+    times: torch.Tensor,
+    config: SimConfig | None = None,
+    note_mask: torch.Tensor | None = None,
+) -> BatchResult:
     """Score poses (J, C, F, 3, 7) at frame times (J, F) float64 on ``scene``: :func:`judge` and the
     outcome tables.
 
@@ -57,15 +62,29 @@ def run_scene(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: Si
     times = torch.as_tensor(times, device=scene.device, dtype=torch.float64)
     v = judge(scene, poses, times, config, note_mask=note_mask, cut_points=True)
     c, F = v.contacts, times.shape[1]
-    outcome = torch.where(~c.cut, OUTCOME_MISS, torch.where(v.good, OUTCOME_GOOD, OUTCOME_BAD))   # (J, C, N)
+    outcome = torch.where(~c.cut, OUTCOME_MISS, torch.where(v.good, OUTCOME_GOOD, OUTCOME_BAD))  # (J, C, N)
     cut_time = torch.where(c.cut, _time_in_sweep(times, c.frame, c.points.alpha), float("nan"))
     cut_distance = torch.where(c.cut, c.points.distance, float("nan"))
     jj = torch.arange(times.shape[0], device=scene.device).view(-1, 1, 1)
     b_time = torch.where(v.bomb_hit, times[jj, v.bomb_frame.clamp(max=F - 1)], float("nan"))
     cut_frame = torch.where(c.cut, c.frame, torch.full_like(c.frame, -1))
     w = v.walls
-    return BatchResult(outcome, v.pre, v.post, v.swing, cut_time, cut_distance, v.bomb_hit, b_time,
-                       w.hit, w.hit_time, w.frames_inside, w.bonus, v.score, cut_frame)
+    return BatchResult(
+        outcome,
+        v.pre,
+        v.post,
+        v.swing,
+        cut_time,
+        cut_distance,
+        v.bomb_hit,
+        b_time,
+        w.hit,
+        w.hit_time,
+        w.frames_inside,
+        w.bonus,
+        v.score,
+        cut_frame,
+    )
 
 
 def _time_in_sweep(times: torch.Tensor, frame: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -84,8 +103,8 @@ def mirror_poses(poses: np.ndarray | torch.Tensor):
     left-handed mode (which mirrors the map instead), and keeps the outcome table in map order."""
     p = poses.clone() if torch.is_tensor(poses) else np.array(poses, copy=True)
     p[..., 0] = -p[..., 0]
-    p[..., 4] = -p[..., 4]          # quaternion y
-    p[..., 5] = -p[..., 5]          # quaternion z
+    p[..., 4] = -p[..., 4]  # quaternion y
+    p[..., 5] = -p[..., 5]  # quaternion z
     left = p[..., 1, :].clone() if torch.is_tensor(p) else p[..., 1, :].copy()
     p[..., 1, :] = p[..., 2, :]
     p[..., 2, :] = left
@@ -95,6 +114,7 @@ def mirror_poses(poses: np.ndarray | torch.Tensor):
 def to_results(scene: Scene, res: BatchResult, j: int = 0) -> list[SimResult]:
     """SimResult per candidate of row ``j`` (with the game score estimate). Each table is moved to numpy once for
     all candidates (a candidate's arrays are its rows) and the game scores come from one ``game_scores`` call."""
+
     def num(t: torch.Tensor, double: bool = False) -> np.ndarray:
         return (t[j].double() if double else t[j]).cpu().numpy()
 
@@ -102,20 +122,49 @@ def to_results(scene: Scene, res: BatchResult, j: int = 0) -> list[SimResult]:
     pre, post, cd = num(res.pre, True), num(res.post, True), num(res.cut_distance, True)
     ct, bt, wt = num(res.cut_time), num(res.bomb_time), num(res.wall_time)
     order_time = np.where(np.isfinite(ct), ct, scene.beatmap.notes.time)
-    gs = scoring.game_scores(oc, pre, post, np.nan_to_num(cd, nan=0.3), scene.kind, order_time,
-                             [b[np.isfinite(b)] for b in bt], [w[np.isfinite(w)] for w in wt])
+    gs = scoring.game_scores(
+        oc,
+        pre,
+        post,
+        np.nan_to_num(cd, nan=0.3),
+        scene.kind,
+        order_time,
+        [b[np.isfinite(b)] for b in bt],
+        [w[np.isfinite(w)] for w in wt],
+    )
     swing, bomb_hit, wall_hit = num(res.swing, True), num(res.bomb_hit), num(res.wall_hit)
     cut_frame = num(res.cut_frame)
     wall_frames, score, wall_bonus = num(res.wall_frames), num(res.score), num(res.wall_bonus)
-    return [SimResult(outcome=oc[c], pre=pre[c], post=post[c], swing=swing[c], cut_time=ct[c], cut_distance=cd[c],
-                      bomb_hit=bomb_hit[c], wall_hit=wall_hit[c], wall_frames=int(wall_frames[c]),
-                      score=float(score[c]), game_score_estimate=int(gs[c]),
-                      extra={"wall_bonus": float(wall_bonus[c]), "cut_frame": cut_frame[c]})
-            for c in range(oc.shape[0])]
+    return [
+        SimResult(
+            outcome=oc[c],
+            pre=pre[c],
+            post=post[c],
+            swing=swing[c],
+            cut_time=ct[c],
+            cut_distance=cd[c],
+            bomb_hit=bomb_hit[c],
+            wall_hit=wall_hit[c],
+            wall_frames=int(wall_frames[c]),
+            score=float(score[c]),
+            game_score_estimate=int(gs[c]),
+            extra={"wall_bonus": float(wall_bonus[c]), "cut_frame": cut_frame[c]},
+        )
+        for c in range(oc.shape[0])
+    ]
 
 
-def simulate_batch(beatmap: Beatmap, poses, times, height: float, *, jump_distance: float | None = None,
-                   left_handed: bool = False, device=None, config: SimConfig | None = None) -> list[SimResult]:
+def simulate_batch(
+    beatmap: Beatmap,
+    poses,
+    times,
+    height: float,
+    *,
+    jump_distance: float | None = None,
+    left_handed: bool = False,
+    device=None,
+    config: SimConfig | None = None,
+) -> list[SimResult]:
     """Score C candidates' poses (C, F, 3, 7) sharing frame times (F,) on one map; one SimResult each."""
     dev = torch.device(device) if device is not None else default_device()
     p = torch.as_tensor(np.asarray(poses) if not torch.is_tensor(poses) else poses, dtype=torch.float32)
@@ -125,8 +174,9 @@ def simulate_batch(beatmap: Beatmap, poses, times, height: float, *, jump_distan
         raise SimulationError(f"poses must be (C, F, 3, 7), got {tuple(p.shape)}", field="poses")
     if left_handed:
         p = mirror_poses(p)
-    t = torch.as_tensor(np.asarray(times, dtype=np.float64) if not torch.is_tensor(times) else times,
-                        dtype=torch.float64)
+    t = torch.as_tensor(
+        np.asarray(times, dtype=np.float64) if not torch.is_tensor(times) else times, dtype=torch.float64
+    )
     if t.dim() != 1:
         raise SimulationError(f"times must be (F,), got {tuple(t.shape)}", field="times")
     scene = prepare_scene(beatmap, height, jump_distance, dev)
@@ -142,8 +192,9 @@ def simulate_heights(beatmap: Beatmap, poses, times, heights, *, device=None) ->
     out: list = [None] * len(heights)
     for h in np.unique(heights):
         idx = np.nonzero(heights == h)[0]
-        res = simulate_batch(beatmap, poses[idx], times, float(h), jump_distance=float(beatmap.jump_distance),
-                             device=device)
+        res = simulate_batch(
+            beatmap, poses[idx], times, float(h), jump_distance=float(beatmap.jump_distance), device=device
+        )
         for i, r in zip(idx, res):
             out[i] = r
     return out
@@ -171,13 +222,28 @@ def simulate(beatmap: Beatmap, recording: Recording, *, device=None, config: Sim
     if poses.ndim != 3 or poses.shape[1:] != (3, 7):
         raise SimulationError(f"poses must be (F, 3, 7), got {poses.shape}", file=rec.source or None, field="poses")
     try:
-        res = simulate_batch(beatmap, poses[None], rec.times, height, jump_distance=jd,
-                             left_handed=bool(rec.left_handed), device=device, config=cfg)[0]
+        res = simulate_batch(
+            beatmap,
+            poses[None],
+            rec.times,
+            height,
+            jump_distance=jd,
+            left_handed=bool(rec.left_handed),
+            device=device,
+            config=cfg,
+        )[0]
     except SimulationError as e:
         if e.file is None and rec.source:
             raise SimulationError(e.problem, file=rec.source, field=e.field, hint=e.hint) from None
         raise
     extra = dict(res.extra)
-    extra.update({"recorded_score": rec.recorded_score, "frames": int(rec.n_frames), "rate": float(rec.rate),
-                  "jump_distance": jd if jd is not None else float(beatmap.jump_distance), "height": height})
+    extra.update(
+        {
+            "recorded_score": rec.recorded_score,
+            "frames": int(rec.n_frames),
+            "rate": float(rec.rate),
+            "jump_distance": jd if jd is not None else float(beatmap.jump_distance),
+            "height": height,
+        }
+    )
     return SimResult(**{**res.__dict__, "extra": extra})

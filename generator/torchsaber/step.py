@@ -30,30 +30,38 @@ class SimConfig:
     """Everything tunable about a simulation (defaults: the game, as calibrated on the shared replays)."""
 
     cut: CutConfig = field(default_factory=CutConfig)
-    wall_margin: float = 0.5      # m: the wall bonus saturates this far from a wall
-    rate: float | None = None     # resample the recording to this rate first (None: its own frames)
+    wall_margin: float = 0.5  # m: the wall bonus saturates this far from a wall
+    rate: float | None = None  # resample the recording to this rate first (None: its own frames)
 
 
 @dataclass(frozen=True)
 class Verdicts:
     """One judgement of C candidates' poses on J time rows: per note (J, C, N), per bomb (J, C, B), totals (J, C)."""
 
-    contacts: Contacts        # first contacts (with CutPoints when judged with cut_points=True)
-    good: torch.Tensor        # (J, C, N) bool: good cuts
-    pre: torch.Tensor         # (J, C, N) before-cut rating in [0, 1], 0 unless good
-    post: torch.Tensor        # (J, C, N) after-cut rating, 0 unless good
-    swing: torch.Tensor       # (J, C, N) share of the kind's swing points, 0 unless good
-    score: torch.Tensor       # (J, C) mean swing over the counted notes (0 when none counts)
-    bomb_hit: torch.Tensor    # (J, C, B) bool: touched by a blade
+    contacts: Contacts  # first contacts (with CutPoints when judged with cut_points=True)
+    good: torch.Tensor  # (J, C, N) bool: good cuts
+    pre: torch.Tensor  # (J, C, N) before-cut rating in [0, 1], 0 unless good
+    post: torch.Tensor  # (J, C, N) after-cut rating, 0 unless good
+    swing: torch.Tensor  # (J, C, N) share of the kind's swing points, 0 unless good
+    score: torch.Tensor  # (J, C) mean swing over the counted notes (0 when none counts)
+    bomb_hit: torch.Tensor  # (J, C, B) bool: touched by a blade
     bomb_frame: torch.Tensor  # (J, C, B) long: frame of the first touch
-    bombs: torch.Tensor       # (J, C) float: counted bombs hit
-    walls: WallContacts       # the head against the walls, on the frames after the context
+    bombs: torch.Tensor  # (J, C) float: counted bombs hit
+    walls: WallContacts  # the head against the walls, on the frames after the context
 
 
 @torch.inference_mode()
-def judge(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: SimConfig | None = None, *,
-          note_mask: torch.Tensor | None = None, bomb_mask: torch.Tensor | None = None, context_frames: int = 0,
-          cut_points: bool = False) -> Verdicts:
+def judge(
+    scene: Scene,
+    poses: torch.Tensor,
+    times: torch.Tensor,
+    config: SimConfig | None = None,
+    *,
+    note_mask: torch.Tensor | None = None,
+    bomb_mask: torch.Tensor | None = None,
+    context_frames: int = 0,
+    cut_points: bool = False,
+) -> Verdicts:
     """Judge poses (J, C, F, 3, 7) at frame times (J, F) float64 on ``scene`` with the game's rules.
 
     ``note_mask`` (J, N) / ``bomb_mask`` (J, B) bool: which colour notes count in each row's ``score`` and
@@ -67,18 +75,29 @@ def judge(scene: Scene, poses: torch.Tensor, times: torch.Tensor, config: SimCon
     times = torch.as_tensor(times, device=scene.device, dtype=torch.float64)
     _check_poses(poses, times)
     k = check_context_frames(context_frames, times.shape[1])
-    hs, ts, hd = saber_blades(poses)                          # (3, 2, J, C, F), head (3, J, C, F)
-    c = note_contacts(scene.notes, scene.colour, scene.dot, hs, ts, hd, times, cfg.cut, cut_points=cut_points,
-                      components_first=True)
-    good = good_cuts(c, cfg.cut)                              # (J, C, N)
+    hs, ts, hd = saber_blades(poses)  # (3, 2, J, C, F), head (3, J, C, F)
+    c = note_contacts(
+        scene.notes, scene.colour, scene.dot, hs, ts, hd, times, cfg.cut, cut_points=cut_points, components_first=True
+    )
+    good = good_cuts(c, cfg.cut)  # (J, C, N)
     pre, post = _rate(hs, ts, hd, times, c, scene.colour, good)
     swing = note_swing(scene.swing_coef, pre, post, good)
-    head = aos(hd)                                            # (J, C, F, 3) view
+    head = aos(hd)  # (J, C, F, 3) view
     b_hit, b_frame = bomb_contacts(scene.bombs, blades_aos(hs), blades_aos(ts), head, times, cfg.cut)
     walls = wall_contacts(scene.walls, head[:, :, k:] if k else head, times[:, k:] if k else times, cfg.wall_margin)
     all_bombs = torch.ones(len(scene.bombs), dtype=torch.bool, device=scene.device)
-    return Verdicts(c, good, pre, post, swing, masked_mean(swing, _counted(scene.scoring_note, note_mask)),
-                    b_hit, b_frame, (b_hit & _counted(all_bombs, bomb_mask)).sum(-1).float(), walls)
+    return Verdicts(
+        c,
+        good,
+        pre,
+        post,
+        swing,
+        masked_mean(swing, _counted(scene.scoring_note, note_mask)),
+        b_hit,
+        b_frame,
+        (b_hit & _counted(all_bombs, bomb_mask)).sum(-1).float(),
+        walls,
+    )
 
 
 def _counted(base: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -114,18 +133,25 @@ def _check_poses(poses: torch.Tensor, times: torch.Tensor) -> None:
     if poses.dim() != 5 or poses.shape[-2:] != (3, 7):
         raise SimulationError(f"poses must be (J, C, F, 3, 7), got {tuple(poses.shape)}", field="poses")
     if times.dim() != 2 or times.shape[0] != poses.shape[0] or times.shape[1] != poses.shape[2]:
-        raise SimulationError(f"times must be (J, F) = {(poses.shape[0], poses.shape[2])}, got {tuple(times.shape)}",
-                              field="times")
+        raise SimulationError(
+            f"times must be (J, F) = {(poses.shape[0], poses.shape[2])}, got {tuple(times.shape)}", field="times"
+        )
     if poses.shape[2] < 2:
         raise SimulationError("need at least 2 frames", field="poses")
     # one reduction instead of an elementwise pass: any NaN/±inf makes the sum non-finite (finite poses
     # would need |values| ~1e34 to overflow it)
     if not torch.isfinite(poses.sum()):
-        raise SimulationError("poses contain NaN or infinite values", field="poses",
-                              hint="drop or interpolate the broken frames before simulating")
+        raise SimulationError(
+            "poses contain NaN or infinite values",
+            field="poses",
+            hint="drop or interpolate the broken frames before simulating",
+        )
     if not torch.isfinite(times).all() or (times[:, 1:] < times[:, :-1]).any():
-        raise SimulationError("frame times must be finite and non-decreasing", field="times",
-                              hint="resample the recording (generator.replay.resample)")
+        raise SimulationError(
+            "frame times must be finite and non-decreasing",
+            field="times",
+            hint="resample the recording (generator.replay.resample)",
+        )
 
 
 def _rate(hilt, tip, head, times, contacts, colour, good):
@@ -147,15 +173,15 @@ def _rate(hilt, tip, head, times, contacts, colour, good):
         x = x.reshape(B, N, *x.shape[3:]).index_select(1, order)
         return x.view(B, 2, K, *x.shape[2:]).transpose(0, 1).reshape(2 * B, K, *x.shape[2:])
 
-    frame = by_saber(contacts.frame).clamp(min=1)                         # (2B, K)
-    centre = by_saber(contacts.centre)                                    # (2B, K, 3)
+    frame = by_saber(contacts.frame).clamp(min=1)  # (2B, K)
+    centre = by_saber(contacts.centre)  # (2B, K, 3)
     # head at the cut frames, rows (saber, job, candidate)
     hd = head.reshape(3, 1, B, F).expand(3, 2, B, F).reshape(3, 2 * B, F)
     hd = torch.gather(hd, 2, frame.unsqueeze(0).expand(3, -1, -1))
     t_rows = times[0] if J == 1 else times.repeat_interleave(C, dim=0).repeat(2, 1)  # (F,) or (2B, F)
     fwd = rating.note_forward_towards_head(centre, hd.movedim(0, -1)).movedim(-1, 0)
     tab = rating.frame_table(hilt.reshape(3, 2 * B, F), tip.reshape(3, 2 * B, F), t_rows, components_first=True)
-    window = tab.window()                                                # frames a 0.4 s walk visits
+    window = tab.window()  # frames a 0.4 s walk visits
     k, ch, ct, crossed = rating.crossing_on(tab, frame, centre.movedim(-1, 0), fwd, window)
     p_, q_ = rating.rate_on(tab, k, ch, ct, window, normal_frame=frame, crossed=crossed)
 
@@ -174,6 +200,6 @@ def _saber_columns(colour: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     order = np.zeros(2 * K, np.int64)
     back = np.empty(len(colour), np.int64)
     for s, idx in enumerate(sel):
-        order[s * K:s * K + len(idx)] = idx
+        order[s * K : s * K + len(idx)] = idx
         back[idx] = s * K + np.arange(len(idx))
     return order, back, K

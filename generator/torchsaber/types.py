@@ -22,16 +22,16 @@ class SimResult:
     per-note swing score over colour notes (the paper's TorchSaber map score).
     """
 
-    outcome: np.ndarray       # (N,) int64 OUTCOME_*
-    pre: np.ndarray           # (N,) float64 in [0, 1]
-    post: np.ndarray          # (N,) float64 in [0, 1]
-    swing: np.ndarray         # (N,) float64 in [0, 1]
-    cut_time: np.ndarray      # (N,) float64 song seconds of the cut (NaN for misses)
+    outcome: np.ndarray  # (N,) int64 OUTCOME_*
+    pre: np.ndarray  # (N,) float64 in [0, 1]
+    post: np.ndarray  # (N,) float64 in [0, 1]
+    swing: np.ndarray  # (N,) float64 in [0, 1]
+    cut_time: np.ndarray  # (N,) float64 song seconds of the cut (NaN for misses)
     cut_distance: np.ndarray  # (N,) float64 metres from cut to note centre (NaN for misses)
-    bomb_hit: np.ndarray      # (B,) bool: each bomb counts once
-    wall_hit: np.ndarray      # (W,) bool: head entered the wall
-    wall_frames: int          # frames with the head inside any wall
-    score: float              # mean swing score over colour notes, in [0, 1]
+    bomb_hit: np.ndarray  # (B,) bool: each bomb counts once
+    wall_hit: np.ndarray  # (W,) bool: head entered the wall
+    wall_frames: int  # frames with the head inside any wall
+    score: float  # mean swing score over colour notes, in [0, 1]
     game_score_estimate: int  # full game score: swing + accuracy points with the combo multiplier
     extra: dict[str, Any] = field(default_factory=dict)
 

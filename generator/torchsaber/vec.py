@@ -11,8 +11,8 @@ import math
 
 import torch
 
-_DEG = 180.0 / math.pi        # radians → degrees
-_SMALL_CROSS = 3 * 2048       # elements below which torch's cross kernel beats the per-component form
+_DEG = 180.0 / math.pi  # radians → degrees
+_SMALL_CROSS = 3 * 2048  # elements below which torch's cross kernel beats the per-component form
 
 
 def dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -27,7 +27,7 @@ def norm(v: torch.Tensor) -> torch.Tensor:
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """a × b (broadcasting)."""
-    if max(a.numel(), b.numel()) <= _SMALL_CROSS:              # one kernel call wins on few vectors
+    if max(a.numel(), b.numel()) <= _SMALL_CROSS:  # one kernel call wins on few vectors
         return torch.linalg.cross(*torch.broadcast_tensors(a, b), dim=0)
     return torch.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -37,7 +37,7 @@ def angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
     atan2(|a×b|, a·b) instead of acos(dot) keeps small angles exact in float32."""
     c = cross(a, b)
-    return torch.atan2(norm(c), dot(a, b)) * _DEG   # (× 180/π: torch.rad2deg is slow on CPU)
+    return torch.atan2(norm(c), dot(a, b)) * _DEG  # (× 180/π: torch.rad2deg is slow on CPU)
 
 
 def to_local(v: torch.Tensor, mt: torch.Tensor) -> torch.Tensor:

@@ -19,11 +19,11 @@ from generator.torchsaber.placement import Z_ARRIVE, WallBoxes, wall_z_range
 
 @dataclass
 class WallContacts:
-    hit: torch.Tensor          # (J, C, W) bool: the head entered the wall
-    hit_time: torch.Tensor     # (J, C, W) float64 first frame time inside (NaN if never)
+    hit: torch.Tensor  # (J, C, W) bool: the head entered the wall
+    hit_time: torch.Tensor  # (J, C, W) float64 first frame time inside (NaN if never)
     frames_inside: torch.Tensor  # (J, C) long: frames with the head inside any wall
-    bonus: torch.Tensor        # (J, C) float in [−1, 0]: mean over depth-overlapping frames of
-                               # min(xy distance to the wall / margin, 1) − 1 (0 when no wall is near)
+    bonus: torch.Tensor  # (J, C) float in [−1, 0]: mean over depth-overlapping frames of
+    # min(xy distance to the wall / margin, 1) − 1 (0 when no wall is near)
 
 
 def wall_contacts(walls: WallBoxes, head: torch.Tensor, times: torch.Tensor, margin: float = 0.5) -> WallContacts:
@@ -53,12 +53,12 @@ def wall_contacts(walls: WallBoxes, head: torch.Tensor, times: torch.Tensor, mar
         offsets = torch.cumsum(counts, 0) - counts
         frame = start[wid] + torch.arange(P, device=dev) - offsets[wid]
         tp = t[frame]
-        front, back = wall_z_range(walls, wid, tp)              # (P,)
-        hp = head[j][:, frame]                                  # (C, P, 3)
+        front, back = wall_z_range(walls, wid, tp)  # (P,)
+        hp = head[j][:, frame]  # (C, P, 3)
         zin = (hp[..., 2] >= front) & (hp[..., 2] <= back)
         lo = torch.stack([walls.x0[wid], walls.y0[wid]], -1)
         hi = torch.stack([walls.x1[wid], walls.y1[wid]], -1)
-        dxy = point_box_distance(hp[..., :2], lo, hi)          # (C, P)
+        dxy = point_box_distance(hp[..., :2], lo, hi)  # (C, P)
         inside = zin & (dxy <= 0.0)
         hit_j = torch.zeros(C, Wn, dtype=torch.long, device=dev).index_add_(1, wid, inside.long()) > 0
         hit[j] = hit_j

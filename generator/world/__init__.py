@@ -18,5 +18,14 @@ from .config import SCALES, WorldConfig, preset
 from .oracle import ORACLE_STREAM, oracle_blocks, oracle_scores
 from .store import WorldReader
 
-__all__ = ["ORACLE_STREAM", "SCALES", "WorldConfig", "WorldPaths", "WorldReader", "build_world", "oracle_blocks",
-           "oracle_scores", "preset"]
+__all__ = [
+    "ORACLE_STREAM",
+    "SCALES",
+    "WorldConfig",
+    "WorldPaths",
+    "WorldReader",
+    "build_world",
+    "oracle_blocks",
+    "oracle_scores",
+    "preset",
+]

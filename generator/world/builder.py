@@ -60,7 +60,7 @@ class WorldPaths:
 
 
 def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= int(seed) < 2 ** 32):
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= int(seed) < 2**32):
         raise WorldError(f"expected an integer seed in [0, 2**32), got {seed!r}", field="seed")
     return int(seed)
 
@@ -76,13 +76,24 @@ def build_maps(cfg: WorldConfig, seed: int, maps_dir: Path, progress: bool = Tru
         diff_pop = np.exp(np.random.default_rng([seed, 3, i]).normal(0.0, 0.4, len(specs)))
         for spec, dp in zip(specs, diff_pop):
             n = len(spec.notes["b"])
-            row = {"map_id": spec.map_id, "song": spec.song, "folder": spec.song, "difficulty": spec.difficulty,
-                   "level": spec.level, "bpm": spec.bpm, "njs": spec.njs, "offset": spec.offset,
-                   "jump_distance": jump_distance(spec.bpm, spec.njs, spec.offset),
-                   "duration": spec.duration, "n_notes": n, "nps": n / spec.duration,
-                   "n_bombs": len(spec.bombs["b"]), "n_walls": len(spec.walls["b"]),
-                   "difficulty_value": float(map_difficulty(spec.level, spec.style["stars"])),
-                   "popularity": float(song_pop[i] * dp)}
+            row = {
+                "map_id": spec.map_id,
+                "song": spec.song,
+                "folder": spec.song,
+                "difficulty": spec.difficulty,
+                "level": spec.level,
+                "bpm": spec.bpm,
+                "njs": spec.njs,
+                "offset": spec.offset,
+                "jump_distance": jump_distance(spec.bpm, spec.njs, spec.offset),
+                "duration": spec.duration,
+                "n_notes": n,
+                "nps": n / spec.duration,
+                "n_bombs": len(spec.bombs["b"]),
+                "n_walls": len(spec.walls["b"]),
+                "difficulty_value": float(map_difficulty(spec.level, spec.style["stars"])),
+                "popularity": float(song_pop[i] * dp),
+            }
             row.update({f"style_{k}": v for k, v in spec.style.items()})
             rows.append(row)
     return pd.DataFrame(rows).sort_values("map_id", kind="stable").reset_index(drop=True)
@@ -93,9 +104,9 @@ class ChunkContext:
     """What every chunk job reads: the world's tables and where its files go (one copy per worker)."""
 
     maps: pd.DataFrame
-    plays: dict            # map index → player indices, sorted
+    plays: dict  # map index → player indices, sorted
     players: pd.DataFrame
-    traits: dict           # player_arrays(players)
+    traits: dict  # player_arrays(players)
     seed: int
     maps_dir: str
     plays_dir: str
@@ -109,31 +120,64 @@ def simulate_chunk(c: ChunkContext, k: int) -> int:
     path = chunk_path(c.plays_dir, k)
     if path.exists():
         return 0
-    out = {key: [] for key in ("map_index", "player_index", "note_draws", "play_draws", "wall_draws", "score",
-                               "n_good", "n_bad", "n_miss", "bomb_hits", "wall_hits", "game_score",
-                               "n_notes", "n_walls")}
-    batches = []                             # (beatmap, map_id, player ids, motion item) per batch of one map's plays
+    out = {
+        key: []
+        for key in (
+            "map_index",
+            "player_index",
+            "note_draws",
+            "play_draws",
+            "wall_draws",
+            "score",
+            "n_good",
+            "n_bad",
+            "n_miss",
+            "bomb_hits",
+            "wall_hits",
+            "game_score",
+            "n_notes",
+            "n_walls",
+        )
+    }
+    batches = []  # (beatmap, map_id, player ids, motion item) per batch of one map's plays
     for mi, bm, pidx, draws in _chunk_maps(c, k):
         N, W = len(bm.notes), len(bm.walls)
         geom = motion.map_geometry(bm)
         nd, pdr, wd = (np.stack([d[i] for d in draws]) for i in range(3))
         traits = {key: v[pidx] for key, v in c.traits.items()}
-        for s in range(0, len(pidx), c.batch):   # bound memory on very popular maps
+        for s in range(0, len(pidx), c.batch):  # bound memory on very popular maps
             sl = slice(s, s + c.batch)
             t_sub = {key: v[sl] for key, v in traits.items()}
-            batches.append((bm, c.maps["map_id"].iloc[mi], c.players["player_id"].to_numpy()[pidx[sl]],
-                            (geom, t_sub, nd[sl], pdr[sl], wd[sl])))
-        for key, v in (("map_index", [mi] * len(pidx)), ("player_index", [int(p) for p in pidx]),
-                       ("note_draws", [d[0] for d in draws]), ("play_draws", [d[1] for d in draws]),
-                       ("wall_draws", [d[2] for d in draws]), ("n_notes", [N] * len(pidx)),
-                       ("n_walls", [W] * len(pidx))):
+            batches.append(
+                (
+                    bm,
+                    c.maps["map_id"].iloc[mi],
+                    c.players["player_id"].to_numpy()[pidx[sl]],
+                    (geom, t_sub, nd[sl], pdr[sl], wd[sl]),
+                )
+            )
+        for key, v in (
+            ("map_index", [mi] * len(pidx)),
+            ("player_index", [int(p) for p in pidx]),
+            ("note_draws", [d[0] for d in draws]),
+            ("play_draws", [d[1] for d in draws]),
+            ("wall_draws", [d[2] for d in draws]),
+            ("n_notes", [N] * len(pidx)),
+            ("n_walls", [W] * len(pidx)),
+        ):
             out[key].extend(v)
     # the chunk's plays planned together (the arm's solves batched across its maps), then made and scored map by map
     for (bm, map_id, pids, item), (poses, times, _) in zip(batches, play_motions(b[3] for b in batches)):
         for r in score_plays(bm, poses, times, item[1]["height"], pids, map_id, device=c.device):
-            for key, v in (("score", float(r.score)), ("n_good", r.n_good), ("n_bad", r.n_bad), ("n_miss", r.n_miss),
-                           ("bomb_hits", r.bomb_hits), ("wall_hits", r.wall_hits),
-                           ("game_score", int(r.game_score_estimate))):
+            for key, v in (
+                ("score", float(r.score)),
+                ("n_good", r.n_good),
+                ("n_bad", r.n_bad),
+                ("n_miss", r.n_miss),
+                ("bomb_hits", r.bomb_hits),
+                ("wall_hits", r.wall_hits),
+                ("game_score", int(r.game_score_estimate)),
+            ):
                 out[key].append(v)
     arrays = _chunk_arrays(out)
     write_chunk(path, arrays)
@@ -159,10 +203,12 @@ def _chunk_arrays(out: dict) -> dict:
         "map_index": np.asarray(out["map_index"], dtype=np.int32),
         "player_index": np.asarray(out["player_index"], dtype=np.int32),
         "note_off": np.concatenate([[0], np.cumsum(n_notes)]).astype(np.int64),
-        "note_draws": (np.concatenate(out["note_draws"]) if out["note_draws"]
-                       else np.zeros((0, motion.N_NOTE_DRAWS), np.float16)),
-        "play_draws": (np.stack(out["play_draws"]) if out["play_draws"]
-                       else np.zeros((0, motion.N_PLAY_DRAWS), np.float16)),
+        "note_draws": (
+            np.concatenate(out["note_draws"]) if out["note_draws"] else np.zeros((0, motion.N_NOTE_DRAWS), np.float16)
+        ),
+        "play_draws": (
+            np.stack(out["play_draws"]) if out["play_draws"] else np.zeros((0, motion.N_PLAY_DRAWS), np.float16)
+        ),
         "wall_off": np.concatenate([[0], np.cumsum(n_walls)]).astype(np.int64),
         "wall_draws": np.concatenate(out["wall_draws"]) if out["wall_draws"] else np.zeros(0, np.float16),
         "score": np.asarray(out["score"], dtype=np.float64),
@@ -173,9 +219,19 @@ def _chunk_arrays(out: dict) -> dict:
     return arrays
 
 
-def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int = 1, progress: bool = True,
-                device: str = "cpu", versions: dict | None = None, max_chunks: int | None = None,
-                batch: int = 64, backend: Backend | None = None) -> dict:
+def build_world(
+    cfg: WorldConfig,
+    seed: int,
+    paths: WorldPaths,
+    *,
+    workers: int = 1,
+    progress: bool = True,
+    device: str = "cpu",
+    versions: dict | None = None,
+    max_chunks: int | None = None,
+    batch: int = 64,
+    backend: Backend | None = None,
+) -> dict:
     """Build (or continue building) the world; returns the manifest.
 
     The chunks run on ``backend`` (default: ``workers`` local processes); every backend writes the
@@ -188,16 +244,7 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
         raise WorldError(f"expected workers >= 1, got {workers!r}", field="workers")
     backend = (backend or Backend(workers=workers)).preflight()
     t0 = time.time()
-    state = {"world_version": WORLD_VERSION, "seed": seed, "config": json.loads(json.dumps(cfg.to_dict()))}
-    if paths.build_state.exists():
-        old = json.loads(paths.build_state.read_text())
-        if old != state:
-            raise WorldError(f"this folder holds a world built with seed {old.get('seed')} and scale "
-                             f"{old.get('config', {}).get('scale')!r}; refusing to mix worlds",
-                             file=paths.build_state, hint="choose a new --out folder or delete the old world")
-    write_json_atomic(paths.build_state, state)
-    _remove_leftovers(paths)
-
+    state = _claim_folder(cfg, seed, paths)
     maps = build_maps(cfg, seed, paths.maps_dir, progress)
     write_csv_atomic(paths.maps_csv, maps)
     maps = read_table(paths.maps_csv)
@@ -211,32 +258,78 @@ def build_world(cfg: WorldConfig, seed: int, paths: WorldPaths, *, workers: int 
     todo = [k for k in range(n_chunks) if not chunk_path(paths.plays_dir, k).exists()]
     if max_chunks is not None:
         todo = todo[:max_chunks]
-    ctx = ChunkContext(maps=maps, plays=by_map, players=players, traits=player_arrays(players), seed=seed,
-                       maps_dir=str(paths.maps_dir), plays_dir=str(paths.plays_dir), per_chunk=cfg.maps_per_chunk,
-                       device=device, batch=int(batch))
+    ctx = ChunkContext(
+        maps=maps,
+        plays=by_map,
+        players=players,
+        traits=player_arrays(players),
+        seed=seed,
+        maps_dir=str(paths.maps_dir),
+        plays_dir=str(paths.plays_dir),
+        per_chunk=cfg.maps_per_chunk,
+        device=device,
+        batch=int(batch),
+    )
     bar = tqdm(total=len(todo), desc="plays", unit="chunk", disable=not progress)
     run_jobs(simulate_chunk, ctx, todo, backend, on_done=lambda i, n: bar.update(1))
     bar.close()
-    _remove_leftovers(paths)      # no writer is live now: temp files are those of workers that died
+    _remove_leftovers(paths)  # no writer is live now: temp files are those of workers that died
     done = [k for k in range(n_chunks) if chunk_path(paths.plays_dir, k).exists()]
     if len(done) < n_chunks:
         return {"complete": False, "chunks_done": len(done), "chunks": n_chunks}
-
     human = assemble_scores(paths.plays_dir, n_chunks, maps, players)
     write_csv_atomic(paths.human_csv, human)
-    manifest = {
-        "kind": "psp-world", "world_version": WORLD_VERSION, "seed": seed, "scale": cfg.scale,
-        "config": state["config"], "versions": dict(versions or {}), "complete": True,
-        "counts": {"songs": int(maps["song"].nunique()), "maps": int(len(maps)), "players": int(len(players)),
-                   "plays": int(len(human)), "maps_played": int(human["map_id"].nunique()),
-                   "players_playing": int(human["player_id"].nunique()), "chunks": int(n_chunks)},
-        "files": {"maps_csv": Path(paths.maps_csv).name, "players_csv": Path(paths.players_csv).name,
-                  "human_csv": Path(paths.human_csv).name, "plays_chunk_pattern": "chunk-{k:05d}.npz",
-                  "maps_per_chunk": cfg.maps_per_chunk},
-    }
+    manifest = _manifest(cfg, seed, paths, state, versions, maps, players, human, n_chunks)
     write_json_atomic(paths.manifest, manifest)
-    manifest["build_seconds"] = time.time() - t0       # reported, not written: files stay deterministic
+    manifest["build_seconds"] = time.time() - t0  # reported, not written: files stay deterministic
     return manifest
+
+
+def _claim_folder(cfg: WorldConfig, seed: int, paths: WorldPaths) -> dict:
+    """Record this build's seed and config in the folder, refusing one that holds another world; clear the
+    temp files of an interrupted build. Returns the recorded state."""
+    state = {"world_version": WORLD_VERSION, "seed": seed, "config": json.loads(json.dumps(cfg.to_dict()))}
+    if paths.build_state.exists():
+        old = json.loads(paths.build_state.read_text())
+        if old != state:
+            raise WorldError(
+                f"this folder holds a world built with seed {old.get('seed')} and scale "
+                f"{old.get('config', {}).get('scale')!r}; refusing to mix worlds",
+                file=paths.build_state,
+                hint="choose a new --out folder or delete the old world",
+            )
+    write_json_atomic(paths.build_state, state)
+    _remove_leftovers(paths)
+    return state
+
+
+def _manifest(cfg, seed, paths, state, versions, maps, players, human, n_chunks) -> dict:
+    """The complete world's manifest: its seed, config, versions, counts and file names."""
+    return {
+        "kind": "psp-world",
+        "world_version": WORLD_VERSION,
+        "seed": seed,
+        "scale": cfg.scale,
+        "config": state["config"],
+        "versions": dict(versions or {}),
+        "complete": True,
+        "counts": {
+            "songs": int(maps["song"].nunique()),
+            "maps": int(len(maps)),
+            "players": int(len(players)),
+            "plays": int(len(human)),
+            "maps_played": int(human["map_id"].nunique()),
+            "players_playing": int(human["player_id"].nunique()),
+            "chunks": int(n_chunks),
+        },
+        "files": {
+            "maps_csv": Path(paths.maps_csv).name,
+            "players_csv": Path(paths.players_csv).name,
+            "human_csv": Path(paths.human_csv).name,
+            "plays_chunk_pattern": "chunk-{k:05d}.npz",
+            "maps_per_chunk": cfg.maps_per_chunk,
+        },
+    }
 
 
 def _plays_by_map(plays: pd.DataFrame, maps: pd.DataFrame, players: pd.DataFrame) -> dict[int, np.ndarray]:
@@ -264,11 +357,24 @@ def assemble_scores(plays_dir: Path, n_chunks: int, maps: pd.DataFrame, players:
     parts = []
     for k in range(n_chunks):
         ch = read_chunk(chunk_path(plays_dir, k))
-        parts.append(pd.DataFrame({
-            "player_id": players["player_id"].to_numpy()[ch["player_index"]],
-            "map_id": maps["map_id"].to_numpy()[ch["map_index"]],
-            "score": ch["score"], "source": "human",
-            "n_good": ch["n_good"], "n_bad": ch["n_bad"], "n_miss": ch["n_miss"],
-            "bomb_hits": ch["bomb_hits"], "wall_hits": ch["wall_hits"], "game_score": ch["game_score"]}))
-    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
-        columns=["player_id", "map_id", "score", "source"])
+        parts.append(
+            pd.DataFrame(
+                {
+                    "player_id": players["player_id"].to_numpy()[ch["player_index"]],
+                    "map_id": maps["map_id"].to_numpy()[ch["map_index"]],
+                    "score": ch["score"],
+                    "source": "human",
+                    "n_good": ch["n_good"],
+                    "n_bad": ch["n_bad"],
+                    "n_miss": ch["n_miss"],
+                    "bomb_hits": ch["bomb_hits"],
+                    "wall_hits": ch["wall_hits"],
+                    "game_score": ch["game_score"],
+                }
+            )
+        )
+    return (
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else pd.DataFrame(columns=["player_id", "map_id", "score", "source"])
+    )

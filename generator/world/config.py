@@ -18,23 +18,24 @@ DIFFICULTIES = ("Easy", "Normal", "Hard", "Expert", "ExpertPlus")
 @dataclass(frozen=True)
 class WorldConfig:
     scale: str = "tiny"
-    n_songs: int = 1400             # songs (map folders); each holds 2-4 difficulties (3 on average)
-    diffs_per_song: tuple[int, int] = (2, 4)   # min, max difficulties per song (consecutive levels)
+    n_songs: int = 1400  # songs (map folders); each holds 2-4 difficulties (3 on average)
+    diffs_per_song: tuple[int, int] = (2, 4)  # min, max difficulties per song (consecutive levels)
     n_players: int = 4000
-    plays_per_player_median: float = 24.0     # lognormal: a few players play many maps
+    plays_per_player_median: float = 24.0  # lognormal: a few players play many maps
     plays_per_player_sigma: float = 0.55
     max_plays_per_player: int = 200
-    popularity_sigma: float = 0.5   # song popularity, lognormal (× a per-difficulty factor): heavy tail
-    skill_width: float = 1.3        # how far from their skill players stray (in difficulty levels)
-    # short songs keep tiny's bill small (≈ 6 min on 2 cores, world 5); 24 plays a player over 4 000 players give the paper split
-    # of tiny |N| ≈ 220 and |R| ≈ 360 (psp fit defaults; benchmarks/RESULTS.md)
+    popularity_sigma: float = 0.5  # song popularity, lognormal (× a per-difficulty factor): heavy tail
+    skill_width: float = 1.3  # how far from their skill players stray (in difficulty levels)
+    # short songs keep tiny's bill small (≈ 6 min on 2 cores, world 5); 24 plays a player over 4 000 players give the
+    # paper split of tiny |N| ≈ 220 and |R| ≈ 360 (psp fit defaults; benchmarks/RESULTS.md)
     song_seconds: tuple[float, float] = (7.0, 10.0)
-    maps_per_chunk: int = 48        # map difficulties per plays chunk (unit of resumption)
-    rate: float = 60.0              # trajectory frame rate, Hz
+    maps_per_chunk: int = 48  # map difficulties per plays chunk (unit of resumption)
+    rate: float = 60.0  # trajectory frame rate, Hz
 
-    def validate(self) -> "WorldConfig":
+    def validate(self) -> WorldConfig:
         def bad(field: str, problem: str) -> WorldError:
             return WorldError(problem, field=field, hint=f"scale preset {self.scale!r}")
+
         for f in ("n_songs", "n_players", "max_plays_per_player", "maps_per_chunk"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -63,15 +64,30 @@ SCALES = {
     # ≈ 500 plays: the paper split's held-out players × held-out maps are non-empty for world seeds 0-2 and split
     # seeds 0-1, which 20 songs × 40 players (≈ 250 plays) missed for world seed 2 and 12 × 24 always did
     # (the old micro, 6 songs × 12 players, 46 plays, was too small for the paper split)
-    "micro": WorldConfig(scale="micro", n_songs=30, n_players=60, plays_per_player_median=8.0,
-                         plays_per_player_sigma=0.3, max_plays_per_player=20, song_seconds=(8.0, 12.0),
-                         maps_per_chunk=5),
+    "micro": WorldConfig(
+        scale="micro",
+        n_songs=30,
+        n_players=60,
+        plays_per_player_median=8.0,
+        plays_per_player_sigma=0.3,
+        max_plays_per_player=20,
+        song_seconds=(8.0, 12.0),
+        maps_per_chunk=5,
+    ),
     "tiny": WorldConfig(scale="tiny"),
-    "small": WorldConfig(scale="small", n_songs=7000, n_players=20000),   # ≈ 5× tiny
+    "small": WorldConfig(scale="small", n_songs=7000, n_players=20000),  # ≈ 5× tiny
     # paper: the paper's holdout scale (≈ 8.5 k held-out maps, ≈ 7 k held-out players); GPU machines
-    "paper": WorldConfig(scale="paper", n_songs=28300, diffs_per_song=(2, 4), n_players=70000,
-                         plays_per_player_median=14.0, plays_per_player_sigma=0.9, popularity_sigma=1.0,
-                         song_seconds=(60.0, 240.0), maps_per_chunk=64),
+    "paper": WorldConfig(
+        scale="paper",
+        n_songs=28300,
+        diffs_per_song=(2, 4),
+        n_players=70000,
+        plays_per_player_median=14.0,
+        plays_per_player_sigma=0.9,
+        popularity_sigma=1.0,
+        song_seconds=(60.0, 240.0),
+        maps_per_chunk=64,
+    ),
 }
 
 

@@ -32,14 +32,38 @@ def difficulty_json(spec: MapSpec) -> dict:
         "version": "3.2.0",
         "bpmEvents": [{"b": 0, "m": _num(spec.bpm)}],
         "rotationEvents": [],
-        "colorNotes": [{"b": _num(n["b"][i]), "x": int(n["x"][i]), "y": int(n["y"][i]), "c": int(n["c"][i]),
-                        "d": int(n["d"][i]), "a": int(n["a"][i])} for i in range(len(n["b"]))],
+        "colorNotes": [
+            {
+                "b": _num(n["b"][i]),
+                "x": int(n["x"][i]),
+                "y": int(n["y"][i]),
+                "c": int(n["c"][i]),
+                "d": int(n["d"][i]),
+                "a": int(n["a"][i]),
+            }
+            for i in range(len(n["b"]))
+        ],
         "bombNotes": [{"b": _num(b["b"][i]), "x": int(b["x"][i]), "y": int(b["y"][i])} for i in range(len(b["b"]))],
-        "obstacles": [{"b": _num(w["b"][i]), "x": int(w["x"][i]), "y": int(w["y"][i]), "d": _num(w["d"][i]),
-                       "w": int(w["w"][i]), "h": int(w["h"][i])} for i in range(len(w["b"]))],
-        "sliders": [], "burstSliders": [], "waypoints": [], "basicBeatmapEvents": [],
-        "colorBoostBeatmapEvents": [], "lightColorEventBoxGroups": [], "lightRotationEventBoxGroups": [],
-        "lightTranslationEventBoxGroups": [], "basicEventTypesWithKeywords": {},
+        "obstacles": [
+            {
+                "b": _num(w["b"][i]),
+                "x": int(w["x"][i]),
+                "y": int(w["y"][i]),
+                "d": _num(w["d"][i]),
+                "w": int(w["w"][i]),
+                "h": int(w["h"][i]),
+            }
+            for i in range(len(w["b"]))
+        ],
+        "sliders": [],
+        "burstSliders": [],
+        "waypoints": [],
+        "basicBeatmapEvents": [],
+        "colorBoostBeatmapEvents": [],
+        "lightColorEventBoxGroups": [],
+        "lightRotationEventBoxGroups": [],
+        "lightTranslationEventBoxGroups": [],
+        "basicEventTypesWithKeywords": {},
         "useNormalEventsAsCompatibleEvents": False,
     }
 
@@ -55,20 +79,31 @@ def info_json(specs: list[MapSpec]) -> dict:
         "_songAuthorName": "psp world",
         "_levelAuthorName": "psp procedural mapper",
         "_beatsPerMinute": _num(s.bpm),
-        "_shuffle": 0, "_shufflePeriod": 0.5,
-        "_previewStartTime": 0, "_previewDuration": 10,
-        "_songFilename": "song.egg", "_coverImageFilename": "cover.png",
-        "_environmentName": "DefaultEnvironment", "_allDirectionsEnvironmentName": "GlassDesertEnvironment",
+        "_shuffle": 0,
+        "_shufflePeriod": 0.5,
+        "_previewStartTime": 0,
+        "_previewDuration": 10,
+        "_songFilename": "song.egg",
+        "_coverImageFilename": "cover.png",
+        "_environmentName": "DefaultEnvironment",
+        "_allDirectionsEnvironmentName": "GlassDesertEnvironment",
         "_songTimeOffset": 0,
         "_customData": {"_psp_world": {"song": s.song, "duration": s.duration}},
-        "_difficultyBeatmapSets": [{
-            "_beatmapCharacteristicName": "Standard",
-            "_difficultyBeatmaps": [{
-                "_difficulty": x.difficulty, "_difficultyRank": RANKS[x.difficulty],
-                "_beatmapFilename": f"{x.difficulty}Standard.dat",
-                "_noteJumpMovementSpeed": _num(x.njs), "_noteJumpStartBeatOffset": _num(x.offset),
-            } for x in ordered],
-        }],
+        "_difficultyBeatmapSets": [
+            {
+                "_beatmapCharacteristicName": "Standard",
+                "_difficultyBeatmaps": [
+                    {
+                        "_difficulty": x.difficulty,
+                        "_difficultyRank": RANKS[x.difficulty],
+                        "_beatmapFilename": f"{x.difficulty}Standard.dat",
+                        "_noteJumpMovementSpeed": _num(x.njs),
+                        "_noteJumpStartBeatOffset": _num(x.offset),
+                    }
+                    for x in ordered
+                ],
+            }
+        ],
     }
 
 
@@ -83,7 +118,8 @@ def write_song(folder: str | Path, specs: list[MapSpec]) -> Path:
         (tmp / "Info.dat").write_text(json.dumps(info_json(specs), separators=(",", ":")), encoding="utf-8")
         for x in specs:
             (tmp / f"{x.difficulty}Standard.dat").write_text(
-                json.dumps(difficulty_json(x), separators=(",", ":")), encoding="utf-8")
+                json.dumps(difficulty_json(x), separators=(",", ":")), encoding="utf-8"
+            )
         os.rename(tmp, folder)
     finally:
         if tmp.exists():

@@ -33,8 +33,8 @@ NJS_RANGE = ((10.0, 12.0), (12.0, 14.0), (13.5, 16.0), (15.5, 18.5), (17.5, 23.0
 REACTION_RANGE = ((0.9, 1.3), (0.8, 1.1), (0.65, 0.95), (0.55, 0.85), (0.45, 0.7))
 GAPS = np.array([0.125, 0.25, 0.375, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # beats between events
 
-DOWN_FAMILY = (1, 6, 7)   # down, down-left, down-right
-UP_FAMILY = (0, 4, 5)     # up, up-left, up-right
+DOWN_FAMILY = (1, 6, 7)  # down, down-left, down-right
+UP_FAMILY = (0, 4, 5)  # up, up-left, up-right
 
 
 @dataclass
@@ -47,11 +47,11 @@ class MapSpec:
     bpm: float
     njs: float
     offset: float
-    duration: float                      # song seconds
+    duration: float  # song seconds
     style: dict = field(default_factory=dict)
-    notes: dict = field(default_factory=dict)   # b, x, y, c, d, a
-    bombs: dict = field(default_factory=dict)   # b, x, y
-    walls: dict = field(default_factory=dict)   # b, x, y, d, w, h
+    notes: dict = field(default_factory=dict)  # b, x, y, c, d, a
+    bombs: dict = field(default_factory=dict)  # b, x, y
+    walls: dict = field(default_factory=dict)  # b, x, y, d, w, h
 
     @property
     def map_id(self) -> str:
@@ -65,18 +65,18 @@ def sample_style(level: int, rng: np.random.Generator) -> dict:
     # a map leans toward one pattern family (streams, jumps or tech/angles), as mappers' styles do
     fam = rng.dirichlet((0.6, 0.6, 0.6))
     return {
-        "stars": float(u[0]),                                  # position within the level (0 easy end)
+        "stars": float(u[0]),  # position within the level (0 easy end)
         "p_double": float(0.03 + 0.15 * u[1]),
         "p_stream": float((0.1 + 0.8 * lv) * min(1.0, 1.8 * fam[0])),  # fraction of sections that are streams
-        "jumpiness": float(min(1.0, 2.0 * fam[1]) ** 0.8),     # lateral/vertical spread between notes
-        "p_angle": float(0.03 + 0.8 * fam[2]),                 # diagonal cuts
+        "jumpiness": float(min(1.0, 2.0 * fam[1]) ** 0.8),  # lateral/vertical spread between notes
+        "p_angle": float(0.03 + 0.8 * fam[2]),  # diagonal cuts
         "p_dot": float(0.15 * u[5] ** 2),
-        "p_cross": float((0.02 + 0.12 * lv) * u[6]),           # crossovers
-        "p_reset": float(0.08 * u[7] * (0.3 + lv)),            # bomb resets
-        "dodge_rate": float(0.15 * u[8]),                      # dodge walls per second
-        "crouch_rate": float(0.08 * u[9]),                     # crouch walls per second
+        "p_cross": float((0.02 + 0.12 * lv) * u[6]),  # crossovers
+        "p_reset": float(0.08 * u[7] * (0.3 + lv)),  # bomb resets
+        "dodge_rate": float(0.15 * u[8]),  # dodge walls per second
+        "crouch_rate": float(0.08 * u[9]),  # crouch walls per second
         "right_share": float(np.clip(0.5 + 0.28 * (u[10] - 0.5), 0.3, 0.7)),  # hand balance
-        "bomb_rate": float(0.2 * u[11] ** 2),                  # loose bombs per second
+        "bomb_rate": float(0.2 * u[11] ** 2),  # loose bombs per second
     }
 
 
@@ -104,7 +104,7 @@ def _direction(hand: int, family: int, style: dict, rng: np.random.Generator) ->
         return 8, 0
     fam = DOWN_FAMILY if family == 0 else UP_FAMILY
     if rng.random() < style["p_angle"]:
-        if rng.random() < 0.2:   # horizontal: down-family swings outward, up-family inward
+        if rng.random() < 0.2:  # horizontal: down-family swings outward, up-family inward
             outward = 2 if hand == 0 else 3
             inward = 3 if hand == 0 else 2
             d = outward if family == 0 else inward
@@ -118,14 +118,13 @@ def _direction(hand: int, family: int, style: dict, rng: np.random.Generator) ->
     return d, a
 
 
-def generate_difficulty(song: str, level: int, bpm: float, duration: float,
-                        rng: np.random.Generator) -> MapSpec:
+def generate_difficulty(song: str, level: int, bpm: float, duration: float, rng: np.random.Generator) -> MapSpec:
     """One difficulty of a song: its NJS, offset, style and objects (the draws in a fixed order: style, jump,
     notes and reset bombs, walls, loose bombs)."""
     style = sample_style(level, rng)
     njs, offset = _jump(level, bpm, style, rng)
     beats_per_s = bpm / 60.0
-    start = float(np.ceil(1.6 * beats_per_s))            # first note after ~1.6 s: room for the jump-in
+    start = float(np.ceil(1.6 * beats_per_s))  # first note after ~1.6 s: room for the jump-in
     end = (duration - 0.8) * beats_per_s
     (nb, nx, ny, nc, nd, na), (bb, bx, by) = _notes(level, style, start, end, beats_per_s, rng)
     nb_a = np.array(nb, dtype=np.float64)
@@ -143,13 +142,29 @@ def generate_difficulty(song: str, level: int, bpm: float, duration: float,
             by.append(2)
     order = np.argsort(np.array(bb, dtype=np.float64), kind="stable")
     return MapSpec(
-        song=song, difficulty=DIFFICULTIES[level], level=level, bpm=bpm, njs=njs, offset=offset,
-        duration=duration, style=style,
-        notes={"b": nb_a, "x": nx_a, "y": ny_a, "c": np.array(nc, dtype=np.int64),
-               "d": np.array(nd, dtype=np.int64), "a": np.array(na, dtype=np.int64)},
-        bombs={"b": np.array(bb, dtype=np.float64)[order], "x": np.array(bx, dtype=np.int64)[order],
-               "y": np.array(by, dtype=np.int64)[order]},
-        walls=walls)
+        song=song,
+        difficulty=DIFFICULTIES[level],
+        level=level,
+        bpm=bpm,
+        njs=njs,
+        offset=offset,
+        duration=duration,
+        style=style,
+        notes={
+            "b": nb_a,
+            "x": nx_a,
+            "y": ny_a,
+            "c": np.array(nc, dtype=np.int64),
+            "d": np.array(nd, dtype=np.int64),
+            "a": np.array(na, dtype=np.int64),
+        },
+        bombs={
+            "b": np.array(bb, dtype=np.float64)[order],
+            "x": np.array(bx, dtype=np.int64)[order],
+            "y": np.array(by, dtype=np.int64)[order],
+        },
+        walls=walls,
+    )
 
 
 def _jump(level: int, bpm: float, style: dict, rng: np.random.Generator) -> tuple[float, float]:
@@ -170,7 +185,7 @@ def _notes(level: int, style: dict, start: float, end: float, beats_per_s: float
     nps_target = lo + (hi - lo) * style["stars"]
     event_rate = nps_target / (1.0 + style["p_double"])
     g_target = beats_per_s / event_rate
-    min_hand_gap = 0.14 * (1.0 + 0.3 * (4 - level)) * beats_per_s   # same hand: ≥ 0.14 s (E+) … 0.31 s (Easy)
+    min_hand_gap = 0.14 * (1.0 + 0.3 * (4 - level)) * beats_per_s  # same hand: ≥ 0.14 s (E+) … 0.31 s (Easy)
     notes = ([], [], [], [], [], [])
     bombs = ([], [], [])
     # per hand: last swing family (start as if the last swing was up → first is down), last time, last lane
@@ -194,8 +209,9 @@ def _notes(level: int, style: dict, start: float, end: float, beats_per_s: float
                 if rng.random() < 0.25:  # hand balance: bias which hand plays
                     hand = int(rng.random() < style["right_share"])
             double = (not stream) and rng.random() < style["p_double"]
-            placed = _place(t, (0, 1) if double else (hand,), double, style, state, min_hand_gap, beats_per_s,
-                            bombs, rng)
+            placed = _place(
+                t, (0, 1) if double else (hand,), double, style, state, min_hand_gap, beats_per_s, bombs, rng
+            )
             for h, lane, layer, d, a in placed:
                 for col, v in zip(notes, (t, lane, layer, h, d, a)):
                     col.append(v)
@@ -203,8 +219,17 @@ def _notes(level: int, style: dict, start: float, end: float, beats_per_s: float
     return notes, bombs
 
 
-def _place(t: float, hands, double: bool, style: dict, state: dict, min_hand_gap: float, beats_per_s: float,
-           bombs, rng: np.random.Generator) -> list:
+def _place(
+    t: float,
+    hands,
+    double: bool,
+    style: dict,
+    state: dict,
+    min_hand_gap: float,
+    beats_per_s: float,
+    bombs,
+    rng: np.random.Generator,
+) -> list:
     """The notes (hand, lane, layer, direction, angle) placed at beat ``t`` by ``hands``; a reset swing's bomb
     goes into ``bombs``; ``state`` (parity, last time and lane per hand) moves on."""
     parity, last_t, last_lane = state["parity"], state["last_t"], state["last_lane"]
@@ -217,10 +242,10 @@ def _place(t: float, hands, double: bool, style: dict, state: dict, min_hand_gap
         cross = (not double) and rng.random() < style["p_cross"]
         lane = _lane(h, style["jumpiness"], cross, rng)
         if rng.random() > style["jumpiness"] and not cross:
-            lane = last_lane[h] if rng.random() < 0.5 else lane   # stay put: flowing, not jumpy
+            lane = last_lane[h] if rng.random() < 0.5 else lane  # stay put: flowing, not jumpy
         layer = _layer(family, style["jumpiness"], rng)
         d, a = _direction(h, family, style, rng)
-        if reset and last_t[h] > 0:   # bomb where the swing would have continued
+        if reset and last_t[h] > 0:  # bomb where the swing would have continued
             bombs[0].append((last_t[h] + t) / 2.0)
             bombs[1].append(last_lane[h])
             bombs[2].append(0 if family == 0 else 2)
@@ -241,24 +266,44 @@ def _walls(nb, nx, ny, nc, start, end, beats_per_s, style, rng) -> dict:
     for kind, rate in (("dodge", style["dodge_rate"]), ("crouch", style["crouch_rate"])):
         for _ in range(rng.poisson(rate * seconds)):
             b0 = float(np.round(rng.uniform(start, end) * 4) / 4)
-            dur = float(np.round(rng.uniform(0.6, 1.6) * beats_per_s * 4) / 4) if kind == "dodge" else \
-                float(np.round(rng.uniform(0.4, 0.9) * beats_per_s * 4) / 4)
+            dur = (
+                float(np.round(rng.uniform(0.6, 1.6) * beats_per_s * 4) / 4)
+                if kind == "dodge"
+                else float(np.round(rng.uniform(0.4, 0.9) * beats_per_s * 4) / 4)
+            )
             dur = max(dur, 0.25)
             under = (nb >= b0 - 0.25) & (nb <= b0 + dur + 0.25)
             if kind == "dodge":
                 lane = int(rng.choice((1, 2)))
-                wb.append(b0); wx.append(lane); wy.append(0); wd.append(dur); ww.append(1); wh.append(5)
+                wb.append(b0)
+                wx.append(lane)
+                wy.append(0)
+                wd.append(dur)
+                ww.append(1)
+                wh.append(5)
                 nx[under & (nx == lane)] = 0 if lane == 1 else 3
             else:
-                wb.append(b0); wx.append(0); wy.append(2); wd.append(dur); ww.append(4); wh.append(3)
+                wb.append(b0)
+                wx.append(0)
+                wy.append(2)
+                wd.append(dur)
+                ww.append(4)
+                wh.append(3)
                 ny[under] = 0
     # decorative side walls (no dodge needed)
     for _ in range(rng.poisson(0.05 * seconds)):
         b0 = float(np.round(rng.uniform(start, end) * 4) / 4)
-        wb.append(b0); wx.append(int(rng.choice((0, 3)))); wy.append(0); wd.append(2.0); ww.append(1); wh.append(5)
+        wb.append(b0)
+        wx.append(int(rng.choice((0, 3))))
+        wy.append(0)
+        wd.append(2.0)
+        ww.append(1)
+        wh.append(5)
     order = np.argsort(np.array(wb, dtype=np.float64), kind="stable")
-    return {k: np.array(v, dtype=np.float64 if k in ("b", "d") else np.int64)[order]
-            for k, v in (("b", wb), ("x", wx), ("y", wy), ("d", wd), ("w", ww), ("h", wh))}
+    return {
+        k: np.array(v, dtype=np.float64 if k in ("b", "d") else np.int64)[order]
+        for k, v in (("b", wb), ("x", wx), ("y", wy), ("d", wd), ("w", ww), ("h", wh))
+    }
 
 
 def generate_song(index: int, cfg, rng: np.random.Generator) -> list[MapSpec]:

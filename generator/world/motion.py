@@ -47,14 +47,14 @@ from generator.replay.features import matrix_to_quat
 from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE, height_offset
 
 RATE = 60.0
-N_NOTE_DRAWS = 6     # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
-N_PLAY_DRAWS = 4     # per play: 2 sway phases, bomb-reset awareness, 1 spare
-LAYER_Y = LAYER_END_Y      # the layers' heights and the lane width are placement's (one home)
+N_NOTE_DRAWS = 6  # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
+N_PLAY_DRAWS = 4  # per play: 2 sway phases, bomb-reset awareness, 1 spare
+LAYER_Y = LAYER_END_Y  # the layers' heights and the lane width are placement's (one home)
 # The note's depth at its song time, before the pull toward the head (placement's Z_ARRIVE = 0.900, fitted on the
 # note-motion recordings: docs/TORCHSABER-RULES.md); the players aim where it is at their cut, NJS × the lead farther.
 NOTE_Z_AT_TIME = Z_ARRIVE
 HEAD_Z = -0.32
-EYE_Y = 0.935        # the headset's height over the player's (eval_head)
+EYE_Y = 0.935  # the headset's height over the player's (eval_head)
 # The hand's place at the cut relative to the body's shoulder, in player heights H (note x, y in m): a linear fit
 # on the 4 BSOR replays' good cuts (benchmarks/world_arm.py: R² 0.86–0.88 across, 0.78–0.84 up; the
 # cut direction moves the hand ≤ 0.024 H, so there is no lag along it), the two hands averaged and mirrored.
@@ -79,7 +79,7 @@ REACH_KNEE, REACH_MAX = 0.85, 0.97
 # its weight, so a dodge's peak acceleration is at most 1 g. A minimum-jerk move of d in T peaks at
 # MINJERK_PEAK · d / T², so a 0.55 m dodge takes ≥ 0.57 s and a 0.5 m crouch ≥ 0.54 s.
 DODGE_X, CROUCH_Y = 0.55, 0.5
-DODGE_ACC = 9.81                    # m/s², the 1 g above
+DODGE_ACC = 9.81  # m/s², the 1 g above
 MINJERK_PEAK = 10.0 / np.sqrt(3.0)  # max |s''| of minjerk(τ) = 10τ³ − 15τ⁴ + 6τ⁵, at τ = 1/2 ± √3/6
 # An aware player is fully aside DODGE_READY s before the wall's time; a late one starts moving DODGE_LATE s
 # before it, too late to clear it.
@@ -115,18 +115,18 @@ def _rodrigues(v, axis, ang):
 class HandGeom:
     """One hand's notes of one map, with the per-note features the players react to. Arrays (n,)."""
 
-    index: np.ndarray      # positions in the map's note order
+    index: np.ndarray  # positions in the map's note order
     time: np.ndarray
-    x: np.ndarray          # m
-    y0: np.ndarray         # m for a 1.8 m player (add height_offset)
-    cut: np.ndarray        # (n, 2) unit cut direction in the xy plane (dots resolved by parity)
-    gap_prev: np.ndarray   # s to the previous note of this hand (inf for the first)
+    x: np.ndarray  # m
+    y0: np.ndarray  # m for a 1.8 m player (add height_offset)
+    cut: np.ndarray  # (n, 2) unit cut direction in the xy plane (dots resolved by parity)
+    gap_prev: np.ndarray  # s to the previous note of this hand (inf for the first)
     gap_next: np.ndarray
-    travel: np.ndarray     # m between this and the previous note's position
-    cross: np.ndarray      # bool: on the other hand's side
-    angled: np.ndarray     # bool: diagonal, horizontal or angle offset
-    load: np.ndarray       # recent density (notes/s, both hands, 8 s EMA): fatigue driver
-    long_gap: np.ndarray   # bool: gap to the next note long enough to rest
+    travel: np.ndarray  # m between this and the previous note's position
+    cross: np.ndarray  # bool: on the other hand's side
+    angled: np.ndarray  # bool: diagonal, horizontal or angle offset
+    load: np.ndarray  # recent density (notes/s, both hands, 8 s EMA): fatigue driver
+    long_gap: np.ndarray  # bool: gap to the next note long enough to rest
     bomb_after: np.ndarray  # bool: a bomb near this lane before the hand's next note (a reset cue)
 
 
@@ -134,8 +134,8 @@ class HandGeom:
 class MapGeom:
     beatmap: Beatmap
     hands: tuple[HandGeom, HandGeom]
-    reaction_time: float   # s a note is visible before its time (half jump)
-    duration: float        # s of trajectory
+    reaction_time: float  # s a note is visible before its time (half jump)
+    duration: float  # s of trajectory
     n_notes: int
 
 
@@ -179,9 +179,12 @@ def map_geometry(beatmap: Beatmap) -> MapGeom:
         angled = (~np.isin(d, (0, 1, 8))) | (np.abs(ang) > 1e-6)
         bt, bx = np.asarray(beatmap.bombs.time, dtype=np.float64), np.asarray(beatmap.bombs.x, dtype=np.float64)
         lane = np.asarray(n.pos_x, dtype=np.float64)[idx]
-        dtb = bt[None, :] - t[:, None]                                  # (n, B)
-        bomb_after = ((dtb > 0) & (dtb < np.minimum(gn, 0.8)[:, None])
-                      & (np.abs(bx[None, :] - lane[:, None]) <= 1.0)).any(1) if len(bt) else np.zeros(len(t), bool)
+        dtb = bt[None, :] - t[:, None]  # (n, B)
+        bomb_after = (
+            ((dtb > 0) & (dtb < np.minimum(gn, 0.8)[:, None]) & (np.abs(bx[None, :] - lane[:, None]) <= 1.0)).any(1)
+            if len(bt)
+            else np.zeros(len(t), bool)
+        )
         hands.append(HandGeom(idx, t, x, y0, cut, gp, gn, travel, cross, angled, load[idx], gn > 1.4, bomb_after))
     end = max(float(beatmap.song_duration), float(t_all.max()) + 1.0 if len(t_all) else 2.0)
     return MapGeom(beatmap, (hands[0], hands[1]), float(beatmap.jump_duration) / 2.0, end, int(len(t_all)))
@@ -197,8 +200,15 @@ def _sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def plan_hand(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: float,
-              bomb_draw: np.ndarray | None = None, njs: float = 0.0) -> dict:
+def plan_hand(
+    g: HandGeom,
+    hand: int,
+    P: dict,
+    nd: np.ndarray,
+    reaction_time: float,
+    bomb_draw: np.ndarray | None = None,
+    njs: float = 0.0,
+) -> dict:
     """Keyframes of one hand for C plays: times (C,K), positions, blade directions, swing axes and
     segment rotations. ``P`` player traits (C,), ``nd`` note draws for this hand's notes (C, n, 6),
     ``bomb_draw`` (C,) uniforms: the play notices bomb resets when below its bomb awareness.
@@ -217,15 +227,24 @@ def plan_hands(jobs) -> list[dict]:
     pre = [_hand_targets(*job) for job in jobs]
     q1 = _solve_many([(p["side"], p["h"], p["pos1"], p["blade1"], None) for p in pre], 0.0)
     for p, q in zip(pre, q1):
-        p["q_cut"], p["q_rest"] = q[:, :p["n"]], q[:, p["n"]:]              # (C, n, 7) at the cuts
+        p["q_cut"], p["q_rest"] = q[:, : p["n"]], q[:, p["n"] :]  # (C, n, 7) at the cuts
     # each swing's extremes start from its cut's posture and stay near it: a swing moves the joints it needs
-    q2 = _solve_many([(p["side"], p["h"], p["pos2"], p["blade2"], np.concatenate([p["q_cut"], p["q_cut"]], 1))
-                      for p in pre], SWING_PULL)
+    q2 = _solve_many(
+        [(p["side"], p["h"], p["pos2"], p["blade2"], np.concatenate([p["q_cut"], p["q_cut"]], 1)) for p in pre],
+        SWING_PULL,
+    )
     return [_hand_plan(p, q) for p, q in zip(pre, q2)]
 
 
-def _hand_targets(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time: float,
-                  bomb_draw: np.ndarray | None = None, njs: float = 0.0) -> dict:
+def _hand_targets(
+    g: HandGeom,
+    hand: int,
+    P: dict,
+    nd: np.ndarray,
+    reaction_time: float,
+    bomb_draw: np.ndarray | None = None,
+    njs: float = 0.0,
+) -> dict:
     """Everything of one hand's plan up to the arm: keyframes, the cuts, and the arm's two batches of targets
     (hilts ``pos1``/``pos2`` from the shoulder, blades ``blade1``/``blade2``: the cuts and rest keyframes, then the
     back-swings and follow-throughs)."""
@@ -235,22 +254,36 @@ def _hand_targets(g: HandGeom, hand: int, P: dict, nd: np.ndarray, reaction_time
     t_cut, err, cut = _timing(g, P, nd, d, ratio)
     hilt, u0, pivot, a, dirn = _cut_pose(g, P, d["note"], err, cut, miss, t_cut, side, njs)
     amp = _amplitude(P, nd, g, cut, t_cut, d["k"], bomb_draw)
-    share = ARM_SHARE * d["col"]("arm_gain") / 0.10     # the arm carries a share of the blade's turn (ARM_SHARE)
+    share = ARM_SHARE * d["col"]("arm_gain") / 0.10  # the arm carries a share of the blade's turn (ARM_SHARE)
     tb, tf = amp["tb"], amp["tf"]
-    ends = {"p_back": pivot + _rodrigues(hilt - pivot, a, -dirn * share * tb),
-            "p_follow": pivot + _rodrigues(hilt - pivot, a, dirn * share * tf),
-            "u_back": _rodrigues(u0, a, -dirn * tb), "u_follow": _rodrigues(u0, a, dirn * tf)}
+    ends = {
+        "p_back": pivot + _rodrigues(hilt - pivot, a, -dirn * share * tb),
+        "p_follow": pivot + _rodrigues(hilt - pivot, a, dirn * share * tf),
+        "u_back": _rodrigues(u0, a, -dirn * tb),
+        "u_follow": _rodrigues(u0, a, dirn * tf),
+    }
     T, Pk, U, swing_seg = _keyframes(g, P, amp["t_back"], amp["t_follow"], ends, side)
     K = T.shape[1]
-    sw = np.nonzero(np.concatenate([[False], swing_seg, [False]])[:-1])[0]   # one swing segment per note
+    sw = np.nonzero(np.concatenate([[False], swing_seg, [False]])[:-1])[0]  # one swing segment per note
     rest = np.setdiff1d(np.arange(K), np.concatenate([sw, sw + 1]))
-    shoulder = pivot                                                    # the shoulder (C, 1, 3) at rest
-    return {"side": side, "h": P["height"][:, None], "shoulder": shoulder, "n": hilt.shape[1], "T": T, "sw": sw,
-            "rest": rest, "wc": tb / amp["total"], "miss": miss, "scale": amp["scale"], "cut_time": t_cut,
-            "pos1": np.concatenate([hilt - shoulder, Pk[:, rest] - shoulder], 1),
-            "blade1": np.concatenate([u0, U[:, rest]], 1),
-            "pos2": np.concatenate([ends["p_back"] - shoulder, ends["p_follow"] - shoulder], 1),
-            "blade2": np.concatenate([ends["u_back"], ends["u_follow"]], 1)}
+    shoulder = pivot  # the shoulder (C, 1, 3) at rest
+    return {
+        "side": side,
+        "h": P["height"][:, None],
+        "shoulder": shoulder,
+        "n": hilt.shape[1],
+        "T": T,
+        "sw": sw,
+        "rest": rest,
+        "wc": tb / amp["total"],
+        "miss": miss,
+        "scale": amp["scale"],
+        "cut_time": t_cut,
+        "pos1": np.concatenate([hilt - shoulder, Pk[:, rest] - shoulder], 1),
+        "blade1": np.concatenate([u0, U[:, rest]], 1),
+        "pos2": np.concatenate([ends["p_back"] - shoulder, ends["p_follow"] - shoulder], 1),
+        "blade2": np.concatenate([ends["u_back"], ends["u_follow"]], 1),
+    }
 
 
 def _solve_many(items: list, pull: float) -> list[np.ndarray]:
@@ -290,9 +323,15 @@ def _hand_plan(p: dict, q_ends: np.ndarray) -> dict:
     via = np.zeros((C, K - 1, 7))
     via[:, sw] = (q_cut - QK[:, sw] - wc * (QK[:, sw + 1] - QK[:, sw])) / np.maximum(4.0 * wc * (1.0 - wc), 0.3)
     seg = np.concatenate([QK[:, :-1], QK[:, 1:] - QK[:, :-1], via], -1)
-    x = p["shoulder"][..., 0] + arm.forward(QK, p["side"], p["h"], np.zeros(3))[0][..., 0]     # (C, K)
-    return {"T": T, "seg": seg, "x": np.stack([x[:, :-1], x[:, 1:]], -1), "miss": p["miss"], "scale": p["scale"],
-            "cut_time": p["cut_time"]}
+    x = p["shoulder"][..., 0] + arm.forward(QK, p["side"], p["h"], np.zeros(3))[0][..., 0]  # (C, K)
+    return {
+        "T": T,
+        "seg": seg,
+        "x": np.stack([x[:, :-1], x[:, 1:]], -1),
+        "miss": p["miss"],
+        "scale": p["scale"],
+        "cut_time": p["cut_time"],
+    }
 
 
 def _demand(g: HandGeom, hand: int, P: dict, C: int, reaction_time: float) -> dict:
@@ -300,15 +339,17 @@ def _demand(g: HandGeom, hand: int, P: dict, C: int, reaction_time: float) -> di
     the player lacks (``short_rt``, (C, 1)), the notes' places for the player's height (``note``, (C, n, 3)) and
     ``col`` (a trait as a (C, 1) column)."""
     n = len(g.time)
-    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+
+    def col(key: str) -> np.ndarray:  # a trait as a (C, 1) column
         return P[key][:, None]
 
-    weak = 1.0 + col("weakness") * (col("weak_hand") == hand)           # (C, 1)
-    fat = 1.0 + col("fatigue_rate") * np.maximum(0.0, g.load[None, :] - 3.0)   # (C, n)
+    weak = 1.0 + col("weakness") * (col("weak_hand") == hand)  # (C, 1)
+    fat = 1.0 + col("fatigue_rate") * np.maximum(0.0, g.load[None, :] - 3.0)  # (C, n)
     short_rt = np.maximum(0.0, (col("reaction_need") - reaction_time) / col("reaction_need"))  # (C, 1)
-    hoff = height_offset(P["height"])[:, None]                          # (C, 1)
-    note = np.stack([np.broadcast_to(g.x, (C, n)), g.y0[None, :] + hoff,
-                     np.broadcast_to(NOTE_Z_AT_TIME + HEAD_Z, (C, n))], -1)   # (C, n, 3)
+    hoff = height_offset(P["height"])[:, None]  # (C, 1)
+    note = np.stack(
+        [np.broadcast_to(g.x, (C, n)), g.y0[None, :] + hoff, np.broadcast_to(NOTE_Z_AT_TIME + HEAD_Z, (C, n))], -1
+    )  # (C, n, 3)
     return {"col": col, "k": weak * fat, "short_rt": short_rt, "note": note}
 
 
@@ -319,11 +360,14 @@ def _misses(g: HandGeom, P: dict, nd: np.ndarray, d: dict, side: float) -> tuple
     v_need = g.travel[None, :] / np.maximum(np.minimum(g.gap_prev, 10.0)[None, :], 1e-3)  # (C, n)
     ratio = v_need / (col("hand_speed") / k)
     # pattern demands against the player's capacities: steep (near-deterministic) thresholds
-    stream_rate = 1.0 / np.maximum(np.minimum(g.gap_prev, g.gap_next), 1e-3)[None, :]   # notes/s, this hand
-    vertical = np.degrees(np.arccos(np.clip(np.abs(g.cut[:, 1]), 0.0, 1.0)))            # 0 up/down … 90 sideways
-    turn = np.r_[0.0, np.degrees(np.arccos(np.clip(-(g.cut[1:] * g.cut[:-1]).sum(-1), -1.0, 1.0)))] \
-        if len(g.time) else np.zeros(0)                                                # 0 = clean reversal
-    pressure = np.clip(0.45 / np.maximum(np.minimum(g.gap_prev, 10.0), 1e-3), 0.3, 2.0)        # time to think
+    stream_rate = 1.0 / np.maximum(np.minimum(g.gap_prev, g.gap_next), 1e-3)[None, :]  # notes/s, this hand
+    vertical = np.degrees(np.arccos(np.clip(np.abs(g.cut[:, 1]), 0.0, 1.0)))  # 0 up/down … 90 sideways
+    turn = (
+        np.r_[0.0, np.degrees(np.arccos(np.clip(-(g.cut[1:] * g.cut[:-1]).sum(-1), -1.0, 1.0)))]
+        if len(g.time)
+        else np.zeros(0)
+    )  # 0 = clean reversal
+    pressure = np.clip(0.45 / np.maximum(np.minimum(g.gap_prev, 10.0), 1e-3), 0.3, 2.0)  # time to think
     tech = ((vertical + 0.5 * turn) * pressure)[None, :]
     p_stream = _sigmoid(12.0 * (stream_rate / (col("stream_cap") / k) - 1.0))
     p_jump = _sigmoid(12.0 * (ratio - 1.0))
@@ -331,8 +375,9 @@ def _misses(g: HandGeom, P: dict, nd: np.ndarray, d: dict, side: float) -> tuple
     # reach: notes farther from the shoulder than arm + usable blade are hard to get to
     shoulder = np.stack([side * 0.18 + P["lean_x"], 0.82 * P["height"], np.full(C, -0.3)], -1)[:, None, :]
     far = np.maximum(0.0, np.linalg.norm(d["note"] - shoulder, axis=-1) / (col("reach") + 0.45) - 1.0)
-    p_base = _sigmoid(-5.8 + 3.0 * g.cross[None, :] * (1.0 - col("cross_skill")) + 6.0 * short_rt ** 2
-                      + 1.5 * (k - 1.0) + 25.0 * far)
+    p_base = _sigmoid(
+        -5.8 + 3.0 * g.cross[None, :] * (1.0 - col("cross_skill")) + 6.0 * short_rt**2 + 1.5 * (k - 1.0) + 25.0 * far
+    )
     p_miss = 1.0 - (1.0 - p_base) * (1.0 - p_stream) * (1.0 - p_jump) * (1.0 - p_tech)
     return nd[..., 4] < p_miss, ratio
 
@@ -346,13 +391,18 @@ def _timing(g: HandGeom, P: dict, nd: np.ndarray, d: dict, ratio: np.ndarray):
     step = 0.05 * np.arange(n)
     t_cut = np.maximum.accumulate(t_cut - step, axis=1) + step
     s_sd = col("spatial_sd") * k
-    err = np.stack([s_sd * nd[..., 1], s_sd * nd[..., 2], np.zeros((C, n))], -1)   # (C, n, 3)
-    d_sd = np.deg2rad(col("dir_sd")) * k * np.where(g.angled, 1.6, 1.0)[None, :] * \
-        np.where(g.cross, 1.5, 1.0)[None, :]
+    err = np.stack([s_sd * nd[..., 1], s_sd * nd[..., 2], np.zeros((C, n))], -1)  # (C, n, 3)
+    d_sd = np.deg2rad(col("dir_sd")) * k * np.where(g.angled, 1.6, 1.0)[None, :] * np.where(g.cross, 1.5, 1.0)[None, :]
     ang = d_sd * nd[..., 3]
     cc, ss = np.cos(ang), np.sin(ang)
-    cut = np.stack([cc * g.cut[None, :, 0] - ss * g.cut[None, :, 1],
-                    ss * g.cut[None, :, 0] + cc * g.cut[None, :, 1], np.zeros((C, n))], -1)  # (C, n, 3)
+    cut = np.stack(
+        [
+            cc * g.cut[None, :, 0] - ss * g.cut[None, :, 1],
+            ss * g.cut[None, :, 0] + cc * g.cut[None, :, 1],
+            np.zeros((C, n)),
+        ],
+        -1,
+    )  # (C, n, 3)
     return t_cut, err, cut
 
 
@@ -360,29 +410,38 @@ def _cut_pose(g: HandGeom, P: dict, note, err, cut, miss, t_cut, side: float, nj
     """At each cut: the hilt (C, n, 3) and blade (C, n, 3), the shoulder at rest (C, 1, 3), the swing axis
     (C, n, 3) and the sense (C, n) in which turning about it moves the tip along the cut."""
     C, n = t_cut.shape
-    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+
+    def col(key: str) -> np.ndarray:  # a trait as a (C, 1) column
         return P[key][:, None]
 
     # hilt at the cut: where real players' hands are at theirs, relative to the body's shoulder in player heights
     h = P["height"][:, None]
     c = CUT_HAND
-    hilt = np.stack([col("lean_x") + side * (SHOULDER_WIDTH / 2 - c["inward"]) * h + c["x_per_x"] * h * note[..., 0],
-                     (EYE_Y - (EYE - SHOULDER) + c["y"]) * h + c["y_per_y"] * h * note[..., 1] + col("posture_y"),
-                     np.broadcast_to(HEAD_Z - HEADSET_FORWARD, (C, n)) + c["z"] * h], -1) + err     # (C, n, 3)
+    hilt = (
+        np.stack(
+            [
+                col("lean_x") + side * (SHOULDER_WIDTH / 2 - c["inward"]) * h + c["x_per_x"] * h * note[..., 0],
+                (EYE_Y - (EYE - SHOULDER) + c["y"]) * h + c["y_per_y"] * h * note[..., 1] + col("posture_y"),
+                np.broadcast_to(HEAD_Z - HEADSET_FORWARD, (C, n)) + c["z"] * h,
+            ],
+            -1,
+        )
+        + err
+    )  # (C, n, 3)
     # within the arm's reach (soft from REACH_KNEE of the straight arm): the blade then aims from there
-    pivot = rest_shoulder(P, side)[:, None, :]                          # (C, 1, 3)
+    pivot = rest_shoulder(P, side)[:, None, :]  # (C, 1, 3)
     reach = np.linalg.norm(hilt - pivot, axis=-1, keepdims=True)
     arm_len = arm_length(1.0) * h[..., None]
     hilt = pivot + (hilt - pivot) * _soft_cap(reach, REACH_KNEE * arm_len, REACH_MAX * arm_len) / reach
     aim = note + err
-    aim[..., 2] += njs * (g.time[None, :] - t_cut)                      # where the note is at the cut
-    u0 = _unit(aim - hilt)                                              # (C, n, 3) blade at the cut
+    aim[..., 2] += njs * (g.time[None, :] - t_cut)  # where the note is at the cut
+    u0 = _unit(aim - hilt)  # (C, n, 3) blade at the cut
     a = _unit(np.cross(u0, cut))
     ref = np.array([1.0, 0.35, 0.05])
-    a = np.where(((a * ref).sum(-1) < 0)[..., None], -a, a)             # canonical sign (x axis of the hand)
+    a = np.where(((a * ref).sum(-1) < 0)[..., None], -a, a)  # canonical sign (x axis of the hand)
     # (after canonicalising, rotating by +φ about a moves the tip along `cut` iff (a×u0)·cut > 0)
     dirn = np.sign((np.cross(a, u0) * cut).sum(-1))
-    dirn = np.where(dirn == 0, 1.0, dirn)                               # (C, n)
+    dirn = np.where(dirn == 0, 1.0, dirn)  # (C, n)
     # a whiff: the whole swing passes beside the note (outward, 0.6 m along the swing axis)
     off = 0.6 * a * (np.sign((a[..., 0:1]) * side + 1e-9))
     hilt = hilt + miss[..., None] * off
@@ -394,34 +453,36 @@ def _amplitude(P: dict, nd: np.ndarray, g: HandGeom, cut, t_cut, k, bomb_draw) -
     """Back-swing and follow-through angles (C, n) — preferred, shrunk to what the swing rate allows in the
     available time — and when each swing starts and ends."""
     C = nd.shape[0]
-    def col(key: str) -> np.ndarray:                                   # a trait as a (C, 1) column
+
+    def col(key: str) -> np.ndarray:  # a trait as a (C, 1) column
         return P[key][:, None]
 
     gap_p = np.diff(t_cut, axis=1, prepend=-np.inf)
     gap_n = np.diff(t_cut, axis=1, append=np.inf)
-    tb = np.deg2rad(col("backswing")) * np.exp(0.08 * nd[..., 5])       # (C, n)
+    tb = np.deg2rad(col("backswing")) * np.exp(0.08 * nd[..., 5])  # (C, n)
     tf = np.deg2rad(col("followthrough")) * np.exp(0.08 * nd[..., 5])
     # bomb resets: a player who notices the bomb stops the follow-through short (and resets up);
     # one who does not swings on through where the bomb will be
     aware = (np.zeros(C) if bomb_draw is None else np.asarray(bomb_draw)) < P["bomb_awareness"]  # (C,)
     tf = np.where(g.bomb_after[None, :] & aware[:, None], 0.55 * tf, tf)
     # in flowing pairs the follow-through of one swing is the back-swing of the next: share the extreme
-    flow = -(cut[:, 1:, :2] * cut[:, :-1, :2]).sum(-1)                  # (C, n-1) in [-1, 1]
+    flow = -(cut[:, 1:, :2] * cut[:, :-1, :2]).sum(-1)  # (C, n-1) in [-1, 1]
     f = np.clip((flow - 0.3) / 0.5, 0.0, 1.0)
     m = 0.5 * (tf[:, :-1] + tb[:, 1:])
     tf = np.concatenate([tf[:, :-1] + f * (m - tf[:, :-1]), tf[:, -1:]], 1)
     tb = np.concatenate([tb[:, :1], tb[:, 1:] + f * (m - tb[:, 1:])], 1)
     total = tb + tf
-    omega = np.deg2rad(col("swing_rate")) / k                           # rad/s peak
+    omega = np.deg2rad(col("swing_rate")) / k  # rad/s peak
     d_pref = 1.875 * total / (0.8 * omega)
-    tau_c = np.interp(tb / total, _S, _TAU)                             # where on the profile the cut falls
+    tau_c = np.interp(tb / total, _S, _TAU)  # where on the profile the cut falls
     # each gap is shared between the follow-through before it, the recovery and the back-swing after
     # it; a flowing pair (reversed cut direction) needs little recovery, a reset or a turn needs more
     share = 0.45 * (0.3 + 0.7 * (1.0 + flow) / 2.0)
     share_p = np.concatenate([np.full((C, 1), 0.45), share], 1)
     share_n = np.concatenate([share, np.full((C, 1), 0.45)], 1)
-    D = np.minimum(d_pref, np.minimum(share_p * np.minimum(gap_p, 20.0) / tau_c,
-                                      share_n * np.minimum(gap_n, 20.0) / (1.0 - tau_c)))
+    D = np.minimum(
+        d_pref, np.minimum(share_p * np.minimum(gap_p, 20.0) / tau_c, share_n * np.minimum(gap_n, 20.0) / (1.0 - tau_c))
+    )
     scale = np.minimum(1.0, omega * D / (1.875 * total))
     tb, tf = tb * scale, tf * scale
     t_back = t_cut - tau_c * D
@@ -433,8 +494,7 @@ def _keyframes(g: HandGeom, P: dict, t_back, t_follow, ends: dict, side: float):
     [rest0] + per note [back, follow, (restA, restB if long gap)] + [rest_end]."""
     C, n = t_back.shape
     # -- rest pose for idle gaps and the start/end
-    rest_p = np.stack([P["lean_x"] + side * 0.24, 0.55 * P["height"] + P["posture_y"],
-                       np.full(C, -0.28)], -1)                          # (C, 3)
+    rest_p = np.stack([P["lean_x"] + side * 0.24, 0.55 * P["height"] + P["posture_y"], np.full(C, -0.28)], -1)  # (C, 3)
     rest_u = _unit(np.array([side * 0.15, -0.45, 0.88]))
     slots = 4
     KT = np.empty((C, n, slots))
@@ -452,15 +512,16 @@ def _keyframes(g: HandGeom, P: dict, t_back, t_follow, ends: dict, side: float):
     keep[:, 2:] = g.long_gap[:, None]
     keep = keep.reshape(-1)
     swing_seg = np.zeros((n, slots), bool)
-    swing_seg[:, 0] = True                                              # back → follow is a swing
+    swing_seg[:, 0] = True  # back → follow is a swing
     swing_seg = swing_seg.reshape(-1)[keep]
     T = np.concatenate([np.full((C, 1), -1e3), KT.reshape(C, -1)[:, keep], np.full((C, 1), 1e6)], 1)
     Pk = np.concatenate([rest_p[:, None], KP.reshape(C, -1, 3)[:, keep], rest_p[:, None]], 1)
-    U = np.concatenate([np.broadcast_to(rest_u, (C, 1, 3)), KU.reshape(C, -1, 3)[:, keep],
-                        np.broadcast_to(rest_u, (C, 1, 3))], 1)
+    U = np.concatenate(
+        [np.broadcast_to(rest_u, (C, 1, 3)), KU.reshape(C, -1, 3)[:, keep], np.broadcast_to(rest_u, (C, 1, 3))], 1
+    )
     if n:
-        T[:, 0] = T[:, 1] - 0.8                                         # leave the rest pose 0.8 s ahead
-    T = np.maximum.accumulate(T, axis=1)                                # timing errors never reorder keyframes
+        T[:, 0] = T[:, 1] - 0.8  # leave the rest pose 0.8 s ahead
+    T = np.maximum.accumulate(T, axis=1)  # timing errors never reorder keyframes
     return T, Pk, U, swing_seg
 
 
@@ -468,9 +529,9 @@ def _segments(kf: dict, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each play's keyframe segment (C, F) at ``times`` (F,) and its minimum-jerk weight w (C, F, 1)."""
     T = kf["T"]
     C, K = T.shape
-    off = np.arange(C)[:, None] * 4e6                                   # per-row searchsorted, rows kept apart
+    off = np.arange(C)[:, None] * 4e6  # per-row searchsorted, rows kept apart
     seg = np.searchsorted((T + off).ravel(), (times[None, :] + off).ravel(), side="right").reshape(C, -1)
-    seg = np.clip(seg - np.arange(C)[:, None] * K - 1, 0, K - 2)        # (C, F)
+    seg = np.clip(seg - np.arange(C)[:, None] * K - 1, 0, K - 2)  # (C, F)
     start = T[np.arange(C)[:, None], seg]
     length = np.maximum(T[np.arange(C)[:, None], seg + 1] - start, 1e-6)
     return seg, minjerk(np.clip((times[None, :] - start) / length, 0.0, 1.0))[..., None]
@@ -480,7 +541,7 @@ def eval_hand(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.
     """Joint angles (C, F, 7) of one arm at ``times`` (F,) from its keyframe segments (one gather), each
     within its range. ``segments``: :func:`_segments` of these times, when the caller has them."""
     seg, w = _segments(kf, times) if segments is None else segments
-    S = kf["seg"][np.arange(seg.shape[0])[:, None], seg]                # (C, F, 21)
+    S = kf["seg"][np.arange(seg.shape[0])[:, None], seg]  # (C, F, 21)
     q = S[..., 0:7] + w * S[..., 7:14] + 4.0 * w * (1.0 - w) * S[..., 14:21]
     return np.clip(q, arm.LOWER, arm.UPPER)
 
@@ -488,7 +549,7 @@ def eval_hand(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.
 def hand_x(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.ndarray:
     """The hand's x (C, F) between its keyframes' (the head's cue; cheaper than the arm at every frame)."""
     seg, w = _segments(kf, times) if segments is None else segments
-    x = kf["x"][np.arange(seg.shape[0])[:, None], seg]                  # (C, F, 2): start, end
+    x = kf["x"][np.arange(seg.shape[0])[:, None], seg]  # (C, F, 2): start, end
     return x[..., 0] + w[..., 0] * (x[..., 1] - x[..., 0])
 
 
@@ -506,8 +567,9 @@ def _smooth_box(t, start, end, ramp):
     return up * down
 
 
-def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hands_x: np.ndarray,
-              times: np.ndarray) -> np.ndarray:
+def eval_head(
+    geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hands_x: np.ndarray, times: np.ndarray
+) -> np.ndarray:
     """Head poses (C, F, 7): sway, a little hand following, dodging and crouching under walls."""
     t = times[None, :]
     amp, fr = P["sway_amp"][:, None], P["sway_freq"][:, None]
@@ -525,18 +587,18 @@ def eval_head(geom: MapGeom, P: dict, pdraw: np.ndarray, wdraw: np.ndarray, hand
         full = covers_head & (wy <= 1) & (wy + wh >= 3)
         crouch = covers_head & (wy >= 2)
         dodge_x = np.where(full, np.where((left_edge + right_edge) / 2 < 0, DODGE_X, -DODGE_X), 0.0)  # (W,)
-        dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / 1.8)[:, None]   # (C, W)
-        ramp = dodge_time(np.maximum(np.abs(dodge_x)[None, :], np.abs(dodge_y)))             # (C, W)
-        aware = wdraw < P["wall_awareness"][:, None]                    # (C, W) reacts in time
+        dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / 1.8)[:, None]  # (C, W)
+        ramp = dodge_time(np.maximum(np.abs(dodge_x)[None, :], np.abs(dodge_y)))  # (C, W)
+        aware = wdraw < P["wall_awareness"][:, None]  # (C, W) reacts in time
         aside = np.where(aware, wt[None, :] - DODGE_READY, wt[None, :] - DODGE_LATE + ramp)  # (C, W) fully aside
         box = _smooth_box(t[:, None, :], aside[..., None], (wt + wd)[None, :, None] + 0.05, ramp[..., None])
-        side = box * dodge_x[None, :, None]                             # (C, W, F); overlapping walls: the
-        x = x + side.clip(min=0.0).max(1) + side.clip(max=0.0).min(1)   # farthest move each way, not their sum
+        side = box * dodge_x[None, :, None]  # (C, W, F); overlapping walls: the
+        x = x + side.clip(min=0.0).max(1) + side.clip(max=0.0).min(1)  # farthest move each way, not their sum
         y = y + (box * dodge_y[..., None]).min(1)
     yaw = 0.6 * (x - P["lean_x"][:, None])
     pitch = np.full_like(x, 0.12)
     cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
-    q = np.stack([cy * sp, sy * cp, -sy * sp, cy * cp], -1)             # yaw about y then pitch about x
+    q = np.stack([cy * sp, sy * cp, -sy * sp, cy * cp], -1)  # yaw about y then pitch about x
     return np.concatenate([np.stack([x, y, z], -1), q], -1)
 
 
@@ -547,8 +609,12 @@ def frame_times(geom: MapGeom) -> np.ndarray:
 def shoulder_offset(height: np.ndarray, side: float) -> np.ndarray:
     """The shoulder (C, 1, 3) on ``side`` relative to the headset, for player heights (C, 1): the physics body's
     proportions (``generator/physics/body.py``), head rotation ignored as benchmarks/physics.py --geometry does."""
-    return np.stack(np.broadcast_arrays(side * SHOULDER_WIDTH / 2 * height, -(EYE - SHOULDER) * height,
-                                        np.full_like(height, -HEADSET_FORWARD)), -1)
+    return np.stack(
+        np.broadcast_arrays(
+            side * SHOULDER_WIDTH / 2 * height, -(EYE - SHOULDER) * height, np.full_like(height, -HEADSET_FORWARD)
+        ),
+        -1,
+    )
 
 
 def rest_shoulder(P: dict, side: float) -> np.ndarray:
@@ -556,12 +622,19 @@ def rest_shoulder(P: dict, side: float) -> np.ndarray:
     proportions (``generator/physics/body.py``: EYE − SHOULDER below the eyes, half SHOULDER_WIDTH to the side,
     HEADSET_FORWARD behind the headset) from eval_head's resting headset."""
     h = np.asarray(P["height"], np.float64)
-    return np.stack([P["lean_x"] + side * SHOULDER_WIDTH / 2 * h, (EYE_Y - (EYE - SHOULDER)) * h,
-                     np.full(len(h), HEAD_Z - HEADSET_FORWARD)], -1)
+    return np.stack(
+        [
+            P["lean_x"] + side * SHOULDER_WIDTH / 2 * h,
+            (EYE_Y - (EYE - SHOULDER)) * h,
+            np.full(len(h), HEAD_Z - HEADSET_FORWARD),
+        ],
+        -1,
+    )
 
 
-def generate(geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndarray,
-             wall_draws: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray, dict]:
+def generate(
+    geom: MapGeom, P: dict, note_draws: np.ndarray, play_draws: np.ndarray, wall_draws: np.ndarray, every: int = 1
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Poses (C, F, 3, 7) and times (F,) for C plays of one map, plus per-hand plan diagnostics.
 
     ``note_draws`` (C, N, 6) in the map's note order, ``play_draws`` (C, 4), ``wall_draws`` (C, W).
@@ -581,15 +654,19 @@ def generate_many(items, every: int = 1):
     first, the arm's solves batched across them all (:func:`plan_hands`: the same bits as one by one); the frames
     are made one item at a time, when the caller asks for it, so only keyframes are held for all."""
     items = list(items)
-    jobs = [(g, hand, P, nd[:, g.index], geom.reaction_time, pd[:, 2], float(geom.beatmap.njs))
-            for geom, P, nd, pd, _ in items for hand, g in enumerate(geom.hands)]
+    jobs = [
+        (g, hand, P, nd[:, g.index], geom.reaction_time, pd[:, 2], float(geom.beatmap.njs))
+        for geom, P, nd, pd, _ in items
+        for hand, g in enumerate(geom.hands)
+    ]
     plans = plan_hands(jobs)
     for i, (geom, P, nd, pd, wd) in enumerate(items):
-        yield _frames(geom, P, nd.shape[0], pd, wd, plans[2 * i:2 * i + 2], every)
+        yield _frames(geom, P, nd.shape[0], pd, wd, plans[2 * i : 2 * i + 2], every)
 
 
-def _frames(geom: MapGeom, P: dict, C: int, play_draws: np.ndarray, wall_draws: np.ndarray, kfs: list,
-            every: int) -> tuple[np.ndarray, np.ndarray, dict]:
+def _frames(
+    geom: MapGeom, P: dict, C: int, play_draws: np.ndarray, wall_draws: np.ndarray, kfs: list, every: int
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Poses (C, F, 3, 7), times and plan info of one map's plays from its two hands' plans (``generate``)."""
     times = frame_times(geom)
     F = len(times)
@@ -598,7 +675,7 @@ def _frames(geom: MapGeom, P: dict, C: int, play_draws: np.ndarray, wall_draws: 
     h = np.asarray(P["height"], np.float64)[:, None]
     for hand, kf in enumerate(kfs):
         side = (-1.0, 1.0)[hand]
-        seg, w = _segments(kf, times)                                    # once for all frames
+        seg, w = _segments(kf, times)  # once for all frames
         rel.append(arm.forward(eval_hand(kf, times[kept], (seg[:, kept], w[:, kept])), side, h, np.zeros(3)))
         hx.append(hand_x(kf, times, (seg, w)))
         info[hand] = kf

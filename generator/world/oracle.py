@@ -67,18 +67,29 @@ def oracle_blocks(reader: WorldReader, pairs: pd.DataFrame, batch: int = BATCH) 
     with ``block``: the number of the batch each falls in. Any run of whole consecutive blocks scored in one
     call gives exactly the scores (to the bit) that one call over all of ``pairs`` gives."""
     u_mi, u_pi, _ = _unique_pairs(reader, pairs)
-    new_map = np.r_[True, u_mi[1:] != u_mi[:-1]][:len(u_mi)]
+    new_map = np.r_[True, u_mi[1:] != u_mi[:-1]][: len(u_mi)]
     starts = np.nonzero(new_map)[0]
     rank = np.arange(len(u_mi)) - np.repeat(starts, np.diff(np.r_[starts, len(u_mi)]))
     first_of_block = new_map | (rank % int(batch) == 0)
-    return pd.DataFrame({"player_id": reader.players["player_id"].astype(str).to_numpy()[u_pi],
-                         "map_id": reader.maps["map_id"].astype(str).to_numpy()[u_mi],
-                         "block": np.cumsum(first_of_block) - 1})
+    return pd.DataFrame(
+        {
+            "player_id": reader.players["player_id"].astype(str).to_numpy()[u_pi],
+            "map_id": reader.maps["map_id"].astype(str).to_numpy()[u_mi],
+            "block": np.cumsum(first_of_block) - 1,
+        }
+    )
 
 
-def oracle_scores(reader: WorldReader, pairs: pd.DataFrame, seed: int, *, device: str = "cpu",
-                  progress: Callable[[int], object] | None = None, batch: int = BATCH,
-                  stream: int = ORACLE_STREAM) -> pd.DataFrame:
+def oracle_scores(
+    reader: WorldReader,
+    pairs: pd.DataFrame,
+    seed: int,
+    *,
+    device: str = "cpu",
+    progress: Callable[[int], object] | None = None,
+    batch: int = BATCH,
+    stream: int = ORACLE_STREAM,
+) -> pd.DataFrame:
     """Oracle scores of ``pairs`` (columns player_id, map_id; any pairs, played or not).
 
     Returns ``player_id, map_id, score, source="oracle", seed`` in the input order (duplicate pairs get the
@@ -94,23 +105,34 @@ def oracle_scores(reader: WorldReader, pairs: pd.DataFrame, seed: int, *, device
     rows_per_pair = np.bincount(inverse, minlength=len(u_mi))
     pid_all = reader.players["player_id"].to_numpy()
     for m in np.unique(u_mi):
-        sel = np.nonzero(u_mi == m)[0]                     # this map's unique pairs, ascending player index
+        sel = np.nonzero(u_mi == m)[0]  # this map's unique pairs, ascending player index
         map_id = str(reader.maps["map_id"].iloc[int(m)])
         bm = reader.beatmap(map_id)
         geom = motion.map_geometry(bm)
         N, W = len(bm.notes), len(bm.walls)
         for s in range(0, len(sel), int(batch)):
-            part = sel[s:s + int(batch)]
+            part = sel[s : s + int(batch)]
             pidx = u_pi[part]
             draws = [sample_draws(seed, int(m), int(p), N, W, stream=stream) for p in pidx]
             traits = player_arrays(reader.players, pidx)
-            poses, times, _ = play_motion(geom, traits, np.stack([d[0] for d in draws]),
-                                          np.stack([d[1] for d in draws]), np.stack([d[2] for d in draws]))
+            poses, times, _ = play_motion(
+                geom,
+                traits,
+                np.stack([d[0] for d in draws]),
+                np.stack([d[1] for d in draws]),
+                np.stack([d[2] for d in draws]),
+            )
             res = score_plays(bm, poses, times, traits["height"], pid_all[pidx], map_id, device=device)
             u_score[part] = [float(r.score) for r in res]
             if progress is not None:
                 progress(int(rows_per_pair[part].sum()))
     scores = u_score[inverse]
-    return pd.DataFrame({"player_id": pairs["player_id"].astype(str).to_numpy(),
-                         "map_id": pairs["map_id"].astype(str).to_numpy(),
-                         "score": scores, "source": "oracle", "seed": seed})
+    return pd.DataFrame(
+        {
+            "player_id": pairs["player_id"].astype(str).to_numpy(),
+            "map_id": pairs["map_id"].astype(str).to_numpy(),
+            "score": scores,
+            "source": "oracle",
+            "seed": seed,
+        }
+    )

@@ -39,12 +39,12 @@ def sample_plays(maps: pd.DataFrame, players: pd.DataFrame, cfg, rng: np.random.
     n_maps = len(maps)
     edges = np.linspace(0.0, 5.0, N_BINS + 1)
     b = np.clip(np.searchsorted(edges, diff, side="right") - 1, 0, N_BINS - 1)
-    order = np.lexsort((np.arange(n_maps), b))                    # maps grouped by bin
+    order = np.lexsort((np.arange(n_maps), b))  # maps grouped by bin
     b_sorted = b[order]
     start = np.searchsorted(b_sorted, np.arange(N_BINS))
     stop = np.searchsorted(b_sorted, np.arange(N_BINS), side="right")
     mass = np.bincount(b, weights=pop, minlength=N_BINS)
-    cum = np.cumsum(pop[order])                                    # within-bin CDFs from one cumsum
+    cum = np.cumsum(pop[order])  # within-bin CDFs from one cumsum
     centres = (edges[:-1] + edges[1:]) / 2
 
     n_pl = len(players)
@@ -58,7 +58,7 @@ def sample_plays(maps: pd.DataFrame, players: pd.DataFrame, cfg, rng: np.random.
     boost = np.array([1.0, 1.0, 1.0, 1.3, 2.2])[np.minimum(centres.astype(int), 4)]
     gap = centres[None, :] - pref[:, None] - 0.2
     width = cfg.skill_width * np.where(gap > 0, 1.3, 0.85)
-    w = mass[None, :] * boost[None, :] * np.exp(-0.5 * (gap / width) ** 2)       # (P, bins)
+    w = mass[None, :] * boost[None, :] * np.exp(-0.5 * (gap / width) ** 2)  # (P, bins)
     w /= w.sum(1, keepdims=True)
     n_draw = np.ceil(n_plays * 1.6 + 3).astype(np.int64)
     who = np.repeat(np.arange(n_pl), n_draw)
@@ -74,6 +74,10 @@ def sample_plays(maps: pd.DataFrame, players: pd.DataFrame, cfg, rng: np.random.
     pick = order[pos]
     df = pd.DataFrame({"p": who[ok], "m": pick[ok]}).drop_duplicates()
     df = df[df.groupby("p").cumcount() < n_plays[df["p"].to_numpy()]]
-    out = pd.DataFrame({"player_id": players["player_id"].to_numpy()[df["p"].to_numpy()],
-                        "map_id": maps["map_id"].to_numpy()[df["m"].to_numpy()]})
+    out = pd.DataFrame(
+        {
+            "player_id": players["player_id"].to_numpy()[df["p"].to_numpy()],
+            "map_id": maps["map_id"].to_numpy()[df["m"].to_numpy()],
+        }
+    )
     return out.sort_values(["map_id", "player_id"], kind="stable").reset_index(drop=True)

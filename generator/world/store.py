@@ -33,8 +33,7 @@ from .version import WORLD_VERSION
 DRAW_STREAM = 5
 
 
-def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_walls: int,
-                 stream: int = DRAW_STREAM):
+def sample_draws(seed: int, map_index: int, player_index: int, n_notes: int, n_walls: int, stream: int = DRAW_STREAM):
     """The random draws of one play, float16-quantised: (N, 6), (4,), (W,). Depends only on its keys.
 
     ``stream`` is DRAW_STREAM for the world's stored plays; other streams give fresh plays of the same
@@ -52,15 +51,23 @@ def play_motion(geom: motion.MapGeom, traits: dict, note_draws, play_draws, wall
     """Poses (C, F, 3, 7), times (F,), plan info for C plays from float16 draws (stacked); ``every``: see
     ``motion.generate``."""
     nd = np.asarray(note_draws, dtype=np.float64)
-    return motion.generate(geom, traits, nd, np.asarray(play_draws, dtype=np.float64),
-                           np.asarray(wall_draws, dtype=np.float64), every=every)
+    return motion.generate(
+        geom,
+        traits,
+        nd,
+        np.asarray(play_draws, dtype=np.float64),
+        np.asarray(wall_draws, dtype=np.float64),
+        every=every,
+    )
 
 
 def play_motions(items, every: int = 1):
     """:func:`play_motion` of several ``(geom, traits, note_draws, play_draws, wall_draws)`` batches (a chunk's
     maps), the arm's solves batched across them (``motion.generate_many``: the same bits); yields per item."""
-    return motion.generate_many([(geom, traits, *(np.asarray(a, dtype=np.float64) for a in draws))
-                                 for geom, traits, *draws in items], every=every)
+    return motion.generate_many(
+        [(geom, traits, *(np.asarray(a, dtype=np.float64) for a in draws)) for geom, traits, *draws in items],
+        every=every,
+    )
 
 
 def read_table(path: str | Path) -> pd.DataFrame:
@@ -81,8 +88,9 @@ def read_chunk(path: Path) -> dict:
         with np.load(path) as z:
             return {k: z[k] for k in z.files}
     except (OSError, ValueError, KeyError) as exc:
-        raise WorldError(f"unreadable plays chunk ({exc})", file=path,
-                         hint="delete the chunk and rerun `psp world` to rebuild it") from None
+        raise WorldError(
+            f"unreadable plays chunk ({exc})", file=path, hint="delete the chunk and rerun `psp world` to rebuild it"
+        ) from None
 
 
 @dataclass
@@ -104,10 +112,10 @@ class WorldReader:
         self.maps = read_table(self.maps_csv)
         self._map_index = {m: i for i, m in enumerate(self.maps["map_id"])}
         self._player_index = {p: i for i, p in enumerate(self.players["player_id"])}
-        self._last_chunk: tuple[int, dict] | None = None   # consecutive reads of one chunk's maps load it once
+        self._last_chunk: tuple[int, dict] | None = None  # consecutive reads of one chunk's maps load it once
 
     @classmethod
-    def open(cls, paths) -> "WorldReader":
+    def open(cls, paths) -> WorldReader:
         """A reader for a world built into ``paths`` (a WorldPaths); chunking and seed from its manifest."""
         if not Path(paths.manifest).exists():
             raise WorldError("missing world manifest", file=paths.manifest, hint="build the world with `psp world`")
@@ -115,11 +123,21 @@ class WorldReader:
         if man.get("kind") != "psp-world":
             raise WorldError("not a world manifest (kind != psp-world)", file=paths.manifest, field="kind")
         if man.get("world_version") != WORLD_VERSION:
-            raise WorldError(f"built by world model version {man.get('world_version')}, this code is version "
-                             f"{WORLD_VERSION}: its plays would not regenerate the same", file=paths.manifest,
-                             field="world_version", hint="rebuild the world with `psp world`")
-        return cls(Path(paths.maps_dir), Path(paths.plays_dir), Path(paths.players_csv), Path(paths.maps_csv),
-                   int(man["files"]["maps_per_chunk"]), int(man["seed"]))
+            raise WorldError(
+                f"built by world model version {man.get('world_version')}, this code is version "
+                f"{WORLD_VERSION}: its plays would not regenerate the same",
+                file=paths.manifest,
+                field="world_version",
+                hint="rebuild the world with `psp world`",
+            )
+        return cls(
+            Path(paths.maps_dir),
+            Path(paths.plays_dir),
+            Path(paths.players_csv),
+            Path(paths.maps_csv),
+            int(man["files"]["maps_per_chunk"]),
+            int(man["seed"]),
+        )
 
     def beatmap(self, map_id: str):
         row = self.maps.iloc[self._index(self._map_index, map_id, "map_id")]
@@ -134,7 +152,7 @@ class WorldReader:
     def positions(self, ids, field: str) -> np.ndarray:
         """Row numbers of ``ids`` in the players' (``field`` player_id) or maps' (map_id) table; an unknown id is a
         WorldError naming it and the table's file."""
-        table, file = ((self.players, self.players_csv) if field == "player_id" else (self.maps, self.maps_csv))
+        table, file = (self.players, self.players_csv) if field == "player_id" else (self.maps, self.maps_csv)
         index = {str(v): i for i, v in enumerate(table[field])}
         missing = [i for i in ids if str(i) not in index]
         if missing:
@@ -149,8 +167,9 @@ class WorldReader:
         pis = self.positions(list(player_ids), "player_id")
         draws = [sample_draws(int(seed), int(mi), int(p), len(bm.notes), len(bm.walls), stream=stream) for p in pis]
         traits = player_arrays(self.players, pis)
-        poses, times, _ = play_motion(motion.map_geometry(bm), traits,
-                                      *(np.stack([d[i] for d in draws]) for i in range(3)))
+        poses, times, _ = play_motion(
+            motion.map_geometry(bm), traits, *(np.stack([d[i] for d in draws]) for i in range(3))
+        )
         return poses, times, traits["height"]
 
     def chunk(self, k: int) -> dict:
@@ -164,9 +183,15 @@ class WorldReader:
         n_chunks = (len(self.maps) + self.maps_per_chunk - 1) // self.maps_per_chunk
         for k in range(n_chunks):
             ch = self.chunk(k)
-            parts.append(pd.DataFrame({"player_id": self.players["player_id"].to_numpy()[ch["player_index"]],
-                                       "map_id": self.maps["map_id"].to_numpy()[ch["map_index"]],
-                                       "score": ch["score"]}))
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "player_id": self.players["player_id"].to_numpy()[ch["player_index"]],
+                        "map_id": self.maps["map_id"].to_numpy()[ch["map_index"]],
+                        "score": ch["score"],
+                    }
+                )
+            )
         return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["player_id", "map_id", "score"])
 
     def map_trajectories(self, map_id: str, player_ids, beatmap=None, every: int = 1):
@@ -186,8 +211,8 @@ class WorldReader:
         js = [by_player[int(i)] for i in pis]
         bm = beatmap if beatmap is not None else self.beatmap(map_id)
         geom = motion.map_geometry(bm)
-        nd = np.stack([ch["note_draws"][ch["note_off"][j]:ch["note_off"][j + 1]] for j in js])
-        wd = np.stack([ch["wall_draws"][ch["wall_off"][j]:ch["wall_off"][j + 1]] for j in js])
+        nd = np.stack([ch["note_draws"][ch["note_off"][j] : ch["note_off"][j + 1]] for j in js])
+        wd = np.stack([ch["wall_draws"][ch["wall_off"][j] : ch["wall_off"][j + 1]] for j in js])
         traits = player_arrays(self.players, pis)
         poses, times, _ = play_motion(geom, traits, nd, ch["play_draws"][js], wd, every=every)
         return poses, times, traits["height"]

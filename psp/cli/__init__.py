@@ -12,13 +12,24 @@ import os
 import sys
 import traceback
 
-from generator.errors import PspError
+from generator.errors import STORAGE_ERRNOS, PspError, output_error
 from psp import __version__
 from psp.locks import WRITERS, command_line, workspace_lock, workspace_to_lock
 
 # Sub-command modules, each exposing ``register(subparsers)`` which adds its parser and sets ``func``.
-COMMANDS = ("simulate", "world", "ingest", "train_generator", "generate", "fit", "recommend", "playtest", "report",
-            "view", "demo")
+COMMANDS = (
+    "simulate",
+    "world",
+    "ingest",
+    "train_generator",
+    "generate",
+    "fit",
+    "recommend",
+    "playtest",
+    "report",
+    "view",
+    "demo",
+)
 
 EPILOG = """examples:
   psp demo --out demo-workspace          the main job: world, player model, K rows, fit, report
@@ -38,13 +49,22 @@ EPILOG = """examples:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="psp", description="Predict Beat Saber player scores on unplayed maps.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--debug", action="store_true", default=os.environ.get("PSP_DEBUG") == "1",
-                        help="show tracebacks on errors")
-    parser.add_argument("--wait", type=float, default=os.environ.get("PSP_WAIT", "0"), metavar="SECONDS",
-                        help="when another psp command holds the workspace's lock, wait this long for it "
-                             "(default 0: refuse at once, naming the running command; env PSP_WAIT)")
+        prog="psp",
+        description="Predict Beat Saber player scores on unplayed maps.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--debug", action="store_true", default=os.environ.get("PSP_DEBUG") == "1", help="show tracebacks on errors"
+    )
+    parser.add_argument(
+        "--wait",
+        type=float,
+        default=os.environ.get("PSP_WAIT", "0"),
+        metavar="SECONDS",
+        help="when another psp command holds the workspace's lock, wait this long for it "
+        "(default 0: refuse at once, naming the running command; env PSP_WAIT)",
+    )
     parser.add_argument("--version", action="version", version=f"psp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
@@ -85,13 +105,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # a bug in psp, not the user's input
+    except OSError as exc:
+        if exc.errno not in STORAGE_ERRNOS:
+            return _internal(exc, args.debug)
         if args.debug:
             traceback.print_exc()
-        else:
-            print(f"internal error: {type(exc).__name__}: {exc}\n(run with --debug for the traceback)",
-                  file=sys.stderr)
-        return 3
+        print(format_error(output_error(exc)), file=sys.stderr)  # a storage failure outside the atomic helpers
+        return 1
+    except Exception as exc:  # a bug in psp, not the user's input
+        return _internal(exc, args.debug)
+
+
+def _internal(exc: Exception, debug: bool) -> int:
+    """Report a bug in psp (called inside the ``except`` block, so the traceback is the one being handled)."""
+    if debug:
+        traceback.print_exc()
+    else:
+        print(f"internal error: {type(exc).__name__}: {exc}\n(run with --debug for the traceback)", file=sys.stderr)
+    return 3
 
 
 if __name__ == "__main__":

@@ -28,16 +28,27 @@ EPILOG = """examples:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="the main job: world, player model, Robo-Saber rows, fits, report, recommendation",
-                              description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=Path("demo-workspace"), help="workspace folder (default ./demo-workspace)")
+    p = subparsers.add_parser(
+        "demo",
+        help="the main job: world, player model, Robo-Saber rows, fits, report, recommendation",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("demo-workspace"), help="workspace folder (default ./demo-workspace)"
+    )
     p.add_argument("--scale", default="tiny", help="world scale (default tiny)")
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
-    p.add_argument("--train-minutes", type=float, default=13.0,
-                   help="training budget of the player model in minutes (default 13; on 2 idle cores 14 minutes "
-                        "bought 314 k samples, and 13 bought 222 k in a slower hour; 0 skips the player model)")
+    p.add_argument(
+        "--train-minutes",
+        type=float,
+        default=13.0,
+        help="training budget of the player model in minutes (default 13; on 2 idle cores 14 minutes "
+        "bought 314 k samples, and 13 bought 222 k in a slower hour; 0 skips the player model)",
+    )
     p.set_defaults(func=run)
 
 
@@ -46,19 +57,42 @@ def stages(args) -> list[list[str]]:
     seed = ["--seed", str(args.seed)]
     fit = ["fit", "--workspace", ws, *seed, "--seeds", str(args.seeds)]
     if args.train_minutes <= 0:
-        return [["world", "--scale", args.scale, *seed, "--out", ws], fit,
-                ["report", "--workspace", ws, "--format", args.format]]
+        return [
+            ["world", "--scale", args.scale, *seed, "--out", ws],
+            fit,
+            ["report", "--workspace", ws, "--format", args.format],
+        ]
     gen = ["generate", "--workspace", ws, *seed]
-    k_gen = [*gen, "--synthetic", "K", "--workers", "2"]    # 2 processes: 2.8x one (benchmarks/RESULTS.md)
+    k_gen = [*gen, "--synthetic", "K", "--workers", "2"]  # 2 processes: 2.8x one (benchmarks/RESULTS.md)
     return [
         ["world", "--scale", args.scale, *seed, "--out", ws],
         fit,
         ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
         [*k_gen, "--n-ref", "0,1,5"],
-        ["generate", "--workspace", ws, "--seed", str(args.seed + 1), "--synthetic", "K", "--workers", "2",
-         "--no-trajectories"],
-        [*k_gen, "--grid", "N", "--n-traj", "1,4,16,32", "--argmax", "--elite", "--selection", "best",
-         "--no-trajectories"],
+        [
+            "generate",
+            "--workspace",
+            ws,
+            "--seed",
+            str(args.seed + 1),
+            "--synthetic",
+            "K",
+            "--workers",
+            "2",
+            "--no-trajectories",
+        ],
+        [
+            *k_gen,
+            "--grid",
+            "N",
+            "--n-traj",
+            "1,4,16,32",
+            "--argmax",
+            "--elite",
+            "--selection",
+            "best",
+            "--no-trajectories",
+        ],
         [*gen, "--synthetic", "oracle"],
         [*fit, "--synthetic", "K,oracle"],
         ["report", "--workspace", ws, "--format", args.format],
@@ -87,8 +121,13 @@ def _label(argv: list[str]) -> str:
 def summary(times: list[tuple[str, float]]) -> str:
     """The stages' wall times and their total, one line each (``times``: (label, seconds))."""
     total = sum(sec for _, sec in times)
-    return "\n".join(["stage times:", *(f"  {sec:7.1f} s  {name}" for name, sec in times),
-                      f"  {total:7.1f} s  in all ({total / 60:.1f} min)"])
+    return "\n".join(
+        [
+            "stage times:",
+            *(f"  {sec:7.1f} s  {name}" for name, sec in times),
+            f"  {total:7.1f} s  in all ({total / 60:.1f} min)",
+        ]
+    )
 
 
 def run(args) -> int:

@@ -17,7 +17,8 @@ from psp.fitting import LEADERBOARD_ROWS, RECOMMENDER_SEEDS, SEEDS, SPLITS, FitR
 from psp.fm_kinds import FM_KINDS
 from psp.tables import DEFAULT_N_REF
 
-EPILOG = """examples:
+EPILOG = (
+    """examples:
   psp fit --workspace WS --synthetic K                paper protocol; configs none, K; 5 seeds
   psp fit --workspace WS --synthetic K,oracle         also the oracle diagnostic (fm:oracle, player_sim:oracle)
   psp fit --workspace WS --synthetic K --n-ref 1      K rows generated with 1 style exemplar instead of 5
@@ -72,80 +73,158 @@ outputs (DIR = --out, default WS/fit):
 held-out maps (--split maps): the maps' features come from the workspace's map files (psp.mapfeatures, cached
   in WS); fm:K-agents needs K.csv's agent rows (psp generate --agents-per-map A). metrics.json also holds
   "within_map" (per model: MSE ± SE, r, within-map r) and "by_difficulty" (the same per difficulty level).
-""" + f"""leaderboard scale: from {LEADERBOARD_ROWS:,} human training rows on, --seeds defaults to 1 (not {SEEDS}) and
+"""
+    + f"""leaderboard scale: from {LEADERBOARD_ROWS:,} human training rows on, --seeds defaults to 1 (not {SEEDS}) and
   --recommender-seeds to 0 (not {RECOMMENDER_SEEDS}): no recommender unless asked for; asked for, its Bayesian
   FMs run the sweep count the experiment's pilot chain chose, without a pilot of their own.
 """
+)
+
+
+EXECUTOR_GROUP = "executor (the FM runs of the experiment; the recommender fits in this process)"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("fit", help="fit FMs + baselines on score tables and evaluate them",
-                              description="Split the human scores (paper protocol or random pairs), fit "
-                                          "factorization machines with and without synthetic rows and the "
-                                          "baselines, and evaluate them on the same held-out pairs. Inputs are "
-                                          "validated before anything is written.", epilog=EPILOG,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    src = p.add_argument_group("inputs")
-    src.add_argument("--workspace", type=Path,
-                     help="workspace with scores/human.csv and synthetic/{K,P,oracle}.csv")
+    p = subparsers.add_parser(
+        "fit",
+        help="fit FMs + baselines on score tables and evaluate them",
+        description="Split the human scores (paper protocol or random pairs), fit "
+        "factorization machines with and without synthetic rows and the "
+        "baselines, and evaluate them on the same held-out pairs. Inputs are "
+        "validated before anything is written.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _input_flags(p.add_argument_group("inputs"))
+    _split_flags(p.add_argument_group("split"))
+    _model_flags(p.add_argument_group("model"))
+    _executor_flags(
+        p.add_argument_group("executor (the FM runs of the experiment; the recommender fits in this process)")
+    )
+    p.add_argument("--out", type=Path, default=None, help="output folder (default WS/fit)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def _input_flags(src) -> None:
+    src.add_argument("--workspace", type=Path, help="workspace with scores/human.csv and synthetic/{K,P,oracle}.csv")
     src.add_argument("--scores", type=Path, help="your own score table (CSV/Parquet: player_id,map_id,score[,source])")
-    src.add_argument("--synthetic", default=None,
-                     help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,KP-own,"
-                          "oracle,K-agents,oracle-agents (default: each of K,P,KP whose sources exist; the oracle "
-                          "diagnostic only when named); --split maps: from map_features,K-agents,"
-                          "K-agents+map_features (default: those the workspace has inputs for)")
-    src.add_argument("--n-ref", type=int, default=DEFAULT_N_REF,
-                     help=f"which K/P rows to use: those generated with this many style exemplars (default "
-                          f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)")
-    src.add_argument("--selection", choices=PREDICTION_SELECTIONS, default=None,
-                     help="which K rows to use: skill-matched (the candidate at the player's skill quantile) or "
-                          "best-of-n (the paper's rule); default skill where K.csv has such rows, else best")
-    src.add_argument("--map-features", default=None,
-                     help="comma-separated numeric columns of WS/world/maps.csv to add as FM features")
-    src.add_argument("--effort-features", action="store_true",
-                     help="also the maps' mean physics effort and energy from WS/synthetic/P.csv as FM features")
-    sp = p.add_argument_group("split")
-    sp.add_argument("--split", choices=SPLITS, default=None,
-                    help="protocol (default: paper for --workspace, pairs for --scores; maps: held-out maps)")
+    src.add_argument(
+        "--synthetic",
+        default=None,
+        help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,KP-own,"
+        "oracle,K-agents,oracle-agents (default: each of K,P,KP whose sources exist; the oracle "
+        "diagnostic only when named); --split maps: from map_features,K-agents,"
+        "K-agents+map_features (default: those the workspace has inputs for)",
+    )
+    src.add_argument(
+        "--n-ref",
+        type=int,
+        default=DEFAULT_N_REF,
+        help=f"which K/P rows to use: those generated with this many style exemplars (default "
+        f"{DEFAULT_N_REF}; tables without an n_ref column are used as they are)",
+    )
+    src.add_argument(
+        "--selection",
+        choices=PREDICTION_SELECTIONS,
+        default=None,
+        help="which K rows to use: skill-matched (the candidate at the player's skill quantile) or "
+        "best-of-n (the paper's rule); default skill where K.csv has such rows, else best",
+    )
+    src.add_argument(
+        "--map-features",
+        default=None,
+        help="comma-separated numeric columns of WS/world/maps.csv to add as FM features",
+    )
+    src.add_argument(
+        "--effort-features",
+        action="store_true",
+        help="also the maps' mean physics effort and energy from WS/synthetic/P.csv as FM features",
+    )
+
+
+def _split_flags(sp) -> None:
+    sp.add_argument(
+        "--split",
+        choices=SPLITS,
+        default=None,
+        help="protocol (default: paper for --workspace, pairs for --scores; maps: held-out maps)",
+    )
     sp.add_argument("--seed", type=int, default=0, help="split seed (default 0)")
-    sp.add_argument("--test-fraction", type=float, default=None,
-                    help="pairs: held-out share of the pairs (default 0.1); maps: of the maps (default 0.2)")
+    sp.add_argument(
+        "--test-fraction",
+        type=float,
+        default=None,
+        help="pairs: held-out share of the pairs (default 0.1); maps: of the maps (default 0.2)",
+    )
     sp.add_argument("--n-size", type=int, default=1000, help="paper: cap on |N| (default 1000)")
     sp.add_argument("--holdout-maps", type=float, default=0.1, help="paper: held-out map fraction (0.1)")
     sp.add_argument("--holdout-players", type=float, default=0.1, help="paper: held-out player fraction (0.1)")
     sp.add_argument("--drop-top", type=float, default=0.01, help="paper: most-played map fraction dropped (0.01)")
-    sp.add_argument("--max-n-share", type=float, default=0.7,
-                    help="paper: N takes at most this share of the matched maps so R is not empty (1 = paper)")
-    fm = p.add_argument_group("model")
-    fm.add_argument("--model", choices=tuple(sorted(FM_KINDS)), default="bayes",
-                    help="FM kind: 'bayes' (default: Gibbs-sampled Bayesian FM) or 'sgd' (see below)")
-    fm.add_argument("--iters", type=int, default=None,
-                    help=f"bayes: most Gibbs sweeps, the first fifth burn-in; when 10 %% of the human rows make "
-                         f">= 200, a pilot chain on the other 90 %% chooses how many (default {BAYES_FM['n_iter']})")
-    fm.add_argument("--preset", choices=tuple(PRESETS), default="tuned",
-                    help="sgd: FM hyper-parameters, 'paper' (dropout 0.5, lr 3e-4) or 'tuned' (default; see "
-                         "benchmarks/RESULTS.md)")
+    sp.add_argument(
+        "--max-n-share",
+        type=float,
+        default=0.7,
+        help="paper: N takes at most this share of the matched maps so R is not empty (1 = paper)",
+    )
+
+
+def _model_flags(fm) -> None:
+    fm.add_argument(
+        "--model",
+        choices=tuple(sorted(FM_KINDS)),
+        default="bayes",
+        help="FM kind: 'bayes' (default: Gibbs-sampled Bayesian FM) or 'sgd' (see below)",
+    )
+    fm.add_argument(
+        "--iters",
+        type=int,
+        default=None,
+        help=f"bayes: most Gibbs sweeps, the first fifth burn-in; when 10 %% of the human rows make "
+        f">= 200, a pilot chain on the other 90 %% chooses how many (default {BAYES_FM['n_iter']})",
+    )
+    fm.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="tuned",
+        help="sgd: FM hyper-parameters, 'paper' (dropout 0.5, lr 3e-4) or 'tuned' (default; see benchmarks/RESULTS.md)",
+    )
     fm.add_argument("--embed", type=int, default=16, help="embedding size (default 16)")
     fm.add_argument("--sweep", action="store_true", help=f"also fit embedding sizes {' '.join(map(str, SWEEP))}")
-    fm.add_argument("--seeds", type=int, default=None,
-                    help=f"seeds per configuration (default {SEEDS}; 1 at leaderboard scale, see below)")
+    fm.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help=f"seeds per configuration (default {SEEDS}; 1 at leaderboard scale, see below)",
+    )
     fm.add_argument("--epochs", type=int, default=None, help="sgd: maximum epochs (default 200)")
     fm.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
-    fm.add_argument("--recommender-seeds", type=int, default=None,
-                    help=f"models in the recommender ensemble (0 skips it; default {RECOMMENDER_SEEDS}; 0 at "
-                         f"leaderboard scale)")
-    ex = p.add_argument_group("executor (the FM runs of the experiment; the recommender fits in this process)")
-    ex.add_argument("--workers", type=int, default=1,
-                    help="FM runs at once, one process each with one torch thread (default 1: this process); "
-                         "with --backend ray and no --address, the CPUs of the local Ray instance. A Bayesian "
-                         "FM on >= 50 000 rows also runs its pilot chain in a second thread (same samples)")
-    ex.add_argument("--backend", default="local", choices=("local", "ray"),
-                    help="where the runs go: local processes (default) or Ray tasks (pip install 'psp[ray]')")
-    ex.add_argument("--address", default=None,
-                    help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default WS/fit)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
+    fm.add_argument(
+        "--recommender-seeds",
+        type=int,
+        default=None,
+        help=f"models in the recommender ensemble (0 skips it; default {RECOMMENDER_SEEDS}; 0 at leaderboard scale)",
+    )
+
+
+def _executor_flags(ex) -> None:
+    ex.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="FM runs at once, one process each with one torch thread (default 1: this process); "
+        "with --backend ray and no --address, the CPUs of the local Ray instance. A Bayesian "
+        "FM on >= 50 000 rows also runs its pilot chain in a second thread (same samples)",
+    )
+    ex.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="where the runs go: local processes (default) or Ray tasks (pip install 'psp[ray]')",
+    )
+    ex.add_argument(
+        "--address", default=None, help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto)"
+    )
 
 
 def run(args) -> int:
@@ -161,8 +240,10 @@ def run(args) -> int:
 def _p_words(info: dict) -> str:
     """What P's fitted rows are, in words."""
     if info.get("plan") == "paper":
-        return (f"the paper's plan: {info['rows']} rows of {len(info['players'])} expert reference players "
-                f"({', '.join(info['players'])}) on the maps of N ∪ R, tracked from their K rollouts")
+        return (
+            f"the paper's plan: {info['rows']} rows of {len(info['players'])} expert reference players "
+            f"({', '.join(info['players'])}) on the maps of N ∪ R, tracked from their K rollouts"
+        )
     return f"{info['rows']} rows of the grid pairs' own players"
 
 
@@ -174,10 +255,14 @@ def _print_summary(result: FitResult) -> None:
     print(f"{'model':<14} {'mse':>9} {'± se':>9} {'r':>7}{extra} {'n':>6} {'fit s':>7}")
     for name, m in metrics["configs"].items():
         w = f" {fmt(within.get(name, {}).get('within_map_r'), '.3f'):>8}" if within else ""
-        print(f"{name:<14} {fmt(m['mse'], '.5f'):>9} {fmt(m['mse_se'], '.5f'):>9} {fmt(m['r'], '.3f'):>7}{w} "
-              f"{m['n']:>6} {fmt(m['fit_seconds'], '.2f'):>7}")
+        print(
+            f"{name:<14} {fmt(m['mse'], '.5f'):>9} {fmt(m['mse_se'], '.5f'):>9} {fmt(m['r'], '.3f'):>7}{w} "
+            f"{m['n']:>6} {fmt(m['fit_seconds'], '.2f'):>7}"
+        )
     for level, models in metrics.get("by_difficulty", {}).items():
-        print(f"  {level}: " + ", ".join(f"{n} {fmt(m['mse'], '.4f')} (r {fmt(m['within_map_r'], '.2f')})"
-                                           for n, m in models.items()))
+        print(
+            f"  {level}: "
+            + ", ".join(f"{n} {fmt(m['mse'], '.4f')} (r {fmt(m['within_map_r'], '.2f')})" for n, m in models.items())
+        )
     out = result.out
     print(f"wrote {out / 'metrics.json'}, {out / 'predictions.csv'}", file=sys.stderr)

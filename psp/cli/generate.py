@@ -1,4 +1,10 @@
-"""``psp generate``: synthetic scores for the grid — Robo-Saber rollouts (K) or the world's oracle."""
+"""``psp generate``: synthetic scores for the grid — Robo-Saber rollouts (K), physics-tracked plays (P) or the
+world's oracle.
+
+Thin: parses the flags into a :class:`psp.generate.GenerateRequest`, makes the one library call
+:func:`psp.generate.generate` (the registered source the request names plans, runs and writes its rows) and
+prints its result.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,7 @@ from pathlib import Path
 
 from generator.errors import TableError
 from psp.generate import GenerateRequest, generate
-from psp.physics_generate import PhysicsRequest, generate_p
+from psp.sources.registry import generated
 from psp.workspace import Workspace
 
 EPILOG = """examples:
@@ -49,8 +55,9 @@ Jobs run in shards under WS/synthetic/K.runs/<plan>/: a killed run continues whe
 with the same arguments, and loses no finished row. Finished rows are merged into WS/synthetic/K.csv
 (player_id,map_id,score,source,n_ref,n_traj,selection,exemplars,seed); a row of the same pair, variant and seed
 is replaced, never duplicated. Rows of another --seed stand beside them, and psp fit and psp report average a
-pair's rows: each seed adds a rollout with fresh exemplars and draws (the demo averages two). `psp fit --synthetic K` uses the n_ref 5, 32-candidate, own-exemplar rows, the
-skill-matched ones where there are any, else the best-of-32 ones (psp fit --selection chooses).
+pair's rows: each seed adds a rollout with fresh exemplars and draws (the demo averages two). `psp fit --synthetic K`
+uses the n_ref 5, 32-candidate, own-exemplar rows, the skill-matched ones where there are any, else the best-of-32
+ones (psp fit --selection chooses).
 P: WS/synthetic/P.runs/<plan>/ shards (one process each, kept on rerun) → P.csv, the latest plan's rows.
 The oracle's shards go to WS/synthetic/oracle.runs/<plan>/ (resumed the same way); its rows are the same
 whatever --backend and --workers.
@@ -68,121 +75,198 @@ def _ints(text: str, flag: str) -> tuple[int, ...]:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("generate", help="synthetic scores for the grid: Robo-Saber rollouts (K) or the oracle",
-                              description="Roll out the trained player model for every pair of the grid (held-out "
-                                          "players x held-out maps) and score the motion with TorchSaber.",
-                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "generate",
+        help="synthetic scores for the grid: Robo-Saber rollouts (K), physics-tracked plays (P) or the oracle",
+        description="Roll out the trained player model for every pair of the grid (held-out "
+        "players x held-out maps) and score the motion with TorchSaber.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--workspace", type=Path, required=True, help="workspace with a world, a split and a trained model")
-    p.add_argument("--synthetic", default="K", choices=("K", "P", "oracle"),
-                   help="K: Robo-Saber rollouts; P: physics-tracked plays (MuJoCo body, rescored); oracle: the "
-                        "world's own motion model (diagnostic). Default K")
-    p.add_argument("--from", dest="origin", default=None, choices=("human", "K"),
-                   help="P only: whose motion the body tracks: the K rollouts' trajectories kept in "
-                        "WS/synthetic/K.runs (default when WS has K rows; --physics paper: the expert panel's, "
-                        "from --synthetic K --experts 3) or the world's plays (human; a diagnostic with "
-                        "--physics paper)")
-    p.add_argument("--physics", default="paper", choices=("paper", "pairs"),
-                   help="P only: paper = 3 seeded expert reference players on every grid map (default; --from "
-                        "K: the panel K.json records); pairs = every grid pair by its own player")
-    p.add_argument("--workers", type=int, default=None,
-                   help="shards run at once, one process each (default: 1 for K and oracle, 2 for P); with "
-                        "--backend ray and no --address, the CPUs of the local Ray instance")
-    p.add_argument("--backend", default="local", choices=("local", "ray"),
-                   help="where shards run (K, P and oracle): local processes (default) or Ray "
-                        "(pip install 'psp[ray]')")
-    p.add_argument("--address", default=None,
-                   help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
-                        "without it a local Ray instance is started")
-    p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
-    p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
-    p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
-    p.add_argument("--selection", default="skill",
-                   help="which candidate each chunk keeps, comma-separated: skill = the one at the player's skill "
-                        "quantile among the candidates ordered by TorchSaber reward (the quantile: the exemplar "
-                        "plays' mean percentile on their maps; default, the FM's rows), best = the highest "
-                        "reward (the paper's rule)")
-    p.add_argument("--argmax", action="store_true", help="also roll out the argmax variant (no sampling)")
-    p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
-    p.add_argument("--shard-size", type=int, default=48,
-                   help="jobs per shard, stepped together (default 48); oracle: at least this many pairs, in "
-                        "whole batches of one map")
-    p.add_argument("--no-trajectories", dest="trajectories", action="store_false",
-                   help="do not keep the chosen keyframes in the shards (scores only)")
-    p.add_argument("--preset", choices=("micro", "cpu", "paper"), default=None,
-                   help="refuse a checkpoint of another preset")
-    p.add_argument("--max-jobs", type=int, default=None, help="stop after this many jobs (resume later)")
-    p.add_argument("--agents-per-map", type=int, default=0, metavar="A",
-                   help="also play a fixed panel of A population agents (main players, one per skill stratum, "
-                        "drawn for --seed) on every grid map; rows flagged exemplars=agent (default 0)")
-    p.add_argument("--experts", type=int, default=0, metavar="E",
-                   help="K only: also roll out E expert reference players (top 5 %% of main players by mean "
-                        "score, drawn for --seed; the paper's P plan uses 3) on every grid map, for --synthetic P "
-                        "--from K; rows flagged exemplars=expert (default 0)")
-    p.add_argument("--generator", type=Path, default=None, metavar="DONOR_WS",
-                   help="K only: use the player model and agent panel of another workspace (a world) on this "
-                        "workspace's maps — for a leaderboard without motion; needs --agents-per-map; recorded in "
-                        "the manifest (default: the recorded donor, else this workspace's own model)")
+    p.add_argument(
+        "--synthetic",
+        default="K",
+        choices=generated(),
+        help="K: Robo-Saber rollouts; P: physics-tracked plays (MuJoCo body, rescored); oracle: the "
+        "world's own motion model (diagnostic). Default K",
+    )
+    _physics_flags(p)
+    _executor_flags(p)
+    _rollout_flags(p)
+    _panel_flags(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
+def _physics_flags(p) -> None:
+    p.add_argument(
+        "--from",
+        dest="origin",
+        default=None,
+        choices=("human", "K"),
+        help="P only: whose motion the body tracks: the K rollouts' trajectories kept in "
+        "WS/synthetic/K.runs (default when WS has K rows; --physics paper: the expert panel's, "
+        "from --synthetic K --experts 3) or the world's plays (human; a diagnostic with "
+        "--physics paper)",
+    )
+    p.add_argument(
+        "--physics",
+        default="paper",
+        choices=("paper", "pairs"),
+        help="P only: paper = 3 seeded expert reference players on every grid map (default; --from "
+        "K: the panel K.json records); pairs = every grid pair by its own player",
+    )
+
+
+def _executor_flags(p) -> None:
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="shards run at once, one process each (default: 1 for K and oracle, 2 for P); with "
+        "--backend ray and no --address, the CPUs of the local Ray instance",
+    )
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="where shards run (K, P and oracle): local processes (default) or Ray (pip install 'psp[ray]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: a running Ray cluster (host:port, ray://host:port or auto); "
+        "without it a local Ray instance is started",
+    )
+    p.add_argument(
+        "--shard-size",
+        type=int,
+        default=48,
+        help="jobs per shard, stepped together (default 48); oracle: at least this many pairs, in "
+        "whole batches of one map",
+    )
+    p.add_argument("--max-jobs", type=int, default=None, help="stop after this many jobs (resume later)")
+
+
+def _rollout_flags(p) -> None:
+    p.add_argument("--grid", default="N,R", help="which pairs: N (test), R (train) or N,R (default)")
+    p.add_argument("--n-ref", default="5", help="exemplar counts, comma-separated (default 5)")
+    p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
+    p.add_argument(
+        "--selection",
+        default="skill",
+        help="which candidate each chunk keeps, comma-separated: skill = the one at the player's skill "
+        "quantile among the candidates ordered by TorchSaber reward (the quantile: the exemplar "
+        "plays' mean percentile on their maps; default, the FM's rows), best = the highest "
+        "reward (the paper's rule)",
+    )
+    p.add_argument("--argmax", action="store_true", help="also roll out the argmax variant (no sampling)")
+    p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    p.add_argument(
+        "--no-trajectories",
+        dest="trajectories",
+        action="store_false",
+        help="do not keep the chosen keyframes in the shards (scores only)",
+    )
+    p.add_argument(
+        "--preset", choices=("micro", "cpu", "paper"), default=None, help="refuse a checkpoint of another preset"
+    )
+
+
+def _panel_flags(p) -> None:
+    p.add_argument(
+        "--agents-per-map",
+        type=int,
+        default=0,
+        metavar="A",
+        help="also play a fixed panel of A population agents (main players, one per skill stratum, "
+        "drawn for --seed) on every grid map; rows flagged exemplars=agent (default 0)",
+    )
+    p.add_argument(
+        "--experts",
+        type=int,
+        default=0,
+        metavar="E",
+        help="K only: also roll out E expert reference players (top 5 %% of main players by mean "
+        "score, drawn for --seed; the paper's P plan uses 3) on every grid map, for --synthetic P "
+        "--from K; rows flagged exemplars=expert (default 0)",
+    )
+    p.add_argument(
+        "--generator",
+        type=Path,
+        default=None,
+        metavar="DONOR_WS",
+        help="K only: use the player model and agent panel of another workspace (a world) on this "
+        "workspace's maps — for a leaderboard without motion; needs --agents-per-map; recorded in "
+        "the manifest (default: the recorded donor, else this workspace's own model)",
+    )
+
+
+def request(args) -> GenerateRequest:
+    """The request of the parsed flags."""
+    return GenerateRequest(
+        source=args.synthetic,
+        grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
+        n_ref=_ints(args.n_ref, "--n-ref"),
+        n_traj=_ints(args.n_traj, "--n-traj"),
+        selection=tuple(x.strip() for x in args.selection.split(",") if x.strip()),
+        argmax=args.argmax,
+        elite=args.elite,
+        seed=args.seed,
+        device=args.device,
+        shard_size=args.shard_size,
+        trajectories=args.trajectories,
+        preset=args.preset,
+        max_jobs=args.max_jobs,
+        agents_per_map=args.agents_per_map,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        experts=args.experts,
+        generator=None if args.generator is None else str(args.generator),
+        origin=args.origin,
+        physics=args.physics,
+    )
+
+
 def run(args) -> int:
-    if args.shard_size < 1:
-        raise TableError(f"expected --shard-size >= 1, got {args.shard_size}", field="--shard-size")
-    if args.workers is not None and args.workers < 1:
-        raise TableError(f"expected --workers >= 1, got {args.workers}", field="--workers")
-    if args.synthetic == "P":
-        return _run_p(args)
-    req = GenerateRequest(source=args.synthetic, grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
-                          n_ref=_ints(args.n_ref, "--n-ref"), n_traj=_ints(args.n_traj, "--n-traj"),
-                          selection=tuple(x.strip() for x in args.selection.split(",") if x.strip()),
-                          argmax=args.argmax, elite=args.elite, seed=args.seed, device=args.device,
-                          shard_size=args.shard_size, trajectories=args.trajectories, preset=args.preset,
-                          max_jobs=args.max_jobs, agents_per_map=args.agents_per_map, backend=args.backend,
-                          workers=args.workers or 1, address=args.address, experts=args.experts,
-                          generator=None if args.generator is None else str(args.generator))
-    res = generate(Workspace.at(args.workspace), req, progress=not args.quiet)
+    """The command: one request, one library call, its result printed."""
+    res = generate(Workspace.at(args.workspace), request(args), progress=not args.quiet)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
-        print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
-        if res.get("donor"):
-            print(f"  player model of {res['donor']['workspace']} (checkpoint {res['donor']['checkpoint']}): "
-                  f"{res['agents']} agents on {res['maps']} maps"
-                  + ("" if res.get("linked") else " (no manifest here: the link was not recorded)"))
-        if res.get("already_made"):
-            print(f"  ({res['already_made']} jobs of the plan were already in K.csv, made by this model)")
-        if res.get("remade"):
-            print("  (the checkpoint changed: rows of the earlier model were dropped)")
-        for s in res["summary"]:
-            label = ", ".join(f"{k} {s[k]}" for k in ("exemplars", "selection", "n_traj", "n_ref") if k in s)
-            print(f"  {label + ': ' if label else ''}{s['count']} rows, mean score {s['mean']:.3f}")
+        _print_result(res)
     print(f"wrote {res['output']}", file=sys.stderr)
     return 0
 
 
-def _run_p(args) -> int:
-    if args.generator is not None:
-        raise TableError("--generator belongs to --synthetic K: P tracks this workspace's own K rollouts",
-                         field="--generator")
-    if args.experts:
-        raise TableError("--experts belongs to --synthetic K: P tracks the panel K.json records (--from K) or 3 "
-                         "experts (--from human)", field="--experts",
-                         hint="psp generate --synthetic K --experts 3, then --synthetic P --from K")
-
-    req = PhysicsRequest(origin=args.origin, mode=args.physics, seed=args.seed, shard_size=args.shard_size,
-                         grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()), workers=args.workers or 2,
-                         max_jobs=args.max_jobs, n_ref=_ints(args.n_ref, "--n-ref")[0], backend=args.backend,
-                         address=args.address)
-    res = generate_p(Workspace.at(args.workspace), req, progress=not args.quiet)
-    if args.json:
-        print(json.dumps(res, indent=2))
-    else:
-        s = res["summary"][0]
-        print(f"P: {res['jobs']} jobs ({res['shards_run']} shards run now) in {res['seconds']} s; {res['output']} "
-              f"holds {res['rows']} rows, mean score {s['mean']:.3f}, mean hand error {s['hand_cm']:.1f} cm")
-    print(f"wrote {res['output']}", file=sys.stderr)
-    return 0
+def _print_result(res: dict) -> None:
+    """A result in words: jobs, time and rows; a donor's model; rows kept or dropped; the summary per variant
+    (a tracked table's: its mean score and hand error)."""
+    summary = res["summary"]
+    if summary and "hand_cm" in summary[0]:
+        s = summary[0]
+        print(
+            f"{res['source']}: {res['jobs']} jobs ({res['shards_run']} shards run now) in {res['seconds']} s; "
+            f"{res['output']} holds {res['rows']} rows, mean score {s['mean']:.3f}, mean hand error "
+            f"{s['hand_cm']:.1f} cm"
+        )
+        return
+    print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
+    if res.get("donor"):
+        print(
+            f"  player model of {res['donor']['workspace']} (checkpoint {res['donor']['checkpoint']}): "
+            f"{res['agents']} agents on {res['maps']} maps"
+            + ("" if res.get("linked") else " (no manifest here: the link was not recorded)")
+        )
+    if res.get("already_made"):
+        print(f"  ({res['already_made']} jobs of the plan were already in K.csv, made by this model)")
+    if res.get("remade"):
+        print("  (the checkpoint changed: rows of the earlier model were dropped)")
+    for s in summary:
+        label = ", ".join(f"{k} {s[k]}" for k in ("exemplars", "selection", "n_traj", "n_ref") if k in s)
+        print(f"  {label + ': ' if label else ''}{s['count']} rows, mean score {s['mean']:.3f}")

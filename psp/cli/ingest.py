@@ -47,21 +47,47 @@ at all.
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("ingest", help="a workspace from your own replays and maps",
-                              description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "ingest",
+        help="a workspace from your own replays and maps",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--replays", nargs="+", type=Path, metavar="DIR",
-                     help="folders (searched recursively for .bsor/.xror) or replay files")
-    src.add_argument("--scores", type=Path, metavar="FILE.csv",
-                     help="a leaderboard's score table (player_id,map_id,score|accuracy|base_score[,difficulty])")
-    p.add_argument("--notes", type=Path, metavar="FILE.csv", default=None,
-                   help="with --scores: per-note outcomes map_id,player_id,t,good")
-    p.add_argument("--maps", nargs="+", type=Path, default=[], metavar="DIR",
-                   help="map folders, folders of map folders (e.g. CustomLevels), or BeatSaver .zip files")
+    src.add_argument(
+        "--replays",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="folders (searched recursively for .bsor/.xror) or replay files",
+    )
+    src.add_argument(
+        "--scores",
+        type=Path,
+        metavar="FILE.csv",
+        help="a leaderboard's score table (player_id,map_id,score|accuracy|base_score[,difficulty])",
+    )
+    p.add_argument(
+        "--notes",
+        type=Path,
+        metavar="FILE.csv",
+        default=None,
+        help="with --scores: per-note outcomes map_id,player_id,t,good",
+    )
+    p.add_argument(
+        "--maps",
+        nargs="+",
+        type=Path,
+        default=[],
+        metavar="DIR",
+        help="map folders, folders of map folders (e.g. CustomLevels), or BeatSaver .zip files",
+    )
     p.add_argument("--out", required=True, type=Path, help="the workspace to create or add to")
     p.add_argument("--workers", type=int, default=1, help="processes scoring replays (default 1)")
-    p.add_argument("--device", choices=("cpu", "cuda"), default=None,
-                   help="TorchSaber's device (default: cuda when available)")
+    p.add_argument(
+        "--device", choices=("cpu", "cuda"), default=None, help="TorchSaber's device (default: cuda when available)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -71,33 +97,49 @@ def _table(result) -> str:
     head = ("status", "kind", "file", "player", "map_id", "TorchSaber", "recorded", "reason")
     lines = [head]
     for r in result.rows:
-        lines.append((r.status, r.kind, r.file, r.player_id, r.map_id,
-                      "" if r.score is None else f"{r.score:.4f}",
-                      "" if r.recorded_score is None else f"{r.recorded_score:,}", r.reason))
+        lines.append(
+            (
+                r.status,
+                r.kind,
+                r.file,
+                r.player_id,
+                r.map_id,
+                "" if r.score is None else f"{r.score:.4f}",
+                "" if r.recorded_score is None else f"{r.recorded_score:,}",
+                r.reason,
+            )
+        )
     w = [max(len(str(x[i])) for x in lines) for i in range(len(head) - 1)]
     out = ["  ".join(f"{str(x[i]):<{w[i]}}" for i in range(len(head) - 1)) + "  " + str(x[-1]) for x in lines]
-    out.append(f"\n{result.n_ingested} ingested, {result.n_present} already in the workspace, "
-               f"{result.n_skipped} skipped → {result.workspace}")
+    out.append(
+        f"\n{result.n_ingested} ingested, {result.n_present} already in the workspace, "
+        f"{result.n_skipped} skipped → {result.workspace}"
+    )
     return "\n".join(s.rstrip() for s in out)
 
 
-LIST_MAX = 10   # map names printed per list in the summary (a 200-map leaderboard would flood the terminal)
+LIST_MAX = 10  # map names printed per list in the summary (a 200-map leaderboard would flood the terminal)
 
 
 def _summary_text(res) -> str:
     """The leaderboard summary a user must read: counts, the score column's reading, skips by reason."""
     s = res.summary
     pp = s["plays_per_player"]
-    lines = [f"{s['plays']} plays by {s['players']} players on {s['maps']} maps → {res.workspace}",
-             f"plays per player: min {pp['min']}, median {pp['median']:g}, max {pp['max']}",
-             f"score column: {s['score_scale']}"]
+    lines = [
+        f"{s['plays']} plays by {s['players']} players on {s['maps']} maps → {res.workspace}",
+        f"plays per player: min {pp['min']}, median {pp['median']:g}, max {pp['max']}",
+        f"score column: {s['score_scale']}",
+    ]
     if len(s["score_columns_present"]) > 1:
         lines.append(f"  (also present, not used: {', '.join(s['score_columns_present'][1:])})")
     nws = s["maps_without_scores"]
-    kept = nws["kept"][:LIST_MAX] + ([f"… {len(nws['kept']) - LIST_MAX} more (--json lists all)"]
-                                     if len(nws["kept"]) > LIST_MAX else [])
-    lines.append(f"maps without scores: {nws['count']}" + (f" ({len(nws['kept'])} kept to predict: "
-                                                            f"{', '.join(kept)})" if kept else ""))
+    kept = nws["kept"][:LIST_MAX] + (
+        [f"… {len(nws['kept']) - LIST_MAX} more (--json lists all)"] if len(nws["kept"]) > LIST_MAX else []
+    )
+    lines.append(
+        f"maps without scores: {nws['count']}"
+        + (f" ({len(nws['kept'])} kept to predict: {', '.join(kept)})" if kept else "")
+    )
     lines += [f"  not kept: {m}" for m in nws["not_kept"][:LIST_MAX]]
     for table in ("scores", "notes"):
         for reason, n in s["skipped_rows"][table].items():
@@ -111,8 +153,9 @@ def _summary_text(res) -> str:
 
 
 def _run_scores(args) -> int:
-    res = ingest_leaderboard(LeaderboardRequest(scores=args.scores, maps=list(args.maps), out=args.out,
-                                                notes=args.notes))
+    res = ingest_leaderboard(
+        LeaderboardRequest(scores=args.scores, maps=list(args.maps), out=args.out, notes=args.notes)
+    )
     if args.json:
         json.dump(res.to_dict(), sys.stdout)
         sys.stdout.write("\n")
@@ -125,16 +168,19 @@ def run(args) -> int:
     if args.scores is not None:
         return _run_scores(args)
     if args.notes is not None:
-        raise ReplayError("--notes goes with --scores (a leaderboard); replays carry their own per-note outcomes",
-                          field="--notes")
+        raise ReplayError(
+            "--notes goes with --scores (a leaderboard); replays carry their own per-note outcomes", field="--notes"
+        )
     if args.workers < 1:
         raise ReplayError("must be ≥ 1", field="--workers")
     if args.device == "cuda":
         import torch
+
         if not torch.cuda.is_available():
             raise SimulationError("CUDA was requested but is not available", field="--device", hint="use --device cpu")
-    req = IngestRequest(replays=list(args.replays), maps=list(args.maps), out=args.out, workers=args.workers,
-                        device=args.device)
+    req = IngestRequest(
+        replays=list(args.replays), maps=list(args.maps), out=args.out, workers=args.workers, device=args.device
+    )
     result = ingest(req, progress=not (args.no_progress or args.json))
     if args.json:
         json.dump(result.to_dict(), sys.stdout)
@@ -142,6 +188,9 @@ def run(args) -> int:
     else:
         print(_table(result))
     if not result.any_plays:
-        raise ReplayError("no replay was ingested (see the reasons above)", file=args.out,
-                          hint="give the maps of your replays with --maps (folders or BeatSaver zips)")
+        raise ReplayError(
+            "no replay was ingested (see the reasons above)",
+            file=args.out,
+            hint="give the maps of your replays with --maps (folders or BeatSaver zips)",
+        )
     return 0

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from generator.errors import TableError
+from generator.rollout.selection import selection_words
 from psp.playtest import playtest, playtest_summary
 from psp.workspace import Workspace
 from reports.viewer.playtest import write_playtest_viewer
@@ -22,11 +23,12 @@ EPILOG = """examples:
   psp playtest --workspace WS --map my-map/ --generator WORLD   another workspace's model and panel
 
 The agents are the workspace's population panel (psp.agents: one main player per skill stratum, drawn for
---seed), played by the workspace's player model (5 exemplars, best of 32 candidates per chunk) and scored by
-TorchSaber. The report (WS/report/playtest-<map>.html and .pdf unless --out) shows the score distribution per
-skill band (quarters of the population by mean score), failures (misses and bad cuts) per second per band over
-the note density, failures per grid cell and cut direction, bombs and walls hit, and where the map sits among
-the workspace's maps of its difficulty.
+--seed), played by the workspace's player model (5 exemplars, 32 candidates per chunk, each chunk keeping the
+candidate K.csv's prediction rows keep: skill-matched where it has such rows, else the best; the output names
+it) and scored by TorchSaber. The report (WS/report/playtest-<map>.html and .pdf unless --out) shows the score
+distribution per skill band (quarters of the population by mean score), failures (misses and bad cuts) per
+second per band over the note density, failures per grid cell and cut direction, bombs and walls hit, and where
+the map sits among the workspace's maps of its difficulty.
 
 --observed FILE.csv: per-note outcomes (map_id,player_id,t,good; t the note's song time in seconds, good 1 for a
 good cut, 0 for a miss or bad cut; the rows of this map: map_id = the folder's name, or the file's only map) are
@@ -37,29 +39,50 @@ and per skill band.
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("playtest", help="a designer's report: simulated players of every skill on one map",
-                              description="Play a panel of simulated players spanning the population's skill on "
-                                          "one map and write a report for its designer.", epilog=EPILOG,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "playtest",
+        help="a designer's report: simulated players of every skill on one map",
+        description="Play a panel of simulated players spanning the population's skill on "
+        "one map and write a report for its designer.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--workspace", type=Path, required=True, help="workspace with a trained player model")
     p.add_argument("--map", type=Path, required=True, help="map folder or BeatSaver zip")
     p.add_argument("--difficulty", default=None, help="difficulty (default: the hardest Standard one)")
     p.add_argument("--agents", type=int, default=32, help="agents in the panel (default 32)")
     p.add_argument("--seed", type=int, default=0, help="panel and rollout seed (default 0)")
-    p.add_argument("--n-traj", type=int, default=None, metavar="N",
-                   help="candidates per chunk (default 32; the model's decode, most of the time, scales with it)")
+    p.add_argument(
+        "--n-traj",
+        type=int,
+        default=None,
+        metavar="N",
+        help="candidates per chunk (default 32; the model's decode, most of the time, scales with it)",
+    )
     p.add_argument("--out", type=Path, default=None, help="output file or folder (default WS/report/)")
     p.add_argument("--format", default="html,pdf", help="comma list of html,pdf (default both)")
-    p.add_argument("--observed", type=Path, default=None, metavar="FILE.csv",
-                   help="per-note outcomes map_id,player_id,t,good to score the panel's failures against "
-                        "(observed_auroc)")
-    p.add_argument("--generator", type=Path, default=None, metavar="DONOR_WS",
-                   help="play another workspace's player model and agent panel (default: the donor psp generate "
-                        "--generator recorded, else WS's own model)")
+    p.add_argument(
+        "--observed",
+        type=Path,
+        default=None,
+        metavar="FILE.csv",
+        help="per-note outcomes map_id,player_id,t,good to score the panel's failures against (observed_auroc)",
+    )
+    p.add_argument(
+        "--generator",
+        type=Path,
+        default=None,
+        metavar="DONOR_WS",
+        help="play another workspace's player model and agent panel (default: the donor psp generate "
+        "--generator recorded, else WS's own model)",
+    )
     p.add_argument("--json", action="store_true", help="print the panel's numbers (and observed_auroc) as JSON")
-    p.add_argument("--viewer", action="store_true",
-                   help="also write <report>-viewer.html: the weakest, middle and strongest agents' plays in the "
-                        "offline 3D viewer (psp view), linked from the failures figure")
+    p.add_argument(
+        "--viewer",
+        action="store_true",
+        help="also write <report>-viewer.html: the weakest, middle and strongest agents' plays in the "
+        "offline 3D viewer (psp view), linked from the failures figure",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -73,7 +96,7 @@ def run(args) -> int:
 
     formats = parse_formats(args.format)
     ws = Workspace.at(args.workspace)
-    bars = []   # made at the first rollout, after the map and the panel were read
+    bars = []  # made at the first rollout, after the map and the panel were read
 
     def tick(done, total):
         if not bars:
@@ -82,13 +105,22 @@ def run(args) -> int:
 
     if args.n_traj is not None and args.n_traj < 1:
         raise TableError(f"expected --n-traj >= 1, got {args.n_traj}", field="--n-traj")
-    data = playtest(ws, args.map, args.difficulty, args.agents, args.seed, progress=tick, generator=args.generator,
-                    observed=args.observed, n_traj=args.n_traj)
+    data = playtest(
+        ws,
+        args.map,
+        args.difficulty,
+        args.agents,
+        args.seed,
+        progress=tick,
+        generator=args.generator,
+        observed=args.observed,
+        n_traj=args.n_traj,
+    )
     for b in bars:
         b.close()
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in data.map_id)
     where = output_paths(ws.report_dir, formats, args.out, stem=f"playtest-{safe}")
-    if args.viewer:   # written first: the report links to it (reports.viewer.playtest)
+    if args.viewer:  # written first: the report links to it (reports.viewer.playtest)
         viewer = write_playtest_viewer(data, where)
         data.viewer = viewer.name
         print(f"wrote {viewer}", file=sys.stderr)
@@ -96,14 +128,17 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({**playtest_summary(data), "outputs": {f: str(p) for f, p in paths.items()}}, indent=2))
     else:
-        print(f"{data.title}: {len(data.panel)} agents, mean score {data.panel['score'].mean():.3f} "
-              f"({data.seconds:.0f} s)")
+        print(
+            f"{data.title}: {len(data.panel)} agents ({selection_words(data.selection, data.n_traj)} candidates a "
+            f"chunk), mean score {data.panel['score'].mean():.3f} ({data.seconds:.0f} s)"
+        )
         if data.observed:
             a = data.observed["observed_auroc"]
-            print(f"observed: {data.observed['matched']} of {data.observed['rows']} rows matched to notes, "
-                  f"{data.observed['failures']} failures; per-note AUROC "
-                  f"{'n/a (one class only)' if a is None else f'{a:.3f}'}")
+            print(
+                f"observed: {data.observed['matched']} of {data.observed['rows']} rows matched to notes, "
+                f"{data.observed['failures']} failures; per-note AUROC "
+                f"{'n/a (one class only)' if a is None else f'{a:.3f}'}"
+            )
     for f, path in paths.items():
         print(f"wrote {path}", file=sys.stderr)
     return 0
-

@@ -31,19 +31,33 @@ def qualitative_viewer(inp: ReportInputs, where: dict[str, Path], write: bool) -
     page = viewer_path(where)
     if write:
         if not inp.traces:
-            raise WorkspaceError("no traces to show in the viewer", file=traces_path(ws),
-                                 hint="psp report --workspace WS --traces (needs K runs with trajectories)")
+            raise WorkspaceError(
+                "no traces to show in the viewer",
+                file=traces_path(ws),
+                hint="psp report --workspace WS --traces (needs K runs with trajectories)",
+            )
         written = write_qualitative_viewer(inp.traces, lambda tr: traces_beatmap(ws, tr), where)
         return qualitative_links(inp.traces, page.name), written
-    fresh = (inp.traces and page.exists() and traces_path(ws).exists()
-             and page.stat().st_mtime >= traces_path(ws).stat().st_mtime)
+    fresh = (
+        inp.traces
+        and page.exists()
+        and traces_path(ws).exists()
+        and page.stat().st_mtime >= traces_path(ws).stat().st_mtime
+    )
     return (qualitative_links(inp.traces, page.name) if fresh else None), None
 
 
-def write_workspace_report(workspace: str | Path, run_dir: str | Path | None = None, formats=FORMATS,
-                           out: str | Path | None = None, n_boot: int = 500, seed: int = 0,
-                           band: tuple[float, float] | None = None, viewer: bool = False,
-                           now: _dt.datetime | None = None) -> dict[str, Path]:
+def write_workspace_report(
+    workspace: str | Path,
+    run_dir: str | Path | None = None,
+    formats=FORMATS,
+    out: str | Path | None = None,
+    n_boot: int = 500,
+    seed: int = 0,
+    band: tuple[float, float] | None = None,
+    viewer: bool = False,
+    now: _dt.datetime | None = None,
+) -> dict[str, Path]:
     """``reports.build.write_report`` with the viewer page (``viewer``: write it now); returns format -> path,
     "questions" -> questions.json and, when the page was written now, "viewer" -> its path."""
     inp = load_inputs(workspace, run_dir)

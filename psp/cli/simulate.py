@@ -41,16 +41,24 @@ TorchSaber and the recorded verdict differ (and implies --explain).
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("simulate", help="score a replay on its map with TorchSaber",
-                              description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "simulate",
+        help="score a replay on its map with TorchSaber",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--map", required=True, type=Path, help="map folder (Info.dat + difficulty files)")
     p.add_argument("--replay", required=True, type=Path, help="BSOR or XROR replay of that map")
     p.add_argument("--difficulty", default=None, help="difficulty name (default: the replay's)")
     p.add_argument("--characteristic", default=None, help="characteristic (default: the replay's, else Standard)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--explain", action="store_true", help="say, for each note, why it got its verdict")
-    p.add_argument("--only-disagreements", action="store_true",
-                   help="with --explain: only the notes where TorchSaber and the game's verdict differ")
+    p.add_argument(
+        "--only-disagreements",
+        action="store_true",
+        help="with --explain: only the notes where TorchSaber and the game's verdict differ",
+    )
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available")
     p.set_defaults(func=run)
 
@@ -66,6 +74,7 @@ def _load_replay(path: Path):
 
 def _device(name: str | None):
     import torch
+
     if name == "cuda" and not torch.cuda.is_available():
         raise SimulationError("CUDA was requested but is not available", field="--device", hint="use --device cpu")
     return torch.device(name) if name else None
@@ -75,14 +84,28 @@ def result_dict(beatmap, res, recording) -> dict:
     """The JSON object ``psp simulate --json`` prints."""
     n = beatmap.notes
     notes = [
-        {"index": i, "time": round(float(n.time[i]), 6), "x": int(n.x[i]), "y": int(n.y[i]),
-         "color": int(n.color[i]), "direction": int(n.direction[i]), "outcome": OUTCOME_NAMES[int(res.outcome[i])],
-         "pre": round(float(res.pre[i]), 6), "post": round(float(res.post[i]), 6),
-         "swing": round(float(res.swing[i]), 6)}
-        for i in range(len(n))]
+        {
+            "index": i,
+            "time": round(float(n.time[i]), 6),
+            "x": int(n.x[i]),
+            "y": int(n.y[i]),
+            "color": int(n.color[i]),
+            "direction": int(n.direction[i]),
+            "outcome": OUTCOME_NAMES[int(res.outcome[i])],
+            "pre": round(float(res.pre[i]), 6),
+            "post": round(float(res.post[i]), 6),
+            "swing": round(float(res.swing[i]), 6),
+        }
+        for i in range(len(n))
+    ]
     return {
-        "score": round(float(res.score), 6), "n_notes": len(n), "n_good": res.n_good, "n_bad": res.n_bad,
-        "n_miss": res.n_miss, "bomb_hits": res.bomb_hits, "wall_hits": res.wall_hits,
+        "score": round(float(res.score), 6),
+        "n_notes": len(n),
+        "n_good": res.n_good,
+        "n_bad": res.n_bad,
+        "n_miss": res.n_miss,
+        "bomb_hits": res.bomb_hits,
+        "wall_hits": res.wall_hits,
         "game_score_estimate": int(res.game_score_estimate),
         "recorded_score": None if recording.recorded_score is None else int(recording.recorded_score),
         "notes": notes,
@@ -91,20 +114,31 @@ def result_dict(beatmap, res, recording) -> dict:
 
 def _table(d: dict, beatmap, recording, agreement: dict | None) -> str:
     rows = [
-        ("map", f"{beatmap.metadata.get('song_name', '') or Path(beatmap.source).parent.name} "
-                f"[{beatmap.characteristic} {beatmap.difficulty}]"),
+        (
+            "map",
+            f"{beatmap.metadata.get('song_name', '') or Path(beatmap.source).parent.name} "
+            f"[{beatmap.characteristic} {beatmap.difficulty}]",
+        ),
         ("replay", f"{recording.source}  ({recording.n_frames} frames, {recording.rate:.0f} Hz)"),
         ("notes", f"{d['n_notes']}: {d['n_good']} good, {d['n_bad']} bad, {d['n_miss']} miss"),
         ("bombs hit", f"{d['bomb_hits']} of {len(beatmap.bombs)}"),
         ("walls hit", f"{d['wall_hits']} of {len(beatmap.walls)}"),
         ("map score", f"{d['score']:.4f}  (mean swing share over colour notes)"),
-        ("game score", f"{d['game_score_estimate']:,} estimated"
-                       + (f"  vs {d['recorded_score']:,} recorded" if d["recorded_score"] is not None else "")),
+        (
+            "game score",
+            f"{d['game_score_estimate']:,} estimated"
+            + (f"  vs {d['recorded_score']:,} recorded" if d["recorded_score"] is not None else ""),
+        ),
     ]
     if agreement:
-        rows.append(("vs the game", f"good-cut agreement {agreement['good_agreement']:.1%} over "
-                                    f"{agreement['n']} notes; failures {agreement['failures_recorded']} recorded, "
-                                    f"{agreement['failures_predicted']} simulated"))
+        rows.append(
+            (
+                "vs the game",
+                f"good-cut agreement {agreement['good_agreement']:.1%} over "
+                f"{agreement['n']} notes; failures {agreement['failures_recorded']} recorded, "
+                f"{agreement['failures_predicted']} simulated",
+            )
+        )
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
@@ -127,26 +161,32 @@ def explain_records(df) -> list[dict]:
         if isinstance(v, (np.integer, np.bool_)):
             return v.item()
         return v
+
     return [{k: clean(v) for k, v in row.items()} for row in df.astype(object).to_dict("records")]
 
 
 def explain_lines(df) -> list[str]:
     """One readable line per explained note (a header first)."""
-    head = (f"{'note':>5} {'time':>8}  {'colour/lane,layer/dir':<22} {'sim':<4} {'game':<4} {'agree':<5} "
-            f"{'saber':<5} {'box':<8} {'angle/tol':>9} {'m/s':>5} {'nearest':>12} {'gap':>5} "
-            f"{'pre':>4} {'post':>4} {'acc':>3}  reason")
+    head = (
+        f"{'note':>5} {'time':>8}  {'colour/lane,layer/dir':<22} {'sim':<4} {'game':<4} {'agree':<5} "
+        f"{'saber':<5} {'box':<8} {'angle/tol':>9} {'m/s':>5} {'nearest':>12} {'gap':>5} "
+        f"{'pre':>4} {'post':>4} {'acc':>3}  reason"
+    )
     return [head] + [_line(r) for r in df.itertuples(index=False)]
 
 
 def _line(r) -> str:
     import pandas as pd
+
     tol = "any" if np.isnan(r.tolerance) else f"{r.tolerance:.0f}"
     agree = "-" if r.agree is pd.NA else ("yes" if r.agree else "NO")
-    rating = (f"{r.pre:4.2f} {r.post:4.2f} {r.acc:>3}" if r.verdict == "good" else f"{'-':>4} {'-':>4} {'-':>3}")
+    rating = f"{r.pre:4.2f} {r.post:4.2f} {r.acc:>3}" if r.verdict == "good" else f"{'-':>4} {'-':>4} {'-':>3}"
     note = f"{r.color} {r.lane},{r.layer} {r.direction}"
-    return (f"{r.index:>5} {r.time:8.3f}  {note:<22} {r.verdict:<4} {r.recorded or '-':<4} {agree:<5} "
-            f"{r.saber or '-':<5} {r.box:<8} {f'{r.angle:.0f}/{tol}':>9} {r.speed:5.1f} "
-            f"{f'{r.closest:.2f} {r.closest_saber}':>12} {r.box_gap:5.2f} {rating}  {r.reason}")
+    return (
+        f"{r.index:>5} {r.time:8.3f}  {note:<22} {r.verdict:<4} {r.recorded or '-':<4} {agree:<5} "
+        f"{r.saber or '-':<5} {r.box:<8} {f'{r.angle:.0f}/{tol}':>9} {r.speed:5.1f} "
+        f"{f'{r.closest:.2f} {r.closest_saber}':>12} {r.box_gap:5.2f} {rating}  {r.reason}"
+    )
 
 
 def run(args) -> int:
@@ -161,8 +201,10 @@ def run(args) -> int:
     if args.json:
         if explained is not None:
             # the simulate contract's fields win (color/direction stay ints, pre/post 0 unless good)
-            d["notes"] = [{**d["notes"][e["index"]], **{k: v for k, v in e.items() if k not in d["notes"][0]}}
-                          for e in explain_records(explained)]
+            d["notes"] = [
+                {**d["notes"][e["index"]], **{k: v for k, v in e.items() if k not in d["notes"][0]}}
+                for e in explain_records(explained)
+            ]
         json.dump(d, sys.stdout)
         sys.stdout.write("\n")
         return 0

@@ -34,26 +34,46 @@ outputs (WS/generator/):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("train-generator", help="train the Robo-Saber player model (CCM) and validate it",
-                              description="Train the reference-conditioned player model on the workspace's plays "
-                                          "and validate it on held-out players x held-out maps.",
-                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "train-generator",
+        help="train the Robo-Saber player model (CCM) and validate it",
+        description="Train the reference-conditioned player model on the workspace's plays "
+        "and validate it on held-out players x held-out maps.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--workspace", type=Path, required=True, help="workspace with a built world")
-    p.add_argument("--preset", choices=("micro", "cpu", "paper"), default="cpu",
-                   help="model and training sizes (cpu: 2 CPU cores; paper: the released sizes, for a GPU; micro: tests)")
+    p.add_argument(
+        "--preset",
+        choices=("micro", "cpu", "paper"),
+        default="cpu",
+        help="model and training sizes (cpu: 2 CPU cores; paper: the released sizes, for a GPU; micro: tests)",
+    )
     length = p.add_mutually_exclusive_group()
-    length.add_argument("--minutes", type=float, default=None,
-                        help="wall-clock budget for the training steps (default: 20 for cpu, 600 for paper)")
+    length.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        help="wall-clock budget for the training steps (default: 20 for cpu, 600 for paper)",
+    )
     length.add_argument("--steps", type=int, default=None, help="train exactly this many steps instead")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     p.add_argument("--workers", type=int, default=2, help="processes for the one-off keyframe cache (default 2)")
     p.add_argument("--batch", type=int, default=None, help="items per step (default: the preset's)")
-    p.add_argument("--checkpoint-every", type=float, default=None, dest="checkpoint_seconds",
-                   help="seconds between checkpoints (default: the preset's, 60 for cpu)")
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=None,
+        dest="checkpoint_seconds",
+        help="seconds between checkpoints (default: the preset's, 60 for cpu)",
+    )
     p.add_argument("--restart", action="store_true", help="discard an existing checkpoint and train from scratch")
-    p.add_argument("--distributed", action="store_true",
-                   help="one rank of a data-parallel run launched by torchrun (--batch is the global batch)")
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one rank of a data-parallel run launched by torchrun (--batch is the global batch)",
+    )
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -62,12 +82,21 @@ def register(subparsers) -> None:
 def run(args) -> int:
     if args.workers < 1:
         raise ModelError(f"expected --workers >= 1, got {args.workers}", field="--workers")
-    req = TrainRequest(preset=args.preset, minutes=args.minutes, steps=args.steps, seed=args.seed,
-                       device=args.device, workers=args.workers, restart=args.restart,
-                       checkpoint_seconds=args.checkpoint_seconds, batch=args.batch, distributed=args.distributed)
+    req = TrainRequest(
+        preset=args.preset,
+        minutes=args.minutes,
+        steps=args.steps,
+        seed=args.seed,
+        device=args.device,
+        workers=args.workers,
+        restart=args.restart,
+        checkpoint_seconds=args.checkpoint_seconds,
+        batch=args.batch,
+        distributed=args.distributed,
+    )
     res = train_player_model(Workspace.at(args.workspace), req, progress=not args.quiet)
     if res["validation"].get("skipped", "").startswith("rank "):
-        return 0                               # rank 0 prints the run's summary
+        return 0  # rank 0 prints the run's summary
     if args.json:
         print(json.dumps(res, indent=2))
     else:

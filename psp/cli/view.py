@@ -31,11 +31,21 @@ bad cut, miss; pre / post / accuracy points on hover) and, where the replay reco
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("view", help="an offline 3D replay viewer (one HTML file)",
-                              description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "view",
+        help="an offline 3D replay viewer (one HTML file)",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--map", required=True, type=Path, help="map folder (Info.dat + difficulty files)")
-    p.add_argument("--replay", required=True, type=Path, action="append",
-                   help="BSOR or XROR replay of that map; give it twice to overlay a second play")
+    p.add_argument(
+        "--replay",
+        required=True,
+        type=Path,
+        action="append",
+        help="BSOR or XROR replay of that map; give it twice to overlay a second play",
+    )
     p.add_argument("--label", action="append", default=None, help="a name per replay (default: player id or file)")
     p.add_argument("--difficulty", default=None, help="difficulty name (default: the first replay's)")
     p.add_argument("--characteristic", default=None, help="characteristic (default: the replay's, else Standard)")
@@ -55,8 +65,12 @@ def _check_same_difficulty(recordings, paths, difficulty: str) -> None:
     for rec, path in zip(recordings[1:], paths[1:]):
         theirs = (rec.metadata or {}).get("difficulty")
         if theirs and str(theirs).lower() != difficulty.lower():
-            raise ReplayError(f"replay is of difficulty {theirs}, the first of {difficulty}: a viewer shows one map",
-                              file=path, field="difficulty", hint="give replays of one difficulty")
+            raise ReplayError(
+                f"replay is of difficulty {theirs}, the first of {difficulty}: a viewer shows one map",
+                file=path,
+                field="difficulty",
+                hint="give replays of one difficulty",
+            )
 
 
 def _warn_other_map(recordings, paths, map_dir: Path) -> None:
@@ -65,8 +79,11 @@ def _warn_other_map(recordings, paths, map_dir: Path) -> None:
     for rec, path in zip(recordings, paths):
         theirs = str((rec.metadata or {}).get("song_hash") or "").upper()
         if theirs and theirs != digest:
-            print(f"warning: {path}: recorded on a map with hash {theirs}, {map_dir} has {digest} "
-                  "(another map, or an edited copy): notes may not line up", file=sys.stderr)
+            print(
+                f"warning: {path}: recorded on a map with hash {theirs}, {map_dir} has {digest} "
+                "(another map, or an edited copy): notes may not line up",
+                file=sys.stderr,
+            )
 
 
 def run(args) -> int:
@@ -83,8 +100,10 @@ def run(args) -> int:
     plays = [ViewerPlay(label, rec) for label, rec in zip(_labels(args, recordings), recordings)]
     out = args.out or Path(f"{args.replay[0].stem}.html")
     path = write_viewer(out, beatmap, plays)
-    print(f"{path}  ({path.stat().st_size / 1e6:.2f} MB, {len(plays)} play{'s' if len(plays) > 1 else ''}; "
-          f"open {path.resolve().as_uri()}#autoplay)")
+    print(
+        f"{path}  ({path.stat().st_size / 1e6:.2f} MB, {len(plays)} play{'s' if len(plays) > 1 else ''}; "
+        f"open {path.resolve().as_uri()}#autoplay)"
+    )
     for p in plays:
         print(f"  {p.label}: {p.recording.source}", file=sys.stderr)
     return 0

@@ -33,22 +33,40 @@ same, file for file, as an uninterrupted one.
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "world", help="build the synthetic world (maps, players, plays, human scores)",
+        "world",
+        help="build the synthetic world (maps, players, plays, human scores)",
         description="Build a synthetic Beat Saber world: procedural maps, simulated players and their "
-                    "plays, scored by TorchSaber.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scale", default="tiny", choices=("micro", "tiny", "small", "paper"),
-                   help="world size preset (micro: a few seconds, for tests)")
+        "plays, scored by TorchSaber.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--scale",
+        default="tiny",
+        choices=("micro", "tiny", "small", "paper"),
+        help="world size preset (micro: a few seconds, for tests)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed → same files)")
     p.add_argument("--out", required=True, help="workspace folder")
-    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
-                   help=f"worker processes for the plays (default: this machine's cores, at most 8: {DEFAULT_WORKERS})")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULT_WORKERS,
+        help=f"worker processes for the plays (default: this machine's cores, at most 8: {DEFAULT_WORKERS})",
+    )
     p.add_argument("--device", default="cpu", help="TorchSaber device (cpu, cuda; with ray, one GPU per task)")
-    p.add_argument("--backend", default="local", choices=("local", "ray"),
-                   help="where the chunks run: local processes (default) or Ray tasks (same files either way)")
-    p.add_argument("--address", default=None,
-                   help="a running Ray cluster (host:port, ray://host:port or auto); without it --backend ray "
-                        "starts a local Ray instance with --workers CPUs")
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="where the chunks run: local processes (default) or Ray tasks (same files either way)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="a running Ray cluster (host:port, ray://host:port or auto); without it --backend ray "
+        "starts a local Ray instance with --workers CPUs",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -56,20 +74,34 @@ def register(subparsers) -> None:
 def run(args) -> int:
     if args.workers < 1:
         raise WorldError(f"expected --workers >= 1, got {args.workers}", field="--workers")
-    backend = Backend(args.backend, workers=args.workers, address=args.address,
-                      gpus_per_job=1.0 if args.device.startswith("cuda") else 0.0).validate()
+    backend = Backend(
+        args.backend,
+        workers=args.workers,
+        address=args.address,
+        gpus_per_job=1.0 if args.device.startswith("cuda") else 0.0,
+    ).validate()
     ws = Workspace.at(args.out)
     paths = ws.world_paths()
     import numpy
     import torch
+
     versions = {"psp": __version__, "numpy": numpy.__version__, "torch": torch.__version__.split("+")[0]}
     t0 = time.time()
-    manifest = build_world(preset(args.scale), args.seed, paths, workers=args.workers,
-                           progress=not args.quiet, device=args.device, versions=versions,
-                           backend=backend)
+    manifest = build_world(
+        preset(args.scale),
+        args.seed,
+        paths,
+        workers=args.workers,
+        progress=not args.quiet,
+        device=args.device,
+        versions=versions,
+        backend=backend,
+    )
     c = manifest.get("counts", {})
-    print(f"world {args.scale} seed {args.seed}: {c.get('maps')} maps ({c.get('songs')} songs), "
-          f"{c.get('players')} players, {c.get('plays')} plays in {time.time() - t0:.1f} s → {ws.root}",
-          file=sys.stderr)
+    print(
+        f"world {args.scale} seed {args.seed}: {c.get('maps')} maps ({c.get('songs')} songs), "
+        f"{c.get('players')} players, {c.get('plays')} plays in {time.time() - t0:.1f} s → {ws.root}",
+        file=sys.stderr,
+    )
     print(json.dumps({"manifest": str(ws.manifest), "counts": c}))
     return 0

@@ -34,8 +34,8 @@ from generator.world.scoring import score_plays
 from generator.world.store import WorldReader
 from psp.workspace import Workspace
 
-SCORE_TOLERANCE = 1e-5   # batched float32 arithmetic moves TorchSaber scores by < 1e-6 (docs/ARCHITECTURE.md)
-BATCH = 64               # plays regenerated at once, as the world builder's default batch
+SCORE_TOLERANCE = 1e-5  # batched float32 arithmetic moves TorchSaber scores by < 1e-6 (docs/ARCHITECTURE.md)
+BATCH = 64  # plays regenerated at once, as the world builder's default batch
 
 
 @dataclass(frozen=True)
@@ -57,11 +57,14 @@ def _check_out(out: Path) -> None:
 
 
 def _scores(human: pd.DataFrame, maps: pd.DataFrame, top: int | None) -> pd.DataFrame:
-    rows = human[["player_id", "map_id", "score"]].merge(maps[["map_id", "folder", "difficulty"]], on="map_id",
-                                                          how="left", validate="many_to_one")
+    rows = human[["player_id", "map_id", "score"]].merge(
+        maps[["map_id", "folder", "difficulty"]], on="map_id", how="left", validate="many_to_one"
+    )
     if rows["folder"].isna().any():
-        raise WorldError(f"human.csv names map {rows.loc[rows['folder'].isna(), 'map_id'].iloc[0]!r} that maps.csv "
-                         f"lacks", field="map_id")
+        raise WorldError(
+            f"human.csv names map {rows.loc[rows['folder'].isna(), 'map_id'].iloc[0]!r} that maps.csv lacks",
+            field="map_id",
+        )
     if top is not None:
         rows = rows.sort_values(["map_id", "score"], ascending=[True, False], kind="stable").groupby("map_id").head(top)
     return rows
@@ -72,7 +75,7 @@ class NotesContext:
     """What every per-map notes job reads (``generator.executor``: forked workers share it)."""
 
     reader: WorldReader
-    plays: dict                 # map_id → its exported plays (player_id, score[, n_good])
+    plays: dict  # map_id → its exported plays (player_id, score[, n_good])
 
 
 def notes_job(ctx: NotesContext, map_id: str) -> pd.DataFrame:
@@ -86,23 +89,35 @@ def _map_notes(reader: WorldReader, map_id: str, plays: pd.DataFrame) -> pd.Data
     parts = []
     ids = plays["player_id"].tolist()
     for s in range(0, len(ids), BATCH):
-        batch = ids[s:s + BATCH]
+        batch = ids[s : s + BATCH]
         poses, times, heights = reader.map_trajectories(map_id, batch, bm)
-        for pid, res, (_, want) in zip(batch, score_plays(bm, poses, times, heights, batch, map_id),
-                                       plays.iloc[s:s + BATCH].iterrows()):
+        for pid, res, (_, want) in zip(
+            batch, score_plays(bm, poses, times, heights, batch, map_id), plays.iloc[s : s + BATCH].iterrows()
+        ):
             good = (np.asarray(res.outcome) == OUTCOME_GOOD).astype(int)
-            if abs(float(res.score) - float(want["score"])) > SCORE_TOLERANCE or \
-                    ("n_good" in want and int(good.sum()) != int(want["n_good"])):
-                raise WorldError(f"the play of {pid} on {map_id} rescored {res.score:.6f} ({good.sum()} good cuts); "
-                                 f"stored {want['score']:.6f}", field="score",
-                                 hint="the world no longer regenerates as built; rebuild it with psp world")
+            if abs(float(res.score) - float(want["score"])) > SCORE_TOLERANCE or (
+                "n_good" in want and int(good.sum()) != int(want["n_good"])
+            ):
+                raise WorldError(
+                    f"the play of {pid} on {map_id} rescored {res.score:.6f} ({good.sum()} good cuts); "
+                    f"stored {want['score']:.6f}",
+                    field="score",
+                    hint="the world no longer regenerates as built; rebuild it with psp world",
+                )
             parts.append(pd.DataFrame({"player_id": pid, "t": bm.notes.time, "good": good}))
     out = pd.concat(parts, ignore_index=True)
     return out
 
 
-def export_leaderboard(workspace: str | Path, out_dir: str | Path, seed: int = 0, *, notes: bool = True,
-                       top: int | None = None, backend: Backend | None = None) -> Export:
+def export_leaderboard(
+    workspace: str | Path,
+    out_dir: str | Path,
+    seed: int = 0,
+    *,
+    notes: bool = True,
+    top: int | None = None,
+    backend: Backend | None = None,
+) -> Export:
     """Export the world at ``workspace`` as a leaderboard into the new folder ``out_dir`` (see the module
     docstring). ``top``: keep each map's ``top`` best plays only (a public leaderboard's cut; None keeps every
     play); ``notes=False`` skips the per-note table (its regeneration costs about what building the plays did;
@@ -113,8 +128,10 @@ def export_leaderboard(workspace: str | Path, out_dir: str | Path, seed: int = 0
     out = Path(out_dir)
     _check_out(out)
     reader = WorldReader.open(ws.world_paths())
-    human = pd.read_csv(ws.require(ws.human_csv, "world scores", "build the world with psp world"),
-                        dtype={"player_id": str, "map_id": str})
+    human = pd.read_csv(
+        ws.require(ws.human_csv, "world scores", "build the world with psp world"),
+        dtype={"player_id": str, "map_id": str},
+    )
     maps = reader.maps.astype({"map_id": str, "folder": str, "difficulty": str})
     rows = _scores(human, maps, top)
     rng = np.random.default_rng([int(seed), 24])
@@ -131,20 +148,38 @@ def export_leaderboard(workspace: str | Path, out_dir: str | Path, seed: int = 0
             by_map = {str(m): g.reset_index(drop=True) for m, g in keep.groupby("map_id", sort=True)}
             found = run_jobs(notes_job, NotesContext(reader, by_map), list(by_map), backend or Backend())
             where = maps.set_index("map_id")
-            parts = [nt.assign(map_id=where.loc[mid, "folder"], difficulty=where.loc[mid, "difficulty"])
-                     for mid, nt in zip(by_map, found)]
+            parts = [
+                nt.assign(map_id=where.loc[mid, "folder"], difficulty=where.loc[mid, "difficulty"])
+                for mid, nt in zip(by_map, found)
+            ]
             frame = pd.concat(parts, ignore_index=True)[["map_id", "difficulty", "player_id", "t", "good"]]
             write_csv_atomic(stage / "notes.csv", frame.iloc[rng.permutation(len(frame))])
             n_notes = len(frame)
-        write_json_atomic(stage / "export.json", {"made_by": "psp.leaderboard.export", "world": str(ws.root),
-                                                  "world_seed": int(reader.seed), "seed": int(seed), "top": top,
-                                                  "plays": int(len(table)), "maps": int(len(maps)),
-                                                  "notes": int(n_notes)})
+        write_json_atomic(
+            stage / "export.json",
+            {
+                "made_by": "psp.leaderboard.export",
+                "world": str(ws.root),
+                "world_seed": int(reader.seed),
+                "seed": int(seed),
+                "top": top,
+                "plays": int(len(table)),
+                "maps": int(len(maps)),
+                "notes": int(n_notes),
+            },
+        )
         if out.exists():
             out.rmdir()
         os.replace(stage, out)
     finally:
         if stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
-    return Export(out, out / "scores.csv", out / "maps", out / "notes.csv" if notes else None, int(len(table)),
-                  int(len(maps)), int(n_notes))
+    return Export(
+        out,
+        out / "scores.csv",
+        out / "maps",
+        out / "notes.csv" if notes else None,
+        int(len(table)),
+        int(len(maps)),
+        int(n_notes),
+    )

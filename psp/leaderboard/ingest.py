@@ -57,12 +57,12 @@ from psp.workspace import Workspace
 
 KIND = "psp-leaderboard"
 VERSION = 1
-LB_MAP_COLUMNS = MAP_COLUMNS + ["source_map_id", "max_score"]   # + n_plays (0: a map nobody has scored)
+LB_MAP_COLUMNS = MAP_COLUMNS + ["source_map_id", "max_score"]  # + n_plays (0: a map nobody has scored)
 # BeatSaver's download / CustomLevels name: a hexadecimal key, a space, "(song - mapper)" (beatsaver.com downloads)
 BEATSAVER_NAME = re.compile(r"^([0-9a-fA-F]+) \(.*\)$")
-NOTES_COLUMNS = ["player_id", "map_id", "t", "good", "note"]   # note: index in the map's time-sorted colour notes
+NOTES_COLUMNS = ["player_id", "map_id", "t", "good", "note"]  # note: index in the map's time-sorted colour notes
 SKIP_COLUMNS = ["table", "line", "player_id", "map_id", "reason", "detail"]
-LOCK_PREFIX = Workspace.at(".").lock_file.name   # psp.locks' lock and its sidecar, made in --out by the CLI first
+LOCK_PREFIX = Workspace.at(".").lock_file.name  # psp.locks' lock and its sidecar, made in --out by the CLI first
 # a note row's t may be this far from its note's time: exports that round to 2 decimals are off by ≤ 5 ms, and
 # 20 ms is under a 1/16 beat at 180 BPM (21 ms), so a stream's neighbouring notes are not taken for it
 NOTE_MATCH_S = 0.02
@@ -104,8 +104,11 @@ def _own_files(out: Path) -> list[Path]:
 
 def _check_out(out: Path) -> None:
     if out.exists() and (not out.is_dir() or _own_files(out)):
-        raise WorkspaceError("--out exists and is not an empty folder", file=out,
-                             hint="give psp ingest --scores a new --out folder: it writes a whole workspace")
+        raise WorkspaceError(
+            "--out exists and is not an empty folder",
+            file=out,
+            hint="give psp ingest --scores a new --out folder: it writes a whole workspace",
+        )
 
 
 def _move_into(stage: Path, out: Path) -> None:
@@ -140,8 +143,11 @@ def _map_candidates(roots: list[Path]) -> tuple[dict[str, list[Path]], list[tupl
 def _open_map(name: str, paths: list[Path], tmp: Path, k: int) -> MapEntry:
     """The one map named ``name`` read (a zip extracted under ``tmp``); MapError when it does not read."""
     if len(paths) > 1:
-        raise TableError(f"map_id {name!r} names several map inputs: {', '.join(map(str, paths))}",
-                         field="map_id", hint="give each map folder or zip a distinct name")
+        raise TableError(
+            f"map_id {name!r} names several map inputs: {', '.join(map(str, paths))}",
+            field="map_id",
+            hint="give each map folder or zip a distinct name",
+        )
     p = paths[0]
     folder = extract_zip(p, tmp / f"zip{k:05d}") if p.is_file() else p
     return read_map(FoundMap(p, folder, name))
@@ -154,13 +160,19 @@ def _difficulty(entry: MapEntry, name: str, difficulty: str | None, characterist
         return di.difficulty, di.characteristic
     match = [d for d in entry.info.difficulties if d.characteristic.lower() == characteristic.lower()]
     if not match:
-        raise MapError(f"no {characteristic} difficulty (it has {', '.join(entry.info.characteristics()) or 'none'})",
-                       file=entry.info.info_file, field="characteristic")
+        raise MapError(
+            f"no {characteristic} difficulty (it has {', '.join(entry.info.characteristics()) or 'none'})",
+            file=entry.info.info_file,
+            field="characteristic",
+        )
     if len(match) > 1:
-        raise TableError(f"map {name!r} has several {characteristic} difficulties "
-                         f"({', '.join(d.difficulty for d in match)}) and the score table has no difficulty column",
-                         file=entry.info.info_file, field="difficulty",
-                         hint="add a difficulty column (Easy, Normal, Hard, Expert, ExpertPlus) to the score table")
+        raise TableError(
+            f"map {name!r} has several {characteristic} difficulties "
+            f"({', '.join(d.difficulty for d in match)}) and the score table has no difficulty column",
+            file=entry.info.info_file,
+            field="difficulty",
+            hint="add a difficulty column (Easy, Normal, Hard, Expert, ExpertPlus) to the score table",
+        )
     return match[0].difficulty, match[0].characteristic
 
 
@@ -200,8 +212,11 @@ def _load(entry: MapEntry, name: str, difficulty, characteristic: str, by_diffic
         diff, char = _difficulty(entry, name, difficulty, characteristic)
         bm = load_beatmap(entry.folder, diff, char)
     except MapError as exc:
-        what = "difficulty not in map" if difficulty is not None and "no difficulty" in exc.problem else \
-            "map does not parse"
+        what = (
+            "difficulty not in map"
+            if difficulty is not None and "no difficulty" in exc.problem
+            else "map does not parse"
+        )
         return f"{what}: {exc.message()}"
     if len(bm.notes) == 0:
         return f"map does not parse: {name} {diff} has no colour notes to score"
@@ -220,14 +235,18 @@ def _scores(raw: RawScores, row_map: list, reasons: list) -> tuple[pd.DataFrame,
         v = float(r.value)
         score = v / m.max_score if raw.column == "base_score" else v / raw.scale
         if not (0.0 <= score <= 1.0):
-            limit = f"0-{m.max_score} (the map's maximum)" if raw.column == "base_score" else \
-                f"0-{raw.scale:g}"
+            limit = f"0-{m.max_score} (the map's maximum)" if raw.column == "base_score" else f"0-{raw.scale:g}"
             skipped.append({**base, "reason": "score out of range", "detail": f"{raw.column} {v!r} outside {limit}"})
             continue
         key = (r.player_id, m.map_id)
         if key in seen:
-            skipped.append({**base, "reason": "duplicate play",
-                            "detail": f"{r.player_id} on {m.map_id} again (line {seen[key]} kept)"})
+            skipped.append(
+                {
+                    **base,
+                    "reason": "duplicate play",
+                    "detail": f"{r.player_id} on {m.map_id} again (line {seen[key]} kept)",
+                }
+            )
             continue
         seen[key] = r.line
         keep.append({"player_id": r.player_id, "map_id": m.map_id, "score": score, "line": r.line})
@@ -242,8 +261,9 @@ def _match_notes(times: np.ndarray, ts: list[float]) -> list[int]:
     for t in ts:
         lo = np.searchsorted(times, t - NOTE_MATCH_S, side="left")
         hi = np.searchsorted(times, t + NOTE_MATCH_S, side="right")
-        pick = next((k for k in sorted(range(int(lo), int(hi)), key=lambda k: (abs(times[k] - t), k))
-                     if k not in used), -1)
+        pick = next(
+            (k for k in sorted(range(int(lo), int(hi)), key=lambda k: (abs(times[k] - t), k)) if k not in used), -1
+        )
         used.add(pick)
         out.append(int(pick))
     return out
@@ -259,8 +279,13 @@ def _notes(path: Path, plays: pd.DataFrame, maps: dict[str, _Map], by_difficulty
         mid = _note_map_id(r, maps, by_difficulty)
         base = {"table": "notes", "line": r.line, "player_id": r.player_id, "map_id": r.map_id}
         if (r.player_id, mid) not in played:
-            skipped.append({**base, "reason": "note of a play not ingested",
-                            "detail": f"no ingested play of {r.player_id} on {mid}"})
+            skipped.append(
+                {
+                    **base,
+                    "reason": "note of a play not ingested",
+                    "detail": f"no ingested play of {r.player_id} on {mid}",
+                }
+            )
             continue
         rows.append({**base, "mid": mid, "t": r.t, "good": r.good})
     keep = []
@@ -268,9 +293,16 @@ def _notes(path: Path, plays: pd.DataFrame, maps: dict[str, _Map], by_difficulty
     for (pid, mid), group in frame.groupby(["player_id", "mid"], sort=False):
         for r, k in zip(group.itertuples(), _match_notes(maps[mid].beatmap.notes.time, list(group["t"]))):
             if k < 0:
-                skipped.append({"table": "notes", "line": r.line, "player_id": pid, "map_id": r.map_id,
-                                "reason": "no note at that time",
-                                "detail": f"t {r.t:g} s: no note of {mid} within {NOTE_MATCH_S:g} s left to match"})
+                skipped.append(
+                    {
+                        "table": "notes",
+                        "line": r.line,
+                        "player_id": pid,
+                        "map_id": r.map_id,
+                        "reason": "no note at that time",
+                        "detail": f"t {r.t:g} s: no note of {mid} within {NOTE_MATCH_S:g} s left to match",
+                    }
+                )
                 continue
             keep.append({"player_id": pid, "map_id": mid, "t": r.t, "good": r.good, "note": k})
     return pd.DataFrame(keep, columns=NOTES_COLUMNS), skipped
@@ -290,11 +322,24 @@ def _note_map_id(r, maps: dict[str, _Map], by_difficulty: bool) -> str:
 
 def _map_row(m: _Map, folder: str) -> dict:
     bm, info = m.beatmap, m.entry.info
-    return {"map_id": m.map_id, "folder": folder, "song_hash": m.entry.song_hash, "characteristic": bm.characteristic,
-            "difficulty": bm.difficulty, "song_name": info.song_name, "song_author": info.song_author,
-            "level_author": info.level_author, "bpm": float(info.bpm), "njs": float(bm.njs),
-            "n_notes": int(len(bm.notes)), "n_bombs": int(len(bm.bombs)), "n_walls": int(len(bm.walls)),
-            "duration_s": float(bm.song_duration), "source_map_id": m.source_map_id, "max_score": m.max_score}
+    return {
+        "map_id": m.map_id,
+        "folder": folder,
+        "song_hash": m.entry.song_hash,
+        "characteristic": bm.characteristic,
+        "difficulty": bm.difficulty,
+        "song_name": info.song_name,
+        "song_author": info.song_author,
+        "level_author": info.level_author,
+        "bpm": float(info.bpm),
+        "njs": float(bm.njs),
+        "n_notes": int(len(bm.notes)),
+        "n_bombs": int(len(bm.bombs)),
+        "n_walls": int(len(bm.walls)),
+        "duration_s": float(bm.song_duration),
+        "source_map_id": m.source_map_id,
+        "max_score": m.max_score,
+    }
 
 
 def _copy_map(entry: MapEntry, dest: Path) -> None:
@@ -320,8 +365,11 @@ def ingest_leaderboard(req: LeaderboardRequest) -> LeaderboardResult:
         plays, skipped = _scores(raw, row_map, reasons)
         if not len(plays):
             why = pd.Series([s["reason"] for s in skipped]).value_counts().to_dict()
-            raise TableError(f"no usable play: {len(skipped)} rows skipped ({_counts_text(why)})", file=req.scores,
-                             hint="check that each map_id names a map folder or zip given with --maps")
+            raise TableError(
+                f"no usable play: {len(skipped)} rows skipped ({_counts_text(why)})",
+                file=req.scores,
+                hint="check that each map_id names a map folder or zip given with --maps",
+            )
         used = {m.map_id: m for m in maps if m.map_id in set(plays["map_id"])}
         notes = pd.DataFrame(columns=NOTES_COLUMNS)
         if req.notes is not None:
@@ -330,13 +378,21 @@ def ingest_leaderboard(req: LeaderboardRequest) -> LeaderboardResult:
         skipped_frame = pd.DataFrame(skipped, columns=SKIP_COLUMNS)
         unscored = _unscored_maps(names, entries, used, raw.has_difficulty, tmp)
         summary = _summary(raw, plays, used, skipped_frame, unscored, len(notes), bad_inputs)
-        _write(out, plays, {**used, **{m.map_id: m for m in unscored if isinstance(m, _Map)}}, notes, skipped_frame,
-               summary, req)
+        _write(
+            out,
+            plays,
+            {**used, **{m.map_id: m for m in unscored if isinstance(m, _Map)}},
+            notes,
+            skipped_frame,
+            summary,
+            req,
+        )
     return LeaderboardResult(out, summary, skipped_frame)
 
 
-def _unscored_maps(names: dict[str, list[Path]], entries: dict, used: dict[str, _Map], by_difficulty: bool,
-                   tmp: Path) -> list[_Map | str]:
+def _unscored_maps(
+    names: dict[str, list[Path]], entries: dict, used: dict[str, _Map], by_difficulty: bool, tmp: Path
+) -> list[_Map | str]:
     """The given maps no usable play is on — the maps a user wants predicted — loaded so the workspace keeps them:
     with a difficulty column every Standard difficulty not scored, else a map's only Standard difficulty. A map
     that cannot be kept is its name plus the reason instead."""
@@ -344,7 +400,7 @@ def _unscored_maps(names: dict[str, list[Path]], entries: dict, used: dict[str, 
     for name in sorted(names):
         key = BEATSAVER_NAME.match(name)
         if key and names.get(key.group(1)) == names[name]:
-            continue                               # the same input under its key: seen as that
+            continue  # the same input under its key: seen as that
         e = entries.get(name)
         if e is None:
             try:
@@ -376,33 +432,66 @@ def _few_above(raw: RawScores) -> str:
     low = int((raw.frame["value"].abs() <= 1.0).sum())
     if low * 2 <= len(raw.frame):
         return ""
-    return (f" — but {low} of {len(raw.frame)} values are at most 1: if they are fractions, the values above 1 are "
-            f"the mistake")
+    return (
+        f" — but {low} of {len(raw.frame)} values are at most 1: if they are fractions, the values above 1 are "
+        f"the mistake"
+    )
 
 
-def _summary(raw: RawScores, plays: pd.DataFrame, maps: dict, skipped: pd.DataFrame, unscored: list,
-             n_notes: int, bad_inputs: list) -> dict:
+def _summary(
+    raw: RawScores,
+    plays: pd.DataFrame,
+    maps: dict,
+    skipped: pd.DataFrame,
+    unscored: list,
+    n_notes: int,
+    bad_inputs: list,
+) -> dict:
     per = plays.groupby("player_id").size()
-    scale = {"score": "score: fractions of the map's maximum (0-1)",
-             "accuracy": ("accuracy in per cent (0-100): the column's maximum is above 1" + _few_above(raw)
-                          if raw.scale == 100 else "accuracy as a fraction (0-1): the column's maximum is at most 1"),
-             "base_score": "base_score divided by each map's maximum (115 a note, chain links 20, combo ramp)"}
+    scale = {
+        "score": "score: fractions of the map's maximum (0-1)",
+        "accuracy": (
+            "accuracy in per cent (0-100): the column's maximum is above 1" + _few_above(raw)
+            if raw.scale == 100
+            else "accuracy as a fraction (0-1): the column's maximum is at most 1"
+        ),
+        "base_score": "base_score divided by each map's maximum (115 a note, chain links 20, combo ramp)",
+    }
     by_table = {t: skipped[skipped["table"] == t]["reason"].value_counts().to_dict() for t in ("scores", "notes")}
-    return {"kind": KIND, "players": int(plays["player_id"].nunique()), "maps": int(len(maps)),
-            "plays": int(len(plays)), "rows_read": int(len(raw.frame)),
-            "plays_per_player": {"min": int(per.min()), "median": float(per.median()), "max": int(per.max())},
-            "score_column": raw.column, "score_columns_present": list(raw.columns), "score_scale": scale[raw.column],
-            "by_difficulty": raw.has_difficulty,
-            "maps_without_scores": {"count": len(unscored),
-                                    "kept": sorted(m.map_id for m in unscored if isinstance(m, _Map)),
-                                    "not_kept": [m for m in unscored if isinstance(m, str)]},
-            "skipped_rows": {"scores": {k: int(v) for k, v in by_table["scores"].items()},
-                             "notes": {k: int(v) for k, v in by_table["notes"].items()}},
-            "map_inputs_not_maps": [f"{p}: {why}" for p, why in bad_inputs], "notes": int(n_notes)}
+    return {
+        "kind": KIND,
+        "players": int(plays["player_id"].nunique()),
+        "maps": int(len(maps)),
+        "plays": int(len(plays)),
+        "rows_read": int(len(raw.frame)),
+        "plays_per_player": {"min": int(per.min()), "median": float(per.median()), "max": int(per.max())},
+        "score_column": raw.column,
+        "score_columns_present": list(raw.columns),
+        "score_scale": scale[raw.column],
+        "by_difficulty": raw.has_difficulty,
+        "maps_without_scores": {
+            "count": len(unscored),
+            "kept": sorted(m.map_id for m in unscored if isinstance(m, _Map)),
+            "not_kept": [m for m in unscored if isinstance(m, str)],
+        },
+        "skipped_rows": {
+            "scores": {k: int(v) for k, v in by_table["scores"].items()},
+            "notes": {k: int(v) for k, v in by_table["notes"].items()},
+        },
+        "map_inputs_not_maps": [f"{p}: {why}" for p, why in bad_inputs],
+        "notes": int(n_notes),
+    }
 
 
-def _write(out: Path, plays: pd.DataFrame, maps: dict, notes: pd.DataFrame, skipped: pd.DataFrame, summary: dict,
-           req: LeaderboardRequest) -> None:
+def _write(
+    out: Path,
+    plays: pd.DataFrame,
+    maps: dict,
+    notes: pd.DataFrame,
+    skipped: pd.DataFrame,
+    summary: dict,
+    req: LeaderboardRequest,
+) -> None:
     """The whole workspace into a temporary folder beside ``out``, then one rename."""
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
@@ -433,17 +522,34 @@ def _write(out: Path, plays: pd.DataFrame, maps: dict, notes: pd.DataFrame, skip
 
 def _manifest(ws: Workspace, summary: dict, req: LeaderboardRequest) -> dict:
     rel = lambda p: str(Path(p).relative_to(ws.root))  # noqa: E731
-    return {"kind": KIND, "leaderboard_version": VERSION, "psp_version": __version__,
-            "made_by": "psp ingest --scores",
-            "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "inputs": {"scores": str(req.scores), "maps": [str(p) for p in req.maps],
-                       "notes": None if req.notes is None else str(req.notes)},
-            "counts": {"plays": summary["plays"], "pairs": summary["plays"], "players": summary["players"],
-                       "maps": summary["maps"], "notes": summary["notes"]},
-            "score": summary["score_scale"],
-            "files": {"maps_dir": rel(ws.maps_dir), "maps_csv": rel(ws.maps_csv), "players_csv": rel(ws.players_csv),
-                      "human_csv": rel(ws.human_csv), "notes": rel(ws.leaderboard_notes),
-                      "skipped": rel(ws.leaderboard_skipped)}}
+    return {
+        "kind": KIND,
+        "leaderboard_version": VERSION,
+        "psp_version": __version__,
+        "made_by": "psp ingest --scores",
+        "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "inputs": {
+            "scores": str(req.scores),
+            "maps": [str(p) for p in req.maps],
+            "notes": None if req.notes is None else str(req.notes),
+        },
+        "counts": {
+            "plays": summary["plays"],
+            "pairs": summary["plays"],
+            "players": summary["players"],
+            "maps": summary["maps"],
+            "notes": summary["notes"],
+        },
+        "score": summary["score_scale"],
+        "files": {
+            "maps_dir": rel(ws.maps_dir),
+            "maps_csv": rel(ws.maps_csv),
+            "players_csv": rel(ws.players_csv),
+            "human_csv": rel(ws.human_csv),
+            "notes": rel(ws.leaderboard_notes),
+            "skipped": rel(ws.leaderboard_skipped),
+        },
+    }
 
 
 def read_leaderboard_notes(ws: Workspace) -> pd.DataFrame:
@@ -461,5 +567,11 @@ def is_leaderboard(ws: Workspace) -> bool:
         return False
 
 
-__all__ = ["KIND", "LeaderboardRequest", "LeaderboardResult", "ingest_leaderboard", "read_leaderboard_notes",
-           "is_leaderboard"]
+__all__ = [
+    "KIND",
+    "LeaderboardRequest",
+    "LeaderboardResult",
+    "ingest_leaderboard",
+    "read_leaderboard_notes",
+    "is_leaderboard",
+]

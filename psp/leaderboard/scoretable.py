@@ -27,16 +27,26 @@ import pandas as pd
 from generator.beatmap.info import DIFFICULTIES
 from generator.errors import TableError
 
-DELIMITERS = (",", ";", "\t", "|")   # what spreadsheets and leaderboard scrapers write (; where , is the decimal)
+DELIMITERS = (",", ";", "\t", "|")  # what spreadsheets and leaderboard scrapers write (; where , is the decimal)
 # the score columns a table may carry, in the order one is chosen when several are present: a fraction of the
 # maximum first, then the game's accuracy (what leaderboards show), then the raw base score (needs the map's max)
 SCORE_COLUMNS = ("score", "accuracy", "base_score")
 # normalised header spellings → column: BeatLeader's and ScoreSaber's API field names (playerId, baseScore, acc)
-ALIASES = {"playerid": "player_id", "mapid": "map_id", "score": "score", "accuracy": "accuracy", "acc": "accuracy",
-           "basescore": "base_score", "difficulty": "difficulty", "characteristic": "characteristic",
-           "t": "t", "time": "t", "good": "good"}
-DIFFICULTY_NAMES = {d.lower(): d for d in DIFFICULTIES} | {"expert+": "ExpertPlus"}   # "Expert+": the game's label
-GOOD_VALUES = {"1": 1, "0": 0, "true": 1, "false": 0}   # 1/0 as the issue's format; true/false as pandas writes bools
+ALIASES = {
+    "playerid": "player_id",
+    "mapid": "map_id",
+    "score": "score",
+    "accuracy": "accuracy",
+    "acc": "accuracy",
+    "basescore": "base_score",
+    "difficulty": "difficulty",
+    "characteristic": "characteristic",
+    "t": "t",
+    "time": "t",
+    "good": "good",
+}
+DIFFICULTY_NAMES = {d.lower(): d for d in DIFFICULTIES} | {"expert+": "ExpertPlus"}  # "Expert+": the game's label
+GOOD_VALUES = {"1": 1, "0": 0, "true": 1, "false": 0}  # 1/0 as the issue's format; true/false as pandas writes bools
 
 
 @dataclass(frozen=True)
@@ -71,8 +81,9 @@ def decode(path: Path) -> str:
         else:
             text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise TableError(f"not UTF-8 text (byte {exc.start})", file=path,
-                         hint="save the table as CSV in UTF-8") from None
+        raise TableError(
+            f"not UTF-8 text (byte {exc.start})", file=path, hint="save the table as CSV in UTF-8"
+        ) from None
     if "\x00" in text:
         raise TableError("the file holds NUL characters: not a text table", file=path)
     if not text.strip():
@@ -90,12 +101,15 @@ def _rows(text: str, path: Path, required: tuple[str, ...]) -> tuple[list[str], 
             best = d
             break
     if best is None:
-        split = max(DELIMITERS, key=lambda d: len(next(csv.reader([first], delimiter=d))))   # the likeliest one
+        split = max(DELIMITERS, key=lambda d: len(next(csv.reader([first], delimiter=d))))  # the likeliest one
         found = [ALIASES.get(_key(h), _key(h)) for h in next(csv.reader([first], delimiter=split))]
         missing = [r for r in required if r not in found]
-        raise TableError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; found "
-                         f"{', '.join(found) or 'none'}", file=path, field=missing[0],
-                         hint=f"the header needs {', '.join(required)} (delimited by , ; tab or |)")
+        raise TableError(
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; found {', '.join(found) or 'none'}",
+            file=path,
+            field=missing[0],
+            hint=f"the header needs {', '.join(required)} (delimited by , ; tab or |)",
+        )
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=best, strict=True)
     out: list[tuple[int, list[str]]] = []
     header: list[str] | None = None
@@ -114,8 +128,11 @@ def _rows(text: str, path: Path, required: tuple[str, ...]) -> tuple[list[str], 
         raise TableError(f"column {dup[0]!r} appears more than once", file=path, field=dup[0])
     for line, fields in out:
         if len(fields) != len(header):
-            raise TableError(f"line {line}: {len(fields)} fields, the header has {len(header)}", file=path,
-                             hint="a field holding the delimiter must be quoted")
+            raise TableError(
+                f"line {line}: {len(fields)} fields, the header has {len(header)}",
+                file=path,
+                hint="a field holding the delimiter must be quoted",
+            )
     return header, out
 
 
@@ -131,8 +148,12 @@ def _number(fields: list[str], i: int, line: int, path: Path, name: str) -> floa
     try:
         v = float(raw)
     except ValueError:
-        raise TableError(f"line {line}: expected a number, got {raw!r}", file=path, field=name,
-                         hint="decimals take a point (0.95), not a comma" if "," in raw else None) from None
+        raise TableError(
+            f"line {line}: expected a number, got {raw!r}",
+            file=path,
+            field=name,
+            hint="decimals take a point (0.95), not a comma" if "," in raw else None,
+        ) from None
     if math.isnan(v):
         raise TableError(f"line {line}: the value is NaN", file=path, field=name)
     return v
@@ -142,8 +163,11 @@ def difficulty_name(raw: str, line: int, path: Path) -> str:
     """The game's name of a difficulty (Easy … ExpertPlus), any case; TableError naming the line otherwise."""
     name = DIFFICULTY_NAMES.get(raw.strip().lower())
     if name is None:
-        raise TableError(f"line {line}: unknown difficulty {raw!r}; expected one of {', '.join(DIFFICULTIES)}",
-                         file=path, field="difficulty")
+        raise TableError(
+            f"line {line}: unknown difficulty {raw!r}; expected one of {', '.join(DIFFICULTIES)}",
+            file=path,
+            field="difficulty",
+        )
     return name
 
 
@@ -154,19 +178,30 @@ def read_scores(path: str | Path) -> RawScores:
     header, rows = _rows(text, path, ("player_id", "map_id"))
     present = tuple(c for c in SCORE_COLUMNS if c in header)
     if not present:
-        raise TableError(f"no score column; expected one of {', '.join(SCORE_COLUMNS)}, found {', '.join(header)}",
-                         file=path, field="score", hint="score in 0-1, accuracy in 0-1 or 0-100, or base_score")
+        raise TableError(
+            f"no score column; expected one of {', '.join(SCORE_COLUMNS)}, found {', '.join(header)}",
+            file=path,
+            field="score",
+            hint="score in 0-1, accuracy in 0-1 or 0-100, or base_score",
+        )
     column = present[0]
     ip, im, iv = header.index("player_id"), header.index("map_id"), header.index(column)
     idf = header.index("difficulty") if "difficulty" in header else None
     ich = header.index("characteristic") if "characteristic" in header else None
     recs = []
     for line, f in rows:
-        recs.append({"player_id": _text(f, ip, line, path, "player_id"), "map_id": _text(f, im, line, path, "map_id"),
-                     "value": _number(f, iv, line, path, column), "line": line,
-                     "difficulty": None if idf is None else difficulty_name(_text(f, idf, line, path, "difficulty"),
-                                                                            line, path),
-                     "characteristic": "Standard" if ich is None else _text(f, ich, line, path, "characteristic")})
+        recs.append(
+            {
+                "player_id": _text(f, ip, line, path, "player_id"),
+                "map_id": _text(f, im, line, path, "map_id"),
+                "value": _number(f, iv, line, path, column),
+                "line": line,
+                "difficulty": None
+                if idf is None
+                else difficulty_name(_text(f, idf, line, path, "difficulty"), line, path),
+                "characteristic": "Standard" if ich is None else _text(f, ich, line, path, "characteristic"),
+            }
+        )
     if not recs:
         raise TableError("no data rows below the header", file=path)
     frame = pd.DataFrame(recs)
@@ -193,13 +228,22 @@ def read_notes(path: str | Path) -> pd.DataFrame:
             raise TableError(f"line {line}: t {t!r} is not a finite time ≥ 0 s", file=path, field="t")
         g = GOOD_VALUES.get(_text(f, ix["good"], line, path, "good").lower())
         if g is None:
-            raise TableError(f"line {line}: good must be 1 or 0, got {f[ix['good']].strip()!r}", file=path,
-                             field="good")
-        recs.append({"map_id": _text(f, ix["map_id"], line, path, "map_id"),
-                     "player_id": _text(f, ix["player_id"], line, path, "player_id"), "t": t, "good": g, "line": line,
-                     "difficulty": None if idf is None else difficulty_name(_text(f, idf, line, path, "difficulty"),
-                                                                            line, path),
-                     "characteristic": "Standard" if ich is None else _text(f, ich, line, path, "characteristic")})
+            raise TableError(
+                f"line {line}: good must be 1 or 0, got {f[ix['good']].strip()!r}", file=path, field="good"
+            )
+        recs.append(
+            {
+                "map_id": _text(f, ix["map_id"], line, path, "map_id"),
+                "player_id": _text(f, ix["player_id"], line, path, "player_id"),
+                "t": t,
+                "good": g,
+                "line": line,
+                "difficulty": None
+                if idf is None
+                else difficulty_name(_text(f, idf, line, path, "difficulty"), line, path),
+                "characteristic": "Standard" if ich is None else _text(f, ich, line, path, "characteristic"),
+            }
+        )
     if not recs:
         raise TableError("no data rows below the header", file=path)
     return pd.DataFrame(recs)

@@ -15,9 +15,17 @@ SCATTER_BELOW = 60  # pairs; fewer are drawn as points
 
 
 @styled
-def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 40, extent=None,
-            xlabel: str | None = None, ylabel: str | None = None):
-    """Hexbin density (log counts) of ``y_pred`` against ``y_true`` on one axes (points when few); returns the Figure."""
+def density(
+    y_true,
+    y_pred,
+    ax=None,
+    title: str | None = None,
+    gridsize: int = 40,
+    extent=None,
+    xlabel: str | None = None,
+    ylabel: str | None = None,
+):
+    """Hexbin density (log counts) of ``y_pred`` against ``y_true`` on one axes (points when few)."""
     ax = ensure_ax(ax, 4.2, 3.8)
     t = np.asarray(y_true, float)
     p = np.asarray(y_pred, float)
@@ -33,8 +41,9 @@ def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 4
     if t.size < SCATTER_BELOW:  # too few pairs for a density: show the points themselves
         ax.scatter(t, p, s=16, color="#0072B2", alpha=0.8, lw=0, label="pairs")
     else:
-        hb = ax.hexbin(t, p, gridsize=gridsize, extent=(lo, hi, lo, hi), bins="log", mincnt=1, cmap="viridis",
-                       linewidths=0)
+        hb = ax.hexbin(
+            t, p, gridsize=gridsize, extent=(lo, hi, lo, hi), bins="log", mincnt=1, cmap="viridis", linewidths=0
+        )
     ax.plot([lo, hi], [lo, hi], color="#D55E00", lw=1.2, ls="--", label="y = x")
     ax.set_xlim(lo, hi)
     ax.set_ylim(lo, hi)
@@ -45,8 +54,16 @@ def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 4
     with warnings.catch_warnings():  # tiny panels (one player) may have no r: show a dash
         warnings.simplefilter("ignore", DegenerateWarning)
         m, r = mse_se(t, p), pearson_r(t, p)
-    ax.text(0.03, 0.97, f"MSE {m.value:.4g}\nr {format_value(r, '.3f')}\nn {m.n}", transform=ax.transAxes,
-            va="top", ha="left", fontsize=8, bbox=dict(boxstyle="round", fc="white", ec="none", alpha=0.8))
+    ax.text(
+        0.03,
+        0.97,
+        f"MSE {m.value:.4g}\nr {format_value(r, '.3f')}\nn {m.n}",
+        transform=ax.transAxes,
+        va="top",
+        ha="left",
+        fontsize=8,
+        bbox=dict(boxstyle="round", fc="white", ec="none", alpha=0.8),
+    )
     if title:
         ax.set_title(title)
     if hb is not None:
@@ -59,8 +76,12 @@ def density(y_true, y_pred, ax=None, title: str | None = None, gridsize: int = 4
 
 
 @styled
-def density_grid(panels: dict[str, tuple[np.ndarray, np.ndarray]], ncols: int = 3, xlabel: str | None = None,
-                 ylabel: str | None = None):
+def density_grid(
+    panels: dict[str, tuple[np.ndarray, np.ndarray]],
+    ncols: int = 3,
+    xlabel: str | None = None,
+    ylabel: str | None = None,
+):
     """One density panel per model (name -> (y_true, y_pred)), sharing one score range (axis labels: true and
     predicted score unless given)."""
     names = list(panels)
@@ -74,6 +95,6 @@ def density_grid(panels: dict[str, tuple[np.ndarray, np.ndarray]], ncols: int = 
     pad = 0.02 * (hi - lo or 1.0)
     for ax, name in zip(axes, names):
         density(*panels[name], ax=ax, title=name, extent=(lo - pad, hi + pad), xlabel=xlabel, ylabel=ylabel)
-    for ax in axes[len(names):]:
+    for ax in axes[len(names) :]:
         ax.set_visible(False)
     return fig

@@ -21,12 +21,19 @@ def tracking_by_level(by_level: pd.DataFrame, control: pd.DataFrame | None = Non
         levels += [d for d in control["difficulty"] if d != "all" and d not in levels]
     x = np.arange(len(levels))
     width = 0.8 / len(sets)
-    for ax, col, scale, label in ((axes[0], "hand_cm", 1.0, "hand tracking error (cm)"),
-                                  (axes[1], "good_cuts_kept", 100.0, "good cuts kept by the body (%)")):
+    for ax, col, scale, label in (
+        (axes[0], "hand_cm", 1.0, "hand tracking error (cm)"),
+        (axes[1], "good_cuts_kept", 100.0, "good cuts kept by the body (%)"),
+    ):
         for j, (name, tbl) in enumerate(sets):
             t = tbl.set_index("difficulty").reindex(levels)
-            ax.bar(x - 0.4 + width * (j + 0.5), scale * t[col].to_numpy(float), width * 0.9,
-                   color=PALETTE[j % len(PALETTE)], label=name)
+            ax.bar(
+                x - 0.4 + width * (j + 0.5),
+                scale * t[col].to_numpy(float),
+                width * 0.9,
+                color=PALETTE[j % len(PALETTE)],
+                label=name,
+            )
         ax.set_xticks(x, levels)
         ax.set_xlabel("map difficulty")
         ax.set_ylabel(label)
@@ -48,8 +55,13 @@ def within_r_by_rule(calib: pd.DataFrame, shortcut: pd.DataFrame | None = None):
     width = 0.8 / max(1, len(rules))
     for j, rule in enumerate(rules):
         g = c[c["rule"] == rule].set_index("n_ref").reindex(n_refs)
-        axes[0].bar(np.arange(len(n_refs)) - 0.4 + width * (j + 0.5), g["within_r"].to_numpy(float), width * 0.9,
-                    color=PALETTE[j % len(PALETTE)], label=str(g["variant"].dropna().iloc[0]).split("(", 1)[-1][:-1])
+        axes[0].bar(
+            np.arange(len(n_refs)) - 0.4 + width * (j + 0.5),
+            g["within_r"].to_numpy(float),
+            width * 0.9,
+            color=PALETTE[j % len(PALETTE)],
+            label=str(g["variant"].dropna().iloc[0]).split("(", 1)[-1][:-1],
+        )
     axes[0].axhline(0, color=GREY, lw=0.8)
     axes[0].set_xticks(range(len(n_refs)), [f"N_ref {int(n)}" for n in n_refs])
     axes[0].set_xlabel("exemplars (N_ref)")
@@ -60,7 +72,8 @@ def within_r_by_rule(calib: pd.DataFrame, shortcut: pd.DataFrame | None = None):
         vals = np.r_[s["within_r"].iloc[0], s["partial_within_r"].iloc[1:].to_numpy(float)]
         names = ["quantile alone\n(within r)"] + [
             f"{p.split(' (')[0].removeprefix('K ')}\n{'paper' if 'paper' in p else 'psp extra'}\n(partial r)"
-            for p in s["predictor"].iloc[1:]]
+            for p in s["predictor"].iloc[1:]
+        ]
         colours = [GREY] + [PALETTE[i % len(PALETTE)] for i in range(len(vals) - 1)]
         axes[1].bar(range(len(vals)), vals, 0.7, color=colours)
         axes[1].axhline(0, color=GREY, lw=0.8)

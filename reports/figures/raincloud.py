@@ -15,8 +15,15 @@ MAX_POINTS = 400  # rain points drawn per group (a seeded subsample keeps big gr
 
 
 @styled
-def raincloud(groups: dict[str, np.ndarray], ax=None, xlabel: str = "value", title: str | None = None,
-              seed: int = 0, ref: float | None = None, ylabel: str = "group"):
+def raincloud(
+    groups: dict[str, np.ndarray],
+    ax=None,
+    xlabel: str = "value",
+    title: str | None = None,
+    seed: int = 0,
+    ref: float | None = None,
+    ylabel: str = "group",
+):
     """Draw one raincloud per ``groups`` entry (name -> values); returns the Figure.
 
     ``ref`` draws a vertical reference line (e.g. 0 for residuals).
@@ -36,9 +43,18 @@ def raincloud(groups: dict[str, np.ndarray], ax=None, xlabel: str = "value", tit
             ax.fill_between(grid, y0 + 0.08, y0 + 0.08 + dens, color=c, alpha=0.55, lw=0)
         pts = v if v.size <= MAX_POINTS else rng.choice(v, MAX_POINTS, replace=False)
         ax.scatter(pts, y0 - 0.22 + rng.uniform(-0.09, 0.09, pts.size), s=4, color=c, alpha=0.5, lw=0)
-        ax.boxplot([v], positions=[y0], orientation="horizontal", widths=0.12, showfliers=False,
-                   patch_artist=True, boxprops=dict(facecolor="white", edgecolor="black", lw=0.8),
-                   medianprops=dict(color="black", lw=1.2), whiskerprops=dict(lw=0.8), capprops=dict(lw=0.8))
+        ax.boxplot(
+            [v],
+            positions=[y0],
+            orientation="horizontal",
+            widths=0.12,
+            showfliers=False,
+            patch_artist=True,
+            boxprops=dict(facecolor="white", edgecolor="black", lw=0.8),
+            medianprops=dict(color="black", lw=1.2),
+            whiskerprops=dict(lw=0.8),
+            capprops=dict(lw=0.8),
+        )
     ax.set_yticks([-float(i) for i in range(len(names))], names)
     ax.set_ylim(-len(names) + 0.5, 0.6)
     ax.grid(axis="y", visible=False)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import io
-from typing import Iterator
+from collections.abc import Iterator
 
 import matplotlib as mpl
 from matplotlib.figure import Figure  # figures are made directly: no pyplot, no backend switching
@@ -86,6 +86,7 @@ def styled(func):
     def wrapper(*args, **kwargs):
         with report_style():
             return func(*args, **kwargs)
+
     return wrapper
 
 

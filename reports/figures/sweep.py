@@ -26,8 +26,17 @@ def _agg(frame: pd.DataFrame, metric: str) -> pd.DataFrame:
 def _draw(ax, curves: pd.DataFrame, flat: pd.DataFrame, metric: str, colors: dict, with_labels=True):
     for name, g in curves.groupby("model", sort=False):
         g = g.sort_values("embed")
-        ax.errorbar(g["embed"], g["mean"], yerr=g["se"], marker="o", ms=3.5, lw=1.4, capsize=2.5,
-                    color=colors[name], label=name if with_labels else None)
+        ax.errorbar(
+            g["embed"],
+            g["mean"],
+            yerr=g["se"],
+            marker="o",
+            ms=3.5,
+            lw=1.4,
+            capsize=2.5,
+            color=colors[name],
+            label=name if with_labels else None,
+        )
     for name, g in flat.groupby("model", sort=False):
         m, se = float(g["mean"].iloc[0]), float(g["se"].iloc[0])
         ax.axhline(m, color=colors[name], ls="--", lw=1.2, label=name if with_labels else None)
@@ -42,9 +51,14 @@ def sweep(frame: pd.DataFrame, metrics=("mse", "r"), labels=None):
     has_embed = frame["embed"].notna() & (frame["model"].str.startswith("fm"))
     curves_src, flat_src = frame[has_embed], frame[~has_embed]
     names = list(dict.fromkeys([*sorted(curves_src["model"].unique()), *sorted(flat_src["model"].unique())]))
-    colors = {n: (PALETTE[i % len(PALETTE)] if n in set(curves_src["model"]) else
-                  [GREY, "#000000", "#8C564B", "#BCBD22"][(i - curves_src["model"].nunique()) % 4])
-              for i, n in enumerate(names)}
+    colors = {
+        n: (
+            PALETTE[i % len(PALETTE)]
+            if n in set(curves_src["model"])
+            else [GREY, "#000000", "#8C564B", "#BCBD22"][(i - curves_src["model"].nunique()) % 4]
+        )
+        for i, n in enumerate(names)
+    }
     fig, axes = new_figure(5.2 * len(metrics), 4.2, 1, len(metrics))
     axes = np.atleast_1d(axes)
     embeds = np.sort(curves_src["embed"].dropna().unique())

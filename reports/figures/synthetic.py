@@ -20,8 +20,9 @@ def _order_difficulty(values) -> list:
 
 
 @styled
-def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "variant", points: bool = False,
-                             seed: int = 0):
+def percentile_by_difficulty(
+    frame: pd.DataFrame, ax=None, variant: str = "variant", points: bool = False, seed: int = 0
+):
     """Box per (difficulty, variant) of Robo-Saber's percentile among humans on the same map.
 
     ``points`` also draws each row (one map) as a jittered dot over its box.
@@ -31,21 +32,36 @@ def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "varia
     variants = list(dict.fromkeys(frame[variant]))
     width = 0.8 / len(variants)
     for j, v in enumerate(variants):
-        data = [frame.loc[(frame["difficulty"] == d) & (frame[variant] == v), "percentile"].dropna().to_numpy()
-                for d in diffs]
+        data = [
+            frame.loc[(frame["difficulty"] == d) & (frame[variant] == v), "percentile"].dropna().to_numpy()
+            for d in diffs
+        ]
         pos = [i - 0.4 + width * (j + 0.5) for i in range(len(diffs))]
         keep = [(p, x) for p, x in zip(pos, data) if x.size]
         if not keep:
             continue
-        bp = ax.boxplot([x for _, x in keep], positions=[p for p, _ in keep], widths=width * 0.85,
-                        patch_artist=True, showfliers=False, medianprops=dict(color="black"))
+        bp = ax.boxplot(
+            [x for _, x in keep],
+            positions=[p for p, _ in keep],
+            widths=width * 0.85,
+            patch_artist=True,
+            showfliers=False,
+            medianprops=dict(color="black"),
+        )
         for patch in bp["boxes"]:
             patch.set(facecolor=PALETTE[j % len(PALETTE)], alpha=0.75 if not points else 0.35)
         if points:
             rng = np.random.default_rng(seed)
             for p, x in keep:
-                ax.scatter(p + rng.uniform(-0.3, 0.3, x.size) * width, x, s=10, color=PALETTE[j % len(PALETTE)],
-                           edgecolor="black", linewidth=0.3, zorder=3)
+                ax.scatter(
+                    p + rng.uniform(-0.3, 0.3, x.size) * width,
+                    x,
+                    s=10,
+                    color=PALETTE[j % len(PALETTE)],
+                    edgecolor="black",
+                    linewidth=0.3,
+                    zorder=3,
+                )
         ax.plot([], [], color=PALETTE[j % len(PALETTE)], lw=6, alpha=0.75, label=str(v))
     ax.axhline(50, color="#777777", ls="--", lw=0.8)
     ax.set_xticks(range(len(diffs)), [str(d) for d in diffs])
@@ -58,8 +74,7 @@ def percentile_by_difficulty(frame: pd.DataFrame, ax=None, variant: str = "varia
 
 
 @styled
-def selection_vs_argmax(frame: pd.DataFrame, ax=None, x: str = "n_traj", y: str = "score",
-                        hue: str = "selection"):
+def selection_vs_argmax(frame: pd.DataFrame, ax=None, x: str = "n_traj", y: str = "score", hue: str = "selection"):
     """Mean score (± SE) against the number of sampled trajectories, one line per selection rule."""
     ax = ensure_ax(ax, 6.0, 3.8)
     groups = frame.groupby(hue, sort=True) if hue in frame else [("all", frame)]
@@ -67,11 +82,26 @@ def selection_vs_argmax(frame: pd.DataFrame, ax=None, x: str = "n_traj", y: str 
         agg = g.groupby(x)[y].agg(["mean", "std", "count"]).reset_index()
         se = agg["std"].fillna(0) / np.sqrt(agg["count"])
         if pd.api.types.is_numeric_dtype(agg[x]):
-            ax.errorbar(agg[x], agg["mean"], yerr=se, marker="o", ms=4, capsize=2.5, label=str(name),
-                        color=PALETTE[i % len(PALETTE)])
+            ax.errorbar(
+                agg[x],
+                agg["mean"],
+                yerr=se,
+                marker="o",
+                ms=4,
+                capsize=2.5,
+                label=str(name),
+                color=PALETTE[i % len(PALETTE)],
+            )
         else:
-            ax.errorbar(np.arange(len(agg)) + 0.1 * i, agg["mean"], yerr=se, fmt="o", capsize=2.5,
-                        label=str(name), color=PALETTE[i % len(PALETTE)])
+            ax.errorbar(
+                np.arange(len(agg)) + 0.1 * i,
+                agg["mean"],
+                yerr=se,
+                fmt="o",
+                capsize=2.5,
+                label=str(name),
+                color=PALETTE[i % len(PALETTE)],
+            )
             ax.set_xticks(range(len(agg)), agg[x].astype(str))
     xs = pd.to_numeric(frame[x], errors="coerce").dropna() if x in frame else pd.Series(dtype=float)
     if len(xs) and xs.min() > 0 and xs.max() / xs.min() >= 8:
@@ -79,8 +109,13 @@ def selection_vs_argmax(frame: pd.DataFrame, ax=None, x: str = "n_traj", y: str 
         ticks = np.sort(xs.unique())
         ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
         ax.minorticks_off()
-    ax.set_xlabel("candidate trajectories N_traj (count)" if x == "n_traj" else
-                  "trajectory selection rule" if x == "selection" else x)
+    ax.set_xlabel(
+        "candidate trajectories N_traj (count)"
+        if x == "n_traj"
+        else "trajectory selection rule"
+        if x == "selection"
+        else x
+    )
     ax.set_ylabel(f"mean {SCORE_UNIT}")
     ax.legend(title=hue)
     return ax.figure
@@ -96,8 +131,15 @@ def calibration_scatter(frame: pd.DataFrame, ax=None, hue: str = "source"):
     pad = 0.03 * (hi - lo or 1)
     for i, (name, g) in enumerate(groups):
         r = pearson_r(g["human"], g["synthetic"]) if len(g) >= 3 else float("nan")
-        ax.scatter(g["human"], g["synthetic"], s=14, alpha=0.7, color=PALETTE[i % len(PALETTE)],
-                   label=f"{name} (r = {r:.2f}, {len(g)} players)", lw=0)
+        ax.scatter(
+            g["human"],
+            g["synthetic"],
+            s=14,
+            alpha=0.7,
+            color=PALETTE[i % len(PALETTE)],
+            label=f"{name} (r = {r:.2f}, {len(g)} players)",
+            lw=0,
+        )
     ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], ls="--", color="#777777", lw=1, label="y = x")
     ax.set_xlim(lo - pad, hi + pad)
     ax.set_ylim(lo - pad, hi + pad)
@@ -118,8 +160,16 @@ def ntraj_vs_argmax(table: pd.DataFrame, ax=None):
     best = table[table["selection"] == "best"].sort_values("n_traj")
     arg = table[table["selection"] == "argmax"]
     if len(best):
-        ax.errorbar(best["n_traj"], best["mean"], yerr=best["se"].fillna(0), marker="o", ms=4, capsize=2.5,
-                    color=PALETTE[0], label="best of N_traj (TorchSaber)")
+        ax.errorbar(
+            best["n_traj"],
+            best["mean"],
+            yerr=best["se"].fillna(0),
+            marker="o",
+            ms=4,
+            capsize=2.5,
+            color=PALETTE[0],
+            label="best of N_traj (TorchSaber)",
+        )
     if len(arg):
         m, se = float(arg["mean"].iloc[0]), float(np.nan_to_num(arg["se"].iloc[0]))
         ax.axhline(m, color=PALETTE[3], ls="--", lw=1.2, label="argmax (most likely chunk)")
@@ -150,8 +200,11 @@ def calibration_pairs(frames: dict[str, pd.DataFrame], seed: int = 0):
     axes = np.asarray(axes).reshape(2, ncols)
     rng = np.random.default_rng(seed)
     for row, (xc, yc, what) in enumerate((("human", "sim", "pooled"), ("human_w", "sim_w", "within maps"))):
-        vals = np.concatenate([frames[n][[xc, yc]].to_numpy(float).ravel() for n in names]) if names else \
-            np.array([0.0, 1.0])
+        vals = (
+            np.concatenate([frames[n][[xc, yc]].to_numpy(float).ravel() for n in names])
+            if names
+            else np.array([0.0, 1.0])
+        )
         vals = vals[np.isfinite(vals)]
         lo, hi = (float(vals.min()), float(vals.max())) if vals.size else (0.0, 1.0)
         pad = 0.03 * (hi - lo or 1)

@@ -19,9 +19,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "chrome")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-extensions", "--disable-dev-shm-usage",
-         "--hide-scrollbars", "--mute-audio", "--remote-debugging-pipe"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-extensions",
+    "--disable-dev-shm-usage",
+    "--hide-scrollbars",
+    "--mute-audio",
+    "--remote-debugging-pipe",
+]
 
 
 def find_chromium() -> str | None:
@@ -64,7 +75,7 @@ class Chromium:
         self.events: list[dict] = []
 
     # -- process and pipe
-    def __enter__(self) -> "Chromium":
+    def __enter__(self) -> Chromium:
         self._profile = tempfile.mkdtemp(prefix="psp-chromium-")
         to_chrome_r, self._to_chrome = os.pipe()
         self._from_chrome, from_chrome_w = os.pipe()
@@ -78,10 +89,19 @@ class Chromium:
             os.set_inheritable(4, True)
 
         self.proc = subprocess.Popen(
-            [self.binary, *FLAGS, f"--user-data-dir={self._profile}",
-             f"--window-size={self.width},{self.height}", "about:blank"],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-            close_fds=False, preexec_fn=child_fds)
+            [
+                self.binary,
+                *FLAGS,
+                f"--user-data-dir={self._profile}",
+                f"--window-size={self.width},{self.height}",
+                "about:blank",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            close_fds=False,
+            preexec_fn=child_fds,
+        )
         # close_fds=False is safe: Python's own fds are non-inheritable (PEP 446); only the two dup2'ed
         # pipe ends (inheritable by default) reach chromium, as fds 3 and 4.
         os.close(to_chrome_r)
@@ -93,8 +113,14 @@ class Chromium:
         self.session = self.call("Target.attachToTarget", targetId=target_id, flatten=True)["sessionId"]
         for domain in ("Page.enable", "Runtime.enable", "Log.enable"):
             self.call(domain, session=True)
-        self.call("Emulation.setDeviceMetricsOverride", session=True, width=self.width, height=self.height,
-                  deviceScaleFactor=1, mobile=False)
+        self.call(
+            "Emulation.setDeviceMetricsOverride",
+            session=True,
+            width=self.width,
+            height=self.height,
+            deviceScaleFactor=1,
+            mobile=False,
+        )
         return self
 
     def __exit__(self, *exc):
@@ -141,7 +167,7 @@ class Chromium:
             msg["sessionId"] = self.session
         data = json.dumps(msg).encode() + b"\0"
         while data:
-            data = data[os.write(self._to_chrome, data):]
+            data = data[os.write(self._to_chrome, data) :]
         deadline = time.monotonic() + self.timeout
         while True:
             reply = self._read_message(deadline)
@@ -163,16 +189,18 @@ class Chromium:
             self.events.append(ev)
 
     def evaluate(self, expression: str):
-        res = self.call("Runtime.evaluate", session=True, expression=expression, returnByValue=True,
-                        awaitPromise=True)
+        res = self.call("Runtime.evaluate", session=True, expression=expression, returnByValue=True, awaitPromise=True)
         if "exceptionDetails" in res:
             raise BrowserError(f"page script failed: {res['exceptionDetails'].get('text')}")
         return res["result"].get("value")
 
     # -- the one thing callers want
     def check(self, url_or_path: str | Path, screenshot: bool = False, full_page: bool = True) -> PageCheck:
-        url = Path(url_or_path).resolve().as_uri() if not str(url_or_path).startswith(("file:", "http")) \
+        url = (
+            Path(url_or_path).resolve().as_uri()
+            if not str(url_or_path).startswith(("file:", "http"))
             else str(url_or_path)
+        )
         self.events.clear()
         self.call("Page.navigate", session=True, url=url)
         self.wait_event("Page.loadEventFired")
@@ -180,7 +208,8 @@ class Chromium:
         out = PageCheck()
         out.images = self.evaluate(
             "Array.from(document.images).map(i => ({src: i.src.slice(0, 40), naturalWidth: i.naturalWidth,"
-            " naturalHeight: i.naturalHeight, complete: i.complete}))")
+            " naturalHeight: i.naturalHeight, complete: i.complete}))"
+        )
         out.title = self.evaluate("document.title")
         out.height = int(self.evaluate("document.documentElement.scrollHeight"))
         for ev in self.events:
@@ -194,10 +223,22 @@ class Chromium:
                 out.console_errors.append(p["entry"].get("text", ""))
         if screenshot:
             if full_page:
-                self.call("Emulation.setDeviceMetricsOverride", session=True, width=self.width,
-                          height=min(out.height, 16000), deviceScaleFactor=1, mobile=False)
+                self.call(
+                    "Emulation.setDeviceMetricsOverride",
+                    session=True,
+                    width=self.width,
+                    height=min(out.height, 16000),
+                    deviceScaleFactor=1,
+                    mobile=False,
+                )
             shot = self.call("Page.captureScreenshot", session=True, format="png", captureBeyondViewport=full_page)
             out.screenshot = base64.b64decode(shot["data"])
-            self.call("Emulation.setDeviceMetricsOverride", session=True, width=self.width, height=self.height,
-                      deviceScaleFactor=1, mobile=False)
+            self.call(
+                "Emulation.setDeviceMetricsOverride",
+                session=True,
+                width=self.width,
+                height=self.height,
+                deviceScaleFactor=1,
+                mobile=False,
+            )
         return out

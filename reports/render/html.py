@@ -21,9 +21,13 @@ _ENV = None
 def _env() -> jinja2.Environment:
     global _ENV
     if _ENV is None:
-        _ENV = jinja2.Environment(loader=jinja2.PackageLoader("reports.render", "templates"),
-                                  autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
-                                  trim_blocks=True, lstrip_blocks=True, undefined=jinja2.StrictUndefined)
+        _ENV = jinja2.Environment(
+            loader=jinja2.PackageLoader("reports.render", "templates"),
+            autoescape=jinja2.select_autoescape(["html", "j2"], default=True),
+            trim_blocks=True,
+            lstrip_blocks=True,
+            undefined=jinja2.StrictUndefined,
+        )
         _ENV.filters["fmt"] = format_value
     return _ENV
 
@@ -40,26 +44,43 @@ def _table(t: Table) -> dict:
     cols = [str(c) for c in t.frame.columns]
     rows = []
     for rec in t.frame.itertuples(index=False):
-        rows.append([{"text": format_value(v.item() if hasattr(v, "item") else v, t.formats.get(c)),
-                      "key": _sort_key(v.item() if hasattr(v, "item") else v),
-                      "num": isinstance(v.item() if hasattr(v, "item") else v, (int, float))}
-                     for c, v in zip(cols, rec)])
+        rows.append(
+            [
+                {
+                    "text": format_value(v.item() if hasattr(v, "item") else v, t.formats.get(c)),
+                    "key": _sort_key(v.item() if hasattr(v, "item") else v),
+                    "num": isinstance(v.item() if hasattr(v, "item") else v, (int, float)),
+                }
+                for c, v in zip(cols, rec)
+            ]
+        )
     return {"kind": "table", "caption": t.caption, "columns": cols, "rows": rows, "key": t.key}
 
 
 def _link(b: Link) -> dict:
     """A Link's pieces for the template (which escapes each). An href is percent-quoted, so it stays a relative
     address: a ``:`` cannot make it a ``javascript:`` URL."""
-    return {"kind": "link", "parts": [{"text": piece, "href": None if href is None else
-                                       urllib.parse.quote(href, safe="/#=&?,+")} for piece, href in b.parts()]}
+    return {
+        "kind": "link",
+        "parts": [{"text": piece, "href": None if href is None else _relative(href)} for piece, href in b.parts()],
+        "embed": _relative(b.embed) if b.embed else None,
+    }
+
+
+def _relative(href: str) -> str:
+    return urllib.parse.quote(href, safe="/#=&?,+")
 
 
 def _block(b) -> dict:
     if isinstance(b, Table):
         return _table(b)
     if isinstance(b, FigureBlock):
-        return {"kind": "figure", "caption": b.caption, "key": b.key,
-                "src": "data:image/png;base64," + base64.b64encode(b.png()).decode("ascii")}
+        return {
+            "kind": "figure",
+            "caption": b.caption,
+            "key": b.key,
+            "src": "data:image/png;base64," + base64.b64encode(b.png()).decode("ascii"),
+        }
     if isinstance(b, Note):
         return {"kind": "note", "text": b.text}
     if isinstance(b, Link):
@@ -76,9 +97,17 @@ def render_html(report: Report) -> str:
             prov.append({"name": k, "pre": json.dumps(v, indent=2, sort_keys=True, default=str)})
         else:
             prov.append({"name": k, "text": str(v)})
-    return _env().get_template("report.html.j2").render(
-        title=report.title, subtitle=report.subtitle, summary_title=report.summary_title,
-        summary=[_block(b) for b in report.summary],
-        sections=[{"title": s.title, "key": s.key, "blocks": [_block(b) for b in s.blocks]}
-                  for s in report.sections],
-        provenance=prov)
+    return (
+        _env()
+        .get_template("report.html.j2")
+        .render(
+            title=report.title,
+            subtitle=report.subtitle,
+            summary_title=report.summary_title,
+            summary=[_block(b) for b in report.summary],
+            sections=[
+                {"title": s.title, "key": s.key, "blocks": [_block(b) for b in s.blocks]} for s in report.sections
+            ],
+            provenance=prov,
+        )
+    )

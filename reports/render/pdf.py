@@ -39,8 +39,16 @@ class _Flow:
         self.fig = Figure(figsize=(PAGE_W, PAGE_H))
         self.page_no += 1
         self.y = MARGIN
-        self.fig.text(0.5, 0.25 / PAGE_H, f"{self.footer} — page {self.page_no}", ha="center", va="bottom",
-                      fontsize=7, color="#666666", parse_math=False)
+        self.fig.text(
+            0.5,
+            0.25 / PAGE_H,
+            f"{self.footer} — page {self.page_no}",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            color="#666666",
+            parse_math=False,
+        )
 
     def flush(self):
         if self.fig is not None:
@@ -56,8 +64,16 @@ class _Flow:
         return 1 - y_in / PAGE_H
 
     # -- blocks
-    def text(self, s: str, size: float = 9, weight: str = "normal", color: str = "#1b1b1b", width: int = 150,
-             box: str | None = None, mono: bool = False):
+    def text(
+        self,
+        s: str,
+        size: float = 9,
+        weight: str = "normal",
+        color: str = "#1b1b1b",
+        width: int = 150,
+        box: str | None = None,
+        mono: bool = False,
+    ):
         if mono:
             lines = [ln[: int(width * 9 / size)] for ln in s.splitlines()] or [""]
         else:
@@ -67,8 +83,19 @@ class _Flow:
         kw = dict(bbox=dict(boxstyle="round,pad=0.3", fc=box, ec="none")) if box else {}
         if mono:
             kw["family"] = "DejaVu Sans Mono"
-        self.fig.text(MARGIN / PAGE_W, self._fy(self.y), "\n".join(lines), fontsize=size, weight=weight,
-                      color=color, va="top", ha="left", linespacing=1.3, parse_math=False, **kw)
+        self.fig.text(
+            MARGIN / PAGE_W,
+            self._fy(self.y),
+            "\n".join(lines),
+            fontsize=size,
+            weight=weight,
+            color=color,
+            va="top",
+            ha="left",
+            linespacing=1.3,
+            parse_math=False,
+            **kw,
+        )
         self.y += h + 0.06
 
     def heading(self, s: str, size: float = 13):
@@ -77,9 +104,11 @@ class _Flow:
 
     def table(self, t: Table):
         cols = [str(c) for c in t.frame.columns]
-        cells = [[format_value(v.item() if hasattr(v, "item") else v, t.formats.get(c)) for c, v in zip(cols, rec)]
-                 for rec in t.frame.itertuples(index=False)]
-        chunks = [cells[i:i + ROWS_PER_CHUNK] for i in range(0, max(1, len(cells)), ROWS_PER_CHUNK)]
+        cells = [
+            [format_value(v.item() if hasattr(v, "item") else v, t.formats.get(c)) for c, v in zip(cols, rec)]
+            for rec in t.frame.itertuples(index=False)
+        ]
+        chunks = [cells[i : i + ROWS_PER_CHUNK] for i in range(0, max(1, len(cells)), ROWS_PER_CHUNK)]
         for i, chunk in enumerate(chunks):
             h = (len(chunk) + 1) * ROW_H
             self.room(h + 0.6)
@@ -132,15 +161,28 @@ def render_pdf(report: Report, path: str | Path, dpi: int = FIGURE_DPI) -> int:
     """Write the report to ``path`` (not atomic by itself: callers pass a temp path); returns pages."""
     with report_style():
         date = str(report.provenance.get("generated (UTC)", ""))
-        with PdfPages(path, metadata={"Title": f"{report.title} — {report.subtitle}", "Creator": "psp reports",
-                                      "CreationDate": _creation_date(date)}) as pdf:
+        with PdfPages(
+            path,
+            metadata={
+                "Title": f"{report.title} — {report.subtitle}",
+                "Creator": "psp reports",
+                "CreationDate": _creation_date(date),
+            },
+        ) as pdf:
             flow = _Flow(pdf, f"{report.title} · {report.subtitle} · {date} UTC")
             flow.new_page()
             flow.text(report.title, size=18, weight="bold")
             flow.text(report.subtitle, size=10, color="#555555")
             prov = report.provenance
-            flow.text(" · ".join(f"{k}: {prov[k]}" for k in ("generated (UTC)", "psp version", "workspace seed",
-                                                             "fit seeds") if k in prov), size=8, color="#555555")
+            flow.text(
+                " · ".join(
+                    f"{k}: {prov[k]}"
+                    for k in ("generated (UTC)", "psp version", "workspace seed", "fit seeds")
+                    if k in prov
+                ),
+                size=8,
+                color="#555555",
+            )
             flow.heading(report.summary_title)
             for b in report.summary:
                 flow.block(b, dpi)
@@ -157,7 +199,7 @@ def render_pdf(report: Report, path: str | Path, dpi: int = FIGURE_DPI) -> int:
                     flow.text(f"{k}:", size=8.5, weight="bold")
                     lines = json.dumps(v, indent=2, sort_keys=True, default=str).splitlines()
                     for i in range(0, len(lines), 40):  # one text block per 40 lines, paging as needed
-                        flow.text("\n".join(lines[i:i + 40]), size=6.5, width=190, mono=True)
+                        flow.text("\n".join(lines[i : i + 40]), size=6.5, width=190, mono=True)
                 else:
                     flow.text(f"{k}: {v}", size=8.5)
             flow.flush()
@@ -166,6 +208,6 @@ def render_pdf(report: Report, path: str | Path, dpi: int = FIGURE_DPI) -> int:
 
 def _creation_date(text: str):
     try:
-        return _dt.datetime.strptime(text, "%Y-%m-%d %H:%M:%S").replace(tzinfo=_dt.timezone.utc)
+        return _dt.datetime.strptime(text, "%Y-%m-%d %H:%M:%S").replace(tzinfo=_dt.UTC)
     except ValueError:
         return None

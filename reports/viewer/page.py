@@ -37,8 +37,9 @@ def render_viewer(payload: dict) -> str:
     return page.replace(PLACEHOLDER, embed_json(payload))
 
 
-def write_viewer(path: str | Path, beatmap: Beatmap, plays: list[ViewerPlay], rate: float = MAX_RATE,
-                 stride: int = 1) -> Path:
+def write_viewer(
+    path: str | Path, beatmap: Beatmap, plays: list[ViewerPlay], rate: float = MAX_RATE, stride: int = 1
+) -> Path:
     """Build the viewer page of ``plays`` on ``beatmap`` and write it atomically to ``path``."""
     html = render_viewer(build_payload(beatmap, plays, rate, stride))
     path = Path(path)

@@ -38,10 +38,10 @@ from generator.torchsaber.simulate import mirror_poses, simulate
 from generator.torchsaber.types import OUTCOME_GOOD, SimResult
 
 PAYLOAD_VERSION = 1
-MAX_RATE = 30.0        # display frames per second (the issue's ceiling)
-LEAD_JUMPS = 2.0       # objects come into view this many half jumps before their time (the jump distance away)
-AFTER_S = 0.4          # ... and leave it this long after (a missed note flies past the player)
-ANGLE_SCALE = 1e4      # look-at angles: int16 units per radian
+MAX_RATE = 30.0  # display frames per second (the issue's ceiling)
+LEAD_JUMPS = 2.0  # objects come into view this many half jumps before their time (the jump distance away)
+AFTER_S = 0.4  # ... and leave it this long after (a missed note flies past the player)
+ANGLE_SCALE = 1e4  # look-at angles: int16 units per radian
 QUAT_SCALE = 32767.0
 
 
@@ -110,8 +110,9 @@ def sample_windows(times: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[n
     return a.astype(np.int64), np.maximum(b - a, 0).astype(np.int64)
 
 
-def sample_tracks(tr: Tracks, times: np.ndarray, head: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  angles: bool) -> dict:
+def sample_tracks(
+    tr: Tracks, times: np.ndarray, head: np.ndarray, lo: np.ndarray, hi: np.ndarray, angles: bool
+) -> dict:
     """Placement's centres (and look-at angles) of objects ``tr`` at the frames ``times`` within [lo, hi]."""
     start, count = sample_windows(times, lo, hi)
     total = int(count.sum())
@@ -123,8 +124,13 @@ def sample_tracks(tr: Tracks, times: np.ndarray, head: np.ndarray, lo: np.ndarra
     hd = torch.as_tensor(head[frame], dtype=torch.float32)
     centre = positions(sub, t, hd[:, 2]) if total else torch.zeros(0, 3)
     xyz, scale = quantise(centre.numpy().astype(np.float64))
-    out = {"start": b64(start, np.int32), "count": b64(count, np.uint16), "xyz": b64(xyz, np.int16),
-           "scale": scale, "samples": total}
+    out = {
+        "start": b64(start, np.int32),
+        "count": b64(count, np.uint16),
+        "xyz": b64(xyz, np.int16),
+        "scale": scale,
+        "samples": total,
+    }
     if angles:
         yaw, pitch = look_angles(sub, t, centre, hd) if total else (torch.zeros(0), torch.zeros(0))
         ang = np.stack([yaw.numpy(), pitch.numpy()], -1) * ANGLE_SCALE
@@ -138,10 +144,17 @@ def arc_tracks(beatmap: Beatmap, height: float, jump_distance: float | None) -> 
 
     def points(end: str) -> Bombs:
         t = np.array([a[f"{end}_time"] for a in arcs], np.float64)
-        return Bombs(time=t, beat=np.zeros(len(arcs)), x=np.array([a[f"{end}_x"] for a in arcs], np.int64),
-                     y=np.array([a[f"{end}_y"] for a in arcs], np.int64))
-    return tuple(bomb_tracks(dataclasses.replace(beatmap, bombs=points(e)), height, jump_distance, "cpu")
-                 for e in ("head", "tail"))
+        return Bombs(
+            time=t,
+            beat=np.zeros(len(arcs)),
+            x=np.array([a[f"{end}_x"] for a in arcs], np.int64),
+            y=np.array([a[f"{end}_y"] for a in arcs], np.int64),
+        )
+
+    return tuple(
+        bomb_tracks(dataclasses.replace(beatmap, bombs=points(e)), height, jump_distance, "cpu")
+        for e in ("head", "tail")
+    )
 
 
 def wall_samples(scene: Scene, times: np.ndarray) -> dict:
@@ -155,10 +168,18 @@ def wall_samples(scene: Scene, times: np.ndarray) -> dict:
     idx = torch.arange(len(w))
     f0, b0 = wall_z_range(w, idx, torch.as_tensor(t0, dtype=torch.float64))
     f1, b1 = wall_z_range(w, idx, torch.as_tensor(t1, dtype=torch.float64))
-    box, scale = quantise(np.stack([w.x0.numpy(), w.x1.numpy(), w.y0.numpy(), w.y1.numpy(), f0.numpy(),
-                                    b0.numpy(), f1.numpy(), b1.numpy()], -1).astype(np.float64))
-    return {"n": len(w), "t0": b64(t0, np.float32), "t1": b64(t1, np.float32), "box": b64(box, np.int16),
-            "scale": scale}
+    box, scale = quantise(
+        np.stack(
+            [w.x0.numpy(), w.x1.numpy(), w.y0.numpy(), w.y1.numpy(), f0.numpy(), b0.numpy(), f1.numpy(), b1.numpy()], -1
+        ).astype(np.float64)
+    )
+    return {
+        "n": len(w),
+        "t0": b64(t0, np.float32),
+        "t1": b64(t1, np.float32),
+        "box": b64(box, np.int16),
+        "scale": scale,
+    }
 
 
 def outcome_table(beatmap: Beatmap, res: SimResult, rec: Recording) -> dict:
@@ -173,10 +194,17 @@ def outcome_table(beatmap: Beatmap, res: SimResult, rec: Recording) -> dict:
     pts = np.where(good, note_points(np.where(good, res.pre, 0), np.where(good, res.post, 0), dist, kind).numpy(), 0)
     recorded = recorded_outcomes(beatmap, rec.events)[0] if len(rec.events) else np.full(n, -1)
     cut_ms = np.where(np.isfinite(res.cut_time), np.rint(np.nan_to_num(res.cut_time) * 1000), -1)
-    return {"outcome": b64(res.outcome, np.int8), "pre": b64(pre, np.uint8), "post": b64(post, np.uint8),
-            "acc": b64(acc, np.uint8), "points": b64(pts, np.uint8), "recorded": b64(recorded, np.int8),
-            "cut_ms": b64(cut_ms, np.int32), "bomb_hit": b64(res.bomb_hit, np.uint8),
-            "wall_hit": b64(res.wall_hit, np.uint8)}
+    return {
+        "outcome": b64(res.outcome, np.int8),
+        "pre": b64(pre, np.uint8),
+        "post": b64(post, np.uint8),
+        "acc": b64(acc, np.uint8),
+        "points": b64(pts, np.uint8),
+        "recorded": b64(recorded, np.int8),
+        "cut_ms": b64(cut_ms, np.int32),
+        "bomb_hit": b64(res.bomb_hit, np.uint8),
+        "wall_hit": b64(res.wall_hit, np.uint8),
+    }
 
 
 def play_payload(beatmap: Beatmap, play: ViewerPlay, rate: float, stride: int) -> dict:
@@ -191,22 +219,39 @@ def play_payload(beatmap: Beatmap, play: ViewerPlay, rate: float, stride: int) -
     grid, head = grid[::stride], head[::stride]
     nt, bt = np.asarray(beatmap.notes.time), np.asarray(beatmap.bombs.time)
     arcs = beatmap.metadata.get("arcs") or []
-    tracks = {"stride": stride, "lead": lead, "after": AFTER_S,
-              "notes": sample_tracks(scene.notes, grid, head, nt - lead, nt + AFTER_S, angles=True),
-              "bombs": sample_tracks(scene.bombs, grid, head, bt - lead, bt + AFTER_S, angles=False),
-              "walls": wall_samples(scene, grid)}
+    tracks = {
+        "stride": stride,
+        "lead": lead,
+        "after": AFTER_S,
+        "notes": sample_tracks(scene.notes, grid, head, nt - lead, nt + AFTER_S, angles=True),
+        "bombs": sample_tracks(scene.bombs, grid, head, bt - lead, bt + AFTER_S, angles=False),
+        "walls": wall_samples(scene, grid),
+    }
     if arcs:
         ah, at = np.array([a["head_time"] for a in arcs]), np.array([a["tail_time"] for a in arcs])
         heads, tails = arc_tracks(beatmap, height, jd)
         tracks["arc_heads"] = sample_tracks(heads, grid, head, ah - lead, at + AFTER_S, angles=False)
         tracks["arc_tails"] = sample_tracks(tails, grid, head, ah - lead, at + AFTER_S, angles=False)
-    return {"label": str(play.label), "source": str(rec.source or ""), "height": None if math.isnan(height) else height,
-            "left_handed": bool(rec.left_handed), "t0": float(times[0]), "rate": float(rate),
-            "frames": int(len(times)), "poses": pack_poses(poses), "tracks": tracks,
-            "score": float(res.score), "game_score": int(res.game_score_estimate),
-            "recorded_score": None if rec.recorded_score is None else int(rec.recorded_score),
-            "n_good": res.n_good, "n_bad": res.n_bad, "n_miss": res.n_miss, "bomb_hits": res.bomb_hits,
-            "wall_hits": res.wall_hits, "outcomes": outcome_table(beatmap, res, rec)}
+    return {
+        "label": str(play.label),
+        "source": str(rec.source or ""),
+        "height": None if math.isnan(height) else height,
+        "left_handed": bool(rec.left_handed),
+        "t0": float(times[0]),
+        "rate": float(rate),
+        "frames": int(len(times)),
+        "poses": pack_poses(poses),
+        "tracks": tracks,
+        "score": float(res.score),
+        "game_score": int(res.game_score_estimate),
+        "recorded_score": None if rec.recorded_score is None else int(rec.recorded_score),
+        "n_good": res.n_good,
+        "n_bad": res.n_bad,
+        "n_miss": res.n_miss,
+        "bomb_hits": res.bomb_hits,
+        "wall_hits": res.wall_hits,
+        "outcomes": outcome_table(beatmap, res, rec),
+    }
 
 
 def map_payload(beatmap: Beatmap) -> dict:
@@ -215,17 +260,28 @@ def map_payload(beatmap: Beatmap) -> dict:
     meta = beatmap.metadata or {}
     arcs = meta.get("arcs") or []
     roll = note_tracks(beatmap, float("nan"), device="cpu").roll.numpy()
-    return {"song": str(meta.get("song_name") or ""), "author": str(meta.get("song_author") or ""),
-            "mapper": str(meta.get("level_author") or ""), "difficulty": str(beatmap.difficulty),
-            "characteristic": str(beatmap.characteristic),
-            "njs": float(beatmap.njs), "duration": float(beatmap.song_duration),
-            "notes": {"n": len(n), "time": b64(n.time, np.float32), "color": b64(n.color, np.int8),
-                      "direction": b64(n.direction, np.int8), "kind": b64(n.kind, np.int8),
-                      "x": b64(np.clip(n.x, -128, 127), np.int8),
-                      "y": b64(np.clip(n.y, -128, 127), np.int8), "roll": b64(roll, np.float32)},
-            "bombs": {"n": len(b), "time": b64(b.time, np.float32)},
-            "walls": {"n": len(beatmap.walls)},
-            "arcs": {"n": len(arcs), "color": b64([a["color"] for a in arcs], np.int8)}}
+    return {
+        "song": str(meta.get("song_name") or ""),
+        "author": str(meta.get("song_author") or ""),
+        "mapper": str(meta.get("level_author") or ""),
+        "difficulty": str(beatmap.difficulty),
+        "characteristic": str(beatmap.characteristic),
+        "njs": float(beatmap.njs),
+        "duration": float(beatmap.song_duration),
+        "notes": {
+            "n": len(n),
+            "time": b64(n.time, np.float32),
+            "color": b64(n.color, np.int8),
+            "direction": b64(n.direction, np.int8),
+            "kind": b64(n.kind, np.int8),
+            "x": b64(np.clip(n.x, -128, 127), np.int8),
+            "y": b64(np.clip(n.y, -128, 127), np.int8),
+            "roll": b64(roll, np.float32),
+        },
+        "bombs": {"n": len(b), "time": b64(b.time, np.float32)},
+        "walls": {"n": len(beatmap.walls)},
+        "arcs": {"n": len(arcs), "color": b64([a["color"] for a in arcs], np.int8)},
+    }
 
 
 def build_payload(beatmap: Beatmap, plays: list[ViewerPlay], rate: float = MAX_RATE, stride: int = 1) -> dict:
@@ -234,5 +290,8 @@ def build_payload(beatmap: Beatmap, plays: list[ViewerPlay], rate: float = MAX_R
         raise ReplayError("the viewer needs at least one play", field="plays")
     if stride < 1:
         raise ReplayError(f"sample stride must be >= 1, got {stride}", field="stride")
-    return {"version": PAYLOAD_VERSION, "map": map_payload(beatmap),
-            "plays": [play_payload(beatmap, p, rate, stride) for p in plays]}
+    return {
+        "version": PAYLOAD_VERSION,
+        "map": map_payload(beatmap),
+        "plays": [play_payload(beatmap, p, rate, stride) for p in plays],
+    }

@@ -44,11 +44,18 @@ def playtest_plays(data) -> list[ViewerPlay]:
             raise TableError(f"no trajectory for agent {pid!r}", field="--viewer")
         times, poses = data.trajectories[pid]
         row = panel.loc[pid]
-        rec = Recording(times=np.asarray(times, np.float64), poses=np.asarray(poses, np.float64), rate=60.0,
-                        height=float(row["height"]), left_handed=False, events=NoteEvents.empty(),
-                        source=f"agent:{pid}:{data.map_id}")
-        plays.append(ViewerPlay(f"{name}: {pid} (skill {float(row['skill']):.2f}, score {float(row['score']):.3f})",
-                                rec))
+        rec = Recording(
+            times=np.asarray(times, np.float64),
+            poses=np.asarray(poses, np.float64),
+            rate=60.0,
+            height=float(row["height"]),
+            left_handed=False,
+            events=NoteEvents.empty(),
+            source=f"agent:{pid}:{data.map_id}",
+        )
+        plays.append(
+            ViewerPlay(f"{name}: {pid} (skill {float(row['skill']):.2f}, score {float(row['score']):.3f})", rec)
+        )
     return plays
 
 

@@ -24,9 +24,13 @@ VIEWER_NAME = "viewer-qualitative.html"
 RATE = 60.0
 WHO = ("elite", "novice")
 # shown in this order; (who, kind, what the label says)
-PLAYS = (("elite", "generated", "Robo-Saber rollout (K)"), ("elite", "tracked", "the physics body tracking it (P)"),
-         ("novice", "generated", "Robo-Saber rollout (K)"), ("elite", "real", "real play"),
-         ("novice", "real", "real play"))
+PLAYS = (
+    ("elite", "generated", "Robo-Saber rollout (K)"),
+    ("elite", "tracked", "the physics body tracking it (P)"),
+    ("novice", "generated", "Robo-Saber rollout (K)"),
+    ("elite", "real", "real play"),
+    ("novice", "real", "real play"),
+)
 
 
 def shown(traces: dict) -> list[tuple[str, str, str]]:
@@ -38,8 +42,11 @@ def qualitative_plays(traces: dict) -> list[ViewerPlay]:
     """The traces' plays as viewer plays, labelled by player, id, skill and what each one is."""
     picks = shown(traces)
     if not any(kind == "generated" for _, kind, _ in picks):
-        raise TableError("the traces file holds no poses (written before the viewer could read them)",
-                         field="traces", hint="psp report --workspace WS --traces")
+        raise TableError(
+            "the traces file holds no poses (written before the viewer could read them)",
+            field="traces",
+            hint="psp report --workspace WS --traces",
+        )
     skill = np.asarray(traces.get("skill", [np.nan, np.nan]), float)
     height = np.asarray(traces.get("height", [np.nan, np.nan]), float)
     map_id = str(traces["map_id"])
@@ -47,8 +54,15 @@ def qualitative_plays(traces: dict) -> list[ViewerPlay]:
     for who, kind, words in picks:
         i = WHO.index(who)
         poses = np.asarray(traces[f"{who}_{kind}_poses"], np.float64)
-        rec = Recording(times=np.arange(len(poses)) / RATE, poses=poses, rate=RATE, height=float(height[i]),
-                        left_handed=False, events=NoteEvents.empty(), source=f"{kind}:{traces[who]}:{map_id}")
+        rec = Recording(
+            times=np.arange(len(poses)) / RATE,
+            poses=poses,
+            rate=RATE,
+            height=float(height[i]),
+            left_handed=False,
+            events=NoteEvents.empty(),
+            source=f"{kind}:{traces[who]}:{map_id}",
+        )
         plays.append(ViewerPlay(f"{who} {traces[who]} (skill {skill[i]:.2f}): {words}", rec))
     return plays
 
@@ -59,11 +73,13 @@ def qualitative_links(traces: dict, name: str = VIEWER_NAME) -> dict[str, str]:
     order = [(who, kind) for who, kind, _ in shown(traces)]
     links = {}
     if ("elite", "generated") in order and ("novice", "generated") in order:
-        links["side"] = (f"{name}#play={order.index(('elite', 'generated'))}"
-                         f"&compare={order.index(('novice', 'generated'))}&side")
+        links["side"] = (
+            f"{name}#play={order.index(('elite', 'generated'))}&compare={order.index(('novice', 'generated'))}&side"
+        )
     if ("elite", "generated") in order and ("elite", "tracked") in order:
-        links["overlay"] = (f"{name}#play={order.index(('elite', 'generated'))}"
-                            f"&compare={order.index(('elite', 'tracked'))}")
+        links["overlay"] = (
+            f"{name}#play={order.index(('elite', 'generated'))}&compare={order.index(('elite', 'tracked'))}"
+        )
     return links
 
 
