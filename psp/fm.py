@@ -49,7 +49,7 @@ from sklearn.exceptions import NotFittedError as _SkNotFitted
 from generator.errors import PspError, TableError
 from generator.io import atomic_path
 from psp.errors import NotFittedError as _PspNotFitted
-from psp.tables import DIAGNOSTIC_SOURCES, HUMAN, SOURCES
+from psp.tables import HUMAN, SOURCES
 
 
 class NotFittedError(_PspNotFitted, _SkNotFitted):
@@ -325,8 +325,9 @@ class FMRegressor(BaseEstimator, RegressorMixin):
             self.players_ = np.array(sorted(X["player_id"].astype(str).unique()))
             self.maps_ = np.array(sorted(X["map_id"].astype(str).unique()))
         src = X["source"].astype(str).to_numpy() if "source" in X.columns else np.full(len(X), HUMAN)
-        if fit:  # a diagnostic source (oracle) gets a flag only when trained on, so other fits stay unchanged
-            self.sources_ = np.array(SOURCES + tuple(s for s in DIAGNOSTIC_SOURCES if s in set(src)))
+        if fit:  # any other source (oracle, a registered psp.sources one) gets a flag only when trained on, so
+            # other fits stay unchanged; the tables' loaders have checked each source's name
+            self.sources_ = np.array(SOURCES + tuple(sorted(set(src) - set(SOURCES))))
         si = self.rows_of("source", src)
         if (si == 0).any():
             raise TableError(f"unknown source {src[si == 0][0]!r}; allowed: {', '.join(self.sources_)}", field="source")

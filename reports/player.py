@@ -207,9 +207,9 @@ def _fallback_blocks(sec: Section, inp: ReportInputs, player_id: str, band, top:
 
 
 def main_rule_words(synthetic: dict[str, pd.DataFrame]) -> str:
-    """How the main rows of the synthetic tables chose among candidates, from their ``selection`` column
-    (reports.questions.main_selection): "skill-matched of 32", "best of 32", or one per source where they differ."""
-    words = {src: selection_words(Q.main_selection(g), Q.MAIN["n_traj"]) for src, g in synthetic.items()}
+    """How the main rows of the synthetic tables (the rows ``Q.main_rows`` keeps) chose among candidates, from their
+    ``selection`` column: "skill-matched of 32", "best of 32", or one per source where they differ."""
+    words = {src: selection_words(Q.main_selection(g), Q.MAIN["n_traj"]) for src, g in synthetic.items() if len(g)}
     if len(set(words.values())) <= 1:
         return next(iter(words.values()), selection_words("best", Q.MAIN["n_traj"]))
     return ", ".join(f"{w} ({src})" for src, w in words.items())
@@ -254,7 +254,8 @@ def _agent_section(inp: ReportInputs, player_id: str):
         FigureBlock(
             f"{player_id}: real score against the agent's score on the same maps "
             f"(dashed: y = x; Robo-Saber's main rows: own exemplars, N_ref 5, "
-            f"{main_rule_words(inp.synthetic)} candidates).",
+            f"{main_rule_words({src: g[g['player_id'] == player_id] for src, g in inp.synthetic.items()})} "
+            "candidates).",
             _agent_vs_real(both),
             key="agent_vs_real",
         )

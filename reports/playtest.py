@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 
 from generator.rollout.selection import selection_words
-from reports.figures.style import GREY, PALETTE, SCORE_UNIT, new_figure
-from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Section, Table
+from reports.figures.style import GREY, PALETTE, SCORE_UNIT, figure_box, new_figure
+from reports.tree import Area, FigureBlock, Link, Note, Paragraph, Report, Section, Table
 
 # cut directions as the map format numbers them (0-8)
 DIRECTIONS = ("up", "down", "left", "right", "up-left", "up-right", "down-left", "down-right", "any (dot)")
@@ -117,19 +117,72 @@ def _cells_figure(notes: pd.DataFrame):
     return fig
 
 
+SPIKES = 10  # at most this many failure spikes of the failures figure link to the viewer
+SPIKE_WIDTH = 0.015  # a spike's clickable area is at least this wide: figure fraction, ~13 px at FIGURE_DPI
+
+
+def _viewer_href(viewer: str, second: int) -> str:
+    """The viewer page playing from a second before ``second`` of song, so that its failures play in."""
+    return f"{viewer}#t={max(0, second - 1)}&autoplay"
+
+
 def _viewer_link(viewer: str, top: int) -> list:
     """Where to watch the failures (psp playtest --viewer writes the page beside the report)."""
     if not viewer:
         return []
-    busiest = f"{viewer}#t={max(0, top - 1)}&autoplay"
+    busiest = _viewer_href(viewer, top)
     return [
         Link(
             f"Watch the weakest, middle and strongest agents play it: open {viewer} beside this report "
             f"(an offline 3D replay viewer; its timeline marks each agent's failures, click one to jump "
-            f"there). The busiest second: {busiest}.",
+            f"there). The busiest second: {busiest}. In the HTML report, click a spike of the failures "
+            f"figure above to watch it there.",
             links=[(viewer, viewer), (busiest, busiest)],
         )
     ]
+
+
+def _timeline_block(data, labels: dict) -> FigureBlock:
+    """The failures-over-time figure; with a viewer page beside the report, its spikes link there."""
+    fig = _timeline_figure(data.notes, data.note_times, data.duration, labels)
+    return FigureBlock(
+        "Failures (misses and bad cuts) per second of song per skill band, mean per agent; note density below.",
+        fig,
+        key="timeline",
+        areas=_spike_areas(fig, data.notes, data.duration, getattr(data, "viewer", "")),
+    )
+
+
+def _spike_areas(fig, notes: pd.DataFrame, duration: float, viewer: str) -> list[Area]:
+    """The failures figure's spikes as links to the viewer at their time (none without a viewer). A spike is one
+    of the busiest seconds of song (all agents' failures, as ``peak_second`` counts them; busiest first, ties
+    earliest), at most SPIKES, skipping a second whose area would overlap a busier one's; a second without
+    failures is none. Its area spans the second, widened to SPIKE_WIDTH, over the failures axes' full height.
+    Lays the figure out and freezes that layout, so that the areas stay where the PNG export draws the axes."""
+    if not viewer:
+        return []
+    ax = fig.axes[0]
+    fig.draw_without_rendering()
+    fig.set_layout_engine("none")
+    edges, _ = failure_timeline(notes, duration)
+    counts, _ = np.histogram(notes.loc[notes["failed"], "time"], bins=edges)
+    agents = max(notes["player_id"].nunique(), 1)
+    areas: list[Area] = []
+    for s in np.argsort(-counts, kind="stable"):
+        if counts[s] == 0 or len(areas) == SPIKES:
+            break
+        box = _widened(figure_box(ax, edges[s], edges[s + 1]), SPIKE_WIDTH)
+        if not any(box[0] < a.box[2] and a.box[0] < box[2] for a in areas):
+            title = f"{s}-{s + 1} s: {counts[s] / agents:.1f} failures per agent; watch it in the viewer"
+            areas.append(Area(box, _viewer_href(viewer, int(s)), title))
+    return areas
+
+
+def _widened(box: tuple[float, float, float, float], width: float) -> tuple[float, float, float, float]:
+    """``box`` at least ``width`` wide, about the same centre: a one-second bin of a long song is a few pixels."""
+    left, top, right, bottom = box
+    half = max(right - left, width) / 2
+    return (max(0.0, (left + right) / 2 - half), top, min(1.0, (left + right) / 2 + half), bottom)
 
 
 def _percentile_blocks(pct: dict) -> list:
@@ -218,11 +271,7 @@ def _failures_section(data, labels: dict) -> Section:
     return Section(
         "Where players fail",
         [
-            FigureBlock(
-                "Failures (misses and bad cuts) per second of song per skill band, mean per agent; note density below.",
-                _timeline_figure(notes, data.note_times, data.duration, labels),
-                key="timeline",
-            ),
+            _timeline_block(data, labels),
             Paragraph(
                 f"Most failures, all agents: {top}-{top + 1} s. Per band: "
                 + "; ".join(f"{k}: {v:.0f}-{v + 1:.0f} s" for k, v in peak.items())

@@ -1,4 +1,5 @@
-"""Stage 2 of a report: a tree of Section / Paragraph / Link / Note / Table / FigureBlock nodes, no markup.
+"""Stage 2 of a report: a tree of Section / Paragraph / Link / Note / Table / FigureBlock (with its Areas) nodes,
+no markup.
 
 Both renderers (HTML and PDF) walk the same tree, so the two formats hold the same content.
 """
@@ -36,17 +37,30 @@ class Table:
 FIGURE_DPI = 130  # one raster for both formats: sharp in the PDF, modest in the HTML
 
 
+@dataclass(frozen=True)
+class Area:
+    """A clickable rectangle of a figure (HTML only; the PDF has none): ``box`` is (left, top, right, bottom) in
+    fractions of the figure's PNG, top-left origin (``reports.figures.style.figure_box``); ``href`` an address
+    relative to the report, as in ``Link``; ``title`` the tooltip naming where it goes."""
+
+    box: tuple[float, float, float, float]
+    href: str
+    title: str = ""
+
+
 @dataclass
 class FigureBlock:
     caption: str
     figure: Figure
     key: str = ""
+    areas: list[Area] = field(default_factory=list)
     _png: dict = field(default_factory=dict, repr=False, compare=False)
 
     def png(self, dpi: int = FIGURE_DPI) -> bytes:
-        """The figure as PNG bytes, rendered once per dpi (HTML and PDF share it)."""
+        """The figure as PNG bytes, rendered once per dpi (HTML and PDF share it). A figure with areas is exported
+        whole, not cropped to its contents, so that the areas' fractions are fractions of this image."""
         if dpi not in self._png:
-            self._png[dpi] = export_png(self.figure, dpi=dpi)
+            self._png[dpi] = export_png(self.figure, dpi=dpi, tight=not self.areas)
         return self._png[dpi]
 
 

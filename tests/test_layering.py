@@ -223,11 +223,7 @@ MAX_FUNCTION_LINES = 80
 LENGTH_ROOTS = ("generator", "psp", "reports", "benchmarks", "tests")
 LENGTH_EXCLUDED = ("benchmarks/history",)  # frozen scripts of past results
 # Functions still over the limit, as "path:name"; being split, never to grow. Remove an entry once it fits.
-LONG_FUNCTION_ALLOWLIST = {
-    "psp/cli/fit.py:register",
-    "psp/cli/generate.py:register",
-    "psp/experiment.py:run_experiment",
-}
+LONG_FUNCTION_ALLOWLIST: set[str] = set()
 
 
 def long_functions(root: Path = REPO, roots=LENGTH_ROOTS, limit: int = MAX_FUNCTION_LINES) -> dict[str, int]:

@@ -158,6 +158,13 @@ def test_a_registered_toy_source_is_planned_generated_selected_and_fitted(split_
         both = FitRequest(workspace=ws.root, synthetic="K+toy")
         assert _split_and_configs(both, _load_inputs(both), "paper")[1] == ["none", "K+toy"]
         assert set(training_rows(fitted, inp.synthetic, "K+toy")["source"]) == {"human", "K", "toy"}
+        out = ws.root / "f2"  # and through the FM: the toy's rows get a source flag of their own
+        assert main(["fit", "--workspace", str(ws.root), "--synthetic", "toy", "--out", str(out), *FAST]) == 0
+        pred = pd.read_csv(out / "predictions.csv")
+        assert {"fm:none", "fm:toy"} <= set(pred["model"])
+        assert not np.allclose(
+            pred.loc[pred["model"] == "fm:toy", "y_pred"], pred.loc[pred["model"] == "fm:none", "y_pred"]
+        )
     assert "toy" not in fit_configs() and "toy-panel" not in [s.name for s in sources()]
     assert main(["fit", "--workspace", str(ws.root), "--synthetic", "toy", "--out", str(ws.root / "f3"), *FAST]) == 1
     assert "unknown configuration 'toy'" in capsys.readouterr().err

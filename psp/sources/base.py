@@ -159,7 +159,7 @@ class Source:
 
     name: str
     plan: Callable | None = None  # (ws, req, split, cache=None) -> the job table
-    generate: Callable[[Workspace, GenerateRequest, bool], dict] | None = None  # plan, run, write the rows
+    generate: Callable[..., dict] | None = None  # (ws, req, progress, panels) -> result: plan, run, write rows
     refuse: Callable[[GenerateRequest], None] = _takes_every_flag  # a TableError for a flag it does not take
     load: Callable[[FitLoad], FitRows | None] | None = None  # the rows a fit uses
     configs: tuple[FitConfig, ...] = ()

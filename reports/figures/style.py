@@ -57,11 +57,24 @@ def color_for(name: str, names: list[str]) -> str:
     return PALETTE[names.index(name) % len(PALETTE)] if name in names else GREY
 
 
-def export_png(fig: Figure, dpi: int = 110) -> bytes:
-    with report_style():
+def export_png(fig: Figure, dpi: int = 110, tight: bool = True) -> bytes:
+    """The figure as PNG bytes, cropped to its contents (``tight``) or the whole canvas: a figure with clickable
+    areas (``figure_box``) is exported whole, so that its figure fractions are the image's fractions."""
+    with report_style(), mpl.rc_context({"savefig.bbox": "tight" if tight else "standard"}):
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     return buf.getvalue()
+
+
+def figure_box(ax, x0: float, x1: float) -> tuple[float, float, float, float]:
+    """(left, top, right, bottom) figure fractions, top-left origin, of data x ``x0``..``x1`` over ``ax``'s full
+    height: where that span lies on the whole-canvas PNG (``export_png(tight=False)``). Call it once the figure is
+    laid out (``fig.canvas.draw()``) and its layout frozen, or a later draw may move the axes."""
+    to_fig = ax.transData + ax.get_figure(root=True).transFigure.inverted()
+    y = ax.get_ylim()[0]  # any y: the x of a point does not depend on it
+    (left, _), (right, _) = to_fig.transform([(x0, y), (x1, y)])
+    bottom, top = ax.get_position().y0, ax.get_position().y1
+    return (float(left), float(1.0 - top), float(right), float(1.0 - bottom))
 
 
 def export_svg(fig: Figure) -> bytes:

@@ -13,7 +13,7 @@ import urllib.parse
 
 import jinja2
 
-from reports.tree import FigureBlock, Link, Note, Paragraph, Report, Table, format_value
+from reports.tree import Area, FigureBlock, Link, Note, Paragraph, Report, Table, format_value
 
 _ENV = None
 
@@ -67,6 +67,18 @@ def _link(b: Link) -> dict:
     }
 
 
+def _area(a: Area) -> dict:
+    """An Area as a link laid over its figure, placed in percentages of the image so that it stays on its spot
+    however the page scales the image; the href is percent-quoted like a Link's (relative, never ``javascript:``)."""
+    left, top, right, bottom = (min(max(float(v), 0.0), 1.0) for v in a.box)
+    return {
+        "href": _relative(a.href),
+        "title": a.title,
+        "style": f"left:{100 * left:.3f}%;top:{100 * top:.3f}%;"
+        f"width:{100 * (right - left):.3f}%;height:{100 * (bottom - top):.3f}%",
+    }
+
+
 def _relative(href: str) -> str:
     return urllib.parse.quote(href, safe="/#=&?,+")
 
@@ -80,6 +92,7 @@ def _block(b) -> dict:
             "caption": b.caption,
             "key": b.key,
             "src": "data:image/png;base64," + base64.b64encode(b.png()).decode("ascii"),
+            "areas": [_area(a) for a in b.areas],
         }
     if isinstance(b, Note):
         return {"kind": "note", "text": b.text}
