@@ -6,8 +6,8 @@ player's score on a map together, so the pooled r is mostly difficulty, and the 
 says about the players on a map — the held-out-maps protocol's second question. ``held_out_map_metrics``: per
 model, within-map r and per-difficulty rows of a fit's predictions.
 
-This is psp's one home for these figures; ``reports.metrics.within_pearson_r`` computes the same definition for
-the report and should import it from here (reports may import psp, psp may not import reports).
+This is the one home of these figures: ``reports.metrics.within_pearson_r`` calls ``within_group_r`` (reports may
+import psp, psp may not import reports).
 """
 
 from __future__ import annotations

@@ -19,6 +19,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
+from psp.evaluation import within_group_r
+
 
 class DegenerateWarning(RuntimeWarning):
     """A metric got input it cannot say anything about (too few values, constant values)."""
@@ -380,21 +382,23 @@ def within_pearson_r(y_true, y_pred, groups, min_group: int = 2) -> WithinR:
 
     With groups = maps this is the *within-map* correlation: map difficulty moves every player's score on
     a map together, so the pooled r is mostly difficulty; the within-map r is what is left for the player.
+    The definition is ``psp.evaluation.within_group_r`` (what ``psp fit`` writes to metrics.json); this adds the
+    report's rules: unequal lengths raise, and no qualifying group, fewer than 3 pairs or a constant side give
+    NaN with a DegenerateWarning.
     """
     t = np.asarray(y_true, dtype=float).ravel()
     p = np.asarray(y_pred, dtype=float).ravel()
-    g = pd.Series(np.asarray(groups).ravel())
+    g = np.asarray(groups).ravel()
     if not (t.size == p.size == g.size):
         raise ValueError(f"expected y_true, y_pred and groups of equal length, got {t.size}, {p.size}, {g.size}")
-    keep = np.isfinite(t) & np.isfinite(p)
-    t, p, g = t[keep], p[keep], g[keep].reset_index(drop=True)
-    size = g.map(g.value_counts()).to_numpy() if len(g) else np.zeros(0, int)
-    big = size >= min_group
-    t, p, g = t[big], p[big], g[big].to_numpy()
-    n_groups = int(pd.unique(g).size)
-    if n_groups == 0:
+    w = within_group_r(t, p, g, min_group)
+    if w["n_groups"] == 0:
         return WithinR(_degenerate(f"within-group r needs a group of at least {min_group} pairs"), 0, 0)
-    return WithinR(pearson_r(demean_within(t, g), demean_within(p, g)), int(t.size), n_groups)
+    if w["n"] < 3 or not np.isfinite(w["r"]):
+        return WithinR(
+            _degenerate("within-group r of a constant input or of fewer than 3 pairs"), w["n"], w["n_groups"]
+        )
+    return WithinR(float(np.clip(w["r"], -1.0, 1.0)), w["n"], w["n_groups"])
 
 
 def gain_share(mse_without: float, mse_with: float, mse_oracle: float) -> float:
