@@ -65,22 +65,30 @@ class PhysicsError(SimulationError):
 
 
 class OutputError(PspError):
-    """An output cannot be written: a read-only folder, a full disk, a quota, a file-size limit (issue 28).
+    """The storage refuses: a read-only folder, a full disk, a quota, a file-size limit (issue 28).
 
     Raised by generator.io's atomic writers (naming the final path; the temporary file is removed, the final
-    path keeps what it held) and by the CLI for any other storage failure, so it prints one line, not a traceback.
+    path keeps what it held) and by the CLI for any other such OSError, so it prints one line, not a traceback.
     """
 
 
-# errno values that mean "the storage refuses this write", not a bug or a bad input
+# errno values that mean "the storage refuses", not a bug or a bad input
 STORAGE_ERRNOS = frozenset({errno.EPERM, errno.EACCES, errno.EFBIG, errno.ENOSPC, errno.EROFS, errno.EDQUOT})
+FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})  # only ever a write
 
 
 def output_error(exc: OSError, path: str | Path | None = None) -> OutputError:
-    """The OutputError for storage failure ``exc`` while writing ``path`` (default: the path the OSError names)."""
+    """The OutputError for storage failure ``exc``: of a write of ``path`` when given, else of whatever the OSError
+    names (which may be a read: permission denied then says only that)."""
     target = path if path is not None else (exc.filename or None)
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+    reason = exc.strerror or str(exc)
+    writing = path is not None or exc.errno in FULL_ERRNOS or exc.errno == errno.EROFS
+    if exc.errno in FULL_ERRNOS:
         hint = "free some disk space (or raise the quota or file-size limit) and run the command again"
-    else:
+    elif writing:
         hint = "make the folder writable (or write elsewhere) and run the command again"
-    return OutputError(f"cannot write ({exc.strerror or exc})", file=target, hint=hint + "; finished parts are kept")
+    else:
+        hint = "check the path's permissions (a writing command needs a writable workspace) and run it again"
+    return OutputError(
+        f"cannot write ({reason})" if writing else reason, file=target, hint=hint + "; finished parts are kept"
+    )

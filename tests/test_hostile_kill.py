@@ -164,15 +164,16 @@ def _curve(data: bytes) -> list[tuple]:
     return [tuple(row.split(",")[head.index(c)] for c in CURVE_KEPT) for row in lines[1:]]
 
 
-def same_outputs(got_root: Path, want_root: Path) -> list[str]:
-    """The files in which workspace ``got_root`` differs from ``want_root`` (the module docstring's rules)."""
+def same_outputs(got_root: Path, want_root: Path, want_ran_in: Path | None = None) -> list[str]:
+    """The files in which workspace ``got_root`` differs from ``want_root`` (the module docstring's rules);
+    ``want_ran_in``: where the reference ran, when ``want_root`` is a copy (the path its files name)."""
     got, want = tree(got_root), tree(want_root)
     if got.keys() != want.keys():
         return [f"files {sorted(set(got) ^ set(want))}"]
     bad = []
     for name, w in want.items():
         g = got[name].replace(str(got_root).encode(), b"WS")
-        w = w.replace(str(want_root).encode(), b"WS")
+        w = w.replace(str(want_ran_in or want_root).encode(), b"WS")
         if g == w:
             continue
         if name.endswith(".json"):
@@ -203,8 +204,10 @@ def no_temp_files(root: Path) -> None:
 
 # --- the default run: one kill of psp fit -----------------------------------------------------------------
 def test_fit_killed_after_its_first_run_finishes_with_the_same_results(mini_world, tmp_path):
+    from psp.cli import main
+
     ref = copy_world(mini_world, tmp_path / "ref")
-    run(["fit", "--workspace", str(ref), "--seeds", "1"])
+    assert main(["fit", "--workspace", str(ref), "--seeds", "1"]) == 0  # the uninterrupted run, in process
     ws = copy_world(mini_world, tmp_path / "ws")
     first_run = lambda: any((ws / "fit" / "runs").rglob("run.json"))  # noqa: E731
     killed, err = killed_then_rerun(["fit", "--workspace", str(ws), "--seeds", "1"], when=first_run)
@@ -214,10 +217,11 @@ def test_fit_killed_after_its_first_run_finishes_with_the_same_results(mini_worl
     no_temp_files(ws)
 
 
-# --- the slow harness: 21 kill points across the chain ----------------------------------------------------
+# --- the slow harness: 23 kill points across the chain ----------------------------------------------------
 @pytest.fixture(scope="module")
 def chain(tmp_path_factory):
-    """The uninterrupted chain: ``before[stage]`` and ``after[stage]`` workspaces, ``seconds[stage]``."""
+    """The uninterrupted chain, run in ``ran_in``: ``before[stage]`` and ``after[stage]`` (copies of the workspace
+    before and after each stage), ``seconds[stage]``."""
     root = tmp_path_factory.mktemp("kill-chain")
     ws = root / "ws"
     before, after, seconds = {}, {}, {}
@@ -227,7 +231,7 @@ def chain(tmp_path_factory):
         seconds[stage] = run(argv_for(stage, ws))
         after[stage] = shutil.copytree(ws, root / f"after-{stage}")
         print(f"psp {stage}: {seconds[stage]:.1f} s uninterrupted")
-    return before, after, seconds
+    return before, after, seconds, ws
 
 
 def _step_at_least(n: int) -> Callable[[Path], Callable[[], bool]]:
@@ -251,7 +255,8 @@ def kill_points(stage: str, seconds: float) -> list[tuple[str, float, Callable |
     """Seeded kill moments for ``stage``: (label, delay, event); the kill comes ``delay`` s after ``event(ws)()``
     first holds (after the start when event is None)."""
     rng = np.random.default_rng([28, list(CHAIN).index(stage)])
-    at = [(f"{f:.2f} of {seconds:.1f} s", f * seconds, None) for f in rng.uniform(0.15, 0.95, 4)]
+    # early enough that a machine twice as fast as the uninterrupted run's is still running
+    at = [(f"{f:.2f} of {seconds:.1f} s", f * seconds, None) for f in rng.uniform(0.1, 0.7, 4)]
     if stage == "world":
         return at
     if stage == "train-generator":  # mid-training: once checkpoint step n (of 20) is on disk
@@ -261,22 +266,26 @@ def kill_points(stage: str, seconds: float) -> list[tuple[str, float, Callable |
         return at[:2] + [(f"after {n} K shards", 0.0, _files(shards, n)) for n in rng.integers(1, 5, 2)]
     if stage == "generate-P":  # between physics shards (15 jobs in 3 shards of 5)
         return at[:2] + [("after 1 P shard", 0.0, _files("synthetic/P.runs/*/shard-*.npz", 1))]
-    return at[:3]  # fit, report
+    if stage == "fit":  # after the baselines, mid-FM runs (2: none and K), mid-recommender
+        runs = "fit/runs/*/*/*/run.json"
+        events = [("after the baselines", _files("fit/models/*.pkl", 3)), ("after 1 FM run", _files(runs, 1))]
+        return at[:2] + [(label, 0.0, ev) for label, ev in events] + [("after 2 FM runs", 0.0, _files(runs, 2))]
+    return at[:3]  # report: one file at the end, nothing to watch before
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("stage", list(CHAIN))
 def test_killed_anywhere_then_rerun_ends_like_an_uninterrupted_run(chain, tmp_path, stage):
-    before, after, seconds = chain
+    before, after, seconds, ran_in = chain
     points = kill_points(stage, seconds[stage])
     kills = 0
     for k, (label, delay, event) in enumerate(points):
-        ws = tmp_path / f"k{k}"
+        ws = tmp_path / f"k{k}" / "ws"  # named as the reference's folder: the report's title names it
         if stage in before:
             shutil.copytree(before[stage], ws)
         killed, err = killed_then_rerun(argv_for(stage, ws), delay, event(ws) if event else None)
         print(f"  psp {stage} kill point {k} ({label}): {'killed' if killed else 'not killed'}")
         kills += killed
-        assert same_outputs(ws, after[stage]) == [], (stage, label, err[-2000:])
+        assert same_outputs(ws, after[stage], ran_in) == [], (stage, label, err[-2000:])
         no_temp_files(ws)
     assert kills * 2 >= len(points), f"most runs must really be killed ({kills} of {len(points)})"
