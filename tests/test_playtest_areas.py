@@ -16,13 +16,12 @@ import pytest
 from PIL import Image
 
 from generator.beatmap import load_beatmap
-from psp.playtest import PlaytestData, band_labels
 from reports.figures.style import new_figure
 from reports.playtest import SPIKE_WIDTH, SPIKES, _timeline_block, playtest_report
 from reports.render import render_html, render_pdf
 from reports.render.browser import BrowserError, Chromium, find_chromium
 from reports.tree import FIGURE_DPI, Area, FigureBlock, Report, Section
-from tests.viewer_cases import standing_play, write_map
+from tests.viewer_cases import playtest_case, write_map
 
 NO_BROWSER = pytest.mark.skipif(find_chromium() is None, reason="no chromium binary (apt-get install chromium)")
 
@@ -124,42 +123,8 @@ def playtest_with_viewer(tmp_path):
 
     bm = load_beatmap(write_map(tmp_path / "map"))
     skill = {"a0": 0.9, "a1": 0.1, "a2": 0.5, "a3": 0.3, "a4": 0.7}
-    panel = band_labels(
-        pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()), "stratum": [4, 0, 2, 1, 3]})
-    )
-    panel = panel.assign(score=0.0, bombs_hit=0, walls_hit=0, height=1.75)
-    notes = pd.concat(
-        [
-            pd.DataFrame(
-                {
-                    "player_id": p,
-                    "band": int(panel.set_index("player_id").loc[p, "band"]),
-                    "note": np.arange(len(bm.notes)),
-                    "time": bm.notes.time,
-                    "x": bm.notes.x,
-                    "y": bm.notes.y,
-                    "direction": bm.notes.direction,
-                    "failed": (bm.notes.time == 12.0) | ((bm.notes.time == 4.0) & (p == "a1")),
-                }
-            )
-            for p in skill
-        ],
-        ignore_index=True,
-    )
-    recs = {p: standing_play(rate=60.0, head_x=0.1 * k) for k, p in enumerate(skill)}
-    data = PlaytestData(
-        "m",
-        "Viewer test · Expert",
-        "Expert",
-        16.0,
-        panel,
-        notes,
-        bm.notes.time,
-        1,
-        2,
-        beatmap=bm,
-        trajectories={p: (r.times, r.poses) for p, r in recs.items()},
-    )
+    failed = lambda p, notes: (notes.time == 12.0) | ((notes.time == 4.0) & (p == "a1"))  # noqa: E731
+    data = playtest_case(bm, skill, [4, 0, 2, 1, 3], failed=failed, score=0.0, plays=True)
     report = tmp_path / "playtest-m.html"
     data.viewer = write_playtest_viewer(data, {"html": report}).name
     report.write_text(render_html(playtest_report(data)), encoding="utf-8")

@@ -19,7 +19,6 @@ from generator.beatmap import load_beatmap
 from generator.io import write_csv_atomic, write_npz_atomic
 from psp.cli import main
 from psp.cli.report_viewer import qualitative_viewer
-from psp.playtest import PlaytestData, band_labels
 from psp.report_files import traces_path
 from psp.traces import hand_tracks
 from psp.workspace import Workspace
@@ -30,7 +29,7 @@ from reports.render.browser import Chromium, find_chromium
 from reports.sample import write_sample_workspace
 from reports.tree import Link, Paragraph, Report, Section
 from reports.viewer.qualitative import VIEWER_NAME, qualitative_links, qualitative_plays
-from tests.viewer_cases import standing_play, write_map
+from tests.viewer_cases import playtest_case, standing_play, write_map
 
 MAP = "m0003"
 
@@ -209,39 +208,7 @@ def test_viewer_without_poses_or_traces_is_an_error(tmp_path, capsys):
 
 def test_playtest_report_links_its_viewer(tmp_path):
     bm = load_beatmap(write_map(tmp_path / "map"))
-    skill = {"a0": 0.9, "a1": 0.1, "a2": 0.5}
-    panel = band_labels(pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()), "stratum": [2, 0, 1]}))
-    panel = panel.assign(score=0.5, bombs_hit=0, walls_hit=0, height=1.75)
-    notes = pd.concat(
-        [
-            pd.DataFrame(
-                {
-                    "player_id": p,
-                    "band": int(panel.set_index("player_id").loc[p, "band"]),
-                    "note": np.arange(len(bm.notes)),
-                    "time": bm.notes.time,
-                    "x": bm.notes.x,
-                    "y": bm.notes.y,
-                    "direction": bm.notes.direction,
-                    "failed": True,
-                }
-            )
-            for p in skill
-        ],
-        ignore_index=True,
-    )
-    data = PlaytestData(
-        "m",
-        "Viewer test · Expert",
-        "Expert",
-        16.0,
-        panel,
-        notes,
-        bm.notes.time,
-        1,
-        2,
-        viewer="playtest-m&<x>-viewer.html",
-    )
+    data = playtest_case(bm, {"a0": 0.9, "a1": 0.1, "a2": 0.5}, [2, 0, 1], viewer="playtest-m&<x>-viewer.html")
     html = render_html(playtest_report(data))
     section = html[html.index('id="failures"') :]
     assert '<a href="playtest-m&amp;%3Cx%3E-viewer.html">playtest-m&amp;&lt;x&gt;-viewer.html</a>' in section

@@ -27,7 +27,7 @@ from generator.torchsaber.scene import prepare_scene
 from psp.cli import main
 from reports.render.browser import Chromium, find_chromium
 from reports.viewer import ViewerPlay, build_payload, render_viewer, write_viewer
-from tests.viewer_cases import GOOD_NOTE_TIME, MISS_NOTE_TIME, cutting_play, standing_play, write_map
+from tests.viewer_cases import GOOD_NOTE_TIME, MISS_NOTE_TIME, cutting_play, playtest_case, standing_play, write_map
 
 NO_BROWSER = pytest.mark.skipif(find_chromium() is None, reason="no chromium binary (apt-get install chromium)")
 
@@ -399,51 +399,14 @@ def test_king_for_a_day_miss_in_the_browser(real_data, tmp_path):
 
 
 def test_playtest_viewer_shows_weakest_middle_strongest_and_the_report_links_it(tmp_path):
-    import pandas as pd
 
-    from psp.playtest import PlaytestData, band_labels
     from reports.playtest import playtest_report
     from reports.tree import Paragraph
     from reports.viewer.playtest import write_playtest_viewer
 
     bm = load_beatmap(write_map(tmp_path / "map"))
     skill = {"a0": 0.9, "a1": 0.1, "a2": 0.5, "a3": 0.3, "a4": 0.7}
-    panel = band_labels(
-        pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()), "stratum": [4, 0, 2, 1, 3]})
-    )
-    panel = panel.assign(score=0.0, bombs_hit=0, walls_hit=0, height=1.75)
-    recs = {p: standing_play(rate=60.0, head_x=0.1 * k) for k, p in enumerate(skill)}
-    notes = pd.concat(
-        [
-            pd.DataFrame(
-                {
-                    "player_id": p,
-                    "band": int(panel.set_index("player_id").loc[p, "band"]),
-                    "note": np.arange(len(bm.notes)),
-                    "time": bm.notes.time,
-                    "x": bm.notes.x,
-                    "y": bm.notes.y,
-                    "direction": bm.notes.direction,
-                    "failed": True,
-                }
-            )
-            for p in skill
-        ],
-        ignore_index=True,
-    )
-    data = PlaytestData(
-        "m",
-        "Viewer test · Expert",
-        "Expert",
-        16.0,
-        panel,
-        notes,
-        bm.notes.time,
-        1,
-        2,
-        beatmap=bm,
-        trajectories={p: (r.times, r.poses) for p, r in recs.items()},
-    )
+    data = playtest_case(bm, skill, [4, 0, 2, 1, 3], score=0.0, plays=True)
     page = write_playtest_viewer(data, {"html": tmp_path / "playtest-m.html", "pdf": tmp_path / "playtest-m.pdf"})
     assert page == tmp_path / "playtest-m-viewer.html"
     payload = json.loads(re.search(r'id="psp-data">(.*?)</script>', page.read_text(), re.S).group(1))

@@ -14,8 +14,10 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from generator.replay.types import NoteEvents, Recording
+from psp.playtest import PlaytestData, band_labels
 
 MISS_NOTE_TIME = 4.0  # the red arrow's song time (note 0)
 UP = np.array([-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])  # controller +z turned to world +y
@@ -141,3 +143,34 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ],
         -1,
     )
+
+
+def playtest_case(bm, skill: dict, strata: list, failed=None, score: float = 0.5, plays: bool = False, **kw):
+    """A PlaytestData of the map ``bm`` by a made-up panel (agent → skill, with their ``strata``): each agent fails
+    the notes ``failed(agent, notes)`` marks (default: every note); ``plays`` gives each a standing play through
+    it; ``kw`` goes to PlaytestData (viewer=…)."""
+    panel = band_labels(pd.DataFrame({"player_id": list(skill), "skill": list(skill.values()), "stratum": strata}))
+    panel = panel.assign(score=score, bombs_hit=0, walls_hit=0, height=1.75)
+    band = panel.set_index("player_id")["band"]
+    notes = pd.concat(
+        [
+            pd.DataFrame(
+                {
+                    "player_id": p,
+                    "band": int(band.loc[p]),
+                    "note": np.arange(len(bm.notes)),
+                    "time": bm.notes.time,
+                    "x": bm.notes.x,
+                    "y": bm.notes.y,
+                    "direction": bm.notes.direction,
+                    "failed": True if failed is None else failed(p, bm.notes),
+                }
+            )
+            for p in skill
+        ],
+        ignore_index=True,
+    )
+    if plays:
+        recs = {p: standing_play(rate=60.0, head_x=0.1 * k) for k, p in enumerate(skill)}
+        kw = dict(kw, beatmap=bm, trajectories={p: (r.times, r.poses) for p, r in recs.items()})
+    return PlaytestData("m", "Viewer test · Expert", "Expert", 16.0, panel, notes, bm.notes.time, 1, 2, **kw)
