@@ -6,6 +6,7 @@ import contextlib
 import hashlib
 import io
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from generator.errors import STORAGE_ERRNOS, output_error
 
@@ -61,6 +63,22 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def json_safe(obj):
+    """``obj`` with dict keys as strings, tuples as lists, numpy scalars as Python ones and every non-finite float
+    (NaN, ±inf) or pandas NA/NaT as None: strict JSON (RFC 8259 has no NaN), so browsers and other tools read it."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is pd.NA or obj is pd.NaT:
+        return None
+    return obj
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:

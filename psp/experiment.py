@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from generator.errors import ExecutorError
 from generator.executor import Backend, run_jobs
-from generator.io import remove_leftovers, write_bytes_atomic, write_csv_atomic, write_json_atomic
+from generator.io import json_safe, remove_leftovers, write_bytes_atomic, write_csv_atomic, write_json_atomic
 from psp import __version__
 from psp.agents import agent_training_rows
 from psp.baselines import BiasesBaseline, MapFeaturesBaseline, MeanBaseline, PlayerBiasBaseline, PlayerSim
@@ -400,7 +400,7 @@ def run_experiment(
     if evaluate is not None:
         metrics.update(evaluate(predictions))
     write_csv_atomic(out_dir / "predictions.csv", predictions)
-    write_json_atomic(out_dir / "metrics.json", _jsonable(metrics))  # last: marks a finished experiment
+    write_json_atomic(out_dir / "metrics.json", json_safe(metrics))  # last: marks a finished experiment
     return metrics
 
 
@@ -494,15 +494,3 @@ def run_maps(
 def _nanmean(values) -> float:
     v = np.asarray(values, dtype=float)
     return float(v[~np.isnan(v)].mean()) if (~np.isnan(v)).any() else float("nan")
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        return None if not np.isfinite(obj) else float(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj

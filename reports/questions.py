@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from generator.io import json_safe
 from generator.rollout.selection import prediction_selection
 from reports import metrics as M
 from reports import stats as S
@@ -126,7 +127,7 @@ class Answer:
         return bool(self.numbers or self.tables)
 
     def to_json(self) -> dict:
-        return _jsonable(
+        return json_safe(
             {
                 "question": self.question,
                 "available": self.available,
@@ -180,20 +181,6 @@ class Answers:
             "notes": list(self.notes),
             **{a.key: a.to_json() for a in self},
         }
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if obj is pd.NA or obj is pd.NaT:
-        return None
-    return obj
 
 
 def _f(x) -> float:
