@@ -9,7 +9,7 @@ from psp.cli.demo import _label, stages, summary
 
 
 def _args(**kw):
-    base = dict(out="WS", scale="tiny", seed=4, seeds=3, format="html", train_minutes=13.0)
+    base = dict(out="WS", scale="tiny", seed=4, seeds=3, format="html", train_steps=1939, train_minutes=None)
     return argparse.Namespace(**{**base, **kw})
 
 
@@ -25,7 +25,17 @@ def test_every_stage_parses_and_the_second_k_seed_follows_the_first():
 
 
 def test_no_player_model_means_no_generate_stage():
+    assert "generate" not in [argv[0] for argv in stages(_args(train_steps=0))]
     assert "generate" not in [argv[0] for argv in stages(_args(train_minutes=0))]
+
+
+def test_the_player_model_trains_a_fixed_number_of_steps_unless_minutes_are_given():
+    train = {tuple(argv[:1]): argv for argv in stages(_args())}[("train-generator",)]
+    assert train[-2:] == ["--steps", "1939"]
+    parsed = build_parser().parse_args(["demo", "--train-minutes", "5"])
+    assert parsed.train_minutes == 5.0
+    train = [argv for argv in stages(parsed) if argv[0] == "train-generator"][0]
+    assert train[-2:] == ["--minutes", "5.0"]
 
 
 def test_the_summary_lists_each_stage_and_the_total():

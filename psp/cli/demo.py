@@ -19,11 +19,18 @@ from psp.cli import build_parser
 from psp.generate import grid_split
 from psp.workspace import Workspace
 
+# The demo's training budget in steps of the cpu preset (128 items a step): 1 939 steps, 248 k samples, is what the
+# player model of the measured demo saw (benchmarks/RESULTS.md, area demo). Answers depend on the samples seen
+# (124 k gave K no personal signal; a run at 219 k, on a machine shared with another job, gave Q1 34 against 74),
+# so the demo fixes the steps, not the minutes, to give the same answers on any machine.
+DEMO_STEPS = 1939
+
 EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
-  psp demo --train-minutes 0               no player model and no K rows (world, fit and report only)
+  psp demo --train-steps 0                 no player model and no K rows (world, fit and report only)
+  psp demo --train-minutes 13              train by wall clock instead (answers then vary with the machine)
 """
 
 
@@ -42,12 +49,19 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world and split seed (default 0)")
     p.add_argument("--seeds", type=int, default=3, help="FM seeds per configuration (default 3)")
     p.add_argument("--format", default="html,pdf", help="report formats (default html,pdf)")
-    p.add_argument(
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument(
+        "--train-steps",
+        type=int,
+        default=DEMO_STEPS,
+        help=f"training steps of the player model (default {DEMO_STEPS}: {DEMO_STEPS * 128 // 1000} k samples, the "
+        "same answers on any machine; about 13 minutes on 2 idle cores; 0 skips the player model)",
+    )
+    budget.add_argument(
         "--train-minutes",
         type=float,
-        default=13.0,
-        help="training budget of the player model in minutes (default 13; on 2 idle cores 14 minutes "
-        "bought 314 k samples, and 13 bought 222 k in a slower hour; 0 skips the player model)",
+        default=None,
+        help="a wall-clock budget instead of --train-steps (its answers then depend on the machine and its load)",
     )
     p.set_defaults(func=run)
 
@@ -56,7 +70,10 @@ def stages(args) -> list[list[str]]:
     ws = str(args.out)
     seed = ["--seed", str(args.seed)]
     fit = ["fit", "--workspace", ws, *seed, "--seeds", str(args.seeds)]
-    if args.train_minutes <= 0:
+    budget = (
+        ["--steps", str(args.train_steps)] if args.train_minutes is None else ["--minutes", str(args.train_minutes)]
+    )
+    if (args.train_steps if args.train_minutes is None else args.train_minutes) <= 0:
         return [
             ["world", "--scale", args.scale, *seed, "--out", ws],
             fit,
@@ -67,7 +84,7 @@ def stages(args) -> list[list[str]]:
     return [
         ["world", "--scale", args.scale, *seed, "--out", ws],
         fit,
-        ["train-generator", "--workspace", ws, *seed, "--minutes", str(args.train_minutes)],
+        ["train-generator", "--workspace", ws, *seed, *budget],
         [*k_gen, "--n-ref", "0,1,5"],
         [
             "generate",
