@@ -70,10 +70,9 @@ def stages(args) -> list[list[str]]:
     ws = str(args.out)
     seed = ["--seed", str(args.seed)]
     fit = ["fit", "--workspace", ws, *seed, "--seeds", str(args.seeds)]
-    budget = (
-        ["--steps", str(args.train_steps)] if args.train_minutes is None else ["--minutes", str(args.train_minutes)]
-    )
-    if (args.train_steps if args.train_minutes is None else args.train_minutes) <= 0:
+    flag, amount = ("--steps", args.train_steps) if args.train_minutes is None else ("--minutes", args.train_minutes)
+    budget = [flag, str(amount)]
+    if amount <= 0:
         return [
             ["world", "--scale", args.scale, *seed, "--out", ws],
             fit,
