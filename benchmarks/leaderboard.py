@@ -15,13 +15,17 @@ Steps (each skipped when its output exists, so a killed run continues):
 ``--real`` plays B's panel on the real maps of ../shared/data whose replays give a score (4 maps, 4 plays of 2
 players): per map the panel's score per skill band beside the replay's TorchSaber score, and the per-note AUROC of
 the panel's failure share against the replay's own failures (psp.playtest.match_observed). ``--speed`` times the
-panel (8 and 32 agents) on King For A Day ExpertPlus (1 330 notes, 3 min 54 s) with B's model. ``--elite`` plays
+panel (8 and 32 agents) on King For A Day ExpertPlus (1 330 notes, 3 min 54 s) with B's model; with
+``--speed-baseline OLD`` (a copy made by ``git archive HEAD generator psp reports | tar -x -C OLD``) each size runs in
+fresh processes, OLD's code and this tree's alternating, and says whether their rows are the same. ``--elite`` plays
 the panel's strongest stratum there with the skill rule and with best-of-N (32, 64) selection. ``--ceiling`` plays
 world B's own motion model (its truth, no learned model) with its strongest and median players by latent skill on
 real Expert and ExpertPlus maps: the most any panel drawn from that world can show.
 
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench                       # small, minutes
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench --real --speed --elite
+    .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench --skip-fit --speed --speed-agents 8 \\
+        --speed-baseline /tmp/base_roll --speed-reps 3                                     # old vs new code
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-tiny --scale tiny --preset cpu --minutes 20 \\
         --agents 8 --n-traj 32                                                           # the issue's scale
 """
@@ -29,15 +33,19 @@ real Expert and ExpertPlus maps: the most any panel drawn from that world can sh
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import os
 import resource
+import subprocess
 import sys
 import time
 import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # the package, not benchmarks/generator.py
+# the package, not benchmarks/generator.py; a --speed-baseline worker runs the code under $PSP_BENCH_CODE instead
+sys.path.insert(0, os.environ.get("PSP_BENCH_CODE", str(ROOT)))
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -283,30 +291,83 @@ def real_maps(out: Path, args) -> list[dict]:
     return rows
 
 
-def speed(out: Path, args) -> list[dict]:
-    """Seconds (wall and this process's CPU) of the panel on King For A Day ExpertPlus, 8 and 32 agents."""
+def speed_point(out: Path, agents: int, n_traj: int | None) -> dict:
+    """Seconds (wall and this process's CPU) of one panel of ``agents`` on King For A Day ExpertPlus with B's
+    model (``n_traj`` candidates a chunk, None: the panel's default 32), and a digest of its rows (each agent's
+    score and emitted poses: equal digests, the same panel)."""
+    import generator  # noqa: F401  (first, as `psp` imports it: the package's thread settings precede torch's)
     from psp.playtest import playtest
     from psp.workspace import Workspace
 
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    data = playtest(
+        Workspace.at(out / "lb"),
+        DATA / "maps" / SPEED_MAP[0],
+        SPEED_MAP[1],
+        agents,
+        0,
+        generator=out / "world-b",
+        n_traj=n_traj,
+    )
+    seconds, cpu = time.perf_counter() - t0, cpu_seconds() - c0
+    h = hashlib.sha256()
+    for p, score in sorted(zip(data.panel["player_id"].astype(str), data.panel["score"].astype(float))):
+        h.update(p.encode() + repr(score).encode() + np.ascontiguousarray(data.trajectories[p][1]).tobytes())
+    return {
+        "agents": agents,
+        "n_traj": int(data.n_traj),
+        "notes": int(len(data.note_times)),
+        "seconds": seconds,
+        "cpu_seconds": cpu,
+        "digest": h.hexdigest()[:16],
+        "code": str(Path(sys.modules["psp"].__file__).parent.parent),
+    }
+
+
+def speed_in_process(out: Path, code: Path, agents: int, n_traj: int | None) -> dict:
+    """:func:`speed_point` in a fresh process running the packages under ``code`` (a baseline copy or ROOT)."""
+    cmd = [sys.executable, __file__, "--out", str(out.resolve()), "--speed-worker", str(agents)]
+    cmd += ["--speed-n-traj", str(n_traj)] if n_traj else []
+    env = dict(os.environ, PSP_BENCH_CODE=str(code), PYTHONPATH=str(code))
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if res.returncode:
+        raise SystemExit(f"speed worker failed ({code}):\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def speed(out: Path, args) -> list[dict]:
+    """The panel's seconds (wall and CPU) on King For A Day ExpertPlus per ``--speed-agents``. With
+    ``--speed-baseline OLD`` each size runs ``--speed-reps`` times in fresh processes, OLD's code and this tree's
+    alternating (the machine is shared), with the CPU-time ratio and whether the rows are the same."""
+    if not args.speed_baseline:
+        res = [speed_point(out, n, args.speed_n_traj or None) for n in args.speed_agents]
+        for r in res:
+            print(
+                f"speed: {r['agents']} agents × {r['n_traj']} candidates on {SPEED_MAP[0]} {SPEED_MAP[1]} "
+                f"({r['notes']} notes): {r['seconds']:.1f} s wall, {r['cpu_seconds']:.1f} s CPU",
+                flush=True,
+            )
+        return res
+    paths = {"baseline": Path(args.speed_baseline).resolve(), "this tree": ROOT}
     res = []
     for n in args.speed_agents:
-        t0, c0 = time.perf_counter(), cpu_seconds()
-        data = playtest(
-            Workspace.at(out / "lb"), DATA / "maps" / SPEED_MAP[0], SPEED_MAP[1], n, 0, generator=out / "world-b"
-        )
-        res.append(
-            {
-                "agents": n,
-                "notes": int(len(data.note_times)),
-                "seconds": time.perf_counter() - t0,
-                "cpu_seconds": cpu_seconds() - c0,
-            }
-        )
-        print(
-            f"speed: {n} agents on {SPEED_MAP[0]} {SPEED_MAP[1]} ({res[-1]['notes']} notes): "
-            f"{res[-1]['seconds']:.1f} s wall, {res[-1]['cpu_seconds']:.1f} s CPU",
-            flush=True,
-        )
+        for rep in range(args.speed_reps):
+            pair = {}
+            for label in ("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline"):
+                r = pair[label] = speed_in_process(out, paths[label], n, args.speed_n_traj)
+                print(
+                    f"speed: {n} agents × {r['n_traj']} rep {rep} {label:<9} {r['seconds']:6.1f} s wall "
+                    f"{r['cpu_seconds']:6.1f} s CPU  digest {r['digest']}  ({r['code']})",
+                    flush=True,
+                )
+            old, new = pair["baseline"], pair["this tree"]
+            res.append({"rep": rep, "baseline": old, "this_tree": new, "same_rows": old["digest"] == new["digest"]})
+            print(
+                f"speed: {n} agents rep {rep}: CPU {old['cpu_seconds']:.1f} → {new['cpu_seconds']:.1f} s "
+                f"({old['cpu_seconds'] / new['cpu_seconds']:.2f}x), same rows: {res[-1]['same_rows']}; "
+                f"load average {os.getloadavg()[0]:.1f}",
+                flush=True,
+            )
     return res
 
 
@@ -426,6 +487,10 @@ def main(argv=None) -> int:
     p.add_argument("--real", action="store_true")
     p.add_argument("--speed", action="store_true")
     p.add_argument("--speed-agents", type=lambda s: [int(x) for x in s.split(",")], default=[8, 32])
+    p.add_argument("--speed-n-traj", type=int, default=0, help="candidates a chunk for --speed (default 32)")
+    p.add_argument("--speed-baseline", help="a baseline copy of the code: --speed alternates it with this tree")
+    p.add_argument("--speed-reps", type=int, default=3, help="runs per code path with --speed-baseline")
+    p.add_argument("--speed-worker", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--elite", action="store_true")
     p.add_argument("--ceiling", action="store_true", help="world B's own motion model on real maps (item 6)")
     p.add_argument("--ceiling-players", type=int, default=5)
@@ -437,6 +502,9 @@ def main(argv=None) -> int:
     )
     p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
     args = p.parse_args(argv)
+    if args.speed_worker:  # one timed panel for --speed-baseline, in this process's code
+        print(json.dumps(speed_point(args.out, args.speed_worker, args.speed_n_traj or None)))
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "leaderboard-bench.json"
     res = json.loads(path.read_text()) if path.exists() else {}  # the parts of earlier runs are kept

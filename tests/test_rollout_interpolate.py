@@ -7,6 +7,7 @@ import numpy as np
 from generator.model.keyframes import keyframe_features
 from generator.replay.features import matrix_to_quat, quat_to_matrix
 from generator.replay.normalise import denormalise_poses, normalise_poses
+from generator.replay.resample import make_sign_continuous, slerp
 from generator.rollout.interpolate import chunk_frames, interpolate, keyframe_poses
 from generator.world import WorldReader
 from generator.world.scoring import score_plays
@@ -44,6 +45,35 @@ def test_keyframe_k_of_chunk_c_sits_at_frame_64c_plus_4k():
     whole = interpolate(kf, stride)[1:]
     np.testing.assert_allclose(whole[..., :3], frames[..., :3], atol=1e-12)
     assert _same_rotation(whole[..., 3:], frames[..., 3:])
+
+
+def _slerp_reference(poses: np.ndarray, stride: int) -> np.ndarray:
+    """The interpolation as it was before slerp's per-pair work was shared: ``resample.slerp`` at every frame."""
+    p = np.asarray(poses, np.float64)
+    q = np.moveaxis(make_sign_continuous(np.moveaxis(p[..., 3:], -3, -2)), -2, -3)
+    a = np.arange(stride) / stride
+    lo, hi = p[..., :-1, None, :, :], p[..., 1:, None, :, :]
+    pos = lo[..., :3] + a[:, None, None] * (hi[..., :3] - lo[..., :3])
+    frac = np.broadcast_to(a[:, None], pos.shape[:-1])
+    shape = frac.shape + (4,)
+    rot = slerp(np.broadcast_to(q[..., :-1, None, :, :], shape), np.broadcast_to(q[..., 1:, None, :, :], shape), frac)
+    mid = np.concatenate([pos, rot], -1)
+    mid = mid.reshape(mid.shape[:-4] + (-1, 3, 7))
+    return np.concatenate([mid, np.concatenate([p[..., -1:, :, :3], q[..., -1:, :, :]], -1)], axis=-3)
+
+
+def test_interpolation_is_bit_identical_to_slerp_at_every_frame():
+    """The rollout's interpolation finds each keyframe pair's arc once; its frames equal slerp's frame by frame,
+    bit for bit, including repeated keyframes (the small-angle branch) and sign-flipped quaternions."""
+    rng = np.random.default_rng(2)
+    q = rng.standard_normal((4, 32, 17, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q[0, 0, 5], q[0, 1, 5], q[0, 2, 6] = q[0, 0, 4], -q[0, 1, 4], q[0, 2, 5] + 1e-9
+    kf = np.concatenate([rng.normal(0, 0.3, (4, 32, 17, 3, 3)), q], -1)
+    for stride in (1, 4, 5):
+        assert np.array_equal(interpolate(kf, stride), _slerp_reference(kf, stride))
+    prev, chunk = kf[:, :, 0], kf[:, :, 1:]
+    assert np.array_equal(chunk_frames(prev[:, :, None], chunk, 4), _slerp_reference(kf, 4)[..., 1:, :, :])
 
 
 def test_rekeyed_human_play_keeps_its_score(mini_world):

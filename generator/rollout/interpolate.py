@@ -16,7 +16,7 @@ import numpy as np
 
 from generator.model.keyframes import features_to_world
 from generator.replay.features import matrix_to_quat
-from generator.replay.resample import make_sign_continuous, slerp
+from generator.replay.resample import make_sign_continuous
 
 
 def keyframe_poses(features: np.ndarray) -> np.ndarray:
@@ -36,13 +36,29 @@ def interpolate(poses: np.ndarray, stride: int = 4) -> np.ndarray:
     a = np.arange(stride) / stride  # (stride,) fractions
     lo, hi = p[..., :-1, None, :, :], p[..., 1:, None, :, :]  # (..., K−1, 1, 3, 7)
     pos = lo[..., :3] + a[:, None, None] * (hi[..., :3] - lo[..., :3])  # (..., K−1, stride, 3, 3)
-    qlo, qhi = q[..., :-1, None, :, :], q[..., 1:, None, :, :]
-    frac = np.broadcast_to(a[:, None], pos.shape[:-1])  # (..., K−1, stride, 3)
-    rot = slerp(np.broadcast_to(qlo, frac.shape + (4,)), np.broadcast_to(qhi, frac.shape + (4,)), frac)
+    rot = _slerp_pairs(q[..., :-1, :, :], q[..., 1:, :, :], a)  # (..., K−1, stride, 3, 4)
     mid = np.concatenate([pos, rot], -1)  # (..., K−1, stride, 3, 7)
     mid = mid.reshape(mid.shape[:-4] + (-1, 3, 7))  # (..., (K−1)·stride, 3, 7)
     last = np.concatenate([p[..., -1:, :, :3], q[..., -1:, :, :]], -1)  # (..., 1, 3, 7)
     return np.concatenate([mid, last], axis=-3)
+
+
+def _slerp_pairs(q0: np.ndarray, q1: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """``generator.replay.resample.slerp`` of each keyframe pair (..., P, 3, 4) at every fraction ``a`` (S,):
+    (..., P, S, 3, 4). The arc of a pair (its sign flip, angle and sine) is found once, not once per fraction;
+    every element is the same arithmetic on the same operands as slerp's, so the frames are bit-identical
+    (tests/test_rollout_interpolate.py) at a fraction of the work (the rollout interpolates every candidate)."""
+    dot = np.sum(q0 * q1, axis=-1)  # (..., P, 3)
+    q1 = np.where(dot[..., None] < 0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))[..., None, :]  # (..., P, 1, 3)
+    s = np.sin(theta)
+    small = s < 1e-8
+    safe = np.where(small, 1.0, s)
+    frac = a[:, None]  # (S, 1)
+    w0 = np.where(small, 1.0 - frac, np.sin((1.0 - frac) * theta) / safe)  # (..., P, S, 3)
+    w1 = np.where(small, frac, np.sin(frac * theta) / safe)
+    out = w0[..., None] * q0[..., None, :, :] + w1[..., None] * q1[..., None, :, :]  # (..., P, S, 3, 4)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 def chunk_frames(previous: np.ndarray, chunk: np.ndarray, stride: int = 4) -> np.ndarray:
