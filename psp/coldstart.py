@@ -35,6 +35,8 @@ from psp.agents import AGENT, panel_players
 from psp.donor import ModelHome, model_home
 from psp.playermodel import load_generator
 from psp.recommend import Ensemble, check_player, fold_in, recommend
+from psp.sources.agents import SOURCE as AGENTS
+from psp.sources.k import SOURCE as K
 from psp.tables import load_scores
 from psp.workspace import Workspace
 
@@ -115,10 +117,10 @@ def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
 
 
 def workspace_selection(ws: Workspace, home: ModelHome | None = None) -> str:
-    """The selection of WS/synthetic/K.csv's prediction rows (psp.tables.select_synthetic's default): the one
-    new maps are rolled out with, so they match the rows the recommender was fitted on. Without K.csv, a donor's
-    (``home``) K.csv says, else ``best``."""
-    path = ws.synthetic_csv("K")
+    """The selection of the K source's prediction rows (its table, WS/synthetic/K.csv; psp.tables.select_synthetic's
+    default): the one new maps are rolled out with, so they match the rows the recommender was fitted on (new maps
+    are the player model's rollouts: K's rows). Without K.csv, a donor's (``home``) K.csv says, else ``best``."""
+    path = K.csv(ws)
     if not path.exists() and home is not None and home.donor:
         return workspace_selection(home.ws)
     if not path.exists() or "selection" not in pd.read_csv(path, nrows=0).columns:
@@ -154,8 +156,9 @@ def _store(ws: Workspace, m: NewMap, new: pd.DataFrame) -> None:
 
 
 def panel_of(ws: Workspace) -> list[str]:
-    """The agent panel recorded by psp generate (WS/synthetic/K.json), or [] when none was generated."""
-    return panel_players(ws.synthetic_meta("K")) or []
+    """The agent panel recorded by psp generate (the agents source's record, WS/synthetic/K.json), or [] when none
+    was generated."""
+    return panel_players(AGENTS.meta(ws)) or []
 
 
 def missing_jobs(
@@ -312,7 +315,7 @@ def recommend_new_maps(
         raise WorkspaceError(
             "a donor's player model folds new maps in from its agent panel, and the recommender "
             "holds none of its agents",
-            file=ws.synthetic_meta("K"),
+            file=AGENTS.meta(ws),
             field="agents",
             hint="psp generate --generator WS --agents-per-map A, then psp fit",
         )
@@ -331,7 +334,7 @@ def recommend_new_maps(
             f"player model of {home.ws.root}: new maps are folded in from its {len(panel)}-agent panel; "
             "the player is not simulated (no motion of theirs in the donor)"
         )
-    fold_in(ens, rows.assign(source="K")[["player_id", "map_id", "score", "source"]])
+    fold_in(ens, rows.assign(source=K.name)[["player_id", "map_id", "score", "source"]])
     table = recommend(ens, player_id, top=None, band=band, maps=[m.map_id for m in maps], include_played=True, by=by)
     info = {m.map_id: m for m in maps}
     own = rows[rows["player_id"] == player_id].set_index("map_id")["score"]

@@ -140,9 +140,6 @@ def _fingerprint(rows: pd.DataFrame, test: pd.DataFrame, params: dict) -> str:
     return h.hexdigest()[:16]
 
 
-_score = score  # the one home of a model's MSE ± SE and r: psp.evaluation
-
-
 def _predictions(test: pd.DataFrame, y_pred: np.ndarray, model: str, seed, embed) -> pd.DataFrame:
     return pd.DataFrame(
         {
@@ -194,7 +191,7 @@ def _fit_run(
         n_epochs=est.n_epochs_,
         val_mse=est.val_mse_,
         params={k: v for k, v in est.get_params().items() if k != "device"},
-        **_score(test["score"].to_numpy(float), y_pred),
+        **score(test["score"].to_numpy(float), y_pred),  # MSE ± SE and r: psp.evaluation, their one home
     )
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
@@ -284,7 +281,7 @@ def _fit_baselines(baselines: dict, test: pd.DataFrame, test_f: pd.DataFrame, ou
         est.fit(rows)
         secs = time.perf_counter() - t0
         y_pred = est.predict(test_f)
-        configs[name] = dict(_score(test["score"].to_numpy(float), y_pred), fit_seconds=secs)
+        configs[name] = dict(score(test["score"].to_numpy(float), y_pred), fit_seconds=secs)
         preds.append(_predictions(test, y_pred, name, np.nan, np.nan))
         write_bytes_atomic(out_dir / "models" / f"{name.replace(':', '_')}.pkl", pickle.dumps(est))
     return configs, preds
@@ -408,18 +405,21 @@ def run_paper(
     split: Split,
     synthetic: pd.DataFrame | None,
     out_dir: str | Path,
-    configs: Iterable[str] = ("none", "K", "P", "KP"),
+    configs: Iterable[str] | None = None,
     agents: pd.DataFrame | None = None,
     references: pd.DataFrame | None = None,
     **kw,
 ) -> dict:
-    """The paper's experiment on a ``paper`` split: FM configs + Mean, Biases and a Player Sim baseline per
+    """The paper's experiment on a ``paper`` split: FM configs (default: ``none`` and the registered sources'
+    default configurations, psp.sources.registry: K, P, KP) + Mean, Biases and a Player Sim baseline per
     synthetic source with own-player rows (K, P, oracle). ``synthetic`` holds the already selected rows
     (:func:`psp.tables.load_synthetic`), ``agents`` the agents' rows of the agents-only configurations,
     ``references`` the expert reference players' rows of the paper's P plan (:func:`training_rows`)."""
     check_r(split)
-    configs = list(dict.fromkeys(configs))
     known = fit_configs()
+    if configs is None:
+        configs = ["none"] + [c for c, f in known.items() if f.default and not f.agents]
+    configs = list(dict.fromkeys(configs))
     for c in configs:
         if c not in known:
             raise ValueError(f"unknown configuration {c!r}; expected one of {', '.join(known)}")

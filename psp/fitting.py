@@ -369,7 +369,9 @@ def _load_inputs(req: FitRequest) -> _Inputs:
             raise WorkspaceError(
                 "--effort-features reads WS/synthetic/P.csv: it needs --workspace", field="--effort-features"
             )
-        table = load_scores(req.scores, default_source=HUMAN)
+        # a table of human rows and any registered source's that is no diagnostic (psp.sources.registry)
+        allowed = (HUMAN, *[s for s in tables() if s not in diagnostic()])
+        table = load_scores(req.scores, sources=allowed, default_source=HUMAN)
         human, synthetic = table.human, table.frame[table.frame["source"] != HUMAN]
         meta = {s: synthetic_meta(synthetic[synthetic["source"] == s]) for s in sorted(synthetic["source"].unique())}
         return _Inputs(human, synthetic, None, req.out, None, meta, None)

@@ -36,11 +36,11 @@ from generator.rollout.selection import prediction_selection
 
 REQUIRED = ("player_id", "map_id", "score", "source")
 HUMAN = "human"
-SOURCES = (HUMAN, "K", "P")  # human play, Robo-Saber kinematic (K), Robo-Saber physics-tracked (P)
-ORACLE = "oracle"  # diagnostic: the world's own motion model replaying the true player (an upper bound)
-DIAGNOSTIC_SOURCES = (ORACLE,)  # synthetic sources that are never a prediction; not allowed in human tables
-SYNTHETIC_SOURCES = ("K", "P", ORACLE)  # what WS/synthetic/<source>.csv may hold
-DEFAULT_N_REF = 5  # style exemplars of the rows that count as K's predictions
+# The sources a score table of human play may hold (``psp fit --scores FILE``: human rows plus K and P rows made
+# elsewhere; never a diagnostic source). Not a list of synthetic sources: those are psp.sources.registry's, and a
+# synthetic table is read for the one source its caller names (load_synthetic). The order is the FM's source flags'.
+SOURCES = (HUMAN, "K", "P")
+DEFAULT_N_REF = 5  # style exemplars of the rows that count as a synthetic source's predictions
 KEY = ["player_id", "map_id", "source"]
 MAX_TABLE_ROWS = 5_000_000  # see the module docstring
 MAX_ID_CHARS = 256  # Steam ids are 17 digits, map ids a slug + difficulty + characteristic
@@ -480,13 +480,9 @@ def load_synthetic(
     path: str | Path, source: str, n_ref: int = DEFAULT_N_REF, exemplars: str = "own", selection: str | None = None
 ) -> ScoreTable:
     """Read ``WS/synthetic/<source>.csv``: :func:`select_synthetic` first (``exemplars``: whose rows), then
-    validate (every row's source must be ``source``; repeats of the selected variant, e.g. seeds, are averaged)."""
-    if source not in SYNTHETIC_SOURCES:
-        raise TableError(
-            f"unknown synthetic source {source!r}; expected one of {', '.join(SYNTHETIC_SOURCES)}",
-            file=path,
-            field="source",
-        )
+    validate (every row's source must be ``source``; repeats of the selected variant, e.g. seeds, are averaged).
+    ``source`` is whichever source the caller is (psp.sources.registry knows the names; this module knows none),
+    so a newly registered source's table reads like K's."""
     path = Path(path)
     frame = select_synthetic(read_table(path), n_ref=n_ref, file=path, exemplars=exemplars, selection=selection)
     return ScoreTable.from_frame(frame, file=path, sources=(source,))

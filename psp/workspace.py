@@ -108,21 +108,26 @@ class Workspace:
     def human_csv(self) -> Path:
         return self.root / "scores" / "human.csv"
 
+    @property
+    def synthetic_dir(self) -> Path:
+        """Every synthetic source's table, record and runs (psp.sources: one ``<table>.csv`` each)."""
+        return self.root / "synthetic"
+
     def synthetic_csv(self, source: str) -> Path:
-        return self.root / "synthetic" / f"{source}.csv"
+        return self.synthetic_dir / f"{source}.csv"
 
     def synthetic_meta(self, source: str) -> Path:
         """What made ``synthetic_csv(source)``: the model, the runs merged into it."""
-        return self.root / "synthetic" / f"{source}.json"
+        return self.synthetic_dir / f"{source}.json"
 
     def synthetic_runs(self, source: str) -> Path:
         """Run folders of ``psp generate`` (one per plan: shards, jobs.csv, plan.json)."""
-        return self.root / "synthetic" / f"{source}.runs"
+        return self.synthetic_dir / f"{source}.runs"
 
     @property
     def coldstart_dir(self) -> Path:
         """Rollouts of brand-new maps (psp recommend --maps, psp playtest), one CSV per map hash + difficulty."""
-        return self.root / "synthetic" / "new-maps"
+        return self.synthetic_dir / "new-maps"
 
     @property
     def splits_dir(self) -> Path:
@@ -163,6 +168,11 @@ class Workspace:
     @property
     def fit_dir(self) -> Path:
         return self.root / "fit"
+
+    def selection_fit_dir(self, selection: str) -> Path:
+        """A fit of one selection rule's rows (``psp fit --selection S --out WS/fit-S``), which the report's
+        per-rule questions read beside WS/fit."""
+        return self.root / f"fit-{selection}"
 
     @property
     def report_dir(self) -> Path:

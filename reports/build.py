@@ -10,6 +10,7 @@ from pathlib import Path
 
 from generator.errors import WorkspaceError
 from generator.io import atomic_path, write_json_atomic
+from psp.workspace import Workspace
 from reports.describe import describe
 from reports.inputs import ReportInputs, load_inputs
 from reports.player import player_report
@@ -68,7 +69,7 @@ def write_report(
     inp = load_inputs(workspace, run_dir)
     st = describe(inp, n_boot=n_boot, seed=seed, band=band)
     report = structure(st, inp, seed=seed, now=now)
-    paths = write_tree(report, output_paths(inp.workspace / "report", parse_formats(formats), out))
+    paths = write_tree(report, output_paths(Workspace.at(inp.workspace).report_dir, parse_formats(formats), out))
     paths["questions"] = write_questions(st, inp, next(iter(paths.values())).parent)
     return paths
 
@@ -99,5 +100,5 @@ def write_player_report(
     report = player_report(inp, player_id, band=band, top=top, recommendations=recommendations, now=now)
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in player_id)
     return write_tree(
-        report, output_paths(inp.workspace / "report", parse_formats(formats), out, stem=f"player-{safe}")
+        report, output_paths(Workspace.at(inp.workspace).report_dir, parse_formats(formats), out, stem=f"player-{safe}")
     )

@@ -92,7 +92,7 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     run = Path(run_dir) if run_dir is not None else ws.fit_dir
     if run_dir is not None and not run.is_dir():
         raise WorkspaceError("run folder does not exist", file=run, hint="pass the folder `psp fit` wrote")
-    marks = (ws.manifest, ws.human_csv, ws.synthetic_csv("K").parent, ws.splits_dir, run / "predictions.csv")
+    marks = (ws.manifest, ws.human_csv, ws.synthetic_dir, ws.splits_dir, run / "predictions.csv")
     if not any(p.exists() for p in marks):
         raise WorkspaceError(
             "not a psp workspace: no manifest.json, scores/human.csv, synthetic/, splits/ or fit results",
@@ -117,7 +117,7 @@ def load_inputs(workspace: str | Path, run_dir: str | Path | None = None) -> Rep
     inp.human = take(ws.human_csv, lambda p: _read_csv(p, SCORE_COLUMNS, "human scores"), "human scores")
     inp.maps = take(ws.maps_csv, lambda p: _read_csv(p, ("map_id",), "map table"), "map table")
     inp.players = take(ws.players_csv, lambda p: _read_csv(p, ("player_id",), "player table"), "player table")
-    syn_dir = ws.synthetic_csv("K").parent
+    syn_dir = ws.synthetic_dir
     for path in sorted(syn_dir.glob("*.csv")) if syn_dir.is_dir() else []:
         inp.files[str(path)] = _sha(path)
         frame = read_synthetic(path)
@@ -165,7 +165,7 @@ def _load_analyses(ws: Workspace, inp: ReportInputs, take) -> None:
     if isinstance(rule, str) and inp.predictions is not None:
         inp.fits_by_selection[rule] = inp.predictions
     for other in ("best", "skill"):
-        path = ws.root / f"fit-{other}" / "predictions.csv"
+        path = ws.selection_fit_dir(other) / "predictions.csv"
         if other not in inp.fits_by_selection and path.exists() and path.parent != inp.run_dir:
             inp.fits_by_selection[other] = take(path, read_predictions, f"fit predictions ({other})")
 

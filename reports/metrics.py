@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
-from psp.evaluation import within_group_r
+from psp.evaluation import score, within_group_r
 
 
 class DegenerateWarning(RuntimeWarning):
@@ -59,13 +59,14 @@ class Estimate:
 
 
 def mse_se(y_true, y_pred) -> Estimate:
-    """Mean squared error and its standard error ``sd(squared errors) / sqrt(n)`` over pairs."""
+    """Mean squared error and its standard error ``sd(squared errors) / sqrt(n)`` over the finite pairs: the
+    figures of psp.evaluation.score (their one home, what metrics.json holds), with a warning where degenerate."""
     t, p = _pair(y_true, y_pred)
     if t.size == 0:
         return Estimate(_degenerate("mse of no pairs"), n=0)
-    sq = (p - t) ** 2
-    se = float(sq.std(ddof=1) / math.sqrt(sq.size)) if sq.size > 1 else _degenerate("SE of one pair")
-    return Estimate(float(sq.mean()), se, n=int(sq.size))
+    fig = score(t, p)
+    se = fig["mse_se"] if t.size > 1 else _degenerate("SE of one pair")
+    return Estimate(fig["mse"], se, n=int(t.size))
 
 
 def pearson_r(y_true, y_pred) -> float:
@@ -103,11 +104,30 @@ def pearson_fisher_ci(y_true, y_pred, level: float = 0.95) -> Estimate:
     return Estimate(r, 1 / math.sqrt(n - 3), math.tanh(z - half), math.tanh(z + half), n)
 
 
-def _cluster_index(clusters, seed, n_boot: int) -> tuple[list[np.ndarray], np.ndarray]:
+def _cluster_draws(clusters, n_boot: int, seed) -> tuple[np.ndarray, int, np.ndarray]:
+    """(cluster code per row, number of clusters, (n_boot, C) clusters drawn): the one draw of every cluster
+    bootstrap here, so the loop and the vectorised forms resample the same maps for a seed."""
     codes, uniq = pd.factorize(pd.Series(clusters), sort=True)
-    members = [np.flatnonzero(codes == c) for c in range(len(uniq))]
-    draws = _rng(seed).integers(0, len(uniq), size=(n_boot, len(uniq)))
-    return members, draws
+    return codes, len(uniq), _rng(seed).integers(0, len(uniq), size=(n_boot, len(uniq)))
+
+
+def draw_counts(draws: np.ndarray, n: int) -> np.ndarray:
+    """(replicates, n) how often each of ``n`` items is drawn in each replicate (row) of ``draws``: what a
+    vectorised bootstrap weights the items' sums by (reports.stats draws pairs, the cluster CIs here maps)."""
+    m = draws.shape[0]
+    return np.bincount((np.arange(m)[:, None] * n + draws).ravel(), minlength=m * n).reshape(m, n)
+
+
+def percentile_interval(reps: np.ndarray, level: float) -> tuple[float, float]:
+    """The ``level`` percentile interval of bootstrap replicates (``reps`` finite, at least 2)."""
+    a = (1 - level) / 2
+    lo, hi = np.quantile(reps, [a, 1 - a])
+    return float(lo), float(hi)
+
+
+def _cluster_index(clusters, seed, n_boot: int) -> tuple[list[np.ndarray], np.ndarray]:
+    codes, c, draws = _cluster_draws(clusters, n_boot, seed)
+    return [np.flatnonzero(codes == k) for k in range(c)], draws
 
 
 def cluster_bootstrap(stat, clusters, *arrays, n_boot: int = 1000, level: float = 0.95, seed=0) -> Estimate:
@@ -133,13 +153,7 @@ def cluster_bootstrap(stat, clusters, *arrays, n_boot: int = 1000, level: float 
         for b in range(n_boot):
             idx = np.concatenate([members[c] for c in draws[b]])
             reps[b] = stat(*(a[idx] for a in arrays))
-    reps = reps[np.isfinite(reps)]
-    if reps.size < 2:
-        _degenerate("cluster bootstrap gave no finite replicates")
-        return Estimate(float(point), n=clusters.size)
-    a = (1 - level) / 2
-    lo, hi = np.quantile(reps, [a, 1 - a])
-    return Estimate(float(point), float(reps.std(ddof=1)), float(lo), float(hi), int(clusters.size))
+    return _percentile(point, reps, level, int(clusters.size))
 
 
 def _mse(t, p) -> float:
@@ -148,21 +162,18 @@ def _mse(t, p) -> float:
 
 def _boot_counts(clusters, n_boot: int, seed) -> tuple[np.ndarray, np.ndarray]:
     """(cluster code per row, (n_boot, C) times each cluster is drawn) — the same draws as the loop above."""
-    codes, uniq = pd.factorize(pd.Series(clusters), sort=True)
-    c = len(uniq)
-    draws = _rng(seed).integers(0, c, size=(n_boot, c))
-    counts = np.bincount((np.arange(n_boot)[:, None] * c + draws).ravel(), minlength=n_boot * c)
-    return codes, counts.reshape(n_boot, c).astype(float)
+    codes, c, draws = _cluster_draws(clusters, n_boot, seed)
+    return codes, draw_counts(draws, c).astype(float)
 
 
 def _percentile(point: float, reps: np.ndarray, level: float, n: int) -> Estimate:
+    """The estimate of a cluster bootstrap: ``point``, the finite replicates' sd and percentile interval."""
     reps = reps[np.isfinite(reps)]
     if reps.size < 2:
         _degenerate("cluster bootstrap gave no finite replicates")
         return Estimate(float(point), n=n)
-    a = (1 - level) / 2
-    lo, hi = np.quantile(reps, [a, 1 - a])
-    return Estimate(float(point), float(reps.std(ddof=1)), float(lo), float(hi), n)
+    lo, hi = percentile_interval(reps, level)
+    return Estimate(float(point), float(reps.std(ddof=1)), lo, hi, n)
 
 
 def _cluster_sums(codes: np.ndarray, columns: list[np.ndarray]) -> np.ndarray:

@@ -19,6 +19,7 @@ import pandas as pd
 
 from generator.io import write_csv_atomic, write_json_atomic
 from psp.splits import Split, write_split
+from psp.workspace import Workspace
 
 DIFFICULTIES = ["Easy", "Normal", "Hard", "Expert", "ExpertPlus"]
 PERSONAL = {0: 0.0, 1: 0.5, 5: 0.8}  # how much of the player's skill K's rollouts carry, per N_ref
@@ -59,21 +60,22 @@ def write_sample_workspace(
     """Write manifest, world tables, human scores, the paper split, (synthetic K and oracle scores) and
     (optionally) fit results under ``root``. ``extras=False`` writes K's main rows only, in 4 columns."""
     root = Path(root)
-    w = _write_world(root, seed, n_players, n_maps)
-    _write_human(root, w)
-    in_block, is_n = _write_paper_split(root, w)
+    ws = Workspace.at(root)  # the workspace's layout: psp.workspace, the one home of its paths
+    w = _write_world(ws, seed, n_players, n_maps)
+    _write_human(ws, w)
+    in_block, is_n = _write_paper_split(ws, w)
     test = w.human.loc[is_n].reset_index(drop=True)
     syn: dict[str, pd.DataFrame] = {}
     if synthetic:
-        syn["K"] = _write_k(root, w, in_block, is_n, extras)
+        syn["K"] = _write_k(ws, w, in_block, is_n, extras)
         if oracle:
-            syn["oracle"] = _write_oracle(root, w, in_block)
+            syn["oracle"] = _write_oracle(ws, w, in_block)
     if fit:
-        _write_fit(root, w, test, syn, embeds, seeds)
+        _write_fit(ws, w, test, syn, embeds, seeds)
     return root
 
 
-def _write_world(root: Path, seed: int, n_players: int, n_maps: int) -> _Sample:
+def _write_world(ws: Workspace, seed: int, n_players: int, n_maps: int) -> _Sample:
     """Draw players' skill and maps' hardness; write the manifest and the world tables."""
     rng = np.random.default_rng(seed)
     players = np.array([f"p{i:04d}" for i in range(n_players)])
@@ -82,12 +84,12 @@ def _write_world(root: Path, seed: int, n_players: int, n_maps: int) -> _Sample:
     diff_idx = rng.integers(0, len(DIFFICULTIES), n_maps)
     hard = diff_idx * 0.5 + rng.normal(0, 0.3, n_maps) - 1.0
     write_json_atomic(
-        root / "manifest.json",
+        ws.manifest,
         {"seed": seed, "scale": "sample", "kind": "reports.sample", "n_players": n_players, "n_maps": n_maps},
     )
-    write_csv_atomic(root / "world" / "players.csv", pd.DataFrame({"player_id": players, "skill": skill}))
+    write_csv_atomic(ws.players_csv, pd.DataFrame({"player_id": players, "skill": skill}))
     write_csv_atomic(
-        root / "world" / "maps.csv",
+        ws.maps_csv,
         pd.DataFrame(
             {
                 "map_id": maps,
@@ -100,17 +102,17 @@ def _write_world(root: Path, seed: int, n_players: int, n_maps: int) -> _Sample:
     return _Sample(rng, seed, players, maps, skill, hard)
 
 
-def _write_human(root: Path, w: _Sample) -> None:
+def _write_human(ws: Workspace, w: _Sample) -> None:
     """Choose the played pairs and write their human scores (with the pair's own luck) into ``w`` and disk."""
     played = w.rng.random((w.players.size, w.maps.size)) < 0.6
     w.pi, w.mj = np.nonzero(played)
     day = w.rng.normal(0, 0.25, w.pi.size)  # the pair's own luck: what no simulation can know
     truth = _sigmoid(1.2 + w.skill[w.pi] - w.hard[w.mj] + day)
     w.human = pd.DataFrame({"player_id": w.players[w.pi], "map_id": w.maps[w.mj], "score": truth, "source": "human"})
-    write_csv_atomic(root / "scores" / "human.csv", w.human)
+    write_csv_atomic(ws.human_csv, w.human)
 
 
-def _write_paper_split(root: Path, w: _Sample) -> tuple[np.ndarray, np.ndarray]:
+def _write_paper_split(ws: Workspace, w: _Sample) -> tuple[np.ndarray, np.ndarray]:
     """Write the paper split (held-out players × held-out maps; N on some held-out maps, R on the others);
     return the held-out block's mask over the played pairs and N's."""
     n_players, n_maps = w.players.size, w.maps.size
@@ -131,7 +133,7 @@ def _write_paper_split(root: Path, w: _Sample) -> tuple[np.ndarray, np.ndarray]:
         holdout_players=tuple(w.players[np.sort(hold_p)]),
         holdout_maps=tuple(w.maps[np.sort(hold_m)]),
     )
-    write_split(split, root / "splits" / "paper")
+    write_split(split, ws.splits_dir / "paper")
     return in_block, is_n
 
 
@@ -159,7 +161,7 @@ def _k_rows(w: _Sample, mask, n_ref, n_traj=32, selection="best", exemplars="own
     )
 
 
-def _write_k(root: Path, w: _Sample, in_block: np.ndarray, is_n: np.ndarray, extras: bool) -> pd.DataFrame:
+def _write_k(ws: Workspace, w: _Sample, in_block: np.ndarray, is_n: np.ndarray, extras: bool) -> pd.DataFrame:
     """Write synthetic K: the main rows, and with ``extras`` the N_ref, N_traj, argmax and elite variants."""
     parts = [_k_rows(w, in_block, 5)]
     if extras:
@@ -173,11 +175,11 @@ def _write_k(root: Path, w: _Sample, in_block: np.ndarray, is_n: np.ndarray, ext
     k = pd.concat(parts, ignore_index=True)
     if not extras:
         k = k[["player_id", "map_id", "score", "source"]]
-    write_csv_atomic(root / "synthetic" / "K.csv", k)
+    write_csv_atomic(ws.synthetic_csv("K"), k)
     return k
 
 
-def _write_oracle(root: Path, w: _Sample, in_block: np.ndarray) -> pd.DataFrame:
+def _write_oracle(ws: Workspace, w: _Sample, in_block: np.ndarray) -> pd.DataFrame:
     """Write oracle scores: the true player on the held-out block with fresh noise."""
     p_idx, m_idx = w.pi[in_block], w.mj[in_block]
     noise = w.rng.normal(0, 0.25, int(in_block.sum()))
@@ -190,11 +192,11 @@ def _write_oracle(root: Path, w: _Sample, in_block: np.ndarray) -> pd.DataFrame:
             "seed": w.seed,
         }
     )
-    write_csv_atomic(root / "synthetic" / "oracle.csv", o)
+    write_csv_atomic(ws.synthetic_csv("oracle"), o)
     return o
 
 
-def _write_fit(root: Path, w: _Sample, test: pd.DataFrame, syn: dict, embeds, seeds) -> None:
+def _write_fit(ws: Workspace, w: _Sample, test: pd.DataFrame, syn: dict, embeds, seeds) -> None:
     """Write fake fit predictions (better with more side information) and their metrics."""
     rows = _fit_rows(w, test, syn, embeds, seeds)
     t = test["score"].to_numpy()
@@ -213,8 +215,8 @@ def _write_fit(root: Path, w: _Sample, test: pd.DataFrame, syn: dict, embeds, se
         for r in rows
     ]
     pred = pd.concat(parts, ignore_index=True)
-    write_csv_atomic(root / "fit" / "predictions.csv", pred)
-    write_json_atomic(root / "fit" / "metrics.json", {"configs": _fit_configs(pred), "split": "sample"})
+    write_csv_atomic(ws.fit_dir / "predictions.csv", pred)
+    write_json_atomic(ws.fit_dir / "metrics.json", {"configs": _fit_configs(pred), "split": "sample"})
 
 
 def _fit_rows(w: _Sample, test: pd.DataFrame, syn: dict, embeds, seeds) -> list[dict]:

@@ -20,7 +20,7 @@ import pandas as pd
 import scipy.sparse as sp
 from scipy import stats as _st
 
-from reports.metrics import DegenerateWarning, demean_within, within_pearson_r
+from reports.metrics import DegenerateWarning, demean_within, draw_counts, percentile_interval, within_pearson_r
 
 EXACT_MAX_N = 25  # exact null distribution up to this many non-zero differences (no ties)
 
@@ -218,16 +218,14 @@ def paired_bootstrap_within_r(
     diffs = []
     for start in range(0, n_boot, chunk):
         m = min(chunk, n_boot - start)
-        draws = rng.integers(0, n, size=(m, n))
-        counts = np.bincount((np.arange(m)[:, None] * n + draws).ravel(), minlength=m * n).reshape(m, n)
+        counts = draw_counts(rng.integers(0, n, size=(m, n)), n)
         rep_a, rep_b = _within_r_reps(counts.astype(float), codes, len(uniq), t, [a, b])
         diffs.append(rep_a - rep_b)
     d = np.concatenate(diffs)
     d = d[np.isfinite(d)]
     if d.size < 2:
         return BootstrapDiff(ra, rb, ra - rb, nan, nan, nan, nan, n, len(uniq), n_boot, seed)
-    q = (1 - level) / 2
-    lo, hi = np.quantile(d, [q, 1 - q])
+    lo, hi = percentile_interval(d, level)
     p = (1 + int((d <= 0).sum())) / (1 + d.size)
     return BootstrapDiff(
         float(ra),

@@ -12,7 +12,8 @@ from test_cli_fit import make_workspace
 
 from generator.errors import TableError
 from psp.cli import main
-from psp.tables import ORACLE, load_scores, load_synthetic, select_synthetic, synthetic_meta
+from psp.sources.oracle import ORACLE
+from psp.tables import load_scores, load_synthetic, select_synthetic, synthetic_meta
 
 FAST = ["--iters", "6", "--seeds", "1", "--quiet"]
 # (n_ref, n_traj, selection, exemplars) -> offset added to the planted K score; only (5, 32, best, own) is K's

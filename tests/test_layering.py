@@ -209,6 +209,7 @@ def _defined_at(name: str, kind: type) -> list[str]:
     "name, kind, home",
     [
         ("DIRECTION_ANGLE", ast.Assign, "generator/beatmap/types.py"),
+        ("direction_angle", ast.FunctionDef, "generator/beatmap/types.py"),
         ("WORLD_VERSION", ast.Assign, "generator/world/version.py"),
         ("height_offset", ast.FunctionDef, "generator/torchsaber/placement.py"),
     ],

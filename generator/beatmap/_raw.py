@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .types import DIRECTION_ANGLE  # rotation of each cut direction (degrees; its home says which way)
+from .types import direction_angle  # rotation of each cut direction (degrees; its home says which way)
 
 MAX_CHAIN_SEGMENTS = 512
 MAX_SQUISH = 999.0  # editors cap the squish factor at 999 (ChroMapper)
@@ -64,7 +64,7 @@ def direction_vectors(d: np.ndarray, a: np.ndarray) -> np.ndarray:
     """Unit vectors (lanes, layers) of cut directions plus angle offsets; (0, 0) for dot/any/unknown."""
     d = np.asarray(d)
     valid = (d >= 0) & (d <= 7)
-    ang = np.deg2rad(DIRECTION_ANGLE[np.where(valid, d, 8)] + a)
+    ang = np.deg2rad(direction_angle(d) + a)  # the angle of an invalid d is never used (the vector is 0)
     vec = np.stack([np.sin(ang), -np.cos(ang)], axis=-1)
     return np.where(valid[:, None], vec, 0.0)
 
@@ -92,7 +92,7 @@ def expand_chain_links(ch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     angle = np.rad2deg(np.arctan2(tan[:, 0], -tan[:, 1] + 0.0))
     flat = np.hypot(tan[:, 0], tan[:, 1]) < 1e-9  # degenerate curve: keep the head's rotation
     hd = ch["hd"][chain]
-    head_angle = DIRECTION_ANGLE[np.where((hd >= 0) & (hd <= 8), hd, 8)] + ch["ha"][chain]
+    head_angle = direction_angle(hd) + ch["ha"][chain]
     angle = np.where(flat, head_angle, angle)
     return {"beat": beat, "pos_x": pos[:, 0], "pos_y": pos[:, 1], "c": ch["c"][chain], "angle": angle, "chain": chain}
 

@@ -36,6 +36,13 @@ STANDARD_DIRECTIONS = (
 DIRECTION_ANGLE = np.array([180.0, 0.0, -90.0, 90.0, -135.0, 135.0, -45.0, 45.0, 0.0])
 
 
+def direction_angle(direction) -> np.ndarray:
+    """The roll angle (degrees, :data:`DIRECTION_ANGLE`) of each cut direction; a value outside 0-8 rolls as a
+    dot (8). The one lookup map parsing and TorchSaber use, so an unknown direction means the same in both."""
+    d = np.asarray(direction)
+    return DIRECTION_ANGLE[np.where((d >= 0) & (d <= 8), d, 8)]
+
+
 @dataclass(frozen=True)
 class TempoMap:
     """Piecewise-constant tempo: beat → seconds.

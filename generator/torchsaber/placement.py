@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from generator.beatmap.jump import effective_njs
-from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
+from generator.beatmap.types import Beatmap, direction_angle
 
 # Sources of every constant: docs/TORCHSABER-RULES.md (game rules, note-motion recordings, replays).
 LANE_WIDTH = 0.6  # lane spacing (m): note-motion x = (lane − 1.5)·0.6 on both sets
@@ -136,7 +136,7 @@ def note_tracks(beatmap: Beatmap, height: float, jump_distance: float | None = N
     n = beatmap.notes
     njs, hjd = jump_timing(beatmap, jump_distance)
     d = np.asarray(n.direction, dtype=np.int64)
-    base = DIRECTION_ANGLE[np.where((d >= 0) & (d <= 8), d, 8)]
+    base = direction_angle(d)
     return _tracks(
         n.time, n.pos_x, n.pos_y, base + np.asarray(n.angle, dtype=np.float64), height_offset(height), njs, hjd, device
     )

@@ -44,7 +44,7 @@ from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
 from generator.physics import arm
 from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
 from generator.replay.features import matrix_to_quat
-from generator.torchsaber.placement import LANE_WIDTH, LAYER_END_Y, Z_ARRIVE, height_offset
+from generator.torchsaber.placement import HEIGHT_REF, LANE_WIDTH, LAYER_END_Y, Z_ARRIVE, height_offset
 
 RATE = 60.0
 N_NOTE_DRAWS = 6  # per note: timing z, aim x z, aim y z, direction z, miss uniform, amplitude z
@@ -587,7 +587,7 @@ def eval_head(
         full = covers_head & (wy <= 1) & (wy + wh >= 3)
         crouch = covers_head & (wy >= 2)
         dodge_x = np.where(full, np.where((left_edge + right_edge) / 2 < 0, DODGE_X, -DODGE_X), 0.0)  # (W,)
-        dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / 1.8)[:, None]  # (C, W)
+        dodge_y = np.where(crouch, -CROUCH_Y, 0.0)[None, :] * (P["height"] / HEIGHT_REF)[:, None]  # (C, W)
         ramp = dodge_time(np.maximum(np.abs(dodge_x)[None, :], np.abs(dodge_y)))  # (C, W)
         aware = wdraw < P["wall_awareness"][:, None]  # (C, W) reacts in time
         aside = np.where(aware, wt[None, :] - DODGE_READY, wt[None, :] - DODGE_LATE + ramp)  # (C, W) fully aside

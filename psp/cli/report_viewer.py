@@ -62,7 +62,7 @@ def write_workspace_report(
     "questions" -> questions.json and, when the page was written now, "viewer" -> its path."""
     inp = load_inputs(workspace, run_dir)
     st = describe(inp, n_boot=n_boot, seed=seed, band=band)
-    where = output_paths(inp.workspace / "report", parse_formats(formats), out)
+    where = output_paths(Workspace.at(inp.workspace).report_dir, parse_formats(formats), out)
     links, written = qualitative_viewer(inp, where, viewer)
     paths = write_tree(structure(st, inp, seed=seed, now=now, viewer=links), where)
     paths["questions"] = write_questions(st, inp, next(iter(paths.values())).parent)

@@ -33,14 +33,14 @@ def plan_agents(ws: Workspace, req: GenerateRequest, split, cache=None, panels=(
     return panel_jobs(split, req, agent_panel(split, req.agents_per_map, req.seed), AGENT)
 
 
-def record_agents(ws: Workspace, table: str, split, req: GenerateRequest) -> None:
+def record_agents(ws: Workspace, table: str, split, req: GenerateRequest, rewritten: bool = False) -> None:
     """Keep the panel of a run with agents in WS/synthetic/<table>.json under ``agents`` (the latest panel:
-    psp fit and psp recommend --maps use its players' rows). A table rewritten whole without agents (the
-    oracle's) drops the entry; K.csv merges runs, so its entry stays."""
+    psp fit and psp recommend --maps use its players' rows). A table its run rewrites whole (``rewritten``: the
+    oracle's) drops the entry when the run has no agents; a table that merges runs (K.csv) keeps it."""
     meta_path = ws.synthetic_meta(table)
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     if not req.agents_per_map:
-        if table != "K" and meta.pop("agents", None) is not None:
+        if rewritten and meta.pop("agents", None) is not None:
             write_json_atomic(meta_path, meta)
         return
     meta["agents"] = panel_record(agent_panel(split, req.agents_per_map, req.seed), req.seed)

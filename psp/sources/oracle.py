@@ -25,9 +25,9 @@ from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
 from psp.playermodel import grid_split
 from psp.sources.agents import record_agents
 from psp.sources.base import FitConfig, GenerateRequest, Source, grid_pairs, own_rows
-from psp.tables import ORACLE
 from psp.workspace import Workspace
 
+ORACLE = "oracle"  # the source's name: its rows' source, its table and its fit configuration
 ORACLE_COLUMNS = ["player_id", "map_id", "score", "source", "seed"]
 
 
@@ -79,7 +79,7 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True, 
     remove_leftovers(run_dir)
     rows = _oracle_rows(pairs, plan, _read_oracle_shards(run_dir, shards), req.seed)
     write_csv_atomic(ws.synthetic_csv("oracle"), rows[columns])
-    record_agents(ws, "oracle", split, req)
+    record_agents(ws, ORACLE, split, req, rewritten=True)  # oracle.csv is rewritten whole by each run
     return {
         "source": "oracle",
         "jobs": int(len(pairs)),
