@@ -13,6 +13,13 @@ same numbers (equal digests: bit-identical training).
 The worker imports ``generator`` before torch, as the ``psp`` command does, so each code path's package settings
 (e.g. OpenMP's wait policy, read when torch loads) apply to its own run.
 
+``--curve N`` compares learning instead of speed, for changes that alter the arithmetic (same maths, other
+rounding): the baseline and this tree train N steps from seed 0, the baseline once more from seed 1, and it
+prints 20-step window means of the loss terms; the new code's distance from the old at the same seed should be
+within the old code's distance between seeds (the noise of a run).
+
+    .venv/bin/python benchmarks/train_step.py --baseline /tmp/base --workspace WS --curve 200 --threads 1
+
 Without ``--workspace`` it builds the mini world of ``benchmarks/generator.py`` once (cached in a temporary
 folder). ``--threads`` sets torch's intra-op threads of both paths (default: torch's own choice).
 """
@@ -32,10 +39,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+CURVE_KEYS = ("loss", "mse", "jsd", "style")
+CURVE_WINDOW = 20
 
 
-def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | None) -> None:
-    """Time ``steps`` train steps after ``warmup`` (run in a subprocess whose sys.path picks the code path)."""
+def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | None, seed: int = 0) -> None:
+    """Time ``steps`` train steps after ``warmup`` (run in a subprocess whose sys.path picks the code path);
+    print the timings, the weights' digest and every step's losses as one JSON line."""
     # this folder holds benchmarks/generator.py, which would shadow the package
     sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
     importlib.import_module("generator")  # first, as `psp` imports it: the package's settings precede torch's
@@ -49,15 +59,14 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
         torch.set_num_threads(threads)
     cache = load_cache(cache_path)
     mcfg, tcfg = preset(name)
-    tr = Trainer(cache, mcfg, tcfg, seed=0)
+    tr = Trainer(cache, mcfg, tcfg, seed=seed)
     tr.total_steps = warmup + steps
-    for _ in range(warmup):
-        tr.train_step()
+    losses = [tr.train_step() for _ in range(warmup)]
     times = []
     cpu0 = time.process_time()
     for _ in range(steps):
         t0 = time.perf_counter()
-        tr.train_step()
+        losses.append(tr.train_step())
         times.append(time.perf_counter() - t0)
     cpu = time.process_time() - cpu0
     h = hashlib.sha256()
@@ -76,6 +85,7 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
                 "threads": torch.get_num_threads(),
                 "digest": h.hexdigest()[:16],
                 "code": str(Path(sys.modules["generator"].__file__).parent),
+                "losses": {k: [row[k] for row in losses] for k in CURVE_KEYS},
             }
         )
     )
@@ -94,7 +104,8 @@ def _build_cache(path: Path) -> None:
     save_cache(mod._cache(None), path)
 
 
-def run_one(code_root: Path, cache: Path, args) -> dict:
+def run_one(code_root: Path, cache: Path, args, seed: int = 0) -> dict:
+    """One worker subprocess on the code under ``code_root``; its JSON line."""
     env = dict(os.environ, PYTHONPATH=str(code_root))
     cmd = [
         sys.executable,
@@ -107,6 +118,8 @@ def run_one(code_root: Path, cache: Path, args) -> dict:
         str(args.steps),
         "--warmup",
         str(args.warmup),
+        "--seed",
+        str(seed),
     ] + (["--threads", str(args.threads)] if args.threads else [])
     out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -121,10 +134,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--curve", type=int, default=None, metavar="N", help="compare 20-step loss windows over N steps")
+    ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        worker(args.worker, args.preset, args.steps, args.warmup, args.threads)
+        worker(args.worker, args.preset, args.steps, args.warmup, args.threads, args.seed)
         return
     if not args.baseline:
         ap.error("--baseline is required")
@@ -135,6 +150,36 @@ def main() -> None:
         if not cache.exists():
             _build_cache(cache)
     paths = {"baseline": Path(args.baseline).resolve(), "this tree": ROOT}
+    if args.curve:
+        compare_curves(paths, cache, args)
+    else:
+        compare_speed(paths, cache, args)
+
+
+def _windows(values: list[float]) -> list[float]:
+    return [statistics.fmean(values[i : i + CURVE_WINDOW]) for i in range(0, len(values), CURVE_WINDOW)]
+
+
+def compare_curves(paths: dict, cache: Path, args) -> None:
+    """Loss windows of the baseline (seeds 0 and 1) and this tree (seed 0) over ``args.curve`` steps."""
+    args.steps, args.warmup = args.curve, 0
+    runs = {
+        "old s0": run_one(paths["baseline"], cache, args, 0),
+        "new s0": run_one(paths["this tree"], cache, args, 0),
+        "old s1": run_one(paths["baseline"], cache, args, 1),
+    }
+    for key in CURVE_KEYS:
+        w = {name: _windows(r["losses"][key]) for name, r in runs.items()}
+        print(f"{key}: window of {CURVE_WINDOW} steps ending at step | " + " | ".join(w))
+        for i in range(len(w["old s0"])):
+            print(f"  {min((i + 1) * CURVE_WINDOW, args.curve):5d}  " + "  ".join(f"{w[n][i]:9.5f}" for n in w))
+        same = max(abs(a - b) for a, b in zip(w["new s0"], w["old s0"]))
+        seeds = max(abs(a - b) for a, b in zip(w["old s1"], w["old s0"]))
+        print(f"  max |new s0 - old s0| {same:.5f}; max |old s1 - old s0| (seed noise) {seeds:.5f}", flush=True)
+
+
+def compare_speed(paths: dict, cache: Path, args) -> None:
+    """Alternating timed runs of the two code paths; per-rep and median ratios."""
     ratios, cpu_ratios = [], []
     for rep in range(args.reps):
         res = {}

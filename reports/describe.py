@@ -248,11 +248,25 @@ def _sel(row) -> dict:
     return d
 
 
+def _elite_groups(inp: ReportInputs, src: str, frame: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """A source's elite groups: the paper's Q1 protocol (held-out elite players, best of N at N_ref 5) and psp's
+    extra elite rows, each its own group so the two protocols never mix."""
+    out = []
+    paper = Q.paper_mask(frame, getattr(inp, "split", None), Q.paper_record(inp))
+    if paper.any():
+        rows = Q.variant_rows(frame[paper], exemplars="elite", selection="best")
+        out.append((f"Robo-Saber {src} elite (paper's Q1 protocol)", rows))
+    elite = Q.elite_rows(frame[~paper])
+    if len(elite):
+        out.append((f"Robo-Saber {src} elite{' (psp extra)' if paper.any() else ''}", elite))
+    return [(name, g) for name, g in out if len(g)]
+
+
 def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
     """Synthetic tables as the score-distribution groups: K's main rows per N_ref (own exemplars, 32 candidates,
-    the prediction selection: skill-matched rows labelled as psp's extra, else best of 32), K's elite rows, the
-    expert reference players' rows (the paper's P plan, and the K rollouts it tracks), other sources whole, and
-    the oracle labelled as a diagnostic."""
+    the prediction selection: skill-matched rows labelled as psp's extra, else best of 32), K's elite rows (the
+    paper's Q1 protocol apart from psp's extra), the expert reference players' rows (the paper's P plan, and the
+    K rollouts it tracks), other sources whole, and the oracle labelled as a diagnostic."""
     out = []
     for src, frame in inp.synthetic.items():
         rule = " skill-matched (psp extra)" if Q.main_selection(frame) == "skill" else ""
@@ -265,9 +279,7 @@ def _variant_frames(inp: ReportInputs) -> list[tuple[str, pd.DataFrame]]:
             g = Q.main_rows(frame)
             if len(g):
                 out.append((f"Robo-Saber {src}", g))
-        elite = Q.elite_rows(frame)
-        if len(elite):
-            out.append((f"Robo-Saber {src} elite", elite))
+        out.extend(_elite_groups(inp, src, frame))
         experts = Q.variant_rows(frame, exemplars="expert", n_ref=None, n_traj=None)
         if len(experts):
             out.append((f"Robo-Saber {src} experts", experts))

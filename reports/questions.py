@@ -1,10 +1,15 @@
 """The paper's four questions, answered from a workspace's tables (numbers only; figures live in ``structure``).
 
-* **Q1** Does elite Robo-Saber play like a strong human? Its percentile among the human scores on the same map
-  (rows with ``exemplars == "elite"``: one per N map, conditioned on the elite player's exemplars).
-* **Q2** Does choosing among candidates help? Mean TorchSaber score for N_traj 1, 4, 16, 32 (best candidate
-  kept) against argmax (the network's most likely chunk) on the same pairs, N_ref 5, own exemplars; paired
-  Wilcoxon signed-rank of each against argmax with the matched-pairs rank-biserial effect.
+* **Q1** Does elite Robo-Saber play like a strong human? Its percentile among the human scores on the same map.
+  The paper's protocol (psp.elite, ``psp generate --elite paper``; rows ``exemplars == "elite"`` of the split's
+  held-out players) is the headline: the top 5 % of held-out players (by R score), one fixed exemplar set each,
+  on the most-played maps of each level, per N_ref 0, 1, 5 and level — the median percentile, the Wilcoxon
+  signed-rank of percentile − 50 and N_ref 5 against 0 paired on (player, map). psp's extra (``--elite``: an
+  elite *training* player's exemplars, one row per N map) stands beside it under its old keys.
+* **Q2** Does choosing among candidates help? Best of N_traj against argmax (the network's most likely chunk):
+  the paper's protocol on Q1's maps and exemplars per N_ref, and the N pairs with own exemplars (N_ref 5, N_traj
+  1, 4, 16, 32) under the old keys; paired Wilcoxon signed-rank against argmax with the matched-pairs
+  rank-biserial effect.
 * **Q3** Do simulated scores track each player? Pearson r between simulated and human score per pair, pooled and
   within maps (each map's mean of both scores subtracted; maps with >= 2 pairs), for N_ref 0, 1, 5 and the
   oracle; paired bootstrap over pairs of within-map r for N_ref 5 against N_ref 0.
@@ -23,6 +28,7 @@ are absent. ``Answers.to_json()`` is what ``build.write_report`` stores as ``que
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -32,6 +38,7 @@ import pandas as pd
 
 from generator.io import json_safe
 from generator.rollout.selection import prediction_selection
+from psp.workspace import Workspace
 from reports import metrics as M
 from reports import stats as S
 
@@ -42,8 +49,12 @@ MAIN = {"n_ref": 5, "n_traj": 32, "selection": None, "exemplars": "own"}
 N_TRAJ = (1, 4, 16, 32)
 N_REFS = (0, 1, 5)
 ORACLE = "oracle"
+DIAGNOSTIC_TAGS = (ORACLE, "shortcut")  # psp.sources registers both as diagnostics
 Q4_MODELS = ("fm:K", "fm:none", "player_sim:K", "biases", "mean", "fm:oracle", "player_sim:oracle")
 CALIBRATION_BOOT = 2000
+# the paper's Q1/Q2 protocol rows (psp.elite): elite held-out players, fixed exemplars, most-played maps a level
+Q1_PAPER_COMMAND = "psp generate --workspace WS --synthetic K --grid N --selection best --elite paper --no-trajectories"
+Q1_EXTRA_COMMAND = "psp generate --workspace WS --synthetic K --grid N --elite"
 SCHEMA = 1
 
 
@@ -57,8 +68,9 @@ def order_difficulty(values) -> list:
 
 
 def is_diagnostic(name: str) -> bool:
-    """Oracle sources and models are diagnostics (world-only upper bounds), never results."""
-    return ORACLE in str(name)
+    """Oracle and shortcut sources and models are diagnostics (the world's upper bound; Q3's baseline that reads
+    the player's skill quantile off the agent panel), never results."""
+    return any(tag in str(name) for tag in DIAGNOSTIC_TAGS)
 
 
 def label(name: str) -> str:
@@ -211,19 +223,74 @@ def _human_pairs(inp) -> pd.DataFrame | None:
 # --------------------------------------------------------------------------- Q1
 
 
+def paper_record(inp) -> dict | None:
+    """The paper protocol's record in the workspace's synthetic/K.json (``q1_paper``: its elite players, maps and
+    exemplars, written by ``psp generate --elite paper``), or None when there is none."""
+    root = getattr(inp, "workspace", None)
+    path = Workspace.at(root).synthetic_meta("K") if root is not None else None
+    if path is None or not path.exists():
+        return None
+    try:
+        rec = json.loads(path.read_text()).get("q1_paper")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def paper_mask(k: pd.DataFrame, split, record: dict | None) -> np.ndarray:
+    """Which K rows are the paper's Q1/Q2 protocol (psp.elite): the elite rows of the players its ``record``
+    names, held-out players of the split. psp's extra ``--elite`` rows are training players', never these."""
+    if record is None or "exemplars" not in k.columns:
+        return np.zeros(len(k), dtype=bool)
+    players = {str(p) for p in record.get("players", [])}
+    if split is not None:
+        players &= {str(p) for p in split.holdout_players}
+    elite = k["exemplars"].astype(str).str.strip().str.lower() == "elite"
+    return (elite & k["player_id"].astype(str).isin(players)).to_numpy()
+
+
+def _difficulty(frame: pd.DataFrame, maps: pd.DataFrame | None) -> pd.Series:
+    """Each row's map difficulty from the map table (``unknown`` where the table or the map is missing)."""
+    if maps is not None and "difficulty" in maps.columns:
+        table = maps.drop_duplicates("map_id")
+        diff = pd.Series(table["difficulty"].astype(str).to_numpy(), index=table["map_id"].astype(str))
+        return frame["map_id"].astype(str).map(diff).fillna("unknown")
+    return pd.Series("unknown", index=frame.index)
+
+
 def q1_elite(inp) -> Answer:
+    """Q1: the paper's protocol (held-out elite players, fixed exemplars, the most-played maps of each level,
+    N_ref 0, 1, 5) first where K holds its rows; psp's extra (an elite training player per N map) beside it."""
     a = Answer("q1", "Elite Robo-Saber's percentile among the human scores on the same map")
     k = inp.synthetic.get("K")
     if k is None:
         a.notes.append("Omitted: no Robo-Saber K scores (synthetic/K.csv).")
+        a.notes.append(f"Paper protocol not run: {Q1_PAPER_COMMAND}")
         return a
+    record = paper_record(inp)
+    mask = paper_mask(k, getattr(inp, "split", None), record)
+    _q1_extra(a, k[~mask], inp, paper=bool(mask.any()))
+    extra_headline, a.headline = a.headline, ""
+    _q1_paper(a, k[mask], inp, record)
+    a.headline = " ".join(h for h in (a.headline, extra_headline) if h)
+    return a
+
+
+def _q1_extra(a: Answer, k: pd.DataFrame, inp, paper: bool = False) -> None:
+    """psp's extra Q1 into ``a``: one elite row per N map (an elite *training* player's exemplars, drawn per
+    job), its percentile per map and by difficulty (keys ``n_maps``, ``median_percentile``, ``by_difficulty``,
+    ``per_map``); labelled as psp's extra when the paper's rows stand beside it (``paper``)."""
     elite = elite_rows(k)
     if not len(elite):
-        a.notes.append("Omitted: synthetic/K.csv has no elite rows (exemplars = elite).")
-        return a
+        a.notes.append(
+            f"psp extra (an elite training player per N map) not run: {Q1_EXTRA_COMMAND}"
+            if paper
+            else "Omitted: synthetic/K.csv has no elite rows (exemplars = elite)."
+        )
+        return
     if inp.human is None:
         a.notes.append("Omitted: no human scores to rank the elite agent against.")
-        return a
+        return
     per_map = elite.groupby("map_id", as_index=False).agg(
         elite_player=("player_id", lambda s: ",".join(sorted(set(map(str, s))))), score=("score", "mean")
     )
@@ -231,11 +298,8 @@ def q1_elite(inp) -> Answer:
     hum = inp.human.groupby("map_id")["score"].agg(["size", "median"])
     per_map["n_humans"] = per_map["map_id"].map(hum["size"]).fillna(0).astype(int)
     per_map["human_median"] = per_map["map_id"].map(hum["median"])
-    if inp.maps is not None and "difficulty" in inp.maps.columns:
-        diff = inp.maps.drop_duplicates("map_id").set_index("map_id")["difficulty"]
-        per_map["difficulty"] = per_map["map_id"].map(diff).fillna("unknown").astype(str)
-    else:
-        per_map["difficulty"] = "unknown"
+    per_map["difficulty"] = _difficulty(per_map, inp.maps).astype(str)
+    if inp.maps is None or "difficulty" not in inp.maps.columns:
         a.notes.append("No map table with difficulty: the by-difficulty breakdown has one group, 'unknown'.")
     missing = int(per_map["percentile"].isna().sum())
     if missing:
@@ -243,7 +307,7 @@ def q1_elite(inp) -> Answer:
     per_map = per_map.dropna(subset=["percentile"])
     if not len(per_map):
         a.notes.append("Omitted: no elite map has human scores.")
-        return a
+        return
     per_map = per_map[["map_id", "difficulty", "elite_player", "score", "human_median", "n_humans", "percentile"]]
     rows = []
     for d in order_difficulty(per_map["difficulty"]):
@@ -268,23 +332,194 @@ def q1_elite(inp) -> Answer:
     }
     a.plot = {"percentiles": per_map.assign(variant="elite")}
     a.headline = (
-        f"Q1: elite Robo-Saber's median percentile among humans on the same map is {med:.0f} "
+        ("psp extra (an elite training player per N map): " if paper else "Q1: ")
+        + f"elite Robo-Saber's median percentile among humans on the same map is {med:.0f} "
         f"({len(per_map)} maps; by difficulty: "
         + ", ".join(f"{r.difficulty} {r.median_percentile:.0f}" for r in by.itertuples())
         + ")."
     )
-    return a
+
+
+def paper_percentiles(rows: pd.DataFrame, human: pd.DataFrame, maps: pd.DataFrame | None) -> pd.DataFrame:
+    """One percentile per rollout of the paper's protocol: each (elite player, map, N_ref) at best of the
+    largest N_traj (the pair's rows over seeds averaged), ranked among the human scores of its map (mid-rank);
+    columns player_id, map_id, n_ref, difficulty, score, percentile (NaN: no human on the map)."""
+    best = variant_rows(rows, exemplars="elite", selection="best", n_ref=None, n_traj=None)
+    if not len(best):
+        return pd.DataFrame(columns=["player_id", "map_id", "n_ref", "difficulty", "score", "percentile"])
+    if "n_traj" in best.columns:
+        best = best[pd.to_numeric(best["n_traj"]) == pd.to_numeric(best["n_traj"]).max()]
+    g = best.groupby(["player_id", "map_id", "n_ref"], as_index=False)["score"].mean()
+    g["n_ref"] = pd.to_numeric(g["n_ref"]).astype(int)
+    g["difficulty"] = _difficulty(g, maps).astype(str)
+    g["percentile"] = M.percentile_vs_humans(g, human).to_numpy()
+    return g[["player_id", "map_id", "n_ref", "difficulty", "score", "percentile"]]
+
+
+def _levels(frame: pd.DataFrame) -> list:
+    return [*order_difficulty(frame["difficulty"]), "all"]
+
+
+def paper_by_level(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per N_ref and level (and ``all``): rollouts, maps, players, the median percentile with its quartiles, the
+    share above the median human, and the two-sided Wilcoxon signed-rank of percentile − 50 (effect > 0: above
+    the median human; p_adj: Benjamini–Hochberg over the table)."""
+    out = []
+    for n in sorted(frame["n_ref"].unique()):
+        for lv in _levels(frame):
+            g = frame[(frame["n_ref"] == n) & ((frame["difficulty"] == lv) | (lv == "all"))]
+            if not len(g):
+                continue
+            p = g["percentile"]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", M.DegenerateWarning)
+                t = S.wilcoxon_signed_rank(p.to_numpy(float) - 50.0)
+            out.append(
+                {
+                    "n_ref": int(n),
+                    "difficulty": lv,
+                    "rollouts": int(len(g)),
+                    "maps": int(g["map_id"].nunique()),
+                    "players": int(g["player_id"].nunique()),
+                    "median_percentile": float(p.median()),
+                    "q25": float(p.quantile(0.25)),
+                    "q75": float(p.quantile(0.75)),
+                    "share_above_median_human": float((p > 50).mean()),
+                    "W": t.statistic,
+                    "p": t.p,
+                    "effect_rb": t.effect,
+                    "n_tested": t.n,
+                }
+            )
+    tbl = pd.DataFrame(out)
+    if len(tbl):
+        tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    return tbl
+
+
+def paper_nref_test(frame: pd.DataFrame, hi: int = 5, lo: int = 0) -> pd.DataFrame:
+    """Per level (and ``all``): N_ref ``hi`` against ``lo`` on the same (elite player, map) — medians, the mean
+    percentile difference, the two-sided Wilcoxon signed-rank (effect > 0: more exemplars rank higher; p_adj:
+    BH over levels)."""
+    wide = frame.pivot_table(index=["player_id", "map_id", "difficulty"], columns="n_ref", values="percentile")
+    if hi not in wide.columns or lo not in wide.columns:
+        return pd.DataFrame()
+    wide = wide[[lo, hi]].dropna().reset_index()
+    out = []
+    for lv in _levels(wide):
+        g = wide if lv == "all" else wide[wide["difficulty"] == lv]
+        if not len(g):
+            continue
+        d = (g[hi] - g[lo]).to_numpy(float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", M.DegenerateWarning)
+            t = S.wilcoxon_signed_rank(d)
+        out.append(
+            {
+                "difficulty": lv,
+                "pairs": int(len(g)),
+                f"median_nref{lo}": float(g[lo].median()),
+                f"median_nref{hi}": float(g[hi].median()),
+                "diff": float(d.mean()),
+                "W": t.statistic,
+                "p": t.p,
+                "effect_rb": t.effect,
+                "n_tested": t.n,
+            }
+        )
+    tbl = pd.DataFrame(out)
+    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    return tbl
+
+
+def _q1_paper(a: Answer, rows: pd.DataFrame, inp, record: dict | None = None) -> None:
+    """The paper's Q1 into ``a`` (keys ``paper``, ``paper_by_level``, ``paper_nref5_vs_nref0``,
+    ``paper_per_map``; the headline), or a ``not run`` note when K holds none of its rows; ``record``: K.json's
+    ``q1_paper`` (its exemplar counts and map rule go into the notes)."""
+    if not len(rows):
+        a.notes.append(f"Paper protocol not run: {Q1_PAPER_COMMAND}")
+        return
+    if record:
+        ex = [len(v) for v in (record.get("exemplars") or {}).values()]
+        a.notes.append(
+            f"Paper protocol: {len(record.get('players', []))} of the {len(record.get('elite', []))} elite held-out "
+            f"players (top {100 * float(record.get('share', 0.05)):.0f} % by R score) play; exemplars per player "
+            f"{min(ex, default=0)}–{max(ex, default=0)}; maps: {record.get('maps_rule', '?')}."
+        )
+    if inp.human is None:
+        a.notes.append("Paper protocol: no human scores to rank its rollouts against.")
+        return
+    frame = paper_percentiles(rows, inp.human, inp.maps)
+    if frame["percentile"].isna().any():
+        a.notes.append(f"Paper protocol: {int(frame['percentile'].isna().sum())} rollouts on maps without humans.")
+    frame = frame.dropna(subset=["percentile"])
+    if not len(frame):
+        a.notes.append("Paper protocol: no best-of-N_traj rollout on a map with human scores.")
+        return
+    by, test = paper_by_level(frame), paper_nref_test(frame)
+    per_map = frame.groupby(["map_id", "difficulty", "n_ref"], as_index=False).agg(
+        players=("player_id", "nunique"), score=("score", "mean"), percentile=("percentile", "median")
+    )
+    hum = inp.human.groupby(inp.human["map_id"].astype(str))["score"].agg(["size", "median"])
+    per_map["n_humans"] = per_map["map_id"].astype(str).map(hum["size"]).fillna(0).astype(int)
+    per_map["human_median"] = per_map["map_id"].astype(str).map(hum["median"])
+    a.tables.update(paper_by_level=by, paper_nref5_vs_nref0=test, paper_per_map=per_map)
+    overall = by[by["difficulty"] == "all"].set_index("n_ref")
+    a.numbers["paper"] = {
+        "players": int(frame["player_id"].nunique()),
+        "maps": int(frame["map_id"].nunique()),
+        "median_percentile": {f"N_ref {n}": float(r["median_percentile"]) for n, r in overall.iterrows()},
+        "p_vs_median_human": {f"N_ref {n}": float(r["p"]) for n, r in overall.iterrows()},
+    }
+    a.plot["paper_percentiles"] = frame.assign(variant=[f"N_ref {n}" for n in frame["n_ref"]])
+    a.headline = _q1_paper_headline(by, test, a.numbers["paper"])
+
+
+def _q1_paper_headline(by: pd.DataFrame, test: pd.DataFrame, nums: dict) -> str:
+    top = int(by["n_ref"].max())
+    allrows = by[by["difficulty"] == "all"].set_index("n_ref")
+    levels = by[(by["n_ref"] == top) & (by["difficulty"] != "all")]
+    text = (
+        f"Q1 (paper protocol: {nums['players']} elite held-out player(s), one exemplar set each, on the "
+        f"{nums['maps']} most-played maps, {len(levels)} level(s)): elite Robo-Saber's median percentile among "
+        "humans is "
+        + ", ".join(f"{allrows.loc[n, 'median_percentile']:.0f} at N_ref {n}" for n in allrows.index)
+        + f" (Wilcoxon against 50 at N_ref {top}: p = {_fmt(allrows.loc[top, 'p'], '.2g')}; by level at N_ref "
+        f"{top}: " + ", ".join(f"{r.difficulty} {r.median_percentile:.0f}" for r in levels.itertuples()) + ")"
+    )
+    if len(test):
+        t = test[test["difficulty"] == "all"].iloc[0]
+        text += (
+            f"; N_ref 5 − N_ref 0: {_fmt(t['diff'], '+.1f')} percentile points on {int(t['pairs'])} "
+            f"(player, map) pairs (Wilcoxon p = {_fmt(t['p'], '.2g')})"
+        )
+    return text + "."
 
 
 # --------------------------------------------------------------------------- Q2
 
 
 def q2_selection(inp) -> Answer:
+    """Q2: best of N_traj against argmax — the paper's protocol (its elite players' fixed exemplars on its maps,
+    per N_ref) first where K holds its rows, and the own-exemplar N pairs (N_traj 1, 4, 16, 32) beside it."""
     a = Answer("q2", "Mean TorchSaber score by number of candidates (best kept) against argmax, same pairs")
     k = inp.synthetic.get("K")
     if k is None:
         a.notes.append("Omitted: no Robo-Saber K scores (synthetic/K.csv).")
+        a.notes.append(f"Paper protocol not run: {Q1_PAPER_COMMAND}")
         return a
+    _q2_own(a, k, inp)
+    own_headline, a.headline = a.headline, ""
+    _q2_paper(a, k[paper_mask(k, getattr(inp, "split", None), paper_record(inp))])
+    if a.headline:  # the paper's first; the own-exemplar N pairs' beside it
+        own_headline = own_headline.replace("Q2: ", "Own exemplars on N (N_ref 5): ", 1)
+    a.headline = " ".join(h for h in (a.headline, own_headline) if h)
+    return a
+
+
+def _q2_own(a: Answer, k: pd.DataFrame, inp) -> None:
+    """Q2 on the N pairs with their own exemplars (N_ref 5): keys ``n_pairs``, ``variants``,
+    ``best32_vs_argmax`` of ``a``."""
     variants = [(f"best of {n}", "best", n, variant_rows(k, n_traj=n, selection="best")) for n in N_TRAJ]
     variants.append(("argmax", "argmax", 1, variant_rows(k, selection="argmax", n_traj=None)))
     present = [(lab, sel, n, per_pair(g)) for lab, sel, n, g in variants if len(g)]
@@ -293,7 +528,7 @@ def q2_selection(inp) -> Answer:
             "Omitted: synthetic/K.csv has no selection variants (N_traj 1/4/16 or argmax rows "
             "with N_ref 5, own exemplars)."
         )
-        return a
+        return
     n_pairs = _split_pairs(inp, "N")
     common = None
     for _, _, _, g in present:
@@ -305,7 +540,7 @@ def q2_selection(inp) -> Answer:
         a.notes.append("No paper split (splits/paper/): compared on the pairs every variant has.")
     if not len(common):
         a.notes.append("Omitted: the selection variants share no pair.")
-        return a
+        return
     wide = common.copy()
     for lab, _, _, g in present:
         wide = wide.merge(g.rename(columns={"score": lab}), on=PAIR)
@@ -357,7 +592,73 @@ def q2_selection(inp) -> Answer:
             f"rank-biserial {_fmt(m['effect_rb'], '+.2f')})."
         )
     a.plot = {"selection": tbl}
-    return a
+
+
+def paper_selection(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per N_ref of the paper's protocol rows: best of the largest N_traj against argmax on the same (elite player,
+    map) — means, the paired mean difference, the two-sided Wilcoxon signed-rank with the rank-biserial effect
+    (> 0: best of N higher; p_adj: BH over the N_ref values)."""
+    best = variant_rows(rows, exemplars="elite", selection="best", n_ref=None, n_traj=None)
+    arg = variant_rows(rows, exemplars="elite", selection="argmax", n_ref=None, n_traj=None)
+    if not len(best) or not len(arg):
+        return pd.DataFrame()
+    top = int(pd.to_numeric(best["n_traj"]).max()) if "n_traj" in best.columns else MAIN["n_traj"]
+    best = best[pd.to_numeric(best["n_traj"]) == top] if "n_traj" in best.columns else best
+    out = []
+    for n in sorted(set(pd.to_numeric(best["n_ref"]).astype(int)) & set(pd.to_numeric(arg["n_ref"]).astype(int))):
+        b = per_pair(best[pd.to_numeric(best["n_ref"]) == n], "best")
+        g = b.merge(per_pair(arg[pd.to_numeric(arg["n_ref"]) == n], "argmax"), on=PAIR)
+        d = (g["best"] - g["argmax"]).to_numpy(float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", M.DegenerateWarning)
+            t = S.wilcoxon_signed_rank(d)
+        out.append(
+            {
+                "n_ref": n,
+                "variant": f"best of {top}",
+                "pairs": int(len(g)),
+                "mean_best": float(g["best"].mean()) if len(g) else math.nan,
+                "mean_argmax": float(g["argmax"].mean()) if len(g) else math.nan,
+                "diff_vs_argmax": float(d.mean()) if d.size else math.nan,
+                "W": t.statistic,
+                "p": t.p,
+                "effect_rb": t.effect,
+                "n_tested": t.n,
+            }
+        )
+    tbl = pd.DataFrame(out)
+    if len(tbl):
+        tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    return tbl
+
+
+def _q2_paper(a: Answer, rows: pd.DataFrame) -> None:
+    """The paper's Q2 into ``a`` (keys ``paper``, ``paper_variants``; the headline), or a ``not run`` note."""
+    tbl = paper_selection(rows) if len(rows) else pd.DataFrame()
+    if not len(tbl):
+        what = "not run" if not len(rows) else "has no best-of-N and argmax rows on the same pairs; run"
+        a.notes.append(
+            f"Paper protocol (the elite held-out players' exemplars on the Q1 maps) {what}: {Q1_PAPER_COMMAND}"
+        )
+        return
+    a.tables["paper_variants"] = tbl
+    m = tbl.iloc[-1]  # the largest N_ref (the paper's 5)
+    a.numbers["paper"] = {
+        "n_ref": int(m["n_ref"]),
+        "pairs": int(m["pairs"]),
+        "mean_best": m["mean_best"],
+        "mean_argmax": m["mean_argmax"],
+        "diff": m["diff_vs_argmax"],
+        "p": m["p"],
+        "effect_rb": m["effect_rb"],
+    }
+    a.plot["paper_selection"] = tbl
+    a.headline = (
+        f"Q2 (paper protocol: elite held-out players' fixed exemplars on the Q1 maps, N_ref {int(m['n_ref'])}): "
+        f"{m['variant']} scores {_fmt(m['mean_best'])} against argmax's {_fmt(m['mean_argmax'])} on the same "
+        f"{int(m['pairs'])} (player, map) pairs (difference {_fmt(m['diff_vs_argmax'], '+.3f')}, Wilcoxon p = "
+        f"{_fmt(m['p'], '.2g')}, rank-biserial {_fmt(m['effect_rb'], '+.2f')})."
+    )
 
 
 # --------------------------------------------------------------------------- Q3

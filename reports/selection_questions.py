@@ -11,7 +11,8 @@ reports, for each rule K.csv holds (the paper's first; psp's labelled as an extr
 * the baseline that isolates the shortcut: the agent panel's K scores on the map read at the player's skill
   quantile (each job's quantile as its JobMaker computed it from the job's exemplars, ``psp report
   --skill-ranks``; no rollout of the player at all), its within-map r, and the partial within-map r of the
-  player's own K rows beyond it (map means removed from all three, then the baseline regressed out) on N;
+  player's own K rows beyond it (map means removed from all three, then the baseline regressed out) on the
+  held-out pairs N ∪ R whose maps the panel played (N alone pairs each map with one player);
 * Q4 per rule: fm:K against fm:none on N for each fit whose K rows were selected by that rule (the main fit's
   rule from metrics.json, another rule's fit in ``WS/fit-<rule>``).
 """
@@ -25,6 +26,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
+from psp.shortcut import AGENTS_COMMAND, RANKS_COMMAND, panel_rows, shortcut_baseline
 from reports import metrics as M
 from reports import stats as S
 from reports.questions import (
@@ -41,8 +43,6 @@ from reports.questions import (
 )
 
 RULES = {"best": f"paper: best of {MAIN['n_traj']}", "skill": "psp extra: skill-matched"}
-RANKS_COMMAND = "psp report --workspace WS --skill-ranks"
-AGENTS_COMMAND = "psp generate --workspace WS --synthetic K --agents-per-map 8"
 BOTH_COMMAND = "psp generate --workspace WS --synthetic K --selection best,skill"
 
 
@@ -140,25 +140,12 @@ def _calibration(rules, human, pairs_nr, pairs_n, n_boot: int, seed: int) -> tup
     return pd.DataFrame(rows), pd.DataFrame(boots)
 
 
-def shortcut_baseline(ranks: pd.DataFrame, agents: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
-    """Per pair: the agent panel's K scores on the pair's map read at the pair's skill quantile (the mean over
-    its jobs' ranks, ``rank`` in 0–1); pairs whose map has no agent rows are left out."""
-    q = ranks.groupby(PAIR, as_index=False)["rank"].mean().merge(pairs[PAIR].drop_duplicates(), on=PAIR)
-    by_map = {m: np.sort(g.to_numpy(float)) for m, g in agents.groupby("map_id")["score"]}
-    q = q[q["map_id"].isin(by_map)].copy()
-    q["baseline"] = [
-        float(np.quantile(by_map[m], min(max(float(r), 0.0), 1.0))) for m, r in zip(q["map_id"], q["rank"])
-    ]
-    return q.reset_index(drop=True)
-
-
-def _shortcut(inp, rules, human, pairs_n) -> tuple[pd.DataFrame | None, list[str]]:
+def _shortcut(inp, rules, human, pairs_nr) -> tuple[pd.DataFrame | None, list[str]]:
+    """The shortcut baseline's rows on the held-out pairs N ∪ R whose map the agent panel played: within-map r
+    needs several players a map, and N pairs each map with one player, so N alone has no within-map r."""
     ranks = getattr(inp, "skill_ranks", None)
     k = inp.synthetic["K"]
-    agents = variant_rows(k, exemplars="agent", n_ref=None, n_traj=None, selection=None)
-    if len(agents):
-        main = variant_rows(agents, exemplars="agent")
-        agents = main if len(main) else agents
+    agents = panel_rows(k)
     notes = []
     if ranks is None:
         notes.append(f"Shortcut baseline not run: {RANKS_COMMAND} (each pair's skill quantile, as its jobs had it).")
@@ -166,7 +153,7 @@ def _shortcut(inp, rules, human, pairs_n) -> tuple[pd.DataFrame | None, list[str
         notes.append(f"Shortcut baseline not run: {AGENTS_COMMAND} (the agent panel's scores on every grid map).")
     if ranks is None or not len(agents):
         return None, notes
-    where = pairs_n if pairs_n is not None else human[PAIR]
+    where = pairs_nr if pairs_nr is not None else human[PAIR]
     base = shortcut_baseline(ranks, agents, where).merge(human, on=PAIR)
     rows = []
     with warnings.catch_warnings():
@@ -204,25 +191,28 @@ def _shortcut(inp, rules, human, pairs_n) -> tuple[pd.DataFrame | None, list[str
                     }
                 )
     if not len(base):
-        notes.append("Shortcut baseline: no N pair has both a skill quantile and agent rows on its map.")
+        notes.append("Shortcut baseline: no held-out pair has both a skill quantile and agent rows on its map.")
         return None, notes
     return pd.DataFrame(rows), notes
+
+
+def _best_config(pred: pd.DataFrame, model: str):
+    """(embedding size, MSE, rows) of ``model``'s best embedding size in a fit's predictions; None when absent."""
+    g = pred[pred["model"] == model]
+    if not len(g):
+        return None
+    per = g.groupby("embed", dropna=False).apply(
+        lambda x: ((x["y_true"] - x["y_pred"]) ** 2).mean(), include_groups=False
+    )
+    e = per.idxmin()
+    return e, float(per.min()), g[g["embed"] == e] if pd.notna(e) else g[g["embed"].isna()]
 
 
 def _q4_rules(inp) -> pd.DataFrame | None:
     fits = getattr(inp, "fits_by_selection", None) or {}
     rows = []
     for rule, pred in fits.items():
-        got = {}
-        for model in ("fm:K", "fm:none"):
-            g = pred[pred["model"] == model]
-            if not len(g):
-                continue
-            per = g.groupby("embed", dropna=False).apply(
-                lambda x: ((x["y_true"] - x["y_pred"]) ** 2).mean(), include_groups=False
-            )
-            e = per.idxmin()
-            got[model] = (e, float(per.min()), g[g["embed"] == e] if pd.notna(e) else g[g["embed"].isna()])
+        got = {m: b for m in ("fm:K", "fm:none") if (b := _best_config(pred, m)) is not None}
         if len(got) < 2:
             continue
         a, b = (got[m][2].groupby(PAIR, as_index=False)[["y_true", "y_pred"]].mean() for m in ("fm:K", "fm:none"))
@@ -245,6 +235,38 @@ def _q4_rules(inp) -> pd.DataFrame | None:
     return pd.DataFrame(rows) if rows else None
 
 
+SHORTCUT_MODELS = ("fm:shortcut", "fm:K", "fm:none")
+SHORTCUT_FIT = "psp generate --workspace WS --synthetic shortcut, then psp fit --workspace WS --synthetic K,shortcut"
+
+
+def _q4_shortcut(inp) -> tuple[pd.DataFrame | None, list[str]]:
+    """Q4 with the shortcut baseline as a synthetic source: fm:shortcut, fm:K and fm:none on N (each at its best
+    embedding size), each model's per-pair squared errors (seed-averaged predictions) against fm:shortcut's by a
+    paired Wilcoxon signed-rank (effect > 0: that model's errors are larger than fm:shortcut's). fm:K against
+    fm:shortcut is what the player's own rollouts add beyond the shortcut; fm:none against it, what the shortcut
+    alone adds to R."""
+    pred = getattr(inp, "predictions", None)
+    got = {} if pred is None else {m: b for m in SHORTCUT_MODELS if (b := _best_config(pred, m)) is not None}
+    if "fm:shortcut" not in got:
+        return None, [f"The FM with the shortcut baseline as a synthetic source is not in the fit: {SHORTCUT_FIT}."]
+    nset = _split_pairs(inp, "N")
+    on_n = {m: (b[0], b[2] if nset is None else b[2].merge(nset, on=PAIR)) for m, b in got.items()}
+    per = {m: g.groupby(PAIR, as_index=False)[["y_true", "y_pred"]].mean() for m, (_, g) in on_n.items()}
+    rows = []
+    for m, (embed, g) in on_n.items():
+        row = {"model": m, "embed": embed, "mse": float(((g["y_true"] - g["y_pred"]) ** 2).mean())}
+        row.update(pairs=int(len(per[m])), W=math.nan, p=math.nan, effect_rb=math.nan, n_tested=0)
+        if m != "fm:shortcut":
+            pf = per[m].merge(per["fm:shortcut"], on=PAIR, suffixes=("_a", "_b"))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", M.DegenerateWarning)
+                t = S.wilcoxon_paired(pf["y_true_a"], pf["y_pred_a"], pf["y_pred_b"])
+            row.update(W=t.statistic, p=t.p, effect_rb=t.effect, n_tested=t.n)
+        rows.append(row)
+    notes = [f"Not in the fit results: {m}." for m in SHORTCUT_MODELS if m not in got]
+    return pd.DataFrame(rows), notes
+
+
 def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
     a = Answer(
         "q3_rules", "Where the personal signal comes from: Q3/Q4 per selection rule and the skill-quantile shortcut"
@@ -262,9 +284,10 @@ def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
     if not rules:
         return a
     calib, boots = _calibration(rules, human, _split_pairs(inp, "NR"), _split_pairs(inp, "N"), n_boot, seed)
-    short, notes = _shortcut(inp, rules, human, _split_pairs(inp, "N"))
+    short, notes = _shortcut(inp, rules, human, _split_pairs(inp, "NR"))
     a.notes += notes
-    a.notes.append("The FM's MSE with the shortcut baseline as a synthetic source is not computed here.")
+    q4_short, short_notes = _q4_shortcut(inp)
+    a.notes += short_notes
     q4 = _q4_rules(inp)
     if q4 is None or len(q4) < len(rules):
         a.notes.append(
@@ -273,7 +296,13 @@ def q3_rules(inp, n_boot: int = 2000, seed: int = 0) -> Answer:
         )
     a.tables = {
         k_: v
-        for k_, v in (("calibration", calib), ("bootstrap", boots), ("shortcut", short), ("q4_by_rule", q4))
+        for k_, v in (
+            ("calibration", calib),
+            ("bootstrap", boots),
+            ("shortcut", short),
+            ("q4_by_rule", q4),
+            ("q4_shortcut", q4_short),
+        )
         if v is not None and len(v)
     }
     if not a.tables:
@@ -296,5 +325,14 @@ def _headline(a: Answer) -> str:
             f"{r.predictor} partial r {_fmt(r.partial_within_r)} (p = {_fmt(r.p, '.2g')})"
             for r in sh.iloc[1:].itertuples()
         )
-        parts.append(f"the skill quantile alone has within-map r {_fmt(base['within_r'])} on N; beyond it, {rest}")
+        parts.append(f"the skill quantile alone has within-map r {_fmt(base['within_r'])} on N ∪ R; beyond it, {rest}")
+    fm = a.tables.get("q4_shortcut")
+    if fm is not None:
+        by = fm.set_index("model")
+        vs = "; ".join(
+            f"{m} {_fmt(by.loc[m, 'mse'], '.4g')} (Wilcoxon p = {_fmt(by.loc[m, 'p'], '.2g')})"
+            for m in SHORTCUT_MODELS[1:]
+            if m in by.index
+        )
+        parts.append(f"on N, fm:shortcut has MSE {_fmt(by.loc['fm:shortcut', 'mse'], '.4g')} against {vs}")
     return ("Q3 by rule: " + "; ".join(parts) + ".") if parts else ""

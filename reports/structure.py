@@ -304,10 +304,16 @@ def _q1_section(ans, seed: int) -> Section:
     sec = _question_section("Q1: Does elite Robo-Saber play like a strong human?", "q1", ans)
     if not ans.available:
         return sec
+    paper = "paper_by_level" in ans.tables
+    if paper:
+        sec.blocks += _q1_paper_blocks(ans, seed)
+    if "by_difficulty" not in ans.tables:
+        return sec
+    extra = "psp extra, an elite training player's exemplars drawn per job. " if paper else ""
     sec.blocks.append(
         FigureBlock(
-            "Elite Robo-Saber (conditioned on an elite player's exemplars, one row per N map): its percentile among "
-            "all human scores on the same map, by map difficulty; each dot is a map, boxes are quartiles (50 % "
+            extra + "Elite Robo-Saber (conditioned on an elite player's exemplars, one row per N map): its percentile "
+            "among all human scores on the same map, by map difficulty; each dot is a map, boxes are quartiles (50 % "
             "dashed: the median human). Mid-rank percentile (ties count half).",
             synthetic.percentile_by_difficulty(ans.plot["percentiles"], points=True, seed=seed),
             key="percentiles",
@@ -315,7 +321,7 @@ def _q1_section(ans, seed: int) -> Section:
     )
     sec.blocks.append(
         Table(
-            "Median percentile of elite Robo-Saber per difficulty (maps = N maps with human "
+            extra + "Median percentile of elite Robo-Saber per difficulty (maps = N maps with human "
             "scores; q25/q75: quartiles over maps; share above the median human).",
             ans.tables["by_difficulty"],
             {"median_percentile": ".1f", "q25": ".1f", "q75": ".1f", "share_above_median_human": ".2f"},
@@ -326,7 +332,7 @@ def _q1_section(ans, seed: int) -> Section:
     more = f" First {MAX_TABLE_ROWS} of {len(pm)} maps; all are in questions.json." if len(pm) > MAX_TABLE_ROWS else ""
     sec.blocks.append(
         Table(
-            "Per map: elite player, elite Robo-Saber score, median human score, humans on the "
+            extra + "Per map: elite player, elite Robo-Saber score, median human score, humans on the "
             "map and the percentile." + more,
             pm.head(MAX_TABLE_ROWS),
             {"score": ".3f", "human_median": ".3f", "percentile": ".1f"},
@@ -336,9 +342,77 @@ def _q1_section(ans, seed: int) -> Section:
     return sec
 
 
+def _q1_paper_blocks(ans, seed: int) -> list:
+    """The paper's Q1 protocol: percentiles by level per N_ref (figure, table), N_ref 5 against 0, per map."""
+    pct = {c: ".1f" for c in ("median_percentile", "q25", "q75", "median_nref0", "median_nref5", "percentile")}
+    tests = {"W": ".0f", "p": ".2g", "p_adj": ".2g", "effect_rb": "+.2f"}
+    pm = ans.tables["paper_per_map"]
+    more = f" First {MAX_TABLE_ROWS} of {len(pm)} rows; all are in questions.json." if len(pm) > MAX_TABLE_ROWS else ""
+    blocks = [
+        FigureBlock(
+            "Paper protocol: elite held-out players (the top 5 % by R score), each with one exemplar set on every "
+            "map, on the most-played maps of each difficulty; the percentile of each rollout (best of N_traj) among "
+            "the human scores of its map, by level, for N_ref 0, 1 and 5; each dot a rollout, boxes are quartiles "
+            "(50 % dashed: the median human).",
+            synthetic.percentile_by_difficulty(ans.plot["paper_percentiles"], points=True, seed=seed),
+            key="q1_paper_percentiles",
+        ),
+        Table(
+            "Paper protocol, per N_ref and level (all: every level): median percentile with quartiles, the share "
+            "above the median human, and the two-sided Wilcoxon signed-rank of percentile − 50 (effect > 0: above "
+            "the median human; p_adj: Benjamini–Hochberg over the table).",
+            ans.tables["paper_by_level"],
+            {**pct, "share_above_median_human": ".2f", **tests},
+            key="q1_paper_by_level",
+        ),
+    ]
+    if len(ans.tables["paper_nref5_vs_nref0"]):
+        blocks.append(
+            Table(
+                "Paper protocol, N_ref 5 against N_ref 0 on the same (elite player, map): medians, mean percentile "
+                "difference, two-sided Wilcoxon signed-rank (effect > 0: five exemplars rank higher; p_adj: BH "
+                "over levels).",
+                ans.tables["paper_nref5_vs_nref0"],
+                {**pct, "diff": "+.1f", **tests},
+                key="q1_paper_nref",
+            )
+        )
+    blocks.append(
+        Table(
+            "Paper protocol, per map and N_ref: elite players, their mean score, the median of their percentiles, "
+            "humans on the map and their median score." + more,
+            pm.head(MAX_TABLE_ROWS),
+            {"score": ".3f", "human_median": ".3f", "percentile": ".1f"},
+            key="q1_paper_per_map",
+        )
+    )
+    return blocks
+
+
 def _q2_section(ans) -> Section:
     sec = _question_section("Q2: Does choosing among candidate trajectories help?", "q2", ans)
     if not ans.available:
+        return sec
+    if "paper_variants" in ans.tables:
+        sec.blocks.append(
+            Table(
+                "Paper protocol (Q1's elite held-out players, fixed exemplars and most-played maps), per N_ref: best "
+                "of N_traj against argmax on the same (player, map) pairs — means, paired mean difference, two-sided "
+                "Wilcoxon signed-rank (p_adj: BH over N_ref), rank-biserial effect (> 0: best of N higher).",
+                ans.tables["paper_variants"],
+                {
+                    "mean_best": ".4f",
+                    "mean_argmax": ".4f",
+                    "diff_vs_argmax": "+.4f",
+                    "W": ".0f",
+                    "p": ".2g",
+                    "p_adj": ".2g",
+                    "effect_rb": "+.2f",
+                },
+                key="q2_paper",
+            )
+        )
+    if "variants" not in ans.tables:
         return sec
     tbl = ans.tables["variants"]
     n = ans.numbers["n_pairs"]

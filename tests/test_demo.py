@@ -49,3 +49,30 @@ def test_the_summary_lists_each_stage_and_the_total():
     assert lines[1].split() == ["60.0", "s", "psp", "world", "--scale", "tiny"]
     assert lines[2].split() == ["30.5", "s", "psp", "fit", "--seed", "0"]
     assert lines[3].split()[:2] == ["90.5", "s"] and "(1.5 min)" in lines[3]
+
+
+def test_the_report_stage_answers_style_and_the_shortcut_and_best_rows_cover_n_ref_0_1_5():
+    parser = build_parser()
+    parsed = [parser.parse_args([a if a != "{held-out player}" else "p1" for a in argv]) for argv in stages(_args())]
+    report = [p for p in parsed if p.func.__module__.endswith("report")][-1]
+    assert report.style and report.skill_ranks and report.traces
+    best = {
+        r for p in parsed if getattr(p, "synthetic", None) == "K" and p.selection == "best" for r in p.n_ref.split(",")
+    }
+    assert best == {"0", "1", "5"}  # Q3 by rule compares N_ref 5 with 0 at the paper's rule
+    assert not any(getattr(p, "synthetic", None) == "P" for p in parsed)
+    assert any("paper" in str(getattr(p, "elite", "") or "") for p in parsed)  # Q1 by the paper's protocol
+
+
+def test_physics_adds_q5_tracking_q6_sweep_and_a_fit_at_the_papers_rule():
+    parser = build_parser()
+    argvs = stages(_args(physics=True))
+    parsed = [parser.parse_args([a if a != "{held-out player}" else "p1" for a in argv]) for argv in argvs]
+    order = [(p.synthetic if hasattr(p, "synthetic") else None, argv[0]) for p, argv in zip(parsed, argvs)]
+    experts = next(i for i, p in enumerate(parsed) if getattr(p, "experts", 0) == 3)
+    tracked = next(i for i, p in enumerate(parsed) if getattr(p, "synthetic", None) == "P")
+    assert experts < tracked and parsed[tracked].origin == "K", order
+    fits = [p for p, argv in zip(parsed, argvs) if argv[0] == "fit" and p.synthetic]
+    assert any(p.sweep and set(p.synthetic.split(",")) >= {"K", "P", "KP"} for p in fits)
+    assert any(p.selection == "best" and str(p.out).endswith("fit-best") for p in fits)
+    assert any(getattr(p, "agents_per_map", 0) == 8 for p in parsed)

@@ -201,7 +201,10 @@ def test_time_budget_ends_the_run(mini_world, tmp_path):
     ck = load_checkpoint(ws / "generator" / "checkpoint.pt")
     assert ck["step"] == ck["total_steps"] >= 1
     assert ck["elapsed"] >= 1.2 or ck["step"] >= 20  # it ran until the budget or its estimated end
-    assert ck["elapsed"] < 1.2 + 5.0  # and stopped soon after the 1.2 s budget
+    # and stopped at the first step boundary after the 1.2 s budget: a step in flight is never cut, and one step
+    # of a loaded machine can take seconds, so the slack is two steps at the run's own measured rate
+    step_s = ck["elapsed"] / ck["step"]  # the run's mean step
+    assert ck["elapsed"] < 1.2 + max(5.0, 2 * step_s)
 
 
 @pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])

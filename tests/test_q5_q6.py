@@ -266,11 +266,15 @@ def test_q3_rules_both_rules_and_shortcut(full):
     assert set(a.tables["bootstrap"]["rule"]) == {"best", "skill"}
     sh = a.tables["shortcut"]
     assert sh["predictor"].iloc[0].startswith("skill quantile")
-    # the baseline by hand on N: agents' scores on the map at the pair's rank
+    # the baseline by hand on N ∪ R (N pairs each map with one player: no within-map r on N alone): agents'
+    # scores on the map at the pair's rank
     k, human = _read(root / "synthetic" / "K.csv"), _read(root / "scores" / "human.csv")
-    ranks, n = _read(ranks_path(Workspace.at(root))), _read(root / "splits" / "paper" / "test.csv")[PAIR]
+    split = root / "splits" / "paper"
+    grid = pd.concat([_read(split / "test.csv")[PAIR], _read(split / "train.csv")[PAIR]]).drop_duplicates()
+    ranks = _read(ranks_path(Workspace.at(root)))
     ag = k[k["exemplars"] == "agent"]
-    f = ranks.merge(n, on=PAIR).merge(human[PAIR + ["score"]], on=PAIR)
+    f = ranks.merge(grid, on=PAIR).merge(human[PAIR + ["score"]], on=PAIR)
+    f = f[f["map_id"].isin(set(ag["map_id"]))]
     f["b"] = [np.quantile(ag.loc[ag["map_id"] == m, "score"], r) for m, r in zip(f["map_id"], f["rank"])]
     f = f[f.groupby("map_id")["map_id"].transform("size") >= 2]
 

@@ -30,7 +30,7 @@ from psp.sources.registry import (
     tables,
 )
 from psp.splits import paper_split, write_split
-from psp.tables import load_scores
+from psp.tables import load_scores, load_synthetic
 from psp.workspace import Workspace
 
 FAST = ["--iters", "6", "--seeds", "1", "--recommender-seeds", "0", "--quiet"]
@@ -39,11 +39,11 @@ OFF = 0.4  # the toy's n_ref-0 rows sit this far below its predictions: a wrong 
 
 
 def test_the_built_in_sources_in_their_order():
-    assert [s.name for s in sources()] == ["K", "P", "oracle", "agents", "experts"]
-    assert generated() == ("K", "P", "oracle") and tables() == ("K", "P", "oracle")
-    assert [s.name for s in panels_of("K")] == ["agents", "experts"] and diagnostic() == ("oracle",)
+    assert [s.name for s in sources()] == ["K", "P", "oracle", "agents", "experts", "shortcut"]
+    assert generated() == ("K", "P", "oracle", "shortcut") and tables() == ("K", "P", "oracle", "shortcut")
+    assert [s.name for s in panels_of("K")] == ["agents", "experts"] and diagnostic() == ("oracle", "shortcut")
     configs = fit_configs()
-    assert list(configs) == ["none", "K", "P", "KP", "oracle", "K-agents", "oracle-agents", "KP-own"]
+    assert list(configs) == ["none", "K", "P", "KP", "oracle", "K-agents", "oracle-agents", "KP-own", "shortcut"]
     assert [c for c, f in configs.items() if f.default and not f.agents] == ["K", "P", "KP"]
     assert configs["KP"].references == ("K", "P") and configs["KP-own"].references == ("P",)
     assert configs["K-agents"].agents and configs["oracle-agents"].sources == ("oracle",)
@@ -152,6 +152,10 @@ def test_a_registered_toy_source_is_planned_generated_selected_and_fitted(split_
         assert len(toy) == n_pairs and set(toy["n_ref"]) == {5} and set(toy["exemplars"]) == {"own"}
         human = load_scores(ws.human_csv).frame.groupby("map_id")["score"].mean()
         assert np.allclose(toy["score"], np.clip(toy["map_id"].map(human), 0, 1))  # never the n_ref-0 rows
+        read = load_synthetic(ws.synthetic_csv("toy"), "toy").frame  # psp.tables names no source: the toy reads
+        assert len(read) == n_pairs and np.allclose(read["score"].mean(), toy["score"].mean())
+        with pytest.raises(TableError, match="unknown source 'toy'; allowed: K"):  # a table is its one source's
+            load_synthetic(ws.synthetic_csv("toy"), "K")
         rows = training_rows(fitted, inp.synthetic, "toy")
         held = toy.merge(fitted.holdout_pairs.drop_duplicates(), on=["player_id", "map_id"])
         assert len(rows) == len(fitted.train) + len(held) and set(rows["source"]) == {"human", "toy"}
@@ -168,3 +172,19 @@ def test_a_registered_toy_source_is_planned_generated_selected_and_fitted(split_
     assert "toy" not in fit_configs() and "toy-panel" not in [s.name for s in sources()]
     assert main(["fit", "--workspace", str(ws.root), "--synthetic", "toy", "--out", str(ws.root / "f3"), *FAST]) == 1
     assert "unknown configuration 'toy'" in capsys.readouterr().err
+
+
+def test_a_registered_source_is_allowed_in_a_scores_table(tmp_path):
+    """psp fit --scores FILE: the table's sources are human and the registered ones that are no diagnostic."""
+    rows = pd.DataFrame({"player_id": ["p1", "p2", "p1"], "map_id": ["m1", "m1", "m2"], "score": [0.5, 0.6, 0.7]})
+    path = tmp_path / "scores.csv"
+    rows.assign(source=["human", "human", "toy"]).to_csv(path, index=False)
+    req = FitRequest(scores=path, out=tmp_path / "out")
+    with pytest.raises(TableError, match="unknown source 'toy'; allowed: human, K, P"):
+        _load_inputs(req)
+    with registered(TOY):
+        inp = _load_inputs(req)
+    assert list(inp.synthetic["source"]) == ["toy"] and inp.meta["toy"]["rows"] == 1
+    rows.assign(source=["human", "human", "oracle"]).to_csv(path, index=False)
+    with pytest.raises(TableError, match="unknown source 'oracle'"):  # a diagnostic never joins a scores table
+        _load_inputs(req)

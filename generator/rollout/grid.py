@@ -1,13 +1,16 @@
 """The synthetic grid: many rollout jobs, planned as a table, run in shards that survive being killed.
 
-A **variant** says how a row was made (exemplar count, candidates per chunk, selection rule, whose exemplars);
+A **variant** says how a row was made (exemplar count, candidates per chunk, selection rule, whose exemplars and
+how they are chosen: ``own`` draws the player's exemplar plays at random, ``similar`` takes those on the maps
+most like the target map, :func:`map_profile`);
 a **plan** is the job table — one row per (player, map, variant) with the job's own seed — in a fixed order
 (map by map, so a shard's jobs share maps and reward calls). ``run_plan`` rolls out consecutive blocks of
 jobs (shards) and writes each finished shard atomically to ``shard-NNNNN.npz`` (scores, and optionally the
 chosen keyframes from which ``interpolate`` remakes the emitted 60 Hz frames bit for bit). A killed run loses
 at most the shard in flight; a rerun skips finished shards, so no row is lost or written twice. A job's result
-depends only on the model, its map, height, exemplars and seed — not on its shard — so the rows do not depend
-on the shard size either.
+depends only on the model, its map, height, exemplars and seed, up to float32 rounding in batched arithmetic
+(which can flip a near-tie between candidates, docs/ARCHITECTURE.md); a rerun with the same shard size gives the
+same rows bit for bit.
 """
 
 from __future__ import annotations
@@ -29,25 +32,28 @@ from generator.io import remove_leftovers, write_npz_atomic
 from generator.model.batch import GameState
 from generator.model.cache import PlayCache
 from generator.model.ccm import PlayerModel
-from generator.model.gamestate import gather
+from generator.model.gamestate import ObjectTable, gather
 from generator.model.sampler import Items, ItemSampler
 
 from .rollout import Exemplars, Job, RolloutConfig, rollout_many
 from .selection import SELECTIONS
 
-EXEMPLAR_KINDS = ("own", "elite", "agent", "expert")  # agent, expert: a panel player with its own exemplars
+SIMILAR = "similar"  # the pair's own player, exemplars from the plays on the maps most like the target
+EXEMPLAR_KINDS = ("own", SIMILAR, "elite", "agent", "expert")  # agent, expert: a panel player with its own exemplars
 JOB_COLUMNS = ["player_id", "map_id", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 ROW_COLUMNS = ["player_id", "map_id", "score", "source", "n_ref", "n_traj", "selection", "exemplars", "seed"]
 EXEMPLAR_STREAM = 16  # a job's exemplar draws (the rollout's Gumbel draws use rollout.SEED_STREAM)
+PEAK_WINDOW_S = 4.0  # map_profile's peak density window (as psp.mapfeatures' peak_nps: about two bars)
 
 
 @dataclass(frozen=True)
 class Variant:
     """How rows are made: ``n_ref`` exemplars, ``n_traj`` candidates per chunk (1 under argmax), the selection
     rule (best of the candidates by TorchSaber reward, the codes' argmax, or ``skill``: the candidate at the
-    exemplars' skill quantile, ``JobMaker.skill``) and whose exemplars (the player's
-    own, an elite player's — then the row's player is that elite player — or, flagged apart from the pairs'
-    own rows, a population agent's or an expert reference player's own: psp.agents)."""
+    exemplars' skill quantile, ``JobMaker.skill``) and whose exemplars (the player's own drawn at random; the
+    player's own on the maps most like the target, ``similar``; an elite player's — then the row's player is
+    that elite player — or, flagged apart from the pairs' own rows, a population agent's or an expert reference
+    player's own: psp.agents)."""
 
     n_ref: int = 5
     n_traj: int = 32
@@ -119,12 +125,30 @@ def elite_players(cache: PlayCache, share: float = 0.05, min_plays: int = 6) -> 
     return eligible[np.argsort(-mean, kind="stable")[:k]]
 
 
+def map_profile(objects: ObjectTable) -> np.ndarray:
+    """(M, 2) what a map asks of the hands, per map of the object table, standardised over the maps: log notes
+    per second (over the span from first to last note) and log peak notes per second (the most notes in any
+    ``PEAK_WINDOW_S`` window). Read from the map files' notes alone (never a play or a score), so a target
+    map's profile says nothing of how anyone played it; the ``similar`` exemplar choice ranks maps by it."""
+    notes = objects.notes
+    out = np.zeros((objects.n_maps, 2))
+    for m in range(objects.n_maps):
+        t = notes.time[notes.off[m] : notes.off[m + 1]]
+        if not len(t):
+            continue
+        span = max(float(t[-1] - t[0]), PEAK_WINDOW_S)
+        peak = int((np.searchsorted(t, t + PEAK_WINDOW_S, side="left") - np.arange(len(t))).max())
+        out[m] = np.log([len(t) / span, peak / PEAK_WINDOW_S])
+    return (out - out.mean(0)) / np.maximum(out.std(0), 1e-9)
+
+
 class JobMaker:
     """Turns job rows into rollout Jobs: the map, the player's height, exemplars drawn for the job's seed.
 
     Exemplars are segments of distinct plays of the row's player on maps other than the target map, from the
     cache's train and ref plays (a held-out player has only ref plays there, a training player train plays).
-    Under skill-matched selection the exemplar plays also give the job its rank (``skill``).
+    Under skill-matched selection the exemplar plays also give the job its rank (``skill``). Rows flagged
+    ``similar`` take the plays on the maps nearest the target by :func:`map_profile` instead of a random draw.
     """
 
     def __init__(
@@ -136,6 +160,7 @@ class JobMaker:
         self.map_index = {m: i for i, m in enumerate(cache.map_ids)}
         self._maps: dict[str, object] = {}
         self._map_scores: dict[int, np.ndarray] = {}
+        self._profile: np.ndarray | None = None  # map_profile, made on the first similar job
 
     def skill(self, plays: np.ndarray) -> float:
         """The mean percentile (0–1, ties counted half) of the exemplar ``plays``' scores among all train and ref
@@ -162,25 +187,47 @@ class JobMaker:
         return self._maps[map_id]
 
     def exemplars(
-        self, player_id: str, map_id: str, n_ref: int, rng: np.random.Generator
+        self, player_id: str, map_id: str, n_ref: int, rng: np.random.Generator, choice: str = "random"
     ) -> tuple[Exemplars, np.ndarray]:
-        """Up to ``n_ref`` exemplars (and the plays they come from) for ``player_id`` on target ``map_id``."""
+        """Up to ``n_ref`` exemplars (and the plays they come from) for ``player_id`` on target ``map_id``:
+        ``choice`` random draws the plays uniformly from the pool; similar takes those nearest the target
+        (:meth:`nearest`)."""
         p = self.player_index.get(player_id)
         pool = self.sampler.player_pool(p, self.map_index.get(map_id, -1)) if p is not None else np.zeros(0, np.int64)
         k = int(min(n_ref, len(pool)))
-        plays = np.sort(rng.choice(pool, size=k, replace=False)) if k else np.zeros(0, np.int64)
+        if not k:
+            plays = np.zeros(0, np.int64)
+        elif choice == "similar":
+            plays = np.sort(self.nearest(pool, map_id, k, rng))
+        elif choice == "random":
+            plays = np.sort(rng.choice(pool, size=k, replace=False))
+        else:
+            raise ValueError(f"exemplar choice must be random or similar, not {choice!r}")
         start = (rng.random(k) * self.sampler.n_starts[plays]).astype(np.int64)
         items = Items(plays.astype(np.int64), start)
         hist, chunk = self.sampler.motion(items)
         game = self.sampler.game(items) if k else GameState.from_arrays(_empty_game(self.sampler))
         return Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), game), plays
 
+    def nearest(self, pool: np.ndarray, map_id: str, k: int, rng: np.random.Generator) -> np.ndarray:
+        """The ``k`` plays of ``pool`` whose maps lie nearest ``map_id`` by :func:`map_profile` (Euclidean),
+        ties broken by a draw of ``rng``; a target the cache has no objects of falls back to the random draw."""
+        m = self.map_index.get(map_id)
+        if m is None:
+            return rng.choice(pool, size=k, replace=False)
+        if self._profile is None:
+            self._profile = map_profile(self.cache.objects)
+        dist = np.linalg.norm(self._profile[self.cache.map[pool]] - self._profile[m], axis=1)
+        order = np.lexsort((rng.random(len(pool)), dist))  # by distance, then the draw
+        return pool[order[:k]]
+
     def job(self, row) -> tuple[Job, int]:
         """(Job, exemplars used) of a plan row."""
         if row.player_id not in self.heights:
             raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
         rng = np.random.default_rng([int(row.job_seed) % (2**63), EXEMPLAR_STREAM])
-        ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng)
+        choice = "similar" if row.exemplars == SIMILAR else "random"
+        ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng, choice)
         rank = self.skill(plays) if row.selection == "skill" else 1.0
         return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank), len(
             plays

@@ -3,9 +3,11 @@
 It chains the other commands exactly as a user would type them, so the demo exercises the real code paths:
 ``psp world`` → ``psp fit`` (which writes the paper split) → ``psp train-generator`` (the cpu preset, on that
 split's main rows) → ``psp generate`` (Robo-Saber K rows for N ∪ R with 0, 1 and 5 exemplars, then a second
-seed's rollout of the 5-exemplar rows, which psp fit averages with the first; the selection study and elite
-exemplars on N; the world's oracle) → ``psp fit --synthetic K,oracle`` → ``psp report`` → ``psp recommend``
-for one held-out player. Each stage is resumable: re-running skips finished work.
+seed's rollout of the 5-exemplar rows, which psp fit averages with the first; the paper's best-of-32 rule, the
+selection study and elite exemplars on N; the world's oracle) → ``psp fit --synthetic K,oracle`` → ``psp report
+--skill-ranks --style --traces`` (Q1–Q4, Q3 by rule, style recognition and the qualitative traces) → ``psp
+recommend`` for one held-out player. ``--physics`` adds the paper's Q5 and Q6 and Q4 at the paper's rule.
+Each stage is resumable: re-running skips finished work.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ EPILOG = """examples:
   psp demo --out /tmp/ws --scale small --seed 3
   psp demo --out WS --seeds 2 --format html
   psp demo --train-steps 0                 no player model and no K rows (world, fit and report only)
+  psp demo --physics                       also Q5, Q6, Q4 at the paper's rule and the shortcut baseline
   psp demo --train-minutes 13              train by wall clock instead (answers then vary with the machine)
 """
 
@@ -63,7 +66,44 @@ def register(subparsers) -> None:
         default=None,
         help="a wall-clock budget instead of --train-steps (its answers then depend on the machine and its load)",
     )
+    p.add_argument(
+        "--physics",
+        action="store_true",
+        help="also the paper's Q5 and Q6 (expert rollouts tracked by the MuJoCo body, the FM sweep over K, P, KP), "
+        "Q4 at the paper's selection rule (WS/fit-best) and the agent panel for Q3's shortcut baseline",
+    )
     p.set_defaults(func=run)
+
+
+def _k_stages(ws: str, seed: int) -> list[list[str]]:
+    """The Robo-Saber K rows the report's Q1–Q4 read: N ∪ R at N_ref 0, 1, 5 (the FM's skill-matched rows, with
+    trajectories for Q3's style recognition and traces), a second seed's N_ref 5 rows (psp fit averages the two),
+    the paper's best-of-32 rule on N at N_ref 0 and 1 (Q3 by rule; the selection study adds N_ref 5), the
+    selection study with argmax, the paper's Q1 protocol (held-out elite players with fixed exemplars on the
+    most-played maps of each level, N_ref 0, 1, 5) and psp's extra elite exemplars on N (Q1, Q2)."""
+    k_gen = ["generate", "--workspace", ws, "--synthetic", "K", "--workers", "2"]  # 2 processes: 2.8x one
+    quiet = "--no-trajectories"
+    study = ["--n-traj", "1,4,16,32", "--argmax"]  # the paper's Q2 candidates and the network's most likely chunk
+    return [
+        [*k_gen, "--seed", str(seed), "--n-ref", "0,1,5"],
+        [*k_gen, "--seed", str(seed + 1), quiet],
+        [*k_gen, "--seed", str(seed), "--grid", "N", "--n-ref", "0,1", "--selection", "best", quiet],
+        [*k_gen, "--seed", str(seed), "--grid", "N", *study, "--elite", "n,paper", "--selection", "best", quiet],
+    ]
+
+
+def _physics_stages(ws: str, seed: int) -> list[list[str]]:
+    """``--physics``: Q5's plan (3 expert reference players' K rollouts on every grid map, tracked by the MuJoCo
+    body), the agent panel on R's maps for Q3's shortcut baseline (within-map r needs R: N pairs each map with one
+    player), and the K rows at the paper's rule on N ∪ R with their fit in WS/fit-best (Q4 by rule). Q6's sweep
+    is the main fit's ``--sweep`` over K, P, KP."""
+    gen = ["generate", "--workspace", ws, "--seed", str(seed)]
+    return [
+        [*gen, "--synthetic", "K", "--workers", "2", "--experts", "3"],
+        [*gen, "--synthetic", "P", "--from", "K"],
+        [*gen, "--synthetic", "K", "--workers", "2", "--grid", "R", "--agents-per-map", "8", "--no-trajectories"],
+        [*gen, "--synthetic", "K", "--workers", "2", "--n-ref", "5", "--selection", "best", "--no-trajectories"],
+    ]
 
 
 def stages(args) -> list[list[str]]:
@@ -71,47 +111,24 @@ def stages(args) -> list[list[str]]:
     seed = ["--seed", str(args.seed)]
     fit = ["fit", "--workspace", ws, *seed, "--seeds", str(args.seeds)]
     flag, amount = ("--steps", args.train_steps) if args.train_minutes is None else ("--minutes", args.train_minutes)
-    budget = [flag, str(amount)]
+    world = ["world", "--scale", args.scale, *seed, "--out", ws]
+    report = ["report", "--workspace", ws, "--format", args.format]
     if amount <= 0:
-        return [
-            ["world", "--scale", args.scale, *seed, "--out", ws],
-            fit,
-            ["report", "--workspace", ws, "--format", args.format],
-        ]
-    gen = ["generate", "--workspace", ws, *seed]
-    k_gen = [*gen, "--synthetic", "K", "--workers", "2"]  # 2 processes: 2.8x one (benchmarks/RESULTS.md)
+        return [world, fit, report]
+    physics = getattr(args, "physics", False)
+    extra = _physics_stages(ws, args.seed) if physics else []
+    fits = [[*fit, "--synthetic", "K,P,KP,oracle", "--sweep"]] if physics else [[*fit, "--synthetic", "K,oracle"]]
+    if physics:
+        fits.append([*fit, "--synthetic", "K", "--selection", "best", "--out", str(Path(ws) / "fit-best")])
     return [
-        ["world", "--scale", args.scale, *seed, "--out", ws],
+        world,
         fit,
-        ["train-generator", "--workspace", ws, *seed, *budget],
-        [*k_gen, "--n-ref", "0,1,5"],
-        [
-            "generate",
-            "--workspace",
-            ws,
-            "--seed",
-            str(args.seed + 1),
-            "--synthetic",
-            "K",
-            "--workers",
-            "2",
-            "--no-trajectories",
-        ],
-        [
-            *k_gen,
-            "--grid",
-            "N",
-            "--n-traj",
-            "1,4,16,32",
-            "--argmax",
-            "--elite",
-            "--selection",
-            "best",
-            "--no-trajectories",
-        ],
-        [*gen, "--synthetic", "oracle"],
-        [*fit, "--synthetic", "K,oracle"],
-        ["report", "--workspace", ws, "--format", args.format],
+        ["train-generator", "--workspace", ws, *seed, flag, str(amount)],
+        *_k_stages(ws, args.seed),
+        ["generate", "--workspace", ws, *seed, "--synthetic", "oracle"],
+        *extra,
+        *fits,
+        [*report, "--skill-ranks", "--style", "--traces"],
         ["recommend", "--workspace", ws, "--player", "{held-out player}", "--top", "5", "--band", "0.6,0.8"],
     ]
 

@@ -25,7 +25,16 @@ EPILOG = """examples:
   psp generate --workspace WS --synthetic K --n-ref 0,1,5        rows for three exemplar counts side by side
   psp generate --workspace WS --synthetic K --grid N --n-traj 1,4,16,32 --argmax --selection best --no-trajectories
                                                                  the selection study (the paper's Q2)
-  psp generate --workspace WS --synthetic K --grid N --elite     one elite-exemplar job per N map (Q1)
+  psp generate --workspace WS --synthetic K --grid N --selection best --elite paper --no-trajectories
+                                                                 the paper's Q1 and Q2 protocol: elite held-out
+                                                                 players (top 5 % by R score, up to 5), one fixed
+                                                                 exemplar set each, on the most-played maps of
+                                                                 each level, N_ref 0, 1, 5, best of 32 and argmax
+  psp generate --workspace WS --synthetic K --grid N --selection best --exemplar-choice similar
+                                                                 exemplars from the player's maps most like the
+                                                                 target (rows exemplars similar, beside own)
+  psp generate --workspace WS --synthetic K --grid N --elite     psp's extra Q1: one elite training player's
+                                                                 exemplars per N map
   psp generate --workspace WS --synthetic oracle                 world only: a perfect player model (diagnostic)
   psp generate --workspace WS --synthetic K --agents-per-map 8   also 8 population agents on every grid map
                                                                  (psp fit's agents-only configuration K-agents)
@@ -163,7 +172,26 @@ def _rollout_flags(p) -> None:
         "reward (the paper's rule)",
     )
     p.add_argument("--argmax", action="store_true", help="also roll out the argmax variant (no sampling)")
-    p.add_argument("--elite", action="store_true", help="also one job per N map with an elite player's exemplars")
+    p.add_argument(
+        "--elite",
+        nargs="?",
+        const="n",
+        default=None,
+        metavar="WHICH",
+        help="also elite-exemplar jobs, comma-separated: paper = the paper's Q1/Q2 protocol (the top 5 %% of "
+        "held-out players by mean R score, up to 5 of them, each with one fixed exemplar set, on the most-played "
+        "maps of each difficulty — the paper's 100 a level scaled to the world — at N_ref 0, 1, 5, best of the "
+        "largest --n-traj and argmax; psp report's Q1 and Q2 headlines); n (a bare --elite) = psp's extra: "
+        "one job per N map with an elite training player's exemplars",
+    )
+    p.add_argument(
+        "--exemplar-choice",
+        default="random",
+        choices=("random", "similar"),
+        help="K only: how a pair's n_ref exemplar plays are chosen from the player's plays on other maps: "
+        "random (default; rows exemplars own) or similar = those on the maps most like the target by note "
+        "density and peak density (rows exemplars similar, keyed apart; psp fit never takes them)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
     p.add_argument(
@@ -206,8 +234,23 @@ def _panel_flags(p) -> None:
     )
 
 
+ELITE_CHOICES = ("n", "paper")
+
+
+def _elite(text: str | None) -> set[str]:
+    """The elite plans a --elite value names (none without the flag)."""
+    if text is None:
+        return set()
+    vals = {x.strip() for x in text.split(",") if x.strip()}
+    bad = sorted(vals - set(ELITE_CHOICES))
+    if bad or not vals:
+        raise TableError(f"unknown --elite {','.join(bad) or '(empty)'}; expected n, paper or n,paper", field="--elite")
+    return vals
+
+
 def request(args) -> GenerateRequest:
     """The request of the parsed flags."""
+    elite = _elite(args.elite)
     return GenerateRequest(
         source=args.synthetic,
         grid=tuple(g.strip() for g in args.grid.split(",") if g.strip()),
@@ -215,7 +258,8 @@ def request(args) -> GenerateRequest:
         n_traj=_ints(args.n_traj, "--n-traj"),
         selection=tuple(x.strip() for x in args.selection.split(",") if x.strip()),
         argmax=args.argmax,
-        elite=args.elite,
+        elite="n" in elite,
+        elite_paper="paper" in elite,
         seed=args.seed,
         device=args.device,
         shard_size=args.shard_size,
@@ -230,6 +274,7 @@ def request(args) -> GenerateRequest:
         generator=None if args.generator is None else str(args.generator),
         origin=args.origin,
         physics=args.physics,
+        exemplar_choice=args.exemplar_choice,
     )
 
 
@@ -263,6 +308,8 @@ def _print_result(res: dict) -> None:
             f"{res['agents']} agents on {res['maps']} maps"
             + ("" if res.get("linked") else " (no manifest here: the link was not recorded)")
         )
+    if res.get("q1_paper"):
+        print(f"  {res['q1_paper']}")
     if res.get("already_made"):
         print(f"  ({res['already_made']} jobs of the plan were already in K.csv, made by this model)")
     if res.get("remade"):

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 from pathlib import Path
 
 from generator.errors import ModelError
+from generator.model.config import PAPER_PRESET_DIFFERENCES
 from psp.playermodel import TrainRequest, summary_lines, train_player_model
 from psp.workspace import Workspace
 
@@ -31,6 +33,7 @@ outputs (WS/generator/):
                     paired Wilcoxon tests, style-token probe R² per latent trait
   cache.npz         keyframes of every play it reads (derived; deleted safely, rebuilt when stale)
 """
+EPILOG += "\n" + textwrap.fill(PAPER_PRESET_DIFFERENCES, width=116) + " (docs/ARCHITECTURE.md)\n"
 
 
 def register(subparsers) -> None:

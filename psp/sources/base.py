@@ -24,6 +24,7 @@ from psp.tables import ScoreTable, read_table, select_synthetic, synthetic_meta
 from psp.workspace import Workspace
 
 GRIDS = ("N", "R")
+EXEMPLAR_CHOICES = ("random", "similar")  # how a pair's own exemplar plays are chosen (generator.rollout.grid)
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,9 @@ class GenerateRequest:
     n_traj: tuple[int, ...] = (32,)
     selection: tuple[str, ...] = ("skill",)  # how each chunk's candidate is kept (generator.rollout.selection)
     argmax: bool = False  # also the argmax variant (per n_ref)
-    elite: bool = False  # also one elite-exemplar job per N map (the paper's Q1)
+    elite: bool = False  # also one elite-exemplar job per N map (psp's extra Q1: elite training players)
+    elite_paper: bool = False  # also the paper's Q1 protocol (psp.elite: elite held-out players, fixed
+    # exemplars, the most-played maps of each level, N_ref 0, 1, 5, best and argmax)
     seed: int = 0
     device: str = "cpu"
     shard_size: int = 48
@@ -53,6 +56,8 @@ class GenerateRequest:
     # maps (psp.donor; default: the manifest's link, else this one)
     origin: str | None = None  # P: whose motion is tracked (K or human; None: K when WS has K rows)
     physics: str = "paper"  # P: the plan (paper: the expert panel on every grid map; pairs: each grid pair)
+    exemplar_choice: str = "random"  # K: the pairs' own exemplar plays drawn at random (rows exemplars own), or
+    # those on the maps most like the target (similar: rows exemplars similar, never taken for own rows)
 
     def executor(self, default_workers: int = 1):
         """The executor Backend (one GPU per Ray task when the rollouts run on CUDA)."""
@@ -65,6 +70,15 @@ class GenerateRequest:
             raise TableError(f"expected --shard-size >= 1, got {self.shard_size}", field="--shard-size")
         if self.workers is not None and self.workers < 1:
             raise TableError(f"expected --workers >= 1, got {self.workers}", field="--workers")
+        if self.exemplar_choice not in EXEMPLAR_CHOICES:
+            raise TableError(
+                f"expected --exemplar-choice random or similar, got {self.exemplar_choice!r}", field="--exemplar-choice"
+            )
+        if self.exemplar_choice != "random" and (self.source != "K" or self.generator is not None):
+            raise TableError(
+                "--exemplar-choice chooses the exemplars of K's own-pair rollouts (this workspace's own model)",
+                field="--exemplar-choice",
+            )
 
 
 def grid_pairs(split, grid: tuple[str, ...]) -> pd.DataFrame:

@@ -24,6 +24,7 @@ from generator.io import file_digest, write_csv_atomic, write_json_atomic
 from generator.rollout.grid import (
     JOB_COLUMNS,
     ROW_COLUMNS,
+    SIMILAR,
     JobMaker,
     Variant,
     elite_players,
@@ -35,9 +36,11 @@ from generator.rollout.rollout import RolloutConfig
 from generator.rollout.selection import PREDICTION_SELECTIONS, prediction_selection
 from psp.agents import AGENT, agent_pairs, agent_panel, panel_record
 from psp.donor import ModelHome, donor_identity, model_home, record_link, workspace_maps
+from psp.elite import EliteProtocol, FixedExemplarMaker, describe, q1_protocol
 from psp.playermodel import grid_split, job_maker, load_player_model
 from psp.sources.base import FitConfig, GenerateRequest, Source, grid_pairs, own_rows
 from psp.splits import split_fingerprint
+from psp.tables import load_scores
 from psp.workspace import Workspace
 
 
@@ -52,14 +55,17 @@ def _variants(req: GenerateRequest):
             f"unknown selection {','.join(bad) or '(empty)'}; expected best, skill or best,skill (argmax: --argmax)",
             field="--selection",
         )
-    out = [Variant(r, t, sel) for sel in req.selection for r in req.n_ref for t in req.n_traj]
+    own = SIMILAR if req.exemplar_choice == "similar" else "own"  # similar rows are keyed apart from own rows
+    out = [Variant(r, t, sel, own) for sel in req.selection for r in req.n_ref for t in req.n_traj]
     if req.argmax:
-        out += [Variant(r, 1, "argmax") for r in req.n_ref]
+        out += [Variant(r, 1, "argmax", own) for r in req.n_ref]
     return out
 
 
 def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
-    """One (elite player, N map) pair per N map: an elite player (top 5 % by mean train score) per map."""
+    """psp's extra (``--elite``): one (elite player, N map) pair per N map, an elite player (top 5 % of the
+    *training* players by mean train score) drawn per map, exemplars drawn per job. The paper's protocol is
+    :func:`paper_protocol` (``--elite paper``)."""
     elite = elite_players(cache)
     if not len(elite):
         raise ModelError("no elite players: no player has 6 or more training plays", field="--elite")
@@ -69,12 +75,25 @@ def _elite_jobs(cache, split, req: GenerateRequest, seed: int) -> pd.DataFrame:
     return plan(pairs, [Variant(max(req.n_ref), max(req.n_traj), "best", "elite")], seed)
 
 
+def paper_protocol(ws: Workspace, split, req: GenerateRequest) -> EliteProtocol:
+    """The paper's Q1 plan (psp.elite) of ws's human scores, map table and paper split for ``req.seed``."""
+    human = load_scores(
+        ws.require(ws.human_csv, "human score table", hint="build the world first: psp world --out WS")
+    ).human.frame
+    maps = pd.read_csv(ws.maps_csv, dtype={"map_id": str, "difficulty": str}) if ws.maps_csv.exists() else None
+    return q1_protocol(human, maps, split, req.seed)
+
+
 def plan_jobs(ws: Workspace, req: GenerateRequest, split, cache=None, panels=()) -> pd.DataFrame:
-    """K's job table: every grid pair under every requested variant, the elite jobs (``req.elite``), then the
-    jobs of each panel in ``panels`` (the sources registered as panels of K) that the request asks for."""
+    """K's job table: every grid pair under every requested variant, the elite jobs (``req.elite``: psp's extra;
+    ``req.elite_paper``: the paper's Q1 protocol, psp.elite), then the jobs of each panel in ``panels`` (the
+    sources registered as panels of K) that the request asks for."""
     jobs = plan(grid_pairs(split, req.grid), _variants(req), req.seed)
     if req.elite:
         jobs = pd.concat([jobs, _elite_jobs(cache, split, req, req.seed)], ignore_index=True)
+    if req.elite_paper:
+        more = paper_protocol(ws, split, req).jobs(max(req.n_traj))
+        jobs = pd.concat([jobs, more], ignore_index=True).drop_duplicates(JOB_COLUMNS, ignore_index=True)
     for panel in panels:
         more = panel.plan(ws, req, split, cache)
         if more is not None:
@@ -117,7 +136,8 @@ def _merge(
     ).reset_index(drop=True)
     runs = sorted(set(meta.get("runs", []) if old is not None else []) | {run})
     write_csv_atomic(path, merged)
-    kept = {k: meta[k] for k in ("agents", "experts", "generator") if old is not None and k in meta}  # kept rows'
+    kept_keys = ("agents", "experts", "generator", "q1_paper")  # records of the kept rows' panels and plans
+    kept = {k: meta[k] for k in kept_keys if old is not None and k in meta}
     write_json_atomic(
         meta_path,
         {"model": model_digest, "split": split, "runs": runs, "rows": int(len(merged)), **kept, **(extra or {})},
@@ -142,14 +162,19 @@ def generate_k(ws: Workspace, req: GenerateRequest, progress: bool = True, panel
     model, _, cache, reader = load_player_model(ws, split, req.preset, req.device)
     model_digest = file_digest(ws.generator_paths().checkpoint)
     planned = plan_jobs(ws, req, split, cache, panels)
-    res = _run_k(
-        ws, planned, model, job_maker(cache, model, reader), model_digest, req, progress, split_fingerprint(split)
-    )
+    maker = job_maker(cache, model, reader)
+    protocol = paper_protocol(ws, split, req) if req.elite_paper else None
+    if protocol is not None:  # the paper's elite players keep one exemplar set on every map
+        maker = FixedExemplarMaker.of(maker, protocol)
+    res = _run_k(ws, planned, model, maker, model_digest, req, progress, split_fingerprint(split))
     if res["jobs"] or res["already_made"]:  # rows made now, or there already: their panels are this request's
         for panel in reversed(panels):  # the expert panel's record first, then the agents' (as K.json had them)
             if panel.record is not None:
                 panel.record(ws, "K", split, req)
-    return {**res, "seconds": round(time.perf_counter() - t0, 1)}
+        if protocol is not None:
+            _keep_meta(ws, {"q1_paper": protocol.record(max(req.n_traj))})
+    extra = {"q1_paper": describe(protocol)} if protocol is not None else {}
+    return {**res, "seconds": round(time.perf_counter() - t0, 1), **extra}
 
 
 def _run_k(
@@ -231,7 +256,8 @@ def generate_donor_k(ws: Workspace, home: ModelHome, req: GenerateRequest, progr
     agents) on every map of ws, rolled out by the donor's checkpoint — checked against the donor's own world and
     split, not ws's (ws has no plays it could have been trained on); rows flagged ``exemplars = agent`` with ids
     ``donor:<id>``; K.json and ws's manifest record the donor (psp.donor)."""
-    bad = [f for f, on in (("--elite", req.elite), ("--experts", req.experts), ("--argmax", req.argmax)) if on]
+    flags = (("--elite", req.elite or req.elite_paper), ("--experts", req.experts), ("--argmax", req.argmax))
+    bad = [f for f, on in flags if on]
     if bad:
         raise TableError(
             f"{bad[0]} needs the workspace's own players' exemplars; a donor's model plays only its agent panel here",

@@ -1,15 +1,16 @@
 """The sources of synthetic rows by name: what psp generate plans and runs, what psp fit loads and which fit
 configurations exist. The built-in sources are registered here in a fixed order (K, P, oracle, then the
-panels that ride on K's runs: agents, experts); that order is the order of their rows, configurations and
-baselines. A new source is one module with a :class:`psp.sources.base.Source` and one line below (or a
-:func:`register` call): nothing else branches on a source's name."""
+panels that ride on K's runs: agents, experts, then the shortcut baseline read from K's rows); that order is
+the order of their rows, configurations and baselines. A new source is one module with a
+:class:`psp.sources.base.Source` and one line below (or a :func:`register` call): nothing else branches on a
+source's name."""
 
 from __future__ import annotations
 
 from contextlib import contextmanager
 
 from generator.errors import TableError
-from psp.sources import agents, experts, k, oracle, p
+from psp.sources import agents, experts, k, oracle, p, shortcut
 from psp.sources.base import FitConfig, Source
 
 NONE = FitConfig("none", ())  # R alone: the configuration every fit has
@@ -86,5 +87,5 @@ def fit_configs() -> dict[str, FitConfig]:
     return out
 
 
-for _source in (k.SOURCE, p.SOURCE, oracle.SOURCE, agents.SOURCE, experts.SOURCE):
+for _source in (k.SOURCE, p.SOURCE, oracle.SOURCE, agents.SOURCE, experts.SOURCE, shortcut.SOURCE):
     register(_source)
