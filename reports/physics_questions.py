@@ -319,7 +319,7 @@ def _q6_tests(pred: pd.DataFrame, best: pd.DataFrame) -> pd.DataFrame:
             }
         )
     tbl = pd.DataFrame(rows, columns=["comparison", "embed_a", "embed_b", "pairs", "mse_diff", "W", "p", "effect_rb"])
-    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy(float)))
+    S.with_p_adj(tbl)
     return tbl
 
 

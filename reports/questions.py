@@ -391,10 +391,7 @@ def paper_by_level(frame: pd.DataFrame) -> pd.DataFrame:
                     "n_tested": t.n,
                 }
             )
-    tbl = pd.DataFrame(out)
-    if len(tbl):
-        tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
-    return tbl
+    return S.with_p_adj(pd.DataFrame(out))
 
 
 def paper_nref_test(frame: pd.DataFrame, hi: int = 5, lo: int = 0) -> pd.DataFrame:
@@ -428,7 +425,7 @@ def paper_nref_test(frame: pd.DataFrame, hi: int = 5, lo: int = 0) -> pd.DataFra
             }
         )
     tbl = pd.DataFrame(out)
-    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    S.with_p_adj(tbl)
     return tbl
 
 
@@ -571,7 +568,7 @@ def _q2_own(a: Answer, k: pd.DataFrame, inp) -> None:
             row.update(diff_vs_argmax=float(d.mean()), W=t.statistic, p=t.p, effect_rb=t.effect, n_tested=t.n)
         rows.append(row)
     tbl = pd.DataFrame(rows)
-    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    S.with_p_adj(tbl)
     a.tables = {"variants": tbl}
     a.numbers = {"n_pairs": int(len(wide))}
     main = tbl[tbl["variant"] == f"best of {MAIN['n_traj']}"]
@@ -626,10 +623,7 @@ def paper_selection(rows: pd.DataFrame) -> pd.DataFrame:
                 "n_tested": t.n,
             }
         )
-    tbl = pd.DataFrame(out)
-    if len(tbl):
-        tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
-    return tbl
+    return S.with_p_adj(pd.DataFrame(out))
 
 
 def _q2_paper(a: Answer, rows: pd.DataFrame) -> None:
@@ -845,7 +839,7 @@ def q4_prediction(inp, st) -> Answer:
     else:
         a.notes.append("No fm:K in the fit: no Wilcoxon tests against it.")
     tbl = pd.DataFrame(rows)
-    tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", S.benjamini_hochberg(tbl["p"].to_numpy()))
+    S.with_p_adj(tbl)
     a.tables = {"models": tbl}
     mse, share, share_note = _q4_gain_share(summ)
     if share_note:

@@ -105,6 +105,14 @@ def benjamini_hochberg(p) -> np.ndarray:
     return out
 
 
+def with_p_adj(tbl: pd.DataFrame) -> pd.DataFrame:
+    """``tbl`` with a ``p_adj`` column (Benjamini–Hochberg over the table's ``p``) right after ``p``, in place;
+    a table without a ``p`` column (one built from no rows) is returned as it is."""
+    if "p" in tbl.columns:
+        tbl.insert(tbl.columns.get_loc("p") + 1, "p_adj", benjamini_hochberg(tbl["p"].to_numpy(float)))
+    return tbl
+
+
 def paired_frame(pred: pd.DataFrame, a: dict, b: dict, keys=("player_id", "map_id")) -> pd.DataFrame:
     """Align two models' predictions on the same pairs; columns y_true, pred_a, pred_b.
 

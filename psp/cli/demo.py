@@ -76,18 +76,18 @@ def register(subparsers) -> None:
 
 
 def _k_stages(ws: str, seed: int) -> list[list[str]]:
-    """The Robo-Saber K rows the report's Q1–Q4 read: N ∪ R at N_ref 0, 1, 5 (the FM's skill-matched rows, with
-    trajectories for Q3's style recognition and traces), a second seed's N_ref 5 rows (psp fit averages the two),
-    the paper's best-of-32 rule on N at N_ref 0 and 1 (Q3 by rule; the selection study adds N_ref 5), the
-    selection study with argmax, the paper's Q1 protocol (held-out elite players with fixed exemplars on the
-    most-played maps of each level, N_ref 0, 1, 5) and psp's extra elite exemplars on N (Q1, Q2)."""
+    """The Robo-Saber K rows the report's Q1–Q4 read: N ∪ R at N_ref 0, 1, 5 under the paper's best-of-32 rule and
+    psp's skill-matched one (the FM's rows; Q3 by rule within maps, which needs R: N pairs each map with one
+    player; trajectories kept for Q3's style recognition and traces), a second seed's skill-matched N_ref 5 rows
+    (psp fit averages the two), the selection study with argmax, the paper's Q1 protocol (held-out elite players
+    with fixed exemplars on the most-played maps of each level, N_ref 0, 1, 5) and psp's extra elite exemplars on
+    N (Q1, Q2)."""
     k_gen = ["generate", "--workspace", ws, "--synthetic", "K", "--workers", "2"]  # 2 processes: 2.8x one
     quiet = "--no-trajectories"
     study = ["--n-traj", "1,4,16,32", "--argmax"]  # the paper's Q2 candidates and the network's most likely chunk
     return [
-        [*k_gen, "--seed", str(seed), "--n-ref", "0,1,5"],
+        [*k_gen, "--seed", str(seed), "--n-ref", "0,1,5", "--selection", "best,skill"],
         [*k_gen, "--seed", str(seed + 1), quiet],
-        [*k_gen, "--seed", str(seed), "--grid", "N", "--n-ref", "0,1", "--selection", "best", quiet],
         [*k_gen, "--seed", str(seed), "--grid", "N", *study, "--elite", "n,paper", "--selection", "best", quiet],
     ]
 
@@ -95,14 +95,13 @@ def _k_stages(ws: str, seed: int) -> list[list[str]]:
 def _physics_stages(ws: str, seed: int) -> list[list[str]]:
     """``--physics``: Q5's plan (3 expert reference players' K rollouts on every grid map, tracked by the MuJoCo
     body), the agent panel on R's maps for Q3's shortcut baseline (within-map r needs R: N pairs each map with one
-    player), and the K rows at the paper's rule on N ∪ R with their fit in WS/fit-best (Q4 by rule). Q6's sweep
-    is the main fit's ``--sweep`` over K, P, KP."""
+    player), and the fit of the best-of-32 rows in WS/fit-best (Q4 by rule). Q6's sweep is the main fit's
+    ``--sweep`` over K, P, KP."""
     gen = ["generate", "--workspace", ws, "--seed", str(seed)]
     return [
         [*gen, "--synthetic", "K", "--workers", "2", "--experts", "3"],
         [*gen, "--synthetic", "P", "--from", "K"],
         [*gen, "--synthetic", "K", "--workers", "2", "--grid", "R", "--agents-per-map", "8", "--no-trajectories"],
-        [*gen, "--synthetic", "K", "--workers", "2", "--n-ref", "5", "--selection", "best", "--no-trajectories"],
     ]
 
 
