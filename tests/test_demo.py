@@ -57,9 +57,12 @@ def test_the_report_stage_answers_style_and_the_shortcut_and_best_rows_cover_n_r
     report = [p for p in parsed if p.func.__module__.endswith("report")][-1]
     assert report.style and report.skill_ranks and report.traces
     best = {
-        r for p in parsed if getattr(p, "synthetic", None) == "K" and p.selection == "best" for r in p.n_ref.split(",")
+        r
+        for p in parsed
+        if getattr(p, "synthetic", None) == "K" and "best" in p.selection.split(",") and p.grid == "N,R"
+        for r in p.n_ref.split(",")
     }
-    assert best == {"0", "1", "5"}  # Q3 by rule compares N_ref 5 with 0 at the paper's rule
+    assert best == {"0", "1", "5"}  # Q3 by rule compares N_ref 5 with 0 at the paper's rule, within R's maps
     assert not any(getattr(p, "synthetic", None) == "P" for p in parsed)
     assert any("paper" in str(getattr(p, "elite", "") or "") for p in parsed)  # Q1 by the paper's protocol
 
