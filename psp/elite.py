@@ -33,12 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-import torch
 
 from generator.errors import ModelError
-from generator.model.sampler import Items
 from generator.rollout.grid import JobMaker, Variant, plan
-from generator.rollout.rollout import Exemplars, Job
+from generator.rollout.rollout import Exemplars
 
 ELITE = "elite"  # the exemplars flag of elite rows (as psp's older --elite rows)
 ELITE_SHARE = 0.05  # the paper: exemplars from the top 5 % of held-out players
@@ -188,23 +186,16 @@ class FixedExemplarMaker(JobMaker):
         u = _player_rng(seed, player_id, 1).random(len(plays))
         return plays, (u * self.sampler.n_starts[plays]).astype(np.int64)
 
-    def job(self, row) -> tuple[Job, int]:
+    def row_exemplars(self, row) -> tuple[Exemplars, np.ndarray]:
+        """The protocol's elite rows: the first n_ref of the player's fixed plays at their fixed starts, in play
+        order; every other row as the base maker draws it."""
         fixed = self.fixed.get(str(row.player_id)) if str(row.exemplars) == ELITE else None
         if fixed is None:
-            return super().job(row)
-        if row.player_id not in self.heights:
-            raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
+            return super().row_exemplars(row)
         k = int(min(int(row.n_ref), len(fixed[0])))
-        if k == 0:
-            ex, plays = self.exemplars(row.player_id, row.map_id, 0, np.random.default_rng(0))
-        else:
-            order = np.argsort(fixed[0][:k], kind="stable")
-            plays, start = fixed[0][:k][order], fixed[1][:k][order]
-            hist, chunk = self.sampler.motion(Items(plays, start))
-            ex = Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), self.sampler.game(Items(plays, start)))
-        rank = self.skill(plays) if row.selection == "skill" else 1.0
-        job = Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank)
-        return job, len(plays)
+        order = np.argsort(fixed[0][:k], kind="stable")
+        plays, start = fixed[0][:k][order], fixed[1][:k][order]
+        return self.exemplars_at(plays, start), plays
 
 
 def describe(protocol: EliteProtocol) -> str:

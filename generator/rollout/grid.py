@@ -204,10 +204,14 @@ class JobMaker:
         else:
             raise ValueError(f"exemplar choice must be random or similar, not {choice!r}")
         start = (rng.random(k) * self.sampler.n_starts[plays]).astype(np.int64)
+        return self.exemplars_at(plays, start), plays
+
+    def exemplars_at(self, plays: np.ndarray, start: np.ndarray) -> Exemplars:
+        """The exemplar tensors of the cache ``plays`` cut at segment ``start`` (none: an empty game state)."""
         items = Items(plays.astype(np.int64), start)
         hist, chunk = self.sampler.motion(items)
-        game = self.sampler.game(items) if k else GameState.from_arrays(_empty_game(self.sampler))
-        return Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), game), plays
+        game = self.sampler.game(items) if len(plays) else GameState.from_arrays(_empty_game(self.sampler))
+        return Exemplars(torch.from_numpy(hist), torch.from_numpy(chunk), game)
 
     def nearest(self, pool: np.ndarray, map_id: str, k: int, rng: np.random.Generator) -> np.ndarray:
         """The ``k`` plays of ``pool`` whose maps lie nearest ``map_id`` by :func:`map_profile` (Euclidean),
@@ -225,13 +229,17 @@ class JobMaker:
         """(Job, exemplars used) of a plan row."""
         if row.player_id not in self.heights:
             raise ModelError(f"player {row.player_id!r} has no height in the play source", field="player_id")
-        rng = np.random.default_rng([int(row.job_seed) % (2**63), EXEMPLAR_STREAM])
-        choice = "similar" if row.exemplars == SIMILAR else "random"
-        ex, plays = self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng, choice)
+        ex, plays = self.row_exemplars(row)
         rank = self.skill(plays) if row.selection == "skill" else 1.0
         return Job(self.beatmap(row.map_id), float(self.heights[row.player_id]), ex, int(row.job_seed), rank), len(
             plays
         )
+
+    def row_exemplars(self, row) -> tuple[Exemplars, np.ndarray]:
+        """A plan row's exemplars and their plays, drawn for the row's job seed (random, or ``similar``)."""
+        rng = np.random.default_rng([int(row.job_seed) % (2**63), EXEMPLAR_STREAM])
+        choice = "similar" if row.exemplars == SIMILAR else "random"
+        return self.exemplars(row.player_id, row.map_id, int(row.n_ref), rng, choice)
 
 
 def _empty_game(sampler: ItemSampler) -> dict:
