@@ -107,10 +107,17 @@ def _chain(q: np.ndarray, sigma: float, height, joints: bool = True) -> dict:
 
 
 def _stack(parts: list, shape: tuple) -> np.ndarray:
-    """Components (a list of arrays or floats, nested once for matrices) as one array (shape + (3,) or (3, 3))."""
-    if isinstance(parts[0], list):
-        return np.stack([_stack(row, shape) for row in parts], -2)
-    return np.stack([np.broadcast_to(p, shape) for p in parts], -1)
+    """Components (a list of arrays or floats, nested once for matrices) as one array (shape + (3,) or (3, 3)),
+    each written in place (no intermediate copies: the same numbers as stacking them)."""
+    nested = isinstance(parts[0], list)
+    out = np.empty(shape + ((len(parts), len(parts[0])) if nested else (len(parts),)))
+    for i, p in enumerate(parts):
+        if nested:
+            for k, v in enumerate(p):
+                out[..., i, k] = v
+        else:
+            out[..., i] = p
+    return out
 
 
 def forward(q: np.ndarray, sigma: float, height, shoulder: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -249,9 +256,10 @@ def _cross(a: list, b: list) -> list:
 def _jacobian_t(c: dict, shape: tuple) -> np.ndarray:
     """Jᵀ (..., 7, 6) of the chain ``c``: per joint, the hilt's motion (axis × (hilt − joint)) and the blade's
     (axis × blade, BLADE_WEIGHT m per rad) for a unit turn."""
-    rows = []
-    for ax, org in zip(c["axes"], c["origins"]):
+    out = np.empty(shape + (len(c["axes"]), 6))
+    for j, (ax, org) in enumerate(zip(c["axes"], c["origins"])):
         jp = _cross(ax, [c["pos"][k] - org[k] for k in range(3)])
         jb = [v * BLADE_WEIGHT for v in _cross(ax, c["blade"])]
-        rows.append(np.stack([np.broadcast_to(v, shape) for v in jp + jb], -1))
-    return np.stack(rows, -2)
+        for k, v in enumerate(jp + jb):
+            out[..., j, k] = v  # written in place: the numbers np.stack would copy
+    return out

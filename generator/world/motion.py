@@ -303,10 +303,25 @@ def _solve_many(items: list, pull: float) -> list[np.ndarray]:
         blade = np.concatenate([items[i][3].reshape(-1, 3) for i in idx])
         h = np.concatenate([np.broadcast_to(items[i][1], items[i][2].shape[:2]).reshape(-1) for i in idx])
         start = None if items[idx[0]][4] is None else np.concatenate([items[i][4].reshape(-1, 7) for i in idx])
-        q = arm.solve(pos, blade, side, h, start=start, pull=pull)
+        q = _solve_distinct(pos, blade, side, h, start, pull)
         for i, lo, hi in zip(idx, np.cumsum([0] + sizes[:-1]), np.cumsum(sizes)):
             out[i] = q[lo:hi].reshape(items[i][2].shape[:2] + (7,))
     return out
+
+
+def _solve_distinct(pos, blade, side: float, h, start, pull: float) -> np.ndarray:
+    """``arm.solve`` of flat targets (M, 3), (M, 3), heights (M,) and starts (M, 7) or None, solving each distinct
+    target once (bit for bit: a play's rest keyframes all ask for its one rest pose, a sixth of the cuts' and rests'
+    targets on tiny's maps). ``arm.solve`` works target by target, so a target's angles do not depend on the others."""
+    cols = [pos, blade, h[:, None]] + ([] if start is None else [start])
+    rows = np.ascontiguousarray(np.concatenate(cols, 1))
+    _, first, again = np.unique(
+        rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel(),
+        return_index=True,
+        return_inverse=True,
+    )
+    q = arm.solve(pos[first], blade[first], side, h[first], start=None if start is None else start[first], pull=pull)
+    return q[again.reshape(-1)]
 
 
 def _hand_plan(p: dict, q_ends: np.ndarray) -> dict:
@@ -541,9 +556,12 @@ def eval_hand(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.
     """Joint angles (C, F, 7) of one arm at ``times`` (F,) from its keyframe segments (one gather), each
     within its range. ``segments``: :func:`_segments` of these times, when the caller has them."""
     seg, w = _segments(kf, times) if segments is None else segments
-    S = kf["seg"][np.arange(seg.shape[0])[:, None], seg]  # (C, F, 21)
-    q = S[..., 0:7] + w * S[..., 7:14] + 4.0 * w * (1.0 - w) * S[..., 14:21]
-    return np.clip(q, arm.LOWER, arm.UPPER)
+    C, K1 = kf["seg"].shape[:2]
+    rows = (seg + K1 * np.arange(C)[:, None]).reshape(-1)  # each frame's segment among all plays' segments
+    S = np.take(kf["seg"].reshape(C * K1, 21), rows, axis=0).reshape(seg.shape + (21,))  # (C, F, 21)
+    q = S[..., 0:7] + w * S[..., 7:14]
+    q += 4.0 * w * (1.0 - w) * S[..., 14:21]  # in place, the same sums in the same order
+    return np.clip(q, arm.LOWER, arm.UPPER, out=q)
 
 
 def hand_x(kf: dict, times: np.ndarray, segments: tuple | None = None) -> np.ndarray:
@@ -596,7 +614,7 @@ def eval_head(
         x = x + side.clip(min=0.0).max(1) + side.clip(max=0.0).min(1)  # farthest move each way, not their sum
         y = y + (box * dodge_y[..., None]).min(1)
     yaw = 0.6 * (x - P["lean_x"][:, None])
-    pitch = np.full_like(x, 0.12)
+    pitch = 0.12  # the same at every frame: its sine and cosine once (the numbers numpy gives frame by frame)
     cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
     q = np.stack([cy * sp, sy * cp, -sy * sp, cy * cp], -1)  # yaw about y then pitch about x
     return np.concatenate([np.stack([x, y, z], -1), q], -1)
@@ -676,18 +694,32 @@ def _frames(
     for hand, kf in enumerate(kfs):
         side = (-1.0, 1.0)[hand]
         seg, w = _segments(kf, times)  # once for all frames
-        rel.append(arm.forward(eval_hand(kf, times[kept], (seg[:, kept], w[:, kept])), side, h, np.zeros(3)))
+        rel.append(_hand_poses(eval_hand(kf, times[kept], (seg[:, kept], w[:, kept])), side, h))
         hx.append(hand_x(kf, times, (seg, w)))
         info[hand] = kf
     out = np.full((C, F, 3, 7), np.nan)
     out[:, :, 0] = eval_head(geom, P, play_draws, wall_draws, (hx[0] + hx[1]) / 2.0, times)
     head = out[:, kept, 0, :3]
-    for hand, (pos, mat) in enumerate(rel):
+    for hand, (pos, quat) in enumerate(rel):
         side = (-1.0, 1.0)[hand]
         shoulder = head + shoulder_offset(h, side)
-        quat = matrix_to_quat(mat)
         # one sign per trajectory's chain of frames (matrix_to_quat returns w ≥ 0)
         flip = np.where((quat[:, 1:] * quat[:, :-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
         quat = quat * np.concatenate([np.ones_like(flip[:, :1]), np.cumprod(flip, axis=1)], 1)
         out[:, kept, 1 + hand] = np.concatenate([shoulder + pos, quat], -1)
     return out, times, info
+
+
+def _hand_poses(q: np.ndarray, side: float, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The controller's place from the shoulder (C, F, 3) and its quaternion (C, F, 4, w ≥ 0) at joint angles
+    ``q`` (C, F, 7) of players of heights ``h`` (C, 1): the arm's forward kinematics once per run of frames with
+    the same angles, bit for bit (a resting hand holds its angles: about a fifth of a world play's frames), and
+    the same numbers as at every frame (both steps work frame by frame)."""
+    C, F = q.shape[:2]
+    bits = np.ascontiguousarray(q).view(np.int64)
+    new = np.ones((C, F), bool)
+    new[:, 1:] = (bits[:, 1:] != bits[:, :-1]).any(-1)
+    run = np.cumsum(new.reshape(-1)) - 1  # each frame's run of equal angles
+    first = np.flatnonzero(new)
+    pos, mat = arm.forward(q.reshape(-1, 7)[first], side, np.broadcast_to(h, (C, F)).reshape(-1)[first], np.zeros(3))
+    return pos[run].reshape(C, F, 3), matrix_to_quat(mat)[run].reshape(C, F, 4)
