@@ -17,7 +17,8 @@ players): per map the panel's score per skill band beside the replay's TorchSabe
 the panel's failure share against the replay's own failures (psp.playtest.match_observed). ``--speed`` times the
 panel (8 and 32 agents) on King For A Day ExpertPlus (1 330 notes, 3 min 54 s) with B's model; with
 ``--speed-baseline OLD`` (a copy made by ``git archive HEAD generator psp reports | tar -x -C OLD``) each size runs in
-fresh processes, OLD's code and this tree's alternating, and says whether their rows are the same. ``--elite`` plays
+fresh processes, OLD's code and this tree's alternating, and says whether their rows are the same
+(``--speed-threads 1``: one torch thread, as a ``psp generate`` worker plays a leaderboard's panel). ``--elite`` plays
 the panel's strongest stratum there with the skill rule and with best-of-N (32, 64) selection. ``--ceiling`` plays
 world B's own motion model (its truth, no learned model) with its strongest and median players by latent skill on
 real Expert and ExpertPlus maps: the most any panel drawn from that world can show.
@@ -291,13 +292,19 @@ def real_maps(out: Path, args) -> list[dict]:
     return rows
 
 
-def speed_point(out: Path, agents: int, n_traj: int | None) -> dict:
+def speed_point(out: Path, agents: int, n_traj: int | None, threads: int = 0) -> dict:
     """Seconds (wall and this process's CPU) of one panel of ``agents`` on King For A Day ExpertPlus with B's
-    model (``n_traj`` candidates a chunk, None: the panel's default 32), and a digest of its rows (each agent's
+    model (``n_traj`` candidates a chunk, None: the panel's default 32; ``threads`` torch threads, 0: torch's
+    default as psp playtest runs, 1: as a psp generate worker runs), and a digest of its rows (each agent's
     score and emitted poses: equal digests, the same panel)."""
     import generator  # noqa: F401  (first, as `psp` imports it: the package's thread settings precede torch's)
     from psp.playtest import playtest
     from psp.workspace import Workspace
+
+    if threads:  # after generator's thread settings
+        import torch
+
+        torch.set_num_threads(threads)
 
     t0, c0 = time.perf_counter(), cpu_seconds()
     data = playtest(
@@ -320,14 +327,16 @@ def speed_point(out: Path, agents: int, n_traj: int | None) -> dict:
         "seconds": seconds,
         "cpu_seconds": cpu,
         "digest": h.hexdigest()[:16],
+        "threads": threads or "default",
         "code": str(Path(sys.modules["psp"].__file__).parent.parent),
     }
 
 
-def speed_in_process(out: Path, code: Path, agents: int, n_traj: int | None) -> dict:
+def speed_in_process(out: Path, code: Path, agents: int, n_traj: int | None, threads: int = 0) -> dict:
     """:func:`speed_point` in a fresh process running the packages under ``code`` (a baseline copy or ROOT)."""
     cmd = [sys.executable, __file__, "--out", str(out.resolve()), "--speed-worker", str(agents)]
     cmd += ["--speed-n-traj", str(n_traj)] if n_traj else []
+    cmd += ["--speed-threads", str(threads)] if threads else []
     env = dict(os.environ, PSP_BENCH_CODE=str(code), PYTHONPATH=str(code))
     res = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if res.returncode:
@@ -340,7 +349,7 @@ def speed(out: Path, args) -> list[dict]:
     ``--speed-baseline OLD`` each size runs ``--speed-reps`` times in fresh processes, OLD's code and this tree's
     alternating (the machine is shared), with the CPU-time ratio and whether the rows are the same."""
     if not args.speed_baseline:
-        res = [speed_point(out, n, args.speed_n_traj or None) for n in args.speed_agents]
+        res = [speed_point(out, n, args.speed_n_traj or None, args.speed_threads) for n in args.speed_agents]
         for r in res:
             print(
                 f"speed: {r['agents']} agents × {r['n_traj']} candidates on {SPEED_MAP[0]} {SPEED_MAP[1]} "
@@ -354,7 +363,7 @@ def speed(out: Path, args) -> list[dict]:
         for rep in range(args.speed_reps):
             pair = {}
             for label in ("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline"):
-                r = pair[label] = speed_in_process(out, paths[label], n, args.speed_n_traj)
+                r = pair[label] = speed_in_process(out, paths[label], n, args.speed_n_traj, args.speed_threads)
                 print(
                     f"speed: {n} agents × {r['n_traj']} rep {rep} {label:<9} {r['seconds']:6.1f} s wall "
                     f"{r['cpu_seconds']:6.1f} s CPU  digest {r['digest']}  ({r['code']})",
@@ -488,6 +497,12 @@ def main(argv=None) -> int:
     p.add_argument("--speed", action="store_true")
     p.add_argument("--speed-agents", type=lambda s: [int(x) for x in s.split(",")], default=[8, 32])
     p.add_argument("--speed-n-traj", type=int, default=0, help="candidates a chunk for --speed (default 32)")
+    p.add_argument(
+        "--speed-threads",
+        type=int,
+        default=0,
+        help="torch threads for --speed (default torch's; 1: as generate's workers)",
+    )
     p.add_argument("--speed-baseline", help="a baseline copy of the code: --speed alternates it with this tree")
     p.add_argument("--speed-reps", type=int, default=3, help="runs per code path with --speed-baseline")
     p.add_argument("--speed-worker", type=int, default=0, help=argparse.SUPPRESS)
@@ -503,7 +518,7 @@ def main(argv=None) -> int:
     p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
     args = p.parse_args(argv)
     if args.speed_worker:  # one timed panel for --speed-baseline, in this process's code
-        print(json.dumps(speed_point(args.out, args.speed_worker, args.speed_n_traj or None)))
+        print(json.dumps(speed_point(args.out, args.speed_worker, args.speed_n_traj or None, args.speed_threads)))
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "leaderboard-bench.json"

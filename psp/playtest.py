@@ -81,12 +81,17 @@ def band_labels(panel: pd.DataFrame, n_bands: int = N_BANDS) -> pd.DataFrame:
 
 
 def _outcomes(m, rollouts: dict, panel: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Per-agent score, bombs and walls hit, and per-note failures (miss or bad cut), from TorchSaber."""
+    """Per-agent score, bombs and walls hit, and per-note failures (miss or bad cut), from TorchSaber: the
+    verdict the rollout scored its trajectory with (``Rollout.result``), else the trajectory simulated anew."""
     heights = panel.set_index("player_id")["height"]
     bm, rows, notes = m.beatmap, [], []
     for r in panel.itertuples():
         ro = rollouts[(r.player_id, m.map_id)]
-        res = simulate_batch(bm, ro.poses[None], ro.times, float(heights[r.player_id]))[0]
+        res = (
+            ro.result
+            if ro.result is not None
+            else simulate_batch(bm, ro.poses[None], ro.times, float(heights[r.player_id]))[0]
+        )
         rows.append((r.player_id, float(res.score), int(res.bomb_hit.sum()), int(res.wall_hit.sum())))
         notes.append(
             pd.DataFrame(

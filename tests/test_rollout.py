@@ -142,3 +142,35 @@ def test_rank_orders_the_kept_rewards(job, monkeypatch):
     assert np.array_equal(default.poses, high.poses) and k == 24
     with pytest.raises(ValueError, match="rank"):
         Job(bm, height, ex, 3, rank=1.5)
+
+
+def test_jobs_of_several_heights_share_one_reward_call_a_chunk(job, monkeypatch):
+    """The jobs of one map share one reward call a chunk whatever their heights (a scene of several heights, row g
+    job g's), and each job's rows — frames, kept rewards, score and verdict — are bit for bit those of the jobs
+    of its height rolled out on their own. The micro model hits no note (TorchSaber's rewards tie at 0), so a
+    stand-in reward that reads each row's own scene — the right hand's distance from the mean end height of
+    the map's notes at that row's height — decides which candidate a job keeps."""
+    import generator.rollout.rollout as ro
+
+    model, bm, height, ex = job
+    calls = []
+
+    def stand_in(scene, window, times, lambdas, context_frames):
+        calls.append(scene.rows)
+        y_end = scene.notes.y_end.mean(-1).reshape(-1, 1)  # (rows or 1, 1): each row's height's notes
+        return -(window[:, :, context_frames:, 2, 1].mean(-1) - y_end).abs()
+
+    monkeypatch.setattr(ro, "window_reward", stand_in)
+    heights = (height, height + 0.4, height - 0.3, height + 0.4)
+    jobs = [Job(bm, h, ex, s) for s, h in enumerate(heights)]
+    cfg = RolloutConfig(n_traj=8)
+    together = rollout_many(model, jobs, cfg)
+    assert calls == [len(jobs)] * len(together[0].rewards)  # one call a chunk, a row per job
+    for h in set(heights):
+        mine = [i for i, j in enumerate(jobs) if j.height == h]
+        for i, alone in zip(mine, rollout_many(model, [jobs[i] for i in mine], cfg)):
+            t = together[i]
+            assert np.array_equal(t.poses, alone.poses) and np.array_equal(t.rewards, alone.rewards)
+            assert t.score == alone.score == t.result.score
+            assert np.array_equal(t.result.outcome, alone.result.outcome)
+    assert not np.array_equal(together[1].poses, together[3].poses)  # same height, other seed

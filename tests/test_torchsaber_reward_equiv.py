@@ -21,12 +21,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 import _window_reward_cases as W  # noqa: E402
 
 from generator.beatmap import load_beatmap  # noqa: E402
+from generator.errors import SimulationError  # noqa: E402
 from generator.replay import read_bsor  # noqa: E402
 from generator.torchsaber import (  # noqa: E402
     prepare_scene,
     rating,  # noqa: E402
     window_reward,
 )
+from generator.torchsaber.scene import stack_rows  # noqa: E402
 
 REF = Path(__file__).parent / "data" / "window_reward_ref.npz"
 
@@ -97,3 +99,44 @@ def test_rows_far_apart_are_scored_in_groups_with_the_same_rewards(king, monkeyp
     monkeypatch.setattr(rw, "_window_groups", lambda t: [list(range(t.shape[0]))])
     together = window_reward(scene, poses, times).numpy()
     np.testing.assert_allclose(grouped, together, rtol=0, atol=1e-5)
+
+
+def test_rows_of_several_heights_in_one_call_equal_each_height_alone(king):
+    """A scene of several heights (stack_rows) judges row j on row j's height: one call gives, bit for bit, the
+    rewards of each row judged alone on its own height's scene — one window at three heights, and rows far
+    apart (scored in groups, each taking its rows of the stacked scene). The heights move the notes enough to
+    change these candidates' rewards, so a row judged at another row's height would fail."""
+    scene, cases = king
+    jd = scene.notes.hjd * 2.0 * scene.notes.njs
+    scenes = [prepare_scene(scene.beatmap, h, jd, "cpu") for h in (1.5, 1.8, 2.3)]
+    p, t = (torch.from_numpy(x)[None] for x in cases[2])
+    alone = [window_reward(s, p, t, W.LAMBDAS) for s in scenes]
+    assert not torch.equal(alone[0], alone[1]) and not torch.equal(alone[1], alone[2])
+    together = window_reward(stack_rows(scenes), p.expand(3, *p.shape[1:]), t.expand(3, -1), W.LAMBDAS)
+    assert all(torch.equal(together[j], alone[j][0]) for j in range(3))
+    poses = torch.from_numpy(np.stack([c[0] for c in cases[:3]]))
+    times = torch.from_numpy(np.stack([c[1] for c in cases[:3]]))
+    grouped = window_reward(stack_rows(scenes), poses, times, W.LAMBDAS)
+    for j, s in enumerate(scenes):
+        assert torch.equal(grouped[j], window_reward(s, poses[j : j + 1], times[j : j + 1], W.LAMBDAS)[0])
+    with pytest.raises(SimulationError):
+        window_reward(stack_rows(scenes), poses[:2], times[:2])  # 3 heights' rows, 2 time rows
+
+
+def test_a_scene_of_several_heights_keeps_each_heights_threads(king, monkeypatch):
+    """The threads of a reward call follow each height's rows on their own (the call each height had alone), not
+    the stacked call's size: stacking heights never moves a call onto the thread pool, whose split reductions
+    can change a reward's last bits."""
+    from generator.torchsaber import reward as rw
+
+    scene, cases = king
+    jd = scene.notes.hjd * 2.0 * scene.notes.njs
+    scenes = [prepare_scene(scene.beatmap, h, jd, "cpu") for h in (1.5, 1.8, 2.3)]
+    p, t = (torch.from_numpy(x)[None] for x in cases[2])
+    seen = []
+    real = rw._cpu_threads
+    monkeypatch.setattr(rw, "_cpu_threads", lambda limit, active: seen.append(active) or real(limit, active))
+    monkeypatch.setattr(rw, "_SMALL_WORK", p.shape[1] * p.shape[2])  # one row is small work, three are not
+    window_reward(stack_rows(scenes), p.expand(3, *p.shape[1:]), t.expand(3, -1))
+    window_reward(stack_rows([scenes[0]] * 3), p.expand(3, *p.shape[1:]), t.expand(3, -1))
+    assert seen == [True, False]  # three heights' rows: one thread; three rows of one height: the pool

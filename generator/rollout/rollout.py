@@ -6,9 +6,10 @@ its code logits (Gumbel-max, each job from its own generator so a job's draws do
 decoded in one call. Candidates become 60 Hz frames with ``interpolate.chunk_frames`` (the path the output uses
 too) and are scored with ``torchsaber.window_reward`` — r_TS − λ_bomb·r_bomb + λ_obs·r_obs, λ = 10 as the
 paper — with the last ``context_frames`` committed frames in front (the before-cut rating walks up to 0.4 s
-back); jobs sharing a map and a player height share one reward call. Each job keeps its best candidate (or,
+back); the jobs of one map share one reward call, whatever their heights (each row judged on its own height's
+scene: ``torchsaber.scene.stack_rows``). Each job keeps its best candidate (or,
 under skill-matched selection, the one at its rank among them: ``Job.rank``) and continues from it. The chosen
-trajectory is rescored by ``simulate_batch`` for the job's score.
+trajectory is rescored by ``simulate_batch`` for the job's score, its whole verdict kept (``Rollout.result``).
 
 A job's style tokens are computed once, from its exemplars alone, before the first chunk.
 """
@@ -29,6 +30,8 @@ from generator.model.ccm import PlayerModel, gumbel_max, gumbel_noise, scatter_s
 from generator.model.gamestate import gather, object_table
 from generator.replay.normalise import TARGET_HEIGHT, denormalise_poses
 from generator.torchsaber import Lambdas, prepare_scene, simulate_batch, window_reward
+from generator.torchsaber.scene import stack_rows
+from generator.torchsaber.types import SimResult
 
 from .interpolate import chunk_frames, keyframe_poses
 
@@ -89,6 +92,7 @@ class Rollout:
     rewards: np.ndarray  # (n_chunks,) window reward of the chosen candidate
     score: float  # TorchSaber's score of the whole trajectory (simulate)
     scored: np.ndarray | None  # (n_chunks, k + T·stride, 3, 7) the windows as scored (keep_windows only)
+    result: SimResult | None = None  # TorchSaber's whole verdict of the trajectory (per note, bombs, walls)
 
 
 def _frame(poses_norm: np.ndarray, height: float) -> np.ndarray:
@@ -197,7 +201,7 @@ def rollout_many(
     mc = model.cfg
     T, S, H, k = mc.chunk, mc.stride, mc.history, int(cfg.context_frames)
     table, map_row = _object_tables(jobs)
-    scenes: dict[tuple[int, float], object] = {}
+    scenes: dict[tuple, object] = {}  # (map row, height) and (map row, heights): see _scene
     states = [_State(model, j, k) for j in jobs]
     gens = [job_generator(j.seed, device) for j in jobs]
     clock = _Clock(timings)
@@ -206,7 +210,9 @@ def rollout_many(
     for c in range(max(s.n_chunks for s in states)):
         act = np.array([i for i, s in enumerate(states) if s.n_chunks > c])
         t0 = c * T * S / RATE
-        game = GameState.from_arrays(gather(table, map_row[act], np.full(len(act), t0), mc)).to(device)
+        maps, row_of = np.unique(map_row[act], return_inverse=True)  # a map's game state, gathered once for its jobs
+        game = GameState.from_arrays(gather(table, maps, np.full(len(maps), t0), mc))
+        game = game.index(torch.from_numpy(row_of.reshape(-1))).to(device)
         history = torch.from_numpy(np.stack([states[i].hist for i in act]).astype(np.float32)).to(device)
         ix = torch.from_numpy(act).to(device)
         style = (style_all[0][ix], style_all[1][ix])
@@ -218,15 +224,14 @@ def rollout_many(
         new = chunk_frames(prev, cand, S)  # (A, n, T·S, 3, 7)
         first = c * T * S - (S - 1) - k
         times = (first + np.arange(k + T * S)) / RATE  # (k + T·S,)
-        groups: dict[tuple[int, float], list[int]] = {}
+        groups: dict[int, list[int]] = {}
         for a, i in enumerate(act):
-            groups.setdefault((int(map_row[i]), float(jobs[i].height)), []).append(a)
-        for (m, h), rows in groups.items():
-            scene = scenes.get((m, h))
-            if scene is None:
-                scene = scenes[(m, h)] = prepare_scene(jobs[act[rows[0]]].beatmap, h, device=device)
+            groups.setdefault(int(map_row[i]), []).append(a)
+        for m, rows in groups.items():
+            row_jobs = [jobs[act[a]] for a in rows]
+            scene, heights = _scene(scenes, m, row_jobs, device), [j.height for j in row_jobs]
             tails = [states[act[a]].tail for a in rows]
-            window, r = _window_rewards(scene, tails, new[rows], times, h, k, cfg, clock)
+            window, r = _window_rewards(scene, heights, tails, new[rows], times, k, cfg, clock)
             for g_, a in enumerate(rows):
                 keep = pick(r[g_], jobs[act[a]].rank)
                 states[act[a]].commit(
@@ -253,12 +258,28 @@ def _object_tables(jobs: list[Job]):
     return table, np.array([table_row[id(j.beatmap)] for j in jobs])
 
 
-def _window_rewards(scene, tails, new: np.ndarray, times: np.ndarray, h: float, k: int, cfg, clock):
-    """Each candidate chunk of one (map, height) group after its job's last ``k`` frames, in the world frame,
-    and TorchSaber's window reward of each: ((G, n, k + T·S, 3, 7), (G, n))."""
+def _scene(cache: dict, m: int, jobs: list[Job], device):
+    """The TorchSaber scene of map row ``m`` whose row g is ``jobs[g]``'s height (``stack_rows``: one reward
+    call for every height), prepared once per (map, height) and stacked once per (map, heights) in ``cache``."""
+    heights = tuple(float(j.height) for j in jobs)
+    if (m, heights) not in cache:
+        for h in set(heights):
+            if (m, h) not in cache:
+                cache[(m, h)] = prepare_scene(jobs[0].beatmap, h, device=device)
+        cache[(m, heights)] = (
+            stack_rows([cache[(m, h)] for h in heights]) if len(set(heights)) > 1 else cache[(m, heights[0])]
+        )
+    return cache[(m, heights)]
+
+
+def _window_rewards(scene, heights, tails, new: np.ndarray, times: np.ndarray, k: int, cfg, clock):
+    """Each candidate chunk of the G jobs of one map after its job's last ``k`` frames, in the world frame of
+    its player's height (``heights[g]``, row g of ``scene``), and TorchSaber's window reward of each, every
+    height in one call: ((G, n, k + T·S, 3, 7), (G, n))."""
     ctx = np.stack([tail[len(tail) - k :] for tail in tails])  # (G, k, 3, 7)
     ctx = np.broadcast_to(ctx[:, None], (len(tails), new.shape[1], k, 3, 7))
-    window = _frame(np.concatenate([ctx, new], 2), h)  # (G, n, k + T·S, 3, 7)
+    norm = np.concatenate([ctx, new], 2)  # (G, n, k + T·S, 3, 7) normalised frame
+    window = np.stack([_frame(w, h) for w, h in zip(norm, heights)])
     with clock("torchsaber"):
         r = (
             window_reward(
@@ -305,10 +326,10 @@ class _Clock:
 
 
 def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -> list[Rollout]:
-    """Emitted trajectories (from frame 0) and their TorchSaber scores, jobs of one map and height together."""
+    """Emitted trajectories (from frame 0) and TorchSaber's verdict of each, jobs of one map and height together."""
     S = model.cfg.stride
     poses = [_frame(np.concatenate(s.committed)[s.lead + S - 1 :], j.height) for j, s in zip(jobs, states)]
-    scores = np.zeros(len(jobs))
+    results: list = [None] * len(jobs)
     groups: dict[tuple[int, float], list[int]] = {}
     for i, j in enumerate(jobs):
         groups.setdefault((id(j.beatmap), float(j.height)), []).append(i)
@@ -319,7 +340,7 @@ def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -
             bm, np.stack([poses[i] for i in rows]), times, h, jump_distance=float(bm.jump_distance), device=device
         )
         for i, r in zip(rows, res):
-            scores[i] = float(r.score)
+            results[i] = r
     return [
         Rollout(
             times=np.arange(len(p)) / RATE,
@@ -327,10 +348,11 @@ def _finish(model: PlayerModel, jobs: list[Job], states: list[_State], device) -
             keyframes=np.concatenate(s.keyframes),
             start=s.start,
             rewards=np.array(s.rewards),
-            score=float(sc),
+            score=float(res.score),
             scored=np.stack(s.windows) if s.windows else None,
+            result=res,
         )
-        for p, s, sc in zip(poses, states, scores)
+        for p, s, res in zip(poses, states, results)
     ]
 
 

@@ -669,11 +669,13 @@ def _sweep_segments(f: dict, blades, centre, mt, sk, cfg, game: bool):
 
 
 def _view_tracks(tr: Tracks, M: int) -> Tracks:
+    """``tr``'s fields as (1, M, 1, 1) against (J, M, W1, C) band arrays; a scene of several heights' per-row
+    fields as (J, M, 1, 1)."""
     return Tracks(
         tr.time.view(1, M, 1, 1),
         tr.x.view(1, M, 1, 1),
-        tr.y_end.view(1, M, 1, 1),
-        tr.gravity.view(1, M, 1, 1),
+        tr.y_end.view(-1, M, 1, 1),
+        tr.gravity.view(-1, M, 1, 1),
         tr.roll.view(1, M, 1, 1),
         tr.njs,
         tr.hjd,

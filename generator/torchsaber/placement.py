@@ -31,7 +31,7 @@ box is ``njs · duration`` deep (no extra margin on the far face).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -77,7 +77,10 @@ def layer_end_y(pos_y: np.ndarray, offset: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Tracks:
-    """Per-object jump parameters (tensors (M,)); positions follow from :func:`positions`."""
+    """Per-object jump parameters (tensors (M,)); positions follow from :func:`positions`.
+
+    In a scene of several heights (:func:`generator.torchsaber.scene.stack_rows`) the height's fields
+    ``y_end`` and ``gravity`` are (J, M), one row per time row; the others stay (M,)."""
 
     time: torch.Tensor  # float64 song seconds of arrival
     x: torch.Tensor  # float32 m
@@ -91,13 +94,13 @@ class Tracks:
         return int(self.time.shape[0])
 
     def take(self, index: torch.Tensor) -> Tracks:
-        """Tracks of ``index`` (any shape): fields get that shape."""
+        """Tracks of ``index`` (any shape, or a slice) along the object axis (the last): fields get that shape."""
         return Tracks(
-            self.time[index],
-            self.x[index],
-            self.y_end[index],
-            self.gravity[index],
-            self.roll[index],
+            self.time[..., index],
+            self.x[..., index],
+            self.y_end[..., index],
+            self.gravity[..., index],
+            self.roll[..., index],
             self.njs,
             self.hjd,
         )
@@ -249,7 +252,8 @@ def note_frame_matrix(
 
 @dataclass(frozen=True)
 class WallBoxes:
-    """Axis-aligned wall boxes (tensors (W,)); the z extent moves with time."""
+    """Axis-aligned wall boxes (tensors (W,)); the z extent moves with time. In a scene of several heights
+    the height's fields ``y0`` and ``y1`` are (J, W), one row per time row (:meth:`row` picks one)."""
 
     time: torch.Tensor  # float64 start (front face at Z_ARRIVE)
     duration: torch.Tensor  # float64 seconds
@@ -263,16 +267,22 @@ class WallBoxes:
         return int(self.time.shape[0])
 
     def take(self, index) -> WallBoxes:
-        """The walls at ``index`` (indices or a slice)."""
+        """The walls at ``index`` (indices or a slice) along the wall axis (the last)."""
         return WallBoxes(
-            self.time[index],
-            self.duration[index],
-            self.x0[index],
-            self.x1[index],
-            self.y0[index],
-            self.y1[index],
+            self.time[..., index],
+            self.duration[..., index],
+            self.x0[..., index],
+            self.x1[..., index],
+            self.y0[..., index],
+            self.y1[..., index],
             self.njs,
         )
+
+    def row(self, j: int) -> WallBoxes:
+        """The boxes time row ``j`` meets: its own height's ``y0``/``y1`` in a scene of several heights."""
+        if self.y0.dim() == 1:
+            return self
+        return replace(self, y0=self.y0[j], y1=self.y1[j])
 
 
 def wall_boxes(beatmap: Beatmap, height: float, device=None) -> WallBoxes:

@@ -16,6 +16,7 @@ exactly ``njs × duration`` deep, and the post-swing walks over every frame of t
 
 from __future__ import annotations
 
+from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 from generator.torchsaber.scene import Scene, host
-from generator.torchsaber.step import SimConfig, check_context_frames, judge
+from generator.torchsaber.step import SimConfig, check_context_frames, check_scene_rows, judge
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,9 @@ def window_reward(
     config: SimConfig | None = None,
     context_frames: int = 0,
 ) -> torch.Tensor:
-    """Reward (J, C) of candidate windows ``poses`` (J, C, T, 3, 7) at ``frame_times`` (J, T) on ``scene``.
+    """Reward (J, C) of candidate windows ``poses`` (J, C, T, 3, 7) at ``frame_times`` (J, T) on ``scene``
+    (one height's, or a scene of several heights whose row j is row j's player: one call for players of every
+    height, :func:`generator.torchsaber.scene.stack_rows`).
 
     ``context_frames`` k: the first k frames of every row are motion already committed (e.g. the last
     frames a rollout has chosen; candidates may share them or not), the other T − k the window proper.
@@ -57,6 +60,7 @@ def window_reward(
     poses = torch.as_tensor(poses, device=dev, dtype=torch.float32)
     times = torch.as_tensor(frame_times, device=dev, dtype=torch.float64)
     k = check_context_frames(context_frames, times.shape[-1])
+    check_scene_rows(scene, times.shape[0])
     t_host = host(times)
     groups = _window_groups(t_host)
     if len(groups) == 1:
@@ -64,7 +68,7 @@ def window_reward(
     out = None
     for rows in groups:
         ix = torch.as_tensor(rows, device=dev)
-        r = _group_reward(scene, poses[ix], times[ix], t_host[rows], lam, config, k)
+        r = _group_reward(scene.take_rows(rows), poses[ix], times[ix], t_host[rows], lam, config, k)
         out = r.new_empty(poses.shape[:2]) if out is None else out
         out[ix] = r
     return out
@@ -91,7 +95,16 @@ def _window_groups(times: np.ndarray) -> list[list[int]]:
     return groups
 
 
-_SMALL_WORK = 1 << 16  # frames × candidates of a group below which it runs on one CPU thread
+_SMALL_WORK = 1 << 16  # rows × candidates × frames of a group below which it runs on one CPU thread
+
+
+def _small_work(scene: Scene, rows: int, candidates: int, frames: int) -> bool:
+    """Whether judging ``rows`` × ``candidates`` × ``frames`` on ``scene`` is small work: on a CPU, one thread
+    (:func:`_cpu_threads`). A scene of several heights counts each height's rows on their own, as if each were
+    its own call: stacking heights never moves a call onto the thread pool (whose split reductions can change
+    a reward's last bits)."""
+    per_height = rows if scene.row_heights is None else max(Counter(scene.row_heights).values())
+    return per_height * candidates * frames <= _SMALL_WORK
 
 
 @contextmanager
@@ -121,18 +134,13 @@ def _group_reward(
 ) -> torch.Tensor:
     """window_reward of rows whose windows lie close together: one judgement of the objects that can count
     in any of their windows (``t_host``: ``times`` on the host; ``k`` context frames)."""
-    small = scene.device.type == "cpu" and poses.shape[0] * poses.shape[1] * poses.shape[2] <= _SMALL_WORK
+    small = scene.device.type == "cpu" and _small_work(scene, *poses.shape[:3])
     with _cpu_threads(1, small):
         window = scene.window(float(t_host[:, max(k - 1, 0)].min()), float(t_host[:, -1].max()))
-        v = judge(
-            window,
-            poses,
-            times,
-            config,
-            note_mask=_due(window.notes.time, times, k),
-            bomb_mask=_due(window.bombs.time, times, k),
-            context_frames=k,
-        )
+        notes, bombs = _due(window.notes.time, times, k), _due(window.bombs.time, times, k)
+        if not (len(window.walls) or bool(notes.any()) or bool(bombs.any())):
+            return poses.new_zeros(poses.shape[:2])  # nothing counts (a break in the map): judge's own 0, unjudged
+        v = judge(window, poses, times, config, note_mask=notes, bomb_mask=bombs, context_frames=k)
         return v.score - lam.bomb * v.bombs + lam.obstacle * v.walls.bonus
 
 

@@ -26,7 +26,7 @@ class Scene:
     """A map's objects ready to simulate for one player height and jump distance, on one device."""
 
     beatmap: Beatmap  # the whole map (also in a window's sub-scene)
-    height: float
+    height: float  # NaN in a scene of several heights (stack_rows)
     notes: Tracks
     colour: torch.Tensor  # (N,) long
     dot: torch.Tensor  # (N,) bool: takes any swing direction (dots, chain links)
@@ -37,6 +37,25 @@ class Scene:
     device: torch.device
     swing_coef: torch.Tensor  # (3, N) a, b, c: a note's swing share is a·pre + b·post + c (step.note_swing)
     time_sorted: bool = True  # notes and bombs in time order (the Beatmap contract; windows slice them)
+    row_heights: tuple[float, ...] | None = None  # a scene of several heights (stack_rows): each time row's
+
+    @property
+    def rows(self) -> int | None:
+        """Time rows of a scene of several heights (:func:`stack_rows`); None for one height's scene."""
+        return None if self.row_heights is None else len(self.row_heights)
+
+    def take_rows(self, index: list[int]) -> Scene:
+        """The scene of time rows ``index`` of a scene of several heights (itself for one height's)."""
+        if self.row_heights is None:
+            return self
+        ix = torch.as_tensor(index, device=self.device)
+
+        def pick(t: Tracks) -> Tracks:
+            return replace(t, y_end=t.y_end[ix], gravity=t.gravity[ix])
+
+        walls = replace(self.walls, y0=self.walls.y0[ix], y1=self.walls.y1[ix])
+        heights = tuple(self.row_heights[i] for i in index)
+        return replace(self, notes=pick(self.notes), bombs=pick(self.bombs), walls=walls, row_heights=heights)
 
     def window(self, lo: float, hi: float, wall_slack: float = 1.0) -> Scene:
         """The sub-scene of the objects that can count at song times [lo, hi]: the notes and bombs due in
@@ -66,6 +85,46 @@ class Scene:
             bombs=b.take(bs),
             walls=walls,
         )
+
+
+def stack_rows(rows: list[Scene]) -> Scene:
+    """A scene of several heights: time row j of a judgement is judged against ``rows[j]`` (scenes of one map
+    and jump timing for players of different heights), so one call scores players of every height instead of
+    one call per height (whose fixed cost, ~800 small tensor operations, dominates a reward window).
+
+    Only the height moves objects (the grid's offset: note and bomb end heights and gravities, wall bottoms
+    and tops), so those fields become (J, M), one row per time row; everything else is the rows' shared
+    value. Each row's objects go through the same arithmetic as in its own scene; :meth:`Scene.window` and
+    :meth:`Scene.take_rows` keep the rows."""
+
+    def kind(s: Scene) -> tuple:
+        return id(s.beatmap), s.notes.njs, s.notes.hjd, len(s.notes), len(s.bombs), len(s.walls), s.rows
+
+    first = rows[0]
+    if any(kind(r) != kind(first) for r in rows) or first.rows is not None:
+        raise SimulationError("a scene of several heights stacks one-height scenes of one map and jump timing")
+
+    def tracks(get) -> Tracks:
+        t = get(first)
+        return replace(
+            t,
+            y_end=torch.stack([get(r).y_end for r in rows]),
+            gravity=torch.stack([get(r).gravity for r in rows]),
+        )
+
+    walls = replace(
+        first.walls,
+        y0=torch.stack([r.walls.y0 for r in rows]),
+        y1=torch.stack([r.walls.y1 for r in rows]),
+    )
+    return replace(
+        first,
+        height=float("nan"),
+        notes=tracks(lambda r: r.notes),
+        bombs=tracks(lambda r: r.bombs),
+        walls=walls,
+        row_heights=tuple(r.height for r in rows),
+    )
 
 
 def prepare_scene(beatmap: Beatmap, height: float, jump_distance: float | None = None, device=None) -> Scene:

@@ -62,7 +62,8 @@ def judge(
     context_frames: int = 0,
     cut_points: bool = False,
 ) -> Verdicts:
-    """Judge poses (J, C, F, 3, 7) at frame times (J, F) float64 on ``scene`` with the game's rules.
+    """Judge poses (J, C, F, 3, 7) at frame times (J, F) float64 on ``scene`` with the game's rules (row j at
+    row j's height in a scene of several heights, :func:`generator.torchsaber.scene.stack_rows`).
 
     ``note_mask`` (J, N) / ``bomb_mask`` (J, B) bool: which colour notes count in each row's ``score`` and
     which bombs in its ``bombs`` (default all); every object is judged either way.
@@ -74,6 +75,7 @@ def judge(
     poses = torch.as_tensor(poses, device=scene.device, dtype=torch.float32)
     times = torch.as_tensor(times, device=scene.device, dtype=torch.float64)
     _check_poses(poses, times)
+    check_scene_rows(scene, poses.shape[0])
     k = check_context_frames(context_frames, times.shape[1])
     hs, ts, hd = saber_blades(poses)  # (3, 2, J, C, F), head (3, J, C, F)
     c = note_contacts(
@@ -120,6 +122,12 @@ def note_swing(coef: torch.Tensor, pre: torch.Tensor, post: torch.Tensor, good: 
     ``coef`` = Scene.swing_coef."""
     a, b, c = coef.to(pre.dtype)
     return torch.where(good, a * pre + b * post + c, 0.0)
+
+
+def check_scene_rows(scene: Scene, rows: int) -> None:
+    """A scene of several heights (``scene.stack_rows``) has one height per time row: ``rows`` of them."""
+    if scene.rows is not None and scene.rows != rows:
+        raise SimulationError(f"a scene of {scene.rows} rows' heights judges {scene.rows} time rows, not {rows}")
 
 
 def check_context_frames(k: int, frames: int) -> int:

@@ -27,7 +27,8 @@ class WallContacts:
 
 
 def wall_contacts(walls: WallBoxes, head: torch.Tensor, times: torch.Tensor, margin: float = 0.5) -> WallContacts:
-    """Head ``head`` (J, C, F, 3) against ``walls`` at frame ``times`` (J, F) float64."""
+    """Head ``head`` (J, C, F, 3) against ``walls`` at frame ``times`` (J, F) float64 (row j against
+    ``walls.row(j)``: its own height's boxes in a scene of several heights)."""
     J, C, F = head.shape[:3]
     Wn = len(walls)
     dev = head.device
@@ -37,8 +38,9 @@ def wall_contacts(walls: WallBoxes, head: torch.Tensor, times: torch.Tensor, mar
     bonus = torch.zeros(J, C, device=dev)
     if Wn == 0 or F == 0:
         return WallContacts(hit, hit_time, inside_frames, bonus)
+    boxes = walls
     for j in range(J):  # jobs are few; everything inside is batched over walls × frames × candidates
-        t = times[j]
+        t, walls = times[j], boxes.row(j)
         hz = head[j, ..., 2]
         zmin, zmax = float(hz.min()) - 0.01, float(hz.max()) + 0.01
         ta = walls.time + (Z_ARRIVE - zmax) / walls.njs
