@@ -9,17 +9,23 @@ play scores truth + noise with truth = base + player bias + map bias + a rank-4 
 
 What runs: the fit's library call (``psp.fitting.fit`` with the request ``psp fit`` builds from the command
 above), under cProfile when ``--profile`` is given (the top entries by cumulative time are printed, grouped
-into FM sweeps, pilot chain, recommender, baselines and writing; cProfile sees the main thread only, so an
-overlapped final chain, psp.fm_bayes, shows as the pilot's wait), then myFM rank 10 with 100 sweeps and myFM
-rank 10 with its sweeps set so that its CPU time equals our whole fit's (the equal-budget comparison: wall time
-on a shared machine varies with the load, CPU time less), all on the same split. Peak RSS is the process's
-(``resource.getrusage``); the fit runs first, so the peak printed after it is the fit's. Prints wall and CPU
-time, peak RSS and MSE of each.
+into FM sweeps, pilot chain, recommender, baselines and writing; cProfile sees the main thread only, so the
+chains in other threads, psp.fm_bayes — below leaderboard scale the final chain beside the pilot, at it the
+second chain — show as the main thread's chain plus its wait), then,
+with ``--baseline DIR``, the same fit by the psp of another checkout (e.g. ``git worktree add /tmp/fm_old HEAD``)
+in a fresh process on the same table and split, then myFM rank 10 with 100 sweeps and myFM rank 10 with its
+sweeps set so that its CPU time equals our whole fit's (the equal-budget comparison: wall time on a shared
+machine varies with the load, CPU time less), all on the same split. Peak RSS is the process's
+(``resource.getrusage``; it includes the table this script holds, which the ``--baseline`` process does not);
+the fit runs first, so the peak printed after it is the fit's. Prints wall and CPU time, peak RSS and MSE of
+each, and where the fit's main thread spent its wall time (Linux schedstat): on a CPU, waiting for one (the
+machine's load, the fit's other threads included) or neither (blocked: IO, a lock, a thread join).
 
 Usage:
     .venv/bin/python benchmarks/fm_scale.py                                      # 1 M plays
     .venv/bin/python benchmarks/fm_scale.py --plays 100000 --players 10000 --maps 1000 --profile
     .venv/bin/python benchmarks/fm_scale.py --args "--seeds 5 --recommender-seeds 3"   # extra psp fit flags
+    .venv/bin/python benchmarks/fm_scale.py --baseline /tmp/fm_old                      # old code, same run
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import os
 import pstats
 import resource
 import shlex
+import subprocess
 import sys
 import tempfile
 import time
@@ -92,6 +99,16 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def thread_sched() -> tuple[float, float] | None:
+    """(seconds on a CPU, seconds waiting in the run queue) of this thread so far, from Linux's schedstat; None
+    elsewhere. Wall time minus both is time blocked (IO, a lock, a join): it tells waiting from load."""
+    try:
+        on_cpu, queued = Path("/proc/thread-self/schedstat").read_text().split()[:2]
+    except OSError:
+        return None
+    return int(on_cpu) / 1e9, int(queued) / 1e9
+
+
 GROUPS = (
     ("FM Gibbs sweeps (final chains)", "_sample"),
     ("pilot chains", "_tune_sweeps"),
@@ -116,35 +133,68 @@ def _profile_summary(prof: cProfile.Profile, top: int) -> None:
     print(out.getvalue()[-6000:])
 
 
+def fit_argv(table_csv: Path, out: Path, extra: list[str]) -> list[str]:
+    """``fit --scores T --split pairs --test-fraction 0.1 --out OUT --quiet [extra]``."""
+    split = ["--split", "pairs", "--test-fraction", "0.1"]
+    return ["fit", "--scores", str(table_csv), *split, "--out", str(out), "--quiet", *extra]
+
+
 def run_fit(table_csv: Path, out: Path, extra: list[str], profile: bool, top: int) -> dict:
-    """``psp fit --scores T --split pairs --test-fraction 0.1 --out OUT [extra]``; wall time and metrics."""
-    argv = [
-        "fit",
-        "--scores",
-        str(table_csv),
-        "--split",
-        "pairs",
-        "--test-fraction",
-        "0.1",
-        "--out",
-        str(out),
-        "--quiet",
-        *extra,
-    ]
+    """``psp fit`` (:func:`fit_argv`) in this process; wall and CPU time, the main thread's run-queue wait,
+    peak RSS and the metrics."""
     prof = cProfile.Profile() if profile else None
-    t0, c0 = time.perf_counter(), time.process_time()
+    s0, t0, c0 = thread_sched(), time.perf_counter(), time.process_time()
     if prof:
         prof.enable()
-    rc = psp_main(argv)
+    rc = psp_main(fit_argv(table_csv, out, extra))
     if prof:
         prof.disable()
-    secs, cpu = time.perf_counter() - t0, time.process_time() - c0
+    secs, cpu, s1 = time.perf_counter() - t0, time.process_time() - c0, thread_sched()
     if rc != 0:
         raise SystemExit(f"psp fit failed (exit {rc})")
     if prof:
         _profile_summary(prof, top)
     metrics = json.loads((out / "metrics.json").read_text())
-    return dict(seconds=secs, cpu_seconds=cpu, peak_rss_mib=peak_rss_mib(), metrics=metrics)
+    sched = None if s0 is None or s1 is None else dict(on_cpu=s1[0] - s0[0], queued=s1[1] - s0[1])
+    return dict(seconds=secs, cpu_seconds=cpu, peak_rss_mib=peak_rss_mib(), metrics=metrics, main_thread=sched)
+
+
+def run_baseline_fit(tree: Path, table_csv: Path, out: Path, extra: list[str]) -> dict:
+    """The same ``psp fit`` by the psp of checkout ``tree``, in a fresh process (its own imports); wall and CPU
+    time of the fit call as :func:`run_fit` times it (imports left out), the process's peak RSS and the metrics.
+    The peak is the child's own VmHWM: its ``getrusage`` maximum starts at this process's size (the fork)."""
+    timing = out.with_name(out.name + ".time.json")
+    code = (
+        f"import json, re, sys, time; sys.path.insert(0, {str(tree)!r}); from psp.cli import main; "
+        f"t0, c0 = time.perf_counter(), time.process_time(); rc = main({fit_argv(table_csv, out, extra)!r}); "
+        f"secs, cpu = time.perf_counter() - t0, time.process_time() - c0; "
+        f"hwm = int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)) / 1024; "
+        f"open({str(timing)!r}, 'w').write(json.dumps([secs, cpu, hwm])); sys.exit(rc)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    secs, cpu, rss = json.loads(timing.read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    return dict(seconds=secs, cpu_seconds=cpu, peak_rss_mib=rss, metrics=metrics)
+
+
+def _print_fit(name: str, fit: dict) -> None:
+    """One fit's wall, CPU, peak RSS and per-model metrics."""
+    print(
+        f"\n{name}: {fit['seconds']:.1f} s wall, {fit['cpu_seconds']:.1f} s CPU (all threads), "
+        f"peak RSS {fit['peak_rss_mib']:.0f} MiB"
+    )
+    if fit.get("main_thread"):
+        on, queued = fit["main_thread"]["on_cpu"], fit["main_thread"]["queued"]
+        print(
+            f"  main thread: {on:.1f} s on a CPU, {queued:.1f} s waiting for one (load, its own threads included), "
+            f"{fit['seconds'] - on - queued:.1f} s blocked (IO, locks, joins)"
+        )
+    for name, c in fit["metrics"]["configs"].items():
+        r = c["r"] if c["r"] is None else round(c["r"], 4)
+        print(
+            f"  {name:<8} MSE {c['mse']:.4e} ± {c['mse_se']:.1e}  r {r}  fit {c['fit_seconds']:.1f} s"
+            + (f"  sweeps {c['n_epochs']}" if "n_epochs" in c else "")
+        )
 
 
 def run_myfm(train: pd.DataFrame, test: pd.DataFrame, rank: int, n_iter: int, seed: int = 0) -> dict:
@@ -177,6 +227,7 @@ def main(argv=None) -> int:
     ap.add_argument("--myfm-iters", type=int, default=100)
     ap.add_argument("--no-equal-time", action="store_true", help="skip myFM at our fit's wall time")
     ap.add_argument("--keep", type=Path, default=None, help="write the table and fit here instead of a temp folder")
+    ap.add_argument("--baseline", type=Path, default=None, help="also fit with the psp of this checkout (old code)")
     args = ap.parse_args(argv)
     print(f"machine: {os.cpu_count()} CPU cores; load average {os.getloadavg()[0]:.2f} (shared machine)")
     t0 = time.perf_counter()
@@ -193,17 +244,12 @@ def main(argv=None) -> int:
         csv = root / "table.csv"
         table.drop(columns="truth").to_csv(csv, index=False)
         fit = run_fit(csv, root / "fit", shlex.split(args.args), args.profile, args.top)
-        m = fit["metrics"]["configs"]
-        print(
-            f"\npsp fit: {fit['seconds']:.1f} s wall, {fit['cpu_seconds']:.1f} s CPU (all threads), "
-            f"peak RSS {fit['peak_rss_mib']:.0f} MiB"
-        )
-        for name, c in m.items():
-            r = c["r"] if c["r"] is None else round(c["r"], 4)
-            print(
-                f"  {name:<8} MSE {c['mse']:.4e} ± {c['mse_se']:.1e}  r {r}  fit {c['fit_seconds']:.1f} s"
-                + (f"  sweeps {c['n_epochs']}" if "n_epochs" in c else "")
-            )
+        _print_fit("psp fit", fit)
+        if args.baseline is not None:
+            old = run_baseline_fit(args.baseline.resolve(), csv, root / "baseline", shlex.split(args.args))
+            _print_fit(f"psp fit of {args.baseline}", old)
+            same = (root / "fit/split/test.csv").read_bytes() == (root / "baseline/split/test.csv").read_bytes()
+            print(f"  same test pairs: {same}")
         test = pd.read_csv(root / "fit" / "split" / "test.csv", dtype={"player_id": str, "map_id": str})
         train = pd.read_csv(root / "fit" / "split" / "train.csv", dtype={"player_id": str, "map_id": str})
         truth = test.merge(table[["player_id", "map_id", "truth"]], on=["player_id", "map_id"])

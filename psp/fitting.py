@@ -10,12 +10,18 @@ Leaderboard scale. From ``LEADERBOARD_ROWS`` human training rows on, the default
 be redundant (each choice is overridden by naming the flag): one seed per configuration instead of five (on
 the 100 k-play development table the five seeds' MSEs spread over 9e-6, a tenth of one run's SE 8e-5,
 benchmarks/fm_scale.py), and no recommender unless ``--recommender-seeds`` asks for one: a fit at this scale is
-an evaluation first, and the recommender would double its time. Asked for, the recommender's Bayesian FMs run
-the sweep count the experiment's pilot chains chose instead of a pilot chain of their own (one Bayesian FM
-already gives a posterior spread, psp.recommend). The Bayesian FM also stores ``LEADERBOARD_SAMPLES`` = 80 draws
-instead of 40, every post-burn-in state of 100 sweeps, as myFM keeps: the posterior mean of a 1 M-play table
-with ~10 plays per player carries Monte Carlo noise that 40 draws leave in (+0.3 % MSE on the planted peers table,
-benchmarks/RESULTS.md), for 560 MB of samples at 1 M plays. Below it everything is as before, bit for bit.
+an evaluation first, and the recommender would double its time (asked for, its FMs have the experiment's
+settings; one Bayesian FM already gives a posterior spread, psp.recommend). The Bayesian FM runs one chain of
+``LEADERBOARD_SWEEPS`` = 200 sweeps (``--iters`` names another count) and no pilot chain choosing the count
+(:func:`_leaderboard_fm`): the pilot costs as much as the chain it tunes, and at this scale it chose the cap (100
+of 100 on the 1 M-play table of benchmarks/fm_scale.py, 98–100 on its 100 k development table), so the same CPU
+buys twice the sweeps on one chain: test MSE 5.429e-3 at 200 sweeps against 5.452e-3 for the pilot + 100 sweeps
+(benchmarks/RESULTS.md, 2026-12-25). What that gives up: the pilot guards against a posterior that overfits,
+which was measured on small near-ceiling tables (the world's top 10 per map, 2 000-row leaderboards), not at
+this scale; a leaderboard that does needs ``--iters`` set by hand. It also stores every post-burn-in state (160 of
+200 sweeps, as myFM keeps) instead of at most 40: the posterior mean of a 1 M-play table with ~5 plays per player
+carries Monte Carlo noise that fewer draws leave in (80 of the 160, every second one, gave 5.435e-3 against
+5.429e-3), for 1.1 GB of samples at 1 M plays. Below it everything is as before, bit for bit.
 """
 
 from __future__ import annotations
@@ -24,7 +30,6 @@ import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
@@ -41,7 +46,7 @@ from psp.tables import DEFAULT_N_REF, HUMAN, ScoreTable, load_map_features, load
 from psp.workspace import Workspace
 
 LEADERBOARD_ROWS = 200_000  # human training rows from which the leaderboard-scale defaults apply
-LEADERBOARD_SAMPLES = 80  # stored Gibbs samples of a Bayesian FM at that scale (every post-burn-in state)
+LEADERBOARD_SWEEPS = 200  # Gibbs sweeps of its one chain at that scale (no pilot chain: see the module docstring)
 SEEDS, RECOMMENDER_SEEDS = 5, 3  # the defaults below that scale
 TEST_FRACTION = {"pairs": 0.1, "maps": 0.2}
 SPLITS = ("paper", "pairs", "maps")
@@ -138,8 +143,12 @@ def fit(req: FitRequest) -> FitResult:
     if scale and req.recommender_seeds is None:
         inp.notes.append(
             f"note: {len(split.train):,} training rows (leaderboard scale): one seed and no recommender "
-            f"by default; --recommender-seeds 1 fits the recommender (its FM runs the sweeps the "
-            f"experiment chose), --seeds N more seeds"
+            f"by default (--recommender-seeds 1 fits it, --seeds N more seeds)"
+            + (
+                f"; one chain of {req.iters or LEADERBOARD_SWEEPS} sweeps, no pilot chain"
+                if req.model == "bayes"
+                else ""
+            )
         )
     if seeds < 1 or req.embed < 1:
         raise TableError("expected --seeds >= 1 and --embed >= 1", field="--seeds")
@@ -147,8 +156,7 @@ def fit(req: FitRequest) -> FitResult:
         raise TableError(f"expected --iters >= 2, got {req.iters}", field="--iters")
     fm_params = _fm_params(req)
     if scale and req.model == "bayes":
-        fm_params["max_samples"] = LEADERBOARD_SAMPLES
-        scale["max_samples"] = LEADERBOARD_SAMPLES
+        _leaderboard_fm(req, fm_params, scale)
     kw = dict(
         embeds=SWEEP if req.sweep else (req.embed,),
         main_embed=req.embed,
@@ -172,7 +180,7 @@ def fit(req: FitRequest) -> FitResult:
     else:
         metrics = run_pairs(split, inp.synthetic, inp.out, **kw)
     if rec_seeds > 0:
-        _recommender(req, inp, agents, fm_params, rec_seeds, metrics if scale else None)
+        _recommender(req, inp, agents, fm_params, rec_seeds)
     p_info = (
         inp.meta.get("P") if split_name == "paper" and any("P" in fit_configs()[c].sources for c in configs) else None
     )
@@ -209,10 +217,18 @@ def _fm_params(req: FitRequest) -> dict:
     return fm_params
 
 
-def _recommender(req: FitRequest, inp: _Inputs, agents, fm_params: dict, n_models: int, scaled: dict | None):
+def _leaderboard_fm(req: FitRequest, fm_params: dict, scale: dict) -> None:
+    """The Bayesian FM's settings at leaderboard scale (the module docstring says why), into ``fm_params`` and
+    the metrics' record of the scale choices (``scale``): one chain of ``LEADERBOARD_SWEEPS`` sweeps (or
+    ``--iters``) with no pilot chain, every post-burn-in state stored."""
+    sweeps = req.iters or LEADERBOARD_SWEEPS
+    fm_params.update(n_iter=sweeps, tune_fraction=None, max_samples=sweeps - sweeps // 5)
+    scale.update(max_samples=sweeps - sweeps // 5, sweeps=f"{sweeps}, one chain without a pilot")
+
+
+def _recommender(req: FitRequest, inp: _Inputs, agents, fm_params: dict, n_models: int):
     """The recommender ensemble on every row (human, the synthetic prediction rows, the panels), saved to
-    ``out/recommender``. ``scaled`` (the experiment's metrics at leaderboard scale): a Bayesian FM runs the
-    median sweep count the experiment's pilot chains chose, with no pilot chain of its own."""
+    ``out/recommender``, with the experiment's FM settings (at leaderboard scale: :func:`_leaderboard_fm`'s)."""
     rows = inp.human.frame[["player_id", "map_id", "score", "source"]]
     if inp.synthetic is not None and len(inp.synthetic):  # predictions only: the oracle diagnostic stays out
         syn = inp.synthetic[~inp.synthetic["source"].isin(diagnostic())]
@@ -221,15 +237,10 @@ def _recommender(req: FitRequest, inp: _Inputs, agents, fm_params: dict, n_model
         if panel is not None and len(panel):
             ag = panel[~panel["source"].isin(diagnostic())]
             rows = pd.concat([rows, ag[["player_id", "map_id", "score", "source"]]], ignore_index=True)
-    params = dict(fm_params, embed_dim=req.embed)
-    if scaled is not None and req.model == "bayes":
-        sweeps = [n for c in scaled["configs"].values() for n in c.get("n_epochs", []) if n]
-        if sweeps:
-            params.update(n_iter=int(np.median(sweeps)), tune_fraction=None)
     fit_recommender(
         rows,
         seeds=range(n_models),
-        fm_params=params,
+        fm_params=dict(fm_params, embed_dim=req.embed),
         features=inp.features,
         device=req.device,
         progress=not req.quiet,

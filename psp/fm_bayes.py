@@ -45,10 +45,11 @@ about 1.9x the time of one chain). The reason is that on tables with ~10 rows pe
 itself overfits (libFM and myFM do the same): on the world's top 10 per map the posterior noise sd falls from
 0.07 to 0.02 over 600 sweeps and the test MSE rises with it, while on the world's full table and the planted
 peers table the test MSE still falls at 100 sweeps. Tables too small to hold out ``MIN_TUNE_ROWS`` rows run
-``n_iter`` sweeps. From ``OVERLAP_ROWS`` rows on (with two CPUs; ``overlap`` forces it on or off) the pilot and
-the final chain run at once in two threads (:meth:`BayesianFMRegressor._overlapped`): a chain's draws do not
-depend on its length, so the final chain runs until the pilot has chosen and keeps what a chain of that length
-keeps — the same samples, bit for bit, in about one chain's time on two cores.
+``n_iter`` sweeps; ``psp fit`` turns the pilot off at leaderboard scale, where it chose the cap (psp.fitting).
+From ``OVERLAP_ROWS`` rows on (with two CPUs; ``overlap`` forces it on or off) the pilot and the final chain run
+at once in two threads (:meth:`BayesianFMRegressor._overlapped`): a chain's draws do not depend on its length, so
+the final chain runs until the pilot has chosen and keeps what a chain of that length keeps — the same samples,
+bit for bit, in about one chain's time on two cores.
 
 Prediction is the posterior predictive mean: the average of ŷ over the samples after ``burn_in`` (thinned to
 at most ``max_samples`` stored draws, float32; default 40: on the planted peers table 40 instead of 80 stored

@@ -209,9 +209,11 @@ def test_cli_builds_one_request_and_makes_one_library_call(tmp_path, monkeypatch
 
 
 def test_leaderboard_scale_defaults(tmp_path, monkeypatch, capsys):
-    """From LEADERBOARD_ROWS training rows on: one seed and no recommender by default; asked for, the
-    recommender's Bayesian FM runs the experiment's chosen sweep count without a pilot chain."""
+    """From LEADERBOARD_ROWS training rows on: one seed, no recommender by default, and the Bayesian FM runs
+    one chain of LEADERBOARD_SWEEPS sweeps (or --iters) with no pilot chain choosing; asked for, the
+    recommender's FM has the same settings. Below it the FM's settings are BAYES_FM's, unchanged."""
     import psp.fitting as fitting
+    from psp.experiment import BAYES_FM
     from psp.recommend import Ensemble
 
     assert fitting._scale_defaults(fitting.FitRequest(), fitting.LEADERBOARD_ROWS - 1)[:2] == (5, 3)
@@ -219,19 +221,30 @@ def test_leaderboard_scale_defaults(tmp_path, monkeypatch, capsys):
     human, _ = planted_tables(n_players=120, n_maps=60, density=0.4, seed=3)
     csv = tmp_path / "t.csv"
     human.frame[["player_id", "map_id", "score"]].to_csv(csv, index=False)
+    args = ["fit", "--scores", str(csv), "--embed", "4", "--seeds", "1", "--recommender-seeds", "0", "--quiet"]
+    monkeypatch.setattr(fitting, "LEADERBOARD_SWEEPS", 23)  # a count no pilot chain would pick by chance
+    assert main([*args, "--out", str(tmp_path / "small")]) == 0  # 2 k training rows: below the scale
+    m = json.loads((tmp_path / "small" / "metrics.json").read_text())
+    assert m["meta"]["fm_params"] == {k: v for k, v in BAYES_FM.items() if k != "embed_dim"}
+    assert "scale" not in m["meta"]
+    assert m["configs"]["fm"]["n_epochs"] != [23]
     monkeypatch.setattr(fitting, "LEADERBOARD_ROWS", 1000)
-    args = ["fit", "--scores", str(csv), "--iters", "30", "--embed", "4", "--quiet", "--out"]
+    args = args[:-5] + ["--quiet", "--out"]  # the scale's own defaults for --seeds and --recommender-seeds
     assert main([*args, str(tmp_path / "plain")]) == 0
     m = json.loads((tmp_path / "plain" / "metrics.json").read_text())
     assert m["meta"]["seeds"] == [0] and m["meta"]["scale"]["seeds"] == "default 1"
-    assert m["meta"]["fm_params"]["max_samples"] == fitting.LEADERBOARD_SAMPLES
-    assert not (tmp_path / "plain" / "recommender").exists() and "leaderboard scale" in capsys.readouterr().err
+    params = m["meta"]["fm_params"]
+    assert params["max_samples"] == 23 - 23 // 5 and params["tune_fraction"] is None  # every post-burn-in state
+    assert params["n_iter"] == 23 and m["configs"]["fm"]["n_epochs"] == [23]
+    err = capsys.readouterr().err
+    assert not (tmp_path / "plain" / "recommender").exists() and "leaderboard scale" in err and "23 sweeps" in err
     out = tmp_path / "out"
-    assert main([*args, str(out), "--recommender-seeds", "1"]) == 0
+    assert main([*args, str(out), "--recommender-seeds", "1", "--iters", "30"]) == 0
     m = json.loads((out / "metrics.json").read_text())
-    chosen = m["configs"]["fm"]["n_epochs"][0]
+    assert m["configs"]["fm"]["n_epochs"] == [30]
     ens = Ensemble.load(out / "recommender")
-    assert len(ens.models) == 1 and ens.models[0].tune_fraction is None and ens.models[0].n_epochs_ == chosen
+    assert len(ens.models) == 1 and ens.models[0].tune_fraction is None and ens.models[0].n_epochs_ == 30
+    assert ens.models[0].n_samples_ == 30 - 30 // 5  # every post-burn-in state
 
 
 def test_fit_scores_maps_split(tmp_path):

@@ -13,7 +13,17 @@ from pathlib import Path
 
 from generator.rollout.selection import PREDICTION_SELECTIONS
 from psp.experiment import BAYES_FM, PRESETS, SWEEP
-from psp.fitting import LEADERBOARD_ROWS, RECOMMENDER_SEEDS, SEEDS, SPLITS, FitRequest, FitResult, fit, print_notes
+from psp.fitting import (
+    LEADERBOARD_ROWS,
+    LEADERBOARD_SWEEPS,
+    RECOMMENDER_SEEDS,
+    SEEDS,
+    SPLITS,
+    FitRequest,
+    FitResult,
+    fit,
+    print_notes,
+)
 from psp.fm_kinds import FM_KINDS
 from psp.tables import DEFAULT_N_REF
 
@@ -75,8 +85,8 @@ held-out maps (--split maps): the maps' features come from the workspace's map f
   "within_map" (per model: MSE ± SE, r, within-map r) and "by_difficulty" (the same per difficulty level).
 """
     + f"""leaderboard scale: from {LEADERBOARD_ROWS:,} human training rows on, --seeds defaults to 1 (not {SEEDS}) and
-  --recommender-seeds to 0 (not {RECOMMENDER_SEEDS}): no recommender unless asked for; asked for, its Bayesian
-  FMs run the sweep count the experiment's pilot chain chose, without a pilot of their own.
+  --recommender-seeds to 0 (not {RECOMMENDER_SEEDS}): no recommender unless asked for; and the Bayesian FM runs one
+  chain of --iters sweeps (default {LEADERBOARD_SWEEPS}) with no pilot chain choosing how many (psp.fitting).
 """
 )
 
@@ -181,7 +191,8 @@ def _model_flags(fm) -> None:
         type=int,
         default=None,
         help=f"bayes: most Gibbs sweeps, the first fifth burn-in; when 10 %% of the human rows make "
-        f">= 200, a pilot chain on the other 90 %% chooses how many (default {BAYES_FM['n_iter']})",
+        f">= 200, a pilot chain on the other 90 %% chooses how many (default {BAYES_FM['n_iter']}; at leaderboard "
+        f"scale {LEADERBOARD_SWEEPS} sweeps and no pilot, see below)",
     )
     fm.add_argument(
         "--preset",
