@@ -430,9 +430,10 @@ def world_ceiling(out: Path, args) -> list[dict]:
     from generator.world.store import play_motion, sample_draws
     from psp.workspace import Workspace
 
-    players = WorldReader.open(Workspace.at(out / "world-b").world_paths()).players
     if args.ceiling_population:  # a population of this size drawn as the world draws its players
         players = sample_players(args.ceiling_population, np.random.default_rng([0, CEILING_STREAM]))
+    else:
+        players = WorldReader.open(Workspace.at(out / "world-b").world_paths()).players
     order = np.argsort(-players["skill"].to_numpy(float), kind="stable")
     groups = {
         "strongest": order[: args.ceiling_players],

@@ -1,6 +1,7 @@
 """The human motion model: (players, map, random draws) → 60 Hz 3-point trajectories.
 
-Per hand, every colour note becomes one planned swing: the blade turns about a fixed axis from the
+Per hand, every colour note becomes one planned swing (notes that come together, a stack or a slider, one swing
+whose cut sweeps through them all: ``GROUP_GAP``): the blade turns about a fixed axis from the
 back-swing (``−θb``) through the cut (``0``, blade pointing at the note where it is then) to the
 follow-through (``+θf``) along the note's cut direction, while the hand turns with it about the shoulder by
 a share of that angle (the arm carries the turn, the wrist the rest). Between swings a recovery leads from
@@ -40,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generator.beatmap.types import DIRECTION_ANGLE, Beatmap
+from generator.beatmap.types import DIRECTION_ANGLE, Beatmap, ColorNotes
 from generator.physics import arm
 from generator.physics.body import EYE, HEADSET_FORWARD, SHOULDER, SHOULDER_WIDTH, arm_length
 from generator.replay.features import matrix_to_quat
@@ -84,6 +85,20 @@ MINJERK_PEAK = 10.0 / np.sqrt(3.0)  # max |s''| of minjerk(τ) = 10τ³ − 15τ
 # An aware player is fully aside DODGE_READY s before the wall's time; a late one starts moving DODGE_LATE s
 # before it, too late to clear it.
 DODGE_READY, DODGE_LATE = 0.25, 0.1
+# Notes of one hand closer in time than GROUP_GAP are cut by one sweep of the blade (a stack, tower, slider or window):
+# the game lets one swing cut any number of notes, each rated on that swing's angles (rating.py). The real replays'
+# same-colour gaps fall in two bands with none between: ≤ 0.033 s (462 of the 3 633 in the 5 BSOR replays, stacks
+# and sliders of king-for-a-day and jungle-fury ExpertPlus: both notes good and cut 0–78 ms apart, one sweep) and
+# ≥ 0.103 s (streams: each its own swing). 0.07 s splits the empty band. The world's procedural maps keep a hand's
+# notes ≥ 0.14 s apart (mapgen's min_hand_gap), so no world note joins another.
+GROUP_GAP = 0.07
+# A group's sweep turns from its arrow toward the line through its notes by at most SWEEP_TURN: the game counts an
+# arrow's cut right within 60° of it (cuts.py direction_tolerance); half that is the turn, the other half is left
+# for the player's direction error (judgement within the rule). An all-dot group sweeps along its line (a dot
+# takes any direction). Notes less than SPAN_MIN from their group's centre make no line (1 cm: judgement, far
+# below the 0.5–0.6 m between lanes and layers).
+SWEEP_TURN = np.deg2rad(30.0)
+SPAN_MIN = 0.01
 DOWN = {1, 6, 7}
 UP = {0, 4, 5}
 # each cut direction's unit vector in the xy plane, from the one angle table: (sin θ, −cos θ) rounded to the
@@ -113,21 +128,23 @@ def _rodrigues(v, axis, ang):
 
 @dataclass(frozen=True)
 class HandGeom:
-    """One hand's notes of one map, with the per-note features the players react to. Arrays (n,)."""
+    """One hand's swings of one map, with the features the players react to. Arrays (n,). A swing cuts one note,
+    or a group of notes closer than GROUP_GAP (a stack, tower, slider or window): then its time and place are the
+    group's centre and its cut sweeps along the group (:func:`_swings`)."""
 
-    index: np.ndarray  # positions in the map's note order
+    index: np.ndarray  # each swing's first note's position in the map's note order (its draws are that note's)
     time: np.ndarray
     x: np.ndarray  # m
     y0: np.ndarray  # m for a 1.8 m player (add height_offset)
     cut: np.ndarray  # (n, 2) unit cut direction in the xy plane (dots resolved by parity)
-    gap_prev: np.ndarray  # s to the previous note of this hand (inf for the first)
+    gap_prev: np.ndarray  # s to the previous swing of this hand (inf for the first)
     gap_next: np.ndarray
-    travel: np.ndarray  # m between this and the previous note's position
+    travel: np.ndarray  # m between this and the previous swing's place
     cross: np.ndarray  # bool: on the other hand's side
     angled: np.ndarray  # bool: diagonal, horizontal or angle offset
     load: np.ndarray  # recent density (notes/s, both hands, 8 s EMA): fatigue driver
-    long_gap: np.ndarray  # bool: gap to the next note long enough to rest
-    bomb_after: np.ndarray  # bool: a bomb near this lane before the hand's next note (a reset cue)
+    long_gap: np.ndarray  # bool: gap to the next swing long enough to rest
+    bomb_after: np.ndarray  # bool: a bomb near this lane before the hand's next swing (a reset cue)
 
 
 @dataclass(frozen=True)
@@ -140,7 +157,7 @@ class MapGeom:
 
 
 def map_geometry(beatmap: Beatmap) -> MapGeom:
-    """Per-hand note geometry and features of ``beatmap`` (shared by every player of the map)."""
+    """Per-hand swing geometry and features of ``beatmap`` (shared by every player of the map)."""
     n = beatmap.notes
     t_all = np.asarray(n.time, dtype=np.float64)
     # density load: notes per second over the past 8 s, EMA-like via a causal exponential kernel
@@ -149,45 +166,115 @@ def map_geometry(beatmap: Beatmap) -> MapGeom:
         load = (np.where(dtm >= 0, np.exp(-dtm / 4.0), 0.0).sum(1)) / 4.0
     else:
         load = np.zeros(0)
-    hands = []
-    for h in (0, 1):
-        idx = np.nonzero((np.asarray(n.color) == h) & (np.asarray(n.kind) != 2))[0]
-        t = t_all[idx]
-        d = np.asarray(n.direction, dtype=np.int64)[idx]
-        x = (np.asarray(n.pos_x, dtype=np.float64)[idx] - 1.5) * LANE_WIDTH
-        py = np.asarray(n.pos_y, dtype=np.float64)[idx]
-        lo = np.clip(np.floor(py), 0, 1).astype(int)
-        ys = np.asarray(LAYER_Y)
-        y0 = ys[lo] + (py - lo) * (ys[lo + 1] - ys[lo])
-        # dots take the direction parity asks for: opposite of the previous swing's vertical sense
-        cut = _DIR[np.clip(d, 0, 8)].copy()
-        dots = np.nonzero(d == 8)[0]
-        if len(dots):
-            fam = np.where(np.isin(d, list(DOWN)), -1.0, np.where(np.isin(d, list(UP)), 1.0, 0.0))
-            for i in dots:  # resolved sequentially: a run of dots alternates (few per map)
-                prev = fam[i - 1] if i > 0 else 1.0
-                fam[i] = -prev if prev != 0 else -1.0
-                cut[i] = (0.0, fam[i])
-        ang = np.deg2rad(np.asarray(n.angle, dtype=np.float64)[idx])
-        c, s = np.cos(ang), np.sin(ang)
-        cut = np.stack([c * cut[:, 0] - s * cut[:, 1], s * cut[:, 0] + c * cut[:, 1]], -1)
-        gp = np.diff(t, prepend=-np.inf)
-        gn = np.diff(t, append=np.inf)
-        pos = np.stack([x, y0], -1)
-        travel = np.r_[0.0, np.linalg.norm(np.diff(pos, axis=0), axis=1)] if len(t) else np.zeros(0)
-        cross = (x > 0.05) if h == 0 else (x < -0.05)
-        angled = (~np.isin(d, (0, 1, 8))) | (np.abs(ang) > 1e-6)
-        bt, bx = np.asarray(beatmap.bombs.time, dtype=np.float64), np.asarray(beatmap.bombs.x, dtype=np.float64)
-        lane = np.asarray(n.pos_x, dtype=np.float64)[idx]
-        dtb = bt[None, :] - t[:, None]  # (n, B)
-        bomb_after = (
-            ((dtb > 0) & (dtb < np.minimum(gn, 0.8)[:, None]) & (np.abs(bx[None, :] - lane[:, None]) <= 1.0)).any(1)
-            if len(bt)
-            else np.zeros(len(t), bool)
-        )
-        hands.append(HandGeom(idx, t, x, y0, cut, gp, gn, travel, cross, angled, load[idx], gn > 1.4, bomb_after))
+    hands = tuple(_hand_geometry(beatmap, h, load) for h in (0, 1))
     end = max(float(beatmap.song_duration), float(t_all.max()) + 1.0 if len(t_all) else 2.0)
-    return MapGeom(beatmap, (hands[0], hands[1]), float(beatmap.jump_duration) / 2.0, end, int(len(t_all)))
+    return MapGeom(beatmap, hands, float(beatmap.jump_duration) / 2.0, end, int(len(t_all)))
+
+
+def _hand_geometry(beatmap: Beatmap, h: int, load: np.ndarray) -> HandGeom:
+    """One hand's swings of ``beatmap`` with their features: one swing per note, or per group of notes closer than
+    GROUP_GAP (:func:`_swings`); ``load`` (N,) the density at every note."""
+    n = beatmap.notes
+    sw = _swings(n, np.nonzero((np.asarray(n.color) == h) & (np.asarray(n.kind) != 2))[0])
+    idx, t, x, y0, d, ang = sw["index"], sw["time"], sw["x"], sw["y0"], sw["direction"], sw["angle"]
+    # dots take the direction parity asks for: opposite of the previous swing's vertical sense
+    cut = _DIR[np.clip(d, 0, 8)].copy()
+    dots = np.nonzero(d == 8)[0]
+    if len(dots):
+        fam = np.where(np.isin(d, list(DOWN)), -1.0, np.where(np.isin(d, list(UP)), 1.0, 0.0))
+        for i in dots:  # resolved sequentially: a run of dots alternates (few per map)
+            prev = fam[i - 1] if i > 0 else 1.0
+            fam[i] = -prev if prev != 0 else -1.0
+            cut[i] = (0.0, fam[i])
+    cut = _sweep(_turn(cut, ang), sw["line"], sw["span"] > SPAN_MIN, d == 8)
+    gp = np.diff(t, prepend=-np.inf)
+    gn = np.diff(t, append=np.inf)
+    pos = np.stack([x, y0], -1)
+    travel = np.r_[0.0, np.linalg.norm(np.diff(pos, axis=0), axis=1)] if len(t) else np.zeros(0)
+    cross = (x > 0.05) if h == 0 else (x < -0.05)
+    angled = (~np.isin(d, (0, 1, 8))) | (np.abs(ang) > 1e-6)
+    bt, bx = np.asarray(beatmap.bombs.time, dtype=np.float64), np.asarray(beatmap.bombs.x, dtype=np.float64)
+    dtb = bt[None, :] - t[:, None]  # (n, B)
+    bomb_after = (
+        ((dtb > 0) & (dtb < np.minimum(gn, 0.8)[:, None]) & (np.abs(bx[None, :] - sw["lane"][:, None]) <= 1.0)).any(1)
+        if len(bt)
+        else np.zeros(len(t), bool)
+    )
+    return HandGeom(idx, t, x, y0, cut, gp, gn, travel, cross, angled, load[idx], gn > 1.4, bomb_after)
+
+
+def _swings(n: ColorNotes, idx: np.ndarray) -> dict:
+    """The swings of one hand's notes ``idx`` (time order): each note whose gap to the hand's previous note is
+    GROUP_GAP or more starts a swing, the closer ones join it. Per swing (arrays (S,)): its first note's ``index``;
+    the group's mean ``time``, place (``x`` m, ``y0`` m for a 1.8 m player) and ``lane``; the ``direction`` and
+    ``angle`` offset of its first arrow (a dot, 8, if it has none); the ``line`` through its notes (S, 2: their
+    places' principal axis, unit) and the ``span`` of the notes along it from their centre (m; 0 for a lone note).
+    Map order within a group does not matter: a stack's notes share one time."""
+    t = np.asarray(n.time, dtype=np.float64)[idx]
+    lane = np.asarray(n.pos_x, dtype=np.float64)[idx]
+    x = (lane - 1.5) * LANE_WIDTH
+    py = np.asarray(n.pos_y, dtype=np.float64)[idx]
+    lo = np.clip(np.floor(py), 0, 1).astype(int)
+    ys = np.asarray(LAYER_Y)
+    y0 = ys[lo] + (py - lo) * (ys[lo + 1] - ys[lo])
+    d = np.asarray(n.direction, dtype=np.int64)[idx]
+    ang = np.deg2rad(np.asarray(n.angle, dtype=np.float64)[idx])
+    starts = np.flatnonzero(np.diff(t, prepend=-np.inf) >= GROUP_GAP)
+    if len(starts) == len(t):  # no note joins another: the notes are the swings, as they are
+        z = np.zeros(len(t))
+        return {
+            "index": idx,
+            "time": t,
+            "x": x,
+            "y0": y0,
+            "lane": lane,
+            "direction": d,
+            "angle": ang,
+            "line": np.stack([z + 1.0, z], -1),
+            "span": z,
+        }
+    size = np.diff(np.r_[starts, len(t)])
+
+    def mean(v):
+        return np.add.reduceat(v, starts) / size
+
+    mx, my = mean(x), mean(y0)
+    cxx, cyy, cxy = mean(x * x) - mx * mx, mean(y0 * y0) - my * my, mean(x * y0) - mx * my
+    phi = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)  # the principal axis of the notes' places
+    along = x * np.repeat(np.cos(phi), size) + y0 * np.repeat(np.sin(phi), size)
+    # the first arrow of each swing (its first note when the swing is all dots)
+    order = np.where(d != 8, np.arange(len(t)), len(t))
+    first = np.minimum.reduceat(order, starts)
+    pick = np.where(first < len(t), first, starts)
+    return {
+        "index": idx[starts],
+        "time": mean(t),
+        "x": mx,
+        "y0": my,
+        "lane": mean(lane),
+        "direction": d[pick],
+        "angle": ang[pick],
+        "line": np.stack([np.cos(phi), np.sin(phi)], -1),
+        "span": 0.5 * (np.maximum.reduceat(along, starts) - np.minimum.reduceat(along, starts)),
+    }
+
+
+def _sweep(cut: np.ndarray, line: np.ndarray, spread: np.ndarray, dot: np.ndarray) -> np.ndarray:
+    """Each swing's cut direction (S, 2): where its notes ``spread`` along a ``line``, the sweep turns from the
+    arrow toward it (by at most SWEEP_TURN; an all-dot group's all the way), so one blade sweep passes them all.
+    The other swings keep ``cut`` as it is."""
+    if not spread.any():  # no group (every world map): nothing turns
+        return cut
+    v = np.where(((line * cut).sum(-1) < 0)[:, None], -line, line)
+    turn = np.arctan2(cut[:, 0] * v[:, 1] - cut[:, 1] * v[:, 0], (cut * v).sum(-1))  # from cut to the line
+    turn = np.clip(turn, -np.where(dot, np.pi, SWEEP_TURN), np.where(dot, np.pi, SWEEP_TURN))
+    return np.where(spread[:, None], _turn(cut, turn), cut)
+
+
+def _turn(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """xy directions ``v`` (S, 2) turned by ``ang`` (S,) rad, counter-clockwise."""
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], -1)
 
 
 def _soft_cap(x: np.ndarray, knee, cap) -> np.ndarray:
