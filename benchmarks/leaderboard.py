@@ -21,7 +21,8 @@ fresh processes, OLD's code and this tree's alternating, and says whether their 
 (``--speed-threads 1``: one torch thread, as a ``psp generate`` worker plays a leaderboard's panel). ``--elite`` plays
 the panel's strongest stratum there with the skill rule and with best-of-N (32, 64) selection. ``--ceiling`` plays
 world B's own motion model (its truth, no learned model) with its strongest and median players by latent skill on
-real Expert and ExpertPlus maps: the most any panel drawn from that world can show.
+real Expert and ExpertPlus maps: the most any panel drawn from that world can show (``--ceiling-population 4000
+--ceiling-tail 2``: a drawn population with the world's skill_tail).
 
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench                       # small, minutes
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench --real --speed --elite
@@ -417,6 +418,12 @@ def elite(out: Path, args) -> list[dict]:
 
 
 CEILING_STREAM = 41  # fresh-draw stream of the ceiling plays (the world's own streams: 16, 20, 31, 12, ...)
+# every real map of shared/data with Standard ExpertPlus and Expert (test-track-v4, a format test, left out)
+CEILING_MAPS = tuple(
+    (folder, diff)
+    for folder in ("king-for-a-day", "bang", "i-bet-youll-forget", "journey", "naughty-little-demon", "werewolf-howls")
+    for diff in ("ExpertPlus", "Expert")
+)
 CEILING_MAP_INDEX = 10**6  # a map index no world map has: the draws of a real map are keyed apart
 
 
@@ -431,7 +438,9 @@ def world_ceiling(out: Path, args) -> list[dict]:
     from psp.workspace import Workspace
 
     if args.ceiling_population:  # a population of this size drawn as the world draws its players
-        players = sample_players(args.ceiling_population, np.random.default_rng([0, CEILING_STREAM]))
+        players = sample_players(
+            args.ceiling_population, np.random.default_rng([0, CEILING_STREAM]), skill_tail=args.ceiling_tail
+        )
     else:
         players = WorldReader.open(Workspace.at(out / "world-b").world_paths()).players
     order = np.argsort(-players["skill"].to_numpy(float), kind="stable")
@@ -440,12 +449,7 @@ def world_ceiling(out: Path, args) -> list[dict]:
         "median": order[len(order) // 2 - args.ceiling_players // 2 :][: args.ceiling_players],
     }
     rows = []
-    for folder, diff in (
-        ("king-for-a-day", "ExpertPlus"),
-        ("king-for-a-day", "Expert"),
-        ("bang", "ExpertPlus"),
-        ("bang", "Expert"),
-    ):
+    for folder, diff in CEILING_MAPS:
         bm = load_beatmap(DATA / "maps" / folder, diff)
         for name, pis in groups.items():
             t0 = time.perf_counter()
@@ -467,6 +471,7 @@ def world_ceiling(out: Path, args) -> list[dict]:
                     "group": name,
                     "players": len(pis),
                     "population": int(len(players)),
+                    "skill_tail": args.ceiling_tail,
                     "skill": [float(x) for x in players["skill"].to_numpy(float)[pis]],
                     "mean": float(np.mean(scores)),
                     "max": float(np.max(scores)),
@@ -474,8 +479,9 @@ def world_ceiling(out: Path, args) -> list[dict]:
                 }
             )
             print(
-                f"world ceiling ({len(players)}): {rows[-1]['map']:<26} {name:<9} {len(pis)} players: "
-                f"mean {np.mean(scores):.3f}, best {np.max(scores):.3f} ({rows[-1]['seconds']:.0f} s)",
+                f"world ceiling ({len(players)}, tail {args.ceiling_tail:g}): {rows[-1]['map']:<32} {name:<9} "
+                f"{len(pis)} players: mean {np.mean(scores):.3f}, best {np.max(scores):.3f} "
+                f"({rows[-1]['seconds']:.0f} s)",
                 flush=True,
             )
     return rows
@@ -515,6 +521,12 @@ def main(argv=None) -> int:
         type=int,
         default=0,
         help="draw this many players as the world does (4000 = the tiny world) instead of world B's",
+    )
+    p.add_argument(
+        "--ceiling-tail",
+        type=float,
+        default=0.0,
+        help="with --ceiling-population: the drawn players' skill_tail (world config; 2 = players.ELITE_SKILL_TAIL)",
     )
     p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
     args = p.parse_args(argv)

@@ -248,7 +248,7 @@ def build_world(
     maps = build_maps(cfg, seed, paths.maps_dir, progress)
     write_csv_atomic(paths.maps_csv, maps)
     maps = read_table(paths.maps_csv)
-    players = sample_players(cfg.n_players, np.random.default_rng([seed, 2]))
+    players = sample_players(cfg.n_players, np.random.default_rng([seed, 2]), skill_tail=cfg.skill_tail)
     write_csv_atomic(paths.players_csv, players)
     players = read_table(paths.players_csv)
     plays = sample_plays(maps, players, cfg, np.random.default_rng([seed, 4]))

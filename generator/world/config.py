@@ -31,6 +31,9 @@ class WorldConfig:
     song_seconds: tuple[float, float] = (7.0, 10.0)
     maps_per_chunk: int = 48  # map difficulties per plays chunk (unit of resumption)
     rate: float = 60.0  # trajectory frame rate, Hz
+    # stretch of the general skill's upper tail (players.stretch_tail; players.ELITE_SKILL_TAIL reaches real
+    # leaderboards' top); 0 keeps today's draws and world files
+    skill_tail: float = 0.0
 
     def validate(self) -> WorldConfig:
         def bad(field: str, problem: str) -> WorldError:
@@ -50,12 +53,19 @@ class WorldConfig:
         s0, s1 = self.song_seconds
         if not (4.0 <= s0 <= s1 <= 600.0):
             raise bad("song_seconds", f"expected 4 <= min <= max <= 600 seconds, got {self.song_seconds!r}")
+        if not (isinstance(self.skill_tail, (int, float)) and math.isfinite(self.skill_tail) and self.skill_tail >= 0):
+            raise bad("skill_tail", f"expected a finite number >= 0, got {self.skill_tail!r}")
         if self.rate != 60.0:
             raise bad("rate", f"trajectories are 60 Hz, got {self.rate!r}")
         return self
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields as a dict; skill_tail only when set, so a default world's recorded config (build state,
+        manifest) stays what it was before the field existed."""
+        d = asdict(self)
+        if not d["skill_tail"]:
+            del d["skill_tail"]
+        return d
 
 
 SCALES = {

@@ -54,9 +54,59 @@ TRAITS = (
 )
 
 
-def sample_players(n: int, rng: np.random.Generator) -> pd.DataFrame:
-    """``n`` players with ids p00000…; columns TRAITS. Deterministic for the generator state."""
-    g = rng.standard_normal(n)  # general skill
+# The general skill (sd units) above which ``skill_tail`` stretches g: the top 2.3 % of a population (normal
+# quantile), many more than a leaderboard's top 10 among its thousands of players, so the strongest band grows
+# out of a graded upper stratum rather than a jump.
+TAIL_START = 2.0
+# The skill_tail that brings the strongest 5 of 4 000 players (the tiny world's population) to real leaderboards'
+# top on real ranked maps: the real top 10 of 40 ranked BeatLeader leaderboards (measured outside this repository)
+# average 0.96 on ExpertPlus and 0.97 on Expert, and the one real BeatLeader replay of king-for-a-day ExpertPlus
+# scores 0.984. Calibrated on all six real maps with both difficulties in the shared real data (bang,
+# i-bet-youll-forget, journey, king-for-a-day, naughty-little-demon, werewolf-howls; benchmarks/leaderboard.py
+# --ceiling --ceiling-tail): mean of the six 0.839 / 0.920 (ExpertPlus / Expert) at 0, 0.907 / 0.948 at 1,
+# 0.965 / 0.979 at 2, 0.978 / 0.985 at 3.
+ELITE_SKILL_TAIL = 2.0
+
+
+def stretch_tail(g: np.ndarray, skill_tail: float) -> np.ndarray:
+    """General skill with its upper tail stretched: g above TAIL_START moves out by ``skill_tail`` × its excess.
+
+    Why: a normal g with the trait maps below gives a population whose strongest scores fall short of real
+    leaderboards' top; a heavier upper tail reaches them and leaves every player at or below
+    TAIL_START exactly as drawn. ``skill_tail`` 0 returns ``g`` itself (today's draws, bit for bit)."""
+    if not skill_tail:
+        return g
+    return np.where(g > TAIL_START, g + skill_tail * (g - TAIL_START), g)
+
+
+# Swing amplitudes (deg) the tail's players move toward: economical ones, near the game's full-credit swing (pre-swing
+# 100°, post-swing 60°; TorchSaber measures a backswing ≈ 40° short, see backswing below). Several cases: on bang
+# Expert at skill_tail 4 the strongest drawn players with such amplitudes (145°/115°, 140°/124°) cut with pre and post
+# ≈ 0.99, two with wide ones (175°/166°, 217°/147°) run out of time on dense patterns and score 0.82 and 0.72, and
+# 0.98 and 0.99 with 145°/115° swapped in; over the six real maps skill_tail 2 without this reaches 0.925 / 0.925
+# (ExpertPlus / Expert), with it 0.965 / 0.979.
+ELITE_BACKSWING = 145.0
+ELITE_FOLLOWTHROUGH = 120.0
+
+
+def economise_swings(df: pd.DataFrame, excess: np.ndarray) -> None:
+    """Move the swing amplitudes of players whose general skill the tail raised (``excess`` > 0) toward the economical
+    ELITE_* amplitudes, by 1 − exp(−excess); in place. Why: the amplitudes are drawn apart from skill, and a raised g
+    alone leaves a strong player with a wide swing that dense maps punish; real top players swing just enough.
+    Players with ``excess`` 0 keep theirs exactly."""
+    w = -np.expm1(-excess)
+    for col, target in (("backswing", ELITE_BACKSWING), ("followthrough", ELITE_FOLLOWTHROUGH)):
+        v = df[col].to_numpy(float)
+        df[col] = np.where(excess > 0, v + w * (target - v), v)
+
+
+def sample_players(n: int, rng: np.random.Generator, skill_tail: float = 0.0) -> pd.DataFrame:
+    """``n`` players with ids p00000…; columns TRAITS. Deterministic for the generator state.
+
+    ``skill_tail`` > 0 stretches the upper tail of the general skill (:func:`stretch_tail`); it draws nothing, so
+    the generator's stream and every trait of the players below the tail stay as with 0."""
+    g0 = rng.standard_normal(n)
+    g = stretch_tail(g0, skill_tail)  # general skill
     z = rng.standard_normal((n, 10))  # independent factors
     # one style axis trades speed against precision (fast-but-imprecise ↔ precise-but-slow); both
     # also share the general skill. Pattern capacities load on the same axis: the world's player × map
@@ -110,6 +160,8 @@ def sample_players(n: int, rng: np.random.Generator) -> pd.DataFrame:
             "lean_x": rng.normal(0.0, 0.04, n),  # m, stands off-centre
         }
     )
+    if skill_tail:
+        economise_swings(df, g - g0)
     # one scalar skill for choosing maps: what a player's results look like on average
     df.insert(2, "skill", 0.5 * speed + 0.5 * precision + 0.25 * reaction - 1.2 * df["weakness"].to_numpy() + 0.3)
     return df

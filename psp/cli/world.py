@@ -11,6 +11,7 @@ import time
 from generator.errors import WorldError
 from generator.executor import Backend
 from generator.world import build_world, preset
+from generator.world.players import ELITE_SKILL_TAIL
 from psp import __version__
 from psp.workspace import Workspace
 
@@ -20,6 +21,8 @@ EPILOG = """examples:
   psp world --scale tiny --seed 0 --out WS            4.2 k map difficulties, 4 k players, 113 k plays
                                                      (≈ 6 min on 2 CPU cores)
   psp world --scale small --seed 1 --out WS --workers 8
+  psp world --scale tiny --seed 1 --out DONOR --skill-tail 2   a world whose strongest players reach real
+                                                     leaderboards' top (a donor for real leaderboards)
   psp world --scale paper --seed 0 --out WS --workers 16 --device cuda
   psp world --scale paper --seed 0 --out WS --backend ray --address HEAD:6379   on a Ray cluster
                                                      (docs/SCALE.md; needs pip install 'psp[ray]')
@@ -67,6 +70,14 @@ def register(subparsers) -> None:
         help="a running Ray cluster (host:port, ray://host:port or auto); without it --backend ray "
         "starts a local Ray instance with --workers CPUs",
     )
+    p.add_argument(
+        "--skill-tail",
+        type=float,
+        default=0.0,
+        help="stretch the general skill's upper tail (the top 2.3 %% of players); 0 (default) is the world as "
+        f"always, {ELITE_SKILL_TAIL:g} brings the strongest to real leaderboards' top on real ranked maps; "
+        "another value is another world",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -88,7 +99,7 @@ def run(args) -> int:
     versions = {"psp": __version__, "numpy": numpy.__version__, "torch": torch.__version__.split("+")[0]}
     t0 = time.time()
     manifest = build_world(
-        preset(args.scale),
+        preset(args.scale, skill_tail=args.skill_tail),
         args.seed,
         paths,
         workers=args.workers,
