@@ -19,7 +19,7 @@ DEFAULT_WORKERS = max(1, min(8, os.cpu_count() or 1))
 
 EPILOG = """examples:
   psp world --scale tiny --seed 0 --out WS            4.2 k map difficulties, 4 k players, 113 k plays
-                                                     (≈ 6 min on 2 CPU cores)
+                                                     (≈ 4–5 min on 2 CPU cores)
   psp world --scale small --seed 1 --out WS --workers 8
   psp world --scale tiny --seed 1 --out DONOR --skill-tail 2   a world whose strongest players reach real
                                                      leaderboards' top (a donor for real leaderboards)
