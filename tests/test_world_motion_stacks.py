@@ -1,6 +1,6 @@
 """The motion model cuts a hand's notes that come together (a stack, a slider) in one swing.
 
-A precise player (the strongest of a drawn population with its noise cut, as /tmp/elite's "ideal" set) plays a
+A precise player (the strongest of a drawn population with its noise cut and its capacities raised) plays a
 small map whose right hand has a stack (two down arrows at one time, one above the other) and a slider (an arrow
 and a dot 20 ms apart): one sweep must cut both notes of each, good cuts. Notes farther apart than GROUP_GAP are
 each their own swing, so a map without such notes moves exactly as with no grouping at all (GROUP_GAP = 0: the
@@ -12,11 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from generator.beatmap.types import Beatmap, Bombs, ColorNotes, TempoMap, Walls
+from generator.beatmap.types import Beatmap
 from generator.torchsaber import OUTCOME_GOOD, simulate_batch
 from generator.world import motion
 from generator.world.players import player_arrays, sample_players
 from generator.world.store import play_motion, sample_draws
+from tests.test_torchsaber_core import make_map as torchsaber_map
 
 # (time s, lane, layer, colour, direction): the right hand alternates down (1) and up (0) every 0.5 s, the left
 # hand plays a few notes of its own
@@ -29,38 +30,9 @@ TAIL = [(4.0, 2, 1, 1, 1), (4.5, 3, 1, 1, 0)]
 
 
 def make_map(notes) -> Beatmap:
-    """A beatmap of colour notes ``(time, lane, layer, colour, direction)`` in time order, no bombs or walls."""
-    n = np.array(sorted(notes), dtype=np.float64).reshape(-1, 5)
-    i64 = n.astype(np.int64)
-    empty = np.zeros(0)
-    return Beatmap(
-        notes=ColorNotes(
-            time=n[:, 0],
-            beat=n[:, 0] * 2,
-            x=i64[:, 1],
-            y=i64[:, 2],
-            color=i64[:, 3],
-            direction=i64[:, 4],
-            angle=np.zeros(len(n)),
-            kind=np.zeros(len(n), np.int64),
-            pos_x=n[:, 1].copy(),
-            pos_y=n[:, 2].copy(),
-        ),
-        bombs=Bombs(empty, empty, empty.astype(np.int64), empty.astype(np.int64)),
-        walls=Walls(empty, empty, empty, *(empty.astype(np.int64) for _ in range(4))),
-        tempo=TempoMap.constant(120.0),
-        bpm=120.0,
-        njs=16.0,
-        jump_offset=0.0,
-        half_jump_beats=2.0,
-        jump_duration=1.0,
-        jump_distance=16.0,
-        characteristic="Standard",
-        difficulty="Expert",
-        song_duration=6.0,
-        version="test",
-        source="test.dat",
-    )
+    """A beatmap of colour notes ``(time, lane, layer, colour, direction)``, no bombs or walls, at NJS 16 (a jump
+    of 1 s): the TorchSaber tests' builder, notes put in time order."""
+    return torchsaber_map(sorted(notes), njs=16.0, jd=16.0)
 
 
 def precise_players(c: int) -> dict:
