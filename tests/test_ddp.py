@@ -10,6 +10,7 @@ that the ranks' weights agree, and resumption must reproduce the uninterrupted r
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import signal
@@ -88,6 +89,42 @@ def copy_of(world: Path, dest: Path) -> Path:
     return dest
 
 
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (from /proc: the ranks torchrun started)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _running(pid: int) -> bool:
+    """True while ``pid`` has not exited (a zombie has closed its files, so its lock is free)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def kill_job(proc: subprocess.Popen) -> None:
+    """SIGKILL a torchrun job whole and wait until every process of it has exited.
+
+    torchrun starts each rank in a session of its own, so killing the launcher's group leaves the ranks running
+    (rank 0 keeps the workspace lock) for a while; the test stands for a crash that takes the whole job."""
+    ranks = _children(proc.pid)
+    for pid in [proc.pid, *ranks]:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.time() + 30
+    while any(_running(pid) for pid in ranks) and time.time() < deadline:
+        time.sleep(0.02)
+
+
 def test_two_ranks_learn_like_one_process_and_resume_exactly(world, tmp_path):
     one, two = copy_of(world, tmp_path / "one"), copy_of(world, tmp_path / "two")
     run(train_cmd(one, None, "--checkpoint-every", "0"))
@@ -111,8 +148,7 @@ def test_two_ranks_learn_like_one_process_and_resume_exactly(world, tmp_path):
     deadline = time.time() + 240
     while time.time() < deadline and not ck.exists() and proc.poll() is None:
         time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=30)
+    kill_job(proc)
     stopped_at = int(weights(killed)["step"])
     assert 0 < stopped_at < STEPS, f"the run was not stopped mid-way (checkpoint at step {stopped_at})"
     run(train_cmd(killed, 2, "--checkpoint-every", "0"))
