@@ -4,12 +4,12 @@ player and the population agents' panel, and keep the scores in the workspace by
 A new map is one Standard difficulty of a map folder (the player model plays the Standard characteristic; a
 map with only 360Degree/90Degree difficulties is refused by the loader). Its ``map_id`` is
 ``<folder slug>-<first 6 hex digits of the BeatSaver hash>-<difficulty>``, so two folders of the same name
-differ. Rollouts use the prediction variant of the workspace's K rows (5 exemplars, 32 candidates per chunk,
-and K.csv's prediction selection — skill-matched where it has such rows, else best: the recommender was fitted on
-those rows); a job's seed comes from the run's seed and its key (grid.job_seed), so a cached row equals a
-recomputed one. The cache, ``WS/synthetic/new-maps/<hash>-<Characteristic>-<Difficulty>.csv``, keys its rows by
-player, role (own or agent), checkpoint digest, seed, candidates and selection; rows of another checkpoint are
-never reused.
+differ. Rollouts use the prediction variant of the workspace's K rows (5 exemplars, 32 candidates per chunk, and
+K.csv's prediction selection — skill-matched where it has such rows, else best: the recommender was fitted on those
+rows; without K rows, skill-matched, psp generate's default); a job's seed comes from the run's seed and its key
+(grid.job_seed), so a cached row equals a recomputed one. The cache,
+``WS/synthetic/new-maps/<hash>-<Characteristic>-<Difficulty>.csv``, keys its rows by player, role (own or agent),
+checkpoint digest, seed, candidates and selection; rows of another checkpoint are never reused.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from generator.ingest.maps import FoundMap, extract_zip, find_map_inputs, read_m
 from generator.io import file_digest, write_csv_atomic
 from generator.rollout.grid import JobMaker, Variant, plan
 from generator.rollout.rollout import RolloutConfig, rollout_many
-from generator.rollout.selection import prediction_selection
+from generator.rollout.selection import DEFAULT_SELECTION, prediction_selection
 from psp.agents import AGENT, panel_players
 from psp.donor import ModelHome, model_home
 from psp.playermodel import load_generator
@@ -119,11 +119,14 @@ def _map_difficulties(found, difficulty: str | None) -> list[NewMap]:
 def workspace_selection(ws: Workspace, home: ModelHome | None = None) -> str:
     """The selection of the K source's prediction rows (its table, WS/synthetic/K.csv; psp.tables.select_synthetic's
     default): the one new maps are rolled out with, so they match the rows the recommender was fitted on (new maps
-    are the player model's rollouts: K's rows). Without K.csv, a donor's (``home``) K.csv says, else ``best``."""
+    are the player model's rollouts: K's rows). Without K.csv, a donor's (``home``) K.csv says, else psp generate's
+    default (``DEFAULT_SELECTION``: skill-matched); K rows made before the selection column are best-of-n."""
     path = K.csv(ws)
     if not path.exists() and home is not None and home.donor:
         return workspace_selection(home.ws)
-    if not path.exists() or "selection" not in pd.read_csv(path, nrows=0).columns:
+    if not path.exists():
+        return DEFAULT_SELECTION
+    if "selection" not in pd.read_csv(path, nrows=0).columns:
         return "best"
     return prediction_selection(pd.read_csv(path, usecols=["selection"], dtype=str)["selection"].dropna()) or "best"
 

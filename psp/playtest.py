@@ -5,9 +5,10 @@ bombs and walls hit, and where the map sits among the workspace's maps of its di
 The panel is :func:`psp.agents.agent_panel` of the workspace's paper split (A agents, one per skill stratum of
 the main players). Agents are grouped into ``N_BANDS`` skill bands of consecutive strata (quarters of the
 population by mean human score). Every agent's rollout (psp.coldstart: 5 exemplars, 32 candidates per chunk, the
-workspace's prediction selection — skill-matched where K.csv has such rows, else best —, recorded in
-``PlaytestData.selection``) is rescored by TorchSaber (``simulate_batch``) for its per-note outcomes. The report
-itself is drawn by ``reports.playtest``; this module returns plain tables.
+workspace's prediction selection — skill-matched where K.csv has such rows, else best, and skill-matched without
+K rows — or the caller's ``selection``, recorded in ``PlaytestData.selection``) is rescored by TorchSaber
+(``simulate_batch``) for its per-note outcomes. The report itself is drawn by ``reports.playtest``; this module
+returns plain tables.
 
 A workspace without motion (a leaderboard) plays a donor's panel (psp.donor: ``generator``, or the link psp
 generate --generator recorded): the donor's model, strata and exemplars; the map's percentile is still taken
@@ -264,10 +265,12 @@ def playtest(
     n_traj: int | None = None,
     generator=None,
     observed=None,
+    selection: str | None = None,
 ) -> PlaytestData:
     """Play ``n_agents`` agents on one difficulty (default the hardest Standard one) of the map at ``map_dir``,
     with ws's player model or a donor's (``generator``, else the manifest's link: psp.donor); ``observed``: a
-    per-note outcome CSV scored against the panel's failures (:func:`match_observed`)."""
+    per-note outcome CSV scored against the panel's failures (:func:`match_observed`); ``selection``: which
+    candidate each chunk keeps (generator.rollout.selection; default the workspace's, :func:`workspace_selection`)."""
     import time
 
     t0 = time.perf_counter()
@@ -284,7 +287,7 @@ def playtest(
         obs = observed_rows(obs, [m.map_id, stem, f"{stem}-{m.difficulty}"], m.difficulty, observed)
     panel = agent_panel(grid_split(home.ws), n_agents, seed)
     todo = panel.assign(map_id=m.map_id, role=AGENT)[["player_id", "map_id", "role"]]
-    n_traj, selection = n_traj or N_TRAJ, workspace_selection(ws, home)
+    n_traj, selection = n_traj or N_TRAJ, selection or workspace_selection(ws, home)
     rollouts, heights = roll_out(ws, [m], todo, seed, progress, n_traj, selection, home=home)
     panel = band_labels(panel).assign(height=lambda f: f["player_id"].map(heights))
     scores, notes = _outcomes(m, rollouts, panel)

@@ -210,6 +210,9 @@ def test_playtest_peak_lies_in_the_dense_section_and_the_report_is_written(fitte
     assert html.count("<img") >= 3 and "Where players fail" in html
     assert data.n_traj == 4 and f"{selection_words(data.selection, 4)} a chunk" in html
     assert paths["pdf"].read_bytes()[:5] == b"%PDF-"
+    best = playtest(Workspace.at(fitted), tmp_path / "dense", n_agents=4, n_traj=4, selection="best")
+    assert data.selection == "skill" and best.selection == "best"  # K.csv's prediction rows are skill-matched
+    assert best.panel["score"].mean() >= data.panel["score"].mean() - 0.02  # the best of 4 in every chunk
 
 
 @pytest.mark.parametrize("case", ["unparsable", "rotating", "difficulty", "player"])

@@ -215,3 +215,25 @@ def test_playtest_report_loads_in_headless_chromium(tmp_path):
     assert page.console_errors == [] and len(page.images) == 3
     assert all(img["complete"] and img["naturalWidth"] > 0 for img in page.images), page.images
     assert "Harder than 70%" in paths["html"].read_text() and paths["pdf"].read_bytes()[:5] == b"%PDF-"
+
+
+def test_panel_selection_follows_k_rows_and_is_skill_matched_without_them(tmp_path):
+    """Without K rows a panel keeps skill-matched candidates (psp generate's default): best-of-n would play every
+    band near the ceiling. A donor's K rows speak for a workspace without its own; rows from before the
+    selection column are best-of-n."""
+    from psp.coldstart import workspace_selection
+    from psp.donor import ModelHome
+    from psp.sources.k import SOURCE as K
+    from psp.workspace import Workspace
+
+    ws, donor = Workspace.at(tmp_path / "ws"), Workspace.at(tmp_path / "donor")
+    assert workspace_selection(ws) == "skill"
+    K.csv(donor).parent.mkdir(parents=True)
+    row = {"player_id": "p1", "map_id": "m1", "score": 0.5, "source": "K", "n_ref": 5, "n_traj": 32}
+    pd.DataFrame([{**row, "selection": "best"}]).to_csv(K.csv(donor), index=False)
+    assert workspace_selection(ws, ModelHome(donor, donor=True)) == "best"
+    assert workspace_selection(ws, ModelHome(ws)) == "skill"
+    pd.DataFrame([{**row, "selection": "best"}, {**row, "selection": "skill"}]).to_csv(K.csv(donor), index=False)
+    assert workspace_selection(donor) == "skill"
+    pd.DataFrame([row]).to_csv(K.csv(donor), index=False)
+    assert workspace_selection(donor) == "best"

@@ -13,6 +13,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 SELECTIONS = ("best", "argmax", "skill")
+# What psp generate keeps by default, and what a panel plays with where no K rows name a selection: a panel's
+# purpose is to span the population's skill, and best-of-n plays every agent near the ceiling.
+DEFAULT_SELECTION = "skill"
 # The selection whose rows are a source's predictions, in order of preference: the first one present.
 PREDICTION_SELECTIONS = ("skill", "best")
 

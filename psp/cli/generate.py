@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from generator.errors import TableError
+from generator.rollout.selection import DEFAULT_SELECTION
 from psp.generate import GenerateRequest, generate
 from psp.sources.registry import generated
 from psp.workspace import Workspace
@@ -165,7 +166,7 @@ def _rollout_flags(p) -> None:
     p.add_argument("--n-traj", default="32", help="candidates per chunk, comma-separated (default 32)")
     p.add_argument(
         "--selection",
-        default="skill",
+        default=DEFAULT_SELECTION,
         help="which candidate each chunk keeps, comma-separated: skill = the one at the player's skill "
         "quantile among the candidates ordered by TorchSaber reward (the quantile: the exemplar "
         "plays' mean percentile on their maps; default, the FM's rows), best = the highest "

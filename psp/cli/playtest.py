@@ -21,14 +21,15 @@ EPILOG = """examples:
                  a leaderboard workspace (its donor's model: psp generate --generator), scored against real
                  per-note outcomes (map_id,player_id,t,good): observed_auroc in the JSON
   psp playtest --workspace WS --map my-map/ --generator WORLD   another workspace's model and panel
+  psp playtest --workspace WS --map my-map/ --selection best     every agent keeps its best candidate (the paper)
 
-The agents are the workspace's population panel (psp.agents: one main player per skill stratum, drawn for
---seed), played by the workspace's player model (5 exemplars, 32 candidates per chunk, each chunk keeping the
-candidate K.csv's prediction rows keep: skill-matched where it has such rows, else the best; the output names
-it) and scored by TorchSaber. The report (WS/report/playtest-<map>.html and .pdf unless --out) shows the score
-distribution per skill band (quarters of the population by mean score), failures (misses and bad cuts) per
-second per band over the note density, failures per grid cell and cut direction, bombs and walls hit, and where
-the map sits among the workspace's maps of its difficulty.
+The agents are the workspace's population panel (psp.agents: one main player per skill stratum, drawn for --seed),
+played by the workspace's player model (5 exemplars, 32 candidates per chunk, each chunk keeping the candidate
+K.csv's prediction rows keep: skill-matched where it has such rows, else the best; skill-matched without K rows;
+--selection chooses; the output names it) and scored by TorchSaber. The report (WS/report/playtest-<map>.html and
+.pdf unless --out) shows the score distribution per skill band (quarters of the population by mean score), failures
+(misses and bad cuts) per second per band over the note density, failures per grid cell and cut direction, bombs
+and walls hit, and where the map sits among the workspace's maps of its difficulty.
 
 --observed FILE.csv: per-note outcomes (map_id,player_id,t,good; t the note's song time in seconds, good 1 for a
 good cut, 0 for a miss or bad cut; the rows of this map: map_id = the folder's name, or the file's only map) are
@@ -58,6 +59,14 @@ def register(subparsers) -> None:
         default=None,
         metavar="N",
         help="candidates per chunk (default 32; the model's decode, most of the time, scales with it)",
+    )
+    p.add_argument(
+        "--selection",
+        choices=("skill", "best"),
+        default=None,
+        help="which candidate each chunk keeps: skill = at the agent's skill quantile (the bands keep their "
+        "spread), best = the highest TorchSaber reward (the paper's rule; every agent near the ceiling); "
+        "default: the selection of the workspace's K rows, skill without them",
     )
     p.add_argument("--out", type=Path, default=None, help="output file or folder (default WS/report/)")
     p.add_argument("--format", default="html,pdf", help="comma list of html,pdf (default both)")
@@ -115,6 +124,7 @@ def run(args) -> int:
         generator=args.generator,
         observed=args.observed,
         n_traj=args.n_traj,
+        selection=args.selection,
     )
     for b in bars:
         b.close()
