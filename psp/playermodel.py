@@ -48,6 +48,7 @@ class TrainRequest:
     checkpoint_seconds: float | None = None
     batch: int | None = None
     distributed: bool = False  # one rank of a torchrun data-parallel run (generator/model/distributed.py)
+    skill_weight: float | None = None  # the style tokens' skill target (ModelConfig.skill_weight); None: the preset's
 
 
 def workspace_split(ws: Workspace):
@@ -120,9 +121,8 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     """Train (or continue) the player model of ``ws`` and validate it; returns the run's summary."""
     import torch
 
-    overrides = {
-        k: v for k, v in (("checkpoint_seconds", req.checkpoint_seconds), ("batch", req.batch)) if v is not None
-    }
+    asked = (("checkpoint_seconds", req.checkpoint_seconds), ("batch", req.batch), ("skill_weight", req.skill_weight))
+    overrides = {k: v for k, v in asked if v is not None}
     mcfg, tcfg = preset(req.preset, **overrides)
     if req.device.startswith("cuda") and not torch.cuda.is_available():
         raise ModelError("--device cuda, but no CUDA device is available", field="--device")

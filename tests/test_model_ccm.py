@@ -166,7 +166,7 @@ def _check_all(m: PlayerModel, b: Batch):
     out, losses = m(b, _gen(0))
     assert out["recon"].shape == (B, T, FEATURE_DIM)
     assert out["enc_logits"].shape == out["game_logits"].shape == (B, C, D)
-    assert set(losses) == {"mse", "jsd", "loss", "style", "objective"}
+    assert set(losses) == {"mse", "jsd", "loss", "style", "skill", "objective"}
     losses["loss"].backward()
     sample = m.sample(b, 3, _gen(0))
     assert sample.shape == (B, 3, T, FEATURE_DIM)
@@ -465,3 +465,28 @@ def test_padding_groups_partition_rows_and_drop_only_common_padding():
         assert not present[r][:, dropped].any()  # only columns absent in every row of the group
         assert cols[:2].tolist() == [0, 1]  # the read-out and unmasked tokens stay
     assert padding_groups(segs, slice(0, None), 3)[0][1] is None  # kept positions over a masked segment: no trim
+
+
+def test_skill_head_trains_the_style_encoder_only_when_asked():
+    """skill_weight 0: no head, the same weights and loss as before the field; > 0: the head's MSE on the
+    exemplars' tokens enters the objective with its weight and reaches the style encoder."""
+    off = build()
+    assert off.skill_head is None and not any(k.startswith("skill_head") for k in off.state_dict())
+    b = make_batch(MICRO, [2, 0, 3])
+    b = replace(b, ex_skill=torch.tensor([0.9, 0.9, 0.1, 0.1, 0.1]))
+    _, losses_off = off(b, generator=_gen(1))
+    assert float(losses_off["skill"]) == 0.0
+    on = build(replace(MICRO, skill_weight=2.0))
+    assert on.skill_head is not None
+    for k, v in off.state_dict().items():  # the head is initialised last: every other weight is as before
+        assert torch.equal(v, on.state_dict()[k]), k
+    _, losses = on(b, generator=_gen(1))
+    tokens = on.style(b.ex_history, b.ex_chunk, b.ex_game)
+    want = torch.mean((on.skill_head(tokens).squeeze(-1) - (b.ex_skill - 0.5)) ** 2)
+    assert float(losses["skill"]) == pytest.approx(float(want), rel=1e-6)
+    assert float(losses["objective"] - losses_off["objective"]) == pytest.approx(2.0 * float(want), rel=1e-4)
+    on.zero_grad()
+    on.skill_loss(tokens, b.ex_skill).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in on.style_encoder.parameters())
+    assert all(p.grad is None for p in on.decoder.parameters())
+    assert {id(p) for p in on.skill_head.parameters()} <= {id(p) for p in on.networks()["style"]}

@@ -288,3 +288,24 @@ def test_batch_shapes_and_history_clamp(cache):
     first = cache.keyframes[cache.kf_off[p]].astype(np.float32)
     np.testing.assert_array_equal(hist[0], np.stack([first, first]))  # before the song: the first pose held
     np.testing.assert_array_equal(chunk[0, 0], first)
+
+
+def test_player_skill_is_the_mean_within_map_percentile_of_the_pool(cache):
+    """The skill head's target, by a plain loop: each pool play's score ranked among the pool's plays of its map
+    (ties counted half), averaged per player; 0.5 for players with no pool play. Sent only when asked for."""
+    from dataclasses import replace
+
+    cfg = preset("micro")[0]
+    s = ItemSampler(cache, cfg, "train", "train")
+    want = {}
+    for p in s.refs:
+        others = cache.score[s.refs[cache.map[s.refs] == cache.map[p]]]
+        below, ties = np.sum(others < cache.score[p]), np.sum(others == cache.score[p])
+        want.setdefault(int(cache.player[p]), []).append((below + 0.5 * ties) / len(others))
+    skill = s.player_skill
+    assert skill.shape == (len(cache.player_ids),) and skill.dtype == np.float32
+    for player in range(len(cache.player_ids)):
+        assert skill[player] == pytest.approx(np.mean(want[player]) if player in want else 0.5, abs=1e-6)
+    assert s.sample(np.random.default_rng(5), 8).ex_skill is None
+    batch = ItemSampler(cache, replace(cfg, skill_weight=1.0), "train", "train").sample(np.random.default_rng(5), 8)
+    np.testing.assert_array_equal(batch.ex_skill.numpy(), skill[batch.ex_player.numpy()])

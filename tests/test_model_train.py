@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -219,3 +220,24 @@ def test_openmp_threads_wait_passively_unless_told(given, expected):
         [sys.executable, "-c", code], env={**env, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == expected
+
+
+def test_skill_weight_is_recorded_resumes_only_as_trained_and_old_checkpoints_still_load(trained, tmp_path, capsys):
+    """--skill-weight is a model parameter: stored in the checkpoint and config.json, its loss in the curve; a run
+    cannot continue with another value; a checkpoint from before the field (no key) is a weight-0 model."""
+    ws = _copy_trained(trained, tmp_path / "ws")
+    path = ws / "generator" / "checkpoint.pt"
+    ck = load_checkpoint(path)
+    del ck["model_config"]["skill_weight"]  # as written before the field existed
+    save_checkpoint(path, {k: v for k, v in ck.items() if k not in ("format", "format_version")})
+    assert main(["train-generator", "--workspace", str(ws), "--steps", "40", *MICRO]) == 0  # finished: continues
+    assert main(["train-generator", "--workspace", str(ws), "--steps", "45", "--skill-weight", "5", *MICRO]) == 1
+    assert "skill_weight" in _err(capsys)
+    other = tmp_path / "skill"
+    shutil.copytree(trained, other, ignore=shutil.ignore_patterns("checkpoint.pt"))
+    assert main(["train-generator", "--workspace", str(other), "--steps", "20", "--skill-weight", "5", *MICRO]) == 0
+    cfg = json.loads((other / "generator" / "config.json").read_text())
+    assert cfg["model"]["skill_weight"] == 5.0
+    assert "skill_head.weight" in load_checkpoint(other / "generator" / "checkpoint.pt")["model"]
+    rows = (other / "generator" / "curve.csv").read_text().splitlines()
+    assert rows[0].split(",")[-2] == "skill" and float(rows[-1].split(",")[-2]) > 0

@@ -57,6 +57,7 @@ class Batch:
     n_ref: torch.Tensor  # (B,) int64 exemplars per item
     target: torch.Tensor | None = None  # (B, T, 27) the true chunk (None when sampling)
     ex_player: torch.Tensor | None = None  # (E,) int64 player of each exemplar (training: the style contrast)
+    ex_skill: torch.Tensor | None = None  # (E,) float32 skill of each exemplar's player (training: the skill target)
 
     @property
     def size(self) -> int:

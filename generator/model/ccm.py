@@ -454,6 +454,12 @@ class PlayerModel(nn.Module):
         self.style_encoder = StyleEncoder(cfg)
         self.game_encoder = GameEncoder(cfg)
         self._init_weights()
+        # the style tokens' skill target (cfg.skill_weight; training only), made after the networks' draws so they
+        # are the same with it or without; absent when off, so checkpoints of models without it keep their keys
+        self.skill_head = nn.Linear(cfg.d_game, 1) if cfg.skill_weight > 0 else None
+        if self.skill_head is not None:
+            nn.init.normal_(self.skill_head.weight, std=0.02)
+            nn.init.zeros_(self.skill_head.bias)
 
     def _init_weights(self) -> None:
         """Normal(0, 0.02) for every weight matrix and embedding, zero biases, unit LayerNorms; the decoder's
@@ -543,14 +549,25 @@ class PlayerModel(nn.Module):
         )
         contrast = style_contrast(tokens, batch.ex_player, self.cfg.style_temperature)
         objective = objective + self.cfg.style_weight * contrast
+        skill = self.skill_loss(tokens, batch.ex_skill)
+        objective = objective + self.cfg.skill_weight * skill
         out = {"recon": self.denormalise(pred), "enc_logits": enc, "game_logits": game}
         return out, {
             "mse": mse,
             "jsd": jsd,
             "loss": mse + self.cfg.jsd_weight * jsd,
             "style": contrast,
+            "skill": skill,
             "objective": objective,
         }
+
+    def skill_loss(self, tokens: Tensor, skill: Tensor | None) -> Tensor:
+        """Mean squared error of the skill head on the exemplars' style tokens (E, d_game) against their players'
+        skill (E,) in [0, 1], centred at 0.5; 0 without a head, a target or exemplars. It makes the tokens carry
+        skill linearly, from the exemplars' motion alone (the head reads nothing else)."""
+        if self.skill_head is None or skill is None or not len(tokens):
+            return tokens.new_zeros(())
+        return F.mse_loss(self.skill_head(tokens).squeeze(-1), skill.to(tokens.dtype) - 0.5)
 
     @torch.no_grad()
     def sample(self, batch: Batch, n: int, generator: torch.Generator | None = None, argmax: bool = False) -> Tensor:
@@ -573,8 +590,9 @@ class PlayerModel(nn.Module):
 
     def networks(self) -> dict[str, list[nn.Parameter]]:
         """Parameters per network for per-network gradient clipping: disjoint, covering all of them."""
+        head = list(self.skill_head.parameters()) if self.skill_head is not None else []
         return {
             "vae": [*self.encoder.parameters(), *self.decoder.parameters()],
             "game": list(self.game_encoder.parameters()),
-            "style": list(self.style_encoder.parameters()),
+            "style": [*self.style_encoder.parameters(), *head],
         }

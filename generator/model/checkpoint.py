@@ -72,8 +72,10 @@ def check_compatible(
             field="preset",
             hint=f"use --preset {ck['model_config'].get('preset')} or train into another workspace",
         )
-    if model_cfg is not None and ck["model_config"] != model_cfg.to_dict():
-        diff = sorted(k for k, v in model_cfg.to_dict().items() if ck["model_config"].get(k) != v)
+    # a checkpoint from before a field was added holds the field's default
+    stored = {**ModelConfig().to_dict(), **ck["model_config"]}
+    if model_cfg is not None and stored != model_cfg.to_dict():
+        diff = sorted(k for k, v in model_cfg.to_dict().items() if stored.get(k) != v)
         raise ModelError(f"checkpoint's model config differs in {', '.join(diff)}", file=path, field="model_config")
     if identity is not None:
         for key in sorted(set(identity) | set(ck.get("identity", {}))):

@@ -72,6 +72,9 @@ class ModelConfig:
     tau: float = 1.0  # Gumbel-softmax temperature (released code: fixed 1)
     style_weight: float = 0.5  # weight of the style contrast (same-player exemplars together; 0 = off)
     style_temperature: float = 0.1  # its softmax temperature over cosine similarities
+    # weight of the style tokens' skill target: a linear head on each exemplar's token regresses its player's skill
+    # (the mean within-map percentile of the player's train plays' scores, centred); 0 = off, and no head
+    skill_weight: float = 0.0
     clip_norm: float = 5.0  # normalised features are clipped to ±clip_norm (released code)
 
     @property
@@ -99,6 +102,8 @@ class ModelConfig:
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ModelError(f"expected a positive integer, got {v!r}", field=f)
+        if not self.skill_weight >= 0:
+            raise ModelError(f"expected skill_weight >= 0, got {self.skill_weight}", field="skill_weight")
         if self.max_ref < 0:
             raise ModelError(f"expected max_ref >= 0, got {self.max_ref}", field="max_ref")
         for f in ("d_model", "d_game"):

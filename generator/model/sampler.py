@@ -11,8 +11,10 @@ uniformly from 0 … max_ref per item so one model serves every exemplar count.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+import pandas as pd
 import torch
 
 from .batch import Batch, GameState
@@ -63,6 +65,20 @@ class ItemSampler:
         order = np.argsort(cache.player[refs], kind="stable")
         self.refs = refs[order]
         self.ref_off = np.searchsorted(cache.player[self.refs], np.arange(len(cache.player_ids) + 1))
+
+    @cached_property
+    def player_skill(self) -> np.ndarray:
+        """Each player's skill (n_players,) float32: the mean percentile (ties counted half) of their exemplar-pool
+        plays' scores among the pool's plays of the same map — the rank grid.JobMaker.skill reads for a rollout;
+        0.5 for a player with no pool play. The target of the style tokens' skill head (``skill_weight``)."""
+        c = self.cache
+        plays = pd.DataFrame({"map": c.map[self.refs], "player": c.player[self.refs], "score": c.score[self.refs]})
+        size = plays.groupby("map")["score"].transform("size")
+        plays["pct"] = (plays.groupby("map")["score"].rank(method="average") - 0.5) / size
+        skill = np.full(len(c.player_ids), 0.5, np.float32)
+        mean = plays.groupby("player")["pct"].mean()
+        skill[mean.index.to_numpy()] = mean.to_numpy(np.float32)
+        return skill
 
     # --- choosing items -------------------------------------------------------------------------------
     def draw_items(self, rng: np.random.Generator, n: int) -> Items:
@@ -141,6 +157,9 @@ class ItemSampler:
             n_ref=torch.from_numpy(n_ref.astype(np.int64)),
             target=torch.from_numpy(target),
             ex_player=torch.from_numpy(self.cache.player[exemplars.play].astype(np.int64)),
+            ex_skill=torch.from_numpy(self.player_skill[self.cache.player[exemplars.play]])
+            if self.cfg.skill_weight > 0
+            else None,
         )
 
     def sample(self, rng: np.random.Generator, n: int) -> Batch:

@@ -37,7 +37,8 @@ from .config import ModelConfig, TrainConfig
 from .distributed import Dist
 from .sampler import ItemSampler
 
-CURVE_FIELDS = ("step", "samples", "seconds", "lr", "loss", "mse", "jsd", "style", "samples_per_s")
+LOSS_KEYS = ("loss", "mse", "jsd", "style", "skill")  # logged per step and in the curve's windows
+CURVE_FIELDS = ("step", "samples", "seconds", "lr", *LOSS_KEYS, "samples_per_s")
 CALIBRATION_STEPS = 20
 
 
@@ -124,8 +125,7 @@ class Trainer:
         self._update_ema(n)
         self.step += 1
         self.samples += n
-        keys = ("loss", "mse", "jsd", "style")
-        return {"lr": lr, **dict(zip(keys, self.dist.mean([float(losses[k].detach()) for k in keys])))}
+        return {"lr": lr, **dict(zip(LOSS_KEYS, self.dist.mean([float(losses[k].detach()) for k in LOSS_KEYS])))}
 
     @torch.no_grad()
     def _update_ema(self, n: int) -> None:
@@ -167,7 +167,7 @@ def write_curve(path: Path, curve: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=CURVE_FIELDS, lineterminator="\n")
     w.writeheader()
     for row in curve:
-        w.writerow({k: row[k] for k in CURVE_FIELDS})
+        w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})  # a run resumed from before a field: blank
     write_bytes_atomic(path, buf.getvalue().encode())
 
 
@@ -271,7 +271,7 @@ def _log_window(tr: Trainer, window: list[dict], t_win: float, bar) -> float:
     returns the time the next window starts."""
     now = time.perf_counter()
     rate = len(window) * tr.tcfg.batch / max(now - t_win, 1e-9)
-    mean = {k: float(np.mean([w[k] for w in window])) for k in ("loss", "mse", "jsd", "style")}
+    mean = {k: float(np.mean([w[k] for w in window])) for k in LOSS_KEYS}
     tr.curve.append(
         {
             "step": tr.step,

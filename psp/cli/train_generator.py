@@ -28,7 +28,7 @@ WS/generator/checkpoint.pt (same preset and seed); --restart starts over.
 outputs (WS/generator/):
   checkpoint.pt     model, EMA weights, optimiser, curve (torch.save of plain dicts; loads with weights_only=True)
   config.json       model and training configs, seed, what it was trained on
-  curve.csv         step,samples,seconds,lr,loss,mse,jsd,style,samples_per_s
+  curve.csv         step,samples,seconds,lr,loss,mse,jsd,style,skill,samples_per_s
   validation.json   reconstruction, sampled chunks vs baselines for N_ref 0/1/5 and shuffled exemplars,
                     paired Wilcoxon tests, style-token probe R² per latent trait
   cache.npz         keyframes of every play it reads (derived; deleted safely, rebuilt when stale)
@@ -71,6 +71,14 @@ def register(subparsers) -> None:
         dest="checkpoint_seconds",
         help="seconds between checkpoints (default: the preset's, 60 for cpu)",
     )
+    p.add_argument(
+        "--skill-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="weight of a skill target on the style tokens: a linear head regresses each exemplar's player's mean "
+        "within-map score percentile from the exemplar's token (training only; default 0: off)",
+    )
     p.add_argument("--restart", action="store_true", help="discard an existing checkpoint and train from scratch")
     p.add_argument(
         "--distributed",
@@ -96,6 +104,7 @@ def run(args) -> int:
         checkpoint_seconds=args.checkpoint_seconds,
         batch=args.batch,
         distributed=args.distributed,
+        skill_weight=args.skill_weight,
     )
     res = train_player_model(Workspace.at(args.workspace), req, progress=not args.quiet)
     if res["validation"].get("skipped", "").startswith("rank "):
