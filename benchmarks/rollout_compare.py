@@ -39,13 +39,17 @@ def worker(args) -> None:
 
     from generator.rollout.grid import Variant, plan
     from generator.rollout.rollout import rollout_many
-    from psp.generate import grid_split, job_maker, load_player_model
+    from psp import generate
+    from psp.generate import grid_split, job_maker
     from psp.workspace import Workspace
 
     torch.set_num_threads(args.threads)
     ws = Workspace.at(args.workspace)
     split = grid_split(ws)
-    model, _, cache, reader = load_player_model(ws, split, device="cpu")
+    if hasattr(generate, "load_player_model"):
+        model, _, cache, reader = generate.load_player_model(ws, split, device="cpu")
+    else:  # the loader of the code the speed issue was measured on (085f041)
+        model, _, cache, reader = generate._load_model(ws, split, generate.GenerateRequest(device="cpu"))
     maker = job_maker(cache, model, reader)
     variant = Variant(5, args.n_traj)
     pairs = pd.concat([split.test, split.train, split.main])[["player_id", "map_id"]].drop_duplicates()

@@ -20,6 +20,12 @@ within the old code's distance between seeds (the noise of a run).
 
     .venv/bin/python benchmarks/train_step.py --baseline /tmp/base --workspace WS --curve 200 --threads 1
 
+``--ranks N`` times this tree as a data-parallel run on the CPU instead (``torch.distributed.run``, N processes of
+one thread each, the same global batch) against the baseline in one process with ``--threads`` threads: how the
+cores are best spent. Its weights differ from the baseline's by design (each rank draws its own players' items).
+
+    .venv/bin/python benchmarks/train_step.py --baseline /tmp/base --workspace WS --ranks 2 --threads 2
+
 Without ``--workspace`` it builds the mini world of ``benchmarks/generator.py`` once (cached in a temporary
 folder). ``--threads`` sets torch's intra-op threads of both paths (default: torch's own choice).
 """
@@ -55,11 +61,16 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
     from generator.model.config import preset
     from generator.model.train import Trainer
 
+    dist = None
+    if "RANK" in os.environ:  # one rank of a --ranks run
+        from generator.model.distributed import init_distributed
+
+        dist = init_distributed("cpu")
     if threads:
         torch.set_num_threads(threads)
     cache = load_cache(cache_path)
     mcfg, tcfg = preset(name)
-    tr = Trainer(cache, mcfg, tcfg, seed=seed)
+    tr = Trainer(cache, mcfg, tcfg, seed=seed, **({"dist": dist} if dist else {}))
     tr.total_steps = warmup + steps
     losses = [tr.train_step() for _ in range(warmup)]
     times = []
@@ -83,6 +94,7 @@ def worker(cache_path: str, name: str, steps: int, warmup: int, threads: int | N
                 "steps": steps,
                 "batch": tcfg.batch,
                 "threads": torch.get_num_threads(),
+                "rank": dist.rank if dist else 0,
                 "digest": h.hexdigest()[:16],
                 "code": str(Path(sys.modules["generator"].__file__).parent),
                 "losses": {k: [row[k] for row in losses] for k in CURVE_KEYS},
@@ -104,25 +116,21 @@ def _build_cache(path: Path) -> None:
     save_cache(mod._cache(None), path)
 
 
-def run_one(code_root: Path, cache: Path, args, seed: int = 0) -> dict:
-    """One worker subprocess on the code under ``code_root``; its JSON line."""
+def run_one(code_root: Path, cache: Path, args, seed: int = 0, ranks: int = 1) -> dict:
+    """One worker subprocess on the code under ``code_root`` (``ranks`` > 1: a data-parallel run of that many
+    one-thread processes); its JSON line, with CPU seconds summed over the ranks."""
     env = dict(os.environ, PYTHONPATH=str(code_root))
-    cmd = [
-        sys.executable,
-        __file__,
-        "--worker",
-        str(cache),
-        "--preset",
-        args.preset,
-        "--steps",
-        str(args.steps),
-        "--warmup",
-        str(args.warmup),
-        "--seed",
-        str(seed),
-    ] + (["--threads", str(args.threads)] if args.threads else [])
+    launch = [sys.executable]
+    if ranks > 1:
+        launch += ["-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(ranks)]
+    cmd = launch + [__file__, "--worker", str(cache), "--preset", args.preset, "--steps", str(args.steps)]
+    cmd += ["--warmup", str(args.warmup), "--seed", str(seed)]
+    threads = 1 if ranks > 1 else args.threads
+    cmd += ["--threads", str(threads)] if threads else []
     out = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    rows = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    first = next(r for r in rows if r["rank"] == 0)
+    return {**first, "cpu_seconds": sum(r["cpu_seconds"] for r in rows), "ranks": len(rows)}
 
 
 def main() -> None:
@@ -134,6 +142,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--ranks", type=int, default=1, help="time this tree as N one-thread data-parallel processes")
     ap.add_argument("--curve", type=int, default=None, metavar="N", help="compare 20-step loss windows over N steps")
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
@@ -184,11 +193,11 @@ def compare_speed(paths: dict, cache: Path, args) -> None:
     for rep in range(args.reps):
         res = {}
         for label in ("baseline", "this tree") if rep % 2 == 0 else ("this tree", "baseline"):
-            r = res[label] = run_one(paths[label], cache, args)
+            r = res[label] = run_one(paths[label], cache, args, ranks=args.ranks if label == "this tree" else 1)
             print(
-                f"rep {rep}  {label:<9}  {r['steps'] / r['seconds']:6.3f} steps/s  "
+                f"rep {rep}  {label:<9}  ranks {r['ranks']}  {r['steps'] / r['seconds']:6.3f} steps/s  "
                 f"{r['steps'] * r['batch'] / r['seconds']:7.1f} samples/s  median {1e3 * r['median_step']:7.1f} ms  "
-                f"cpu {1e3 * r['cpu_seconds'] / r['steps']:7.1f} ms/step  threads {r['threads']}  "
+                f"cpu {1e3 * r['cpu_seconds'] / r['steps']:7.1f} ms/step (all ranks)  threads {r['threads']}  "
                 f"digest {r['digest']}  ({r['code']})",
                 flush=True,
             )

@@ -11,6 +11,7 @@ another split or world.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 
@@ -160,9 +161,7 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     t_train = time.perf_counter() - t0
     shutdown(dist)
     t0 = time.perf_counter()
-    val = _validation(trainer, cache, split, mcfg, tcfg, req.seed, reader, device, dist)
-    t_val = time.perf_counter() - t0
-    val["run"] = {
+    run = {
         "step": trainer.step,
         "samples": trainer.samples,
         "train_seconds": round(trainer.elapsed, 1),
@@ -170,10 +169,28 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
         "seed": req.seed,
         "identity": identity,
         "ranks": dist.world,
+        "checkpoint": file_digest(paths.checkpoint) if dist.is_writer else None,
     }
-    if dist.is_writer:
-        write_json_atomic(paths.validation, val)
-    return _summary(made, built, cache, trainer, (t_start, t_cache, t_train, t_val), val, paths)
+    val = stored_validation(paths, run) if dist.is_writer else None
+    reused = val is not None
+    if not reused:
+        val = {**_validation(trainer, cache, split, mcfg, tcfg, req.seed, reader, device, dist), "run": run}
+        if dist.is_writer:
+            write_json_atomic(paths.validation, val)
+    t_val = time.perf_counter() - t0
+    res = _summary(made, built, cache, trainer, (t_start, t_cache, t_train, t_val), val, paths)
+    return {**res, "validation_reused": reused}
+
+
+def stored_validation(paths, run: dict) -> dict | None:
+    """The validation already written for this very run (same checkpoint bytes, steps, seed, split and world),
+    or None: rerunning a finished training (``psp demo`` resumed) then costs no second validation, which is
+    deterministic for those inputs."""
+    try:
+        stored = json.loads(paths.validation.read_text())
+    except (OSError, ValueError):
+        return None
+    return stored if isinstance(stored, dict) and stored.get("run") == run else None
 
 
 def _validation(trainer, cache, split, mcfg, tcfg, seed: int, reader, device, dist: Dist) -> dict:
@@ -220,9 +237,10 @@ def summary_lines(res: dict) -> list[str]:
     """A short human-readable summary of ``train_player_model``'s result."""
     v = res["validation"]
     s = res["seconds"]
+    done = "reused: its checkpoint is unchanged" if res.get("validation_reused") else f"{s['validate']} s"
     head = (
         f"trained {res['steps']} steps, {res['samples']} samples in {s['train']} s "
-        f"(cache {s['cache']} s, validation {s['validate']} s, total {s['total']} s)"
+        f"(cache {s['cache']} s, validation {done}, total {s['total']} s)"
     )
     if "skipped" in v:
         return [head, v["skipped"]]

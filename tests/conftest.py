@@ -53,6 +53,15 @@ def copy_world(src: Path, dst: Path) -> Path:
     return dst
 
 
+def train_micro(ws: Path) -> Path:
+    """Train the tests' standard player model in ``ws``: the micro preset, 20 steps, one cache worker."""
+    from psp.cli import main
+
+    micro = ["--steps", "20", "--preset", "micro", "--quiet", "--workers", "1"]
+    assert main(["train-generator", "--workspace", str(ws), *micro]) == 0
+    return ws
+
+
 def kill_one_ray_job(killed: list, stop: threading.Event) -> None:
     """SIGKILL the first Ray worker seen running a job (its process title is ``ray::_ray_job``)."""
     while not stop.is_set():

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import copy_world
+from conftest import copy_world, train_micro
 
 from psp.agents import AGENT, agent_panel, agent_training_rows
 from psp.cli import main
@@ -31,23 +31,7 @@ K_ARGS = ["--n-traj", "4", "--shard-size", "16", "--no-trajectories", "--quiet"]
 def fitted(mini_world, tmp_path_factory):
     """Mini world + micro model + K rows with a 3-agent panel + oracle rows with it + a fitted recommender."""
     ws = copy_world(mini_world, tmp_path_factory.mktemp("agents") / "ws")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(ws),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(ws)
     assert main(["generate", "--workspace", str(ws), "--agents-per-map", "3", *K_ARGS]) == 0
     assert main(["generate", "--workspace", str(ws), "--synthetic", "oracle", "--agents-per-map", "3", "--quiet"]) == 0
     assert (

@@ -9,7 +9,7 @@ import json
 
 import pandas as pd
 import pytest
-from conftest import copy_world
+from conftest import copy_world, train_micro
 
 from generator.io import file_digest
 from generator.model.checkpoint import load_checkpoint
@@ -33,23 +33,7 @@ def linked(mini_world, tmp_path_factory):
     psp generate --workspace LB --generator DONOR --agents-per-map 3."""
     root = tmp_path_factory.mktemp("donor")
     donor = copy_world(mini_world, root / "world")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(donor),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(donor)
     exp = export_leaderboard(mini_world, root / "export", seed=0)
     lb = ingest_leaderboard(LeaderboardRequest(exp.scores, [exp.maps_dir], root / "lb", exp.notes)).workspace
     assert (

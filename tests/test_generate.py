@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import copy_world, kill_one_ray_job
+from conftest import copy_world, kill_one_ray_job, train_micro
 
 from generator.model.cache import load_cache
 from generator.model.train import load_model
@@ -34,23 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def trained(mini_world, tmp_path_factory):
     """A mini-world workspace with a micro player model (20 steps) and its paper split; read-only."""
     ws = copy_world(mini_world, tmp_path_factory.mktemp("gen") / "ws")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(ws),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(ws)
     return ws
 
 

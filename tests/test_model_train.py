@@ -59,6 +59,21 @@ def test_rerunning_a_finished_run_continues_nothing(trained):
     assert all(torch.equal(before[k], after[k]) for k in before)
 
 
+def test_rerunning_a_finished_run_reuses_its_validation(trained, tmp_path, capsys):
+    """A rerun that takes no step leaves the checkpoint's bytes alone (K rows name the model by its digest, so
+    ``psp demo`` resumed keeps them) and keeps the validation written for it (no second validation); a run that
+    trains again validates again."""
+    ws = shutil.copytree(trained, tmp_path / "ws")
+    val, ck = ws / "generator" / "validation.json", ws / "generator" / "checkpoint.pt"
+    before = val.read_bytes(), ck.read_bytes()
+    assert main(["train-generator", "--workspace", str(ws), "--steps", "40", *MICRO, "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["validation_reused"] and res["steps"] == 40 and (val.read_bytes(), ck.read_bytes()) == before
+    assert main(["train-generator", "--workspace", str(ws), "--steps", "20", "--restart", *MICRO, "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert not res["validation_reused"] and json.loads(val.read_text())["run"]["step"] == 20
+
+
 def test_same_seed_same_weights(mini_world, tmp_path):
     a = copy_world(mini_world, tmp_path / "a")
     b = copy_world(mini_world, tmp_path / "b")

@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import copy_world, panel_split
+from conftest import copy_world, panel_split, train_micro
 from test_cli_fit import make_workspace
 
 from generator.errors import TableError
@@ -157,23 +157,7 @@ def test_fit_uses_the_paper_plan_rows_and_refuses_fresh_world_plays(tmp_path, ca
 @pytest.fixture(scope="module")
 def paper_plan(mini_world, tmp_path_factory):
     ws = copy_world(mini_world, tmp_path_factory.mktemp("paperplan") / "ws")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(ws),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(ws)
     assert (
         main(["generate", "--workspace", str(ws), "--experts", "3", "--n-traj", "4", "--shard-size", "16", "--quiet"])
         == 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import copy_world
+from conftest import copy_world, train_micro
 
 from generator.model.cache import load_cache
 from generator.model.sampler import ItemSampler
@@ -13,30 +13,13 @@ from generator.model.train import load_model
 from generator.rollout.interpolate import keyframe_poses
 from generator.rollout.rollout import Exemplars, Job, RolloutConfig, _frame, pick, rollout, rollout_many
 from generator.world import WorldReader
-from psp.cli import main
 from psp.workspace import Workspace
 
 
 @pytest.fixture(scope="module")
 def job(mini_world, tmp_path_factory):
     ws = copy_world(mini_world, tmp_path_factory.mktemp("rollout") / "ws")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(ws),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(ws)
     model, _ = load_model(ws / "generator" / "checkpoint.pt")
     cache = load_cache(ws / "generator" / "cache.npz")
     sampler = ItemSampler(cache, model.cfg, "val", "ref")

@@ -7,7 +7,7 @@ import json
 
 import pandas as pd
 import pytest
-from conftest import copy_world
+from conftest import copy_world, train_micro
 
 from psp.cli import main
 from psp.report_files import ranks_path, style_path
@@ -17,23 +17,7 @@ from psp.workspace import Workspace
 @pytest.mark.slow
 def test_skill_ranks_and_style_recognition_on_a_trained_workspace(mini_world, tmp_path):
     root = copy_world(mini_world, tmp_path / "ws")
-    assert (
-        main(
-            [
-                "train-generator",
-                "--workspace",
-                str(root),
-                "--steps",
-                "20",
-                "--preset",
-                "micro",
-                "--quiet",
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    train_micro(root)
     assert (
         main(
             [

@@ -67,16 +67,24 @@ class ItemSampler:
         self.ref_off = np.searchsorted(cache.player[self.refs], np.arange(len(cache.player_ids) + 1))
 
     @cached_property
-    def player_skill(self) -> np.ndarray:
-        """Each player's skill (n_players,) float32: the mean percentile (ties counted half) of their exemplar-pool
-        plays' scores among the pool's plays of the same map — the rank grid.JobMaker.skill reads for a rollout;
-        0.5 for a player with no pool play. The target of the style tokens' skill head (``skill_weight``)."""
+    def play_percentile(self) -> np.ndarray:
+        """Each exemplar-pool play's within-map percentile (float64 over cache plays; NaN outside the pool): the
+        rank of its score among the pool's plays of the same map, ties counted half, over their number."""
         c = self.cache
-        plays = pd.DataFrame({"map": c.map[self.refs], "player": c.player[self.refs], "score": c.score[self.refs]})
-        size = plays.groupby("map")["score"].transform("size")
-        plays["pct"] = (plays.groupby("map")["score"].rank(method="average") - 0.5) / size
+        scores = pd.Series(c.score[self.refs])
+        by_map = scores.groupby(c.map[self.refs])
+        out = np.full(len(c.score), np.nan)
+        out[self.refs] = ((by_map.rank(method="average") - 0.5) / by_map.transform("size")).to_numpy(np.float64)
+        return out
+
+    @cached_property
+    def player_skill(self) -> np.ndarray:
+        """Each player's skill (n_players,) float32: the mean of their pool plays' ``play_percentile`` (the rank
+        grid.JobMaker.skill reads for a rollout, over all of the player's pool plays); 0.5 for a player with no
+        pool play. The target of the style tokens' skill head (``skill_weight``)."""
+        c = self.cache
         skill = np.full(len(c.player_ids), 0.5, np.float32)
-        mean = plays.groupby("player")["pct"].mean()
+        mean = pd.Series(self.play_percentile[self.refs]).groupby(c.player[self.refs]).mean()
         skill[mean.index.to_numpy()] = mean.to_numpy(np.float32)
         return skill
 

@@ -198,6 +198,7 @@ def train(
     tr = Trainer(cache, mcfg, tcfg, seed, device, dist)
     if paths.checkpoint.exists():
         _resume(tr, paths, identity, mcfg, seed)
+    resumed_at = tr.step
     if steps is not None:
         tr.total_steps = int(steps) if tr.total_steps is None else tr.total_steps
     budget = None if minutes is None else 60.0 * float(minutes)
@@ -237,7 +238,8 @@ def train(
         if out_of_time:
             break
     bar.close()
-    _save(tr, identity, paths)
+    if tr.step != resumed_at or not paths.checkpoint.exists():  # a finished run resumed keeps its bytes
+        _save(tr, identity, paths)
     dist.barrier()  # no rank returns before the final checkpoint exists
     return tr
 

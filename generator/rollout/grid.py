@@ -159,27 +159,16 @@ class JobMaker:
         self.player_index = {p: i for i, p in enumerate(cache.player_ids)}
         self.map_index = {m: i for i, m in enumerate(cache.map_ids)}
         self._maps: dict[str, object] = {}
-        self._map_scores: dict[int, np.ndarray] = {}
         self._profile: np.ndarray | None = None  # map_profile, made on the first similar job
 
     def skill(self, plays: np.ndarray) -> float:
-        """The mean percentile (0–1, ties counted half) of the exemplar ``plays``' scores among all train and ref
-        plays of their maps: the rank a skill-matched rollout keeps among its candidates. It reads only the
-        exemplar plays, never the target map, so it knows of the player what the exemplars show; with none it
-        is the population's median, 0.5."""
+        """The mean within-map percentile (0–1, ties counted half) of the exemplar ``plays``' scores among all
+        train and ref plays of their maps (``ItemSampler.play_percentile``): the rank a skill-matched rollout
+        keeps among its candidates. It reads only the exemplar plays, never the target map, so it knows of the
+        player what the exemplars show; with none it is the population's median, 0.5."""
         if not len(plays):
             return 0.5
-        out = []
-        for p in plays:
-            m = int(self.cache.map[p])
-            if m not in self._map_scores:
-                pool = self.sampler.refs[self.cache.map[self.sampler.refs] == m]  # train and ref plays
-                self._map_scores[m] = np.sort(self.cache.score[pool])
-            ranked = self._map_scores[m]
-            s = self.cache.score[p]
-            below, upto = np.searchsorted(ranked, s, "left"), np.searchsorted(ranked, s, "right")
-            out.append((below + 0.5 * (upto - below)) / len(ranked))
-        return float(np.mean(out))
+        return float(np.mean(self.sampler.play_percentile[np.asarray(plays, np.int64)]))
 
     def beatmap(self, map_id: str):
         if map_id not in self._maps:

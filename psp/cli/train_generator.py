@@ -23,8 +23,9 @@ EPILOG = """examples:
                                                          data-parallel on 4 GPUs (NCCL; Gloo on CPU): docs/SCALE.md
 
 Trains only on the main rows of the paper split in WS/splits/paper (made with `psp fit`'s defaults when
-absent): no held-out pair and no N or R map is ever seen. Rerunning continues a killed or finished run from
-WS/generator/checkpoint.pt (same preset and seed); --restart starts over.
+absent): no held-out pair and no N or R map is ever seen. Rerunning continues a killed run from
+WS/generator/checkpoint.pt (same preset and seed); a finished run rerun changes nothing (the checkpoint keeps its
+bytes, so K rows made with it stay valid, and its validation is reused); --restart starts over.
 outputs (WS/generator/):
   checkpoint.pt     model, EMA weights, optimiser, curve (torch.save of plain dicts; loads with weights_only=True)
   config.json       model and training configs, seed, what it was trained on
