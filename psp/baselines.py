@@ -124,27 +124,15 @@ class PlayerSim(_Base):
         return self.lookup_.reindex(key).to_numpy(dtype=float)
 
 
-class PlayerBiasBaseline(_Base):
+class PlayerBiasBaseline(BiasesBaseline):
     """ŷ = μ + b_player: what a leaderboard says about a player, nothing about the map (a new map has no bias).
 
-    The player biases are fitted jointly with map biases (:func:`ridge_biases`, penalty ``reg``), so a player who
-    plays hard maps is not read as a weak one; prediction then leaves the map bias out, for every map, known or
-    new. An unknown player predicts μ (``unknown="nan"``: NaN)."""
+    The player biases are fitted jointly with map biases (:meth:`BiasesBaseline.fit`), so a player who plays hard
+    maps is not read as a weak one; prediction then leaves the map bias out, for every map, known or new (the map
+    biases stay for MapFeaturesBaseline and diagnostics). An unknown player predicts μ (``unknown="nan"``: NaN)."""
 
     def __init__(self, reg: float = 5.0, n_iter: int = 20, unknown: str = "ignore"):
-        self.reg = reg
-        self.n_iter = n_iter
-        self.unknown = unknown
-
-    def fit(self, X: pd.DataFrame, y=None) -> PlayerBiasBaseline:
-        X, y = _human(X, y)
-        pc, pi = np.unique(X["player_id"].astype(str).to_numpy(), return_inverse=True)
-        mc, mi = np.unique(X["map_id"].astype(str).to_numpy(), return_inverse=True)
-        mu = float(np.mean(y))
-        bp, bm = ridge_biases(pi, mi, y - mu, self.reg, self.n_iter)
-        self.mean_, self.players_, self.player_bias_ = mu, pc, bp
-        self.maps_, self.map_bias_ = mc, bm  # kept for MapFeaturesBaseline and diagnostics, not predicted with
-        return self
+        super().__init__(reg, n_iter, unknown)
 
     def _player_part(self, X: pd.DataFrame) -> np.ndarray:
         bp, known = _gather(self.players_, self.player_bias_, X["player_id"].astype(str).to_numpy())
