@@ -12,8 +12,9 @@ another split or world.
 from __future__ import annotations
 
 import json
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from generator.errors import ModelError, TableError, WorkspaceError
 from generator.ingest.store import STORE_KIND, ReplayPlays
@@ -160,6 +161,8 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     )
     t_train = time.perf_counter() - t0
     shutdown(dist)
+    if dist.active and dist.is_writer and not device.startswith("cuda"):
+        torch.set_num_threads(os.cpu_count() or 1)  # the other ranks are done: rank 0 validates on every core
     t0 = time.perf_counter()
     run = {
         "step": trainer.step,
@@ -180,6 +183,49 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
     t_val = time.perf_counter() - t0
     res = _summary(made, built, cache, trainer, (t_start, t_cache, t_train, t_val), val, paths)
     return {**res, "validation_reused": reused}
+
+
+def train_local_ranks(ws: Workspace, req: TrainRequest, processes: int, progress: bool = True) -> dict:
+    """Train as ``processes`` data-parallel ranks on this machine (torch's elastic launcher; Gloo on CPU), each
+    drawing ``batch / processes`` items a step on ``cores / processes`` threads; returns rank 0's summary.
+
+    Small CPU kernels spread badly over threads: on 2 idle cores two one-thread ranks train 1.36x the samples
+    per second of one two-thread process (benchmarks/RESULTS.md, area ``model``). The ranks draw other items
+    than one process, so the weights differ from a one-process run's; a given rank count repeats its own."""
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+    from torch.distributed.launcher.api import LaunchConfig, elastic_launch
+
+    if processes < 2:
+        raise ModelError(f"expected --processes >= 2, got {processes}", field="--processes")
+    if req.distributed:
+        raise ModelError("--processes launches its own ranks; it cannot run under torchrun", field="--processes")
+    config = LaunchConfig(
+        min_nodes=1,
+        max_nodes=1,
+        nproc_per_node=processes,
+        run_id=f"psp-train-{os.getpid()}",
+        rdzv_backend="c10d",
+        rdzv_endpoint="localhost:0",
+        max_restarts=0,
+        start_method="spawn",
+        monitor_interval=0.2,
+    )
+    threads = max(1, (os.cpu_count() or 1) // processes)
+    try:
+        out = elastic_launch(config, _rank_main)(str(ws.root), replace(req, distributed=True), threads, progress)
+    except ChildFailedError as exc:
+        rank, failure = exc.get_first_failure()
+        raise ModelError(f"training rank {rank} of {processes} failed: {failure.message}") from None
+    return out[0]
+
+
+def _rank_main(root: str, req: TrainRequest, threads: int, progress: bool) -> dict:
+    """One rank of :func:`train_local_ranks` (a spawned process; the launcher set its rank's environment)."""
+    import torch
+    from torch.distributed.elastic.multiprocessing.errors import record
+
+    torch.set_num_threads(threads)
+    return record(train_player_model)(Workspace.at(root), req, progress)
 
 
 def stored_validation(paths, run: dict) -> dict | None:

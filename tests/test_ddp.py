@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -157,3 +158,20 @@ def test_two_ranks_learn_like_one_process_and_resume_exactly(world, tmp_path):
     for part in ("model", "ema"):
         diff = [k for k in ref[part] if not torch.equal(done[part][k], ref[part][k])]
         assert diff == [], f"{part} weights differ after resuming from step {stopped_at}: {diff[:5]}"
+
+
+def test_processes_flag_trains_the_ranks_torchrun_would(world, tmp_path, capsys):
+    """``--processes 2`` launches the two ranks itself: the same run as torchrun's two ranks (same per-rank item
+    streams and global batch), one summary from rank 0, and a clear refusal under torchrun."""
+    own, ref = copy_of(world, tmp_path / "own"), copy_of(world, tmp_path / "ref")
+    run(train_cmd(ref, 2))
+    argv = ["train-generator", "--workspace", str(own), "--preset", "micro", "--steps", str(STEPS), "--quiet"]
+    assert main([*argv, "--processes", "2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["steps"] == STEPS and res["validation"]["run"]["ranks"] == 2
+    assert [r["samples"] for r in curve(own)] == [r["samples"] for r in curve(ref)]
+    a, b = weights(own), weights(ref)
+    for part in ("model", "ema"):  # equal on a 2-core machine; thread counts per rank may differ on larger ones
+        assert all(torch.allclose(a[part][k], b[part][k], atol=1e-6) for k in b[part]), part
+    assert main([*argv, "--processes", "2", "--distributed"]) == 1
+    assert "cannot run under torchrun" in capsys.readouterr().err

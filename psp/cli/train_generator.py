@@ -10,7 +10,7 @@ from pathlib import Path
 
 from generator.errors import ModelError
 from generator.model.config import PAPER_PRESET_DIFFERENCES
-from psp.playermodel import TrainRequest, summary_lines, train_player_model
+from psp.playermodel import TrainRequest, summary_lines, train_local_ranks, train_player_model
 from psp.workspace import Workspace
 
 EPILOG = """examples:
@@ -18,6 +18,7 @@ EPILOG = """examples:
                                                          on 2 cores: keyframe cache, training, validation)
   psp train-generator --workspace WS --minutes 3 --seed 1
   psp train-generator --workspace WS --steps 500         a fixed number of steps (deterministic for the seed on CPU)
+  psp train-generator --workspace WS --processes 2      2 data-parallel processes (on 2 CPU cores 1.36x the samples/s)
   psp train-generator --workspace WS --preset paper --device cuda --minutes 600
   torchrun --nproc-per-node 4 $(which psp) train-generator --workspace WS --preset paper --device cuda --distributed
                                                          data-parallel on 4 GPUs (NCCL; Gloo on CPU): docs/SCALE.md
@@ -86,6 +87,14 @@ def register(subparsers) -> None:
         action="store_true",
         help="one rank of a data-parallel run launched by torchrun (--batch is the global batch)",
     )
+    p.add_argument(
+        "--processes",
+        type=int,
+        default=1,
+        metavar="N",
+        help="train as N data-parallel processes on this machine (--batch is split over them; on 2 CPU cores, 2 "
+        "processes train 1.36x the samples/s of 1; other weights than one process)",
+    )
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -107,7 +116,11 @@ def run(args) -> int:
         distributed=args.distributed,
         skill_weight=args.skill_weight,
     )
-    res = train_player_model(Workspace.at(args.workspace), req, progress=not args.quiet)
+    ws = Workspace.at(args.workspace)
+    if args.processes != 1:
+        res = train_local_ranks(ws, req, args.processes, progress=not args.quiet)
+    else:
+        res = train_player_model(ws, req, progress=not args.quiet)
     if res["validation"].get("skipped", "").startswith("rank "):
         return 0  # rank 0 prints the run's summary
     if args.json:
