@@ -12,6 +12,7 @@ another split or world.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from dataclasses import dataclass, replace
@@ -196,9 +197,10 @@ def train_local_ranks(ws: Workspace, req: TrainRequest, processes: int, progress
     from torch.distributed.launcher.api import LaunchConfig, elastic_launch
 
     if processes < 2:
-        raise ModelError(f"expected --processes >= 2, got {processes}", field="--processes")
+        raise ModelError(f"train_local_ranks launches 2 or more ranks, got {processes}", field="--processes")
     if req.distributed:
         raise ModelError("--processes launches its own ranks; it cannot run under torchrun", field="--processes")
+    # one node, a free local port, no restarts (a failed rank's error is the run's), ranks spawned afresh
     config = LaunchConfig(
         min_nodes=1,
         max_nodes=1,
@@ -211,11 +213,19 @@ def train_local_ranks(ws: Workspace, req: TrainRequest, processes: int, progress
         monitor_interval=0.2,
     )
     threads = max(1, (os.cpu_count() or 1) // processes)
+    logs = [logging.getLogger(name) for name in ("torch.distributed.elastic", "torch.multiprocessing")]
+    levels = [log.level for log in logs]
+    for log in logs:  # a rank's error is reported once, below, not as the launcher's traceback
+        log.setLevel(logging.CRITICAL)
     try:
         out = elastic_launch(config, _rank_main)(str(ws.root), replace(req, distributed=True), threads, progress)
     except ChildFailedError as exc:
         rank, failure = exc.get_first_failure()
-        raise ModelError(f"training rank {rank} of {processes} failed: {failure.message}") from None
+        why = failure.message.get("message") if isinstance(failure.message, dict) else failure.message
+        raise ModelError(f"training rank {rank} of {processes} failed: {why}") from None
+    finally:
+        for log, level in zip(logs, levels):
+            log.setLevel(level)
     return out[0]
 
 

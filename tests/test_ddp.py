@@ -14,6 +14,7 @@ import contextlib
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -175,3 +176,6 @@ def test_processes_flag_trains_the_ranks_torchrun_would(world, tmp_path, capsys)
         assert all(torch.allclose(a[part][k], b[part][k], atol=1e-6) for k in b[part]), part
     assert main([*argv, "--processes", "2", "--distributed"]) == 1
     assert "cannot run under torchrun" in capsys.readouterr().err
+    assert main(["train-generator", "--workspace", str(tmp_path / "none"), "--processes", "2", "--quiet"]) == 1
+    err = capsys.readouterr().err  # a rank's error, said once (either rank may fail first)
+    assert re.fullmatch(r"error: training rank [01] of 2 failed: WorkspaceError: .* workspace folder not found\n", err)
