@@ -1,5 +1,6 @@
 """Data-parallel training: ``torchrun --nproc-per-node 2`` (Gloo, CPU) on a micro world learns like one process
-with the same global batch, and a killed run resumes from rank 0's checkpoint to the same weights.
+with the same global batch, a killed run resumes from rank 0's checkpoint to the same weights, and
+``psp train-generator --processes 2`` launches the same two ranks itself.
 
 Tolerance of the loss comparison: on this micro world a 40-step micro-preset run's loss hardly falls (≈ 1.2-1.4),
 so the curve is compared by its mean over the 4 logged rows. Single-process runs with seeds 0-3 gave means
@@ -26,7 +27,7 @@ import torch
 
 from psp.cli import main
 
-# ≈ 1 min (four training runs, two of them with 2 ranks): in the default run, as issue 14 asks of make test
+# ≈ 2 min (six training runs, four of them with 2 ranks): in the default run of make test
 STEPS = 40
 LOSS_TOL = 0.15
 REPO = Path(__file__).resolve().parents[1]
