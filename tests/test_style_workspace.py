@@ -15,7 +15,7 @@ from psp.workspace import Workspace
 
 
 @pytest.mark.slow
-def test_skill_ranks_and_style_recognition_on_a_trained_workspace(mini_world, tmp_path):
+def test_skill_ranks_and_style_recognition_on_a_trained_workspace(mini_world, tmp_path, capsys):
     root = copy_world(mini_world, tmp_path / "ws")
     train_micro(root)
     assert (
@@ -70,3 +70,11 @@ def test_skill_ranks_and_style_recognition_on_a_trained_workspace(mini_world, tm
     assert all(0 <= v <= 1 for s in style["sets"] if s.get("topk") for v in s["topk"].values())
     doc = json.loads((root / "report" / "questions.json").read_text())
     assert doc["q3_style"]["available"]
+
+    # a rerun keeps the answer of unchanged inputs; other classifier settings train again
+    before = style_path(ws).read_bytes()
+    again = ["report", "--workspace", str(root), "--format", "html", "--bootstrap", "20", "--style"]
+    assert main([*again, "--style-steps", "20"]) == 0
+    assert "its inputs are unchanged" in capsys.readouterr().out and style_path(ws).read_bytes() == before
+    assert main([*again, "--style-steps", "21"]) == 0
+    assert json.loads(style_path(ws).read_text())["config"]["steps"] == 21

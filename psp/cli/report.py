@@ -143,7 +143,8 @@ def _analyses(args) -> None:
         print(f"wrote skill ranks: {write_skill_ranks(ws)}")
     if getattr(args, "style", False):
         got = style_recognition(ws, steps=args.style_steps)
-        print(f"wrote style recognition ({got['players']} players, {got['seconds']} s): {style_path(ws)}")
+        done = "kept: its inputs are unchanged" if got["reused"] else f"{got['seconds']} s"
+        print(f"wrote style recognition ({got['players']} players, {done}): {style_path(ws)}")
     if getattr(args, "traces", False):
         path, data = write_traces(ws)
         print(f"wrote traces ({data['elite']} and {data['novice']} on {data['map_id']}): {path}")
