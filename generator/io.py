@@ -85,6 +85,16 @@ def write_json_atomic(path: str | Path, obj: Any) -> None:
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def stored_json(path: str | Path, key: str, value: Any) -> dict | None:
+    """The JSON object at ``path`` when its ``key`` equals ``value`` (an answer written for these very inputs, so
+    a rerun can keep it), else None; a missing or unreadable file is None too."""
+    try:
+        stored = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return stored if isinstance(stored, dict) and stored.get(key) == value else None
+
+
 def write_csv_atomic(path: str | Path, frame) -> None:
     """Write a pandas DataFrame as CSV atomically (no index)."""
     with atomic_path(path) as tmp:

@@ -11,7 +11,6 @@ another split or world.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import time
@@ -19,7 +18,7 @@ from dataclasses import dataclass, replace
 
 from generator.errors import ModelError, TableError, WorkspaceError
 from generator.ingest.store import STORE_KIND, ReplayPlays
-from generator.io import file_digest, write_json_atomic
+from generator.io import file_digest, stored_json, write_json_atomic
 from generator.model.cache import build_cache, cache_identity, load_cache, play_roles, save_cache
 from generator.model.config import preset
 from generator.model.distributed import Dist, init_distributed, shutdown
@@ -175,7 +174,9 @@ def train_player_model(ws: Workspace, req: TrainRequest, progress: bool = True) 
         "ranks": dist.world,
         "checkpoint": file_digest(paths.checkpoint) if dist.is_writer else None,
     }
-    val = stored_validation(paths, run) if dist.is_writer else None
+    # the validation already written for this very run (same checkpoint bytes, steps, seed, split and world): a
+    # finished training rerun (psp demo resumed) then costs no second one, which is deterministic for those inputs
+    val = stored_json(paths.validation, "run", run) if dist.is_writer else None
     reused = val is not None
     if not reused:
         val = {**_validation(trainer, cache, split, mcfg, tcfg, req.seed, reader, device, dist), "run": run}
@@ -236,17 +237,6 @@ def _rank_main(root: str, req: TrainRequest, threads: int, progress: bool) -> di
 
     torch.set_num_threads(threads)
     return record(train_player_model)(Workspace.at(root), req, progress)
-
-
-def stored_validation(paths, run: dict) -> dict | None:
-    """The validation already written for this very run (same checkpoint bytes, steps, seed, split and world),
-    or None: rerunning a finished training (``psp demo`` resumed) then costs no second validation, which is
-    deterministic for those inputs."""
-    try:
-        stored = json.loads(paths.validation.read_text())
-    except (OSError, ValueError):
-        return None
-    return stored if isinstance(stored, dict) and stored.get("run") == run else None
 
 
 def _validation(trainer, cache, split, mcfg, tcfg, seed: int, reader, device, dist: Dist) -> dict:

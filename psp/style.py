@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from generator.errors import WorkspaceError
-from generator.io import file_digest, write_json_atomic
+from generator.io import file_digest, stored_json, write_json_atomic
 from generator.model.classifier import (
     TOP_K,
     ClassifierConfig,
@@ -125,7 +125,7 @@ def style_recognition(
     t0 = time.perf_counter()
     _, _, cache, _, digest = load_generator(ws)
     inputs = _inputs(ws, digest, cfg, n_refs)
-    stored = _stored(ws, inputs)
+    stored = stored_json(style_path(ws), "inputs", inputs)  # a rerun of psp report --style skips the training
     if stored is not None:
         return {**stored, "reused": True}
     ref = cache.plays_of("ref")
@@ -198,12 +198,3 @@ def _inputs(ws: Workspace, checkpoint: str, cfg: ClassifierConfig, n_refs) -> di
     settings and the N_ref values; the same inputs give the same answer (every draw is seeded)."""
     k = {"k_meta": file_digest(ws.synthetic_meta("K")), "k_rows": file_digest(ws.synthetic_csv("K"))}
     return json.loads(json.dumps({"checkpoint": checkpoint, **k, "config": asdict(cfg), "n_refs": list(n_refs)}))
-
-
-def _stored(ws: Workspace, inputs: dict) -> dict | None:
-    """The answer already written for these very inputs (a rerun of ``psp report --style`` skips the training)."""
-    try:
-        stored = json.loads(style_path(ws).read_text())
-    except (OSError, ValueError):
-        return None
-    return stored if isinstance(stored, dict) and stored.get("inputs") == inputs else None
