@@ -6,11 +6,13 @@ Steps (each skipped when its output exists, so a killed run continues):
 2. ``psp train-generator`` on B (``--preset``, ``--minutes`` or ``--steps``);
 3. A exported as a leaderboard (psp.leaderboard.export: scores.csv + map folders + per-note outcomes, no motion)
    and ingested (``psp ingest --scores --maps --notes``);
-4. ``psp generate --workspace LB --generator B --agents-per-map A``: B's panel on every map of LB;
-5. ``psp fit --workspace LB --split maps``: held-out maps; every model of the protocol;
+4. ``psp generate --workspace LB --generator B --agents-per-map A``: B's panel on every map of LB, moved by B's
+   learned model (K-agents), and ``--synthetic oracle --top-agents T``: the same panel size moved by B's own
+   motion model, its last T agents B's strongest (oracle-agents; the process that made A's scores, so an upper
+   bound of what a panel can give here, not evidence for real leaderboards);
+5. ``psp fit --workspace LB --split maps --synthetic FIT_CONFIGS``: held-out maps; every model of the protocol;
 6. MSE ± SE, r and within-map r per model, and the Wilcoxon signed-rank test of per-pair squared errors of
-   fm:K-agents and fm:K-agents+map_features against map_features (player bias + a regressor on the map file)
-   and against player_bias.
+   each panel's FMs against map_features (player bias + a regressor on the map file) and against player_bias.
 
 ``--real`` plays B's panel on the real maps of ../shared/data whose replays give a score (4 maps, 4 plays of 2
 players): per map the panel's score per skill band beside the replay's TorchSaber score, and the per-note AUROC of
@@ -22,7 +24,8 @@ fresh processes, OLD's code and this tree's alternating, and says whether their 
 the panel's strongest stratum there with the skill rule and with best-of-N (32, 64) selection. ``--ceiling`` plays
 world B's own motion model (its truth, no learned model) with its strongest and median players by latent skill on
 real Expert and ExpertPlus maps: the most any panel drawn from that world can show (``--ceiling-population 4000
---ceiling-tail 2``: a drawn population with the world's skill_tail).
+--ceiling-tail 2``: a drawn population with the world's skill_tail). ``--bands WORLD_WS`` plays that world's
+panel on the same maps with ``psp playtest``'s ``--motion model|world`` and ``--top-agents 0|2``.
 
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench                       # small, minutes
     .venv/bin/python benchmarks/leaderboard.py --out /tmp/lb-bench --real --speed --elite
@@ -56,8 +59,19 @@ from reports.metrics import mse_se, pearson_r, within_pearson_r  # noqa: E402
 from reports.stats import wilcoxon_paired  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
-MODELS = ("mean", "player_bias", "map_features", "fm:map_features", "fm:K-agents", "fm:K-agents+map_features")
-TESTED = ("fm:K-agents", "fm:K-agents+map_features")
+MODELS = (
+    "mean",
+    "player_bias",
+    "map_features",
+    "fm:map_features",
+    "fm:K-agents",
+    "fm:K-agents+map_features",
+    "fm:oracle-agents",
+    "fm:oracle-agents+map_features",
+)
+TESTED = ("fm:K-agents", "fm:K-agents+map_features", "fm:oracle-agents", "fm:oracle-agents+map_features")
+# the held-out-maps fit's configurations: the learned panel's (K-agents) and the donor world's motion model's
+FIT_CONFIGS = "map_features,K-agents,K-agents+map_features,oracle-agents,oracle-agents+map_features"
 REFERENCES = ("map_features", "player_bias")
 # the real replays with their maps (shared/data/README.md): folder, difficulty, player, replay file
 REAL = (
@@ -212,9 +226,34 @@ def held_out_maps(out: Path, args) -> dict:
         f"K-agents rows: {len(k)} on {k['map_id'].nunique()} maps, mean score {k['score'].mean():.3f} "
         f"(sd across maps {k.groupby('map_id')['score'].mean().std():.3f})"
     )
+    psp(
+        "generate",
+        "--workspace",
+        str(lb),
+        "--generator",
+        str(b),
+        "--synthetic",
+        "oracle",
+        "--agents-per-map",
+        str(args.agents),
+        "--top-agents",
+        str(args.top_agents),
+        "--quiet",
+    )
     fit = lb / "fit"
     if not (fit / "predictions.csv").exists():
-        psp("fit", "--workspace", str(lb), "--split", "maps", "--seeds", str(args.fit_seeds), "--quiet")
+        psp(
+            "fit",
+            "--workspace",
+            str(lb),
+            "--split",
+            "maps",
+            "--seeds",
+            str(args.fit_seeds),
+            "--synthetic",
+            FIT_CONFIGS,
+            "--quiet",
+        )
     return {"k_rows": int(len(k)), "k_mean": float(k["score"].mean()), **fit_table(fit)}
 
 
@@ -487,6 +526,70 @@ def world_ceiling(out: Path, args) -> list[dict]:
     return rows
 
 
+PANELS = (("model", 0), ("model", 2), ("world", 0), ("world", 2))  # (--motion, --top-agents) of --bands
+
+
+def panel_bands(args) -> list[dict]:
+    """A donor world's panel (``--bands WS``) on the real Expert and ExpertPlus maps, moved by the learned model
+    and by the world's own motion model, with and without the population's top agents: band means per map, and
+    the per-note AUROC against the real replay with failures (King For A Day ExpertPlus)."""
+    from psp.playtest import playtest, playtest_summary
+    from psp.workspace import Workspace
+
+    ws = Workspace.at(args.bands)
+    obs, _ = real_observed(*REAL[-1])
+    observed = args.out / f"observed-{REAL[-1][0]}.csv"
+    obs.to_csv(observed, index=False)
+    rows = []
+    for motion, top in [(m, t) for m, t in PANELS if m in args.bands_motion.split(",")]:
+        for folder, diff in CEILING_MAPS:
+            seen = (folder, diff) == REAL[-1][:2]
+            t0, c0 = time.perf_counter(), cpu_seconds()
+            d = playtest(
+                ws,
+                DATA / "maps" / folder,
+                diff,
+                args.agents,
+                0,
+                observed=observed if seen else None,
+                motion=motion,
+                top=top,
+            )
+            s = playtest_summary(d)
+            rows.append(
+                {
+                    "motion": motion,
+                    "top_agents": top,
+                    "map": f"{folder} {diff}",
+                    "difficulty": diff,
+                    "bands": [b["mean_score"] for b in s["bands"]],
+                    "observed_auroc": s["observed_auroc"],
+                    "cpu_seconds": cpu_seconds() - c0,
+                    "seconds": time.perf_counter() - t0,
+                }
+            )
+            r = rows[-1]
+            print(
+                f"bands: {motion:<5} top {top}  {r['map']:<32} "
+                + " ".join(f"{x:.3f}" for x in r["bands"])
+                + ("" if r["observed_auroc"] is None else f"  AUROC {r['observed_auroc']:.3f}")
+                + f"  {r['cpu_seconds']:.1f} CPU s",
+                flush=True,
+            )
+        for diff in ("ExpertPlus", "Expert"):
+            b = np.array(
+                [
+                    r["bands"]
+                    for r in rows
+                    if r["motion"] == motion and r["top_agents"] == top and r["difficulty"] == diff
+                ]
+            )
+            print(
+                f"bands: {motion:<5} top {top}  mean of {len(b)} {diff:<10} " + " ".join(f"{x:.3f}" for x in b.mean(0))
+            )
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)
@@ -498,6 +601,9 @@ def main(argv=None) -> int:
     p.add_argument("--minutes", type=float, default=3.0, help="training minutes on B (default 3)")
     p.add_argument("--steps", type=int, default=0, help="train B for exactly this many steps instead of --minutes")
     p.add_argument("--agents", type=int, default=8, help="agents per map (default 8)")
+    p.add_argument(
+        "--top-agents", type=int, default=2, help="the world-motion panel's top agents (oracle-agents; default 2)"
+    )
     p.add_argument("--n-traj", type=int, default=8, help="candidates per chunk of the panel's rows (default 8)")
     p.add_argument("--fit-seeds", type=int, default=2)
     p.add_argument("--real", action="store_true")
@@ -528,7 +634,16 @@ def main(argv=None) -> int:
         default=0.0,
         help="with --ceiling-population: the drawn players' skill_tail (world config; 2 = players.ELITE_SKILL_TAIL)",
     )
-    p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling parts")
+    p.add_argument(
+        "--bands",
+        type=Path,
+        default=None,
+        metavar="WORLD_WS",
+        help="a world workspace with a trained model: its panel (--agents) on the real Expert/ExpertPlus maps, "
+        "learned model against the world's motion model, with and without the top 2 agents",
+    )
+    p.add_argument("--bands-motion", default="model,world", help="with --bands: the motions to play (model,world)")
+    p.add_argument("--skip-fit", action="store_true", help="only the --real/--speed/--elite/--ceiling/--bands parts")
     args = p.parse_args(argv)
     if args.speed_worker:  # one timed panel for --speed-baseline, in this process's code
         print(json.dumps(speed_point(args.out, args.speed_worker, args.speed_n_traj or None, args.speed_threads)))
@@ -549,6 +664,8 @@ def main(argv=None) -> int:
         res["elite"] = elite(args.out, args)
     if args.ceiling:
         res["ceiling"] = world_ceiling(args.out, args)
+    if args.bands:
+        res["bands"] = panel_bands(args)
     path.write_text(json.dumps(res, indent=2, default=float))
     print(f"wrote {path}")
     return 0

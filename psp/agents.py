@@ -40,21 +40,25 @@ EXPERT_SHARE = 0.05  # experts: the top 5 % by mean main score, the rule of the 
 REFERENCE_PLAYERS = 3  # the paper's P rows: 3 randomly chosen expert reference players
 
 
-def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
+def agent_panel(split, n_agents: int, seed: int, top: int = 0) -> pd.DataFrame:
     """The panel of ``n_agents`` main players (``player_id, skill, stratum``), weakest stratum first.
 
-    Raises TableError when fewer eligible players exist than agents were asked for.
+    ``top`` > 0 gives the panel the population's top: its last ``top`` strata are the ``top`` strongest eligible
+    players by mean main score, one each, and the other ``n_agents - top`` strata split the rest as above. A
+    stratum of equal size holds 1/A of the population, so without it the strongest agent is a draw from the top
+    1/A, which a leaderboard's top 10 of thousands of players sit far above. ``top = 0`` draws the same panel as
+    ever. Raises TableError when fewer eligible players exist than agents were asked for.
     """
-    n_agents = int(n_agents)
+    n_agents, top = int(n_agents), int(top)
     if n_agents < 0:
         raise TableError(f"expected --agents-per-map >= 0, got {n_agents}", field="--agents-per-map")
+    if not 0 <= top <= n_agents:
+        raise TableError(f"expected 0 <= top agents <= {n_agents} agents, got {top}", field="--top-agents")
     if n_agents == 0:
         return pd.DataFrame(
             {"player_id": pd.Series(dtype=str), "skill": pd.Series(dtype=float), "stratum": pd.Series(dtype=int)}
         )
-    main = split.main if split.main is not None else split.train
-    stats = main.groupby(main["player_id"].astype(str))["score"].agg(["count", "mean"])
-    stats = stats[stats["count"] >= MIN_PLAYS].sort_values(["mean"], kind="stable")
+    stats = _eligible(split)
     if len(stats) < n_agents:
         raise TableError(
             f"{n_agents} agents asked for, but only {len(stats)} players have {MIN_PLAYS} or more "
@@ -62,11 +66,24 @@ def agent_panel(split, n_agents: int, seed: int) -> pd.DataFrame:
             field="--agents-per-map",
         )
     rng = np.random.default_rng([int(seed), AGENT_STREAM])
-    picks = []
-    for k, stratum in enumerate(np.array_split(np.arange(len(stats)), n_agents)):
-        i = int(stratum[rng.integers(len(stratum))])
-        picks.append((str(stats.index[i]), float(stats["mean"].iloc[i]), k))
-    return pd.DataFrame(picks, columns=["player_id", "skill", "stratum"])
+    rest = np.arange(len(stats) - top)
+    strata = np.array_split(rest, n_agents - top) if n_agents > top else []
+    picks = [int(stratum[rng.integers(len(stratum))]) for stratum in strata]
+    picks += list(range(len(stats) - top, len(stats)))
+    return pd.DataFrame(
+        {
+            "player_id": [str(stats.index[i]) for i in picks],
+            "skill": [float(stats["mean"].iloc[i]) for i in picks],
+            "stratum": np.arange(n_agents),
+        }
+    )
+
+
+def _eligible(split) -> pd.DataFrame:
+    """Main players with at least MIN_PLAYS plays (``count, mean`` by player_id), weakest mean score first."""
+    main = split.main if split.main is not None else split.train
+    stats = main.groupby(main["player_id"].astype(str))["score"].agg(["count", "mean"])
+    return stats[stats["count"] >= MIN_PLAYS].sort_values(["mean"], kind="stable")
 
 
 def expert_players(main: pd.DataFrame) -> np.ndarray:
@@ -117,12 +134,13 @@ def grid_maps(split, grid: tuple[str, ...]) -> list[str]:
     return sorted({str(m) for g in grid if g in parts for m in parts[g]["map_id"]})
 
 
-def panel_record(panel: pd.DataFrame, seed: int) -> dict:
-    """What a run's JSON keeps about its panel."""
+def panel_record(panel: pd.DataFrame, seed: int, top: int = 0) -> dict:
+    """What a run's JSON keeps about its panel (``top``: its top agents, recorded when there are any)."""
     return {
         "n": int(len(panel)),
         "seed": int(seed),
         "min_plays": MIN_PLAYS,
+        **({"top": int(top)} if top else {}),
         "players": panel["player_id"].astype(str).tolist(),
         "skill": [round(float(s), 6) for s in panel["skill"]],
     }

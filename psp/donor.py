@@ -24,17 +24,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from generator.beatmap import load_beatmap
 from generator.errors import WorkspaceError
 from generator.ingest.store import STORE_KIND
 from generator.io import file_digest, write_json_atomic
-from generator.world import WorldReader
+from generator.world import WorldReader, fresh_plays
+from generator.world.motion import map_geometry
+from generator.world.oracle import outside_map_index
 from psp.workspace import Workspace
 
 DONOR_PREFIX = "donor:"  # agent rows of a donor's panel: ids apart from the workspace's own players
 LINK_KEY = "generator"  # the manifest key psp generate --generator writes
+WORLD_BATCH = 8  # agents one world-motion call plays at once (a 4-min map is 14 400 frames an agent)
 
 
 @dataclass(frozen=True)
@@ -134,3 +138,29 @@ def _table_maps(ws: Workspace, maps_csv: Path, maps_dir: Path):
         return load_beatmap(maps_dir / str(r["folder"]), str(r["difficulty"]), char)
 
     return sorted(rows.index.astype(str)), beatmap
+
+
+def world_players(home: ModelHome, field: str = "--motion") -> pd.DataFrame:
+    """The player traits of ``home``'s world, what the world's own motion model moves. Only a world has them, so
+    any other workspace is refused with an error naming ``field`` (the flag that asked for the world's motion)."""
+    if not home.ws.manifest.exists() or home.ws.read_manifest().get("kind") != "psp-world":
+        raise WorkspaceError(
+            "the world's motion model plays only a world's players: this workspace has no player traits",
+            file=home.ws.manifest,
+            field=field,
+            hint="give a world as --generator",
+        )
+    return WorldReader.open(home.ws.world_paths()).players
+
+
+def world_panel_plays(players: pd.DataFrame, ids, beatmap, map_id: str, seed: int, device: str = "cpu"):
+    """The world's own motion model playing the players ``ids`` (rows of ``players``, their true traits) on a map
+    outside the world, keyed by its id (generator.world.fresh_plays): yields (ids, poses (C, F, 3, 7), times (F,),
+    SimResults) per batch of ``WORLD_BATCH``. The plays depend on (seed, map id, player), not on the batch."""
+    index = pd.Series(np.arange(len(players)), index=players["player_id"].astype(str))
+    pidx = index[pd.Index([str(p) for p in ids])].to_numpy()
+    geom, key = map_geometry(beatmap), outside_map_index(map_id)
+    for s in range(0, len(pidx), WORLD_BATCH):
+        part = pidx[s : s + WORLD_BATCH]
+        poses, times, res = fresh_plays(beatmap, geom, players, part, seed, key, device=device)
+        yield players["player_id"].astype(str).to_numpy()[part], poses, times, res

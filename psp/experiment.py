@@ -56,8 +56,23 @@ from psp.tables import HUMAN
 # panel's rows, no own-player row: psp.agents) and which sources' reference-panel rows it takes (KP as the paper
 # builds it: the experts' P rows and the same experts' K rows, the rollouts P tracked; KP-own, a labelled extra
 # fitted when named, the experts' P rows only; P: its P rows).
-# the FM configurations of the held-out-maps protocol (run_maps)
-MAPS_CONFIGS = ("map_features", "K-agents", "K-agents+map_features")
+# the FM configurations of the held-out-maps protocol (run_maps): map features, a panel's rows (the learned
+# model's K-agents; oracle-agents, the donor world's own motion model, fitted only when named), or both
+MAPS_PANELS = ("K-agents", "oracle-agents")
+MAPS_CONFIGS = (
+    "map_features",
+    "K-agents",
+    "K-agents+map_features",
+    "oracle-agents",
+    "oracle-agents+map_features",
+)
+
+
+def maps_panel(config: str) -> str | None:
+    """The panel whose rows a held-out-maps configuration takes (None: map features alone)."""
+    return next((p for p in MAPS_PANELS if config.startswith(p)), None)
+
+
 SWEEP = (1, 2, 4, 8, 16, 32, 64)
 PRED_COLUMNS = ["player_id", "map_id", "y_true", "y_pred", "model", "seed", "embed"]
 PAPER_FM = dict(embed_dim=16, batch_size=512, dropout=0.5, lr=3e-4, weight_decay=0.1)
@@ -449,7 +464,7 @@ def run_maps(
     split: Split,
     out_dir: str | Path,
     map_features: pd.DataFrame | None = None,
-    agents: pd.DataFrame | None = None,
+    agents: dict[str, pd.DataFrame] | None = None,
     configs: Iterable[str] = (),
     difficulty: pd.Series | None = None,
     **kw,
@@ -458,8 +473,9 @@ def run_maps(
     baselines a user would try first and the FMs, on the same test pairs: ``mean``, ``player_bias`` (a new map
     has no bias) and, given ``map_features`` (map_id → numeric columns, psp.mapfeatures), ``map_features``
     (player bias + a regressor on what the map file says). FM ``configs``: ``map_features`` (R with the map
-    features as side features), ``K-agents`` (R + the panel's ``agents`` rows on every map, held-out ones
-    included: :func:`training_rows`) and ``K-agents+map_features`` (both); with none, a plain ``fm`` on R.
+    features as side features), ``K-agents`` (R + the learned panel's rows, ``agents["K-agents"]``, on every
+    map, held-out ones included: :func:`training_rows`), ``oracle-agents`` (the same with the donor world's motion
+    model's panel, ``agents["oracle-agents"]``) and each panel ``+map_features``; with none, a plain ``fm`` on R.
     ``metrics.json`` also gets the within-map r and per-difficulty rows (``difficulty``: map_id → level) of
     every model (:func:`psp.evaluation.held_out_map_metrics`)."""
     train = split.train.assign(source=HUMAN)
@@ -473,7 +489,8 @@ def run_maps(
             raise ValueError(f"unknown held-out-maps configuration {c!r}; expected one of {', '.join(MAPS_CONFIGS)}")
         if c.endswith("map_features") and map_features is None:
             raise ValueError(f"configuration {c!r} needs map features")
-        train_sets[f"fm:{c}"] = training_rows(split, None, "K-agents", agents) if c.startswith("K-agents") else rows
+        panel = maps_panel(c)
+        train_sets[f"fm:{c}"] = training_rows(split, None, panel, (agents or {}).get(panel)) if panel else rows
         model_features[f"fm:{c}"] = map_features if c.endswith("map_features") else None
     if not train_sets:
         train_sets, model_features = {"fm": rows}, {"fm": None}

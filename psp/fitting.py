@@ -34,7 +34,18 @@ import pandas as pd
 
 from generator.errors import TableError, WorkspaceError
 from generator.executor import Backend
-from psp.experiment import BAYES_FM, MAPS_CONFIGS, PRESETS, SWEEP, fit_backend, run_maps, run_pairs, run_paper
+from psp.experiment import (
+    BAYES_FM,
+    MAPS_CONFIGS,
+    MAPS_PANELS,
+    PRESETS,
+    SWEEP,
+    fit_backend,
+    maps_panel,
+    run_maps,
+    run_pairs,
+    run_paper,
+)
 from psp.fm import default_device
 from psp.mapfeatures import workspace_map_features
 from psp.physics_generate import map_effort
@@ -176,7 +187,7 @@ def fit(req: FitRequest) -> FitResult:
         metrics = run_paper(split, inp.synthetic, inp.out, configs=configs, agents=agents, references=refs, **kw)
     elif split_name == "maps":
         kw["features"] = None
-        metrics = run_maps(split, inp.out, agents=agents, configs=configs, **maps_inputs, **kw)
+        metrics = run_maps(split, inp.out, configs=configs, **maps_inputs, **kw)
     else:
         metrics = run_pairs(split, inp.synthetic, inp.out, **kw)
     if rec_seeds > 0:
@@ -262,7 +273,7 @@ def _configs(arg: str | None, available: set[str], allowed=None) -> list[str]:
         wanted = [c.strip() for c in arg.split(",") if c.strip()]
         for c in wanted:
             mixed = [d for d in diagnostic() if d in c]
-            if c not in configs and mixed:
+            if c not in configs and c not in allowed and mixed:
                 raise TableError(
                     f"configuration {c!r} combines {mixed[0]} with other sources; {mixed[0]} is a "
                     f"diagnostic upper bound and is fitted alone",
@@ -325,10 +336,10 @@ def _split_and_configs(req: FitRequest, inp: _Inputs, split_name: str):
 
 def _maps_plan(req: FitRequest, inp: _Inputs):
     """The held-out-maps protocol's split and configurations: map features from the workspace's map files
-    (psp.mapfeatures, cached), the K agent panel's rows where K.csv has them; per-difficulty strata from
-    maps.csv."""
+    (psp.mapfeatures, cached), each panel's rows where its table has them (K-agents: K.csv; oracle-agents:
+    oracle.csv, fitted only when named); per-difficulty strata from maps.csv."""
     ws = Workspace.at(req.workspace) if req.workspace is not None else None
-    strata = difficulty = features = agents = None
+    strata = difficulty = features = None
     if ws is not None and ws.maps_csv.exists():
         maps = pd.read_csv(ws.maps_csv, dtype={"map_id": str})
         if "difficulty" in maps.columns:
@@ -338,16 +349,23 @@ def _maps_plan(req: FitRequest, inp: _Inputs):
             features = features.join(inp.features, how="left")
     frac = TEST_FRACTION["maps"] if req.test_fraction is None else req.test_fraction
     split = maps_split(inp.human, test_fraction=frac, seed=req.seed, strata=strata)
+    agents = {}
     if ws is not None:
-        agents = fit_configs()["K-agents"].rows(ws, req.n_ref, req.selection)
+        for panel in MAPS_PANELS:
+            rows = fit_configs()[panel].rows(ws, req.n_ref, req.selection)
+            if rows is not None and len(rows):
+                agents[panel] = rows
     named = None if req.synthetic is None else _configs(req.synthetic, set(), ("none",) + MAPS_CONFIGS)[1:]
     for c in named or ():
-        if c.startswith("K-agents") and (agents is None or not len(agents)):
+        panel = maps_panel(c)
+        if panel and panel not in agents:
+            source = fit_configs()[panel].sources[0]
             raise TableError(
                 f"configuration {c} needs agent rows",
-                file=ws.synthetic_csv("K") if ws else None,
+                file=ws.synthetic_csv(source) if ws else None,
                 field="exemplars",
-                hint="psp generate --synthetic K --agents-per-map A",
+                hint=f"psp generate --synthetic {source} --agents-per-map A"
+                + (" --generator WORLD" if source != "K" else ""),
             )
         if c.endswith("map_features") and features is None:
             raise TableError(
@@ -355,14 +373,16 @@ def _maps_plan(req: FitRequest, inp: _Inputs):
                 field="--synthetic",
                 hint="psp fit --workspace WS (a world or an ingested leaderboard)",
             )
-    if named is None:
+    if named is None:  # the oracle panel's configurations are fitted only when named
         named = [
             c
             for c in MAPS_CONFIGS
             if (features is not None or not c.endswith("map_features"))
-            and (agents is not None and len(agents) or not c.startswith("K-agents"))
+            and maps_panel(c) in (None, "K-agents")
+            and (maps_panel(c) is None or maps_panel(c) in agents)
         ]
-    return split, named, agents, dict(map_features=features, difficulty=difficulty)
+    # the recommender folds new maps in from the learned panel's rows; the fit takes every panel's
+    return split, named, agents.get("K-agents"), dict(map_features=features, difficulty=difficulty, agents=agents)
 
 
 def _load_inputs(req: FitRequest) -> _Inputs:

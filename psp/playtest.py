@@ -14,6 +14,12 @@ A workspace without motion (a leaderboard) plays a donor's panel (psp.donor: ``g
 generate --generator recorded): the donor's model, strata and exemplars; the map's percentile is still taken
 among the leaderboard's own maps.
 
+``motion="world"`` moves the panel with the donor world's own motion model instead (the hand-built model its
+human plays come from: the agents' true traits, fresh draws keyed by the new map's id) and ``top`` puts the
+population's strongest players in the panel's last strata (psp.agents.agent_panel). The learned model's play on
+dense real maps falls far below real top players; the world's motion model, on a world with the skill tail
+(``psp world --skill-tail 2``), reaches their level. It is the world's model of a player, not a learned one.
+
 Observed per-note outcomes (``observed``: a CSV ``map_id,player_id,t,good``, t the note's song time in seconds,
 good 1 for a good cut, 0 for a miss or bad cut) are matched to the map's notes by time, and the panel's failure
 share of each note is scored against them: the per-note AUROC (``observed_auroc``; 0.5 is chance), over all
@@ -34,7 +40,7 @@ from generator.torchsaber.simulate import simulate_batch
 from generator.torchsaber.types import OUTCOME_GOOD
 from psp.agents import AGENT, agent_panel
 from psp.coldstart import N_TRAJ, read_new_maps, roll_out, workspace_selection
-from psp.donor import model_home
+from psp.donor import model_home, world_panel_plays, world_players
 from psp.generate import grid_split
 from psp.workspace import Workspace
 
@@ -43,6 +49,7 @@ OBSERVED_COLUMNS = ("map_id", "player_id", "t", "good")
 MATCH_TOL = 0.03  # s: an observed row's t within this of a note's time (half the 0.06 s between 1/16 notes at
 # 250 BPM, so a row never takes its neighbour's note)
 SAME_TIME = 1e-3  # s: notes closer than this are one time (a double): a row's t cannot tell them apart
+MOTIONS = ("model", "world")  # who moves the agents: the player model, or the donor world's own motion model
 
 
 @dataclass
@@ -65,7 +72,8 @@ class PlaytestData:
     trajectories: dict = field(default_factory=dict)  # player_id -> (times (F,), poses (F, 3, 7)) of its rollout
     viewer: str = ""  # the viewer page's file name beside the report (--viewer)
     n_traj: int = N_TRAJ  # candidates per chunk of the rollouts
-    selection: str = "best"  # which candidate each chunk kept (generator.rollout.selection)
+    selection: str = "best"  # which candidate each chunk kept (generator.rollout.selection); "" for world motion
+    motion: str = "model"  # MOTIONS: the player model's rollouts, or the world's own motion model
 
 
 def band_labels(panel: pd.DataFrame, n_bands: int = N_BANDS) -> pd.DataFrame:
@@ -79,6 +87,26 @@ def band_labels(panel: pd.DataFrame, n_bands: int = N_BANDS) -> pd.DataFrame:
         name = "weakest" if b == 0 else "strongest" if b == k - 1 else f"band {b + 1}"
         labels[b] = f"{name} (skill {s.min():.2f}-{s.max():.2f})"
     return panel.assign(band=band, band_label=[labels[b] for b in band])
+
+
+@dataclass(frozen=True)
+class WorldPlay:
+    """An agent's play by the world's own motion model: what the playtest reads of a rollout."""
+
+    times: np.ndarray  # (F,) song seconds
+    poses: np.ndarray  # (F, 3, 7) in the game's frame for the agent's height
+    result: object  # TorchSaber's SimResult of the play
+
+
+def world_plays(players: pd.DataFrame, m, panel: pd.DataFrame, seed: int) -> tuple[dict, dict]:
+    """The panel's agents on map ``m``, played by the world's own motion model with their true traits
+    (``players``: psp.donor.world_players) and fresh draws keyed by the map's id: ({(player, map_id):
+    WorldPlay}, {player: height})."""
+    plays = {}
+    for ids, poses, times, res in world_panel_plays(players, panel["player_id"], m.beatmap, m.map_id, seed):
+        plays.update({(p, m.map_id): WorldPlay(times, poses[i], res[i]) for i, p in enumerate(ids)})
+    heights = players.assign(player_id=players["player_id"].astype(str)).set_index("player_id")["height"]
+    return plays, {p: float(heights[p]) for p in panel["player_id"].astype(str)}
 
 
 def _outcomes(m, rollouts: dict, panel: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -266,11 +294,15 @@ def playtest(
     generator=None,
     observed=None,
     selection: str | None = None,
+    motion: str = "model",
+    top: int = 0,
 ) -> PlaytestData:
     """Play ``n_agents`` agents on one difficulty (default the hardest Standard one) of the map at ``map_dir``,
     with ws's player model or a donor's (``generator``, else the manifest's link: psp.donor); ``observed``: a
     per-note outcome CSV scored against the panel's failures (:func:`match_observed`); ``selection``: which
-    candidate each chunk keeps (generator.rollout.selection; default the workspace's, :func:`workspace_selection`)."""
+    candidate each chunk keeps (generator.rollout.selection; default the workspace's, :func:`workspace_selection`);
+    ``motion="world"``: the donor world's own motion model moves the agents instead (:func:`world_plays`);
+    ``top``: the panel's last ``top`` agents are the population's strongest (psp.agents.agent_panel)."""
     import time
 
     t0 = time.perf_counter()
@@ -278,17 +310,24 @@ def playtest(
         raise WorkspaceError("workspace folder not found", file=ws.root)
     if n_agents < 1:
         raise TableError(f"expected --agents >= 1, got {n_agents}", field="--agents")
+    if motion not in MOTIONS:
+        raise TableError(f"expected --motion {' or '.join(MOTIONS)}, got {motion!r}", field="--motion")
     obs = read_observed(observed) if observed is not None else None
     home = model_home(ws, generator)
+    players = world_players(home) if motion == "world" else None
     maps = read_new_maps(map_dir, difficulty)
     m = max(maps, key=lambda x: DIFFICULTIES.index(x.difficulty)) if difficulty is None else maps[0]
     if obs is not None:
         stem = m.origin.stem if m.origin.suffix.lower() == ".zip" else m.origin.name
         obs = observed_rows(obs, [m.map_id, stem, f"{stem}-{m.difficulty}"], m.difficulty, observed)
-    panel = agent_panel(grid_split(home.ws), n_agents, seed)
-    todo = panel.assign(map_id=m.map_id, role=AGENT)[["player_id", "map_id", "role"]]
-    n_traj, selection = n_traj or N_TRAJ, selection or workspace_selection(ws, home)
-    rollouts, heights = roll_out(ws, [m], todo, seed, progress, n_traj, selection, home=home)
+    panel = agent_panel(grid_split(home.ws), n_agents, seed, top=top)
+    if motion == "world":
+        n_traj, selection = 1, ""
+        rollouts, heights = world_plays(players, m, panel, seed)
+    else:
+        todo = panel.assign(map_id=m.map_id, role=AGENT)[["player_id", "map_id", "role"]]
+        n_traj, selection = n_traj or N_TRAJ, selection or workspace_selection(ws, home)
+        rollouts, heights = roll_out(ws, [m], todo, seed, progress, n_traj, selection, home=home)
     panel = band_labels(panel).assign(height=lambda f: f["player_id"].map(heights))
     scores, notes = _outcomes(m, rollouts, panel)
     panel = panel.merge(scores, on="player_id")
@@ -311,6 +350,7 @@ def playtest(
         trajectories={p: (r.times, r.poses) for (p, _), r in rollouts.items()},
         n_traj=int(n_traj),
         selection=selection,
+        motion=motion,
     )
     if obs is not None:
         data.observed, data.observed_notes = match_observed(data, obs)
@@ -331,8 +371,9 @@ def playtest_summary(data: PlaytestData) -> dict:
         "mean_score": float(data.panel["score"].mean()),
         "seconds": data.seconds,
         "generator": data.generator,
-        "n_traj": data.n_traj,
-        "selection": data.selection,
+        "motion": data.motion,
+        "n_traj": data.n_traj if data.motion == "model" else None,
+        "selection": data.selection or None,
         "bands": [
             {"band": r.band_label, "agents": int(r.count), "mean_score": float(r.mean)} for r in bands.itertuples()
         ],

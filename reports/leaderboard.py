@@ -28,6 +28,7 @@ import pandas as pd
 from psp.leaderboard.ingest import KIND as LEADERBOARD_KIND
 from reports import metrics as M
 from reports import stats as S
+from reports.questions import is_diagnostic
 from reports.tree import Note, Paragraph, Section, Table
 
 # the models a leaderboard fit names (psp fit --split maps); others in predictions.csv are listed after them
@@ -163,22 +164,34 @@ def _per_map(pairs: pd.DataFrame, models: list[str], diff: pd.Series | None) -> 
     return out.reset_index().sort_values("observed", ascending=False).reset_index(drop=True)
 
 
+def _headline(m: pd.DataFrame) -> str:
+    """The answer in a sentence: the lowest MSE among the results; the world-motion panel's models (oracle-agents,
+    a labelled extra) said apart when one of them is lower still."""
+    extra = m["model"].map(is_diagnostic)
+    ranked = m[~extra].sort_values("mse") if (~extra).any() else m.sort_values("mse")
+    best = ranked.iloc[0]
+    text = (
+        f"Held-out maps: every play on {int(best['maps'])} maps the models never saw is a test pair "
+        f"({int(best['pairs'])} pairs). Lowest MSE: {best['model']} ({best['mse']:.4g} ± {best['mse_se']:.2g})"
+        + (f"; its within-map r is {best['within_r']:.3f}." if math.isfinite(best["within_r"]) else ".")
+    )
+    other = m[extra].sort_values("mse")
+    if len(other) and other["mse"].iloc[0] < best["mse"]:
+        o = other.iloc[0]
+        text += (
+            f" The panel moved by the donor world's own motion model gives {o['model']} {o['mse']:.4g} "
+            f"± {o['mse_se']:.2g}: a labelled extra, not a learned model (on a world exported as a leaderboard it is "
+            "the process that made the scores)."
+        )
+    return text
+
+
 def leaderboard_section(ans: LeaderboardAnswer, max_map_rows: int = 40) -> Section:
     """The report section: the answer table, the tests against each baseline, per difficulty, per map."""
     sec = Section("How well are maps nobody has scored predicted?", key="leaderboard")
     m = ans.models
-    best = m.sort_values("mse").iloc[0] if len(m) else None
-    if best is not None:
-        sec.blocks.append(
-            Paragraph(
-                f"Held-out maps: every play on {int(best['maps'])} maps the models never saw is a test pair "
-                f"({int(best['pairs'])} pairs). "
-                f"Lowest MSE: {best['model']} ({best['mse']:.4g} ± {best['mse_se']:.2g}); "
-                f"its within-map r is {best['within_r']:.3f}"
-                if math.isfinite(best["within_r"])
-                else f"Held-out maps: {int(best['pairs'])} test pairs; lowest MSE: {best['model']} ({best['mse']:.4g})."
-            )
-        )
+    if len(m):
+        sec.blocks.append(Paragraph(_headline(m)))
     sec.blocks.append(
         Table(
             "Per model, at its best embedding size on these pairs (optimistic for the FMs); each pair's prediction is "

@@ -298,7 +298,9 @@ def _provenance(data, now: _dt.datetime | None) -> dict[str, str]:
         "agents": str(len(panel)),
         "panel": ", ".join(panel["player_id"].astype(str)),
     }
-    if getattr(data, "selection", None):
+    if getattr(data, "motion", "model") == "world":
+        prov["motion"] = "the world's own motion model (true traits, fresh draws), not the learned player model"
+    elif getattr(data, "selection", None):
         prov["candidates"] = f"{selection_words(data.selection, data.n_traj)} a chunk (5 exemplars)"
     prov["seconds"] = f"{data.seconds:.1f}"
     prov["python / numpy"] = f"{platform.python_version()} / {np.__version__}"

@@ -136,7 +136,7 @@ def test_run_maps_baselines_and_fms_on_the_same_held_out_maps(world, tmp_path):
         split,
         tmp_path,
         map_features=features,
-        agents=agents,
+        agents={"K-agents": agents},
         configs=("map_features", "K-agents", "K-agents+map_features"),
         difficulty=level,
         seeds=[0],

@@ -106,3 +106,22 @@ def test_report_of_a_leaderboard_workspace_has_the_section(tmp_path):
     assert list(st.leaderboard.per_difficulty["difficulty"].unique()) == ["Easy", "Expert"]
     report = structure(st, inp)
     assert report.sections[0].key == "leaderboard"
+
+
+def test_the_headline_names_the_best_result_and_the_world_motion_panel_apart():
+    from reports.leaderboard import _headline
+
+    m = pd.DataFrame(
+        {
+            "model": ["map_features", "fm:K-agents", "fm:oracle-agents"],
+            "mse": [0.02, 0.015, 0.01],
+            "mse_se": [0.001, 0.001, 0.001],
+            "within_r": [0.5, 0.6, 0.7],
+            "maps": 9,
+            "pairs": 40,
+        }
+    )
+    text = _headline(m)
+    assert "Lowest MSE: fm:K-agents (0.015" in text and "its within-map r is 0.600" in text
+    assert "donor world's own motion model gives fm:oracle-agents 0.01" in text
+    assert "own motion model" not in _headline(m.assign(mse=[0.02, 0.015, 0.03]))  # not lower: not said

@@ -15,6 +15,7 @@ bits (measured <= 6e-8). :func:`oracle_blocks` names those batches: scoring whol
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable
 
 import numpy as np
@@ -32,6 +33,7 @@ from .store import DRAW_STREAM, WorldReader, play_motion, sample_draws
 # model 7-14)
 ORACLE_STREAM = 20
 assert ORACLE_STREAM != DRAW_STREAM
+OUTSIDE_MAPS = 10**7  # map indices from here on key the draws of maps outside the world (no world has this many)
 # pairs of one map scored per motion + TorchSaber call (the world builder's batch too, build_world(batch=64));
 # memory per call grows with batch × the map's frames
 BATCH = 64
@@ -80,6 +82,35 @@ def oracle_blocks(reader: WorldReader, pairs: pd.DataFrame, batch: int = BATCH) 
     )
 
 
+def outside_map_index(map_id: str) -> int:
+    """The draws' map key of a map outside the world (a playtest's new map): fixed by its id, apart from every
+    world map's index."""
+    return OUTSIDE_MAPS + zlib.crc32(str(map_id).encode("utf-8"))
+
+
+def fresh_plays(
+    bm,
+    geom: motion.MapGeom,
+    players: pd.DataFrame,
+    pidx: np.ndarray,
+    seed: int,
+    map_index: int,
+    *,
+    stream: int = ORACLE_STREAM,
+    device: str = "cpu",
+):
+    """Fresh plays of one map by the players at rows ``pidx`` of ``players`` (their true traits), each with the
+    draws of ``(seed, stream, map_index, player index)``: (poses (C, F, 3, 7), times (F,), SimResults). A map
+    outside the world (a playtest's new map) takes a ``map_index`` no world map has, so its draws are its own."""
+    n_notes, n_walls = len(bm.notes), len(bm.walls)
+    draws = [sample_draws(seed, map_index, int(p), n_notes, n_walls, stream=stream) for p in pidx]
+    traits = player_arrays(players, pidx)
+    poses, times, _ = play_motion(geom, traits, *(np.stack([d[i] for d in draws]) for i in range(3)))
+    names = players["player_id"].to_numpy()[pidx]
+    res = score_plays(bm, poses, times, traits["height"], names, str(bm.difficulty), device=device)
+    return poses, times, res
+
+
 def oracle_scores(
     reader: WorldReader,
     pairs: pd.DataFrame,
@@ -103,26 +134,14 @@ def oracle_scores(
     u_mi, u_pi, inverse = _unique_pairs(reader, pairs)
     u_score = np.full(len(u_mi), np.nan)
     rows_per_pair = np.bincount(inverse, minlength=len(u_mi))
-    pid_all = reader.players["player_id"].to_numpy()
     for m in np.unique(u_mi):
         sel = np.nonzero(u_mi == m)[0]  # this map's unique pairs, ascending player index
-        map_id = str(reader.maps["map_id"].iloc[int(m)])
-        bm = reader.beatmap(map_id)
+        bm = reader.beatmap(str(reader.maps["map_id"].iloc[int(m)]))
         geom = motion.map_geometry(bm)
-        N, W = len(bm.notes), len(bm.walls)
         for s in range(0, len(sel), int(batch)):
             part = sel[s : s + int(batch)]
             pidx = u_pi[part]
-            draws = [sample_draws(seed, int(m), int(p), N, W, stream=stream) for p in pidx]
-            traits = player_arrays(reader.players, pidx)
-            poses, times, _ = play_motion(
-                geom,
-                traits,
-                np.stack([d[0] for d in draws]),
-                np.stack([d[1] for d in draws]),
-                np.stack([d[2] for d in draws]),
-            )
-            res = score_plays(bm, poses, times, traits["height"], pid_all[pidx], map_id, device=device)
+            _, _, res = fresh_plays(bm, geom, reader.players, pidx, seed, int(m), stream=stream, device=device)
             u_score[part] = [float(r.score) for r in res]
             if progress is not None:
                 progress(int(rows_per_pair[part].sum()))

@@ -44,6 +44,9 @@ EPILOG = (
   psp fit --workspace LB --split maps                 held-out maps: 20 % of the maps, every play on them a
                                                       test pair; mean, player_bias, map_features and the FMs
                                                       fm:map_features, fm:K-agents, fm:K-agents+map_features
+  psp fit --workspace LB --split maps --synthetic K-agents,oracle-agents,oracle-agents+map_features
+                                                      also the panel moved by the donor world's own motion
+                                                      model (psp generate --synthetic oracle --generator WORLD)
   psp fit --workspace WS --model sgd --preset tuned   the mini-batch SGD FM instead of the Bayesian one
   psp fit --workspace WS --seeds 5 --workers 2        the FM runs in 2 local processes (same files as 1)
   psp fit --workspace WS --sweep --backend ray --address HEAD:6379
@@ -81,7 +84,8 @@ outputs (DIR = --out, default WS/fit):
   DIR/runs/, models/    saved FM runs (re-running skips finished ones) and baselines
   DIR/recommender/      FM ensemble on all rows, used by `psp recommend`
 held-out maps (--split maps): the maps' features come from the workspace's map files (psp.mapfeatures, cached
-  in WS); fm:K-agents needs K.csv's agent rows (psp generate --agents-per-map A). metrics.json also holds
+  in WS); fm:K-agents needs K.csv's agent rows (psp generate --agents-per-map A), fm:oracle-agents oracle.csv's
+  (psp generate --synthetic oracle --generator WORLD --agents-per-map A; only when named). metrics.json also holds
   "within_map" (per model: MSE ± SE, r, within-map r) and "by_difficulty" (the same per difficulty level).
 """
     + f"""leaderboard scale: from {LEADERBOARD_ROWS:,} human training rows on, --seeds defaults to 1 (not {SEEDS}) and
@@ -125,7 +129,8 @@ def _input_flags(src) -> None:
         help="synthetic configurations to fit besides 'none', comma-separated from K,P,KP,KP-own,"
         "oracle,K-agents,oracle-agents (default: each of K,P,KP whose sources exist; the oracle "
         "diagnostic only when named); --split maps: from map_features,K-agents,"
-        "K-agents+map_features (default: those the workspace has inputs for)",
+        "K-agents+map_features,oracle-agents,oracle-agents+map_features (default: those of the first three the "
+        "workspace has inputs for)",
     )
     src.add_argument(
         "--n-ref",

@@ -54,6 +54,11 @@ EPILOG = """examples:
                                                                  and its 8-agent panel play every map of LB; the
                                                                  link is kept in LB's manifest for recommend and
                                                                  playtest (psp fit --split maps --synthetic K-agents)
+  psp generate --workspace LB --generator WORLD --synthetic oracle --agents-per-map 8 --top-agents 2
+                                                                 the same panel moved by WORLD's own motion model
+                                                                 (not the learned one), its last 2 agents WORLD's
+                                                                 strongest players: rows for psp fit --split maps
+                                                                 --synthetic oracle-agents
   psp generate --workspace WS --synthetic oracle --workers 2     the oracle's shards in 2 local processes
   psp generate --workspace WS --synthetic oracle --backend ray   ... or on a local Ray instance
 
@@ -216,6 +221,14 @@ def _panel_flags(p) -> None:
         "drawn for --seed) on every grid map; rows flagged exemplars=agent (default 0)",
     )
     p.add_argument(
+        "--top-agents",
+        type=int,
+        default=0,
+        metavar="T",
+        help="with --agents-per-map: the panel's last T agents are the population's T strongest players (by "
+        "mean score) instead of draws from the top strata (default 0)",
+    )
+    p.add_argument(
         "--experts",
         type=int,
         default=0,
@@ -229,9 +242,10 @@ def _panel_flags(p) -> None:
         type=Path,
         default=None,
         metavar="DONOR_WS",
-        help="K only: use the player model and agent panel of another workspace (a world) on this "
-        "workspace's maps — for a leaderboard without motion; needs --agents-per-map; recorded in "
-        "the manifest (default: the recorded donor, else this workspace's own model)",
+        help="use the player model and agent panel of another workspace (a world) on this workspace's maps — "
+        "for a leaderboard without motion; needs --agents-per-map; K: recorded in the manifest (default: the "
+        "recorded donor, else this workspace's own model); oracle: the donor world's own motion model moves "
+        "the panel instead",
     )
 
 
@@ -268,6 +282,7 @@ def request(args) -> GenerateRequest:
         preset=args.preset,
         max_jobs=args.max_jobs,
         agents_per_map=args.agents_per_map,
+        top_agents=args.top_agents,
         backend=args.backend,
         workers=args.workers,
         address=args.address,
@@ -303,7 +318,12 @@ def _print_result(res: dict) -> None:
         )
         return
     print(f"{res['source']}: {res['jobs']} jobs in {res['seconds']} s; {res['output']} now holds {res['rows']} rows")
-    if res.get("donor"):
+    if res.get("motion") == "world":
+        print(
+            f"  the world's own motion model of {res['donor']['workspace']} (world {res['donor']['world']}): "
+            f"{res['agents']} agents on {res['maps']} maps ({res['shards_run']} shards run now)"
+        )
+    elif res.get("donor"):
         print(
             f"  player model of {res['donor']['workspace']} (checkpoint {res['donor']['checkpoint']}): "
             f"{res['agents']} agents on {res['maps']} maps"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from generator.errors import TableError
 from generator.rollout.selection import selection_words
-from psp.playtest import playtest, playtest_summary
+from psp.playtest import MOTIONS, playtest, playtest_summary
 from psp.workspace import Workspace
 from reports.viewer.playtest import write_playtest_viewer
 
@@ -22,6 +22,9 @@ EPILOG = """examples:
                  per-note outcomes (map_id,player_id,t,good): observed_auroc in the JSON
   psp playtest --workspace WS --map my-map/ --generator WORLD   another workspace's model and panel
   psp playtest --workspace WS --map my-map/ --selection best     every agent keeps its best candidate (the paper)
+  psp playtest --workspace LB --map my-map/ --motion world --top-agents 2 --agents 8
+                 the donor world's own motion model plays the panel, whose 2 strongest agents are the
+                 population's top 2: what a leaderboard's top players score, not the learned model's play
 
 The agents are the workspace's population panel (psp.agents: one main player per skill stratum, drawn for --seed),
 played by the workspace's player model (5 exemplars, 32 candidates per chunk, each chunk keeping the candidate
@@ -30,6 +33,13 @@ K.csv's prediction rows keep: skill-matched where it has such rows, else the bes
 .pdf unless --out) shows the score distribution per skill band (quarters of the population by mean score), failures
 (misses and bad cuts) per second per band over the note density, failures per grid cell and cut direction, bombs
 and walls hit, and where the map sits among the workspace's maps of its difficulty.
+
+--motion world: the agents are moved by the donor world's own motion model (the hand-built model the world's human
+plays come from) with their true traits and fresh random draws, not by the learned player model. It needs a world
+(the workspace itself or its --generator). On dense real maps it plays as strong players do where the learned
+model falls far short; it is the world's model of a player, not a learned one.
+--top-agents T: the panel's last T agents are the population's T strongest players (by mean score), so the
+strongest band shows the top of the population rather than a draw from its top 1/A.
 
 --observed FILE.csv: per-note outcomes (map_id,player_id,t,good; t the note's song time in seconds, good 1 for a
 good cut, 0 for a miss or bad cut; the rows of this map: map_id = the folder's name, or the file's only map) are
@@ -67,6 +77,20 @@ def register(subparsers) -> None:
         help="which candidate each chunk keeps: skill = at the agent's skill quantile (the bands keep their "
         "spread), best = the highest TorchSaber reward (the paper's rule; every agent near the ceiling); "
         "default: the selection of the workspace's K rows, skill without them",
+    )
+    p.add_argument(
+        "--motion",
+        choices=MOTIONS,
+        default="model",
+        help="who moves the agents: model = the learned player model (default), world = the world's own motion "
+        "model (a world workspace or --generator)",
+    )
+    p.add_argument(
+        "--top-agents",
+        type=int,
+        default=0,
+        metavar="T",
+        help="the panel's last T agents are the population's T strongest players (default 0: one per stratum)",
     )
     p.add_argument("--out", type=Path, default=None, help="output file or folder (default WS/report/)")
     p.add_argument("--format", default="html,pdf", help="comma list of html,pdf (default both)")
@@ -125,6 +149,8 @@ def run(args) -> int:
         observed=args.observed,
         n_traj=args.n_traj,
         selection=args.selection,
+        motion=args.motion,
+        top=args.top_agents,
     )
     for b in bars:
         b.close()
@@ -138,9 +164,14 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({**playtest_summary(data), "outputs": {f: str(p) for f, p in paths.items()}}, indent=2))
     else:
+        how = (
+            "the world's own motion model"
+            if data.motion == "world"
+            else f"{selection_words(data.selection, data.n_traj)} candidates a chunk"
+        )
         print(
-            f"{data.title}: {len(data.panel)} agents ({selection_words(data.selection, data.n_traj)} candidates a "
-            f"chunk), mean score {data.panel['score'].mean():.3f} ({data.seconds:.0f} s)"
+            f"{data.title}: {len(data.panel)} agents ({how}), mean score {data.panel['score'].mean():.3f} "
+            f"({data.seconds:.0f} s)"
         )
         if data.observed:
             a = data.observed["observed_auroc"]

@@ -30,7 +30,7 @@ def plan_agents(ws: Workspace, req: GenerateRequest, split, cache=None, panels=(
     """The agent panel's jobs on every grid map (None when the request asks for no agents)."""
     if not req.agents_per_map:
         return None
-    return panel_jobs(split, req, agent_panel(split, req.agents_per_map, req.seed), AGENT)
+    return panel_jobs(split, req, agent_panel(split, req.agents_per_map, req.seed, top=req.top_agents), AGENT)
 
 
 def record_agents(ws: Workspace, table: str, split, req: GenerateRequest, rewritten: bool = False) -> None:
@@ -43,7 +43,8 @@ def record_agents(ws: Workspace, table: str, split, req: GenerateRequest, rewrit
         if rewritten and meta.pop("agents", None) is not None:
             write_json_atomic(meta_path, meta)
         return
-    meta["agents"] = panel_record(agent_panel(split, req.agents_per_map, req.seed), req.seed)
+    panel = agent_panel(split, req.agents_per_map, req.seed, top=req.top_agents)
+    meta["agents"] = panel_record(panel, req.seed, req.top_agents)
     write_json_atomic(meta_path, meta)
 
 

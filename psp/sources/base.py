@@ -47,6 +47,7 @@ class GenerateRequest:
     preset: str | None = None  # the checkpoint's preset must be this one, when given
     max_jobs: int | None = None  # stop after this many jobs of the plan (a partial run; resumable)
     agents_per_map: int = 0  # also a panel of this many population agents on every grid map
+    top_agents: int = 0  # the panel's last strata are the population's this many strongest (psp.agents)
     experts: int = 0  # also this many expert reference players on every grid map (the
     # paper's P plan: psp generate --synthetic P --from K tracks them)
     backend: str = "local"  # generator.executor: local processes or a Ray cluster
@@ -70,6 +71,11 @@ class GenerateRequest:
             raise TableError(f"expected --shard-size >= 1, got {self.shard_size}", field="--shard-size")
         if self.workers is not None and self.workers < 1:
             raise TableError(f"expected --workers >= 1, got {self.workers}", field="--workers")
+        if self.top_agents and not self.agents_per_map:
+            raise TableError(
+                "--top-agents places strongest players in the agent panel: give --agents-per-map A",
+                field="--top-agents",
+            )
         if self.exemplar_choice not in EXEMPLAR_CHOICES:
             raise TableError(
                 f"expected --exemplar-choice random or similar, got {self.exemplar_choice!r}", field="--exemplar-choice"

@@ -278,13 +278,13 @@ def generate_donor_k(ws: Workspace, home: ModelHome, req: GenerateRequest, progr
     maps, beatmap = workspace_maps(ws)
     if not maps:
         raise WorkspaceError("the workspace holds no maps for the panel to play", file=ws.root)
-    panel = agent_panel(donor_split, req.agents_per_map, req.seed)
+    panel = agent_panel(donor_split, req.agents_per_map, req.seed, top=req.top_agents)
     variant = Variant(max(req.n_ref), max(req.n_traj), prediction_selection(req.selection) or "best", AGENT)
     _variants(req)  # the requested variants are checked as for the grid
     planned = plan(agent_pairs(panel, maps), [variant], req.seed)
     heights = dict(zip(reader.players["player_id"].astype(str), reader.players["height"].astype(float)))
     link = donor_identity(home, state.get("identity", {}))
-    record = panel_record(panel.assign(player_id=panel["player_id"].map(home.row_id)), req.seed)
+    record = panel_record(panel.assign(player_id=panel["player_id"].map(home.row_id)), req.seed, req.top_agents)
     meta = {"generator": link, "agents": {**record, "donor_players": panel["player_id"].astype(str).tolist()}}
     res = _run_k(
         ws,

@@ -2,7 +2,8 @@
 and fresh draws — what a perfect player model would give; a diagnostic, never a result (fitted alone and only
 when named, never in the recommender). Its shards of whole TorchSaber batches run on the executor like K's,
 under ``WS/synthetic/oracle.runs/<plan>/``, into ``WS/synthetic/oracle.csv``; with ``--agents-per-map`` the
-agent panel replays every grid map too (rows flagged ``exemplars = agent``)."""
+agent panel replays every grid map too (rows flagged ``exemplars = agent``). On a workspace without motion (a
+leaderboard) with a donor world, the donor's panel plays every map instead (psp.sources.world_panel)."""
 
 from __future__ import annotations
 
@@ -22,9 +23,11 @@ from generator.world import WorldReader, oracle_blocks, oracle_scores
 from generator.world.builder import WORLD_VERSION
 from generator.world.oracle import BATCH, ORACLE_STREAM
 from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
+from psp.donor import model_home
 from psp.playermodel import grid_split
 from psp.sources.agents import record_agents
 from psp.sources.base import FitConfig, GenerateRequest, Source, grid_pairs, own_rows
+from psp.sources.world_panel import generate_world_panel
 from psp.workspace import Workspace
 
 ORACLE = "oracle"  # the source's name: its rows' source, its table and its fit configuration
@@ -36,7 +39,9 @@ def plan_oracle(ws: Workspace, req: GenerateRequest, split, cache=None, panels=(
     ``req.agents_per_map``, the agent panel on every grid map."""
     pairs = grid_pairs(split, req.grid)
     if req.agents_per_map:
-        agents = agent_pairs(agent_panel(split, req.agents_per_map, req.seed), grid_maps(split, req.grid))
+        agents = agent_pairs(
+            agent_panel(split, req.agents_per_map, req.seed, top=req.top_agents), grid_maps(split, req.grid)
+        )
         pairs = pd.concat([pairs.assign(exemplars="own"), agents.assign(exemplars=AGENT)], ignore_index=True)
     return pairs
 
@@ -49,6 +54,9 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True, 
     skips the shards that exist, and the rows are the same bits whatever the backend, workers or order."""
     from tqdm.auto import tqdm
 
+    home = model_home(ws, req.generator)
+    if home.donor:
+        return generate_world_panel(ws, home, req, progress)
     req.executor().preflight()  # a backend that cannot run fails before anything is written
     t0 = time.perf_counter()
     split = grid_split(ws)
@@ -186,15 +194,13 @@ def _read_oracle_shards(run_dir, shards: list[tuple[int, int]]) -> np.ndarray:
 
 
 def refuse_oracle(req: GenerateRequest) -> None:
-    """The flags of K runs that the oracle has no use for: the expert panel and a donor's model."""
+    """The flag of K runs that the oracle has no use for: the expert panel."""
     if req.experts:
         raise TableError(
             f"--experts plays the expert reference players' K rollouts, not {ORACLE} rows",
             field="--experts",
             hint="psp generate --synthetic K --experts 3, then --synthetic P --from K",
         )
-    if req.generator is not None:
-        raise TableError(f"--generator plays a donor's agent panel (K rows), not {ORACLE} rows", field="--generator")
 
 
 SOURCE = Source(
