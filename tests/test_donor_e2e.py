@@ -68,7 +68,7 @@ def test_the_link_is_used_without_the_flag_and_bad_requests_are_refused(linked, 
     for extra, why in (
         (["--agents-per-map", "0"], "give --agents-per-map"),
         (["--agents-per-map", "2", "--experts", "3"], "--experts needs the workspace's own"),
-        (["--synthetic", "oracle"], "--generator plays a donor's agent panel"),
+        (["--synthetic", "oracle"], "a donor world's motion model plays its agent panel"),  # needs agents
     ):
         flag = ["--generator", str(linked[0].root)] if "oracle" in extra else []
         assert main(["generate", "--workspace", str(lb.root), *flag, *extra, "--quiet"]) == 1
