@@ -208,38 +208,14 @@ def held_out_maps(out: Path, args) -> dict:
     a, b = worlds(out, args)
     donor(b, args)
     lb = leaderboard(a, out)
-    psp(
-        "generate",
-        "--workspace",
-        str(lb),
-        "--generator",
-        str(b),
-        "--agents-per-map",
-        str(args.agents),
-        "--n-traj",
-        str(args.n_traj),
-        "--no-trajectories",
-        "--quiet",
-    )
+    gen = ("generate", "--workspace", str(lb), "--generator", str(b), "--agents-per-map", str(args.agents), "--quiet")
+    psp(*gen, "--n-traj", str(args.n_traj), "--no-trajectories")
     k = pd.read_csv(lb / "synthetic" / "K.csv")
     print(
         f"K-agents rows: {len(k)} on {k['map_id'].nunique()} maps, mean score {k['score'].mean():.3f} "
         f"(sd across maps {k.groupby('map_id')['score'].mean().std():.3f})"
     )
-    psp(
-        "generate",
-        "--workspace",
-        str(lb),
-        "--generator",
-        str(b),
-        "--synthetic",
-        "oracle",
-        "--agents-per-map",
-        str(args.agents),
-        "--top-agents",
-        str(args.top_agents),
-        "--quiet",
-    )
+    psp(*gen, "--synthetic", "oracle", "--top-agents", str(args.top_agents))
     fit = lb / "fit"
     if not (fit / "predictions.csv").exists():
         psp(
