@@ -31,11 +31,11 @@ def test_no_player_model_means_no_generate_stage():
 
 def test_the_player_model_trains_a_fixed_number_of_steps_unless_minutes_are_given():
     train = {tuple(argv[:1]): argv for argv in stages(_args())}[("train-generator",)]
-    assert train[-4:] == ["--steps", "1939", "--processes", "2"]  # 2 ranks on any machine: the same items
+    assert train[-2:] == ["--steps", "1939"]
     parsed = build_parser().parse_args(["demo", "--train-minutes", "5"])
     assert parsed.train_minutes == 5.0
     train = [argv for argv in stages(parsed) if argv[0] == "train-generator"][0]
-    assert train[-4:] == ["--minutes", "5.0", "--processes", "2"]
+    assert train[-2:] == ["--minutes", "5.0"]
 
 
 def test_the_summary_lists_each_stage_and_the_total():

@@ -26,10 +26,6 @@ from psp.workspace import Workspace
 # (124 k gave K no personal signal; a run at 219 k, on a machine shared with another job, gave Q1 34 against 74),
 # so the demo fixes the steps, not the minutes, to give the same answers on any machine.
 DEMO_STEPS = 1939
-# The demo trains on 2 data-parallel ranks (psp train-generator --processes 2, cores / 2 threads each) whatever the
-# machine: on 2 cores two one-thread ranks train 1.33x the samples a second of one two-thread process
-# (benchmarks/RESULTS.md, area model), and a fixed rank count keeps the drawn items, so the answers, machine-free.
-DEMO_PROCESSES = 2
 
 EPILOG = """examples:
   psp demo                                 tiny world in ./demo-workspace: world, player model, K rows, fit, report
@@ -126,7 +122,7 @@ def stages(args) -> list[list[str]]:
     return [
         world,
         fit,
-        ["train-generator", "--workspace", ws, *seed, flag, str(amount), "--processes", str(DEMO_PROCESSES)],
+        ["train-generator", "--workspace", ws, *seed, flag, str(amount)],
         *_k_stages(ws, args.seed),
         ["generate", "--workspace", ws, *seed, "--synthetic", "oracle"],
         *extra,
