@@ -312,6 +312,12 @@ def playtest(
         raise TableError(f"expected --agents >= 1, got {n_agents}", field="--agents")
     if motion not in MOTIONS:
         raise TableError(f"expected --motion {' or '.join(MOTIONS)}, got {motion!r}", field="--motion")
+    if motion == "world" and (selection or n_traj):
+        raise TableError(
+            "--selection and --n-traj choose among the learned model's candidates; the world's motion model plays "
+            "each agent once",
+            field="--selection" if selection else "--n-traj",
+        )
     obs = read_observed(observed) if observed is not None else None
     home = model_home(ws, generator)
     players = world_players(home) if motion == "world" else None

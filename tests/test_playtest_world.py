@@ -85,6 +85,8 @@ def test_the_report_and_cli_name_the_world_motion(world, dense, tmp_path, capsys
     assert "the world's own motion model" in capsys.readouterr().out and out.exists()
     assert main([*argv, "--top-agents", "5", "--motion", "world", "--quiet"]) == 1
     assert "expected 0 <= top agents <= 4" in capsys.readouterr().err
+    assert main([*argv, "--motion", "world", "--selection", "best", "--quiet"]) == 1
+    assert "the world's motion model plays each agent once" in capsys.readouterr().err
 
 
 def test_world_motion_is_refused_without_a_world_and_follows_a_donor(world, dense, tmp_path):
