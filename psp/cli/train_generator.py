@@ -18,7 +18,7 @@ EPILOG = """examples:
                                                          on 2 cores: keyframe cache, training, validation)
   psp train-generator --workspace WS --minutes 3 --seed 1
   psp train-generator --workspace WS --steps 500         a fixed number of steps (deterministic for the seed on CPU)
-  psp train-generator --workspace WS --processes 2      2 data-parallel processes (on 2 CPU cores 1.33x the samples/s)
+  psp train-generator --workspace WS --processes 2      2 data-parallel processes (2 CPU cores: 1.18-1.33x samples/s)
   psp train-generator --workspace WS --preset paper --device cuda --minutes 600
   torchrun --nproc-per-node 4 $(which psp) train-generator --workspace WS --preset paper --device cuda --distributed
                                                          data-parallel on 4 GPUs (NCCL; Gloo on CPU): docs/SCALE.md
@@ -93,7 +93,7 @@ def register(subparsers) -> None:
         default=1,
         metavar="N",
         help="train as N data-parallel processes on this machine (--batch is split over them; on 2 CPU cores, 2 "
-        "processes train 1.33x the samples/s of 1; other weights than one process)",
+        "processes train 1.18-1.33x the samples/s of 1; other weights than one process)",
     )
     p.add_argument("--json", action="store_true", help="print the full result as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
