@@ -374,6 +374,11 @@ def _maps_plan(req: FitRequest, inp: _Inputs):
                 hint="psp fit --workspace WS (a world or an ingested leaderboard)",
             )
     if named is None:  # the oracle panel's configurations are fitted only when named
+        if "oracle-agents" in agents:
+            inp.notes.append(
+                "note: oracle.csv holds the donor world's motion-model panel; name it to fit it "
+                "(--synthetic K-agents,oracle-agents,oracle-agents+map_features)"
+            )
         named = [
             c
             for c in MAPS_CONFIGS

@@ -98,12 +98,14 @@ def test_bad_requests_are_refused_before_anything_is_written(board, tmp_path):
     assert err.value.field == "--generator" and not other.synthetic_dir.exists()
 
 
-def test_held_out_maps_fit_takes_the_world_panel_only_when_named(board, tmp_path):
+def test_held_out_maps_fit_takes_the_world_panel_only_when_named(board, tmp_path, capsys):
     _, lb, _, _ = board
     named = ["--synthetic", "oracle-agents,oracle-agents+map_features"]
     assert main(["fit", "--workspace", str(lb.root), *FIT, *named, "--out", str(tmp_path / "named")]) == 0
     models = set(pd.read_csv(tmp_path / "named" / "predictions.csv")["model"])
     assert {"fm:oracle-agents", "fm:oracle-agents+map_features", "map_features", "player_bias"} <= models
+    capsys.readouterr()
     assert main(["fit", "--workspace", str(lb.root), *FIT, "--out", str(tmp_path / "default")]) == 0
     models = set(pd.read_csv(tmp_path / "default" / "predictions.csv")["model"])
     assert not any("oracle" in m for m in models) and "fm:map_features" in models
+    assert "name it to fit it" in capsys.readouterr().err
