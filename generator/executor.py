@@ -17,6 +17,7 @@ import contextlib
 import multiprocessing
 import pickle
 import queue
+import signal
 import socket
 import sys
 import traceback
@@ -37,6 +38,7 @@ CONNECT_TIMEOUT_S = 10.0
 MAX_RETRIES = 3
 # How often the local pool's driver checks for a worker that died without reporting (seconds).
 POLL_S = 1.0
+JOIN_S = 10.0  # s a terminated worker gets to exit before it is killed
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,11 @@ def one_torch_thread():
 
 
 def _serve(fn, context, todo, done) -> None:
-    """A forked worker: run jobs from ``todo`` until the ``None`` sentinel, report each to ``done``."""
+    """A forked worker: run jobs from ``todo`` until the ``None`` sentinel, report each to ``done``. A fork keeps
+    the parent's signal handlers: a SIGTERM handler of the caller (torch's elastic launcher installs one, so do
+    test runners and services) would let the driver's ``terminate`` raise inside the worker's exit instead of
+    ending it, and the driver's join then waits forever. The worker takes the default back."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _one_thread()
     while (item := todo.get()) is not None:
         i, job = item
@@ -211,7 +217,10 @@ def _run_pool(fn, context, jobs: list, workers: int, done: Callable[[int, Any], 
             if p.is_alive():
                 p.terminate()
         for p in procs:
-            p.join()
+            p.join(JOIN_S)
+            if p.is_alive():  # a job that ignores SIGTERM itself
+                p.kill()
+                p.join()
 
 
 def _check_alive(procs) -> None:

@@ -73,6 +73,20 @@ def test_local_pool_worker_death_is_an_error_not_a_hang():
     assert time.time() - t0 < 30
 
 
+def _sigterm_is_default(context, job):
+    return signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_local_workers_end_on_terminate_whatever_handler_the_caller_installed():
+    # torch's elastic launcher, test runners and services install SIGTERM handlers; a forked worker that kept one
+    # could outlive the driver's terminate() and hang its join
+    old = signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        assert run_jobs(_sigterm_is_default, None, range(4), Backend("local", workers=2)) == [True] * 4
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def test_bad_backends_are_clear_errors():
     with pytest.raises(ExecutorError, match="unknown backend 'dask'"):
         Backend("dask").validate()
