@@ -379,12 +379,11 @@ def _maps_plan(req: FitRequest, inp: _Inputs):
                 "note: oracle.csv holds the donor world's motion-model panel; name it to fit it "
                 "(--synthetic K-agents,oracle-agents,oracle-agents+map_features)"
             )
+        panels = {None} | ({"K-agents"} & set(agents))  # map features alone, or the learned panel where it has rows
         named = [
             c
             for c in MAPS_CONFIGS
-            if (features is not None or not c.endswith("map_features"))
-            and maps_panel(c) in (None, "K-agents")
-            and (maps_panel(c) is None or maps_panel(c) in agents)
+            if maps_panel(c) in panels and (features is not None or not c.endswith("map_features"))
         ]
     # the recommender folds new maps in from the learned panel's rows; the fit takes every panel's
     return split, named, agents.get("K-agents"), dict(map_features=features, difficulty=difficulty, agents=agents)

@@ -15,10 +15,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from generator.errors import TableError
+from generator.errors import TableError, WorkspaceError
 from generator.executor import Backend
+from generator.rollout.grid import shard_path
 from psp.splits import split_fingerprint
 from psp.tables import ScoreTable, read_table, select_synthetic, synthetic_meta
 from psp.workspace import Workspace
@@ -204,3 +206,21 @@ class Source:
     def runs(self, ws: Workspace) -> Path:
         """The run folders of its plans: WS/synthetic/<table>.runs/."""
         return ws.synthetic_runs(self.table_name)
+
+
+def read_score_shards(run_dir: Path, lengths: list[int], source: str) -> np.ndarray:
+    """The scores of a run's shards (``shard_path(run_dir, k)``, key ``score``) in shard order; a shard whose
+    length is not its plan's (``lengths[k]``) is a WorkspaceError naming it."""
+    out = []
+    for k, n in enumerate(lengths):
+        path = shard_path(run_dir, k)
+        with np.load(path) as z:
+            got = z["score"]
+        if len(got) != n:
+            raise WorkspaceError(
+                f"{source} shard holds {len(got)} scores, its plan {n}",
+                file=path,
+                hint=f"delete the shard and rerun psp generate --synthetic {source}",
+            )
+        out.append(got)
+    return np.concatenate(out) if out else np.zeros(0)

@@ -26,7 +26,7 @@ from psp.agents import AGENT, agent_pairs, agent_panel, grid_maps
 from psp.donor import model_home
 from psp.playermodel import grid_split
 from psp.sources.agents import record_agents
-from psp.sources.base import FitConfig, GenerateRequest, Source, grid_pairs, own_rows
+from psp.sources.base import FitConfig, GenerateRequest, Source, grid_pairs, own_rows, read_score_shards
 from psp.sources.world_panel import generate_world_panel
 from psp.workspace import Workspace
 
@@ -85,7 +85,7 @@ def generate_oracle(ws: Workspace, req: GenerateRequest, progress: bool = True, 
     ) as bar:
         run_jobs(oracle_shard, context, todo, req.executor(), on_done=lambda _i, n: bar.update(n))
     remove_leftovers(run_dir)
-    rows = _oracle_rows(pairs, plan, _read_oracle_shards(run_dir, shards), req.seed)
+    rows = _oracle_rows(pairs, plan, read_score_shards(run_dir, [b - a for a, b in shards], ORACLE), req.seed)
     write_csv_atomic(ws.synthetic_csv("oracle"), rows[columns])
     record_agents(ws, ORACLE, split, req, rewritten=True)  # oracle.csv is rewritten whole by each run
     return {
@@ -174,23 +174,6 @@ def _oracle_run_dir(ws: Workspace, plan: pd.DataFrame, req: GenerateRequest):
         sort_keys=True,
     )
     return ws.synthetic_runs("oracle") / hashlib.sha1(key.encode()).hexdigest()[:12]
-
-
-def _read_oracle_shards(run_dir, shards: list[tuple[int, int]]) -> np.ndarray:
-    """The plan's scores from its shards; a shard of the wrong length is a WorkspaceError naming it."""
-    out = np.zeros(shards[-1][1] if shards else 0)
-    for k, (a, b) in enumerate(shards):
-        path = _shard_file(run_dir, k)
-        with np.load(path) as z:
-            got = z["score"]
-        if len(got) != b - a:
-            raise WorkspaceError(
-                f"oracle shard holds {len(got)} scores, its plan {b - a}",
-                file=path,
-                hint="delete the shard and rerun psp generate --synthetic oracle",
-            )
-        out[a:b] = got
-    return out
 
 
 def refuse_oracle(req: GenerateRequest) -> None:

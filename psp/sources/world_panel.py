@@ -33,7 +33,7 @@ from generator.world.oracle import ORACLE_STREAM
 from psp.agents import AGENT, agent_pairs, agent_panel, panel_record
 from psp.donor import ModelHome, workspace_maps, world_panel_plays, world_players
 from psp.playermodel import grid_split
-from psp.sources.base import GRIDS, GenerateRequest
+from psp.sources.base import GRIDS, GenerateRequest, read_score_shards
 from psp.workspace import Workspace
 
 ORACLE = "oracle"
@@ -76,7 +76,9 @@ def generate_world_panel(ws: Workspace, home: ModelHome, req: GenerateRequest, p
     with tqdm(total=len(maps), initial=done, desc="world panel", unit="map", disable=not progress) as bar:
         run_jobs(world_panel_shard, context, todo, req.executor(), on_done=lambda _i, n: bar.update(n))
     remove_leftovers(run_dir)
-    rows = _rows(panel, maps, _read(run_dir, shards, len(ids)), home, req.seed)
+    rows = _rows(
+        panel, maps, read_score_shards(run_dir, [len(part) * len(ids) for part in shards], ORACLE), home, req.seed
+    )
     write_csv_atomic(ws.synthetic_csv(ORACLE), rows)
     record = panel_record(panel.assign(player_id=panel["player_id"].map(home.row_id)), req.seed, req.top_agents)
     link = {"workspace": str(home.ws.root.resolve()), "world": file_digest(home.ws.world_paths().manifest)}
@@ -148,23 +150,6 @@ def _run_dir(ws: Workspace, home: ModelHome, maps: list[str], ids: tuple[str, ..
         sort_keys=True,
     )
     return ws.synthetic_runs(ORACLE) / hashlib.sha1(key.encode()).hexdigest()[:12]
-
-
-def _read(run_dir: Path, shards: list[list[str]], agents: int) -> np.ndarray:
-    """The plan's scores from its shards; a shard of the wrong length is a WorkspaceError naming it."""
-    out = []
-    for k, part in enumerate(shards):
-        path = shard_path(run_dir, k)
-        with np.load(path) as z:
-            got = z["score"]
-        if len(got) != len(part) * agents:
-            raise WorkspaceError(
-                f"world-panel shard holds {len(got)} scores, its plan {len(part) * agents}",
-                file=path,
-                hint="delete the shard and rerun psp generate --synthetic oracle",
-            )
-        out.append(got)
-    return np.concatenate(out) if out else np.zeros(0)
 
 
 def _rows(panel: pd.DataFrame, maps: list[str], scores: np.ndarray, home: ModelHome, seed: int) -> pd.DataFrame:
